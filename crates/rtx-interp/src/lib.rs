@@ -1,0 +1,1277 @@
+//! The reference interpreter: runs a verified module one ray at a time.
+//!
+//! It is the oracle the JIT and the SPIR-V backend are compared with, so it implements the
+//! whole semantics of `ir-spec/`: recursive `trace`, the candidate/report/any-hit protocol
+//! with `ignore_intersection` and `terminate_ray`, attributes kept only for the closest hit,
+//! exceptions that run the entry's exception program with their code, a recursion limit,
+//! and fuel so that a runaway loop stops with an error instead of hanging.
+//!
+//! The scene is not the interpreter's business: a [`Host`] resolves variables, holds
+//! buffers and textures, and enumerates candidate primitives for a ray. The intersection
+//! protocol itself lives here so that every host gets the same semantics.
+
+pub mod testing;
+pub mod value;
+
+use rtx_ir::opcodes::exception_codes as codes;
+use rtx_ir::*;
+use value::*;
+
+pub use value::{Scalar, Value};
+
+/// The objects active for a program, which decide how its variables resolve (the paper's
+/// dynamic inheritance). The ids mean whatever the host says they mean.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Scope {
+    pub geometry_instance: Option<u32>,
+    pub geometry: Option<u32>,
+    pub material: Option<u32>,
+    pub node: Option<u32>,
+}
+
+/// An affine transform: object to world as a 3x4 row-major matrix, and its inverse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transform {
+    pub object_to_world: [[f64; 4]; 3],
+    pub world_to_object: [[f64; 4]; 3],
+}
+
+impl Transform {
+    pub const IDENTITY: Transform = Transform {
+        object_to_world: [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ],
+        world_to_object: [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ],
+    };
+}
+
+/// A ray. f32 rays keep f32-representable values and are transformed in f32.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    pub origin: [f64; 3],
+    pub direction: [f64; 3],
+    pub tmin: f64,
+    pub tmax: f64,
+    pub ray_type: u32,
+    pub precision: ScalarType,
+}
+
+/// Programs of one material slot, for the ray type being traced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaterialBinding {
+    /// The host's id of the material, for its variable scope.
+    pub material: u32,
+    pub closest_hit: Option<ProgId>,
+    pub any_hit: Option<ProgId>,
+}
+
+/// A primitive the traversal found worth testing.
+#[derive(Clone, Copy, Debug)]
+pub struct Candidate<'a> {
+    pub intersection: ProgId,
+    pub primitive: u32,
+    /// The geometry instance and geometry (the material is chosen by the report).
+    pub scope: Scope,
+    pub materials: &'a [MaterialBinding],
+    /// The transform stack's product at this primitive, if any transform lies above it.
+    pub transform: Option<Transform>,
+}
+
+/// Whether traversal goes on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// `terminate_ray` was called: stop traversal and shade the hit found.
+    Terminate,
+}
+
+/// Why a program stopped other than by returning.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Trap {
+    /// An exception: the entry's exception program runs with the code.
+    Exception { code: u32, detail: [u32; 3] },
+    /// The launch ran out of fuel (a runaway loop).
+    OutOfFuel,
+    /// The host could not serve a request (a missing variable, say): a launch error.
+    Host(String),
+}
+
+impl std::fmt::Display for Trap {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Trap::Exception { code, detail } => {
+                write!(f, "exception {} (detail {detail:?})", exception_name(*code))
+            }
+            Trap::OutOfFuel => write!(
+                f,
+                "out of fuel: the program ran more instructions than allowed (a runaway loop?)"
+            ),
+            Trap::Host(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+pub fn exception_name(code: u32) -> String {
+    match code {
+        codes::STACK_OVERFLOW => "STACK_OVERFLOW".into(),
+        codes::BUFFER_INDEX_OUT_OF_RANGE => "BUFFER_INDEX_OUT_OF_RANGE".into(),
+        codes::INVALID_USER_CODE => "INVALID_USER_CODE".into(),
+        codes::MATERIAL_INDEX_OUT_OF_RANGE => "MATERIAL_INDEX_OUT_OF_RANGE".into(),
+        c if c >= codes::USER_EXCEPTION_BASE => format!("USER({c})"),
+        c => format!("{c}"),
+    }
+}
+
+/// What the interpreter needs from the world. Methods take `&self` so that one host can
+/// serve a traversal that re-enters the interpreter, and many threads at once.
+pub trait Host {
+    /// The value of a variable as seen from `program` with the active objects `scope`.
+    fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String>;
+    /// The size of a buffer in elements per dimension (unused dimensions are 1).
+    fn buffer_size(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+    ) -> Result<[u32; 3], String>;
+    /// Loads an element; the index has been checked against `buffer_size`.
+    fn buffer_load(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+        index: [u32; 3],
+    ) -> Result<Value, String>;
+    /// Reads, modifies and writes an element atomically; returns the old value.
+    fn buffer_update(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+        index: [u32; 3],
+        f: &mut dyn FnMut(&Value) -> Value,
+    ) -> Result<Value, String>;
+    /// Samples a texture at coordinates (unused ones zero).
+    fn texture(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        tex: TextureId,
+        coord: [f32; 3],
+    ) -> Result<Value, String>;
+    /// Calls `tr.candidate` for every primitive under `node` the ray may hit, in any order,
+    /// until one returns [`Flow::Terminate`]. Selector nodes call `tr.visit`.
+    fn traverse(&self, node: u32, ray: &Ray, tr: &mut Traversal) -> Result<Flow, Trap>;
+    /// The miss program for a ray type, if any.
+    fn miss_program(&self, ray_type: u32) -> Option<ProgId>;
+    /// Receives a `printf` line.
+    fn print(&self, line: &str);
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrintFilter {
+    Off,
+    All,
+    /// Only the launch index given.
+    Index([u32; 3]),
+}
+
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// Instructions one launch index may execute, all programs together.
+    pub fuel: u64,
+    /// Nested `trace` and `call` depth allowed before STACK_OVERFLOW.
+    pub max_depth: u32,
+    pub printf: PrintFilter,
+    /// Whether exceptions run the exception program (when off, they end the launch index quietly).
+    pub exceptions: bool,
+}
+
+impl Default for Config {
+    fn default() -> Config {
+        Config {
+            fuel: 10_000_000,
+            max_depth: 31,
+            printf: PrintFilter::All,
+            exceptions: true,
+        }
+    }
+}
+
+/// What one launch index did.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LaunchOutcome {
+    Completed,
+    /// An exception was raised and the exception program (if any) ran.
+    Exception {
+        code: u32,
+    },
+}
+
+pub struct Interpreter<'m> {
+    module: &'m Module,
+    config: Config,
+}
+
+/// Per launch-index state shared by every program it runs.
+struct Thread {
+    launch_index: [u32; 3],
+    launch_dim: [u32; 3],
+    fuel: u64,
+    depth: u32,
+    printing: bool,
+}
+
+/// The ray-related context of a running program.
+#[derive(Default)]
+struct RayCx<'p> {
+    /// The ray as the program sees it (object space in intersection and any hit).
+    ray: Option<Ray>,
+    transform: Option<Transform>,
+    hit_t: f64,
+    primitive: u32,
+    attrs: Option<&'p [Option<Value>]>,
+    exception: (u32, [u32; 3]),
+}
+
+/// The mutable role state of a running program.
+enum Role<'p, 'c> {
+    Plain,
+    /// Closest hit, any hit, miss: the current payload.
+    Payload(&'p mut Value),
+    Intersection(&'p mut IsectState<'c>),
+    Bounds(&'p mut Option<([f32; 3], [f32; 3])>),
+    Visit(&'p mut dyn FnMut(&mut Thread, u32) -> Result<Flow, Trap>),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum AnyHitResult {
+    Accept,
+    Ignore,
+    Terminate,
+}
+
+/// The closest hit found so far.
+#[derive(Clone)]
+struct Hit {
+    t: f64,
+    primitive: u32,
+    scope: Scope,
+    binding: MaterialBinding,
+    attrs: Vec<Option<Value>>,
+    transform: Option<Transform>,
+}
+
+/// State of one `trace`.
+pub struct Traversal<'a> {
+    interp: &'a Interpreter<'a>,
+    host: &'a dyn Host,
+    thread: &'a mut Thread,
+    world_ray: Ray,
+    payload: &'a mut Value,
+    closest: Option<Hit>,
+    /// The scope of the node being traversed, for visit programs.
+    scope: Scope,
+}
+
+struct IsectState<'c> {
+    tr_ray: Ray,
+    candidate: Candidate<'c>,
+    pending_t: Option<f64>,
+    pending_attrs: Vec<Option<Value>>,
+    closest: &'c mut Option<Hit>,
+    payload: &'c mut Value,
+    terminated: bool,
+    world_tmax: &'c mut f64,
+}
+
+enum Exit {
+    Return(Option<Value>),
+    /// `terminate_ray` or `ignore_intersection` ended an any hit program.
+    AnyHit(AnyHitResult),
+}
+
+impl<'a> Traversal<'a> {
+    /// The current closest distance (the ray's tmax shrinks as hits are accepted).
+    pub fn tmax(&self) -> f64 {
+        self.world_ray.tmax
+    }
+
+    /// Tests one candidate primitive: runs its intersection program, and the any hit
+    /// programs of what it reports.
+    pub fn candidate(&mut self, c: Candidate) -> Result<Flow, Trap> {
+        let ray = match &c.transform {
+            Some(t) => transform_ray(&self.world_ray, t),
+            None => self.world_ray,
+        };
+        let mut st = IsectState {
+            tr_ray: ray,
+            candidate: c,
+            pending_t: None,
+            pending_attrs: vec![None; self.interp.module.attributes.len()],
+            closest: &mut self.closest,
+            payload: self.payload,
+            terminated: false,
+            world_tmax: &mut self.world_ray.tmax,
+        };
+        let rcx = RayCx {
+            ray: Some(ray),
+            transform: c.transform,
+            primitive: c.primitive,
+            ..Default::default()
+        };
+        self.interp.exec(
+            self.host,
+            self.thread,
+            c.intersection,
+            &c.scope,
+            &rcx,
+            &mut Role::Intersection(&mut st),
+            &[],
+        )?;
+        Ok(if st.terminated {
+            Flow::Terminate
+        } else {
+            Flow::Continue
+        })
+    }
+
+    /// Runs a selector's visit program; each `visit` it executes calls `child`.
+    pub fn visit(
+        &mut self,
+        program: ProgId,
+        scope: Scope,
+        transform: Option<Transform>,
+        child: &mut dyn FnMut(&mut Traversal, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap> {
+        let ray = match &transform {
+            Some(t) => transform_ray(&self.world_ray, t),
+            None => self.world_ray,
+        };
+        let rcx = RayCx {
+            ray: Some(ray),
+            transform,
+            ..Default::default()
+        };
+        let (interp, host, scope_copy) = (self.interp, self.host, scope);
+        let Traversal {
+            thread,
+            world_ray,
+            payload,
+            closest,
+            ..
+        } = self;
+        let mut flow = Flow::Continue;
+        // Each `visit` traverses the child with a traversal that shares this one's ray,
+        // payload and closest hit, and the thread that the visit program runs on.
+        let mut f = |th: &mut Thread, i: u32| -> Result<Flow, Trap> {
+            if flow == Flow::Terminate {
+                return Ok(Flow::Terminate);
+            }
+            let mut sub = Traversal {
+                interp,
+                host,
+                thread: th,
+                world_ray: *world_ray,
+                payload: &mut **payload,
+                closest: closest.take(),
+                scope: scope_copy,
+            };
+            let r = child(&mut sub, i);
+            *world_ray = sub.world_ray;
+            *closest = sub.closest.take();
+            flow = r?;
+            Ok(flow)
+        };
+        interp.exec(
+            host,
+            thread,
+            program,
+            &scope,
+            &rcx,
+            &mut Role::Visit(&mut f),
+            &[],
+        )?;
+        Ok(flow)
+    }
+}
+
+fn transform_ray(r: &Ray, t: &Transform) -> Ray {
+    let m = &t.world_to_object;
+    let mut out = *r;
+    if r.precision == ScalarType::F32 {
+        let o = r.origin.map(|x| x as f32);
+        let d = r.direction.map(|x| x as f32);
+        out.origin = apply_f32(m, o, true).map(|x| x as f64);
+        out.direction = apply_f32(m, d, false).map(|x| x as f64);
+    } else {
+        out.origin = apply_f64(m, r.origin, true);
+        out.direction = apply_f64(m, r.direction, false);
+    }
+    out
+}
+
+/// `m * (v, w)` for a 3x4 matrix, each row summed left to right with one rounding per step.
+fn apply_f32(m: &[[f64; 4]; 3], v: [f32; 3], point: bool) -> [f32; 3] {
+    let mut out = [0f32; 3];
+    for (i, row) in m.iter().enumerate() {
+        let r = row.map(|x| x as f32);
+        let mut acc = r[0] * v[0] + r[1] * v[1] + r[2] * v[2];
+        if point {
+            acc += r[3];
+        }
+        out[i] = acc;
+    }
+    out
+}
+
+fn apply_f64(m: &[[f64; 4]; 3], v: [f64; 3], point: bool) -> [f64; 3] {
+    let mut out = [0f64; 3];
+    for (i, row) in m.iter().enumerate() {
+        let mut acc = row[0] * v[0] + row[1] * v[1] + row[2] * v[2];
+        if point {
+            acc += row[3];
+        }
+        out[i] = acc;
+    }
+    out
+}
+
+fn transpose_linear(m: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+    let mut t = [[0.0; 4]; 3];
+    for (i, row) in t.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().take(3).enumerate() {
+            *x = m[j][i];
+        }
+    }
+    t
+}
+
+fn exception(code: u32) -> Trap {
+    Trap::Exception {
+        code,
+        detail: [0; 3],
+    }
+}
+
+fn host_err(program: &Program, e: String) -> Trap {
+    Trap::Host(format!("in @{}: {e}", program.name))
+}
+
+impl<'m> Interpreter<'m> {
+    pub fn new(module: &'m Verified, config: Config) -> Interpreter<'m> {
+        Interpreter {
+            module: module.module(),
+            config,
+        }
+    }
+
+    pub fn module(&self) -> &Module {
+        self.module
+    }
+
+    /// Runs ray generation program `raygen` for one launch index; on an exception runs
+    /// `exception` (if given). Returns an error for fuel exhaustion and host failures.
+    pub fn launch_index(
+        &self,
+        host: &dyn Host,
+        raygen: ProgId,
+        exception: Option<ProgId>,
+        index: [u32; 3],
+        dim: [u32; 3],
+    ) -> Result<LaunchOutcome, Trap> {
+        let printing = match self.config.printf {
+            PrintFilter::Off => false,
+            PrintFilter::All => true,
+            PrintFilter::Index(i) => i == index,
+        };
+        let mut thread = Thread {
+            launch_index: index,
+            launch_dim: dim,
+            fuel: self.config.fuel,
+            depth: 0,
+            printing,
+        };
+        let scope = Scope::default();
+        match self.exec(
+            host,
+            &mut thread,
+            raygen,
+            &scope,
+            &RayCx::default(),
+            &mut Role::Plain,
+            &[],
+        ) {
+            Ok(_) => Ok(LaunchOutcome::Completed),
+            Err(Trap::Exception { code, detail }) => {
+                if let (Some(exc), true) = (exception, self.config.exceptions) {
+                    let rcx = RayCx {
+                        exception: (code, detail),
+                        ..Default::default()
+                    };
+                    thread.depth = 0;
+                    self.exec(host, &mut thread, exc, &scope, &rcx, &mut Role::Plain, &[])?;
+                }
+                Ok(LaunchOutcome::Exception { code })
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Runs a bounds program for one primitive; returns the box it reported, if any.
+    pub fn bounds(
+        &self,
+        host: &dyn Host,
+        program: ProgId,
+        scope: &Scope,
+        primitive: u32,
+    ) -> Result<Option<([f32; 3], [f32; 3])>, Trap> {
+        let mut thread = Thread {
+            launch_index: [0; 3],
+            launch_dim: [0; 3],
+            fuel: self.config.fuel,
+            depth: 0,
+            printing: self.config.printf != PrintFilter::Off,
+        };
+        let mut out = None;
+        let rcx = RayCx {
+            primitive,
+            ..Default::default()
+        };
+        self.exec(
+            host,
+            &mut thread,
+            program,
+            scope,
+            &rcx,
+            &mut Role::Bounds(&mut out),
+            &[],
+        )?;
+        Ok(out)
+    }
+
+    fn trace(
+        &self,
+        host: &dyn Host,
+        thread: &mut Thread,
+        node: u32,
+        ray: Ray,
+        payload: &mut Value,
+    ) -> Result<(), Trap> {
+        if thread.depth >= self.config.max_depth {
+            return Err(exception(codes::STACK_OVERFLOW));
+        }
+        thread.depth += 1;
+        let mut tr = Traversal {
+            interp: self,
+            host,
+            thread,
+            world_ray: ray,
+            payload,
+            closest: None,
+            scope: Scope::default(),
+        };
+        host.traverse(node, &ray, &mut tr)?;
+        let _ = tr.scope;
+        let closest = tr.closest.take();
+        let Traversal {
+            thread,
+            payload,
+            world_ray,
+            ..
+        } = tr;
+        match closest {
+            Some(hit) => {
+                if let Some(ch) = hit.binding.closest_hit {
+                    let mut r = ray;
+                    r.tmax = world_ray.tmax;
+                    let rcx = RayCx {
+                        ray: Some(r),
+                        transform: hit.transform,
+                        hit_t: hit.t,
+                        primitive: hit.primitive,
+                        attrs: Some(&hit.attrs),
+                        exception: (0, [0; 3]),
+                    };
+                    let scope = Scope {
+                        material: Some(hit.binding.material),
+                        ..hit.scope
+                    };
+                    self.exec(
+                        host,
+                        thread,
+                        ch,
+                        &scope,
+                        &rcx,
+                        &mut Role::Payload(payload),
+                        &[],
+                    )?;
+                }
+            }
+            None => {
+                if let Some(miss) = host.miss_program(ray.ray_type) {
+                    let rcx = RayCx {
+                        ray: Some(ray),
+                        ..Default::default()
+                    };
+                    self.exec(
+                        host,
+                        thread,
+                        miss,
+                        &Scope::default(),
+                        &rcx,
+                        &mut Role::Payload(payload),
+                        &[],
+                    )?;
+                }
+            }
+        }
+        thread.depth -= 1;
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn exec(
+        &self,
+        host: &dyn Host,
+        thread: &mut Thread,
+        pid: ProgId,
+        scope: &Scope,
+        rcx: &RayCx,
+        role: &mut Role,
+        args: &[Value],
+    ) -> Result<Exit, Trap> {
+        let m = self.module;
+        let prog = m.program(pid);
+        let mut regs: Vec<Value> = prog
+            .regs
+            .iter()
+            .map(|r| Value::zero(r.ty, &m.structs))
+            .collect();
+        for (p, a) in prog.params.iter().zip(args) {
+            regs[p.index()] = a.clone();
+        }
+        let mut block = 0usize;
+        loop {
+            let insts = &prog.blocks[block].insts;
+            for inst in insts {
+                if thread.fuel == 0 {
+                    return Err(Trap::OutOfFuel);
+                }
+                thread.fuel -= 1;
+                match self.step(host, thread, pid, prog, scope, rcx, role, &mut regs, inst)? {
+                    Step::Next => {}
+                    Step::Jump(b) => {
+                        block = b.index();
+                        break;
+                    }
+                    Step::Exit(e) => return Ok(e),
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        host: &dyn Host,
+        thread: &mut Thread,
+        pid: ProgId,
+        prog: &Program,
+        scope: &Scope,
+        rcx: &RayCx,
+        role: &mut Role,
+        regs: &mut [Value],
+        inst: &Inst,
+    ) -> Result<Step, Trap> {
+        use Opcode::*;
+        let m = self.module;
+        let val = |i: usize| -> Value {
+            match &inst.args[i] {
+                Operand::Reg(r) => regs[r.index()].clone(),
+                Operand::Imm(c) => Value::from_const(c),
+                _ => unreachable!("verified: operand {i} is a value"),
+            }
+        };
+        let ctrl = inst.ty;
+        let result: Value = match inst.opcode {
+            Bra => {
+                let Operand::Block(b) = inst.args[0] else {
+                    unreachable!()
+                };
+                return Ok(Step::Jump(b));
+            }
+            Cbr => {
+                let (Operand::Block(t), Operand::Block(f)) = (&inst.args[1], &inst.args[2]) else {
+                    unreachable!()
+                };
+                return Ok(Step::Jump(if val(0).as_pred() { *t } else { *f }));
+            }
+            Ret => return Ok(Step::Exit(Exit::Return(inst.args.first().map(|_| val(0))))),
+            Mov => val(0),
+            Zero => Value::zero(ctrl.unwrap(), &m.structs),
+            Select => {
+                if val(0).as_pred() {
+                    val(1)
+                } else {
+                    val(2)
+                }
+            }
+            Add | Sub | Mul | Div | Rem | Min | Max | And | Or | Xor | Shl | Shr | Pow => {
+                let op = match inst.opcode {
+                    Add => BinOp::Add,
+                    Sub => BinOp::Sub,
+                    Mul => BinOp::Mul,
+                    Div => BinOp::Div,
+                    Rem => BinOp::Rem,
+                    Min => BinOp::Min,
+                    Max => BinOp::Max,
+                    And => BinOp::And,
+                    Or => BinOp::Or,
+                    Xor => BinOp::Xor,
+                    Shl => BinOp::Shl,
+                    Shr => BinOp::Shr,
+                    _ => BinOp::Pow,
+                };
+                val(0).zip(&val(1), |a, b| binop(op, a, b))
+            }
+            Neg | Abs | Not | Sqrt | Rsqrt | Sin | Cos | Exp | Log | Floor | Ceil => {
+                let op = match inst.opcode {
+                    Neg => UnOp::Neg,
+                    Abs => UnOp::Abs,
+                    Not => UnOp::Not,
+                    Sqrt => UnOp::Sqrt,
+                    Rsqrt => UnOp::Rsqrt,
+                    Sin => UnOp::Sin,
+                    Cos => UnOp::Cos,
+                    Exp => UnOp::Exp,
+                    Log => UnOp::Log,
+                    Floor => UnOp::Floor,
+                    _ => UnOp::Ceil,
+                };
+                val(0).map(|a| unop(op, a))
+            }
+            Fma => {
+                let (a, b, c) = (val(0), val(1), val(2));
+                let lanes: std::vec::Vec<Scalar> = (0..a.lanes().len())
+                    .map(|i| fma(a.lanes()[i], b.lanes()[i], c.lanes()[i]))
+                    .collect();
+                Value::from_lanes(&lanes)
+            }
+            Eq | Ne | Lt | Le | Gt | Ge => {
+                let op = match inst.opcode {
+                    Eq => CmpOp::Eq,
+                    Ne => CmpOp::Ne,
+                    Lt => CmpOp::Lt,
+                    Le => CmpOp::Le,
+                    Gt => CmpOp::Gt,
+                    _ => CmpOp::Ge,
+                };
+                Value::S(Scalar::Pred(compare(op, val(0).scalar(), val(1).scalar())))
+            }
+            Cvt => {
+                let to = ctrl.unwrap().elem().unwrap();
+                val(0).map(|a| convert(a, to))
+            }
+            Bitcast => {
+                let to = ctrl.unwrap().elem().unwrap();
+                val(0).map(|a| Scalar::from_bits(to, a.bits()))
+            }
+            Dot => Value::S(dot(&val(0), &val(1))),
+            Length => {
+                let v = val(0);
+                Value::S(unop(UnOp::Sqrt, dot(&v, &v)))
+            }
+            Normalize => {
+                let v = val(0);
+                let len = unop(UnOp::Sqrt, dot(&v, &v));
+                let one = convert(Scalar::F32(1.0), len.ty());
+                let inv = binop(BinOp::Div, one, len);
+                v.map(|x| binop(BinOp::Mul, x, inv))
+            }
+            Cross => {
+                let (a, b) = (val(0), val(1));
+                let (a, b) = (a.lanes(), b.lanes());
+                let mul = |x, y| binop(BinOp::Mul, x, y);
+                let sub = |x, y| binop(BinOp::Sub, x, y);
+                Value::from_lanes(&[
+                    sub(mul(a[1], b[2]), mul(a[2], b[1])),
+                    sub(mul(a[2], b[0]), mul(a[0], b[2])),
+                    sub(mul(a[0], b[1]), mul(a[1], b[0])),
+                ])
+            }
+            Extract => {
+                let Operand::Lane(l) = inst.args[1] else {
+                    unreachable!()
+                };
+                Value::S(val(0).lanes()[l as usize])
+            }
+            Insert => {
+                let Operand::Lane(l) = inst.args[1] else {
+                    unreachable!()
+                };
+                let mut lanes = val(0).lanes().to_vec();
+                lanes[l as usize] = val(2).scalar();
+                Value::from_lanes(&lanes)
+            }
+            Swizzle => {
+                let Operand::Swizzle(s) = inst.args[1] else {
+                    unreachable!()
+                };
+                let v = val(0);
+                let lanes: std::vec::Vec<Scalar> =
+                    s.lanes().iter().map(|l| v.lanes()[*l as usize]).collect();
+                Value::from_lanes(&lanes)
+            }
+            Vec => {
+                let lanes: std::vec::Vec<Scalar> =
+                    (0..inst.args.len()).map(|i| val(i).scalar()).collect();
+                Value::from_lanes(&lanes)
+            }
+            Splat => {
+                let n = ctrl.unwrap().lanes().unwrap() as usize;
+                Value::from_lanes(&vec![val(0).scalar(); n])
+            }
+            GetField => {
+                let Operand::Field(f) = inst.args[1] else {
+                    unreachable!()
+                };
+                match val(0) {
+                    Value::Struct(fields) => fields[f as usize].clone(),
+                    _ => unreachable!(),
+                }
+            }
+            SetField => {
+                let Operand::Field(f) = inst.args[1] else {
+                    unreachable!()
+                };
+                let mut s = val(0);
+                if let Value::Struct(fields) = &mut s {
+                    fields[f as usize] = val(2);
+                }
+                s
+            }
+            LdBuf | StBuf | AtomAdd | AtomMin | AtomMax | AtomExch | AtomCas => {
+                let Operand::Buffer(b) = inst.args[0] else {
+                    unreachable!()
+                };
+                let index = val(1).as_index3();
+                let size = host
+                    .buffer_size(pid, scope, b)
+                    .map_err(|e| host_err(prog, e))?;
+                if index.iter().zip(&size).any(|(i, s)| i >= s) {
+                    return Err(Trap::Exception {
+                        code: codes::BUFFER_INDEX_OUT_OF_RANGE,
+                        detail: index,
+                    });
+                }
+                match inst.opcode {
+                    LdBuf => host
+                        .buffer_load(pid, scope, b, index)
+                        .map_err(|e| host_err(prog, e))?,
+                    StBuf => {
+                        let v = val(2);
+                        host.buffer_update(pid, scope, b, index, &mut |_| v.clone())
+                            .map_err(|e| host_err(prog, e))?;
+                        return Ok(Step::Next);
+                    }
+                    op => {
+                        let a = val(2).scalar();
+                        let c = if op == AtomCas {
+                            Some(val(3).scalar())
+                        } else {
+                            None
+                        };
+                        let mut f = |old: &Value| -> Value {
+                            let o = old.scalar();
+                            Value::S(match op {
+                                AtomAdd => binop(BinOp::Add, o, a),
+                                AtomMin => binop(BinOp::Min, o, a),
+                                AtomMax => binop(BinOp::Max, o, a),
+                                AtomExch => a,
+                                _ => {
+                                    if o == a {
+                                        c.unwrap()
+                                    } else {
+                                        o
+                                    }
+                                }
+                            })
+                        };
+                        host.buffer_update(pid, scope, b, index, &mut f)
+                            .map_err(|e| host_err(prog, e))?
+                    }
+                }
+            }
+            BufSize => {
+                let Operand::Buffer(b) = inst.args[0] else {
+                    unreachable!()
+                };
+                let size = host
+                    .buffer_size(pid, scope, b)
+                    .map_err(|e| host_err(prog, e))?;
+                let n = m.buffers[b.index()].dims as usize;
+                Value::from_lanes(
+                    &size[..n]
+                        .iter()
+                        .map(|s| Scalar::U32(*s))
+                        .collect::<std::vec::Vec<_>>(),
+                )
+            }
+            Tex => {
+                let Operand::Texture(t) = inst.args[0] else {
+                    unreachable!()
+                };
+                let c = val(1);
+                let mut coord = [0f32; 3];
+                for (i, l) in c.lanes().iter().enumerate() {
+                    coord[i] = l.as_f64() as f32;
+                }
+                host.texture(pid, scope, t, coord)
+                    .map_err(|e| host_err(prog, e))?
+            }
+            LdVar => {
+                let Operand::Var(v) = inst.args[0] else {
+                    unreachable!()
+                };
+                let value = host
+                    .variable(pid, scope, v)
+                    .map_err(|e| host_err(prog, e))?;
+                if !value_has_type(&value, m.variables[v.index()].ty, m) {
+                    let d = &m.variables[v.index()];
+                    return Err(host_err(
+                        prog,
+                        format!(
+                            "variable `{}` should be `{}` but the host gave {}",
+                            d.name,
+                            m.type_name(d.ty),
+                            value::display(&value)
+                        ),
+                    ));
+                }
+                value
+            }
+            LdAttr => {
+                let Operand::Attr(a) = inst.args[0] else {
+                    unreachable!()
+                };
+                let attrs: &[Option<Value>] = match role {
+                    Role::Intersection(st) => &st.pending_attrs,
+                    _ => rcx.attrs.unwrap_or(&[]),
+                };
+                attrs
+                    .get(a.index())
+                    .cloned()
+                    .flatten()
+                    .unwrap_or_else(|| Value::zero(m.attributes[a.index()].ty, &m.structs))
+            }
+            StAttr => {
+                let Operand::Attr(a) = inst.args[0] else {
+                    unreachable!()
+                };
+                if let Role::Intersection(st) = role {
+                    st.pending_attrs[a.index()] = Some(val(1));
+                }
+                return Ok(Step::Next);
+            }
+            LdPayload => {
+                let Operand::Field(f) = inst.args[0] else {
+                    unreachable!()
+                };
+                match role {
+                    Role::Payload(Value::Struct(fields)) => fields[f as usize].clone(),
+                    _ => unreachable!("verified: payload programs only"),
+                }
+            }
+            StPayload => {
+                let Operand::Field(f) = inst.args[0] else {
+                    unreachable!()
+                };
+                if let Role::Payload(Value::Struct(fields)) = role {
+                    fields[f as usize] = val(1);
+                }
+                return Ok(Step::Next);
+            }
+            Sreg => {
+                let Operand::Semantic(s) = inst.args[0] else {
+                    unreachable!()
+                };
+                self.semantic(thread, rcx, role, s, ctrl.unwrap())
+            }
+            Xform => {
+                let Operand::Xform(k) = inst.args[0] else {
+                    unreachable!()
+                };
+                let t = rcx.transform.unwrap_or(Transform::IDENTITY);
+                let (mat, point) = match k {
+                    XformKind::PointToWorld => (t.object_to_world, true),
+                    XformKind::VectorToWorld => (t.object_to_world, false),
+                    XformKind::NormalToWorld => (transpose_linear(&t.world_to_object), false),
+                    XformKind::PointToObject => (t.world_to_object, true),
+                    XformKind::VectorToObject => (t.world_to_object, false),
+                    XformKind::NormalToObject => (transpose_linear(&t.object_to_world), false),
+                };
+                let v = val(1);
+                match v.lanes()[0] {
+                    Scalar::F32(_) => {
+                        let l = v.lanes();
+                        let x = [l[0], l[1], l[2]].map(|s| s.as_f64() as f32);
+                        Value::f32x3(apply_f32(&mat, x, point))
+                    }
+                    _ => {
+                        let r = apply_f64(&mat, v.as_f64x3(), point);
+                        Value::from_lanes(&r.map(Scalar::F64))
+                    }
+                }
+            }
+            Trace => {
+                let node = match val(0) {
+                    Value::Node(n) => n,
+                    _ => unreachable!(),
+                };
+                let Operand::RayType(rt) = inst.args[3] else {
+                    unreachable!()
+                };
+                let Operand::Reg(pr) = inst.args[6] else {
+                    unreachable!()
+                };
+                let ray = Ray {
+                    origin: val(1).as_f64x3(),
+                    direction: val(2).as_f64x3(),
+                    tmin: val(4).scalar().as_f64(),
+                    tmax: val(5).scalar().as_f64(),
+                    ray_type: m.ray_types[rt.index()].index,
+                    precision: ctrl.unwrap().elem().unwrap(),
+                };
+                let mut payload = regs[pr.index()].clone();
+                self.trace(host, thread, node, ray, &mut payload)?;
+                regs[pr.index()] = payload;
+                return Ok(Step::Next);
+            }
+            PotentialIntersection => {
+                let t = val(0).scalar().as_f64();
+                let Role::Intersection(st) = role else {
+                    unreachable!()
+                };
+                let ok = t >= st.tr_ray.tmin && t <= *st.world_tmax;
+                st.pending_t = if ok { Some(t) } else { None };
+                Value::S(Scalar::Pred(ok))
+            }
+            ReportIntersection => {
+                let material = val(0).as_u32();
+                let Role::Intersection(st) = role else {
+                    unreachable!()
+                };
+                let accepted = self.report(host, thread, st, material)?;
+                let stop = st.terminated;
+                if stop {
+                    // terminate_ray unwinds the intersection program too.
+                    return Ok(Step::Exit(Exit::Return(None)));
+                }
+                Value::S(Scalar::Pred(accepted))
+            }
+            IgnoreIntersection => return Ok(Step::Exit(Exit::AnyHit(AnyHitResult::Ignore))),
+            TerminateRay => return Ok(Step::Exit(Exit::AnyHit(AnyHitResult::Terminate))),
+            Throw => {
+                let code = val(0).as_u32();
+                if code < codes::USER_EXCEPTION_BASE {
+                    return Err(Trap::Exception {
+                        code: codes::INVALID_USER_CODE,
+                        detail: [code, 0, 0],
+                    });
+                }
+                return Err(exception(code));
+            }
+            Printf => {
+                if thread.printing {
+                    let Operand::Str(fmt) = &inst.args[0] else {
+                        unreachable!()
+                    };
+                    let mut out = String::new();
+                    let mut parts = fmt.split("{}");
+                    out.push_str(parts.next().unwrap_or(""));
+                    for (i, part) in parts.enumerate() {
+                        out.push_str(&value::display(&val(i + 1)));
+                        out.push_str(part);
+                    }
+                    host.print(&out);
+                }
+                return Ok(Step::Next);
+            }
+            Visit => {
+                let child = val(0).as_u32();
+                if let Role::Visit(f) = role {
+                    f(thread, child)?;
+                }
+                return Ok(Step::Next);
+            }
+            ReportBounds => {
+                if let Role::Bounds(out) = role {
+                    let (lo, hi) = (val(0), val(1));
+                    let f = |v: &Value| {
+                        let l = v.lanes();
+                        [
+                            l[0].as_f64() as f32,
+                            l[1].as_f64() as f32,
+                            l[2].as_f64() as f32,
+                        ]
+                    };
+                    **out = Some((f(&lo), f(&hi)));
+                }
+                return Ok(Step::Next);
+            }
+            Call => {
+                let Operand::Callee(c) = inst.args[0] else {
+                    unreachable!()
+                };
+                let args: std::vec::Vec<Value> = (1..inst.args.len()).map(val).collect();
+                if thread.depth >= self.config.max_depth {
+                    return Err(exception(codes::STACK_OVERFLOW));
+                }
+                thread.depth += 1;
+                let exit = self.exec(host, thread, c, scope, rcx, &mut Role::Plain, &args)?;
+                thread.depth -= 1;
+                match (exit, inst.dst) {
+                    (Exit::Return(Some(v)), Some(_)) => v,
+                    _ => return Ok(Step::Next),
+                }
+            }
+        };
+        if let Some(d) = inst.dst {
+            regs[d.index()] = result;
+        }
+        Ok(Step::Next)
+    }
+
+    /// The candidate/report protocol: run the any hit program, then keep the hit if it is
+    /// accepted. Returns whether it was accepted.
+    fn report(
+        &self,
+        host: &dyn Host,
+        thread: &mut Thread,
+        st: &mut IsectState,
+        material: u32,
+    ) -> Result<bool, Trap> {
+        let Some(t) = st.pending_t.take() else {
+            return Ok(false);
+        };
+        let Some(binding) = st.candidate.materials.get(material as usize).copied() else {
+            return Err(Trap::Exception {
+                code: codes::MATERIAL_INDEX_OUT_OF_RANGE,
+                detail: [material, st.candidate.primitive, 0],
+            });
+        };
+        let mut result = AnyHitResult::Accept;
+        if let Some(ah) = binding.any_hit {
+            let mut r = st.tr_ray;
+            r.tmax = *st.world_tmax;
+            let rcx = RayCx {
+                ray: Some(r),
+                transform: st.candidate.transform,
+                hit_t: t,
+                primitive: st.candidate.primitive,
+                attrs: Some(&st.pending_attrs),
+                exception: (0, [0; 3]),
+            };
+            let scope = Scope {
+                material: Some(binding.material),
+                ..st.candidate.scope
+            };
+            match self.exec(
+                host,
+                thread,
+                ah,
+                &scope,
+                &rcx,
+                &mut Role::Payload(st.payload),
+                &[],
+            )? {
+                Exit::AnyHit(r) => result = r,
+                Exit::Return(_) => {}
+            }
+        }
+        if result == AnyHitResult::Ignore {
+            return Ok(false);
+        }
+        *st.closest = Some(Hit {
+            t,
+            primitive: st.candidate.primitive,
+            scope: st.candidate.scope,
+            binding,
+            attrs: st.pending_attrs.clone(),
+            transform: st.candidate.transform,
+        });
+        *st.world_tmax = t;
+        if result == AnyHitResult::Terminate {
+            st.terminated = true;
+        }
+        Ok(true)
+    }
+
+    fn semantic(&self, thread: &Thread, rcx: &RayCx, role: &Role, s: Semantic, ty: Type) -> Value {
+        let idx3 = |v: [u32; 3]| {
+            let n = ty.lanes().unwrap_or(1) as usize;
+            Value::from_lanes(&v[..n].iter().map(|x| Scalar::U32(*x)).collect::<Vec<_>>())
+        };
+        let float = |x: f64| match ty.elem() {
+            Some(ScalarType::F32) => Scalar::F32(x as f32),
+            _ => Scalar::F64(x),
+        };
+        let ray = rcx.ray.unwrap_or(Ray {
+            origin: [0.0; 3],
+            direction: [0.0; 3],
+            tmin: 0.0,
+            tmax: 0.0,
+            ray_type: 0,
+            precision: ScalarType::F32,
+        });
+        let tmax = match role {
+            Role::Intersection(st) => *st.world_tmax,
+            _ => ray.tmax,
+        };
+        match s {
+            Semantic::LaunchIndex => idx3(thread.launch_index),
+            Semantic::LaunchDim => idx3(thread.launch_dim),
+            Semantic::RayOrigin => Value::from_lanes(&ray.origin.map(float)),
+            Semantic::RayDirection => Value::from_lanes(&ray.direction.map(float)),
+            Semantic::RayTmin => Value::S(float(ray.tmin)),
+            Semantic::RayTmax => Value::S(float(tmax)),
+            Semantic::RayType => Value::S(Scalar::U32(ray.ray_type)),
+            Semantic::HitT => Value::S(float(rcx.hit_t)),
+            Semantic::PrimitiveIndex => Value::S(Scalar::U32(rcx.primitive)),
+            Semantic::ExceptionCode => Value::S(Scalar::U32(rcx.exception.0)),
+            Semantic::ExceptionDetail => idx3(rcx.exception.1),
+        }
+    }
+}
+
+enum Step {
+    Next,
+    Jump(Block),
+    Exit(Exit),
+}
+
+/// Whether a host-supplied value has the declared type.
+pub fn value_has_type(v: &Value, ty: Type, m: &Module) -> bool {
+    match (v, ty) {
+        (Value::S(s), Type::Scalar(t)) => s.ty() == t,
+        (Value::V(l, n), Type::Vector(t, k)) => {
+            *n == k && l[..*n as usize].iter().all(|s| s.ty() == t)
+        }
+        (Value::Node(_), Type::Node) => true,
+        (Value::Struct(f), Type::Struct(s)) => {
+            let d = &m.structs[s.index()];
+            f.len() == d.fields.len()
+                && f.iter()
+                    .zip(&d.fields)
+                    .all(|(v, fd)| value_has_type(v, fd.ty, m))
+        }
+        _ => false,
+    }
+}

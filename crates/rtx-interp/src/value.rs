@@ -1,0 +1,517 @@
+//! Runtime values and the exact arithmetic the IR specifies. Every executor must agree with
+//! these definitions bit for bit, so each operation is written out rather than left to
+//! whatever the host libm or instruction selection happens to do (except the transcendental
+//! functions, which are Rust's `std` and documented as such).
+
+use rtx_ir::{Const, ScalarConst, ScalarType, Type};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Scalar {
+    Pred(bool),
+    I32(i32),
+    U32(u32),
+    I64(i64),
+    U64(u64),
+    F32(f32),
+    F64(f64),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Value {
+    S(Scalar),
+    /// 2 to 4 lanes of one scalar type.
+    V([Scalar; 4], u8),
+    Struct(Vec<Value>),
+    /// A scene node handle, meaningful to the host.
+    Node(u32),
+}
+
+impl Scalar {
+    pub fn ty(self) -> ScalarType {
+        match self {
+            Scalar::Pred(_) => ScalarType::Pred,
+            Scalar::I32(_) => ScalarType::I32,
+            Scalar::U32(_) => ScalarType::U32,
+            Scalar::I64(_) => ScalarType::I64,
+            Scalar::U64(_) => ScalarType::U64,
+            Scalar::F32(_) => ScalarType::F32,
+            Scalar::F64(_) => ScalarType::F64,
+        }
+    }
+    pub fn zero(t: ScalarType) -> Scalar {
+        Scalar::from_bits(t, 0)
+    }
+    pub fn from_bits(t: ScalarType, bits: u64) -> Scalar {
+        match t {
+            ScalarType::Pred => Scalar::Pred(bits != 0),
+            ScalarType::I32 => Scalar::I32(bits as u32 as i32),
+            ScalarType::U32 => Scalar::U32(bits as u32),
+            ScalarType::I64 => Scalar::I64(bits as i64),
+            ScalarType::U64 => Scalar::U64(bits),
+            ScalarType::F32 => Scalar::F32(f32::from_bits(bits as u32)),
+            ScalarType::F64 => Scalar::F64(f64::from_bits(bits)),
+        }
+    }
+    pub fn bits(self) -> u64 {
+        match self {
+            Scalar::Pred(b) => b as u64,
+            Scalar::I32(v) => v as u32 as u64,
+            Scalar::U32(v) => v as u64,
+            Scalar::I64(v) => v as u64,
+            Scalar::U64(v) => v,
+            Scalar::F32(v) => v.to_bits() as u64,
+            Scalar::F64(v) => v.to_bits(),
+        }
+    }
+    /// As f64 (exact for f32 and for integers up to 2^53).
+    pub fn as_f64(self) -> f64 {
+        match self {
+            Scalar::Pred(b) => b as u8 as f64,
+            Scalar::I32(v) => v as f64,
+            Scalar::U32(v) => v as f64,
+            Scalar::I64(v) => v as f64,
+            Scalar::U64(v) => v as f64,
+            Scalar::F32(v) => v as f64,
+            Scalar::F64(v) => v,
+        }
+    }
+    pub fn as_u32(self) -> u32 {
+        match self {
+            Scalar::U32(v) => v,
+            other => other.bits() as u32,
+        }
+    }
+}
+
+impl Value {
+    pub fn zero(ty: Type, structs: &[rtx_ir::StructDecl]) -> Value {
+        match ty {
+            Type::Scalar(s) => Value::S(Scalar::zero(s)),
+            Type::Vector(s, n) => Value::V([Scalar::zero(s); 4], n),
+            Type::Struct(id) => Value::Struct(
+                structs[id.index()]
+                    .fields
+                    .iter()
+                    .map(|f| Value::zero(f.ty, structs))
+                    .collect(),
+            ),
+            Type::Node => Value::Node(0),
+        }
+    }
+    pub fn from_const(c: &Const) -> Value {
+        let s = |c: &ScalarConst| Scalar::from_bits(c.ty, c.bits);
+        match c {
+            Const::Scalar(c) => Value::S(s(c)),
+            Const::Vector(v) => {
+                let mut lanes = [s(&v[0]); 4];
+                for (i, c) in v.iter().enumerate() {
+                    lanes[i] = s(c);
+                }
+                Value::V(lanes, v.len() as u8)
+            }
+        }
+    }
+    pub fn f32x3(v: [f32; 3]) -> Value {
+        Value::V(
+            [
+                Scalar::F32(v[0]),
+                Scalar::F32(v[1]),
+                Scalar::F32(v[2]),
+                Scalar::F32(0.0),
+            ],
+            3,
+        )
+    }
+    /// The lanes of a scalar (one) or vector.
+    pub fn lanes(&self) -> &[Scalar] {
+        match self {
+            Value::S(s) => std::slice::from_ref(s),
+            Value::V(l, n) => &l[..*n as usize],
+            _ => &[],
+        }
+    }
+    pub fn scalar(&self) -> Scalar {
+        match self {
+            Value::S(s) => *s,
+            Value::V(l, _) => l[0],
+            _ => Scalar::U32(0),
+        }
+    }
+    pub fn from_lanes(lanes: &[Scalar]) -> Value {
+        if lanes.len() == 1 {
+            return Value::S(lanes[0]);
+        }
+        let mut l = [lanes[0]; 4];
+        l[..lanes.len()].copy_from_slice(lanes);
+        Value::V(l, lanes.len() as u8)
+    }
+    pub fn map(&self, f: impl Fn(Scalar) -> Scalar) -> Value {
+        match self {
+            Value::S(s) => Value::S(f(*s)),
+            Value::V(l, n) => {
+                let mut out = *l;
+                for x in out.iter_mut().take(*n as usize) {
+                    *x = f(*x);
+                }
+                Value::V(out, *n)
+            }
+            other => other.clone(),
+        }
+    }
+    pub fn zip(&self, b: &Value, f: impl Fn(Scalar, Scalar) -> Scalar) -> Value {
+        match (self, b) {
+            (Value::S(x), Value::S(y)) => Value::S(f(*x, *y)),
+            (Value::V(x, n), Value::V(y, _)) => {
+                let mut out = *x;
+                for i in 0..*n as usize {
+                    out[i] = f(x[i], y[i]);
+                }
+                Value::V(out, *n)
+            }
+            (other, _) => other.clone(),
+        }
+    }
+    pub fn as_pred(&self) -> bool {
+        matches!(self, Value::S(Scalar::Pred(true)))
+    }
+    pub fn as_u32(&self) -> u32 {
+        self.scalar().as_u32()
+    }
+    /// A buffer or launch index as three coordinates (unused ones zero).
+    pub fn as_index3(&self) -> [u32; 3] {
+        let mut out = [0; 3];
+        for (i, l) in self.lanes().iter().enumerate().take(3) {
+            out[i] = l.as_u32();
+        }
+        out
+    }
+    pub fn as_f64x3(&self) -> [f64; 3] {
+        let l = self.lanes();
+        [l[0].as_f64(), l[1].as_f64(), l[2].as_f64()]
+    }
+}
+
+/// Writes a value for `printf` and buffer dumps: scalars plainly, vectors as `<a, b>`,
+/// structs as `{a, b}`. Floats use the shortest round-trip form.
+pub fn display(v: &Value) -> String {
+    fn scalar(s: Scalar) -> String {
+        match s {
+            Scalar::Pred(b) => b.to_string(),
+            Scalar::I32(v) => v.to_string(),
+            Scalar::U32(v) => v.to_string(),
+            Scalar::I64(v) => v.to_string(),
+            Scalar::U64(v) => v.to_string(),
+            Scalar::F32(v) => format!("{v:?}"),
+            Scalar::F64(v) => format!("{v:?}"),
+        }
+    }
+    match v {
+        Value::S(s) => scalar(*s),
+        Value::V(..) => format!(
+            "<{}>",
+            v.lanes()
+                .iter()
+                .map(|s| scalar(*s))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        Value::Struct(f) => format!(
+            "{{{}}}",
+            f.iter().map(display).collect::<Vec<_>>().join(", ")
+        ),
+        Value::Node(n) => format!("node({n})"),
+    }
+}
+
+macro_rules! int_arm {
+    ($a:expr, $b:expr, $f:ident) => {
+        match ($a, $b) {
+            (Scalar::I32(x), Scalar::I32(y)) => Scalar::I32($f!(x, y)),
+            (Scalar::U32(x), Scalar::U32(y)) => Scalar::U32($f!(x, y)),
+            (Scalar::I64(x), Scalar::I64(y)) => Scalar::I64($f!(x, y)),
+            (Scalar::U64(x), Scalar::U64(y)) => Scalar::U64($f!(x, y)),
+            (x, _) => x,
+        }
+    };
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum BinOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Rem,
+    Min,
+    Max,
+    And,
+    Or,
+    Xor,
+    Shl,
+    Shr,
+    Pow,
+}
+
+/// IEEE minNum with a fixed answer for equal operands (the first), so zeros are deterministic.
+fn fmin<T: PartialOrd + Copy>(a: T, b: T, a_nan: bool, b_nan: bool) -> T {
+    if a_nan || !b_nan && b < a {
+        b
+    } else {
+        a
+    }
+}
+fn fmax<T: PartialOrd + Copy>(a: T, b: T, a_nan: bool, b_nan: bool) -> T {
+    if a_nan || !b_nan && b > a {
+        b
+    } else {
+        a
+    }
+}
+
+pub fn binop(op: BinOp, a: Scalar, b: Scalar) -> Scalar {
+    use BinOp::*;
+    macro_rules! add {
+        ($x:expr, $y:expr) => {
+            $x.wrapping_add($y)
+        };
+    }
+    macro_rules! sub {
+        ($x:expr, $y:expr) => {
+            $x.wrapping_sub($y)
+        };
+    }
+    macro_rules! mul {
+        ($x:expr, $y:expr) => {
+            $x.wrapping_mul($y)
+        };
+    }
+    macro_rules! div {
+        ($x:expr, $y:expr) => {
+            if $y == 0 {
+                0
+            } else {
+                $x.wrapping_div($y)
+            }
+        };
+    }
+    macro_rules! rem {
+        ($x:expr, $y:expr) => {
+            if $y == 0 {
+                0
+            } else {
+                $x.wrapping_rem($y)
+            }
+        };
+    }
+    macro_rules! min {
+        ($x:expr, $y:expr) => {
+            $x.min($y)
+        };
+    }
+    macro_rules! max {
+        ($x:expr, $y:expr) => {
+            $x.max($y)
+        };
+    }
+    macro_rules! and {
+        ($x:expr, $y:expr) => {
+            $x & $y
+        };
+    }
+    macro_rules! or {
+        ($x:expr, $y:expr) => {
+            $x | $y
+        };
+    }
+    macro_rules! xor {
+        ($x:expr, $y:expr) => {
+            $x ^ $y
+        };
+    }
+    macro_rules! shl {
+        ($x:expr, $y:expr) => {
+            $x.wrapping_shl($y as u32)
+        };
+    }
+    macro_rules! shr {
+        ($x:expr, $y:expr) => {
+            $x.wrapping_shr($y as u32)
+        };
+    }
+    match (a, b) {
+        (Scalar::F32(x), Scalar::F32(y)) => Scalar::F32(match op {
+            Add => x + y,
+            Sub => x - y,
+            Mul => x * y,
+            Div => x / y,
+            Min => fmin(x, y, x.is_nan(), y.is_nan()),
+            Max => fmax(x, y, x.is_nan(), y.is_nan()),
+            Pow => x.powf(y),
+            _ => x,
+        }),
+        (Scalar::F64(x), Scalar::F64(y)) => Scalar::F64(match op {
+            Add => x + y,
+            Sub => x - y,
+            Mul => x * y,
+            Div => x / y,
+            Min => fmin(x, y, x.is_nan(), y.is_nan()),
+            Max => fmax(x, y, x.is_nan(), y.is_nan()),
+            Pow => x.powf(y),
+            _ => x,
+        }),
+        (Scalar::Pred(x), Scalar::Pred(y)) => Scalar::Pred(match op {
+            And => x & y,
+            Or => x | y,
+            Xor => x ^ y,
+            _ => x,
+        }),
+        _ => match op {
+            Add => int_arm!(a, b, add),
+            Sub => int_arm!(a, b, sub),
+            Mul => int_arm!(a, b, mul),
+            Div => int_arm!(a, b, div),
+            Rem => int_arm!(a, b, rem),
+            Min => int_arm!(a, b, min),
+            Max => int_arm!(a, b, max),
+            And => int_arm!(a, b, and),
+            Or => int_arm!(a, b, or),
+            Xor => int_arm!(a, b, xor),
+            Shl => int_arm!(a, b, shl),
+            Shr => int_arm!(a, b, shr),
+            Pow => a,
+        },
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum UnOp {
+    Neg,
+    Abs,
+    Not,
+    Sqrt,
+    Rsqrt,
+    Sin,
+    Cos,
+    Exp,
+    Log,
+    Floor,
+    Ceil,
+}
+
+pub fn unop(op: UnOp, a: Scalar) -> Scalar {
+    use UnOp::*;
+    macro_rules! float {
+        ($x:expr, $t:ident) => {
+            Scalar::$t(match op {
+                Neg => -$x,
+                Abs => $x.abs(),
+                Sqrt => $x.sqrt(),
+                Rsqrt => 1.0 / $x.sqrt(),
+                Sin => $x.sin(),
+                Cos => $x.cos(),
+                Exp => $x.exp(),
+                Log => $x.ln(),
+                Floor => $x.floor(),
+                Ceil => $x.ceil(),
+                Not => $x,
+            })
+        };
+    }
+    match a {
+        Scalar::F32(x) => float!(x, F32),
+        Scalar::F64(x) => float!(x, F64),
+        Scalar::Pred(x) => Scalar::Pred(if op == Not { !x } else { x }),
+        Scalar::I32(x) => Scalar::I32(match op {
+            Neg => x.wrapping_neg(),
+            Abs => x.wrapping_abs(),
+            Not => !x,
+            _ => x,
+        }),
+        Scalar::I64(x) => Scalar::I64(match op {
+            Neg => x.wrapping_neg(),
+            Abs => x.wrapping_abs(),
+            Not => !x,
+            _ => x,
+        }),
+        Scalar::U32(x) => Scalar::U32(if op == Not { !x } else { x }),
+        Scalar::U64(x) => Scalar::U64(if op == Not { !x } else { x }),
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum CmpOp {
+    Eq,
+    Ne,
+    Lt,
+    Le,
+    Gt,
+    Ge,
+}
+
+pub fn compare(op: CmpOp, a: Scalar, b: Scalar) -> bool {
+    fn cmp<T: PartialOrd>(op: CmpOp, x: T, y: T) -> bool {
+        match op {
+            CmpOp::Eq => x == y,
+            CmpOp::Ne => x != y,
+            CmpOp::Lt => x < y,
+            CmpOp::Le => x <= y,
+            CmpOp::Gt => x > y,
+            CmpOp::Ge => x >= y,
+        }
+    }
+    match (a, b) {
+        (Scalar::Pred(x), Scalar::Pred(y)) => cmp(op, x, y),
+        (Scalar::I32(x), Scalar::I32(y)) => cmp(op, x, y),
+        (Scalar::U32(x), Scalar::U32(y)) => cmp(op, x, y),
+        (Scalar::I64(x), Scalar::I64(y)) => cmp(op, x, y),
+        (Scalar::U64(x), Scalar::U64(y)) => cmp(op, x, y),
+        (Scalar::F32(x), Scalar::F32(y)) => cmp(op, x, y),
+        (Scalar::F64(x), Scalar::F64(y)) => cmp(op, x, y),
+        _ => false,
+    }
+}
+
+pub fn fma(a: Scalar, b: Scalar, c: Scalar) -> Scalar {
+    match (a, b, c) {
+        (Scalar::F32(x), Scalar::F32(y), Scalar::F32(z)) => Scalar::F32(x.mul_add(y, z)),
+        (Scalar::F64(x), Scalar::F64(y), Scalar::F64(z)) => Scalar::F64(x.mul_add(y, z)),
+        (x, _, _) => x,
+    }
+}
+
+/// `cvt`: Rust `as` semantics, which are the IR's: round to nearest even between floats and
+/// from integers, truncate and saturate from float to integer (NaN to 0), wrap between integers.
+pub fn convert(a: Scalar, to: ScalarType) -> Scalar {
+    macro_rules! to {
+        ($v:expr) => {
+            match to {
+                ScalarType::I32 => Scalar::I32($v as i32),
+                ScalarType::U32 => Scalar::U32($v as u32),
+                ScalarType::I64 => Scalar::I64($v as i64),
+                ScalarType::U64 => Scalar::U64($v as u64),
+                ScalarType::F32 => Scalar::F32($v as f32),
+                ScalarType::F64 => Scalar::F64($v as f64),
+                ScalarType::Pred => Scalar::Pred(($v as f64) != 0.0),
+            }
+        };
+    }
+    match a {
+        Scalar::Pred(b) => to!(b as u8),
+        Scalar::I32(v) => to!(v),
+        Scalar::U32(v) => to!(v),
+        Scalar::I64(v) => to!(v),
+        Scalar::U64(v) => to!(v),
+        Scalar::F32(v) => to!(v),
+        Scalar::F64(v) => to!(v),
+    }
+}
+
+/// Dot product summed from lane 0, one rounding per operation.
+pub fn dot(a: &Value, b: &Value) -> Scalar {
+    let (x, y) = (a.lanes(), b.lanes());
+    let mut acc = binop(BinOp::Mul, x[0], y[0]);
+    for i in 1..x.len() {
+        acc = binop(BinOp::Add, acc, binop(BinOp::Mul, x[i], y[i]));
+    }
+    acc
+}

@@ -1,0 +1,493 @@
+//! The in-memory IR: a module of declarations and programs, each program a list of
+//! labelled basic blocks over typed, mutable virtual registers (PTX style, not SSA).
+
+use crate::constant::Const;
+use crate::entities::*;
+use crate::opcodes::Opcode;
+use crate::types::Type;
+
+/// A byte range in the source text. Spans are debug information: they never take part in
+/// equality, so `parse(print(m)) == m` compares structure only.
+#[derive(Clone, Copy, Debug, Default, Hash)]
+pub struct Span {
+    pub start: u32,
+    pub end: u32,
+}
+
+impl PartialEq for Span {
+    fn eq(&self, _: &Span) -> bool {
+        true
+    }
+}
+impl Eq for Span {}
+
+impl Span {
+    pub fn new(start: usize, end: usize) -> Span {
+        Span {
+            start: start as u32,
+            end: end as u32,
+        }
+    }
+}
+
+/// The nine program kinds: the paper's eight plus callable programs.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub enum ProgramKind {
+    RayGen,
+    Intersection,
+    Bounds,
+    ClosestHit,
+    AnyHit,
+    Miss,
+    Exception,
+    Visit,
+    Callable,
+}
+
+impl ProgramKind {
+    pub const ALL: [ProgramKind; 9] = [
+        ProgramKind::RayGen,
+        ProgramKind::Intersection,
+        ProgramKind::Bounds,
+        ProgramKind::ClosestHit,
+        ProgramKind::AnyHit,
+        ProgramKind::Miss,
+        ProgramKind::Exception,
+        ProgramKind::Visit,
+        ProgramKind::Callable,
+    ];
+    pub fn keyword(self) -> &'static str {
+        match self {
+            ProgramKind::RayGen => "raygen",
+            ProgramKind::Intersection => "intersection",
+            ProgramKind::Bounds => "bounds",
+            ProgramKind::ClosestHit => "closest_hit",
+            ProgramKind::AnyHit => "any_hit",
+            ProgramKind::Miss => "miss",
+            ProgramKind::Exception => "exception",
+            ProgramKind::Visit => "visit",
+            ProgramKind::Callable => "callable",
+        }
+    }
+    pub fn from_keyword(s: &str) -> Option<ProgramKind> {
+        ProgramKind::ALL.into_iter().find(|k| k.keyword() == s)
+    }
+    /// Kinds that run with a current ray payload and must declare its type.
+    pub fn has_payload(self) -> bool {
+        matches!(
+            self,
+            ProgramKind::ClosestHit | ProgramKind::AnyHit | ProgramKind::Miss
+        )
+    }
+}
+
+/// Semantic values read with `sreg`.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub enum Semantic {
+    LaunchIndex,
+    LaunchDim,
+    RayOrigin,
+    RayDirection,
+    RayTmin,
+    RayTmax,
+    RayType,
+    HitT,
+    PrimitiveIndex,
+    ExceptionCode,
+    ExceptionDetail,
+}
+
+impl Semantic {
+    pub const ALL: [Semantic; 11] = [
+        Semantic::LaunchIndex,
+        Semantic::LaunchDim,
+        Semantic::RayOrigin,
+        Semantic::RayDirection,
+        Semantic::RayTmin,
+        Semantic::RayTmax,
+        Semantic::RayType,
+        Semantic::HitT,
+        Semantic::PrimitiveIndex,
+        Semantic::ExceptionCode,
+        Semantic::ExceptionDetail,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Semantic::LaunchIndex => "launch_index",
+            Semantic::LaunchDim => "launch_dim",
+            Semantic::RayOrigin => "ray_origin",
+            Semantic::RayDirection => "ray_direction",
+            Semantic::RayTmin => "ray_tmin",
+            Semantic::RayTmax => "ray_tmax",
+            Semantic::RayType => "ray_type",
+            Semantic::HitT => "hit_t",
+            Semantic::PrimitiveIndex => "primitive_index",
+            Semantic::ExceptionCode => "exception_code",
+            Semantic::ExceptionDetail => "exception_detail",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Semantic> {
+        Semantic::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+/// The direction and kind of a transform intrinsic.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub enum XformKind {
+    PointToWorld,
+    VectorToWorld,
+    NormalToWorld,
+    PointToObject,
+    VectorToObject,
+    NormalToObject,
+}
+
+impl XformKind {
+    pub const ALL: [XformKind; 6] = [
+        XformKind::PointToWorld,
+        XformKind::VectorToWorld,
+        XformKind::NormalToWorld,
+        XformKind::PointToObject,
+        XformKind::VectorToObject,
+        XformKind::NormalToObject,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            XformKind::PointToWorld => "point_to_world",
+            XformKind::VectorToWorld => "vector_to_world",
+            XformKind::NormalToWorld => "normal_to_world",
+            XformKind::PointToObject => "point_to_object",
+            XformKind::VectorToObject => "vector_to_object",
+            XformKind::NormalToObject => "normal_to_object",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<XformKind> {
+        XformKind::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+/// A swizzle pattern: 1 to 4 lane indices.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub struct Swizzle {
+    pub lanes: [u8; 4],
+    pub len: u8,
+}
+
+impl Swizzle {
+    pub fn lanes(&self) -> &[u8] {
+        &self.lanes[..self.len as usize]
+    }
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub enum Operand {
+    Reg(Reg),
+    Imm(Const),
+    Block(Block),
+    Var(VarId),
+    Buffer(BufferId),
+    Texture(TextureId),
+    Attr(AttrId),
+    /// A field index of the relevant struct (payload or controlling struct type).
+    Field(u32),
+    RayType(RayTypeId),
+    Semantic(Semantic),
+    Xform(XformKind),
+    Swizzle(Swizzle),
+    Lane(u8),
+    Str(String),
+    Callee(ProgId),
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct Inst {
+    pub opcode: Opcode,
+    /// The controlling type (`.T` suffix).
+    pub ty: Option<Type>,
+    /// The source type of conversions (`cvt.DST.SRC`).
+    pub src_ty: Option<Type>,
+    pub dst: Option<Reg>,
+    pub args: Vec<Operand>,
+    pub span: Span,
+}
+
+impl Inst {
+    pub fn reg_args(&self) -> impl Iterator<Item = Reg> + '_ {
+        self.args.iter().filter_map(|a| match a {
+            Operand::Reg(r) => Some(*r),
+            _ => None,
+        })
+    }
+
+    /// Registers this instruction writes: the destination, and `trace`'s in-out payload.
+    pub fn defs(&self) -> impl Iterator<Item = Reg> + '_ {
+        let inout = match self.opcode {
+            Opcode::Trace => match self.args.last() {
+                Some(Operand::Reg(r)) => Some(*r),
+                _ => None,
+            },
+            _ => None,
+        };
+        self.dst.into_iter().chain(inout)
+    }
+
+    pub fn successors(&self) -> impl Iterator<Item = Block> + '_ {
+        self.args.iter().filter_map(|a| match a {
+            Operand::Block(b) => Some(*b),
+            _ => None,
+        })
+    }
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct BlockData {
+    pub name: String,
+    pub insts: Vec<Inst>,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct RegDecl {
+    pub name: String,
+    pub ty: Type,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct Program {
+    pub name: String,
+    pub kind: ProgramKind,
+    /// The payload struct of hit and miss programs.
+    pub payload: Option<StructId>,
+    /// Parameter registers of callable programs, in order.
+    pub params: Vec<Reg>,
+    /// The return type of callable programs.
+    pub ret: Option<Type>,
+    pub regs: Vec<RegDecl>,
+    /// Blocks in layout order; the first is the entry.
+    pub blocks: Vec<BlockData>,
+    pub span: Span,
+}
+
+impl Program {
+    pub fn reg_type(&self, r: Reg) -> Type {
+        self.regs[r.index()].ty
+    }
+    pub fn reg_name(&self, r: Reg) -> &str {
+        &self.regs[r.index()].name
+    }
+    pub fn block(&self, b: Block) -> &BlockData {
+        &self.blocks[b.index()]
+    }
+    pub fn entry(&self) -> Block {
+        Block(0)
+    }
+    pub fn find_reg(&self, name: &str) -> Option<Reg> {
+        self.regs.iter().position(|r| r.name == name).map(Reg::new)
+    }
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct StructField {
+    pub name: String,
+    pub ty: Type,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct StructDecl {
+    pub name: String,
+    pub fields: Vec<StructField>,
+    pub span: Span,
+}
+
+impl StructDecl {
+    pub fn field(&self, name: &str) -> Option<u32> {
+        self.fields
+            .iter()
+            .position(|f| f.name == name)
+            .map(|i| i as u32)
+    }
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct RayTypeDecl {
+    pub name: String,
+    /// The ray type index the host binds materials and miss programs to.
+    pub index: u32,
+    pub payload: StructId,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct VarDecl {
+    pub name: String,
+    pub ty: Type,
+    pub span: Span,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Access {
+    Read,
+    Write,
+    ReadWrite,
+}
+
+impl Access {
+    pub fn keyword(self) -> &'static str {
+        match self {
+            Access::Read => "read",
+            Access::Write => "write",
+            Access::ReadWrite => "read_write",
+        }
+    }
+    pub fn from_keyword(s: &str) -> Option<Access> {
+        [Access::Read, Access::Write, Access::ReadWrite]
+            .into_iter()
+            .find(|a| a.keyword() == s)
+    }
+    pub fn can_read(self) -> bool {
+        self != Access::Write
+    }
+    pub fn can_write(self) -> bool {
+        self != Access::Read
+    }
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct BufferDecl {
+    pub name: String,
+    pub elem: Type,
+    /// 1, 2 or 3.
+    pub dims: u8,
+    pub access: Access,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct TextureDecl {
+    pub name: String,
+    /// `f32`, `f32x2` or `f32x4`.
+    pub elem: Type,
+    /// 1, 2 or 3.
+    pub dims: u8,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug)]
+pub struct AttrDecl {
+    pub name: String,
+    pub ty: Type,
+    pub span: Span,
+}
+
+#[derive(Clone, PartialEq, Debug, Default)]
+pub struct Module {
+    pub structs: Vec<StructDecl>,
+    pub ray_types: Vec<RayTypeDecl>,
+    pub variables: Vec<VarDecl>,
+    pub buffers: Vec<BufferDecl>,
+    pub textures: Vec<TextureDecl>,
+    pub attributes: Vec<AttrDecl>,
+    pub programs: Vec<Program>,
+    /// Source comments, kept so that `rtxc fmt` loses nothing. Passes may leave them stale.
+    pub comments: Comments,
+}
+
+impl Module {
+    pub fn program(&self, p: ProgId) -> &Program {
+        &self.programs[p.index()]
+    }
+    pub fn find_program(&self, name: &str) -> Option<ProgId> {
+        self.programs
+            .iter()
+            .position(|p| p.name == name)
+            .map(ProgId::new)
+    }
+    pub fn find_struct(&self, name: &str) -> Option<StructId> {
+        self.structs
+            .iter()
+            .position(|p| p.name == name)
+            .map(StructId::new)
+    }
+    pub fn find_var(&self, name: &str) -> Option<VarId> {
+        self.variables
+            .iter()
+            .position(|p| p.name == name)
+            .map(VarId::new)
+    }
+    pub fn find_buffer(&self, name: &str) -> Option<BufferId> {
+        self.buffers
+            .iter()
+            .position(|p| p.name == name)
+            .map(BufferId::new)
+    }
+    pub fn find_texture(&self, name: &str) -> Option<TextureId> {
+        self.textures
+            .iter()
+            .position(|p| p.name == name)
+            .map(TextureId::new)
+    }
+    pub fn find_attr(&self, name: &str) -> Option<AttrId> {
+        self.attributes
+            .iter()
+            .position(|p| p.name == name)
+            .map(AttrId::new)
+    }
+    pub fn find_ray_type(&self, name: &str) -> Option<RayTypeId> {
+        self.ray_types
+            .iter()
+            .position(|p| p.name == name)
+            .map(RayTypeId::new)
+    }
+    pub fn struct_decl(&self, s: StructId) -> &StructDecl {
+        &self.structs[s.index()]
+    }
+
+    /// The text name of a type (`f32x3`, a struct's name, `node`).
+    pub fn type_name(&self, ty: Type) -> String {
+        match ty {
+            Type::Scalar(s) => s.name().to_string(),
+            Type::Vector(s, n) => format!("{}x{}", s.name(), n),
+            Type::Node => "node".to_string(),
+            Type::Struct(s) => match self.structs.get(s.index()) {
+                Some(d) => d.name.clone(),
+                None => format!("<bad struct {}>", s.0),
+            },
+        }
+    }
+
+    /// Parses a type name, looking up struct names in this module.
+    pub fn parse_type(&self, s: &str) -> Option<Type> {
+        crate::types::parse_builtin_type(s).or_else(|| self.find_struct(s).map(Type::Struct))
+    }
+}
+
+/// What a comment is attached to, so that formatting keeps every comment the user wrote.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug, PartialOrd, Ord)]
+pub enum Anchor {
+    Struct(u32),
+    RayType(u32),
+    Var(u32),
+    Buffer(u32),
+    Texture(u32),
+    Attr(u32),
+    Program(u32),
+    /// A register declaration line: (program, register).
+    Reg(u32, u32),
+    /// A block label: (program, block).
+    Block(u32, u32),
+    /// An instruction: (program, block, index in block).
+    Inst(u32, u32, u32),
+    /// Before the closing brace of a program.
+    ProgramEnd(u32),
+    /// After everything else.
+    ModuleEnd,
+}
+
+/// Comments of the source, attached to the entity that follows them (`leading`) or that
+/// shares their line (`trailing`). The text is what followed the `;`, verbatim.
+#[derive(Clone, PartialEq, Debug, Default)]
+pub struct Comments {
+    pub leading: std::collections::BTreeMap<Anchor, Vec<String>>,
+    pub trailing: std::collections::BTreeMap<Anchor, String>,
+}

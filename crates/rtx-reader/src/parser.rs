@@ -1,0 +1,1084 @@
+//! The parser: tokens to a [`Module`], with recovery to the next line after an error.
+//!
+//! It runs in three sweeps over the tokens so that names may be used before they are
+//! declared: (0) struct names, (1) declarations and program headers, skipping bodies,
+//! (2) program bodies. It checks syntax and resolves names; types are the verifier's job,
+//! except that immediates take the type the opcode table gives their position.
+
+use crate::lexer::{describe, lex, Tok, Token};
+use crate::Diagnostic;
+use rtx_ir::typing;
+use rtx_ir::*;
+
+/// Stop collecting after this many errors, so a binary file does not print a million lines.
+const MAX_ERRORS: usize = 50;
+
+type PResult<T> = Result<T, Diagnostic>;
+
+pub fn parse(src: &str) -> Result<Module, Vec<Diagnostic>> {
+    let (toks, lex_errors, comments) = lex(src);
+    let mut p = Parser {
+        toks,
+        pos: 0,
+        errors: Vec::new(),
+        m: Module::default(),
+        ends: Vec::new(),
+    };
+    for e in lex_errors {
+        p.errors.push(Diagnostic::new(e.span, e.message));
+    }
+    p.module();
+    attach_comments(&mut p.m, &p.ends, comments, src.len());
+    if p.errors.is_empty() {
+        Ok(p.m)
+    } else {
+        p.errors.truncate(MAX_ERRORS);
+        Err(p.errors)
+    }
+}
+
+/// Parses a constant of type `ty` from text such as `1.5`, `<1, 2, 3>` or `-inf`.
+pub fn parse_const(text: &str, ty: Type) -> Result<Const, String> {
+    let (toks, errs, _) = lex(text);
+    if let Some(e) = errs.first() {
+        return Err(e.message.clone());
+    }
+    let mut p = Parser {
+        toks,
+        pos: 0,
+        errors: Vec::new(),
+        m: Module::default(),
+        ends: Vec::new(),
+    };
+    let c = p.constant(ty).map_err(|d| d.message)?;
+    if !matches!(p.peek(), Tok::Eof | Tok::Newline) {
+        return Err(format!(
+            "unexpected {} after the constant",
+            describe(p.peek())
+        ));
+    }
+    Ok(c)
+}
+
+struct Parser {
+    toks: Vec<Token>,
+    pos: usize,
+    errors: Vec<Diagnostic>,
+    m: Module,
+    /// Byte offset of each program's closing brace, for comments before it.
+    ends: Vec<u32>,
+}
+
+struct Header {
+    prog: ProgId,
+    body_start: usize,
+    body_end: usize,
+}
+
+impl Parser {
+    fn peek(&self) -> &Tok {
+        &self.toks[self.pos].tok
+    }
+    fn peek_at(&self, k: usize) -> &Tok {
+        &self.toks[(self.pos + k).min(self.toks.len() - 1)].tok
+    }
+    fn span(&self) -> Span {
+        self.toks[self.pos].span
+    }
+    fn prev_end(&self) -> u32 {
+        if self.pos == 0 {
+            0
+        } else {
+            self.toks[self.pos - 1].span.end
+        }
+    }
+    fn bump(&mut self) -> Token {
+        let t = self.toks[self.pos].clone();
+        if self.pos + 1 < self.toks.len() {
+            self.pos += 1;
+        }
+        t
+    }
+    fn error<T>(&self, msg: impl Into<String>) -> PResult<T> {
+        Err(Diagnostic::new(self.span(), msg))
+    }
+    fn unexpected<T>(&self, what: &str) -> PResult<T> {
+        self.error(format!("expected {what}, found {}", describe(self.peek())))
+    }
+    fn expect(&mut self, t: Tok, what: &str) -> PResult<Span> {
+        if *self.peek() == t {
+            Ok(self.bump().span)
+        } else {
+            self.unexpected(what)
+        }
+    }
+    fn eat(&mut self, t: &Tok) -> bool {
+        if self.peek() == t {
+            self.bump();
+            true
+        } else {
+            false
+        }
+    }
+    fn ident(&mut self, what: &str) -> PResult<(String, Span)> {
+        match self.peek().clone() {
+            Tok::Ident(s) => {
+                let span = self.bump().span;
+                Ok((s, span))
+            }
+            _ => self.unexpected(what),
+        }
+    }
+    /// A declared name: an identifier without dots.
+    fn name(&mut self, what: &str) -> PResult<(String, Span)> {
+        let (s, span) = self.ident(what)?;
+        if s.contains('.') {
+            return Err(Diagnostic::new(
+                span,
+                format!("`{s}` is not a valid name (names cannot contain `.`)"),
+            ));
+        }
+        Ok((s, span))
+    }
+    fn skip_newlines(&mut self) {
+        while *self.peek() == Tok::Newline {
+            self.bump();
+        }
+    }
+    fn end_of_line(&mut self) -> PResult<()> {
+        match self.peek() {
+            Tok::Newline => {
+                self.bump();
+                Ok(())
+            }
+            Tok::Eof | Tok::RBrace => Ok(()),
+            _ => self.unexpected("end of line"),
+        }
+    }
+    /// Error recovery: skip past the current line (never past a closing brace at depth 0).
+    fn recover(&mut self, d: Diagnostic) {
+        if self.errors.len() < MAX_ERRORS {
+            self.errors.push(d);
+        }
+        let mut depth = 0i32;
+        loop {
+            match self.peek() {
+                Tok::Eof => return,
+                Tok::Newline if depth <= 0 => {
+                    self.bump();
+                    return;
+                }
+                Tok::LBrace => depth += 1,
+                Tok::RBrace => {
+                    if depth <= 0 {
+                        return;
+                    }
+                    depth -= 1
+                }
+                _ => {}
+            }
+            self.bump();
+        }
+    }
+
+    fn ty(&mut self) -> PResult<Type> {
+        let (s, span) = self.ident("a type")?;
+        self.m
+            .parse_type(&s)
+            .ok_or_else(|| Diagnostic::new(span, format!("unknown type `{s}`")))
+    }
+
+    fn module(&mut self) {
+        // Sweep 0: struct names, so that any declaration may use any struct.
+        let mut depth = 0;
+        for i in 0..self.toks.len() {
+            match &self.toks[i].tok {
+                Tok::LBrace => depth += 1,
+                Tok::RBrace => depth -= 1,
+                Tok::Ident(k) if k == "struct" && depth == 0 => {
+                    if let Some(Tok::Ident(name)) = self.toks.get(i + 1).map(|t| &t.tok) {
+                        let span = self.toks[i + 1].span;
+                        self.m.structs.push(StructDecl {
+                            name: name.clone(),
+                            fields: Vec::new(),
+                            span,
+                        });
+                    }
+                }
+                _ => {}
+            }
+        }
+        // Sweep 1: declarations and program headers.
+        let mut headers = Vec::new();
+        let mut struct_index = 0;
+        loop {
+            self.skip_newlines();
+            let r = match self.peek().clone() {
+                Tok::Eof => break,
+                Tok::Ident(k) => match k.as_str() {
+                    "struct" => {
+                        struct_index += 1;
+                        self.struct_decl(struct_index - 1)
+                    }
+                    "ray_type" => self.ray_type_decl(),
+                    "variable" => self.variable_decl(),
+                    "buffer" => self.buffer_decl(),
+                    "texture" => self.texture_decl(),
+                    "attribute" => self.attribute_decl(),
+                    _ => match ProgramKind::from_keyword(&k) {
+                        Some(kind) => match self.program_header(kind) {
+                            Ok(h) => {
+                                headers.push(h);
+                                Ok(())
+                            }
+                            Err(e) => Err(e),
+                        },
+                        None => self.error(format!("expected a declaration or a program, found `{k}` (programs start with a kind: raygen, intersection, bounds, closest_hit, any_hit, miss, exception, visit, callable)")),
+                    },
+                },
+                Tok::RBrace => {
+                    let e = self.error("unmatched `}`");
+                    self.bump();
+                    e
+                }
+                _ => self.unexpected("a declaration or a program"),
+            };
+            if let Err(e) = r {
+                self.recover(e);
+            }
+        }
+        // Sweep 2: program bodies.
+        for h in headers {
+            self.pos = h.body_start;
+            self.program_body(&h);
+        }
+    }
+
+    fn struct_decl(&mut self, index: usize) -> PResult<()> {
+        self.bump();
+        let (_name, _) = self.name("a struct name")?;
+        self.expect(Tok::LBrace, "`{`")?;
+        let mut fields = Vec::new();
+        loop {
+            self.skip_newlines();
+            if self.eat(&Tok::RBrace) {
+                break;
+            }
+            let (fname, _) = self.name("a field name or `}`")?;
+            self.expect(Tok::Colon, "`:`")?;
+            let ty = self.ty()?;
+            fields.push(StructField { name: fname, ty });
+            if !self.eat(&Tok::Comma) {
+                self.skip_newlines();
+                self.expect(Tok::RBrace, "`,` or `}`")?;
+                break;
+            }
+        }
+        self.m.structs[index].fields = fields;
+        self.end_of_line()
+    }
+
+    fn ray_type_decl(&mut self) -> PResult<()> {
+        let start = self.bump().span;
+        let (name, _) = self.name("a ray type name")?;
+        self.expect(Tok::Equals, "`=`")?;
+        let index = match self.peek().clone() {
+            Tok::Number(n) => {
+                let span = self.bump().span;
+                n.parse::<u32>().map_err(|_| {
+                    Diagnostic::new(span, format!("ray type index `{n}` is not a u32"))
+                })?
+            }
+            _ => return self.unexpected("a ray type index"),
+        };
+        self.expect(Tok::Comma, "`,`")?;
+        let tspan = self.span();
+        let payload = match self.ty()? {
+            Type::Struct(s) => s,
+            t => {
+                return Err(Diagnostic::new(
+                    tspan,
+                    format!(
+                        "a ray payload must be a struct, not `{}`",
+                        self.m.type_name(t)
+                    ),
+                ))
+            }
+        };
+        let span = Span {
+            start: start.start,
+            end: self.prev_end(),
+        };
+        self.m.ray_types.push(RayTypeDecl {
+            name,
+            index,
+            payload,
+            span,
+        });
+        self.end_of_line()
+    }
+
+    fn name_and_type(&mut self, what: &str) -> PResult<(String, Type, Span)> {
+        let start = self.bump().span;
+        let (name, _) = self.name(what)?;
+        self.expect(Tok::Colon, "`:`")?;
+        let ty = self.ty()?;
+        Ok((
+            name,
+            ty,
+            Span {
+                start: start.start,
+                end: self.prev_end(),
+            },
+        ))
+    }
+
+    fn variable_decl(&mut self) -> PResult<()> {
+        let (name, ty, span) = self.name_and_type("a variable name")?;
+        self.m.variables.push(VarDecl { name, ty, span });
+        self.end_of_line()
+    }
+
+    fn attribute_decl(&mut self) -> PResult<()> {
+        let (name, ty, span) = self.name_and_type("an attribute name")?;
+        self.m.attributes.push(AttrDecl { name, ty, span });
+        self.end_of_line()
+    }
+
+    fn dims(&mut self) -> PResult<u8> {
+        match self.peek().clone() {
+            Tok::Number(n) if n.ends_with('d') => {
+                let span = self.bump().span;
+                match n.as_str() {
+                    "1d" => Ok(1),
+                    "2d" => Ok(2),
+                    "3d" => Ok(3),
+                    _ => Err(Diagnostic::new(
+                        span,
+                        format!("`{n}`: buffers and textures have 1d, 2d or 3d"),
+                    )),
+                }
+            }
+            _ => self.unexpected("a dimensionality (1d, 2d or 3d)"),
+        }
+    }
+
+    fn buffer_decl(&mut self) -> PResult<()> {
+        let (name, elem, _) = self.name_and_type("a buffer name")?;
+        let start = self.toks[self.pos].span;
+        self.expect(Tok::Comma, "`,`")?;
+        let dims = self.dims()?;
+        self.expect(Tok::Comma, "`,`")?;
+        let (acc, aspan) = self.ident("an access mode (read, write or read_write)")?;
+        let access = Access::from_keyword(&acc).ok_or_else(|| {
+            Diagnostic::new(
+                aspan,
+                format!("unknown access mode `{acc}`; use read, write or read_write"),
+            )
+        })?;
+        let _ = start;
+        let span = self.line_span_of_decl();
+        self.m.buffers.push(BufferDecl {
+            name,
+            elem,
+            dims,
+            access,
+            span,
+        });
+        self.end_of_line()
+    }
+
+    fn texture_decl(&mut self) -> PResult<()> {
+        let (name, elem, _) = self.name_and_type("a texture name")?;
+        self.expect(Tok::Comma, "`,`")?;
+        let dims = self.dims()?;
+        let span = self.line_span_of_decl();
+        self.m.textures.push(TextureDecl {
+            name,
+            elem,
+            dims,
+            span,
+        });
+        self.end_of_line()
+    }
+
+    /// The span from the start of the current line's first token to the last token read.
+    fn line_span_of_decl(&self) -> Span {
+        let mut i = self.pos.saturating_sub(1);
+        while i > 0 && self.toks[i - 1].tok != Tok::Newline {
+            i -= 1;
+        }
+        Span {
+            start: self.toks[i].span.start,
+            end: self.prev_end(),
+        }
+    }
+
+    fn program_header(&mut self, kind: ProgramKind) -> PResult<Header> {
+        let start = self.bump().span;
+        let name = match self.peek().clone() {
+            Tok::Global(n) => {
+                self.bump();
+                n
+            }
+            _ => return self.unexpected("a program name like `@name`"),
+        };
+        let mut prog = Program {
+            name,
+            kind,
+            payload: None,
+            params: Vec::new(),
+            ret: None,
+            regs: Vec::new(),
+            blocks: Vec::new(),
+            span: start,
+        };
+        if self.eat(&Tok::LParen) {
+            if !self.eat(&Tok::RParen) {
+                loop {
+                    let (r, rspan) = match self.peek().clone() {
+                        Tok::Reg(r) => (r, self.bump().span),
+                        _ => return self.unexpected("a parameter register like `%x`"),
+                    };
+                    self.expect(Tok::Colon, "`:`")?;
+                    let ty = self.ty()?;
+                    if prog.find_reg(&r).is_some() {
+                        return Err(Diagnostic::new(
+                            rspan,
+                            format!("parameter `%{r}` is declared twice"),
+                        ));
+                    }
+                    prog.params.push(Reg::new(prog.regs.len()));
+                    prog.regs.push(RegDecl {
+                        name: r,
+                        ty,
+                        span: rspan,
+                    });
+                    if self.eat(&Tok::RParen) {
+                        break;
+                    }
+                    self.expect(Tok::Comma, "`,` or `)`")?;
+                }
+            }
+        }
+        if self.eat(&Tok::Arrow) {
+            prog.ret = Some(self.ty()?);
+        }
+        if let Tok::Ident(k) = self.peek() {
+            if k == "payload" {
+                self.bump();
+                let tspan = self.span();
+                match self.ty()? {
+                    Type::Struct(s) => prog.payload = Some(s),
+                    t => {
+                        return Err(Diagnostic::new(
+                            tspan,
+                            format!("a payload must be a struct, not `{}`", self.m.type_name(t)),
+                        ))
+                    }
+                }
+            }
+        }
+        prog.span = Span {
+            start: start.start,
+            end: self.prev_end(),
+        };
+        if *self.peek() != Tok::LBrace {
+            return self.unexpected("`{`");
+        }
+        let body_start = self.pos;
+        // Skip the body; it is parsed once all headers are known.
+        let mut depth = 0;
+        loop {
+            match self.peek() {
+                Tok::LBrace => depth += 1,
+                Tok::RBrace => {
+                    depth -= 1;
+                    if depth == 0 {
+                        break;
+                    }
+                }
+                Tok::Eof => {
+                    return Err(Diagnostic::new(
+                        self.toks[body_start].span,
+                        format!("the body of `@{}` is not closed with `}}`", prog.name),
+                    ));
+                }
+                _ => {}
+            }
+            self.bump();
+        }
+        let body_end = self.pos;
+        self.ends.push(self.span().start);
+        self.bump();
+        let id = ProgId::new(self.m.programs.len());
+        self.m.programs.push(prog);
+        Ok(Header {
+            prog: id,
+            body_start,
+            body_end,
+        })
+    }
+
+    fn program_body(&mut self, h: &Header) {
+        let pi = h.prog.index();
+        let mut prog = std::mem::replace(&mut self.m.programs[pi], empty_program());
+        // Pre-scan labels: `name :` at the start of a line.
+        for i in h.body_start + 1..h.body_end {
+            if let (Tok::Ident(n), Some(Tok::Colon)) =
+                (&self.toks[i].tok, self.toks.get(i + 1).map(|t| &t.tok))
+            {
+                let at_line_start = matches!(self.toks[i - 1].tok, Tok::Newline | Tok::LBrace);
+                if at_line_start {
+                    if prog.blocks.iter().any(|b| &b.name == n) {
+                        self.errors.push(Diagnostic::new(
+                            self.toks[i].span,
+                            format!("block `{n}` is defined twice"),
+                        ));
+                    }
+                    prog.blocks.push(BlockData {
+                        name: n.clone(),
+                        insts: Vec::new(),
+                        span: self.toks[i].span,
+                    });
+                }
+            }
+        }
+        self.pos = h.body_start + 1;
+        let mut current: Option<usize> = None;
+        let mut block_count = 0;
+        while self.pos < h.body_end {
+            self.skip_newlines();
+            if self.pos >= h.body_end {
+                break;
+            }
+            let r = match self.peek().clone() {
+                Tok::Ident(k) if k == "reg" => {
+                    if current.is_some() {
+                        self.error("`reg` declarations come before the first block")
+                    } else {
+                        self.reg_decl(&mut prog)
+                    }
+                }
+                Tok::Ident(_) if *self.peek_at(1) == Tok::Colon => {
+                    self.bump();
+                    self.bump();
+                    current = Some(block_count);
+                    block_count += 1;
+                    Ok(())
+                }
+                _ => match current {
+                    None => self.error("expected `reg` or a block label like `entry:` before the first instruction"),
+                    Some(b) => self.instruction(&prog).map(|inst| prog.blocks[b].insts.push(inst)),
+                },
+            };
+            if let Err(e) = r {
+                self.recover(e);
+            }
+        }
+        self.m.programs[pi] = prog;
+    }
+
+    fn reg_decl(&mut self, prog: &mut Program) -> PResult<()> {
+        self.bump();
+        loop {
+            let (r, rspan) = match self.peek().clone() {
+                Tok::Reg(r) => (r, self.bump().span),
+                _ => return self.unexpected("a register like `%x`"),
+            };
+            self.expect(Tok::Colon, "`:`")?;
+            let ty = self.ty()?;
+            if prog.find_reg(&r).is_some() {
+                return Err(Diagnostic::new(
+                    rspan,
+                    format!("register `%{r}` is declared twice"),
+                ));
+            }
+            prog.regs.push(RegDecl {
+                name: r,
+                ty,
+                span: rspan,
+            });
+            if !self.eat(&Tok::Comma) {
+                break;
+            }
+        }
+        self.end_of_line()
+    }
+
+    fn instruction(&mut self, prog: &Program) -> PResult<Inst> {
+        let start = self.span();
+        let mut dst = None;
+        if let (Tok::Reg(r), Tok::Equals) = (self.peek().clone(), self.peek_at(1).clone()) {
+            let span = self.span();
+            dst = Some(prog.find_reg(&r).ok_or_else(|| {
+                Diagnostic::new(
+                    span,
+                    format!("register `%{r}` is not declared (add `reg %{r}: TYPE`)"),
+                )
+            })?);
+            self.bump();
+            self.bump();
+        }
+        let (word, wspan) = self.ident("an instruction")?;
+        let parts: Vec<&str> = word.split('.').collect();
+        let (opcode, nparts) = (1..=parts.len())
+            .rev()
+            .find_map(|k| Opcode::from_keyword(&parts[..k].join(".")).map(|o| (o, k)))
+            .ok_or_else(|| Diagnostic::new(wspan, format!("unknown instruction `{}`", parts[0])))?;
+        let suffixes = &parts[nparts..];
+        if suffixes.len() > 2 || suffixes.iter().any(|s| s.is_empty()) {
+            return Err(Diagnostic::new(
+                wspan,
+                format!("`{word}`: an instruction takes at most two type suffixes"),
+            ));
+        }
+        let mut types = Vec::new();
+        for s in suffixes {
+            types.push(self.m.parse_type(s).ok_or_else(|| {
+                Diagnostic::new(wspan, format!("unknown type `{s}` in `{word}`"))
+            })?);
+        }
+        let mut inst = Inst {
+            opcode,
+            ty: types.first().copied(),
+            src_ty: types.get(1).copied(),
+            dst,
+            args: Vec::new(),
+            span: start,
+        };
+        let info = opcode.info();
+        let mut i = 0;
+        loop {
+            let kind = if i < info.operands.len() {
+                if i > 0 {
+                    self.expect(Tok::Comma, "`,`")?;
+                }
+                info.operands[i]
+            } else if let Some(v) = info.variadic {
+                let more = if i == 0 {
+                    !matches!(self.peek(), Tok::Newline | Tok::Eof | Tok::RBrace)
+                } else {
+                    self.eat(&Tok::Comma)
+                };
+                if !more {
+                    break;
+                }
+                v
+            } else {
+                break;
+            };
+            if i >= 64 {
+                return self.error("too many operands");
+            }
+            let a = self.operand(prog, &inst, i, kind)?;
+            inst.args.push(a);
+            i += 1;
+        }
+        inst.span = Span {
+            start: start.start,
+            end: self.prev_end(),
+        };
+        self.end_of_line()?;
+        Ok(inst)
+    }
+
+    fn operand(
+        &mut self,
+        prog: &Program,
+        inst: &Inst,
+        i: usize,
+        kind: rtx_ir::opcodes::OperandKind,
+    ) -> PResult<Operand> {
+        use rtx_ir::opcodes::OperandKind as K;
+        match kind {
+            K::Value(_) | K::InOutReg => {
+                if let Tok::Reg(r) = self.peek().clone() {
+                    let span = self.bump().span;
+                    return prog.find_reg(&r).map(Operand::Reg).ok_or_else(|| {
+                        Diagnostic::new(
+                            span,
+                            format!("register `%{r}` is not declared (add `reg %{r}: TYPE`)"),
+                        )
+                    });
+                }
+                let K::Value(rule) = kind else {
+                    return self.unexpected("a register");
+                };
+                if !matches!(
+                    self.peek(),
+                    Tok::Number(_) | Tok::Ident(_) | Tok::Minus | Tok::LAngle
+                ) {
+                    return self.unexpected("a register or a constant");
+                }
+                let span = self.span();
+                let Some(ty) = typing::operand_type(rule, i, inst, &self.m, prog) else {
+                    return Err(Diagnostic::new(
+                        span,
+                        "the type of a constant here is unknown; use a register",
+                    ));
+                };
+                Ok(Operand::Imm(self.constant(ty)?))
+            }
+            K::Block => {
+                let (n, span) = self.name("a block label")?;
+                prog.blocks
+                    .iter()
+                    .position(|b| b.name == n)
+                    .map(|b| Operand::Block(Block::new(b)))
+                    .ok_or_else(|| Diagnostic::new(span, format!("no block is labelled `{n}`")))
+            }
+            K::Var => self.lookup(|m, n| m.find_var(n).map(Operand::Var), "variable"),
+            K::Buffer => self.lookup(|m, n| m.find_buffer(n).map(Operand::Buffer), "buffer"),
+            K::Texture => self.lookup(|m, n| m.find_texture(n).map(Operand::Texture), "texture"),
+            K::Attr => self.lookup(|m, n| m.find_attr(n).map(Operand::Attr), "attribute"),
+            K::RayType => self.lookup(|m, n| m.find_ray_type(n).map(Operand::RayType), "ray type"),
+            K::PayloadField | K::StructField => {
+                let (n, span) = self.name("a field name")?;
+                let Some(s) = typing::field_struct(inst, prog) else {
+                    let msg = if kind == K::PayloadField {
+                        format!(
+                            "`{}` needs a payload: declare the program with `payload NAME`",
+                            inst.opcode.keyword()
+                        )
+                    } else {
+                        format!("`{}` needs a struct type suffix", inst.opcode.keyword())
+                    };
+                    return Err(Diagnostic::new(span, msg));
+                };
+                let decl = &self.m.structs[s.index()];
+                decl.field(&n).map(Operand::Field).ok_or_else(|| {
+                    Diagnostic::new(span, format!("struct `{}` has no field `{n}`", decl.name))
+                })
+            }
+            K::Semantic => {
+                let (n, span) = self.ident("a semantic value")?;
+                Semantic::from_name(&n)
+                    .map(Operand::Semantic)
+                    .ok_or_else(|| {
+                        let all: Vec<&str> = Semantic::ALL.iter().map(|s| s.name()).collect();
+                        Diagnostic::new(
+                            span,
+                            format!("unknown semantic value `{n}`; one of: {}", all.join(", ")),
+                        )
+                    })
+            }
+            K::Xform => {
+                let (n, span) = self.ident("a transform kind")?;
+                XformKind::from_name(&n).map(Operand::Xform).ok_or_else(|| {
+                    let all: Vec<&str> = XformKind::ALL.iter().map(|s| s.name()).collect();
+                    Diagnostic::new(
+                        span,
+                        format!("unknown transform kind `{n}`; one of: {}", all.join(", ")),
+                    )
+                })
+            }
+            K::Swizzle => {
+                let (n, span) = self.ident("a swizzle pattern like `xyz`")?;
+                let mut s = Swizzle {
+                    lanes: [0; 4],
+                    len: 0,
+                };
+                if n.is_empty() || n.len() > 4 {
+                    return Err(Diagnostic::new(
+                        span,
+                        format!("`{n}`: a swizzle has 1 to 4 lanes"),
+                    ));
+                }
+                for (k, c) in n.chars().enumerate() {
+                    s.lanes[k] = match c {
+                        'x' => 0,
+                        'y' => 1,
+                        'z' => 2,
+                        'w' => 3,
+                        _ => {
+                            return Err(Diagnostic::new(
+                                span,
+                                format!("`{n}`: swizzles use only x, y, z and w"),
+                            ))
+                        }
+                    };
+                }
+                s.len = n.len() as u8;
+                Ok(Operand::Swizzle(s))
+            }
+            K::Lane => match self.peek().clone() {
+                Tok::Number(n) => {
+                    let span = self.bump().span;
+                    n.parse::<u8>()
+                        .ok()
+                        .filter(|l| *l < 4)
+                        .map(Operand::Lane)
+                        .ok_or_else(|| Diagnostic::new(span, format!("lane `{n}` must be 0 to 3")))
+                }
+                _ => self.unexpected("a lane index"),
+            },
+            K::Str => match self.peek().clone() {
+                Tok::Str(s) => {
+                    self.bump();
+                    Ok(Operand::Str(s))
+                }
+                _ => self.unexpected("a string"),
+            },
+            K::Callee => match self.peek().clone() {
+                Tok::Global(n) => {
+                    let span = self.bump().span;
+                    self.m
+                        .find_program(&n)
+                        .map(Operand::Callee)
+                        .ok_or_else(|| Diagnostic::new(span, format!("no program is named `@{n}`")))
+                }
+                _ => self.unexpected("a program like `@name`"),
+            },
+        }
+    }
+
+    fn lookup(
+        &mut self,
+        f: impl Fn(&Module, &str) -> Option<Operand>,
+        what: &str,
+    ) -> PResult<Operand> {
+        let (n, span) = self.name(&format!("a {what} name"))?;
+        f(&self.m, &n).ok_or_else(|| {
+            Diagnostic::new(span, format!("no {what} is declared with the name `{n}`"))
+        })
+    }
+
+    fn constant(&mut self, ty: Type) -> PResult<Const> {
+        match ty {
+            Type::Scalar(s) => Ok(Const::Scalar(self.scalar(s)?)),
+            Type::Vector(s, n) => {
+                if *self.peek() != Tok::LAngle {
+                    return self.error(format!(
+                        "expected a `{}` constant like `<{}>`",
+                        self.m.type_name(ty),
+                        vec!["0"; n as usize].join(", ")
+                    ));
+                }
+                self.bump();
+                let mut lanes = Vec::new();
+                for k in 0..n {
+                    if k > 0 {
+                        self.expect(
+                            Tok::Comma,
+                            &format!("`,` ({} has {n} lanes)", self.m.type_name(ty)),
+                        )?;
+                    }
+                    lanes.push(self.scalar(s)?);
+                }
+                self.expect(
+                    Tok::RAngle,
+                    &format!("`>` ({} has {n} lanes)", self.m.type_name(ty)),
+                )?;
+                Ok(Const::Vector(lanes))
+            }
+            _ => self.error(format!(
+                "constants of type `{}` cannot be written; use `zero.{}`",
+                self.m.type_name(ty),
+                self.m.type_name(ty)
+            )),
+        }
+    }
+
+    fn scalar(&mut self, ty: ScalarType) -> PResult<ScalarConst> {
+        let start = self.span();
+        let neg = self.eat(&Tok::Minus);
+        let (text, end) = match self.peek().clone() {
+            Tok::Number(n) | Tok::Ident(n) => (n, self.bump().span),
+            _ => return self.unexpected(&format!("a `{}` constant", ty.name())),
+        };
+        let span = Span {
+            start: start.start,
+            end: end.end,
+        };
+        let bad = |why: &str| {
+            Diagnostic::new(
+                span,
+                format!(
+                    "`{}{text}` is not a valid `{}` constant{why}",
+                    if neg { "-" } else { "" },
+                    ty.name()
+                ),
+            )
+        };
+        let bits = match ty {
+            ScalarType::Pred => match (neg, text.as_str()) {
+                (false, "true") => 1,
+                (false, "false") => 0,
+                _ => return Err(bad(" (use true or false)")),
+            },
+            ScalarType::F32 | ScalarType::F64 => {
+                let is32 = ty == ScalarType::F32;
+                let hex_prefix = if is32 { "0f" } else { "0d" };
+                let digits = if is32 { 8 } else { 16 };
+                if let Some(h) = text.strip_prefix(hex_prefix) {
+                    if neg || h.len() != digits {
+                        return Err(bad(&format!(
+                            " (bit patterns are `{hex_prefix}` and {digits} hex digits)"
+                        )));
+                    }
+                    u64::from_str_radix(h, 16).map_err(|_| bad(""))?
+                } else {
+                    let t = if neg {
+                        format!("-{text}")
+                    } else {
+                        text.clone()
+                    };
+                    let ok = text.starts_with(|c: char| c.is_ascii_digit())
+                        || text == "inf"
+                        || text == "nan";
+                    if !ok || text.contains(['x', '_']) {
+                        return Err(bad(""));
+                    }
+                    if is32 {
+                        t.parse::<f32>().map_err(|_| bad(""))?.to_bits() as u64
+                    } else {
+                        t.parse::<f64>().map_err(|_| bad(""))?.to_bits()
+                    }
+                }
+            }
+            _ => {
+                let (mag, hex) = match text.strip_prefix("0x") {
+                    Some(h) => (u64::from_str_radix(h, 16), true),
+                    None => (text.parse::<u64>(), false),
+                };
+                let mag = mag.map_err(|_| bad(""))?;
+                let width = ty.size() * 8;
+                let max_unsigned = if width == 64 {
+                    u64::MAX
+                } else {
+                    (1u64 << width) - 1
+                };
+                if ty.is_signed() && !hex {
+                    let limit = 1u64 << (width - 1);
+                    if neg {
+                        if mag > limit {
+                            return Err(bad(" (out of range)"));
+                        }
+                        (mag as i64).wrapping_neg() as u64 & max_unsigned
+                    } else {
+                        if mag >= limit {
+                            return Err(bad(" (out of range)"));
+                        }
+                        mag
+                    }
+                } else {
+                    if neg {
+                        return Err(bad(if hex {
+                            " (write negative bit patterns without `-`)"
+                        } else {
+                            " (unsigned)"
+                        }));
+                    }
+                    if mag > max_unsigned {
+                        return Err(bad(" (out of range)"));
+                    }
+                    mag
+                }
+            }
+        };
+        Ok(ScalarConst { ty, bits })
+    }
+}
+
+/// Attaches each comment to the entity after it (own-line comments) or the entity on its
+/// line (end-of-line comments), so that printing keeps them all.
+fn attach_comments(m: &mut Module, ends: &[u32], comments: Vec<crate::lexer::Comment>, len: usize) {
+    let mut anchors: Vec<(u32, Anchor)> = Vec::new();
+    let idx = |i: usize| i as u32;
+    anchors.extend(
+        m.structs
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::Struct(idx(i)))),
+    );
+    anchors.extend(
+        m.ray_types
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::RayType(idx(i)))),
+    );
+    anchors.extend(
+        m.variables
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::Var(idx(i)))),
+    );
+    anchors.extend(
+        m.buffers
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::Buffer(idx(i)))),
+    );
+    anchors.extend(
+        m.textures
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::Texture(idx(i)))),
+    );
+    anchors.extend(
+        m.attributes
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.span.start, Anchor::Attr(idx(i)))),
+    );
+    for (pi, p) in m.programs.iter().enumerate() {
+        let pi = idx(pi);
+        anchors.push((p.span.start, Anchor::Program(pi)));
+        for (ri, r) in p.regs.iter().enumerate() {
+            if !p.params.contains(&Reg::new(ri)) {
+                anchors.push((r.span.start, Anchor::Reg(pi, idx(ri))));
+            }
+        }
+        for (bi, b) in p.blocks.iter().enumerate() {
+            anchors.push((b.span.start, Anchor::Block(pi, idx(bi))));
+            for (ii, inst) in b.insts.iter().enumerate() {
+                anchors.push((inst.span.start, Anchor::Inst(pi, idx(bi), idx(ii))));
+            }
+        }
+        if let Some(e) = ends.get(pi as usize) {
+            anchors.push((*e, Anchor::ProgramEnd(pi)));
+        }
+    }
+    anchors.push((len as u32 + 1, Anchor::ModuleEnd));
+    anchors.sort();
+    let prints_trailing = |a: &Anchor| {
+        matches!(
+            a,
+            Anchor::Inst(..)
+                | Anchor::Block(..)
+                | Anchor::Reg(..)
+                | Anchor::Program(_)
+                | Anchor::RayType(_)
+                | Anchor::Var(_)
+                | Anchor::Buffer(_)
+                | Anchor::Texture(_)
+                | Anchor::Attr(_)
+        )
+    };
+    for c in comments {
+        let next = anchors.partition_point(|(pos, _)| *pos <= c.start);
+        if !c.own_line && next > 0 {
+            let prev = anchors[next - 1].1;
+            if prints_trailing(&prev) && !m.comments.trailing.contains_key(&prev) {
+                m.comments.trailing.insert(prev, c.text);
+                continue;
+            }
+        }
+        let a = anchors[next.min(anchors.len() - 1)].1;
+        m.comments.leading.entry(a).or_default().push(c.text);
+    }
+}
+
+fn empty_program() -> Program {
+    Program {
+        name: String::new(),
+        kind: ProgramKind::RayGen,
+        payload: None,
+        params: Vec::new(),
+        ret: None,
+        regs: Vec::new(),
+        blocks: Vec::new(),
+        span: Span::default(),
+    }
+}

@@ -1,0 +1,157 @@
+//! `rtxc`: the rtx command line. The only crate that touches files and the environment.
+
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+mod run;
+
+const EXAMPLES: &str = "\
+Examples:
+  rtxc check examples/*.rtx             check programs, print diagnostics
+  rtxc fmt --check examples/*.rtx       fail if a file is not in canonical form
+  rtxc fmt examples/pinhole_camera.rtx  rewrite a file in canonical form
+  rtxc run examples/trace_loop.rtx --launch trace_loop --size 5 --scene-test
+                                        interpret a launch and print its buffers";
+
+#[derive(Parser)]
+#[command(name = "rtxc", version, about = "The rtx ray-program compiler and tools", after_help = EXAMPLES)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Parse and verify IR files; print diagnostics; exit 1 on any error.
+    Check {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Rewrite IR files in canonical form (or, with --check, report those that differ).
+    Fmt {
+        /// Do not write; exit 1 if a file is not in canonical form.
+        #[arg(long)]
+        check: bool,
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Interpret a launch of a ray generation program and print the buffers it wrote.
+    Run(run::RunArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Check { files } => check(&files),
+        Command::Fmt { check, files } => fmt(&files, check),
+        Command::Run(args) => run::run(args),
+    }
+}
+
+/// Reads a file, or prints an error naming it.
+pub fn read_source(path: &Path) -> Option<String> {
+    match std::fs::read(path) {
+        Ok(bytes) => match String::from_utf8(bytes) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                eprintln!(
+                    "error: {}: not UTF-8 text (invalid byte at offset {})",
+                    path.display(),
+                    e.utf8_error().valid_up_to()
+                );
+                None
+            }
+        },
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            None
+        }
+    }
+}
+
+/// Parses and verifies a file, printing diagnostics on failure.
+pub fn load(path: &Path) -> Option<(String, rtx_ir::Verified)> {
+    let src = read_source(path)?;
+    match rtx_reader::parse_and_verify(&src) {
+        Ok(v) => Some((src, v)),
+        Err(diags) => {
+            eprint!(
+                "{}",
+                rtx_reader::render(&path.display().to_string(), &src, &diags)
+            );
+            None
+        }
+    }
+}
+
+fn check(files: &[PathBuf]) -> ExitCode {
+    let mut ok = true;
+    for f in files {
+        ok &= load(f).is_some();
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn fmt(files: &[PathBuf], check_only: bool) -> ExitCode {
+    let mut ok = true;
+    for f in files {
+        let Some(src) = read_source(f) else {
+            ok = false;
+            continue;
+        };
+        let module = match rtx_reader::parse(&src) {
+            Ok(m) => m,
+            Err(diags) => {
+                eprint!(
+                    "{}",
+                    rtx_reader::render(&f.display().to_string(), &src, &diags)
+                );
+                ok = false;
+                continue;
+            }
+        };
+        let canonical = rtx_ir::print_module(&module);
+        if canonical == src {
+            continue;
+        }
+        if check_only {
+            eprintln!(
+                "{}: not in canonical form (run `rtxc fmt {}`)",
+                f.display(),
+                f.display()
+            );
+            ok = false;
+        } else if let Err(e) = write_atomically(f, canonical.as_bytes()) {
+            eprintln!("error: {}: {e}", f.display());
+            ok = false;
+        }
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+/// Writes through a temporary file in the same directory and a rename, so a failure never
+/// leaves a half-written file where the user's was.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.rtxc-tmp-{}", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}
