@@ -10,6 +10,7 @@
 //!   with one material; `ch.0` is the closest hit program for ray type 0, `ah.1` the any hit
 //!   program for ray type 1. More `mat` words start further material slots.
 //! - `; transform: I a b c d e f g h i j k l` gives instance I a 3x4 object-to-world matrix.
+//! - `; bounds: @prog I N` runs a bounds program over primitives 0..N of instance I.
 //! - `; miss: RT = @prog` sets the miss program of a ray type.
 //! - `; config: fuel=N max_depth=N printf=off|all|X,Y,Z exceptions=on|off`.
 //!
@@ -73,6 +74,7 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
     let mut launch: Option<(ProgId, [u32; 3])> = None;
     let mut exception = None;
     let mut buffer_order = Vec::new();
+    let mut bounds = Vec::new();
     for line in src.lines() {
         let Some(rest) = line.trim_start().strip_prefix(';') else { continue };
         let rest = rest.trim();
@@ -165,6 +167,13 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                 let w2o = invert(&o2w).ok_or("transform is singular")?;
                 host.instances.get_mut(i).ok_or("no such instance yet")?.transform = Some(Transform { object_to_world: o2w, world_to_object: w2o });
             }
+            "bounds" => {
+                let mut w = arg.split_whitespace();
+                let p = prog(m, w.next().unwrap_or(""))?;
+                let inst: u32 = w.next().and_then(|x| x.parse().ok()).ok_or("expected `@bounds INSTANCE PRIMS`")?;
+                let n: u32 = w.next().and_then(|x| x.parse().ok()).ok_or("expected `@bounds INSTANCE PRIMS`")?;
+                bounds.push((p, inst, n));
+            }
             "miss" => {
                 let (rt, p) = arg.split_once('=').ok_or("expected `RT = @prog`")?;
                 host.miss.insert(rt.trim().parse().map_err(|_| "bad ray type")?, prog(m, p.trim())?);
@@ -205,6 +214,16 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                     Ok(LaunchOutcome::Exception { code }) => out.push_str(&format!("exception at [{x}, {y}, {z}]: {}\n", exception_name(code))),
                     Err(e) => out.push_str(&format!("error at [{x}, {y}, {z}]: {e}\n")),
                 }
+            }
+        }
+    }
+    for (p, inst, n) in bounds {
+        for prim in 0..n {
+            let scope = Scope { geometry_instance: Some(inst), geometry: Some(inst), ..Default::default() };
+            match interp.bounds(&host, p, &scope, prim) {
+                Ok(Some((lo, hi))) => out.push_str(&format!("bounds @{} {prim}: {lo:?} {hi:?}\n", m.program(p).name)),
+                Ok(None) => out.push_str(&format!("bounds @{} {prim}: none\n", m.program(p).name)),
+                Err(e) => out.push_str(&format!("bounds @{} {prim}: error: {e}\n", m.program(p).name)),
             }
         }
     }

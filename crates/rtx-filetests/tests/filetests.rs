@@ -1,10 +1,22 @@
-//! Runs every filetest under `tests/filetests` (set RTXC_TEST_BLESS=1 to update outputs).
+//! Runs every filetest under `tests/filetests` and every example under `examples`
+//! (set RTXC_TEST_BLESS=1 to update expected outputs).
+
+use std::path::Path;
+
+fn run(dir: &str, at_least: usize) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(dir);
+    match rtx_filetests::run_all(&root) {
+        Ok(n) => assert!(n >= at_least, "only {n} filetests found under {}", root.display()),
+        Err(failures) => panic!("{} filetest(s) failed:\n{}", failures.len(), failures.join("\n\n")),
+    }
+}
 
 #[test]
 fn filetests() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/filetests");
-    match rtx_filetests::run_all(&root) {
-        Ok(n) => assert!(n >= 40, "only {n} filetests found under {}", root.display()),
-        Err(failures) => panic!("{} filetest(s) failed:\n{}", failures.len(), failures.join("\n\n")),
-    }
+    run("tests/filetests", 40);
+}
+
+#[test]
+fn examples() {
+    run("examples", 3);
 }
