@@ -11,8 +11,8 @@ Examples:
   rtxc check examples/*.rtx             check programs, print diagnostics
   rtxc fmt --check examples/*.rtx       fail if a file is not in canonical form
   rtxc fmt examples/pinhole_camera.rtx  rewrite a file in canonical form
-  rtxc run examples/trace_loop.rtx --launch trace_loop --size 5 --scene-test
-                                        interpret a launch and print its buffers";
+  rtxc run examples/trace_loop.rtx      interpret the launch the file describes
+                                        (its `; launch:` directives) and print its buffers";
 
 #[derive(Parser)]
 #[command(name = "rtxc", version, about = "The rtx ray-program compiler and tools", after_help = EXAMPLES)]
@@ -36,7 +36,7 @@ enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
-    /// Interpret a launch of a ray generation program and print the buffers it wrote.
+    /// Interpret the launch a file describes (`; launch:` directives) and print what it wrote.
     Run(run::RunArgs),
 }
 
