@@ -17,7 +17,9 @@ pub enum Directive {
 pub fn directives(src: &str) -> Vec<Directive> {
     let mut out = Vec::new();
     for line in src.lines() {
-        let Some(rest) = line.trim_start().strip_prefix(';') else { continue };
+        let Some(rest) = line.trim_start().strip_prefix(';') else {
+            continue;
+        };
         let rest = rest.trim_start();
         for (k, make) in [
             ("check:", Directive::Check as fn(String) -> Directive),
@@ -53,11 +55,18 @@ pub fn check(output: &str, dirs: &[Directive]) -> Result<(), String> {
             Directive::SameLn(t) => last.filter(|l| lines[*l].contains(t.as_str())),
         };
         let Some(i) = found else {
-            return Err(format!("directive {d:?} did not match after line {}", last.map_or(0, |l| l + 1)));
+            return Err(format!(
+                "directive {d:?} did not match after line {}",
+                last.map_or(0, |l| l + 1)
+            ));
         };
         for t in pending_not.drain(..) {
             if let Some(bad) = (pos..i).find(|k| lines[*k].contains(t)) {
-                return Err(format!("`not: {t}` matched line {}: {}", bad + 1, lines[bad]));
+                return Err(format!(
+                    "`not: {t}` matched line {}: {}",
+                    bad + 1,
+                    lines[bad]
+                ));
             }
         }
         last = Some(i);
@@ -65,7 +74,11 @@ pub fn check(output: &str, dirs: &[Directive]) -> Result<(), String> {
     }
     for t in pending_not {
         if let Some(bad) = (pos..lines.len()).find(|k| lines[*k].contains(t)) {
-            return Err(format!("`not: {t}` matched line {}: {}", bad + 1, lines[bad]));
+            return Err(format!(
+                "`not: {t}` matched line {}: {}",
+                bad + 1,
+                lines[bad]
+            ));
         }
     }
     Ok(())

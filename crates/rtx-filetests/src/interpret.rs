@@ -22,8 +22,11 @@ use rtx_ir::*;
 use std::collections::HashMap;
 
 fn prog(m: &Module, word: &str) -> Result<ProgId, String> {
-    let name = word.strip_prefix('@').ok_or_else(|| format!("expected `@program`, found `{word}`"))?;
-    m.find_program(name).ok_or_else(|| format!("no program `@{name}`"))
+    let name = word
+        .strip_prefix('@')
+        .ok_or_else(|| format!("expected `@program`, found `{word}`"))?;
+    m.find_program(name)
+        .ok_or_else(|| format!("no program `@{name}`"))
 }
 
 fn size(word: &str) -> Result<[u32; 3], String> {
@@ -35,15 +38,26 @@ fn size(word: &str) -> Result<[u32; 3], String> {
     for (i, p) in parts.iter().enumerate() {
         out[i] = p.trim().parse().map_err(|_| format!("bad size `{word}`"))?;
     }
+    // Test launches and buffers stay small: at least 1 and at most 2^24 elements.
+    let n: u64 = out.iter().map(|x| *x as u64).product();
+    if n == 0 || n > 1 << 24 {
+        return Err(format!("size `{word}` must have 1 to 2^24 elements"));
+    }
     Ok(out)
 }
 
 fn value(m: &Module, ty: Type, text: &str) -> Result<Value, String> {
     let text = text.trim();
     if let Some(n) = text.strip_prefix("node") {
-        return n.trim().parse().map(Value::Node).map_err(|_| format!("bad node `{text}`"));
+        return n
+            .trim()
+            .parse()
+            .map(Value::Node)
+            .map_err(|_| format!("bad node `{text}`"));
     }
-    rtx_reader::parse_const(text, ty).map(|c| Value::from_const(&c)).map_err(|e| format!("`{text}` as {}: {e}", m.type_name(ty)))
+    rtx_reader::parse_const(text, ty)
+        .map(|c| Value::from_const(&c))
+        .map_err(|e| format!("`{text}` as {}: {e}", m.type_name(ty)))
 }
 
 /// Splits `a, <b, c>, d` at top-level commas.
@@ -76,9 +90,13 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
     let mut buffer_order = Vec::new();
     let mut bounds = Vec::new();
     for line in src.lines() {
-        let Some(rest) = line.trim_start().strip_prefix(';') else { continue };
+        let Some(rest) = line.trim_start().strip_prefix(';') else {
+            continue;
+        };
         let rest = rest.trim();
-        let Some((key, arg)) = rest.split_once(':') else { continue };
+        let Some((key, arg)) = rest.split_once(':') else {
+            continue;
+        };
         let arg = arg.trim();
         match key.trim() {
             "launch" => {
@@ -90,25 +108,50 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
             "var" => {
                 let (name, val) = arg.split_once('=').ok_or("expected `NAME = VALUE`")?;
                 let name = name.trim();
-                let decl = m.variables.iter().find(|d| d.name == name).ok_or_else(|| format!("no variable `{name}`"))?;
-                host.variables.insert(name.to_string(), value(m, decl.ty, val)?);
+                let decl = m
+                    .variables
+                    .iter()
+                    .find(|d| d.name == name)
+                    .ok_or_else(|| format!("no variable `{name}`"))?;
+                host.variables
+                    .insert(name.to_string(), value(m, decl.ty, val)?);
             }
             "instance_var" => {
                 let (lhs, val) = arg.split_once('=').ok_or("expected `I NAME = VALUE`")?;
                 let mut w = lhs.split_whitespace();
-                let i: usize = w.next().and_then(|x| x.parse().ok()).ok_or("expected an instance index")?;
+                let i: usize = w
+                    .next()
+                    .and_then(|x| x.parse().ok())
+                    .ok_or("expected an instance index")?;
                 let name = w.next().ok_or("expected a variable name")?;
-                let decl = m.variables.iter().find(|d| d.name == name).ok_or_else(|| format!("no variable `{name}`"))?;
+                let decl = m
+                    .variables
+                    .iter()
+                    .find(|d| d.name == name)
+                    .ok_or_else(|| format!("no variable `{name}`"))?;
                 let v = value(m, decl.ty, val)?;
-                host.instances.get_mut(i).ok_or("no such instance yet")?.variables.insert(name.to_string(), v);
+                host.instances
+                    .get_mut(i)
+                    .ok_or("no such instance yet")?
+                    .variables
+                    .insert(name.to_string(), v);
             }
             "buffer" => {
-                let (name, rhs) = arg.split_once('=').ok_or("expected `NAME = SIZE [: VALUES]`")?;
+                let (name, rhs) = arg
+                    .split_once('=')
+                    .ok_or("expected `NAME = SIZE [: VALUES]`")?;
                 let name = name.trim();
                 let (elem, texture) = match m.buffers.iter().find(|d| d.name == name) {
                     // Read-only inputs are not printed.
                     Some(d) => (d.elem, !d.access.can_write()),
-                    None => (m.textures.iter().find(|d| d.name == name).ok_or_else(|| format!("no buffer or texture `{name}`"))?.elem, true),
+                    None => (
+                        m.textures
+                            .iter()
+                            .find(|d| d.name == name)
+                            .ok_or_else(|| format!("no buffer or texture `{name}`"))?
+                            .elem,
+                        true,
+                    ),
                 };
                 let (sz, vals) = match rhs.split_once(':') {
                     Some((a, b)) => (a, Some(b)),
@@ -118,7 +161,11 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                 if let Some(vals) = vals {
                     let vs = split_values(vals);
                     if vs.len() != buf.data.len() {
-                        return Err(format!("buffer `{name}` has {} elements but {} values are given", buf.data.len(), vs.len()));
+                        return Err(format!(
+                            "buffer `{name}` has {} elements but {} values are given",
+                            buf.data.len(),
+                            vs.len()
+                        ));
                     }
                     for (slot, t) in buf.data.iter_mut().zip(vs) {
                         *slot = value(m, elem, t)?;
@@ -132,28 +179,48 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
             "instance" => {
                 let mut w = arg.split_whitespace();
                 let intersection = prog(m, w.next().unwrap_or(""))?;
-                let primitives = w.next().and_then(|x| x.parse().ok()).ok_or("expected a primitive count")?;
+                let primitives = w
+                    .next()
+                    .and_then(|x| x.parse().ok())
+                    .ok_or("expected a primitive count")?;
                 let mut materials = vec![HashMap::new()];
                 for word in w {
                     if word == "mat" {
                         materials.push(HashMap::new());
                         continue;
                     }
-                    let (k, p) = word.split_once('=').ok_or_else(|| format!("bad word `{word}`"))?;
-                    let (which, rt) = k.split_once('.').ok_or_else(|| format!("bad word `{word}`"))?;
-                    let rt: u32 = rt.parse().map_err(|_| format!("bad ray type in `{word}`"))?;
+                    let (k, p) = word
+                        .split_once('=')
+                        .ok_or_else(|| format!("bad word `{word}`"))?;
+                    let (which, rt) = k
+                        .split_once('.')
+                        .ok_or_else(|| format!("bad word `{word}`"))?;
+                    let rt: u32 = rt
+                        .parse()
+                        .map_err(|_| format!("bad ray type in `{word}`"))?;
                     let p = prog(m, p)?;
-                    let slot: &mut (Option<ProgId>, Option<ProgId>) = materials.last_mut().unwrap().entry(rt).or_default();
+                    let slot: &mut (Option<ProgId>, Option<ProgId>) =
+                        materials.last_mut().unwrap().entry(rt).or_default();
                     match which {
                         "ch" => slot.0 = Some(p),
                         "ah" => slot.1 = Some(p),
                         _ => return Err(format!("bad word `{word}` (ch.RT or ah.RT)")),
                     }
                 }
-                host.instances.push(TestInstance { intersection, primitives, materials, transform: None, variables: HashMap::new() });
+                host.instances.push(TestInstance {
+                    intersection,
+                    primitives,
+                    materials,
+                    transform: None,
+                    variables: HashMap::new(),
+                });
             }
             "transform" => {
-                let nums: Vec<f64> = arg.split_whitespace().map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| "bad number in transform")?;
+                let nums: Vec<f64> = arg
+                    .split_whitespace()
+                    .map(|x| x.parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| "bad number in transform")?;
                 if nums.len() != 13 {
                     return Err("transform: instance index and 12 numbers".into());
                 }
@@ -165,25 +232,42 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                     }
                 }
                 let w2o = invert(&o2w).ok_or("transform is singular")?;
-                host.instances.get_mut(i).ok_or("no such instance yet")?.transform = Some(Transform { object_to_world: o2w, world_to_object: w2o });
+                host.instances
+                    .get_mut(i)
+                    .ok_or("no such instance yet")?
+                    .transform = Some(Transform {
+                    object_to_world: o2w,
+                    world_to_object: w2o,
+                });
             }
             "bounds" => {
                 let mut w = arg.split_whitespace();
                 let p = prog(m, w.next().unwrap_or(""))?;
-                let inst: u32 = w.next().and_then(|x| x.parse().ok()).ok_or("expected `@bounds INSTANCE PRIMS`")?;
-                let n: u32 = w.next().and_then(|x| x.parse().ok()).ok_or("expected `@bounds INSTANCE PRIMS`")?;
+                let inst: u32 = w
+                    .next()
+                    .and_then(|x| x.parse().ok())
+                    .ok_or("expected `@bounds INSTANCE PRIMS`")?;
+                let n: u32 = w
+                    .next()
+                    .and_then(|x| x.parse().ok())
+                    .ok_or("expected `@bounds INSTANCE PRIMS`")?;
                 bounds.push((p, inst, n));
             }
             "miss" => {
                 let (rt, p) = arg.split_once('=').ok_or("expected `RT = @prog`")?;
-                host.miss.insert(rt.trim().parse().map_err(|_| "bad ray type")?, prog(m, p.trim())?);
+                host.miss.insert(
+                    rt.trim().parse().map_err(|_| "bad ray type")?,
+                    prog(m, p.trim())?,
+                );
             }
             "config" => {
                 for kv in arg.split_whitespace() {
                     let (k, val) = kv.split_once('=').ok_or("expected key=value")?;
                     match k {
                         "fuel" => config.fuel = val.parse().map_err(|_| "bad fuel")?,
-                        "max_depth" => config.max_depth = val.parse().map_err(|_| "bad max_depth")?,
+                        "max_depth" => {
+                            config.max_depth = val.parse().map_err(|_| "bad max_depth")?
+                        }
                         "exceptions" => config.exceptions = val == "on",
                         "printf" => {
                             config.printf = match val {
@@ -191,7 +275,19 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                                 "all" => PrintFilter::All,
                                 idx => {
                                     let s = size(&idx.replace(',', "x"))?;
-                                    PrintFilter::Index([s[0], if idx.matches(',').count() >= 1 { s[1] } else { 0 }, if idx.matches(',').count() >= 2 { s[2] } else { 0 }])
+                                    PrintFilter::Index([
+                                        s[0],
+                                        if idx.matches(',').count() >= 1 {
+                                            s[1]
+                                        } else {
+                                            0
+                                        },
+                                        if idx.matches(',').count() >= 2 {
+                                            s[2]
+                                        } else {
+                                            0
+                                        },
+                                    ])
                                 }
                             }
                         }
@@ -211,7 +307,10 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
             for x in 0..dim[0] {
                 match interp.launch_index(&host, raygen, exception, [x, y, z], dim) {
                     Ok(LaunchOutcome::Completed) => {}
-                    Ok(LaunchOutcome::Exception { code }) => out.push_str(&format!("exception at [{x}, {y}, {z}]: {}\n", exception_name(code))),
+                    Ok(LaunchOutcome::Exception { code }) => out.push_str(&format!(
+                        "exception at [{x}, {y}, {z}]: {}\n",
+                        exception_name(code)
+                    )),
                     Err(e) => out.push_str(&format!("error at [{x}, {y}, {z}]: {e}\n")),
                 }
             }
@@ -219,11 +318,21 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
     }
     for (p, inst, n) in bounds {
         for prim in 0..n {
-            let scope = Scope { geometry_instance: Some(inst), geometry: Some(inst), ..Default::default() };
+            let scope = Scope {
+                geometry_instance: Some(inst),
+                geometry: Some(inst),
+                ..Default::default()
+            };
             match interp.bounds(&host, p, &scope, prim) {
-                Ok(Some((lo, hi))) => out.push_str(&format!("bounds @{} {prim}: {lo:?} {hi:?}\n", m.program(p).name)),
+                Ok(Some((lo, hi))) => out.push_str(&format!(
+                    "bounds @{} {prim}: {lo:?} {hi:?}\n",
+                    m.program(p).name
+                )),
                 Ok(None) => out.push_str(&format!("bounds @{} {prim}: none\n", m.program(p).name)),
-                Err(e) => out.push_str(&format!("bounds @{} {prim}: error: {e}\n", m.program(p).name)),
+                Err(e) => out.push_str(&format!(
+                    "bounds @{} {prim}: error: {e}\n",
+                    m.program(p).name
+                )),
             }
         }
     }
@@ -244,7 +353,10 @@ pub fn dump_buffer(name: &str, b: &TestBuffer) -> String {
     for z in 0..b.size[2] as usize {
         for y in 0..b.size[1] as usize {
             let start = (z * b.size[1] as usize + y) * w;
-            let row: Vec<String> = b.data[start..start + w].iter().map(value::display).collect();
+            let row: Vec<String> = b.data[start..start + w]
+                .iter()
+                .map(value::display)
+                .collect();
             let label = match (b.size[1], b.size[2]) {
                 (1, 1) => name.to_string(),
                 (_, 1) => format!("{name}[{y}]"),
@@ -259,7 +371,9 @@ pub fn dump_buffer(name: &str, b: &TestBuffer) -> String {
 /// The inverse of an affine 3x4 matrix, or None if singular.
 pub fn invert(m: &[[f64; 4]; 3]) -> Option<[[f64; 4]; 3]> {
     let a = |r: usize, c: usize| m[r][c];
-    let det = a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1)) - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0)) + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
+    let det = a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1))
+        - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0))
+        + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
     if det == 0.0 || !det.is_finite() {
         return None;
     }

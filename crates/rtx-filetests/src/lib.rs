@@ -28,7 +28,11 @@ pub fn run_all(root: &Path) -> Result<usize, Vec<String>> {
     let bless = std::env::var_os(BLESS_VAR).is_some_and(|v| v != "0");
     let mut failures = Vec::new();
     for f in &files {
-        let rel = f.strip_prefix(root).unwrap_or(f).to_string_lossy().replace('\\', "/");
+        let rel = f
+            .strip_prefix(root)
+            .unwrap_or(f)
+            .to_string_lossy()
+            .replace('\\', "/");
         if let Err(e) = run_one(f, &rel, bless) {
             failures.push(format!("FAIL {rel}: {e}"));
         }
@@ -41,7 +45,9 @@ pub fn run_all(root: &Path) -> Result<usize, Vec<String>> {
 }
 
 fn collect(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in rd.flatten() {
         let p = e.path();
         if p.is_dir() {
@@ -59,7 +65,11 @@ fn split_expected(src: &str) -> (&str, Option<String>) {
             let expected: String = src[i + OUTPUT_MARKER.len()..]
                 .lines()
                 .skip(1)
-                .map(|l| l.strip_prefix("; ").or_else(|| l.strip_prefix(';')).unwrap_or(l))
+                .map(|l| {
+                    l.strip_prefix("; ")
+                        .or_else(|| l.strip_prefix(';'))
+                        .unwrap_or(l)
+                })
                 .map(|l| format!("{l}\n"))
                 .collect();
             (&src[..i], Some(expected))
@@ -71,7 +81,10 @@ fn split_expected(src: &str) -> (&str, Option<String>) {
 pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
     let src = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
     let header = src.lines().next().unwrap_or("");
-    let command = header.strip_prefix("; test ").map(str::trim).ok_or("the first line must be `; test <command>`")?;
+    let command = header
+        .strip_prefix("; test ")
+        .map(str::trim)
+        .ok_or("the first line must be `; test <command>`")?;
     let (input, expected) = split_expected(&src);
     let body = input.to_string();
     let output = match command {
@@ -89,7 +102,8 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
             Err(d) => rtx_reader::render(name, &body, &d),
         },
         "interpret" => {
-            let v = rtx_reader::parse_and_verify(&body).map_err(|d| rtx_reader::render(name, &body, &d))?;
+            let v = rtx_reader::parse_and_verify(&body)
+                .map_err(|d| rtx_reader::render(name, &body, &d))?;
             interpret::run(&v, &body)?
         }
         other => return Err(format!("unknown test command `{other}`")),
@@ -97,9 +111,16 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
     // Round trip for everything that parses.
     if let Ok(m) = rtx_reader::parse(&body) {
         let printed = rtx_ir::print_module(&m);
-        let back = rtx_reader::parse(&printed).map_err(|d| format!("the printed module does not parse:\n{}", rtx_reader::render("printed", &printed, &d)))?;
+        let back = rtx_reader::parse(&printed).map_err(|d| {
+            format!(
+                "the printed module does not parse:\n{}",
+                rtx_reader::render("printed", &printed, &d)
+            )
+        })?;
         if back != m {
-            return Err(format!("round trip changed the module; printed form:\n{printed}"));
+            return Err(format!(
+                "round trip changed the module; printed form:\n{printed}"
+            ));
         }
     }
     match expected {
@@ -117,8 +138,13 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
                     std::fs::write(path, new).map_err(|e| e.to_string())?;
                     return Ok(());
                 }
-                let diff = similar::TextDiff::from_lines(&exp, &output).unified_diff().header("expected", "actual").to_string();
-                return Err(format!("output differs (set {BLESS_VAR}=1 to accept):\n{diff}"));
+                let diff = similar::TextDiff::from_lines(&exp, &output)
+                    .unified_diff()
+                    .header("expected", "actual")
+                    .to_string();
+                return Err(format!(
+                    "output differs (set {BLESS_VAR}=1 to accept):\n{diff}"
+                ));
             }
         }
         None => {

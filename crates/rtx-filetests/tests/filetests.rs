@@ -4,10 +4,20 @@
 use std::path::Path;
 
 fn run(dir: &str, at_least: usize) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(dir);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(dir);
     match rtx_filetests::run_all(&root) {
-        Ok(n) => assert!(n >= at_least, "only {n} filetests found under {}", root.display()),
-        Err(failures) => panic!("{} filetest(s) failed:\n{}", failures.len(), failures.join("\n\n")),
+        Ok(n) => assert!(
+            n >= at_least,
+            "only {n} filetests found under {}",
+            root.display()
+        ),
+        Err(failures) => panic!(
+            "{} filetest(s) failed:\n{}",
+            failures.len(),
+            failures.join("\n\n")
+        ),
     }
 }
 

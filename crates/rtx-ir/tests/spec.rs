@@ -72,8 +72,14 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("st.payload", "st.payload.f32x3 result, %color"),
     ("sreg", "%idx = sreg.u32x2 launch_index"),
     ("xform", "%nw = xform.f32x3 normal_to_world, %n"),
-    ("trace", "trace.f32 %top, %eye, %dir, radiance, %eps, inf, %payload"),
-    ("potential_intersection", "%ok = potential_intersection.f32 %t"),
+    (
+        "trace",
+        "trace.f32 %top, %eye, %dir, radiance, %eps, inf, %payload",
+    ),
+    (
+        "potential_intersection",
+        "%ok = potential_intersection.f32 %t",
+    ),
     ("report_intersection", "%ok = report_intersection 0"),
     ("ignore_intersection", "ignore_intersection"),
     ("terminate_ray", "terminate_ray"),
@@ -111,22 +117,25 @@ fn class(c: TypeClass) -> &'static str {
 
 fn operand(k: OperandKind) -> String {
     match k {
-        OperandKind::Value(r) => format!("value:{}", match r {
-            TyRule::Ctrl => "T",
-            TyRule::Elem => "elem(T)",
-            TyRule::Src => "S",
-            TyRule::Pred => "pred",
-            TyRule::U32 => "u32",
-            TyRule::Node => "node",
-            TyRule::Vec3OfCtrl => "Tx3",
-            TyRule::F32x3 => "f32x3",
-            TyRule::BufIndex => "index",
-            TyRule::TexCoord => "coord",
-            TyRule::FieldTy => "field type",
-            TyRule::AttrTy => "attribute type",
-            TyRule::AnyReg => "register",
-            TyRule::Param => "parameter type",
-        }),
+        OperandKind::Value(r) => format!(
+            "value:{}",
+            match r {
+                TyRule::Ctrl => "T",
+                TyRule::Elem => "elem(T)",
+                TyRule::Src => "S",
+                TyRule::Pred => "pred",
+                TyRule::U32 => "u32",
+                TyRule::Node => "node",
+                TyRule::Vec3OfCtrl => "Tx3",
+                TyRule::F32x3 => "f32x3",
+                TyRule::BufIndex => "index",
+                TyRule::TexCoord => "coord",
+                TyRule::FieldTy => "field type",
+                TyRule::AttrTy => "attribute type",
+                TyRule::AnyReg => "register",
+                TyRule::Param => "parameter type",
+            }
+        ),
         OperandKind::InOutReg => "payload register (read and written)".into(),
         OperandKind::Block => "block".into(),
         OperandKind::Var => "variable".into(),
@@ -161,8 +170,20 @@ fn generate() -> String {
         if let Some(v) = i.variadic {
             sig.push(format!("{}...", operand(v)));
         }
-        out.push_str(&format!("- operands: {}\n", if sig.is_empty() { "none".into() } else { sig.join(", ") }));
-        out.push_str(&format!("- type suffix: {}{}\n", class(i.types), i.src_types.map_or(String::new(), |c| format!("; source suffix: {}", class(c)))));
+        out.push_str(&format!(
+            "- operands: {}\n",
+            if sig.is_empty() {
+                "none".into()
+            } else {
+                sig.join(", ")
+            }
+        ));
+        out.push_str(&format!(
+            "- type suffix: {}{}\n",
+            class(i.types),
+            i.src_types
+                .map_or(String::new(), |c| format!("; source suffix: {}", class(c)))
+        ));
         let result = match i.result {
             ResultRule::None => "none",
             ResultRule::Ctrl => "T",
@@ -174,7 +195,14 @@ fn generate() -> String {
         };
         out.push_str(&format!("- result: {result}\n"));
         let kinds: Vec<&str> = i.kinds.iter().map(ProgramKind::keyword).collect();
-        out.push_str(&format!("- programs: {}\n", if kinds.len() == ProgramKind::ALL.len() { "all".to_string() } else { kinds.join(", ") }));
+        out.push_str(&format!(
+            "- programs: {}\n",
+            if kinds.len() == ProgramKind::ALL.len() {
+                "all".to_string()
+            } else {
+                kinds.join(", ")
+            }
+        ));
         let mut flags = Vec::new();
         if i.is_terminator() {
             flags.push("terminator");
@@ -188,7 +216,11 @@ fn generate() -> String {
         if !flags.is_empty() {
             out.push_str(&format!("- flags: {}\n", flags.join(", ")));
         }
-        let ex = EXAMPLES.iter().find(|(k, _)| *k == i.keyword).map(|(_, e)| *e).unwrap_or_else(|| panic!("no example for `{}`", i.keyword));
+        let ex = EXAMPLES
+            .iter()
+            .find(|(k, _)| *k == i.keyword)
+            .map(|(_, e)| *e)
+            .unwrap_or_else(|| panic!("no example for `{}`", i.keyword));
         out.push_str(&format!("\n```\n{ex}\n```\n\n"));
     }
     out
@@ -196,7 +228,8 @@ fn generate() -> String {
 
 #[test]
 fn instruction_reference_matches_the_table() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../ir-spec/instructions.md");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../ir-spec/instructions.md");
     let want = generate();
     let have = std::fs::read_to_string(&path).unwrap_or_default();
     if have != want {
@@ -213,7 +246,14 @@ fn every_example_names_its_opcode() {
     assert_eq!(EXAMPLES.len(), Opcode::ALL.len());
     for (k, e) in EXAMPLES {
         assert!(Opcode::from_keyword(k).is_some(), "`{k}` is not an opcode");
-        let word = e.split_whitespace().find(|w| w.split('.').next().is_some_and(|p| Opcode::from_keyword(p).is_some() || k.starts_with(p))).unwrap_or("");
+        let word = e
+            .split_whitespace()
+            .find(|w| {
+                w.split('.')
+                    .next()
+                    .is_some_and(|p| Opcode::from_keyword(p).is_some() || k.starts_with(p))
+            })
+            .unwrap_or("");
         assert!(word.starts_with(k), "the example for `{k}` uses `{word}`");
     }
 }

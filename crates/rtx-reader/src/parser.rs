@@ -210,16 +210,12 @@ impl Parser {
         }
         // Sweep 1: declarations and program headers.
         let mut headers = Vec::new();
-        let mut struct_index = 0;
         loop {
             self.skip_newlines();
             let r = match self.peek().clone() {
                 Tok::Eof => break,
                 Tok::Ident(k) => match k.as_str() {
-                    "struct" => {
-                        struct_index += 1;
-                        self.struct_decl(struct_index - 1)
-                    }
+                    "struct" => self.struct_decl(),
                     "ray_type" => self.ray_type_decl(),
                     "variable" => self.variable_decl(),
                     "buffer" => self.buffer_decl(),
@@ -254,9 +250,26 @@ impl Parser {
         }
     }
 
-    fn struct_decl(&mut self, index: usize) -> PResult<()> {
+    fn struct_decl(&mut self) -> PResult<()> {
         self.bump();
-        let (_name, _) = self.name("a struct name")?;
+        let (name, nspan) = self.name("a struct name")?;
+        // Sweep 0 registered the struct under this name token; find it by position.
+        let index = match self
+            .m
+            .structs
+            .iter()
+            .position(|s| s.span.start == nspan.start)
+        {
+            Some(i) => i,
+            None => {
+                self.m.structs.push(StructDecl {
+                    name,
+                    fields: Vec::new(),
+                    span: nspan,
+                });
+                self.m.structs.len() - 1
+            }
+        };
         self.expect(Tok::LBrace, "`{`")?;
         let mut fields = Vec::new();
         loop {
@@ -524,6 +537,7 @@ impl Parser {
         let pi = h.prog.index();
         let mut prog = std::mem::replace(&mut self.m.programs[pi], empty_program());
         // Pre-scan labels: `name :` at the start of a line.
+        let mut label_at: Vec<usize> = Vec::new();
         for i in h.body_start + 1..h.body_end {
             if let (Tok::Ident(n), Some(Tok::Colon)) =
                 (&self.toks[i].tok, self.toks.get(i + 1).map(|t| &t.tok))
@@ -546,7 +560,6 @@ impl Parser {
         }
         self.pos = h.body_start + 1;
         let mut current: Option<usize> = None;
-        let mut block_count = 0;
         while self.pos < h.body_end {
             self.skip_newlines();
             if self.pos >= h.body_end {
@@ -560,11 +573,10 @@ impl Parser {
                         self.reg_decl(&mut prog)
                     }
                 }
-                Tok::Ident(_) if *self.peek_at(1) == Tok::Colon => {
+                _ if label_at.contains(&self.pos) => {
+                    current = label_at.iter().position(|p| *p == self.pos);
                     self.bump();
                     self.bump();
-                    current = Some(block_count);
-                    block_count += 1;
                     Ok(())
                 }
                 _ => match current {

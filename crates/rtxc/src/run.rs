@@ -11,7 +11,9 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> ExitCode {
-    let Some((src, verified)) = crate::load(&args.file) else { return ExitCode::FAILURE };
+    let Some((src, verified)) = crate::load(&args.file) else {
+        return ExitCode::FAILURE;
+    };
     match rtx_filetests::interpret::run(&verified, &src) {
         Ok(out) => {
             print!("{out}");
