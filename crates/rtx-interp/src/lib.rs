@@ -29,6 +29,9 @@ pub struct Scope {
     pub node: Option<u32>,
 }
 
+/// A bounding box: (min, max) corners.
+pub type Aabb = ([f32; 3], [f32; 3]);
+
 /// An affine transform: object to world as a 3x4 row-major matrix, and its inverse.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transform {
@@ -246,7 +249,7 @@ enum Role<'p, 'c> {
     /// Closest hit, any hit, miss: the current payload.
     Payload(&'p mut Value),
     Intersection(&'p mut IsectState<'c>),
-    Bounds(&'p mut Option<([f32; 3], [f32; 3])>),
+    Bounds(&'p mut Option<Aabb>),
     Visit(&'p mut dyn FnMut(&mut Thread, u32) -> Result<Flow, Trap>),
 }
 
@@ -379,7 +382,7 @@ impl<'a> Traversal<'a> {
                 host,
                 thread: th,
                 world_ray: *world_ray,
-                payload: &mut **payload,
+                payload,
                 closest: closest.take(),
                 scope: scope_copy,
             };
@@ -531,7 +534,7 @@ impl<'m> Interpreter<'m> {
         program: ProgId,
         scope: &Scope,
         primitive: u32,
-    ) -> Result<Option<([f32; 3], [f32; 3])>, Trap> {
+    ) -> Result<Option<Aabb>, Trap> {
         let mut thread = Thread {
             launch_index: [0; 3],
             launch_dim: [0; 3],

@@ -30,12 +30,15 @@ impl TestBuffer {
     }
 }
 
+/// (closest hit, any hit) programs of a material for one ray type.
+pub type HitPrograms = (Option<ProgId>, Option<ProgId>);
+
 #[derive(Clone, Debug)]
 pub struct TestInstance {
     pub intersection: ProgId,
     pub primitives: u32,
     /// Material slots, each with its programs per ray type index.
-    pub materials: Vec<HashMap<u32, (Option<ProgId>, Option<ProgId>)>>,
+    pub materials: Vec<HashMap<u32, HitPrograms>>,
     pub transform: Option<Transform>,
     /// Variables set on this instance, overriding the global ones.
     pub variables: HashMap<String, Value>,

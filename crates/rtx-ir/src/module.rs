@@ -8,7 +8,7 @@ use crate::types::Type;
 
 /// A byte range in the source text. Spans are debug information: they never take part in
 /// equality, so `parse(print(m)) == m` compares structure only.
-#[derive(Clone, Copy, Debug, Default, Hash)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct Span {
     pub start: u32,
     pub end: u32,

@@ -65,11 +65,10 @@ pub struct Verified {
 }
 
 impl Verified {
-    pub fn new(module: Module) -> Result<Verified, (Module, Vec<VerifierError>)> {
-        match verify(&module) {
-            Ok(info) => Ok(Verified { module, info }),
-            Err(e) => Err((module, e)),
-        }
+    /// Verifies `module`; on failure returns the errors (and drops the module).
+    pub fn new(module: Module) -> Result<Verified, Vec<VerifierError>> {
+        let info = verify(&module)?;
+        Ok(Verified { module, info })
     }
     pub fn module(&self) -> &Module {
         &self.module

@@ -70,5 +70,5 @@ pub fn render(file_name: &str, source: &str, diags: &[Diagnostic]) -> String {
 /// Parses and verifies, returning diagnostics for either stage.
 pub fn parse_and_verify(source: &str) -> Result<rtx_ir::Verified, Vec<Diagnostic>> {
     let module = parse(source)?;
-    rtx_ir::Verified::new(module).map_err(|(_, errs)| errs.iter().map(Diagnostic::from).collect())
+    rtx_ir::Verified::new(module).map_err(|errs| errs.iter().map(Diagnostic::from).collect())
 }

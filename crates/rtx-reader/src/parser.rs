@@ -446,32 +446,30 @@ impl Parser {
             blocks: Vec::new(),
             span: start,
         };
-        if self.eat(&Tok::LParen) {
-            if !self.eat(&Tok::RParen) {
-                loop {
-                    let (r, rspan) = match self.peek().clone() {
-                        Tok::Reg(r) => (r, self.bump().span),
-                        _ => return self.unexpected("a parameter register like `%x`"),
-                    };
-                    self.expect(Tok::Colon, "`:`")?;
-                    let ty = self.ty()?;
-                    if prog.find_reg(&r).is_some() {
-                        return Err(Diagnostic::new(
-                            rspan,
-                            format!("parameter `%{r}` is declared twice"),
-                        ));
-                    }
-                    prog.params.push(Reg::new(prog.regs.len()));
-                    prog.regs.push(RegDecl {
-                        name: r,
-                        ty,
-                        span: rspan,
-                    });
-                    if self.eat(&Tok::RParen) {
-                        break;
-                    }
-                    self.expect(Tok::Comma, "`,` or `)`")?;
+        if self.eat(&Tok::LParen) && !self.eat(&Tok::RParen) {
+            loop {
+                let (r, rspan) = match self.peek().clone() {
+                    Tok::Reg(r) => (r, self.bump().span),
+                    _ => return self.unexpected("a parameter register like `%x`"),
+                };
+                self.expect(Tok::Colon, "`:`")?;
+                let ty = self.ty()?;
+                if prog.find_reg(&r).is_some() {
+                    return Err(Diagnostic::new(
+                        rspan,
+                        format!("parameter `%{r}` is declared twice"),
+                    ));
                 }
+                prog.params.push(Reg::new(prog.regs.len()));
+                prog.regs.push(RegDecl {
+                    name: r,
+                    ty,
+                    span: rspan,
+                });
+                if self.eat(&Tok::RParen) {
+                    break;
+                }
+                self.expect(Tok::Comma, "`,` or `)`")?;
             }
         }
         if self.eat(&Tok::Arrow) {
@@ -555,6 +553,7 @@ impl Parser {
                         insts: Vec::new(),
                         span: self.toks[i].span,
                     });
+                    label_at.push(i);
                 }
             }
         }
