@@ -23,7 +23,17 @@ fn main() -> ExitCode {
         "ci" => {
             cargo(&["test", "--workspace"], false)
                 && cargo(&["fmt", "--all", "--", "--check"], false)
-                && cargo(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"], false)
+                && cargo(
+                    &[
+                        "clippy",
+                        "--workspace",
+                        "--all-targets",
+                        "--",
+                        "-D",
+                        "warnings",
+                    ],
+                    false,
+                )
         }
         _ => {
             eprintln!("usage: cargo xtask bless|ci");
