@@ -127,16 +127,7 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
         Some(exp) => {
             if exp != output {
                 if bless {
-                    let mut new = input.to_string();
-                    new.push_str(OUTPUT_MARKER);
-                    new.push('\n');
-                    for l in output.lines() {
-                        new.push_str(if l.is_empty() { ";" } else { "; " });
-                        new.push_str(l);
-                        new.push('\n');
-                    }
-                    std::fs::write(path, new).map_err(|e| e.to_string())?;
-                    return Ok(());
+                    return write_blessed(path, input, &output);
                 }
                 let diff = similar::TextDiff::from_lines(&exp, &output)
                     .unified_diff()
@@ -151,19 +142,7 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
             let dirs = filecheck::directives(input);
             if dirs.is_empty() && command != "verify" {
                 if bless {
-                    let mut new = input.to_string();
-                    if !new.ends_with('\n') {
-                        new.push('\n');
-                    }
-                    new.push_str(OUTPUT_MARKER);
-                    new.push('\n');
-                    for l in output.lines() {
-                        new.push_str(if l.is_empty() { ";" } else { "; " });
-                        new.push_str(l);
-                        new.push('\n');
-                    }
-                    std::fs::write(path, new).map_err(|e| e.to_string())?;
-                    return Ok(());
+                    return write_blessed(path, input, &output);
                 }
                 return Err(format!("no `; check:` lines and no `{OUTPUT_MARKER}` block (set {BLESS_VAR}=1 to record the output)"));
             }
@@ -171,6 +150,22 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Rewrites the file as its input followed by an `;; output:` block holding `output`.
+fn write_blessed(path: &Path, input: &str, output: &str) -> Result<(), String> {
+    let mut new = input.to_string();
+    if !new.ends_with('\n') {
+        new.push('\n');
+    }
+    new.push_str(OUTPUT_MARKER);
+    new.push('\n');
+    for l in output.lines() {
+        new.push_str(if l.is_empty() { ";" } else { "; " });
+        new.push_str(l);
+        new.push('\n');
+    }
+    std::fs::write(path, new).map_err(|e| e.to_string())
 }
 
 fn parse(name: &str, body: &str) -> Result<rtx_ir::Module, String> {
