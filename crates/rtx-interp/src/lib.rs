@@ -279,8 +279,6 @@ pub struct Traversal<'a> {
     world_ray: Ray,
     payload: &'a mut Value,
     closest: Option<Hit>,
-    /// The scope of the node being traversed, for visit programs.
-    scope: Scope,
 }
 
 struct IsectState<'c> {
@@ -362,7 +360,7 @@ impl<'a> Traversal<'a> {
             transform,
             ..Default::default()
         };
-        let (interp, host, scope_copy) = (self.interp, self.host, scope);
+        let (interp, host) = (self.interp, self.host);
         let Traversal {
             thread,
             world_ray,
@@ -384,7 +382,6 @@ impl<'a> Traversal<'a> {
                 world_ray: *world_ray,
                 payload,
                 closest: closest.take(),
-                scope: scope_copy,
             };
             let r = child(&mut sub, i);
             *world_ray = sub.world_ray;
@@ -581,7 +578,6 @@ impl<'m> Interpreter<'m> {
             scope: Scope::default(),
         };
         host.traverse(node, &ray, &mut tr)?;
-        let _ = tr.scope;
         let closest = tr.closest.take();
         let Traversal {
             thread,

@@ -378,7 +378,6 @@ impl Parser {
 
     fn buffer_decl(&mut self) -> PResult<()> {
         let (name, elem, _) = self.name_and_type("a buffer name")?;
-        let start = self.toks[self.pos].span;
         self.expect(Tok::Comma, "`,`")?;
         let dims = self.dims()?;
         self.expect(Tok::Comma, "`,`")?;
@@ -389,7 +388,6 @@ impl Parser {
                 format!("unknown access mode `{acc}`; use read, write or read_write"),
             )
         })?;
-        let _ = start;
         let span = self.line_span_of_decl();
         self.m.buffers.push(BufferDecl {
             name,
