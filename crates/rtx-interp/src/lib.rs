@@ -575,7 +575,6 @@ impl<'m> Interpreter<'m> {
             world_ray: ray,
             payload,
             closest: None,
-            scope: Scope::default(),
         };
         host.traverse(node, &ray, &mut tr)?;
         let closest = tr.closest.take();
