@@ -86,6 +86,20 @@ pub struct Candidate<'a> {
     pub transform: Option<Transform>,
 }
 
+/// A hit computed by the host's fixed-function code (a built-in triangle).
+#[derive(Clone, Copy, Debug)]
+pub struct FixedHit<'a> {
+    pub t: f64,
+    pub primitive: u32,
+    pub scope: Scope,
+    pub materials: &'a [MaterialBinding],
+    pub transform: Option<Transform>,
+    /// The material slot reported.
+    pub material: u32,
+    /// Attributes the hit writes (the others stay unset).
+    pub attributes: &'a [(AttrId, Value)],
+}
+
 /// Whether traversal goes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Flow {
@@ -343,6 +357,46 @@ impl<'a> Traversal<'a> {
         })
     }
 
+    /// Offers a hit the host computed itself (built-in triangles): the candidate protocol as
+    /// if an intersection program had called `potential_intersection` with `hit.t`, stored
+    /// `hit.attributes` and reported `hit.material`.
+    pub fn fixed_function_hit(&mut self, hit: FixedHit) -> Result<Flow, Trap> {
+        let ray = match &hit.transform {
+            Some(t) => transform_ray(&self.world_ray, t),
+            None => self.world_ray,
+        };
+        if !(hit.t >= ray.tmin && hit.t <= self.world_ray.tmax) {
+            return Ok(Flow::Continue);
+        }
+        let mut pending_attrs = vec![None; self.interp.module.attributes.len()];
+        for (a, v) in hit.attributes {
+            pending_attrs[a.index()] = Some(v.clone());
+        }
+        let mut st = IsectState {
+            tr_ray: ray,
+            candidate: Candidate {
+                intersection: ProgId::new(0),
+                primitive: hit.primitive,
+                scope: hit.scope,
+                materials: hit.materials,
+                transform: hit.transform,
+            },
+            pending_t: Some(hit.t),
+            pending_attrs,
+            closest: &mut self.closest,
+            payload: self.payload,
+            terminated: false,
+            world_tmax: &mut self.world_ray.tmax,
+        };
+        self.interp
+            .report(self.host, self.thread, &mut st, hit.material)?;
+        Ok(if st.terminated {
+            Flow::Terminate
+        } else {
+            Flow::Continue
+        })
+    }
+
     /// Runs a selector's visit program; each `visit` it executes calls `child`.
     pub fn visit(
         &mut self,
@@ -402,7 +456,9 @@ impl<'a> Traversal<'a> {
     }
 }
 
-fn transform_ray(r: &Ray, t: &Transform) -> Ray {
+/// The ray in the object space of `t`: f32 rays in f32, f64 rays in f64 (the host's
+/// traversal and the interpreter must transform identically).
+pub fn transform_ray(r: &Ray, t: &Transform) -> Ray {
     let m = &t.world_to_object;
     let mut out = *r;
     if r.precision == ScalarType::F32 {

@@ -141,7 +141,8 @@ impl Value {
         if lanes.len() == 1 {
             return Value::S(lanes[0]);
         }
-        let mut l = [lanes[0]; 4];
+        // Unused lanes are zero, so that equal vectors compare equal.
+        let mut l = [Scalar::zero(lanes[0].ty()); 4];
         l[..lanes.len()].copy_from_slice(lanes);
         Value::V(l, lanes.len() as u8)
     }

@@ -1,0 +1,321 @@
+//! Acceleration structures: binary BVHs built with obvhs over primitive boxes, and the
+//! traversal loop every ray query shares.
+
+use glam::Vec3A;
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::{builder::build_bvh2, Bvh2};
+use obvhs::BvhBuildParams;
+use rtx_interp::{Flow, Ray, Trap};
+use std::time::{Duration, Instant};
+
+/// How an acceleration structure is built (chosen per acceleration object).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BuildQuality {
+    /// No structure: every primitive's box is tested. For groups of a few children.
+    None,
+    /// PLOC with a small search radius and little reinsertion: quick to build.
+    Fast,
+    /// PLOC with a wide search and parallel reinsertion: the high-quality SAH build.
+    Sah,
+    /// `Sah` with spatial pre-splits of large boxes. A primitive may then sit in several
+    /// leaves, so an any hit program can run more than once for it.
+    SahSplits,
+}
+
+impl BuildQuality {
+    pub const ALL: [BuildQuality; 4] = [
+        BuildQuality::None,
+        BuildQuality::Fast,
+        BuildQuality::Sah,
+        BuildQuality::SahSplits,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            BuildQuality::None => "none",
+            BuildQuality::Fast => "fast",
+            BuildQuality::Sah => "sah",
+            BuildQuality::SahSplits => "sah_splits",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<BuildQuality> {
+        BuildQuality::ALL.into_iter().find(|q| q.name() == s)
+    }
+    fn params(self) -> BvhBuildParams {
+        match self {
+            BuildQuality::Fast => BvhBuildParams::fast_build(),
+            BuildQuality::Sah | BuildQuality::None => BvhBuildParams::slow_build(),
+            BuildQuality::SahSplits => BvhBuildParams::slow_build(),
+        }
+    }
+}
+
+/// What a build cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BuildStats {
+    pub primitives: usize,
+    pub nodes: usize,
+    /// Bytes of the structure: nodes, the primitive index list and the primitive table.
+    pub bytes: usize,
+    pub time: Duration,
+    /// Whether this was a refit rather than a build.
+    pub refit: bool,
+}
+
+impl BuildStats {
+    pub fn bytes_per_primitive(&self) -> f64 {
+        if self.primitives == 0 {
+            0.0
+        } else {
+            self.bytes as f64 / self.primitives as f64
+        }
+    }
+}
+
+/// A built structure over primitive boxes. Leaves refer to primitives by their position in
+/// the box list given to [`Bvh::build`].
+#[derive(Clone)]
+pub struct Bvh {
+    quality: BuildQuality,
+    /// Empty for quality `none`, and when there are no valid boxes.
+    bvh: Option<Bvh2>,
+    /// The boxes built over (invalid boxes are kept but never entered).
+    boxes: Vec<Aabb>,
+    pub stats: BuildStats,
+}
+
+fn valid(b: &Aabb) -> bool {
+    b.min.cmple(b.max).all() && b.min.is_finite() && b.max.is_finite()
+}
+
+impl Bvh {
+    pub fn build(quality: BuildQuality, boxes: Vec<Aabb>) -> Bvh {
+        let start = Instant::now();
+        let valid_ids: Vec<u32> = (0..boxes.len() as u32)
+            .filter(|&i| valid(&boxes[i as usize]))
+            .collect();
+        let bvh = if quality == BuildQuality::None || valid_ids.is_empty() {
+            None
+        } else {
+            let vb: Vec<Aabb> = valid_ids.iter().map(|&i| boxes[i as usize]).collect();
+            let mut params = quality.params();
+            params.pre_split = false;
+            let mut t = Duration::default();
+            let mut bvh = if quality == BuildQuality::SahSplits {
+                split_build(&vb, params)
+            } else {
+                build_bvh2(&vb, params, &mut t)
+            };
+            // Map leaves back to the caller's primitive numbering.
+            for p in bvh.primitive_indices.iter_mut() {
+                *p = valid_ids[*p as usize];
+            }
+            Some(bvh)
+        };
+        let mut b = Bvh {
+            quality,
+            bvh,
+            boxes,
+            stats: BuildStats::default(),
+        };
+        b.stats = b.measure(start.elapsed(), false);
+        b
+    }
+
+    fn measure(&self, time: Duration, refit: bool) -> BuildStats {
+        let (nodes, indices) = match &self.bvh {
+            Some(b) => (b.nodes.len(), b.primitive_indices.len()),
+            None => (0, 0),
+        };
+        BuildStats {
+            primitives: self.boxes.len(),
+            nodes,
+            bytes: nodes * std::mem::size_of::<obvhs::bvh2::node::Bvh2Node>()
+                + indices * 4
+                + self.boxes.len() * std::mem::size_of::<Aabb>(),
+            time,
+            refit,
+        }
+    }
+
+    /// Refits to new boxes (same count, same order): leaf boxes are recomputed and inner
+    /// nodes grown bottom-up. The tree shape is kept, so quality degrades as things move.
+    pub fn refit(&mut self, boxes: Vec<Aabb>) -> bool {
+        if boxes.len() != self.boxes.len()
+            || boxes
+                .iter()
+                .zip(&self.boxes)
+                .any(|(a, b)| valid(a) != valid(b))
+            || self.quality == BuildQuality::SahSplits
+        {
+            // A primitive appeared or vanished, or splits would need recomputing: rebuild.
+            *self = Bvh::build(self.quality, boxes);
+            return false;
+        }
+        let start = Instant::now();
+        self.boxes = boxes;
+        if let Some(bvh) = &mut self.bvh {
+            for n in 0..bvh.nodes.len() {
+                let node = bvh.nodes[n];
+                if node.is_leaf() {
+                    let mut b = Aabb::INVALID;
+                    for k in node.first_index..node.first_index + node.prim_count {
+                        b = b.union(&self.boxes[bvh.primitive_indices[k as usize] as usize]);
+                    }
+                    bvh.nodes[n].set_aabb(b);
+                }
+            }
+            bvh.refit_all();
+        }
+        self.stats = self.measure(start.elapsed(), true);
+        true
+    }
+
+    /// The box around everything (invalid when empty).
+    pub fn bounds(&self) -> Aabb {
+        match &self.bvh {
+            Some(b) if !b.nodes.is_empty() => *b.nodes[0].aabb(),
+            _ => self
+                .boxes
+                .iter()
+                .filter(|b| valid(b))
+                .fold(Aabb::INVALID, |a, b| a.union(b)),
+        }
+    }
+
+    /// Visits the primitives whose boxes `ray` enters before `tmax(cx)`, nearest box first,
+    /// until `leaf` returns [`Flow::Terminate`]. `tmax` is read again at every node, so the
+    /// search narrows as hits are accepted.
+    pub fn traverse<C: ?Sized>(
+        &self,
+        ray: &Ray,
+        cx: &mut C,
+        tmax: fn(&C) -> f64,
+        mut leaf: impl FnMut(&mut C, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap> {
+        let slab = Slab::new(ray);
+        let Some(bvh) = &self.bvh else {
+            for (i, b) in self.boxes.iter().enumerate() {
+                if valid(b)
+                    && slab.enter(b, ray.tmin, tmax(cx)).is_some()
+                    && leaf(cx, i as u32)? == Flow::Terminate
+                {
+                    return Ok(Flow::Terminate);
+                }
+            }
+            return Ok(Flow::Continue);
+        };
+        let nodes = &bvh.nodes;
+        let mut stack: Vec<u32> = Vec::with_capacity(64);
+        if slab.enter(nodes[0].aabb(), ray.tmin, tmax(cx)).is_some() {
+            stack.push(0);
+        }
+        while let Some(n) = stack.pop() {
+            let node = &nodes[n as usize];
+            if node.is_leaf() {
+                for k in node.first_index..node.first_index + node.prim_count {
+                    if leaf(cx, bvh.primitive_indices[k as usize])? == Flow::Terminate {
+                        return Ok(Flow::Terminate);
+                    }
+                }
+                continue;
+            }
+            let t = tmax(cx);
+            let (l, r) = (node.first_index, node.first_index + 1);
+            let tl = slab.enter(nodes[l as usize].aabb(), ray.tmin, t);
+            let tr = slab.enter(nodes[r as usize].aabb(), ray.tmin, t);
+            match (tl, tr) {
+                (Some(a), Some(b)) => {
+                    // Push the far child first so the near one is popped next.
+                    if a <= b {
+                        stack.push(r);
+                        stack.push(l);
+                    } else {
+                        stack.push(l);
+                        stack.push(r);
+                    }
+                }
+                (Some(_), None) => stack.push(l),
+                (None, Some(_)) => stack.push(r),
+                (None, None) => {}
+            }
+        }
+        Ok(Flow::Continue)
+    }
+}
+
+fn split_build(boxes: &[Aabb], params: BvhBuildParams) -> Bvh2 {
+    // obvhs splits triangles, not boxes: split each large box into halves along its longest
+    // axis until it is no larger than a few times the average, then build over the pieces.
+    let avg = boxes.iter().map(|b| b.half_area()).sum::<f32>() / boxes.len() as f32;
+    let mut pieces = Vec::with_capacity(boxes.len());
+    let mut ids = Vec::with_capacity(boxes.len());
+    for (i, b) in boxes.iter().enumerate() {
+        let mut work = vec![(*b, 0)];
+        while let Some((b, depth)) = work.pop() {
+            if depth < 4 && b.half_area() > 8.0 * avg {
+                let axis = b.largest_axis();
+                let mid = b.center_axis(axis);
+                let (mut lo, mut hi) = (b, b);
+                lo.max[axis] = mid;
+                hi.min[axis] = mid;
+                work.push((lo, depth + 1));
+                work.push((hi, depth + 1));
+            } else {
+                pieces.push(b);
+                ids.push(i as u32);
+            }
+        }
+    }
+    let mut t = Duration::default();
+    let mut bvh = build_bvh2(&pieces, params, &mut t);
+    for p in bvh.primitive_indices.iter_mut() {
+        *p = ids[*p as usize];
+    }
+    bvh.uses_spatial_splits = true;
+    bvh
+}
+
+/// The slab test in f64 against f32 boxes, with the interval widened by a few ulps of f32
+/// so that rounding in the object-space ray can never cull a primitive the exact test hits.
+struct Slab {
+    org: [f64; 3],
+    inv: [f64; 3],
+}
+
+impl Slab {
+    fn new(r: &Ray) -> Slab {
+        Slab {
+            org: r.origin,
+            inv: r.direction.map(|d| 1.0 / d),
+        }
+    }
+    fn enter(&self, b: &Aabb, tmin: f64, tmax: f64) -> Option<f64> {
+        let (lo, hi): (Vec3A, Vec3A) = (b.min, b.max);
+        let mut t0 = tmin;
+        let mut t1 = tmax;
+        for a in 0..3 {
+            let (l, h) = (lo[a] as f64, hi[a] as f64);
+            // Pad the box by its own scale (f32 rounding of the geometry and the ray).
+            let pad = (l.abs().max(h.abs()).max(self.org[a].abs())) * 4e-7;
+            let (l, h) = (l - pad, h + pad);
+            let mut ta = (l - self.org[a]) * self.inv[a];
+            let mut tb = (h - self.org[a]) * self.inv[a];
+            if ta.is_nan() || tb.is_nan() {
+                // 0 * inf: the ray lies in the slab's plane; inside it if the origin is.
+                if self.org[a] < l || self.org[a] > h {
+                    return None;
+                }
+                continue;
+            }
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+            if t0 > t1 {
+                return None;
+            }
+        }
+        Some(t0)
+    }
+}

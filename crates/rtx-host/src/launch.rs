@@ -1,0 +1,527 @@
+//! Building what is dirty, validating bindings, and running launches in parallel tiles.
+
+use crate::accel::{BuildStats, Bvh};
+use crate::context::*;
+use crate::scope::{validate, Tables};
+use crate::traverse::{walk, QueryHit, QueryVisitor, SceneHost};
+use crate::HostError;
+use glam::Vec3A;
+use obvhs::aabb::Aabb;
+use rayon::prelude::*;
+use rtx_interp::{Interpreter, LaunchOutcome, Ray, Scope, Trap};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Receives `printf` lines.
+pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;
+
+/// A GeometryGroup's primitive table ((child slot, primitive) per box) and boxes.
+type PrimBoxes = (Vec<(u32, u32)>, Vec<Aabb>);
+
+/// How launches run.
+#[derive(Clone)]
+pub struct LaunchConfig {
+    /// Fuel, recursion limit, printf filter, whether exceptions run the exception program.
+    pub interp: rtx_interp::Config,
+    /// Worker threads; `None` uses rayon's global pool (one per core).
+    pub threads: Option<usize>,
+    /// Tile size in launch indices (x, y); tiles are the unit of parallel work.
+    pub tile: [u32; 2],
+    /// Where `printf` lines go; standard output when `None`.
+    pub print: Option<PrintSink>,
+}
+
+impl Default for LaunchConfig {
+    fn default() -> LaunchConfig {
+        LaunchConfig {
+            interp: rtx_interp::Config {
+                printf: rtx_interp::PrintFilter::Off,
+                ..Default::default()
+            },
+            threads: None,
+            tile: [16, 16],
+            print: None,
+        }
+    }
+}
+
+/// What a launch did.
+#[derive(Clone, Debug, Default)]
+pub struct LaunchStats {
+    pub indices: u64,
+    /// Launch indices that raised an exception (the exception program ran for each).
+    pub exceptions: u64,
+    /// Rays traced (every `trace`, all ray types).
+    pub rays: u64,
+    pub time: Duration,
+    /// Structures built or refitted before the launch.
+    pub builds: Vec<(AccelHandle, BuildStats)>,
+}
+
+type Built = (Vec<(u32, u32)>, Bvh);
+
+struct Job {
+    accel: AccelHandle,
+    node: NodeHandle,
+    refit: bool,
+    old: Option<Bvh>,
+    result: Option<Result<Built, HostError>>,
+}
+
+impl Context {
+    /// Checks every variable, buffer and texture the scene's programs read (for entry
+    /// `entry`'s programs, or all entries), without launching.
+    pub fn validate(&self, entry: Option<usize>) -> Result<(), HostError> {
+        let tables = Tables::new(self);
+        validate(self, &tables, entry)
+    }
+
+    /// Builds or refits every acceleration structure that needs it. Independent
+    /// GeometryGroup structures build in parallel; Group structures follow, children first.
+    pub fn build(&mut self) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
+        let order = self.post_order()?;
+        let mut report = Vec::new();
+        // 1. GeometryGroups: one job per acceleration object (shared objects build once).
+        let mut jobs: Vec<Job> = Vec::new();
+        let mut first_user: HashMap<AccelHandle, NodeHandle> = HashMap::new();
+        for &n in &order {
+            if let NodeKind::GeometryGroup { accel, .. } = &self.nodes[n.index()].kind {
+                match first_user.get(accel) {
+                    Some(&other) => self.check_shared(*accel, other, n)?,
+                    None => {
+                        first_user.insert(*accel, n);
+                        let acc = &mut self.accels[accel.index()];
+                        if acc.state != AccelState::Clean || acc.built.is_none() {
+                            jobs.push(Job {
+                                accel: *accel,
+                                node: n,
+                                refit: acc.state == AccelState::NeedsRefit,
+                                old: acc.built.take(),
+                                result: None,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        let changed = !jobs.is_empty() || self.graph_changed;
+        if !jobs.is_empty() {
+            let tables = Tables::new(self);
+            let host = SceneHost::new(self, &tables);
+            let interp_module = self.module.clone();
+            let interp = Interpreter::new(&interp_module, self.config.interp.clone());
+            let run = |jobs: &mut Vec<Job>| {
+                jobs.par_iter_mut().for_each(|job| {
+                    job.result = Some(geometry_group_boxes(&host, &interp, job.node).map(
+                        |(prims, boxes)| {
+                            let quality = host.ctx.accels[job.accel.index()].quality;
+                            let bvh = match (job.refit, job.old.take()) {
+                                (true, Some(mut old)) => {
+                                    old.refit(boxes);
+                                    old
+                                }
+                                _ => Bvh::build(quality, boxes),
+                            };
+                            (prims, bvh)
+                        },
+                    ));
+                })
+            };
+            self.in_pool(|| run(&mut jobs))?;
+        }
+        for job in jobs {
+            let (prims, bvh) = job.result.expect("every job ran")?;
+            report.push((job.accel, bvh.stats));
+            let acc = &mut self.accels[job.accel.index()];
+            acc.prims = prims;
+            acc.built = Some(bvh);
+            acc.state = AccelState::Clean;
+        }
+        // 2. Groups, children before parents. A group is refitted when anything below it
+        // may have moved, and rebuilt when it is dirty.
+        let mut memo: HashMap<NodeHandle, Aabb> = HashMap::new();
+        let mut done: Vec<AccelHandle> = Vec::new();
+        for &n in &order {
+            let NodeKind::Group { children, accel } = &self.nodes[n.index()].kind else {
+                continue;
+            };
+            let acc = &self.accels[accel.index()];
+            if done.contains(accel) {
+                continue;
+            }
+            if acc.state == AccelState::Clean && acc.built.is_some() && !changed {
+                continue;
+            }
+            let boxes: Vec<Aabb> = children
+                .iter()
+                .map(|c| self.node_bounds(*c, &mut memo))
+                .collect();
+            let (accel, quality) = (*accel, acc.quality);
+            let acc = &mut self.accels[accel.index()];
+            let bvh = match (acc.state, acc.built.take()) {
+                (AccelState::NeedsBuild, _) | (_, None) => Bvh::build(quality, boxes),
+                (_, Some(mut old)) => {
+                    old.refit(boxes);
+                    old
+                }
+            };
+            report.push((accel, bvh.stats));
+            acc.prims = (0..children.len() as u32).map(|i| (i, 0)).collect();
+            acc.built = Some(bvh);
+            acc.state = AccelState::Clean;
+            done.push(accel);
+        }
+        self.graph_changed = false;
+        Ok(report)
+    }
+
+    fn in_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> Result<R, HostError> {
+        match self.config.threads {
+            None => Ok(f()),
+            Some(n) => {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build()
+                    .map_err(|e| HostError::new(format!("cannot start {n} threads: {e}")))?;
+                Ok(pool.install(f))
+            }
+        }
+    }
+
+    /// Two GeometryGroups may share an acceleration object only if their children have
+    /// the same primitive counts, slot by slot (Figure 6: same geometry, other materials).
+    fn check_shared(
+        &self,
+        accel: AccelHandle,
+        a: NodeHandle,
+        b: NodeHandle,
+    ) -> Result<(), HostError> {
+        let counts = |n: NodeHandle| -> Vec<u32> {
+            match &self.nodes[n.index()].kind {
+                NodeKind::GeometryGroup { children, .. } => children
+                    .iter()
+                    .map(|i| {
+                        self.geometries[self.instances[i.index()].geometry.index()]
+                            .primitive_count()
+                    })
+                    .collect(),
+                _ => Vec::new(),
+            }
+        };
+        if counts(a) != counts(b) {
+            return Err(HostError::new(format!(
+                "acceleration {} is shared by {} and {}, whose children have different primitives",
+                accel.0,
+                self.describe(Object::Node(a)),
+                self.describe(Object::Node(b))
+            )));
+        }
+        Ok(())
+    }
+
+    /// Every node, children before parents; an error on a cycle.
+    fn post_order(&self) -> Result<Vec<NodeHandle>, HostError> {
+        #[derive(Clone, Copy, PartialEq)]
+        enum Mark {
+            New,
+            Open,
+            Done,
+        }
+        let mut mark = vec![Mark::New; self.nodes.len()];
+        let mut out = Vec::with_capacity(self.nodes.len());
+        for root in 0..self.nodes.len() {
+            if mark[root] != Mark::New {
+                continue;
+            }
+            let mut stack = vec![(root, 0usize)];
+            mark[root] = Mark::Open;
+            while let Some(&mut (n, ref mut next)) = stack.last_mut() {
+                let kids: &[NodeHandle] = match &self.nodes[n].kind {
+                    NodeKind::Group { children, .. } | NodeKind::Selector { children, .. } => {
+                        children
+                    }
+                    NodeKind::Transform { child, .. } => child.as_slice(),
+                    NodeKind::GeometryGroup { .. } => &[],
+                };
+                if let Some(c) = kids.get(*next) {
+                    *next += 1;
+                    match mark[c.index()] {
+                        Mark::New => {
+                            mark[c.index()] = Mark::Open;
+                            stack.push((c.index(), 0));
+                        }
+                        Mark::Open => {
+                            return Err(HostError::new(format!(
+                                "the node graph has a cycle through {}",
+                                self.describe(Object::Node(*c))
+                            )))
+                        }
+                        Mark::Done => {}
+                    }
+                } else {
+                    mark[n] = Mark::Done;
+                    out.push(NodeHandle(n as u32));
+                    stack.pop();
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// The box of a node in its parent's space (children must be built).
+    fn node_bounds(&self, n: NodeHandle, memo: &mut HashMap<NodeHandle, Aabb>) -> Aabb {
+        if let Some(b) = memo.get(&n) {
+            return *b;
+        }
+        let b = match &self.nodes[n.index()].kind {
+            NodeKind::GeometryGroup { accel, .. } | NodeKind::Group { accel, .. } => self.accels
+                [accel.index()]
+            .built
+            .as_ref()
+            .map(|b| b.bounds())
+            .unwrap_or(Aabb::INVALID),
+            NodeKind::Selector { children, .. } => children
+                .iter()
+                .fold(Aabb::INVALID, |a, c| a.union(&self.node_bounds(*c, memo))),
+            NodeKind::Transform { matrix, child } => match child {
+                Some(c) => transform_box(&self.node_bounds(*c, memo), &matrix.forward),
+                None => Aabb::INVALID,
+            },
+        };
+        memo.insert(n, b);
+        b
+    }
+
+    /// Builds what is dirty, validates entry `entry`'s bindings, and runs its ray generation
+    /// program for every index of the grid (`dims`: 1 to 3 sizes).
+    pub fn launch(&mut self, entry: usize, dims: &[u32]) -> Result<LaunchStats, HostError> {
+        self.launch_with_progress(entry, dims, &|_, _| {})
+    }
+
+    /// As [`Context::launch`], calling `progress(done, total)` as tiles finish.
+    pub fn launch_with_progress(
+        &mut self,
+        entry: usize,
+        dims: &[u32],
+        progress: &(dyn Fn(u64, u64) + Sync),
+    ) -> Result<LaunchStats, HostError> {
+        let Some(&e) = self.entries.get(entry) else {
+            return Err(HostError::new(format!(
+                "entry point {entry} does not exist ({} entries)",
+                self.entries.len()
+            )));
+        };
+        if dims.is_empty() || dims.len() > 3 {
+            return Err(HostError::new("a launch has 1 to 3 dimensions"));
+        }
+        let mut dim = [1u32; 3];
+        dim[..dims.len()].copy_from_slice(dims);
+        self.validate(Some(entry))?;
+        let builds = self.build()?;
+        let start = Instant::now();
+        let tables = Tables::new(self);
+        let host = SceneHost::new(self, &tables);
+        let module = self.module.clone();
+        let interp = Interpreter::new(&module, self.config.interp.clone());
+        let [tw, th] = self.config.tile.map(|t| t.max(1));
+        let mut tiles = Vec::new();
+        for z in 0..dim[2] {
+            for y in (0..dim[1]).step_by(th as usize) {
+                for x in (0..dim[0]).step_by(tw as usize) {
+                    tiles.push([x, y, z]);
+                }
+            }
+        }
+        let total = dim.iter().map(|&d| d as u64).product::<u64>();
+        let done = AtomicU64::new(0);
+        let exceptions = AtomicU64::new(0);
+        let abort = AtomicBool::new(false);
+        // The first error in launch order, so that the message is the same on every run.
+        let first_error: Mutex<Option<(u64, Trap)>> = Mutex::new(None);
+        let run_tile = |t: &[u32; 3]| {
+            if abort.load(Ordering::Relaxed) {
+                return;
+            }
+            let mut n = 0u64;
+            for y in t[1]..(t[1] + th).min(dim[1]) {
+                for x in t[0]..(t[0] + tw).min(dim[0]) {
+                    let idx = [x, y, t[2]];
+                    n += 1;
+                    match interp.launch_index(&host, e.raygen, e.exception, idx, dim) {
+                        Ok(LaunchOutcome::Completed) => {}
+                        Ok(LaunchOutcome::Exception { .. }) => {
+                            exceptions.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(trap) => {
+                            let linear = (idx[2] as u64 * dim[1] as u64 + idx[1] as u64)
+                                * dim[0] as u64
+                                + idx[0] as u64;
+                            let mut fe = first_error.lock().unwrap_or_else(|p| p.into_inner());
+                            if fe.as_ref().is_none_or(|(i, _)| linear < *i) {
+                                *fe = Some((linear, trap));
+                            }
+                            abort.store(true, Ordering::Relaxed);
+                            return;
+                        }
+                    }
+                }
+            }
+            let d = done.fetch_add(n, Ordering::Relaxed) + n;
+            progress(d, total);
+        };
+        self.in_pool(|| tiles.par_iter().for_each(run_tile))?;
+        if let Some((linear, trap)) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            let x = linear % dim[0] as u64;
+            let y = linear / dim[0] as u64 % dim[1] as u64;
+            let z = linear / (dim[0] as u64 * dim[1] as u64);
+            return Err(HostError::new(format!(
+                "launch index ({x}, {y}, {z}): {trap}"
+            )));
+        }
+        Ok(LaunchStats {
+            indices: total,
+            exceptions: exceptions.into_inner(),
+            rays: host.rays.load(Ordering::Relaxed),
+            time: start.elapsed(),
+            builds,
+        })
+    }
+
+    /// A fixed-function ray query against built-in triangles under `root`: the closest hit,
+    /// or with `any` the first hit found. Structures must be built ([`Context::build`]).
+    pub fn query(
+        &self,
+        root: NodeHandle,
+        ray: &Ray,
+        any: bool,
+    ) -> Result<Option<QueryHit>, HostError> {
+        let tables = Tables::new(self);
+        let host = SceneHost::new(self, &tables);
+        self.query_with(&host, root, ray, any)
+    }
+
+    /// Many queries in parallel (one result per ray, in order).
+    pub fn query_batch(
+        &self,
+        root: NodeHandle,
+        rays: &[Ray],
+        any: bool,
+    ) -> Result<Vec<Option<QueryHit>>, HostError> {
+        let tables = Tables::new(self);
+        let host = SceneHost::new(self, &tables);
+        self.in_pool(|| {
+            rays.par_iter()
+                .map(|r| self.query_with(&host, root, r, any))
+                .collect::<Result<Vec<_>, _>>()
+        })?
+    }
+
+    fn query_with(
+        &self,
+        host: &SceneHost,
+        root: NodeHandle,
+        ray: &Ray,
+        any: bool,
+    ) -> Result<Option<QueryHit>, HostError> {
+        let mut v = QueryVisitor {
+            tmax: ray.tmax,
+            any,
+            hit: None,
+        };
+        walk(host, &mut v, root.0, ray, None).map_err(|t| HostError::new(t.to_string()))?;
+        Ok(v.hit)
+    }
+}
+
+/// The primitive table and boxes of a GeometryGroup: exact boxes for triangles, the bounds
+/// program's boxes for programmable geometry.
+fn geometry_group_boxes(
+    host: &SceneHost,
+    interp: &Interpreter,
+    node: NodeHandle,
+) -> Result<PrimBoxes, HostError> {
+    let ctx = host.ctx;
+    let NodeKind::GeometryGroup { children, .. } = &ctx.nodes[node.index()].kind else {
+        unreachable!()
+    };
+    let mut prims = Vec::new();
+    let mut boxes = Vec::new();
+    for (slot, ih) in children.iter().enumerate() {
+        let inst = &ctx.instances[ih.index()];
+        let geo = &ctx.geometries[inst.geometry.index()];
+        match &geo.kind {
+            GeometryKind::Triangles(mesh) => {
+                for (p, t) in mesh.indices.iter().enumerate() {
+                    let v = t.map(|i| Vec3A::from(mesh.vertices[i as usize]));
+                    prims.push((slot as u32, p as u32));
+                    boxes.push(Aabb::new(
+                        v[0].min(v[1]).min(v[2]),
+                        v[0].max(v[1]).max(v[2]),
+                    ));
+                }
+            }
+            GeometryKind::Programmable {
+                primitives, bounds, ..
+            } => {
+                let scope = Scope {
+                    geometry_instance: Some(ih.0),
+                    geometry: Some(inst.geometry.0),
+                    material: None,
+                    node: None,
+                };
+                for p in 0..*primitives {
+                    let b = interp.bounds(host, *bounds, &scope, p).map_err(|t| {
+                        HostError::new(format!(
+                            "bounds program @{} for primitive {p} of {}: {t}",
+                            ctx.module().program(*bounds).name,
+                            ctx.describe(Object::Instance(*ih))
+                        ))
+                    })?;
+                    prims.push((slot as u32, p));
+                    // A primitive without a box can never be hit.
+                    boxes.push(match b {
+                        Some((lo, hi)) => Aabb::new(Vec3A::from(lo), Vec3A::from(hi)),
+                        None => Aabb::INVALID,
+                    });
+                }
+            }
+        }
+    }
+    Ok((prims, boxes))
+}
+
+/// The box around a transformed box, widened so that f32 rounding never shrinks it.
+fn transform_box(b: &Aabb, m: &[[f64; 4]; 3]) -> Aabb {
+    if !(b.min.cmple(b.max).all()) {
+        return Aabb::INVALID;
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for c in 0..8 {
+        let p = [
+            if c & 1 == 0 { b.min.x } else { b.max.x } as f64,
+            if c & 2 == 0 { b.min.y } else { b.max.y } as f64,
+            if c & 4 == 0 { b.min.z } else { b.max.z } as f64,
+        ];
+        for i in 0..3 {
+            let v = m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3];
+            lo[i] = lo[i].min(v);
+            hi[i] = hi[i].max(v);
+        }
+    }
+    let pad = |x: f64| x.abs() * 1e-6 + 1e-30;
+    Aabb::new(
+        Vec3A::new(
+            (lo[0] - pad(lo[0])) as f32,
+            (lo[1] - pad(lo[1])) as f32,
+            (lo[2] - pad(lo[2])) as f32,
+        ),
+        Vec3A::new(
+            (hi[0] + pad(hi[0])) as f32,
+            (hi[1] + pad(hi[1])) as f32,
+            (hi[2] + pad(hi[2])) as f32,
+        ),
+    )
+}

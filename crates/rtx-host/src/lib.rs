@@ -1,0 +1,49 @@
+//! The host API: what a Rust program uses the way an OptiX 2010 program uses its host API
+//! (paper sections 3.2, 3.3, 3.5, 4 and 5).
+//!
+//! A [`Context`] owns a verified IR module, the entry points (ray generation plus exception
+//! program), a miss program per ray type, typed variables on every object, buffers, texture
+//! samplers, the node graph (Group, GeometryGroup, Transform, Selector over
+//! GeometryInstances of Geometry and Materials) and its acceleration structures.
+//! [`Context::launch`] validates variable bindings against the programs' declarations,
+//! builds what is dirty, and runs the launch grid in parallel tiles.
+//!
+//! Until the JIT exists, launches run on the reference interpreter ([`rtx_interp`]); the
+//! traversal, triangle test and variable resolution here are shared by every backend.
+
+pub mod accel;
+pub mod buffer;
+mod context;
+mod launch;
+mod scope;
+mod traverse;
+pub mod triangle;
+
+pub use accel::{BuildQuality, BuildStats};
+pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
+pub use context::*;
+pub use launch::{LaunchConfig, LaunchStats, PrintSink};
+pub use rtx_interp::{Ray, Scalar, Value};
+pub use traverse::QueryHit;
+
+/// An error from the host API or a launch. The message names the objects involved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostError {
+    pub message: String,
+}
+
+impl HostError {
+    pub fn new(message: impl Into<String>) -> HostError {
+        HostError {
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for HostError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for HostError {}

@@ -1,0 +1,473 @@
+//! The scene as the interpreter sees it: variable lookups through the scope tables, buffer
+//! and texture access, and traversal of the node graph with its transform stack.
+//!
+//! One walk serves two visitors: the interpreter's (which runs intersection, any hit and
+//! visit programs) and the fixed-function query used by tests and batch ray queries.
+
+use crate::context::*;
+use crate::scope::{Slot, Tables};
+use crate::triangle::{intersect_f32, intersect_f64};
+use rtx_interp::{
+    transform_ray, Candidate, FixedHit, Flow, Host, MaterialBinding, Ray, Scalar, Scope, Transform,
+    Trap, Traversal, Value,
+};
+use rtx_ir::{AttrId, BufferId, ProgId, ScalarType, TextureId, VarId};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+pub(crate) struct SceneHost<'a> {
+    pub ctx: &'a Context,
+    pub tables: &'a Tables,
+    /// Material bindings per instance, per ray type.
+    pub bindings: Vec<Vec<Vec<MaterialBinding>>>,
+    pub barycentrics: Option<AttrId>,
+    pub normal: Option<AttrId>,
+    pub rays: AtomicU64,
+}
+
+impl<'a> SceneHost<'a> {
+    pub(crate) fn new(ctx: &'a Context, tables: &'a Tables) -> SceneHost<'a> {
+        let m = ctx.module();
+        let bindings = ctx
+            .instances
+            .iter()
+            .map(|inst| {
+                (0..ctx.miss.len())
+                    .map(|rt| {
+                        inst.materials
+                            .iter()
+                            .map(|mh| {
+                                let (ch, ah) = ctx.materials[mh.index()].programs[rt];
+                                MaterialBinding {
+                                    material: mh.0,
+                                    closest_hit: ch,
+                                    any_hit: ah,
+                                }
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        SceneHost {
+            ctx,
+            tables,
+            bindings,
+            barycentrics: m.find_attr("triangle_barycentrics"),
+            normal: m.find_attr("triangle_normal"),
+            rays: AtomicU64::new(0),
+        }
+    }
+
+    fn binding(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        s: Slot,
+        name: &str,
+    ) -> Result<&Binding, String> {
+        self.tables
+            .lookup(program, scope, s)
+            .map(|(b, _)| b)
+            .ok_or_else(|| format!("`{name}` is not set in any scope this program searches"))
+    }
+
+    fn buffer_of(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+    ) -> Result<&crate::Buffer, String> {
+        let name = &self.ctx.module().buffers[buf.index()].name;
+        match self.binding(program, scope, Slot::Buffer(buf.index()), name)? {
+            Binding::Buffer(h) => Ok(&self.ctx.buffers[h.index()]),
+            _ => Err(format!("`{name}` is not bound to a buffer")),
+        }
+    }
+}
+
+fn visible(mask: u32, ray_type: u32) -> bool {
+    ray_type >= 32 || (mask >> ray_type) & 1 == 1
+}
+
+/// The transform stack's product after entering a Transform node.
+fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
+    match xf {
+        None => Transform {
+            object_to_world: m.forward,
+            world_to_object: m.inverse,
+        },
+        Some(p) => Transform {
+            object_to_world: compose(&p.object_to_world, &m.forward),
+            world_to_object: compose(&m.inverse, &p.world_to_object),
+        },
+    }
+}
+
+impl Host for SceneHost<'_> {
+    fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String> {
+        let name = &self.ctx.module().variables[var.index()].name;
+        match self.binding(program, scope, Slot::Var(var.index()), name)? {
+            Binding::Value(v) => Ok(v.clone()),
+            _ => Err(format!(
+                "`{name}` is bound to a buffer or texture, not a value"
+            )),
+        }
+    }
+    fn buffer_size(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+    ) -> Result<[u32; 3], String> {
+        Ok(self.buffer_of(program, scope, buf)?.size)
+    }
+    fn buffer_load(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+        index: [u32; 3],
+    ) -> Result<Value, String> {
+        let b = self.buffer_of(program, scope, buf)?;
+        let off = b.offset(index).ok_or("index out of range")?;
+        Ok(b.load(off, &self.ctx.module().structs))
+    }
+    fn buffer_update(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        buf: BufferId,
+        index: [u32; 3],
+        f: &mut dyn FnMut(&Value) -> Value,
+    ) -> Result<Value, String> {
+        let b = self.buffer_of(program, scope, buf)?;
+        let off = b.offset(index).ok_or("index out of range")?;
+        let structs = &self.ctx.module().structs;
+        // One write lock around read-modify-write makes atomics atomic.
+        let mut d = b.map_mut();
+        let at = off * b.elem_size;
+        let old = crate::buffer::decode(&d[at..], b.elem, structs);
+        let new = f(&old);
+        crate::buffer::encode(&new, b.elem, structs, &mut d[at..]);
+        Ok(old)
+    }
+    fn texture(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        tex: TextureId,
+        coord: [f32; 3],
+    ) -> Result<Value, String> {
+        let name = &self.ctx.module().textures[tex.index()].name;
+        match self.binding(program, scope, Slot::Texture(tex.index()), name)? {
+            Binding::Texture(h) => {
+                let s = &self.ctx.textures[h.index()];
+                Ok(crate::buffer::sample(
+                    s,
+                    &self.ctx.buffers[s.buffer.index()],
+                    coord,
+                ))
+            }
+            _ => Err(format!("`{name}` is not bound to a texture")),
+        }
+    }
+    fn traverse(&self, node: u32, ray: &Ray, tr: &mut Traversal) -> Result<Flow, Trap> {
+        self.rays.fetch_add(1, Ordering::Relaxed);
+        walk(self, &mut InterpVisitor { tr }, node, ray, None)
+    }
+    fn miss_program(&self, ray_type: u32) -> Option<ProgId> {
+        self.ctx.miss.get(ray_type as usize).copied().flatten()
+    }
+    fn print(&self, line: &str) {
+        match &self.ctx.config.print {
+            Some(f) => f(line),
+            None => println!("{line}"),
+        }
+    }
+}
+
+/// What a walk reports to.
+pub(crate) trait Visitor {
+    fn tmax(&self) -> f64;
+    fn triangle(
+        &mut self,
+        hit: FixedHit,
+        instance: InstanceHandle,
+        bary: [f32; 2],
+    ) -> Result<Flow, Trap>;
+    fn programmable(&mut self, c: Candidate, geometry: &str) -> Result<Flow, Trap>;
+    fn selector(
+        &mut self,
+        visit: ProgId,
+        scope: Scope,
+        xf: Option<Transform>,
+        children: usize,
+        child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap>;
+}
+
+struct InterpVisitor<'t, 'a> {
+    tr: &'t mut Traversal<'a>,
+}
+
+impl Visitor for InterpVisitor<'_, '_> {
+    fn tmax(&self) -> f64 {
+        self.tr.tmax()
+    }
+    fn triangle(&mut self, hit: FixedHit, _: InstanceHandle, _: [f32; 2]) -> Result<Flow, Trap> {
+        self.tr.fixed_function_hit(hit)
+    }
+    fn programmable(&mut self, c: Candidate, _: &str) -> Result<Flow, Trap> {
+        self.tr.candidate(c)
+    }
+    fn selector(
+        &mut self,
+        visit: ProgId,
+        scope: Scope,
+        xf: Option<Transform>,
+        _children: usize,
+        child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap> {
+        self.tr.visit(visit, scope, xf, &mut |sub, i| {
+            child(&mut InterpVisitor { tr: sub }, i)
+        })
+    }
+}
+
+/// The closest (or any) built-in triangle hit of a fixed-function query.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QueryHit {
+    pub t: f64,
+    pub primitive: u32,
+    pub instance: InstanceHandle,
+    pub barycentrics: [f32; 2],
+}
+
+pub(crate) struct QueryVisitor {
+    pub tmax: f64,
+    pub any: bool,
+    pub hit: Option<QueryHit>,
+}
+
+impl Visitor for QueryVisitor {
+    fn tmax(&self) -> f64 {
+        self.tmax
+    }
+    fn triangle(
+        &mut self,
+        hit: FixedHit,
+        instance: InstanceHandle,
+        bary: [f32; 2],
+    ) -> Result<Flow, Trap> {
+        if hit.t > self.tmax {
+            return Ok(Flow::Continue);
+        }
+        self.tmax = hit.t;
+        self.hit = Some(QueryHit {
+            t: hit.t,
+            primitive: hit.primitive,
+            instance,
+            barycentrics: bary,
+        });
+        Ok(if self.any {
+            Flow::Terminate
+        } else {
+            Flow::Continue
+        })
+    }
+    fn programmable(&mut self, _: Candidate, geometry: &str) -> Result<Flow, Trap> {
+        Err(Trap::Host(format!(
+            "a fixed-function query can only intersect built-in triangles; geometry `{geometry}` is programmable (launch a ray program instead)"
+        )))
+    }
+    fn selector(
+        &mut self,
+        _: ProgId,
+        _: Scope,
+        _: Option<Transform>,
+        children: usize,
+        child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap> {
+        // Without programs a selector is a group: every child is traversed.
+        for i in 0..children as u32 {
+            if child(self, i)? == Flow::Terminate {
+                return Ok(Flow::Terminate);
+            }
+        }
+        Ok(Flow::Continue)
+    }
+}
+
+fn tmax_of(v: &dyn Visitor) -> f64 {
+    v.tmax()
+}
+
+/// Walks the graph under `node` for `world_ray`, with the transform stack's product `xf`.
+pub(crate) fn walk(
+    host: &SceneHost,
+    v: &mut dyn Visitor,
+    node: u32,
+    world_ray: &Ray,
+    xf: Option<Transform>,
+) -> Result<Flow, Trap> {
+    let ctx = host.ctx;
+    let Some(n) = ctx.nodes.get(node as usize) else {
+        return Err(Trap::Host(format!(
+            "trace on node {node}, which does not exist ({} nodes)",
+            ctx.nodes.len()
+        )));
+    };
+    if !visible(n.ray_mask, world_ray.ray_type) {
+        return Ok(Flow::Continue);
+    }
+    let object_ray = || match &xf {
+        Some(t) => transform_ray(world_ray, t),
+        None => *world_ray,
+    };
+    let built = |a: &AccelHandle| {
+        ctx.accels[a.index()].built.as_ref().ok_or_else(|| {
+            Trap::Host(format!(
+                "the acceleration structure of node `{}` is not built (launch or call build() first)",
+                n.name
+            ))
+        })
+    };
+    match &n.kind {
+        NodeKind::Transform { matrix, child } => match child {
+            Some(c) => walk(host, v, c.0, world_ray, Some(push(xf, matrix))),
+            None => Ok(Flow::Continue),
+        },
+        NodeKind::Group { children, accel } => {
+            let bvh = built(accel)?;
+            let oray = object_ray();
+            bvh.traverse(&oray, v, tmax_of, |v, k| match children.get(k as usize) {
+                Some(c) => walk(host, v, c.0, world_ray, xf),
+                None => Ok(Flow::Continue),
+            })
+        }
+        NodeKind::GeometryGroup { children, accel } => {
+            let acc = &ctx.accels[accel.index()];
+            let bvh = built(accel)?;
+            let oray = object_ray();
+            let rt = world_ray.ray_type as usize;
+            bvh.traverse(&oray, v, tmax_of, |v, p| {
+                let (slot, prim) = acc.prims[p as usize];
+                let Some(&ih) = children.get(slot as usize) else {
+                    return Ok(Flow::Continue);
+                };
+                let inst = &ctx.instances[ih.index()];
+                if !visible(inst.ray_mask, world_ray.ray_type) {
+                    return Ok(Flow::Continue);
+                }
+                let geo = &ctx.geometries[inst.geometry.index()];
+                let scope = Scope {
+                    geometry_instance: Some(ih.0),
+                    geometry: Some(inst.geometry.0),
+                    material: None,
+                    node: None,
+                };
+                let materials: &[MaterialBinding] = host.bindings[ih.index()]
+                    .get(rt)
+                    .map(|b| b.as_slice())
+                    .unwrap_or(&[]);
+                match &geo.kind {
+                    GeometryKind::Programmable { intersection, .. } => v.programmable(
+                        Candidate {
+                            intersection: *intersection,
+                            primitive: prim,
+                            scope,
+                            materials,
+                            transform: xf,
+                        },
+                        &geo.name,
+                    ),
+                    GeometryKind::Triangles(mesh) => {
+                        let Some(tri) = mesh.indices.get(prim as usize) else {
+                            return Ok(Flow::Continue);
+                        };
+                        let p = tri.map(|i| mesh.vertices[i as usize]);
+                        let hit = if oray.precision == ScalarType::F64 {
+                            intersect_f64(
+                                oray.origin,
+                                oray.direction,
+                                p.map(|q| q.map(|x| x as f64)),
+                                oray.tmin,
+                                v.tmax(),
+                            )
+                        } else {
+                            intersect_f32(
+                                oray.origin.map(|x| x as f32),
+                                oray.direction.map(|x| x as f32),
+                                p,
+                                oray.tmin as f32,
+                                v.tmax() as f32,
+                            )
+                        };
+                        let Some(h) = hit else {
+                            return Ok(Flow::Continue);
+                        };
+                        let mut attrs: Vec<(AttrId, Value)> = Vec::with_capacity(2);
+                        if let Some(a) = host.barycentrics {
+                            attrs.push((
+                                a,
+                                Value::from_lanes(&[Scalar::F32(h.b1), Scalar::F32(h.b2)]),
+                            ));
+                        }
+                        if let Some(a) = host.normal {
+                            attrs.push((a, Value::f32x3(face_normal(p))));
+                        }
+                        let material = mesh
+                            .material_indices
+                            .as_ref()
+                            .and_then(|m| m.get(prim as usize).copied())
+                            .unwrap_or(0);
+                        v.triangle(
+                            FixedHit {
+                                t: h.t,
+                                primitive: prim,
+                                scope,
+                                materials,
+                                transform: xf,
+                                material,
+                                attributes: &attrs,
+                            },
+                            ih,
+                            [h.b1, h.b2],
+                        )
+                    }
+                }
+            })
+        }
+        NodeKind::Selector { children, visit } => {
+            let scope = Scope {
+                node: Some(node),
+                ..Scope::default()
+            };
+            let name = &n.name;
+            v.selector(*visit, scope, xf, children.len(), &mut |v, i| match children.get(i as usize) {
+                Some(c) => walk(host, v, c.0, world_ray, xf),
+                None => Err(Trap::Host(format!(
+                    "the visit program of selector `{name}` visits child {i}, but it has {} children",
+                    children.len()
+                ))),
+            })
+        }
+    }
+}
+
+/// The unit geometric normal (p1 - p0) x (p2 - p0) in object space, in f32.
+fn face_normal(p: [[f32; 3]; 3]) -> [f32; 3] {
+    let e1 = [p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]];
+    let e2 = [p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]];
+    let n = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if len > 0.0 {
+        n.map(|x| x / len)
+    } else {
+        n
+    }
+}

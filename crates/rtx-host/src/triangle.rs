@@ -1,0 +1,227 @@
+//! The watertight ray-triangle test of Woop, Benthin and Wald (JCGT 2013).
+//!
+//! The ray is sheared so that it runs along +z from the origin; the triangle's 2D edge
+//! functions are then evaluated in a way that gives the same sign for a shared edge from
+//! both of its triangles, so a ray through an edge or vertex never slips between them. When
+//! an f32 edge function is exactly zero it is recomputed in f64, as the paper prescribes.
+//! Backfaces are not culled.
+
+/// A hit: the distance along the (unnormalised) direction and the barycentrics of vertices 1
+/// and 2 (vertex 0 has `1 - b1 - b2`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriangleHit {
+    pub t: f64,
+    pub b1: f32,
+    pub b2: f32,
+}
+
+struct Shear {
+    k: [usize; 3],
+    s: [f64; 3],
+}
+
+fn shear(dir: [f64; 3]) -> Option<Shear> {
+    let a = dir.map(f64::abs);
+    let kz = if a[0] > a[1] {
+        if a[0] > a[2] {
+            0
+        } else {
+            2
+        }
+    } else if a[1] > a[2] {
+        1
+    } else {
+        2
+    };
+    if dir[kz] == 0.0 || !dir[kz].is_finite() {
+        return None;
+    }
+    let mut kx = (kz + 1) % 3;
+    let mut ky = (kx + 1) % 3;
+    if dir[kz] < 0.0 {
+        std::mem::swap(&mut kx, &mut ky);
+    }
+    Some(Shear {
+        k: [kx, ky, kz],
+        s: [dir[kx] / dir[kz], dir[ky] / dir[kz], 1.0 / dir[kz]],
+    })
+}
+
+/// Single precision, for f32 rays: `org`, `dir`, the vertices and `[tmin, tmax]` are all f32
+/// values. Returns the hit when `tmin <= t <= tmax`.
+pub fn intersect_f32(
+    org: [f32; 3],
+    dir: [f32; 3],
+    tri: [[f32; 3]; 3],
+    tmin: f32,
+    tmax: f32,
+) -> Option<TriangleHit> {
+    let a = dir.map(f32::abs);
+    let kz = if a[0] > a[1] {
+        if a[0] > a[2] {
+            0
+        } else {
+            2
+        }
+    } else if a[1] > a[2] {
+        1
+    } else {
+        2
+    };
+    if dir[kz] == 0.0 || !dir[kz].is_finite() {
+        return None;
+    }
+    let mut kx = (kz + 1) % 3;
+    let mut ky = (kx + 1) % 3;
+    if dir[kz] < 0.0 {
+        std::mem::swap(&mut kx, &mut ky);
+    }
+    let sx = dir[kx] / dir[kz];
+    let sy = dir[ky] / dir[kz];
+    let sz = 1.0 / dir[kz];
+    let rel = |p: [f32; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
+    let (pa, pb, pc) = (rel(tri[0]), rel(tri[1]), rel(tri[2]));
+    let ax = pa[kx] - sx * pa[kz];
+    let ay = pa[ky] - sy * pa[kz];
+    let bx = pb[kx] - sx * pb[kz];
+    let by = pb[ky] - sy * pb[kz];
+    let cx = pc[kx] - sx * pc[kz];
+    let cy = pc[ky] - sy * pc[kz];
+    let mut u = cx * by - cy * bx;
+    let mut v = ax * cy - ay * cx;
+    let mut w = bx * ay - by * ax;
+    if u == 0.0 || v == 0.0 || w == 0.0 {
+        let (ax, ay, bx, by, cx, cy) = (
+            ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,
+        );
+        u = (cx * by - cy * bx) as f32;
+        v = (ax * cy - ay * cx) as f32;
+        w = (bx * ay - by * ax) as f32;
+    }
+    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+        return None;
+    }
+    let det = u + v + w;
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let az = sz * pa[kz];
+    let bz = sz * pb[kz];
+    let cz = sz * pc[kz];
+    let t_scaled = u * az + v * bz + w * cz;
+    let inv = 1.0 / det;
+    let t = t_scaled * inv;
+    if !(t >= tmin && t <= tmax) {
+        return None;
+    }
+    Some(TriangleHit {
+        t: t as f64,
+        b1: v * inv,
+        b2: w * inv,
+    })
+}
+
+/// Double precision, for f64 rays.
+pub fn intersect_f64(
+    org: [f64; 3],
+    dir: [f64; 3],
+    tri: [[f64; 3]; 3],
+    tmin: f64,
+    tmax: f64,
+) -> Option<TriangleHit> {
+    let Shear { k: [kx, ky, kz], s } = shear(dir)?;
+    let rel = |p: [f64; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
+    let (pa, pb, pc) = (rel(tri[0]), rel(tri[1]), rel(tri[2]));
+    let ax = pa[kx] - s[0] * pa[kz];
+    let ay = pa[ky] - s[1] * pa[kz];
+    let bx = pb[kx] - s[0] * pb[kz];
+    let by = pb[ky] - s[1] * pb[kz];
+    let cx = pc[kx] - s[0] * pc[kz];
+    let cy = pc[ky] - s[1] * pc[kz];
+    let u = cx * by - cy * bx;
+    let v = ax * cy - ay * cx;
+    let w = bx * ay - by * ax;
+    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+        return None;
+    }
+    let det = u + v + w;
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let t = (u * s[2] * pa[kz] + v * s[2] * pb[kz] + w * s[2] * pc[kz]) / det;
+    if !(t >= tmin && t <= tmax) {
+        return None;
+    }
+    Some(TriangleHit {
+        t,
+        b1: (v / det) as f32,
+        b2: (w / det) as f32,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TRI: [[f32; 3]; 3] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+
+    #[test]
+    fn hits_inside_with_barycentrics() {
+        let h = intersect_f32([0.25, 0.5, -2.0], [0.0, 0.0, 1.0], TRI, 0.0, f32::INFINITY).unwrap();
+        assert_eq!(h.t, 2.0);
+        assert_eq!((h.b1, h.b2), (0.25, 0.5));
+        let h64 = intersect_f64(
+            [0.25, 0.5, 2.0],
+            [0.0, 0.0, -0.5],
+            TRI.map(|p| p.map(|x| x as f64)),
+            0.0,
+            f64::INFINITY,
+        )
+        .unwrap();
+        assert_eq!((h64.t, h64.b1, h64.b2), (4.0, 0.25, 0.5));
+    }
+
+    #[test]
+    fn misses_outside_and_respects_the_interval() {
+        assert!(intersect_f32([0.8, 0.8, -1.0], [0.0, 0.0, 1.0], TRI, 0.0, 9.0).is_none());
+        assert!(intersect_f32([0.2, 0.2, -1.0], [0.0, 0.0, 1.0], TRI, 0.0, 0.5).is_none());
+        assert!(intersect_f32([0.2, 0.2, -1.0], [0.0, 0.0, 1.0], TRI, 1.5, 9.0).is_none());
+        // Parallel to the plane.
+        assert!(intersect_f32([0.2, 0.2, -1.0], [1.0, 0.0, 0.0], TRI, 0.0, 9.0).is_none());
+        assert!(intersect_f32([0.2, 0.2, -1.0], [0.0, 0.0, 0.0], TRI, 0.0, 9.0).is_none());
+    }
+
+    /// A ray through the shared edge of two triangles hits at least one of them, from any
+    /// direction: the watertightness property.
+    #[test]
+    fn shared_edges_are_watertight() {
+        let quad = [
+            [0.0f32, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ];
+        let t1 = [quad[0], quad[1], quad[2]];
+        let t2 = [quad[0], quad[2], quad[3]];
+        let mut seed = 0x2545F4914F6CDD1Du64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for _ in 0..20000 {
+            // A point on the diagonal, and a random origin below the plane.
+            let s = rnd();
+            let p = [s, s, 0.0];
+            let o = [rnd() * 4.0 - 2.0, rnd() * 4.0 - 2.0, -1.0 - rnd() * 3.0];
+            let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+            let a = intersect_f32(o, d, t1, 0.0, f32::INFINITY);
+            let b = intersect_f32(o, d, t2, 0.0, f32::INFINITY);
+            assert!(
+                a.is_some() || b.is_some(),
+                "slipped through at {p:?} from {o:?}"
+            );
+        }
+    }
+}

@@ -1,0 +1,485 @@
+//! Host API behaviour: scope resolution and overrides, instancing with a shared structure,
+//! transforms, selectors, refits, and errors before a launch.
+
+use rtx_host::*;
+use rtx_ir::{ScalarType, Type, Verified};
+
+fn context() -> Context {
+    let src = include_str!("probe.rtx");
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("probe").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let miss = ctx.program("nothing").unwrap();
+    ctx.set_miss(0, Some(miss)).unwrap();
+    ctx
+}
+
+fn verified(ctx: &Context) -> &rtx_ir::Module {
+    ctx.module()
+}
+
+/// A unit square at z = `z` spanning [x0, x0 + 1] x [0, 1]: two triangles.
+fn square(x0: f32, z: f32) -> TriangleMesh {
+    TriangleMesh {
+        vertices: vec![
+            [x0, 0.0, z],
+            [x0 + 1.0, 0.0, z],
+            [x0 + 1.0, 1.0, z],
+            [x0, 1.0, z],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        material_indices: None,
+    }
+}
+
+fn f32x3() -> Type {
+    Type::Vector(ScalarType::F32, 3)
+}
+
+/// Runs one probe per (origin, direction); returns (t, primitive, id, b1) per ray.
+fn probe(ctx: &mut Context, rays: &[([f32; 3], [f32; 3])]) -> Vec<[f32; 4]> {
+    let n = rays.len() as u32;
+    let o = ctx.create_buffer(f32x3(), &[n]).unwrap();
+    let d = ctx.create_buffer(f32x3(), &[n]).unwrap();
+    let h = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 4), &[n])
+        .unwrap();
+    ctx.buffer(o)
+        .write_f32s(&rays.iter().flat_map(|r| r.0).collect::<Vec<_>>())
+        .unwrap();
+    ctx.buffer(d)
+        .write_f32s(&rays.iter().flat_map(|r| r.1).collect::<Vec<_>>())
+        .unwrap();
+    ctx.set(Object::Context, "origins", o).unwrap();
+    ctx.set(Object::Context, "dirs", d).unwrap();
+    ctx.set(Object::Context, "hits", h).unwrap();
+    ctx.launch(0, &[n]).unwrap_or_else(|e| panic!("{e}"));
+    ctx.buffer(h)
+        .to_f32s()
+        .chunks(4)
+        .map(|c| [c[0], c[1], c[2], c[3]])
+        .collect()
+}
+
+const DOWN: [f32; 3] = [0.0, 0.0, -1.0];
+
+/// A scene of one geometry group; returns (context, instance handles, material handles).
+fn squares(
+    xs: &[f32],
+) -> (
+    Context,
+    Vec<InstanceHandle>,
+    Vec<MaterialHandle>,
+    NodeHandle,
+) {
+    let mut ctx = context();
+    let ch = ctx.program("record").unwrap();
+    let mut insts = Vec::new();
+    let mut mats = Vec::new();
+    for (i, &x) in xs.iter().enumerate() {
+        let g = ctx
+            .create_triangles(&format!("square{i}"), square(x, 0.0))
+            .unwrap();
+        let m = ctx.create_material(&format!("m{i}"));
+        ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+        insts.push(
+            ctx.create_instance(&format!("inst{i}"), g, vec![m])
+                .unwrap(),
+        );
+        mats.push(m);
+    }
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", insts.clone(), a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    (ctx, insts, mats, gg)
+}
+
+#[test]
+fn variables_resolve_program_instance_material_context_in_order() {
+    let (mut ctx, insts, mats, _) = squares(&[0.0, 2.0, 4.0]);
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    // Instance 1 overrides the context; material 2 overrides the context too.
+    ctx.set(Object::Instance(insts[1]), "id", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    ctx.set(Object::Material(mats[2]), "id", Value::S(Scalar::F32(3.0)))
+        .unwrap();
+    let rays = [
+        ([0.5, 0.5, 1.0], DOWN),
+        ([2.5, 0.5, 1.0], DOWN),
+        ([4.5, 0.5, 1.0], DOWN),
+    ];
+    let ids: Vec<f32> = probe(&mut ctx, &rays).iter().map(|h| h[2]).collect();
+    assert_eq!(ids, [1.0, 2.0, 3.0]);
+    // An instance wins over its material.
+    ctx.set(Object::Instance(insts[2]), "id", Value::S(Scalar::F32(4.0)))
+        .unwrap();
+    let ids: Vec<f32> = probe(&mut ctx, &rays).iter().map(|h| h[2]).collect();
+    assert_eq!(ids, [1.0, 2.0, 4.0]);
+    // The program wins over everything.
+    let ch = ctx.program("record").unwrap();
+    ctx.set(Object::Program(ch), "id", Value::S(Scalar::F32(9.0)))
+        .unwrap();
+    let ids: Vec<f32> = probe(&mut ctx, &rays).iter().map(|h| h[2]).collect();
+    assert_eq!(ids, [9.0, 9.0, 9.0]);
+}
+
+#[test]
+fn a_missing_variable_fails_before_the_launch_and_names_the_search() {
+    let (mut ctx, _, _, _) = squares(&[0.0]);
+    let o = ctx.create_buffer(f32x3(), &[1]).unwrap();
+    let h = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 4), &[1])
+        .unwrap();
+    ctx.set(Object::Context, "origins", o).unwrap();
+    ctx.set(Object::Context, "dirs", o).unwrap();
+    ctx.set(Object::Context, "hits", h).unwrap();
+    let e = ctx.launch(0, &[1]).unwrap_err().message;
+    assert_eq!(
+        e,
+        "closest_hit @record reads variable `id` (f32), which is not set; searched program @record, geometry instance `inst0`, material `m0`, the context"
+    );
+    // Nothing ran: the output is untouched.
+    assert!(ctx.buffer(h).to_f32s().iter().all(|&x| x == 0.0));
+    // A value of the wrong type is named with the object that set it.
+    ctx.set(Object::Context, "id", Value::S(Scalar::U32(1)))
+        .unwrap();
+    let e = ctx.launch(0, &[1]).unwrap_err().message;
+    assert_eq!(
+        e,
+        "closest_hit @record reads variable `id` (f32), but the context sets it to 1, which is not f32"
+    );
+    // A buffer of the wrong element type.
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    ctx.set(Object::Context, "hits", o).unwrap();
+    let e = ctx.launch(0, &[1]).unwrap_err().message;
+    assert_eq!(
+        e,
+        "raygen @probe reads buffer `hits` (1d buffer of f32x4), but the context sets it to a 1d buffer of f32x3"
+    );
+}
+
+/// Figure 6: two geometry groups share one geometry and one acceleration structure, with
+/// different materials; the structure is built once.
+#[test]
+fn instancing_shares_the_structure_with_different_materials() {
+    let mut ctx = context();
+    let ch = ctx.program("record").unwrap();
+    let g = ctx.create_triangles("square", square(0.0, 0.0)).unwrap();
+    let red = ctx.create_material("red");
+    let blue = ctx.create_material("blue");
+    for m in [red, blue] {
+        ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+    }
+    ctx.set(Object::Material(red), "id", Value::S(Scalar::F32(10.0)))
+        .unwrap();
+    ctx.set(Object::Material(blue), "id", Value::S(Scalar::F32(20.0)))
+        .unwrap();
+    let ia = ctx.create_instance("a", g, vec![red]).unwrap();
+    let ib = ctx.create_instance("b", g, vec![blue]).unwrap();
+    let shared = ctx.create_acceleration(BuildQuality::Sah);
+    let gga = ctx.create_geometry_group("ga", vec![ia], shared).unwrap();
+    let ggb = ctx.create_geometry_group("gb", vec![ib], shared).unwrap();
+    // b is moved 3 along x by a transform.
+    let xf = ctx
+        .create_transform("right", Matrix::translation([3.0, 0.0, 0.0]), Some(ggb))
+        .unwrap();
+    let top_accel = ctx.create_acceleration(BuildQuality::None);
+    let top = ctx.create_group("top", vec![gga, xf], top_accel).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let report = ctx.build().unwrap();
+    let builds_of_shared = report.iter().filter(|(a, _)| *a == shared).count();
+    assert_eq!(builds_of_shared, 1, "{report:?}");
+    let hits = probe(
+        &mut ctx,
+        &[
+            ([0.5, 0.5, 1.0], DOWN),
+            ([3.5, 0.5, 1.0], DOWN),
+            ([2.0, 0.5, 1.0], DOWN),
+        ],
+    );
+    assert_eq!(hits[0][2], 10.0);
+    assert_eq!(hits[1][2], 20.0);
+    assert_eq!(hits[2][2], -1.0, "nothing between the two squares");
+}
+
+/// A transformed instance is hit exactly where the matrix puts it: scaled by 2, rotated
+/// 90 degrees about z, translated by (10, 0, -5).
+#[test]
+fn a_transformed_instance_is_hit_where_the_matrix_puts_it() {
+    let mut ctx = context();
+    let ch = ctx.program("record").unwrap();
+    let g = ctx.create_triangles("square", square(0.0, 0.0)).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    let i = ctx.create_instance("i", g, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    // (x, y, z) -> (10 - 2y, 2x, 2z - 5): the square lands on [8, 10] x [0, 2] at z = -5.
+    let matrix = Matrix::new([
+        [0.0, -2.0, 0.0, 10.0],
+        [2.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 2.0, -5.0],
+    ])
+    .unwrap();
+    let xf = ctx.create_transform("xf", matrix, Some(gg)).unwrap();
+    let top_accel = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", vec![xf], top_accel).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let hits = probe(
+        &mut ctx,
+        &[
+            ([9.0, 1.5, 0.0], DOWN), // inside: object point (0.75, 0.5)
+            ([7.9, 1.0, 0.0], DOWN), // just outside in x
+            ([9.0, 2.1, 0.0], DOWN), // just outside in y
+            ([0.5, 0.5, 1.0], DOWN), // where the untransformed square would be
+        ],
+    );
+    assert_eq!(
+        hits[0][0], 5.0,
+        "t is the world distance: from z = 0 down to z = -5"
+    );
+    assert_eq!(hits[1][2], -1.0);
+    assert_eq!(hits[2][2], -1.0);
+    assert_eq!(hits[3][2], -1.0);
+    // Object point (0.75, 0.5) lies in triangle 0 ([0,0],[1,0],[1,1]): b1 = 0.25.
+    assert_eq!(hits[0][1], 0.0);
+    assert_eq!(hits[0][3], 0.25);
+}
+
+/// A selector picks the fine child for rays starting near `lod_center`, the coarse one
+/// otherwise; the two children are told apart by their materials' ids.
+#[test]
+fn a_selector_chooses_a_level_of_detail_by_distance() {
+    let mut ctx = context();
+    let ch = ctx.program("record").unwrap();
+    let mut kids = Vec::new();
+    for (name, id) in [("fine", 1.0), ("coarse", 2.0)] {
+        let g = ctx.create_triangles(name, square(0.0, 0.0)).unwrap();
+        let m = ctx.create_material(name);
+        ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+        ctx.set(Object::Material(m), "id", Value::S(Scalar::F32(id)))
+            .unwrap();
+        let i = ctx.create_instance(name, g, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Fast);
+        kids.push(ctx.create_geometry_group(name, vec![i], a).unwrap());
+    }
+    let lod = ctx.program("lod").unwrap();
+    let sel = ctx.create_selector("lod", kids, lod).unwrap();
+    ctx.set(
+        Object::Node(sel),
+        "lod_center",
+        Value::f32x3([0.5, 0.5, 0.0]),
+    )
+    .unwrap();
+    ctx.set(
+        Object::Node(sel),
+        "lod_distance",
+        Value::S(Scalar::F32(3.0)),
+    )
+    .unwrap();
+    ctx.set(Object::Context, "top", sel).unwrap();
+    let hits = probe(
+        &mut ctx,
+        &[([0.5, 0.5, 2.0], DOWN), ([0.5, 0.5, 10.0], DOWN)],
+    );
+    assert_eq!((hits[0][2], hits[0][0]), (1.0, 2.0));
+    assert_eq!((hits[1][2], hits[1][0]), (2.0, 10.0));
+}
+
+fn grid_mesh(n: u32, phase: f32) -> TriangleMesh {
+    // An n x n height field z = 0.1 sin(x + phase) over [0, n]^2.
+    let mut vertices = Vec::new();
+    for y in 0..=n {
+        for x in 0..=n {
+            let z = 0.1 * (x as f32 + phase).sin() + 0.05 * (y as f32 * 0.7).cos();
+            vertices.push([x as f32, y as f32, z]);
+        }
+    }
+    let mut indices = Vec::new();
+    for y in 0..n {
+        for x in 0..n {
+            let i = y * (n + 1) + x;
+            indices.push([i, i + 1, i + n + 2]);
+            indices.push([i, i + n + 2, i + n + 1]);
+        }
+    }
+    TriangleMesh {
+        vertices,
+        indices,
+        material_indices: None,
+    }
+}
+
+fn grid_rays(n: u32) -> Vec<Ray> {
+    let mut rays = Vec::new();
+    let mut s = 12345u64;
+    let mut rnd = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 40) as f32 / (1u64 << 24) as f32
+    };
+    for _ in 0..4000 {
+        let o = [rnd() * n as f32, rnd() * n as f32, 2.0];
+        let d = [rnd() - 0.5, rnd() - 0.5, -1.0];
+        rays.push(Ray {
+            origin: o.map(|x| x as f64),
+            direction: d.map(|x| x as f64),
+            tmin: 0.0,
+            tmax: f32::INFINITY as f64,
+            ray_type: 0,
+            precision: ScalarType::F32,
+        });
+    }
+    rays
+}
+
+/// After moving vertices, a refitted structure gives exactly the hits of a rebuilt one.
+#[test]
+fn refit_after_moving_vertices_matches_a_rebuild() {
+    let n = 24;
+    let mut ctx = context();
+    let g = ctx.create_triangles("grid", grid_mesh(n, 0.0)).unwrap();
+    let i = ctx.create_instance("grid", g, vec![]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    let first = ctx.build().unwrap();
+    assert!(!first[0].1.refit);
+    ctx.update_vertices(g, grid_mesh(n, 1.3).vertices).unwrap();
+    let second = ctx.build().unwrap();
+    assert_eq!(second.len(), 1);
+    assert!(second[0].1.refit, "moving vertices refits: {second:?}");
+    let rays = grid_rays(n);
+    let refitted = ctx.query_batch(gg, &rays, false).unwrap();
+    ctx.mark_dirty(a);
+    let third = ctx.build().unwrap();
+    assert!(!third[0].1.refit);
+    let rebuilt = ctx.query_batch(gg, &rays, false).unwrap();
+    let hits = refitted.iter().filter(|h| h.is_some()).count();
+    assert!(hits > 3000, "most rays hit the field: {hits}");
+    assert_eq!(refitted, rebuilt);
+    // Nothing dirty: nothing is built.
+    assert!(ctx.build().unwrap().is_empty());
+}
+
+/// Every build quality finds the same closest hits as a linear scan of the triangles.
+#[test]
+fn every_build_quality_matches_brute_force() {
+    let n = 16;
+    let mesh = grid_mesh(n, 0.4);
+    let rays = grid_rays(n);
+    let brute: Vec<Option<(f64, u32)>> = rays
+        .iter()
+        .map(|r| {
+            let mut best: Option<(f64, u32)> = None;
+            for (p, t) in mesh.indices.iter().enumerate() {
+                let tri = t.map(|i| mesh.vertices[i as usize]);
+                let tmax = best.map(|b| b.0 as f32).unwrap_or(f32::INFINITY);
+                if let Some(h) = triangle::intersect_f32(
+                    r.origin.map(|x| x as f32),
+                    r.direction.map(|x| x as f32),
+                    tri,
+                    0.0,
+                    tmax,
+                ) {
+                    if best.is_none_or(|b| h.t < b.0) {
+                        best = Some((h.t, p as u32));
+                    }
+                }
+            }
+            best
+        })
+        .collect();
+    for q in BuildQuality::ALL {
+        let mut ctx = context();
+        let g = ctx.create_triangles("grid", mesh.clone()).unwrap();
+        let i = ctx.create_instance("grid", g, vec![]).unwrap();
+        let a = ctx.create_acceleration(q);
+        let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+        ctx.build().unwrap();
+        let got = ctx.query_batch(gg, &rays, false).unwrap();
+        for (k, (g, b)) in got.iter().zip(&brute).enumerate() {
+            assert_eq!(
+                g.map(|h| h.t),
+                b.map(|b| b.0),
+                "quality {} ray {k}",
+                q.name()
+            );
+        }
+        assert!(ctx.acceleration(a).stats().unwrap().bytes > 0 || q == BuildQuality::None);
+    }
+}
+
+#[test]
+fn ray_type_masks_hide_instances() {
+    let (mut ctx, insts, _, _) = squares(&[0.0]);
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    assert_eq!(probe(&mut ctx, &[([0.5, 0.5, 1.0], DOWN)])[0][2], 1.0);
+    ctx.set_instance_ray_mask(insts[0], !1);
+    assert_eq!(probe(&mut ctx, &[([0.5, 0.5, 1.0], DOWN)])[0][2], -1.0);
+}
+
+#[test]
+fn graph_errors_are_reported() {
+    let mut ctx = context();
+    let a = ctx.create_acceleration(BuildQuality::None);
+    let g1 = ctx.create_group("g1", vec![], a).unwrap();
+    let b = ctx.create_acceleration(BuildQuality::None);
+    let g2 = ctx.create_group("g2", vec![g1], b).unwrap();
+    ctx.set_children(g1, vec![g2]).unwrap();
+    let e = ctx.build().unwrap_err().message;
+    assert!(
+        e.starts_with("the node graph has a cycle through node `g"),
+        "{e}"
+    );
+    let m = Matrix::new([
+        [1.0, 0.0, 0.0, 0.0],
+        [2.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ]);
+    assert!(m.unwrap_err().message.contains("singular"));
+    let e = ctx
+        .create_triangles(
+            "bad",
+            TriangleMesh {
+                vertices: vec![[0.0; 3]],
+                indices: vec![[0, 0, 1]],
+                material_indices: None,
+            },
+        )
+        .unwrap_err()
+        .message;
+    assert_eq!(
+        e,
+        "mesh `bad`: triangle 0 uses vertex [0, 0, 1], but there are 1 vertices"
+    );
+    let rec = ctx.program("record").unwrap();
+    let e = ctx.add_entry(rec, None).unwrap_err().message;
+    assert_eq!(e, "@record is a closest_hit program, but an entry's ray generation program must be a raygen program");
+    let _ = verified(&ctx);
+    let _: Option<Verified> = None;
+}
+
+#[test]
+fn buffers_round_trip_and_check_types() {
+    let mut ctx = context();
+    let b = ctx.create_buffer(f32x3(), &[2, 3]).unwrap();
+    assert_eq!(ctx.buffer(b).size(), [2, 3, 1]);
+    ctx.buffer_set(b, [1, 2, 0], &Value::f32x3([1.0, 2.0, 3.0]))
+        .unwrap();
+    assert_eq!(
+        ctx.buffer_get(b, [1, 2, 0]).unwrap(),
+        Value::f32x3([1.0, 2.0, 3.0])
+    );
+    assert!(ctx.buffer_get(b, [2, 0, 0]).is_err());
+    assert!(ctx
+        .buffer_set(b, [0, 0, 0], &Value::S(Scalar::F32(1.0)))
+        .is_err());
+    assert!(ctx.create_buffer(f32x3(), &[1 << 20, 1 << 20]).is_err());
+}
