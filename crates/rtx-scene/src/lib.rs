@@ -1,1 +1,9 @@
-//! Scene files.
+//! Scenes for `rtxc` and for tests: TOML scene files that build a whole
+//! [`rtx_host::Context`] ([`scene`]), meshes from OBJ and PLY ([`mesh`]), and EXR and PNG
+//! output ([`image`]). The format is documented in `docs/scene-format.md`.
+
+pub mod image;
+pub mod mesh;
+pub mod scene;
+
+pub use scene::{load, Camera, RenderOptions, Rendered, Scene};

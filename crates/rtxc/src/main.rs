@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod render;
 mod run;
 
 const EXAMPLES: &str = "\
@@ -12,7 +13,9 @@ Examples:
   rtxc fmt --check examples/*.rtx       fail if a file is not in canonical form
   rtxc fmt examples/pinhole_camera.rtx  rewrite a file in canonical form
   rtxc run examples/trace_loop.rtx      interpret the launch the file describes
-                                        (its `; launch:` directives) and print its buffers";
+                                        (its `; launch:` directives) and print its buffers
+  rtxc render examples/figure4.toml -o figure4.png
+                                        render a scene file to PNG (or .exr)";
 
 #[derive(Parser)]
 #[command(name = "rtxc", version, about = "The rtx ray-program compiler and tools", after_help = EXAMPLES)]
@@ -38,6 +41,8 @@ enum Command {
     },
     /// Interpret the launch a file describes (`; launch:` directives) and print what it wrote.
     Run(run::RunArgs),
+    /// Render a scene file to an EXR or PNG image.
+    Render(render::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +51,7 @@ fn main() -> ExitCode {
         Command::Check { files } => check(&files),
         Command::Fmt { check, files } => fmt(&files, check),
         Command::Run(args) => run::run(args),
+        Command::Render(args) => render::run(args),
     }
 }
 

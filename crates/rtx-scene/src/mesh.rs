@@ -1,0 +1,146 @@
+//! Triangle meshes from OBJ (tobj) and PLY (ply-rs-bw) files. Polygons are fan
+//! triangulated; every object of an OBJ file goes into one mesh.
+
+use rtx_host::TriangleMesh;
+use std::path::Path;
+
+/// Loads a mesh by extension (`.obj` or `.ply`). Errors name the file.
+pub fn load(path: &Path) -> Result<TriangleMesh, String> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    let mesh = match ext.as_deref() {
+        Some("obj") => load_obj(path),
+        Some("ply") => load_ply(path),
+        _ => Err("expected a mesh file ending in .obj or .ply".to_string()),
+    }
+    .map_err(|e| format!("{}: {e}", path.display()))?;
+    let n = mesh.vertices.len();
+    if let Some((i, t)) = mesh
+        .indices
+        .iter()
+        .enumerate()
+        .find(|(_, t)| t.iter().any(|&v| v as usize >= n))
+    {
+        return Err(format!(
+            "{}: triangle {i} uses vertex {t:?}, but the file has {n} vertices",
+            path.display()
+        ));
+    }
+    if mesh.indices.is_empty() {
+        return Err(format!("{}: the mesh has no triangles", path.display()));
+    }
+    Ok(mesh)
+}
+
+fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
+    let opts = tobj::LoadOptions {
+        triangulate: true,
+        single_index: false,
+        ignore_points: true,
+        ignore_lines: true,
+    };
+    // Materials are not needed for geometry; a missing .mtl is not an error here.
+    let (models, _materials) = tobj::load_obj(path, &opts).map_err(|e| e.to_string())?;
+    let mut mesh = TriangleMesh::default();
+    for m in models {
+        let base = mesh.vertices.len() as u32;
+        let p = &m.mesh.positions;
+        if p.len() % 3 != 0 {
+            return Err(format!("object `{}` has a partial vertex", m.name));
+        }
+        mesh.vertices
+            .extend(p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+        if m.mesh.indices.len() % 3 != 0 {
+            return Err(format!("object `{}` has a partial triangle", m.name));
+        }
+        mesh.indices.extend(
+            m.mesh
+                .indices
+                .chunks_exact(3)
+                .map(|c| [c[0] + base, c[1] + base, c[2] + base]),
+        );
+    }
+    if let Some(v) = mesh
+        .vertices
+        .iter()
+        .position(|v| v.iter().any(|x| !x.is_finite()))
+    {
+        return Err(format!("vertex {v} is not finite"));
+    }
+    Ok(mesh)
+}
+
+fn load_ply(path: &Path) -> Result<TriangleMesh, String> {
+    use ply_rs_bw::parser::Parser;
+    use ply_rs_bw::ply::{DefaultElement, Property};
+    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut r = std::io::BufReader::new(f);
+    let ply = Parser::<DefaultElement>::new()
+        .read_ply(&mut r)
+        .map_err(|e| format!("not a valid PLY file: {e}"))?;
+    let scalar = |p: &Property| -> Option<f64> {
+        Some(match *p {
+            Property::Char(v) => v as f64,
+            Property::UChar(v) => v as f64,
+            Property::Short(v) => v as f64,
+            Property::UShort(v) => v as f64,
+            Property::Int(v) => v as f64,
+            Property::UInt(v) => v as f64,
+            Property::Float(v) => v as f64,
+            Property::Double(v) => v,
+            _ => return None,
+        })
+    };
+    let list = |p: &Property| -> Option<Vec<i64>> {
+        Some(match p {
+            Property::ListChar(v) => v.iter().map(|&x| x as i64).collect(),
+            Property::ListUChar(v) => v.iter().map(|&x| x as i64).collect(),
+            Property::ListShort(v) => v.iter().map(|&x| x as i64).collect(),
+            Property::ListUShort(v) => v.iter().map(|&x| x as i64).collect(),
+            Property::ListInt(v) => v.iter().map(|&x| x as i64).collect(),
+            Property::ListUInt(v) => v.iter().map(|&x| x as i64).collect(),
+            _ => return None,
+        })
+    };
+    let mut mesh = TriangleMesh::default();
+    let verts = ply
+        .payload
+        .get("vertex")
+        .ok_or("the file has no `vertex` element")?;
+    for (i, v) in verts.iter().enumerate() {
+        let mut p = [0f32; 3];
+        for (k, name) in ["x", "y", "z"].iter().enumerate() {
+            let x = v
+                .get(*name)
+                .and_then(scalar)
+                .ok_or_else(|| format!("vertex {i} has no numeric `{name}`"))?;
+            p[k] = x as f32;
+        }
+        if p.iter().any(|x| !x.is_finite()) {
+            return Err(format!("vertex {i} is not finite"));
+        }
+        mesh.vertices.push(p);
+    }
+    let faces = ply
+        .payload
+        .get("face")
+        .ok_or("the file has no `face` element")?;
+    for (i, f) in faces.iter().enumerate() {
+        let idx = f
+            .get("vertex_indices")
+            .or_else(|| f.get("vertex_index"))
+            .and_then(list)
+            .ok_or_else(|| format!("face {i} has no `vertex_indices` list"))?;
+        if idx.len() < 3 {
+            return Err(format!("face {i} has {} vertices", idx.len()));
+        }
+        let ok = |x: i64| u32::try_from(x).map_err(|_| format!("face {i} has vertex index {x}"));
+        for k in 1..idx.len() - 1 {
+            mesh.indices
+                .push([ok(idx[0])?, ok(idx[k])?, ok(idx[k + 1])?]);
+        }
+    }
+    Ok(mesh)
+}

@@ -1,0 +1,1290 @@
+//! Scene files: TOML that builds a whole [`Context`] (see `docs/scene-format.md`).
+//!
+//! Reading happens in two steps: serde checks the shape (unknown keys, missing keys and
+//! wrong TOML types are reported by the toml crate with the line, the column and the key),
+//! then the builder checks the meaning (names that do not exist, values that do not fit the
+//! IR declarations) and reports `file: key.path: what was expected`.
+
+use rtx_host::*;
+use rtx_ir::{ProgId, ScalarType, Type};
+use serde::Deserialize;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    /// The IR module, relative to the scene file.
+    programs: String,
+    ray_types: Option<u32>,
+    #[serde(default)]
+    entry: Vec<EntryDef>,
+    /// Ray type (name or index) to miss program.
+    #[serde(default)]
+    miss: BTreeMap<String, String>,
+    #[serde(default)]
+    variables: toml::Table,
+    camera: Option<CameraDef>,
+    output: Option<OutputDef>,
+    launch: Option<LaunchDef>,
+    #[serde(default)]
+    buffers: BTreeMap<String, BufferDef>,
+    #[serde(default)]
+    textures: BTreeMap<String, TextureDef>,
+    #[serde(default)]
+    meshes: BTreeMap<String, MeshDef>,
+    #[serde(default)]
+    geometry: BTreeMap<String, GeometryDef>,
+    #[serde(default)]
+    materials: BTreeMap<String, MaterialDef>,
+    #[serde(default)]
+    instances: BTreeMap<String, InstanceDef>,
+    #[serde(default)]
+    accelerations: BTreeMap<String, AccelDef>,
+    #[serde(default)]
+    nodes: BTreeMap<String, NodeDef>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EntryDef {
+    raygen: String,
+    exception: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraDef {
+    /// A `camera.json` (eye, look_at, up, fov_y_deg), relative to the scene file.
+    file: Option<String>,
+    eye: Option<[f64; 3]>,
+    look_at: Option<[f64; 3]>,
+    up: Option<[f64; 3]>,
+    fov_y_deg: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutputDef {
+    buffer: String,
+    size: Option<[u32; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LaunchDef {
+    fuel: Option<u64>,
+    max_depth: Option<u32>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BufferDef {
+    #[serde(rename = "type")]
+    ty: Option<String>,
+    /// Element counts per dimension, or "launch" for the launch size.
+    size: Option<toml::Value>,
+    /// Elements in order (x fastest).
+    data: Option<Vec<toml::Value>>,
+    /// Fill from a mesh: with `field` = "positions" (f32x3) or "indices" (u32x3).
+    mesh: Option<String>,
+    field: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TextureDef {
+    buffer: String,
+    filter: Option<String>,
+    /// One mode for all dimensions, or one per dimension.
+    wrap: Option<toml::Value>,
+    normalized: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MeshDef {
+    file: Option<String>,
+    vertices: Option<Vec<[f32; 3]>>,
+    indices: Option<Vec<[u32; 3]>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GeometryDef {
+    /// Built-in triangles from this mesh.
+    triangles: Option<String>,
+    /// Programmable: a primitive count, or the name of a mesh whose triangle count it is.
+    primitives: Option<toml::Value>,
+    bounds: Option<String>,
+    intersection: Option<String>,
+    #[serde(default)]
+    variables: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialDef {
+    #[serde(default)]
+    closest_hit: BTreeMap<String, String>,
+    #[serde(default)]
+    any_hit: BTreeMap<String, String>,
+    #[serde(default)]
+    variables: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InstanceDef {
+    geometry: String,
+    #[serde(default)]
+    materials: Vec<String>,
+    /// The ray types that see this instance (all when absent).
+    ray_types: Option<Vec<String>>,
+    #[serde(default)]
+    variables: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AccelDef {
+    quality: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NodeDef {
+    #[serde(rename = "type")]
+    kind: String,
+    #[serde(default)]
+    children: Vec<String>,
+    child: Option<String>,
+    /// A shared acceleration object from [accelerations].
+    accel: Option<String>,
+    /// Or the build quality of a structure of this node's own.
+    quality: Option<String>,
+    matrix: Option<[[f64; 4]; 3]>,
+    translate: Option<[f64; 3]>,
+    scale: Option<toml::Value>,
+    /// (axis x, y, z, angle in degrees).
+    rotate: Option<[f64; 4]>,
+    visit: Option<String>,
+    ray_types: Option<Vec<String>>,
+    #[serde(default)]
+    variables: toml::Table,
+}
+
+/// A loaded scene: the context plus what a render needs.
+pub struct Scene {
+    pub ctx: Context,
+    pub path: PathBuf,
+    /// The buffer written to the image, and its default size.
+    pub output: Option<(BufferHandle, [u32; 2])>,
+    /// Buffers sized to the launch, re-created when the render size changes.
+    launch_sized: Vec<String>,
+    camera: Option<Camera>,
+    pub nodes: HashMap<String, NodeHandle>,
+    pub instances: HashMap<String, InstanceHandle>,
+    pub geometries: HashMap<String, GeometryHandle>,
+    pub materials: HashMap<String, MaterialHandle>,
+    pub buffers: HashMap<String, BufferHandle>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    pub eye: [f64; 3],
+    pub look_at: [f64; 3],
+    pub up: [f64; 3],
+    pub fov_y_deg: f64,
+}
+
+/// An error naming the file and the key.
+fn at(file: &Path, key: &str, msg: impl std::fmt::Display) -> String {
+    format!("{}: {key}: {msg}", file.display())
+}
+
+/// Loads a scene file.
+pub fn load(path: &Path) -> Result<Scene, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let def: SceneFile = toml::from_str(&text)
+        .map_err(|e| format!("{}: {}", path.display(), e.to_string().trim_end()))?;
+    Builder::new(path, &def)?.build(def)
+}
+
+struct Builder<'a> {
+    file: &'a Path,
+    dir: PathBuf,
+    ctx: Context,
+    ir_path: PathBuf,
+    meshes: HashMap<String, TriangleMesh>,
+    buffers: HashMap<String, BufferHandle>,
+    textures: HashMap<String, TextureHandle>,
+    geometries: HashMap<String, GeometryHandle>,
+    materials: HashMap<String, MaterialHandle>,
+    instances: HashMap<String, InstanceHandle>,
+    accels: HashMap<String, AccelHandle>,
+    nodes: HashMap<String, NodeHandle>,
+    /// Node-typed values and buffer names are resolved after the graph exists.
+    deferred: Vec<(Object, String, toml::Value, String)>,
+}
+
+impl<'a> Builder<'a> {
+    fn new(file: &'a Path, def: &SceneFile) -> Result<Builder<'a>, String> {
+        let dir = file.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let ir_path = dir.join(&def.programs);
+        let src = std::fs::read_to_string(&ir_path).map_err(|e| {
+            at(
+                file,
+                "programs",
+                format!("cannot read {}: {e}", ir_path.display()),
+            )
+        })?;
+        let verified = rtx_reader::parse_and_verify(&src).map_err(|diags| {
+            format!(
+                "{}: programs: the IR module has errors:\n{}",
+                file.display(),
+                rtx_reader::render(&ir_path.display().to_string(), &src, &diags)
+            )
+        })?;
+        Ok(Builder {
+            file,
+            dir,
+            ctx: Context::new(verified),
+            ir_path,
+            meshes: HashMap::new(),
+            buffers: HashMap::new(),
+            textures: HashMap::new(),
+            geometries: HashMap::new(),
+            materials: HashMap::new(),
+            instances: HashMap::new(),
+            accels: HashMap::new(),
+            nodes: HashMap::new(),
+            deferred: Vec::new(),
+        })
+    }
+
+    fn err(&self, key: &str, msg: impl std::fmt::Display) -> String {
+        at(self.file, key, msg)
+    }
+
+    fn program(&self, key: &str, name: &str) -> Result<ProgId, String> {
+        self.ctx.program(name).map_err(|_| {
+            self.err(
+                key,
+                format!(
+                    "expected a program of {}, found `{name}`",
+                    self.ir_path.display()
+                ),
+            )
+        })
+    }
+
+    fn ray_type(&self, key: &str, name: &str) -> Result<u32, String> {
+        let m = self.ctx.module();
+        if let Some(r) = m.find_ray_type(name) {
+            return Ok(m.ray_types[r.index()].index);
+        }
+        match name.parse::<u32>() {
+            Ok(i) if i < self.ctx.ray_type_count() => Ok(i),
+            _ => Err(self.err(
+                key,
+                format!(
+                    "expected a ray type ({}), found `{name}`",
+                    m.ray_types
+                        .iter()
+                        .map(|r| r.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )),
+        }
+    }
+
+    fn host<T>(&self, key: &str, r: Result<T, HostError>) -> Result<T, String> {
+        r.map_err(|e| self.err(key, e))
+    }
+
+    fn build(mut self, def: SceneFile) -> Result<Scene, String> {
+        if let Some(n) = def.ray_types {
+            if n < self.ctx.ray_type_count() {
+                return Err(self.err(
+                    "ray_types",
+                    format!("the module uses {} ray types", self.ctx.ray_type_count()),
+                ));
+            }
+            self.ctx.set_ray_type_count(n);
+        }
+        if let Some(l) = &def.launch {
+            if let Some(f) = l.fuel {
+                self.ctx.config.interp.fuel = f;
+            }
+            if let Some(d) = l.max_depth {
+                self.ctx.config.interp.max_depth = d;
+            }
+        }
+        if def.entry.is_empty() {
+            return Err(self.err(
+                "entry",
+                "expected at least one [[entry]] with a raygen program",
+            ));
+        }
+        for (i, e) in def.entry.iter().enumerate() {
+            let key = format!("entry[{i}]");
+            let rg = self.program(&format!("{key}.raygen"), &e.raygen)?;
+            let ex = match &e.exception {
+                Some(x) => Some(self.program(&format!("{key}.exception"), x)?),
+                None => None,
+            };
+            let r = self.ctx.add_entry(rg, ex);
+            self.host(&key, r)?;
+        }
+        for (rt, p) in &def.miss {
+            let key = format!("miss.{rt}");
+            let t = self.ray_type(&key, rt)?;
+            let prog = self.program(&key, p)?;
+            let r = self.ctx.set_miss(t, Some(prog));
+            self.host(&key, r)?;
+        }
+        // Meshes, then buffers (which may be filled from meshes), then textures.
+        for (name, m) in &def.meshes {
+            let key = format!("meshes.{name}");
+            let mesh = match (&m.file, &m.vertices, &m.indices) {
+                (Some(f), None, None) => crate::mesh::load(&self.dir.join(f))
+                    .map_err(|e| self.err(&format!("{key}.file"), e))?,
+                (None, Some(v), Some(i)) => TriangleMesh {
+                    vertices: v.clone(),
+                    indices: i.clone(),
+                    material_indices: None,
+                },
+                _ => {
+                    return Err(self.err(
+                        &key,
+                        "expected either `file` or both `vertices` and `indices`",
+                    ))
+                }
+            };
+            self.meshes.insert(name.clone(), mesh);
+        }
+        let size = def
+            .output
+            .as_ref()
+            .and_then(|o| o.size)
+            .unwrap_or([512, 384]);
+        let mut launch_sized = Vec::new();
+        for (name, b) in &def.buffers {
+            if b.size.as_ref().and_then(|s| s.as_str()) == Some("launch") {
+                launch_sized.push(name.clone());
+            }
+            let h = self.buffer(name, b, size)?;
+            self.buffers.insert(name.clone(), h);
+        }
+        for (name, t) in &def.textures {
+            let key = format!("textures.{name}");
+            let Some(&buf) = self.buffers.get(&t.buffer) else {
+                return Err(self.err(
+                    &format!("{key}.buffer"),
+                    format!("expected a buffer of [buffers], found `{}`", t.buffer),
+                ));
+            };
+            let mut s = TextureSampler::new(buf);
+            if let Some(f) = &t.filter {
+                s.filter = match f.as_str() {
+                    "nearest" => Filter::Nearest,
+                    "linear" => Filter::Linear,
+                    _ => {
+                        return Err(self.err(
+                            &format!("{key}.filter"),
+                            format!("expected `nearest` or `linear`, found `{f}`"),
+                        ))
+                    }
+                };
+            }
+            if let Some(w) = &t.wrap {
+                let one = |v: &toml::Value| -> Result<Wrap, String> {
+                    match v.as_str() {
+                        Some("repeat") => Ok(Wrap::Repeat),
+                        Some("clamp") => Ok(Wrap::Clamp),
+                        Some("mirror") => Ok(Wrap::Mirror),
+                        _ => Err(self.err(
+                            &format!("{key}.wrap"),
+                            format!("expected `repeat`, `clamp` or `mirror`, found {v}"),
+                        )),
+                    }
+                };
+                s.wrap = match w {
+                    toml::Value::Array(a) if !a.is_empty() && a.len() <= 3 => {
+                        let mut out = [Wrap::Repeat; 3];
+                        for (i, v) in a.iter().enumerate() {
+                            out[i] = one(v)?;
+                        }
+                        out
+                    }
+                    v => [one(v)?; 3],
+                };
+            }
+            if let Some(n) = t.normalized {
+                s.normalized = n;
+            }
+            let r = self.ctx.create_texture(s);
+            let h = self.host(&key, r)?;
+            self.textures.insert(name.clone(), h);
+        }
+        for (name, g) in &def.geometry {
+            let key = format!("geometry.{name}");
+            let h = match (&g.triangles, &g.intersection, &g.bounds) {
+                (Some(mesh), None, None) => {
+                    let Some(m) = self.meshes.get(mesh) else {
+                        return Err(self.err(&format!("{key}.triangles"), format!("expected a mesh of [meshes], found `{mesh}`")));
+                    };
+                    let r = self.ctx.create_triangles(name, m.clone());
+                    self.host(&key, r)?
+                }
+                (None, Some(isect), Some(bounds)) => {
+                    let count = match &g.primitives {
+                        Some(toml::Value::Integer(n)) if *n >= 0 && *n <= u32::MAX as i64 => *n as u32,
+                        Some(toml::Value::String(mesh)) => match self.meshes.get(mesh) {
+                            Some(m) => m.indices.len() as u32,
+                            None => return Err(self.err(&format!("{key}.primitives"), format!("expected a count or a mesh of [meshes], found `{mesh}`"))),
+                        },
+                        Some(v) => return Err(self.err(&format!("{key}.primitives"), format!("expected a count or a mesh name, found {v}"))),
+                        None => return Err(self.err(&key, "programmable geometry needs `primitives`")),
+                    };
+                    let i = self.program(&format!("{key}.intersection"), isect)?;
+                    let b = self.program(&format!("{key}.bounds"), bounds)?;
+                    let r = self.ctx.create_geometry(name, count, b, i);
+                    self.host(&key, r)?
+                }
+                _ => {
+                    return Err(self.err(
+                        &key,
+                        "expected `triangles = MESH`, or `primitives`, `bounds` and `intersection` programs",
+                    ))
+                }
+            };
+            self.geometries.insert(name.clone(), h);
+            self.variables(
+                &format!("{key}.variables"),
+                Object::Geometry(h),
+                &g.variables,
+            )?;
+        }
+        for (name, m) in &def.materials {
+            let key = format!("materials.{name}");
+            let h = self.ctx.create_material(name);
+            for (rt, p) in &m.closest_hit {
+                let k = format!("{key}.closest_hit.{rt}");
+                let t = self.ray_type(&k, rt)?;
+                let prog = self.program(&k, p)?;
+                let r = self.ctx.set_closest_hit(h, t, Some(prog));
+                self.host(&k, r)?;
+            }
+            for (rt, p) in &m.any_hit {
+                let k = format!("{key}.any_hit.{rt}");
+                let t = self.ray_type(&k, rt)?;
+                let prog = self.program(&k, p)?;
+                let r = self.ctx.set_any_hit(h, t, Some(prog));
+                self.host(&k, r)?;
+            }
+            self.materials.insert(name.clone(), h);
+            self.variables(
+                &format!("{key}.variables"),
+                Object::Material(h),
+                &m.variables,
+            )?;
+        }
+        for (name, i) in &def.instances {
+            let key = format!("instances.{name}");
+            let Some(&g) = self.geometries.get(&i.geometry) else {
+                return Err(self.err(
+                    &format!("{key}.geometry"),
+                    format!("expected a geometry of [geometry], found `{}`", i.geometry),
+                ));
+            };
+            let mut mats = Vec::new();
+            for (k, m) in i.materials.iter().enumerate() {
+                match self.materials.get(m) {
+                    Some(&h) => mats.push(h),
+                    None => {
+                        return Err(self.err(
+                            &format!("{key}.materials[{k}]"),
+                            format!("expected a material of [materials], found `{m}`"),
+                        ))
+                    }
+                }
+            }
+            let r = self.ctx.create_instance(name, g, mats);
+            let h = self.host(&key, r)?;
+            if let Some(rts) = &i.ray_types {
+                let mask = self.mask(&format!("{key}.ray_types"), rts)?;
+                self.ctx.set_instance_ray_mask(h, mask);
+            }
+            self.instances.insert(name.clone(), h);
+            self.variables(
+                &format!("{key}.variables"),
+                Object::Instance(h),
+                &i.variables,
+            )?;
+        }
+        for (name, a) in &def.accelerations {
+            let q = self.quality(&format!("accelerations.{name}.quality"), &a.quality)?;
+            let h = self.ctx.create_acceleration(q);
+            self.accels.insert(name.clone(), h);
+        }
+        let names: Vec<String> = def.nodes.keys().cloned().collect();
+        let mut open = Vec::new();
+        for n in &names {
+            self.node(&def.nodes, n, &mut open)?;
+        }
+        self.variables("variables", Object::Context, &def.variables)?;
+        // A scene buffer or texture named like a module declaration is bound on the context,
+        // unless [variables] binds that name itself.
+        for (name, &h) in &self.buffers {
+            if self.ctx.module().find_buffer(name).is_some() && !def.variables.contains_key(name) {
+                let r = self.ctx.set(Object::Context, name, h);
+                self.host("buffers", r)?;
+            }
+        }
+        for (name, &h) in &self.textures {
+            if self.ctx.module().find_texture(name).is_some() && !def.variables.contains_key(name) {
+                let r = self.ctx.set(Object::Context, name, h);
+                self.host("textures", r)?;
+            }
+        }
+        // Values that name nodes, buffers and textures, now that all of them exist.
+        for (o, name, v, key) in std::mem::take(&mut self.deferred) {
+            let b = self.binding(&key, &name, &v, true)?;
+            let r = self.ctx.set(o, &name, b);
+            self.host(&key, r)?;
+        }
+        let output = match &def.output {
+            Some(o) => match self.buffers.get(&o.buffer) {
+                Some(&h) => Some((h, size)),
+                None => {
+                    return Err(self.err(
+                        "output.buffer",
+                        format!("expected a buffer of [buffers], found `{}`", o.buffer),
+                    ))
+                }
+            },
+            None => None,
+        };
+        let camera = match &def.camera {
+            Some(c) => Some(self.camera(c)?),
+            None => None,
+        };
+        Ok(Scene {
+            ctx: self.ctx,
+            path: self.file.to_path_buf(),
+            output,
+            launch_sized,
+            camera,
+            nodes: self.nodes,
+            instances: self.instances,
+            geometries: self.geometries,
+            materials: self.materials,
+            buffers: self.buffers,
+        })
+    }
+
+    fn quality(&self, key: &str, q: &str) -> Result<BuildQuality, String> {
+        BuildQuality::from_name(q).ok_or_else(|| {
+            self.err(
+                key,
+                format!("expected `none`, `fast`, `sah` or `sah_splits`, found `{q}`"),
+            )
+        })
+    }
+
+    fn mask(&self, key: &str, rts: &[String]) -> Result<u32, String> {
+        let mut mask = 0u32;
+        for r in rts {
+            let t = self.ray_type(key, r)?;
+            if t < 32 {
+                mask |= 1 << t;
+            }
+        }
+        Ok(mask)
+    }
+
+    fn camera(&self, c: &CameraDef) -> Result<Camera, String> {
+        let mut cam = Camera {
+            eye: [0.0, 0.0, 0.0],
+            look_at: [0.0, 0.0, -1.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 60.0,
+        };
+        if let Some(f) = &c.file {
+            let p = self.dir.join(f);
+            let text = std::fs::read_to_string(&p).map_err(|e| {
+                self.err("camera.file", format!("cannot read {}: {e}", p.display()))
+            })?;
+            #[derive(Deserialize)]
+            struct Json {
+                eye: [f64; 3],
+                look_at: [f64; 3],
+                up: [f64; 3],
+                fov_y_deg: f64,
+            }
+            let j: Json = serde_json::from_str(&text)
+                .map_err(|e| self.err("camera.file", format!("{}: {e}", p.display())))?;
+            cam = Camera {
+                eye: j.eye,
+                look_at: j.look_at,
+                up: j.up,
+                fov_y_deg: j.fov_y_deg,
+            };
+        }
+        cam.eye = c.eye.unwrap_or(cam.eye);
+        cam.look_at = c.look_at.unwrap_or(cam.look_at);
+        cam.up = c.up.unwrap_or(cam.up);
+        cam.fov_y_deg = c.fov_y_deg.unwrap_or(cam.fov_y_deg);
+        if !(cam.fov_y_deg > 0.0 && cam.fov_y_deg < 180.0) {
+            return Err(self.err(
+                "camera.fov_y_deg",
+                format!(
+                    "expected an angle between 0 and 180, found {}",
+                    cam.fov_y_deg
+                ),
+            ));
+        }
+        Ok(cam)
+    }
+
+    fn buffer(
+        &mut self,
+        name: &str,
+        b: &BufferDef,
+        launch: [u32; 2],
+    ) -> Result<BufferHandle, String> {
+        let key = format!("buffers.{name}");
+        let m = self.ctx.module();
+        let declared = m.find_buffer(name).map(|i| &m.buffers[i.index()]);
+        let elem = match (&b.ty, declared, b.field.as_deref()) {
+            (Some(t), _, _) => m.parse_type(t).ok_or_else(|| {
+                self.err(
+                    &format!("{key}.type"),
+                    format!("expected an IR type, found `{t}`"),
+                )
+            })?,
+            (None, Some(d), _) => d.elem,
+            (None, None, Some("positions")) => Type::Vector(ScalarType::F32, 3),
+            (None, None, Some("indices")) => Type::Vector(ScalarType::U32, 3),
+            (None, None, _) => {
+                return Err(self.err(
+                    &format!("{key}.type"),
+                    "expected an element type (the module declares no such buffer)",
+                ))
+            }
+        };
+        let dims = declared.map(|d| d.dims as usize);
+        // Contents: from a mesh, from data, or zero.
+        let mut elems: Option<Vec<rtx_interp::Value>> = None;
+        if let Some(mesh) = &b.mesh {
+            let Some(mm) = self.meshes.get(mesh) else {
+                return Err(self.err(
+                    &format!("{key}.mesh"),
+                    format!("expected a mesh of [meshes], found `{mesh}`"),
+                ));
+            };
+            let vals: Vec<rtx_interp::Value> = match b.field.as_deref() {
+                Some("positions") if elem == Type::Vector(ScalarType::F32, 3) => {
+                    mm.vertices.iter().map(|v| rtx_interp::Value::f32x3(*v)).collect()
+                }
+                Some("indices") if elem == Type::Vector(ScalarType::U32, 3) => mm
+                    .indices
+                    .iter()
+                    .map(|t| rtx_interp::Value::from_lanes(&t.map(rtx_interp::Scalar::U32)))
+                    .collect(),
+                f => {
+                    return Err(self.err(
+                        &format!("{key}.field"),
+                        format!(
+                            "expected `positions` (for f32x3) or `indices` (for u32x3) with a {} buffer, found {}",
+                            m.type_name(elem),
+                            f.map(|s| format!("`{s}`")).unwrap_or_else(|| "nothing".into())
+                        ),
+                    ))
+                }
+            };
+            elems = Some(vals);
+        } else if let Some(data) = &b.data {
+            let mut vals = Vec::with_capacity(data.len());
+            for (i, v) in data.iter().enumerate() {
+                vals.push(self.value(&format!("{key}.data[{i}]"), elem, v)?);
+            }
+            elems = Some(vals);
+        }
+        let size: Vec<u32> = match &b.size {
+            Some(toml::Value::String(s)) if s == "launch" => launch.to_vec(),
+            Some(toml::Value::Array(a)) if !a.is_empty() && a.len() <= 3 => {
+                let mut out = Vec::new();
+                for v in a {
+                    match v.as_integer() {
+                        Some(n) if n >= 0 && n <= u32::MAX as i64 => out.push(n as u32),
+                        _ => {
+                            return Err(self.err(
+                                &format!("{key}.size"),
+                                format!("expected element counts, found {v}"),
+                            ))
+                        }
+                    }
+                }
+                out
+            }
+            Some(toml::Value::Integer(n)) if *n >= 0 && *n <= u32::MAX as i64 => vec![*n as u32],
+            Some(v) => {
+                return Err(self.err(
+                    &format!("{key}.size"),
+                    format!("expected \"launch\" or 1 to 3 element counts, found {v}"),
+                ))
+            }
+            None => match &elems {
+                Some(e) => vec![e.len() as u32],
+                None => {
+                    return Err(self.err(
+                        &format!("{key}.size"),
+                        "expected a size (or `data` or `mesh` to take it from)",
+                    ))
+                }
+            },
+        };
+        if let Some(d) = dims {
+            if size.len() != d {
+                return Err(self.err(
+                    &format!("{key}.size"),
+                    format!(
+                        "the module declares `{name}` with {d} dimensions, the scene gives {}",
+                        size.len()
+                    ),
+                ));
+            }
+        }
+        let r = self.ctx.create_buffer(elem, &size);
+        let h = self.host(&key, r)?;
+        if let Some(e) = elems {
+            let n = self.ctx.buffer(h).len();
+            if e.len() != n {
+                return Err(self.err(&key, format!("{} elements for a buffer of {n}", e.len())));
+            }
+            let sz = self.ctx.buffer(h).size();
+            for (i, v) in e.iter().enumerate() {
+                let i = i as u32;
+                let idx = [i % sz[0], i / sz[0] % sz[1], i / (sz[0] * sz[1])];
+                let r = self.ctx.buffer_set(h, idx, v);
+                self.host(&key, r)?;
+            }
+        }
+        Ok(h)
+    }
+
+    fn node(
+        &mut self,
+        defs: &BTreeMap<String, NodeDef>,
+        name: &str,
+        open: &mut Vec<String>,
+    ) -> Result<NodeHandle, String> {
+        if let Some(&h) = self.nodes.get(name) {
+            return Ok(h);
+        }
+        let key = format!("nodes.{name}");
+        if open.iter().any(|n| n == name) {
+            return Err(self.err(
+                &key,
+                format!(
+                    "the node graph has a cycle: {} -> {name}",
+                    open.join(" -> ")
+                ),
+            ));
+        }
+        let n = &defs[name];
+        open.push(name.to_string());
+        let mut child_nodes =
+            |b: &mut Builder, list: &[String], field: &str| -> Result<Vec<NodeHandle>, String> {
+                let mut out = Vec::new();
+                for (i, c) in list.iter().enumerate() {
+                    if !defs.contains_key(c) {
+                        return Err(b.err(
+                            &format!("{key}.{field}[{i}]"),
+                            format!("expected a node of [nodes], found `{c}`"),
+                        ));
+                    }
+                    out.push(b.node(defs, c, open)?);
+                }
+                Ok(out)
+            };
+        let accel = |b: &mut Builder| -> Result<AccelHandle, String> {
+            match (&n.accel, &n.quality) {
+                (Some(a), None) => b.accels.get(a).copied().ok_or_else(|| {
+                    b.err(
+                        &format!("{key}.accel"),
+                        format!("expected an acceleration of [accelerations], found `{a}`"),
+                    )
+                }),
+                (None, q) => {
+                    let q = b.quality(&format!("{key}.quality"), q.as_deref().unwrap_or("sah"))?;
+                    Ok(b.ctx.create_acceleration(q))
+                }
+                (Some(_), Some(_)) => Err(b.err(&key, "expected `accel` or `quality`, not both")),
+            }
+        };
+        let h = match n.kind.as_str() {
+            "group" => {
+                let kids = child_nodes(self, &n.children, "children")?;
+                let a = accel(self)?;
+                let r = self.ctx.create_group(name, kids, a);
+                self.host(&key, r)?
+            }
+            "geometry_group" => {
+                let mut kids = Vec::new();
+                for (i, c) in n.children.iter().enumerate() {
+                    match self.instances.get(c) {
+                        Some(&h) => kids.push(h),
+                        None => {
+                            return Err(self.err(
+                                &format!("{key}.children[{i}]"),
+                                format!("expected an instance of [instances], found `{c}`"),
+                            ))
+                        }
+                    }
+                }
+                let a = accel(self)?;
+                let r = self.ctx.create_geometry_group(name, kids, a);
+                self.host(&key, r)?
+            }
+            "transform" => {
+                let Some(c) = &n.child else {
+                    return Err(self.err(&format!("{key}.child"), "expected the transformed node"));
+                };
+                let kid = child_nodes(self, std::slice::from_ref(c), "child")?[0];
+                let m = self.matrix(&key, n)?;
+                let r = self.ctx.create_transform(name, m, Some(kid));
+                self.host(&key, r)?
+            }
+            "selector" => {
+                let kids = child_nodes(self, &n.children, "children")?;
+                let Some(v) = &n.visit else {
+                    return Err(self.err(&format!("{key}.visit"), "expected a visit program"));
+                };
+                let p = self.program(&format!("{key}.visit"), v)?;
+                let r = self.ctx.create_selector(name, kids, p);
+                self.host(&key, r)?
+            }
+            k => return Err(self.err(
+                &format!("{key}.type"),
+                format!(
+                    "expected `group`, `geometry_group`, `transform` or `selector`, found `{k}`"
+                ),
+            )),
+        };
+        open.pop();
+        if let Some(rts) = &n.ray_types {
+            let mask = self.mask(&format!("{key}.ray_types"), rts)?;
+            self.ctx.set_node_ray_mask(h, mask);
+        }
+        self.nodes.insert(name.to_string(), h);
+        self.variables(&format!("{key}.variables"), Object::Node(h), &n.variables)?;
+        Ok(h)
+    }
+
+    /// `matrix`, or `scale` then `rotate` then `translate`.
+    fn matrix(&self, key: &str, n: &NodeDef) -> Result<Matrix, String> {
+        let m = if let Some(m) = n.matrix {
+            if n.translate.is_some() || n.scale.is_some() || n.rotate.is_some() {
+                return Err(self.err(
+                    key,
+                    "expected `matrix` or `translate`/`scale`/`rotate`, not both",
+                ));
+            }
+            m
+        } else {
+            let s = match &n.scale {
+                None => [1.0; 3],
+                Some(v) => match (
+                    v.as_float().or(v.as_integer().map(|i| i as f64)),
+                    v.as_array(),
+                ) {
+                    (Some(f), _) => [f; 3],
+                    (_, Some(a)) if a.len() == 3 => {
+                        let f = |x: &toml::Value| x.as_float().or(x.as_integer().map(|i| i as f64));
+                        match (f(&a[0]), f(&a[1]), f(&a[2])) {
+                            (Some(x), Some(y), Some(z)) => [x, y, z],
+                            _ => {
+                                return Err(self.err(
+                                    &format!("{key}.scale"),
+                                    "expected a number or 3 numbers",
+                                ))
+                            }
+                        }
+                    }
+                    _ => {
+                        return Err(
+                            self.err(&format!("{key}.scale"), "expected a number or 3 numbers")
+                        )
+                    }
+                },
+            };
+            let mut m = [
+                [s[0], 0.0, 0.0, 0.0],
+                [0.0, s[1], 0.0, 0.0],
+                [0.0, 0.0, s[2], 0.0],
+            ];
+            if let Some([x, y, z, deg]) = n.rotate {
+                let len = (x * x + y * y + z * z).sqrt();
+                if len == 0.0 {
+                    return Err(self.err(&format!("{key}.rotate"), "expected a non-zero axis"));
+                }
+                let (x, y, z) = (x / len, y / len, z / len);
+                let (s, c) = deg.to_radians().sin_cos();
+                let t = 1.0 - c;
+                let r = [
+                    [t * x * x + c, t * x * y - s * z, t * x * z + s * y, 0.0],
+                    [t * x * y + s * z, t * y * y + c, t * y * z - s * x, 0.0],
+                    [t * x * z - s * y, t * y * z + s * x, t * z * z + c, 0.0],
+                ];
+                m = compose3(&r, &m);
+            }
+            if let Some(t) = n.translate {
+                for i in 0..3 {
+                    m[i][3] += t[i];
+                }
+            }
+            m
+        };
+        Matrix::new(m).map_err(|e| self.err(key, e))
+    }
+
+    fn variables(&mut self, key: &str, o: Object, vars: &toml::Table) -> Result<(), String> {
+        for (name, v) in vars {
+            let k = format!("{key}.{name}");
+            let m = self.ctx.module();
+            let is_node = m
+                .find_var(name)
+                .map(|i| m.variables[i.index()].ty == Type::Node);
+            let is_ref = m.find_buffer(name).is_some() || m.find_texture(name).is_some();
+            if is_node == Some(true) || is_ref {
+                self.deferred.push((o, name.clone(), v.clone(), k));
+                continue;
+            }
+            let b = self.binding(&k, name, v, false)?;
+            let r = self.ctx.set(o, name, b);
+            self.host(&k, r)?;
+        }
+        Ok(())
+    }
+
+    fn binding(
+        &self,
+        key: &str,
+        name: &str,
+        v: &toml::Value,
+        late: bool,
+    ) -> Result<Binding, String> {
+        let m = self.ctx.module();
+        if let Some(i) = m.find_var(name) {
+            let ty = m.variables[i.index()].ty;
+            if ty == Type::Node {
+                debug_assert!(late);
+                return match v.as_str().and_then(|s| self.nodes.get(s)) {
+                    Some(&h) => Ok(Binding::from(h)),
+                    None => Err(self.err(
+                        key,
+                        format!("expected the name of a node of [nodes], found {v}"),
+                    )),
+                };
+            }
+            return Ok(Binding::Value(self.value(key, ty, v)?));
+        }
+        if m.find_buffer(name).is_some() {
+            return match v.as_str().and_then(|s| self.buffers.get(s)) {
+                Some(&h) => Ok(Binding::Buffer(h)),
+                None => Err(self.err(
+                    key,
+                    format!("expected the name of a buffer of [buffers], found {v}"),
+                )),
+            };
+        }
+        if m.find_texture(name).is_some() {
+            return match v.as_str().and_then(|s| self.textures.get(s)) {
+                Some(&h) => Ok(Binding::Texture(h)),
+                None => Err(self.err(
+                    key,
+                    format!("expected the name of a texture of [textures], found {v}"),
+                )),
+            };
+        }
+        Err(self.err(
+            key,
+            format!("the module declares no variable, buffer or texture named `{name}`"),
+        ))
+    }
+
+    /// A TOML value as an IR value of type `ty`.
+    fn value(&self, key: &str, ty: Type, v: &toml::Value) -> Result<rtx_interp::Value, String> {
+        use rtx_interp::{Scalar, Value};
+        let m = self.ctx.module();
+        let expected = || self.err(key, format!("expected {}, found {v}", describe_type(m, ty)));
+        let scalar = |s: ScalarType, v: &toml::Value| -> Option<Scalar> {
+            Some(match (s, v) {
+                (ScalarType::Pred, toml::Value::Boolean(b)) => Scalar::Pred(*b),
+                (ScalarType::F32, _) => Scalar::F32(num(v)? as f32),
+                (ScalarType::F64, _) => Scalar::F64(num(v)?),
+                (ScalarType::I32, toml::Value::Integer(i)) => Scalar::I32(i32::try_from(*i).ok()?),
+                (ScalarType::U32, toml::Value::Integer(i)) => Scalar::U32(u32::try_from(*i).ok()?),
+                (ScalarType::I64, toml::Value::Integer(i)) => Scalar::I64(*i),
+                (ScalarType::U64, toml::Value::Integer(i)) => Scalar::U64(u64::try_from(*i).ok()?),
+                _ => return None,
+            })
+        };
+        match ty {
+            Type::Scalar(s) => scalar(s, v).map(Value::S).ok_or_else(expected),
+            Type::Vector(s, n) => {
+                let a = v
+                    .as_array()
+                    .filter(|a| a.len() == n as usize)
+                    .ok_or_else(expected)?;
+                let lanes: Option<Vec<Scalar>> = a.iter().map(|x| scalar(s, x)).collect();
+                Ok(Value::from_lanes(&lanes.ok_or_else(expected)?))
+            }
+            Type::Struct(id) => {
+                let decl = &m.structs[id.index()];
+                let t = v.as_table().ok_or_else(expected)?;
+                if let Some(k) = t.keys().find(|k| decl.field(k).is_none()) {
+                    return Err(self.err(
+                        &format!("{key}.{k}"),
+                        format!("struct {} has no field `{k}`", decl.name),
+                    ));
+                }
+                let mut fields = Vec::new();
+                for f in &decl.fields {
+                    let fv = t.get(&f.name).ok_or_else(|| {
+                        self.err(
+                            key,
+                            format!("expected field `{}` of struct {}", f.name, decl.name),
+                        )
+                    })?;
+                    fields.push(self.value(&format!("{key}.{}", f.name), f.ty, fv)?);
+                }
+                Ok(Value::Struct(fields))
+            }
+            Type::Node => Err(expected()),
+        }
+    }
+}
+
+fn num(v: &toml::Value) -> Option<f64> {
+    match v {
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Integer(i) => Some(*i as f64),
+        toml::Value::String(s) if s == "inf" => Some(f64::INFINITY),
+        toml::Value::String(s) if s == "-inf" => Some(f64::NEG_INFINITY),
+        _ => None,
+    }
+}
+
+fn describe_type(m: &rtx_ir::Module, ty: Type) -> String {
+    match ty {
+        Type::Scalar(ScalarType::Pred) => "a boolean".into(),
+        Type::Scalar(s) if s.is_float() => format!("a number ({})", s.name()),
+        Type::Scalar(s) => format!("an integer ({})", s.name()),
+        Type::Vector(s, n) => format!(
+            "an array of {n} {}s ({})",
+            if s.is_float() { "number" } else { "integer" },
+            m.type_name(ty)
+        ),
+        Type::Struct(_) => format!("a table of the fields of {}", m.type_name(ty)),
+        Type::Node => "the name of a node".into(),
+    }
+}
+
+fn compose3(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+    let mut r = [[0.0; 4]; 3];
+    for i in 0..3 {
+        for j in 0..4 {
+            let mut acc = if j == 3 { a[i][3] } else { 0.0 };
+            for k in 0..3 {
+                acc += a[i][k] * b[k][j];
+            }
+            r[i][j] = acc;
+        }
+    }
+    r
+}
+
+/// How to render.
+pub struct RenderOptions<'a> {
+    pub size: Option<[u32; 2]>,
+    pub entry: usize,
+    /// Launches averaged; the context variable `sample_index` (u32, when the module
+    /// declares it) counts them from 0.
+    pub spp: u32,
+    pub progress: &'a (dyn Fn(u64, u64) + Sync),
+}
+
+impl Default for RenderOptions<'_> {
+    fn default() -> Self {
+        RenderOptions {
+            size: None,
+            entry: 0,
+            spp: 1,
+            progress: &|_, _| {},
+        }
+    }
+}
+
+/// A rendered image: linear RGBA, row 0 at the top.
+pub struct Rendered {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<f32>,
+    pub stats: Vec<LaunchStats>,
+}
+
+impl Scene {
+    pub fn camera(&self) -> Option<Camera> {
+        self.camera
+    }
+
+    /// Sets the camera variables the module declares (`eye`, `U`, `V`, `W`, all f32x3) for
+    /// an image of `aspect` = width / height: the ray through pixel (x, y) is
+    /// `W + dx U + dy V` with dx, dy in [-1, 1] across the image, y down.
+    fn set_camera(&mut self, aspect: f64) -> Result<(), String> {
+        let Some(c) = self.camera else { return Ok(()) };
+        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let cross = |a: [f64; 3], b: [f64; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let norm = |a: [f64; 3]| {
+            let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            a.map(|x| x / l)
+        };
+        let fwd = norm(sub(c.look_at, c.eye));
+        let right = norm(cross(fwd, c.up));
+        let up = cross(right, fwd);
+        let h = (c.fov_y_deg.to_radians() / 2.0).tan();
+        let f = |v: [f64; 3], s: f64| rtx_interp::Value::f32x3(v.map(|x| (x * s) as f32));
+        let vals = [
+            ("eye", f(c.eye, 1.0)),
+            ("U", f(right, h * aspect)),
+            ("V", f(up, -h)),
+            ("W", f(fwd, 1.0)),
+        ];
+        for (name, v) in vals {
+            if self.ctx.module().find_var(name).is_some() {
+                self.ctx
+                    .set(Object::Context, name, v)
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Renders the output buffer: one launch per sample, averaged.
+    pub fn render(&mut self, o: &RenderOptions) -> Result<Rendered, String> {
+        let file = self.path.display().to_string();
+        let Some((out, default_size)) = self.output else {
+            return Err(format!("{file}: output: the scene names no output buffer"));
+        };
+        let [w, h] = o.size.unwrap_or(default_size);
+        if w == 0 || h == 0 {
+            return Err(format!("the image size {w}x{h} is empty"));
+        }
+        // Re-create launch-sized buffers at this size.
+        if self.ctx.buffer(out).size() != [w, h, 1] {
+            for name in self.launch_sized.clone() {
+                let old = self.buffers[&name];
+                let elem = self.ctx.buffer(old).element_type();
+                let nb = self
+                    .ctx
+                    .create_buffer(elem, &[w, h])
+                    .map_err(|e| e.to_string())?;
+                self.rebind(old, nb);
+                self.buffers.insert(name, nb);
+                if old == out {
+                    self.output = Some((nb, default_size));
+                }
+            }
+        }
+        let out = self.output.unwrap().0;
+        let b = self.ctx.buffer(out);
+        if b.size() != [w, h, 1] {
+            return Err(format!("{file}: output: the output buffer is {:?}, not the image size {w}x{h} (give it size = \"launch\")", b.size()));
+        }
+        let lanes = match b.element_type() {
+            Type::Scalar(ScalarType::F32) => 1,
+            Type::Vector(ScalarType::F32, n) if n >= 3 => n as usize,
+            t => {
+                return Err(format!(
+                    "{file}: output: an image needs an f32, f32x3 or f32x4 buffer, not {}",
+                    self.ctx.module().type_name(t)
+                ))
+            }
+        };
+        self.set_camera(w as f64 / h as f64)?;
+        let sample_var = self
+            .ctx
+            .module()
+            .find_var("sample_index")
+            .filter(|v| self.ctx.module().variables[v.index()].ty == Type::Scalar(ScalarType::U32))
+            .is_some();
+        let mut acc = vec![0f64; (w * h * 4) as usize];
+        let mut stats = Vec::new();
+        let spp = o.spp.max(1);
+        for s in 0..spp {
+            if sample_var {
+                self.ctx
+                    .set(
+                        Object::Context,
+                        "sample_index",
+                        rtx_interp::Value::S(rtx_interp::Scalar::U32(s)),
+                    )
+                    .map_err(|e| e.to_string())?;
+            }
+            let st = self
+                .ctx
+                .launch_with_progress(o.entry, &[w, h], o.progress)
+                .map_err(|e| format!("{file}: {e}"))?;
+            stats.push(st);
+            let px = self.ctx.buffer(out).to_f32s();
+            for (i, a) in acc.chunks_exact_mut(4).enumerate() {
+                let p = &px[i * lanes..i * lanes + lanes];
+                let rgba = match lanes {
+                    1 => [p[0], p[0], p[0], 1.0],
+                    3 => [p[0], p[1], p[2], 1.0],
+                    _ => [p[0], p[1], p[2], p[3]],
+                };
+                for k in 0..4 {
+                    a[k] += rgba[k] as f64;
+                }
+            }
+        }
+        Ok(Rendered {
+            width: w,
+            height: h,
+            rgba: acc.iter().map(|x| (*x / spp as f64) as f32).collect(),
+            stats,
+        })
+    }
+
+    /// Points every binding of buffer `old` at `new`.
+    fn rebind(&mut self, old: BufferHandle, new: BufferHandle) {
+        let m = self.ctx.module();
+        let names: Vec<String> = m.buffers.iter().map(|b| b.name.clone()).collect();
+        let mut objects = vec![Object::Context];
+        objects.extend((0..m.programs.len()).map(|p| Object::Program(ProgId::new(p))));
+        objects.extend(self.geometries.values().map(|g| Object::Geometry(*g)));
+        objects.extend(self.instances.values().map(|i| Object::Instance(*i)));
+        objects.extend(self.materials.values().map(|m| Object::Material(*m)));
+        objects.extend(self.nodes.values().map(|n| Object::Node(*n)));
+        for o in objects {
+            for n in &names {
+                if self.ctx.get(o, n) == Some(&Binding::Buffer(old)) {
+                    let _ = self.ctx.set(o, n, new);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! `rtxc render`: load a scene file, launch it, and write the output buffer as an image.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rtx_scene::image::{PngOptions, ToneMap};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// A scene file (TOML; see docs/scene-format.md).
+    pub scene: PathBuf,
+    /// The image to write: .exr (linear f32) or .png (8-bit sRGB).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Image size WxH (default: the scene's output size).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<[u32; 2]>,
+    /// Which entry point to launch.
+    #[arg(long, default_value_t = 0)]
+    pub entry: usize,
+    /// Samples per pixel: launches averaged, with `sample_index` set for each.
+    #[arg(long, default_value_t = 1)]
+    pub spp: u32,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// PNG only: exposure in stops.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub exposure: f32,
+    /// PNG only: clamp, reinhard or aces.
+    #[arg(long, default_value = "clamp", value_parser = parse_tonemap)]
+    pub tonemap: ToneMap,
+    /// Print build and launch statistics.
+    #[arg(long)]
+    pub stats: bool,
+}
+
+fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or("expected WxH, e.g. 640x480")?;
+    let p = |t: &str| {
+        t.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("expected WxH, found `{s}`"))
+    };
+    let (w, h) = (p(w)?, p(h)?);
+    if w == 0 || h == 0 || w as u64 * h as u64 > 1 << 28 {
+        return Err(format!("{w}x{h}: expected a size with 1 to 2^28 pixels"));
+    }
+    Ok([w, h])
+}
+
+fn parse_tonemap(s: &str) -> Result<ToneMap, String> {
+    ToneMap::from_name(s).ok_or_else(|| format!("expected clamp, reinhard or aces, found `{s}`"))
+}
+
+pub fn run(a: RenderArgs) -> ExitCode {
+    let start = Instant::now();
+    let mut scene = match rtx_scene::load(&a.scene) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    scene.ctx.config.threads = a.threads;
+    let load_time = start.elapsed();
+    // The bar appears only when a launch has run for more than a second.
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+    let launch_start = Instant::now();
+    let progress = |done: u64, total: u64| {
+        if launch_start.elapsed().as_secs_f64() < 1.0 {
+            return;
+        }
+        let mut b = bar.lock().unwrap_or_else(|p| p.into_inner());
+        let pb = b.get_or_insert_with(|| {
+            let pb = ProgressBar::new(total);
+            pb.set_style(
+                ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:40}] {percent}% ({eta} left)",
+                )
+                .expect("a valid template")
+                .progress_chars("=> "),
+            );
+            pb
+        });
+        pb.set_length(total);
+        pb.set_position(done);
+    };
+    let opts = rtx_scene::RenderOptions {
+        size: a.size,
+        entry: a.entry,
+        spp: a.spp,
+        progress: &progress,
+    };
+    let result = scene.render(&opts);
+    if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        pb.finish_and_clear();
+    }
+    let img = match result {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let png = PngOptions {
+        exposure: a.exposure,
+        tonemap: a.tonemap,
+    };
+    if let Err(e) = rtx_scene::image::write(&a.output, img.width, img.height, &img.rgba, png) {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    let launch: f64 = img.stats.iter().map(|s| s.time.as_secs_f64()).sum();
+    let rays: u64 = img.stats.iter().map(|s| s.rays).sum();
+    let exceptions: u64 = img.stats.iter().map(|s| s.exceptions).sum();
+    eprintln!(
+        "wrote {} ({}x{}, {} spp): {rays} rays in {launch:.3} s ({:.3} Mrays/s, interpreter){}",
+        a.output.display(),
+        img.width,
+        img.height,
+        a.spp.max(1),
+        rays as f64 / launch.max(1e-9) / 1e6,
+        if exceptions > 0 {
+            format!(", {exceptions} launch indices raised exceptions")
+        } else {
+            String::new()
+        }
+    );
+    if a.stats {
+        eprintln!(
+            "load (parse, verify, meshes): {:.1} ms",
+            load_time.as_secs_f64() * 1e3
+        );
+        for s in &img.stats {
+            for (h, b) in &s.builds {
+                eprintln!(
+                    "acceleration {}: {} {} primitives in {:.2} ms, {} nodes, {} bytes ({:.1} bytes/primitive)",
+                    h.0,
+                    if b.refit { "refitted" } else { "built over" },
+                    b.primitives,
+                    b.time.as_secs_f64() * 1e3,
+                    b.nodes,
+                    b.bytes,
+                    b.bytes_per_primitive()
+                );
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
