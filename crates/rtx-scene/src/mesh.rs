@@ -10,6 +10,9 @@ pub fn load(path: &Path) -> Result<TriangleMesh, String> {
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
+    if let Err(e) = std::fs::metadata(path) {
+        return Err(format!("{}: cannot read: {e}", path.display()));
+    }
     let mesh = match ext.as_deref() {
         Some("obj") => load_obj(path),
         Some("ply") => load_ply(path),
@@ -42,7 +45,8 @@ fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
         ignore_lines: true,
     };
     // Materials are not needed for geometry; a missing .mtl is not an error here.
-    let (models, _materials) = tobj::load_obj(path, &opts).map_err(|e| e.to_string())?;
+    let (models, _materials) =
+        tobj::load_obj(path, &opts).map_err(|e| format!("not a valid OBJ file: {e}"))?;
     let mut mesh = TriangleMesh::default();
     for m in models {
         let base = mesh.vertices.len() as u32;

@@ -869,12 +869,14 @@ impl<'a> Builder<'a> {
                 let r = self.ctx.create_selector(name, kids, p);
                 self.host(&key, r)?
             }
-            k => return Err(self.err(
-                &format!("{key}.type"),
-                format!(
+            k => {
+                return Err(self.err(
+                    &format!("{key}.type"),
+                    format!(
                     "expected `group`, `geometry_group`, `transform` or `selector`, found `{k}`"
                 ),
-            )),
+                ))
+            }
         };
         open.pop();
         if let Some(rts) = &n.ray_types {

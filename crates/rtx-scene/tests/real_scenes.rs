@@ -1,0 +1,178 @@
+//! BVH traversal against brute force on real scenes from ../shared/scenes: closest hits
+//! must be identical (same t; the same triangle unless two tie at that t).
+//!
+//! `RTXC_BRUTE_RAYS` sets the rays per scene (by default 4000, 1000 for conference, to
+//! keep CI short; run with 100000 locally in release for the full check). Skips with a
+//! message when ../shared is absent.
+
+use rayon::prelude::*;
+use rtx_host::*;
+use rtx_ir::ScalarType;
+use std::path::{Path, PathBuf};
+
+fn shared_scenes() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes");
+    if p.is_dir() {
+        Some(p)
+    } else {
+        eprintln!("skipping: {} is absent", p.display());
+        None
+    }
+}
+
+fn rays_per_scene(default: usize) -> usize {
+    std::env::var("RTXC_BRUTE_RAYS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+/// Rays from random points in the scene's box in random directions, and rays from the
+/// camera through random points of its view (so that many of them hit).
+fn random_rays(mesh: &TriangleMesh, eye: [f32; 3], n: usize, seed: u64) -> Vec<Ray> {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for v in &mesh.vertices {
+        for k in 0..3 {
+            lo[k] = lo[k].min(v[k]);
+            hi[k] = hi[k].max(v[k]);
+        }
+    }
+    let mut s = seed;
+    let mut rnd = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 40) as f32 / (1u64 << 24) as f32
+    };
+    (0..n)
+        .map(|i| {
+            let p = [0, 1, 2].map(|k| lo[k] + rnd() * (hi[k] - lo[k]));
+            let (o, d) = if i % 2 == 0 {
+                let d = loop {
+                    let d = [rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0];
+                    let l = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                    if l > 0.01 && l <= 1.0 {
+                        break d;
+                    }
+                };
+                (p, d)
+            } else {
+                (eye, [p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]])
+            };
+            Ray {
+                origin: o.map(|x| x as f64),
+                direction: d.map(|x| x as f64),
+                tmin: 0.0,
+                tmax: f32::INFINITY as f64,
+                ray_type: 0,
+                precision: ScalarType::F32,
+            }
+        })
+        .collect()
+}
+
+fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
+    let Some(dir) = shared_scenes() else { return };
+    let obj = dir.join(name).join(format!("{name}.obj"));
+    let mesh = rtx_scene::mesh::load(&obj).unwrap();
+    let cam: serde_json_camera::Camera =
+        serde_json_camera::read(&dir.join(name).join("camera.json"));
+    let src = "struct P {\n    x: f32,\n}\n\nray_type r = 0, P\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap();
+    let mut ctx = Context::new(module);
+    let g = ctx.create_triangles(name, mesh.clone()).unwrap();
+    let i = ctx.create_instance(name, g, vec![]).unwrap();
+    let a = ctx.create_acceleration(quality);
+    let gg = ctx.create_geometry_group(name, vec![i], a).unwrap();
+    ctx.build().unwrap();
+    let rays = random_rays(
+        &mesh,
+        cam.eye,
+        rays_per_scene(default_rays),
+        0x9E3779B97F4A7C15,
+    );
+    let got = ctx.query_batch(gg, &rays, false).unwrap();
+    let brute: Vec<Option<(f64, u32)>> = rays
+        .par_iter()
+        .map(|r| triangle::brute_force_closest(&mesh, r))
+        .collect();
+    let mut hits = 0;
+    for (k, (g, b)) in got.iter().zip(&brute).enumerate() {
+        assert_eq!(
+            g.map(|h| h.t),
+            b.map(|b| b.0),
+            "{name} ray {k}: {:?}",
+            rays[k]
+        );
+        if let (Some(g), Some(b)) = (g, b) {
+            hits += 1;
+            if g.primitive != b.1 {
+                // A tie: the BVH's triangle must be hit at the same t too.
+                let tri = mesh.indices[g.primitive as usize].map(|i| mesh.vertices[i as usize]);
+                let r = &rays[k];
+                let h = triangle::intersect_f32(
+                    r.origin.map(|x| x as f32),
+                    r.direction.map(|x| x as f32),
+                    tri,
+                    0.0,
+                    f32::INFINITY,
+                );
+                assert_eq!(
+                    h.map(|h| h.t),
+                    Some(b.0),
+                    "{name} ray {k}: triangle {} vs {}",
+                    g.primitive,
+                    b.1
+                );
+            }
+        }
+    }
+    // Any-hit queries agree on whether something is hit.
+    let any = ctx.query_batch(gg, &rays, true).unwrap();
+    for (k, (a, b)) in any.iter().zip(&brute).enumerate() {
+        assert_eq!(a.is_some(), b.is_some(), "{name} any-hit ray {k}");
+    }
+    eprintln!(
+        "{name}: {} rays, {hits} hits, all identical to brute force",
+        rays.len()
+    );
+    assert!(
+        hits > rays.len() / 4,
+        "{name}: too few hits ({hits}) to mean anything"
+    );
+}
+
+#[test]
+fn sibenik_closest_hits_match_brute_force() {
+    check_scene("sibenik", BuildQuality::Sah, 4000);
+}
+
+#[test]
+fn bunny_closest_hits_match_brute_force() {
+    check_scene("bunny", BuildQuality::Fast, 4000);
+}
+
+#[test]
+fn conference_closest_hits_match_brute_force_with_spatial_splits() {
+    // 331k triangles, many of them degenerate: fewer rays by default, the same exactness.
+    check_scene("conference", BuildQuality::SahSplits, 1000);
+}
+
+mod serde_json_camera {
+    use std::path::Path;
+    pub struct Camera {
+        pub eye: [f32; 3],
+    }
+    /// Reads only the eye position (the scene crate parses the whole file).
+    pub fn read(p: &Path) -> Camera {
+        let s = std::fs::read_to_string(p).unwrap();
+        let i = s.find("\"eye\"").unwrap();
+        let a = &s[s[i..].find('[').unwrap() + i + 1..];
+        let a = &a[..a.find(']').unwrap()];
+        let v: Vec<f32> = a.split(',').map(|x| x.trim().parse().unwrap()).collect();
+        Camera {
+            eye: [v[0], v[1], v[2]],
+        }
+    }
+}

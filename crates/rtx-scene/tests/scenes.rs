@@ -1,0 +1,176 @@
+//! Scene files: the examples render, a scene reproduces the interpreter's brute-force test
+//! host bit for bit, and bad scene files give the errors in tests/bad/*.err (bless with
+//! RTXC_TEST_BLESS=1).
+
+use rtx_interp::testing::TestBuffer;
+use rtx_interp::Value;
+use std::path::Path;
+
+fn manifest(p: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+#[test]
+fn figure4_scene_matches_the_brute_force_test_host_bit_for_bit() {
+    let mut scene = rtx_scene::load(&manifest("tests/scenes/figure4_tetra.toml")).unwrap();
+    let img = scene.render(&Default::default()).unwrap();
+    assert_eq!((img.width, img.height), (8, 6));
+    let out = scene.output.unwrap().0;
+    let mut data = Vec::new();
+    for y in 0..6 {
+        for x in 0..8 {
+            data.push(scene.ctx.buffer_get(out, [x, y, 0]).unwrap());
+        }
+    }
+    let ours = rtx_filetests::interpret::dump_buffer(
+        "output_buffer",
+        &TestBuffer {
+            size: [8, 6, 1],
+            data,
+        },
+    );
+    // The same programs through `rtxc run`'s test host (every primitive tested).
+    let path = manifest("../../examples/figure4_diffuse.rtx");
+    let src = std::fs::read_to_string(&path).unwrap();
+    let v = rtx_reader::parse_and_verify(&src).unwrap();
+    let reference = rtx_filetests::interpret::run(&v, &src).unwrap();
+    for line in ours.lines() {
+        assert!(
+            reference.contains(line),
+            "not in the test host's output:\n{line}\n\nreference:\n{reference}"
+        );
+    }
+    assert_eq!(ours.lines().count(), 6);
+}
+
+#[test]
+fn the_figure4_example_renders_with_shadows_and_background() {
+    let mut scene = rtx_scene::load(&manifest("../../examples/figure4.toml")).unwrap();
+    let opts = rtx_scene::RenderOptions {
+        size: Some([64, 48]),
+        ..Default::default()
+    };
+    let img = scene.render(&opts).unwrap();
+    assert_eq!(img.stats[0].exceptions, 0);
+    let px: Vec<[f32; 4]> = img
+        .rgba
+        .chunks(4)
+        .map(|c| [c[0], c[1], c[2], c[3]])
+        .collect();
+    let white = px.iter().filter(|p| **p == [1.0, 1.0, 1.0, 1.0]).count();
+    // Shadowed floor: ambient * the instance's Kd override, exactly.
+    let shadow = [0.2f32 * 0.55, 0.2 * 0.7, 0.2 * 0.55, 1.0];
+    let shadowed = px.iter().filter(|p| **p == shadow).count();
+    let magenta = px.iter().filter(|p| **p == [1.0, 0.0, 1.0, 1.0]).count();
+    assert!(white > 500, "background: {white}");
+    assert!(shadowed > 20, "shadow: {shadowed}");
+    assert_eq!(magenta, 0);
+    // Primary rays plus one shadow ray per lit hit.
+    assert!(img.stats[0].rays > 64 * 48);
+    // PNG and EXR through a temporary file and a rename.
+    let dir = std::env::temp_dir().join(format!("rtx-scene-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let exr = dir.join("f4.exr");
+    rtx_scene::image::write(&exr, img.width, img.height, &img.rgba, Default::default()).unwrap();
+    let (w, h, back) = rtx_scene::image::read_exr(&exr).unwrap();
+    assert_eq!((w, h), (64, 48));
+    assert_eq!(back, img.rgba);
+    let png = dir.join("f4.png");
+    rtx_scene::image::write(&png, img.width, img.height, &img.rgba, Default::default()).unwrap();
+    assert!(std::fs::metadata(&png).unwrap().len() > 100);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp."))
+        .collect();
+    assert!(leftovers.is_empty());
+    // A bad extension fails without touching anything.
+    assert!(
+        rtx_scene::image::write(&dir.join("f4.jpg"), 64, 48, &img.rgba, Default::default())
+            .is_err()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn rendering_is_identical_for_any_thread_count_and_tile_size() {
+    let mut scene = rtx_scene::load(&manifest("../../examples/figure4.toml")).unwrap();
+    let opts = rtx_scene::RenderOptions {
+        size: Some([40, 30]),
+        ..Default::default()
+    };
+    scene.ctx.config.threads = Some(1);
+    let a = scene.render(&opts).unwrap().rgba;
+    scene.ctx.config.threads = Some(2);
+    scene.ctx.config.tile = [7, 3];
+    let b = scene.render(&opts).unwrap().rgba;
+    assert_eq!(a, b);
+}
+
+#[test]
+fn the_sibenik_example_renders_when_the_shared_scenes_exist() {
+    let p = manifest("../../examples/sibenik.toml");
+    if !manifest("../../../shared/scenes/sibenik").is_dir() {
+        eprintln!("skipping: ../shared/scenes/sibenik is absent");
+        return;
+    }
+    let mut scene = rtx_scene::load(&p).unwrap();
+    let img = scene
+        .render(&rtx_scene::RenderOptions {
+            size: Some([32, 24]),
+            ..Default::default()
+        })
+        .unwrap();
+    let bg = [0.05f32, 0.05, 0.1, 1.0];
+    let hit = img.rgba.chunks(4).filter(|p| *p != bg).count();
+    assert!(
+        hit > 32 * 24 * 9 / 10,
+        "inside the cathedral nearly every ray hits: {hit}"
+    );
+}
+
+#[test]
+fn bad_scene_files_give_clear_errors() {
+    let bless = std::env::var("RTXC_TEST_BLESS").is_ok();
+    let dir = manifest("tests/bad");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 15, "{} bad scene files", files.len());
+    let mut failures = Vec::new();
+    for f in files {
+        let rel = Path::new("tests/bad").join(f.file_name().unwrap());
+        // Run from the crate directory so that messages name the file as `tests/bad/...`.
+        let got = match std::env::set_current_dir(env!("CARGO_MANIFEST_DIR"))
+            .map(|_| rtx_scene::load(&rel))
+        {
+            Ok(Ok(mut s)) => match s.render(&rtx_scene::RenderOptions {
+                size: Some([4, 4]),
+                ..Default::default()
+            }) {
+                Ok(_) => "no error\n".to_string(),
+                Err(e) => format!("{e}\n"),
+            },
+            Ok(Err(e)) => format!("{e}\n"),
+            Err(e) => panic!("{e}"),
+        };
+        let expected_path = f.with_extension("err");
+        if bless {
+            std::fs::write(&expected_path, &got).unwrap();
+            continue;
+        }
+        let expected = std::fs::read_to_string(&expected_path).unwrap_or_default();
+        if got != expected {
+            failures.push(format!(
+                "{}:\nexpected:\n{expected}\ngot:\n{got}",
+                rel.display()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    let _ = Value::Node(0);
+}
