@@ -159,6 +159,42 @@ pub fn intersect_f64(
     })
 }
 
+/// The closest hit of `ray` among all triangles of `mesh` by a linear scan: the oracle that
+/// BVH traversal is tested against. Returns (t, triangle).
+pub fn brute_force_closest(
+    mesh: &crate::TriangleMesh,
+    ray: &rtx_interp::Ray,
+) -> Option<(f64, u32)> {
+    let mut best: Option<(f64, u32)> = None;
+    let f64_ray = ray.precision == rtx_ir::ScalarType::F64;
+    let (o32, d32) = (
+        ray.origin.map(|x| x as f32),
+        ray.direction.map(|x| x as f32),
+    );
+    for (p, t) in mesh.indices.iter().enumerate() {
+        let tri = t.map(|i| mesh.vertices[i as usize]);
+        let tmax = best.map(|b| b.0).unwrap_or(ray.tmax);
+        let hit = if f64_ray {
+            intersect_f64(
+                ray.origin,
+                ray.direction,
+                tri.map(|q| q.map(|x| x as f64)),
+                ray.tmin,
+                tmax,
+            )
+        } else {
+            intersect_f32(o32, d32, tri, ray.tmin as f32, tmax as f32)
+        };
+        if let Some(h) = hit {
+            // Ties keep the lower index; traversal may report either, with the same t.
+            if best.is_none_or(|b| h.t < b.0) {
+                best = Some((h.t, p as u32));
+            }
+        }
+    }
+    best
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,40 +260,4 @@ mod tests {
             );
         }
     }
-}
-
-/// The closest hit of `ray` among all triangles of `mesh` by a linear scan: the oracle that
-/// BVH traversal is tested against. Returns (t, triangle).
-pub fn brute_force_closest(
-    mesh: &crate::TriangleMesh,
-    ray: &rtx_interp::Ray,
-) -> Option<(f64, u32)> {
-    let mut best: Option<(f64, u32)> = None;
-    let f64_ray = ray.precision == rtx_ir::ScalarType::F64;
-    let (o32, d32) = (
-        ray.origin.map(|x| x as f32),
-        ray.direction.map(|x| x as f32),
-    );
-    for (p, t) in mesh.indices.iter().enumerate() {
-        let tri = t.map(|i| mesh.vertices[i as usize]);
-        let tmax = best.map(|b| b.0).unwrap_or(ray.tmax);
-        let hit = if f64_ray {
-            intersect_f64(
-                ray.origin,
-                ray.direction,
-                tri.map(|q| q.map(|x| x as f64)),
-                ray.tmin,
-                tmax,
-            )
-        } else {
-            intersect_f32(o32, d32, tri, ray.tmin as f32, tmax as f32)
-        };
-        if let Some(h) = hit {
-            // Ties keep the lower index; traversal may report either, with the same t.
-            if best.is_none_or(|b| h.t < b.0) {
-                best = Some((h.t, p as u32));
-            }
-        }
-    }
-    best
 }
