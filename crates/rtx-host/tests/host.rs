@@ -2,7 +2,7 @@
 //! transforms, selectors, refits, and errors before a launch.
 
 use rtx_host::*;
-use rtx_ir::{ScalarType, Type, Verified};
+use rtx_ir::{ScalarType, Type};
 
 fn context() -> Context {
     let src = include_str!("probe.rtx");
@@ -13,10 +13,6 @@ fn context() -> Context {
     let miss = ctx.program("nothing").unwrap();
     ctx.set_miss(0, Some(miss)).unwrap();
     ctx
-}
-
-fn verified(ctx: &Context) -> &rtx_ir::Module {
-    ctx.module()
 }
 
 /// A unit square at z = `z` spanning [x0, x0 + 1] x [0, 1]: two triangles.
@@ -462,8 +458,6 @@ fn graph_errors_are_reported() {
     let rec = ctx.program("record").unwrap();
     let e = ctx.add_entry(rec, None).unwrap_err().message;
     assert_eq!(e, "@record is a closest_hit program, but an entry's ray generation program must be a raygen program");
-    let _ = verified(&ctx);
-    let _: Option<Verified> = None;
 }
 
 #[test]

@@ -3,7 +3,6 @@
 //! RTXC_TEST_BLESS=1).
 
 use rtx_interp::testing::TestBuffer;
-use rtx_interp::Value;
 use std::path::Path;
 
 fn manifest(p: &str) -> std::path::PathBuf {
@@ -172,5 +171,4 @@ fn bad_scene_files_give_clear_errors() {
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-    let _ = Value::Node(0);
 }
