@@ -172,3 +172,44 @@ fn bad_scene_files_give_clear_errors() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+#[test]
+fn ply_meshes_load_in_ascii_and_binary_with_fan_triangulation() {
+    let dir = std::env::temp_dir().join(format!("rtx-ply-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ascii = dir.join("quad.ply");
+    std::fs::write(
+        &ascii,
+        "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
+         element face 1\nproperty list uchar int vertex_indices\nend_header\n\
+         0 0 0\n1 0 0\n1 1 0.5\n0 1 0\n4 0 1 2 3\n",
+    )
+    .unwrap();
+    let m = rtx_scene::mesh::load(&ascii).unwrap();
+    assert_eq!(m.vertices, vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.5], [0.0, 1.0, 0.0]]);
+    assert_eq!(m.indices, vec![[0, 1, 2], [0, 2, 3]]);
+    // The same mesh in binary little endian with double coordinates and a uint list.
+    let mut bin = b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar uint vertex_indices\nend_header\n".to_vec();
+    for v in &m.vertices {
+        for x in v {
+            bin.extend((*x as f64).to_le_bytes());
+        }
+    }
+    bin.push(4);
+    for i in 0u32..4 {
+        bin.extend(i.to_le_bytes());
+    }
+    let binary = dir.join("quad_bin.ply");
+    std::fs::write(&binary, bin).unwrap();
+    assert_eq!(rtx_scene::mesh::load(&binary).unwrap(), m);
+    // An index past the vertices is named.
+    std::fs::write(
+        &ascii,
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+         element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n3 0 1 5\n",
+    )
+    .unwrap();
+    let e = rtx_scene::mesh::load(&ascii).unwrap_err();
+    assert!(e.ends_with("triangle 0 uses vertex [0, 1, 5], but the file has 3 vertices"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
