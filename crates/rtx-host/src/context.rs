@@ -300,6 +300,8 @@ pub struct Context {
     /// above it must be refitted.
     pub(crate) graph_changed: bool,
     pub config: LaunchConfig,
+    /// The worker pool and its thread count (see `Context::in_pool`).
+    pub(crate) pool: std::sync::Mutex<Option<(usize, Arc<rayon::ThreadPool>)>>,
 }
 
 fn err<T>(m: impl Into<String>) -> Result<T, HostError> {
@@ -328,6 +330,7 @@ impl Context {
             accels: Vec::new(),
             graph_changed: true,
             config: LaunchConfig::default(),
+            pool: Default::default(),
         }
     }
 

@@ -14,6 +14,12 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Stack size of launch threads: enough for `MAX_DEPTH` nested traces in a debug build.
+const WORKER_STACK: usize = 64 << 20;
+
+/// The largest recursion limit a launch accepts (`trace` and `call` nesting).
+pub const MAX_DEPTH: u32 = 256;
+
 /// Receives `printf` lines.
 pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;
 
@@ -177,17 +183,32 @@ impl Context {
         Ok(report)
     }
 
+    /// Runs `f` on this context's worker pool: `config.threads` threads (one per core by
+    /// default) with large stacks, because `trace` recursion in the interpreter is native
+    /// recursion. The pool is kept until the thread count changes.
     fn in_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> Result<R, HostError> {
-        match self.config.threads {
-            None => Ok(f()),
-            Some(n) => {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(n.max(1))
-                    .build()
-                    .map_err(|e| HostError::new(format!("cannot start {n} threads: {e}")))?;
-                Ok(pool.install(f))
+        let n = self
+            .config
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1);
+        let pool = {
+            let mut cached = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+            match &*cached {
+                Some((k, p)) if *k == n => p.clone(),
+                _ => {
+                    let p = rayon::ThreadPoolBuilder::new()
+                        .num_threads(n)
+                        .stack_size(WORKER_STACK)
+                        .build()
+                        .map_err(|e| HostError::new(format!("cannot start {n} threads: {e}")))?;
+                    let p = Arc::new(p);
+                    *cached = Some((n, p.clone()));
+                    p
+                }
             }
-        }
+        };
+        Ok(pool.install(f))
     }
 
     /// Two GeometryGroups may share an acceleration object only if their children have
@@ -313,6 +334,12 @@ impl Context {
                 self.entries.len()
             )));
         };
+        if self.config.interp.max_depth > MAX_DEPTH {
+            return Err(HostError::new(format!(
+                "the recursion limit {} is above the maximum of {MAX_DEPTH}",
+                self.config.interp.max_depth
+            )));
+        }
         if dims.is_empty() || dims.len() > 3 {
             return Err(HostError::new("a launch has 1 to 3 dimensions"));
         }

@@ -22,7 +22,7 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use launch::{LaunchConfig, LaunchStats, PrintSink};
+pub use launch::{LaunchConfig, LaunchStats, PrintSink, MAX_DEPTH};
 pub use rtx_interp::{Ray, Scalar, Value};
 pub use traverse::QueryHit;
 

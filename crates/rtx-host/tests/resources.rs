@@ -266,3 +266,41 @@ fn deeper_hierarchies_compose_transforms_and_refit_when_they_change() {
     r.origin = [-9.0 + 1e-12, 1.0, 1.0];
     assert_eq!(ctx.query(top, &r, false).unwrap().map(|h| h.t), Some(1.0));
 }
+
+/// A miss program that traces again without end: at the recursion limit the exception
+/// program runs with STACK_OVERFLOW, even at the largest limit, in a debug build.
+#[test]
+fn unbounded_recursion_reaches_the_exception_program_at_the_limit() {
+    let src = "struct P {\n    depth: u32,\n}\n\nray_type r = 0, P\nvariable top: node\nbuffer out: u32x2, 1d, write\n\n\
+raygen @rg {\n    reg %top: node\n    reg %p: P\nentry:\n    %top = ld.var.node top\n    %p = zero.P\n    trace.f32 %top, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, r, 0.0, inf, %p\n    ret\n}\n\n\
+miss @again payload P {\n    reg %top: node\n    reg %p: P\n    reg %d: u32\nentry:\n    %d = ld.payload.u32 depth\n    %d = add.u32 %d, 1\n    %p = zero.P\n    %p = setfield.P %p, depth, %d\n    %top = ld.var.node top\n    trace.f32 %top, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, r, 0.0, inf, %p\n    ret\n}\n\n\
+exception @ex {\n    reg %c: u32\n    reg %v: u32x2\nentry:\n    %c = sreg.u32 exception_code\n    %v = vec.u32x2 %c, 7\n    st.buf.u32x2 out, 0, %v\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    let ex = ctx.program("ex").unwrap();
+    let again = ctx.program("again").unwrap();
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    ctx.set_miss(0, Some(again)).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::None);
+    let empty = ctx.create_geometry_group("empty", vec![], a).unwrap();
+    ctx.set(Object::Context, "top", empty).unwrap();
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 2), &[1])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.config.interp.max_depth = MAX_DEPTH;
+    let stats = ctx.launch(0, &[2]).unwrap();
+    assert_eq!(stats.exceptions, 2);
+    assert_eq!(stats.rays, 2 * MAX_DEPTH as u64);
+    assert_eq!(
+        ctx.buffer_get(out, [0, 0, 0]).unwrap(),
+        Value::from_lanes(&[Scalar::U32(1), Scalar::U32(7)])
+    );
+    ctx.config.interp.max_depth = MAX_DEPTH + 1;
+    assert!(ctx
+        .launch(0, &[1])
+        .unwrap_err()
+        .message
+        .contains("above the maximum"));
+}

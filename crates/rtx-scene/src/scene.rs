@@ -319,6 +319,12 @@ impl<'a> Builder<'a> {
                 self.ctx.config.interp.fuel = f;
             }
             if let Some(d) = l.max_depth {
+                if d > rtx_host::MAX_DEPTH {
+                    return Err(self.err(
+                        "launch.max_depth",
+                        format!("expected at most {}, found {d}", rtx_host::MAX_DEPTH),
+                    ));
+                }
                 self.ctx.config.interp.max_depth = d;
             }
         }

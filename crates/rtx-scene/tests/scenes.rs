@@ -186,7 +186,15 @@ fn ply_meshes_load_in_ascii_and_binary_with_fan_triangulation() {
     )
     .unwrap();
     let m = rtx_scene::mesh::load(&ascii).unwrap();
-    assert_eq!(m.vertices, vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.5], [0.0, 1.0, 0.0]]);
+    assert_eq!(
+        m.vertices,
+        vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.5],
+            [0.0, 1.0, 0.0]
+        ]
+    );
     assert_eq!(m.indices, vec![[0, 1, 2], [0, 2, 3]]);
     // The same mesh in binary little endian with double coordinates and a uint list.
     let mut bin = b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar uint vertex_indices\nend_header\n".to_vec();
@@ -210,6 +218,9 @@ fn ply_meshes_load_in_ascii_and_binary_with_fan_triangulation() {
     )
     .unwrap();
     let e = rtx_scene::mesh::load(&ascii).unwrap_err();
-    assert!(e.ends_with("triangle 0 uses vertex [0, 1, 5], but the file has 3 vertices"), "{e}");
+    assert!(
+        e.ends_with("triangle 0 uses vertex [0, 1, 5], but the file has 3 vertices"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -32,6 +32,9 @@ pub struct RenderArgs {
     /// PNG only: clamp, reinhard or aces.
     #[arg(long, default_value = "clamp", value_parser = parse_tonemap)]
     pub tonemap: ToneMap,
+    /// Print `printf` output: `all`, or only launch index `X,Y`.
+    #[arg(long, value_parser = parse_printf)]
+    pub printf: Option<rtx_interp::PrintFilter>,
     /// Print build and launch statistics.
     #[arg(long)]
     pub stats: bool,
@@ -53,6 +56,23 @@ fn parse_size(s: &str) -> Result<[u32; 2], String> {
     Ok([w, h])
 }
 
+fn parse_printf(s: &str) -> Result<rtx_interp::PrintFilter, String> {
+    if s == "all" {
+        return Ok(rtx_interp::PrintFilter::All);
+    }
+    let v: Result<Vec<u32>, _> = s.split(',').map(|t| t.trim().parse::<u32>()).collect();
+    match v {
+        Ok(v) if !v.is_empty() && v.len() <= 3 => {
+            let mut i = [0; 3];
+            i[..v.len()].copy_from_slice(&v);
+            Ok(rtx_interp::PrintFilter::Index(i))
+        }
+        _ => Err(format!(
+            "expected `all` or a launch index like `12,34`, found `{s}`"
+        )),
+    }
+}
+
 fn parse_tonemap(s: &str) -> Result<ToneMap, String> {
     ToneMap::from_name(s).ok_or_else(|| format!("expected clamp, reinhard or aces, found `{s}`"))
 }
@@ -67,6 +87,9 @@ pub fn run(a: RenderArgs) -> ExitCode {
         }
     };
     scene.ctx.config.threads = a.threads;
+    if let Some(p) = a.printf {
+        scene.ctx.config.interp.printf = p;
+    }
     let load_time = start.elapsed();
     // The bar appears only when a launch has run for more than a second.
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
