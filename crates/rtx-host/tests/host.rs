@@ -477,3 +477,51 @@ fn buffers_round_trip_and_check_types() {
         .is_err());
     assert!(ctx.create_buffer(f32x3(), &[1 << 20, 1 << 20]).is_err());
 }
+
+/// Huge, tiny and degenerate triangles build under every quality without a panic, and
+/// traversal still agrees with brute force.
+#[test]
+fn extreme_and_degenerate_geometry_builds_and_traverses() {
+    let mut mesh = TriangleMesh::default();
+    let mut add = |p: [[f32; 3]; 3]| {
+        let b = mesh.vertices.len() as u32;
+        mesh.vertices.extend(p);
+        mesh.indices.push([b, b + 1, b + 2]);
+    };
+    add([[1e30, 0.0, 0.0], [1e30, 1e30, 0.0], [-1e30, 0.0, 1.0]]);
+    add([
+        [0.0, 0.0, -1e-30],
+        [1e-30, 0.0, -1e-30],
+        [0.0, 1e-30, -1e-30],
+    ]);
+    add([[0.0, 0.0, 5.0], [0.0, 0.0, 5.0], [0.0, 0.0, 5.0]]); // a point
+    add([[0.0, 0.0, 6.0], [1.0, 0.0, 6.0], [2.0, 0.0, 6.0]]); // a line
+    add([[-3e38, -3e38, -2.0], [3e38, -3e38, -2.0], [0.0, 3e38, -2.0]]);
+    for i in 0..50 {
+        let x = i as f32;
+        add([[x, 0.0, 3.0], [x + 0.5, 0.0, 3.0], [x, 0.5, 3.0]]);
+    }
+    let rays: Vec<Ray> = (0..200)
+        .map(|i| Ray {
+            origin: [(i % 50) as f64 + 0.1, 0.1, -10.0],
+            direction: [0.0, 0.0, if i % 3 == 0 { -1.0 } else { 1.0 }],
+            tmin: 0.0,
+            tmax: f64::INFINITY,
+            ray_type: 0,
+            precision: ScalarType::F32,
+        })
+        .collect();
+    for q in BuildQuality::ALL {
+        let mut ctx = context();
+        let g = ctx.create_triangles("extreme", mesh.clone()).unwrap();
+        let i = ctx.create_instance("extreme", g, vec![]).unwrap();
+        let a = ctx.create_acceleration(q);
+        let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+        ctx.build().unwrap();
+        let got = ctx.query_batch(gg, &rays, false).unwrap();
+        for (r, g) in rays.iter().zip(&got) {
+            let b = triangle::brute_force_closest(&mesh, r);
+            assert_eq!(g.map(|h| h.t), b.map(|b| b.0), "{} {r:?}", q.name());
+        }
+    }
+}
