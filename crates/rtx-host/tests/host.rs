@@ -525,3 +525,61 @@ fn extreme_and_degenerate_geometry_builds_and_traverses() {
         }
     }
 }
+
+/// Built-in triangles and programmable geometry in one geometry group, and an any hit
+/// program that ignores some hits: rays pass through ignored triangles to what lies behind.
+#[test]
+fn mixed_geometry_and_any_hit_ignore() {
+    let mut ctx = context();
+    let ch = ctx.program("record").unwrap();
+    let skip = ctx.program("skip_first").unwrap();
+    // Triangles at z = 0 over [0, 1]^2 (ids 1); a programmable square at z = -1 (id 2).
+    let tri = ctx.create_triangles("tri", square(0.0, 0.0)).unwrap();
+    let m1 = ctx.create_material("tri");
+    ctx.set_closest_hit(m1, 0, Some(ch)).unwrap();
+    ctx.set(Object::Material(m1), "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    let b = ctx.program("square_bounds").unwrap();
+    let is = ctx.program("square_intersect").unwrap();
+    let prog = ctx.create_geometry("prog", 1, b, is).unwrap();
+    ctx.set(
+        Object::Geometry(prog),
+        "square_z",
+        Value::S(Scalar::F32(-1.0)),
+    )
+    .unwrap();
+    ctx.set(
+        Object::Geometry(prog),
+        "square_x",
+        Value::S(Scalar::F32(0.0)),
+    )
+    .unwrap();
+    let m2 = ctx.create_material("prog");
+    ctx.set_closest_hit(m2, 0, Some(ch)).unwrap();
+    ctx.set(Object::Material(m2), "id", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    let it = ctx.create_instance("tri", tri, vec![m1]).unwrap();
+    let ip = ctx.create_instance("prog", prog, vec![m2]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("mixed", vec![it, ip], a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    // Triangle 0 is ([0,0],[1,0],[1,1]): below the diagonal. Triangle 1 is above it.
+    let rays = [
+        ([0.75, 0.25, 1.0], DOWN),
+        ([0.25, 0.75, 1.0], DOWN),
+        ([0.5, 0.5, -0.5], DOWN),
+    ];
+    let h = probe(&mut ctx, &rays);
+    assert_eq!((h[0][2], h[0][0], h[0][1]), (1.0, 1.0, 0.0));
+    assert_eq!((h[1][2], h[1][0], h[1][1]), (1.0, 1.0, 1.0));
+    assert_eq!(
+        (h[2][2], h[2][0], h[2][1]),
+        (2.0, 0.5, 0.0),
+        "below the triangles only the programmable square"
+    );
+    // The triangles' any hit ignores primitive 0: that ray now reaches the square below.
+    ctx.set_any_hit(m1, 0, Some(skip)).unwrap();
+    let h = probe(&mut ctx, &rays);
+    assert_eq!((h[0][2], h[0][0]), (2.0, 2.0));
+    assert_eq!((h[1][2], h[1][0]), (1.0, 1.0));
+}
