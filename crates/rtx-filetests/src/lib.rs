@@ -9,6 +9,11 @@
 //! - `error`: parsing or verifying must fail; the output is the rendered diagnostics.
 //! - `interpret`: run a launch described by `; launch:` and related directives (see
 //!   [`interpret`]) and print what it wrote.
+//! - `opt`: run the passes named by `; passes: a, b, c` (the default pipeline if absent),
+//!   with `; scene: transforms|no-transforms` and `; printf: off` as the options, and print
+//!   the result; `; stats` appends the continuation report and `; explain` the passes'
+//!   notes. When the file also describes a launch, the interpreter's output before and after
+//!   the passes must be identical.
 //!
 //! Every file that parses is also round-tripped through the printer.
 
@@ -106,6 +111,11 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
                 .map_err(|d| rtx_reader::render(name, &body, &d))?;
             interpret::run(&v, &body)?
         }
+        "opt" => {
+            let v = rtx_reader::parse_and_verify(&body)
+                .map_err(|d| rtx_reader::render(name, &body, &d))?;
+            opt(&v, &body)?
+        }
         other => return Err(format!("unknown test command `{other}`")),
     };
     // Round trip for everything that parses.
@@ -150,6 +160,84 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The `opt` command: passes, then the differential check when there is a launch.
+fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
+    let directive = |key: &str| {
+        src.lines().find_map(|l| {
+            l.strip_prefix(&format!("; {key}:"))
+                .map(|r| r.trim().to_string())
+        })
+    };
+    let names: Vec<String> = match directive("passes") {
+        Some(list) => list
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .collect(),
+        None => rtx_passes::DEFAULT_PIPELINE
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+    };
+    let names: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+    let mut o = rtx_passes::Options {
+        verify_each: true,
+        ..Default::default()
+    };
+    match directive("scene").as_deref() {
+        None => {}
+        Some("transforms") => {
+            o.scene = Some(rtx_passes::SceneFacts {
+                has_transforms: true,
+            })
+        }
+        Some("no-transforms") => {
+            o.scene = Some(rtx_passes::SceneFacts {
+                has_transforms: false,
+            })
+        }
+        Some(other) => {
+            return Err(format!(
+                "`; scene: {other}`: expected transforms or no-transforms"
+            ))
+        }
+    }
+    if directive("printf").as_deref() == Some("off") {
+        o.printf = false;
+    }
+    let out = rtx_passes::run(v, &names, &o, |_, _| {}).map_err(|e| e.to_string())?;
+    let mut m = out.module.module().clone();
+    m.comments = Default::default();
+    let mut text = rtx_ir::print_module(&m);
+    let has_line = |k: &str| src.lines().any(|l| l.trim() == k);
+    if has_line("; stats") {
+        text.push_str("\n; continuations before:\n");
+        text.push_str(&rtx_passes::liveness::report(v.module()));
+        text.push_str("; continuations after:\n");
+        text.push_str(&rtx_passes::liveness::report(out.module.module()));
+    }
+    if has_line("; explain") {
+        text.push_str("\n; notes:\n");
+        for n in &out.notes {
+            text.push_str(n);
+            text.push('\n');
+        }
+    }
+    if src.lines().any(|l| l.starts_with("; launch:")) {
+        // The passes must not change what the launch computes.
+        let before = interpret::run(v, src)?;
+        let after = interpret::run(&out.module, src)?;
+        if before != after {
+            let diff = similar::TextDiff::from_lines(&before, &after)
+                .unified_diff()
+                .header("before the passes", "after the passes")
+                .to_string();
+            return Err(format!("the passes changed the launch's output:\n{diff}"));
+        }
+    }
+    Ok(text)
 }
 
 /// Rewrites the file as its input followed by an `;; output:` block holding `output`.

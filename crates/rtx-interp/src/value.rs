@@ -16,7 +16,7 @@ pub enum Scalar {
     F64(f64),
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub enum Value {
     S(Scalar),
     /// 2 to 4 lanes of one scalar type.
@@ -24,6 +24,19 @@ pub enum Value {
     Struct(Vec<Value>),
     /// A scene node handle, meaningful to the host.
     Node(u32),
+}
+
+/// Values compare by their active lanes (the padding of short vectors is not part of them).
+impl PartialEq for Value {
+    fn eq(&self, other: &Value) -> bool {
+        match (self, other) {
+            (Value::S(a), Value::S(b)) => a == b,
+            (Value::V(a, n), Value::V(b, k)) => n == k && a[..*n as usize] == b[..*k as usize],
+            (Value::Struct(a), Value::Struct(b)) => a == b,
+            (Value::Node(a), Value::Node(b)) => a == b,
+            _ => false,
+        }
+    }
 }
 
 impl Scalar {

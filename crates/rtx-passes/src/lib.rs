@@ -1,0 +1,198 @@
+//! The domain passes (paper section 6): verified IR in, verified IR out.
+//!
+//! Passes are named and run in a pipeline; the verifier runs after every pass in debug and
+//! test builds (and when asked), so a pass that breaks the IR is caught at the pass that
+//! broke it. `rtxc opt` drives this crate; the backends run [`DEFAULT_PIPELINE`].
+
+// Dataflow over blocks reads several per-block tables at the same index: index loops are
+// the clear form.
+#![allow(clippy::needless_range_loop)]
+
+pub mod cfg;
+mod cleanup;
+mod elide;
+pub mod liveness;
+
+use rtx_ir::{Module, Verified};
+
+/// What the passes may assume about the scene the programs will run in.
+#[derive(Clone, Debug, Default)]
+pub struct SceneFacts {
+    /// Some Transform node exists in the node graph.
+    pub has_transforms: bool,
+}
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// The scene, when known: scene-dependent passes do nothing without it.
+    pub scene: Option<SceneFacts>,
+    /// Whether `printf` is enabled for the launch.
+    pub printf: bool,
+    /// Verify after every pass even in release builds.
+    pub verify_each: bool,
+}
+
+impl Default for Options {
+    fn default() -> Options {
+        Options {
+            scene: None,
+            printf: true,
+            verify_each: false,
+        }
+    }
+}
+
+/// A named pass.
+pub struct Pass {
+    pub name: &'static str,
+    pub summary: &'static str,
+    run: fn(&mut Module, &Options, &mut Vec<String>) -> bool,
+}
+
+pub const PASSES: &[Pass] = &[
+    Pass {
+        name: "elide-printf",
+        summary: "remove printf when printing is disabled for the launch",
+        run: elide::elide_printf,
+    },
+    Pass {
+        name: "elide-transforms",
+        summary: "xform becomes a copy when the scene has no Transform node",
+        run: elide::elide_transforms,
+    },
+    Pass {
+        name: "const-fold",
+        summary: "constant propagation and folding with the interpreter's arithmetic; cbr on a constant becomes bra",
+        run: |m, _, n| cleanup::const_fold(m, n),
+    },
+    Pass {
+        name: "copy-prop",
+        summary: "reads of a copy read its source while neither is rewritten",
+        run: |m, _, n| cleanup::copy_prop(m, n),
+    },
+    Pass {
+        name: "simplify-cfg",
+        summary: "thread jumps, merge straight-line blocks, drop unreachable blocks",
+        run: |m, _, n| cleanup::simplify_cfg(m, n),
+    },
+    Pass {
+        name: "dce",
+        summary: "remove instructions whose results are unused and that have no effect, then unused registers",
+        run: |m, _, n| cleanup::dce(m, n),
+    },
+    Pass {
+        name: "cleanup",
+        summary: "const-fold, copy-prop, simplify-cfg and dce repeated until nothing changes (at most 8 rounds)",
+        run: cleanup_to_fixed_point,
+    },
+];
+
+/// Each cleanup pass exposes work for the others (a dead copy frees its source for copy
+/// propagation, a folded branch removes a block), so they run in rounds.
+fn cleanup_to_fixed_point(m: &mut Module, _: &Options, notes: &mut Vec<String>) -> bool {
+    let mut any = false;
+    for _ in 0..8 {
+        let mut changed = cleanup::const_fold(m, notes);
+        changed |= cleanup::copy_prop(m, notes);
+        changed |= cleanup::simplify_cfg(m, notes);
+        changed |= cleanup::dce(m, notes);
+        if !changed {
+            break;
+        }
+        any = true;
+    }
+    any
+}
+
+/// The pipeline the backends use: feature elision first (it exposes dead code), then the
+/// cleanup rounds: folding (which exposes constant branches), copy propagation (which
+/// exposes dead copies), CFG simplification, and dead-code elimination to sweep up.
+pub const DEFAULT_PIPELINE: &[&str] = &["elide-printf", "elide-transforms", "cleanup"];
+
+pub fn find(name: &str) -> Option<&'static Pass> {
+    PASSES.iter().find(|p| p.name == name)
+}
+
+#[derive(Debug)]
+pub struct PassError {
+    pub pass: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for PassError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}: {}", self.pass, self.message)
+    }
+}
+
+/// The result of a pipeline: the module and a note of each decision a pass made.
+pub struct Output {
+    pub module: Verified,
+    pub notes: Vec<String>,
+}
+
+/// Runs `pipeline` on `v`. `after(pass, module)` sees the module after each pass.
+pub fn run(
+    v: &Verified,
+    pipeline: &[&str],
+    o: &Options,
+    mut after: impl FnMut(&str, &Module),
+) -> Result<Output, PassError> {
+    let original = v.module().clone();
+    let mut m = original.clone();
+    let mut notes = Vec::new();
+    for name in pipeline {
+        let pass = find(name).ok_or_else(|| PassError {
+            pass: name.to_string(),
+            message: format!(
+                "no such pass (the passes are: {})",
+                PASSES.iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
+            ),
+        })?;
+        (pass.run)(&mut m, o, &mut notes);
+        if cfg!(debug_assertions) || o.verify_each {
+            if let Err(errs) = rtx_ir::verify(&m) {
+                return Err(PassError {
+                    pass: name.to_string(),
+                    message: format!(
+                        "the pass produced invalid IR: {}\n{}",
+                        errs.iter()
+                            .map(|e| e.message.clone())
+                            .collect::<Vec<_>>()
+                            .join("; "),
+                        rtx_ir::print_module(&m)
+                    ),
+                });
+            }
+        }
+        after(name, &m);
+    }
+    drop_stale_comments(&original, &mut m);
+    let module = Verified::new(m).map_err(|errs| PassError {
+        pass: "verify".into(),
+        message: errs
+            .iter()
+            .map(|e| e.message.clone())
+            .collect::<Vec<_>>()
+            .join("; "),
+    })?;
+    Ok(Output { module, notes })
+}
+
+/// Comments inside a program's body are anchored to instruction and block positions; a
+/// program the passes changed keeps only its leading comment.
+fn drop_stale_comments(original: &Module, m: &mut Module) {
+    use rtx_ir::Anchor;
+    let changed: Vec<u32> = (0..m.programs.len())
+        .filter(|&i| original.programs.get(i) != Some(&m.programs[i]))
+        .map(|i| i as u32)
+        .collect();
+    let stale = |a: &Anchor| match *a {
+        Anchor::Reg(p, _) | Anchor::Block(p, _) | Anchor::Inst(p, _, _) | Anchor::ProgramEnd(p) => {
+            changed.contains(&p)
+        }
+        _ => false,
+    };
+    m.comments.leading.retain(|a, _| !stale(a));
+    m.comments.trailing.retain(|a, _| !stale(a));
+}
