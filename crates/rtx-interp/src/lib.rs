@@ -712,6 +712,8 @@ impl<'m> Interpreter<'m> {
             regs[p.index()] = a.clone();
         }
         let mut block = 0usize;
+        // The continuation frame of a program in continuation form, by slot.
+        let mut frame: std::collections::HashMap<u32, Value> = Default::default();
         loop {
             let insts = &prog.blocks[block].insts;
             for inst in insts {
@@ -719,7 +721,42 @@ impl<'m> Interpreter<'m> {
                     return Err(Trap::OutOfFuel);
                 }
                 thread.fuel -= 1;
-                match self.step(host, thread, pid, prog, scope, rcx, role, &mut regs, inst)? {
+                match (inst.opcode, inst.args.first()) {
+                    (Opcode::ContSave, Some(Operand::Slot(s))) => {
+                        let v = match &inst.args[1] {
+                            Operand::Reg(r) => regs[r.index()].clone(),
+                            Operand::Imm(c) => Value::from_const(c),
+                            _ => unreachable!("verified"),
+                        };
+                        frame.insert(*s, v);
+                        continue;
+                    }
+                    (Opcode::ContRestore, Some(Operand::Slot(s))) => {
+                        let v = frame.get(s).cloned().ok_or_else(|| {
+                            Trap::Host(format!(
+                                "in @{}: cont.restore of slot {s}, which was never saved",
+                                prog.name
+                            ))
+                        })?;
+                        if let Some(d) = inst.dst {
+                            regs[d.index()] = v;
+                        }
+                        continue;
+                    }
+                    _ => {}
+                }
+                let step = self.step(host, thread, pid, prog, scope, rcx, role, &mut regs, inst)?;
+                if prog.continuation.is_some() && inst.opcode.info().suspends() {
+                    // A suspension forgets every register it does not write: poison them, so
+                    // that a value the split failed to save cannot survive by accident.
+                    let keep: std::vec::Vec<Reg> = inst.defs().collect();
+                    for (i, r) in regs.iter_mut().enumerate() {
+                        if !keep.contains(&Reg::new(i)) {
+                            *r = poison(prog.regs[i].ty, &m.structs);
+                        }
+                    }
+                }
+                match step {
                     Step::Next => {}
                     Step::Jump(b) => {
                         block = b.index();
@@ -1167,6 +1204,32 @@ impl<'m> Interpreter<'m> {
             Semantic::ExceptionCode => Value::S(Scalar::U32(rcx.exception.0)),
             Semantic::ExceptionDetail => idx3(rcx.exception.1),
         }
+    }
+}
+
+/// A value no correct program reads: what a register holds after a suspension in
+/// continuation form unless it is restored.
+fn poison(ty: Type, structs: &[StructDecl]) -> Value {
+    let s = |t: ScalarType| match t {
+        ScalarType::Pred => Scalar::Pred(true),
+        ScalarType::I32 => Scalar::I32(0x5EAD_BEEF),
+        ScalarType::U32 => Scalar::U32(0xDEAD_BEEF),
+        ScalarType::I64 => Scalar::I64(0x5EAD_BEEF_DEAD_BEEF),
+        ScalarType::U64 => Scalar::U64(0xDEAD_BEEF_DEAD_BEEF),
+        ScalarType::F32 => Scalar::F32(f32::from_bits(0x7FC0_DEAD)),
+        ScalarType::F64 => Scalar::F64(f64::from_bits(0x7FF8_0000_DEAD_BEEF)),
+    };
+    match ty {
+        Type::Scalar(t) => Value::S(s(t)),
+        Type::Vector(t, n) => Value::from_lanes(&vec![s(t); n as usize]),
+        Type::Node => Value::Node(u32::MAX),
+        Type::Struct(id) => Value::Struct(
+            structs[id.index()]
+                .fields
+                .iter()
+                .map(|f| poison(f.ty, structs))
+                .collect(),
+        ),
     }
 }
 

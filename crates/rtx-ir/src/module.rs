@@ -195,6 +195,8 @@ pub enum Operand {
     Xform(XformKind),
     Swizzle(Swizzle),
     Lane(u8),
+    /// A byte offset in the program's continuation frame.
+    Slot(u32),
     Str(String),
     Callee(ProgId),
 }
@@ -263,6 +265,10 @@ pub struct Program {
     pub params: Vec<Reg>,
     /// The return type of callable programs.
     pub ret: Option<Type>,
+    /// Continuation form (`continuation N` in the header): the program was split at its
+    /// suspension points, every suspension clobbers every register but the one it writes,
+    /// and `cont.save`/`cont.restore` keep values in an N-byte frame across it.
+    pub continuation: Option<u32>,
     pub regs: Vec<RegDecl>,
     /// Blocks in layout order; the first is the entry.
     pub blocks: Vec<BlockData>,

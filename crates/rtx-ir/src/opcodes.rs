@@ -107,6 +107,8 @@ pub enum OperandKind {
     Swizzle,
     /// A lane index `0..lanes`.
     Lane,
+    /// A byte offset in the continuation frame (`cont.save`, `cont.restore`).
+    Slot,
     Str,
     Callee,
 }
@@ -389,6 +391,10 @@ opcodes! {
         "Traverse a child of the selector node.";
     ReportBounds = "report_bounds", C::F32Only, None, R::None, [O::Value(T::F32x3), O::Value(T::F32x3)], None, SIDE_EFFECT, KindSet::of(&[K::Bounds]),
         "Report the bounding box (min, max) of the current primitive.";
+    ContSave = "cont.save", C::Any, None, R::None, [O::Slot, O::Value(T::Ctrl)], None, SIDE_EFFECT, ALL,
+        "Save a register into the continuation frame at a byte offset, before a suspension (continuation form only).";
+    ContRestore = "cont.restore", C::Any, None, R::Ctrl, [O::Slot], None, 0, ALL,
+        "Read a value saved in the continuation frame, after a suspension (continuation form only).";
     Call = "call", C::OptAny, None, R::OptCtrl, [O::Callee], Some(O::Value(T::Param)), SIDE_EFFECT | SUSPENDS, ALL,
         "Call a callable program with arguments; the suffix is its return type, if any.";
 }

@@ -179,3 +179,25 @@ pub fn semantic_is_scalar(s: Semantic) -> bool {
         Semantic::RayType | Semantic::PrimitiveIndex | Semantic::ExceptionCode
     )
 }
+
+/// The bytes a value of `ty` takes in a continuation frame and in buffer layout: scalars at
+/// their natural size (`pred` one byte), vectors packed, `node` as a 4-byte handle, structs
+/// field after field without padding.
+pub fn frame_size(m: &crate::Module, ty: Type) -> u32 {
+    use crate::ScalarType as S;
+    let scalar = |s: S| match s {
+        S::Pred => 1,
+        S::I32 | S::U32 | S::F32 => 4,
+        S::I64 | S::U64 | S::F64 => 8,
+    };
+    match ty {
+        Type::Scalar(s) => scalar(s),
+        Type::Vector(s, n) => scalar(s) * n as u32,
+        Type::Node => 4,
+        Type::Struct(id) => m
+            .structs
+            .get(id.index())
+            .map(|d| d.fields.iter().map(|f| frame_size(m, f.ty)).sum())
+            .unwrap_or(0),
+    }
+}

@@ -528,6 +528,7 @@ impl<'a> Verifier<'a> {
             (OperandKind::Xform, Operand::Xform(_)) => true,
             (OperandKind::Swizzle, Operand::Swizzle(s)) => (1..=4).contains(&s.len),
             (OperandKind::Lane, Operand::Lane(_)) => true,
+            (OperandKind::Slot, Operand::Slot(_)) => true,
             (OperandKind::Str, Operand::Str(_)) => true,
             (OperandKind::Callee, Operand::Callee(c)) => c.index() < m.programs.len(),
             _ => false,
@@ -764,6 +765,28 @@ impl<'a> Verifier<'a> {
                     );
                 }
             }
+            ContSave | ContRestore => {
+                let Operand::Slot(slot) = arg(0) else { return };
+                let Some(frame) = p.continuation else {
+                    self.err(
+                        inst.span,
+                        format!(
+                            "`{}` needs a program in continuation form (`continuation N` in its header)",
+                            inst.opcode.keyword()
+                        ),
+                    );
+                    return;
+                };
+                let size = typing::frame_size(self.m, ctrl.unwrap());
+                if *slot as u64 + size as u64 > frame as u64 {
+                    self.err(
+                        inst.span,
+                        format!(
+                            "slot {slot} holds {size} bytes, past the end of the {frame}-byte continuation frame"
+                        ),
+                    );
+                }
+            }
             Extract | Insert => {
                 let Operand::Lane(l) = arg(1) else { return };
                 let lanes = ctrl.unwrap().lanes().unwrap();
@@ -907,6 +930,14 @@ impl<'a> Verifier<'a> {
     }
 
     fn definite_assignment(&mut self, p: &Program, info: &ProgramInfo) {
+        // In continuation form a suspension forgets every register (the instruction's own
+        // result is added back by its defs).
+        let split = p.continuation.is_some();
+        let clobber = |cur: &mut Vec<u64>, inst: &Inst| {
+            if split && inst.opcode.info().suspends() {
+                cur.iter_mut().for_each(|w| *w = 0);
+            }
+        };
         let nregs = p.regs.len();
         let words = nregs.div_ceil(64).max(1);
         let nblocks = p.blocks.len();
@@ -939,6 +970,7 @@ impl<'a> Verifier<'a> {
                 }
                 let mut cur = block_in(b, &out);
                 for inst in &p.blocks[b].insts {
+                    clobber(&mut cur, inst);
                     for d in inst.defs() {
                         cur[d.index() / 64] |= 1 << (d.index() % 64);
                     }
@@ -960,9 +992,18 @@ impl<'a> Verifier<'a> {
                     let i = r.index();
                     if cur[i / 64] & (1 << (i % 64)) == 0 && !reported[i] {
                         reported[i] = true;
-                        self.err(inst.span, format!("`%{}` may be used before it is defined (some path from the entry does not write it)", p.reg_name(r)));
+                        let why = if p.continuation.is_some() {
+                            " or since a suspension (in continuation form a suspension clobbers every register it does not write: restore it with `cont.restore`)"
+                        } else {
+                            " (some path from the entry does not write it)"
+                        };
+                        self.err(
+                            inst.span,
+                            format!("`%{}` may be used before it is defined{why}", p.reg_name(r)),
+                        );
                     }
                 }
+                clobber(&mut cur, inst);
                 for d in inst.defs() {
                     cur[d.index() / 64] |= 1 << (d.index() % 64);
                 }
@@ -1011,6 +1052,7 @@ fn kind_desc(k: OperandKind) -> &'static str {
         OperandKind::Xform => "a transform kind",
         OperandKind::Swizzle => "a swizzle pattern",
         OperandKind::Lane => "a lane index",
+        OperandKind::Slot => "a continuation slot (a byte offset)",
         OperandKind::Str => "a string",
         OperandKind::Callee => "a program",
     }

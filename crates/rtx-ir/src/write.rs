@@ -123,6 +123,9 @@ pub fn write_program_header(out: &mut String, m: &Module, p: &Program) {
         )
         .unwrap();
     }
+    if let Some(n) = p.continuation {
+        write!(out, " continuation {n}").unwrap();
+    }
 }
 
 /// Writes program `pi` of `m` (its index selects its comments).
@@ -212,6 +215,7 @@ fn write_operand(out: &mut String, m: &Module, p: &Program, inst: &Inst, a: &Ope
             }
         }
         Operand::Lane(l) => write!(out, "{l}").unwrap(),
+        Operand::Slot(s) => write!(out, "{s}").unwrap(),
         Operand::Str(s) => write_string(out, s),
         Operand::Callee(c) => {
             write!(out, "@{}", named(&m.programs, c.index(), |d| &d.name)).unwrap()

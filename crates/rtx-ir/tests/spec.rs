@@ -65,6 +65,8 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("atom.exch", "%old = atom.exch.f32 slot, %i, %v"),
     ("atom.cas", "%old = atom.cas.u32 lock, 0, 0, 1"),
     ("tex", "%c = tex.f32x4 envmap, %uv"),
+    ("cont.save", "cont.save.i32 0, %i"),
+    ("cont.restore", "%i = cont.restore.i32 0"),
     ("ld.var", "%eye = ld.var.f32x3 eye"),
     ("ld.attr", "%n = ld.attr.f32x3 shading_normal"),
     ("st.attr", "st.attr.f32x3 shading_normal, %n"),

@@ -443,6 +443,12 @@ pub fn simplify_cfg(m: &mut Module, notes: &mut Vec<String>) -> bool {
                     continue;
                 }
                 let jumps_here = matches!(p.blocks[a].insts.last(), Some(t) if t.opcode == Opcode::Bra && t.args[0] == Operand::Block(Block::new(b)));
+                // In continuation form the block after a suspension starts a state: keep it.
+                let ends_state = p.continuation.is_some()
+                    && p.blocks[a].insts.iter().any(|i| i.opcode.info().suspends());
+                if ends_state {
+                    continue;
+                }
                 if jumps_here && !p.blocks[b].insts.is_empty() {
                     let moved = std::mem::take(&mut p.blocks[b].insts);
                     p.blocks[a].insts.pop();

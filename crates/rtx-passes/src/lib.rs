@@ -12,6 +12,7 @@ pub mod cfg;
 mod cleanup;
 mod elide;
 pub mod liveness;
+mod split;
 
 use rtx_ir::{Module, Verified};
 
@@ -81,6 +82,11 @@ pub const PASSES: &[Pass] = &[
         run: |m, _, n| cleanup::dce(m, n),
     },
     Pass {
+        name: "split-continuations",
+        summary: "split programs at trace/call/report/visit: save live registers, rematerialise what can be recomputed",
+        run: |m, _, n| split::split_continuations(m, n),
+    },
+    Pass {
         name: "cleanup",
         summary: "const-fold, copy-prop, simplify-cfg and dce repeated until nothing changes (at most 8 rounds)",
         run: cleanup_to_fixed_point,
@@ -107,7 +113,14 @@ fn cleanup_to_fixed_point(m: &mut Module, _: &Options, notes: &mut Vec<String>) 
 /// The pipeline the backends use: feature elision first (it exposes dead code), then the
 /// cleanup rounds: folding (which exposes constant branches), copy propagation (which
 /// exposes dead copies), CFG simplification, and dead-code elimination to sweep up.
-pub const DEFAULT_PIPELINE: &[&str] = &["elide-printf", "elide-transforms", "cleanup"];
+/// Continuation splitting comes last: it works on the cleaned-up program, and what it
+/// produces is the backends' input.
+pub const DEFAULT_PIPELINE: &[&str] = &[
+    "elide-printf",
+    "elide-transforms",
+    "cleanup",
+    "split-continuations",
+];
 
 pub fn find(name: &str) -> Option<&'static Pass> {
     PASSES.iter().find(|p| p.name == name)

@@ -71,22 +71,7 @@ pub fn live_after(p: &Program, lv: &Liveness, b: usize) -> Vec<RegSet> {
 /// The size of a register of type `ty` in a continuation: scalars at their natural size
 /// (`pred` one byte), vectors packed, `node` as a 4-byte handle, structs field by field.
 pub fn type_size(m: &Module, ty: Type) -> usize {
-    use rtx_ir::ScalarType as S;
-    let scalar = |s: S| match s {
-        S::Pred => 1,
-        S::I32 | S::U32 | S::F32 => 4,
-        S::I64 | S::U64 | S::F64 => 8,
-    };
-    match ty {
-        Type::Scalar(s) => scalar(s),
-        Type::Vector(s, n) => scalar(s) * n as usize,
-        Type::Node => 4,
-        Type::Struct(id) => m.structs[id.index()]
-            .fields
-            .iter()
-            .map(|f| type_size(m, f.ty))
-            .sum(),
-    }
+    rtx_ir::typing::frame_size(m, ty) as usize
 }
 
 /// How a register's value can be recomputed after a suspension instead of being saved.
@@ -96,7 +81,7 @@ pub enum Remat {
     /// during a launch).
     Variable(String),
     /// Every reaching definition is `mov` of this same immediate.
-    Constant(String),
+    Constant(rtx_ir::Const),
     /// Every reaching definition reads this launch-constant semantic value.
     Semantic(Semantic),
 }
@@ -179,11 +164,7 @@ fn remat_of(m: &Module, inst: &Inst) -> Option<Remat> {
         (Opcode::LdVar, Some(Operand::Var(v))) => {
             Some(Remat::Variable(m.variables[v.index()].name.clone()))
         }
-        (Opcode::Mov, Some(Operand::Imm(c))) => {
-            let mut s = String::new();
-            rtx_ir::constant::write_const(&mut s, c);
-            Some(Remat::Constant(s))
-        }
+        (Opcode::Mov, Some(Operand::Imm(c))) => Some(Remat::Constant(c.clone())),
         (
             Opcode::Sreg,
             Some(Operand::Semantic(s @ (Semantic::LaunchIndex | Semantic::LaunchDim))),
@@ -263,6 +244,10 @@ pub fn suspensions(m: &Module, p: &Program) -> Vec<Suspension> {
 pub fn report(m: &Module) -> String {
     let mut s = String::new();
     for p in &m.programs {
+        if let Some(frame) = p.continuation {
+            s.push_str(&split_report(p, frame));
+            continue;
+        }
         for sp in suspensions(m, p) {
             let names = |rs: &mut dyn Iterator<Item = Reg>| {
                 rs.map(|r| format!("%{}", p.regs[r.index()].name))
@@ -282,7 +267,11 @@ pub fn report(m: &Module) -> String {
                 .map(|(r, k)| {
                     let how = match k {
                         Remat::Variable(v) => format!("ld.var {v}"),
-                        Remat::Constant(c) => format!("mov {c}"),
+                        Remat::Constant(c) => {
+                            let mut s = String::new();
+                            rtx_ir::constant::write_const(&mut s, c);
+                            format!("mov {s}")
+                        }
                         Remat::Semantic(s) => format!("sreg {}", s.name()),
                     };
                     format!("%{} ({how})", p.regs[r.index()].name)
@@ -306,6 +295,64 @@ pub fn report(m: &Module) -> String {
                 }
             ));
         }
+    }
+    s
+}
+
+/// For a program in continuation form: what each suspension saves (the `cont.save`s just
+/// before it) and its states, each the blocks run from a state's entry up to the next
+/// suspension. A block in several states is cloned into each by a backend, so every state
+/// has its own reducible control flow (the paper's Figure 10).
+fn split_report(p: &Program, frame: u32) -> String {
+    let mut s = String::new();
+    let mut entries = vec![0usize];
+    for (b, blk) in p.blocks.iter().enumerate() {
+        for (i, inst) in blk.insts.iter().enumerate() {
+            if !inst.opcode.info().suspends() {
+                continue;
+            }
+            let saves: Vec<String> = blk.insts[..i]
+                .iter()
+                .rev()
+                .take_while(|x| x.opcode == Opcode::ContSave)
+                .filter_map(|x| match x.args.get(1) {
+                    Some(Operand::Reg(r)) => Some(format!("%{}", p.regs[r.index()].name)),
+                    _ => None,
+                })
+                .collect();
+            s.push_str(&format!(
+                "@{} {}:{} {}: saves [{}] in a {frame}-byte frame\n",
+                p.name,
+                blk.name,
+                i,
+                inst.opcode.keyword(),
+                saves.into_iter().rev().collect::<Vec<_>>().join(" ")
+            ));
+            for t in successors(blk) {
+                if !entries.contains(&t) {
+                    entries.push(t);
+                }
+            }
+            let _ = b;
+        }
+    }
+    let ends_state = |b: usize| p.blocks[b].insts.iter().any(|i| i.opcode.info().suspends());
+    for (k, &e) in entries.iter().enumerate() {
+        let mut seen = vec![e];
+        let mut stack = vec![e];
+        while let Some(b) = stack.pop() {
+            if ends_state(b) {
+                continue;
+            }
+            for t in successors(&p.blocks[b]) {
+                if !seen.contains(&t) {
+                    seen.push(t);
+                    stack.push(t);
+                }
+            }
+        }
+        let names: Vec<&str> = seen.iter().map(|b| p.blocks[*b].name.as_str()).collect();
+        s.push_str(&format!("@{} state {k}: {}\n", p.name, names.join(" ")));
     }
     s
 }

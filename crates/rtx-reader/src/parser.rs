@@ -440,6 +440,7 @@ impl Parser {
             payload: None,
             params: Vec::new(),
             ret: None,
+            continuation: None,
             regs: Vec::new(),
             blocks: Vec::new(),
             span: start,
@@ -485,6 +486,23 @@ impl Parser {
                             format!("a payload must be a struct, not `{}`", self.m.type_name(t)),
                         ))
                     }
+                }
+            }
+        }
+        if let Tok::Ident(k) = self.peek() {
+            if k == "continuation" {
+                self.bump();
+                match self.peek().clone() {
+                    Tok::Number(n) => {
+                        let span = self.bump().span;
+                        prog.continuation = Some(n.parse::<u32>().map_err(|_| {
+                            Diagnostic::new(
+                                span,
+                                format!("`{n}`: a continuation size is a byte count"),
+                            )
+                        })?);
+                    }
+                    _ => return self.unexpected("the continuation frame size in bytes"),
                 }
             }
         }
@@ -822,6 +840,15 @@ impl Parser {
                 }
                 _ => self.unexpected("a lane index"),
             },
+            K::Slot => match self.peek().clone() {
+                Tok::Number(n) => {
+                    let span = self.bump().span;
+                    n.parse::<u32>().ok().map(Operand::Slot).ok_or_else(|| {
+                        Diagnostic::new(span, format!("`{n}`: a slot is a byte offset"))
+                    })
+                }
+                _ => self.unexpected("a continuation slot (a byte offset)"),
+            },
             K::Str => match self.peek().clone() {
                 Tok::Str(s) => {
                     self.bump();
@@ -1086,6 +1113,7 @@ fn empty_program() -> Program {
         payload: None,
         params: Vec::new(),
         ret: None,
+        continuation: None,
         regs: Vec::new(),
         blocks: Vec::new(),
         span: Span::default(),

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod opt;
 mod render;
 mod run;
 
@@ -14,6 +15,7 @@ Examples:
   rtxc fmt examples/pinhole_camera.rtx  rewrite a file in canonical form
   rtxc run examples/trace_loop.rtx      interpret the launch the file describes
                                         (its `; launch:` directives) and print its buffers
+  rtxc opt examples/trace_loop.rtx --stats   optimise; print what each trace saves
   rtxc render examples/figure4.toml -o figure4.png
                                         render a scene file to PNG (or .exr)";
 
@@ -41,6 +43,8 @@ enum Command {
     },
     /// Interpret the launch a file describes (`; launch:` directives) and print what it wrote.
     Run(run::RunArgs),
+    /// Run domain passes over an IR file and print the result (`--list` for the passes).
+    Opt(opt::OptArgs),
     /// Render a scene file to an EXR or PNG image.
     Render(render::RenderArgs),
 }
@@ -52,6 +56,7 @@ fn main() -> ExitCode {
         Command::Fmt { check, files } => fmt(&files, check),
         Command::Run(args) => run::run(args),
         Command::Render(args) => render::run(args),
+        Command::Opt(args) => opt::run(args),
     }
 }
 
