@@ -151,6 +151,7 @@ fn operand(k: OperandKind) -> String {
         OperandKind::Xform => "transform kind".into(),
         OperandKind::Swizzle => "swizzle".into(),
         OperandKind::Lane => "lane".into(),
+        OperandKind::Slot => "slot".into(),
         OperandKind::Str => "string".into(),
         OperandKind::Callee => "@callable".into(),
     }
