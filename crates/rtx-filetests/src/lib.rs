@@ -191,18 +191,45 @@ fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
         Some("transforms") => {
             o.scene = Some(rtx_passes::SceneFacts {
                 has_transforms: true,
+                ..Default::default()
             })
         }
-        Some("no-transforms") => {
-            o.scene = Some(rtx_passes::SceneFacts {
-                has_transforms: false,
-            })
-        }
+        Some("no-transforms") => o.scene = Some(Default::default()),
         Some(other) => {
             return Err(format!(
                 "`; scene: {other}`: expected transforms or no-transforms"
             ))
         }
+    }
+    // `; scene-var: NAME = CONST [xN]`: the scene binds NAME in N objects (1 by default).
+    for l in src.lines() {
+        let Some(rest) = l.strip_prefix("; scene-var:") else {
+            continue;
+        };
+        let (name, value) = rest
+            .split_once('=')
+            .ok_or("`; scene-var: NAME = VALUE [xN]`")?;
+        let name = name.trim();
+        let (value, objects) = match value.trim().rsplit_once(" x") {
+            Some((v, n)) if n.parse::<usize>().is_ok() => (v.trim(), n.parse().unwrap()),
+            _ => (value.trim(), 1),
+        };
+        let decl = v
+            .module()
+            .find_var(name)
+            .ok_or(format!("`; scene-var: {name}`: no such variable"))?;
+        let ty = v.module().variables[decl.index()].ty;
+        let c = rtx_reader::parse_const(value, ty)
+            .map_err(|e| format!("`; scene-var: {name}`: {e}"))?;
+        let facts = o.scene.get_or_insert_with(Default::default);
+        facts.bindings.push(rtx_passes::VarBinding {
+            name: name.to_string(),
+            objects,
+            value: if objects == 1 { Some(c) } else { None },
+        });
+    }
+    if let Some(list) = directive("fold") {
+        o.fold_vars = list.split(',').map(|s| s.trim().to_string()).collect();
     }
     if directive("printf").as_deref() == Some("off") {
         o.printf = false;

@@ -895,6 +895,23 @@ impl Context {
         self.nodes[n.index()].ray_mask = mask;
     }
 
+    /// Every object that binds `name`, with its binding (for the passes' scene facts).
+    pub fn bindings_of(&self, name: &str) -> Vec<(Object, &Binding)> {
+        let mut objects = vec![Object::Context];
+        objects.extend((0..self.program_vars.len()).map(|i| Object::Program(ProgId::new(i))));
+        objects
+            .extend((0..self.geometries.len() as u32).map(|i| Object::Geometry(GeometryHandle(i))));
+        objects
+            .extend((0..self.instances.len() as u32).map(|i| Object::Instance(InstanceHandle(i))));
+        objects
+            .extend((0..self.materials.len() as u32).map(|i| Object::Material(MaterialHandle(i))));
+        objects.extend((0..self.nodes.len() as u32).map(|i| Object::Node(NodeHandle(i))));
+        objects
+            .into_iter()
+            .filter_map(|o| self.get(o, name).map(|b| (o, b)))
+            .collect()
+    }
+
     /// A readable name for an object, for error messages.
     pub fn describe(&self, o: Object) -> String {
         let named = |kind: &str, name: &str, i: u32| {

@@ -67,3 +67,112 @@ pub fn elide_printf(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> boo
     }
     changed
 }
+
+/// Attributes no hit program reads are never computed: their `st.attr` goes (and then, by
+/// dce, whatever only fed it).
+pub fn elide_attributes(m: &mut Module, _: &Options, notes: &mut Vec<String>) -> bool {
+    let mut read = vec![false; m.attributes.len()];
+    for p in &m.programs {
+        for b in &p.blocks {
+            for i in &b.insts {
+                if i.opcode == Opcode::LdAttr {
+                    if let Some(rtx_ir::Operand::Attr(a)) = i.args.first() {
+                        read[a.index()] = true;
+                    }
+                }
+            }
+        }
+    }
+    let mut changed = false;
+    for p in &mut m.programs {
+        let mut n = 0;
+        for b in &mut p.blocks {
+            let before = b.insts.len();
+            b.insts.retain(|i| {
+                !(i.opcode == Opcode::StAttr
+                    && matches!(i.args.first(), Some(rtx_ir::Operand::Attr(a)) if !read[a.index()]))
+            });
+            n += before - b.insts.len();
+        }
+        if n > 0 {
+            notes.push(format!(
+                "elide-attributes: @{}: {n} st.attr of attributes no program reads removed",
+                p.name
+            ));
+            changed = true;
+        }
+    }
+    changed
+}
+
+/// Variables the scene binds in exactly one object, and that the user asked to fold, become
+/// constants: `ld.var` turns into `mov` of the value. Folding means a change of the value
+/// needs a recompile, which is why it is opt-in.
+pub fn fold_variables(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> bool {
+    if o.fold_vars.is_empty() {
+        return false;
+    }
+    let Some(scene) = &o.scene else {
+        notes.push("fold-variables: no scene given: nothing folded".into());
+        return false;
+    };
+    let all = o.fold_vars.iter().any(|v| v == "*");
+    let mut fold: Vec<(rtx_ir::VarId, rtx_ir::Const)> = Vec::new();
+    for (i, decl) in m.variables.iter().enumerate() {
+        if !all && !o.fold_vars.contains(&decl.name) {
+            continue;
+        }
+        match scene.bindings.iter().find(|b| b.name == decl.name) {
+            Some(VarBinding {
+                objects: 1,
+                value: Some(c),
+                ..
+            }) => fold.push((rtx_ir::VarId::new(i), c.clone())),
+            Some(VarBinding {
+                objects: 1,
+                value: None,
+                ..
+            }) => notes.push(format!(
+                "fold-variables: `{}` kept: its value has no constant form",
+                decl.name
+            )),
+            Some(b) => notes.push(format!(
+                "fold-variables: `{}` kept: the scene binds it in {} objects",
+                decl.name, b.objects
+            )),
+            None => notes.push(format!(
+                "fold-variables: `{}` kept: the scene does not bind it",
+                decl.name
+            )),
+        }
+    }
+    let mut changed = false;
+    for p in &mut m.programs {
+        let mut n = 0;
+        for b in &mut p.blocks {
+            for inst in &mut b.insts {
+                if inst.opcode != Opcode::LdVar {
+                    continue;
+                }
+                let Some(rtx_ir::Operand::Var(v)) = inst.args.first() else {
+                    continue;
+                };
+                if let Some((_, c)) = fold.iter().find(|(f, _)| f == v) {
+                    inst.opcode = Opcode::Mov;
+                    inst.args = vec![rtx_ir::Operand::Imm(c.clone())];
+                    n += 1;
+                }
+            }
+        }
+        if n > 0 {
+            notes.push(format!(
+                "fold-variables: @{}: {n} ld.var folded to constants",
+                p.name
+            ));
+            changed = true;
+        }
+    }
+    changed
+}
+
+use crate::VarBinding;

@@ -11,6 +11,7 @@
 pub mod cfg;
 mod cleanup;
 mod elide;
+mod licm;
 pub mod liveness;
 mod split;
 
@@ -21,6 +22,18 @@ use rtx_ir::{Module, Verified};
 pub struct SceneFacts {
     /// Some Transform node exists in the node graph.
     pub has_transforms: bool,
+    /// Every variable name the scene binds, with how many objects bind it.
+    pub bindings: Vec<VarBinding>,
+}
+
+#[derive(Clone, Debug)]
+pub struct VarBinding {
+    pub name: String,
+    /// How many objects (context, programs, geometry, instances, materials, nodes) bind it.
+    pub objects: usize,
+    /// The value when it has a constant form (scalars and vectors) and only one object
+    /// binds it.
+    pub value: Option<rtx_ir::Const>,
 }
 
 #[derive(Clone, Debug)]
@@ -31,6 +44,9 @@ pub struct Options {
     pub printf: bool,
     /// Verify after every pass even in release builds.
     pub verify_each: bool,
+    /// Variables `fold-variables` may turn into constants (`*` for every one the scene
+    /// binds once).
+    pub fold_vars: Vec<String>,
 }
 
 impl Default for Options {
@@ -39,6 +55,7 @@ impl Default for Options {
             scene: None,
             printf: true,
             verify_each: false,
+            fold_vars: Vec::new(),
         }
     }
 }
@@ -60,6 +77,21 @@ pub const PASSES: &[Pass] = &[
         name: "elide-transforms",
         summary: "xform becomes a copy when the scene has no Transform node",
         run: elide::elide_transforms,
+    },
+    Pass {
+        name: "elide-attributes",
+        summary: "st.attr of attributes that no hit program reads is removed",
+        run: elide::elide_attributes,
+    },
+    Pass {
+        name: "fold-variables",
+        summary: "ld.var of a variable the scene binds once becomes a constant (only the variables asked for)",
+        run: elide::fold_variables,
+    },
+    Pass {
+        name: "licm",
+        summary: "hoist loop-invariant pure instructions, ld.var and the launch index into the loop preheader",
+        run: |m, _, n| licm::licm(m, n),
     },
     Pass {
         name: "const-fold",
@@ -88,20 +120,22 @@ pub const PASSES: &[Pass] = &[
     },
     Pass {
         name: "cleanup",
-        summary: "const-fold, copy-prop, simplify-cfg and dce repeated until nothing changes (at most 8 rounds)",
+        summary: "const-fold, copy-prop, simplify-cfg, dce and elide-attributes repeated until nothing changes (at most 8 rounds)",
         run: cleanup_to_fixed_point,
     },
 ];
 
 /// Each cleanup pass exposes work for the others (a dead copy frees its source for copy
 /// propagation, a folded branch removes a block), so they run in rounds.
-fn cleanup_to_fixed_point(m: &mut Module, _: &Options, notes: &mut Vec<String>) -> bool {
+fn cleanup_to_fixed_point(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> bool {
     let mut any = false;
     for _ in 0..8 {
         let mut changed = cleanup::const_fold(m, notes);
         changed |= cleanup::copy_prop(m, notes);
         changed |= cleanup::simplify_cfg(m, notes);
         changed |= cleanup::dce(m, notes);
+        // dce may remove the last `ld.attr` of an attribute.
+        changed |= elide::elide_attributes(m, o, notes);
         if !changed {
             break;
         }
@@ -110,14 +144,19 @@ fn cleanup_to_fixed_point(m: &mut Module, _: &Options, notes: &mut Vec<String>) 
     any
 }
 
-/// The pipeline the backends use: feature elision first (it exposes dead code), then the
-/// cleanup rounds: folding (which exposes constant branches), copy propagation (which
-/// exposes dead copies), CFG simplification, and dead-code elimination to sweep up.
-/// Continuation splitting comes last: it works on the cleaned-up program, and what it
-/// produces is the backends' input.
+/// The pipeline the backends use, in order: scene-driven elision first (printf, transforms,
+/// variables folded on request), because it exposes dead code; then the cleanup rounds
+/// (folding exposes constant branches, copy propagation dead copies, dce unread
+/// attributes); then loop-invariant hoisting, and cleanup again for what it exposed.
+/// Continuation splitting comes last: it works on the cleaned-up program, its cost (bytes
+/// saved per trace) depends on how little is live, and what it produces is the backends'
+/// input.
 pub const DEFAULT_PIPELINE: &[&str] = &[
     "elide-printf",
     "elide-transforms",
+    "fold-variables",
+    "cleanup",
+    "licm",
     "cleanup",
     "split-continuations",
 ];

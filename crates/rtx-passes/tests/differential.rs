@@ -42,6 +42,7 @@ fn passes_preserve_every_launch() {
         let opts = rtx_passes::Options {
             scene: Some(rtx_passes::SceneFacts {
                 has_transforms: transforms,
+                ..Default::default()
             }),
             verify_each: true,
             ..Default::default()

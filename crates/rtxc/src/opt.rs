@@ -32,6 +32,43 @@ pub struct OptArgs {
     /// Assume printing is disabled for the launch (printf is removed).
     #[arg(long)]
     pub no_printf: bool,
+    /// Variables to fold to the scene's value (`*`: all bound once); needs --scene.
+    #[arg(long, value_delimiter = ',')]
+    pub fold: Vec<String>,
+}
+
+/// Every variable name the scene binds, with the number of objects that bind it and its
+/// value as a constant when there is one object and a constant form.
+fn scene_bindings(ctx: &rtx_host::Context) -> Vec<rtx_passes::VarBinding> {
+    ctx.module()
+        .variables
+        .iter()
+        .map(|v| {
+            let sites = ctx.bindings_of(&v.name);
+            let value = match sites.as_slice() {
+                [(_, rtx_host::Binding::Value(val))] => to_const(val),
+                _ => None,
+            };
+            rtx_passes::VarBinding {
+                name: v.name.clone(),
+                objects: sites.len(),
+                value,
+            }
+        })
+        .filter(|b| b.objects > 0)
+        .collect()
+}
+
+fn to_const(v: &rtx_host::Value) -> Option<rtx_ir::Const> {
+    let sc = |s: &rtx_host::Scalar| rtx_ir::ScalarConst {
+        ty: s.ty(),
+        bits: s.bits(),
+    };
+    match v {
+        rtx_host::Value::S(s) => Some(rtx_ir::Const::Scalar(sc(s))),
+        rtx_host::Value::V(..) => Some(rtx_ir::Const::Vector(v.lanes().iter().map(sc).collect())),
+        _ => None,
+    }
 }
 
 pub fn run(a: OptArgs) -> ExitCode {
@@ -51,6 +88,7 @@ pub fn run(a: OptArgs) -> ExitCode {
     };
     let mut o = rtx_passes::Options {
         printf: !a.no_printf,
+        fold_vars: a.fold.clone(),
         ..Default::default()
     };
     if let Some(scene) = &a.scene {
@@ -62,7 +100,15 @@ pub fn run(a: OptArgs) -> ExitCode {
                         rtx_host::NodeKind::Transform { .. }
                     )
                 });
-                o.scene = Some(rtx_passes::SceneFacts { has_transforms });
+                o.scene = Some(rtx_passes::SceneFacts {
+                    has_transforms,
+                    bindings: scene_bindings(&s.ctx),
+                });
+                // The scene's own check: every binding its programs read, before anything runs.
+                if let Err(e) = s.ctx.validate(None) {
+                    eprintln!("error: {}: {e}", scene.display());
+                    return ExitCode::FAILURE;
+                }
             }
             Err(e) => {
                 eprintln!("error: {e}");
