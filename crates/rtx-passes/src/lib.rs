@@ -8,6 +8,7 @@
 // the clear form.
 #![allow(clippy::needless_range_loop)]
 
+mod analyze;
 pub mod cfg;
 mod cleanup;
 mod elide;
@@ -24,6 +25,12 @@ pub struct SceneFacts {
     pub has_transforms: bool,
     /// Every variable name the scene binds, with how many objects bind it.
     pub bindings: Vec<VarBinding>,
+    /// Ray type indices for which some material has an any hit program.
+    pub any_hit_ray_types: Vec<u32>,
+    /// All geometry is built-in triangles.
+    pub triangle_only: bool,
+    /// Some Selector node exists.
+    pub has_selectors: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -68,6 +75,11 @@ pub struct Pass {
 }
 
 pub const PASSES: &[Pass] = &[
+    Pass {
+        name: "analyze",
+        summary: "record buffer use, attribute and payload exchange, and the traversal variant a scene needs (changes nothing)",
+        run: analyze::analyze,
+    },
     Pass {
         name: "elide-printf",
         summary: "remove printf when printing is disabled for the launch",
@@ -152,6 +164,7 @@ fn cleanup_to_fixed_point(m: &mut Module, o: &Options, notes: &mut Vec<String>) 
 /// saved per trace) depends on how little is live, and what it produces is the backends'
 /// input.
 pub const DEFAULT_PIPELINE: &[&str] = &[
+    "analyze",
     "elide-printf",
     "elide-transforms",
     "fold-variables",

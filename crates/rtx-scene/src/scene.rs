@@ -208,7 +208,13 @@ pub fn load(path: &Path) -> Result<Scene, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let def: SceneFile = toml::from_str(&text)
         .map_err(|e| format!("{}: {}", path.display(), e.to_string().trim_end()))?;
-    Builder::new(path, &def)?.build(def)
+    let mut scene = Builder::new(path, &def)?.build(def)?;
+    // Camera variables for the default image size, so that the scene is complete before a
+    // render (which sets them again for its own size).
+    if let Some((_, [w, h])) = scene.output {
+        scene.set_camera(w as f64 / h.max(1) as f64)?;
+    }
+    Ok(scene)
 }
 
 struct Builder<'a> {

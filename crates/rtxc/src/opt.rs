@@ -94,15 +94,13 @@ pub fn run(a: OptArgs) -> ExitCode {
     if let Some(scene) = &a.scene {
         match rtx_scene::load(scene) {
             Ok(s) => {
-                let has_transforms = (0..s.ctx.node_count()).any(|n| {
-                    matches!(
-                        s.ctx.node(rtx_host::NodeHandle(n as u32)).kind,
-                        rtx_host::NodeKind::Transform { .. }
-                    )
-                });
+                let sum = s.ctx.summary();
                 o.scene = Some(rtx_passes::SceneFacts {
-                    has_transforms,
+                    has_transforms: sum.has_transforms,
                     bindings: scene_bindings(&s.ctx),
+                    any_hit_ray_types: sum.any_hit_ray_types,
+                    triangle_only: sum.triangle_only,
+                    has_selectors: sum.has_selectors,
                 });
                 // The scene's own check: every binding its programs read, before anything runs.
                 if let Err(e) = s.ctx.validate(None) {
