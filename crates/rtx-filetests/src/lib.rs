@@ -201,18 +201,27 @@ fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
             ))
         }
     }
-    // `; scene-var: NAME = CONST [xN]`: the scene binds NAME in N objects (1 by default).
+    // `; scene-var: NAME = CONST [xN] [in SCOPES]`: the scene binds NAME in N objects (1 by
+    // default) of the kinds SCOPES (dot-joined, `context` by default).
     for l in src.lines() {
         let Some(rest) = l.strip_prefix("; scene-var:") else {
             continue;
         };
         let (name, value) = rest
             .split_once('=')
-            .ok_or("`; scene-var: NAME = VALUE [xN]`")?;
+            .ok_or("`; scene-var: NAME = VALUE [xN] [in SCOPES]`")?;
         let name = name.trim();
-        let (value, objects) = match value.trim().rsplit_once(" x") {
+        let (value, scopes) = match value.rsplit_once(" in ") {
+            Some((v, s)) => (
+                v.trim(),
+                rtx_ir::ScopeSet::parse(s.trim())
+                    .ok_or(format!("`; scene-var: {name}`: bad scopes `{s}`"))?,
+            ),
+            None => (value.trim(), rtx_ir::ScopeSet(rtx_ir::ScopeSet::CONTEXT)),
+        };
+        let (value, objects) = match value.rsplit_once(" x") {
             Some((v, n)) if n.parse::<usize>().is_ok() => (v.trim(), n.parse().unwrap()),
-            _ => (value.trim(), 1),
+            _ => (value, 1),
         };
         let decl = v
             .module()
@@ -226,6 +235,8 @@ fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
             name: name.to_string(),
             objects,
             value: if objects == 1 { Some(c) } else { None },
+            scopes: scopes.0,
+            programs: Vec::new(),
         });
     }
     if let Some(list) = directive("fold") {

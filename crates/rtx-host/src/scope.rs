@@ -101,26 +101,59 @@ impl Tables {
         scope: &Scope,
         s: Slot,
     ) -> Option<(&Binding, Object)> {
+        self.lookup_in(program, scope, s, rtx_ir::ScopeSet(63))
+    }
+
+    /// As `lookup`, searching only the objects whose kind is in `set` (`ld.scoped`).
+    pub(crate) fn lookup_in(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        s: Slot,
+        set: rtx_ir::ScopeSet,
+    ) -> Option<(&Binding, Object)> {
         let i = self.index(s);
-        chain(program, scope).into_iter().find_map(|o| {
-            self.table(o)
-                .and_then(|t| t.get(i))
-                .and_then(|b| b.as_ref())
-                .map(|b| (b, o))
-        })
+        chain(program, scope)
+            .into_iter()
+            .filter(|o| set.contains(scope_bit(*o)))
+            .find_map(|o| {
+                self.table(o)
+                    .and_then(|t| t.get(i))
+                    .and_then(|b| b.as_ref())
+                    .map(|b| (b, o))
+            })
     }
 }
 
-fn slots_of(ctx: &Context, p: ProgId) -> BTreeSet<Slot> {
+/// The `ScopeSet` bit of an object's kind.
+pub(crate) fn scope_bit(o: Object) -> u8 {
+    use rtx_ir::ScopeSet as S;
+    match o {
+        Object::Program(_) => S::PROGRAM,
+        Object::Instance(_) => S::INSTANCE,
+        Object::Material(_) => S::MATERIAL,
+        Object::Geometry(_) => S::GEOMETRY,
+        Object::Node(_) => S::NODE,
+        Object::Context => S::CONTEXT,
+    }
+}
+
+/// The names a program reads, each with the scopes its read searches (all of them, or
+/// those an `ld.scoped` lists).
+fn slots_of(ctx: &Context, p: ProgId) -> BTreeSet<(Slot, u8)> {
     let prog = ctx.module().program(p);
     let mut out = BTreeSet::new();
     for b in &prog.blocks {
         for inst in &b.insts {
+            let set = match inst.args.get(1) {
+                Some(Operand::Scopes(s)) => s.0,
+                _ => 63,
+            };
             for a in &inst.args {
                 match a {
-                    Operand::Var(v) => out.insert(Slot::Var(v.index())),
-                    Operand::Buffer(b) => out.insert(Slot::Buffer(b.index())),
-                    Operand::Texture(t) => out.insert(Slot::Texture(t.index())),
+                    Operand::Var(v) => out.insert((Slot::Var(v.index()), set)),
+                    Operand::Buffer(b) => out.insert((Slot::Buffer(b.index()), 63)),
+                    Operand::Texture(t) => out.insert((Slot::Texture(t.index()), 63)),
                     _ => false,
                 };
             }
@@ -233,7 +266,7 @@ pub(crate) fn validate(
             }
             stack.extend(callees(ctx, p));
             let prog = m.program(p);
-            for slot in slots_of(ctx, p) {
+            for (slot, set) in slots_of(ctx, p) {
                 let (what, name, ty_text) = match slot {
                     Slot::Var(i) => (
                         "variable",
@@ -249,8 +282,12 @@ pub(crate) fn validate(
                         format!("{}d texture of {}", t.dims, m.type_name(t.elem))
                     }),
                 };
-                let objects = chain(p, &scope);
-                let problem = match tables.lookup(p, &scope, slot) {
+                let set = rtx_ir::ScopeSet(set);
+                let objects: Vec<Object> = chain(p, &scope)
+                    .into_iter()
+                    .filter(|o| set.contains(scope_bit(*o)))
+                    .collect();
+                let problem = match tables.lookup_in(p, &scope, slot, set) {
                     None => Some(format!(
                         "{} @{} reads {what} `{name}` ({ty_text}), which is not set; searched {}",
                         prog.kind.keyword(),

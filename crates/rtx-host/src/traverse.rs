@@ -113,6 +113,28 @@ impl Host for SceneHost<'_> {
             )),
         }
     }
+    fn variable_in(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        var: VarId,
+        scopes: rtx_ir::ScopeSet,
+    ) -> Result<Value, String> {
+        let name = &self.ctx.module().variables[var.index()].name;
+        match self
+            .tables
+            .lookup_in(program, scope, Slot::Var(var.index()), scopes)
+        {
+            Some((Binding::Value(v), _)) => Ok(v.clone()),
+            Some(_) => Err(format!(
+                "`{name}` is bound to a buffer or texture, not a value"
+            )),
+            None => Err(format!(
+                "`{name}` is not set in the scopes {} (ld.scoped)",
+                scopes.name()
+            )),
+        }
+    }
     fn buffer_size(
         &self,
         program: ProgId,

@@ -150,6 +150,19 @@ pub fn exception_name(code: u32) -> String {
 pub trait Host {
     /// The value of a variable as seen from `program` with the active objects `scope`.
     fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String>;
+    /// `ld.scoped`: the variable as `variable` finds it, searching only the scopes in
+    /// `scopes` (a pass proved the others never bind it). A host without that structure may
+    /// ignore the restriction.
+    fn variable_in(
+        &self,
+        program: ProgId,
+        scope: &Scope,
+        var: VarId,
+        scopes: ScopeSet,
+    ) -> Result<Value, String> {
+        let _ = scopes;
+        self.variable(program, scope, var)
+    }
     /// The size of a buffer in elements per dimension (unused dimensions are 1).
     fn buffer_size(
         &self,
@@ -891,13 +904,15 @@ impl<'m> Interpreter<'m> {
                 host.texture(pid, scope, t, coord)
                     .map_err(|e| host_err(prog, e))?
             }
-            LdVar => {
+            LdVar | LdScoped => {
                 let Operand::Var(v) = inst.args[0] else {
                     unreachable!()
                 };
-                let value = host
-                    .variable(pid, scope, v)
-                    .map_err(|e| host_err(prog, e))?;
+                let value = match inst.args.get(1) {
+                    Some(Operand::Scopes(set)) => host.variable_in(pid, scope, v, *set),
+                    _ => host.variable(pid, scope, v),
+                }
+                .map_err(|e| host_err(prog, e))?;
                 if !value_has_type(&value, m.variables[v.index()].ty, m) {
                     let d = &m.variables[v.index()];
                     return Err(host_err(

@@ -197,6 +197,8 @@ pub enum Operand {
     Lane(u8),
     /// A byte offset in the program's continuation frame.
     Slot(u32),
+    /// The scopes `ld.scoped` searches.
+    Scopes(ScopeSet),
     Str(String),
     Callee(ProgId),
 }
@@ -496,4 +498,48 @@ pub enum Anchor {
 pub struct Comments {
     pub leading: std::collections::BTreeMap<Anchor, Vec<String>>,
     pub trailing: std::collections::BTreeMap<Anchor, String>,
+}
+
+/// A set of variable scopes, searched in the order of [`ScopeSet::ORDER`] (the scope chain of
+/// `ir-spec/README.md`). Written as names joined by dots: `instance.material.context`.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub struct ScopeSet(pub u8);
+
+impl ScopeSet {
+    pub const PROGRAM: u8 = 1;
+    pub const INSTANCE: u8 = 2;
+    pub const MATERIAL: u8 = 4;
+    pub const GEOMETRY: u8 = 8;
+    pub const NODE: u8 = 16;
+    pub const CONTEXT: u8 = 32;
+    pub const ORDER: [(u8, &'static str); 6] = [
+        (ScopeSet::PROGRAM, "program"),
+        (ScopeSet::INSTANCE, "instance"),
+        (ScopeSet::MATERIAL, "material"),
+        (ScopeSet::GEOMETRY, "geometry"),
+        (ScopeSet::NODE, "node"),
+        (ScopeSet::CONTEXT, "context"),
+    ];
+    pub fn contains(self, bit: u8) -> bool {
+        self.0 & bit != 0
+    }
+    pub fn parse(s: &str) -> Option<ScopeSet> {
+        let mut bits = 0u8;
+        for part in s.split('.') {
+            let (b, _) = ScopeSet::ORDER.iter().find(|(_, n)| *n == part)?;
+            if bits & b != 0 {
+                return None;
+            }
+            bits |= b;
+        }
+        Some(ScopeSet(bits))
+    }
+    pub fn name(self) -> String {
+        ScopeSet::ORDER
+            .iter()
+            .filter(|(b, _)| self.contains(*b))
+            .map(|(_, n)| *n)
+            .collect::<Vec<_>>()
+            .join(".")
+    }
 }

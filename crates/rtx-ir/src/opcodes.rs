@@ -109,6 +109,8 @@ pub enum OperandKind {
     Lane,
     /// A byte offset in the continuation frame (`cont.save`, `cont.restore`).
     Slot,
+    /// A set of variable scopes (`ld.scoped`).
+    Scopes,
     Str,
     Callee,
 }
@@ -358,6 +360,8 @@ opcodes! {
     // Variables, attributes, payload, semantic values.
     LdVar = "ld.var", C::Any, None, R::Ctrl, [O::Var], None, 0, ALL,
         "Read a variable, resolved by name through the object scopes of the program kind.";
+    LdScoped = "ld.scoped", C::Any, None, R::Ctrl, [O::Var, O::Scopes], None, 0, ALL,
+        "Read a variable searching only the listed scopes, in scope-chain order: ld.var specialised to a scene.";
     LdAttr = "ld.attr", C::Any, None, R::Ctrl, [O::Attr], None, 0, HITS,
         "Read an attribute of the current (any hit) or closest (closest hit) intersection.";
     StAttr = "st.attr", C::Any, None, R::None, [O::Attr, O::Value(T::AttrTy)], None, SIDE_EFFECT, KindSet::of(&[K::Intersection]),

@@ -529,6 +529,7 @@ impl<'a> Verifier<'a> {
             (OperandKind::Swizzle, Operand::Swizzle(s)) => (1..=4).contains(&s.len),
             (OperandKind::Lane, Operand::Lane(_)) => true,
             (OperandKind::Slot, Operand::Slot(_)) => true,
+            (OperandKind::Scopes, Operand::Scopes(s)) => s.0 != 0 && s.0 < 64,
             (OperandKind::Str, Operand::Str(_)) => true,
             (OperandKind::Callee, Operand::Callee(c)) => c.index() < m.programs.len(),
             _ => false,
@@ -691,7 +692,7 @@ impl<'a> Verifier<'a> {
                     );
                 }
             }
-            LdVar => {
+            LdVar | LdScoped => {
                 let Operand::Var(v) = arg(0) else { return };
                 let decl = &m.variables[v.index()];
                 if ctrl != Some(decl.ty) {
@@ -1053,6 +1054,7 @@ fn kind_desc(k: OperandKind) -> &'static str {
         OperandKind::Swizzle => "a swizzle pattern",
         OperandKind::Lane => "a lane index",
         OperandKind::Slot => "a continuation slot (a byte offset)",
+        OperandKind::Scopes => "a set of scopes like `instance.material.context`",
         OperandKind::Str => "a string",
         OperandKind::Callee => "a program",
     }

@@ -216,6 +216,7 @@ fn write_operand(out: &mut String, m: &Module, p: &Program, inst: &Inst, a: &Ope
         }
         Operand::Lane(l) => write!(out, "{l}").unwrap(),
         Operand::Slot(s) => write!(out, "{s}").unwrap(),
+        Operand::Scopes(s) => out.push_str(&s.name()),
         Operand::Str(s) => write_string(out, s),
         Operand::Callee(c) => {
             write!(out, "@{}", named(&m.programs, c.index(), |d| &d.name)).unwrap()

@@ -68,6 +68,7 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("cont.save", "cont.save.i32 0, %i"),
     ("cont.restore", "%i = cont.restore.i32 0"),
     ("ld.var", "%eye = ld.var.f32x3 eye"),
+    ("ld.scoped", "%kd = ld.scoped.f32x3 Kd, instance.material"),
     ("ld.attr", "%n = ld.attr.f32x3 shading_normal"),
     ("st.attr", "st.attr.f32x3 shading_normal, %n"),
     ("ld.payload", "%d = ld.payload.u32 depth"),
@@ -152,6 +153,7 @@ fn operand(k: OperandKind) -> String {
         OperandKind::Swizzle => "swizzle".into(),
         OperandKind::Lane => "lane".into(),
         OperandKind::Slot => "slot".into(),
+        OperandKind::Scopes => "scopes".into(),
         OperandKind::Str => "string".into(),
         OperandKind::Callee => "@callable".into(),
     }

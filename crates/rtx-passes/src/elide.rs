@@ -151,7 +151,7 @@ pub fn fold_variables(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> b
         let mut n = 0;
         for b in &mut p.blocks {
             for inst in &mut b.insts {
-                if inst.opcode != Opcode::LdVar {
+                if !matches!(inst.opcode, Opcode::LdVar | Opcode::LdScoped) {
                     continue;
                 }
                 let Some(rtx_ir::Operand::Var(v)) = inst.args.first() else {
@@ -176,3 +176,66 @@ pub fn fold_variables(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> b
 }
 
 use crate::VarBinding;
+
+/// The scene-specialised form of variable access (the paper's "shader variable object
+/// model"): each `ld.var` becomes `ld.scoped` listing only the scopes that can bind the
+/// variable for this program in this scene, so the run-time search skips objects that never
+/// hold it (a variable bound only on the context becomes a single table lookup).
+pub fn resolve_variables(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> bool {
+    use rtx_ir::{ProgramKind as K, ScopeSet as S};
+    let Some(scene) = &o.scene else {
+        notes
+            .push("resolve-variables: no scene given: variables keep the full scope search".into());
+        return false;
+    };
+    let mut changed = false;
+    for p in &mut m.programs {
+        let searched = match p.kind {
+            K::RayGen | K::Miss | K::Exception => S::PROGRAM | S::CONTEXT,
+            K::ClosestHit | K::AnyHit => S::PROGRAM | S::INSTANCE | S::MATERIAL | S::CONTEXT,
+            K::Intersection | K::Bounds => S::PROGRAM | S::INSTANCE | S::GEOMETRY | S::CONTEXT,
+            K::Visit => S::PROGRAM | S::NODE | S::CONTEXT,
+            // A callable searches its caller's scopes, whichever they are.
+            K::Callable => 63,
+        };
+        let (mut n, mut direct) = (0, 0);
+        for b in &mut p.blocks {
+            for inst in &mut b.insts {
+                if inst.opcode != Opcode::LdVar {
+                    continue;
+                }
+                let Some(rtx_ir::Operand::Var(v)) = inst.args.first().cloned() else {
+                    continue;
+                };
+                let name = &m.variables[v.index()].name;
+                let Some(bind) = scene.bindings.iter().find(|b| &b.name == name) else {
+                    continue;
+                };
+                let on_program = if bind.programs.contains(&p.name) {
+                    S::PROGRAM
+                } else {
+                    0
+                };
+                let set = searched & (bind.scopes | on_program);
+                if set == 0 {
+                    // Nothing this program can see binds it: the launch check reports that.
+                    continue;
+                }
+                if set == S::CONTEXT {
+                    direct += 1;
+                }
+                inst.opcode = Opcode::LdScoped;
+                inst.args = vec![rtx_ir::Operand::Var(v), rtx_ir::Operand::Scopes(S(set))];
+                n += 1;
+            }
+        }
+        if n > 0 {
+            notes.push(format!(
+                "resolve-variables: @{}: {n} ld.var specialised to the scopes that bind them ({direct} to the context alone)",
+                p.name
+            ));
+            changed = true;
+        }
+    }
+    changed
+}

@@ -41,6 +41,10 @@ pub struct VarBinding {
     /// The value when it has a constant form (scalars and vectors) and only one object
     /// binds it.
     pub value: Option<rtx_ir::Const>,
+    /// The kinds of object other than programs that bind it, as `ScopeSet` bits.
+    pub scopes: u8,
+    /// The programs that bind it.
+    pub programs: Vec<String>,
 }
 
 #[derive(Clone, Debug)]
@@ -99,6 +103,11 @@ pub const PASSES: &[Pass] = &[
         name: "fold-variables",
         summary: "ld.var of a variable the scene binds once becomes a constant (only the variables asked for)",
         run: elide::fold_variables,
+    },
+    Pass {
+        name: "resolve-variables",
+        summary: "ld.var becomes ld.scoped, searching only the scopes that bind the variable in the scene",
+        run: elide::resolve_variables,
     },
     Pass {
         name: "licm",
@@ -168,6 +177,7 @@ pub const DEFAULT_PIPELINE: &[&str] = &[
     "elide-printf",
     "elide-transforms",
     "fold-variables",
+    "resolve-variables",
     "cleanup",
     "licm",
     "cleanup",

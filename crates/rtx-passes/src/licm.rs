@@ -88,7 +88,7 @@ fn movable(inst: &Inst) -> bool {
     }
     matches!(
         (inst.opcode, inst.args.first()),
-        (Opcode::LdVar, _)
+        (Opcode::LdVar | Opcode::LdScoped, _)
             | (
                 Opcode::Sreg,
                 Some(Operand::Semantic(

@@ -77,9 +77,9 @@ pub fn type_size(m: &Module, ty: Type) -> usize {
 /// How a register's value can be recomputed after a suspension instead of being saved.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Remat {
-    /// Every definition reaching the point is `ld.var` of this variable (read-only
-    /// during a launch).
-    Variable(String),
+    /// Every definition reaching the point is `ld.var` (or `ld.scoped` with these scopes)
+    /// of this variable, which is read-only during a launch.
+    Variable(String, Option<rtx_ir::ScopeSet>),
     /// Every reaching definition is `mov` of this same immediate.
     Constant(rtx_ir::Const),
     /// Every reaching definition reads this launch-constant semantic value.
@@ -161,9 +161,13 @@ fn reaching_defs(p: &Program) -> ReachingDefs {
 
 fn remat_of(m: &Module, inst: &Inst) -> Option<Remat> {
     match (inst.opcode, inst.args.first()) {
-        (Opcode::LdVar, Some(Operand::Var(v))) => {
-            Some(Remat::Variable(m.variables[v.index()].name.clone()))
-        }
+        (Opcode::LdVar | Opcode::LdScoped, Some(Operand::Var(v))) => Some(Remat::Variable(
+            m.variables[v.index()].name.clone(),
+            match inst.args.get(1) {
+                Some(Operand::Scopes(s)) => Some(*s),
+                _ => None,
+            },
+        )),
         (Opcode::Mov, Some(Operand::Imm(c))) => Some(Remat::Constant(c.clone())),
         (
             Opcode::Sreg,
@@ -266,7 +270,8 @@ pub fn report(m: &Module) -> String {
                 .iter()
                 .map(|(r, k)| {
                     let how = match k {
-                        Remat::Variable(v) => format!("ld.var {v}"),
+                        Remat::Variable(v, None) => format!("ld.var {v}"),
+                        Remat::Variable(v, Some(s)) => format!("ld.scoped {v}, {}", s.name()),
                         Remat::Constant(c) => {
                             let mut s = String::new();
                             rtx_ir::constant::write_const(&mut s, c);

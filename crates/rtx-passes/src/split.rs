@@ -141,13 +141,19 @@ pub fn split_continuations(m: &mut Module, notes: &mut Vec<String>) -> bool {
                 for (r, how) in &sus[k].remat {
                     let ty = ty_of(*r);
                     let inst = match how {
-                        Remat::Variable(v) => make(
-                            Opcode::LdVar,
-                            ty,
-                            Some(*r),
-                            vec![Operand::Var(m.find_var(v).expect("a declared variable"))],
-                            span,
-                        ),
+                        Remat::Variable(v, scopes) => {
+                            let var = Operand::Var(m.find_var(v).expect("a declared variable"));
+                            match scopes {
+                                None => make(Opcode::LdVar, ty, Some(*r), vec![var], span),
+                                Some(s) => make(
+                                    Opcode::LdScoped,
+                                    ty,
+                                    Some(*r),
+                                    vec![var, Operand::Scopes(*s)],
+                                    span,
+                                ),
+                            }
+                        }
                         Remat::Constant(c) => make(
                             Opcode::Mov,
                             ty,

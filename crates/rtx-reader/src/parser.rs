@@ -840,6 +840,18 @@ impl Parser {
                 }
                 _ => self.unexpected("a lane index"),
             },
+            K::Scopes => match self.peek().clone() {
+                Tok::Ident(n) => {
+                    let span = self.bump().span;
+                    ScopeSet::parse(&n).map(Operand::Scopes).ok_or_else(|| {
+                        Diagnostic::new(
+                            span,
+                            format!("`{n}`: expected scopes joined by dots (program, instance, material, geometry, node, context)"),
+                        )
+                    })
+                }
+                _ => self.unexpected("a set of scopes like `instance.material.context`"),
+            },
             K::Slot => match self.peek().clone() {
                 Tok::Number(n) => {
                     let span = self.bump().span;

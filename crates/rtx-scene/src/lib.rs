@@ -6,4 +6,4 @@ pub mod image;
 pub mod mesh;
 pub mod scene;
 
-pub use scene::{load, Camera, RenderOptions, Rendered, Scene};
+pub use scene::{load, load_with, Camera, RenderOptions, Rendered, Scene};

@@ -205,10 +205,20 @@ fn at(file: &Path, key: &str, msg: impl std::fmt::Display) -> String {
 
 /// Loads a scene file.
 pub fn load(path: &Path) -> Result<Scene, String> {
+    load_with(path, Ok)
+}
+
+/// Loads a scene file, with `programs` (the verified module) passed through `transform`
+/// first: how a caller runs passes on the programs of a scene. The transformed module must
+/// keep the programs' and declarations' names.
+pub fn load_with(
+    path: &Path,
+    transform: impl FnOnce(rtx_ir::Verified) -> Result<rtx_ir::Verified, String>,
+) -> Result<Scene, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let def: SceneFile = toml::from_str(&text)
         .map_err(|e| format!("{}: {}", path.display(), e.to_string().trim_end()))?;
-    let mut scene = Builder::new(path, &def)?.build(def)?;
+    let mut scene = Builder::new(path, &def, transform)?.build(def)?;
     // Camera variables for the default image size, so that the scene is complete before a
     // render (which sets them again for its own size).
     if let Some((_, [w, h])) = scene.output {
@@ -235,7 +245,11 @@ struct Builder<'a> {
 }
 
 impl<'a> Builder<'a> {
-    fn new(file: &'a Path, def: &SceneFile) -> Result<Builder<'a>, String> {
+    fn new(
+        file: &'a Path,
+        def: &SceneFile,
+        transform: impl FnOnce(rtx_ir::Verified) -> Result<rtx_ir::Verified, String>,
+    ) -> Result<Builder<'a>, String> {
         let dir = file.parent().unwrap_or(Path::new(".")).to_path_buf();
         let ir_path = dir.join(&def.programs);
         let src = std::fs::read_to_string(&ir_path).map_err(|e| {
@@ -252,6 +266,7 @@ impl<'a> Builder<'a> {
                 rtx_reader::render(&ir_path.display().to_string(), &src, &diags)
             )
         })?;
+        let verified = transform(verified).map_err(|e| at(file, "programs", e))?;
         Ok(Builder {
             file,
             dir,
@@ -1158,6 +1173,57 @@ impl Scene {
         self.camera
     }
 
+    /// What the passes may assume about this scene: its node kinds, geometry kinds, which
+    /// ray types have any hit programs, and where each variable is bound.
+    pub fn facts(&self) -> rtx_passes::SceneFacts {
+        let sum = self.ctx.summary();
+        let m = self.ctx.module();
+        let bindings = m
+            .variables
+            .iter()
+            .filter_map(|v| {
+                let sites = self.ctx.bindings_of(&v.name);
+                if sites.is_empty() {
+                    return None;
+                }
+                let value = match sites.as_slice() {
+                    [(_, Binding::Value(val))] => to_const(val),
+                    _ => None,
+                };
+                let mut scopes = 0u8;
+                let mut programs = Vec::new();
+                for (o, _) in &sites {
+                    use rtx_ir::ScopeSet as S;
+                    scopes |= match o {
+                        Object::Context => S::CONTEXT,
+                        Object::Geometry(_) => S::GEOMETRY,
+                        Object::Instance(_) => S::INSTANCE,
+                        Object::Material(_) => S::MATERIAL,
+                        Object::Node(_) => S::NODE,
+                        Object::Program(p) => {
+                            programs.push(m.program(*p).name.clone());
+                            0
+                        }
+                    };
+                }
+                Some(rtx_passes::VarBinding {
+                    name: v.name.clone(),
+                    objects: sites.len(),
+                    value,
+                    scopes,
+                    programs,
+                })
+            })
+            .collect();
+        rtx_passes::SceneFacts {
+            has_transforms: sum.has_transforms,
+            bindings,
+            any_hit_ray_types: sum.any_hit_ray_types,
+            triangle_only: sum.triangle_only,
+            has_selectors: sum.has_selectors,
+        }
+    }
+
     /// Sets the camera variables the module declares (`eye`, `U`, `V`, `W`, all f32x3) for
     /// an image of `aspect` = width / height: the ray through pixel (x, y) is
     /// `W + dx U + dy V` with dx, dy in [-1, 1] across the image, y down.
@@ -1300,5 +1366,17 @@ impl Scene {
                 }
             }
         }
+    }
+}
+
+fn to_const(v: &rtx_interp::Value) -> Option<rtx_ir::Const> {
+    let sc = |s: &rtx_interp::Scalar| rtx_ir::ScalarConst {
+        ty: s.ty(),
+        bits: s.bits(),
+    };
+    match v {
+        rtx_interp::Value::S(s) => Some(rtx_ir::Const::Scalar(sc(s))),
+        rtx_interp::Value::V(..) => Some(rtx_ir::Const::Vector(v.lanes().iter().map(sc).collect())),
+        _ => None,
     }
 }

@@ -37,40 +37,6 @@ pub struct OptArgs {
     pub fold: Vec<String>,
 }
 
-/// Every variable name the scene binds, with the number of objects that bind it and its
-/// value as a constant when there is one object and a constant form.
-fn scene_bindings(ctx: &rtx_host::Context) -> Vec<rtx_passes::VarBinding> {
-    ctx.module()
-        .variables
-        .iter()
-        .map(|v| {
-            let sites = ctx.bindings_of(&v.name);
-            let value = match sites.as_slice() {
-                [(_, rtx_host::Binding::Value(val))] => to_const(val),
-                _ => None,
-            };
-            rtx_passes::VarBinding {
-                name: v.name.clone(),
-                objects: sites.len(),
-                value,
-            }
-        })
-        .filter(|b| b.objects > 0)
-        .collect()
-}
-
-fn to_const(v: &rtx_host::Value) -> Option<rtx_ir::Const> {
-    let sc = |s: &rtx_host::Scalar| rtx_ir::ScalarConst {
-        ty: s.ty(),
-        bits: s.bits(),
-    };
-    match v {
-        rtx_host::Value::S(s) => Some(rtx_ir::Const::Scalar(sc(s))),
-        rtx_host::Value::V(..) => Some(rtx_ir::Const::Vector(v.lanes().iter().map(sc).collect())),
-        _ => None,
-    }
-}
-
 pub fn run(a: OptArgs) -> ExitCode {
     if a.list {
         for p in rtx_passes::PASSES {
@@ -94,14 +60,7 @@ pub fn run(a: OptArgs) -> ExitCode {
     if let Some(scene) = &a.scene {
         match rtx_scene::load(scene) {
             Ok(s) => {
-                let sum = s.ctx.summary();
-                o.scene = Some(rtx_passes::SceneFacts {
-                    has_transforms: sum.has_transforms,
-                    bindings: scene_bindings(&s.ctx),
-                    any_hit_ray_types: sum.any_hit_ray_types,
-                    triangle_only: sum.triangle_only,
-                    has_selectors: sum.has_selectors,
-                });
+                o.scene = Some(s.facts());
                 // The scene's own check: every binding its programs read, before anything runs.
                 if let Err(e) = s.ctx.validate(None) {
                     eprintln!("error: {}: {e}", scene.display());
