@@ -245,6 +245,9 @@ fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
     if directive("printf").as_deref() == Some("off") {
         o.printf = false;
     }
+    if directive("exceptions").as_deref() == Some("off") {
+        o.exceptions = false;
+    }
     let out = rtx_passes::run(v, &names, &o, |_, _| {}).map_err(|e| e.to_string())?;
     let mut m = out.module.module().clone();
     m.comments = Default::default();

@@ -1,6 +1,7 @@
-//! No input makes the reader, the verifier or the interpreter panic or hang: mutated versions of every
-//! example and filetest (bytes deleted, duplicated, replaced, lines shuffled) are parsed and
-//! verified. A fixed seed keeps CI deterministic; RTXC_FUZZ_ITERS raises the count locally.
+//! No input makes the reader, the verifier, the passes or the interpreter panic or hang:
+//! mutated versions of every example and filetest (bytes deleted, duplicated, replaced,
+//! lines shuffled) are parsed and verified; what verifies goes through the default pass
+//! pipeline, which must produce verified IR that computes the same launch output. A fixed seed keeps CI deterministic; RTXC_FUZZ_ITERS raises the count locally.
 
 use std::path::Path;
 
@@ -106,13 +107,28 @@ fn mutated_inputs_never_panic() {
                 let printed = rtx_ir::print_module(v.module());
                 let back = rtx_reader::parse(&printed).expect("printed form parses");
                 assert_eq!(&back, v.module());
-                // And whatever verifies runs without panicking (errors are fine).
+                // The passes accept whatever verifies and produce verified IR.
+                let opts = rtx_passes::Options {
+                    verify_each: true,
+                    scene: Some(rtx_passes::SceneFacts {
+                        has_transforms: src.contains("; transform:"),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                };
+                let opt = rtx_passes::run(&v, rtx_passes::DEFAULT_PIPELINE, &opts, |_, _| {})
+                    .unwrap_or_else(|e| panic!("{e}\ninput:\n{src}"));
+                // And whatever verifies runs without panicking (errors are fine), with the
+                // same output before and after the passes when both runs complete.
                 if src.contains("; launch:") {
-                    let _ = rtx_filetests::interpret::run(
-                        &v,
-                        &src.replace("; config:", "; ignored:")
-                            .replace("; launch:", "; config: fuel=20000\n; launch:"),
-                    );
+                    let launch = src
+                        .replace("; config:", "; ignored:")
+                        .replace("; launch:", "; config: fuel=20000\n; launch:");
+                    let before = rtx_filetests::interpret::run(&v, &launch);
+                    let after = rtx_filetests::interpret::run(&opt.module, &launch);
+                    if let (Ok(b), Ok(a)) = (&before, &after) {
+                        assert_eq!(b, a, "the passes changed the output of\n{src}");
+                    }
                 }
             }
             Err(d) => {

@@ -239,3 +239,43 @@ pub fn resolve_variables(m: &mut Module, o: &Options, notes: &mut Vec<String>) -
     }
     changed
 }
+
+/// With exceptions disabled for the launch the exception programs never run (an exception
+/// ends its launch index quietly): their bodies shrink to `ret`, so nothing is compiled for
+/// them. The exceptions themselves (`throw`, out-of-range accesses) still end the index.
+pub fn elide_exceptions(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> bool {
+    if o.exceptions {
+        notes.push("elide-exceptions: exceptions are enabled: exception programs kept".into());
+        return false;
+    }
+    let mut changed = false;
+    for p in &mut m.programs {
+        if p.kind != rtx_ir::ProgramKind::Exception {
+            continue;
+        }
+        let trivial = p.blocks.len() == 1 && p.blocks[0].insts.len() == 1 && p.regs.is_empty();
+        if trivial {
+            continue;
+        }
+        let span = p.span;
+        p.regs.clear();
+        p.blocks = vec![rtx_ir::BlockData {
+            name: "entry".into(),
+            insts: vec![Inst {
+                opcode: Opcode::Ret,
+                ty: None,
+                src_ty: None,
+                dst: None,
+                args: vec![],
+                span,
+            }],
+            span,
+        }];
+        notes.push(format!(
+            "elide-exceptions: @{}: body removed (exceptions are disabled for the launch)",
+            p.name
+        ));
+        changed = true;
+    }
+    changed
+}

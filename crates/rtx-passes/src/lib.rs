@@ -53,6 +53,8 @@ pub struct Options {
     pub scene: Option<SceneFacts>,
     /// Whether `printf` is enabled for the launch.
     pub printf: bool,
+    /// Whether exceptions run the exception program (when not, they end the launch index).
+    pub exceptions: bool,
     /// Verify after every pass even in release builds.
     pub verify_each: bool,
     /// Variables `fold-variables` may turn into constants (`*` for every one the scene
@@ -65,6 +67,7 @@ impl Default for Options {
         Options {
             scene: None,
             printf: true,
+            exceptions: true,
             verify_each: false,
             fold_vars: Vec::new(),
         }
@@ -88,6 +91,11 @@ pub const PASSES: &[Pass] = &[
         name: "elide-printf",
         summary: "remove printf when printing is disabled for the launch",
         run: elide::elide_printf,
+    },
+    Pass {
+        name: "elide-exceptions",
+        summary: "exception programs shrink to ret when exceptions are disabled for the launch",
+        run: elide::elide_exceptions,
     },
     Pass {
         name: "elide-transforms",
@@ -175,6 +183,7 @@ fn cleanup_to_fixed_point(m: &mut Module, o: &Options, notes: &mut Vec<String>) 
 pub const DEFAULT_PIPELINE: &[&str] = &[
     "analyze",
     "elide-printf",
+    "elide-exceptions",
     "elide-transforms",
     "fold-variables",
     "resolve-variables",

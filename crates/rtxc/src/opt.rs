@@ -32,6 +32,9 @@ pub struct OptArgs {
     /// Assume printing is disabled for the launch (printf is removed).
     #[arg(long)]
     pub no_printf: bool,
+    /// Assume exceptions are disabled for the launch (exception programs never run).
+    #[arg(long)]
+    pub no_exceptions: bool,
     /// Variables to fold to the scene's value (`*`: all bound once); needs --scene.
     #[arg(long, value_delimiter = ',')]
     pub fold: Vec<String>,
@@ -55,6 +58,7 @@ pub fn run(a: OptArgs) -> ExitCode {
     let mut o = rtx_passes::Options {
         printf: !a.no_printf,
         fold_vars: a.fold.clone(),
+        exceptions: !a.no_exceptions,
         ..Default::default()
     };
     if let Some(scene) = &a.scene {
