@@ -348,6 +348,10 @@ impl Context {
     pub fn module(&self) -> &Module {
         self.module.module()
     }
+    /// The verified module (what a backend compiles).
+    pub fn verified(&self) -> &Verified {
+        &self.module
+    }
     pub fn ray_type_count(&self) -> u32 {
         self.miss.len() as u32
     }

@@ -593,6 +593,48 @@ impl<'m> Interpreter<'m> {
         }
     }
 
+    /// Runs exception program `exception` for launch index `index` as if `code` had been
+    /// raised there (for backends that detect exceptions themselves).
+    pub fn run_exception(
+        &self,
+        host: &dyn Host,
+        exception: ProgId,
+        index: [u32; 3],
+        dim: [u32; 3],
+        code: u32,
+        detail: [u32; 3],
+    ) -> Result<(), Trap> {
+        if !self.config.exceptions {
+            return Ok(());
+        }
+        let printing = match self.config.printf {
+            PrintFilter::Off => false,
+            PrintFilter::All => true,
+            PrintFilter::Index(i) => i == index,
+        };
+        let mut thread = Thread {
+            launch_index: index,
+            launch_dim: dim,
+            fuel: self.config.fuel,
+            depth: 0,
+            printing,
+        };
+        let rcx = RayCx {
+            exception: (code, detail),
+            ..Default::default()
+        };
+        self.exec(
+            host,
+            &mut thread,
+            exception,
+            &Scope::default(),
+            &rcx,
+            &mut Role::Plain,
+            &[],
+        )?;
+        Ok(())
+    }
+
     /// Runs a bounds program for one primitive; returns the box it reported, if any.
     pub fn bounds(
         &self,

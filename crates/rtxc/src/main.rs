@@ -45,6 +45,13 @@ enum Command {
     Run(run::RunArgs),
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
+    /// Compile the ray generation programs of an IR file with the JIT (first slice: no trace yet).
+    Compile {
+        file: PathBuf,
+        /// Print the generated Cranelift IR.
+        #[arg(long, value_parser = ["clif"])]
+        emit: Option<String>,
+    },
     /// Render a scene file to an EXR or PNG image.
     Render(render::RenderArgs),
 }
@@ -57,6 +64,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Render(args) => render::run(args),
         Command::Opt(args) => opt::run(args),
+        Command::Compile { file, emit } => compile(&file, emit.is_some()),
     }
 }
 
@@ -93,6 +101,42 @@ pub fn load(path: &Path) -> Option<(String, rtx_ir::Verified)> {
             );
             None
         }
+    }
+}
+
+fn compile(file: &Path, emit: bool) -> ExitCode {
+    let Some((_, v)) = load(file) else {
+        return ExitCode::FAILURE;
+    };
+    let mut ok = true;
+    for (i, p) in v.module().programs.iter().enumerate() {
+        if p.kind != rtx_ir::ProgramKind::RayGen {
+            continue;
+        }
+        match rtx_jit::compile(&v, rtx_ir::ProgId::new(i)) {
+            Ok(c) => {
+                if emit {
+                    // A closed pipe (`| head`) is not an error worth a panic.
+                    use std::io::Write;
+                    let _ = writeln!(std::io::stdout(), "{}", c.clif);
+                }
+                eprintln!(
+                    "@{}: {} Cranelift instructions, compiled in {:.2} ms",
+                    p.name,
+                    c.clif_insts,
+                    c.compile_time.as_secs_f64() * 1e3
+                );
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e}", file.display());
+                ok = false;
+            }
+        }
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
 

@@ -1,0 +1,777 @@
+//! IR program → one Cranelift function over a lane group.
+//!
+//! Every IR register lives in the lane group's frame, one SoA slab per 32-bit component
+//! (`f32x3` is three slabs of `LANES` floats). Each lane has a virtual program counter (the
+//! index of the block it is in, or `EXIT`). The function loops: it picks the smallest PC among
+//! the live lanes (blocks are numbered in layout order, so lanes reconverge at joins, the
+//! classic min-PC scheme), runs that block for the lanes at it with the others masked, and
+//! updates their PCs from the block's terminator. Register writes are blended under the mask,
+//! so masked lanes keep their values; host calls (buffer access) receive the mask and report
+//! lanes that faulted, which stop with an exception.
+//!
+//! Only the subset of the IR that this first backend slice handles is accepted: 32-bit
+//! scalars and vectors of them, arithmetic, comparisons, conversions, lane shuffles,
+//! control flow, launch index and size, variables and buffer loads and stores in ray
+//! generation programs. Anything else is a compile error naming the instruction, never a
+//! wrong result.
+
+use cranelift_codegen::ir::condcodes::{FloatCC, IntCC};
+use cranelift_codegen::ir::{
+    types, AbiParam, BlockCall, InstBuilder, JumpTableData, MemFlagsData, Type as Cty, Value,
+};
+use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
+use rtx_ir::{Const, Inst, Module, Opcode, Operand, Program, ScalarType, Semantic, Type};
+
+/// Rays per lane group: two f32x4 per 32-bit value.
+pub const LANES: usize = 8;
+const HALVES: usize = LANES / 4;
+/// The PC of a lane that has finished (or never started).
+pub const EXIT: i32 = i32::MAX;
+
+/// Where each register's components live in the frame.
+pub struct Layout {
+    /// Per register: (byte offset, scalar type) of each component.
+    pub regs: Vec<Vec<(u32, ScalarType)>>,
+    /// The per-lane PCs (`LANES` i32).
+    pub pcs: u32,
+    /// Scratch for host-call arguments and results (3 index components + 4 value components).
+    pub scratch: u32,
+    pub size: u32,
+}
+
+const SLAB: u32 = (LANES * 4) as u32;
+
+fn components(ty: Type) -> Option<Vec<ScalarType>> {
+    let ok = |s: ScalarType| {
+        matches!(
+            s,
+            ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred
+        )
+    };
+    match ty {
+        Type::Scalar(s) if ok(s) => Some(vec![s]),
+        Type::Vector(s, n) if ok(s) && s != ScalarType::Pred => Some(vec![s; n as usize]),
+        _ => None,
+    }
+}
+
+pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
+    let mut off = 0u32;
+    let mut regs = Vec::new();
+    for r in &p.regs {
+        let comps = components(r.ty).ok_or_else(|| {
+            format!(
+                "register `%{}` has type {}, which the JIT does not handle yet (32-bit scalars and vectors only)",
+                r.name,
+                m.type_name(r.ty)
+            )
+        })?;
+        let mut v = Vec::new();
+        for s in comps {
+            v.push((off, s));
+            off += SLAB;
+        }
+        regs.push(v);
+    }
+    let pcs = off;
+    off += SLAB;
+    let scratch = off;
+    off += 7 * SLAB;
+    Ok(Layout {
+        regs,
+        pcs,
+        scratch,
+        size: off,
+    })
+}
+
+/// Byte offsets in `Env`, which the driver defines `#[repr(C)]` to match.
+pub mod env {
+    pub const LAUNCH_INDEX: i32 = 0; // *const u32: 3 slabs
+    pub const LAUNCH_DIM: i32 = 8; // [u32; 4]
+    pub const VARS: i32 = 24; // *const u8
+    pub const FUEL: i32 = 32; // u64, decremented per block step
+    pub const STATUS: i32 = 40; // u32: 0 ok, 1 out of fuel
+}
+
+/// What the function needs from the driver besides the frame and the environment.
+pub struct Imports {
+    /// Byte offset of each variable's value in the variables block (by VarId), when read.
+    pub var_offsets: Vec<Option<u32>>,
+    pub ld_buf: cranelift_codegen::ir::FuncRef,
+    pub st_buf: cranelift_codegen::ir::FuncRef,
+}
+
+fn vec_ty(s: ScalarType) -> Cty {
+    match s {
+        ScalarType::F32 => types::F32X4,
+        _ => types::I32X4,
+    }
+}
+
+type Comp = [Value; HALVES];
+
+struct Gen<'a, 'b> {
+    m: &'a Module,
+    l: &'a Layout,
+    b: FunctionBuilder<'b>,
+    frame: Value,
+    env: Value,
+    flags: MemFlagsData,
+    bits: MemFlagsData,
+    mask: Comp,
+    imports: &'a Imports,
+}
+
+impl Gen<'_, '_> {
+    fn load_comp(&mut self, off: u32, s: ScalarType) -> Comp {
+        let ty = vec_ty(s);
+        std::array::from_fn(|h| {
+            self.b
+                .ins()
+                .load(ty, self.flags, self.frame, (off + 16 * h as u32) as i32)
+        })
+    }
+    fn store_comp(&mut self, off: u32, v: Comp) {
+        for (h, x) in v.into_iter().enumerate() {
+            self.b
+                .ins()
+                .store(self.flags, x, self.frame, (off + 16 * h as u32) as i32);
+        }
+    }
+    fn as_ty(&mut self, v: Value, ty: Cty) -> Value {
+        if self.b.func.dfg.value_type(v) == ty {
+            v
+        } else {
+            self.b.ins().bitcast(ty, self.bits, v)
+        }
+    }
+    /// `c ? x : y` lane-wise, c a mask (all ones or zero per lane).
+    fn blend(&mut self, c: Value, x: Value, y: Value) -> Value {
+        let ty = self.b.func.dfg.value_type(x);
+        let c = self.as_ty(c, ty);
+        self.b.ins().bitselect(c, x, y)
+    }
+    fn splat_const(&mut self, c: &rtx_ir::ScalarConst) -> Comp {
+        let v = match c.ty {
+            ScalarType::F32 => {
+                let f = self.b.ins().f32const(f32::from_bits(c.bits as u32));
+                self.b.ins().splat(types::F32X4, f)
+            }
+            ScalarType::Pred => {
+                let i = self
+                    .b
+                    .ins()
+                    .iconst(types::I32, if c.bits != 0 { -1 } else { 0 });
+                self.b.ins().splat(types::I32X4, i)
+            }
+            _ => {
+                let i = self.b.ins().iconst(types::I32, c.bits as u32 as i32 as i64);
+                self.b.ins().splat(types::I32X4, i)
+            }
+        };
+        [v; HALVES]
+    }
+    fn operand(&mut self, inst: &Inst, i: usize) -> Result<Vec<Comp>, String> {
+        match &inst.args[i] {
+            Operand::Reg(r) => {
+                let comps = self.l.regs[r.index()].clone();
+                Ok(comps
+                    .into_iter()
+                    .map(|(o, s)| self.load_comp(o, s))
+                    .collect())
+            }
+            Operand::Imm(Const::Scalar(c)) => Ok(vec![self.splat_const(c)]),
+            Operand::Imm(Const::Vector(v)) => Ok(v.iter().map(|c| self.splat_const(c)).collect()),
+            _ => Err("operand is not a value".into()),
+        }
+    }
+    fn write(&mut self, dst: rtx_ir::Reg, vals: Vec<Comp>) {
+        let comps = self.l.regs[dst.index()].clone();
+        for ((off, s), v) in comps.into_iter().zip(vals) {
+            let old = self.load_comp(off, s);
+            let mask = self.mask;
+            let new: Comp = std::array::from_fn(|h| {
+                let ty = vec_ty(s);
+                let x = self.as_ty(v[h], ty);
+                self.blend(mask[h], x, old[h])
+            });
+            self.store_comp(off, new);
+        }
+    }
+    fn lanewise(&mut self, a: &[Comp], f: &mut dyn FnMut(&mut Self, Value) -> Value) -> Vec<Comp> {
+        a.iter()
+            .map(|c| std::array::from_fn(|h| f(self, c[h])))
+            .collect()
+    }
+    fn zip(
+        &mut self,
+        a: &[Comp],
+        b: &[Comp],
+        f: &mut dyn FnMut(&mut Self, Value, Value) -> Value,
+    ) -> Vec<Comp> {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| std::array::from_fn(|h| f(self, x[h], y[h])))
+            .collect()
+    }
+    /// minNum with the interpreter's tie rule: `b` if `a` is NaN or `b < a`, else `a`.
+    fn fmin(&mut self, a: Value, b: Value, max: bool) -> Value {
+        let cc = if max {
+            FloatCC::GreaterThan
+        } else {
+            FloatCC::LessThan
+        };
+        let better = self.b.ins().fcmp(cc, b, a);
+        let a_nan = self.b.ins().fcmp(FloatCC::Unordered, a, a);
+        let take_b = self.b.ins().bor(better, a_nan);
+        self.blend(take_b, b, a)
+    }
+
+    fn inst(&mut self, inst: &Inst) -> Result<(), String> {
+        use Opcode::*;
+        let unsupported = || format!("`{}` is not handled by the JIT yet", inst.opcode.keyword());
+        let elem = inst.ty.and_then(|t| t.elem());
+        let is_f = elem == Some(ScalarType::F32);
+        let signed = elem == Some(ScalarType::I32);
+        let result: std::vec::Vec<Comp> = match inst.opcode {
+            Mov => self.operand(inst, 0)?,
+            Zero => {
+                let ty = inst.ty.unwrap();
+                let comps = components(ty).ok_or_else(unsupported)?;
+                comps
+                    .into_iter()
+                    .map(|s| self.splat_const(&rtx_ir::ScalarConst { ty: s, bits: 0 }))
+                    .collect()
+            }
+            Select => {
+                let c = self.operand(inst, 0)?[0];
+                let (x, y) = (self.operand(inst, 1)?, self.operand(inst, 2)?);
+                let mut out = std::vec::Vec::new();
+                for (xa, ya) in x.iter().zip(&y) {
+                    out.push(std::array::from_fn(|h| self.blend(c[h], xa[h], ya[h])));
+                }
+                out
+            }
+            Add | Sub | Mul | Div | Min | Max | And | Or | Xor => {
+                let (x, y) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
+                let op = inst.opcode;
+                if !is_f && matches!(op, Div) {
+                    return Err(unsupported());
+                }
+                self.zip(&x, &y, &mut |g, a, b| {
+                    let i = g.b.ins();
+                    match (op, is_f) {
+                        (Add, true) => i.fadd(a, b),
+                        (Sub, true) => i.fsub(a, b),
+                        (Mul, true) => i.fmul(a, b),
+                        (Div, true) => i.fdiv(a, b),
+                        (Min, true) => g.fmin(a, b, false),
+                        (Max, true) => g.fmin(a, b, true),
+                        (Add, false) => i.iadd(a, b),
+                        (Sub, false) => i.isub(a, b),
+                        (Mul, false) => i.imul(a, b),
+                        (Min, false) if signed => i.smin(a, b),
+                        (Min, false) => i.umin(a, b),
+                        (Max, false) if signed => i.smax(a, b),
+                        (Max, false) => i.umax(a, b),
+                        (And, _) => i.band(a, b),
+                        (Or, _) => i.bor(a, b),
+                        (Xor, _) => i.bxor(a, b),
+                        _ => unreachable!(),
+                    }
+                })
+            }
+            Neg | Abs | Not | Sqrt | Floor | Ceil => {
+                let x = self.operand(inst, 0)?;
+                let op = inst.opcode;
+                if !is_f && matches!(op, Sqrt | Floor | Ceil | Abs) {
+                    return Err(unsupported());
+                }
+                self.lanewise(&x, &mut |g, a| {
+                    let i = g.b.ins();
+                    match (op, is_f) {
+                        (Neg, true) => i.fneg(a),
+                        (Neg, false) => i.ineg(a),
+                        (Abs, true) => i.fabs(a),
+                        (Not, _) => i.bnot(a),
+                        (Sqrt, _) => i.sqrt(a),
+                        (Floor, _) => i.floor(a),
+                        (Ceil, _) => i.ceil(a),
+                        _ => unreachable!(),
+                    }
+                })
+            }
+            Fma => {
+                let (x, y, z) = (
+                    self.operand(inst, 0)?,
+                    self.operand(inst, 1)?,
+                    self.operand(inst, 2)?,
+                );
+                let mut out = std::vec::Vec::new();
+                for k in 0..x.len() {
+                    out.push(std::array::from_fn(|h| {
+                        self.b.ins().fma(x[k][h], y[k][h], z[k][h])
+                    }));
+                }
+                out
+            }
+            Eq | Ne | Lt | Le | Gt | Ge => {
+                let (x, y) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
+                let op = inst.opcode;
+                let pred = elem == Some(ScalarType::Pred);
+                self.zip(&x, &y, &mut |g, a, b| {
+                    if is_f {
+                        let cc = match op {
+                            Eq => FloatCC::Equal,
+                            Ne => FloatCC::NotEqual,
+                            Lt => FloatCC::LessThan,
+                            Le => FloatCC::LessThanOrEqual,
+                            Gt => FloatCC::GreaterThan,
+                            _ => FloatCC::GreaterThanOrEqual,
+                        };
+                        let r = g.b.ins().fcmp(cc, a, b);
+                        g.as_ty(r, types::I32X4)
+                    } else {
+                        let cc = match (op, signed || pred) {
+                            (Eq, _) => IntCC::Equal,
+                            (Ne, _) => IntCC::NotEqual,
+                            (Lt, true) => IntCC::SignedLessThan,
+                            (Le, true) => IntCC::SignedLessThanOrEqual,
+                            (Gt, true) => IntCC::SignedGreaterThan,
+                            (Lt, false) => IntCC::UnsignedLessThan,
+                            (Le, false) => IntCC::UnsignedLessThanOrEqual,
+                            (Gt, false) => IntCC::UnsignedGreaterThan,
+                            (_, true) => IntCC::SignedGreaterThanOrEqual,
+                            (_, false) => IntCC::UnsignedGreaterThanOrEqual,
+                        };
+                        // Predicates are masks (true = -1): their order is reversed under
+                        // signed comparison, so compare them as unsigned 0/1 instead.
+                        if pred {
+                            let one = g.b.ins().iconst(types::I32, 1);
+                            let one = g.b.ins().splat(types::I32X4, one);
+                            let (a, b) = (g.b.ins().band(a, one), g.b.ins().band(b, one));
+                            g.b.ins().icmp(cc, a, b)
+                        } else {
+                            g.b.ins().icmp(cc, a, b)
+                        }
+                    }
+                })
+            }
+            Cvt | Bitcast => {
+                let to = elem.ok_or_else(unsupported)?;
+                let from = inst.src_ty.and_then(|t| t.elem()).ok_or_else(unsupported)?;
+                let x = self.operand(inst, 0)?;
+                if from == ScalarType::Pred || to == ScalarType::Pred {
+                    return Err(unsupported());
+                }
+                let op = inst.opcode;
+                self.lanewise(&x, &mut |g, a| {
+                    let i = g.b.ins();
+                    match (op, from, to) {
+                        (_, f, t) if f == t => a,
+                        (Bitcast, _, ScalarType::F32) => g.as_ty(a, types::F32X4),
+                        (Bitcast, _, _) => g.as_ty(a, types::I32X4),
+                        (Cvt, ScalarType::F32, ScalarType::I32) => {
+                            i.fcvt_to_sint_sat(types::I32X4, a)
+                        }
+                        (Cvt, ScalarType::F32, ScalarType::U32) => {
+                            i.fcvt_to_uint_sat(types::I32X4, a)
+                        }
+                        (Cvt, ScalarType::I32, ScalarType::F32) => {
+                            i.fcvt_from_sint(types::F32X4, a)
+                        }
+                        (Cvt, ScalarType::U32, ScalarType::F32) => {
+                            i.fcvt_from_uint(types::F32X4, a)
+                        }
+                        // i32 <-> u32 keeps the bits (`as`).
+                        _ => a,
+                    }
+                })
+            }
+            Dot | Length | Normalize => {
+                let x = self.operand(inst, 0)?;
+                let y = if inst.opcode == Dot {
+                    self.operand(inst, 1)?
+                } else {
+                    x.clone()
+                };
+                let mut acc: Comp = std::array::from_fn(|h| self.b.ins().fmul(x[0][h], y[0][h]));
+                for k in 1..x.len() {
+                    acc = std::array::from_fn(|h| {
+                        let p = self.b.ins().fmul(x[k][h], y[k][h]);
+                        self.b.ins().fadd(acc[h], p)
+                    });
+                }
+                match inst.opcode {
+                    Dot => vec![acc],
+                    Length => vec![std::array::from_fn(|h| self.b.ins().sqrt(acc[h]))],
+                    _ => {
+                        let one = self.splat_const(&rtx_ir::ScalarConst::f32(1.0));
+                        let inv: Comp = std::array::from_fn(|h| {
+                            let len = self.b.ins().sqrt(acc[h]);
+                            self.b.ins().fdiv(one[h], len)
+                        });
+                        x.iter()
+                            .map(|c| std::array::from_fn(|h| self.b.ins().fmul(c[h], inv[h])))
+                            .collect()
+                    }
+                }
+            }
+            Cross => {
+                let (a, b) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
+                let term = |g: &mut Self, i: usize, j: usize| -> Comp {
+                    std::array::from_fn(|h| {
+                        let p = g.b.ins().fmul(a[i][h], b[j][h]);
+                        let q = g.b.ins().fmul(a[j][h], b[i][h]);
+                        g.b.ins().fsub(p, q)
+                    })
+                };
+                vec![term(self, 1, 2), term(self, 2, 0), term(self, 0, 1)]
+            }
+            Extract => {
+                let Operand::Lane(l) = inst.args[1] else {
+                    return Err(unsupported());
+                };
+                vec![self.operand(inst, 0)?[l as usize]]
+            }
+            Insert => {
+                let Operand::Lane(l) = inst.args[1] else {
+                    return Err(unsupported());
+                };
+                let mut v = self.operand(inst, 0)?;
+                v[l as usize] = self.operand(inst, 2)?[0];
+                v
+            }
+            Swizzle => {
+                let Operand::Swizzle(s) = inst.args[1] else {
+                    return Err(unsupported());
+                };
+                let v = self.operand(inst, 0)?;
+                s.lanes().iter().map(|l| v[*l as usize]).collect()
+            }
+            Vec => {
+                let mut out = std::vec::Vec::new();
+                for i in 0..inst.args.len() {
+                    out.push(self.operand(inst, i)?[0]);
+                }
+                out
+            }
+            Splat => {
+                let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
+                vec![self.operand(inst, 0)?[0]; n]
+            }
+            Sreg => {
+                let Operand::Semantic(s) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
+                match s {
+                    Semantic::LaunchIndex => {
+                        let base =
+                            self.b
+                                .ins()
+                                .load(types::I64, self.flags, self.env, env::LAUNCH_INDEX);
+                        (0..n)
+                            .map(|k| {
+                                std::array::from_fn(|h| {
+                                    self.b.ins().load(
+                                        types::I32X4,
+                                        self.flags,
+                                        base,
+                                        (k * LANES * 4 + 16 * h) as i32,
+                                    )
+                                })
+                            })
+                            .collect()
+                    }
+                    Semantic::LaunchDim => (0..n)
+                        .map(|k| {
+                            let d = self.b.ins().load(
+                                types::I32,
+                                self.flags,
+                                self.env,
+                                env::LAUNCH_DIM + 4 * k as i32,
+                            );
+                            [self.b.ins().splat(types::I32X4, d); HALVES]
+                        })
+                        .collect(),
+                    _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
+                }
+            }
+            LdVar => {
+                let Operand::Var(v) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let off = self.imports.var_offsets[v.index()].ok_or_else(unsupported)?;
+                let comps = components(self.m.variables[v.index()].ty).ok_or_else(unsupported)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::VARS);
+                comps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, s)| {
+                        let sty = if *s == ScalarType::F32 {
+                            types::F32
+                        } else {
+                            types::I32
+                        };
+                        let x =
+                            self.b
+                                .ins()
+                                .load(sty, self.flags, base, (off + 4 * k as u32) as i32);
+                        [self.b.ins().splat(vec_ty(*s), x); HALVES]
+                    })
+                    .collect()
+            }
+            LdBuf | StBuf => return self.buffer(inst),
+            _ => return Err(unsupported()),
+        };
+        let Some(d) = inst.dst else {
+            return Ok(());
+        };
+        self.write(d, result);
+        Ok(())
+    }
+
+    /// `ld.buf` and `st.buf` through the host: the index (and value) go through the scratch
+    /// area; lanes whose index is out of range stop with BUFFER_INDEX_OUT_OF_RANGE.
+    fn buffer(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Buffer(buf) = inst.args[0] else {
+            unreachable!()
+        };
+        let decl = &self.m.buffers[buf.index()];
+        let elem = components(decl.elem)
+            .filter(|c| !c.contains(&ScalarType::Pred))
+            .ok_or_else(|| {
+                format!(
+                    "buffers of {} are not handled by the JIT yet",
+                    self.m.type_name(decl.elem)
+                )
+            })?;
+        let index = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in index.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        let store = inst.opcode == Opcode::StBuf;
+        if store {
+            let v = self.operand(inst, 2)?;
+            for (k, c) in v.iter().enumerate() {
+                self.store_comp(scratch + (3 + k as u32) * SLAB, *c);
+            }
+        }
+        let mask = self.mask_bits();
+        let bufc = self.b.ins().iconst(types::I32, buf.index() as i64);
+        let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        let val_ptr = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
+        let f = if store {
+            self.imports.st_buf
+        } else {
+            self.imports.ld_buf
+        };
+        let call = self
+            .b
+            .ins()
+            .call(f, &[self.env, bufc, mask, idx_ptr, val_ptr]);
+        let fault = self.b.inst_results(call)[0];
+        self.retire(fault);
+        if !store {
+            let vals: Vec<Comp> = elem
+                .iter()
+                .enumerate()
+                .map(|(k, s)| self.load_comp(scratch + (3 + k as u32) * SLAB, *s))
+                .collect();
+            if let Some(d) = inst.dst {
+                self.write(d, vals);
+            }
+        }
+        Ok(())
+    }
+
+    /// The current mask as a lane bitmask (bit i = lane i active).
+    fn mask_bits(&mut self) -> Value {
+        let mut acc = self.b.ins().iconst(types::I32, 0);
+        for h in 0..HALVES {
+            let bits = self.b.ins().vhigh_bits(types::I32, self.mask[h]);
+            let bits = if h > 0 {
+                self.b.ins().ishl_imm_s(bits, 4 * h as i64)
+            } else {
+                bits
+            };
+            acc = self.b.ins().bor(acc, bits);
+        }
+        acc
+    }
+
+    /// Lanes set in `fault` stop: their PC becomes EXIT and they leave the mask.
+    fn retire(&mut self, fault: Value) {
+        let pcs = self.l.pcs;
+        let exit = self.b.ins().iconst(types::I32, EXIT as i64);
+        let exit = self.b.ins().splat(types::I32X4, exit);
+        let fv = self.b.ins().splat(types::I32X4, fault);
+        for h in 0..HALVES {
+            let lanes: [i64; 4] = std::array::from_fn(|k| 1 << (4 * h + k));
+            let bits = {
+                let c = self.b.ins().iconst(types::I32, 0);
+                let mut v = self.b.ins().splat(types::I32X4, c);
+                for (k, b) in lanes.iter().enumerate() {
+                    let x = self.b.ins().iconst(types::I32, *b);
+                    v = self.b.ins().insertlane(v, x, k as u8);
+                }
+                v
+            };
+            let hit = self.b.ins().band(fv, bits);
+            let zero = self.b.ins().iconst(types::I32, 0);
+            let zero = self.b.ins().splat(types::I32X4, zero);
+            let faulted = self.b.ins().icmp(IntCC::NotEqual, hit, zero);
+            let old = self.b.ins().load(
+                types::I32X4,
+                self.flags,
+                self.frame,
+                (pcs + 16 * h as u32) as i32,
+            );
+            let new = self.b.ins().bitselect(faulted, exit, old);
+            self.b
+                .ins()
+                .store(self.flags, new, self.frame, (pcs + 16 * h as u32) as i32);
+            let keep = self.b.ins().bnot(faulted);
+            self.mask[h] = self.b.ins().band(self.mask[h], keep);
+        }
+    }
+
+    /// Updates the PCs of the masked lanes from the block's terminator.
+    fn terminator(&mut self, inst: &Inst) -> Result<(), String> {
+        let target = |o: &Operand| match o {
+            Operand::Block(b) => b.index() as i64,
+            _ => EXIT as i64,
+        };
+        let splat = |g: &mut Self, x: i64| {
+            let c = g.b.ins().iconst(types::I32, x);
+            [g.b.ins().splat(types::I32X4, c); HALVES]
+        };
+        let next: Comp = match inst.opcode {
+            Opcode::Bra => splat(self, target(&inst.args[0])),
+            Opcode::Cbr => {
+                let c = self.operand(inst, 0)?[0];
+                let t = splat(self, target(&inst.args[1]));
+                let f = splat(self, target(&inst.args[2]));
+                std::array::from_fn(|h| self.b.ins().bitselect(c[h], t[h], f[h]))
+            }
+            Opcode::Ret if inst.args.is_empty() => splat(self, EXIT as i64),
+            _ => {
+                return Err(format!(
+                    "`{}` is not handled by the JIT yet",
+                    inst.opcode.keyword()
+                ))
+            }
+        };
+        let pcs = self.l.pcs;
+        for h in 0..HALVES {
+            let off = (pcs + 16 * h as u32) as i32;
+            let old = self.b.ins().load(types::I32X4, self.flags, self.frame, off);
+            let new = self.b.ins().bitselect(self.mask[h], next[h], old);
+            self.b.ins().store(self.flags, new, self.frame, off);
+        }
+        Ok(())
+    }
+}
+
+/// Builds `fn(frame: *mut u8, env: *mut Env)` for program `p` into `func`.
+pub fn build(
+    m: &Module,
+    p: &Program,
+    l: &Layout,
+    func: &mut cranelift_codegen::ir::Function,
+    fctx: &mut FunctionBuilderContext,
+    imports: &Imports,
+    target: cranelift_codegen::isa::TargetFrontendConfig,
+) -> Result<(), String> {
+    let ptr = types::I64;
+    func.signature.params.push(AbiParam::new(ptr));
+    func.signature.params.push(AbiParam::new(ptr));
+    let mut b = FunctionBuilder::new(func, fctx);
+    let flags = MemFlagsData::trusted();
+    let bits = MemFlagsData::new().with_endianness(cranelift_codegen::ir::Endianness::Little);
+    let entry = b.create_block();
+    let dispatch = b.create_block();
+    let done = b.create_block();
+    let blocks: Vec<_> = p.blocks.iter().map(|_| b.create_block()).collect();
+    b.append_block_params_for_function_params(entry);
+    b.switch_to_block(entry);
+    let frame = b.block_params(entry)[0];
+    let envp = b.block_params(entry)[1];
+    b.ins().jump(dispatch, &[]);
+
+    // dispatch: fuel, then the smallest PC among live lanes.
+    b.switch_to_block(dispatch);
+    let fuel = b.ins().load(types::I64, flags, envp, env::FUEL);
+    let out = b.ins().icmp_imm_s(IntCC::Equal, fuel, 0);
+    let go = b.create_block();
+    let starve = b.create_block();
+    b.ins().brif(out, starve, &[], go, &[]);
+    b.switch_to_block(starve);
+    let one = b.ins().iconst(types::I32, 1);
+    b.ins().store(flags, one, envp, env::STATUS);
+    b.ins().jump(done, &[]);
+    b.switch_to_block(go);
+    let fuel1 = b.ins().iadd_imm_s(fuel, -1);
+    b.ins().store(flags, fuel1, envp, env::FUEL);
+    let mut min = b.ins().load(types::I32, flags, frame, l.pcs as i32);
+    for k in 1..LANES {
+        let x = b
+            .ins()
+            .load(types::I32, flags, frame, (l.pcs + 4 * k as u32) as i32);
+        min = b.ins().smin(min, x);
+    }
+    let calls: Vec<BlockCall> = blocks
+        .iter()
+        .map(|blk| BlockCall::new(*blk, std::iter::empty(), &mut b.func.dfg.value_lists))
+        .collect();
+    let def = BlockCall::new(done, std::iter::empty(), &mut b.func.dfg.value_lists);
+    let jt = b.create_jump_table(JumpTableData::new(def, &calls));
+    // EXIT (i32::MAX) is out of the table's range and lands on `done`.
+    b.ins().br_table(min, jt);
+
+    b.switch_to_block(done);
+    b.ins().return_(&[]);
+
+    let mut g = Gen {
+        m,
+        l,
+        b,
+        frame,
+        env: envp,
+        flags,
+        bits,
+        mask: [frame; HALVES],
+        imports,
+    };
+    for (k, blk) in p.blocks.iter().enumerate() {
+        g.b.switch_to_block(blocks[k]);
+        let kk = g.b.ins().iconst(types::I32, k as i64);
+        let kv = g.b.ins().splat(types::I32X4, kk);
+        for h in 0..HALVES {
+            let pcs =
+                g.b.ins()
+                    .load(types::I32X4, flags, frame, (l.pcs + 16 * h as u32) as i32);
+            g.mask[h] = g.b.ins().icmp(IntCC::Equal, pcs, kv);
+        }
+        let (body, term) = blk.insts.split_at(blk.insts.len() - 1);
+        for inst in body {
+            g.inst(inst)
+                .map_err(|e| format!("@{} {}: {e}", p.name, blk.name))?;
+        }
+        g.terminator(&term[0])
+            .map_err(|e| format!("@{} {}: {e}", p.name, blk.name))?;
+        g.b.ins().jump(dispatch, &[]);
+    }
+    g.b.seal_all_blocks();
+    g.b.finalize(target);
+    Ok(())
+}

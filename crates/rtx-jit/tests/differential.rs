@@ -1,0 +1,170 @@
+//! The JIT against the interpreter: the same launches through `Context::launch` and
+//! `rtx_jit::launch` must leave every buffer bit-identical.
+
+use rtx_host::*;
+use rtx_ir::{ScalarType, Type};
+
+fn f4() -> Type {
+    Type::Vector(ScalarType::F32, 4)
+}
+
+/// Runs the launch twice (interpreter, then JIT, from the same initial buffers) and
+/// compares every buffer's bytes.
+fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
+    let init: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    let interp = ctx.launch(0, dims).unwrap_or_else(|e| panic!("{e}"));
+    let want: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    for (b, i) in bufs.iter().zip(&init) {
+        ctx.buffer(*b).map_mut().copy_from_slice(i);
+    }
+    let (jit, compile) = rtx_jit::launch(ctx, 0, dims).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(interp.exceptions, jit.exceptions);
+    for (k, (b, w)) in bufs.iter().zip(&want).enumerate() {
+        let got = ctx.buffer(*b).map().clone();
+        assert!(
+            got == *w,
+            "buffer {k} differs:\ninterp {:?}\njit    {:?}",
+            words(w),
+            words(&got)
+        );
+    }
+    eprintln!(
+        "{dims:?}: identical, compiled in {:.2} ms",
+        compile.as_secs_f64() * 1e3
+    );
+}
+
+fn words(b: &[u8]) -> Vec<u32> {
+    b.chunks(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+#[test]
+fn arithmetic_matches_the_interpreter_bit_for_bit() {
+    let module = rtx_reader::parse_and_verify(include_str!("arith.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let inputs: Vec<[f32; 4]> = vec![
+        [1.5, -2.25, 0.1, 4.0],
+        [f32::NAN, 3.0, -0.0, 0.0],
+        [3.0, f32::NAN, f32::INFINITY, -1.0],
+        [-0.0, 0.0, 1e-40, 1e30],
+        [1e10, -1e10, 2.5, 9.0],
+        [-7.5, 7.5, -3.0, f32::NEG_INFINITY],
+        [f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+        [0.3, 0.7, -0.3, 16.0],
+        [4294967296.0, -2147483904.0, 1.0, 2.0],
+        [123.456, -654.321, 0.001, 1e-3],
+        [2.0, 2.0, 2.0, 2.0],
+    ];
+    let n = inputs.len() as u32;
+    let src = ctx.create_buffer(f4(), &[n]).unwrap();
+    ctx.buffer(src).write_f32s(&inputs.concat()).unwrap();
+    let mut outs = vec![src];
+    for (name, ty) in [
+        ("fout", f4()),
+        ("fout2", f4()),
+        ("iout", Type::Vector(ScalarType::U32, 4)),
+        ("sout", Type::Vector(ScalarType::I32, 4)),
+    ] {
+        let b = ctx.create_buffer(ty, &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+        outs.push(b);
+    }
+    ctx.set(Object::Context, "src", src).unwrap();
+    ctx.set(Object::Context, "scale", Value::f32x3([0.5, -2.0, 3.0]))
+        .unwrap();
+    ctx.set(Object::Context, "bias", Value::S(Scalar::U32(0xFFFF_FFF0)))
+        .unwrap();
+    ctx.set(Object::Context, "flip", Value::S(Scalar::Pred(true)))
+        .unwrap();
+    compare(&mut ctx, &outs, &[n]);
+    ctx.set(Object::Context, "flip", Value::S(Scalar::Pred(false)))
+        .unwrap();
+    compare(&mut ctx, &outs, &[n]);
+}
+
+#[test]
+fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
+    let module = rtx_reader::parse_and_verify(include_str!("control.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    let rec = ctx.program("record").unwrap();
+    ctx.add_entry(main, Some(rec)).unwrap();
+    let u2 = Type::Vector(ScalarType::U32, 2);
+    let out = ctx.create_buffer(u2, &[7, 3]).unwrap();
+    // `small` has 6 elements: lanes with x = 6 store out of range.
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[6])
+        .unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[7, 3])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[out, small, codes], &[7, 3]);
+    // The exception lanes are exactly x = 6: code 2, index 6.
+    for y in 0..3 {
+        let c = ctx.buffer_get(codes, [6, y, 0]).unwrap();
+        assert_eq!(c.lanes()[0], Scalar::U32(2));
+        assert_eq!(c.lanes()[1], Scalar::U32(6));
+        assert_eq!(
+            ctx.buffer_get(codes, [5, y, 0]).unwrap().lanes()[0],
+            Scalar::U32(0)
+        );
+    }
+    // Grids that are not a multiple of the lane group, and a single launch index.
+    compare(&mut ctx, &[out, small, codes], &[7, 2]);
+    compare(&mut ctx, &[out, small, codes], &[1]);
+}
+
+#[test]
+fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
+    let src = "struct P {\n    x: f32,\n}\n\nray_type r = 0, P\nvariable top: node\n\nraygen @main {\n    reg %t: node\n    reg %p: P\nentry:\n    %t = ld.var.node top\n    %p = zero.P\n    trace.f32 %t, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, r, 0.0, inf, %p\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap();
+    let main = module.module().find_program("main").unwrap();
+    let e = rtx_jit::compile(&module, main).err().unwrap().0;
+    assert!(e.contains("does not handle yet"), "{e}");
+}
+
+/// Not a timed assertion: prints the interpreter's and the JIT's time for the same launch
+/// (run with `cargo test --release -p rtx-jit -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn speed_of_the_jit_against_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("control.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    let rec = ctx.program("record").unwrap();
+    ctx.add_entry(main, Some(rec)).unwrap();
+    let (w, h) = (5u32, 200_000u32);
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 2), &[w, h])
+        .unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[6])
+        .unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[w, h])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    let t = std::time::Instant::now();
+    ctx.launch(0, &[w, h]).unwrap();
+    let interp = t.elapsed();
+    let t = std::time::Instant::now();
+    let (_, compile) = rtx_jit::launch(&mut ctx, 0, &[w, h]).unwrap();
+    let jit = t.elapsed();
+    eprintln!(
+        "{} launch indices: interpreter {:.3} s, JIT {:.3} s including {:.2} ms compile: {:.1}x",
+        w * h,
+        interp.as_secs_f64(),
+        jit.as_secs_f64(),
+        compile.as_secs_f64() * 1e3,
+        interp.as_secs_f64() / jit.as_secs_f64()
+    );
+}
