@@ -100,6 +100,7 @@ pub struct Imports {
     pub var_offsets: Vec<Option<u32>>,
     pub ld_buf: cranelift_codegen::ir::FuncRef,
     pub st_buf: cranelift_codegen::ir::FuncRef,
+    pub throw: cranelift_codegen::ir::FuncRef,
 }
 
 fn vec_ty(s: ScalarType) -> Cty {
@@ -215,6 +216,68 @@ impl Gen<'_, '_> {
             .map(|(x, y)| std::array::from_fn(|h| f(self, x[h], y[h])))
             .collect()
     }
+    /// Integer division, remainder and shifts, one lane at a time (SIMD has none of them):
+    /// division and remainder by zero give 0, `MIN / -1` wraps, and shift amounts are taken
+    /// modulo 32, as the interpreter defines them. Writes the destination itself.
+    fn int_lanewise(
+        &mut self,
+        inst: &Inst,
+        x: std::vec::Vec<Comp>,
+        y: std::vec::Vec<Comp>,
+        signed: bool,
+    ) -> Result<(), String> {
+        let op = inst.opcode;
+        let mut out = std::vec::Vec::new();
+        for (cx, cy) in x.iter().zip(&y) {
+            let comp: Comp = std::array::from_fn(|h| {
+                let mut v = cx[h];
+                for k in 0..4u8 {
+                    let a = self.b.ins().extractlane(cx[h], k);
+                    let b = self.b.ins().extractlane(cy[h], k);
+                    let r = match op {
+                        Opcode::Shl => self.b.ins().ishl(a, b),
+                        Opcode::Shr if signed => self.b.ins().sshr(a, b),
+                        Opcode::Shr => self.b.ins().ushr(a, b),
+                        _ => {
+                            // Guard the trapping cases: b = 0, and MIN / -1 when signed.
+                            let zero = self.b.ins().iconst(types::I32, 0);
+                            let one = self.b.ins().iconst(types::I32, 1);
+                            let b_zero = self.b.ins().icmp(IntCC::Equal, b, zero);
+                            let overflow = if signed {
+                                let min = self.b.ins().iconst(types::I32, i32::MIN as i64);
+                                let m1 = self.b.ins().iconst(types::I32, -1);
+                                let a_min = self.b.ins().icmp(IntCC::Equal, a, min);
+                                let b_m1 = self.b.ins().icmp(IntCC::Equal, b, m1);
+                                self.b.ins().band(a_min, b_m1)
+                            } else {
+                                self.b.ins().icmp(IntCC::NotEqual, zero, zero)
+                            };
+                            let bad = self.b.ins().bor(b_zero, overflow);
+                            let safe_b = self.b.ins().select(bad, one, b);
+                            let q = match (op, signed) {
+                                (Opcode::Div, true) => self.b.ins().sdiv(a, safe_b),
+                                (Opcode::Div, false) => self.b.ins().udiv(a, safe_b),
+                                (_, true) => self.b.ins().srem(a, safe_b),
+                                (_, false) => self.b.ins().urem(a, safe_b),
+                            };
+                            // MIN / -1 wraps to MIN; MIN % -1 is 0; anything by 0 is 0.
+                            let wrapped = if op == Opcode::Div { a } else { zero };
+                            let q = self.b.ins().select(overflow, wrapped, q);
+                            self.b.ins().select(b_zero, zero, q)
+                        }
+                    };
+                    v = self.b.ins().insertlane(v, r, k);
+                }
+                v
+            });
+            out.push(comp);
+        }
+        if let Some(d) = inst.dst {
+            self.write(d, out);
+        }
+        Ok(())
+    }
+
     /// minNum with the interpreter's tie rule: `b` if `a` is NaN or `b < a`, else `a`.
     fn fmin(&mut self, a: Value, b: Value, max: bool) -> Value {
         let cc = if max {
@@ -257,7 +320,7 @@ impl Gen<'_, '_> {
                 let (x, y) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
                 let op = inst.opcode;
                 if !is_f && matches!(op, Div) {
-                    return Err(unsupported());
+                    return Ok(self.int_lanewise(inst, x, y, signed)?);
                 }
                 self.zip(&x, &y, &mut |g, a, b| {
                     let i = g.b.ins();
@@ -281,6 +344,14 @@ impl Gen<'_, '_> {
                         _ => unreachable!(),
                     }
                 })
+            }
+            Rem | Shl | Shr => {
+                let (x, y) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
+                return self.int_lanewise(inst, x, y, signed);
+            }
+            Abs if !is_f => {
+                let x = self.operand(inst, 0)?;
+                self.lanewise(&x, &mut |g, a| g.b.ins().iabs(a))
             }
             Neg | Abs | Not | Sqrt | Floor | Ceil => {
                 let x = self.operand(inst, 0)?;
@@ -664,6 +735,26 @@ impl Gen<'_, '_> {
                 std::array::from_fn(|h| self.b.ins().bitselect(c[h], t[h], f[h]))
             }
             Opcode::Ret if inst.args.is_empty() => splat(self, EXIT as i64),
+            Opcode::Throw => {
+                // The codes go to the host, which records each lane's exception.
+                let codes = self.operand(inst, 0)?;
+                let scratch = self.l.scratch;
+                self.store_comp(scratch + 3 * SLAB, codes[0]);
+                let mask = self.mask_bits();
+                let zero = self.b.ins().iconst(types::I32, 0);
+                let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+                let val_ptr = self
+                    .b
+                    .ins()
+                    .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
+                let call = self.b.ins().call(
+                    self.imports.throw,
+                    &[self.env, zero, mask, idx_ptr, val_ptr],
+                );
+                let stopped = self.b.inst_results(call)[0];
+                self.retire(stopped);
+                splat(self, EXIT as i64)
+            }
             _ => {
                 return Err(format!(
                     "`{}` is not handled by the JIT yet",

@@ -171,6 +171,32 @@ extern "C" fn host_st_buf(
     fault
 }
 
+/// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,
+/// with the code as the detail, as the interpreter defines).
+extern "C" fn host_throw(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    _: *const u32,
+    codes: *const u32,
+) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    for lane in 0..LANES {
+        if mask & (1 << lane) != 0 {
+            // SAFETY: the JIT wrote one slab of codes.
+            let code = unsafe { *codes.add(lane) };
+            hc.faults[lane] = Some(if code < ec::USER_EXCEPTION_BASE {
+                (ec::INVALID_USER_CODE, [code, 0, 0])
+            } else {
+                (code, [0; 3])
+            });
+        }
+    }
+    mask
+}
+
 fn var_words(ty: Type) -> Option<usize> {
     match ty {
         Type::Scalar(ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred) => {
@@ -224,6 +250,7 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let mut jb = JITBuilder::with_isa(isa, default_libcall_names());
     jb.symbol("rtx_ld_buf", host_ld_buf as *const u8);
     jb.symbol("rtx_st_buf", host_st_buf as *const u8);
+    jb.symbol("rtx_throw", host_throw as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -238,6 +265,9 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let st = module
         .declare_function("rtx_st_buf", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let th = module
+        .declare_function("rtx_throw", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -248,10 +278,12 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     ctx.func.name = UserFuncName::user(0, fid.as_u32());
     let ld_ref = module.declare_func_in_func(ld, &mut ctx.func);
     let st_ref = module.declare_func_in_func(st, &mut ctx.func);
+    let th_ref = module.declare_func_in_func(th, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
         st_buf: st_ref,
+        throw: th_ref,
     };
     let mut fctx = FunctionBuilderContext::new();
     let target = module.target_config();

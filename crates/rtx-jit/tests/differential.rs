@@ -168,3 +168,54 @@ fn speed_of_the_jit_against_the_interpreter() {
         interp.as_secs_f64() / jit.as_secs_f64()
     );
 }
+
+#[test]
+fn integer_edges_and_throw_match_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("intops.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    let rec = ctx.program("record").unwrap();
+    ctx.add_entry(main, Some(rec)).unwrap();
+    let pairs: Vec<[i32; 2]> = vec![
+        [7, 2],
+        [-7, 2],
+        [7, 0],
+        [i32::MIN, -1],
+        [i32::MIN, 1],
+        [-1, 33],
+        [12345, -3],
+        [-5, 31],
+        [13, 1],
+        [14, 1],
+        [i32::MAX, 32],
+        [0, 0],
+        [-2147483647, 7],
+    ];
+    let n = pairs.len() as u32;
+    let src = ctx
+        .create_buffer(Type::Vector(ScalarType::I32, 2), &[n])
+        .unwrap();
+    let words: Vec<u32> = pairs.iter().flatten().map(|x| *x as u32).collect();
+    ctx.buffer(src).write_u32s(&words).unwrap();
+    ctx.set(Object::Context, "src", src).unwrap();
+    let mut bufs = vec![src];
+    for (name, ty) in [
+        ("sout", Type::Vector(ScalarType::I32, 4)),
+        ("uout", Type::Vector(ScalarType::U32, 4)),
+        ("codes", Type::Vector(ScalarType::U32, 2)),
+    ] {
+        let b = ctx.create_buffer(ty, &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+        bufs.push(b);
+    }
+    compare(&mut ctx, &bufs, &[n]);
+    let codes = bufs[3];
+    assert_eq!(
+        ctx.buffer_get(codes, [8, 0, 0]).unwrap().lanes()[0],
+        Scalar::U32(1100)
+    );
+    assert_eq!(
+        ctx.buffer_get(codes, [9, 0, 0]).unwrap().lanes(),
+        &[Scalar::U32(3), Scalar::U32(7)]
+    );
+}
