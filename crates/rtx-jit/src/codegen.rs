@@ -320,7 +320,7 @@ impl Gen<'_, '_> {
                 let (x, y) = (self.operand(inst, 0)?, self.operand(inst, 1)?);
                 let op = inst.opcode;
                 if !is_f && matches!(op, Div) {
-                    return Ok(self.int_lanewise(inst, x, y, signed)?);
+                    return self.int_lanewise(inst, x, y, signed);
                 }
                 self.zip(&x, &y, &mut |g, a, b| {
                     let i = g.b.ins();
