@@ -4,6 +4,7 @@
 
 pub mod image;
 pub mod mesh;
+pub mod rays;
 pub mod scene;
 
-pub use scene::{load, load_with, Camera, RenderOptions, Rendered, Scene};
+pub use scene::{load, load_with, read_camera, Camera, RenderOptions, Rendered, Scene};

@@ -198,6 +198,25 @@ pub struct Camera {
     pub fov_y_deg: f64,
 }
 
+/// Reads a `camera.json` of `../shared/scenes` (eye, look_at, up, fov_y_deg).
+pub fn read_camera(path: &Path) -> Result<Camera, String> {
+    #[derive(Deserialize)]
+    struct Json {
+        eye: [f64; 3],
+        look_at: [f64; 3],
+        up: [f64; 3],
+        fov_y_deg: f64,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let j: Json = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(Camera {
+        eye: j.eye,
+        look_at: j.look_at,
+        up: j.up,
+        fov_y_deg: j.fov_y_deg,
+    })
+}
+
 /// An error naming the file and the key.
 fn at(file: &Path, key: &str, msg: impl std::fmt::Display) -> String {
     format!("{}: {key}: {msg}", file.display())

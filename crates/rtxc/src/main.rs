@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod opt;
 mod render;
 mod run;
+mod trace;
 
 const EXAMPLES: &str = "\
 Examples:
@@ -52,6 +53,9 @@ enum Command {
         #[arg(long, value_parser = ["clif"])]
         emit: Option<String>,
     },
+    /// Batch ray queries against a mesh (closest or any hit), with answers in the layout of
+    /// `../shared/peers` dumps, and disagreement counts against a reference.
+    Trace(trace::TraceArgs),
     /// Render a scene file to an EXR or PNG image.
     Render(render::RenderArgs),
 }
@@ -64,6 +68,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Render(args) => render::run(args),
         Command::Opt(args) => opt::run(args),
+        Command::Trace(args) => trace::run(args),
         Command::Compile { file, emit } => compile(&file, emit.is_some()),
     }
 }

@@ -1,0 +1,172 @@
+//! Ray batches in the layout of `../shared/peers` dumps, so that the engine answers the
+//! exact rays Embree and Mitsuba were given: `primary_rays.f32` (6 f32 per ray: origin,
+//! direction; tmin 0, tmax inf), `ao_rays.f32` (7: origin, direction, tmax); answers as
+//! `*_t.f32` (inf for a miss) with `*_prim.i32` (-1 for a miss), or one occluded byte per ray.
+
+use crate::Camera;
+use rtx_host::Ray;
+use rtx_ir::ScalarType;
+use std::path::Path;
+
+/// The peers' pinhole rays (`common.py`): pixel centres, y = 0 at the top, computed in f64
+/// and rounded to f32, row-major.
+pub fn primary_rays(c: &Camera, width: u32, height: u32) -> Vec<Ray> {
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let norm = |a: [f64; 3]| {
+        let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        a.map(|x| x / l)
+    };
+    let fwd = norm(sub(c.look_at, c.eye));
+    let right = norm(cross(fwd, c.up));
+    let up = cross(right, fwd);
+    let th = (c.fov_y_deg.to_radians() * 0.5).tan();
+    let aspect = width as f64 / height as f64;
+    let mut out = Vec::with_capacity((width * height) as usize);
+    for y in 0..height {
+        let sy = (1.0 - 2.0 * (y as f64 + 0.5) / height as f64) * th;
+        for x in 0..width {
+            let sx = (2.0 * (x as f64 + 0.5) / width as f64 - 1.0) * th * aspect;
+            let d = norm([0, 1, 2].map(|k| fwd[k] + sx * right[k] + sy * up[k]));
+            out.push(Ray {
+                origin: c.eye.map(|v| v as f32 as f64),
+                direction: d.map(|v| v as f32 as f64),
+                tmin: 0.0,
+                tmax: f64::INFINITY,
+                ray_type: 0,
+                precision: ScalarType::F32,
+            });
+        }
+    }
+    out
+}
+
+fn f32s(path: &Path) -> Result<Vec<f32>, String> {
+    let b = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if b.len() % 4 != 0 {
+        return Err(format!(
+            "{}: {} bytes is not a whole number of f32",
+            path.display(),
+            b.len()
+        ));
+    }
+    Ok(b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+/// Reads a ray file of `stride` (6 or 7) f32 per ray.
+pub fn read_rays(path: &Path, stride: usize) -> Result<Vec<Ray>, String> {
+    let v = f32s(path)?;
+    if v.len() % stride != 0 {
+        return Err(format!(
+            "{}: {} floats is not a whole number of rays of {stride}",
+            path.display(),
+            v.len()
+        ));
+    }
+    Ok(v.chunks_exact(stride)
+        .map(|r| Ray {
+            origin: [r[0], r[1], r[2]].map(|x| x as f64),
+            direction: [r[3], r[4], r[5]].map(|x| x as f64),
+            tmin: 0.0,
+            tmax: if stride == 7 {
+                r[6] as f64
+            } else {
+                f64::INFINITY
+            },
+            ray_type: 0,
+            precision: ScalarType::F32,
+        })
+        .collect())
+}
+
+pub fn write_rays(path: &Path, rays: &[Ray], stride: usize) -> Result<(), String> {
+    let mut b = Vec::with_capacity(rays.len() * stride * 4);
+    for r in rays {
+        let mut v: Vec<f32> = r
+            .origin
+            .iter()
+            .chain(&r.direction)
+            .map(|x| *x as f32)
+            .collect();
+        if stride == 7 {
+            v.push(r.tmax as f32);
+        }
+        for x in v {
+            b.extend(x.to_le_bytes());
+        }
+    }
+    std::fs::write(path, b).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Closest-hit answers: t (inf for a miss) and the primitive (-1 for a miss).
+pub fn write_closest(dir: &Path, prefix: &str, hits: &[Option<(f32, i32)>]) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut t = Vec::with_capacity(hits.len() * 4);
+    let mut p = Vec::with_capacity(hits.len() * 4);
+    for h in hits {
+        let (ht, hp) = h.unwrap_or((f32::INFINITY, -1));
+        t.extend(ht.to_le_bytes());
+        p.extend(hp.to_le_bytes());
+    }
+    let tp = dir.join(format!("{prefix}_t.f32"));
+    let pp = dir.join(format!("{prefix}_prim.i32"));
+    std::fs::write(&tp, t).map_err(|e| format!("{}: {e}", tp.display()))?;
+    std::fs::write(&pp, p).map_err(|e| format!("{}: {e}", pp.display()))
+}
+
+pub fn read_closest(dir: &Path, prefix: &str) -> Result<Vec<Option<(f32, i32)>>, String> {
+    let t = f32s(&dir.join(format!("{prefix}_t.f32")))?;
+    let pp = dir.join(format!("{prefix}_prim.i32"));
+    let p = std::fs::read(&pp).map_err(|e| format!("{}: {e}", pp.display()))?;
+    if p.len() != t.len() * 4 {
+        return Err(format!(
+            "{}: {} primitives for {} distances",
+            pp.display(),
+            p.len() / 4,
+            t.len()
+        ));
+    }
+    Ok(t.iter()
+        .zip(p.chunks_exact(4))
+        .map(|(t, c)| {
+            let prim = i32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            if prim < 0 || t.is_infinite() {
+                None
+            } else {
+                Some((*t, prim))
+            }
+        })
+        .collect())
+}
+
+/// Disagreements of closest-hit answers with a reference: (hit or miss differs, primitive
+/// differs, t differs by more than 1e-5 relative).
+pub fn compare_closest(
+    got: &[Option<(f32, i32)>],
+    want: &[Option<(f32, i32)>],
+) -> (usize, usize, usize) {
+    let mut d = (0, 0, 0);
+    for (g, w) in got.iter().zip(want) {
+        match (g, w) {
+            (Some((gt, gp)), Some((wt, wp))) => {
+                if gp != wp {
+                    d.1 += 1;
+                }
+                if (gt - wt).abs() > 1e-5 * wt.abs().max(1e-30) {
+                    d.2 += 1;
+                }
+            }
+            (None, None) => {}
+            _ => d.0 += 1,
+        }
+    }
+    d
+}

@@ -1,0 +1,48 @@
+//! The same primary rays as `../shared/peers` (its camera convention, 1024x768) hit exactly as
+//! many triangles as Embree 4 and Mitsuba 3 did on this machine (`../shared/peers/README.md`).
+//! Skips with a message when ../shared is absent.
+
+use rtx_host::*;
+use std::path::Path;
+
+fn hits(scene: &str, obj: &str) -> Option<usize> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/scenes")
+        .join(scene);
+    if !dir.is_dir() {
+        eprintln!("skipping: {} is absent", dir.display());
+        return None;
+    }
+    let mesh = rtx_scene::mesh::load(&dir.join(obj)).unwrap();
+    let cam = rtx_scene::read_camera(&dir.join("camera.json")).unwrap();
+    let rays = rtx_scene::rays::primary_rays(&cam, 1024, 768);
+    let mut ctx = Context::new(rtx_reader::parse_and_verify("").unwrap());
+    let g = ctx.create_triangles(scene, mesh).unwrap();
+    let i = ctx.create_instance(scene, g, vec![]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group(scene, vec![i], a).unwrap();
+    ctx.build().unwrap();
+    let h = ctx.query_batch(gg, &rays, false).unwrap();
+    Some(h.iter().filter(|x| x.is_some()).count())
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_bunny() {
+    if let Some(n) = hits("bunny", "bunny.obj") {
+        assert_eq!(n, 219_779);
+    }
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_sibenik() {
+    if let Some(n) = hits("sibenik", "sibenik.obj") {
+        assert_eq!(n, 786_422);
+    }
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_cornell_box() {
+    if let Some(n) = hits("cornell_box", "cornell_box.obj") {
+        assert_eq!(n, 550_163);
+    }
+}

@@ -1,0 +1,211 @@
+//! `rtxc trace`: batch ray queries against a mesh, for users who need hits rather than
+//! images (collision, visibility, scientific ray casting), and to compare the engine with
+//! Embree on identical rays (`../shared/peers` dumps).
+
+use rtx_host::{BuildQuality, Context, Ray};
+use rtx_scene::rays;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Query {
+    /// The closest hit: t and primitive.
+    Closest,
+    /// Whether anything is hit before tmax (occlusion).
+    Any,
+}
+
+#[derive(clap::Args)]
+pub struct TraceArgs {
+    /// The mesh (.obj or .ply).
+    pub mesh: PathBuf,
+    /// Rays: 6 f32 per ray (origin, direction) or 7 (and tmax), little-endian.
+    #[arg(long, conflicts_with = "camera")]
+    pub rays: Option<PathBuf>,
+    /// Floats per ray in --rays (default: 6 for closest, 7 for any).
+    #[arg(long, value_parser = ["6", "7"])]
+    pub stride: Option<String>,
+    /// Instead of --rays: the primary rays of this camera.json at --size (the peers'
+    /// convention).
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    #[arg(long, default_value = "1024x768")]
+    pub size: String,
+    #[arg(long, value_enum, default_value = "closest")]
+    pub query: Query,
+    /// Write the answers to this folder (primary_t.f32 and primary_prim.i32, or
+    /// ao_occluded.u8).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Count disagreements with the answers in this folder (same file names).
+    #[arg(long)]
+    pub expect: Option<PathBuf>,
+    /// BVH build quality: none, fast, sah, sah_splits.
+    #[arg(long, default_value = "sah")]
+    pub quality: String,
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Timed repetitions (the fastest is reported).
+    #[arg(long, default_value_t = 1)]
+    pub repeats: u32,
+}
+
+fn fail(e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::FAILURE
+}
+
+pub fn run(a: TraceArgs) -> ExitCode {
+    let Some(quality) = BuildQuality::from_name(&a.quality) else {
+        return fail(format!(
+            "--quality: expected none, fast, sah or sah_splits, found `{}`",
+            a.quality
+        ));
+    };
+    let t0 = Instant::now();
+    let mesh = match rtx_scene::mesh::load(&a.mesh) {
+        Ok(m) => m,
+        Err(e) => return fail(e),
+    };
+    let load = t0.elapsed();
+    let rays: Vec<Ray> = match (&a.rays, &a.camera) {
+        (Some(p), _) => {
+            let stride = match a.stride.as_deref() {
+                Some("7") => 7,
+                Some(_) => 6,
+                None if a.query == Query::Any => 7,
+                None => 6,
+            };
+            match rays::read_rays(p, stride) {
+                Ok(r) => r,
+                Err(e) => return fail(e),
+            }
+        }
+        (None, Some(c)) => {
+            let cam = match rtx_scene::read_camera(c) {
+                Ok(c) => c,
+                Err(e) => return fail(e),
+            };
+            let Some((w, h)) = a
+                .size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+            else {
+                return fail(format!("--size: expected WxH, found `{}`", a.size));
+            };
+            rays::primary_rays(&cam, w, h)
+        }
+        (None, None) => return fail("give --rays FILE or --camera camera.json"),
+    };
+    let module = rtx_reader::parse_and_verify("").expect("the empty module verifies");
+    let mut ctx = Context::new(module);
+    ctx.config.threads = a.threads;
+    let triangles = mesh.indices.len();
+    let built = (|| {
+        let g = ctx.create_triangles("mesh", mesh)?;
+        let i = ctx.create_instance("mesh", g, vec![])?;
+        let acc = ctx.create_acceleration(quality);
+        let gg = ctx.create_geometry_group("mesh", vec![i], acc)?;
+        let stats = ctx.build()?;
+        Ok::<_, rtx_host::HostError>((gg, stats))
+    })();
+    let (root, stats) = match built {
+        Ok(x) => x,
+        Err(e) => return fail(e),
+    };
+    let any = a.query == Query::Any;
+    let mut best = f64::INFINITY;
+    let mut answers = Vec::new();
+    for _ in 0..a.repeats.max(1) {
+        let t = Instant::now();
+        answers = match ctx.query_batch(root, &rays, any) {
+            Ok(h) => h,
+            Err(e) => return fail(e),
+        };
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    let hits = answers.iter().filter(|h| h.is_some()).count();
+    let b = &stats[0].1;
+    eprintln!(
+        "{}: {triangles} triangles, loaded in {:.0} ms, {} build {:.1} ms ({:.1} bytes/triangle)",
+        a.mesh.display(),
+        load.as_secs_f64() * 1e3,
+        quality.name(),
+        b.time.as_secs_f64() * 1e3,
+        b.bytes_per_primitive()
+    );
+    eprintln!(
+        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s (host traversal, {} threads)",
+        rays.len(),
+        if any { "any-hit" } else { "closest-hit" },
+        if any { "occluded" } else { "hits" },
+        best,
+        rays.len() as f64 / best / 1e6,
+        a.threads
+            .map_or_else(|| "all".to_string(), |n| n.to_string())
+    );
+    let closest: Vec<Option<(f32, i32)>> = answers
+        .iter()
+        .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
+        .collect();
+    if let Some(dir) = &a.out {
+        let r = if any {
+            std::fs::create_dir_all(dir)
+                .and_then(|_| {
+                    std::fs::write(
+                        dir.join("ao_occluded.u8"),
+                        answers
+                            .iter()
+                            .map(|h| h.is_some() as u8)
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .map_err(|e| format!("{}: {e}", dir.display()))
+        } else {
+            rays::write_closest(dir, "primary", &closest)
+        };
+        if let Err(e) = r {
+            return fail(e);
+        }
+    }
+    if let Some(dir) = &a.expect {
+        if any {
+            let p = dir.join("ao_occluded.u8");
+            let want = match std::fs::read(&p) {
+                Ok(w) => w,
+                Err(e) => return fail(format!("{}: {e}", p.display())),
+            };
+            if want.len() != answers.len() {
+                return fail(format!(
+                    "{}: {} answers for {} rays",
+                    p.display(),
+                    want.len(),
+                    answers.len()
+                ));
+            }
+            let d = answers
+                .iter()
+                .zip(&want)
+                .filter(|(h, w)| h.is_some() != (**w != 0))
+                .count();
+            eprintln!("against {}: {d} occlusion disagreements", p.display());
+        } else {
+            let want = match rays::read_closest(dir, "primary") {
+                Ok(w) => w,
+                Err(e) => return fail(e),
+            };
+            if want.len() != closest.len() {
+                return fail(format!(
+                    "{}: {} answers for {} rays",
+                    dir.display(),
+                    want.len(),
+                    closest.len()
+                ));
+            }
+            let (hm, prim, t) = rays::compare_closest(&closest, &want);
+            eprintln!("against {}: {hm} hit/miss, {prim} primitive and {t} distance (> 1e-5 relative) disagreements", dir.display());
+        }
+    }
+    ExitCode::SUCCESS
+}
