@@ -176,7 +176,7 @@ impl Matrix {
 }
 
 /// `a * b` for affine 3x4 matrices.
-pub(crate) fn compose(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+pub fn compose(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
     let mut r = [[0.0; 4]; 3];
     for i in 0..3 {
         for j in 0..4 {
@@ -710,13 +710,7 @@ impl Context {
         ray_type: u32,
         p: Option<ProgId>,
     ) -> Result<(), HostError> {
-        if let Some(p) = p {
-            self.program_of_kind(p, ProgramKind::ClosestHit, "a closest hit program")?;
-            self.payload_matches(p, ray_type)?;
-        }
-        let slot = self.material_slot(m, ray_type)?;
-        slot.0 = p;
-        Ok(())
+        self.set_hit_program(m, ray_type, p, ProgramKind::ClosestHit)
     }
     pub fn set_any_hit(
         &mut self,
@@ -724,12 +718,29 @@ impl Context {
         ray_type: u32,
         p: Option<ProgId>,
     ) -> Result<(), HostError> {
+        self.set_hit_program(m, ray_type, p, ProgramKind::AnyHit)
+    }
+    fn set_hit_program(
+        &mut self,
+        m: MaterialHandle,
+        ray_type: u32,
+        p: Option<ProgId>,
+        kind: ProgramKind,
+    ) -> Result<(), HostError> {
         if let Some(p) = p {
-            self.program_of_kind(p, ProgramKind::AnyHit, "an any hit program")?;
+            let role = if kind == ProgramKind::AnyHit {
+                "an any hit program"
+            } else {
+                "a closest hit program"
+            };
+            self.program_of_kind(p, kind, role)?;
             self.payload_matches(p, ray_type)?;
         }
         let slot = self.material_slot(m, ray_type)?;
-        slot.1 = p;
+        match kind {
+            ProgramKind::AnyHit => slot.1 = p,
+            _ => slot.0 = p,
+        }
         Ok(())
     }
     fn material_slot(

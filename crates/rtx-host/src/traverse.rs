@@ -105,13 +105,7 @@ fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
 
 impl Host for SceneHost<'_> {
     fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String> {
-        let name = &self.ctx.module().variables[var.index()].name;
-        match self.binding(program, scope, Slot::Var(var.index()), name)? {
-            Binding::Value(v) => Ok(v.clone()),
-            _ => Err(format!(
-                "`{name}` is bound to a buffer or texture, not a value"
-            )),
-        }
+        self.variable_in(program, scope, var, rtx_ir::ScopeSet(63))
     }
     fn variable_in(
         &self,
@@ -128,6 +122,9 @@ impl Host for SceneHost<'_> {
             Some((Binding::Value(v), _)) => Ok(v.clone()),
             Some(_) => Err(format!(
                 "`{name}` is bound to a buffer or texture, not a value"
+            )),
+            None if scopes.0 == 63 => Err(format!(
+                "`{name}` is not set in any scope this program searches"
             )),
             None => Err(format!(
                 "`{name}` is not set in the scopes {} (ld.scoped)",

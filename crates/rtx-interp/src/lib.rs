@@ -545,6 +545,22 @@ impl<'m> Interpreter<'m> {
         self.module
     }
 
+    /// The per-launch-index state: full fuel, depth 0, printing per the filter.
+    fn thread(&self, index: [u32; 3], dim: [u32; 3]) -> Thread {
+        let printing = match self.config.printf {
+            PrintFilter::Off => false,
+            PrintFilter::All => true,
+            PrintFilter::Index(i) => i == index,
+        };
+        Thread {
+            launch_index: index,
+            launch_dim: dim,
+            fuel: self.config.fuel,
+            depth: 0,
+            printing,
+        }
+    }
+
     /// Runs ray generation program `raygen` for one launch index; on an exception runs
     /// `exception` (if given). Returns an error for fuel exhaustion and host failures.
     pub fn launch_index(
@@ -555,18 +571,7 @@ impl<'m> Interpreter<'m> {
         index: [u32; 3],
         dim: [u32; 3],
     ) -> Result<LaunchOutcome, Trap> {
-        let printing = match self.config.printf {
-            PrintFilter::Off => false,
-            PrintFilter::All => true,
-            PrintFilter::Index(i) => i == index,
-        };
-        let mut thread = Thread {
-            launch_index: index,
-            launch_dim: dim,
-            fuel: self.config.fuel,
-            depth: 0,
-            printing,
-        };
+        let mut thread = self.thread(index, dim);
         let scope = Scope::default();
         match self.exec(
             host,
@@ -607,18 +612,7 @@ impl<'m> Interpreter<'m> {
         if !self.config.exceptions {
             return Ok(());
         }
-        let printing = match self.config.printf {
-            PrintFilter::Off => false,
-            PrintFilter::All => true,
-            PrintFilter::Index(i) => i == index,
-        };
-        let mut thread = Thread {
-            launch_index: index,
-            launch_dim: dim,
-            fuel: self.config.fuel,
-            depth: 0,
-            printing,
-        };
+        let mut thread = self.thread(index, dim);
         let rcx = RayCx {
             exception: (code, detail),
             ..Default::default()

@@ -88,6 +88,35 @@ fn index_of(idx: *const u32, lane: usize, dims: u8) -> [u32; 3] {
     i
 }
 
+/// Calls `f(lane, element byte offset)` for each lane in `mask` whose index is inside the
+/// buffer, and records BUFFER_INDEX_OUT_OF_RANGE for the others; returns those lanes.
+fn each_lane(
+    hc: &mut HostCx,
+    b: &Buffer,
+    mask: u32,
+    idx: *const u32,
+    mut f: impl FnMut(usize, usize),
+) -> u32 {
+    let mut fault = 0;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let i = index_of(idx, lane, b.dimensions());
+        match b.offset(i) {
+            Some(o) => f(lane, o * b.element_size()),
+            None => {
+                fault |= 1 << lane;
+                hc.faults[lane] = Some((
+                    rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
+                    i,
+                ));
+            }
+        }
+    }
+    fault
+}
+
 extern "C" fn host_ld_buf(
     env: *mut Env,
     buf: u32,
@@ -102,32 +131,14 @@ extern "C" fn host_ld_buf(
     };
     let data = b.map();
     let comps = b.element_size() / 4;
-    let mut fault = 0;
-    for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
-            continue;
+    each_lane(hc, b, mask, idx, |lane, at| {
+        for c in 0..comps {
+            let a = at + 4 * c;
+            let w = u32::from_le_bytes([data[a], data[a + 1], data[a + 2], data[a + 3]]);
+            // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index.
+            unsafe { *out.add(c * LANES + lane) = w };
         }
-        let i = index_of(idx, lane, b.dimensions());
-        match b.offset(i) {
-            Some(o) => {
-                for c in 0..comps {
-                    let at = o * b.element_size() + 4 * c;
-                    let w =
-                        u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
-                    // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index.
-                    unsafe { *out.add(c * LANES + lane) = w };
-                }
-            }
-            None => {
-                fault |= 1 << lane;
-                hc.faults[lane] = Some((
-                    rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
-                    i,
-                ));
-            }
-        }
-    }
-    fault
+    })
 }
 
 extern "C" fn host_st_buf(
@@ -144,31 +155,13 @@ extern "C" fn host_st_buf(
     };
     let mut data = b.map_mut();
     let comps = b.element_size() / 4;
-    let mut fault = 0;
-    for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
-            continue;
+    each_lane(hc, b, mask, idx, |lane, at| {
+        for c in 0..comps {
+            // SAFETY: the JIT wrote the value's slabs after the index.
+            let w = unsafe { *val.add(c * LANES + lane) };
+            data[at + 4 * c..at + 4 * c + 4].copy_from_slice(&w.to_le_bytes());
         }
-        let i = index_of(idx, lane, b.dimensions());
-        match b.offset(i) {
-            Some(o) => {
-                for c in 0..comps {
-                    let at = o * b.element_size() + 4 * c;
-                    // SAFETY: the JIT wrote the value's slabs after the index.
-                    let w = unsafe { *val.add(c * LANES + lane) };
-                    data[at..at + 4].copy_from_slice(&w.to_le_bytes());
-                }
-            }
-            None => {
-                fault |= 1 << lane;
-                hc.faults[lane] = Some((
-                    rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
-                    i,
-                ));
-            }
-        }
-    }
-    fault
+    })
 }
 
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,

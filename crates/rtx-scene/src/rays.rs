@@ -11,21 +11,11 @@ use std::path::Path;
 /// The peers' pinhole rays (`common.py`): pixel centres, y = 0 at the top, computed in f64
 /// and rounded to f32, row-major.
 pub fn primary_rays(c: &Camera, width: u32, height: u32) -> Vec<Ray> {
-    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
     let norm = |a: [f64; 3]| {
         let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
         a.map(|x| x / l)
     };
-    let fwd = norm(sub(c.look_at, c.eye));
-    let right = norm(cross(fwd, c.up));
-    let up = cross(right, fwd);
+    let (fwd, right, up) = c.frame();
     let th = (c.fov_y_deg.to_radians() * 0.5).tan();
     let aspect = width as f64 / height as f64;
     let mut out = Vec::with_capacity((width * height) as usize);

@@ -198,6 +198,28 @@ pub struct Camera {
     pub fov_y_deg: f64,
 }
 
+impl Camera {
+    /// (forward, right, up'): `normalize(look_at - eye)`, `normalize(forward x up)` and
+    /// `right x forward`, the convention of `../shared/scenes`.
+    pub fn frame(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let cross = |a: [f64; 3], b: [f64; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let norm = |a: [f64; 3]| {
+            let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            a.map(|x| x / l)
+        };
+        let fwd = norm(sub(self.look_at, self.eye));
+        let right = norm(cross(fwd, self.up));
+        (fwd, right, cross(right, fwd))
+    }
+}
+
 /// Reads a `camera.json` of `../shared/scenes` (eye, look_at, up, fov_y_deg).
 pub fn read_camera(path: &Path) -> Result<Camera, String> {
     #[derive(Deserialize)]
@@ -989,7 +1011,7 @@ impl<'a> Builder<'a> {
                     [t * x * y + s * z, t * y * y + c, t * y * z - s * x, 0.0],
                     [t * x * z - s * y, t * y * z + s * x, t * z * z + c, 0.0],
                 ];
-                m = compose3(&r, &m);
+                m = rtx_host::compose(&r, &m);
             }
             if let Some(t) = n.translate {
                 for i in 0..3 {
@@ -1144,20 +1166,6 @@ fn describe_type(m: &rtx_ir::Module, ty: Type) -> String {
     }
 }
 
-fn compose3(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
-    let mut r = [[0.0; 4]; 3];
-    for i in 0..3 {
-        for j in 0..4 {
-            let mut acc = if j == 3 { a[i][3] } else { 0.0 };
-            for k in 0..3 {
-                acc += a[i][k] * b[k][j];
-            }
-            r[i][j] = acc;
-        }
-    }
-    r
-}
-
 /// How to render.
 pub struct RenderOptions<'a> {
     pub size: Option<[u32; 2]>,
@@ -1248,21 +1256,7 @@ impl Scene {
     /// `W + dx U + dy V` with dx, dy in [-1, 1] across the image, y down.
     fn set_camera(&mut self, aspect: f64) -> Result<(), String> {
         let Some(c) = self.camera else { return Ok(()) };
-        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        let cross = |a: [f64; 3], b: [f64; 3]| {
-            [
-                a[1] * b[2] - a[2] * b[1],
-                a[2] * b[0] - a[0] * b[2],
-                a[0] * b[1] - a[1] * b[0],
-            ]
-        };
-        let norm = |a: [f64; 3]| {
-            let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-            a.map(|x| x / l)
-        };
-        let fwd = norm(sub(c.look_at, c.eye));
-        let right = norm(cross(fwd, c.up));
-        let up = cross(right, fwd);
+        let (fwd, right, up) = c.frame();
         let h = (c.fov_y_deg.to_radians() / 2.0).tan();
         let f = |v: [f64; 3], s: f64| rtx_interp::Value::f32x3(v.map(|x| (x * s) as f32));
         let vals = [
