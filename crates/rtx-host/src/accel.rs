@@ -109,6 +109,7 @@ impl Bvh {
             for p in bvh.primitive_indices.iter_mut() {
                 *p = valid_ids[*p as usize];
             }
+            pad_nodes(&mut bvh);
             Some(bvh)
         };
         let mut b = Bvh {
@@ -165,6 +166,7 @@ impl Bvh {
                 }
             }
             bvh.refit_all();
+            pad_nodes(bvh);
         }
         self.stats = self.measure(start.elapsed(), true);
         true
@@ -196,7 +198,7 @@ impl Bvh {
         let Some(bvh) = &self.bvh else {
             for (i, b) in self.boxes.iter().enumerate() {
                 if valid(b)
-                    && slab.enter(b, ray.tmin, tmax(cx)).is_some()
+                    && slab.enter(&pad_box(b), ray.tmin, tmax(cx)).is_some()
                     && leaf(cx, i as u32)? == Flow::Terminate
                 {
                     return Ok(Flow::Terminate);
@@ -205,7 +207,7 @@ impl Bvh {
             return Ok(Flow::Continue);
         };
         let nodes = &bvh.nodes;
-        let mut stack: Vec<u32> = Vec::with_capacity(64);
+        let mut stack = Stack::new();
         if slab.enter(nodes[0].aabb(), ray.tmin, tmax(cx)).is_some() {
             stack.push(0);
         }
@@ -243,6 +245,64 @@ impl Bvh {
     }
 }
 
+/// A traversal stack on the machine stack, spilling to the heap only for very deep trees.
+struct Stack {
+    fixed: [u32; 64],
+    len: usize,
+    spill: Vec<u32>,
+}
+
+impl Stack {
+    fn new() -> Stack {
+        Stack {
+            fixed: [0; 64],
+            len: 0,
+            spill: Vec::new(),
+        }
+    }
+    #[inline]
+    fn push(&mut self, x: u32) {
+        if self.len < self.fixed.len() {
+            self.fixed[self.len] = x;
+            self.len += 1;
+        } else {
+            self.spill.push(x);
+        }
+    }
+    #[inline]
+    fn pop(&mut self) -> Option<u32> {
+        if let Some(x) = self.spill.pop() {
+            return Some(x);
+        }
+        if self.len == 0 {
+            return None;
+        }
+        self.len -= 1;
+        Some(self.fixed[self.len])
+    }
+}
+
+/// A box grown by a few f32 ulps of its own coordinates, so that rounding in the geometry
+/// and the ray can never cull a primitive the exact test hits. Node boxes are stored grown,
+/// which keeps the slab test itself plain.
+fn pad_box(b: &Aabb) -> Aabb {
+    let mut out = *b;
+    for a in 0..3 {
+        let (l, h) = (b.min[a] as f64, b.max[a] as f64);
+        let pad = l.abs().max(h.abs()) * 4e-7;
+        out.min[a] = (l - pad) as f32;
+        out.max[a] = (h + pad) as f32;
+    }
+    out
+}
+
+fn pad_nodes(bvh: &mut Bvh2) {
+    for n in bvh.nodes.iter_mut() {
+        let b = pad_box(n.aabb());
+        n.set_aabb(b);
+    }
+}
+
 fn split_build(boxes: &[Aabb], params: BvhBuildParams) -> Bvh2 {
     // obvhs splits triangles, not boxes: split each large box into halves along its longest
     // axis until it is no larger than a few times the average, then build over the pieces.
@@ -275,8 +335,7 @@ fn split_build(boxes: &[Aabb], params: BvhBuildParams) -> Bvh2 {
     bvh
 }
 
-/// The slab test in f64 against f32 boxes, with the interval widened by a few ulps of f32
-/// so that rounding in the object-space ray can never cull a primitive the exact test hits.
+/// The slab test in f64 against f32 boxes (grown by `pad_box`).
 struct Slab {
     org: [f64; 3],
     inv: [f64; 3],
@@ -294,10 +353,8 @@ impl Slab {
         let mut t0 = tmin;
         let mut t1 = tmax;
         for a in 0..3 {
+            // The box is already grown (see `pad_box`).
             let (l, h) = (lo[a] as f64, hi[a] as f64);
-            // Pad the box by its own scale (f32 rounding of the geometry and the ray).
-            let pad = (l.abs().max(h.abs()).max(self.org[a].abs())) * 4e-7;
-            let (l, h) = (l - pad, h + pad);
             let mut ta = (l - self.org[a]) * self.inv[a];
             let mut tb = (h - self.org[a]) * self.inv[a];
             if ta.is_nan() || tb.is_nan() {

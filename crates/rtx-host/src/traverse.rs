@@ -425,7 +425,8 @@ pub(crate) fn walk(
                         let Some(h) = hit else {
                             return Ok(Flow::Continue);
                         };
-                        let mut attrs: Vec<(AttrId, Value)> = Vec::with_capacity(2);
+                        // No allocation unless the module declares triangle attributes.
+                        let mut attrs: Vec<(AttrId, Value)> = Vec::new();
                         if let Some(a) = host.barycentrics {
                             attrs.push((
                                 a,
