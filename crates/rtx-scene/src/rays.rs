@@ -160,3 +160,89 @@ pub fn compare_closest(
     }
     d
 }
+
+/// The length of the mesh's bounding-box diagonal.
+pub fn diagonal(mesh: &rtx_host::TriangleMesh) -> f64 {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for v in &mesh.vertices {
+        for k in 0..3 {
+            lo[k] = lo[k].min(v[k] as f64);
+            hi[k] = hi[k].max(v[k] as f64);
+        }
+    }
+    (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Ambient-occlusion rays by the peers' construction (`common.py`): for each primary hit,
+/// `spp` cosine-weighted directions about the geometric normal turned toward the viewer
+/// (Duff et al.'s basis), from `hit + 1e-4 diag n`, with tmax = 0.1 diag; sample-major.
+/// The random numbers come from a fixed-seed generator of ours, so the rays are
+/// statistically those of the peers, not bit for bit.
+pub fn ao_rays(
+    mesh: &rtx_host::TriangleMesh,
+    primary: &[Ray],
+    hits: &[Option<(f64, u32)>],
+    spp: u32,
+    seed: u64,
+) -> Vec<Ray> {
+    let diag = diagonal(mesh);
+    let (eps, radius) = (1e-4 * diag, 0.1 * diag);
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 40) as f64 / (1u64 << 24) as f64
+    };
+    // Per hit: the origin, the normal and the tangent frame.
+    type Frame = ([f64; 3], [f64; 3], [f64; 3], [f64; 3]);
+    let frames: Vec<Frame> = primary
+        .iter()
+        .zip(hits)
+        .filter_map(|(r, h)| {
+            let (t, prim) = (*h)?;
+            let tri =
+                mesh.indices[prim as usize].map(|i| mesh.vertices[i as usize].map(|x| x as f64));
+            let e1 = [0, 1, 2].map(|k| tri[1][k] - tri[0][k]);
+            let e2 = [0, 1, 2].map(|k| tri[2][k] - tri[0][k]);
+            let mut n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-30);
+            n = n.map(|x| x / l);
+            if n[0] * r.direction[0] + n[1] * r.direction[1] + n[2] * r.direction[2] > 0.0 {
+                n = n.map(|x| -x);
+            }
+            let p = [0, 1, 2].map(|k| r.origin[k] + t * r.direction[k] + eps * n[k]);
+            let sign = if n[2] >= 0.0 { 1.0 } else { -1.0 };
+            let a = -1.0 / (sign + n[2]);
+            let b = n[0] * n[1] * a;
+            let tv = [1.0 + sign * n[0] * n[0] * a, sign * b, -sign * n[0]];
+            let bv = [b, sign + n[1] * n[1] * a, -n[1]];
+            Some((p, n, tv, bv))
+        })
+        .collect();
+    let mut out = Vec::with_capacity(frames.len() * spp as usize);
+    for _ in 0..spp {
+        for (p, n, tv, bv) in &frames {
+            let (u1, u2) = (next(), next());
+            let r = u1.sqrt();
+            let phi = 2.0 * std::f64::consts::PI * u2;
+            let (x, y) = (r * phi.cos(), r * phi.sin());
+            let z = (1.0 - u1).max(0.0).sqrt();
+            let d = [0, 1, 2].map(|k| (x * tv[k] + y * bv[k] + z * n[k]) as f32 as f64);
+            out.push(Ray {
+                origin: p.map(|v| v as f32 as f64),
+                direction: d,
+                tmin: 0.0,
+                tmax: radius as f32 as f64,
+                ray_type: 0,
+                precision: ScalarType::F32,
+            });
+        }
+    }
+    out
+}

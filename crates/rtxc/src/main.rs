@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod bench;
 mod opt;
 mod render;
 mod run;
@@ -56,6 +57,9 @@ enum Command {
     /// Batch ray queries against a mesh (closest or any hit), with answers in the layout of
     /// `../shared/peers` dumps, and disagreement counts against a reference.
     Trace(trace::TraceArgs),
+    /// Build time, memory and Mrays/s for primary and AO rays on scene folders (mesh +
+    /// camera.json).
+    Bench(bench::BenchArgs),
     /// Render a scene file to an EXR or PNG image.
     Render(render::RenderArgs),
 }
@@ -69,6 +73,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render::run(args),
         Command::Opt(args) => opt::run(args),
         Command::Trace(args) => trace::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Compile { file, emit } => compile(&file, emit.is_some()),
     }
 }

@@ -1,0 +1,114 @@
+//! `rtxc bench`: build time, memory, and Mrays/s for primary and ambient-occlusion rays on a
+//! scene folder of `../shared/scenes` (mesh + camera.json), by the peers' ray conventions.
+
+use rtx_host::{BuildQuality, Context};
+use rtx_scene::rays;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Scene folders (each with one .obj or .ply and a camera.json).
+    #[arg(required = true)]
+    pub scenes: Vec<PathBuf>,
+    #[arg(long, default_value_t = 1024)]
+    pub width: u32,
+    #[arg(long, default_value_t = 768)]
+    pub height: u32,
+    /// AO rays per primary hit.
+    #[arg(long, default_value_t = 4)]
+    pub ao: u32,
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Timed repetitions; the fastest counts.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    #[arg(long, default_value = "sah")]
+    pub quality: String,
+}
+
+pub fn run(a: BenchArgs) -> ExitCode {
+    let Some(quality) = BuildQuality::from_name(&a.quality) else {
+        eprintln!("error: --quality: expected none, fast, sah or sah_splits");
+        return ExitCode::FAILURE;
+    };
+    println!("| scene | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    for dir in &a.scenes {
+        let mesh_path = std::fs::read_dir(dir).ok().and_then(|rd| {
+            rd.flatten()
+                .map(|e| e.path())
+                .find(|p| p.extension().is_some_and(|x| x == "obj" || x == "ply"))
+        });
+        let Some(mesh_path) = mesh_path else {
+            eprintln!("error: {}: no .obj or .ply in the folder", dir.display());
+            return ExitCode::FAILURE;
+        };
+        let (mesh, cam) = match (
+            rtx_scene::mesh::load(&mesh_path),
+            rtx_scene::read_camera(&dir.join("camera.json")),
+        ) {
+            (Ok(m), Ok(c)) => (m, c),
+            (Err(e), _) | (_, Err(e)) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let mut ctx =
+            Context::new(rtx_reader::parse_and_verify("").expect("the empty module verifies"));
+        ctx.config.threads = a.threads;
+        let tris = mesh.indices.len();
+        let built = (|| {
+            let g = ctx.create_triangles("mesh", mesh.clone())?;
+            let i = ctx.create_instance("mesh", g, vec![])?;
+            let acc = ctx.create_acceleration(quality);
+            let gg = ctx.create_geometry_group("mesh", vec![i], acc)?;
+            let t = Instant::now();
+            let s = ctx.build()?;
+            Ok::<_, rtx_host::HostError>((gg, s, t.elapsed()))
+        })();
+        let (root, stats, build) = match built {
+            Ok(x) => x,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let primary = rays::primary_rays(&cam, a.width, a.height);
+        let timed = |rays: &[rtx_host::Ray], any: bool| {
+            let mut best = f64::INFINITY;
+            let mut out = Vec::new();
+            for _ in 0..a.repeats.max(1) {
+                let t = Instant::now();
+                out = ctx
+                    .query_batch(root, rays, any)
+                    .expect("triangle-only queries");
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            (best, out)
+        };
+        let (tp, hits) = timed(&primary, false);
+        let h: Vec<Option<(f64, u32)>> =
+            hits.iter().map(|x| x.map(|x| (x.t, x.primitive))).collect();
+        let ao = rays::ao_rays(&mesh, &primary, &h, a.ao, 1234);
+        let (ta, occ) = timed(&ao, true);
+        println!(
+            "| {} | {tris} | {:.1} | {:.1} | {:.2} | {} | {:.2} | {} |",
+            dir.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            build.as_secs_f64() * 1e3,
+            stats[0].1.bytes_per_primitive(),
+            primary.len() as f64 / tp / 1e6,
+            hits.iter().filter(|x| x.is_some()).count(),
+            ao.len() as f64 / ta / 1e6,
+            occ.iter().filter(|x| x.is_some()).count()
+        );
+    }
+    eprintln!(
+        "(host traversal, {} threads; the JIT megakernel is not used yet: it does not compile trace)",
+        a.threads.map_or_else(|| "all".to_string(), |n| n.to_string())
+    );
+    ExitCode::SUCCESS
+}
