@@ -87,12 +87,9 @@ pub fn run(a: TraceArgs) -> ExitCode {
                 Ok(c) => c,
                 Err(e) => return fail(e),
             };
-            let Some((w, h)) = a
-                .size
-                .split_once('x')
-                .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
-            else {
-                return fail(format!("--size: expected WxH, found `{}`", a.size));
+            let [w, h] = match crate::render::parse_size(&a.size) {
+                Ok(s) => s,
+                Err(e) => return fail(format!("--size: {e}")),
             };
             rays::primary_rays(&cam, w, h)
         }
