@@ -88,6 +88,10 @@ pub struct TriangleMesh {
     pub indices: Vec<[u32; 3]>,
     /// The material slot of each triangle; slot 0 for all when absent.
     pub material_indices: Option<Vec<u32>>,
+    /// Per-vertex shading normals (interpolated into `triangle_shading_normal`).
+    pub normals: Option<Vec<[f32; 3]>>,
+    /// Per-vertex texture coordinates (interpolated into `triangle_uv`).
+    pub uvs: Option<Vec<[f32; 2]>>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -598,6 +602,24 @@ impl Context {
                     "mesh `{name}`: {} material indices for {} triangles",
                     mi.len(),
                     m.indices.len()
+                ));
+            }
+        }
+        if let Some(n) = &m.normals {
+            if n.len() != m.vertices.len() {
+                return err(format!(
+                    "mesh `{name}`: {} normals for {} vertices",
+                    n.len(),
+                    m.vertices.len()
+                ));
+            }
+        }
+        if let Some(uv) = &m.uvs {
+            if uv.len() != m.vertices.len() {
+                return err(format!(
+                    "mesh `{name}`: {} texture coordinates for {} vertices",
+                    uv.len(),
+                    m.vertices.len()
                 ));
             }
         }

@@ -322,6 +322,11 @@ pub(crate) fn validate(
             Type::Vector(rtx_ir::ScalarType::F32, 2),
         ),
         ("triangle_normal", Type::Vector(rtx_ir::ScalarType::F32, 3)),
+        (
+            "triangle_shading_normal",
+            Type::Vector(rtx_ir::ScalarType::F32, 3),
+        ),
+        ("triangle_uv", Type::Vector(rtx_ir::ScalarType::F32, 2)),
     ] {
         if let Some(a) = m.find_attr(name) {
             let decl = &m.attributes[a.index()];

@@ -21,6 +21,8 @@ pub(crate) struct SceneHost<'a> {
     pub bindings: Vec<Vec<Vec<MaterialBinding>>>,
     pub barycentrics: Option<AttrId>,
     pub normal: Option<AttrId>,
+    pub shading_normal: Option<AttrId>,
+    pub uv: Option<AttrId>,
     pub rays: AtomicU64,
 }
 
@@ -54,6 +56,8 @@ impl<'a> SceneHost<'a> {
             bindings,
             barycentrics: m.find_attr("triangle_barycentrics"),
             normal: m.find_attr("triangle_normal"),
+            shading_normal: m.find_attr("triangle_shading_normal"),
+            uv: m.find_attr("triangle_uv"),
             rays: AtomicU64::new(0),
         }
     }
@@ -436,6 +440,32 @@ pub(crate) fn walk(
                         if let Some(a) = host.normal {
                             attrs.push((a, Value::f32x3(face_normal(p))));
                         }
+                        if host.shading_normal.is_some() || host.uv.is_some() {
+                            let w = [1.0 - h.b1 - h.b2, h.b1, h.b2];
+                            if let Some(a) = host.shading_normal {
+                                let n = match &mesh.normals {
+                                    Some(ns) => {
+                                        normalize(interpolate(tri.map(|i| ns[i as usize]), w))
+                                    }
+                                    None => face_normal(p),
+                                };
+                                attrs.push((a, Value::f32x3(n)));
+                            }
+                            if let Some(a) = host.uv {
+                                let uv = match &mesh.uvs {
+                                    Some(uvs) => {
+                                        let t = tri.map(|i| {
+                                            let [u, v] = uvs[i as usize];
+                                            [u, v, 0.0]
+                                        });
+                                        let r = interpolate(t, w);
+                                        [r[0], r[1]]
+                                    }
+                                    None => [h.b1, h.b2],
+                                };
+                                attrs.push((a, Value::from_lanes(&uv.map(Scalar::F32))));
+                            }
+                        }
                         let material = mesh
                             .material_indices
                             .as_ref()
@@ -472,6 +502,20 @@ pub(crate) fn walk(
                 ))),
             })
         }
+    }
+}
+
+/// `w0 v0 + w1 v1 + w2 v2` in f32, summed in that order.
+fn interpolate(v: [[f32; 3]; 3], w: [f32; 3]) -> [f32; 3] {
+    [0, 1, 2].map(|k| w[0] * v[0][k] + w[1] * v[1][k] + w[2] * v[2][k])
+}
+
+fn normalize(n: [f32; 3]) -> [f32; 3] {
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if len > 0.0 {
+        n.map(|x| x / len)
+    } else {
+        n
     }
 }
 

@@ -26,6 +26,7 @@ fn square(x0: f32, z: f32) -> TriangleMesh {
         ],
         indices: vec![[0, 1, 2], [0, 2, 3]],
         material_indices: None,
+        ..Default::default()
     }
 }
 
@@ -308,6 +309,7 @@ fn grid_mesh(n: u32, phase: f32) -> TriangleMesh {
         vertices,
         indices,
         material_indices: None,
+        ..Default::default()
     }
 }
 
@@ -447,6 +449,7 @@ fn graph_errors_are_reported() {
                 vertices: vec![[0.0; 3]],
                 indices: vec![[0, 0, 1]],
                 material_indices: None,
+                ..Default::default()
             },
         )
         .unwrap_err()

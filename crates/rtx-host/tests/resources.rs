@@ -214,6 +214,7 @@ fn deeper_hierarchies_compose_transforms_and_refit_when_they_change() {
         ],
         indices: vec![[0, 1, 2], [0, 2, 3]],
         material_indices: None,
+        ..Default::default()
     };
     let g = ctx.create_triangles("quad", quad).unwrap();
     let i = ctx.create_instance("quad", g, vec![]).unwrap();
@@ -303,4 +304,78 @@ exception @ex {\n    reg %c: u32\n    reg %v: u32x2\nentry:\n    %c = sreg.u32 e
         .unwrap_err()
         .message
         .contains("above the maximum"));
+}
+
+/// Vertex normals and texture coordinates are interpolated with the barycentrics; without
+/// them, the geometric normal and (b1, b2) stand in.
+#[test]
+fn triangle_uvs_and_shading_normals_are_interpolated() {
+    let run = |mesh: TriangleMesh| -> (Vec<f32>, Vec<f32>) {
+        let module = rtx_reader::parse_and_verify(include_str!("uv.rtx")).unwrap();
+        let mut ctx = Context::new(module);
+        let rg = ctx.program("rg").unwrap();
+        let ch = ctx.program("ch").unwrap();
+        ctx.add_entry(rg, None).unwrap();
+        let g = ctx.create_triangles("quad", mesh).unwrap();
+        let m = ctx.create_material("m");
+        ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+        let i = ctx.create_instance("quad", g, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+        ctx.set(Object::Context, "top", gg).unwrap();
+        let uvs = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 2), &[4])
+            .unwrap();
+        let ns = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 3), &[4])
+            .unwrap();
+        ctx.set(Object::Context, "uvs", uvs).unwrap();
+        ctx.set(Object::Context, "normals", ns).unwrap();
+        ctx.launch(0, &[4]).unwrap();
+        (ctx.buffer(uvs).to_f32s(), ctx.buffer(ns).to_f32s())
+    };
+    // A unit quad at z = 0 with uv = (x, y) * 2 and normals tilting along x.
+    let mut quad = TriangleMesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        material_indices: None,
+        normals: Some(vec![
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [0.0, 0.0, 1.0],
+        ]),
+        uvs: Some(vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]),
+    };
+    let (uv, n) = run(quad.clone());
+    for k in 0..4 {
+        let x = k as f32 * 0.25 + 0.125;
+        assert!(
+            (uv[2 * k] - 2.0 * x).abs() < 1e-6 && (uv[2 * k + 1] - 1.2).abs() < 1e-6,
+            "{uv:?}"
+        );
+        // The normal (x, 0, 1) normalised.
+        let len = (x * x + 1.0).sqrt();
+        assert!(
+            (n[3 * k] - x / len).abs() < 1e-6 && (n[3 * k + 2] - 1.0 / len).abs() < 1e-6,
+            "{n:?}"
+        );
+    }
+    quad.normals = None;
+    quad.uvs = None;
+    let (uv, n) = run(quad);
+    for k in 0..4 {
+        assert_eq!(
+            &n[3 * k..3 * k + 3],
+            &[0.0, 0.0, 1.0],
+            "the geometric normal"
+        );
+        let (b1, b2) = (uv[2 * k], uv[2 * k + 1]);
+        assert!((0.0..=1.0).contains(&b1) && (0.0..=1.0).contains(&b2) && b1 + b2 <= 1.0 + 1e-6);
+    }
 }

@@ -46,7 +46,10 @@ pub fn analyze(m: &mut Module, o: &Options, notes: &mut Vec<String>) -> bool {
                 }
             }
         }
-        let builtin = matches!(a.name.as_str(), "triangle_barycentrics" | "triangle_normal");
+        let builtin = matches!(
+            a.name.as_str(),
+            "triangle_barycentrics" | "triangle_normal" | "triangle_shading_normal" | "triangle_uv"
+        );
         let list = |v: &[String]| {
             if v.is_empty() {
                 "nothing".to_string()

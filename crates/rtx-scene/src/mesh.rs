@@ -38,9 +38,10 @@ pub fn load(path: &Path) -> Result<TriangleMesh, String> {
 }
 
 fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
+    // One index per vertex for positions, normals and texture coordinates together.
     let opts = tobj::LoadOptions {
         triangulate: true,
-        single_index: false,
+        single_index: true,
         ignore_points: true,
         ignore_lines: true,
     };
@@ -54,8 +55,26 @@ fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
         if p.len() % 3 != 0 {
             return Err(format!("object `{}` has a partial vertex", m.name));
         }
+        let count = p.len() / 3;
         mesh.vertices
             .extend(p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+        // Normals and texture coordinates are kept only if every object has them.
+        let n = &m.mesh.normals;
+        match (&mut mesh.normals, n.len() == 3 * count && count > 0) {
+            (Some(all), true) => all.extend(n.chunks_exact(3).map(|c| [c[0], c[1], c[2]])),
+            (None, true) if base == 0 => {
+                mesh.normals = Some(n.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+            }
+            _ => mesh.normals = None,
+        }
+        let t = &m.mesh.texcoords;
+        match (&mut mesh.uvs, t.len() == 2 * count && count > 0) {
+            (Some(all), true) => all.extend(t.chunks_exact(2).map(|c| [c[0], c[1]])),
+            (None, true) if base == 0 => {
+                mesh.uvs = Some(t.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+            }
+            _ => mesh.uvs = None,
+        }
         if m.mesh.indices.len() % 3 != 0 {
             return Err(format!("object `{}` has a partial triangle", m.name));
         }
@@ -113,6 +132,14 @@ fn load_ply(path: &Path) -> Result<TriangleMesh, String> {
         .payload
         .get("vertex")
         .ok_or("the file has no `vertex` element")?;
+    let mut normals = Vec::new();
+    let mut uvs = Vec::new();
+    let get = |v: &DefaultElement, names: &[&str]| -> Option<f32> {
+        names
+            .iter()
+            .find_map(|n| v.get(*n).and_then(scalar))
+            .map(|x| x as f32)
+    };
     for (i, v) in verts.iter().enumerate() {
         let mut p = [0f32; 3];
         for (k, name) in ["x", "y", "z"].iter().enumerate() {
@@ -126,7 +153,18 @@ fn load_ply(path: &Path) -> Result<TriangleMesh, String> {
             return Err(format!("vertex {i} is not finite"));
         }
         mesh.vertices.push(p);
+        if let (Some(x), Some(y), Some(z)) = (get(v, &["nx"]), get(v, &["ny"]), get(v, &["nz"])) {
+            normals.push([x, y, z]);
+        }
+        let u = get(v, &["u", "s", "texture_u"]);
+        let w = get(v, &["v", "t", "texture_v"]);
+        if let (Some(u), Some(w)) = (u, w) {
+            uvs.push([u, w]);
+        }
     }
+    // Kept only when every vertex has them.
+    mesh.normals = (normals.len() == mesh.vertices.len()).then_some(normals);
+    mesh.uvs = (uvs.len() == mesh.vertices.len()).then_some(uvs);
     let faces = ply
         .payload
         .get("face")

@@ -107,6 +107,9 @@ struct MeshDef {
     file: Option<String>,
     vertices: Option<Vec<[f32; 3]>>,
     indices: Option<Vec<[u32; 3]>>,
+    /// Per-vertex normals and texture coordinates of an inline mesh.
+    normals: Option<Vec<[f32; 3]>>,
+    uvs: Option<Vec<[f32; 2]>>,
 }
 
 #[derive(Deserialize)]
@@ -423,6 +426,8 @@ impl<'a> Builder<'a> {
                     vertices: v.clone(),
                     indices: i.clone(),
                     material_indices: None,
+                    normals: m.normals.clone(),
+                    uvs: m.uvs.clone(),
                 },
                 _ => {
                     return Err(self.err(

@@ -224,3 +224,29 @@ fn ply_meshes_load_in_ascii_and_binary_with_fan_triangulation() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn obj_normals_and_texture_coordinates_load_per_vertex() {
+    let dir = std::env::temp_dir().join(format!("rtx-obj-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("quad.obj");
+    std::fs::write(
+        &p,
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n\
+         f 1/1/1 2/2/1 3/3/1 4/4/1\n",
+    )
+    .unwrap();
+    let m = rtx_scene::mesh::load(&p).unwrap();
+    assert_eq!(m.indices.len(), 2);
+    assert_eq!(m.normals.as_ref().map(|n| n.len()), Some(m.vertices.len()));
+    assert!(m.normals.unwrap().iter().all(|n| *n == [0.0, 0.0, 1.0]));
+    let uvs = m.uvs.unwrap();
+    for (v, uv) in m.vertices.iter().zip(&uvs) {
+        assert_eq!([v[0], v[1]], *uv, "uv follows its vertex");
+    }
+    // Without vn/vt lines there are none.
+    std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n").unwrap();
+    let m = rtx_scene::mesh::load(&p).unwrap();
+    assert!(m.normals.is_none() && m.uvs.is_none());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
