@@ -41,7 +41,9 @@ pub struct Layout {
 
 const SLAB: u32 = (LANES * 4) as u32;
 
-fn components(ty: Type) -> Option<Vec<ScalarType>> {
+/// The 32-bit components a value of `ty` occupies: scalars and vectors lane by lane,
+/// `node` as a u32 handle, structs field after field.
+fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
     let ok = |s: ScalarType| {
         matches!(
             s,
@@ -51,17 +53,40 @@ fn components(ty: Type) -> Option<Vec<ScalarType>> {
     match ty {
         Type::Scalar(s) if ok(s) => Some(vec![s]),
         Type::Vector(s, n) if ok(s) && s != ScalarType::Pred => Some(vec![s; n as usize]),
+        Type::Node => Some(vec![ScalarType::U32]),
+        Type::Struct(id) => {
+            let mut out = Vec::new();
+            for f in &m.structs[id.index()].fields {
+                out.extend(components(m, f.ty)?);
+            }
+            Some(out)
+        }
         _ => None,
     }
+}
+
+/// The first component of field `f` of struct type `ty`, and its component count.
+fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)> {
+    let Type::Struct(id) = ty else { return None };
+    let fields = &m.structs[id.index()].fields;
+    let mut start = 0;
+    for (k, fd) in fields.iter().enumerate() {
+        let n = components(m, fd.ty)?.len();
+        if k == f as usize {
+            return Some((start, n));
+        }
+        start += n;
+    }
+    None
 }
 
 pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
     let mut off = 0u32;
     let mut regs = Vec::new();
     for r in &p.regs {
-        let comps = components(r.ty).ok_or_else(|| {
+        let comps = components(m, r.ty).ok_or_else(|| {
             format!(
-                "register `%{}` has type {}, which the JIT does not handle yet (32-bit scalars and vectors only)",
+                "register `%{}` has type {}, which the JIT does not handle yet (32-bit scalars, vectors, node and structs of them only)",
                 r.name,
                 m.type_name(r.ty)
             )
@@ -114,6 +139,7 @@ type Comp = [Value; HALVES];
 
 struct Gen<'a, 'b> {
     m: &'a Module,
+    p: &'a Program,
     l: &'a Layout,
     b: FunctionBuilder<'b>,
     frame: Value,
@@ -125,6 +151,10 @@ struct Gen<'a, 'b> {
 }
 
 impl Gen<'_, '_> {
+    /// The IR type of a register.
+    fn l_ty(&self, r: rtx_ir::Reg) -> Type {
+        self.p.regs[r.index()].ty
+    }
     fn load_comp(&mut self, off: u32, s: ScalarType) -> Comp {
         let ty = vec_ty(s);
         std::array::from_fn(|h| {
@@ -301,7 +331,7 @@ impl Gen<'_, '_> {
             Mov => self.operand(inst, 0)?,
             Zero => {
                 let ty = inst.ty.unwrap();
-                let comps = components(ty).ok_or_else(unsupported)?;
+                let comps = components(self.m, ty).ok_or_else(unsupported)?;
                 comps
                     .into_iter()
                     .map(|s| self.splat_const(&rtx_ir::ScalarConst { ty: s, bits: 0 }))
@@ -532,6 +562,24 @@ impl Gen<'_, '_> {
                 let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
                 vec![self.operand(inst, 0)?[0]; n]
             }
+            GetField | SetField => {
+                let Operand::Field(f) = inst.args[1] else {
+                    return Err(unsupported());
+                };
+                let ty = match &inst.args[0] {
+                    Operand::Reg(r) => self.l_ty(*r),
+                    _ => return Err(unsupported()),
+                };
+                let (start, n) = field_span(self.m, ty, f).ok_or_else(unsupported)?;
+                let mut v = self.operand(inst, 0)?;
+                if inst.opcode == GetField {
+                    v[start..start + n].to_vec()
+                } else {
+                    let new = self.operand(inst, 2)?;
+                    v.splice(start..start + n, new);
+                    v
+                }
+            }
             Sreg => {
                 let Operand::Semantic(s) = inst.args[0] else {
                     return Err(unsupported());
@@ -575,7 +623,8 @@ impl Gen<'_, '_> {
                     return Err(unsupported());
                 };
                 let off = self.imports.var_offsets[v.index()].ok_or_else(unsupported)?;
-                let comps = components(self.m.variables[v.index()].ty).ok_or_else(unsupported)?;
+                let comps =
+                    components(self.m, self.m.variables[v.index()].ty).ok_or_else(unsupported)?;
                 let base = self
                     .b
                     .ins()
@@ -614,7 +663,7 @@ impl Gen<'_, '_> {
             unreachable!()
         };
         let decl = &self.m.buffers[buf.index()];
-        let elem = components(decl.elem)
+        let elem = components(self.m, decl.elem)
             .filter(|c| !c.contains(&ScalarType::Pred))
             .ok_or_else(|| {
                 format!(
@@ -834,6 +883,7 @@ pub fn build(
 
     let mut g = Gen {
         m,
+        p,
         l,
         b,
         frame,

@@ -196,6 +196,7 @@ fn var_words(ty: Type) -> Option<usize> {
             Some(1)
         }
         Type::Vector(ScalarType::F32 | ScalarType::I32 | ScalarType::U32, n) => Some(n as usize),
+        Type::Node => Some(1),
         _ => None,
     }
 }
@@ -347,6 +348,7 @@ pub fn launch(
                 }
                 Value::S(s) => vec![s.bits() as u32],
                 Value::V(..) => v.lanes().iter().map(|s| s.bits() as u32).collect(),
+                Value::Node(n) => vec![*n],
                 _ => continue,
             };
             for (k, w) in lanes.iter().enumerate() {

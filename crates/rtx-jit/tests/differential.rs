@@ -127,7 +127,7 @@ fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
     let module = rtx_reader::parse_and_verify(src).unwrap();
     let main = module.module().find_program("main").unwrap();
     let e = rtx_jit::compile(&module, main).err().unwrap().0;
-    assert!(e.contains("does not handle yet"), "{e}");
+    assert_eq!(e, "@main entry: `trace` is not handled by the JIT yet");
 }
 
 /// Not a timed assertion: prints the interpreter's and the JIT's time for the same launch
@@ -218,4 +218,36 @@ fn integer_edges_and_throw_match_the_interpreter() {
         ctx.buffer_get(codes, [9, 0, 0]).unwrap().lanes(),
         &[Scalar::U32(3), Scalar::U32(7)]
     );
+}
+
+#[test]
+fn structs_and_buffers_of_structs_match_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("structs.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let elem = ctx.module().parse_type("Elem").unwrap();
+    let n = 11;
+    let cells = ctx.create_buffer(elem, &[n]).unwrap();
+    let words: Vec<u32> = (0..n)
+        .flat_map(|i| {
+            [
+                (i as f32 * 0.5).to_bits(),
+                (1.0 - i as f32).to_bits(),
+                100 + i,
+            ]
+        })
+        .collect();
+    ctx.buffer(cells).write_u32s(&words).unwrap();
+    let out = ctx.create_buffer(f4(), &[n]).unwrap();
+    let nodes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n])
+        .unwrap();
+    let a = ctx.create_acceleration(BuildQuality::None);
+    let top = ctx.create_group("top", vec![], a).unwrap();
+    for (name, b) in [("cells", cells), ("out", out), ("nodes", nodes)] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    ctx.set(Object::Context, "top", top).unwrap();
+    compare(&mut ctx, &[cells, out, nodes], &[n]);
 }
