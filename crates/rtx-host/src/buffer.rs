@@ -265,7 +265,7 @@ fn wrap_index(i: i64, n: u32, w: Wrap) -> u32 {
 
 /// Samples `buf` through `s` at `coord` (unused dimensions ignored). Texel centres sit at
 /// half-integer texel coordinates, as in OpenGL and Vulkan.
-pub(crate) fn sample(s: &TextureSampler, buf: &Buffer, coord: [f32; 3]) -> Value {
+pub fn sample(s: &TextureSampler, buf: &Buffer, coord: [f32; 3]) -> Value {
     let lanes = match buf.elem {
         Type::Vector(_, n) => n as usize,
         _ => 1,

@@ -126,6 +126,8 @@ pub struct Imports {
     pub ld_buf: cranelift_codegen::ir::FuncRef,
     pub st_buf: cranelift_codegen::ir::FuncRef,
     pub throw: cranelift_codegen::ir::FuncRef,
+    pub atom: cranelift_codegen::ir::FuncRef,
+    pub tex: cranelift_codegen::ir::FuncRef,
 }
 
 fn vec_ty(s: ScalarType) -> Cty {
@@ -647,6 +649,8 @@ impl Gen<'_, '_> {
                     .collect()
             }
             LdBuf | StBuf => return self.buffer(inst),
+            AtomAdd | AtomMin | AtomMax | AtomExch | AtomCas => return self.atomic(inst),
+            Tex => return self.texture(inst),
             _ => return Err(unsupported()),
         };
         let Some(d) = inst.dst else {
@@ -710,6 +714,84 @@ impl Gen<'_, '_> {
             if let Some(d) = inst.dst {
                 self.write(d, vals);
             }
+        }
+        Ok(())
+    }
+
+    /// Atomics through the host, one lane at a time in lane order, under the buffer's
+    /// lock; the old values come back in scratch slab 5.
+    fn atomic(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Buffer(buf) = inst.args[0] else {
+            unreachable!()
+        };
+        let op = match inst.opcode {
+            Opcode::AtomAdd => 0,
+            Opcode::AtomMin => 1,
+            Opcode::AtomMax => 2,
+            Opcode::AtomExch => 3,
+            _ => 4,
+        };
+        let index = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in index.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        let a = self.operand(inst, 2)?;
+        self.store_comp(scratch + 3 * SLAB, a[0]);
+        if inst.opcode == Opcode::AtomCas {
+            let c = self.operand(inst, 3)?;
+            self.store_comp(scratch + 4 * SLAB, c[0]);
+        }
+        let mask = self.mask_bits();
+        let bufop = self
+            .b
+            .ins()
+            .iconst(types::I32, (buf.index() as i64) | (op << 24));
+        let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        let val_ptr = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
+        let call = self.b.ins().call(
+            self.imports.atom,
+            &[self.env, bufop, mask, idx_ptr, val_ptr],
+        );
+        let fault = self.b.inst_results(call)[0];
+        self.retire(fault);
+        if let Some(d) = inst.dst {
+            let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
+            let old = self.load_comp(scratch + 5 * SLAB, s);
+            self.write(d, vec![old]);
+        }
+        Ok(())
+    }
+
+    /// `tex` through the host's sampler; the texels come back in scratch slabs 3 to 6.
+    fn texture(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Texture(t) = inst.args[0] else {
+            unreachable!()
+        };
+        let coord = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in coord.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        let mask = self.mask_bits();
+        let tc = self.b.ins().iconst(types::I32, t.index() as i64);
+        let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        let out_ptr = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
+        self.b
+            .ins()
+            .call(self.imports.tex, &[self.env, tc, mask, in_ptr, out_ptr]);
+        let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as u32;
+        let vals: std::vec::Vec<Comp> = (0..n)
+            .map(|k| self.load_comp(scratch + (3 + k) * SLAB, ScalarType::F32))
+            .collect();
+        if let Some(d) = inst.dst {
+            self.write(d, vals);
         }
         Ok(())
     }

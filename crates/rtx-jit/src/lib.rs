@@ -52,9 +52,10 @@ struct Env {
     host: *mut HostCx<'static>,
 }
 
-/// What host calls need: the buffers bound for the program, and where faults go.
+/// What host calls need: the buffers and textures bound for the program, and where faults go.
 struct HostCx<'a> {
     buffers: Vec<Option<&'a Buffer>>,
+    textures: Vec<Option<(&'a rtx_host::TextureSampler, &'a Buffer)>>,
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
 }
@@ -164,6 +165,87 @@ extern "C" fn host_st_buf(
     })
 }
 
+/// Atomics, lane by lane in lane order, with the interpreter's arithmetic; `bufop` is the
+/// buffer id with the operation in its top byte (add, min, max, exch, cas).
+extern "C" fn host_atom(
+    env: *mut Env,
+    bufop: u32,
+    mask: u32,
+    idx: *const u32,
+    val: *mut u32,
+) -> u32 {
+    use rtx_interp::value::{binop, BinOp};
+    use rtx_interp::Scalar;
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    let (buf, op) = (bufop & 0xFF_FFFF, bufop >> 24);
+    let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
+        return mask;
+    };
+    let elem = match b.element_type() {
+        Type::Scalar(s) => s,
+        _ => return mask,
+    };
+    let mut data = b.map_mut();
+    each_lane(hc, b, mask, idx, |lane, at| {
+        // SAFETY: the JIT wrote the operand slabs after the index; slab 5 takes the result.
+        let (a, c) = unsafe { (*val.add(lane), *val.add(LANES + lane)) };
+        let w = u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
+        let (o, a, c) = (
+            Scalar::from_bits(elem, w as u64),
+            Scalar::from_bits(elem, a as u64),
+            Scalar::from_bits(elem, c as u64),
+        );
+        let new = match op {
+            0 => binop(BinOp::Add, o, a),
+            1 => binop(BinOp::Min, o, a),
+            2 => binop(BinOp::Max, o, a),
+            3 => a,
+            _ => {
+                if o == a {
+                    c
+                } else {
+                    o
+                }
+            }
+        };
+        data[at..at + 4].copy_from_slice(&(new.bits() as u32).to_le_bytes());
+        unsafe { *val.add(2 * LANES + lane) = w };
+    })
+}
+
+/// `tex`: samples the bound sampler for each masked lane.
+extern "C" fn host_tex(
+    env: *mut Env,
+    tex: u32,
+    mask: u32,
+    coord: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    let Some((s, b)) = hc.textures.get(tex as usize).copied().flatten() else {
+        return 0;
+    };
+    let dims = b.dimensions() as usize;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let mut c = [0f32; 3];
+        for (d, x) in c.iter_mut().enumerate().take(dims) {
+            // SAFETY: the JIT wrote one slab per coordinate.
+            *x = f32::from_bits(unsafe { *coord.add(d * LANES + lane) });
+        }
+        let v = rtx_host::buffer::sample(s, b, c);
+        for (k, l) in v.lanes().iter().enumerate() {
+            // SAFETY: four result slabs follow.
+            unsafe { *out.add(k * LANES + lane) = l.bits() as u32 };
+        }
+    }
+    0
+}
+
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,
 /// with the code as the detail, as the interpreter defines).
 extern "C" fn host_throw(
@@ -245,6 +327,8 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     jb.symbol("rtx_ld_buf", host_ld_buf as *const u8);
     jb.symbol("rtx_st_buf", host_st_buf as *const u8);
     jb.symbol("rtx_throw", host_throw as *const u8);
+    jb.symbol("rtx_atom", host_atom as *const u8);
+    jb.symbol("rtx_tex", host_tex as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -262,6 +346,12 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let th = module
         .declare_function("rtx_throw", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let at = module
+        .declare_function("rtx_atom", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let tx = module
+        .declare_function("rtx_tex", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -273,11 +363,15 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let ld_ref = module.declare_func_in_func(ld, &mut ctx.func);
     let st_ref = module.declare_func_in_func(st, &mut ctx.func);
     let th_ref = module.declare_func_in_func(th, &mut ctx.func);
+    let at_ref = module.declare_func_in_func(at, &mut ctx.func);
+    let tx_ref = module.declare_func_in_func(tx, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
         st_buf: st_ref,
         throw: th_ref,
+        atom: at_ref,
+        tex: tx_ref,
     };
     let mut fctx = FunctionBuilderContext::new();
     let target = module.target_config();
@@ -365,6 +459,17 @@ pub fn launch(
             _ => None,
         })
         .collect();
+    let textures: Vec<Option<(&rtx_host::TextureSampler, &Buffer)>> = m
+        .textures
+        .iter()
+        .map(|t| match raygen_binding(ctx, e.raygen, &t.name) {
+            Some(Binding::Texture(h)) => {
+                let s = ctx.texture(*h);
+                Some((s, ctx.buffer(s.buffer)))
+            }
+            _ => None,
+        })
+        .collect();
     let total = dim.iter().map(|&d| d as u64).product::<u64>();
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
@@ -389,6 +494,7 @@ pub fn launch(
         }
         let mut hc = HostCx {
             buffers: buffers.clone(),
+            textures: textures.clone(),
             faults: [None; LANES],
         };
         let mut env = Env {

@@ -251,3 +251,51 @@ fn structs_and_buffers_of_structs_match_the_interpreter() {
     ctx.set(Object::Context, "top", top).unwrap();
     compare(&mut ctx, &[cells, out, nodes], &[n]);
 }
+
+#[test]
+fn atomics_and_textures_match_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("atomics.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let n = 13;
+    let u = Type::Scalar(ScalarType::U32);
+    let counts = ctx.create_buffer(u, &[4]).unwrap();
+    let lows = ctx
+        .create_buffer(Type::Scalar(ScalarType::I32), &[3])
+        .unwrap();
+    let sums = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[3])
+        .unwrap();
+    let slots = ctx.create_buffer(u, &[n]).unwrap();
+    ctx.buffer(slots)
+        .write_u32s(&(0..n).map(|i| i * 10).collect::<Vec<_>>())
+        .unwrap();
+    let olds = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 2), &[n])
+        .unwrap();
+    let samples = ctx.create_buffer(f4(), &[n]).unwrap();
+    let texels = ctx.create_buffer(f4(), &[4, 3]).unwrap();
+    let data: Vec<f32> = (0..12)
+        .flat_map(|i| [i as f32, (i * i) as f32 * 0.1, -(i as f32), 1.0])
+        .collect();
+    ctx.buffer(texels).write_f32s(&data).unwrap();
+    let mut s = TextureSampler::new(texels);
+    s.filter = Filter::Linear;
+    s.wrap = [Wrap::Mirror; 3];
+    let tex = ctx.create_texture(s).unwrap();
+    for (name, b) in [
+        ("counts", counts),
+        ("lows", lows),
+        ("sums", sums),
+        ("slots", slots),
+        ("olds", olds),
+        ("samples", samples),
+    ] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    ctx.set(Object::Context, "image", tex).unwrap();
+    ctx.set(Object::Context, "scale", Value::S(Scalar::F32(0.6)))
+        .unwrap();
+    compare(&mut ctx, &[counts, lows, sums, slots, olds, samples], &[n]);
+}
