@@ -127,6 +127,16 @@ pub struct Material {
     pub(crate) vars: Vars,
 }
 
+impl Material {
+    /// The (closest hit, any hit) programs for a ray type.
+    pub fn hit_programs(&self, ray_type: u32) -> (Option<ProgId>, Option<ProgId>) {
+        self.programs
+            .get(ray_type as usize)
+            .copied()
+            .unwrap_or((None, None))
+    }
+}
+
 pub struct GeometryInstance {
     pub name: String,
     pub geometry: GeometryHandle,
@@ -437,6 +447,19 @@ impl Context {
     }
     pub fn entries(&self) -> &[Entry] {
         &self.entries
+    }
+
+    pub fn miss_program(&self, ray_type: u32) -> Option<ProgId> {
+        self.miss.get(ray_type as usize).copied().flatten()
+    }
+    pub fn material(&self, m: MaterialHandle) -> &Material {
+        &self.materials[m.index()]
+    }
+    pub fn material_count(&self) -> usize {
+        self.materials.len()
+    }
+    pub fn geometry_count(&self) -> usize {
+        self.geometries.len()
     }
 
     pub fn set_miss(&mut self, ray_type: u32, program: Option<ProgId>) -> Result<(), HostError> {

@@ -456,6 +456,21 @@ impl Context {
         self.query_with(&host, root, ray, any)
     }
 
+    /// Runs `f` with a closest-hit query function (`any` = false) or any-hit query function
+    /// (`any` = true) over the built structures, set up once: what a compiled backend's
+    /// trace calls use.
+    pub fn with_queries<R>(
+        &self,
+        f: impl FnOnce(
+            &(dyn Fn(NodeHandle, &Ray, bool) -> Result<Option<QueryHit>, HostError> + Sync),
+        ) -> R,
+    ) -> R {
+        let tables = Tables::new(self);
+        let host = SceneHost::new(self, &tables);
+        let q = |root: NodeHandle, ray: &Ray, any: bool| self.query_with(&host, root, ray, any);
+        f(&q)
+    }
+
     /// Many queries in parallel (one result per ray, in order).
     pub fn query_batch(
         &self,

@@ -24,7 +24,7 @@ pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
 pub use launch::{LaunchConfig, LaunchStats, PrintSink, MAX_DEPTH};
 pub use rtx_interp::{Ray, Scalar, Value};
-pub use traverse::QueryHit;
+pub use traverse::{triangle_attributes, QueryHit, TriangleAttributes};
 
 /// An error from the host API or a launch. The message names the objects involved.
 #[derive(Clone, Debug, PartialEq)]

@@ -441,29 +441,12 @@ pub(crate) fn walk(
                             attrs.push((a, Value::f32x3(face_normal(p))));
                         }
                         if host.shading_normal.is_some() || host.uv.is_some() {
-                            let w = [1.0 - h.b1 - h.b2, h.b1, h.b2];
+                            let ta = triangle_attributes(mesh, prim, h.b1, h.b2);
                             if let Some(a) = host.shading_normal {
-                                let n = match &mesh.normals {
-                                    Some(ns) => {
-                                        normalize(interpolate(tri.map(|i| ns[i as usize]), w))
-                                    }
-                                    None => face_normal(p),
-                                };
-                                attrs.push((a, Value::f32x3(n)));
+                                attrs.push((a, Value::f32x3(ta.shading_normal)));
                             }
                             if let Some(a) = host.uv {
-                                let uv = match &mesh.uvs {
-                                    Some(uvs) => {
-                                        let t = tri.map(|i| {
-                                            let [u, v] = uvs[i as usize];
-                                            [u, v, 0.0]
-                                        });
-                                        let r = interpolate(t, w);
-                                        [r[0], r[1]]
-                                    }
-                                    None => [h.b1, h.b2],
-                                };
-                                attrs.push((a, Value::from_lanes(&uv.map(Scalar::F32))));
+                                attrs.push((a, Value::from_lanes(&ta.uv.map(Scalar::F32))));
                             }
                         }
                         let material = mesh
@@ -502,6 +485,43 @@ pub(crate) fn walk(
                 ))),
             })
         }
+    }
+}
+
+/// The attributes a built-in triangle hit writes (see `ir-spec/README.md`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriangleAttributes {
+    pub normal: [f32; 3],
+    pub shading_normal: [f32; 3],
+    pub uv: [f32; 2],
+}
+
+/// The attributes of a hit on triangle `prim` of `mesh` at barycentrics (b1, b2); the one
+/// definition every backend uses.
+pub fn triangle_attributes(mesh: &TriangleMesh, prim: u32, b1: f32, b2: f32) -> TriangleAttributes {
+    let tri = mesh.indices[prim as usize];
+    let p = tri.map(|i| mesh.vertices[i as usize]);
+    let normal = face_normal(p);
+    let w = [1.0 - b1 - b2, b1, b2];
+    let shading_normal = match &mesh.normals {
+        Some(ns) => normalize(interpolate(tri.map(|i| ns[i as usize]), w)),
+        None => normal,
+    };
+    let uv = match &mesh.uvs {
+        Some(uvs) => {
+            let t = tri.map(|i| {
+                let [u, v] = uvs[i as usize];
+                [u, v, 0.0]
+            });
+            let r = interpolate(t, w);
+            [r[0], r[1]]
+        }
+        None => [b1, b2],
+    };
+    TriangleAttributes {
+        normal,
+        shading_normal,
+        uv,
     }
 }
 

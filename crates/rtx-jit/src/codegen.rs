@@ -34,7 +34,7 @@ pub struct Layout {
     pub regs: Vec<Vec<(u32, ScalarType)>>,
     /// The per-lane PCs (`LANES` i32).
     pub pcs: u32,
-    /// Scratch for host-call arguments and results (3 index components + 4 value components).
+    /// Scratch for host-call arguments and results (16 slabs).
     pub scratch: u32,
     pub size: u32,
 }
@@ -101,7 +101,7 @@ pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
     let pcs = off;
     off += SLAB;
     let scratch = off;
-    off += 7 * SLAB;
+    off += 16 * SLAB;
     Ok(Layout {
         regs,
         pcs,
@@ -112,11 +112,19 @@ pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
 
 /// Byte offsets in `Env`, which the driver defines `#[repr(C)]` to match.
 pub mod env {
-    pub const LAUNCH_INDEX: i32 = 0; // *const u32: 3 slabs
-    pub const LAUNCH_DIM: i32 = 8; // [u32; 4]
-    pub const VARS: i32 = 24; // *const u8
-    pub const FUEL: i32 = 32; // u64, decremented per block step
-    pub const STATUS: i32 = 40; // u32: 0 ok, 1 out of fuel
+    use crate::Env;
+    use std::mem::offset_of;
+    pub const LAUNCH_INDEX: i32 = offset_of!(Env, launch_index) as i32;
+    pub const LAUNCH_DIM: i32 = offset_of!(Env, launch_dim) as i32;
+    pub const VARS: i32 = offset_of!(Env, vars) as i32;
+    pub const FUEL: i32 = offset_of!(Env, fuel) as i32;
+    pub const STATUS: i32 = offset_of!(Env, status) as i32;
+    pub const RAY: i32 = offset_of!(Env, ray) as i32;
+    pub const HIT_T: i32 = offset_of!(Env, hit_t) as i32;
+    pub const PRIM: i32 = offset_of!(Env, prim) as i32;
+    pub const ATTRS: i32 = offset_of!(Env, attrs) as i32;
+    pub const PAYLOAD: i32 = offset_of!(Env, payload) as i32;
+    pub const RAY_TYPE: i32 = offset_of!(Env, ray_type) as i32;
 }
 
 /// What the function needs from the driver besides the frame and the environment.
@@ -128,6 +136,11 @@ pub struct Imports {
     pub throw: cranelift_codegen::ir::FuncRef,
     pub atom: cranelift_codegen::ir::FuncRef,
     pub tex: cranelift_codegen::ir::FuncRef,
+    pub trace: cranelift_codegen::ir::FuncRef,
+    /// First component slab of each attribute in the attribute block (by AttrId).
+    pub attr_slabs: Vec<Option<u32>>,
+    /// The scene has no Transform node: `xform` is the identity.
+    pub no_transforms: bool,
 }
 
 fn vec_ty(s: ScalarType) -> Cty {
@@ -564,6 +577,68 @@ impl Gen<'_, '_> {
                 let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
                 vec![self.operand(inst, 0)?[0]; n]
             }
+            LdPayload | LdAttr => {
+                let (base_off, start, n, s_tys) = match (inst.opcode, inst.args[0].clone()) {
+                    (LdPayload, Operand::Field(f)) => {
+                        let ty = Type::Struct(self.p.payload.ok_or_else(unsupported)?);
+                        let (start, n) = field_span(self.m, ty, f).ok_or_else(unsupported)?;
+                        let comps = components(self.m, inst.ty.ok_or_else(unsupported)?)
+                            .ok_or_else(unsupported)?;
+                        (env::PAYLOAD, start as u32, n, comps)
+                    }
+                    (LdAttr, Operand::Attr(a)) => {
+                        let start = self.imports.attr_slabs[a.index()].ok_or_else(unsupported)?;
+                        let comps = components(self.m, inst.ty.ok_or_else(unsupported)?)
+                            .ok_or_else(unsupported)?;
+                        (env::ATTRS, start, comps.len(), comps)
+                    }
+                    _ => return Err(unsupported()),
+                };
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, base_off);
+                (0..n)
+                    .map(|k| {
+                        let ty = vec_ty(s_tys[k]);
+                        std::array::from_fn(|h| {
+                            self.b.ins().load(
+                                ty,
+                                self.flags,
+                                base,
+                                ((start + k as u32) * SLAB + 16 * h as u32) as i32,
+                            )
+                        })
+                    })
+                    .collect()
+            }
+            StPayload => {
+                let Operand::Field(f) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let ty = Type::Struct(self.p.payload.ok_or_else(unsupported)?);
+                let (start, n) = field_span(self.m, ty, f).ok_or_else(unsupported)?;
+                let v = self.operand(inst, 1)?;
+                let comps =
+                    components(self.m, inst.ty.ok_or_else(unsupported)?).ok_or_else(unsupported)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::PAYLOAD);
+                for k in 0..n {
+                    let ty = vec_ty(comps[k]);
+                    for h in 0..HALVES {
+                        let off = ((start + k) as u32 * SLAB + 16 * h as u32) as i32;
+                        let old = self.b.ins().load(ty, self.flags, base, off);
+                        let x = self.as_ty(v[k][h], ty);
+                        let new = self.blend(self.mask[h], x, old);
+                        self.b.ins().store(self.flags, new, base, off);
+                    }
+                }
+                return Ok(());
+            }
+            Xform if self.imports.no_transforms => self.operand(inst, 1)?,
+            Trace => return self.trace(inst),
             GetField | SetField => {
                 let Operand::Field(f) = inst.args[1] else {
                     return Err(unsupported());
@@ -617,6 +692,48 @@ impl Gen<'_, '_> {
                             [self.b.ins().splat(types::I32X4, d); HALVES]
                         })
                         .collect(),
+                    Semantic::RayOrigin
+                    | Semantic::RayDirection
+                    | Semantic::RayTmin
+                    | Semantic::RayTmax
+                    | Semantic::HitT
+                    | Semantic::PrimitiveIndex
+                        if elem != Some(ScalarType::F64) =>
+                    {
+                        let (field, first) = match s {
+                            Semantic::RayOrigin => (env::RAY, 0),
+                            Semantic::RayDirection => (env::RAY, 3),
+                            Semantic::RayTmin => (env::RAY, 6),
+                            Semantic::RayTmax => (env::RAY, 7),
+                            Semantic::HitT => (env::HIT_T, 0),
+                            _ => (env::PRIM, 0),
+                        };
+                        let ty = if s == Semantic::PrimitiveIndex {
+                            types::I32X4
+                        } else {
+                            types::F32X4
+                        };
+                        let base = self.b.ins().load(types::I64, self.flags, self.env, field);
+                        (0..n)
+                            .map(|k| {
+                                std::array::from_fn(|h| {
+                                    self.b.ins().load(
+                                        ty,
+                                        self.flags,
+                                        base,
+                                        ((first + k) * LANES * 4 + 16 * h) as i32,
+                                    )
+                                })
+                            })
+                            .collect()
+                    }
+                    Semantic::RayType => {
+                        let t = self
+                            .b
+                            .ins()
+                            .load(types::I32, self.flags, self.env, env::RAY_TYPE);
+                        vec![[self.b.ins().splat(types::I32X4, t); HALVES]]
+                    }
                     _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
                 }
             }
@@ -715,6 +832,47 @@ impl Gen<'_, '_> {
                 self.write(d, vals);
             }
         }
+        Ok(())
+    }
+
+    /// `trace.f32`: the ray goes to the host in scratch slabs (node, origin, direction,
+    /// tmin, tmax), with a pointer to the payload register's slabs, which the hit or miss
+    /// program writes in place. Lanes whose trace raised an exception stop.
+    fn trace(&mut self, inst: &Inst) -> Result<(), String> {
+        if inst.ty != Some(Type::Scalar(ScalarType::F32)) {
+            return Err("`trace.f64` is not handled by the JIT yet".into());
+        }
+        let Operand::RayType(rt) = inst.args[3] else {
+            unreachable!()
+        };
+        let Operand::Reg(payload) = inst.args[6] else {
+            unreachable!()
+        };
+        let scratch = self.l.scratch;
+        let mut slab = 0u32;
+        for i in [0usize, 1, 2, 4, 5] {
+            for c in self.operand(inst, i)? {
+                self.store_comp(scratch + slab * SLAB, c);
+                slab += 1;
+            }
+        }
+        let mask = self.mask_bits();
+        let rtc = self
+            .b
+            .ins()
+            .iconst(types::I32, self.m.ray_types[rt.index()].index as i64);
+        let args_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        let pay_off = self.l.regs[payload.index()]
+            .first()
+            .map(|c| c.0)
+            .unwrap_or(scratch + 15 * SLAB);
+        let pay_ptr = self.b.ins().iadd_imm_s(self.frame, pay_off as i64);
+        let call = self.b.ins().call(
+            self.imports.trace,
+            &[self.env, rtc, mask, args_ptr, pay_ptr],
+        );
+        let fault = self.b.inst_results(call)[0];
+        self.retire(fault);
         Ok(())
     }
 

@@ -40,24 +40,52 @@ impl From<HostError> for JitError {
     }
 }
 
-/// The environment of one lane group's call. `codegen::env` has its field offsets.
+/// The environment of one lane group's call; `codegen::env` takes its field offsets.
 #[repr(C)]
-struct Env {
+pub(crate) struct Env {
     launch_index: *const u32,
     launch_dim: [u32; 4],
     vars: *const u8,
     fuel: u64,
     status: u32,
-    _pad: u32,
+    /// `trace` nesting: 0 in ray generation.
+    depth: u32,
     host: *mut HostCx<'static>,
+    /// Hit and miss programs: the ray (8 slabs: origin, direction, tmin, tmax).
+    ray: *const u32,
+    hit_t: *const u32,
+    prim: *const u32,
+    /// The attribute slabs (see `Compiled::attr_slabs`).
+    attrs: *const u32,
+    /// The caller's payload register slabs.
+    payload: *mut u8,
+    ray_type: u32,
+    _pad: u32,
 }
 
-/// What host calls need: the buffers and textures bound for the program, and where faults go.
+/// What host calls need: the buffers and textures bound for the program, where faults go,
+/// and for `trace` the launch's tracing context.
 struct HostCx<'a> {
     buffers: Vec<Option<&'a Buffer>>,
     textures: Vec<Option<(&'a rtx_host::TextureSampler, &'a Buffer)>>,
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
+    trace: Option<&'a TraceCx<'a>>,
+}
+
+/// A closest-hit (false) or any-hit (true) query of the host's structures.
+type Query<'q> = dyn Fn(rtx_host::NodeHandle, &rtx_host::Ray, bool) -> Result<Option<rtx_host::QueryHit>, HostError>
+    + Sync
+    + 'q;
+
+/// What `trace` needs: the scene, its queries, and the compiled hit and miss programs.
+struct TraceCx<'a> {
+    ctx: &'a Context,
+    query: &'a Query<'a>,
+    programs: std::collections::HashMap<ProgId, Compiled>,
+    max_depth: u32,
+    error: Mutex<Option<String>>,
+    rays: std::sync::atomic::AtomicU64,
 }
 
 type EntryFn = unsafe extern "C" fn(*mut u8, *mut Env);
@@ -69,6 +97,9 @@ pub struct Compiled {
     layout: Layout,
     var_offsets: Vec<Option<u32>>,
     vars_size: usize,
+    /// First slab of each attribute in the attribute block, and the block's slab count.
+    attr_slabs: Vec<Option<u32>>,
+    attr_total: u32,
     pub compile_time: Duration,
     /// Cranelift IR instructions in the function.
     pub clif_insts: usize,
@@ -283,16 +314,33 @@ fn var_words(ty: Type) -> Option<usize> {
     }
 }
 
-/// Compiles ray generation program `p` of `v`.
+/// Compiles program `p` of `v` (ray generation, closest hit or miss), with `xform`
+/// unsupported (no scene says there are no transforms).
 pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
+    compile_with(v, p, false)
+}
+
+/// Compiles program `p`; with `no_transforms`, `xform` is the identity.
+pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
     let start = Instant::now();
     let m = v.module();
     let prog = m.program(p);
-    if prog.kind != ProgramKind::RayGen {
+    if !matches!(
+        prog.kind,
+        ProgramKind::RayGen | ProgramKind::ClosestHit | ProgramKind::Miss
+    ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation programs only so far",
+            "@{}: the JIT compiles ray generation, closest hit and miss programs only so far",
             prog.name
         )));
+    }
+    let mut attr_slabs = vec![None; m.attributes.len()];
+    let mut attr_total = 0u32;
+    for (i, a) in m.attributes.iter().enumerate() {
+        if let Some(w) = var_words(a.ty) {
+            attr_slabs[i] = Some(attr_total);
+            attr_total += w as u32;
+        }
     }
     let layout = codegen::layout(m, prog).map_err(|e| JitError(format!("@{}: {e}", prog.name)))?;
     let mut var_offsets = vec![None; m.variables.len()];
@@ -329,6 +377,7 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     jb.symbol("rtx_throw", host_throw as *const u8);
     jb.symbol("rtx_atom", host_atom as *const u8);
     jb.symbol("rtx_tex", host_tex as *const u8);
+    jb.symbol("rtx_trace", host_trace as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -352,6 +401,9 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let tx = module
         .declare_function("rtx_tex", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let tr = module
+        .declare_function("rtx_trace", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -365,6 +417,7 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
     let th_ref = module.declare_func_in_func(th, &mut ctx.func);
     let at_ref = module.declare_func_in_func(at, &mut ctx.func);
     let tx_ref = module.declare_func_in_func(tx, &mut ctx.func);
+    let tr_ref = module.declare_func_in_func(tr, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -372,6 +425,9 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
         throw: th_ref,
         atom: at_ref,
         tex: tx_ref,
+        trace: tr_ref,
+        attr_slabs: attr_slabs.clone(),
+        no_transforms,
     };
     let mut fctx = FunctionBuilderContext::new();
     let target = module.target_config();
@@ -395,47 +451,34 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
         layout,
         var_offsets,
         vars_size: off as usize,
+        attr_slabs,
+        attr_total,
         compile_time: start.elapsed(),
         clif_insts,
         clif,
     })
 }
 
-/// The value a ray generation program sees for variable `name` (program, then context).
-fn raygen_binding<'c>(ctx: &'c Context, p: ProgId, name: &str) -> Option<&'c Binding> {
-    ctx.get(Object::Program(p), name)
-        .or_else(|| ctx.get(Object::Context, name))
+/// The binding `name` has for a program running with the objects `chain`, first to last.
+fn binding_in<'c>(ctx: &'c Context, chain: &[Object], name: &str) -> Option<&'c Binding> {
+    chain.iter().find_map(|o| ctx.get(*o, name))
 }
 
-/// Launches entry `entry` of `ctx` over `dims` with its ray generation program compiled.
-/// Bindings are checked first, as for an interpreted launch; exceptions run the entry's
-/// exception program (on the interpreter) for the launch indices that raised them.
-pub fn launch(
-    ctx: &mut Context,
-    entry: usize,
-    dims: &[u32],
-) -> Result<(LaunchStats, Duration), JitError> {
-    let Some(e) = ctx.entries().get(entry).copied() else {
-        return Err(JitError(format!("entry point {entry} does not exist")));
-    };
-    if dims.is_empty() || dims.len() > 3 {
-        return Err(JitError("a launch has 1 to 3 dimensions".into()));
-    }
-    let mut dim = [1u32; 3];
-    dim[..dims.len()].copy_from_slice(dims);
-    ctx.validate(Some(entry))?;
-    ctx.build()?;
-    let verified = ctx.verified().clone();
-    let compiled = compile(&verified, e.raygen)?;
-    let m = verified.module();
-    let start = Instant::now();
-    // Variables, encoded once per launch.
-    let mut vars = vec![0u8; compiled.vars_size.max(4)];
+/// A program's variables, buffers and textures for one scope chain.
+struct Bound<'c> {
+    vars: Vec<u8>,
+    buffers: Vec<Option<&'c Buffer>>,
+    textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
+}
+
+fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
+    let m = ctx.module();
+    let mut vars = vec![0u8; c.vars_size.max(4)];
     for (i, d) in m.variables.iter().enumerate() {
-        let Some(off) = compiled.var_offsets[i] else {
+        let Some(off) = c.var_offsets[i] else {
             continue;
         };
-        if let Some(Binding::Value(v)) = raygen_binding(ctx, e.raygen, &d.name) {
+        if let Some(Binding::Value(v)) = binding_in(ctx, chain, &d.name) {
             let lanes: Vec<u32> = match v {
                 Value::S(s) if s.ty() == ScalarType::Pred => {
                     vec![if s.bits() != 0 { u32::MAX } else { 0 }]
@@ -451,18 +494,18 @@ pub fn launch(
             }
         }
     }
-    let buffers: Vec<Option<&Buffer>> = m
+    let buffers = m
         .buffers
         .iter()
-        .map(|b| match raygen_binding(ctx, e.raygen, &b.name) {
+        .map(|b| match binding_in(ctx, chain, &b.name) {
             Some(Binding::Buffer(h)) => Some(ctx.buffer(*h)),
             _ => None,
         })
         .collect();
-    let textures: Vec<Option<(&rtx_host::TextureSampler, &Buffer)>> = m
+    let textures = m
         .textures
         .iter()
-        .map(|t| match raygen_binding(ctx, e.raygen, &t.name) {
+        .map(|t| match binding_in(ctx, chain, &t.name) {
             Some(Binding::Texture(h)) => {
                 let s = ctx.texture(*h);
                 Some((s, ctx.buffer(s.buffer)))
@@ -470,10 +513,331 @@ pub fn launch(
             _ => None,
         })
         .collect();
+    Bound {
+        vars,
+        buffers,
+        textures,
+    }
+}
+
+/// `trace`: each masked lane's ray is traversed by the host, and the lanes are grouped by
+/// what they reached (a geometry instance and material, or nothing); each group runs its
+/// closest hit or miss program, compiled, on a fresh frame with the others masked, writing
+/// the caller's payload slabs in place. Returns the lanes that raised an exception.
+extern "C" fn host_trace(
+    env: *mut Env,
+    ray_type: u32,
+    mask: u32,
+    args: *const u32,
+    payload: *mut u8,
+) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    // SAFETY: the caller's env and host context outlive the call.
+    let env_ref = unsafe { &mut *env };
+    let hc = unsafe { &mut *env_ref.host };
+    let Some(tc) = hc.trace else {
+        return mask;
+    };
+    let word = |k: usize, lane: usize| unsafe { *args.add(k * LANES + lane) };
+    let mut fault = 0u32;
+    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        if env_ref.depth >= tc.max_depth {
+            hc.faults[lane] = Some((ec::STACK_OVERFLOW, [0; 3]));
+            fault |= 1 << lane;
+            continue;
+        }
+        let f = |k| f32::from_bits(word(k, lane)) as f64;
+        let ray = rtx_host::Ray {
+            origin: [f(1), f(2), f(3)],
+            direction: [f(4), f(5), f(6)],
+            tmin: f(7),
+            tmax: f(8),
+            ray_type,
+            precision: ScalarType::F32,
+        };
+        tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        match (tc.query)(rtx_host::NodeHandle(word(0, lane)), &ray, false) {
+            Ok(h) => hits[lane] = h,
+            Err(e) => {
+                let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+                err.get_or_insert(e.message);
+                hc.faults[lane] = Some((0, [0; 3]));
+                fault |= 1 << lane;
+                continue;
+            }
+        }
+        rays[lane] = Some(ray);
+    }
+    // Group the lanes by (instance, material), or miss.
+    let mut groups: Vec<(
+        Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>,
+        u32,
+    )> = Vec::new();
+    for lane in 0..LANES {
+        if rays[lane].is_none() {
+            continue;
+        }
+        let key = match hits[lane] {
+            None => None,
+            Some(h) => {
+                let inst = tc.ctx.instance(h.instance);
+                let slot = match &tc.ctx.geometry(inst.geometry).kind {
+                    rtx_host::GeometryKind::Triangles(m) => m
+                        .material_indices
+                        .as_ref()
+                        .and_then(|mi| mi.get(h.primitive as usize).copied())
+                        .unwrap_or(0),
+                    _ => 0,
+                };
+                match inst.materials.get(slot as usize) {
+                    Some(m) => Some((h.instance, *m)),
+                    None => {
+                        hc.faults[lane] =
+                            Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, h.primitive, 0]));
+                        fault |= 1 << lane;
+                        continue;
+                    }
+                }
+            }
+        };
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, m)) => *m |= 1 << lane,
+            None => groups.push((key, 1 << lane)),
+        }
+    }
+    for (key, gmask) in groups {
+        let program = match key {
+            Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
+            None => tc.ctx.miss_program(ray_type),
+        };
+        let Some(program) = program else {
+            continue;
+        };
+        let Some(callee) = tc.programs.get(&program) else {
+            let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+            err.get_or_insert(format!("program {} was not compiled", program.0));
+            return mask;
+        };
+        let chain: Vec<Object> = match key {
+            Some((i, m)) => vec![
+                Object::Program(program),
+                Object::Instance(i),
+                Object::Material(m),
+                Object::Context,
+            ],
+            None => vec![Object::Program(program), Object::Context],
+        };
+        let bound = bind(tc.ctx, callee, &chain);
+        // The ray, the hit and the attributes, lane by lane.
+        let mut ray_slabs = [0u32; 8 * LANES];
+        let mut hit_t = [0u32; LANES];
+        let mut prim = [0u32; LANES];
+        let mut attrs = vec![0u32; callee.attr_total.max(1) as usize * LANES];
+        let m = tc.ctx.module();
+        for lane in 0..LANES {
+            if gmask & (1 << lane) == 0 {
+                continue;
+            }
+            let r = rays[lane].expect("a traced lane");
+            for k in 0..3 {
+                ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
+                ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
+            }
+            ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
+            ray_slabs[7 * LANES + lane] = (r.tmax as f32).to_bits();
+            if let Some(h) = hits[lane] {
+                ray_slabs[7 * LANES + lane] = (h.t as f32).to_bits();
+                hit_t[lane] = (h.t as f32).to_bits();
+                prim[lane] = h.primitive;
+                let inst = tc.ctx.instance(h.instance);
+                if let rtx_host::GeometryKind::Triangles(mesh) =
+                    &tc.ctx.geometry(inst.geometry).kind
+                {
+                    let ta = rtx_host::triangle_attributes(
+                        mesh,
+                        h.primitive,
+                        h.barycentrics[0],
+                        h.barycentrics[1],
+                    );
+                    for (ai, a) in m.attributes.iter().enumerate() {
+                        let Some(start) = callee.attr_slabs[ai] else {
+                            continue;
+                        };
+                        let vals: Vec<f32> = match a.name.as_str() {
+                            "triangle_barycentrics" => h.barycentrics.to_vec(),
+                            "triangle_normal" => ta.normal.to_vec(),
+                            "triangle_shading_normal" => ta.shading_normal.to_vec(),
+                            "triangle_uv" => ta.uv.to_vec(),
+                            _ => continue,
+                        };
+                        for (k, v) in vals.iter().enumerate() {
+                            attrs[(start as usize + k) * LANES + lane] = v.to_bits();
+                        }
+                    }
+                }
+            }
+        }
+        let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
+        let base = frame.as_mut_ptr() as *mut u8;
+        for lane in 0..LANES {
+            let pc = if gmask & (1 << lane) != 0 { 0 } else { EXIT };
+            // SAFETY: the PC slab lies inside the frame.
+            unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        }
+        let mut chc = HostCx {
+            buffers: bound.buffers,
+            textures: bound.textures,
+            faults: [None; LANES],
+            trace: hc.trace,
+        };
+        let mut cenv = Env {
+            launch_index: env_ref.launch_index,
+            launch_dim: env_ref.launch_dim,
+            vars: bound.vars.as_ptr(),
+            fuel: env_ref.fuel,
+            status: 0,
+            depth: env_ref.depth + 1,
+            host: (&mut chc as *mut HostCx).cast(),
+            ray: ray_slabs.as_ptr(),
+            hit_t: hit_t.as_ptr(),
+            prim: prim.as_ptr(),
+            attrs: attrs.as_ptr(),
+            payload,
+            ray_type,
+            _pad: 0,
+        };
+        // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
+        unsafe { (callee.func)(base, &mut cenv) };
+        env_ref.fuel = cenv.fuel;
+        if cenv.status != 0 {
+            env_ref.status = cenv.status;
+        }
+        for lane in 0..LANES {
+            if let Some(f) = chc.faults[lane] {
+                hc.faults[lane] = Some(f);
+                fault |= 1 << lane;
+            }
+        }
+    }
+    fault
+}
+
+/// Launches entry `entry` of `ctx` over `dims` with its programs compiled. Bindings are
+/// checked first, as for an interpreted launch. `trace` runs in recursive mode: the host
+/// traverses each lane's ray and calls the compiled closest hit or miss program for each
+/// group of lanes that reached the same object (no continuations or state scheduler yet).
+/// Exceptions run the entry's exception program on the interpreter for their launch indices.
+pub fn launch(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+) -> Result<(LaunchStats, Duration), JitError> {
+    let Some(e) = ctx.entries().get(entry).copied() else {
+        return Err(JitError(format!("entry point {entry} does not exist")));
+    };
+    if dims.is_empty() || dims.len() > 3 {
+        return Err(JitError("a launch has 1 to 3 dimensions".into()));
+    }
+    let mut dim = [1u32; 3];
+    dim[..dims.len()].copy_from_slice(dims);
+    ctx.validate(Some(entry))?;
+    ctx.build()?;
+    let summary = ctx.summary();
+    let verified = ctx.verified().clone();
+    let m = verified.module();
+    // What the recursive mode handles: built-in triangles, closest hit and miss programs.
+    if !summary.triangle_only {
+        return Err(JitError(
+            "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
+        ));
+    }
+    if !summary.any_hit_ray_types.is_empty() {
+        return Err(JitError(
+            "any hit programs are not handled by the JIT yet".into(),
+        ));
+    }
+    if summary.has_selectors {
+        return Err(JitError(
+            "selector nodes are not handled by the JIT yet".into(),
+        ));
+    }
+    let no_transforms = !summary.has_transforms;
+    let start_compile = Instant::now();
+    let raygen = compile_with(&verified, e.raygen, no_transforms)?;
+    let mut programs = std::collections::HashMap::new();
+    let ray_types = ctx.ray_type_count();
+    for rt in 0..ray_types {
+        if let Some(p) = ctx.miss_program(rt) {
+            if let std::collections::hash_map::Entry::Vacant(v) = programs.entry(p) {
+                v.insert(compile_with(&verified, p, no_transforms)?);
+            }
+        }
+        for mi in 0..ctx.material_count() {
+            if let (Some(p), _) = ctx
+                .material(rtx_host::MaterialHandle(mi as u32))
+                .hit_programs(rt)
+            {
+                if let std::collections::hash_map::Entry::Vacant(v) = programs.entry(p) {
+                    v.insert(compile_with(&verified, p, no_transforms)?);
+                }
+            }
+        }
+    }
+    let compile_time = start_compile.elapsed();
+    let ctx_ref: &Context = ctx;
+    let result = ctx_ref.with_queries(|query| {
+        let tc = TraceCx {
+            ctx: ctx_ref,
+            query,
+            programs,
+            max_depth: ctx_ref.config.interp.max_depth,
+            error: Mutex::new(None),
+            rays: std::sync::atomic::AtomicU64::new(0),
+        };
+        run_groups(ctx_ref, &raygen, e.raygen, &tc, dim)
+            .map(|(f, t)| (f, t, tc.rays.load(std::sync::atomic::Ordering::Relaxed)))
+    });
+    let (faults, time, rays) = result?;
+    let _ = m;
+    for (linear, code, detail) in &faults {
+        let x = (linear % dim[0] as u64) as u32;
+        let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;
+        let z = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
+        ctx.run_exception_program(entry, [x, y, z], dim, *code, *detail)?;
+    }
+    let total = dim.iter().map(|&d| d as u64).product::<u64>();
+    Ok((
+        LaunchStats {
+            indices: total,
+            exceptions: faults.len() as u64,
+            rays,
+            time,
+            builds: Vec::new(),
+        },
+        compile_time,
+    ))
+}
+
+type Faults = Vec<(u64, u32, [u32; 3])>;
+
+fn run_groups(
+    ctx: &Context,
+    compiled: &Compiled,
+    raygen: ProgId,
+    tc: &TraceCx,
+    dim: [u32; 3],
+) -> Result<(Faults, Duration), JitError> {
+    let start = Instant::now();
+    let bound = bind(ctx, compiled, &[Object::Program(raygen), Object::Context]);
     let total = dim.iter().map(|&d| d as u64).product::<u64>();
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
-    let faults: Mutex<Vec<(u64, u32, [u32; 3])>> = Mutex::new(Vec::new());
+    let faults: Mutex<Faults> = Mutex::new(Vec::new());
     let starved = std::sync::atomic::AtomicBool::new(false);
     let words = (compiled.layout.size as usize).div_ceil(16);
     let run_group = |g: u64, frame: &mut Vec<u128>| {
@@ -483,28 +847,33 @@ pub fn launch(
         for lane in 0..LANES {
             let linear = g * LANES as u64 + lane as u64;
             let pc = if linear < total { 0 } else { EXIT };
-            let x = (linear % dim[0] as u64) as u32;
-            let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;
-            let z = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
-            index[lane] = x;
-            index[LANES + lane] = y;
-            index[2 * LANES + lane] = z;
+            index[lane] = (linear % dim[0] as u64) as u32;
+            index[LANES + lane] = (linear / dim[0] as u64 % dim[1] as u64) as u32;
+            index[2 * LANES + lane] = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
             // SAFETY: the PC slab lies inside the frame.
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
         let mut hc = HostCx {
-            buffers: buffers.clone(),
-            textures: textures.clone(),
+            buffers: bound.buffers.clone(),
+            textures: bound.textures.clone(),
             faults: [None; LANES],
+            trace: Some(tc),
         };
         let mut env = Env {
             launch_index: index.as_ptr(),
             launch_dim: [dim[0], dim[1], dim[2], 0],
-            vars: vars.as_ptr(),
+            vars: bound.vars.as_ptr(),
             fuel,
             status: 0,
-            _pad: 0,
+            depth: 0,
             host: (&mut hc as *mut HostCx).cast(),
+            ray: std::ptr::null(),
+            hit_t: std::ptr::null(),
+            prim: std::ptr::null(),
+            attrs: std::ptr::null(),
+            payload: std::ptr::null_mut(),
+            ray_type: 0,
+            _pad: 0,
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
@@ -527,6 +896,9 @@ pub fn launch(
             .into_par_iter()
             .for_each_init(|| vec![0u128; words], |frame, g| run_group(g, frame))
     });
+    if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        return Err(JitError(e));
+    }
     if starved.into_inner() {
         return Err(JitError(format!(
             "out of fuel: a lane group ran more than {fuel} block steps (a runaway loop?)"
@@ -534,23 +906,7 @@ pub fn launch(
     }
     let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
     faults.sort();
-    let time = start.elapsed();
-    for (linear, code, detail) in &faults {
-        let x = (linear % dim[0] as u64) as u32;
-        let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;
-        let z = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
-        ctx.run_exception_program(entry, [x, y, z], dim, *code, *detail)?;
-    }
-    Ok((
-        LaunchStats {
-            indices: total,
-            exceptions: faults.len() as u64,
-            rays: 0,
-            time,
-            builds: Vec::new(),
-        },
-        compiled.compile_time,
-    ))
+    Ok((faults, start.elapsed()))
 }
 
 /// Whether the JIT can compile every ray generation program the context's entries use.

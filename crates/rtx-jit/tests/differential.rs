@@ -123,11 +123,11 @@ fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
 
 #[test]
 fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
-    let src = "struct P {\n    x: f32,\n}\n\nray_type r = 0, P\nvariable top: node\n\nraygen @main {\n    reg %t: node\n    reg %p: P\nentry:\n    %t = ld.var.node top\n    %p = zero.P\n    trace.f32 %t, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, r, 0.0, inf, %p\n    ret\n}\n";
+    let src = "raygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    printf \"{}\", %i\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap();
     let main = module.module().find_program("main").unwrap();
     let e = rtx_jit::compile(&module, main).err().unwrap().0;
-    assert_eq!(e, "@main entry: `trace` is not handled by the JIT yet");
+    assert_eq!(e, "@main entry: `printf` is not handled by the JIT yet");
 }
 
 /// Not a timed assertion: prints the interpreter's and the JIT's time for the same launch
@@ -298,4 +298,70 @@ fn atomics_and_textures_match_the_interpreter() {
     ctx.set(Object::Context, "scale", Value::S(Scalar::F32(0.6)))
         .unwrap();
     compare(&mut ctx, &[counts, lows, sums, slots, olds, samples], &[n]);
+}
+
+/// Two quads: a floor at z = 0 over x in [0, 2] and a roof at z = 2 over x in [1, 3].
+fn nested_context() -> (Context, Vec<BufferHandle>) {
+    let module = rtx_reader::parse_and_verify(include_str!("nested.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    let ex = ctx.program("ex").unwrap();
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    let shade = ctx.program("shade").unwrap();
+    ctx.set_miss(0, Some(ctx.program("sky").unwrap())).unwrap();
+    ctx.set_miss(1, Some(ctx.program("sky").unwrap())).unwrap();
+    ctx.set_miss(2, Some(ctx.program("forever").unwrap()))
+        .unwrap();
+    let quad = |x0: f32, x1: f32, z: f32| TriangleMesh {
+        vertices: vec![[x0, 0.0, z], [x1, 0.0, z], [x1, 1.0, z], [x0, 1.0, z]],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let mat = ctx.create_material("m");
+    for rt in 0..2 {
+        ctx.set_closest_hit(mat, rt, Some(shade)).unwrap();
+    }
+    ctx.set(Object::Material(mat), "base", Value::f32x3([0.5, 0.5, 0.5]))
+        .unwrap();
+    let floor = ctx.create_triangles("floor", quad(0.0, 2.0, 0.0)).unwrap();
+    let roof = ctx.create_triangles("roof", quad(1.0, 3.0, 2.0)).unwrap();
+    let fi = ctx.create_instance("floor", floor, vec![mat]).unwrap();
+    let ri = ctx.create_instance("roof", roof, vec![mat]).unwrap();
+    // The roof overrides the material's base colour.
+    ctx.set(Object::Instance(ri), "base", Value::f32x3([0.0, 1.0, 0.0]))
+        .unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![fi, ri], a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    ctx.set(Object::Context, "mode", Value::S(Scalar::U32(0)))
+        .unwrap();
+    let out = ctx.create_buffer(f4(), &[9]).unwrap();
+    let codes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[9])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    (ctx, vec![out, codes])
+}
+
+#[test]
+fn nested_traces_match_the_interpreter() {
+    let (mut ctx, bufs) = nested_context();
+    compare(&mut ctx, &bufs, &[9]);
+    // Lanes over x in [1, 2) see the roof above the floor: their up ray hit.
+    let v = ctx.buffer_get(bufs[0], [3, 0, 0]).unwrap();
+    assert_eq!(v.lanes()[0], Scalar::F32(0.75));
+}
+
+#[test]
+fn endless_recursion_stops_with_stack_overflow_like_the_interpreter() {
+    let (mut ctx, bufs) = nested_context();
+    ctx.set(Object::Context, "mode", Value::S(Scalar::U32(1)))
+        .unwrap();
+    ctx.config.interp.max_depth = 12;
+    compare(&mut ctx, &bufs, &[9]);
+    assert_eq!(
+        ctx.buffer_get(bufs[1], [4, 0, 0]).unwrap(),
+        Value::S(Scalar::U32(1))
+    );
 }

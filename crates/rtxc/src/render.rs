@@ -35,6 +35,10 @@ pub struct RenderArgs {
     /// Print `printf` output: `all`, or only launch index `X,Y`.
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
+    /// Which executor runs the launch: the reference interpreter, or the JIT (which so far
+    /// handles scenes of built-in triangles with closest hit and miss programs).
+    #[arg(long, default_value = "interp", value_parser = ["interp", "jit"])]
+    pub backend: String,
     /// Print build and launch statistics.
     #[arg(long)]
     pub stats: bool,
@@ -113,11 +117,17 @@ pub fn run(a: RenderArgs) -> ExitCode {
         pb.set_length(total);
         pb.set_position(done);
     };
+    let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
+        rtx_jit::launch(ctx, entry, dims)
+            .map(|(stats, _)| stats)
+            .map_err(|e| format!("JIT: {e}"))
+    };
     let opts = rtx_scene::RenderOptions {
         size: a.size,
         entry: a.entry,
         spp: a.spp,
         progress: &progress,
+        launch: if a.backend == "jit" { Some(&jit) } else { None },
     };
     let result = scene.render(&opts);
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
@@ -142,12 +152,17 @@ pub fn run(a: RenderArgs) -> ExitCode {
     let rays: u64 = img.stats.iter().map(|s| s.rays).sum();
     let exceptions: u64 = img.stats.iter().map(|s| s.exceptions).sum();
     eprintln!(
-        "wrote {} ({}x{}, {} spp): {rays} rays in {launch:.3} s ({:.3} Mrays/s, interpreter){}",
+        "wrote {} ({}x{}, {} spp): {rays} rays in {launch:.3} s ({:.3} Mrays/s, {}){}",
         a.output.display(),
         img.width,
         img.height,
         a.spp.max(1),
         rays as f64 / launch.max(1e-9) / 1e6,
+        if a.backend == "jit" {
+            "JIT"
+        } else {
+            "interpreter"
+        },
         if exceptions > 0 {
             format!(", {exceptions} launch indices raised exceptions")
         } else {
