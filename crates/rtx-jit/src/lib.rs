@@ -750,7 +750,7 @@ pub fn launch(
     let summary = ctx.summary();
     let verified = ctx.verified().clone();
     let m = verified.module();
-    // What the recursive mode handles: built-in triangles, closest hit and miss programs.
+    scene_supported(&summary)?;
     if !summary.triangle_only {
         return Err(JitError(
             "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
@@ -909,10 +909,49 @@ fn run_groups(
     Ok((faults, start.elapsed()))
 }
 
-/// Whether the JIT can compile every ray generation program the context's entries use.
-pub fn supports(ctx: &Context) -> Result<(), JitError> {
-    for e in ctx.entries() {
-        compile(ctx.verified(), e.raygen)?;
+/// What the recursive mode handles: built-in triangles, closest hit and miss programs.
+fn scene_supported(summary: &rtx_host::SceneSummary) -> Result<(), JitError> {
+    if !summary.triangle_only {
+        return Err(JitError(
+            "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
+        ));
+    }
+    if !summary.any_hit_ray_types.is_empty() {
+        return Err(JitError(
+            "any hit programs are not handled by the JIT yet".into(),
+        ));
+    }
+    if summary.has_selectors {
+        return Err(JitError(
+            "selector nodes are not handled by the JIT yet".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether the JIT can run entry `entry` of this scene: its node graph and geometry are of
+/// the kinds it handles and every program it would call compiles. The error says why not.
+pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
+    let Some(e) = ctx.entries().get(entry).copied() else {
+        return Err(JitError(format!("entry point {entry} does not exist")));
+    };
+    let summary = ctx.summary();
+    scene_supported(&summary)?;
+    let v = ctx.verified();
+    let no_transforms = !summary.has_transforms;
+    compile_with(v, e.raygen, no_transforms)?;
+    for rt in 0..ctx.ray_type_count() {
+        if let Some(p) = ctx.miss_program(rt) {
+            compile_with(v, p, no_transforms)?;
+        }
+        for mi in 0..ctx.material_count() {
+            if let (Some(p), _) = ctx
+                .material(rtx_host::MaterialHandle(mi as u32))
+                .hit_programs(rt)
+            {
+                compile_with(v, p, no_transforms)?;
+            }
+        }
     }
     Ok(())
 }

@@ -35,9 +35,10 @@ pub struct RenderArgs {
     /// Print `printf` output: `all`, or only launch index `X,Y`.
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
-    /// Which executor runs the launch: the reference interpreter, or the JIT (which so far
-    /// handles scenes of built-in triangles with closest hit and miss programs).
-    #[arg(long, default_value = "interp", value_parser = ["interp", "jit"])]
+    /// Which executor runs the launch: `jit` (so far scenes of built-in triangles with
+    /// closest hit and miss programs), `interp` (the reference interpreter), or `auto`: the
+    /// JIT when it can run the scene, else the interpreter, saying why.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp"])]
     pub backend: String,
     /// Print build and launch statistics.
     #[arg(long)]
@@ -91,6 +92,17 @@ pub fn run(a: RenderArgs) -> ExitCode {
         }
     };
     scene.ctx.config.threads = a.threads;
+    let use_jit = match a.backend.as_str() {
+        "jit" => true,
+        "interp" => false,
+        _ => match rtx_jit::supports(&scene.ctx, a.entry) {
+            Ok(()) => true,
+            Err(e) => {
+                eprintln!("note: rendering with the interpreter: {e}");
+                false
+            }
+        },
+    };
     if let Some(p) = a.printf {
         scene.ctx.config.interp.printf = p;
     }
@@ -127,7 +139,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         entry: a.entry,
         spp: a.spp,
         progress: &progress,
-        launch: if a.backend == "jit" { Some(&jit) } else { None },
+        launch: if use_jit { Some(&jit) } else { None },
     };
     let result = scene.render(&opts);
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
@@ -158,11 +170,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         img.height,
         a.spp.max(1),
         rays as f64 / launch.max(1e-9) / 1e6,
-        if a.backend == "jit" {
-            "JIT"
-        } else {
-            "interpreter"
-        },
+        if use_jit { "JIT" } else { "interpreter" },
         if exceptions > 0 {
             format!(", {exceptions} launch indices raised exceptions")
         } else {
