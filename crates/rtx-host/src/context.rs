@@ -455,6 +455,9 @@ impl Context {
     pub fn material(&self, m: MaterialHandle) -> &Material {
         &self.materials[m.index()]
     }
+    pub fn instance_count(&self) -> usize {
+        self.instances.len()
+    }
     pub fn material_count(&self) -> usize {
         self.materials.len()
     }

@@ -3,7 +3,7 @@
 use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
 use crate::scope::{validate, Tables};
-use crate::traverse::{walk, QueryHit, QueryVisitor, SceneHost};
+use crate::traverse::{walk, HitFilter, QueryHit, QueryVisitor, SceneHost};
 use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
@@ -25,6 +25,11 @@ pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;
 
 /// A GeometryGroup's primitive table ((child slot, primitive) per box) and boxes.
 type PrimBoxes = (Vec<(u32, u32)>, Vec<Aabb>);
+
+/// A query function of [`Context::with_queries`].
+pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<HitFilter>) -> Result<Option<QueryHit>, HostError>
+    + Sync
+    + 'q;
 
 /// How launches run.
 #[derive(Clone)]
@@ -456,18 +461,15 @@ impl Context {
         self.query_with(&host, root, ray, any)
     }
 
-    /// Runs `f` with a closest-hit query function (`any` = false) or any-hit query function
-    /// (`any` = true) over the built structures, set up once: what a compiled backend's
-    /// trace calls use.
-    pub fn with_queries<R>(
-        &self,
-        f: impl FnOnce(
-            &(dyn Fn(NodeHandle, &Ray, bool) -> Result<Option<QueryHit>, HostError> + Sync),
-        ) -> R,
-    ) -> R {
+    /// Runs `f` with a query function over the built structures, set up once: what a
+    /// compiled backend's trace calls use. `any` stops at the first accepted hit; a filter,
+    /// when given, decides each candidate as an any hit program would.
+    pub fn with_queries<R>(&self, f: impl FnOnce(&Queries) -> R) -> R {
         let tables = Tables::new(self);
         let host = SceneHost::new(self, &tables);
-        let q = |root: NodeHandle, ray: &Ray, any: bool| self.query_with(&host, root, ray, any);
+        let q = |root: NodeHandle, ray: &Ray, any: bool, filter: Option<HitFilter>| {
+            self.query_filtered(&host, root, ray, any, filter)
+        };
         f(&q)
     }
 
@@ -494,10 +496,22 @@ impl Context {
         ray: &Ray,
         any: bool,
     ) -> Result<Option<QueryHit>, HostError> {
+        self.query_filtered(host, root, ray, any, None)
+    }
+
+    fn query_filtered(
+        &self,
+        host: &SceneHost,
+        root: NodeHandle,
+        ray: &Ray,
+        any: bool,
+        filter: Option<HitFilter>,
+    ) -> Result<Option<QueryHit>, HostError> {
         let mut v = QueryVisitor {
             tmax: ray.tmax,
             any,
             hit: None,
+            filter,
         };
         walk(host, &mut v, root.0, ray, None).map_err(|t| HostError::new(t.to_string()))?;
         Ok(v.hit)

@@ -22,9 +22,9 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use launch::{LaunchConfig, LaunchStats, PrintSink, MAX_DEPTH};
+pub use launch::{LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH};
 pub use rtx_interp::{Ray, Scalar, Value};
-pub use traverse::{triangle_attributes, QueryHit, TriangleAttributes};
+pub use traverse::{triangle_attributes, AnyHit, HitFilter, QueryHit, TriangleAttributes};
 
 /// An error from the host API or a launch. The message names the objects involved.
 #[derive(Clone, Debug, PartialEq)]

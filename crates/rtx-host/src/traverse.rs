@@ -266,13 +266,26 @@ pub struct QueryHit {
     pub barycentrics: [f32; 2],
 }
 
-pub(crate) struct QueryVisitor {
+/// What an any hit filter decides for a candidate (`ignore_intersection`,
+/// `terminate_ray`, or neither).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AnyHit {
+    Accept,
+    Ignore,
+    Terminate,
+}
+
+/// Decides each candidate hit of a filtered query, given the closest distance so far.
+pub type HitFilter<'f> = &'f mut dyn FnMut(&QueryHit, f64) -> AnyHit;
+
+pub(crate) struct QueryVisitor<'f> {
     pub tmax: f64,
     pub any: bool,
     pub hit: Option<QueryHit>,
+    pub filter: Option<HitFilter<'f>>,
 }
 
-impl Visitor for QueryVisitor {
+impl Visitor for QueryVisitor<'_> {
     fn tmax(&self) -> f64 {
         self.tmax
     }
@@ -285,14 +298,22 @@ impl Visitor for QueryVisitor {
         if hit.t > self.tmax {
             return Ok(Flow::Continue);
         }
-        self.tmax = hit.t;
-        self.hit = Some(QueryHit {
+        let candidate = QueryHit {
             t: hit.t,
             primitive: hit.primitive,
             instance,
             barycentrics: bary,
-        });
-        Ok(if self.any {
+        };
+        let decision = match &mut self.filter {
+            Some(f) => f(&candidate, self.tmax),
+            None => AnyHit::Accept,
+        };
+        if decision == AnyHit::Ignore {
+            return Ok(Flow::Continue);
+        }
+        self.tmax = hit.t;
+        self.hit = Some(candidate);
+        Ok(if self.any || decision == AnyHit::Terminate {
             Flow::Terminate
         } else {
             Flow::Continue

@@ -125,6 +125,7 @@ pub mod env {
     pub const ATTRS: i32 = offset_of!(Env, attrs) as i32;
     pub const PAYLOAD: i32 = offset_of!(Env, payload) as i32;
     pub const RAY_TYPE: i32 = offset_of!(Env, ray_type) as i32;
+    pub const DECISION: i32 = offset_of!(Env, decision) as i32;
 }
 
 /// What the function needs from the driver besides the frame and the environment.
@@ -1024,6 +1025,26 @@ impl Gen<'_, '_> {
                 std::array::from_fn(|h| self.b.ins().bitselect(c[h], t[h], f[h]))
             }
             Opcode::Ret if inst.args.is_empty() => splat(self, EXIT as i64),
+            Opcode::IgnoreIntersection | Opcode::TerminateRay => {
+                // An any hit program's decision per lane: 1 ignore, 2 terminate (0 accept).
+                let d = if inst.opcode == Opcode::IgnoreIntersection {
+                    1
+                } else {
+                    2
+                };
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::DECISION);
+                let dv = splat(self, d);
+                for h in 0..HALVES {
+                    let off = (16 * h) as i32;
+                    let old = self.b.ins().load(types::I32X4, self.flags, base, off);
+                    let new = self.b.ins().bitselect(self.mask[h], dv[h], old);
+                    self.b.ins().store(self.flags, new, base, off);
+                }
+                splat(self, EXIT as i64)
+            }
             Opcode::Throw => {
                 // The codes go to the host, which records each lane's exception.
                 let codes = self.operand(inst, 0)?;

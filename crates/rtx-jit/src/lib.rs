@@ -61,6 +61,8 @@ pub(crate) struct Env {
     payload: *mut u8,
     ray_type: u32,
     _pad: u32,
+    /// Any hit programs: per lane 0 accept, 1 ignore, 2 terminate.
+    decision: *mut u32,
 }
 
 /// What host calls need: the buffers and textures bound for the program, where faults go,
@@ -74,9 +76,7 @@ struct HostCx<'a> {
 }
 
 /// A closest-hit (false) or any-hit (true) query of the host's structures.
-type Query<'q> = dyn Fn(rtx_host::NodeHandle, &rtx_host::Ray, bool) -> Result<Option<rtx_host::QueryHit>, HostError>
-    + Sync
-    + 'q;
+type Query<'q> = rtx_host::Queries<'q>;
 
 /// What `trace` needs: the scene, its queries, and the compiled hit and miss programs.
 struct TraceCx<'a> {
@@ -84,6 +84,9 @@ struct TraceCx<'a> {
     query: &'a Query<'a>,
     programs: std::collections::HashMap<ProgId, Compiled>,
     max_depth: u32,
+    /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
+    /// material slot some instance lacks).
+    filter_needed: Vec<bool>,
     error: Mutex<Option<String>>,
     rays: std::sync::atomic::AtomicU64,
 }
@@ -327,10 +330,10 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let prog = m.program(p);
     if !matches!(
         prog.kind,
-        ProgramKind::RayGen | ProgramKind::ClosestHit | ProgramKind::Miss
+        ProgramKind::RayGen | ProgramKind::ClosestHit | ProgramKind::AnyHit | ProgramKind::Miss
     ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation, closest hit and miss programs only so far",
+            "@{}: the JIT compiles ray generation, closest hit, any hit and miss programs only so far",
             prog.name
         )));
     }
@@ -520,10 +523,133 @@ fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
     }
 }
 
-/// `trace`: each masked lane's ray is traversed by the host, and the lanes are grouped by
-/// what they reached (a geometry instance and material, or nothing); each group runs its
-/// closest hit or miss program, compiled, on a fresh frame with the others masked, writing
-/// the caller's payload slabs in place. Returns the lanes that raised an exception.
+type LaneFaults = [Option<(u32, [u32; 3])>; LANES];
+
+/// Runs compiled `program` for the lanes in `gmask`: each lane's ray (with `tmax` as the
+/// ray's tmax), hit (`None` for a miss) and the caller's payload slabs. Returns the lanes'
+/// exceptions.
+#[allow(clippy::too_many_arguments)]
+fn call_program(
+    tc: &TraceCx,
+    hc: &HostCx,
+    caller: &mut Env,
+    program: ProgId,
+    chain: &[Object],
+    gmask: u32,
+    rays: &[Option<rtx_host::Ray>; LANES],
+    hits: &[Option<rtx_host::QueryHit>; LANES],
+    tmax: &[f64; LANES],
+    payload: *mut u8,
+    ray_type: u32,
+    decision: *mut u32,
+) -> Result<LaneFaults, String> {
+    let Some(callee) = tc.programs.get(&program) else {
+        return Err(format!("program {} was not compiled", program.0));
+    };
+    let bound = bind(tc.ctx, callee, chain);
+    let mut ray_slabs = [0u32; 8 * LANES];
+    let mut hit_t = [0u32; LANES];
+    let mut prim = [0u32; LANES];
+    let mut attrs = vec![0u32; callee.attr_total.max(1) as usize * LANES];
+    let m = tc.ctx.module();
+    for lane in 0..LANES {
+        if gmask & (1 << lane) == 0 {
+            continue;
+        }
+        let Some(r) = rays[lane] else { continue };
+        for k in 0..3 {
+            ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
+            ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
+        }
+        ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
+        ray_slabs[7 * LANES + lane] = (tmax[lane] as f32).to_bits();
+        let Some(h) = hits[lane] else { continue };
+        hit_t[lane] = (h.t as f32).to_bits();
+        prim[lane] = h.primitive;
+        let inst = tc.ctx.instance(h.instance);
+        if let rtx_host::GeometryKind::Triangles(mesh) = &tc.ctx.geometry(inst.geometry).kind {
+            let ta = rtx_host::triangle_attributes(
+                mesh,
+                h.primitive,
+                h.barycentrics[0],
+                h.barycentrics[1],
+            );
+            for (ai, a) in m.attributes.iter().enumerate() {
+                let Some(start) = callee.attr_slabs[ai] else {
+                    continue;
+                };
+                let vals: Vec<f32> = match a.name.as_str() {
+                    "triangle_barycentrics" => h.barycentrics.to_vec(),
+                    "triangle_normal" => ta.normal.to_vec(),
+                    "triangle_shading_normal" => ta.shading_normal.to_vec(),
+                    "triangle_uv" => ta.uv.to_vec(),
+                    _ => continue,
+                };
+                for (k, v) in vals.iter().enumerate() {
+                    attrs[(start as usize + k) * LANES + lane] = v.to_bits();
+                }
+            }
+        }
+    }
+    let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
+    let base = frame.as_mut_ptr() as *mut u8;
+    for lane in 0..LANES {
+        let pc = if gmask & (1 << lane) != 0 { 0 } else { EXIT };
+        // SAFETY: the PC slab lies inside the frame.
+        unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+    }
+    let mut chc = HostCx {
+        buffers: bound.buffers,
+        textures: bound.textures,
+        faults: [None; LANES],
+        trace: hc.trace,
+    };
+    let mut cenv = Env {
+        launch_index: caller.launch_index,
+        launch_dim: caller.launch_dim,
+        vars: bound.vars.as_ptr(),
+        fuel: caller.fuel,
+        status: 0,
+        depth: caller.depth + 1,
+        host: (&mut chc as *mut HostCx).cast(),
+        ray: ray_slabs.as_ptr(),
+        hit_t: hit_t.as_ptr(),
+        prim: prim.as_ptr(),
+        attrs: attrs.as_ptr(),
+        payload,
+        ray_type,
+        _pad: 0,
+        decision,
+    };
+    // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
+    unsafe { (callee.func)(base, &mut cenv) };
+    caller.fuel = cenv.fuel;
+    if cenv.status != 0 {
+        caller.status = cenv.status;
+    }
+    Ok(chc.faults)
+}
+
+/// The material a hit reports: the instance's slot from the mesh's material list (slot 0
+/// without one), or the slot when the instance lacks it.
+fn material_of(ctx: &Context, h: &rtx_host::QueryHit) -> Result<rtx_host::MaterialHandle, u32> {
+    let inst = ctx.instance(h.instance);
+    let slot = match &ctx.geometry(inst.geometry).kind {
+        rtx_host::GeometryKind::Triangles(m) => m
+            .material_indices
+            .as_ref()
+            .and_then(|mi| mi.get(h.primitive as usize).copied())
+            .unwrap_or(0),
+        _ => 0,
+    };
+    inst.materials.get(slot as usize).copied().ok_or(slot)
+}
+
+/// `trace`: each masked lane's ray is traversed by the host (running the any hit program of
+/// each candidate's material, for that lane alone, when there is one), and the lanes are
+/// grouped by what they reached (a geometry instance and material, or nothing); each group
+/// runs its closest hit or miss program, compiled, on a fresh frame with the others masked,
+/// writing the caller's payload slabs in place. Returns the lanes that raised an exception.
 extern "C" fn host_trace(
     env: *mut Env,
     ray_type: u32,
@@ -542,6 +668,10 @@ extern "C" fn host_trace(
     let mut fault = 0u32;
     let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    let record_error = |e: String| {
+        let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+        err.get_or_insert(e);
+    };
     for lane in 0..LANES {
         if mask & (1 << lane) == 0 {
             continue;
@@ -561,11 +691,89 @@ extern "C" fn host_trace(
             precision: ScalarType::F32,
         };
         tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        match (tc.query)(rtx_host::NodeHandle(word(0, lane)), &ray, false) {
+        let mut lane_fault: Option<(u32, [u32; 3])> = None;
+        let result = if tc
+            .filter_needed
+            .get(ray_type as usize)
+            .copied()
+            .unwrap_or(false)
+        {
+            let mut one_ray: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+            one_ray[lane] = Some(ray);
+            let mut filter = |cand: &rtx_host::QueryHit, tmax: f64| -> rtx_host::AnyHit {
+                if lane_fault.is_some() {
+                    return rtx_host::AnyHit::Terminate;
+                }
+                let mat = match material_of(tc.ctx, cand) {
+                    Ok(m) => m,
+                    Err(slot) => {
+                        lane_fault =
+                            Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]));
+                        return rtx_host::AnyHit::Terminate;
+                    }
+                };
+                let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
+                    return rtx_host::AnyHit::Accept;
+                };
+                let mut one_hit: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+                one_hit[lane] = Some(*cand);
+                let mut tm = [0f64; LANES];
+                tm[lane] = tmax;
+                let mut decision = [0u32; LANES];
+                let chain = [
+                    Object::Program(ah),
+                    Object::Instance(cand.instance),
+                    Object::Material(mat),
+                    Object::Context,
+                ];
+                match call_program(
+                    tc,
+                    hc,
+                    env_ref,
+                    ah,
+                    &chain,
+                    1 << lane,
+                    &one_ray,
+                    &one_hit,
+                    &tm,
+                    payload,
+                    ray_type,
+                    decision.as_mut_ptr(),
+                ) {
+                    Ok(f) if f[lane].is_some() => {
+                        lane_fault = f[lane];
+                        rtx_host::AnyHit::Terminate
+                    }
+                    Ok(_) => match decision[lane] {
+                        1 => rtx_host::AnyHit::Ignore,
+                        2 => rtx_host::AnyHit::Terminate,
+                        _ => rtx_host::AnyHit::Accept,
+                    },
+                    Err(e) => {
+                        record_error(e);
+                        lane_fault = Some((0, [0; 3]));
+                        rtx_host::AnyHit::Terminate
+                    }
+                }
+            };
+            (tc.query)(
+                rtx_host::NodeHandle(word(0, lane)),
+                &ray,
+                false,
+                Some(&mut filter),
+            )
+        } else {
+            (tc.query)(rtx_host::NodeHandle(word(0, lane)), &ray, false, None)
+        };
+        if let Some(lf) = lane_fault {
+            hc.faults[lane] = Some(lf);
+            fault |= 1 << lane;
+            continue;
+        }
+        match result {
             Ok(h) => hits[lane] = h,
             Err(e) => {
-                let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
-                err.get_or_insert(e.message);
+                record_error(e.message);
                 hc.faults[lane] = Some((0, [0; 3]));
                 fault |= 1 << lane;
                 continue;
@@ -584,26 +792,15 @@ extern "C" fn host_trace(
         }
         let key = match hits[lane] {
             None => None,
-            Some(h) => {
-                let inst = tc.ctx.instance(h.instance);
-                let slot = match &tc.ctx.geometry(inst.geometry).kind {
-                    rtx_host::GeometryKind::Triangles(m) => m
-                        .material_indices
-                        .as_ref()
-                        .and_then(|mi| mi.get(h.primitive as usize).copied())
-                        .unwrap_or(0),
-                    _ => 0,
-                };
-                match inst.materials.get(slot as usize) {
-                    Some(m) => Some((h.instance, *m)),
-                    None => {
-                        hc.faults[lane] =
-                            Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, h.primitive, 0]));
-                        fault |= 1 << lane;
-                        continue;
-                    }
+            Some(h) => match material_of(tc.ctx, &h) {
+                Ok(m) => Some((h.instance, m)),
+                Err(slot) => {
+                    hc.faults[lane] =
+                        Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, h.primitive, 0]));
+                    fault |= 1 << lane;
+                    continue;
                 }
-            }
+            },
         };
         match groups.iter_mut().find(|(k, _)| *k == key) {
             Some((_, m)) => *m |= 1 << lane,
@@ -618,11 +815,6 @@ extern "C" fn host_trace(
         let Some(program) = program else {
             continue;
         };
-        let Some(callee) = tc.programs.get(&program) else {
-            let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
-            err.get_or_insert(format!("program {} was not compiled", program.0));
-            return mask;
-        };
         let chain: Vec<Object> = match key {
             Some((i, m)) => vec![
                 Object::Program(program),
@@ -632,95 +824,38 @@ extern "C" fn host_trace(
             ],
             None => vec![Object::Program(program), Object::Context],
         };
-        let bound = bind(tc.ctx, callee, &chain);
-        // The ray, the hit and the attributes, lane by lane.
-        let mut ray_slabs = [0u32; 8 * LANES];
-        let mut hit_t = [0u32; LANES];
-        let mut prim = [0u32; LANES];
-        let mut attrs = vec![0u32; callee.attr_total.max(1) as usize * LANES];
-        let m = tc.ctx.module();
+        // Closest hit programs see tmax = the hit's distance, miss programs the ray's own.
+        let mut tm = [0f64; LANES];
         for lane in 0..LANES {
-            if gmask & (1 << lane) == 0 {
-                continue;
+            if let Some(r) = rays[lane] {
+                tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
             }
-            let r = rays[lane].expect("a traced lane");
-            for k in 0..3 {
-                ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
-                ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
-            }
-            ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
-            ray_slabs[7 * LANES + lane] = (r.tmax as f32).to_bits();
-            if let Some(h) = hits[lane] {
-                ray_slabs[7 * LANES + lane] = (h.t as f32).to_bits();
-                hit_t[lane] = (h.t as f32).to_bits();
-                prim[lane] = h.primitive;
-                let inst = tc.ctx.instance(h.instance);
-                if let rtx_host::GeometryKind::Triangles(mesh) =
-                    &tc.ctx.geometry(inst.geometry).kind
-                {
-                    let ta = rtx_host::triangle_attributes(
-                        mesh,
-                        h.primitive,
-                        h.barycentrics[0],
-                        h.barycentrics[1],
-                    );
-                    for (ai, a) in m.attributes.iter().enumerate() {
-                        let Some(start) = callee.attr_slabs[ai] else {
-                            continue;
-                        };
-                        let vals: Vec<f32> = match a.name.as_str() {
-                            "triangle_barycentrics" => h.barycentrics.to_vec(),
-                            "triangle_normal" => ta.normal.to_vec(),
-                            "triangle_shading_normal" => ta.shading_normal.to_vec(),
-                            "triangle_uv" => ta.uv.to_vec(),
-                            _ => continue,
-                        };
-                        for (k, v) in vals.iter().enumerate() {
-                            attrs[(start as usize + k) * LANES + lane] = v.to_bits();
-                        }
+        }
+        match call_program(
+            tc,
+            hc,
+            env_ref,
+            program,
+            &chain,
+            gmask,
+            &rays,
+            &hits,
+            &tm,
+            payload,
+            ray_type,
+            std::ptr::null_mut(),
+        ) {
+            Ok(f) => {
+                for lane in 0..LANES {
+                    if let Some(x) = f[lane] {
+                        hc.faults[lane] = Some(x);
+                        fault |= 1 << lane;
                     }
                 }
             }
-        }
-        let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
-        let base = frame.as_mut_ptr() as *mut u8;
-        for lane in 0..LANES {
-            let pc = if gmask & (1 << lane) != 0 { 0 } else { EXIT };
-            // SAFETY: the PC slab lies inside the frame.
-            unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
-        }
-        let mut chc = HostCx {
-            buffers: bound.buffers,
-            textures: bound.textures,
-            faults: [None; LANES],
-            trace: hc.trace,
-        };
-        let mut cenv = Env {
-            launch_index: env_ref.launch_index,
-            launch_dim: env_ref.launch_dim,
-            vars: bound.vars.as_ptr(),
-            fuel: env_ref.fuel,
-            status: 0,
-            depth: env_ref.depth + 1,
-            host: (&mut chc as *mut HostCx).cast(),
-            ray: ray_slabs.as_ptr(),
-            hit_t: hit_t.as_ptr(),
-            prim: prim.as_ptr(),
-            attrs: attrs.as_ptr(),
-            payload,
-            ray_type,
-            _pad: 0,
-        };
-        // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
-        unsafe { (callee.func)(base, &mut cenv) };
-        env_ref.fuel = cenv.fuel;
-        if cenv.status != 0 {
-            env_ref.status = cenv.status;
-        }
-        for lane in 0..LANES {
-            if let Some(f) = chc.faults[lane] {
-                hc.faults[lane] = Some(f);
-                fault |= 1 << lane;
+            Err(e) => {
+                record_error(e);
+                return mask;
             }
         }
     }
@@ -751,21 +886,6 @@ pub fn launch(
     let verified = ctx.verified().clone();
     let m = verified.module();
     scene_supported(&summary)?;
-    if !summary.triangle_only {
-        return Err(JitError(
-            "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
-        ));
-    }
-    if !summary.any_hit_ray_types.is_empty() {
-        return Err(JitError(
-            "any hit programs are not handled by the JIT yet".into(),
-        ));
-    }
-    if summary.has_selectors {
-        return Err(JitError(
-            "selector nodes are not handled by the JIT yet".into(),
-        ));
-    }
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
     let raygen = compile_with(&verified, e.raygen, no_transforms)?;
@@ -778,10 +898,10 @@ pub fn launch(
             }
         }
         for mi in 0..ctx.material_count() {
-            if let (Some(p), _) = ctx
+            let (ch, ah) = ctx
                 .material(rtx_host::MaterialHandle(mi as u32))
-                .hit_programs(rt)
-            {
+                .hit_programs(rt);
+            for p in [ch, ah].into_iter().flatten() {
                 if let std::collections::hash_map::Entry::Vacant(v) = programs.entry(p) {
                     v.insert(compile_with(&verified, p, no_transforms)?);
                 }
@@ -796,6 +916,11 @@ pub fn launch(
             query,
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
+            filter_needed: (0..ray_types)
+                .map(|rt| {
+                    summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
+                })
+                .collect(),
             error: Mutex::new(None),
             rays: std::sync::atomic::AtomicU64::new(0),
         };
@@ -874,6 +999,7 @@ fn run_groups(
             payload: std::ptr::null_mut(),
             ray_type: 0,
             _pad: 0,
+            decision: std::ptr::null_mut(),
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
@@ -909,16 +1035,29 @@ fn run_groups(
     Ok((faults, start.elapsed()))
 }
 
-/// What the recursive mode handles: built-in triangles, closest hit and miss programs.
+/// Whether some instance's mesh names a material slot the instance lacks (then every
+/// candidate is checked, as the interpreter reports MATERIAL_INDEX_OUT_OF_RANGE for any
+/// candidate, not only the closest).
+fn materials_may_be_missing(ctx: &Context) -> bool {
+    (0..ctx.instance_count()).any(|i| {
+        let inst = ctx.instance(rtx_host::InstanceHandle(i as u32));
+        let slots = match &ctx.geometry(inst.geometry).kind {
+            rtx_host::GeometryKind::Triangles(m) => m
+                .material_indices
+                .as_ref()
+                .and_then(|mi| mi.iter().max().copied())
+                .unwrap_or(0),
+            _ => 0,
+        };
+        slots as usize >= inst.materials.len()
+    })
+}
+
+/// What the recursive mode handles: built-in triangles, closest hit, any hit and miss programs.
 fn scene_supported(summary: &rtx_host::SceneSummary) -> Result<(), JitError> {
     if !summary.triangle_only {
         return Err(JitError(
             "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
-        ));
-    }
-    if !summary.any_hit_ray_types.is_empty() {
-        return Err(JitError(
-            "any hit programs are not handled by the JIT yet".into(),
         ));
     }
     if summary.has_selectors {
@@ -945,10 +1084,10 @@ pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
             compile_with(v, p, no_transforms)?;
         }
         for mi in 0..ctx.material_count() {
-            if let (Some(p), _) = ctx
+            let (ch, ah) = ctx
                 .material(rtx_host::MaterialHandle(mi as u32))
-                .hit_programs(rt)
-            {
+                .hit_programs(rt);
+            for p in [ch, ah].into_iter().flatten() {
                 compile_with(v, p, no_transforms)?;
             }
         }

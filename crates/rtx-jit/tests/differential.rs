@@ -365,3 +365,75 @@ fn endless_recursion_stops_with_stack_overflow_like_the_interpreter() {
         Value::S(Scalar::U32(1))
     );
 }
+
+/// Any hit programs: the roof lets `up` rays through (counting them in the payload) in one
+/// run, and stops them at the first candidate in the other.
+#[test]
+fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
+    for program in ["pass", "stop"] {
+        let (mut ctx, bufs) = nested_context();
+        let ah = ctx.program(program).unwrap();
+        let shade = ctx.program("shade").unwrap();
+        let m = ctx.create_material(program);
+        for rt in 0..2 {
+            ctx.set_closest_hit(m, rt, Some(shade)).unwrap();
+        }
+        ctx.set_any_hit(m, 1, Some(ah)).unwrap();
+        ctx.set(Object::Material(m), "base", Value::f32x3([0.5, 0.5, 0.5]))
+            .unwrap();
+        // Rebuild the scene with the roof using this material.
+        let roof = ctx
+            .create_triangles(
+                "roof2",
+                TriangleMesh {
+                    vertices: vec![
+                        [1.0, 0.0, 2.0],
+                        [3.0, 0.0, 2.0],
+                        [3.0, 1.0, 2.0],
+                        [1.0, 1.0, 2.0],
+                    ],
+                    indices: vec![[0, 1, 2], [0, 2, 3]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let floor = ctx
+            .create_triangles(
+                "floor2",
+                TriangleMesh {
+                    vertices: vec![
+                        [0.0, 0.0, 0.0],
+                        [2.0, 0.0, 0.0],
+                        [2.0, 1.0, 0.0],
+                        [0.0, 1.0, 0.0],
+                    ],
+                    indices: vec![[0, 1, 2], [0, 2, 3]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let fm = ctx.create_material("floor");
+        ctx.set_closest_hit(fm, 0, Some(shade)).unwrap();
+        ctx.set(
+            Object::Material(fm),
+            "base",
+            Value::f32x3([0.25, 0.25, 0.25]),
+        )
+        .unwrap();
+        let fi = ctx.create_instance("floor2", floor, vec![fm]).unwrap();
+        let ri = ctx.create_instance("roof2", roof, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group("gg2", vec![fi, ri], a).unwrap();
+        ctx.set(Object::Context, "top", gg).unwrap();
+        compare(&mut ctx, &bufs, &[9]);
+        // Lane 3 (x = 1.5) hits the floor under the roof; its up ray meets the roof.
+        let v = ctx.buffer_get(bufs[0], [3, 0, 0]).unwrap();
+        match program {
+            // Ignored (+10), then the sky (+1 for ray type 1), then the floor's hit (+1).
+            "pass" => assert_eq!(v.lanes()[3], Scalar::F32(12.0)),
+            // Stopped at the roof, whose closest hit then writes (0.25, 0, 0), plus the
+            // floor's base (0.25).
+            _ => assert_eq!(v.lanes()[0], Scalar::F32(0.5)),
+        }
+    }
+}
