@@ -8,6 +8,14 @@ fn u(x: u32) -> Value {
     Value::S(Scalar::U32(x))
 }
 
+/// The buffer bound to `name` on the context.
+fn bound_buffer(ctx: &Context, name: &str) -> BufferHandle {
+    match ctx.get(Object::Context, name) {
+        Some(Binding::Buffer(b)) => *b,
+        other => panic!("`{name}` is bound to {other:?}, not a buffer"),
+    }
+}
+
 fn context() -> Context {
     let module = rtx_reader::parse_and_verify(include_str!("resources.rtx")).unwrap();
     let mut ctx = Context::new(module);
@@ -134,10 +142,7 @@ fn struct_buffers_in_three_dimensions_and_atomics() {
         Wrap::Clamp,
         true,
     );
-    let cells = match ctx.get(Object::Context, "cells") {
-        Some(Binding::Buffer(b)) => *b,
-        _ => unreachable!(),
-    };
+    let cells = bound_buffer(&ctx, "cells");
     let cell = |count: u32, w: f64| {
         Value::Struct(vec![
             Value::f32x3([1.0, 2.0, 3.0]),
@@ -161,10 +166,7 @@ fn struct_buffers_in_three_dimensions_and_atomics() {
         ]);
         assert_eq!(ctx.buffer_get(cells, [x, 0, 2]).unwrap(), zero);
     }
-    let counter = match ctx.get(Object::Context, "counter") {
-        Some(Binding::Buffer(b)) => *b,
-        _ => unreachable!(),
-    };
+    let counter = bound_buffer(&ctx, "counter");
     assert_eq!(ctx.buffer_get(counter, [0, 0, 0]).unwrap(), u(4));
 }
 
@@ -181,10 +183,7 @@ fn out_of_range_reads_run_the_exception_program_with_the_index() {
     ctx.set(Object::Context, "mode", u(2)).unwrap();
     let stats = ctx.launch(0, &[3]).unwrap();
     assert_eq!(stats.exceptions, 3);
-    let codes = match ctx.get(Object::Context, "codes") {
-        Some(Binding::Buffer(b)) => *b,
-        _ => unreachable!(),
-    };
+    let codes = bound_buffer(&ctx, "codes");
     for i in 0..3 {
         assert_eq!(
             ctx.buffer_get(codes, [i, 0, 0]).unwrap(),

@@ -87,6 +87,8 @@ struct TraceCx<'a> {
     /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
     /// material slot some instance lacks).
     filter_needed: Vec<bool>,
+    /// Bindings per scope chain, resolved once per launch (they cannot change during it).
+    bound: Mutex<std::collections::HashMap<Vec<Object>, std::sync::Arc<Bound<'a>>>>,
     error: Mutex<Option<String>>,
     rays: std::sync::atomic::AtomicU64,
 }
@@ -529,9 +531,9 @@ type LaneFaults = [Option<(u32, [u32; 3])>; LANES];
 /// ray's tmax), hit (`None` for a miss) and the caller's payload slabs. Returns the lanes'
 /// exceptions.
 #[allow(clippy::too_many_arguments)]
-fn call_program(
-    tc: &TraceCx,
-    hc: &HostCx,
+fn call_program<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
     caller: &mut Env,
     program: ProgId,
     chain: &[Object],
@@ -546,7 +548,13 @@ fn call_program(
     let Some(callee) = tc.programs.get(&program) else {
         return Err(format!("program {} was not compiled", program.0));
     };
-    let bound = bind(tc.ctx, callee, chain);
+    let bound = {
+        let mut cache = tc.bound.lock().unwrap_or_else(|p| p.into_inner());
+        cache
+            .entry(chain.to_vec())
+            .or_insert_with(|| std::sync::Arc::new(bind(tc.ctx, callee, chain)))
+            .clone()
+    };
     let mut ray_slabs = [0u32; 8 * LANES];
     let mut hit_t = [0u32; LANES];
     let mut prim = [0u32; LANES];
@@ -599,8 +607,8 @@ fn call_program(
         unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
     let mut chc = HostCx {
-        buffers: bound.buffers,
-        textures: bound.textures,
+        buffers: bound.buffers.clone(),
+        textures: bound.textures.clone(),
         faults: [None; LANES],
         trace: hc.trace,
     };
@@ -921,6 +929,7 @@ pub fn launch(
                     summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
                 })
                 .collect(),
+            bound: Mutex::new(Default::default()),
             error: Mutex::new(None),
             rays: std::sync::atomic::AtomicU64::new(0),
         };
@@ -950,11 +959,11 @@ pub fn launch(
 
 type Faults = Vec<(u64, u32, [u32; 3])>;
 
-fn run_groups(
-    ctx: &Context,
+fn run_groups<'a>(
+    ctx: &'a Context,
     compiled: &Compiled,
     raygen: ProgId,
-    tc: &TraceCx,
+    tc: &'a TraceCx<'a>,
     dim: [u32; 3],
 ) -> Result<(Faults, Duration), JitError> {
     let start = Instant::now();
