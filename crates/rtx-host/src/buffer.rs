@@ -356,7 +356,6 @@ mod tests {
     #[test]
     fn round_trip_struct_layout() {
         use rtx_ir::{StructDecl, StructField, StructId};
-        let _ = StructId::new(0);
         let structs = vec![StructDecl {
             name: "S".into(),
             fields: vec![

@@ -1151,6 +1151,7 @@ pub fn build(
         env: envp,
         flags,
         bits,
+        // Every block recomputes the mask from the PCs before any instruction reads it.
         mask: [frame; HALVES],
         imports,
     };

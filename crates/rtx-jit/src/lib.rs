@@ -892,7 +892,6 @@ pub fn launch(
     ctx.build()?;
     let summary = ctx.summary();
     let verified = ctx.verified().clone();
-    let m = verified.module();
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
@@ -937,7 +936,6 @@ pub fn launch(
             .map(|(f, t)| (f, t, tc.rays.load(std::sync::atomic::Ordering::Relaxed)))
     });
     let (faults, time, rays) = result?;
-    let _ = m;
     for (linear, code, detail) in &faults {
         let x = (linear % dim[0] as u64) as u32;
         let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;

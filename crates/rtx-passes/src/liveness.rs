@@ -311,7 +311,7 @@ pub fn report(m: &Module) -> String {
 fn split_report(p: &Program, frame: u32) -> String {
     let mut s = String::new();
     let mut entries = vec![0usize];
-    for (b, blk) in p.blocks.iter().enumerate() {
+    for blk in &p.blocks {
         for (i, inst) in blk.insts.iter().enumerate() {
             if !inst.opcode.info().suspends() {
                 continue;
@@ -338,7 +338,6 @@ fn split_report(p: &Program, frame: u32) -> String {
                     entries.push(t);
                 }
             }
-            let _ = b;
         }
     }
     let ends_state = |b: usize| p.blocks[b].insts.iter().any(|i| i.opcode.info().suspends());
