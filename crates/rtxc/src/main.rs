@@ -47,7 +47,8 @@ enum Command {
     Run(run::RunArgs),
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
-    /// Compile the ray generation programs of an IR file with the JIT (first slice: no trace yet).
+    /// Compile the programs of an IR file with the JIT (ray generation, closest hit, any hit
+    /// and miss programs; the other kinds run on the interpreter so far), with compile times.
     Compile {
         file: PathBuf,
         /// Print the generated Cranelift IR.
@@ -118,9 +119,16 @@ fn compile(file: &Path, emit: bool) -> ExitCode {
     let Some((_, v)) = load(file) else {
         return ExitCode::FAILURE;
     };
+    use rtx_ir::ProgramKind as K;
     let mut ok = true;
+    let mut total = 0.0;
     for (i, p) in v.module().programs.iter().enumerate() {
-        if p.kind != rtx_ir::ProgramKind::RayGen {
+        if !matches!(p.kind, K::RayGen | K::ClosestHit | K::AnyHit | K::Miss) {
+            eprintln!(
+                "@{}: {} programs run on the interpreter so far",
+                p.name,
+                p.kind.keyword()
+            );
             continue;
         }
         match rtx_jit::compile(&v, rtx_ir::ProgId::new(i)) {
@@ -130,6 +138,7 @@ fn compile(file: &Path, emit: bool) -> ExitCode {
                     use std::io::Write;
                     let _ = writeln!(std::io::stdout(), "{}", c.clif);
                 }
+                total += c.compile_time.as_secs_f64() * 1e3;
                 eprintln!(
                     "@{}: {} Cranelift instructions, compiled in {:.2} ms",
                     p.name,
@@ -143,6 +152,7 @@ fn compile(file: &Path, emit: bool) -> ExitCode {
             }
         }
     }
+    eprintln!("compiled in {total:.2} ms in all");
     if ok {
         ExitCode::SUCCESS
     } else {
