@@ -124,6 +124,19 @@ impl Value {
             }
         }
     }
+    /// The immediate for a value, when the text form has one (scalars and vectors); the
+    /// inverse of [`Value::from_const`].
+    pub fn to_const(&self) -> Option<Const> {
+        let sc = |s: &Scalar| ScalarConst {
+            ty: s.ty(),
+            bits: s.bits(),
+        };
+        match self {
+            Value::S(s) => Some(Const::Scalar(sc(s))),
+            Value::V(..) => Some(Const::Vector(self.lanes().iter().map(sc).collect())),
+            _ => None,
+        }
+    }
     pub fn f32x3(v: [f32; 3]) -> Value {
         Value::V(
             [

@@ -4,9 +4,9 @@
 
 use crate::cfg::{def, is_in_out, must_keep, predecessors, reachable, successors, uses};
 use crate::liveness;
-use rtx_interp::{eval_pure, is_pure, Scalar, Value};
+use rtx_interp::{eval_pure, is_pure, Value};
 use rtx_ir::opcodes::{OperandKind, TyRule};
-use rtx_ir::{Block, Const, Inst, Module, Opcode, Operand, Program, Reg, ScalarConst};
+use rtx_ir::{Block, Const, Inst, Module, Opcode, Operand, Program, Reg};
 
 /// A register's value at a program point.
 #[derive(Clone, Debug)]
@@ -39,19 +39,6 @@ fn meet(a: &Lat, b: &Lat) -> Lat {
         (Lat::Unreached, x) | (x, Lat::Unreached) => x.clone(),
         (Lat::Const(x), Lat::Const(y)) if same_bits(x, y) => Lat::Const(x.clone()),
         _ => Lat::Varying,
-    }
-}
-
-/// An immediate for a value, when the text form has one (scalars and vectors).
-fn to_const(v: &Value) -> Option<Const> {
-    let sc = |s: &Scalar| ScalarConst {
-        ty: s.ty(),
-        bits: s.bits(),
-    };
-    match v {
-        Value::S(s) => Some(Const::Scalar(sc(s))),
-        Value::V(..) => Some(Const::Vector(v.lanes().iter().map(sc).collect())),
-        _ => None,
     }
 }
 
@@ -144,7 +131,7 @@ pub fn const_fold(m: &mut Module, notes: &mut Vec<String>) -> bool {
                             continue;
                         }
                         if let Lat::Const(v) = &st[r.index()] {
-                            if let Some(c) = to_const(v) {
+                            if let Some(c) = v.to_const() {
                                 inst.args[i] = Operand::Imm(c);
                                 changed = true;
                             }
@@ -156,7 +143,7 @@ pub fn const_fold(m: &mut Module, notes: &mut Vec<String>) -> bool {
                     if inst.opcode != Opcode::Mov
                         || !matches!(inst.args.first(), Some(Operand::Imm(_)))
                     {
-                        if let Some(c) = to_const(&v) {
+                        if let Some(c) = v.to_const() {
                             *inst = Inst {
                                 opcode: Opcode::Mov,
                                 ty: Some(c.ty()),

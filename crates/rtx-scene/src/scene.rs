@@ -1226,7 +1226,7 @@ impl Scene {
                     return None;
                 }
                 let value = match sites.as_slice() {
-                    [(_, Binding::Value(val))] => to_const(val),
+                    [(_, Binding::Value(val))] => val.to_const(),
                     _ => None,
                 };
                 let mut scopes = 0u8;
@@ -1395,17 +1395,5 @@ impl Scene {
                 }
             }
         }
-    }
-}
-
-fn to_const(v: &rtx_interp::Value) -> Option<rtx_ir::Const> {
-    let sc = |s: &rtx_interp::Scalar| rtx_ir::ScalarConst {
-        ty: s.ty(),
-        bits: s.bits(),
-    };
-    match v {
-        rtx_interp::Value::S(s) => Some(rtx_ir::Const::Scalar(sc(s))),
-        rtx_interp::Value::V(..) => Some(rtx_ir::Const::Vector(v.lanes().iter().map(sc).collect())),
-        _ => None,
     }
 }
