@@ -20,7 +20,11 @@ struct Shear {
     s: [f64; 3],
 }
 
-fn shear(dir: [f64; 3]) -> Option<Shear> {
+/// The axes of the shear: z along the largest component of the direction, x and y the
+/// others, swapped when z points backwards to keep the winding. `None` for a zero or
+/// non-finite direction. (f32 components convert to f64 exactly, so both precisions choose
+/// the same axes.)
+fn axes(dir: [f64; 3]) -> Option<[usize; 3]> {
     let a = dir.map(f64::abs);
     let kz = if a[0] > a[1] {
         if a[0] > a[2] {
@@ -36,11 +40,16 @@ fn shear(dir: [f64; 3]) -> Option<Shear> {
     if dir[kz] == 0.0 || !dir[kz].is_finite() {
         return None;
     }
-    let mut kx = (kz + 1) % 3;
-    let mut ky = (kx + 1) % 3;
-    if dir[kz] < 0.0 {
-        std::mem::swap(&mut kx, &mut ky);
-    }
+    let (kx, ky) = ((kz + 1) % 3, (kz + 2) % 3);
+    Some(if dir[kz] < 0.0 {
+        [ky, kx, kz]
+    } else {
+        [kx, ky, kz]
+    })
+}
+
+fn shear(dir: [f64; 3]) -> Option<Shear> {
+    let [kx, ky, kz] = axes(dir)?;
     Some(Shear {
         k: [kx, ky, kz],
         s: [dir[kx] / dir[kz], dir[ky] / dir[kz], 1.0 / dir[kz]],
@@ -56,26 +65,7 @@ pub fn intersect_f32(
     tmin: f32,
     tmax: f32,
 ) -> Option<TriangleHit> {
-    let a = dir.map(f32::abs);
-    let kz = if a[0] > a[1] {
-        if a[0] > a[2] {
-            0
-        } else {
-            2
-        }
-    } else if a[1] > a[2] {
-        1
-    } else {
-        2
-    };
-    if dir[kz] == 0.0 || !dir[kz].is_finite() {
-        return None;
-    }
-    let mut kx = (kz + 1) % 3;
-    let mut ky = (kx + 1) % 3;
-    if dir[kz] < 0.0 {
-        std::mem::swap(&mut kx, &mut ky);
-    }
+    let [kx, ky, kz] = axes(dir.map(|x| x as f64))?;
     let sx = dir[kx] / dir[kz];
     let sy = dir[ky] / dir[kz];
     let sz = 1.0 / dir[kz];
