@@ -3,7 +3,7 @@
 use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
 use crate::scope::{validate, Tables};
-use crate::traverse::{walk, HitFilter, QueryHit, QueryVisitor, SceneHost};
+use crate::traverse::{walk, QueryHit, QueryHooks, QueryVisitor, SceneHost};
 use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
@@ -27,7 +27,7 @@ pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;
 type PrimBoxes = (Vec<(u32, u32)>, Vec<Aabb>);
 
 /// A query function of [`Context::with_queries`].
-pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<HitFilter>) -> Result<Option<QueryHit>, HostError>
+pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<&mut dyn QueryHooks>) -> Result<Option<QueryHit>, HostError>
     + Sync
     + 'q;
 
@@ -462,13 +462,13 @@ impl Context {
     }
 
     /// Runs `f` with a query function over the built structures, set up once: what a
-    /// compiled backend's trace calls use. `any` stops at the first accepted hit; a filter,
-    /// when given, decides each candidate as an any hit program would.
+    /// compiled backend's trace calls use. `any` stops at the first accepted hit; hooks,
+    /// when given, decide each candidate as any hit and intersection programs would.
     pub fn with_queries<R>(&self, f: impl FnOnce(&Queries) -> R) -> R {
         let tables = Tables::new(self);
         let host = SceneHost::new(self, &tables);
-        let q = |root: NodeHandle, ray: &Ray, any: bool, filter: Option<HitFilter>| {
-            self.query_filtered(&host, root, ray, any, filter)
+        let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
+            self.query_filtered(&host, root, ray, any, hooks)
         };
         f(&q)
     }
@@ -505,13 +505,14 @@ impl Context {
         root: NodeHandle,
         ray: &Ray,
         any: bool,
-        filter: Option<HitFilter>,
+        hooks: Option<&mut dyn QueryHooks>,
     ) -> Result<Option<QueryHit>, HostError> {
         let mut v = QueryVisitor {
+            ray: *ray,
             tmax: ray.tmax,
             any,
             hit: None,
-            filter,
+            hooks,
         };
         walk(host, &mut v, root.0, ray, None).map_err(|t| HostError::new(t.to_string()))?;
         Ok(v.hit)

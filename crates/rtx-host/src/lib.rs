@@ -23,8 +23,11 @@ pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
 pub use launch::{LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH};
-pub use rtx_interp::{Ray, Scalar, Value};
-pub use traverse::{triangle_attributes, AnyHit, HitFilter, QueryHit, TriangleAttributes};
+pub use rtx_interp::{Ray, Scalar, Transform, Value};
+pub use traverse::{
+    triangle_attributes, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks, Reported,
+    TriangleAttributes,
+};
 
 /// An error from the host API or a launch. The message names the objects involved.
 #[derive(Clone, Debug, PartialEq)]

@@ -257,13 +257,18 @@ impl Visitor for InterpVisitor<'_, '_> {
     }
 }
 
-/// The closest (or any) built-in triangle hit of a fixed-function query.
+/// The closest (or any) hit of a query: a built-in triangle, or a primitive of programmable
+/// geometry whose intersection program reported it (through [`QueryHooks`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QueryHit {
     pub t: f64,
     pub primitive: u32,
     pub instance: InstanceHandle,
+    /// Built-in triangles only (zero for programmable geometry).
     pub barycentrics: [f32; 2],
+    /// The material slot of the instance that the hit reports: the mesh's per-triangle
+    /// material, or what `report_intersection` named.
+    pub material: u32,
 }
 
 /// What an any hit filter decides for a candidate (`ignore_intersection`,
@@ -275,14 +280,61 @@ pub enum AnyHit {
     Terminate,
 }
 
-/// Decides each candidate hit of a filtered query, given the closest distance so far.
-pub type HitFilter<'f> = &'f mut dyn FnMut(&QueryHit, f64) -> AnyHit;
+/// A primitive of programmable geometry that traversal reached, for
+/// [`QueryHooks::programmable`].
+#[derive(Clone, Copy, Debug)]
+pub struct ProgrammableCandidate {
+    pub intersection: ProgId,
+    pub primitive: u32,
+    pub instance: InstanceHandle,
+    /// The ray in the primitive's object space (the transforms above it applied).
+    pub ray: Ray,
+    /// The product of the transforms above the primitive, if any.
+    pub transform: Option<Transform>,
+}
+
+/// What an intersection program did with one candidate: the hit it accepted last (its
+/// distance and material slot), if any, and whether the ray terminates.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reported {
+    pub hit: Option<(f64, u32)>,
+    pub terminate: bool,
+}
+
+/// What a query calls for each candidate, so that a compiled backend can run the any hit
+/// and intersection programs of a programmed `trace` on the host's traversal.
+pub trait QueryHooks {
+    /// Decides a built-in triangle hit within the ray's interval; `ray` is in the
+    /// triangle's object space (under `transform`) and `tmax` is the closest distance
+    /// accepted so far.
+    fn triangle(
+        &mut self,
+        hit: &QueryHit,
+        ray: &Ray,
+        transform: Option<&Transform>,
+        tmax: f64,
+    ) -> AnyHit;
+    /// Runs the intersection program of a candidate, with `tmax` the closest distance so
+    /// far. An error stops the query.
+    fn programmable(&mut self, c: &ProgrammableCandidate, tmax: f64) -> Result<Reported, String>;
+}
 
 pub(crate) struct QueryVisitor<'f> {
+    /// The world-space ray (its tmax is not updated; `tmax` is).
+    pub ray: Ray,
     pub tmax: f64,
     pub any: bool,
     pub hit: Option<QueryHit>,
-    pub filter: Option<HitFilter<'f>>,
+    pub hooks: Option<&'f mut dyn QueryHooks>,
+}
+
+impl QueryVisitor<'_> {
+    fn object_ray(&self, xf: &Option<Transform>) -> Ray {
+        match xf {
+            Some(t) => transform_ray(&self.ray, t),
+            None => self.ray,
+        }
+    }
 }
 
 impl Visitor for QueryVisitor<'_> {
@@ -303,10 +355,17 @@ impl Visitor for QueryVisitor<'_> {
             primitive: hit.primitive,
             instance,
             barycentrics: bary,
+            material: hit.material,
         };
-        let decision = match &mut self.filter {
-            Some(f) => f(&candidate, self.tmax),
-            None => AnyHit::Accept,
+        let decision = match self.hooks.is_some() {
+            true => {
+                let ray = self.object_ray(&hit.transform);
+                let tmax = self.tmax;
+                self.hooks.as_mut().map_or(AnyHit::Accept, |h| {
+                    h.triangle(&candidate, &ray, hit.transform.as_ref(), tmax)
+                })
+            }
+            false => AnyHit::Accept,
         };
         if decision == AnyHit::Ignore {
             return Ok(Flow::Continue);
@@ -319,10 +378,42 @@ impl Visitor for QueryVisitor<'_> {
             Flow::Continue
         })
     }
-    fn programmable(&mut self, _: Candidate, geometry: &str) -> Result<Flow, Trap> {
-        Err(Trap::Host(format!(
-            "a fixed-function query can only intersect built-in triangles; geometry `{geometry}` is programmable (launch a ray program instead)"
-        )))
+    fn programmable(&mut self, c: Candidate, geometry: &str) -> Result<Flow, Trap> {
+        let ray = self.object_ray(&c.transform);
+        let tmax = self.tmax;
+        let Some(hooks) = self.hooks.as_mut() else {
+            return Err(Trap::Host(format!(
+                "a fixed-function query can only intersect built-in triangles; geometry `{geometry}` is programmable (launch a ray program instead)"
+            )));
+        };
+        let instance = InstanceHandle(c.scope.geometry_instance.unwrap_or(0));
+        let r = hooks
+            .programmable(
+                &ProgrammableCandidate {
+                    intersection: c.intersection,
+                    primitive: c.primitive,
+                    instance,
+                    ray,
+                    transform: c.transform,
+                },
+                tmax,
+            )
+            .map_err(Trap::Host)?;
+        if let Some((t, material)) = r.hit {
+            self.tmax = t;
+            self.hit = Some(QueryHit {
+                t,
+                primitive: c.primitive,
+                instance,
+                barycentrics: [0.0; 2],
+                material,
+            });
+        }
+        Ok(if r.terminate || (self.any && r.hit.is_some()) {
+            Flow::Terminate
+        } else {
+            Flow::Continue
+        })
     }
     fn selector(
         &mut self,

@@ -126,6 +126,7 @@ pub mod env {
     pub const PAYLOAD: i32 = offset_of!(Env, payload) as i32;
     pub const RAY_TYPE: i32 = offset_of!(Env, ray_type) as i32;
     pub const DECISION: i32 = offset_of!(Env, decision) as i32;
+    pub const XFORMS: i32 = offset_of!(Env, xforms) as i32;
 }
 
 /// What the function needs from the driver besides the frame and the environment.
@@ -138,6 +139,8 @@ pub struct Imports {
     pub atom: cranelift_codegen::ir::FuncRef,
     pub tex: cranelift_codegen::ir::FuncRef,
     pub trace: cranelift_codegen::ir::FuncRef,
+    pub potential: cranelift_codegen::ir::FuncRef,
+    pub report: cranelift_codegen::ir::FuncRef,
     /// First component slab of each attribute in the attribute block (by AttrId).
     pub attr_slabs: Vec<Option<u32>>,
     /// The scene has no Transform node: `xform` is the identity.
@@ -638,7 +641,112 @@ impl Gen<'_, '_> {
                 }
                 return Ok(());
             }
+            StAttr => {
+                // The candidate's pending attributes: the block `env.attrs` points to.
+                let Operand::Attr(a) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let start = self.imports.attr_slabs[a.index()].ok_or_else(unsupported)?;
+                let v = self.operand(inst, 1)?;
+                let comps =
+                    components(self.m, inst.ty.ok_or_else(unsupported)?).ok_or_else(unsupported)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::ATTRS);
+                for (k, s) in comps.iter().enumerate() {
+                    let ty = vec_ty(*s);
+                    for h in 0..HALVES {
+                        let off = ((start + k as u32) * SLAB + 16 * h as u32) as i32;
+                        let old = self.b.ins().load(ty, self.flags, base, off);
+                        let x = self.as_ty(v[k][h], ty);
+                        let new = self.blend(self.mask[h], x, old);
+                        self.b.ins().store(self.flags, new, base, off);
+                    }
+                }
+                return Ok(());
+            }
+            PotentialIntersection | ReportIntersection => {
+                if inst.opcode == PotentialIntersection && elem != Some(ScalarType::F32) {
+                    return Err("`potential_intersection.f64` is not handled by the JIT yet".into());
+                }
+                // Through the host, which keeps each lane's pending distance and closest
+                // hit; a report also runs the any hit program and may retire lanes (faults,
+                // or terminate_ray, which ends the intersection program too).
+                let x = self.operand(inst, 0)?;
+                let scratch = self.l.scratch;
+                self.store_comp(scratch, x[0]);
+                let mask = self.mask_bits();
+                let zero = self.b.ins().iconst(types::I32, 0);
+                let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+                let out_ptr = self.b.ins().iadd_imm_s(self.frame, (scratch + SLAB) as i64);
+                let f = if inst.opcode == PotentialIntersection {
+                    self.imports.potential
+                } else {
+                    self.imports.report
+                };
+                let call = self
+                    .b
+                    .ins()
+                    .call(f, &[self.env, zero, mask, in_ptr, out_ptr]);
+                let stopped = self.b.inst_results(call)[0];
+                self.retire(stopped);
+                vec![self.load_comp(scratch + SLAB, ScalarType::Pred)]
+            }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
+            Xform if elem == Some(ScalarType::F32) => {
+                // Each lane's matrices, rounded to f32, in 24 slabs: object to world then
+                // world to object, 3x4 row-major. Normals use the other matrix's linear
+                // part transposed. Sums run left to right without FMA, as the interpreter's.
+                let Operand::Xform(k) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                use rtx_ir::XformKind as X;
+                let (first, point, transpose) = match k {
+                    X::PointToWorld => (0, true, false),
+                    X::VectorToWorld => (0, false, false),
+                    X::NormalToWorld => (12, false, true),
+                    X::PointToObject => (12, true, false),
+                    X::VectorToObject => (12, false, false),
+                    X::NormalToObject => (0, false, true),
+                };
+                let v = self.operand(inst, 1)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::XFORMS);
+                let mut out = std::vec::Vec::new();
+                for i in 0..3usize {
+                    let acc: Comp = std::array::from_fn(|h| {
+                        let mut acc = None;
+                        for j in 0..4usize {
+                            if j == 3 && !point {
+                                break;
+                            }
+                            let e = if transpose { j * 4 + i } else { i * 4 + j };
+                            let r = self.b.ins().load(
+                                types::F32X4,
+                                self.flags,
+                                base,
+                                ((first + e) * LANES * 4 + 16 * h) as i32,
+                            );
+                            let term = if j == 3 {
+                                r
+                            } else {
+                                let x = self.as_ty(v[j][h], types::F32X4);
+                                self.b.ins().fmul(r, x)
+                            };
+                            acc = Some(match acc {
+                                None => term,
+                                Some(a) => self.b.ins().fadd(a, term),
+                            });
+                        }
+                        acc.unwrap()
+                    });
+                    out.push(acc);
+                }
+                out
+            }
             Trace => return self.trace(inst),
             GetField | SetField => {
                 let Operand::Field(f) = inst.args[1] else {

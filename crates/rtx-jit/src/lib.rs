@@ -56,20 +56,65 @@ pub(crate) struct Env {
     hit_t: *const u32,
     prim: *const u32,
     /// The attribute slabs (see `Compiled::attr_slabs`).
-    attrs: *const u32,
+    attrs: *mut u32,
     /// The caller's payload register slabs.
     payload: *mut u8,
     ray_type: u32,
     _pad: u32,
     /// Any hit programs: per lane 0 accept, 1 ignore, 2 terminate.
     decision: *mut u32,
+    /// Intersection programs: the candidates' protocol state.
+    isect: *mut IsectCx,
+    /// Each lane's transform for `xform` (see `xform_slabs`).
+    xforms: *const u32,
+}
+
+/// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
+/// row-major object-to-world matrix then the world-to-object one (identity for `None`).
+fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32> {
+    let mut out = vec![0u32; 24 * LANES];
+    for (lane, t) in xf.iter().enumerate() {
+        let t = t.unwrap_or(rtx_interp::Transform::IDENTITY);
+        for (m, mat) in [t.object_to_world, t.world_to_object].iter().enumerate() {
+            for i in 0..3 {
+                for j in 0..4 {
+                    out[(m * 12 + i * 4 + j) * LANES + lane] = (mat[i][j] as f32).to_bits();
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The intersection protocol's state for the lanes of one intersection program's run
+/// (see `ir-spec/README.md`, "The intersection protocol").
+struct IsectCx {
+    /// The object-space ray of each lane's candidate; its tmax is the closest distance at
+    /// the candidate's start.
+    rays: [Option<rtx_host::Ray>; LANES],
+    instance: [rtx_host::InstanceHandle; LANES],
+    primitive: [u32; LANES],
+    transform: [Option<rtx_host::Transform>; LANES],
+    /// The closest distance accepted so far (shrinks as reports are accepted).
+    tmax: [f64; LANES],
+    /// What `potential_intersection` opened and no report has consumed yet.
+    pending: [Option<f64>; LANES],
+    /// The last accepted report: distance and material slot.
+    accepted: [Option<(f64, u32)>; LANES],
+    terminated: u32,
+    ray_type: u32,
+    payload: *mut u8,
+    /// The pending attribute slabs (the intersection program's `env.attrs`) and the
+    /// accepted hit's copy of them.
+    pending_attrs: *const u32,
+    committed: Vec<u32>,
 }
 
 /// What host calls need: the buffers and textures bound for the program, where faults go,
 /// and for `trace` the launch's tracing context.
 struct HostCx<'a> {
-    buffers: Vec<Option<&'a Buffer>>,
-    textures: Vec<Option<(&'a rtx_host::TextureSampler, &'a Buffer)>>,
+    buffers: &'a [Option<&'a Buffer>],
+    textures: &'a [Option<(&'a rtx_host::TextureSampler, &'a Buffer)>],
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
     trace: Option<&'a TraceCx<'a>>,
@@ -82,13 +127,20 @@ type Query<'q> = rtx_host::Queries<'q>;
 struct TraceCx<'a> {
     ctx: &'a Context,
     query: &'a Query<'a>,
-    programs: std::collections::HashMap<ProgId, Compiled>,
+    programs: std::collections::HashMap<ProgId, std::sync::Arc<Compiled>>,
     max_depth: u32,
+    /// Slabs of the module's attribute block (the same in every program).
+    attr_total: u32,
+    /// No programmable geometry: queries need no intersection hooks.
+    triangle_only: bool,
+    /// Some Transform node exists: queries record each hit's transform.
+    has_transforms: bool,
     /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
     /// material slot some instance lacks).
     filter_needed: Vec<bool>,
-    /// Bindings per scope chain, resolved once per launch (they cannot change during it).
-    bound: Mutex<std::collections::HashMap<Vec<Object>, std::sync::Arc<Bound<'a>>>>,
+    /// Bindings per scope chain, resolved before the launch (they cannot change during it),
+    /// so that calls look them up without a lock.
+    bound: std::collections::HashMap<ChainKey, Bound<'a>>,
     error: Mutex<Option<String>>,
     rays: std::sync::atomic::AtomicU64,
 }
@@ -332,10 +384,14 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let prog = m.program(p);
     if !matches!(
         prog.kind,
-        ProgramKind::RayGen | ProgramKind::ClosestHit | ProgramKind::AnyHit | ProgramKind::Miss
+        ProgramKind::RayGen
+            | ProgramKind::ClosestHit
+            | ProgramKind::AnyHit
+            | ProgramKind::Miss
+            | ProgramKind::Intersection
     ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation, closest hit, any hit and miss programs only so far",
+            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit and miss programs only so far",
             prog.name
         )));
     }
@@ -383,6 +439,8 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     jb.symbol("rtx_atom", host_atom as *const u8);
     jb.symbol("rtx_tex", host_tex as *const u8);
     jb.symbol("rtx_trace", host_trace as *const u8);
+    jb.symbol("rtx_potential", host_potential as *const u8);
+    jb.symbol("rtx_report", host_report as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -409,6 +467,12 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let tr = module
         .declare_function("rtx_trace", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let po = module
+        .declare_function("rtx_potential", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let rp = module
+        .declare_function("rtx_report", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -423,6 +487,8 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let at_ref = module.declare_func_in_func(at, &mut ctx.func);
     let tx_ref = module.declare_func_in_func(tx, &mut ctx.func);
     let tr_ref = module.declare_func_in_func(tr, &mut ctx.func);
+    let po_ref = module.declare_func_in_func(po, &mut ctx.func);
+    let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -431,6 +497,8 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
         atom: at_ref,
         tex: tx_ref,
         trace: tr_ref,
+        potential: po_ref,
+        report: rp_ref,
         attr_slabs: attr_slabs.clone(),
         no_transforms,
     };
@@ -464,9 +532,151 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     })
 }
 
+/// Why a program was compiled, and what it cost (`rtxc render --explain-recompile`).
+#[derive(Clone, Debug)]
+pub struct CompileEvent {
+    pub program: String,
+    pub reason: String,
+    pub time: Duration,
+}
+
+/// Compiled programs kept across launches, keyed by the module's text and the
+/// specialisation key (whether `xform` is the identity because the scene has no Transform
+/// node). Variable values are not part of the key: changing one never recompiles.
+#[derive(Default)]
+pub struct Cache {
+    entries: Mutex<std::collections::HashMap<(u64, ProgId, bool), std::sync::Arc<Compiled>>>,
+    events: Mutex<Vec<CompileEvent>>,
+    hits: std::sync::atomic::AtomicU64,
+}
+
+/// The module's fingerprint: a hash of its printed text.
+fn fingerprint(v: &Verified) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    rtx_ir::print_module(v.module()).hash(&mut h);
+    h.finish()
+}
+
+impl Cache {
+    pub fn new() -> Cache {
+        Cache::default()
+    }
+
+    /// Program `p` compiled for this specialisation, from the cache when it is there.
+    pub fn get(
+        &self,
+        v: &Verified,
+        fp: u64,
+        p: ProgId,
+        no_transforms: bool,
+    ) -> Result<std::sync::Arc<Compiled>, JitError> {
+        let key = (fp, p, no_transforms);
+        let reason = {
+            let entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(c) = entries.get(&key) {
+                self.hits.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                return Ok(c.clone());
+            }
+            let name = &v.module().program(p).name;
+            if entries.contains_key(&(fp, p, !no_transforms)) {
+                if no_transforms {
+                    "the scene no longer has Transform nodes, so `xform` becomes the identity"
+                        .to_string()
+                } else {
+                    "the scene now has Transform nodes, so `xform` reads each hit's transform"
+                        .to_string()
+                }
+            } else if entries.keys().any(|k| k.0 != fp) && !entries.is_empty() {
+                format!("the module changed (@{name} is not cached for its new text)")
+            } else {
+                "first use".to_string()
+            }
+        };
+        let c = std::sync::Arc::new(compile_with(v, p, no_transforms)?);
+        self.events
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(CompileEvent {
+                program: v.module().program(p).name.clone(),
+                reason,
+                time: c.compile_time,
+            });
+        self.entries
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key, c.clone());
+        Ok(c)
+    }
+
+    /// Every compile so far, in order.
+    pub fn events(&self) -> Vec<CompileEvent> {
+        self.events
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// How many requests the cache answered without compiling.
+    pub fn hits(&self) -> u64 {
+        self.hits.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
 /// The binding `name` has for a program running with the objects `chain`, first to last.
 fn binding_in<'c>(ctx: &'c Context, chain: &[Object], name: &str) -> Option<&'c Binding> {
     chain.iter().find_map(|o| ctx.get(*o, name))
+}
+
+/// A program's scope chain in a launch: the program, then for hit and intersection
+/// programs the geometry instance and the material or geometry, then the context.
+type ChainKey = (ProgId, Option<(rtx_host::InstanceHandle, Object)>);
+
+fn chain_of(k: &ChainKey) -> Vec<Object> {
+    let mut c = vec![Object::Program(k.0)];
+    if let Some((i, o)) = k.1 {
+        c.push(Object::Instance(i));
+        c.push(o);
+    }
+    c.push(Object::Context);
+    c
+}
+
+/// Every chain a launch of `raygen` can call a program with, bound.
+fn bind_all<'c>(
+    ctx: &'c Context,
+    c: &Compiled,
+    raygen: ProgId,
+) -> std::collections::HashMap<ChainKey, Bound<'c>> {
+    let mut keys: Vec<ChainKey> = vec![(raygen, None)];
+    for rt in 0..ctx.ray_type_count() {
+        if let Some(p) = ctx.miss_program(rt) {
+            keys.push((p, None));
+        }
+    }
+    for i in 0..ctx.instance_count() {
+        let ih = rtx_host::InstanceHandle(i as u32);
+        let inst = ctx.instance(ih);
+        if let rtx_host::GeometryKind::Programmable { intersection, .. } =
+            &ctx.geometry(inst.geometry).kind
+        {
+            keys.push((*intersection, Some((ih, Object::Geometry(inst.geometry)))));
+        }
+        for &m in &inst.materials {
+            for rt in 0..ctx.ray_type_count() {
+                let (ch, ah) = ctx.material(m).hit_programs(rt);
+                for p in [ch, ah].into_iter().flatten() {
+                    keys.push((p, Some((ih, Object::Material(m)))));
+                }
+            }
+        }
+    }
+    keys.into_iter()
+        .map(|k| {
+            let b = bind(ctx, c, &chain_of(&k));
+            (k, b)
+        })
+        .collect()
 }
 
 /// A program's variables, buffers and textures for one scope chain.
@@ -527,53 +737,72 @@ fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
 
 type LaneFaults = [Option<(u32, [u32; 3])>; LANES];
 
-/// Runs compiled `program` for the lanes in `gmask`: each lane's ray (with `tmax` as the
-/// ray's tmax), hit (`None` for a miss) and the caller's payload slabs. Returns the lanes'
+/// How a program is called: which lanes, with what ray, hit and attributes.
+struct Call<'c> {
+    program: ProgId,
+    /// The instance and material or geometry the program runs with.
+    with: Option<(rtx_host::InstanceHandle, Object)>,
+    mask: u32,
+    rays: &'c [Option<rtx_host::Ray>; LANES],
+    hits: &'c [Option<rtx_host::QueryHit>; LANES],
+    /// The tmax each lane's program sees.
+    tmax: &'c [f64; LANES],
+    /// Attribute slabs to pass as they are (programmable hits and any hit programs run from
+    /// a report); otherwise triangle hits' attributes are computed.
+    attrs: Option<&'c [u32]>,
+    /// What `xform` applies in each lane.
+    transforms: &'c [Option<rtx_host::Transform>; LANES],
+    payload: *mut u8,
+    ray_type: u32,
+    decision: *mut u32,
+    isect: *mut IsectCx,
+}
+
+/// Runs a compiled program for the lanes of `call`, on a fresh frame. Returns the lanes'
 /// exceptions.
-#[allow(clippy::too_many_arguments)]
 fn call_program<'a>(
     tc: &'a TraceCx<'a>,
     hc: &HostCx<'a>,
     caller: &mut Env,
-    program: ProgId,
-    chain: &[Object],
-    gmask: u32,
-    rays: &[Option<rtx_host::Ray>; LANES],
-    hits: &[Option<rtx_host::QueryHit>; LANES],
-    tmax: &[f64; LANES],
-    payload: *mut u8,
-    ray_type: u32,
-    decision: *mut u32,
+    call: &Call,
 ) -> Result<LaneFaults, String> {
-    let Some(callee) = tc.programs.get(&program) else {
-        return Err(format!("program {} was not compiled", program.0));
+    let Some(callee) = tc.programs.get(&call.program) else {
+        return Err(format!("program {} was not compiled", call.program.0));
     };
-    let bound = {
-        let mut cache = tc.bound.lock().unwrap_or_else(|p| p.into_inner());
-        cache
-            .entry(chain.to_vec())
-            .or_insert_with(|| std::sync::Arc::new(bind(tc.ctx, callee, chain)))
-            .clone()
+    let Some(bound) = tc.bound.get(&(call.program, call.with)) else {
+        return Err(format!(
+            "internal error: no bindings for the scope chain {:?}",
+            chain_of(&(call.program, call.with))
+        ));
     };
     let mut ray_slabs = [0u32; 8 * LANES];
     let mut hit_t = [0u32; LANES];
     let mut prim = [0u32; LANES];
-    let mut attrs = vec![0u32; callee.attr_total.max(1) as usize * LANES];
+    let mut attrs = match call.attrs {
+        Some(a) => a.to_vec(),
+        None => vec![0u32; callee.attr_total.max(1) as usize * LANES],
+    };
+    if attrs.len() < callee.attr_total.max(1) as usize * LANES {
+        attrs.resize(callee.attr_total.max(1) as usize * LANES, 0);
+    }
     let m = tc.ctx.module();
     for lane in 0..LANES {
-        if gmask & (1 << lane) == 0 {
+        if call.mask & (1 << lane) == 0 {
             continue;
         }
-        let Some(r) = rays[lane] else { continue };
+        let Some(r) = call.rays[lane] else { continue };
         for k in 0..3 {
             ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
             ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
         }
         ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
-        ray_slabs[7 * LANES + lane] = (tmax[lane] as f32).to_bits();
-        let Some(h) = hits[lane] else { continue };
+        ray_slabs[7 * LANES + lane] = (call.tmax[lane] as f32).to_bits();
+        let Some(h) = call.hits[lane] else { continue };
         hit_t[lane] = (h.t as f32).to_bits();
         prim[lane] = h.primitive;
+        if call.attrs.is_some() {
+            continue;
+        }
         let inst = tc.ctx.instance(h.instance);
         if let rtx_host::GeometryKind::Triangles(mesh) = &tc.ctx.geometry(inst.geometry).kind {
             let ta = rtx_host::triangle_attributes(
@@ -602,16 +831,25 @@ fn call_program<'a>(
     let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
     let base = frame.as_mut_ptr() as *mut u8;
     for lane in 0..LANES {
-        let pc = if gmask & (1 << lane) != 0 { 0 } else { EXIT };
+        let pc = if call.mask & (1 << lane) != 0 {
+            0
+        } else {
+            EXIT
+        };
         // SAFETY: the PC slab lies inside the frame.
         unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
     let mut chc = HostCx {
-        buffers: bound.buffers.clone(),
-        textures: bound.textures.clone(),
+        buffers: &bound.buffers,
+        textures: &bound.textures,
         faults: [None; LANES],
         trace: hc.trace,
     };
+    let xforms = xform_slabs(call.transforms);
+    if !call.isect.is_null() {
+        // SAFETY: the caller's intersection state outlives the call.
+        unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
+    }
     let mut cenv = Env {
         launch_index: caller.launch_index,
         launch_dim: caller.launch_dim,
@@ -623,11 +861,13 @@ fn call_program<'a>(
         ray: ray_slabs.as_ptr(),
         hit_t: hit_t.as_ptr(),
         prim: prim.as_ptr(),
-        attrs: attrs.as_ptr(),
-        payload,
-        ray_type,
+        attrs: attrs.as_mut_ptr(),
+        payload: call.payload,
+        ray_type: call.ray_type,
         _pad: 0,
-        decision,
+        decision: call.decision,
+        isect: call.isect,
+        xforms: xforms.as_ptr(),
     };
     // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
     unsafe { (callee.func)(base, &mut cenv) };
@@ -638,26 +878,323 @@ fn call_program<'a>(
     Ok(chc.faults)
 }
 
-/// The material a hit reports: the instance's slot from the mesh's material list (slot 0
-/// without one), or the slot when the instance lacks it.
+/// The material of a hit's slot, or the slot when the instance lacks it.
 fn material_of(ctx: &Context, h: &rtx_host::QueryHit) -> Result<rtx_host::MaterialHandle, u32> {
     let inst = ctx.instance(h.instance);
-    let slot = match &ctx.geometry(inst.geometry).kind {
-        rtx_host::GeometryKind::Triangles(m) => m
-            .material_indices
-            .as_ref()
-            .and_then(|mi| mi.get(h.primitive as usize).copied())
-            .unwrap_or(0),
-        _ => 0,
-    };
-    inst.materials.get(slot as usize).copied().ok_or(slot)
+    inst.materials
+        .get(h.material as usize)
+        .copied()
+        .ok_or(h.material)
 }
 
-/// `trace`: each masked lane's ray is traversed by the host (running the any hit program of
-/// each candidate's material, for that lane alone, when there is one), and the lanes are
-/// grouped by what they reached (a geometry instance and material, or nothing); each group
-/// runs its closest hit or miss program, compiled, on a fresh frame with the others masked,
-/// writing the caller's payload slabs in place. Returns the lanes that raised an exception.
+/// Runs an any hit program for one lane's candidate `cand` (`ray` in its object space,
+/// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
+/// decision, or the lane's exception.
+#[allow(clippy::too_many_arguments)]
+fn run_any_hit<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    lane: usize,
+    cand: &rtx_host::QueryHit,
+    ray: &rtx_host::Ray,
+    transform: Option<&rtx_host::Transform>,
+    tmax: f64,
+    attrs: Option<&[u32]>,
+    payload: *mut u8,
+    ray_type: u32,
+) -> Result<rtx_host::AnyHit, (u32, [u32; 3])> {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let mat = material_of(tc.ctx, cand)
+        .map_err(|slot| (ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]))?;
+    let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
+        return Ok(rtx_host::AnyHit::Accept);
+    };
+    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    rays[lane] = Some(*ray);
+    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    hits[lane] = Some(*cand);
+    let mut tm = [0f64; LANES];
+    tm[lane] = tmax;
+    let mut decision = [0u32; LANES];
+    let mut transforms = [None; LANES];
+    transforms[lane] = transform.copied();
+    let call = Call {
+        program: ah,
+        with: Some((cand.instance, Object::Material(mat))),
+        mask: 1 << lane,
+        rays: &rays,
+        hits: &hits,
+        tmax: &tm,
+        attrs,
+        transforms: &transforms,
+        payload,
+        ray_type,
+        decision: decision.as_mut_ptr(),
+        isect: std::ptr::null_mut(),
+    };
+    match call_program(tc, hc, caller, &call) {
+        Ok(f) => match f[lane] {
+            Some(x) => Err(x),
+            None => Ok(match decision[lane] {
+                1 => rtx_host::AnyHit::Ignore,
+                2 => rtx_host::AnyHit::Terminate,
+                _ => rtx_host::AnyHit::Accept,
+            }),
+        },
+        Err(e) => {
+            record_error(tc, e);
+            Err((0, [0; 3]))
+        }
+    }
+}
+
+fn record_error(tc: &TraceCx, e: String) {
+    let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+    err.get_or_insert(e);
+}
+
+/// `potential_intersection`: opens each masked lane's candidate at its distance if it lies
+/// in [tmin, tmax]; the answers go to the out slab.
+extern "C" fn host_potential(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    t: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: the intersection program's env and state outlive the call.
+    let ix = unsafe { &mut *(*env).isect };
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        // SAFETY: the JIT wrote one slab of distances and reads one slab of answers.
+        let t = f32::from_bits(unsafe { *t.add(lane) }) as f64;
+        let tmin = ix.rays[lane].map_or(0.0, |r| r.tmin);
+        let ok = t >= tmin && t <= ix.tmax[lane];
+        ix.pending[lane] = ok.then_some(t);
+        unsafe { *out.add(lane) = if ok { u32::MAX } else { 0 } };
+    }
+    0
+}
+
+/// `report_intersection`: runs the any hit program of the reported material for each lane
+/// with a pending candidate, and keeps the candidate unless it was ignored. Lanes that
+/// terminated or raised an exception stop (the returned mask).
+extern "C" fn host_report(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    slots: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: the intersection program's env, host context and state outlive the call.
+    let env_ref = unsafe { &mut *env };
+    let hc = unsafe { &mut *env_ref.host };
+    let ix = unsafe { &mut *env_ref.isect };
+    let Some(tc) = hc.trace else {
+        return mask;
+    };
+    let words = ix.committed.len() / LANES;
+    let mut stopped = 0u32;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        // SAFETY: one slab of material slots in, one slab of answers out.
+        unsafe { *out.add(lane) = 0 };
+        let Some(t) = ix.pending[lane].take() else {
+            continue;
+        };
+        let (Some(ray), slot) = (ix.rays[lane], unsafe { *slots.add(lane) }) else {
+            continue;
+        };
+        let cand = rtx_host::QueryHit {
+            t,
+            primitive: ix.primitive[lane],
+            instance: ix.instance[lane],
+            barycentrics: [0.0; 2],
+            material: slot,
+        };
+        // The any hit program sees the pending attributes of this lane.
+        let pending: Vec<u32> = (0..words * LANES)
+            // SAFETY: the pending block has `words` slabs.
+            .map(|i| unsafe { *ix.pending_attrs.add(i) })
+            .collect();
+        let decision = run_any_hit(
+            tc,
+            hc,
+            env_ref,
+            lane,
+            &cand,
+            &ray,
+            ix.transform[lane].as_ref(),
+            ix.tmax[lane],
+            Some(&pending),
+            ix.payload,
+            ix.ray_type,
+        );
+        let decision = match decision {
+            Ok(d) => d,
+            Err(f) => {
+                hc.faults[lane] = Some(f);
+                stopped |= 1 << lane;
+                continue;
+            }
+        };
+        if decision == rtx_host::AnyHit::Ignore {
+            continue;
+        }
+        ix.accepted[lane] = Some((t, slot));
+        ix.tmax[lane] = t;
+        for w in 0..words {
+            ix.committed[w * LANES + lane] = pending[w * LANES + lane];
+        }
+        unsafe { *out.add(lane) = u32::MAX };
+        if decision == rtx_host::AnyHit::Terminate {
+            ix.terminated |= 1 << lane;
+            stopped |= 1 << lane;
+        }
+    }
+    stopped
+}
+
+/// Runs the programs a host query of one lane meets: the any hit programs of triangle
+/// candidates and the intersection programs of programmable ones, each compiled, for that
+/// lane alone.
+struct LaneHooks<'t, 'a> {
+    tc: &'a TraceCx<'a>,
+    hc: &'t HostCx<'a>,
+    caller: &'t mut Env,
+    lane: usize,
+    ray_type: u32,
+    payload: *mut u8,
+    /// Whether triangle candidates need the any hit filter.
+    filter: bool,
+    fault: Option<(u32, [u32; 3])>,
+    /// The attribute slabs of the closest programmable hit so far (this lane's words).
+    attrs: Vec<u32>,
+    /// The transform above the closest hit so far.
+    transform: Option<rtx_host::Transform>,
+}
+
+impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
+    fn triangle(
+        &mut self,
+        cand: &rtx_host::QueryHit,
+        ray: &rtx_host::Ray,
+        transform: Option<&rtx_host::Transform>,
+        tmax: f64,
+    ) -> rtx_host::AnyHit {
+        if self.fault.is_some() {
+            return rtx_host::AnyHit::Terminate;
+        }
+        if !self.filter {
+            self.transform = transform.copied();
+            return rtx_host::AnyHit::Accept;
+        }
+        let d = match run_any_hit(
+            self.tc,
+            self.hc,
+            self.caller,
+            self.lane,
+            cand,
+            ray,
+            transform,
+            tmax,
+            None,
+            self.payload,
+            self.ray_type,
+        ) {
+            Ok(d) => d,
+            Err(f) => {
+                self.fault = Some(f);
+                rtx_host::AnyHit::Terminate
+            }
+        };
+        if d != rtx_host::AnyHit::Ignore {
+            self.transform = transform.copied();
+        }
+        d
+    }
+
+    fn programmable(
+        &mut self,
+        c: &rtx_host::ProgrammableCandidate,
+        tmax: f64,
+    ) -> Result<rtx_host::Reported, String> {
+        let stop = rtx_host::Reported {
+            hit: None,
+            terminate: true,
+        };
+        if self.fault.is_some() {
+            return Ok(stop);
+        }
+        let lane = self.lane;
+        let mut ix = IsectCx {
+            rays: [None; LANES],
+            instance: [c.instance; LANES],
+            primitive: [c.primitive; LANES],
+            transform: [c.transform; LANES],
+            tmax: [tmax; LANES],
+            pending: [None; LANES],
+            accepted: [None; LANES],
+            terminated: 0,
+            ray_type: self.ray_type,
+            payload: self.payload,
+            pending_attrs: std::ptr::null(),
+            committed: self.attrs.clone(),
+        };
+        ix.rays[lane] = Some(c.ray);
+        let rays = ix.rays;
+        let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+        hits[lane] = Some(rtx_host::QueryHit {
+            t: 0.0,
+            primitive: c.primitive,
+            instance: c.instance,
+            barycentrics: [0.0; 2],
+            material: 0,
+        });
+        let tm = [tmax; LANES];
+        let geometry = self.tc.ctx.instance(c.instance).geometry;
+        let zeros = vec![0u32; self.attrs.len()];
+        let call = Call {
+            program: c.intersection,
+            with: Some((c.instance, Object::Geometry(geometry))),
+            mask: 1 << lane,
+            rays: &rays,
+            hits: &hits,
+            tmax: &tm,
+            attrs: Some(&zeros),
+            transforms: &[c.transform; LANES],
+            payload: std::ptr::null_mut(),
+            ray_type: self.ray_type,
+            decision: std::ptr::null_mut(),
+            isect: &mut ix,
+        };
+        let faults = call_program(self.tc, self.hc, self.caller, &call)?;
+        if let Some(f) = faults[lane] {
+            self.fault = Some(f);
+            return Ok(stop);
+        }
+        if ix.accepted[lane].is_some() {
+            self.attrs = ix.committed;
+            self.transform = c.transform;
+        }
+        Ok(rtx_host::Reported {
+            hit: ix.accepted[lane],
+            terminate: ix.terminated & (1 << lane) != 0,
+        })
+    }
+}
+
+/// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
+/// and intersection programs of its candidates for that lane ([`LaneHooks`]). The lanes are
+/// then grouped by what they reached (a geometry instance and material, or nothing); each
+/// group runs its closest hit or miss program, compiled, on a fresh frame with the others
+/// masked, writing the caller's payload slabs in place. Returns the lanes that raised an
+/// exception.
 extern "C" fn host_trace(
     env: *mut Env,
     ray_type: u32,
@@ -676,10 +1213,14 @@ extern "C" fn host_trace(
     let mut fault = 0u32;
     let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
-    let record_error = |e: String| {
-        let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
-        err.get_or_insert(e);
-    };
+    let words = tc.attr_total.max(1) as usize * LANES;
+    let mut hit_attrs: Option<Vec<u32>> = None;
+    let mut hit_xf: [Option<rtx_host::Transform>; LANES] = [None; LANES];
+    let filter = tc
+        .filter_needed
+        .get(ray_type as usize)
+        .copied()
+        .unwrap_or(false);
     for lane in 0..LANES {
         if mask & (1 << lane) == 0 {
             continue;
@@ -699,79 +1240,25 @@ extern "C" fn host_trace(
             precision: ScalarType::F32,
         };
         tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let mut lane_fault: Option<(u32, [u32; 3])> = None;
-        let result = if tc
-            .filter_needed
-            .get(ray_type as usize)
-            .copied()
-            .unwrap_or(false)
-        {
-            let mut one_ray: [Option<rtx_host::Ray>; LANES] = [None; LANES];
-            one_ray[lane] = Some(ray);
-            let mut filter = |cand: &rtx_host::QueryHit, tmax: f64| -> rtx_host::AnyHit {
-                if lane_fault.is_some() {
-                    return rtx_host::AnyHit::Terminate;
-                }
-                let mat = match material_of(tc.ctx, cand) {
-                    Ok(m) => m,
-                    Err(slot) => {
-                        lane_fault =
-                            Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]));
-                        return rtx_host::AnyHit::Terminate;
-                    }
-                };
-                let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
-                    return rtx_host::AnyHit::Accept;
-                };
-                let mut one_hit: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
-                one_hit[lane] = Some(*cand);
-                let mut tm = [0f64; LANES];
-                tm[lane] = tmax;
-                let mut decision = [0u32; LANES];
-                let chain = [
-                    Object::Program(ah),
-                    Object::Instance(cand.instance),
-                    Object::Material(mat),
-                    Object::Context,
-                ];
-                match call_program(
-                    tc,
-                    hc,
-                    env_ref,
-                    ah,
-                    &chain,
-                    1 << lane,
-                    &one_ray,
-                    &one_hit,
-                    &tm,
-                    payload,
-                    ray_type,
-                    decision.as_mut_ptr(),
-                ) {
-                    Ok(f) if f[lane].is_some() => {
-                        lane_fault = f[lane];
-                        rtx_host::AnyHit::Terminate
-                    }
-                    Ok(_) => match decision[lane] {
-                        1 => rtx_host::AnyHit::Ignore,
-                        2 => rtx_host::AnyHit::Terminate,
-                        _ => rtx_host::AnyHit::Accept,
-                    },
-                    Err(e) => {
-                        record_error(e);
-                        lane_fault = Some((0, [0; 3]));
-                        rtx_host::AnyHit::Terminate
-                    }
-                }
+        let node = rtx_host::NodeHandle(word(0, lane));
+        let (result, lane_fault, attrs) = if filter || !tc.triangle_only || tc.has_transforms {
+            let mut hooks = LaneHooks {
+                tc,
+                hc,
+                caller: env_ref,
+                lane,
+                ray_type,
+                payload,
+                filter,
+                fault: None,
+                attrs: vec![0; words],
+                transform: None,
             };
-            (tc.query)(
-                rtx_host::NodeHandle(word(0, lane)),
-                &ray,
-                false,
-                Some(&mut filter),
-            )
+            let r = (tc.query)(node, &ray, false, Some(&mut hooks));
+            hit_xf[lane] = hooks.transform;
+            (r, hooks.fault, Some(hooks.attrs))
         } else {
-            (tc.query)(rtx_host::NodeHandle(word(0, lane)), &ray, false, None)
+            ((tc.query)(node, &ray, false, None), None, None)
         };
         if let Some(lf) = lane_fault {
             hc.faults[lane] = Some(lf);
@@ -781,10 +1268,23 @@ extern "C" fn host_trace(
         match result {
             Ok(h) => hits[lane] = h,
             Err(e) => {
-                record_error(e.message);
+                record_error(tc, e.message);
                 hc.faults[lane] = Some((0, [0; 3]));
                 fault |= 1 << lane;
                 continue;
+            }
+        }
+        // A programmable hit's attributes: this lane's words of its hooks' block.
+        if let (Some(h), Some(a)) = (hits[lane], attrs) {
+            let inst = tc.ctx.instance(h.instance);
+            if !matches!(
+                tc.ctx.geometry(inst.geometry).kind,
+                rtx_host::GeometryKind::Triangles(_)
+            ) {
+                let block = hit_attrs.get_or_insert_with(|| vec![0; words]);
+                for w in 0..words / LANES {
+                    block[w * LANES + lane] = a[w * LANES + lane];
+                }
             }
         }
         rays[lane] = Some(ray);
@@ -823,14 +1323,23 @@ extern "C" fn host_trace(
         let Some(program) = program else {
             continue;
         };
-        let chain: Vec<Object> = match key {
-            Some((i, m)) => vec![
-                Object::Program(program),
-                Object::Instance(i),
-                Object::Material(m),
-                Object::Context,
-            ],
-            None => vec![Object::Program(program), Object::Context],
+        let (with, attrs) = match key {
+            Some((i, m)) => {
+                let inst = tc.ctx.instance(i);
+                let programmable = !matches!(
+                    tc.ctx.geometry(inst.geometry).kind,
+                    rtx_host::GeometryKind::Triangles(_)
+                );
+                (
+                    Some((i, Object::Material(m))),
+                    if programmable {
+                        hit_attrs.as_deref()
+                    } else {
+                        None
+                    },
+                )
+            }
+            None => (None, None),
         };
         // Closest hit programs see tmax = the hit's distance, miss programs the ray's own.
         let mut tm = [0f64; LANES];
@@ -839,20 +1348,21 @@ extern "C" fn host_trace(
                 tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
             }
         }
-        match call_program(
-            tc,
-            hc,
-            env_ref,
+        let call = Call {
             program,
-            &chain,
-            gmask,
-            &rays,
-            &hits,
-            &tm,
+            with,
+            mask: gmask,
+            rays: &rays,
+            hits: &hits,
+            tmax: &tm,
+            attrs,
+            transforms: &hit_xf,
             payload,
             ray_type,
-            std::ptr::null_mut(),
-        ) {
+            decision: std::ptr::null_mut(),
+            isect: std::ptr::null_mut(),
+        };
+        match call_program(tc, hc, env_ref, &call) {
             Ok(f) => {
                 for lane in 0..LANES {
                     if let Some(x) = f[lane] {
@@ -862,7 +1372,7 @@ extern "C" fn host_trace(
                 }
             }
             Err(e) => {
-                record_error(e);
+                record_error(tc, e);
                 return mask;
             }
         }
@@ -870,15 +1380,56 @@ extern "C" fn host_trace(
     fault
 }
 
-/// Launches entry `entry` of `ctx` over `dims` with its programs compiled. Bindings are
-/// checked first, as for an interpreted launch. `trace` runs in recursive mode: the host
-/// traverses each lane's ray and calls the compiled closest hit or miss program for each
-/// group of lanes that reached the same object (no continuations or state scheduler yet).
-/// Exceptions run the entry's exception program on the interpreter for their launch indices.
+/// Launches entry `entry` of `ctx` over `dims` with its programs compiled (see
+/// [`launch_with`]); nothing is kept for the next launch.
 pub fn launch(
     ctx: &mut Context,
     entry: usize,
     dims: &[u32],
+) -> Result<(LaunchStats, Duration), JitError> {
+    launch_with(ctx, entry, dims, &Cache::new())
+}
+
+/// Every program a launch of `entry` can run that the JIT compiles: the ray generation
+/// program first, then the miss, closest hit, any hit and intersection programs, each once.
+fn programs_of(ctx: &Context, raygen: ProgId) -> Vec<ProgId> {
+    let mut out = vec![raygen];
+    let mut add = |p: ProgId| {
+        if !out.contains(&p) {
+            out.push(p);
+        }
+    };
+    for rt in 0..ctx.ray_type_count() {
+        if let Some(p) = ctx.miss_program(rt) {
+            add(p);
+        }
+        for mi in 0..ctx.material_count() {
+            let (ch, ah) = ctx
+                .material(rtx_host::MaterialHandle(mi as u32))
+                .hit_programs(rt);
+            for p in [ch, ah].into_iter().flatten() {
+                add(p);
+            }
+        }
+    }
+    for p in intersection_programs(ctx) {
+        add(p);
+    }
+    out
+}
+
+/// Launches entry `entry` of `ctx` over `dims` with its programs compiled, taking them from
+/// `cache` when they are there. Bindings are checked first, as for an interpreted launch.
+/// `trace` runs in recursive mode: the host traverses each lane's ray, running compiled any
+/// hit and intersection programs, and calls the compiled closest hit or miss program for
+/// each group of lanes that reached the same object (no continuations or state scheduler
+/// yet). Exceptions run the entry's exception program on the interpreter for their launch
+/// indices. Returns the launch's statistics and the time spent compiling.
+pub fn launch_with(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+    cache: &Cache,
 ) -> Result<(LaunchStats, Duration), JitError> {
     let Some(e) = ctx.entries().get(entry).copied() else {
         return Err(JitError(format!("entry point {entry} does not exist")));
@@ -889,32 +1440,19 @@ pub fn launch(
     let mut dim = [1u32; 3];
     dim[..dims.len()].copy_from_slice(dims);
     ctx.validate(Some(entry))?;
-    ctx.build()?;
+    let builds = ctx.build()?;
     let summary = ctx.summary();
-    let verified = ctx.verified().clone();
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
-    let raygen = compile_with(&verified, e.raygen, no_transforms)?;
+    let verified = ctx.verified();
+    let fp = fingerprint(verified);
     let mut programs = std::collections::HashMap::new();
-    let ray_types = ctx.ray_type_count();
-    for rt in 0..ray_types {
-        if let Some(p) = ctx.miss_program(rt) {
-            if let std::collections::hash_map::Entry::Vacant(v) = programs.entry(p) {
-                v.insert(compile_with(&verified, p, no_transforms)?);
-            }
-        }
-        for mi in 0..ctx.material_count() {
-            let (ch, ah) = ctx
-                .material(rtx_host::MaterialHandle(mi as u32))
-                .hit_programs(rt);
-            for p in [ch, ah].into_iter().flatten() {
-                if let std::collections::hash_map::Entry::Vacant(v) = programs.entry(p) {
-                    v.insert(compile_with(&verified, p, no_transforms)?);
-                }
-            }
-        }
+    for p in programs_of(ctx, e.raygen) {
+        programs.insert(p, cache.get(verified, fp, p, no_transforms)?);
     }
+    let raygen = programs[&e.raygen].clone();
+    let ray_types = ctx.ray_type_count();
     let compile_time = start_compile.elapsed();
     let ctx_ref: &Context = ctx;
     let result = ctx_ref.with_queries(|query| {
@@ -923,12 +1461,15 @@ pub fn launch(
             query,
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
+            attr_total: raygen.attr_total,
+            triangle_only: summary.triangle_only,
+            has_transforms: summary.has_transforms,
             filter_needed: (0..ray_types)
                 .map(|rt| {
                     summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
                 })
                 .collect(),
-            bound: Mutex::new(Default::default()),
+            bound: bind_all(ctx_ref, &raygen, e.raygen),
             error: Mutex::new(None),
             rays: std::sync::atomic::AtomicU64::new(0),
         };
@@ -949,7 +1490,7 @@ pub fn launch(
             exceptions: faults.len() as u64,
             rays,
             time,
-            builds: Vec::new(),
+            builds,
         },
         compile_time,
     ))
@@ -965,13 +1506,19 @@ fn run_groups<'a>(
     dim: [u32; 3],
 ) -> Result<(Faults, Duration), JitError> {
     let start = Instant::now();
-    let bound = bind(ctx, compiled, &[Object::Program(raygen), Object::Context]);
+    let Some(bound) = tc.bound.get(&(raygen, None)) else {
+        return Err(JitError(
+            "internal error: the ray generation program is not bound".into(),
+        ));
+    };
     let total = dim.iter().map(|&d| d as u64).product::<u64>();
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
     let faults: Mutex<Faults> = Mutex::new(Vec::new());
     let starved = std::sync::atomic::AtomicBool::new(false);
     let words = (compiled.layout.size as usize).div_ceil(16);
+    // Ray generation has no transform above it.
+    let identity = xform_slabs(&[None; LANES]);
     let run_group = |g: u64, frame: &mut Vec<u128>| {
         frame.iter_mut().for_each(|w| *w = 0);
         let base = frame.as_mut_ptr() as *mut u8;
@@ -986,8 +1533,8 @@ fn run_groups<'a>(
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
         let mut hc = HostCx {
-            buffers: bound.buffers.clone(),
-            textures: bound.textures.clone(),
+            buffers: &bound.buffers,
+            textures: &bound.textures,
             faults: [None; LANES],
             trace: Some(tc),
         };
@@ -1002,11 +1549,13 @@ fn run_groups<'a>(
             ray: std::ptr::null(),
             hit_t: std::ptr::null(),
             prim: std::ptr::null(),
-            attrs: std::ptr::null(),
+            attrs: std::ptr::null_mut(),
             payload: std::ptr::null_mut(),
             ray_type: 0,
             _pad: 0,
             decision: std::ptr::null_mut(),
+            isect: std::ptr::null_mut(),
+            xforms: identity.as_ptr(),
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
@@ -1060,13 +1609,8 @@ fn materials_may_be_missing(ctx: &Context) -> bool {
     })
 }
 
-/// What the recursive mode handles: built-in triangles, closest hit, any hit and miss programs.
+/// What the recursive mode handles: every node kind but selectors.
 fn scene_supported(summary: &rtx_host::SceneSummary) -> Result<(), JitError> {
-    if !summary.triangle_only {
-        return Err(JitError(
-            "programmable geometry (intersection programs) is not handled by the JIT yet".into(),
-        ));
-    }
     if summary.has_selectors {
         return Err(JitError(
             "selector nodes are not handled by the JIT yet".into(),
@@ -1078,26 +1622,36 @@ fn scene_supported(summary: &rtx_host::SceneSummary) -> Result<(), JitError> {
 /// Whether the JIT can run entry `entry` of this scene: its node graph and geometry are of
 /// the kinds it handles and every program it would call compiles. The error says why not.
 pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
+    supports_with(ctx, entry, &Cache::new())
+}
+
+/// [`supports`], keeping what it compiled in `cache` for the launches that follow.
+pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), JitError> {
     let Some(e) = ctx.entries().get(entry).copied() else {
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
     let summary = ctx.summary();
     scene_supported(&summary)?;
     let v = ctx.verified();
-    let no_transforms = !summary.has_transforms;
-    compile_with(v, e.raygen, no_transforms)?;
-    for rt in 0..ctx.ray_type_count() {
-        if let Some(p) = ctx.miss_program(rt) {
-            compile_with(v, p, no_transforms)?;
-        }
-        for mi in 0..ctx.material_count() {
-            let (ch, ah) = ctx
-                .material(rtx_host::MaterialHandle(mi as u32))
-                .hit_programs(rt);
-            for p in [ch, ah].into_iter().flatten() {
-                compile_with(v, p, no_transforms)?;
+    let fp = fingerprint(v);
+    for p in programs_of(ctx, e.raygen) {
+        cache.get(v, fp, p, !summary.has_transforms)?;
+    }
+    Ok(())
+}
+
+/// The intersection programs of the scene's programmable geometry, each once.
+fn intersection_programs(ctx: &Context) -> Vec<ProgId> {
+    let mut out: Vec<ProgId> = Vec::new();
+    for i in 0..ctx.instance_count() {
+        let inst = ctx.instance(rtx_host::InstanceHandle(i as u32));
+        if let rtx_host::GeometryKind::Programmable { intersection, .. } =
+            &ctx.geometry(inst.geometry).kind
+        {
+            if !out.contains(intersection) {
+                out.push(*intersection);
             }
         }
     }
-    Ok(())
+    out
 }

@@ -437,3 +437,144 @@ fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
         }
     }
 }
+
+/// Programmable spheres and a triangle under a transform: the intersection protocol (two
+/// reports per candidate, any hit ignoring one), attributes from intersection programs,
+/// `xform` under a transform, and exceptions raised inside intersection programs (a
+/// material slot the instance lacks, an out-of-range load).
+#[test]
+fn intersection_programs_match_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("spheres.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let (rg, ex) = (p(&ctx, "rg"), p(&ctx, "ex"));
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let (sphere, bounds) = (p(&ctx, "sphere"), p(&ctx, "sphere_bounds"));
+    let geo = ctx.create_geometry("spheres", 4, bounds, sphere).unwrap();
+    let m = ctx.create_material("sphere");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    ctx.set_any_hit(m, 0, Some(p(&ctx, "count"))).unwrap();
+    let flat = ctx.create_material("flat");
+    ctx.set_closest_hit(flat, 0, Some(p(&ctx, "flat"))).unwrap();
+    let wall = ctx
+        .create_triangles(
+            "wall",
+            TriangleMesh {
+                vertices: vec![[-3.0, -3.0, -2.0], [3.0, -3.0, -2.5], [0.0, 3.0, -2.0]],
+                indices: vec![[0, 1, 2]],
+                ..Default::default()
+            },
+        )
+        .unwrap();
+    let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
+    let wi = ctx.create_instance("wall", wall, vec![flat]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![si, wi], a).unwrap();
+    let xf = ctx
+        .create_transform(
+            "stretch",
+            Matrix::new([
+                [1.0, 0.0, 0.0, 0.25],
+                [0.0, 1.5, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ])
+            .unwrap(),
+            Some(gg),
+        )
+        .unwrap();
+    ctx.set(Object::Context, "top", xf).unwrap();
+    let centers = ctx.create_buffer(f4(), &[3]).unwrap();
+    for (k, c) in [
+        [-1.8, 0.0, 0.0, 0.4],
+        [-0.9, 0.0, 0.0, 0.3],
+        [0.0, 0.0, -0.5, 0.3],
+    ]
+    .iter()
+    .enumerate()
+    {
+        ctx.buffer_set(
+            centers,
+            [k as u32, 0, 0],
+            &Value::from_lanes(&c.map(Scalar::F32)),
+        )
+        .unwrap();
+    }
+    ctx.set(Object::Context, "centers", centers).unwrap();
+    let out = ctx.create_buffer(f4(), &[16]).unwrap();
+    let codes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[16])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[out, codes], &[16]);
+    // Lane i starts at object-space x = 0.25 i - 2.25 (the transform adds 0.25).
+    let code = |i: u32| ctx.buffer_get(codes, [i, 0, 0]).unwrap();
+    let out_of = |i: u32| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes().to_vec();
+    let want_codes: Vec<u32> = (0..16)
+        .map(|i| match i {
+            8..=10 => 4,  // sphere 2 reports slot 1: MATERIAL_INDEX_OUT_OF_RANGE
+            11..=14 => 2, // primitive 3 has no center: BUFFER_INDEX_OUT_OF_RANGE
+            _ => 0,
+        })
+        .collect();
+    let got_codes: Vec<u32> = (0..16).map(|i| code(i).as_u32()).collect();
+    assert_eq!(got_codes, want_codes);
+    let reports: Vec<f32> = (0..16)
+        .map(|i| match out_of(i)[3] {
+            Scalar::F32(x) => x,
+            _ => unreachable!(),
+        })
+        .collect();
+    // Sphere 0: the near root is accepted and the far one lies beyond tmax (one report).
+    // Sphere 1: the near root is ignored, the far root accepted (two reports, which = 1).
+    assert_eq!(&reports[1..4], &[1.0, 1.0, 1.0]);
+    assert_eq!(&reports[5..7], &[102.0, 102.0]);
+    // Lane 4 passes between spheres 0 and 1 and hits the wall; lane 15 misses everything.
+    assert_eq!(reports[4], 0.0);
+    assert_ne!(out_of(4)[0], Scalar::F32(0.1));
+    assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
+}
+
+/// The compile cache: a second launch compiles nothing, a new variable value neither (and
+/// is seen), and a Transform node recompiles the programs whose `xform` it changes.
+#[test]
+fn the_cache_compiles_each_program_once_per_specialisation() {
+    let (mut ctx, bufs) = nested_context();
+    let cache = rtx_jit::Cache::new();
+    rtx_jit::launch_with(&mut ctx, 0, &[9], &cache).unwrap();
+    let first = cache.events();
+    assert!(first.iter().all(|e| e.reason == "first use"), "{first:?}");
+    let names: Vec<&str> = first.iter().map(|e| e.program.as_str()).collect();
+    assert_eq!(names, ["rg", "sky", "shade", "forever"]);
+    let m = rtx_host::MaterialHandle(0);
+    ctx.set(Object::Material(m), "base", Value::f32x3([0.125, 0.5, 0.5]))
+        .unwrap();
+    rtx_jit::launch_with(&mut ctx, 0, &[9], &cache).unwrap();
+    assert_eq!(cache.events().len(), first.len());
+    assert_eq!(cache.hits(), first.len() as u64);
+    let jit = ctx.buffer(bufs[0]).map().clone();
+    ctx.launch(0, &[9]).unwrap();
+    assert!(
+        *ctx.buffer(bufs[0]).map() == jit,
+        "the new value was not seen"
+    );
+    // Put the geometry under a transform: every program is compiled again, saying why.
+    let gg = match ctx.get(Object::Context, "top") {
+        Some(Binding::Value(Value::Node(n))) => NodeHandle(*n),
+        other => panic!("{other:?}"),
+    };
+    let xf = ctx
+        .create_transform("lift", Matrix::translation([0.0, 0.0, 0.0]), Some(gg))
+        .unwrap();
+    ctx.set(Object::Context, "top", xf).unwrap();
+    rtx_jit::launch_with(&mut ctx, 0, &[9], &cache).unwrap();
+    let again = &cache.events()[first.len()..];
+    assert_eq!(again.len(), first.len());
+    assert!(
+        again
+            .iter()
+            .all(|e| e.reason.contains("now has Transform nodes")),
+        "{again:?}"
+    );
+}

@@ -1181,11 +1181,11 @@ pub struct RenderOptions<'a> {
     pub progress: &'a (dyn Fn(u64, u64) + Sync),
     /// Runs a launch instead of the interpreter (how `rtxc render --backend jit` plugs the
     /// JIT in without this crate depending on it).
-    pub launch: Option<&'a Launcher>,
+    pub launch: Option<&'a Launcher<'a>>,
 }
 
 /// A launch backend: (context, entry, launch size) to statistics.
-pub type Launcher = dyn Fn(&mut Context, usize, &[u32]) -> Result<LaunchStats, String>;
+pub type Launcher<'l> = dyn Fn(&mut Context, usize, &[u32]) -> Result<LaunchStats, String> + 'l;
 
 impl Default for RenderOptions<'_> {
     fn default() -> Self {

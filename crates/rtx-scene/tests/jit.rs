@@ -48,24 +48,27 @@ fn the_jit_renders_sibenik_like_the_interpreter_when_present() {
     assert!(a == b, "the JIT's image differs from the interpreter's");
 }
 
+/// Programmable geometry: the intersection programs run compiled, called by the host's
+/// traversal, and report through the any hit programs (figure4's shadow rays stop at the
+/// first occluder).
 #[test]
-fn what_the_jit_cannot_run_yet_is_an_error() {
-    let mut scene = rtx_scene::load(&manifest("../../examples/figure4.toml")).unwrap();
-    let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        rtx_jit::launch(ctx, entry, dims)
-            .map(|(s, _)| s)
-            .map_err(|e| e.to_string())
-    };
-    let e = scene
-        .render(&rtx_scene::RenderOptions {
-            size: Some([8, 6]),
-            launch: Some(&jit),
-            ..Default::default()
-        })
-        .err()
-        .unwrap();
-    assert!(
-        e.ends_with("programmable geometry (intersection programs) is not handled by the JIT yet"),
-        "{e}"
-    );
+fn the_jit_renders_programmable_geometry_like_the_interpreter() {
+    for (scene, size) in [
+        ("../../examples/figure4.toml", [64, 48]),
+        ("tests/scenes/figure4_tetra.toml", [40, 30]),
+    ] {
+        let (a, b, rays) = both(&manifest(scene), size);
+        assert!(
+            a == b,
+            "{scene}: the JIT's image differs from the interpreter's"
+        );
+        assert!(rays > (size[0] * size[1]) as u64, "{scene}: no shadow rays");
+    }
+}
+
+/// Transforms and a shared acceleration structure with an instance override.
+#[test]
+fn the_jit_renders_instanced_transformed_quads_like_the_interpreter() {
+    let (a, b, _) = both(&manifest("tests/scenes/instanced_quads.toml"), [40, 30]);
+    assert!(a == b, "the JIT's image differs from the interpreter's");
 }

@@ -10,6 +10,11 @@ mod render;
 mod run;
 mod trace;
 
+// glibc's malloc serialised the interpreter's many small allocations across threads
+// (futex waits: a render on 2 threads took longer than on 1); mimalloc keeps them per thread.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const EXAMPLES: &str = "\
 Examples:
   rtxc check examples/*.rtx             check programs, print diagnostics
@@ -47,8 +52,9 @@ enum Command {
     Run(run::RunArgs),
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
-    /// Compile the programs of an IR file with the JIT (ray generation, closest hit, any hit
-    /// and miss programs; the other kinds run on the interpreter so far), with compile times.
+    /// Compile the programs of an IR file with the JIT (ray generation, intersection, closest
+    /// hit, any hit and miss programs; the other kinds run on the interpreter so far), with
+    /// compile times.
     Compile {
         file: PathBuf,
         /// Print the generated Cranelift IR.
@@ -123,7 +129,10 @@ fn compile(file: &Path, emit: bool) -> ExitCode {
     let mut ok = true;
     let mut total = 0.0;
     for (i, p) in v.module().programs.iter().enumerate() {
-        if !matches!(p.kind, K::RayGen | K::ClosestHit | K::AnyHit | K::Miss) {
+        if !matches!(
+            p.kind,
+            K::RayGen | K::Intersection | K::ClosestHit | K::AnyHit | K::Miss
+        ) {
             eprintln!(
                 "@{}: {} programs run on the interpreter so far",
                 p.name,

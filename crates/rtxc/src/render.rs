@@ -35,14 +35,17 @@ pub struct RenderArgs {
     /// Print `printf` output: `all`, or only launch index `X,Y`.
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
-    /// Which executor runs the launch: `jit` (so far scenes of built-in triangles with
-    /// closest hit and miss programs), `interp` (the reference interpreter), or `auto`: the
-    /// JIT when it can run the scene, else the interpreter, saying why.
+    /// Which executor runs the launch: `jit` (every node kind but selectors; programs of
+    /// every kind but visit, callables and f64), `interp` (the reference interpreter), or
+    /// `auto`: the JIT when it can run the scene, else the interpreter, saying why.
     #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp"])]
     pub backend: String,
     /// Print build and launch statistics.
     #[arg(long)]
     pub stats: bool,
+    /// Print each JIT compile: the program, why it was compiled, and how long it took.
+    #[arg(long)]
+    pub explain_recompile: bool,
 }
 
 pub(crate) fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -92,10 +95,12 @@ pub fn run(a: RenderArgs) -> ExitCode {
         }
     };
     scene.ctx.config.threads = a.threads;
+    // Programs compiled to check support are kept for the launches (one per sample).
+    let cache = rtx_jit::Cache::new();
     let use_jit = match a.backend.as_str() {
         "jit" => true,
         "interp" => false,
-        _ => match rtx_jit::supports(&scene.ctx, a.entry) {
+        _ => match rtx_jit::supports_with(&scene.ctx, a.entry, &cache) {
             Ok(()) => true,
             Err(e) => {
                 eprintln!("note: rendering with the interpreter: {e}");
@@ -130,7 +135,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         pb.set_position(done);
     };
     let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        rtx_jit::launch(ctx, entry, dims)
+        rtx_jit::launch_with(ctx, entry, dims, &cache)
             .map(|(stats, _)| stats)
             .map_err(|e| format!("JIT: {e}"))
     };
@@ -177,9 +182,29 @@ pub fn run(a: RenderArgs) -> ExitCode {
             String::new()
         }
     );
+    if a.explain_recompile && use_jit {
+        for e in cache.events() {
+            eprintln!(
+                "compiled @{} in {:.2} ms: {}",
+                e.program,
+                e.time.as_secs_f64() * 1e3,
+                e.reason
+            );
+        }
+        eprintln!("{} more requests answered from the cache", cache.hits());
+    }
     if a.stats {
+        if use_jit {
+            let total: f64 = cache.events().iter().map(|e| e.time.as_secs_f64()).sum();
+            eprintln!(
+                "JIT: {} programs compiled in {:.2} ms",
+                cache.events().len(),
+                total * 1e3
+            );
+        }
         eprintln!(
-            "load (parse, verify, meshes): {:.1} ms",
+            "load (parse, verify, meshes{}): {:.1} ms",
+            if use_jit { ", JIT compile" } else { "" },
             load_time.as_secs_f64() * 1e3
         );
         for s in &img.stats {
