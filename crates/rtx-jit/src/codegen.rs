@@ -127,6 +127,35 @@ pub mod env {
     pub const RAY_TYPE: i32 = offset_of!(Env, ray_type) as i32;
     pub const DECISION: i32 = offset_of!(Env, decision) as i32;
     pub const XFORMS: i32 = offset_of!(Env, xforms) as i32;
+    pub const CONT: i32 = offset_of!(Env, cont) as i32;
+}
+
+/// A `trace` of a program compiled for the scheduler: where the lane resumes and where its
+/// payload register lives in the frame.
+#[derive(Clone, Copy, Debug)]
+pub struct TraceSite {
+    /// The block after the suspension (the target of the `bra` that follows it).
+    pub resume: i32,
+    /// Frame offset of the payload register's first component slab, and its slab count.
+    pub payload_offset: u32,
+    pub payload_words: u32,
+}
+
+/// The byte offset of each 32-bit component of a value of `ty` in the packed continuation
+/// layout (`pred` one byte, the others four).
+pub fn packed_offsets(m: &Module, ty: Type) -> Option<Vec<u32>> {
+    let comps = components(m, ty)?;
+    let mut at = 0;
+    Some(
+        comps
+            .iter()
+            .map(|s| {
+                let o = at;
+                at += if *s == ScalarType::Pred { 1 } else { 4 };
+                o
+            })
+            .collect(),
+    )
 }
 
 /// What the function needs from the driver besides the frame and the environment.
@@ -141,6 +170,10 @@ pub struct Imports {
     pub trace: cranelift_codegen::ir::FuncRef,
     pub potential: cranelift_codegen::ir::FuncRef,
     pub report: cranelift_codegen::ir::FuncRef,
+    pub suspend: cranelift_codegen::ir::FuncRef,
+    /// Compiled for the scheduler: `trace` suspends the lane instead of calling the host
+    /// traversal (the program must be in continuation form).
+    pub scheduled: bool,
     /// First component slab of each attribute in the attribute block (by AttrId).
     pub attr_slabs: Vec<Option<u32>>,
     /// The scene has no Transform node: `xform` is the identity.
@@ -167,6 +200,10 @@ struct Gen<'a, 'b> {
     bits: MemFlagsData,
     mask: Comp,
     imports: &'a Imports,
+    /// The block the current block's `bra` goes to, if it ends in one.
+    resume: Option<i32>,
+    /// The trace sites compiled so far (scheduled mode).
+    sites: Vec<TraceSite>,
 }
 
 impl Gen<'_, '_> {
@@ -693,6 +730,50 @@ impl Gen<'_, '_> {
                 self.retire(stopped);
                 vec![self.load_comp(scratch + SLAB, ScalarType::Pred)]
             }
+            ContSave | ContRestore => {
+                // The continuation frame is staged in `env.cont` with one slab per byte
+                // offset, so packed sub-word slots never share a slab; the driver moves
+                // each lane's words to and from its own continuation stack.
+                let Operand::Slot(slot) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let ty = inst.ty.ok_or_else(unsupported)?;
+                let comps = components(self.m, ty).ok_or_else(unsupported)?;
+                let offs = packed_offsets(self.m, ty).ok_or_else(unsupported)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::CONT);
+                if inst.opcode == ContSave {
+                    let v = self.operand(inst, 1)?;
+                    for (k, s) in comps.iter().enumerate() {
+                        let ty = vec_ty(*s);
+                        for h in 0..HALVES {
+                            let off = ((slot + offs[k]) * SLAB + 16 * h as u32) as i32;
+                            let old = self.b.ins().load(ty, self.flags, base, off);
+                            let x = self.as_ty(v[k][h], ty);
+                            let new = self.blend(self.mask[h], x, old);
+                            self.b.ins().store(self.flags, new, base, off);
+                        }
+                    }
+                    return Ok(());
+                }
+                comps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, s)| {
+                        let ty = vec_ty(*s);
+                        std::array::from_fn(|h| {
+                            self.b.ins().load(
+                                ty,
+                                self.flags,
+                                base,
+                                ((slot + offs[k]) * SLAB + 16 * h as u32) as i32,
+                            )
+                        })
+                    })
+                    .collect()
+            }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
             Xform if elem == Some(ScalarType::F32) => {
                 // Each lane's matrices, rounded to f32, in 24 slabs: object to world then
@@ -976,6 +1057,34 @@ impl Gen<'_, '_> {
             .map(|c| c.0)
             .unwrap_or(scratch + 15 * SLAB);
         let pay_ptr = self.b.ins().iadd_imm_s(self.frame, pay_off as i64);
+        if self.imports.scheduled {
+            // The lanes suspend: the host records each one's ray and payload, and the
+            // scheduler resumes it at the block after the trace once its hit or miss
+            // program has run.
+            let Some(resume) = self.resume else {
+                return Err(
+                    "a `trace` compiled for the scheduler must be followed by `bra` (continuation form)"
+                        .into(),
+                );
+            };
+            let site = self.sites.len() as i64;
+            self.sites.push(TraceSite {
+                resume,
+                payload_offset: pay_off,
+                payload_words: self.l.regs[payload.index()].len() as u32,
+            });
+            let code = self.b.ins().iconst(
+                types::I32,
+                (site << 16) | self.m.ray_types[rt.index()].index as i64,
+            );
+            self.b.ins().call(
+                self.imports.suspend,
+                &[self.env, code, mask, args_ptr, pay_ptr],
+            );
+            let all = self.mask_bits();
+            self.retire(all);
+            return Ok(());
+        }
         let call = self.b.ins().call(
             self.imports.trace,
             &[self.env, rtc, mask, args_ptr, pay_ptr],
@@ -1191,7 +1300,8 @@ impl Gen<'_, '_> {
     }
 }
 
-/// Builds `fn(frame: *mut u8, env: *mut Env)` for program `p` into `func`.
+/// Builds `fn(frame: *mut u8, env: *mut Env)` for program `p` into `func`; returns its
+/// trace sites when compiled for the scheduler.
 pub fn build(
     m: &Module,
     p: &Program,
@@ -1200,7 +1310,7 @@ pub fn build(
     fctx: &mut FunctionBuilderContext,
     imports: &Imports,
     target: cranelift_codegen::isa::TargetFrontendConfig,
-) -> Result<(), String> {
+) -> Result<Vec<TraceSite>, String> {
     let ptr = types::I64;
     func.signature.params.push(AbiParam::new(ptr));
     func.signature.params.push(AbiParam::new(ptr));
@@ -1262,6 +1372,8 @@ pub fn build(
         // Every block recomputes the mask from the PCs before any instruction reads it.
         mask: [frame; HALVES],
         imports,
+        resume: None,
+        sites: Vec::new(),
     };
     for (k, blk) in p.blocks.iter().enumerate() {
         g.b.switch_to_block(blocks[k]);
@@ -1274,6 +1386,10 @@ pub fn build(
             g.mask[h] = g.b.ins().icmp(IntCC::Equal, pcs, kv);
         }
         let (body, term) = blk.insts.split_at(blk.insts.len() - 1);
+        g.resume = match (&term[0].opcode, term[0].args.first()) {
+            (Opcode::Bra, Some(Operand::Block(b))) => Some(b.index() as i32),
+            _ => None,
+        };
         for inst in body {
             g.inst(inst)
                 .map_err(|e| format!("@{} {}: {e}", p.name, blk.name))?;
@@ -1284,5 +1400,5 @@ pub fn build(
     }
     g.b.seal_all_blocks();
     g.b.finalize(target);
-    Ok(())
+    Ok(g.sites)
 }

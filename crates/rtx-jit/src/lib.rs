@@ -11,6 +11,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod codegen;
+mod sched;
 
 pub use codegen::LANES;
 use codegen::{Imports, Layout, EXIT};
@@ -22,6 +23,7 @@ use cranelift_module::{default_libcall_names, Linkage, Module as _};
 use rayon::prelude::*;
 use rtx_host::{Binding, Buffer, Context, HostError, LaunchStats, Object, Value};
 use rtx_ir::{ProgId, ProgramKind, ScalarType, Type, Verified};
+pub use sched::{SchedStats, Schedule};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -67,6 +69,10 @@ pub(crate) struct Env {
     isect: *mut IsectCx,
     /// Each lane's transform for `xform` (see `xform_slabs`).
     xforms: *const u32,
+    /// The continuation frame staging area: one slab per byte of the frame.
+    cont: *mut u32,
+    /// Scheduled mode: where suspended lanes leave their trace requests.
+    suspended: *mut sched::Suspended,
 }
 
 /// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
@@ -143,6 +149,13 @@ struct TraceCx<'a> {
     bound: std::collections::HashMap<ChainKey, Bound<'a>>,
     error: Mutex<Option<String>>,
     rays: std::sync::atomic::AtomicU64,
+    /// Compiled program calls from the host (hit and miss programs in recursive mode, any
+    /// hit and intersection programs from traversal) and the lanes active in them.
+    hit_calls: std::sync::atomic::AtomicU64,
+    hit_lanes: std::sync::atomic::AtomicU64,
+    traversal_calls: std::sync::atomic::AtomicU64,
+    /// `xform_slabs` of lanes without a transform.
+    identity: Vec<u32>,
 }
 
 type EntryFn = unsafe extern "C" fn(*mut u8, *mut Env);
@@ -162,6 +175,10 @@ pub struct Compiled {
     pub clif_insts: usize,
     /// The function in Cranelift's text form (`rtxc compile --emit clif`).
     pub clif: String,
+    /// Compiled for the scheduler: its trace sites, by the index `rtx_suspend` receives.
+    sites: Vec<codegen::TraceSite>,
+    /// Bytes of the continuation frame (`continuation N`), so slabs of staging.
+    cont_size: u32,
 }
 
 // SAFETY: the code and the module's memory are immutable once finalized.
@@ -379,6 +396,17 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
 
 /// Compiles program `p`; with `no_transforms`, `xform` is the identity.
 pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
+    compile_for(v, p, no_transforms, false)
+}
+
+/// Compiles program `p`; with `scheduled`, `trace` suspends the lane for the scheduler
+/// (the program must be in continuation form).
+fn compile_for(
+    v: &Verified,
+    p: ProgId,
+    no_transforms: bool,
+    scheduled: bool,
+) -> Result<Compiled, JitError> {
     let start = Instant::now();
     let m = v.module();
     let prog = m.program(p);
@@ -441,6 +469,7 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     jb.symbol("rtx_trace", host_trace as *const u8);
     jb.symbol("rtx_potential", host_potential as *const u8);
     jb.symbol("rtx_report", host_report as *const u8);
+    jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -473,6 +502,9 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let rp = module
         .declare_function("rtx_report", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let su = module
+        .declare_function("rtx_suspend", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -489,6 +521,7 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
     let tr_ref = module.declare_func_in_func(tr, &mut ctx.func);
     let po_ref = module.declare_func_in_func(po, &mut ctx.func);
     let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
+    let su_ref = module.declare_func_in_func(su, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -499,12 +532,14 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
         trace: tr_ref,
         potential: po_ref,
         report: rp_ref,
+        suspend: su_ref,
+        scheduled,
         attr_slabs: attr_slabs.clone(),
         no_transforms,
     };
     let mut fctx = FunctionBuilderContext::new();
     let target = module.target_config();
-    codegen::build(m, prog, &layout, &mut ctx.func, &mut fctx, &imports, target)
+    let sites = codegen::build(m, prog, &layout, &mut ctx.func, &mut fctx, &imports, target)
         .map_err(JitError)?;
     let clif_insts = ctx.func.dfg.num_insts();
     let clif = ctx.func.display().to_string();
@@ -529,6 +564,8 @@ pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Comp
         compile_time: start.elapsed(),
         clif_insts,
         clif,
+        sites,
+        cont_size: prog.continuation.unwrap_or(0),
     })
 }
 
@@ -540,12 +577,18 @@ pub struct CompileEvent {
     pub time: Duration,
 }
 
+/// (module fingerprint, program, `xform` is the identity, compiled for the scheduler).
+type CacheKey = (u64, ProgId, bool, bool);
+
 /// Compiled programs kept across launches, keyed by the module's text and the
 /// specialisation key (whether `xform` is the identity because the scene has no Transform
 /// node). Variable values are not part of the key: changing one never recompiles.
 #[derive(Default)]
 pub struct Cache {
-    entries: Mutex<std::collections::HashMap<(u64, ProgId, bool), std::sync::Arc<Compiled>>>,
+    entries: Mutex<std::collections::HashMap<CacheKey, std::sync::Arc<Compiled>>>,
+    /// The continuation form of each module (by the original's fingerprint), with its own
+    /// fingerprint.
+    split: Mutex<std::collections::HashMap<u64, (Verified, u64)>>,
     events: Mutex<Vec<CompileEvent>>,
     hits: std::sync::atomic::AtomicU64,
 }
@@ -571,7 +614,45 @@ impl Cache {
         p: ProgId,
         no_transforms: bool,
     ) -> Result<std::sync::Arc<Compiled>, JitError> {
-        let key = (fp, p, no_transforms);
+        self.get_for(v, fp, p, no_transforms, false)
+    }
+
+    /// `v` after `split-continuations`, which the scheduler runs, and its fingerprint.
+    fn continuation_form(&self, v: &Verified) -> Result<(Verified, u64), JitError> {
+        let fp = fingerprint(v);
+        if let Some(x) = self
+            .split
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&fp)
+        {
+            return Ok(x.clone());
+        }
+        let out = rtx_passes::run(
+            v,
+            &["split-continuations"],
+            &rtx_passes::Options::default(),
+            |_, _| {},
+        )
+        .map_err(|e| JitError(format!("splitting continuations: {e}")))?;
+        let sfp = fingerprint(&out.module);
+        let x = (out.module, sfp);
+        self.split
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(fp, x.clone());
+        Ok(x)
+    }
+
+    fn get_for(
+        &self,
+        v: &Verified,
+        fp: u64,
+        p: ProgId,
+        no_transforms: bool,
+        scheduled: bool,
+    ) -> Result<std::sync::Arc<Compiled>, JitError> {
+        let key = (fp, p, no_transforms, scheduled);
         let reason = {
             let entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
             if let Some(c) = entries.get(&key) {
@@ -579,7 +660,7 @@ impl Cache {
                 return Ok(c.clone());
             }
             let name = &v.module().program(p).name;
-            if entries.contains_key(&(fp, p, !no_transforms)) {
+            if entries.contains_key(&(fp, p, !no_transforms, scheduled)) {
                 if no_transforms {
                     "the scene no longer has Transform nodes, so `xform` becomes the identity"
                         .to_string()
@@ -593,7 +674,7 @@ impl Cache {
                 "first use".to_string()
             }
         };
-        let c = std::sync::Arc::new(compile_with(v, p, no_transforms)?);
+        let c = std::sync::Arc::new(compile_for(v, p, no_transforms, scheduled)?);
         self.events
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -785,7 +866,6 @@ fn call_program<'a>(
     if attrs.len() < callee.attr_total.max(1) as usize * LANES {
         attrs.resize(callee.attr_total.max(1) as usize * LANES, 0);
     }
-    let m = tc.ctx.module();
     for lane in 0..LANES {
         if call.mask & (1 << lane) == 0 {
             continue;
@@ -803,29 +883,8 @@ fn call_program<'a>(
         if call.attrs.is_some() {
             continue;
         }
-        let inst = tc.ctx.instance(h.instance);
-        if let rtx_host::GeometryKind::Triangles(mesh) = &tc.ctx.geometry(inst.geometry).kind {
-            let ta = rtx_host::triangle_attributes(
-                mesh,
-                h.primitive,
-                h.barycentrics[0],
-                h.barycentrics[1],
-            );
-            for (ai, a) in m.attributes.iter().enumerate() {
-                let Some(start) = callee.attr_slabs[ai] else {
-                    continue;
-                };
-                let vals: Vec<f32> = match a.name.as_str() {
-                    "triangle_barycentrics" => h.barycentrics.to_vec(),
-                    "triangle_normal" => ta.normal.to_vec(),
-                    "triangle_shading_normal" => ta.shading_normal.to_vec(),
-                    "triangle_uv" => ta.uv.to_vec(),
-                    _ => continue,
-                };
-                for (k, v) in vals.iter().enumerate() {
-                    attrs[(start as usize + k) * LANES + lane] = v.to_bits();
-                }
-            }
+        for (slab, w) in triangle_attrs(tc.ctx, &callee.attr_slabs, &h) {
+            attrs[slab * LANES + lane] = w;
         }
     }
     let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
@@ -845,7 +904,14 @@ fn call_program<'a>(
         faults: [None; LANES],
         trace: hc.trace,
     };
-    let xforms = xform_slabs(call.transforms);
+    let owned;
+    let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
+        &tc.identity
+    } else {
+        owned = xform_slabs(call.transforms);
+        &owned
+    };
+    let mut cont = vec![0u32; callee.cont_size.max(1) as usize * LANES];
     if !call.isect.is_null() {
         // SAFETY: the caller's intersection state outlives the call.
         unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
@@ -868,14 +934,55 @@ fn call_program<'a>(
         decision: call.decision,
         isect: call.isect,
         xforms: xforms.as_ptr(),
+        cont: cont.as_mut_ptr(),
+        suspended: std::ptr::null_mut(),
     };
     // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
     unsafe { (callee.func)(base, &mut cenv) };
+    use std::sync::atomic::Ordering::Relaxed;
+    if call.decision.is_null() && call.isect.is_null() {
+        tc.hit_calls.fetch_add(1, Relaxed);
+        tc.hit_lanes
+            .fetch_add(call.mask.count_ones() as u64, Relaxed);
+    } else {
+        tc.traversal_calls.fetch_add(1, Relaxed);
+    }
     caller.fuel = cenv.fuel;
     if cenv.status != 0 {
         caller.status = cenv.status;
     }
     Ok(chc.faults)
+}
+
+/// The attribute words a built-in triangle hit writes, as (slab in the attribute block,
+/// word) pairs; nothing for programmable geometry.
+fn triangle_attrs(
+    ctx: &Context,
+    attr_slabs: &[Option<u32>],
+    h: &rtx_host::QueryHit,
+) -> Vec<(usize, u32)> {
+    let mut out = Vec::new();
+    let inst = ctx.instance(h.instance);
+    if let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind {
+        let ta =
+            rtx_host::triangle_attributes(mesh, h.primitive, h.barycentrics[0], h.barycentrics[1]);
+        for (ai, a) in ctx.module().attributes.iter().enumerate() {
+            let Some(start) = attr_slabs[ai] else {
+                continue;
+            };
+            let vals: Vec<f32> = match a.name.as_str() {
+                "triangle_barycentrics" => h.barycentrics.to_vec(),
+                "triangle_normal" => ta.normal.to_vec(),
+                "triangle_shading_normal" => ta.shading_normal.to_vec(),
+                "triangle_uv" => ta.uv.to_vec(),
+                _ => continue,
+            };
+            for (k, v) in vals.iter().enumerate() {
+                out.push((start as usize + k, v.to_bits()));
+            }
+        }
+    }
+    out
 }
 
 /// The material of a hit's slot, or the slot when the instance lacks it.
@@ -1386,7 +1493,7 @@ pub fn launch(
     ctx: &mut Context,
     entry: usize,
     dims: &[u32],
-) -> Result<(LaunchStats, Duration), JitError> {
+) -> Result<(LaunchStats, JitReport), JitError> {
     launch_with(ctx, entry, dims, &Cache::new())
 }
 
@@ -1430,7 +1537,19 @@ pub fn launch_with(
     entry: usize,
     dims: &[u32],
     cache: &Cache,
-) -> Result<(LaunchStats, Duration), JitError> {
+) -> Result<(LaunchStats, JitReport), JitError> {
+    launch_opts(ctx, entry, dims, cache, &LaunchOptions::default())
+}
+
+/// [`launch_with`] with the schedule chosen: the state scheduler (the default, over the
+/// programs' continuation form) or the recursive mode.
+pub fn launch_opts(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+    cache: &Cache,
+    opts: &LaunchOptions,
+) -> Result<(LaunchStats, JitReport), JitError> {
     let Some(e) = ctx.entries().get(entry).copied() else {
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
@@ -1445,11 +1564,20 @@ pub fn launch_with(
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
-    let verified = ctx.verified();
-    let fp = fingerprint(verified);
+    let scheduled = opts.schedule != Schedule::Recursive;
+    let (verified, fp) = if scheduled {
+        cache.continuation_form(ctx.verified())?
+    } else {
+        let v = ctx.verified().clone();
+        let fp = fingerprint(&v);
+        (v, fp)
+    };
     let mut programs = std::collections::HashMap::new();
     for p in programs_of(ctx, e.raygen) {
-        programs.insert(p, cache.get(verified, fp, p, no_transforms)?);
+        programs.insert(
+            p,
+            cache.get_for(&verified, fp, p, no_transforms, scheduled)?,
+        );
     }
     let raygen = programs[&e.raygen].clone();
     let ray_types = ctx.ray_type_count();
@@ -1472,11 +1600,28 @@ pub fn launch_with(
             bound: bind_all(ctx_ref, &raygen, e.raygen),
             error: Mutex::new(None),
             rays: std::sync::atomic::AtomicU64::new(0),
+            hit_calls: std::sync::atomic::AtomicU64::new(0),
+            hit_lanes: std::sync::atomic::AtomicU64::new(0),
+            traversal_calls: std::sync::atomic::AtomicU64::new(0),
+            identity: xform_slabs(&[None; LANES]),
         };
-        run_groups(ctx_ref, &raygen, e.raygen, &tc, dim)
-            .map(|(f, t)| (f, t, tc.rays.load(std::sync::atomic::Ordering::Relaxed)))
+        use std::sync::atomic::Ordering::Relaxed;
+        let (f, t, mut st) = match opts.schedule {
+            Schedule::Recursive => {
+                let (f, t, groups, lanes) = run_groups(ctx_ref, &raygen, e.raygen, &tc, dim)?;
+                let st = SchedStats {
+                    steps: groups + tc.hit_calls.load(Relaxed),
+                    active_lanes: lanes + tc.hit_lanes.load(Relaxed),
+                    ..Default::default()
+                };
+                (f, t, st)
+            }
+            s => sched::run(ctx_ref, e.raygen, &tc, dim, s)?,
+        };
+        st.traversal_calls = tc.traversal_calls.load(Relaxed);
+        Ok::<_, JitError>((f, t, tc.rays.load(Relaxed), st))
     });
-    let (faults, time, rays) = result?;
+    let (faults, time, rays, sched) = result?;
     for (linear, code, detail) in &faults {
         let x = (linear % dim[0] as u64) as u32;
         let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;
@@ -1492,8 +1637,33 @@ pub fn launch_with(
             time,
             builds,
         },
-        compile_time,
+        JitReport {
+            compile: compile_time,
+            sched,
+        },
     ))
+}
+
+/// What a JIT launch measured besides [`LaunchStats`].
+#[derive(Clone, Debug, Default)]
+pub struct JitReport {
+    /// Time spent compiling (or fetching from the cache).
+    pub compile: Duration,
+    pub sched: SchedStats,
+}
+
+/// How [`launch_opts`] runs a launch.
+#[derive(Clone, Copy, Debug)]
+pub struct LaunchOptions {
+    pub schedule: Schedule,
+}
+
+impl Default for LaunchOptions {
+    fn default() -> LaunchOptions {
+        LaunchOptions {
+            schedule: Schedule::Regroup { tile: 64 },
+        }
+    }
 }
 
 type Faults = Vec<(u64, u32, [u32; 3])>;
@@ -1504,7 +1674,7 @@ fn run_groups<'a>(
     raygen: ProgId,
     tc: &'a TraceCx<'a>,
     dim: [u32; 3],
-) -> Result<(Faults, Duration), JitError> {
+) -> Result<(Faults, Duration, u64, u64), JitError> {
     let start = Instant::now();
     let Some(bound) = tc.bound.get(&(raygen, None)) else {
         return Err(JitError(
@@ -1521,6 +1691,7 @@ fn run_groups<'a>(
     let identity = xform_slabs(&[None; LANES]);
     let run_group = |g: u64, frame: &mut Vec<u128>| {
         frame.iter_mut().for_each(|w| *w = 0);
+        let mut cont = vec![0u32; compiled.cont_size.max(1) as usize * LANES];
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         for lane in 0..LANES {
@@ -1556,6 +1727,8 @@ fn run_groups<'a>(
             decision: std::ptr::null_mut(),
             isect: std::ptr::null_mut(),
             xforms: identity.as_ptr(),
+            cont: cont.as_mut_ptr(),
+            suspended: std::ptr::null_mut(),
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
@@ -1588,7 +1761,8 @@ fn run_groups<'a>(
     }
     let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
     faults.sort();
-    Ok((faults, start.elapsed()))
+    let lanes = total.min(groups * LANES as u64);
+    Ok((faults, start.elapsed(), groups, lanes))
 }
 
 /// Whether some instance's mesh names a material slot the instance lacks (then every

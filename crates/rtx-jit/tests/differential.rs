@@ -8,30 +8,50 @@ fn f4() -> Type {
     Type::Vector(ScalarType::F32, 4)
 }
 
-/// Runs the launch twice (interpreter, then JIT, from the same initial buffers) and
+/// Runs the launch on the interpreter, then on the JIT with each schedule (recursive, lane
+/// groups, regrouping over tiles of 16 and 64), each from the same initial buffers, and
 /// compares every buffer's bytes.
 fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
     let init: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    let reset = |ctx: &mut Context| {
+        for (b, i) in bufs.iter().zip(&init) {
+            ctx.buffer(*b).map_mut().copy_from_slice(i);
+        }
+    };
     let interp = ctx.launch(0, dims).unwrap_or_else(|e| panic!("{e}"));
     let want: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
-    for (b, i) in bufs.iter().zip(&init) {
-        ctx.buffer(*b).map_mut().copy_from_slice(i);
-    }
-    let (jit, compile) = rtx_jit::launch(ctx, 0, dims).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(interp.exceptions, jit.exceptions);
-    for (k, (b, w)) in bufs.iter().zip(&want).enumerate() {
-        let got = ctx.buffer(*b).map().clone();
-        assert!(
-            got == *w,
-            "buffer {k} differs:\ninterp {:?}\njit    {:?}",
-            words(w),
-            words(&got)
+    for schedule in [
+        rtx_jit::Schedule::Recursive,
+        rtx_jit::Schedule::LaneGroups,
+        rtx_jit::Schedule::Regroup { tile: 16 },
+        rtx_jit::Schedule::Regroup { tile: 64 },
+    ] {
+        reset(ctx);
+        let (jit, report) = rtx_jit::launch_opts(
+            ctx,
+            0,
+            dims,
+            &rtx_jit::Cache::new(),
+            &rtx_jit::LaunchOptions { schedule },
+        )
+        .unwrap_or_else(|e| panic!("{schedule:?}: {e}"));
+        assert_eq!(interp.exceptions, jit.exceptions, "{schedule:?}");
+        assert_eq!(interp.rays, jit.rays, "{schedule:?}");
+        for (k, (b, w)) in bufs.iter().zip(&want).enumerate() {
+            let got = ctx.buffer(*b).map().clone();
+            assert!(
+                got == *w,
+                "{schedule:?}: buffer {k} differs:\ninterp {:?}\njit    {:?}",
+                words(w),
+                words(&got)
+            );
+        }
+        eprintln!(
+            "{dims:?} {schedule:?}: identical, compiled in {:.2} ms, {:?}",
+            report.compile.as_secs_f64() * 1e3,
+            report.sched
         );
     }
-    eprintln!(
-        "{dims:?}: identical, compiled in {:.2} ms",
-        compile.as_secs_f64() * 1e3
-    );
 }
 
 fn words(b: &[u8]) -> Vec<u32> {
@@ -157,7 +177,8 @@ fn speed_of_the_jit_against_the_interpreter() {
     ctx.launch(0, &[w, h]).unwrap();
     let interp = t.elapsed();
     let t = std::time::Instant::now();
-    let (_, compile) = rtx_jit::launch(&mut ctx, 0, &[w, h]).unwrap();
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[w, h]).unwrap();
+    let compile = report.compile;
     let jit = t.elapsed();
     eprintln!(
         "{} launch indices: interpreter {:.3} s, JIT {:.3} s including {:.2} ms compile: {:.1}x",

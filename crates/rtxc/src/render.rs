@@ -46,6 +46,15 @@ pub struct RenderArgs {
     /// Print each JIT compile: the program, why it was compiled, and how long it took.
     #[arg(long)]
     pub explain_recompile: bool,
+    /// How the JIT runs `trace`: `regroup` (the state scheduler, gathering lanes in the same
+    /// state across a tile of `--tile` launch indices), `groups` (the state scheduler over
+    /// fixed lane groups of 8) or `recursive` (the host calls hit and miss programs by
+    /// native recursion).
+    #[arg(long, default_value = "regroup", value_parser = ["regroup", "groups", "recursive"])]
+    pub schedule: String,
+    /// Launch indices per tile for `--schedule regroup`.
+    #[arg(long, default_value_t = 64)]
+    pub tile: usize,
 }
 
 pub(crate) fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -134,9 +143,22 @@ pub fn run(a: RenderArgs) -> ExitCode {
         pb.set_length(total);
         pb.set_position(done);
     };
+    let schedule = match a.schedule.as_str() {
+        "groups" => rtx_jit::Schedule::LaneGroups,
+        "recursive" => rtx_jit::Schedule::Recursive,
+        _ => rtx_jit::Schedule::Regroup { tile: a.tile },
+    };
+    let reports: Mutex<Vec<rtx_jit::JitReport>> = Mutex::new(Vec::new());
     let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        rtx_jit::launch_with(ctx, entry, dims, &cache)
-            .map(|(stats, _)| stats)
+        let opts = rtx_jit::LaunchOptions { schedule };
+        rtx_jit::launch_opts(ctx, entry, dims, &cache, &opts)
+            .map(|(stats, report)| {
+                reports
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(report);
+                stats
+            })
             .map_err(|e| format!("JIT: {e}"))
     };
     let opts = rtx_scene::RenderOptions {
@@ -200,6 +222,26 @@ pub fn run(a: RenderArgs) -> ExitCode {
                 "JIT: {} programs compiled in {:.2} ms",
                 cache.events().len(),
                 total * 1e3
+            );
+            let mut st = rtx_jit::SchedStats::default();
+            for r in reports.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+                st.steps += r.sched.steps;
+                st.active_lanes += r.sched.active_lanes;
+                st.traversal_calls += r.sched.traversal_calls;
+                st.traversal_steps += r.sched.traversal_steps;
+            }
+            let indices: u64 = img.stats.iter().map(|s| s.indices).sum();
+            eprintln!(
+                "schedule {}: {} program steps ({:.2} per launch index, {:.2} per ray), {:.1} of {} lanes active per step ({:.0} % SIMD utilisation); {} traversal steps, {} any hit and intersection calls",
+                a.schedule,
+                st.steps,
+                st.steps as f64 / indices.max(1) as f64,
+                st.steps as f64 / rays.max(1) as f64,
+                st.active_lanes as f64 / st.steps.max(1) as f64,
+                rtx_jit::LANES,
+                st.utilisation() * 100.0,
+                st.traversal_steps,
+                st.traversal_calls
             );
         }
         eprintln!(

@@ -1,0 +1,612 @@
+//! The megakernel's state scheduler (paper section 7.2) on CPU lane groups.
+//!
+//! Programs are compiled from their continuation form (`split-continuations`): a `trace`
+//! suspends its lanes instead of calling the host. Each lane of a tile keeps its own state:
+//! a stack of activations (program, the block to resume at, the staged continuation frame,
+//! the payload, the ray and hit a hit or miss program sees) and at most one pending trace
+//! request. Each step picks one state by a static priority (traversal first, then hit and
+//! miss programs, then ray generation) and runs it for the lanes in that state, the others
+//! masked. In [`Schedule::LaneGroups`] a tile is one lane group of [`LANES`] launch
+//! indices; in [`Schedule::Regroup`] a tile holds several groups' worth of launch indices
+//! and each step gathers up to [`LANES`] lanes in the chosen state from all of them (the
+//! CPU counterpart of shader execution reordering).
+//!
+//! Traversal is a state run in Rust: each lane's ray walks the host's structures, and the
+//! compiled any hit and intersection programs of its candidates run for that lane
+//! ([`LaneHooks`]).
+
+use super::*;
+
+/// How a launch runs its programs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Schedule {
+    /// `trace` calls the host, which calls the hit or miss programs by native recursion.
+    Recursive,
+    /// The state scheduler over fixed lane groups.
+    LaneGroups,
+    /// The state scheduler gathering lanes in the same state across a tile of `tile`
+    /// launch indices.
+    Regroup { tile: usize },
+}
+
+/// What the scheduler did: the paper's Figure 13 measures (SIMD utilisation and state
+/// executions per ray).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SchedStats {
+    /// Compiled program calls for ray generation, closest hit and miss states, and the
+    /// lanes active in them.
+    pub steps: u64,
+    pub active_lanes: u64,
+    /// Calls of any hit and intersection programs (one lane each, from traversal; counted
+    /// over the whole launch).
+    pub traversal_calls: u64,
+    /// Traversal steps (each traverses every lane waiting for one).
+    pub traversal_steps: u64,
+}
+
+impl SchedStats {
+    /// Active lanes per program step, as a fraction of [`LANES`].
+    pub fn utilisation(&self) -> f64 {
+        self.active_lanes as f64 / (self.steps.max(1) * LANES as u64) as f64
+    }
+    fn add(&mut self, o: &SchedStats) {
+        self.steps += o.steps;
+        self.active_lanes += o.active_lanes;
+        self.traversal_calls += o.traversal_calls;
+        self.traversal_steps += o.traversal_steps;
+    }
+}
+
+/// A trace a lane asked for when it suspended.
+#[derive(Clone, Debug)]
+pub(crate) struct Request {
+    node: u32,
+    ray: rtx_host::Ray,
+    site: u32,
+    payload: Vec<u32>,
+}
+
+/// Where `rtx_suspend` leaves the requests of one call's lanes.
+pub(crate) struct Suspended {
+    lanes: [Option<Request>; LANES],
+    /// Payload slab counts by trace site.
+    payload_words: Vec<u32>,
+}
+
+/// `trace` compiled for the scheduler: records each masked lane's ray and payload. `code`
+/// is the trace site in the high 16 bits and the ray type in the low 16.
+pub(crate) extern "C" fn host_suspend(
+    env: *mut Env,
+    code: u32,
+    mask: u32,
+    args: *const u32,
+    payload: *mut u8,
+) -> u32 {
+    // SAFETY: the scheduler's env and request area outlive the call.
+    let out = unsafe { &mut *(*env).suspended };
+    let (site, ray_type) = (code >> 16, code & 0xFFFF);
+    let words = out.payload_words.get(site as usize).copied().unwrap_or(0) as usize;
+    let payload = payload as *const u32;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        // SAFETY: the JIT wrote 9 argument slabs; the payload register has `words` slabs.
+        let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
+        let f = |k| f32::from_bits(word(k)) as f64;
+        out.lanes[lane] = Some(Request {
+            node: word(0),
+            ray: rtx_host::Ray {
+                origin: [f(1), f(2), f(3)],
+                direction: [f(4), f(5), f(6)],
+                tmin: f(7),
+                tmax: f(8),
+                ray_type,
+                precision: ScalarType::F32,
+            },
+            site,
+            payload: (0..words)
+                .map(|w| unsafe { *payload.add(w * LANES + lane) })
+                .collect(),
+        });
+    }
+    0
+}
+
+/// One activation of a program for one lane.
+struct Activation {
+    program: ProgId,
+    with: Option<(rtx_host::InstanceHandle, Object)>,
+    ray_type: u32,
+    /// The block to start (0) or resume at.
+    resume: i32,
+    /// The staged continuation frame, one word per byte offset.
+    cont: Vec<u32>,
+    /// Hit and miss programs: their payload, ray, hit, tmax, attributes and transform.
+    payload: Vec<u32>,
+    ray: Option<rtx_host::Ray>,
+    hit: Option<rtx_host::QueryHit>,
+    tmax: f64,
+    attrs: Vec<u32>,
+    transform: Option<rtx_host::Transform>,
+    /// Suspended at this trace site; the callee's payload comes back in `returned`.
+    waiting: Option<u32>,
+    returned: Option<Vec<u32>>,
+}
+
+struct Lane {
+    linear: u64,
+    index: [u32; 3],
+    stack: Vec<Activation>,
+    request: Option<Request>,
+    fuel: u64,
+    done: bool,
+}
+
+type StateKey = (ProgId, Option<(rtx_host::InstanceHandle, Object)>, u32);
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum State {
+    Traverse,
+    Run(StateKey),
+}
+
+fn state(l: &Lane) -> Option<State> {
+    if l.done {
+        return None;
+    }
+    if l.request.is_some() {
+        return Some(State::Traverse);
+    }
+    l.stack
+        .last()
+        .map(|a| State::Run((a.program, a.with, a.ray_type)))
+}
+
+/// The static priority of a state (higher runs first): traversal, then hit and miss
+/// programs, then ray generation; programs earlier in the module first.
+fn priority(ray_gen: &[bool], s: &State) -> u64 {
+    match s {
+        State::Traverse => u64::MAX,
+        State::Run((p, _, _)) => {
+            let rank = if ray_gen[p.index()] { 1u64 } else { 2 };
+            (rank << 32) | (u32::MAX - p.0) as u64
+        }
+    }
+}
+
+fn activation(
+    tc: &TraceCx,
+    program: ProgId,
+    with: Option<(rtx_host::InstanceHandle, Object)>,
+    ray_type: u32,
+) -> Result<Activation, String> {
+    let c = tc
+        .programs
+        .get(&program)
+        .ok_or_else(|| format!("program {} was not compiled", program.0))?;
+    Ok(Activation {
+        program,
+        with,
+        ray_type,
+        resume: 0,
+        cont: vec![0; c.cont_size as usize],
+        payload: Vec::new(),
+        ray: None,
+        hit: None,
+        tmax: 0.0,
+        attrs: vec![0; tc.attr_total as usize],
+        transform: None,
+        waiting: None,
+        returned: None,
+    })
+}
+
+/// Runs the launch over `dim` with the scheduler. Returns the lanes' exceptions, sorted by
+/// launch index, and the scheduler's statistics.
+pub(crate) fn run<'a>(
+    ctx: &'a Context,
+    raygen: ProgId,
+    tc: &'a TraceCx<'a>,
+    dim: [u32; 3],
+    schedule: Schedule,
+) -> Result<(Faults, Duration, SchedStats), JitError> {
+    let start = Instant::now();
+    let total = dim.iter().map(|&d| d as u64).product::<u64>();
+    let tile = match schedule {
+        Schedule::Regroup { tile } => tile.max(LANES) as u64,
+        _ => LANES as u64,
+    };
+    let tiles = total.div_ceil(tile);
+    let fuel = ctx.config.interp.fuel;
+    let faults: Mutex<Faults> = Mutex::new(Vec::new());
+    let stats: Mutex<SchedStats> = Mutex::new(SchedStats::default());
+    let ray_gen: Vec<bool> = ctx
+        .module()
+        .programs
+        .iter()
+        .map(|p| p.kind == ProgramKind::RayGen)
+        .collect();
+    let run_tile = |t: u64| -> Result<(), String> {
+        let mut lanes = Vec::new();
+        for linear in t * tile..((t + 1) * tile).min(total) {
+            lanes.push(Lane {
+                linear,
+                index: [
+                    (linear % dim[0] as u64) as u32,
+                    (linear / dim[0] as u64 % dim[1] as u64) as u32,
+                    (linear / (dim[0] as u64 * dim[1] as u64)) as u32,
+                ],
+                stack: vec![activation(tc, raygen, None, 0)?],
+                request: None,
+                fuel,
+                done: false,
+            });
+        }
+        let mut st = SchedStats::default();
+        let mut lane_faults = Vec::new();
+        let mut states: Vec<Option<State>> = Vec::with_capacity(lanes.len());
+        let mut chosen: Vec<usize> = Vec::with_capacity(lanes.len());
+        loop {
+            states.clear();
+            states.extend(lanes.iter().map(state));
+            let Some(best) = states
+                .iter()
+                .flatten()
+                .max_by_key(|s| priority(&ray_gen, s))
+                .copied()
+            else {
+                break;
+            };
+            chosen.clear();
+            chosen.extend((0..lanes.len()).filter(|&i| states[i] == Some(best)));
+            match best {
+                State::Traverse => {
+                    st.traversal_steps += 1;
+                    for &i in &chosen {
+                        traverse(tc, &mut lanes[i], dim, &mut lane_faults)?;
+                    }
+                }
+                State::Run(key) => {
+                    for group in chosen.chunks(LANES) {
+                        run_step(tc, &mut lanes, group, key, dim, &mut st, &mut lane_faults)?;
+                    }
+                }
+            }
+        }
+        stats.lock().unwrap_or_else(|p| p.into_inner()).add(&st);
+        faults
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(lane_faults);
+        Ok(())
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(ctx.config.threads.unwrap_or(0))
+        .build()
+        .map_err(|e| JitError(format!("threads: {e}")))?;
+    let result: Result<(), String> =
+        pool.install(|| (0..tiles).into_par_iter().try_for_each(run_tile));
+    if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        return Err(JitError(e));
+    }
+    result.map_err(JitError)?;
+    let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
+    faults.sort();
+    Ok((
+        faults,
+        start.elapsed(),
+        stats.into_inner().unwrap_or_else(|p| p.into_inner()),
+    ))
+}
+
+/// Traverses one lane's pending ray and pushes the activation of the hit or miss program
+/// it reached (or hands the payload straight back when there is none).
+fn traverse(
+    tc: &TraceCx,
+    lane: &mut Lane,
+    dim: [u32; 3],
+    faults: &mut Faults,
+) -> Result<(), String> {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let Some(req) = lane.request.take() else {
+        return Ok(());
+    };
+    let mut fail = |lane: &mut Lane, code: u32, detail: [u32; 3]| {
+        lane.done = true;
+        faults.push((lane.linear, code, detail));
+    };
+    if lane.stack.len() as u32 > tc.max_depth {
+        fail(lane, ec::STACK_OVERFLOW, [0; 3]);
+        return Ok(());
+    }
+    tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let ray_type = req.ray.ray_type;
+    let words = tc.attr_total.max(1) as usize * LANES;
+    let filter = tc
+        .filter_needed
+        .get(ray_type as usize)
+        .copied()
+        .unwrap_or(false);
+    // The lane runs in slot 0 of any program traversal calls.
+    let mut index = [0u32; 3 * LANES];
+    for d in 0..3 {
+        index[d * LANES] = lane.index[d];
+    }
+    let mut payload = vec![0u32; req.payload.len().max(1) * LANES];
+    for (w, x) in req.payload.iter().enumerate() {
+        payload[w * LANES] = *x;
+    }
+    let hc = HostCx {
+        buffers: &[],
+        textures: &[],
+        faults: [None; LANES],
+        trace: Some(tc),
+    };
+    let mut env = Env {
+        launch_index: index.as_ptr(),
+        launch_dim: [dim[0], dim[1], dim[2], 0],
+        vars: std::ptr::null(),
+        fuel: lane.fuel,
+        status: 0,
+        depth: lane.stack.len() as u32,
+        host: std::ptr::null_mut(),
+        ray: std::ptr::null(),
+        hit_t: std::ptr::null(),
+        prim: std::ptr::null(),
+        attrs: std::ptr::null_mut(),
+        payload: std::ptr::null_mut(),
+        ray_type,
+        _pad: 0,
+        decision: std::ptr::null_mut(),
+        isect: std::ptr::null_mut(),
+        xforms: std::ptr::null(),
+        cont: std::ptr::null_mut(),
+        suspended: std::ptr::null_mut(),
+    };
+    let node = rtx_host::NodeHandle(req.node);
+    let hooked = filter || !tc.triangle_only || tc.has_transforms;
+    let mut hooks = LaneHooks {
+        tc,
+        hc: &hc,
+        caller: &mut env,
+        lane: 0,
+        ray_type,
+        payload: payload.as_mut_ptr() as *mut u8,
+        filter,
+        fault: None,
+        attrs: vec![0; words],
+        transform: None,
+    };
+    let result = if hooked {
+        (tc.query)(node, &req.ray, false, Some(&mut hooks))
+    } else {
+        (tc.query)(node, &req.ray, false, None)
+    };
+    let (fault, attrs, transform) = (hooks.fault, hooks.attrs, hooks.transform);
+    lane.fuel = env.fuel;
+    if env.status != 0 {
+        return Err(format!(
+            "out of fuel: a lane ran more than {} block steps (a runaway loop?)",
+            tc.ctx.config.interp.fuel
+        ));
+    }
+    if let Some((code, detail)) = fault {
+        fail(lane, code, detail);
+        return Ok(());
+    }
+    let hit = match result {
+        Ok(h) => h,
+        Err(e) => {
+            record_error(tc, e.message);
+            fail(lane, 0, [0; 3]);
+            return Ok(());
+        }
+    };
+    let payload: Vec<u32> = (0..req.payload.len()).map(|w| payload[w * LANES]).collect();
+    let (program, with) = match hit {
+        None => (tc.ctx.miss_program(ray_type), None),
+        Some(h) => match material_of(tc.ctx, &h) {
+            Ok(m) => (
+                tc.ctx.material(m).hit_programs(ray_type).0,
+                Some((h.instance, Object::Material(m))),
+            ),
+            Err(slot) => {
+                fail(
+                    lane,
+                    ec::MATERIAL_INDEX_OUT_OF_RANGE,
+                    [slot, h.primitive, 0],
+                );
+                return Ok(());
+            }
+        },
+    };
+    let Some(program) = program else {
+        if let Some(caller) = lane.stack.last_mut() {
+            caller.returned = Some(payload);
+        }
+        return Ok(());
+    };
+    let mut a = activation(tc, program, with, ray_type)?;
+    a.payload = payload;
+    a.ray = Some(req.ray);
+    a.hit = hit;
+    a.tmax = hit.map_or(req.ray.tmax, |h| h.t);
+    a.transform = transform;
+    if let Some(h) = &hit {
+        let inst = tc.ctx.instance(h.instance);
+        if matches!(
+            tc.ctx.geometry(inst.geometry).kind,
+            rtx_host::GeometryKind::Triangles(_)
+        ) {
+            let c = &tc.programs[&program];
+            for (slab, w) in triangle_attrs(tc.ctx, &c.attr_slabs, h) {
+                a.attrs[slab] = w;
+            }
+        } else {
+            for (w, x) in a.attrs.iter_mut().enumerate() {
+                *x = attrs[w * LANES];
+            }
+        }
+    }
+    lane.stack.push(a);
+    Ok(())
+}
+
+/// Runs state `key` for the lanes `group` (at most [`LANES`]), one per slot.
+fn run_step(
+    tc: &TraceCx,
+    lanes: &mut [Lane],
+    group: &[usize],
+    key: StateKey,
+    dim: [u32; 3],
+    st: &mut SchedStats,
+    faults: &mut Faults,
+) -> Result<(), String> {
+    let (program, with, ray_type) = key;
+    let c = &tc.programs[&program];
+    let Some(bound) = tc.bound.get(&(program, with)) else {
+        return Err(format!(
+            "internal error: no bindings for the scope chain {:?}",
+            chain_of(&(program, with))
+        ));
+    };
+    let mut frame = vec![0u128; (c.layout.size as usize).div_ceil(16)];
+    let base = frame.as_mut_ptr() as *mut u8;
+    let mut index = [0u32; 3 * LANES];
+    let mut ray_slabs = [0u32; 8 * LANES];
+    let mut hit_t = [0u32; LANES];
+    let mut prim = [0u32; LANES];
+    let mut attrs = vec![0u32; tc.attr_total.max(1) as usize * LANES];
+    let mut transforms = [None; LANES];
+    let pay_words = lanes[group[0]].stack.last().map_or(0, |a| a.payload.len());
+    let mut payload = vec![0u32; pay_words.max(1) * LANES];
+    let mut cont = vec![0u32; c.cont_size.max(1) as usize * LANES];
+    let mut fuel = u64::MAX;
+    for slot in 0..LANES {
+        let pc = match group.get(slot) {
+            Some(&i) => lanes[i].stack.last().map_or(EXIT, |a| a.resume),
+            None => EXIT,
+        };
+        // SAFETY: the PC slab lies inside the frame.
+        unsafe { *(base.add(c.layout.pcs as usize + 4 * slot) as *mut i32) = pc };
+    }
+    for (slot, &i) in group.iter().enumerate() {
+        let lane = &lanes[i];
+        fuel = fuel.min(lane.fuel);
+        for d in 0..3 {
+            index[d * LANES + slot] = lane.index[d];
+        }
+        let a = lane.stack.last().expect("a running lane has an activation");
+        for (w, x) in a.cont.iter().enumerate() {
+            cont[w * LANES + slot] = *x;
+        }
+        for (w, x) in a.payload.iter().enumerate() {
+            payload[w * LANES + slot] = *x;
+        }
+        if let (Some(site), Some(ret)) = (a.waiting, &a.returned) {
+            let s = c.sites[site as usize];
+            for (w, x) in ret.iter().enumerate().take(s.payload_words as usize) {
+                let at = s.payload_offset as usize + w * LANES * 4 + 4 * slot;
+                // SAFETY: the payload register's slabs lie inside the frame.
+                unsafe { *(base.add(at) as *mut u32) = *x };
+            }
+        }
+        if let Some(r) = a.ray {
+            for k in 0..3 {
+                ray_slabs[k * LANES + slot] = (r.origin[k] as f32).to_bits();
+                ray_slabs[(3 + k) * LANES + slot] = (r.direction[k] as f32).to_bits();
+            }
+            ray_slabs[6 * LANES + slot] = (r.tmin as f32).to_bits();
+            ray_slabs[7 * LANES + slot] = (a.tmax as f32).to_bits();
+        }
+        if let Some(h) = a.hit {
+            hit_t[slot] = (h.t as f32).to_bits();
+            prim[slot] = h.primitive;
+        }
+        for (w, x) in a.attrs.iter().enumerate() {
+            attrs[w * LANES + slot] = *x;
+        }
+        transforms[slot] = a.transform;
+    }
+    let owned;
+    let xforms: &[u32] = if transforms.iter().all(Option::is_none) {
+        &tc.identity
+    } else {
+        owned = xform_slabs(&transforms);
+        &owned
+    };
+    let mut suspended = Suspended {
+        lanes: Default::default(),
+        payload_words: c.sites.iter().map(|s| s.payload_words).collect(),
+    };
+    let mut hc = HostCx {
+        buffers: &bound.buffers,
+        textures: &bound.textures,
+        faults: [None; LANES],
+        trace: Some(tc),
+    };
+    let mut env = Env {
+        launch_index: index.as_ptr(),
+        launch_dim: [dim[0], dim[1], dim[2], 0],
+        vars: bound.vars.as_ptr(),
+        fuel,
+        status: 0,
+        depth: lanes[group[0]].stack.len() as u32 - 1,
+        host: (&mut hc as *mut HostCx).cast(),
+        ray: ray_slabs.as_ptr(),
+        hit_t: hit_t.as_ptr(),
+        prim: prim.as_ptr(),
+        attrs: attrs.as_mut_ptr(),
+        payload: payload.as_mut_ptr() as *mut u8,
+        ray_type,
+        _pad: 0,
+        decision: std::ptr::null_mut(),
+        isect: std::ptr::null_mut(),
+        xforms: xforms.as_ptr(),
+        cont: cont.as_mut_ptr(),
+        suspended: &mut suspended,
+    };
+    // SAFETY: the frame has the program's layout size, `env` matches `codegen::env`.
+    unsafe { (c.func)(base, &mut env) };
+    st.steps += 1;
+    st.active_lanes += group.len() as u64;
+    if env.status != 0 {
+        return Err(format!(
+            "out of fuel: a lane ran more than {} block steps (a runaway loop?)",
+            tc.ctx.config.interp.fuel
+        ));
+    }
+    let used = fuel - env.fuel;
+    for (slot, &i) in group.iter().enumerate() {
+        let lane = &mut lanes[i];
+        lane.fuel = lane.fuel.saturating_sub(used);
+        if let Some((code, detail)) = hc.faults[slot] {
+            lane.done = true;
+            faults.push((lane.linear, code, detail));
+            continue;
+        }
+        if let Some(req) = suspended.lanes[slot].take() {
+            let a = lane
+                .stack
+                .last_mut()
+                .expect("a running lane has an activation");
+            a.resume = c.sites[req.site as usize].resume;
+            a.waiting = Some(req.site);
+            a.returned = None;
+            for (w, x) in a.cont.iter_mut().enumerate() {
+                *x = cont[w * LANES + slot];
+            }
+            lane.request = Some(req);
+            continue;
+        }
+        // The activation finished: its payload goes back to the caller.
+        lane.stack.pop();
+        let words: Vec<u32> = (0..pay_words).map(|w| payload[w * LANES + slot]).collect();
+        match lane.stack.last_mut() {
+            Some(caller) => caller.returned = Some(words),
+            None => lane.done = true,
+        }
+    }
+    Ok(())
+}
