@@ -73,6 +73,29 @@ pub(crate) struct Env {
     cont: *mut u32,
     /// Scheduled mode: where suspended lanes leave their trace requests.
     suspended: *mut sched::Suspended,
+    /// The lane group's counters (shared by every call it makes, so no atomics).
+    counts: *mut CallCounts,
+}
+
+/// Rays traced and compiled program calls made from the host: hit and miss programs in
+/// recursive mode (with their active lanes), any hit and intersection programs from
+/// traversal.
+#[derive(Clone, Copy, Debug, Default)]
+struct CallCounts {
+    rays: u64,
+    hit_calls: u64,
+    hit_lanes: u64,
+    traversal_calls: u64,
+}
+
+impl CallCounts {
+    fn merge_into(&self, total: &Mutex<CallCounts>) {
+        let mut t = total.lock().unwrap_or_else(|p| p.into_inner());
+        t.rays += self.rays;
+        t.hit_calls += self.hit_calls;
+        t.hit_lanes += self.hit_lanes;
+        t.traversal_calls += self.traversal_calls;
+    }
 }
 
 /// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
@@ -120,6 +143,7 @@ struct IsectCx {
 /// and for `trace` the launch's tracing context.
 struct HostCx<'a> {
     buffers: &'a [Option<&'a Buffer>],
+    read: &'a [Option<&'a [u8]>],
     textures: &'a [Option<(&'a rtx_host::TextureSampler, &'a Buffer)>],
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
@@ -148,12 +172,8 @@ struct TraceCx<'a> {
     /// so that calls look them up without a lock.
     bound: std::collections::HashMap<ChainKey, Bound<'a>>,
     error: Mutex<Option<String>>,
-    rays: std::sync::atomic::AtomicU64,
-    /// Compiled program calls from the host (hit and miss programs in recursive mode, any
-    /// hit and intersection programs from traversal) and the lanes active in them.
-    hit_calls: std::sync::atomic::AtomicU64,
-    hit_lanes: std::sync::atomic::AtomicU64,
-    traversal_calls: std::sync::atomic::AtomicU64,
+    /// What every lane group counted, merged when each finishes.
+    counts: Mutex<CallCounts>,
     /// `xform_slabs` of lanes without a transform.
     identity: Vec<u32>,
 }
@@ -235,7 +255,14 @@ extern "C" fn host_ld_buf(
     let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
         return mask;
     };
-    let data = b.map();
+    let guard;
+    let data: &[u8] = match hc.read.get(buf as usize).copied().flatten() {
+        Some(d) => d,
+        None => {
+            guard = b.map();
+            &guard
+        }
+    };
     let comps = b.element_size() / 4;
     each_lane(hc, b, mask, idx, |lane, at| {
         for c in 0..comps {
@@ -764,6 +791,9 @@ fn bind_all<'c>(
 struct Bound<'c> {
     vars: Vec<u8>,
     buffers: Vec<Option<&'c Buffer>>,
+    /// The contents of the buffers declared `read`, mapped once for the whole launch
+    /// (nothing can write them during it), so loads take no lock.
+    read: Vec<Option<&'c [u8]>>,
     textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
 }
 
@@ -812,11 +842,44 @@ fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
     Bound {
         vars,
         buffers,
+        read: Vec::new(),
         textures,
     }
 }
 
 type LaneFaults = [Option<(u32, [u32; 3])>; LANES];
+
+thread_local! {
+    /// Buffers of earlier calls on this thread, so that a call (one per candidate of
+    /// programmable geometry) allocates nothing. Calls nest, so this is a pool, not one
+    /// buffer.
+    static WORDS: std::cell::RefCell<Vec<Vec<u32>>> = const { std::cell::RefCell::new(Vec::new()) };
+    static FRAMES: std::cell::RefCell<Vec<Vec<u128>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// `n` zeroed words from the pool.
+fn take_words(n: usize) -> Vec<u32> {
+    let mut v = WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.clear();
+    v.resize(n, 0);
+    v
+}
+
+fn give_words(v: Vec<u32>) {
+    WORDS.with(|p| p.borrow_mut().push(v));
+}
+
+/// A zeroed frame of `bytes` (16-byte aligned) from the pool.
+fn take_frame(bytes: u32) -> Vec<u128> {
+    let mut v = FRAMES.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.clear();
+    v.resize((bytes as usize).div_ceil(16), 0);
+    v
+}
+
+fn give_frame(v: Vec<u128>) {
+    FRAMES.with(|p| p.borrow_mut().push(v));
+}
 
 /// How a program is called: which lanes, with what ray, hit and attributes.
 struct Call<'c> {
@@ -859,12 +922,10 @@ fn call_program<'a>(
     let mut ray_slabs = [0u32; 8 * LANES];
     let mut hit_t = [0u32; LANES];
     let mut prim = [0u32; LANES];
-    let mut attrs = match call.attrs {
-        Some(a) => a.to_vec(),
-        None => vec![0u32; callee.attr_total.max(1) as usize * LANES],
-    };
-    if attrs.len() < callee.attr_total.max(1) as usize * LANES {
-        attrs.resize(callee.attr_total.max(1) as usize * LANES, 0);
+    let mut attrs = take_words(callee.attr_total.max(1) as usize * LANES);
+    if let Some(a) = call.attrs {
+        let n = a.len().min(attrs.len());
+        attrs[..n].copy_from_slice(&a[..n]);
     }
     for lane in 0..LANES {
         if call.mask & (1 << lane) == 0 {
@@ -887,7 +948,7 @@ fn call_program<'a>(
             attrs[slab * LANES + lane] = w;
         }
     }
-    let mut frame = vec![0u128; (callee.layout.size as usize).div_ceil(16)];
+    let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     for lane in 0..LANES {
         let pc = if call.mask & (1 << lane) != 0 {
@@ -900,6 +961,7 @@ fn call_program<'a>(
     }
     let mut chc = HostCx {
         buffers: &bound.buffers,
+        read: &bound.read,
         textures: &bound.textures,
         faults: [None; LANES],
         trace: hc.trace,
@@ -911,7 +973,7 @@ fn call_program<'a>(
         owned = xform_slabs(call.transforms);
         &owned
     };
-    let mut cont = vec![0u32; callee.cont_size.max(1) as usize * LANES];
+    let mut cont = take_words(callee.cont_size.max(1) as usize * LANES);
     if !call.isect.is_null() {
         // SAFETY: the caller's intersection state outlives the call.
         unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
@@ -936,21 +998,26 @@ fn call_program<'a>(
         xforms: xforms.as_ptr(),
         cont: cont.as_mut_ptr(),
         suspended: std::ptr::null_mut(),
+        counts: caller.counts,
     };
     // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
     unsafe { (callee.func)(base, &mut cenv) };
-    use std::sync::atomic::Ordering::Relaxed;
-    if call.decision.is_null() && call.isect.is_null() {
-        tc.hit_calls.fetch_add(1, Relaxed);
-        tc.hit_lanes
-            .fetch_add(call.mask.count_ones() as u64, Relaxed);
-    } else {
-        tc.traversal_calls.fetch_add(1, Relaxed);
+    // SAFETY: the root of the call chain owns the counters.
+    if let Some(n) = unsafe { caller.counts.as_mut() } {
+        if call.decision.is_null() && call.isect.is_null() {
+            n.hit_calls += 1;
+            n.hit_lanes += call.mask.count_ones() as u64;
+        } else {
+            n.traversal_calls += 1;
+        }
     }
     caller.fuel = cenv.fuel;
     if cenv.status != 0 {
         caller.status = cenv.status;
     }
+    give_words(attrs);
+    give_words(cont);
+    give_frame(frame);
     Ok(chc.faults)
 }
 
@@ -1251,7 +1318,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             ray_type: self.ray_type,
             payload: self.payload,
             pending_attrs: std::ptr::null(),
-            committed: self.attrs.clone(),
+            committed: std::mem::take(&mut self.attrs),
         };
         ix.rays[lane] = Some(c.ray);
         let rays = ix.rays;
@@ -1265,7 +1332,6 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
         });
         let tm = [tmax; LANES];
         let geometry = self.tc.ctx.instance(c.instance).geometry;
-        let zeros = vec![0u32; self.attrs.len()];
         let call = Call {
             program: c.intersection,
             with: Some((c.instance, Object::Geometry(geometry))),
@@ -1273,20 +1339,21 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             rays: &rays,
             hits: &hits,
             tmax: &tm,
-            attrs: Some(&zeros),
+            attrs: None,
             transforms: &[c.transform; LANES],
             payload: std::ptr::null_mut(),
             ray_type: self.ray_type,
             decision: std::ptr::null_mut(),
             isect: &mut ix,
         };
-        let faults = call_program(self.tc, self.hc, self.caller, &call)?;
-        if let Some(f) = faults[lane] {
+        let faults = call_program(self.tc, self.hc, self.caller, &call);
+        // The closest hit's attributes so far, replaced by an accepted report's.
+        self.attrs = std::mem::take(&mut ix.committed);
+        if let Some(f) = faults?[lane] {
             self.fault = Some(f);
             return Ok(stop);
         }
         if ix.accepted[lane].is_some() {
-            self.attrs = ix.committed;
             self.transform = c.transform;
         }
         Ok(rtx_host::Reported {
@@ -1346,7 +1413,10 @@ extern "C" fn host_trace(
             ray_type,
             precision: ScalarType::F32,
         };
-        tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        // SAFETY: as above.
+        if let Some(n) = unsafe { env_ref.counts.as_mut() } {
+            n.rays += 1;
+        }
         let node = rtx_host::NodeHandle(word(0, lane));
         let (result, lane_fault, attrs) = if filter || !tc.triangle_only || tc.has_transforms {
             let mut hooks = LaneHooks {
@@ -1583,6 +1653,32 @@ pub fn launch_opts(
     let ray_types = ctx.ray_type_count();
     let compile_time = start_compile.elapsed();
     let ctx_ref: &Context = ctx;
+    // Read guards on every buffer bound under a `read` declaration, held for the launch
+    // (declared first, so that they outlive the bindings that borrow them).
+    let mut guards: Vec<(*const Buffer, std::sync::RwLockReadGuard<'_, Vec<u8>>)> = Vec::new();
+    let bound_ctx = bind_all(ctx_ref, &raygen, e.raygen);
+    let m = ctx_ref.module();
+    for b in bound_ctx.values() {
+        for (i, buf) in b.buffers.iter().enumerate() {
+            if let Some(buf) = buf {
+                let p = *buf as *const Buffer;
+                if m.buffers[i].access == rtx_ir::Access::Read && !guards.iter().any(|g| g.0 == p) {
+                    guards.push((p, buf.map()));
+                }
+            }
+        }
+    }
+    let mut bound: std::collections::HashMap<ChainKey, Bound<'_>> = bound_ctx;
+    for b in bound.values_mut() {
+        b.read = b
+            .buffers
+            .iter()
+            .map(|buf| {
+                let p = (*buf)? as *const Buffer;
+                guards.iter().find(|g| g.0 == p).map(|g| g.1.as_slice())
+            })
+            .collect();
+    }
     let result = ctx_ref.with_queries(|query| {
         let tc = TraceCx {
             ctx: ctx_ref,
@@ -1597,29 +1693,27 @@ pub fn launch_opts(
                     summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
                 })
                 .collect(),
-            bound: bind_all(ctx_ref, &raygen, e.raygen),
+            bound,
             error: Mutex::new(None),
-            rays: std::sync::atomic::AtomicU64::new(0),
-            hit_calls: std::sync::atomic::AtomicU64::new(0),
-            hit_lanes: std::sync::atomic::AtomicU64::new(0),
-            traversal_calls: std::sync::atomic::AtomicU64::new(0),
+            counts: Mutex::new(CallCounts::default()),
             identity: xform_slabs(&[None; LANES]),
         };
-        use std::sync::atomic::Ordering::Relaxed;
         let (f, t, mut st) = match opts.schedule {
             Schedule::Recursive => {
                 let (f, t, groups, lanes) = run_groups(ctx_ref, &raygen, e.raygen, &tc, dim)?;
+                let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
                 let st = SchedStats {
-                    steps: groups + tc.hit_calls.load(Relaxed),
-                    active_lanes: lanes + tc.hit_lanes.load(Relaxed),
+                    steps: groups + n.hit_calls,
+                    active_lanes: lanes + n.hit_lanes,
                     ..Default::default()
                 };
                 (f, t, st)
             }
             s => sched::run(ctx_ref, e.raygen, &tc, dim, s)?,
         };
-        st.traversal_calls = tc.traversal_calls.load(Relaxed);
-        Ok::<_, JitError>((f, t, tc.rays.load(Relaxed), st))
+        let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
+        st.traversal_calls = n.traversal_calls;
+        Ok::<_, JitError>((f, t, n.rays, st))
     });
     let (faults, time, rays, sched) = result?;
     for (linear, code, detail) in &faults {
@@ -1692,6 +1786,7 @@ fn run_groups<'a>(
     let run_group = |g: u64, frame: &mut Vec<u128>| {
         frame.iter_mut().for_each(|w| *w = 0);
         let mut cont = vec![0u32; compiled.cont_size.max(1) as usize * LANES];
+        let mut counts = CallCounts::default();
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         for lane in 0..LANES {
@@ -1705,6 +1800,7 @@ fn run_groups<'a>(
         }
         let mut hc = HostCx {
             buffers: &bound.buffers,
+            read: &bound.read,
             textures: &bound.textures,
             faults: [None; LANES],
             trace: Some(tc),
@@ -1729,12 +1825,14 @@ fn run_groups<'a>(
             xforms: identity.as_ptr(),
             cont: cont.as_mut_ptr(),
             suspended: std::ptr::null_mut(),
+            counts: &mut counts,
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
         if env.status != 0 {
             starved.store(true, std::sync::atomic::Ordering::Relaxed);
         }
+        counts.merge_into(&tc.counts);
         let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
         for (lane, fault) in hc.faults.iter().enumerate() {
             if let Some((code, detail)) = fault {

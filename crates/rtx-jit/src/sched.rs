@@ -134,6 +134,14 @@ struct Activation {
     returned: Option<Vec<u32>>,
 }
 
+/// What a tile's steps produce: statistics, exceptions and counters.
+#[derive(Default)]
+struct TileOut {
+    st: SchedStats,
+    faults: Faults,
+    counts: CallCounts,
+}
+
 struct Lane {
     linear: u64,
     index: [u32; 3],
@@ -243,13 +251,14 @@ pub(crate) fn run<'a>(
                 done: false,
             });
         }
-        let mut st = SchedStats::default();
-        let mut lane_faults = Vec::new();
-        let mut states: Vec<Option<State>> = Vec::with_capacity(lanes.len());
+        let mut out = TileOut::default();
+        // Only the lanes a step ran change state, so only theirs are recomputed.
+        let mut states: Vec<Option<State>> = lanes.iter().map(state).collect();
         let mut chosen: Vec<usize> = Vec::with_capacity(lanes.len());
         loop {
-            states.clear();
-            states.extend(lanes.iter().map(state));
+            for &i in &chosen {
+                states[i] = state(&lanes[i]);
+            }
             let Some(best) = states
                 .iter()
                 .flatten()
@@ -262,23 +271,24 @@ pub(crate) fn run<'a>(
             chosen.extend((0..lanes.len()).filter(|&i| states[i] == Some(best)));
             match best {
                 State::Traverse => {
-                    st.traversal_steps += 1;
+                    out.st.traversal_steps += 1;
                     for &i in &chosen {
-                        traverse(tc, &mut lanes[i], dim, &mut lane_faults)?;
+                        traverse(tc, &mut lanes[i], dim, &mut out)?;
                     }
                 }
                 State::Run(key) => {
                     for group in chosen.chunks(LANES) {
-                        run_step(tc, &mut lanes, group, key, dim, &mut st, &mut lane_faults)?;
+                        run_step(tc, &mut lanes, group, key, dim, &mut out)?;
                     }
                 }
             }
         }
-        stats.lock().unwrap_or_else(|p| p.into_inner()).add(&st);
+        stats.lock().unwrap_or_else(|p| p.into_inner()).add(&out.st);
+        out.counts.merge_into(&tc.counts);
         faults
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .extend(lane_faults);
+            .extend(out.faults);
         Ok(())
     };
     let pool = rayon::ThreadPoolBuilder::new()
@@ -302,13 +312,9 @@ pub(crate) fn run<'a>(
 
 /// Traverses one lane's pending ray and pushes the activation of the hit or miss program
 /// it reached (or hands the payload straight back when there is none).
-fn traverse(
-    tc: &TraceCx,
-    lane: &mut Lane,
-    dim: [u32; 3],
-    faults: &mut Faults,
-) -> Result<(), String> {
+fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> Result<(), String> {
     use rtx_ir::opcodes::exception_codes as ec;
+    let (faults, counts) = (&mut out.faults, &mut out.counts);
     let Some(req) = lane.request.take() else {
         return Ok(());
     };
@@ -320,7 +326,7 @@ fn traverse(
         fail(lane, ec::STACK_OVERFLOW, [0; 3]);
         return Ok(());
     }
-    tc.rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    counts.rays += 1;
     let ray_type = req.ray.ray_type;
     let words = tc.attr_total.max(1) as usize * LANES;
     let filter = tc
@@ -333,12 +339,13 @@ fn traverse(
     for d in 0..3 {
         index[d * LANES] = lane.index[d];
     }
-    let mut payload = vec![0u32; req.payload.len().max(1) * LANES];
+    let mut payload = take_words(req.payload.len().max(1) * LANES);
     for (w, x) in req.payload.iter().enumerate() {
         payload[w * LANES] = *x;
     }
     let hc = HostCx {
         buffers: &[],
+        read: &[],
         textures: &[],
         faults: [None; LANES],
         trace: Some(tc),
@@ -363,6 +370,7 @@ fn traverse(
         xforms: std::ptr::null(),
         cont: std::ptr::null_mut(),
         suspended: std::ptr::null_mut(),
+        counts,
     };
     let node = rtx_host::NodeHandle(req.node);
     let hooked = filter || !tc.triangle_only || tc.has_transforms;
@@ -375,7 +383,7 @@ fn traverse(
         payload: payload.as_mut_ptr() as *mut u8,
         filter,
         fault: None,
-        attrs: vec![0; words],
+        attrs: take_words(words),
         transform: None,
     };
     let result = if hooked {
@@ -403,7 +411,9 @@ fn traverse(
             return Ok(());
         }
     };
-    let payload: Vec<u32> = (0..req.payload.len()).map(|w| payload[w * LANES]).collect();
+    let words_back: Vec<u32> = (0..req.payload.len()).map(|w| payload[w * LANES]).collect();
+    give_words(payload);
+    let payload = words_back;
     let (program, with) = match hit {
         None => (tc.ctx.miss_program(ray_type), None),
         Some(h) => match material_of(tc.ctx, &h) {
@@ -450,6 +460,7 @@ fn traverse(
         }
     }
     lane.stack.push(a);
+    give_words(attrs);
     Ok(())
 }
 
@@ -460,10 +471,10 @@ fn run_step(
     group: &[usize],
     key: StateKey,
     dim: [u32; 3],
-    st: &mut SchedStats,
-    faults: &mut Faults,
+    out: &mut TileOut,
 ) -> Result<(), String> {
     let (program, with, ray_type) = key;
+    let (st, faults, counts) = (&mut out.st, &mut out.faults, &mut out.counts);
     let c = &tc.programs[&program];
     let Some(bound) = tc.bound.get(&(program, with)) else {
         return Err(format!(
@@ -471,17 +482,17 @@ fn run_step(
             chain_of(&(program, with))
         ));
     };
-    let mut frame = vec![0u128; (c.layout.size as usize).div_ceil(16)];
+    let mut frame = take_frame(c.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     let mut index = [0u32; 3 * LANES];
     let mut ray_slabs = [0u32; 8 * LANES];
     let mut hit_t = [0u32; LANES];
     let mut prim = [0u32; LANES];
-    let mut attrs = vec![0u32; tc.attr_total.max(1) as usize * LANES];
+    let mut attrs = take_words(tc.attr_total.max(1) as usize * LANES);
     let mut transforms = [None; LANES];
     let pay_words = lanes[group[0]].stack.last().map_or(0, |a| a.payload.len());
-    let mut payload = vec![0u32; pay_words.max(1) * LANES];
-    let mut cont = vec![0u32; c.cont_size.max(1) as usize * LANES];
+    let mut payload = take_words(pay_words.max(1) * LANES);
+    let mut cont = take_words(c.cont_size.max(1) as usize * LANES);
     let mut fuel = u64::MAX;
     for slot in 0..LANES {
         let pc = match group.get(slot) {
@@ -542,6 +553,7 @@ fn run_step(
     };
     let mut hc = HostCx {
         buffers: &bound.buffers,
+        read: &bound.read,
         textures: &bound.textures,
         faults: [None; LANES],
         trace: Some(tc),
@@ -566,6 +578,7 @@ fn run_step(
         xforms: xforms.as_ptr(),
         cont: cont.as_mut_ptr(),
         suspended: &mut suspended,
+        counts,
     };
     // SAFETY: the frame has the program's layout size, `env` matches `codegen::env`.
     unsafe { (c.func)(base, &mut env) };
@@ -608,5 +621,9 @@ fn run_step(
             None => lane.done = true,
         }
     }
+    give_frame(frame);
+    give_words(attrs);
+    give_words(payload);
+    give_words(cont);
     Ok(())
 }
