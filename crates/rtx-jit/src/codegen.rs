@@ -171,6 +171,7 @@ pub struct Imports {
     pub potential: cranelift_codegen::ir::FuncRef,
     pub report: cranelift_codegen::ir::FuncRef,
     pub suspend: cranelift_codegen::ir::FuncRef,
+    pub math: cranelift_codegen::ir::FuncRef,
     /// Compiled for the scheduler: `trace` suspends the lane instead of calling the host
     /// traversal (the program must be in continuation form).
     pub scheduled: bool,
@@ -458,6 +459,54 @@ impl Gen<'_, '_> {
                         _ => unreachable!(),
                     }
                 })
+            }
+            Rsqrt if is_f => {
+                // 1 / sqrt(x), two roundings, as the interpreter defines it.
+                let x = self.operand(inst, 0)?;
+                self.lanewise(&x, &mut |g, a| {
+                    let s = g.b.ins().sqrt(a);
+                    let one = g.b.ins().f32const(1.0);
+                    let one = g.b.ins().splat(types::F32X4, one);
+                    g.b.ins().fdiv(one, s)
+                })
+            }
+            Sin | Cos | Exp | Log | Pow if is_f => {
+                // Rust's f32 functions through the host, lane by lane, so that the results
+                // are the interpreter's bit for bit.
+                let x = self.operand(inst, 0)?;
+                let scratch = self.l.scratch;
+                for (k, c) in x.iter().enumerate() {
+                    self.store_comp(scratch + k as u32 * SLAB, *c);
+                }
+                if inst.opcode == Pow {
+                    let y = self.operand(inst, 1)?;
+                    for (k, c) in y.iter().enumerate() {
+                        self.store_comp(scratch + (4 + k as u32) * SLAB, *c);
+                    }
+                }
+                let op = match inst.opcode {
+                    Sin => 0,
+                    Cos => 1,
+                    Exp => 2,
+                    Log => 3,
+                    _ => 4,
+                };
+                let mask = self.mask_bits();
+                let code = self
+                    .b
+                    .ins()
+                    .iconst(types::I32, op | ((x.len() as i64) << 8));
+                let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+                let out_ptr = self
+                    .b
+                    .ins()
+                    .iadd_imm_s(self.frame, (scratch + 8 * SLAB) as i64);
+                self.b
+                    .ins()
+                    .call(self.imports.math, &[self.env, code, mask, in_ptr, out_ptr]);
+                (0..x.len() as u32)
+                    .map(|k| self.load_comp(scratch + (8 + k) * SLAB, ScalarType::F32))
+                    .collect()
             }
             Fma => {
                 let (x, y, z) = (

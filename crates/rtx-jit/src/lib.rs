@@ -378,6 +378,36 @@ extern "C" fn host_tex(
     0
 }
 
+/// `sin`, `cos`, `exp`, `log` and `pow` on f32: `code` is the operation in its low byte
+/// (in that order) and the component count above; operands in slabs 0 to 3 (and 4 to 7 for
+/// `pow`'s exponent), results to `out`.
+extern "C" fn host_math(_: *mut Env, code: u32, mask: u32, x: *const u32, out: *mut u32) -> u32 {
+    use rtx_interp::value::{binop, unop, BinOp, UnOp};
+    use rtx_interp::Scalar;
+    let (op, n) = (code & 0xFF, (code >> 8) as usize);
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        for k in 0..n {
+            // SAFETY: the JIT wrote the operand slabs and reads the result slabs.
+            let a = Scalar::F32(f32::from_bits(unsafe { *x.add(k * LANES + lane) }));
+            let r = match op {
+                0 => unop(UnOp::Sin, a),
+                1 => unop(UnOp::Cos, a),
+                2 => unop(UnOp::Exp, a),
+                3 => unop(UnOp::Log, a),
+                _ => {
+                    let b = f32::from_bits(unsafe { *x.add((4 + k) * LANES + lane) });
+                    binop(BinOp::Pow, a, Scalar::F32(b))
+                }
+            };
+            unsafe { *out.add(k * LANES + lane) = r.bits() as u32 };
+        }
+    }
+    0
+}
+
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,
 /// with the code as the detail, as the interpreter defines).
 extern "C" fn host_throw(
@@ -497,6 +527,7 @@ fn compile_for(
     jb.symbol("rtx_potential", host_potential as *const u8);
     jb.symbol("rtx_report", host_report as *const u8);
     jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
+    jb.symbol("rtx_math", host_math as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -532,6 +563,9 @@ fn compile_for(
     let su = module
         .declare_function("rtx_suspend", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let ma = module
+        .declare_function("rtx_math", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -549,6 +583,7 @@ fn compile_for(
     let po_ref = module.declare_func_in_func(po, &mut ctx.func);
     let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
     let su_ref = module.declare_func_in_func(su, &mut ctx.func);
+    let ma_ref = module.declare_func_in_func(ma, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -560,6 +595,7 @@ fn compile_for(
         potential: po_ref,
         report: rp_ref,
         suspend: su_ref,
+        math: ma_ref,
         scheduled,
         attr_slabs: attr_slabs.clone(),
         no_transforms,

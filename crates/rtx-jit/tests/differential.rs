@@ -599,3 +599,43 @@ fn the_cache_compiles_each_program_once_per_specialisation() {
         "{again:?}"
     );
 }
+
+/// `sin`, `cos`, `exp`, `log`, `pow` (host calls into Rust's f32 functions) and `rsqrt` on
+/// ordinary and special values, scalars and vectors.
+#[test]
+fn transcendental_functions_match_the_interpreter() {
+    let src = "buffer x: f32, 1d, read\nbuffer out: f32x4, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %j: u32\n    reg %a: f32\n    reg %b: f32\n    reg %v: f32x2\n    reg %w: f32x2\n    reg %r: f32x4\n    reg %s: f32\n\
+entry:\n    %i = sreg.u32 launch_index\n    %a = ld.buf.f32 x, %i\n    %j = add.u32 %i, 1\n    %j = rem.u32 %j, 12\n    %b = ld.buf.f32 x, %j\n\
+    %s = sin.f32 %a\n    %r = splat.f32x4 %s\n    %s = cos.f32 %a\n    %r = insert.f32x4 %r, 1, %s\n    %s = exp.f32 %a\n    %r = insert.f32x4 %r, 2, %s\n    %s = log.f32 %a\n    %r = insert.f32x4 %r, 3, %s\n\
+    st.buf.f32x4 out, %i, %r\n    %j = add.u32 %i, 12\n    %v = vec.f32x2 %a, %b\n    %w = vec.f32x2 %b, %a\n    %v = pow.f32x2 %v, %w\n    %s = rsqrt.f32 %a\n    %r = swizzle.f32x2 %v, xyxy\n    %r = insert.f32x4 %r, 2, %s\n    st.buf.f32x4 out, %j, %r\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let x = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[12])
+        .unwrap();
+    let vals = [
+        0.0f32,
+        -0.0,
+        1.0,
+        -1.5,
+        std::f32::consts::PI,
+        100.0,
+        1e-30,
+        -88.5,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        0.5,
+    ];
+    for (k, v) in vals.iter().enumerate() {
+        ctx.buffer_set(x, [k as u32, 0, 0], &Value::S(Scalar::F32(*v)))
+            .unwrap();
+    }
+    ctx.set(Object::Context, "x", x).unwrap();
+    let out = ctx.create_buffer(f4(), &[24]).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[12]);
+}

@@ -2,6 +2,7 @@
 //! [`rtx_host::Context`] ([`scene`]), meshes from OBJ and PLY ([`mesh`]), and EXR and PNG
 //! output ([`image`]). The format is documented in `docs/scene-format.md`.
 
+pub mod ao;
 pub mod image;
 pub mod mesh;
 pub mod rays;

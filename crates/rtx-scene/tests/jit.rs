@@ -72,3 +72,105 @@ fn the_jit_renders_instanced_transformed_quads_like_the_interpreter() {
     let (a, b, _) = both(&manifest("tests/scenes/instanced_quads.toml"), [40, 30]);
     assert!(a == b, "the JIT's image differs from the interpreter's");
 }
+
+/// The scheduler's output does not depend on the schedule, the tile size (multiples of the
+/// lane group or not) or the thread count.
+#[test]
+fn every_schedule_tile_size_and_thread_count_renders_the_same_image() {
+    let path = manifest("../../examples/figure4.toml");
+    let size = [48, 36];
+    let mut scene = rtx_scene::load(&path).unwrap();
+    let want = scene
+        .render(&rtx_scene::RenderOptions {
+            size: Some(size),
+            ..Default::default()
+        })
+        .unwrap();
+    use rtx_jit::Schedule as S;
+    for (schedule, threads) in [
+        (S::Recursive, 1),
+        (S::LaneGroups, 2),
+        (S::Regroup { tile: 8 }, 1),
+        (S::Regroup { tile: 20 }, 2),
+        (S::Regroup { tile: 64 }, 2),
+        (S::Regroup { tile: 1000 }, 1),
+    ] {
+        scene.ctx.config.threads = Some(threads);
+        let cache = rtx_jit::Cache::new();
+        let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
+            let opts = rtx_jit::LaunchOptions { schedule };
+            rtx_jit::launch_opts(ctx, entry, dims, &cache, &opts)
+                .map(|(s, _)| s)
+                .map_err(|e| e.to_string())
+        };
+        let got = scene
+            .render(&rtx_scene::RenderOptions {
+                size: Some(size),
+                launch: Some(&jit),
+                ..Default::default()
+            })
+            .unwrap();
+        assert!(
+            got.rgba
+                .iter()
+                .zip(&want.rgba)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{schedule:?} on {threads} threads differs from the interpreter"
+        );
+        assert_eq!(got.stats[0].rays, want.stats[0].rays);
+    }
+}
+
+/// The Table 1 workload: the AO programs on the interpreter and on the JIT (every
+/// schedule) and the hand-written Rust renderer give the same image bit for bit.
+fn ao_agrees(mesh: rtx_host::TriangleMesh, cam: &rtx_scene::Camera, size: [u32; 2]) {
+    let mut s =
+        rtx_scene::ao::scene(mesh, cam, size[0], size[1], 4, rtx_host::BuildQuality::Sah).unwrap();
+    let (hand, rays) = rtx_scene::ao::handwritten(&s).unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert!(hand.iter().any(|&x| x > 0.0) && hand.iter().any(|&x| x < 1.0));
+    let stats = s.ctx.launch(0, &size).unwrap();
+    assert_eq!(stats.rays, rays);
+    assert!(
+        bits(&rtx_scene::ao::image(&s)) == bits(&hand),
+        "the interpreter differs from the hand-written renderer"
+    );
+    use rtx_jit::Schedule as S;
+    for schedule in [S::Recursive, S::LaneGroups, S::Regroup { tile: 64 }] {
+        s.ctx.buffer(s.out).map_mut().fill(0);
+        let opts = rtx_jit::LaunchOptions { schedule };
+        let (stats, _) =
+            rtx_jit::launch_opts(&mut s.ctx, 0, &size, &rtx_jit::Cache::new(), &opts).unwrap();
+        assert_eq!(stats.rays, rays, "{schedule:?}");
+        assert!(
+            bits(&rtx_scene::ao::image(&s)) == bits(&hand),
+            "{schedule:?}: the JIT differs from the hand-written renderer"
+        );
+    }
+}
+
+#[test]
+fn ao_programs_match_the_hand_written_renderer() {
+    let mesh = rtx_scene::mesh::load(&manifest("../../examples/meshes/icosphere.obj")).unwrap();
+    let cam = rtx_scene::Camera {
+        eye: [0.3, 0.8, -3.0],
+        look_at: [0.0, 0.0, 0.0],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 45.0,
+    };
+    ao_agrees(mesh, &cam, [40, 30]);
+    let dir = manifest("../../../shared/scenes/cornell_box");
+    if !dir.is_dir() {
+        eprintln!("skipping the Cornell box: ../shared/scenes/cornell_box is absent");
+        return;
+    }
+    let obj = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "obj"))
+        .unwrap();
+    let mesh = rtx_scene::mesh::load(&obj).unwrap();
+    let cam = rtx_scene::read_camera(&dir.join("camera.json")).unwrap();
+    ao_agrees(mesh, &cam, [64, 48]);
+}

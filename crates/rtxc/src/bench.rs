@@ -1,5 +1,7 @@
 //! `rtxc bench`: build time, memory, and Mrays/s for primary and ambient-occlusion rays on a
-//! scene folder of `../shared/scenes` (mesh + camera.json), by the peers' ray conventions.
+//! scene folder of `../shared/scenes` (mesh + camera.json), by the peers' ray conventions;
+//! then the cost of programmability (the paper's Table 1): the AO programs of
+//! `examples/ao.rtx` on the JIT against a hand-written Rust renderer of the same rays.
 
 use rtx_host::{BuildQuality, Context};
 use rtx_scene::rays;
@@ -26,6 +28,9 @@ pub struct BenchArgs {
     pub repeats: u32,
     #[arg(long, default_value = "sah")]
     pub quality: String,
+    /// Skip the programmability-cost table.
+    #[arg(long)]
+    pub no_programs: bool,
 }
 
 pub fn run(a: BenchArgs) -> ExitCode {
@@ -33,6 +38,7 @@ pub fn run(a: BenchArgs) -> ExitCode {
         eprintln!("error: --quality: expected none, fast, sah or sah_splits");
         return ExitCode::FAILURE;
     };
+    let mut loaded = Vec::new();
     println!("| scene | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     for dir in &a.scenes {
@@ -55,6 +61,11 @@ pub fn run(a: BenchArgs) -> ExitCode {
                 return ExitCode::FAILURE;
             }
         };
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        loaded.push((name, mesh.clone(), cam));
         let mut ctx =
             Context::new(rtx_reader::parse_and_verify("").expect("the empty module verifies"));
         ctx.config.threads = a.threads;
@@ -107,8 +118,92 @@ pub fn run(a: BenchArgs) -> ExitCode {
         );
     }
     eprintln!(
-        "(host traversal, {} threads; the JIT megakernel is not used yet: it does not compile trace)",
-        a.threads.map_or_else(|| "all".to_string(), |n| n.to_string())
+        "(host traversal, fixed-function queries, {} threads)",
+        a.threads
+            .map_or_else(|| "all".to_string(), |n| n.to_string())
+    );
+    if a.no_programs {
+        return ExitCode::SUCCESS;
+    }
+    println!();
+    println!("| scene | AO rays per hit | rays | hand-written s | JIT regroup s | cost | JIT recursive s | cost | JIT compile ms | identical |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|");
+    for (name, mesh, cam) in loaded {
+        for samples in [0, a.ao] {
+            match programmability(&a, quality, mesh.clone(), &cam, samples) {
+                Ok(row) => println!("| {name} | {samples} | {row} |"),
+                Err(e) => {
+                    eprintln!("error: {name}: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+    }
+    eprintln!(
+        "(each time the best of {} interleaved runs; cost = programs / hand-written - 1)",
+        a.repeats.max(1)
     );
     ExitCode::SUCCESS
+}
+
+/// One row of the programmability table: the AO workload with `samples` occlusion rays
+/// per hit, hand-written and on the JIT under two schedules, timed interleaved.
+fn programmability(
+    a: &BenchArgs,
+    quality: BuildQuality,
+    mesh: rtx_host::TriangleMesh,
+    cam: &rtx_scene::Camera,
+    samples: u32,
+) -> Result<String, String> {
+    let mut s = rtx_scene::ao::scene(mesh, cam, a.width, a.height, samples, quality)
+        .map_err(|e| e.to_string())?;
+    s.ctx.config.threads = a.threads;
+    let cache = rtx_jit::Cache::new();
+    let schedules = [
+        rtx_jit::Schedule::Regroup { tile: 64 },
+        rtx_jit::Schedule::Recursive,
+    ];
+    let mut best = [f64::INFINITY; 3];
+    let mut rays = 0;
+    let mut identical = true;
+    for _ in 0..a.repeats.max(1) {
+        let t = Instant::now();
+        let (hand, n) = rtx_scene::ao::handwritten(&s).map_err(|e| e.to_string())?;
+        best[0] = best[0].min(t.elapsed().as_secs_f64());
+        rays = n;
+        for (k, schedule) in schedules.iter().enumerate() {
+            s.ctx.buffer(s.out).map_mut().fill(0);
+            let opts = rtx_jit::LaunchOptions {
+                schedule: *schedule,
+            };
+            let t = Instant::now();
+            let (stats, report) =
+                rtx_jit::launch_opts(&mut s.ctx, 0, &[a.width, a.height], &cache, &opts)
+                    .map_err(|e| e.to_string())?;
+            best[k + 1] = best[k + 1].min(t.elapsed().as_secs_f64());
+            let _ = report;
+            let img = rtx_scene::ao::image(&s);
+            identical &= stats.rays == n
+                && img
+                    .iter()
+                    .zip(&hand)
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+        }
+    }
+    let compile_ms: f64 = cache
+        .events()
+        .iter()
+        .map(|e| e.time.as_secs_f64())
+        .sum::<f64>()
+        * 1e3;
+    let cost = |t: f64| format!("{:+.0} %", (t / best[0] - 1.0) * 100.0);
+    Ok(format!(
+        "{rays} | {:.3} | {:.3} | {} | {:.3} | {} | {compile_ms:.1} | {}",
+        best[0],
+        best[1],
+        cost(best[1]),
+        best[2],
+        cost(best[2]),
+        if identical { "yes" } else { "NO" }
+    ))
 }

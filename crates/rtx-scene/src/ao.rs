@@ -1,0 +1,217 @@
+//! The paper's Table 1 workload, ambient occlusion, in two forms over the same context:
+//! the IR programs of `examples/ao.rtx` (launched by any backend) and [`handwritten`], a
+//! Rust renderer with the shading hard-coded that makes the same rays with the same f32
+//! operations and queries the same BVH through the same traversal. Both give the same image
+//! bit for bit, so their time difference is the cost of programmability.
+
+use crate::Camera;
+use rayon::prelude::*;
+use rtx_host::{BufferHandle, BuildQuality, Context, HostError, NodeHandle, Object, Ray, Value};
+use rtx_ir::{ScalarType, Type};
+
+/// The AO programs (`examples/ao.rtx`).
+pub const PROGRAMS: &str = include_str!("../../../examples/ao.rtx");
+
+/// What both renderers need: the context (built), its root, the output buffer and the
+/// camera and AO parameters as the programs read them.
+pub struct AoScene {
+    pub ctx: Context,
+    pub root: NodeHandle,
+    pub out: BufferHandle,
+    pub params: AoParams,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct AoParams {
+    pub width: u32,
+    pub height: u32,
+    pub eye: [f32; 3],
+    pub u: [f32; 3],
+    pub v: [f32; 3],
+    pub w: [f32; 3],
+    pub eps: f32,
+    pub radius: f32,
+    pub samples: u32,
+}
+
+/// Builds the AO context over `mesh` seen by `cam` at `width` x `height`, with `samples`
+/// occlusion rays per hit, offset 1e-4 and reach 0.1 of the mesh's diagonal (the peers'
+/// conventions).
+pub fn scene(
+    mesh: rtx_host::TriangleMesh,
+    cam: &Camera,
+    width: u32,
+    height: u32,
+    samples: u32,
+    quality: BuildQuality,
+) -> Result<AoScene, HostError> {
+    let module = rtx_reader::parse_and_verify(PROGRAMS)
+        .map_err(|e| HostError::new(format!("examples/ao.rtx: {e:?}")))?;
+    let diag = crate::rays::diagonal(&mesh);
+    let (fwd, right, up) = cam.frame();
+    let th = (cam.fov_y_deg.to_radians() * 0.5).tan();
+    let aspect = width as f64 / height as f64;
+    let f3 = |a: [f64; 3], s: f64| a.map(|x| (x * s) as f32);
+    let params = AoParams {
+        width,
+        height,
+        eye: f3(cam.eye, 1.0),
+        u: f3(right, th * aspect),
+        v: f3(up, th),
+        w: f3(fwd, 1.0),
+        eps: (1e-4 * diag) as f32,
+        radius: (0.1 * diag) as f32,
+        samples,
+    };
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n);
+    let camera = p(&ctx, "ao_camera")?;
+    ctx.add_entry(camera, None)?;
+    ctx.set_miss(0, Some(p(&ctx, "ao_background")?))?;
+    let m = ctx.create_material("ao");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "ao_shade")?))?;
+    ctx.set_any_hit(m, 1, Some(p(&ctx, "ao_occluded")?))?;
+    let g = ctx.create_triangles("mesh", mesh)?;
+    let i = ctx.create_instance("mesh", g, vec![m])?;
+    let acc = ctx.create_acceleration(quality);
+    let root = ctx.create_geometry_group("mesh", vec![i], acc)?;
+    let c = Object::Context;
+    ctx.set(c, "top", root)?;
+    ctx.set(c, "eye", Value::f32x3(params.eye))?;
+    ctx.set(c, "U", Value::f32x3(params.u))?;
+    ctx.set(c, "V", Value::f32x3(params.v))?;
+    ctx.set(c, "W", Value::f32x3(params.w))?;
+    ctx.set(c, "eps", Value::S(rtx_host::Scalar::F32(params.eps)))?;
+    ctx.set(c, "radius", Value::S(rtx_host::Scalar::F32(params.radius)))?;
+    ctx.set(c, "samples", Value::S(rtx_host::Scalar::U32(samples)))?;
+    let out = ctx.create_buffer(Type::Scalar(ScalarType::F32), &[width, height])?;
+    ctx.set(c, "out", out)?;
+    ctx.build()?;
+    Ok(AoScene {
+        ctx,
+        root,
+        out,
+        params,
+    })
+}
+
+fn ray(o: [f32; 3], d: [f32; 3], tmax: f32) -> Ray {
+    Ray {
+        origin: o.map(|x| x as f64),
+        direction: d.map(|x| x as f64),
+        tmin: 0.0,
+        tmax: tmax as f64,
+        ray_type: 0,
+        precision: ScalarType::F32,
+    }
+}
+
+fn add(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+fn scale(a: [f32; 3], s: f32) -> [f32; 3] {
+    a.map(|x| x * s)
+}
+
+fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// One xorshift32 step and the 24-bit uniform it gives (as `examples/ao.rtx`).
+fn next(seed: &mut u32) -> f32 {
+    *seed ^= *seed << 13;
+    *seed ^= *seed >> 17;
+    *seed ^= *seed << 5;
+    (*seed >> 8) as f32 * 5.960_464_5e-8
+}
+
+/// The hand-written renderer: the AO image (row-major, `width` x `height`) and the number
+/// of rays it traced. Queries run on the host's traversal in parallel rows.
+pub fn handwritten(s: &AoScene) -> Result<(Vec<f32>, u64), HostError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(s.ctx.config.threads.unwrap_or(0))
+        .build()
+        .map_err(|e| HostError::new(format!("threads: {e}")))?;
+    s.ctx.with_queries(|q| pool.install(|| render_rows(s, q)))
+}
+
+fn render_rows(s: &AoScene, query: &rtx_host::Queries) -> Result<(Vec<f32>, u64), HostError> {
+    let p = s.params;
+    let (ctx, root) = (&s.ctx, s.root);
+    let rows: Vec<Result<(Vec<f32>, u64), HostError>> = (0..p.height)
+        .into_par_iter()
+        .map(|y| {
+            let mut row = Vec::with_capacity(p.width as usize);
+            let mut rays = 0u64;
+            for x in 0..p.width {
+                let sx = (x as f32 + 0.5) / p.width as f32 * 2.0 - 1.0;
+                let sy = 1.0 - (y as f32 + 0.5) / p.height as f32 * 2.0;
+                let mut d = add(add(p.w, scale(p.u, sx)), scale(p.v, sy));
+                let inv = 1.0 / dot(d, d).sqrt();
+                d = scale(d, inv);
+                rays += 1;
+                let Some(h) = query(root, &ray(p.eye, d, f32::INFINITY), false, None)? else {
+                    row.push(0.0);
+                    continue;
+                };
+                let t = h.t as f32;
+                let mesh = match &ctx.geometry(ctx.instance(h.instance).geometry).kind {
+                    rtx_host::GeometryKind::Triangles(m) => m,
+                    _ => unreachable!("the AO scene is one triangle mesh"),
+                };
+                let mut n = rtx_host::triangle_attributes(
+                    mesh,
+                    h.primitive,
+                    h.barycentrics[0],
+                    h.barycentrics[1],
+                )
+                .normal;
+                if dot(n, d) > 0.0 {
+                    n = n.map(|c| -c);
+                }
+                let pt = add(add(p.eye, scale(d, t)), scale(n, p.eps));
+                let sign = if n[2] >= 0.0 { 1.0f32 } else { -1.0 };
+                let a = -1.0 / (sign + n[2]);
+                let b = n[0] * n[1] * a;
+                let tv = [1.0 + sign * n[0] * n[0] * a, sign * b, -(sign * n[0])];
+                let bv = [b, sign + n[1] * n[1] * a, -n[1]];
+                let mut seed =
+                    (y.wrapping_mul(9277).wrapping_add(x.wrapping_mul(1973)) ^ 0x9E37_79B9) | 1;
+                let mut visible = 0.0f32;
+                for _ in 0..p.samples {
+                    let u1 = next(&mut seed);
+                    let u2 = next(&mut seed);
+                    let r = u1.sqrt();
+                    let phi = u2 * 6.283_185_5;
+                    let (cx, cy) = (r * phi.cos(), r * phi.sin());
+                    let z = (1.0 - u1).max(0.0).sqrt();
+                    let dir = add(add(scale(tv, cx), scale(bv, cy)), scale(n, z));
+                    rays += 1;
+                    let occluded = query(root, &ray(pt, dir, p.radius), true, None)?.is_some();
+                    visible += 1.0 - if occluded { 1.0 } else { 0.0 };
+                }
+                row.push(visible / (p.samples as f32).max(1.0));
+            }
+            Ok((row, rays))
+        })
+        .collect();
+    let mut img = Vec::with_capacity((p.width * p.height) as usize);
+    let mut rays = 0;
+    for r in rows {
+        let (row, n) = r?;
+        img.extend(row);
+        rays += n;
+    }
+    Ok((img, rays))
+}
+
+/// The output buffer as an image (row-major).
+pub fn image(s: &AoScene) -> Vec<f32> {
+    s.ctx
+        .buffer(s.out)
+        .map()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
