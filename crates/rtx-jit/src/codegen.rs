@@ -28,6 +28,50 @@ const HALVES: usize = LANES / 4;
 /// The PC of a lane that has finished (or never started).
 pub const EXIT: i32 = i32::MAX;
 
+/// An any hit program that only stores constants into the payload and then calls
+/// `terminate_ray` (a shadow or occlusion test): the payload words it writes, as (slab,
+/// word) pairs, so that the host applies it without calling compiled code.
+pub fn constant_any_hit(m: &Module, p: &Program) -> Option<Vec<(usize, u32)>> {
+    if p.kind != rtx_ir::ProgramKind::AnyHit || p.blocks.len() != 1 {
+        return None;
+    }
+    let ty = Type::Struct(p.payload?);
+    let insts = &p.blocks[0].insts;
+    let (term, body) = insts.split_last()?;
+    if term.opcode != Opcode::TerminateRay {
+        return None;
+    }
+    let mut out = Vec::new();
+    for inst in body {
+        let (Opcode::StPayload, Operand::Field(f), Operand::Imm(c)) =
+            (inst.opcode, inst.args.first()?, inst.args.get(1)?)
+        else {
+            return None;
+        };
+        let (start, n) = field_span(m, ty, *f)?;
+        let words: Vec<u32> = match c {
+            Const::Scalar(s)
+                if s.ty != ScalarType::Pred && components(m, Type::Scalar(s.ty)).is_some() =>
+            {
+                vec![s.bits as u32]
+            }
+            Const::Vector(v)
+                if v.iter().all(|s| {
+                    s.ty != ScalarType::Pred && components(m, Type::Scalar(s.ty)).is_some()
+                }) =>
+            {
+                v.iter().map(|s| s.bits as u32).collect()
+            }
+            _ => return None,
+        };
+        if words.len() != n {
+            return None;
+        }
+        out.extend(words.into_iter().enumerate().map(|(k, w)| (start + k, w)));
+    }
+    Some(out)
+}
+
 /// Where each register's components live in the frame.
 pub struct Layout {
     /// Per register: (byte offset, scalar type) of each component.
@@ -66,7 +110,7 @@ fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
 }
 
 /// The first component of field `f` of struct type `ty`, and its component count.
-fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)> {
+pub(crate) fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)> {
     let Type::Struct(id) = ty else { return None };
     let fields = &m.structs[id.index()].fields;
     let mut start = 0;

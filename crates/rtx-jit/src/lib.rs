@@ -168,6 +168,9 @@ struct TraceCx<'a> {
     /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
     /// material slot some instance lacks).
     filter_needed: Vec<bool>,
+    /// Any hit programs that only store constants into the payload and terminate: the
+    /// words they store (see `codegen::constant_any_hit`), applied without a call.
+    constant_any_hit: std::collections::HashMap<ProgId, Vec<(usize, u32)>>,
     /// Bindings per scope chain, resolved before the launch (they cannot change during it),
     /// so that calls look them up without a lock.
     bound: std::collections::HashMap<ChainKey, Bound<'a>>,
@@ -1120,6 +1123,14 @@ fn run_any_hit<'a>(
     let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
         return Ok(rtx_host::AnyHit::Accept);
     };
+    if let Some(words) = tc.constant_any_hit.get(&ah) {
+        let p = payload as *mut u32;
+        for &(slab, w) in words {
+            // SAFETY: the payload block has a slab per payload component.
+            unsafe { *p.add(slab * LANES + lane) = w };
+        }
+        return Ok(rtx_host::AnyHit::Terminate);
+    }
     let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     rays[lane] = Some(*ray);
     let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
@@ -1464,7 +1475,12 @@ extern "C" fn host_trace(
                 payload,
                 filter,
                 fault: None,
-                attrs: vec![0; words],
+                // Only programmable geometry reports attributes through the hooks.
+                attrs: if tc.triangle_only {
+                    Vec::new()
+                } else {
+                    vec![0; words]
+                },
                 transform: None,
             };
             let r = (tc.query)(node, &ray, false, Some(&mut hooks));
@@ -1715,6 +1731,13 @@ pub fn launch_opts(
             })
             .collect();
     }
+    let constant_any_hit = programs
+        .keys()
+        .filter_map(|&p| {
+            let m = verified.module();
+            codegen::constant_any_hit(m, m.program(p)).map(|w| (p, w))
+        })
+        .collect();
     let result = ctx_ref.with_queries(|query| {
         let tc = TraceCx {
             ctx: ctx_ref,
@@ -1722,6 +1745,7 @@ pub fn launch_opts(
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
             attr_total: raygen.attr_total,
+            constant_any_hit,
             triangle_only: summary.triangle_only,
             has_transforms: summary.has_transforms,
             filter_needed: (0..ray_types)

@@ -383,7 +383,11 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         payload: payload.as_mut_ptr() as *mut u8,
         filter,
         fault: None,
-        attrs: take_words(words),
+        attrs: if tc.triangle_only {
+            Vec::new()
+        } else {
+            take_words(words)
+        },
         transform: None,
     };
     let result = if hooked {

@@ -5,6 +5,7 @@
 pub mod ao;
 pub mod image;
 pub mod mesh;
+pub mod query;
 pub mod rays;
 pub mod scene;
 

@@ -174,3 +174,40 @@ fn ao_programs_match_the_hand_written_renderer() {
     let cam = rtx_scene::read_camera(&dir.join("camera.json")).unwrap();
     ao_agrees(mesh, &cam, [64, 48]);
 }
+
+/// `rtxc trace`'s built-in ray program on the JIT answers exactly what the host's
+/// fixed-function queries answer, for closest and any hits.
+#[test]
+fn the_query_program_answers_like_fixed_function_queries() {
+    let mesh = rtx_scene::mesh::load(&manifest("../../examples/meshes/icosphere.obj")).unwrap();
+    let cam = rtx_scene::Camera {
+        eye: [0.2, 0.4, -2.5],
+        look_at: [0.0, 0.0, 0.0],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 50.0,
+    };
+    let mut rays = rtx_scene::rays::primary_rays(&cam, 37, 23);
+    // Short rays for the any queries: some stop before the sphere.
+    for (k, r) in rays.iter_mut().enumerate() {
+        r.tmax = if k % 3 == 0 { 1.5 } else { f64::INFINITY };
+    }
+    let mut q = rtx_scene::query::QueryScene::new(mesh, rtx_host::BuildQuality::Sah).unwrap();
+    for any in [false, true] {
+        q.set_rays(&rays, any).unwrap();
+        rtx_jit::launch(&mut q.ctx, 0, &[rays.len() as u32]).unwrap();
+        let want = q.ctx.query_batch(q.root, &rays, any).unwrap();
+        if any {
+            let got = q.occluded(rays.len());
+            let want: Vec<bool> = want.iter().map(|h| h.is_some()).collect();
+            assert_eq!(got, want);
+            assert!(got.iter().any(|&o| o) && got.iter().any(|&o| !o));
+        } else {
+            let got = q.closest(rays.len());
+            let want: Vec<Option<(f32, i32)>> = want
+                .iter()
+                .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
+                .collect();
+            assert_eq!(got, want);
+        }
+    }
+}

@@ -2,7 +2,7 @@
 //! images (collision, visibility, scientific ray casting), and to compare the engine with
 //! Embree on identical rays (`../shared/peers` dumps).
 
-use rtx_host::{BuildQuality, Context, Ray};
+use rtx_host::{BuildQuality, Ray};
 use rtx_scene::rays;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -49,6 +49,10 @@ pub struct TraceArgs {
     /// Timed repetitions (the fastest is reported).
     #[arg(long, default_value_t = 1)]
     pub repeats: u32,
+    /// `jit`: the built-in ray program (ray generation, closest hit, any hit) on the JIT's
+    /// state scheduler; `host`: fixed-function queries on the host's traversal.
+    #[arg(long, default_value = "jit", value_parser = ["jit", "host"])]
+    pub backend: String,
 }
 
 fn fail(e: impl std::fmt::Display) -> ExitCode {
@@ -95,32 +99,53 @@ pub fn run(a: TraceArgs) -> ExitCode {
         }
         (None, None) => return fail("give --rays FILE or --camera camera.json"),
     };
-    let module = rtx_reader::parse_and_verify("").expect("the empty module verifies");
-    let mut ctx = Context::new(module);
-    ctx.config.threads = a.threads;
     let triangles = mesh.indices.len();
+    let any = a.query == Query::Any;
+    let jit = a.backend == "jit";
     let built = (|| {
-        let g = ctx.create_triangles("mesh", mesh)?;
-        let i = ctx.create_instance("mesh", g, vec![])?;
-        let acc = ctx.create_acceleration(quality);
-        let gg = ctx.create_geometry_group("mesh", vec![i], acc)?;
-        let stats = ctx.build()?;
-        Ok::<_, rtx_host::HostError>((gg, stats))
+        let mut q = rtx_scene::query::QueryScene::new(mesh, quality)?;
+        q.ctx.config.threads = a.threads;
+        if jit {
+            q.set_rays(&rays, any)?;
+        }
+        let stats = q.ctx.build()?;
+        Ok::<_, rtx_host::HostError>((q, stats))
     })();
-    let (root, stats) = match built {
+    let (mut q, stats) = match built {
         Ok(x) => x,
         Err(e) => return fail(e),
     };
-    let any = a.query == Query::Any;
     let mut best = f64::INFINITY;
-    let mut answers = Vec::new();
+    // Per ray: the closest hit's (t, primitive), or for `any` a hit at t = 0.
+    let mut answers: Vec<Option<(f32, i32)>> = Vec::new();
+    let cache = rtx_jit::Cache::new();
     for _ in 0..a.repeats.max(1) {
         let t = Instant::now();
-        answers = match ctx.query_batch(root, &rays, any) {
-            Ok(h) => h,
-            Err(e) => return fail(e),
-        };
-        best = best.min(t.elapsed().as_secs_f64());
+        if jit {
+            let opts = rtx_jit::LaunchOptions::default();
+            match rtx_jit::launch_opts(&mut q.ctx, 0, &[rays.len() as u32], &cache, &opts) {
+                Ok(_) => {}
+                Err(e) => return fail(e),
+            }
+            best = best.min(t.elapsed().as_secs_f64());
+            answers = if any {
+                q.occluded(rays.len())
+                    .into_iter()
+                    .map(|o| o.then_some((0.0, 0)))
+                    .collect()
+            } else {
+                q.closest(rays.len())
+            };
+        } else {
+            answers = match q.ctx.query_batch(q.root, &rays, any) {
+                Ok(h) => h
+                    .iter()
+                    .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
+                    .collect(),
+                Err(e) => return fail(e),
+            };
+            best = best.min(t.elapsed().as_secs_f64());
+        }
     }
     let hits = answers.iter().filter(|h| h.is_some()).count();
     let b = &stats[0].1;
@@ -133,19 +158,33 @@ pub fn run(a: TraceArgs) -> ExitCode {
         b.bytes_per_primitive()
     );
     eprintln!(
-        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s (host traversal, {} threads)",
+        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s ({}, {} threads)",
         rays.len(),
         if any { "any-hit" } else { "closest-hit" },
         if any { "occluded" } else { "hits" },
         best,
         rays.len() as f64 / best / 1e6,
+        if jit {
+            "ray program on the JIT"
+        } else {
+            "host traversal"
+        },
         a.threads
             .map_or_else(|| "all".to_string(), |n| n.to_string())
     );
-    let closest: Vec<Option<(f32, i32)>> = answers
-        .iter()
-        .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
-        .collect();
+    if jit {
+        let ms: f64 = cache
+            .events()
+            .iter()
+            .map(|e| e.time.as_secs_f64())
+            .sum::<f64>()
+            * 1e3;
+        eprintln!(
+            "JIT: {} programs compiled in {ms:.1} ms",
+            cache.events().len()
+        );
+    }
+    let closest = answers.clone();
     if let Some(dir) = &a.out {
         let r = if any {
             std::fs::create_dir_all(dir)
