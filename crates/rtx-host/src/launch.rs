@@ -190,8 +190,9 @@ impl Context {
 
     /// Runs `f` on this context's worker pool: `config.threads` threads (one per core by
     /// default) with large stacks, because `trace` recursion in the interpreter is native
-    /// recursion. The pool is kept until the thread count changes.
-    fn in_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> Result<R, HostError> {
+    /// recursion. The pool is kept until the thread count changes. Compiled backends launch
+    /// on it too.
+    pub fn in_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> Result<R, HostError> {
         let n = self
             .config
             .threads

@@ -1663,8 +1663,8 @@ pub fn launch_with(
     launch_opts(ctx, entry, dims, cache, &LaunchOptions::default())
 }
 
-/// [`launch_with`] with the schedule chosen: the state scheduler (the default, over the
-/// programs' continuation form) or the recursive mode.
+/// [`launch_with`] with the schedule chosen: the recursive mode (the default) or the state
+/// scheduler over the programs' continuation form.
 pub fn launch_opts(
     ctx: &mut Context,
     entry: usize,
@@ -1814,8 +1814,9 @@ pub struct LaunchOptions {
 
 impl Default for LaunchOptions {
     fn default() -> LaunchOptions {
+        // The fastest in every measurement so far (BENCHMARKS.md).
         LaunchOptions {
-            schedule: Schedule::Regroup { tile: 64 },
+            schedule: Schedule::Recursive,
         }
     }
 }
@@ -1900,15 +1901,12 @@ fn run_groups<'a>(
             }
         }
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(ctx.config.threads.unwrap_or(0))
-        .build()
-        .map_err(|e| JitError(format!("threads: {e}")))?;
-    pool.install(|| {
+    // The context's pool: its workers have large stacks for `trace` recursion.
+    ctx.in_pool(|| {
         (0..groups)
             .into_par_iter()
             .for_each_init(|| vec![0u128; words], |frame, g| run_group(g, frame))
-    });
+    })?;
     if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
     }

@@ -291,12 +291,9 @@ pub(crate) fn run<'a>(
             .extend(out.faults);
         Ok(())
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(ctx.config.threads.unwrap_or(0))
-        .build()
-        .map_err(|e| JitError(format!("threads: {e}")))?;
-    let result: Result<(), String> =
-        pool.install(|| (0..tiles).into_par_iter().try_for_each(run_tile));
+    let result: Result<(), String> = ctx
+        .in_pool(|| (0..tiles).into_par_iter().try_for_each(run_tile))
+        .map_err(|e| JitError(e.message))?;
     if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
     }

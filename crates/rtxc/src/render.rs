@@ -46,11 +46,11 @@ pub struct RenderArgs {
     /// Print each JIT compile: the program, why it was compiled, and how long it took.
     #[arg(long)]
     pub explain_recompile: bool,
-    /// How the JIT runs `trace`: `regroup` (the state scheduler, gathering lanes in the same
-    /// state across a tile of `--tile` launch indices), `groups` (the state scheduler over
-    /// fixed lane groups of 8) or `recursive` (the host calls hit and miss programs by
-    /// native recursion).
-    #[arg(long, default_value = "regroup", value_parser = ["regroup", "groups", "recursive"])]
+    /// How the JIT runs `trace`: `recursive` (the host calls hit and miss programs by native
+    /// recursion; the fastest so far), `regroup` (the state scheduler, gathering lanes in the
+    /// same state across a tile of `--tile` launch indices) or `groups` (the state scheduler
+    /// over fixed lane groups of 8).
+    #[arg(long, default_value = "recursive", value_parser = ["recursive", "regroup", "groups"])]
     pub schedule: String,
     /// Launch indices per tile for `--schedule regroup`.
     #[arg(long, default_value_t = 64)]

@@ -49,8 +49,8 @@ pub struct TraceArgs {
     /// Timed repetitions (the fastest is reported).
     #[arg(long, default_value_t = 1)]
     pub repeats: u32,
-    /// `jit`: the built-in ray program (ray generation, closest hit, any hit) on the JIT's
-    /// state scheduler; `host`: fixed-function queries on the host's traversal.
+    /// `jit`: the built-in ray program (ray generation, closest hit, any hit) on the JIT;
+    /// `host`: fixed-function queries on the host's traversal.
     #[arg(long, default_value = "jit", value_parser = ["jit", "host"])]
     pub backend: String,
 }
