@@ -80,6 +80,9 @@ pub struct Bvh {
     bvh: Option<Bvh2>,
     /// The boxes built over (invalid boxes are kept but never entered).
     boxes: Vec<Aabb>,
+    /// The BVH2 collapsed to 4-wide nodes, which f32 rays traverse (the BVH2 serves f64
+    /// rays and refits).
+    wide: Vec<Node4>,
     pub stats: BuildStats,
 }
 
@@ -112,10 +115,12 @@ impl Bvh {
             pad_nodes(&mut bvh);
             Some(bvh)
         };
+        let wide = bvh.as_ref().map(collapse).unwrap_or_default();
         let mut b = Bvh {
             quality,
             bvh,
             boxes,
+            wide,
             stats: BuildStats::default(),
         };
         b.stats = b.measure(start.elapsed(), false);
@@ -131,6 +136,7 @@ impl Bvh {
             primitives: self.boxes.len(),
             nodes,
             bytes: nodes * std::mem::size_of::<obvhs::bvh2::node::Bvh2Node>()
+                + self.wide.len() * std::mem::size_of::<Node4>()
                 + indices * 4
                 + self.boxes.len() * std::mem::size_of::<Aabb>(),
             time,
@@ -167,6 +173,7 @@ impl Bvh {
             }
             bvh.refit_all();
             pad_nodes(bvh);
+            self.wide = collapse(bvh);
         }
         self.stats = self.measure(start.elapsed(), true);
         true
@@ -194,6 +201,9 @@ impl Bvh {
         tmax: fn(&C) -> f64,
         mut leaf: impl FnMut(&mut C, u32) -> Result<Flow, Trap>,
     ) -> Result<Flow, Trap> {
+        if ray.precision == rtx_ir::ScalarType::F32 && !self.wide.is_empty() {
+            return self.traverse_wide(ray, cx, tmax, &mut leaf);
+        }
         let slab = Slab::new(ray);
         let Some(bvh) = &self.bvh else {
             for (i, b) in self.boxes.iter().enumerate() {
@@ -374,5 +384,201 @@ impl Slab {
             }
         }
         Some(t0)
+    }
+}
+
+/// A node of the 4-wide BVH that f32 rays traverse: its children's boxes in SoA form (one
+/// array of four per axis and side, so one pass tests all four), and for each child either
+/// a node index (`count` 0) or a leaf's range in the primitive index list. Empty slots have
+/// inverted infinite boxes, which no ray enters.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(16))]
+pub(crate) struct Node4 {
+    lo: [[f32; 4]; 3],
+    hi: [[f32; 4]; 3],
+    child: [u32; 4],
+    count: [u32; 4],
+}
+
+impl Node4 {
+    const EMPTY: Node4 = Node4 {
+        lo: [[f32::INFINITY; 4]; 3],
+        hi: [[f32::NEG_INFINITY; 4]; 3],
+        child: [0; 4],
+        count: [0; 4],
+    };
+    fn set(&mut self, slot: usize, b: &Aabb, child: u32, count: u32) {
+        for a in 0..3 {
+            self.lo[a][slot] = b.min[a];
+            self.hi[a][slot] = b.max[a];
+        }
+        self.child[slot] = child;
+        self.count[slot] = count;
+    }
+}
+
+/// Collapses a BVH2 (node boxes already grown) into 4-wide nodes: each node takes its two
+/// children and then repeatedly opens the inner child with the largest surface until it has
+/// four. Node 0 is the root.
+pub(crate) fn collapse(b: &Bvh2) -> Vec<Node4> {
+    let mut out = Vec::with_capacity(b.nodes.len() / 2 + 1);
+    if b.nodes.is_empty() {
+        return out;
+    }
+    let root = &b.nodes[0];
+    if root.is_leaf() {
+        let mut n = Node4::EMPTY;
+        n.set(0, root.aabb(), root.first_index, root.prim_count);
+        out.push(n);
+        return out;
+    }
+    make_node4(b, 0, &mut out);
+    out
+}
+
+fn make_node4(b: &Bvh2, n: usize, out: &mut Vec<Node4>) -> u32 {
+    let at = out.len();
+    out.push(Node4::EMPTY);
+    let first = b.nodes[n].first_index as usize;
+    let mut kids = vec![first, first + 1];
+    while kids.len() < 4 {
+        let open = kids
+            .iter()
+            .enumerate()
+            .filter(|(_, &k)| !b.nodes[k].is_leaf())
+            .max_by(|x, y| {
+                let (ax, ay) = (
+                    b.nodes[*x.1].aabb().half_area(),
+                    b.nodes[*y.1].aabb().half_area(),
+                );
+                ax.total_cmp(&ay)
+            })
+            .map(|(i, _)| i);
+        let Some(i) = open else { break };
+        let k = kids.remove(i);
+        let f = b.nodes[k].first_index as usize;
+        kids.push(f);
+        kids.push(f + 1);
+    }
+    for (slot, &k) in kids.iter().enumerate() {
+        let node = &b.nodes[k];
+        let (child, count) = if node.is_leaf() {
+            (node.first_index, node.prim_count)
+        } else {
+            (make_node4(b, k, out), 0)
+        };
+        out[at].set(slot, node.aabb(), child, count);
+    }
+    at as u32
+}
+
+/// The relative error bound of three f32 roundings (Pharr, Jakob and Humphreys' gamma(3)):
+/// the subtraction, the multiplication and the reciprocal of the direction.
+const GAMMA3: f32 = 3.0 * f32::EPSILON * 0.5 / (1.0 - 3.0 * f32::EPSILON * 0.5);
+
+/// The four-box slab test of an f32 ray, conservative by Ize's argument ("Robust BVH Ray
+/// Traversal", JCGT 2013): each exit distance is grown by 1 + 2 gamma(3), so rounding can
+/// only let a ray into a box it misses, never keep it out of one it enters. NaN (the ray in
+/// a slab's plane, parallel to it) leaves the distances as they are, which counts the ray
+/// inside that slab; `f32::max`/`min` ignore NaN. Returns each slot's entry distance, and a
+/// bit mask of the slots entered within [tmin, tmax].
+#[inline(always)]
+fn enter4(
+    n: &Node4,
+    org: &[f32; 3],
+    inv: &[f32; 3],
+    neg: &[bool; 3],
+    tmin: f32,
+    tmax: f32,
+) -> ([f32; 4], u32) {
+    let mut entry = [tmin; 4];
+    let mut exit = [tmax; 4];
+    for a in 0..3 {
+        let (near, far) = if neg[a] {
+            (&n.hi[a], &n.lo[a])
+        } else {
+            (&n.lo[a], &n.hi[a])
+        };
+        for k in 0..4 {
+            let t0 = (near[k] - org[a]) * inv[a];
+            let t1 = (far[k] - org[a]) * inv[a];
+            entry[k] = t0.max(entry[k]);
+            exit[k] = t1.min(exit[k]);
+        }
+    }
+    let mut mask = 0;
+    for k in 0..4 {
+        if entry[k] <= exit[k] * (1.0 + 2.0 * GAMMA3) {
+            mask |= 1 << k;
+        }
+    }
+    (entry, mask)
+}
+
+impl Bvh {
+    /// [`Bvh::traverse`] for f32 rays over the 4-wide nodes.
+    fn traverse_wide<C: ?Sized>(
+        &self,
+        ray: &Ray,
+        cx: &mut C,
+        tmax: fn(&C) -> f64,
+        leaf: &mut impl FnMut(&mut C, u32) -> Result<Flow, Trap>,
+    ) -> Result<Flow, Trap> {
+        let Some(bvh) = &self.bvh else {
+            return Ok(Flow::Continue);
+        };
+        let nodes = &self.wide;
+        let org = ray.origin.map(|x| x as f32);
+        let inv = ray.direction.map(|d| 1.0 / d as f32);
+        let neg = inv.map(|x| x.is_sign_negative());
+        let tmin = ray.tmin as f32;
+        // Entries: a node index, or a leaf (count > 0) with its first primitive.
+        let mut stack: Vec<(u32, u32)> = Vec::new();
+        let mut fixed = [(0u32, 0u32); 64];
+        let mut len = 1usize;
+        fixed[0] = (0, 0);
+        loop {
+            let (child, count) = if let Some(x) = stack.pop() {
+                x
+            } else if len > 0 {
+                len -= 1;
+                fixed[len]
+            } else {
+                return Ok(Flow::Continue);
+            };
+            if count > 0 {
+                for k in child..child + count {
+                    if leaf(cx, bvh.primitive_indices[k as usize])? == Flow::Terminate {
+                        return Ok(Flow::Terminate);
+                    }
+                }
+                continue;
+            }
+            let n = &nodes[child as usize];
+            let (entry, mut mask) = enter4(n, &org, &inv, &neg, tmin, tmax(cx) as f32);
+            // Push the entered children far to near, so the nearest is popped next.
+            let mut order = [(0f32, 0usize); 4];
+            let mut m = 0;
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let mut j = m;
+                while j > 0 && order[j - 1].0 < entry[k] {
+                    order[j] = order[j - 1];
+                    j -= 1;
+                }
+                order[j] = (entry[k], k);
+                m += 1;
+            }
+            for &(_, k) in &order[..m] {
+                let e = (n.child[k], n.count[k]);
+                if len < fixed.len() && stack.is_empty() {
+                    fixed[len] = e;
+                    len += 1;
+                } else {
+                    stack.push(e);
+                }
+            }
+        }
     }
 }
