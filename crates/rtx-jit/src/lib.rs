@@ -198,6 +198,8 @@ pub struct Compiled {
     pub clif_insts: usize,
     /// The function in Cranelift's text form (`rtxc compile --emit clif`).
     pub clif: String,
+    /// The machine code's listing, when compiled by [`compile_listing`].
+    pub asm: Option<String>,
     /// Compiled for the scheduler: its trace sites, by the index `rtx_suspend` receives.
     sites: Vec<codegen::TraceSite>,
     /// Bytes of the continuation frame (`continuation N`), so slabs of staging.
@@ -456,7 +458,12 @@ pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
 
 /// Compiles program `p`; with `no_transforms`, `xform` is the identity.
 pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
-    compile_for(v, p, no_transforms, false)
+    compile_for(v, p, no_transforms, false, false)
+}
+
+/// [`compile_with`], also keeping the machine code's listing (`Compiled::asm`).
+pub fn compile_listing(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
+    compile_for(v, p, no_transforms, false, true)
 }
 
 /// Compiles program `p`; with `scheduled`, `trace` suspends the lane for the scheduler
@@ -466,6 +473,7 @@ fn compile_for(
     p: ProgId,
     no_transforms: bool,
     scheduled: bool,
+    disasm: bool,
 ) -> Result<Compiled, JitError> {
     let start = Instant::now();
     let m = v.module();
@@ -609,12 +617,14 @@ fn compile_for(
         .map_err(JitError)?;
     let clif_insts = ctx.func.dfg.num_insts();
     let clif = ctx.func.display().to_string();
+    ctx.set_disasm(disasm);
     module.define_function(fid, &mut ctx).map_err(|e| {
         JitError(format!(
             "@{}: cranelift could not compile it: {e:?}",
             prog.name
         ))
     })?;
+    let asm = ctx.compiled_code().and_then(|c| c.vcode.clone());
     module.finalize_definitions().map_err(err)?;
     let code = module.get_finalized_function(fid);
     // SAFETY: the function was built with exactly this signature.
@@ -630,6 +640,7 @@ fn compile_for(
         compile_time: start.elapsed(),
         clif_insts,
         clif,
+        asm,
         sites,
         cont_size: prog.continuation.unwrap_or(0),
     })
@@ -740,7 +751,7 @@ impl Cache {
                 "first use".to_string()
             }
         };
-        let c = std::sync::Arc::new(compile_for(v, p, no_transforms, scheduled)?);
+        let c = std::sync::Arc::new(compile_for(v, p, no_transforms, scheduled, false)?);
         self.events
             .lock()
             .unwrap_or_else(|e| e.into_inner())

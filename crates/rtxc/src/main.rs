@@ -57,9 +57,13 @@ enum Command {
     /// compile times.
     Compile {
         file: PathBuf,
-        /// Print the generated Cranelift IR.
-        #[arg(long, value_parser = ["clif"])]
+        /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`).
+        #[arg(long, value_parser = ["clif", "asm"])]
         emit: Option<String>,
+        /// Compile for this scene, as its launches would (`xform` is the identity when the
+        /// scene has no Transform node; otherwise it reads each hit's transform).
+        #[arg(long)]
+        scene: Option<PathBuf>,
     },
     /// Batch ray queries against a mesh (closest or any hit), with answers in the layout of
     /// `../shared/peers` dumps, and disagreement counts against a reference.
@@ -81,7 +85,7 @@ fn main() -> ExitCode {
         Command::Opt(args) => opt::run(args),
         Command::Trace(args) => trace::run(args),
         Command::Bench(args) => bench::run(args),
-        Command::Compile { file, emit } => compile(&file, emit.is_some()),
+        Command::Compile { file, emit, scene } => compile(&file, emit.as_deref(), scene.as_deref()),
     }
 }
 
@@ -121,9 +125,32 @@ pub fn load(path: &Path) -> Option<(String, rtx_ir::Verified)> {
     }
 }
 
-fn compile(file: &Path, emit: bool) -> ExitCode {
+fn compile(file: &Path, emit: Option<&str>, scene: Option<&Path>) -> ExitCode {
     let Some((_, v)) = load(file) else {
         return ExitCode::FAILURE;
+    };
+    // Without a scene nothing says there are no transforms, so `xform` reads them.
+    let no_transforms = match scene {
+        Some(path) => match rtx_scene::load(path) {
+            Ok(sc) => {
+                let t = sc.ctx.summary().has_transforms;
+                eprintln!(
+                    "for {}: {}",
+                    path.display(),
+                    if t {
+                        "Transform nodes present, `xform` reads each hit's transform"
+                    } else {
+                        "no Transform node, `xform` is the identity"
+                    }
+                );
+                !t
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        },
+        None => false,
     };
     use rtx_ir::ProgramKind as K;
     let mut ok = true;
@@ -140,12 +167,29 @@ fn compile(file: &Path, emit: bool) -> ExitCode {
             );
             continue;
         }
-        match rtx_jit::compile(&v, rtx_ir::ProgId::new(i)) {
+        let id = rtx_ir::ProgId::new(i);
+        let compiled = if emit == Some("asm") {
+            rtx_jit::compile_listing(&v, id, no_transforms)
+        } else {
+            rtx_jit::compile_with(&v, id, no_transforms)
+        };
+        match compiled {
             Ok(c) => {
-                if emit {
-                    // A closed pipe (`| head`) is not an error worth a panic.
-                    use std::io::Write;
-                    let _ = writeln!(std::io::stdout(), "{}", c.clif);
+                // A closed pipe (`| head`) is not an error worth a panic.
+                use std::io::Write;
+                match emit {
+                    Some("clif") => {
+                        let _ = writeln!(std::io::stdout(), "{}", c.clif);
+                    }
+                    Some(_) => {
+                        let _ = writeln!(
+                            std::io::stdout(),
+                            "@{}:\n{}",
+                            p.name,
+                            c.asm.as_deref().unwrap_or("")
+                        );
+                    }
+                    None => {}
                 }
                 total += c.compile_time.as_secs_f64() * 1e3;
                 eprintln!(
