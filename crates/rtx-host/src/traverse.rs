@@ -6,7 +6,7 @@
 
 use crate::context::*;
 use crate::scope::{Slot, Tables};
-use crate::triangle::{intersect_f32, intersect_f64};
+use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay};
 use rtx_interp::{
     transform_ray, Candidate, FixedHit, Flow, Host, MaterialBinding, Ray, Scalar, Scope, Transform,
     Trap, Traversal, Value,
@@ -484,6 +484,11 @@ pub(crate) fn walk(
             let acc = &ctx.accels[accel.index()];
             let bvh = built(accel)?;
             let oray = object_ray();
+            // The triangle test's shear depends on the ray alone: once per group.
+            let sheared = ShearedRay::new(
+                oray.origin.map(|x| x as f32),
+                oray.direction.map(|x| x as f32),
+            );
             let rt = world_ray.ray_type as usize;
             bvh.traverse(&oray, v, tmax_of, |v, p| {
                 let (slot, prim) = acc.prims[p as usize];
@@ -530,13 +535,9 @@ pub(crate) fn walk(
                                 v.tmax(),
                             )
                         } else {
-                            intersect_f32(
-                                oray.origin.map(|x| x as f32),
-                                oray.direction.map(|x| x as f32),
-                                p,
-                                oray.tmin as f32,
-                                v.tmax() as f32,
-                            )
+                            sheared.as_ref().and_then(|r| {
+                                intersect_sheared(r, p, oray.tmin as f32, v.tmax() as f32)
+                            })
                         };
                         let Some(h) = hit else {
                             return Ok(Flow::Continue);

@@ -56,6 +56,26 @@ fn shear(dir: [f64; 3]) -> Option<Shear> {
     })
 }
 
+/// An f32 ray with its shear worked out once, for testing many triangles.
+#[derive(Clone, Copy, Debug)]
+pub struct ShearedRay {
+    org: [f32; 3],
+    k: [usize; 3],
+    s: [f32; 3],
+}
+
+impl ShearedRay {
+    /// `None` for a zero or non-finite direction, which hits nothing.
+    pub fn new(org: [f32; 3], dir: [f32; 3]) -> Option<ShearedRay> {
+        let [kx, ky, kz] = axes(dir.map(|x| x as f64))?;
+        Some(ShearedRay {
+            org,
+            k: [kx, ky, kz],
+            s: [dir[kx] / dir[kz], dir[ky] / dir[kz], 1.0 / dir[kz]],
+        })
+    }
+}
+
 /// Single precision, for f32 rays: `org`, `dir`, the vertices and `[tmin, tmax]` are all f32
 /// values. Returns the hit when `tmin <= t <= tmax`.
 pub fn intersect_f32(
@@ -65,10 +85,20 @@ pub fn intersect_f32(
     tmin: f32,
     tmax: f32,
 ) -> Option<TriangleHit> {
-    let [kx, ky, kz] = axes(dir.map(|x| x as f64))?;
-    let sx = dir[kx] / dir[kz];
-    let sy = dir[ky] / dir[kz];
-    let sz = 1.0 / dir[kz];
+    intersect_sheared(&ShearedRay::new(org, dir)?, tri, tmin, tmax)
+}
+
+/// [`intersect_f32`] for a ray sheared once (the same arithmetic, bit for bit).
+#[inline]
+pub fn intersect_sheared(
+    r: &ShearedRay,
+    tri: [[f32; 3]; 3],
+    tmin: f32,
+    tmax: f32,
+) -> Option<TriangleHit> {
+    let [kx, ky, kz] = r.k;
+    let [sx, sy, sz] = r.s;
+    let org = r.org;
     let rel = |p: [f32; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
     let (pa, pb, pc) = (rel(tri[0]), rel(tri[1]), rel(tri[2]));
     let ax = pa[kx] - sx * pa[kz];

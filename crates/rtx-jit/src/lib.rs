@@ -157,7 +157,7 @@ type Query<'q> = rtx_host::Queries<'q>;
 struct TraceCx<'a> {
     ctx: &'a Context,
     query: &'a Query<'a>,
-    programs: std::collections::HashMap<ProgId, std::sync::Arc<Compiled>>,
+    programs: rustc_hash::FxHashMap<ProgId, std::sync::Arc<Compiled>>,
     max_depth: u32,
     /// Slabs of the module's attribute block (the same in every program).
     attr_total: u32,
@@ -170,10 +170,10 @@ struct TraceCx<'a> {
     filter_needed: Vec<bool>,
     /// Any hit programs that only store constants into the payload and terminate: the
     /// words they store (see `codegen::constant_any_hit`), applied without a call.
-    constant_any_hit: std::collections::HashMap<ProgId, Vec<(usize, u32)>>,
+    constant_any_hit: rustc_hash::FxHashMap<ProgId, Vec<(usize, u32)>>,
     /// Bindings per scope chain, resolved before the launch (they cannot change during it),
     /// so that calls look them up without a lock.
-    bound: std::collections::HashMap<ChainKey, Bound<'a>>,
+    bound: rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
     error: Mutex<Option<String>>,
     /// What every lane group counted, merged when each finishes.
     counts: Mutex<CallCounts>,
@@ -805,7 +805,7 @@ fn bind_all<'c>(
     ctx: &'c Context,
     c: &Compiled,
     raygen: ProgId,
-) -> std::collections::HashMap<ChainKey, Bound<'c>> {
+) -> rustc_hash::FxHashMap<ChainKey, Bound<'c>> {
     let mut keys: Vec<ChainKey> = vec![(raygen, None)];
     for rt in 0..ctx.ray_type_count() {
         if let Some(p) = ctx.miss_program(rt) {
@@ -1705,7 +1705,7 @@ pub fn launch_opts(
         let fp = fingerprint(&v);
         (v, fp)
     };
-    let mut programs = std::collections::HashMap::new();
+    let mut programs = rustc_hash::FxHashMap::default();
     for p in programs_of(ctx, e.raygen) {
         programs.insert(
             p,
@@ -1731,7 +1731,7 @@ pub fn launch_opts(
             }
         }
     }
-    let mut bound: std::collections::HashMap<ChainKey, Bound<'_>> = bound_ctx;
+    let mut bound: rustc_hash::FxHashMap<ChainKey, Bound<'_>> = bound_ctx;
     for b in bound.values_mut() {
         b.read = b
             .buffers
