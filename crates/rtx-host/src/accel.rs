@@ -482,6 +482,47 @@ const GAMMA3: f32 = 3.0 * f32::EPSILON * 0.5 / (1.0 - 3.0 * f32::EPSILON * 0.5);
 /// a slab's plane, parallel to it) leaves the distances as they are, which counts the ray
 /// inside that slab; `f32::max`/`min` ignore NaN. Returns each slot's entry distance, and a
 /// bit mask of the slots entered within [tmin, tmax].
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn enter4(
+    n: &Node4,
+    org: &[f32; 3],
+    inv: &[f32; 3],
+    neg: &[bool; 3],
+    tmin: f32,
+    tmax: f32,
+) -> ([f32; 4], u32) {
+    // SSE is part of x86-64, so this needs no run-time detection. `maxps`/`minps` return
+    // their second operand when the first is NaN, which ignores a NaN distance as
+    // `f32::max`/`min` do in the portable version below.
+    use std::arch::x86_64::*;
+    // SAFETY: SSE is always present on x86-64; the loads read the node's 16-byte-aligned
+    // arrays of four f32.
+    unsafe {
+        let mut entry = _mm_set1_ps(tmin);
+        let mut exit = _mm_set1_ps(tmax);
+        for a in 0..3 {
+            let (near, far) = if neg[a] {
+                (&n.hi[a], &n.lo[a])
+            } else {
+                (&n.lo[a], &n.hi[a])
+            };
+            let o = _mm_set1_ps(org[a]);
+            let iv = _mm_set1_ps(inv[a]);
+            let t0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(near.as_ptr()), o), iv);
+            let t1 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(far.as_ptr()), o), iv);
+            entry = _mm_max_ps(t0, entry);
+            exit = _mm_min_ps(t1, exit);
+        }
+        let grown = _mm_mul_ps(exit, _mm_set1_ps(1.0 + 2.0 * GAMMA3));
+        let mask = _mm_movemask_ps(_mm_cmple_ps(entry, grown)) as u32;
+        let mut e = [0f32; 4];
+        _mm_storeu_ps(e.as_mut_ptr(), entry);
+        (e, mask)
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
 #[inline(always)]
 fn enter4(
     n: &Node4,

@@ -525,7 +525,7 @@ pub(crate) fn walk(
                         let Some(tri) = mesh.indices.get(prim as usize) else {
                             return Ok(Flow::Continue);
                         };
-                        let p = tri.map(|i| mesh.vertices[i as usize]);
+                        let p = tri.map(|i| &mesh.vertices[i as usize]);
                         let hit = if oray.precision == ScalarType::F64 {
                             intersect_f64(
                                 oray.origin,
@@ -551,7 +551,7 @@ pub(crate) fn walk(
                             ));
                         }
                         if let Some(a) = host.normal {
-                            attrs.push((a, Value::f32x3(face_normal(p))));
+                            attrs.push((a, Value::f32x3(face_normal(p.map(|q| *q)))));
                         }
                         if host.shading_normal.is_some() || host.uv.is_some() {
                             let ta = triangle_attributes(mesh, prim, h.b1, h.b2);

@@ -85,21 +85,47 @@ pub fn intersect_f32(
     tmin: f32,
     tmax: f32,
 ) -> Option<TriangleHit> {
-    intersect_sheared(&ShearedRay::new(org, dir)?, tri, tmin, tmax)
+    intersect_sheared(
+        &ShearedRay::new(org, dir)?,
+        [&tri[0], &tri[1], &tri[2]],
+        tmin,
+        tmax,
+    )
 }
 
 /// [`intersect_f32`] for a ray sheared once (the same arithmetic, bit for bit).
 #[inline]
 pub fn intersect_sheared(
     r: &ShearedRay,
-    tri: [[f32; 3]; 3],
+    tri: [&[f32; 3]; 3],
     tmin: f32,
     tmax: f32,
 ) -> Option<TriangleHit> {
-    let [kx, ky, kz] = r.k;
+    // The axes as constants, so that coordinates stay in registers instead of being
+    // indexed through memory (the choice is the same for every triangle of a ray).
+    match r.k {
+        [1, 2, 0] => sheared_k::<1, 2, 0>(r, tri, tmin, tmax),
+        [2, 1, 0] => sheared_k::<2, 1, 0>(r, tri, tmin, tmax),
+        [2, 0, 1] => sheared_k::<2, 0, 1>(r, tri, tmin, tmax),
+        [0, 2, 1] => sheared_k::<0, 2, 1>(r, tri, tmin, tmax),
+        [0, 1, 2] => sheared_k::<0, 1, 2>(r, tri, tmin, tmax),
+        _ => sheared_k::<1, 0, 2>(r, tri, tmin, tmax),
+    }
+}
+
+#[inline(always)]
+fn sheared_k<const KX: usize, const KY: usize, const KZ: usize>(
+    r: &ShearedRay,
+    tri: [&[f32; 3]; 3],
+    tmin: f32,
+    tmax: f32,
+) -> Option<TriangleHit> {
+    let (kx, ky, kz) = (KX, KY, KZ);
     let [sx, sy, sz] = r.s;
     let org = r.org;
-    let rel = |p: [f32; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
+    // The vertices are read where they lie (a copy of the triangle made the loads wait on
+    // mismatched stores).
+    let rel = |p: &[f32; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
     let (pa, pb, pc) = (rel(tri[0]), rel(tri[1]), rel(tri[2]));
     let ax = pa[kx] - sx * pa[kz];
     let ay = pa[ky] - sy * pa[kz];
