@@ -185,6 +185,14 @@ pub struct TraceSite {
     pub payload_words: u32,
 }
 
+/// A `printf`: its format and the types of its arguments, whose components the host call
+/// receives in scratch slabs, one after another.
+#[derive(Clone, Debug)]
+pub struct PrintfSite {
+    pub format: String,
+    pub types: Vec<Type>,
+}
+
 /// The byte offset of each 32-bit component of a value of `ty` in the packed continuation
 /// layout (`pred` one byte, the others four).
 pub fn packed_offsets(m: &Module, ty: Type) -> Option<Vec<u32>> {
@@ -216,6 +224,7 @@ pub struct Imports {
     pub report: cranelift_codegen::ir::FuncRef,
     pub suspend: cranelift_codegen::ir::FuncRef,
     pub math: cranelift_codegen::ir::FuncRef,
+    pub printf: cranelift_codegen::ir::FuncRef,
     /// Compiled for the scheduler: `trace` suspends the lane instead of calling the host
     /// traversal (the program must be in continuation form).
     pub scheduled: bool,
@@ -249,6 +258,7 @@ struct Gen<'a, 'b> {
     resume: Option<i32>,
     /// The trace sites compiled so far (scheduled mode).
     sites: Vec<TraceSite>,
+    printfs: Vec<PrintfSite>,
 }
 
 impl Gen<'_, '_> {
@@ -867,6 +877,48 @@ impl Gen<'_, '_> {
                     })
                     .collect()
             }
+            Printf => {
+                // The arguments' components go to the host in scratch slabs; the host applies
+                // the launch-index filter and formats each lane's line as the interpreter does.
+                let Operand::Str(fmt) = &inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let mut types = std::vec::Vec::new();
+                let mut slab = 0u32;
+                for i in 1..inst.args.len() {
+                    let ty = match &inst.args[i] {
+                        Operand::Reg(r) => self.l_ty(*r),
+                        Operand::Imm(c) => c.ty(),
+                        _ => return Err(unsupported()),
+                    };
+                    if matches!(ty, Type::Struct(_)) {
+                        return Err("`printf` of a struct is not handled by the JIT yet".into());
+                    }
+                    for c in self.operand(inst, i)? {
+                        if slab >= 16 {
+                            return Err(
+                                "`printf` with more than 16 components is not handled by the JIT yet"
+                                    .into(),
+                            );
+                        }
+                        self.store_comp(self.l.scratch + slab * SLAB, c);
+                        slab += 1;
+                    }
+                    types.push(ty);
+                }
+                let site = self.printfs.len() as i64;
+                self.printfs.push(PrintfSite {
+                    format: fmt.clone(),
+                    types,
+                });
+                let mask = self.mask_bits();
+                let code = self.b.ins().iconst(types::I32, site);
+                let args = self.b.ins().iadd_imm_s(self.frame, self.l.scratch as i64);
+                self.b
+                    .ins()
+                    .call(self.imports.printf, &[self.env, code, mask, args, args]);
+                return Ok(());
+            }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
             Xform if elem == Some(ScalarType::F32) => {
                 // Each lane's matrices, rounded to f32, in 24 slabs: object to world then
@@ -1403,7 +1455,7 @@ pub fn build(
     fctx: &mut FunctionBuilderContext,
     imports: &Imports,
     target: cranelift_codegen::isa::TargetFrontendConfig,
-) -> Result<Vec<TraceSite>, String> {
+) -> Result<(Vec<TraceSite>, Vec<PrintfSite>), String> {
     let ptr = types::I64;
     func.signature.params.push(AbiParam::new(ptr));
     func.signature.params.push(AbiParam::new(ptr));
@@ -1467,6 +1519,7 @@ pub fn build(
         imports,
         resume: None,
         sites: Vec::new(),
+        printfs: Vec::new(),
     };
     for (k, blk) in p.blocks.iter().enumerate() {
         g.b.switch_to_block(blocks[k]);
@@ -1493,5 +1546,5 @@ pub fn build(
     }
     g.b.seal_all_blocks();
     g.b.finalize(target);
-    Ok(g.sites)
+    Ok((g.sites, g.printfs))
 }

@@ -142,6 +142,8 @@ struct IsectCx {
 /// What host calls need: the buffers and textures bound for the program, where faults go,
 /// and for `trace` the launch's tracing context.
 struct HostCx<'a> {
+    /// The calling program's `printf` sites.
+    printfs: &'a [codegen::PrintfSite],
     buffers: &'a [Option<&'a Buffer>],
     read: &'a [Option<&'a [u8]>],
     textures: &'a [Option<(&'a rtx_host::TextureSampler, &'a Buffer)>],
@@ -200,6 +202,7 @@ pub struct Compiled {
     pub clif: String,
     /// The machine code's listing, when compiled by [`compile_listing`].
     pub asm: Option<String>,
+    printfs: Vec<codegen::PrintfSite>,
     /// Compiled for the scheduler: its trace sites, by the index `rtx_suspend` receives.
     sites: Vec<codegen::TraceSite>,
     /// Bytes of the continuation frame (`continuation N`), so slabs of staging.
@@ -413,6 +416,81 @@ extern "C" fn host_math(_: *mut Env, code: u32, mask: u32, x: *const u32, out: *
     0
 }
 
+/// `printf`: for each masked lane that the launch's printf filter lets through, formats
+/// the arguments (their components in slabs, one after another) as the interpreter does and
+/// sends the line to the context's print sink.
+extern "C" fn host_printf(
+    env: *mut Env,
+    site: u32,
+    mask: u32,
+    args: *const u32,
+    _: *mut u32,
+) -> u32 {
+    use rtx_interp::{PrintFilter, Scalar};
+    // SAFETY: the env and host context outlive the call.
+    let env_ref = unsafe { &*env };
+    let hc = unsafe { &*env_ref.host };
+    let (Some(tc), Some(p)) = (hc.trace, hc.printfs.get(site as usize)) else {
+        return 0;
+    };
+    let filter = &tc.ctx.config.interp.printf;
+    if *filter == PrintFilter::Off {
+        return 0;
+    }
+    let m = tc.ctx.module();
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let index = index_of(env_ref.launch_index, lane, 3);
+        if let PrintFilter::Index(i) = filter {
+            if *i != index {
+                continue;
+            }
+        }
+        let mut slab = 0usize;
+        // SAFETY: the JIT wrote one slab per argument component.
+        let mut word = || {
+            let w = unsafe { *args.add(slab * LANES + lane) };
+            slab += 1;
+            w
+        };
+        let mut scalar = |s: ScalarType| {
+            let w = word();
+            match s {
+                ScalarType::Pred => Scalar::Pred(w != 0),
+                s => Scalar::from_bits(s, w as u64),
+            }
+        };
+        let values: Vec<Value> = p
+            .types
+            .iter()
+            .map(|ty| match *ty {
+                Type::Scalar(s) => Value::S(scalar(s)),
+                Type::Vector(s, n) => {
+                    Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>())
+                }
+                Type::Node => Value::Node(scalar(ScalarType::U32).bits() as u32),
+                Type::Struct(_) => Value::zero(*ty, &m.structs),
+            })
+            .collect();
+        let mut out = String::new();
+        let mut parts = p.format.split("{}");
+        out.push_str(parts.next().unwrap_or(""));
+        for (k, part) in parts.enumerate() {
+            if let Some(v) = values.get(k) {
+                out.push_str(&rtx_interp::value::display(v));
+            }
+            out.push_str(part);
+        }
+        match &tc.ctx.config.print {
+            Some(f) => f(&out),
+            None => println!("{out}"),
+        }
+    }
+    0
+}
+
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,
 /// with the code as the detail, as the interpreter defines).
 extern "C" fn host_throw(
@@ -539,6 +617,7 @@ fn compile_for(
     jb.symbol("rtx_report", host_report as *const u8);
     jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
     jb.symbol("rtx_math", host_math as *const u8);
+    jb.symbol("rtx_printf", host_printf as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -577,6 +656,9 @@ fn compile_for(
     let ma = module
         .declare_function("rtx_math", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let pf = module
+        .declare_function("rtx_printf", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -595,6 +677,7 @@ fn compile_for(
     let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
     let su_ref = module.declare_func_in_func(su, &mut ctx.func);
     let ma_ref = module.declare_func_in_func(ma, &mut ctx.func);
+    let pf_ref = module.declare_func_in_func(pf, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -607,14 +690,16 @@ fn compile_for(
         report: rp_ref,
         suspend: su_ref,
         math: ma_ref,
+        printf: pf_ref,
         scheduled,
         attr_slabs: attr_slabs.clone(),
         no_transforms,
     };
     let mut fctx = FunctionBuilderContext::new();
     let target = module.target_config();
-    let sites = codegen::build(m, prog, &layout, &mut ctx.func, &mut fctx, &imports, target)
-        .map_err(JitError)?;
+    let (sites, printfs) =
+        codegen::build(m, prog, &layout, &mut ctx.func, &mut fctx, &imports, target)
+            .map_err(JitError)?;
     let clif_insts = ctx.func.dfg.num_insts();
     let clif = ctx.func.display().to_string();
     ctx.set_disasm(disasm);
@@ -641,6 +726,7 @@ fn compile_for(
         clif_insts,
         clif,
         asm,
+        printfs,
         sites,
         cont_size: prog.continuation.unwrap_or(0),
     })
@@ -1010,6 +1096,7 @@ fn call_program<'a>(
         unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
     let mut chc = HostCx {
+        printfs: &callee.printfs,
         buffers: &bound.buffers,
         read: &bound.read,
         textures: &bound.textures,
@@ -1871,6 +1958,7 @@ fn run_groups<'a>(
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
         let mut hc = HostCx {
+            printfs: &compiled.printfs,
             buffers: &bound.buffers,
             read: &bound.read,
             textures: &bound.textures,

@@ -341,6 +341,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         payload[w * LANES] = *x;
     }
     let hc = HostCx {
+        printfs: &[],
         buffers: &[],
         read: &[],
         textures: &[],
@@ -553,6 +554,7 @@ fn run_step(
         payload_words: c.sites.iter().map(|s| s.payload_words).collect(),
     };
     let mut hc = HostCx {
+        printfs: &c.printfs,
         buffers: &bound.buffers,
         read: &bound.read,
         textures: &bound.textures,

@@ -143,11 +143,14 @@ fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
 
 #[test]
 fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
-    let src = "raygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    printf \"{}\", %i\n    ret\n}\n";
+    let src = "raygen @main {\n    reg %i: u32\n    reg %x: f64\nentry:\n    %i = sreg.u32 launch_index\n    %x = cvt.f64.u32 %i\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap();
     let main = module.module().find_program("main").unwrap();
     let e = rtx_jit::compile(&module, main).err().unwrap().0;
-    assert_eq!(e, "@main entry: `printf` is not handled by the JIT yet");
+    assert_eq!(
+        e,
+        "@main: register `%x` has type f64, which the JIT does not handle yet (32-bit scalars, vectors, node and structs of them only)"
+    );
 }
 
 /// Not a timed assertion: prints the interpreter's and the JIT's time for the same launch
@@ -638,4 +641,57 @@ entry:\n    %i = sreg.u32 launch_index\n    %a = ld.buf.f32 x, %i\n    %j = add.
     let out = ctx.create_buffer(f4(), &[24]).unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
     compare(&mut ctx, &[out], &[12]);
+}
+
+/// `printf` lines (scalars, vectors, predicates, nodes) are the interpreter's, for every
+/// launch index and for the one the filter names.
+#[test]
+fn printf_prints_what_the_interpreter_prints() {
+    let src = "variable top: node\nraygen @main {\n    reg %i: u32x2\n    reg %x: u32\n    reg %f: f32\n    reg %v: f32x3\n    reg %p: pred\n    reg %n: node\n\
+entry:\n    %i = sreg.u32x2 launch_index\n    %x = extract.u32x2 %i, 0\n    %f = cvt.f32.u32 %x\n    %f = div.f32 %f, 3.0\n    %v = vec.f32x3 %f, -0.0, inf\n    %p = lt.u32 %x, 2\n    %n = ld.var.node top\n\
+    printf \"lane {} f={} v={} p={} n={}\", %i, %f, %v, %p, %n\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::None);
+    let g = ctx.create_group("g", vec![], acc).unwrap();
+    ctx.set(Object::Context, "top", g).unwrap();
+    let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let sink = lines.clone();
+    ctx.config.print = Some(std::sync::Arc::new(move |l: &str| {
+        sink.lock().unwrap().push(l.to_string())
+    }));
+    for filter in [
+        rtx_interp::PrintFilter::All,
+        rtx_interp::PrintFilter::Index([3, 1, 0]),
+        rtx_interp::PrintFilter::Off,
+    ] {
+        ctx.config.interp.printf = filter;
+        let take = || {
+            let mut v = std::mem::take(&mut *lines.lock().unwrap());
+            v.sort();
+            v
+        };
+        ctx.launch(0, &[5, 3]).unwrap();
+        let want = take();
+        for schedule in [
+            rtx_jit::Schedule::Recursive,
+            rtx_jit::Schedule::Regroup { tile: 16 },
+        ] {
+            let opts = rtx_jit::LaunchOptions { schedule };
+            rtx_jit::launch_opts(&mut ctx, 0, &[5, 3], &rtx_jit::Cache::new(), &opts).unwrap();
+            assert_eq!(take(), want, "{filter:?} {schedule:?}");
+        }
+        match filter {
+            rtx_interp::PrintFilter::All => assert_eq!(want.len(), 15),
+            rtx_interp::PrintFilter::Index(_) => {
+                assert_eq!(
+                    want,
+                    ["lane <3, 1> f=1.0 v=<1.0, -0.0, inf> p=false n=node(0)"]
+                )
+            }
+            rtx_interp::PrintFilter::Off => assert!(want.is_empty()),
+        }
+    }
 }
