@@ -25,8 +25,8 @@ pub use context::*;
 pub use launch::{LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH};
 pub use rtx_interp::{Ray, Scalar, Transform, Value};
 pub use traverse::{
-    triangle_attributes, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks, Reported,
-    TriangleAttributes,
+    triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
+    Reported, TriangleAttributes,
 };
 
 /// An error from the host API or a launch. The message names the objects involved.

@@ -638,6 +638,12 @@ pub fn triangle_attributes(mesh: &TriangleMesh, prim: u32, b1: f32, b2: f32) -> 
     }
 }
 
+/// The `triangle_normal` attribute alone (what [`triangle_attributes`] gives as `normal`).
+pub fn triangle_normal(mesh: &TriangleMesh, prim: u32) -> [f32; 3] {
+    let tri = mesh.indices[prim as usize];
+    face_normal(tri.map(|i| mesh.vertices[i as usize]))
+}
+
 /// `w0 v0 + w1 v1 + w2 v2` in f32, summed in that order.
 fn interpolate(v: [[f32; 3]; 3], w: [f32; 3]) -> [f32; 3] {
     [0, 1, 2].map(|k| w[0] * v[0][k] + w[1] * v[1][k] + w[2] * v[2][k])

@@ -259,6 +259,9 @@ struct Gen<'a, 'b> {
     /// The trace sites compiled so far (scheduled mode).
     sites: Vec<TraceSite>,
     printfs: Vec<PrintfSite>,
+    /// Register values written or read earlier in the current block, so that later reads
+    /// reuse them instead of loading the slabs again (only the active lanes matter).
+    cache: Vec<Option<Vec<Comp>>>,
 }
 
 impl Gen<'_, '_> {
@@ -317,11 +320,16 @@ impl Gen<'_, '_> {
     fn operand(&mut self, inst: &Inst, i: usize) -> Result<Vec<Comp>, String> {
         match &inst.args[i] {
             Operand::Reg(r) => {
+                if let Some(v) = &self.cache[r.index()] {
+                    return Ok(v.clone());
+                }
                 let comps = self.l.regs[r.index()].clone();
-                Ok(comps
+                let v: Vec<Comp> = comps
                     .into_iter()
                     .map(|(o, s)| self.load_comp(o, s))
-                    .collect())
+                    .collect();
+                self.cache[r.index()] = Some(v.clone());
+                Ok(v)
             }
             Operand::Imm(Const::Scalar(c)) => Ok(vec![self.splat_const(c)]),
             Operand::Imm(Const::Vector(v)) => Ok(v.iter().map(|c| self.splat_const(c)).collect()),
@@ -330,6 +338,12 @@ impl Gen<'_, '_> {
     }
     fn write(&mut self, dst: rtx_ir::Reg, vals: Vec<Comp>) {
         let comps = self.l.regs[dst.index()].clone();
+        let typed: Vec<Comp> = comps
+            .iter()
+            .zip(&vals)
+            .map(|((_, s), v)| std::array::from_fn(|h| self.as_ty(v[h], vec_ty(*s))))
+            .collect();
+        self.cache[dst.index()] = Some(typed);
         for ((off, s), v) in comps.into_iter().zip(vals) {
             let old = self.load_comp(off, s);
             let mask = self.mask;
@@ -1234,6 +1248,8 @@ impl Gen<'_, '_> {
             self.imports.trace,
             &[self.env, rtc, mask, args_ptr, pay_ptr],
         );
+        // The hit or miss program wrote the payload register's slabs in place.
+        self.cache[payload.index()] = None;
         let fault = self.b.inst_results(call)[0];
         self.retire(fault);
         Ok(())
@@ -1520,9 +1536,11 @@ pub fn build(
         resume: None,
         sites: Vec::new(),
         printfs: Vec::new(),
+        cache: vec![None; p.regs.len()],
     };
     for (k, blk) in p.blocks.iter().enumerate() {
         g.b.switch_to_block(blocks[k]);
+        g.cache.iter_mut().for_each(|c| *c = None);
         let kk = g.b.ins().iconst(types::I32, k as i64);
         let kv = g.b.ins().splat(types::I32X4, kk);
         for h in 0..HALVES {

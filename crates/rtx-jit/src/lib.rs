@@ -163,6 +163,7 @@ struct TraceCx<'a> {
     max_depth: u32,
     /// Slabs of the module's attribute block (the same in every program).
     attr_total: u32,
+    triangle_slabs: TriangleSlabs,
     /// No programmable geometry: queries need no intersection hooks.
     triangle_only: bool,
     /// Some Transform node exists: queries record each hit's transform.
@@ -1080,9 +1081,9 @@ fn call_program<'a>(
         if call.attrs.is_some() {
             continue;
         }
-        for (slab, w) in triangle_attrs(tc.ctx, &callee.attr_slabs, &h) {
+        triangle_attrs(tc.ctx, &tc.triangle_slabs, &h, |slab, w| {
             attrs[slab * LANES + lane] = w;
-        }
+        });
     }
     let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
@@ -1158,35 +1159,62 @@ fn call_program<'a>(
     Ok(chc.faults)
 }
 
-/// The attribute words a built-in triangle hit writes, as (slab in the attribute block,
-/// word) pairs; nothing for programmable geometry.
+/// Where the built-in triangle attributes the module declares start in the attribute
+/// block: barycentrics, normal, shading normal, uv.
+#[derive(Clone, Copy, Debug, Default)]
+struct TriangleSlabs([Option<usize>; 4]);
+
+impl TriangleSlabs {
+    fn new(m: &rtx_ir::Module, attr_slabs: &[Option<u32>]) -> TriangleSlabs {
+        let names = [
+            "triangle_barycentrics",
+            "triangle_normal",
+            "triangle_shading_normal",
+            "triangle_uv",
+        ];
+        TriangleSlabs(names.map(|n| {
+            m.attributes
+                .iter()
+                .position(|a| a.name == n)
+                .and_then(|i| attr_slabs[i])
+                .map(|s| s as usize)
+        }))
+    }
+}
+
+/// Writes the attribute words of a built-in triangle hit with `put(slab, word)`, computing
+/// only the attributes the module declares; nothing for programmable geometry.
 fn triangle_attrs(
     ctx: &Context,
-    attr_slabs: &[Option<u32>],
+    slabs: &TriangleSlabs,
     h: &rtx_host::QueryHit,
-) -> Vec<(usize, u32)> {
-    let mut out = Vec::new();
+    mut put: impl FnMut(usize, u32),
+) {
+    let [bary, normal, shading, uv] = slabs.0;
+    if slabs.0.iter().all(Option::is_none) {
+        return;
+    }
     let inst = ctx.instance(h.instance);
-    if let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind {
-        let ta =
-            rtx_host::triangle_attributes(mesh, h.primitive, h.barycentrics[0], h.barycentrics[1]);
-        for (ai, a) in ctx.module().attributes.iter().enumerate() {
-            let Some(start) = attr_slabs[ai] else {
-                continue;
-            };
-            let vals: Vec<f32> = match a.name.as_str() {
-                "triangle_barycentrics" => h.barycentrics.to_vec(),
-                "triangle_normal" => ta.normal.to_vec(),
-                "triangle_shading_normal" => ta.shading_normal.to_vec(),
-                "triangle_uv" => ta.uv.to_vec(),
-                _ => continue,
-            };
+    let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind else {
+        return;
+    };
+    let mut write = |start: Option<usize>, vals: &[f32]| {
+        if let Some(s) = start {
             for (k, v) in vals.iter().enumerate() {
-                out.push((start as usize + k, v.to_bits()));
+                put(s + k, v.to_bits());
             }
         }
+    };
+    write(bary, &h.barycentrics);
+    if shading.is_some() || uv.is_some() {
+        let ta =
+            rtx_host::triangle_attributes(mesh, h.primitive, h.barycentrics[0], h.barycentrics[1]);
+        write(normal, &ta.normal);
+        write(shading, &ta.shading_normal);
+        write(uv, &ta.uv);
+    } else if normal.is_some() {
+        write(normal, &rtx_host::triangle_normal(mesh, h.primitive));
     }
-    out
 }
 
 /// The material of a hit's slot, or the slot when the instance lacks it.
@@ -1843,6 +1871,7 @@ pub fn launch_opts(
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
             attr_total: raygen.attr_total,
+            triangle_slabs: TriangleSlabs::new(ctx_ref.module(), &raygen.attr_slabs),
             constant_any_hit,
             triangle_only: summary.triangle_only,
             has_transforms: summary.has_transforms,

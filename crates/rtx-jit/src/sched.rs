@@ -451,10 +451,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
             tc.ctx.geometry(inst.geometry).kind,
             rtx_host::GeometryKind::Triangles(_)
         ) {
-            let c = &tc.programs[&program];
-            for (slab, w) in triangle_attrs(tc.ctx, &c.attr_slabs, h) {
-                a.attrs[slab] = w;
-            }
+            triangle_attrs(tc.ctx, &tc.triangle_slabs, h, |slab, w| a.attrs[slab] = w);
         } else {
             for (w, x) in a.attrs.iter_mut().enumerate() {
                 *x = attrs[w * LANES];
