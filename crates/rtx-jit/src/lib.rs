@@ -77,6 +77,53 @@ pub(crate) struct Env {
     counts: *mut CallCounts,
 }
 
+impl Env {
+    /// An environment for `launch_index` slabs in a launch of `dim` with `fuel`; every other
+    /// field empty, for the caller to fill in what its program reads.
+    fn new(launch_index: *const u32, dim: [u32; 3], fuel: u64) -> Env {
+        Env {
+            launch_index,
+            launch_dim: [dim[0], dim[1], dim[2], 0],
+            vars: std::ptr::null(),
+            fuel,
+            status: 0,
+            depth: 0,
+            host: std::ptr::null_mut(),
+            ray: std::ptr::null(),
+            hit_t: std::ptr::null(),
+            prim: std::ptr::null(),
+            attrs: std::ptr::null_mut(),
+            payload: std::ptr::null_mut(),
+            ray_type: 0,
+            _pad: 0,
+            decision: std::ptr::null_mut(),
+            isect: std::ptr::null_mut(),
+            xforms: std::ptr::null(),
+            cont: std::ptr::null_mut(),
+            suspended: std::ptr::null_mut(),
+            counts: std::ptr::null_mut(),
+        }
+    }
+}
+
+impl<'a> HostCx<'a> {
+    /// The host context of a program running with `bound`'s bindings.
+    fn new(
+        printfs: &'a [codegen::PrintfSite],
+        bound: &'a Bound<'a>,
+        trace: Option<&'a TraceCx<'a>>,
+    ) -> HostCx<'a> {
+        HostCx {
+            printfs,
+            buffers: &bound.buffers,
+            read: &bound.read,
+            textures: &bound.textures,
+            faults: [None; LANES],
+            trace,
+        }
+    }
+}
+
 /// Rays traced and compiled program calls made from the host: hit and miss programs in
 /// recursive mode (with their active lanes), any hit and intersection programs from
 /// traversal.
@@ -1096,14 +1143,7 @@ fn call_program<'a>(
         // SAFETY: the PC slab lies inside the frame.
         unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
-    let mut chc = HostCx {
-        printfs: &callee.printfs,
-        buffers: &bound.buffers,
-        read: &bound.read,
-        textures: &bound.textures,
-        faults: [None; LANES],
-        trace: hc.trace,
-    };
+    let mut chc = HostCx::new(&callee.printfs, bound, hc.trace);
     let owned;
     let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
         &tc.identity
@@ -1116,12 +1156,9 @@ fn call_program<'a>(
         // SAFETY: the caller's intersection state outlives the call.
         unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
     }
+    let [dx, dy, dz, _] = caller.launch_dim;
     let mut cenv = Env {
-        launch_index: caller.launch_index,
-        launch_dim: caller.launch_dim,
         vars: bound.vars.as_ptr(),
-        fuel: caller.fuel,
-        status: 0,
         depth: caller.depth + 1,
         host: (&mut chc as *mut HostCx).cast(),
         ray: ray_slabs.as_ptr(),
@@ -1130,13 +1167,12 @@ fn call_program<'a>(
         attrs: attrs.as_mut_ptr(),
         payload: call.payload,
         ray_type: call.ray_type,
-        _pad: 0,
         decision: call.decision,
         isect: call.isect,
         xforms: xforms.as_ptr(),
         cont: cont.as_mut_ptr(),
-        suspended: std::ptr::null_mut(),
         counts: caller.counts,
+        ..Env::new(caller.launch_index, [dx, dy, dz], caller.fuel)
     };
     // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
     unsafe { (callee.func)(base, &mut cenv) };
@@ -1986,35 +2022,14 @@ fn run_groups<'a>(
             // SAFETY: the PC slab lies inside the frame.
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
-        let mut hc = HostCx {
-            printfs: &compiled.printfs,
-            buffers: &bound.buffers,
-            read: &bound.read,
-            textures: &bound.textures,
-            faults: [None; LANES],
-            trace: Some(tc),
-        };
+        let mut hc = HostCx::new(&compiled.printfs, bound, Some(tc));
         let mut env = Env {
-            launch_index: index.as_ptr(),
-            launch_dim: [dim[0], dim[1], dim[2], 0],
             vars: bound.vars.as_ptr(),
-            fuel,
-            status: 0,
-            depth: 0,
             host: (&mut hc as *mut HostCx).cast(),
-            ray: std::ptr::null(),
-            hit_t: std::ptr::null(),
-            prim: std::ptr::null(),
-            attrs: std::ptr::null_mut(),
-            payload: std::ptr::null_mut(),
-            ray_type: 0,
-            _pad: 0,
-            decision: std::ptr::null_mut(),
-            isect: std::ptr::null_mut(),
             xforms: identity.as_ptr(),
             cont: cont.as_mut_ptr(),
-            suspended: std::ptr::null_mut(),
             counts: &mut counts,
+            ..Env::new(index.as_ptr(), dim, fuel)
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };

@@ -349,26 +349,10 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         trace: Some(tc),
     };
     let mut env = Env {
-        launch_index: index.as_ptr(),
-        launch_dim: [dim[0], dim[1], dim[2], 0],
-        vars: std::ptr::null(),
-        fuel: lane.fuel,
-        status: 0,
         depth: lane.stack.len() as u32,
-        host: std::ptr::null_mut(),
-        ray: std::ptr::null(),
-        hit_t: std::ptr::null(),
-        prim: std::ptr::null(),
-        attrs: std::ptr::null_mut(),
-        payload: std::ptr::null_mut(),
         ray_type,
-        _pad: 0,
-        decision: std::ptr::null_mut(),
-        isect: std::ptr::null_mut(),
-        xforms: std::ptr::null(),
-        cont: std::ptr::null_mut(),
-        suspended: std::ptr::null_mut(),
         counts,
+        ..Env::new(index.as_ptr(), dim, lane.fuel)
     };
     let node = rtx_host::NodeHandle(req.node);
     let hooked = filter || !tc.triangle_only || tc.has_transforms;
@@ -550,20 +534,9 @@ fn run_step(
         lanes: Default::default(),
         payload_words: c.sites.iter().map(|s| s.payload_words).collect(),
     };
-    let mut hc = HostCx {
-        printfs: &c.printfs,
-        buffers: &bound.buffers,
-        read: &bound.read,
-        textures: &bound.textures,
-        faults: [None; LANES],
-        trace: Some(tc),
-    };
+    let mut hc = HostCx::new(&c.printfs, bound, Some(tc));
     let mut env = Env {
-        launch_index: index.as_ptr(),
-        launch_dim: [dim[0], dim[1], dim[2], 0],
         vars: bound.vars.as_ptr(),
-        fuel,
-        status: 0,
         depth: lanes[group[0]].stack.len() as u32 - 1,
         host: (&mut hc as *mut HostCx).cast(),
         ray: ray_slabs.as_ptr(),
@@ -572,13 +545,11 @@ fn run_step(
         attrs: attrs.as_mut_ptr(),
         payload: payload.as_mut_ptr() as *mut u8,
         ray_type,
-        _pad: 0,
-        decision: std::ptr::null_mut(),
-        isect: std::ptr::null_mut(),
         xforms: xforms.as_ptr(),
         cont: cont.as_mut_ptr(),
         suspended: &mut suspended,
         counts,
+        ..Env::new(index.as_ptr(), dim, fuel)
     };
     // SAFETY: the frame has the program's layout size, `env` matches `codegen::env`.
     unsafe { (c.func)(base, &mut env) };
