@@ -559,19 +559,7 @@ impl Gen<'_, '_> {
                     Log => 3,
                     _ => 4,
                 };
-                let mask = self.mask_bits();
-                let code = self
-                    .b
-                    .ins()
-                    .iconst(types::I32, op | ((x.len() as i64) << 8));
-                let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-                let out_ptr = self
-                    .b
-                    .ins()
-                    .iadd_imm_s(self.frame, (scratch + 8 * SLAB) as i64);
-                self.b
-                    .ins()
-                    .call(self.imports.math, &[self.env, code, mask, in_ptr, out_ptr]);
+                self.host_call(self.imports.math, op | ((x.len() as i64) << 8), 0, 8);
                 (0..x.len() as u32)
                     .map(|k| self.load_comp(scratch + (8 + k) * SLAB, ScalarType::F32))
                     .collect()
@@ -830,20 +818,12 @@ impl Gen<'_, '_> {
                 let x = self.operand(inst, 0)?;
                 let scratch = self.l.scratch;
                 self.store_comp(scratch, x[0]);
-                let mask = self.mask_bits();
-                let zero = self.b.ins().iconst(types::I32, 0);
-                let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-                let out_ptr = self.b.ins().iadd_imm_s(self.frame, (scratch + SLAB) as i64);
                 let f = if inst.opcode == PotentialIntersection {
                     self.imports.potential
                 } else {
                     self.imports.report
                 };
-                let call = self
-                    .b
-                    .ins()
-                    .call(f, &[self.env, zero, mask, in_ptr, out_ptr]);
-                let stopped = self.b.inst_results(call)[0];
+                let stopped = self.host_call(f, 0, 0, 1);
                 self.retire(stopped);
                 vec![self.load_comp(scratch + SLAB, ScalarType::Pred)]
             }
@@ -925,12 +905,7 @@ impl Gen<'_, '_> {
                     format: fmt.clone(),
                     types,
                 });
-                let mask = self.mask_bits();
-                let code = self.b.ins().iconst(types::I32, site);
-                let args = self.b.ins().iadd_imm_s(self.frame, self.l.scratch as i64);
-                self.b
-                    .ins()
-                    .call(self.imports.printf, &[self.env, code, mask, args, args]);
+                self.host_call(self.imports.printf, site, 0, 0);
                 return Ok(());
             }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
@@ -1153,23 +1128,12 @@ impl Gen<'_, '_> {
                 self.store_comp(scratch + (3 + k as u32) * SLAB, *c);
             }
         }
-        let mask = self.mask_bits();
-        let bufc = self.b.ins().iconst(types::I32, buf.index() as i64);
-        let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-        let val_ptr = self
-            .b
-            .ins()
-            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
         let f = if store {
             self.imports.st_buf
         } else {
             self.imports.ld_buf
         };
-        let call = self
-            .b
-            .ins()
-            .call(f, &[self.env, bufc, mask, idx_ptr, val_ptr]);
-        let fault = self.b.inst_results(call)[0];
+        let fault = self.host_call(f, buf.index() as i64, 0, 3);
         self.retire(fault);
         if !store {
             let vals: Vec<Comp> = elem
@@ -1279,21 +1243,7 @@ impl Gen<'_, '_> {
             let c = self.operand(inst, 3)?;
             self.store_comp(scratch + 4 * SLAB, c[0]);
         }
-        let mask = self.mask_bits();
-        let bufop = self
-            .b
-            .ins()
-            .iconst(types::I32, (buf.index() as i64) | (op << 24));
-        let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-        let val_ptr = self
-            .b
-            .ins()
-            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
-        let call = self.b.ins().call(
-            self.imports.atom,
-            &[self.env, bufop, mask, idx_ptr, val_ptr],
-        );
-        let fault = self.b.inst_results(call)[0];
+        let fault = self.host_call(self.imports.atom, (buf.index() as i64) | (op << 24), 0, 3);
         self.retire(fault);
         if let Some(d) = inst.dst {
             let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
@@ -1313,16 +1263,7 @@ impl Gen<'_, '_> {
         for (k, c) in coord.iter().enumerate() {
             self.store_comp(scratch + k as u32 * SLAB, *c);
         }
-        let mask = self.mask_bits();
-        let tc = self.b.ins().iconst(types::I32, t.index() as i64);
-        let in_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-        let out_ptr = self
-            .b
-            .ins()
-            .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
-        self.b
-            .ins()
-            .call(self.imports.tex, &[self.env, tc, mask, in_ptr, out_ptr]);
+        self.host_call(self.imports.tex, t.index() as i64, 0, 3);
         let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as u32;
         let vals: std::vec::Vec<Comp> = (0..n)
             .map(|k| self.load_comp(scratch + (3 + k) * SLAB, ScalarType::F32))
@@ -1331,6 +1272,31 @@ impl Gen<'_, '_> {
             self.write(d, vals);
         }
         Ok(())
+    }
+
+    /// Calls host function `f(env, code, mask, in, out)`, the signature every host call
+    /// shares, with `in` and `out` pointing at scratch slabs `in_slab` and `out_slab`;
+    /// returns its u32 result (for most calls, the lanes that stopped).
+    fn host_call(
+        &mut self,
+        f: cranelift_codegen::ir::FuncRef,
+        code: i64,
+        in_slab: u32,
+        out_slab: u32,
+    ) -> Value {
+        let mask = self.mask_bits();
+        let code = self.b.ins().iconst(types::I32, code);
+        let scratch = self.l.scratch;
+        let a = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + in_slab * SLAB) as i64);
+        let b = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + out_slab * SLAB) as i64);
+        let call = self.b.ins().call(f, &[self.env, code, mask, a, b]);
+        self.b.inst_results(call)[0]
     }
 
     /// The current mask as a lane bitmask (bit i = lane i active).
@@ -1428,18 +1394,7 @@ impl Gen<'_, '_> {
                 let codes = self.operand(inst, 0)?;
                 let scratch = self.l.scratch;
                 self.store_comp(scratch + 3 * SLAB, codes[0]);
-                let mask = self.mask_bits();
-                let zero = self.b.ins().iconst(types::I32, 0);
-                let idx_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
-                let val_ptr = self
-                    .b
-                    .ins()
-                    .iadd_imm_s(self.frame, (scratch + 3 * SLAB) as i64);
-                let call = self.b.ins().call(
-                    self.imports.throw,
-                    &[self.env, zero, mask, idx_ptr, val_ptr],
-                );
-                let stopped = self.b.inst_results(call)[0];
+                let stopped = self.host_call(self.imports.throw, 0, 0, 3);
                 self.retire(stopped);
                 splat(self, EXIT as i64)
             }

@@ -1572,6 +1572,25 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
     }
 }
 
+/// The node and the f32 ray a `trace` passed for `lane` in its 9 argument slabs (node,
+/// origin, direction, tmin, tmax).
+fn traced_ray(args: *const u32, lane: usize, ray_type: u32) -> (u32, rtx_host::Ray) {
+    // SAFETY: the JIT wrote the 9 argument slabs.
+    let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
+    let f = |k| f32::from_bits(word(k)) as f64;
+    (
+        word(0),
+        rtx_host::Ray {
+            origin: [f(1), f(2), f(3)],
+            direction: [f(4), f(5), f(6)],
+            tmin: f(7),
+            tmax: f(8),
+            ray_type,
+            precision: ScalarType::F32,
+        },
+    )
+}
+
 /// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
 /// and intersection programs of its candidates for that lane ([`LaneHooks`]). The lanes are
 /// then grouped by what they reached (a geometry instance and material, or nothing); each
@@ -1592,7 +1611,6 @@ extern "C" fn host_trace(
     let Some(tc) = hc.trace else {
         return mask;
     };
-    let word = |k: usize, lane: usize| unsafe { *args.add(k * LANES + lane) };
     let mut fault = 0u32;
     let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
@@ -1613,20 +1631,12 @@ extern "C" fn host_trace(
             fault |= 1 << lane;
             continue;
         }
-        let f = |k| f32::from_bits(word(k, lane)) as f64;
-        let ray = rtx_host::Ray {
-            origin: [f(1), f(2), f(3)],
-            direction: [f(4), f(5), f(6)],
-            tmin: f(7),
-            tmax: f(8),
-            ray_type,
-            precision: ScalarType::F32,
-        };
+        let (node, ray) = traced_ray(args, lane, ray_type);
         // SAFETY: as above.
         if let Some(n) = unsafe { env_ref.counts.as_mut() } {
             n.rays += 1;
         }
-        let node = rtx_host::NodeHandle(word(0, lane));
+        let node = rtx_host::NodeHandle(node);
         let (result, lane_fault, attrs) = if filter || !tc.triangle_only || tc.has_transforms {
             let mut hooks = LaneHooks {
                 tc,

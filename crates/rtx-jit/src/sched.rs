@@ -91,20 +91,12 @@ pub(crate) extern "C" fn host_suspend(
         if mask & (1 << lane) == 0 {
             continue;
         }
-        // SAFETY: the JIT wrote 9 argument slabs; the payload register has `words` slabs.
-        let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
-        let f = |k| f32::from_bits(word(k)) as f64;
+        let (node, ray) = traced_ray(args, lane, ray_type);
         out.lanes[lane] = Some(Request {
-            node: word(0),
-            ray: rtx_host::Ray {
-                origin: [f(1), f(2), f(3)],
-                direction: [f(4), f(5), f(6)],
-                tmin: f(7),
-                tmax: f(8),
-                ray_type,
-                precision: ScalarType::F32,
-            },
+            node,
+            ray,
             site,
+            // SAFETY: the payload register has `words` slabs.
             payload: (0..words)
                 .map(|w| unsafe { *payload.add(w * LANES + lane) })
                 .collect(),
