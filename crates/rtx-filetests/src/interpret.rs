@@ -81,7 +81,33 @@ fn split_values(s: &str) -> Vec<&str> {
     out
 }
 
+/// What a launch of a file's directives printed, and how many launch indices ended in an
+/// error (a trap such as running out of fuel, not an IR exception, which the output lists).
+pub struct Run {
+    pub output: String,
+    pub failed_indices: u64,
+}
+
+/// Runs the launch the directives of `src` describe; see [`run_launch`].
 pub fn run(v: &Verified, src: &str) -> Result<String, String> {
+    run_launch(v, src).map(|r| r.output)
+}
+
+/// Runs the launch on a thread whose stack holds `rtx_interp::MAX_DEPTH` nested traces and
+/// calls (the interpreter recurses natively; the main thread's stack holds far fewer).
+pub fn run_launch(v: &Verified, src: &str) -> Result<Run, String> {
+    std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .name("rtx-interpret".into())
+            .stack_size(rtx_interp::STACK_BYTES)
+            .spawn_scoped(s, || run_here(v, src))
+            .map_err(|e| format!("cannot start the launch thread: {e}"))?
+            .join()
+            .map_err(|_| "the launch thread panicked".to_string())?
+    })
+}
+
+fn run_here(v: &Verified, src: &str) -> Result<Run, String> {
     let m = v.module();
     let mut host = TestHost::new(m);
     let mut config = Config::default();
@@ -300,8 +326,33 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
     }
     host.finish();
     let (raygen, dim) = launch.ok_or("an interpret test needs `; launch: @raygen SIZE`")?;
+    if config.max_depth > MAX_DEPTH {
+        return Err(format!(
+            "config: max_depth={} is above the maximum of {MAX_DEPTH}",
+            config.max_depth
+        ));
+    }
+    for (p, kind) in [
+        (Some(raygen), ProgramKind::RayGen),
+        (exception, ProgramKind::Exception),
+    ] {
+        if let Some(p) = p.filter(|p| m.program(*p).kind != kind) {
+            return Err(format!(
+                "`@{}` is {}; `; {}:` takes {}",
+                m.program(p).name,
+                m.program(p).kind.described(),
+                if kind == ProgramKind::RayGen {
+                    "launch"
+                } else {
+                    "exception"
+                },
+                kind.described()
+            ));
+        }
+    }
     let interp = Interpreter::new(v, config);
     let mut out = String::new();
+    let mut failed_indices = 0;
     for z in 0..dim[2] {
         for y in 0..dim[1] {
             for x in 0..dim[0] {
@@ -311,7 +362,10 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                         "exception at [{x}, {y}, {z}]: {}\n",
                         exception_name(code)
                     )),
-                    Err(e) => out.push_str(&format!("error at [{x}, {y}, {z}]: {e}\n")),
+                    Err(e) => {
+                        failed_indices += 1;
+                        out.push_str(&format!("error at [{x}, {y}, {z}]: {e}\n"));
+                    }
                 }
             }
         }
@@ -329,10 +383,13 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
                     m.program(p).name
                 )),
                 Ok(None) => out.push_str(&format!("bounds @{} {prim}: none\n", m.program(p).name)),
-                Err(e) => out.push_str(&format!(
-                    "bounds @{} {prim}: error: {e}\n",
-                    m.program(p).name
-                )),
+                Err(e) => {
+                    failed_indices += 1;
+                    out.push_str(&format!(
+                        "bounds @{} {prim}: error: {e}\n",
+                        m.program(p).name
+                    ))
+                }
             }
         }
     }
@@ -343,7 +400,10 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
         let b = host.buffers[name].borrow();
         out.push_str(&dump_buffer(name, &b));
     }
-    Ok(out)
+    Ok(Run {
+        output: out,
+        failed_indices,
+    })
 }
 
 /// One line per row: `name = [..]` for 1D, `name[y] = [..]` for 2D, `name[z][y]` for 3D.

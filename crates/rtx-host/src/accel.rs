@@ -201,6 +201,10 @@ impl Bvh {
         tmax: fn(&C) -> f64,
         mut leaf: impl FnMut(&mut C, u32) -> Result<Flow, Trap>,
     ) -> Result<Flow, Trap> {
+        // A NaN ray would enter every box (a NaN distance is ignored by the slab test).
+        if !ray.can_hit() {
+            return Ok(Flow::Continue);
+        }
         if ray.precision == rtx_ir::ScalarType::F32 && !self.wide.is_empty() {
             return self.traverse_wide(ray, cx, tmax, &mut leaf);
         }
@@ -390,7 +394,8 @@ impl Slab {
 /// A node of the 4-wide BVH that f32 rays traverse: its children's boxes in SoA form (one
 /// array of four per axis and side, so one pass tests all four), and for each child either
 /// a node index (`count` 0) or a leaf's range in the primitive index list. Empty slots have
-/// inverted infinite boxes, which no ray enters.
+/// inverted infinite boxes, which no finite ray enters, and the child `EMPTY_SLOT`, which
+/// traversal never follows whatever the slab test says (a NaN or infinite ray).
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(16))]
 pub(crate) struct Node4 {
@@ -400,11 +405,14 @@ pub(crate) struct Node4 {
     count: [u32; 4],
 }
 
+/// The child of an empty slot of a [`Node4`].
+const EMPTY_SLOT: u32 = u32::MAX;
+
 impl Node4 {
     const EMPTY: Node4 = Node4 {
         lo: [[f32::INFINITY; 4]; 3],
         hi: [[f32::NEG_INFINITY; 4]; 3],
-        child: [0; 4],
+        child: [EMPTY_SLOT; 4],
         count: [0; 4],
     };
     fn set(&mut self, slot: usize, b: &Aabb, child: u32, count: u32) {
@@ -613,6 +621,9 @@ impl Bvh {
             }
             for &(_, k) in &order[..m] {
                 let e = (n.child[k], n.count[k]);
+                if e.0 == EMPTY_SLOT {
+                    continue;
+                }
                 if len < fixed.len() && stack.is_empty() {
                     fixed[len] = e;
                     len += 1;

@@ -15,10 +15,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Stack size of launch threads: enough for `MAX_DEPTH` nested traces in a debug build.
-const WORKER_STACK: usize = 64 << 20;
+const WORKER_STACK: usize = rtx_interp::STACK_BYTES;
 
 /// The largest recursion limit a launch accepts (`trace` and `call` nesting).
-pub const MAX_DEPTH: u32 = 256;
+pub use rtx_interp::MAX_DEPTH;
 
 /// Receives `printf` lines.
 pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;

@@ -586,3 +586,69 @@ fn mixed_geometry_and_any_hit_ignore() {
     assert_eq!((h[0][2], h[0][0]), (2.0, 2.0));
     assert_eq!((h[1][2], h[1][0]), (1.0, 1.0));
 }
+
+/// A ray with NaN anywhere (origin, direction, tmin, tmax), in either precision, hits
+/// nothing and finishes: the slab test ignores NaN distances, so before the rule a NaN ray
+/// entered every box, the empty slots of 4-wide nodes included, and never finished.
+#[test]
+fn nan_rays_hit_nothing_and_finish() {
+    let mut mesh = TriangleMesh::default();
+    for i in 0..40 {
+        let b = mesh.vertices.len() as u32;
+        let x = i as f32;
+        mesh.vertices
+            .extend([[x, 0.0, 0.0], [x + 1.0, 0.0, 0.0], [x, 1.0, 0.0]]);
+        mesh.indices.push([b, b + 1, b + 2]);
+    }
+    let good = Ray {
+        origin: [0.2, 0.2, -1.0],
+        direction: [0.0, 0.0, 1.0],
+        tmin: 0.0,
+        tmax: f64::INFINITY,
+        ray_type: 0,
+        precision: ScalarType::F32,
+    };
+    let nan = f64::NAN;
+    let mut rays = Vec::new();
+    for precision in [ScalarType::F32, ScalarType::F64] {
+        let good = Ray { precision, ..good };
+        rays.extend([
+            Ray {
+                origin: [nan; 3],
+                direction: [nan; 3],
+                ..good
+            },
+            Ray {
+                origin: [0.2, nan, -1.0],
+                ..good
+            },
+            Ray {
+                direction: [0.0, 0.0, nan],
+                ..good
+            },
+            Ray {
+                direction: [0.0; 3],
+                origin: [nan; 3],
+                ..good
+            },
+            Ray { tmin: nan, ..good },
+            Ray { tmax: nan, ..good },
+        ]);
+    }
+    for q in BuildQuality::ALL {
+        let mut ctx = context();
+        let g = ctx.create_triangles("tris", mesh.clone()).unwrap();
+        let i = ctx.create_instance("tris", g, vec![]).unwrap();
+        let a = ctx.create_acceleration(q);
+        let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+        ctx.build().unwrap();
+        let hit = ctx.query_batch(gg, &[good], false).unwrap();
+        assert!(hit[0].is_some(), "{}: the finite ray hits", q.name());
+        for any in [false, true] {
+            let got = ctx.query_batch(gg, &rays, any).unwrap();
+            for (r, g) in rays.iter().zip(&got) {
+                assert_eq!(*g, None, "{} any={any} {r:?}", q.name());
+            }
+        }
+    }
+}

@@ -65,6 +65,21 @@ pub struct Ray {
     pub precision: ScalarType,
 }
 
+impl Ray {
+    /// Whether the ray can hit anything: a NaN in its origin, direction, `tmin` or `tmax`
+    /// makes every distance NaN, so it hits nothing and its miss program runs (the rule of
+    /// `ir-spec/README.md`, in one place for every traversal).
+    pub fn can_hit(&self) -> bool {
+        !(self
+            .origin
+            .iter()
+            .chain(&self.direction)
+            .any(|x| x.is_nan())
+            || self.tmin.is_nan()
+            || self.tmax.is_nan())
+    }
+}
+
 /// Programs of one material slot, for the ray type being traced.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MaterialBinding {
@@ -211,6 +226,15 @@ pub enum PrintFilter {
     /// Only the launch index given.
     Index([u32; 3]),
 }
+
+/// The largest recursion limit (`Config::max_depth`, `trace` and `call` nesting) an
+/// interpreter accepts: the interpreter recurses natively, and [`STACK_BYTES`] holds this
+/// many levels in a debug build.
+pub const MAX_DEPTH: u32 = 256;
+
+/// The stack a thread running the interpreter (or the JIT's recursive traces) needs for
+/// [`MAX_DEPTH`] nested levels in a debug build.
+pub const STACK_BYTES: usize = 64 << 20;
 
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -545,6 +569,30 @@ impl<'m> Interpreter<'m> {
         self.module
     }
 
+    /// An error unless `p` is a program of kind `kind` (a launch of an intersection program
+    /// would have no protocol state to report to; a launched miss program no payload) and
+    /// the recursion limit is one the launch threads' stacks can hold.
+    fn check_entry(&self, p: ProgId, kind: ProgramKind) -> Result<(), Trap> {
+        let Some(prog) = self.module.programs.get(p.index()) else {
+            return Err(Trap::Host(format!("program {} does not exist", p.index())));
+        };
+        if prog.kind != kind {
+            return Err(Trap::Host(format!(
+                "@{} is {}; only {} can run here",
+                prog.name,
+                prog.kind.described(),
+                kind.described()
+            )));
+        }
+        if self.config.max_depth > MAX_DEPTH {
+            return Err(Trap::Host(format!(
+                "the recursion limit {} is above the maximum of {MAX_DEPTH}",
+                self.config.max_depth
+            )));
+        }
+        Ok(())
+    }
+
     /// The per-launch-index state: full fuel, depth 0, printing per the filter.
     fn thread(&self, index: [u32; 3], dim: [u32; 3]) -> Thread {
         let printing = match self.config.printf {
@@ -571,6 +619,10 @@ impl<'m> Interpreter<'m> {
         index: [u32; 3],
         dim: [u32; 3],
     ) -> Result<LaunchOutcome, Trap> {
+        self.check_entry(raygen, ProgramKind::RayGen)?;
+        if let Some(e) = exception {
+            self.check_entry(e, ProgramKind::Exception)?;
+        }
         let mut thread = self.thread(index, dim);
         let scope = Scope::default();
         match self.exec(
@@ -609,6 +661,7 @@ impl<'m> Interpreter<'m> {
         code: u32,
         detail: [u32; 3],
     ) -> Result<(), Trap> {
+        self.check_entry(exception, ProgramKind::Exception)?;
         if !self.config.exceptions {
             return Ok(());
         }
@@ -637,6 +690,7 @@ impl<'m> Interpreter<'m> {
         scope: &Scope,
         primitive: u32,
     ) -> Result<Option<Aabb>, Trap> {
+        self.check_entry(program, ProgramKind::Bounds)?;
         let mut thread = Thread {
             launch_index: [0; 3],
             launch_dim: [0; 3],

@@ -181,8 +181,11 @@ impl Host for TestHost {
         Ok(buf.data[buf.offset(idx)].clone())
     }
 
-    fn traverse(&self, node: u32, _ray: &Ray, tr: &mut Traversal) -> Result<Flow, Trap> {
-        let ray_type = _ray.ray_type;
+    fn traverse(&self, node: u32, ray: &Ray, tr: &mut Traversal) -> Result<Flow, Trap> {
+        if !ray.can_hit() {
+            return Ok(Flow::Continue);
+        }
+        let ray_type = ray.ray_type;
         for (i, inst) in self.instances.iter().enumerate() {
             if node != 0 && node as usize != i + 1 {
                 continue;

@@ -11,6 +11,7 @@
 
 pub mod constant;
 pub mod entities;
+pub mod limits;
 pub mod module;
 pub mod opcodes;
 pub mod types;

@@ -72,6 +72,16 @@ impl ProgramKind {
     pub fn from_keyword(s: &str) -> Option<ProgramKind> {
         ProgramKind::ALL.into_iter().find(|k| k.keyword() == s)
     }
+    /// "a raygen program", "an intersection program": for messages.
+    pub fn described(self) -> String {
+        let w = self.keyword();
+        let article = if w.starts_with(['a', 'e', 'i', 'o', 'u']) {
+            "an"
+        } else {
+            "a"
+        };
+        format!("{article} {w} program")
+    }
     /// Kinds that run with a current ray payload and must declare its type.
     pub fn has_payload(self) -> bool {
         matches!(

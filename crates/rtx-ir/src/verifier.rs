@@ -86,8 +86,14 @@ pub fn verify(m: &Module) -> Result<ModuleInfo, Vec<VerifierError>> {
     let mut v = Verifier {
         m,
         errors: Vec::new(),
+        structs_ok: true,
     };
     v.declarations();
+    if !v.structs_ok {
+        // Sizes and layouts of the programs' types are undefined (a struct that contains
+        // itself has none): report the declarations alone.
+        return Err(v.errors);
+    }
     let mut info = ModuleInfo {
         programs: Vec::new(),
         buffer_use: vec![(false, false); m.buffers.len()],
@@ -105,6 +111,8 @@ pub fn verify(m: &Module) -> Result<ModuleInfo, Vec<VerifierError>> {
 struct Verifier<'a> {
     m: &'a Module,
     errors: Vec<VerifierError>,
+    /// Every struct is acyclic and within the limits, so types have sizes.
+    structs_ok: bool,
 }
 
 impl<'a> Verifier<'a> {
@@ -190,8 +198,19 @@ impl<'a> Verifier<'a> {
             if r.payload.index() >= m.structs.len() {
                 self.err(r.span, "ray type payload is not a struct");
             }
+            if r.index >= crate::limits::MAX_RAY_TYPES {
+                self.err(
+                    r.span,
+                    format!(
+                        "ray type `{}` has index {}; indices are below {}",
+                        r.name,
+                        r.index,
+                        crate::limits::MAX_RAY_TYPES
+                    ),
+                );
+            }
         }
-        for (i, s) in m.structs.iter().enumerate() {
+        for s in &m.structs {
             if s.fields.is_empty() {
                 self.err(s.span, format!("struct `{}` has no fields", s.name));
             }
@@ -207,10 +226,8 @@ impl<'a> Verifier<'a> {
                     self.err(s.span, format!("field `{}` has an undeclared type", f.name));
                 }
             }
-            if self.struct_contains(StructId::new(i), StructId::new(i), 0) {
-                self.err(s.span, format!("struct `{}` contains itself", s.name));
-            }
         }
+        self.structs_ok = self.struct_shapes();
         for b in &m.buffers {
             if !(1..=3).contains(&b.dims) {
                 self.err(
@@ -254,19 +271,99 @@ impl<'a> Verifier<'a> {
         }
     }
 
-    fn struct_contains(&self, outer: StructId, target: StructId, depth: usize) -> bool {
-        if depth > self.m.structs.len() {
-            return true;
-        }
-        let Some(s) = self.m.structs.get(outer.index()) else {
-            return false;
+    /// Checks that no struct contains itself and that each stays within the limits of
+    /// `crate::limits` (fields, nesting depth, bytes), in time linear in the declarations:
+    /// an iterative depth-first walk (no native recursion on a chain of 10^6 structs) that
+    /// sizes each struct once (no exponential walk over a DAG of structs).
+    fn struct_shapes(&mut self) -> bool {
+        use crate::limits::{MAX_STRUCT_BYTES, MAX_STRUCT_DEPTH, MAX_STRUCT_FIELDS};
+        let m = self.m;
+        let n = m.structs.len();
+        // Per struct: 0 unvisited, 1 on the walk's path, 2 sized.
+        let mut state = vec![0u8; n];
+        let mut size = vec![0u64; n];
+        let mut depth = vec![0usize; n];
+        let mut cyclic = vec![false; n];
+        let inner = |i: usize, f: usize| match m.structs[i].fields[f].ty {
+            Type::Struct(id) if id.index() < n => Some(id.index()),
+            _ => None,
         };
-        s.fields.iter().any(|f| match f.ty {
-            Type::Struct(inner) => {
-                inner == target || self.struct_contains(inner, target, depth + 1)
+        for root in 0..n {
+            if state[root] != 0 {
+                continue;
             }
-            _ => false,
-        })
+            // (struct, next field to look at)
+            let mut path = vec![(root, 0usize)];
+            state[root] = 1;
+            while let Some(&(i, k)) = path.last() {
+                if k < m.structs[i].fields.len() {
+                    path.last_mut().unwrap().1 += 1;
+                    if let Some(j) = inner(i, k) {
+                        match state[j] {
+                            0 => {
+                                state[j] = 1;
+                                path.push((j, 0));
+                            }
+                            1 => {
+                                // A back edge: every struct on the path from `j` is on a cycle.
+                                let from = path.iter().rposition(|&(p, _)| p == j).unwrap_or(0);
+                                for &(p, _) in &path[from..] {
+                                    cyclic[p] = true;
+                                }
+                            }
+                            _ => {}
+                        }
+                    }
+                    continue;
+                }
+                path.pop();
+                state[i] = 2;
+                let (mut bytes, mut d) = (0u64, 1usize);
+                for f in &m.structs[i].fields {
+                    match f.ty {
+                        Type::Struct(id) if id.index() < n => {
+                            bytes = bytes.saturating_add(size[id.index()]);
+                            d = d.max(depth[id.index()].saturating_add(1));
+                        }
+                        ty => bytes = bytes.saturating_add(typing::frame_size(m, ty) as u64),
+                    }
+                }
+                size[i] = bytes;
+                depth[i] = d;
+            }
+        }
+        let errors = self.errors.len();
+        for (i, s) in m.structs.iter().enumerate() {
+            let name = &s.name;
+            if cyclic[i] {
+                self.err(s.span, format!("struct `{name}` contains itself"));
+            } else if s.fields.len() > MAX_STRUCT_FIELDS {
+                self.err(
+                    s.span,
+                    format!(
+                        "struct `{name}` has {} fields, more than the limit of {MAX_STRUCT_FIELDS}",
+                        s.fields.len()
+                    ),
+                );
+            } else if depth[i] > MAX_STRUCT_DEPTH {
+                self.err(
+                    s.span,
+                    format!(
+                        "struct `{name}` nests structs {} deep, deeper than the limit of {MAX_STRUCT_DEPTH}",
+                        depth[i]
+                    ),
+                );
+            } else if size[i] > MAX_STRUCT_BYTES as u64 {
+                self.err(
+                    s.span,
+                    format!(
+                        "struct `{name}` takes {} bytes, more than the limit of {MAX_STRUCT_BYTES}",
+                        size[i]
+                    ),
+                );
+            }
+        }
+        self.errors.len() == errors
     }
 
     fn program(&mut self, p: &Program, buffer_use: &mut [(bool, bool)]) -> ProgramInfo {
@@ -279,6 +376,18 @@ impl<'a> Verifier<'a> {
             suspends: false,
         };
         let kind = p.kind;
+        if let Some(frame) = p.continuation {
+            if frame > crate::limits::MAX_CONTINUATION_BYTES {
+                self.err(
+                    p.span,
+                    format!(
+                        "`@{}` has a {frame}-byte continuation frame, more than the limit of {} bytes",
+                        p.name,
+                        crate::limits::MAX_CONTINUATION_BYTES
+                    ),
+                );
+            }
+        }
         if kind.has_payload() && p.payload.is_none() {
             self.err(
                 p.span,

@@ -2018,6 +2018,11 @@ fn run_groups<'a>(
     // Ray generation has no transform above it.
     let identity = xform_slabs(&[None; LANES]);
     let run_group = |g: u64, frame: &mut Vec<u128>| {
+        // The launch fails at the first group out of fuel, as the interpreter stops at the
+        // first index out of fuel: the other groups would only run their fuel out too.
+        if starved.load(std::sync::atomic::Ordering::Relaxed) {
+            return;
+        }
         frame.iter_mut().for_each(|w| *w = 0);
         let mut cont = vec![0u32; compiled.cont_size.max(1) as usize * LANES];
         let mut counts = CallCounts::default();

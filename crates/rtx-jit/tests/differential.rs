@@ -695,3 +695,46 @@ entry:\n    %i = sreg.u32x2 launch_index\n    %x = extract.u32x2 %i, 0\n    %f =
         }
     }
 }
+
+/// A runaway loop fails the launch at the first lane group out of fuel, as the
+/// interpreter fails at the first launch index: the other groups do not run theirs out
+/// too (a 64x64 launch once took 15 s to fail instead of under one).
+#[test]
+fn a_runaway_loop_stops_the_launch_at_the_first_group_out_of_fuel() {
+    let src = "buffer started: u32, 1d, read_write\n\nraygen @spin {\n    reg %o: u32\nentry:\n    %o = atom.add.u32 started, 0, 1\n    bra spin\nspin:\n    bra spin\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap();
+    let mut ctx = Context::new(module);
+    let spin = ctx.program("spin").unwrap();
+    ctx.add_entry(spin, None).unwrap();
+    let started = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[1])
+        .unwrap();
+    ctx.set(Object::Context, "started", started).unwrap();
+    ctx.config.interp.fuel = 20_000;
+    ctx.config.threads = Some(1);
+    let count = |ctx: &Context| ctx.buffer_get(started, [0, 0, 0]).unwrap().lanes()[0];
+    let Err(e) = ctx.launch(0, &[64, 64]) else {
+        panic!("the interpreter ran out of fuel")
+    };
+    assert!(e.to_string().contains("out of fuel"), "{e}");
+    assert_eq!(
+        count(&ctx),
+        Scalar::U32(1),
+        "the interpreter stops at index 0"
+    );
+    for schedule in [rtx_jit::Schedule::Recursive, rtx_jit::Schedule::LaneGroups] {
+        ctx.buffer(started).map_mut().fill(0);
+        let Err(e) = rtx_jit::launch_opts(
+            &mut ctx,
+            0,
+            &[64, 64],
+            &rtx_jit::Cache::new(),
+            &rtx_jit::LaunchOptions { schedule },
+        ) else {
+            panic!("{schedule:?}: the JIT ran out of fuel")
+        };
+        assert!(e.0.contains("out of fuel"), "{schedule:?}: {e:?}");
+        // One thread: the first group of 8 lanes runs out, and no group after it starts.
+        assert_eq!(count(&ctx), Scalar::U32(8), "{schedule:?}");
+    }
+}

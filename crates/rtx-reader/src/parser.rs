@@ -9,6 +9,7 @@ use crate::lexer::{describe, lex, Tok, Token};
 use crate::Diagnostic;
 use rtx_ir::typing;
 use rtx_ir::*;
+use std::collections::HashMap;
 
 /// Stop collecting after this many errors, so a binary file does not print a million lines.
 const MAX_ERRORS: usize = 50;
@@ -23,6 +24,7 @@ pub fn parse(src: &str) -> Result<Module, Vec<Diagnostic>> {
         errors: Vec::new(),
         m: Module::default(),
         ends: Vec::new(),
+        names: Names::default(),
     };
     for e in lex_errors {
         p.errors.push(Diagnostic::new(e.span, e.message));
@@ -49,6 +51,7 @@ pub fn parse_const(text: &str, ty: Type) -> Result<Const, String> {
         errors: Vec::new(),
         m: Module::default(),
         ends: Vec::new(),
+        names: Names::default(),
     };
     let c = p.constant(ty).map_err(|d| d.message)?;
     if !matches!(p.peek(), Tok::Eof | Tok::Newline) {
@@ -67,6 +70,72 @@ struct Parser {
     m: Module,
     /// Byte offset of each program's closing brace, for comments before it.
     ends: Vec<u32>,
+    names: Names,
+}
+
+/// Hash indexes of the names declared so far, so that resolving a name costs the same in
+/// a module of 10 declarations and of 10^6 (a linear search per use made parsing
+/// quadratic). The first declaration of a name wins, as `Module::find_*` would find it.
+#[derive(Default)]
+struct Names {
+    structs: HashMap<String, u32>,
+    /// Sweep 0's struct for each struct name token, by its byte offset.
+    struct_at: HashMap<u32, u32>,
+    module: HashMap<(NameKind, String), u32>,
+    /// The current program's registers and blocks.
+    regs: HashMap<String, u32>,
+    blocks: HashMap<String, u32>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum NameKind {
+    Var,
+    Buffer,
+    Texture,
+    Attr,
+    RayType,
+    Program,
+}
+
+impl Names {
+    /// Indexes the module-level declarations of sweep 1.
+    fn index_declarations(&mut self, m: &Module) {
+        let kinds: [(NameKind, Vec<&str>); 6] = [
+            (
+                NameKind::Var,
+                m.variables.iter().map(|d| d.name.as_str()).collect(),
+            ),
+            (
+                NameKind::Buffer,
+                m.buffers.iter().map(|d| d.name.as_str()).collect(),
+            ),
+            (
+                NameKind::Texture,
+                m.textures.iter().map(|d| d.name.as_str()).collect(),
+            ),
+            (
+                NameKind::Attr,
+                m.attributes.iter().map(|d| d.name.as_str()).collect(),
+            ),
+            (
+                NameKind::RayType,
+                m.ray_types.iter().map(|d| d.name.as_str()).collect(),
+            ),
+            (
+                NameKind::Program,
+                m.programs.iter().map(|d| d.name.as_str()).collect(),
+            ),
+        ];
+        for (kind, names) in kinds {
+            for (i, n) in names.into_iter().enumerate() {
+                self.module.entry((kind, n.to_string())).or_insert(i as u32);
+            }
+        }
+    }
+    fn find(&self, kind: NameKind, name: &str) -> Option<u32> {
+        // A tuple key needs an owned String; the index is built once, looked up often.
+        self.module.get(&(kind, name.to_string())).copied()
+    }
 }
 
 struct Header {
@@ -183,9 +252,18 @@ impl Parser {
 
     fn ty(&mut self) -> PResult<Type> {
         let (s, span) = self.ident("a type")?;
-        self.m
-            .parse_type(&s)
+        self.parse_type(&s)
             .ok_or_else(|| Diagnostic::new(span, format!("unknown type `{s}`")))
+    }
+
+    /// A built-in type or a struct's name (`Module::parse_type` through the index).
+    fn parse_type(&self, s: &str) -> Option<Type> {
+        rtx_ir::types::parse_builtin_type(s).or_else(|| {
+            self.names
+                .structs
+                .get(s)
+                .map(|&i| Type::Struct(StructId::new(i as usize)))
+        })
     }
 
     fn module(&mut self) {
@@ -198,6 +276,9 @@ impl Parser {
                 Tok::Ident(k) if k == "struct" && depth == 0 => {
                     if let Some(Tok::Ident(name)) = self.toks.get(i + 1).map(|t| &t.tok) {
                         let span = self.toks[i + 1].span;
+                        let id = self.m.structs.len() as u32;
+                        self.names.structs.entry(name.clone()).or_insert(id);
+                        self.names.struct_at.insert(span.start, id);
                         self.m.structs.push(StructDecl {
                             name: name.clone(),
                             fields: Vec::new(),
@@ -244,6 +325,7 @@ impl Parser {
             }
         }
         // Sweep 2: program bodies.
+        self.names.index_declarations(&self.m);
         for h in headers {
             self.pos = h.body_start;
             self.program_body(&h);
@@ -254,13 +336,8 @@ impl Parser {
         self.bump();
         let (name, nspan) = self.name("a struct name")?;
         // Sweep 0 registered the struct under this name token; find it by position.
-        let index = match self
-            .m
-            .structs
-            .iter()
-            .position(|s| s.span.start == nspan.start)
-        {
-            Some(i) => i,
+        let index = match self.names.struct_at.get(&nspan.start) {
+            Some(&i) => i as usize,
             None => {
                 self.m.structs.push(StructDecl {
                     name,
@@ -446,6 +523,7 @@ impl Parser {
             span: start,
         };
         if self.eat(&Tok::LParen) && !self.eat(&Tok::RParen) {
+            let mut params = std::collections::HashSet::new();
             loop {
                 let (r, rspan) = match self.peek().clone() {
                     Tok::Reg(r) => (r, self.bump().span),
@@ -453,7 +531,7 @@ impl Parser {
                 };
                 self.expect(Tok::Colon, "`:`")?;
                 let ty = self.ty()?;
-                if prog.find_reg(&r).is_some() {
+                if !params.insert(r.clone()) {
                     return Err(Diagnostic::new(
                         rspan,
                         format!("parameter `%{r}` is declared twice"),
@@ -550,26 +628,35 @@ impl Parser {
     fn program_body(&mut self, h: &Header) {
         let pi = h.prog.index();
         let mut prog = std::mem::replace(&mut self.m.programs[pi], empty_program());
-        // Pre-scan labels: `name :` at the start of a line.
-        let mut label_at: Vec<usize> = Vec::new();
+        self.names.regs.clear();
+        for (i, r) in prog.regs.iter().enumerate() {
+            self.names.regs.entry(r.name.clone()).or_insert(i as u32);
+        }
+        self.names.blocks.clear();
+        // Pre-scan labels: `name :` at the start of a line; the token of each, to its block.
+        let mut label_at: HashMap<usize, usize> = HashMap::new();
         for i in h.body_start + 1..h.body_end {
             if let (Tok::Ident(n), Some(Tok::Colon)) =
                 (&self.toks[i].tok, self.toks.get(i + 1).map(|t| &t.tok))
             {
                 let at_line_start = matches!(self.toks[i - 1].tok, Tok::Newline | Tok::LBrace);
                 if at_line_start {
-                    if prog.blocks.iter().any(|b| &b.name == n) {
+                    if self.names.blocks.contains_key(n) {
                         self.errors.push(Diagnostic::new(
                             self.toks[i].span,
                             format!("block `{n}` is defined twice"),
                         ));
+                    } else {
+                        self.names
+                            .blocks
+                            .insert(n.clone(), prog.blocks.len() as u32);
                     }
+                    label_at.insert(i, prog.blocks.len());
                     prog.blocks.push(BlockData {
                         name: n.clone(),
                         insts: Vec::new(),
                         span: self.toks[i].span,
                     });
-                    label_at.push(i);
                 }
             }
         }
@@ -588,8 +675,8 @@ impl Parser {
                         self.reg_decl(&mut prog)
                     }
                 }
-                _ if label_at.contains(&self.pos) => {
-                    current = label_at.iter().position(|p| *p == self.pos);
+                _ if label_at.contains_key(&self.pos) => {
+                    current = label_at.get(&self.pos).copied();
                     self.bump();
                     self.bump();
                     Ok(())
@@ -615,12 +702,13 @@ impl Parser {
             };
             self.expect(Tok::Colon, "`:`")?;
             let ty = self.ty()?;
-            if prog.find_reg(&r).is_some() {
+            if self.names.regs.contains_key(&r) {
                 return Err(Diagnostic::new(
                     rspan,
                     format!("register `%{r}` is declared twice"),
                 ));
             }
+            self.names.regs.insert(r.clone(), prog.regs.len() as u32);
             prog.regs.push(RegDecl {
                 name: r,
                 ty,
@@ -633,12 +721,16 @@ impl Parser {
         self.end_of_line()
     }
 
+    fn find_reg(&self, name: &str) -> Option<Reg> {
+        self.names.regs.get(name).map(|&r| Reg::new(r as usize))
+    }
+
     fn instruction(&mut self, prog: &Program) -> PResult<Inst> {
         let start = self.span();
         let mut dst = None;
         if let (Tok::Reg(r), Tok::Equals) = (self.peek().clone(), self.peek_at(1).clone()) {
             let span = self.span();
-            dst = Some(prog.find_reg(&r).ok_or_else(|| {
+            dst = Some(self.find_reg(&r).ok_or_else(|| {
                 Diagnostic::new(
                     span,
                     format!("register `%{r}` is not declared (add `reg %{r}: TYPE`)"),
@@ -662,7 +754,7 @@ impl Parser {
         }
         let mut types = Vec::new();
         for s in suffixes {
-            types.push(self.m.parse_type(s).ok_or_else(|| {
+            types.push(self.parse_type(s).ok_or_else(|| {
                 Diagnostic::new(wspan, format!("unknown type `{s}` in `{word}`"))
             })?);
         }
@@ -722,7 +814,7 @@ impl Parser {
             K::Value(_) | K::InOutReg => {
                 if let Tok::Reg(r) = self.peek().clone() {
                     let span = self.bump().span;
-                    return prog.find_reg(&r).map(Operand::Reg).ok_or_else(|| {
+                    return self.find_reg(&r).map(Operand::Reg).ok_or_else(|| {
                         Diagnostic::new(
                             span,
                             format!("register `%{r}` is not declared (add `reg %{r}: TYPE`)"),
@@ -749,17 +841,33 @@ impl Parser {
             }
             K::Block => {
                 let (n, span) = self.name("a block label")?;
-                prog.blocks
-                    .iter()
-                    .position(|b| b.name == n)
-                    .map(|b| Operand::Block(Block::new(b)))
+                self.names
+                    .blocks
+                    .get(&n)
+                    .map(|&b| Operand::Block(Block::new(b as usize)))
                     .ok_or_else(|| Diagnostic::new(span, format!("no block is labelled `{n}`")))
             }
-            K::Var => self.lookup(|m, n| m.find_var(n).map(Operand::Var), "variable"),
-            K::Buffer => self.lookup(|m, n| m.find_buffer(n).map(Operand::Buffer), "buffer"),
-            K::Texture => self.lookup(|m, n| m.find_texture(n).map(Operand::Texture), "texture"),
-            K::Attr => self.lookup(|m, n| m.find_attr(n).map(Operand::Attr), "attribute"),
-            K::RayType => self.lookup(|m, n| m.find_ray_type(n).map(Operand::RayType), "ray type"),
+            K::Var => self.lookup(NameKind::Var, |i| Operand::Var(VarId::new(i)), "variable"),
+            K::Buffer => self.lookup(
+                NameKind::Buffer,
+                |i| Operand::Buffer(BufferId::new(i)),
+                "buffer",
+            ),
+            K::Texture => self.lookup(
+                NameKind::Texture,
+                |i| Operand::Texture(TextureId::new(i)),
+                "texture",
+            ),
+            K::Attr => self.lookup(
+                NameKind::Attr,
+                |i| Operand::Attr(AttrId::new(i)),
+                "attribute",
+            ),
+            K::RayType => self.lookup(
+                NameKind::RayType,
+                |i| Operand::RayType(RayTypeId::new(i)),
+                "ray type",
+            ),
             K::PayloadField | K::StructField => {
                 let (n, span) = self.name("a field name")?;
                 let Some(s) = typing::field_struct(inst, prog) else {
@@ -871,9 +979,11 @@ impl Parser {
             K::Callee => match self.peek().clone() {
                 Tok::Global(n) => {
                     let span = self.bump().span;
-                    self.m
-                        .find_program(&n)
-                        .map(Operand::Callee)
+                    // Through the index: while its body is parsed a program's slot in the
+                    // module is empty, so a search of the module misses a self-recursive call.
+                    self.names
+                        .find(NameKind::Program, &n)
+                        .map(|i| Operand::Callee(ProgId::new(i as usize)))
                         .ok_or_else(|| Diagnostic::new(span, format!("no program is named `@{n}`")))
                 }
                 _ => self.unexpected("a program like `@name`"),
@@ -883,13 +993,17 @@ impl Parser {
 
     fn lookup(
         &mut self,
-        f: impl Fn(&Module, &str) -> Option<Operand>,
+        kind: NameKind,
+        operand: impl Fn(usize) -> Operand,
         what: &str,
     ) -> PResult<Operand> {
         let (n, span) = self.name(&format!("a {what} name"))?;
-        f(&self.m, &n).ok_or_else(|| {
-            Diagnostic::new(span, format!("no {what} is declared with the name `{n}`"))
-        })
+        self.names
+            .find(kind, &n)
+            .map(|i| operand(i as usize))
+            .ok_or_else(|| {
+                Diagnostic::new(span, format!("no {what} is declared with the name `{n}`"))
+            })
     }
 
     fn constant(&mut self, ty: Type) -> PResult<Const> {
@@ -978,11 +1092,27 @@ impl Parser {
                     if !ok || text.contains(['x', '_']) {
                         return Err(bad(""));
                     }
-                    if is32 {
-                        t.parse::<f32>().map_err(|_| bad(""))?.to_bits() as u64
+                    let (bits, finite) = if is32 {
+                        let x = t.parse::<f32>().map_err(|_| bad(""))?;
+                        (x.to_bits() as u64, x.is_finite())
                     } else {
-                        t.parse::<f64>().map_err(|_| bad(""))?.to_bits()
+                        let x = t.parse::<f64>().map_err(|_| bad(""))?;
+                        (x.to_bits(), x.is_finite())
+                    };
+                    // Only `inf` means infinity: a number too large for the type is an
+                    // error, as an integer out of range is, not a silent infinity.
+                    if !finite && text != "inf" && text != "nan" {
+                        let max = if is32 {
+                            format!("{:e}", f32::MAX)
+                        } else {
+                            format!("{:e}", f64::MAX)
+                        };
+                        return Err(bad(&format!(
+                            " (out of range: the largest finite `{}` is {max}; write `inf` for infinity)",
+                            ty.name()
+                        )));
                     }
+                    bits
                 }
             }
             _ => {

@@ -122,12 +122,23 @@ pub fn write(
     }
 }
 
+/// RLE in 64x64 tiles (exr's default encoding) written in increasing order: the default
+/// `LineOrder::Unspecified` writes blocks as the parallel compressors finish them, so
+/// identical renders gave different files. Identical input must give identical bytes.
 fn write_exr(path: &Path, w: u32, h: u32, rgba: &[f32]) -> Result<(), String> {
-    exr::prelude::write_rgba_file(path, w as usize, h as usize, |x, y| {
+    use exr::prelude::*;
+    let encoding = Encoding {
+        line_order: LineOrder::Increasing,
+        ..Encoding::FAST_LOSSLESS
+    };
+    let channels = SpecificChannels::rgba(|Vec2(x, y)| {
         let i = (y * w as usize + x) * 4;
         (rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3])
-    })
-    .map_err(|e| e.to_string())
+    });
+    Image::from_encoded_channels((w as usize, h as usize), encoding, channels)
+        .write()
+        .to_file(path)
+        .map_err(|e| e.to_string())
 }
 
 fn write_png(path: &Path, w: u32, h: u32, px: &[u8]) -> Result<(), String> {

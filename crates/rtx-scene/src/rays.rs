@@ -51,9 +51,32 @@ fn f32s(path: &Path) -> Result<Vec<f32>, String> {
         .collect())
 }
 
-/// Reads a ray file of `stride` (6 or 7) f32 per ray.
-pub fn read_rays(path: &Path, stride: usize) -> Result<Vec<Ray>, String> {
+/// The floats per ray of a ray file of `floats` f32 when none is given: the one of 6
+/// (origin, direction) and 7 (and tmax) that divides it. A size both divide (a multiple of
+/// 42) is ambiguous and an error, never a silent guess.
+pub fn detect_stride(path: &Path, floats: usize) -> Result<usize, String> {
+    match (floats.is_multiple_of(6), floats.is_multiple_of(7)) {
+        (true, false) => Ok(6),
+        (false, true) => Ok(7),
+        (true, true) => Err(format!(
+            "{}: {floats} floats could be rays of 6 or of 7 floats; pass --stride 6 or --stride 7",
+            path.display()
+        )),
+        (false, false) => Err(format!(
+            "{}: {floats} floats is not a whole number of rays of 6 or of 7 floats",
+            path.display()
+        )),
+    }
+}
+
+/// Reads a ray file of `stride` (6 or 7, or detected by [`detect_stride`] when `None`) f32
+/// per ray.
+pub fn read_rays(path: &Path, stride: Option<usize>) -> Result<Vec<Ray>, String> {
     let v = f32s(path)?;
+    let stride = match stride {
+        Some(s) => s,
+        None => detect_stride(path, v.len())?,
+    };
     if v.len() % stride != 0 {
         return Err(format!(
             "{}: {} floats is not a whole number of rays of {stride}",

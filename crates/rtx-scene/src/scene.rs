@@ -221,6 +221,42 @@ impl Camera {
         let right = norm(cross(fwd, self.up));
         (fwd, right, cross(right, fwd))
     }
+
+    /// Whether [`Camera::frame`] is defined: finite coordinates, `look_at` apart from `eye`
+    /// and `up` not along the view. Otherwise every primary ray would be NaN (and hit
+    /// nothing). The error names the key at fault.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (key, v) in [
+            ("camera.eye", self.eye),
+            ("camera.look_at", self.look_at),
+            ("camera.up", self.up),
+        ] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err((key, format!("expected finite coordinates, found {v:?}")));
+            }
+        }
+        let (fwd, right, _) = self.frame();
+        if fwd.iter().chain(&right).any(|x| !x.is_finite()) {
+            let (key, msg) = if self.look_at == self.eye {
+                (
+                    "camera.look_at",
+                    "equals camera.eye, so there is no view direction",
+                )
+            } else if fwd.iter().any(|x| !x.is_finite()) {
+                (
+                    "camera.look_at",
+                    "is too close to camera.eye for a view direction",
+                )
+            } else {
+                (
+                    "camera.up",
+                    "is zero or along the view direction (look_at - eye)",
+                )
+            };
+            return Err((key, msg.to_string()));
+        }
+        Ok(())
+    }
 }
 
 /// Reads a `camera.json` of `../shared/scenes` (eye, look_at, up, fov_y_deg).
@@ -687,25 +723,7 @@ impl<'a> Builder<'a> {
             fov_y_deg: 60.0,
         };
         if let Some(f) = &c.file {
-            let p = self.dir.join(f);
-            let text = std::fs::read_to_string(&p).map_err(|e| {
-                self.err("camera.file", format!("cannot read {}: {e}", p.display()))
-            })?;
-            #[derive(Deserialize)]
-            struct Json {
-                eye: [f64; 3],
-                look_at: [f64; 3],
-                up: [f64; 3],
-                fov_y_deg: f64,
-            }
-            let j: Json = serde_json::from_str(&text)
-                .map_err(|e| self.err("camera.file", format!("{}: {e}", p.display())))?;
-            cam = Camera {
-                eye: j.eye,
-                look_at: j.look_at,
-                up: j.up,
-                fov_y_deg: j.fov_y_deg,
-            };
+            cam = read_camera(&self.dir.join(f)).map_err(|e| self.err("camera.file", e))?;
         }
         cam.eye = c.eye.unwrap_or(cam.eye);
         cam.look_at = c.look_at.unwrap_or(cam.look_at);
@@ -720,6 +738,7 @@ impl<'a> Builder<'a> {
                 ),
             ));
         }
+        cam.check().map_err(|(key, msg)| self.err(key, msg))?;
         Ok(cam)
     }
 

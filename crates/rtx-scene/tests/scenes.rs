@@ -250,3 +250,44 @@ fn obj_normals_and_texture_coordinates_load_per_vertex() {
     assert!(m.normals.is_none() && m.uvs.is_none());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Identical images give identical files, byte for byte, in both formats: sharded renders
+/// merged on many machines rely on it. The image is large and noisy so that the EXR writer
+/// compresses many blocks in parallel (their completion order once decided the file's).
+#[test]
+fn identical_images_write_identical_files() {
+    let (w, h) = (300u32, 200u32);
+    let mut state = 0x9e37_79b9_u32;
+    let rgba: Vec<f32> = (0..w * h * 4)
+        .map(|i| {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            // Runs of equal pixels and noise, so RLE has work of both kinds.
+            if (i / 4) % 7 < 3 {
+                0.25
+            } else {
+                (state % 1000) as f32 / 999.0
+            }
+        })
+        .collect();
+    let dir = std::env::temp_dir().join(format!("rtx-scene-det-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for ext in ["exr", "png"] {
+        let files: Vec<Vec<u8>> = (0..9)
+            .map(|k| {
+                let p = dir.join(format!("det{k}.{ext}"));
+                rtx_scene::image::write(&p, w, h, &rgba, Default::default()).unwrap();
+                std::fs::read(&p).unwrap()
+            })
+            .collect();
+        assert!(
+            files.iter().all(|f| *f == files[0]),
+            "{ext}: 9 writes of one image gave {} different files",
+            files.iter().collect::<std::collections::HashSet<_>>().len()
+        );
+    }
+    let (_, _, back) = rtx_scene::image::read_exr(&dir.join("det0.exr")).unwrap();
+    assert_eq!(back, rgba);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -21,10 +21,10 @@ pub struct BenchArgs {
     /// AO rays per primary hit.
     #[arg(long, default_value_t = 4)]
     pub ao: u32,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::parse_threads)]
     pub threads: Option<usize>,
     /// Timed repetitions; the fastest counts.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     pub repeats: u32,
     #[arg(long, default_value = "sah")]
     pub quality: String,

@@ -21,10 +21,10 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 0)]
     pub entry: usize,
     /// Samples per pixel: launches averaged, with `sample_index` set for each.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub spp: u32,
     /// Worker threads (default: one per core).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::parse_threads)]
     pub threads: Option<usize>,
     /// PNG only: exposure in stops.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
@@ -195,7 +195,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         a.output.display(),
         img.width,
         img.height,
-        a.spp.max(1),
+        a.spp,
         rays as f64 / launch.max(1e-9) / 1e6,
         if use_jit { "JIT" } else { "interpreter" },
         if exceptions > 0 {

@@ -14,9 +14,17 @@ pub fn run(args: RunArgs) -> ExitCode {
     let Some((src, verified)) = crate::load(&args.file) else {
         return ExitCode::FAILURE;
     };
-    match rtx_filetests::interpret::run(&verified, &src) {
-        Ok(out) => {
-            print!("{out}");
+    match rtx_filetests::interpret::run_launch(&verified, &src) {
+        Ok(r) => {
+            print!("{}", r.output);
+            if r.failed_indices > 0 {
+                eprintln!(
+                    "error: {}: {} launch indices failed (see `error at` above)",
+                    args.file.display(),
+                    r.failed_indices
+                );
+                return ExitCode::FAILURE;
+            }
             ExitCode::SUCCESS
         }
         Err(e) => {

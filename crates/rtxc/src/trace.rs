@@ -23,7 +23,8 @@ pub struct TraceArgs {
     /// Rays: 6 f32 per ray (origin, direction) or 7 (and tmax), little-endian.
     #[arg(long, conflicts_with = "camera")]
     pub rays: Option<PathBuf>,
-    /// Floats per ray in --rays (default: 6 for closest, 7 for any).
+    /// Floats per ray in --rays (default: detected from the file's size; an ambiguous size,
+    /// a multiple of 42 floats, needs it).
     #[arg(long, value_parser = ["6", "7"])]
     pub stride: Option<String>,
     /// Instead of --rays: the primary rays of this camera.json at --size (the peers'
@@ -44,10 +45,10 @@ pub struct TraceArgs {
     /// BVH build quality: none, fast, sah, sah_splits.
     #[arg(long, default_value = "sah")]
     pub quality: String,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::parse_threads)]
     pub threads: Option<usize>,
     /// Timed repetitions (the fastest is reported).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub repeats: u32,
     /// `jit`: the built-in ray program (ray generation, closest hit, any hit) on the JIT;
     /// `host`: fixed-function queries on the host's traversal.
@@ -76,10 +77,9 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let rays: Vec<Ray> = match (&a.rays, &a.camera) {
         (Some(p), _) => {
             let stride = match a.stride.as_deref() {
-                Some("7") => 7,
-                Some(_) => 6,
-                None if a.query == Query::Any => 7,
-                None => 6,
+                Some("7") => Some(7),
+                Some(_) => Some(6),
+                None => None,
             };
             match rays::read_rays(p, stride) {
                 Ok(r) => r,
