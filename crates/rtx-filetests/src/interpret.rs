@@ -12,7 +12,7 @@
 //! - `; transform: I a b c d e f g h i j k l` gives instance I a 3x4 object-to-world matrix.
 //! - `; bounds: @prog I N` runs a bounds program over primitives 0..N of instance I.
 //! - `; miss: RT = @prog` sets the miss program of a ray type.
-//! - `; config: fuel=N max_depth=N printf=off|all|X,Y,Z exceptions=on|off`.
+//! - `; config: fuel=N max_depth=N printf=off|all|X,Y,Z exceptions=on|off time_limit=SECONDS`.
 //!
 //! The output lists exceptions per launch index, printed lines, and every buffer.
 
@@ -90,24 +90,33 @@ pub struct Run {
 
 /// Runs the launch the directives of `src` describe; see [`run_launch`].
 pub fn run(v: &Verified, src: &str) -> Result<String, String> {
-    run_launch(v, src).map(|r| r.output)
+    run_launch(v, src, None).map(|r| r.output)
 }
 
 /// Runs the launch on a thread whose stack holds `rtx_interp::MAX_DEPTH` nested traces and
 /// calls (the interpreter recurses natively; the main thread's stack holds far fewer).
-pub fn run_launch(v: &Verified, src: &str) -> Result<Run, String> {
+/// `time_limit`, when given, replaces the file's `; config: time_limit=`.
+pub fn run_launch(
+    v: &Verified,
+    src: &str,
+    time_limit: Option<std::time::Duration>,
+) -> Result<Run, String> {
     std::thread::scope(|s| {
         std::thread::Builder::new()
             .name("rtx-interpret".into())
             .stack_size(rtx_interp::STACK_BYTES)
-            .spawn_scoped(s, || run_here(v, src))
+            .spawn_scoped(s, || run_here(v, src, time_limit))
             .map_err(|e| format!("cannot start the launch thread: {e}"))?
             .join()
             .map_err(|_| "the launch thread panicked".to_string())?
     })
 }
 
-fn run_here(v: &Verified, src: &str) -> Result<Run, String> {
+fn run_here(
+    v: &Verified,
+    src: &str,
+    time_limit: Option<std::time::Duration>,
+) -> Result<Run, String> {
     let m = v.module();
     let mut host = TestHost::new(m);
     let mut config = Config::default();
@@ -295,6 +304,15 @@ fn run_here(v: &Verified, src: &str) -> Result<Run, String> {
                             config.max_depth = val.parse().map_err(|_| "bad max_depth")?
                         }
                         "exceptions" => config.exceptions = val == "on",
+                        "time_limit" => {
+                            config.time_limit = Some(
+                                val.parse::<f64>()
+                                    .ok()
+                                    .and_then(|t| std::time::Duration::try_from_secs_f64(t).ok())
+                                    .filter(|d| !d.is_zero())
+                                    .ok_or("bad time_limit (seconds)")?,
+                            )
+                        }
                         "printf" => {
                             config.printf = match val {
                                 "off" => PrintFilter::Off,
@@ -326,6 +344,9 @@ fn run_here(v: &Verified, src: &str) -> Result<Run, String> {
     }
     host.finish();
     let (raygen, dim) = launch.ok_or("an interpret test needs `; launch: @raygen SIZE`")?;
+    if time_limit.is_some() {
+        config.time_limit = time_limit;
+    }
     if config.max_depth > MAX_DEPTH {
         return Err(format!(
             "config: max_depth={} is above the maximum of {MAX_DEPTH}",

@@ -370,11 +370,18 @@ impl Context {
         self.miss.len() as u32
     }
     /// Allows more ray types than the module declares (programs can be bound to them).
-    pub fn set_ray_type_count(&mut self, n: u32) {
+    pub fn set_ray_type_count(&mut self, n: u32) -> Result<(), HostError> {
+        if n > rtx_ir::limits::MAX_RAY_TYPES {
+            return Err(HostError::new(format!(
+                "{n} ray types is more than the limit of {}",
+                rtx_ir::limits::MAX_RAY_TYPES
+            )));
+        }
         self.miss.resize(n as usize, None);
         for m in &mut self.materials {
             m.programs.resize(n as usize, (None, None));
         }
+        Ok(())
     }
 
     /// Finds a program by name (without the `@`).

@@ -130,6 +130,11 @@ pub enum Trap {
     Exception { code: u32, detail: [u32; 3] },
     /// The launch ran out of fuel (a runaway loop).
     OutOfFuel,
+    /// The launch ran past `Config::time_limit`; `program` was running when it was noticed.
+    TimeLimit {
+        limit: std::time::Duration,
+        program: String,
+    },
     /// The host could not serve a request (a missing variable, say): a launch error.
     Host(String),
 }
@@ -144,10 +149,25 @@ impl std::fmt::Display for Trap {
                 f,
                 "out of fuel: the program ran more instructions than allowed (a runaway loop?)"
             ),
+            Trap::TimeLimit { limit, program } => {
+                write!(f, "{}", time_limit_message(*limit, program))
+            }
             Trap::Host(m) => write!(f, "{m}"),
         }
     }
 }
+
+/// The message of a launch stopped by its time limit, the same from every executor.
+pub fn time_limit_message(limit: std::time::Duration, program: &str) -> String {
+    format!(
+        "time limit of {} s exceeded while @{program} was running (a runaway loop? raise it with --time-limit)",
+        limit.as_secs_f64()
+    )
+}
+
+/// How often (in instructions, or in the JIT's block steps) an executor looks at the clock
+/// for `Config::time_limit`: a power of two, so that the check is a mask of the fuel count.
+pub const TIME_CHECK_INTERVAL: u64 = 1 << 12;
 
 pub fn exception_name(code: u32) -> String {
     match code {
@@ -245,6 +265,9 @@ pub struct Config {
     pub printf: PrintFilter,
     /// Whether exceptions run the exception program (when off, they end the launch index quietly).
     pub exceptions: bool,
+    /// The longest a launch may run, from the executor's start, all launch indices
+    /// together; past it the launch stops with [`Trap::TimeLimit`]. `None`: no limit but fuel.
+    pub time_limit: Option<std::time::Duration>,
 }
 
 impl Default for Config {
@@ -254,6 +277,7 @@ impl Default for Config {
             max_depth: 31,
             printf: PrintFilter::All,
             exceptions: true,
+            time_limit: None,
         }
     }
 }
@@ -271,6 +295,8 @@ pub enum LaunchOutcome {
 pub struct Interpreter<'m> {
     module: &'m Module,
     config: Config,
+    /// When `config.time_limit` runs out, counted from `Interpreter::new`.
+    deadline: Option<std::time::Instant>,
 }
 
 /// Per launch-index state shared by every program it runs.
@@ -559,9 +585,13 @@ fn host_err(program: &Program, e: String) -> Trap {
 
 impl<'m> Interpreter<'m> {
     pub fn new(module: &'m Verified, config: Config) -> Interpreter<'m> {
+        let deadline = config
+            .time_limit
+            .and_then(|l| std::time::Instant::now().checked_add(l));
         Interpreter {
             module: module.module(),
             config,
+            deadline,
         }
     }
 
@@ -824,6 +854,16 @@ impl<'m> Interpreter<'m> {
                     return Err(Trap::OutOfFuel);
                 }
                 thread.fuel -= 1;
+                if thread.fuel & (TIME_CHECK_INTERVAL - 1) == 0 {
+                    if let Some(d) = self.deadline {
+                        if std::time::Instant::now() >= d {
+                            return Err(Trap::TimeLimit {
+                                limit: self.config.time_limit.unwrap_or_default(),
+                                program: prog.name.clone(),
+                            });
+                        }
+                    }
+                }
                 match (inst.opcode, inst.args.first()) {
                     (Opcode::ContSave, Some(Operand::Slot(s))) => {
                         let v = match &inst.args[1] {

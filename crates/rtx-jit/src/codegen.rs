@@ -225,6 +225,8 @@ pub struct Imports {
     pub suspend: cranelift_codegen::ir::FuncRef,
     pub math: cranelift_codegen::ir::FuncRef,
     pub printf: cranelift_codegen::ir::FuncRef,
+    /// Looks at the clock for the launch's time limit (`host_poll`).
+    pub poll: cranelift_codegen::ir::FuncRef,
     /// Compiled for the scheduler: `trace` suspends the lane instead of calling the host
     /// traversal (the program must be in continuation form).
     pub scheduled: bool,
@@ -1430,6 +1432,12 @@ pub fn build(
     let ptr = types::I64;
     func.signature.params.push(AbiParam::new(ptr));
     func.signature.params.push(AbiParam::new(ptr));
+    // For the time limit's message: which program was running.
+    let prog_index = m
+        .programs
+        .iter()
+        .position(|q| std::ptr::eq(q, p))
+        .unwrap_or(u32::MAX as usize);
     let mut b = FunctionBuilder::new(func, fctx);
     let flags = MemFlagsData::trusted();
     let bits = MemFlagsData::new().with_endianness(cranelift_codegen::ir::Endianness::Little);
@@ -1451,12 +1459,33 @@ pub fn build(
     let starve = b.create_block();
     b.ins().brif(out, starve, &[], go, &[]);
     b.switch_to_block(starve);
-    let one = b.ins().iconst(types::I32, 1);
+    let one = b.ins().iconst(types::I32, crate::STATUS_OUT_OF_FUEL as i64);
     b.ins().store(flags, one, envp, env::STATUS);
     b.ins().jump(done, &[]);
     b.switch_to_block(go);
     let fuel1 = b.ins().iadd_imm_s(fuel, -1);
     b.ins().store(flags, fuel1, envp, env::FUEL);
+    // Every TIME_CHECK_INTERVAL steps the host looks at the clock (the time limit).
+    let poll = b.create_block();
+    let timeout = b.create_block();
+    let run = b.create_block();
+    let low = b
+        .ins()
+        .band_imm_u(fuel1, (rtx_interp::TIME_CHECK_INTERVAL - 1) as i64);
+    b.ins().brif(low, run, &[], poll, &[]);
+    b.switch_to_block(poll);
+    let program = b.ins().iconst(types::I32, prog_index as i64);
+    let zero = b.ins().iconst(types::I32, 0);
+    let call = b
+        .ins()
+        .call(imports.poll, &[envp, program, zero, frame, frame]);
+    let late = b.inst_results(call)[0];
+    b.ins().brif(late, timeout, &[], run, &[]);
+    b.switch_to_block(timeout);
+    let two = b.ins().iconst(types::I32, crate::STATUS_TIME_LIMIT as i64);
+    b.ins().store(flags, two, envp, env::STATUS);
+    b.ins().jump(done, &[]);
+    b.switch_to_block(run);
     let mut min = b.ins().load(types::I32, flags, frame, l.pcs as i32);
     for k in 1..LANES {
         let x = b

@@ -225,6 +225,8 @@ struct TraceCx<'a> {
     /// so that calls look them up without a lock.
     bound: rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
     error: Mutex<Option<String>>,
+    /// When the launch's time limit runs out (`Config::time_limit`), and the limit.
+    deadline: Option<(Instant, Duration)>,
     /// What every lane group counted, merged when each finishes.
     counts: Mutex<CallCounts>,
     /// `xform_slabs` of lanes without a transform.
@@ -297,6 +299,51 @@ fn each_lane(
         }
     }
     fault
+}
+
+/// Status a compiled program leaves in `Env::status` when it stopped early.
+pub(crate) const STATUS_OUT_OF_FUEL: u32 = 1;
+pub(crate) const STATUS_TIME_LIMIT: u32 = 2;
+
+/// Every `TIME_CHECK_INTERVAL` block steps: whether the launch is past its time limit
+/// (then the first program to notice records the message). `program` is the running
+/// program's index.
+extern "C" fn host_poll(env: *mut Env, program: u32, _: u32, _: *const u32, _: *mut u32) -> u32 {
+    // SAFETY: `env` and its host context outlive the call (the driver owns both).
+    let Some(tc) = (unsafe { (*env).host.as_ref() }).and_then(|hc| hc.trace) else {
+        return 0;
+    };
+    let Some((deadline, limit)) = tc.deadline else {
+        return 0;
+    };
+    if Instant::now() < deadline {
+        return 0;
+    }
+    let mut e = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+    if e.is_none() {
+        let name = tc
+            .ctx
+            .module()
+            .programs
+            .get(program as usize)
+            .map_or("?", |p| p.name.as_str());
+        *e = Some(rtx_interp::time_limit_message(limit, name));
+    }
+    1
+}
+
+/// The error of a program that stopped with `status` (non-zero): the time limit's message
+/// when that stopped it, else running out of fuel.
+fn stopped(tc: &TraceCx, status: u32, what: &str) -> String {
+    if status == STATUS_TIME_LIMIT {
+        if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            return e;
+        }
+    }
+    format!(
+        "out of fuel: {what} ran more than {} block steps (a runaway loop?)",
+        tc.ctx.config.interp.fuel
+    )
 }
 
 extern "C" fn host_ld_buf(
@@ -666,6 +713,7 @@ fn compile_for(
     jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
     jb.symbol("rtx_math", host_math as *const u8);
     jb.symbol("rtx_printf", host_printf as *const u8);
+    jb.symbol("rtx_poll", host_poll as *const u8);
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -707,6 +755,9 @@ fn compile_for(
     let pf = module
         .declare_function("rtx_printf", Linkage::Import, &host_sig)
         .map_err(err)?;
+    let pl = module
+        .declare_function("rtx_poll", Linkage::Import, &host_sig)
+        .map_err(err)?;
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -726,6 +777,7 @@ fn compile_for(
     let su_ref = module.declare_func_in_func(su, &mut ctx.func);
     let ma_ref = module.declare_func_in_func(ma, &mut ctx.func);
     let pf_ref = module.declare_func_in_func(pf, &mut ctx.func);
+    let pl_ref = module.declare_func_in_func(pl, &mut ctx.func);
     let imports = Imports {
         var_offsets: var_offsets.clone(),
         ld_buf: ld_ref,
@@ -739,6 +791,7 @@ fn compile_for(
         suspend: su_ref,
         math: ma_ref,
         printf: pf_ref,
+        poll: pl_ref,
         scheduled,
         attr_slabs: attr_slabs.clone(),
         no_transforms,
@@ -1910,6 +1963,7 @@ pub fn launch_opts(
             codegen::constant_any_hit(m, m.program(p)).map(|w| (p, w))
         })
         .collect();
+    let launch_start = Instant::now();
     let result = ctx_ref.with_queries(|query| {
         let tc = TraceCx {
             ctx: ctx_ref,
@@ -1928,6 +1982,11 @@ pub fn launch_opts(
                 .collect(),
             bound,
             error: Mutex::new(None),
+            deadline: ctx_ref
+                .config
+                .interp
+                .time_limit
+                .and_then(|l| Some((launch_start.checked_add(l)?, l))),
             counts: Mutex::new(CallCounts::default()),
             identity: xform_slabs(&[None; LANES]),
         };
@@ -2013,14 +2072,15 @@ fn run_groups<'a>(
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
     let faults: Mutex<Faults> = Mutex::new(Vec::new());
-    let starved = std::sync::atomic::AtomicBool::new(false);
+    // The status of the first group that stopped early (out of fuel, time limit), or 0.
+    let starved = std::sync::atomic::AtomicU32::new(0);
     let words = (compiled.layout.size as usize).div_ceil(16);
     // Ray generation has no transform above it.
     let identity = xform_slabs(&[None; LANES]);
     let run_group = |g: u64, frame: &mut Vec<u128>| {
         // The launch fails at the first group out of fuel, as the interpreter stops at the
         // first index out of fuel: the other groups would only run their fuel out too.
-        if starved.load(std::sync::atomic::Ordering::Relaxed) {
+        if starved.load(std::sync::atomic::Ordering::Relaxed) != 0 {
             return;
         }
         frame.iter_mut().for_each(|w| *w = 0);
@@ -2049,7 +2109,7 @@ fn run_groups<'a>(
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
         unsafe { (compiled.func)(base, &mut env) };
         if env.status != 0 {
-            starved.store(true, std::sync::atomic::Ordering::Relaxed);
+            starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
         }
         counts.merge_into(&tc.counts);
         let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
@@ -2068,10 +2128,9 @@ fn run_groups<'a>(
     if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
     }
-    if starved.into_inner() {
-        return Err(JitError(format!(
-            "out of fuel: a lane group ran more than {fuel} block steps (a runaway loop?)"
-        )));
+    let status = starved.into_inner();
+    if status != 0 {
+        return Err(JitError(stopped(tc, status, "a lane group")));
     }
     let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
     faults.sort();

@@ -372,10 +372,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     let (fault, attrs, transform) = (hooks.fault, hooks.attrs, hooks.transform);
     lane.fuel = env.fuel;
     if env.status != 0 {
-        return Err(format!(
-            "out of fuel: a lane ran more than {} block steps (a runaway loop?)",
-            tc.ctx.config.interp.fuel
-        ));
+        return Err(crate::stopped(tc, env.status, "a lane"));
     }
     if let Some((code, detail)) = fault {
         fail(lane, code, detail);
@@ -548,10 +545,7 @@ fn run_step(
     st.steps += 1;
     st.active_lanes += group.len() as u64;
     if env.status != 0 {
-        return Err(format!(
-            "out of fuel: a lane ran more than {} block steps (a runaway loop?)",
-            tc.ctx.config.interp.fuel
-        ));
+        return Err(crate::stopped(tc, env.status, "a lane"));
     }
     let used = fuel - env.fuel;
     for (slot, &i) in group.iter().enumerate() {

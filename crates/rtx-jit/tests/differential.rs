@@ -738,3 +738,42 @@ fn a_runaway_loop_stops_the_launch_at_the_first_group_out_of_fuel() {
         assert_eq!(count(&ctx), Scalar::U32(8), "{schedule:?}");
     }
 }
+
+/// With unbounded fuel a runaway loop still stops: at the launch's time limit, with the
+/// same message from the interpreter and every JIT schedule, naming the program.
+#[test]
+fn a_launch_past_its_time_limit_stops_and_names_the_program() {
+    let src = "struct P {\n    x: u32,\n}\n\nray_type r = 0, P\nvariable top: node\n\nraygen @cam {\n    reg %t: node\n    reg %p: P\nentry:\n    %t = ld.var.node top\n    %p = zero.P\n    trace.f32 %t, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, r, 0.0, inf, %p\n    ret\n}\n\nmiss @spin payload P {\nentry:\n    bra entry\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap();
+    let mut ctx = Context::new(module);
+    let cam = ctx.program("cam").unwrap();
+    ctx.add_entry(cam, None).unwrap();
+    let spin = ctx.program("spin").unwrap();
+    ctx.set_miss(0, Some(spin)).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let g = ctx.create_group("empty", vec![], a).unwrap();
+    ctx.set(Object::Context, "top", g).unwrap();
+    ctx.config.interp.fuel = u64::MAX;
+    ctx.config.interp.time_limit = Some(std::time::Duration::from_millis(200));
+    let want = "time limit of 0.2 s exceeded while @spin was running";
+    let Err(e) = ctx.launch(0, &[16, 4]) else {
+        panic!("the interpreter stopped")
+    };
+    assert!(e.to_string().contains(want), "{e}");
+    for schedule in [
+        rtx_jit::Schedule::Recursive,
+        rtx_jit::Schedule::LaneGroups,
+        rtx_jit::Schedule::Regroup { tile: 16 },
+    ] {
+        let Err(e) = rtx_jit::launch_opts(
+            &mut ctx,
+            0,
+            &[16, 4],
+            &rtx_jit::Cache::new(),
+            &rtx_jit::LaunchOptions { schedule },
+        ) else {
+            panic!("{schedule:?}: the JIT stopped")
+        };
+        assert!(e.0.contains(want), "{schedule:?}: {}", e.0);
+    }
+}

@@ -55,6 +55,9 @@ fn f32s(path: &Path) -> Result<Vec<f32>, String> {
 /// (origin, direction) and 7 (and tmax) that divides it. A size both divide (a multiple of
 /// 42) is ambiguous and an error, never a silent guess.
 pub fn detect_stride(path: &Path, floats: usize) -> Result<usize, String> {
+    if floats == 0 {
+        return Err(format!("{}: the file holds no rays", path.display()));
+    }
     match (floats.is_multiple_of(6), floats.is_multiple_of(7)) {
         (true, false) => Ok(6),
         (false, true) => Ok(7),

@@ -75,6 +75,8 @@ struct OutputDef {
 struct LaunchDef {
     fuel: Option<u64>,
     max_depth: Option<u32>,
+    /// Seconds a launch may run before it stops with an error.
+    time_limit: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -413,11 +415,24 @@ impl<'a> Builder<'a> {
                     format!("the module uses {} ray types", self.ctx.ray_type_count()),
                 ));
             }
-            self.ctx.set_ray_type_count(n);
+            let r = self.ctx.set_ray_type_count(n);
+            self.host("ray_types", r)?;
         }
         if let Some(l) = &def.launch {
             if let Some(f) = l.fuel {
                 self.ctx.config.interp.fuel = f;
+            }
+            if let Some(t) = l.time_limit {
+                let limit = std::time::Duration::try_from_secs_f64(t)
+                    .ok()
+                    .filter(|d| !d.is_zero())
+                    .ok_or_else(|| {
+                        self.err(
+                            "launch.time_limit",
+                            format!("expected a positive number of seconds, found {t}"),
+                        )
+                    })?;
+                self.ctx.config.interp.time_limit = Some(limit);
             }
             if let Some(d) = l.max_depth {
                 if d > rtx_host::MAX_DEPTH {
@@ -472,6 +487,14 @@ impl<'a> Builder<'a> {
                     ))
                 }
             };
+            if mesh.indices.is_empty() {
+                let what = if m.file.is_some() {
+                    "the file"
+                } else {
+                    "`indices`"
+                };
+                return Err(self.err(&key, format!("{what} has no triangles")));
+            }
             self.meshes.insert(name.clone(), mesh);
         }
         let size = def
@@ -1314,7 +1337,12 @@ impl Scene {
         };
         let [w, h] = o.size.unwrap_or(default_size);
         if w == 0 || h == 0 {
-            return Err(format!("the image size {w}x{h} is empty"));
+            let whence = if o.size.is_some() {
+                "the requested image size"
+            } else {
+                "output.size"
+            };
+            return Err(format!("{file}: {whence}: {w}x{h} is empty"));
         }
         // Re-create launch-sized buffers at this size.
         if self.ctx.buffer(out).size() != [w, h, 1] {

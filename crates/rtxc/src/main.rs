@@ -291,3 +291,13 @@ pub(crate) fn parse_threads(s: &str) -> Result<usize, String> {
         _ => Err(format!("expected 1 to 4096 threads, found `{s}`")),
     }
 }
+
+/// `--time-limit SECONDS`: how long a launch may run (a positive number).
+pub(crate) fn parse_time_limit(s: &str) -> Result<std::time::Duration, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .and_then(|t| std::time::Duration::try_from_secs_f64(t).ok())
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| format!("expected a positive number of seconds, found `{s}`"))
+}

@@ -26,6 +26,10 @@ pub struct RenderArgs {
     /// Worker threads (default: one per core).
     #[arg(long, value_parser = crate::parse_threads)]
     pub threads: Option<usize>,
+    /// Stop a launch that runs longer than this many seconds, naming the program that was
+    /// running (default: no limit but the fuel of each launch index).
+    #[arg(long, value_parser = crate::parse_time_limit)]
+    pub time_limit: Option<std::time::Duration>,
     /// PNG only: exposure in stops.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub exposure: f32,
@@ -104,6 +108,9 @@ pub fn run(a: RenderArgs) -> ExitCode {
         }
     };
     scene.ctx.config.threads = a.threads;
+    if a.time_limit.is_some() {
+        scene.ctx.config.interp.time_limit = a.time_limit;
+    }
     // Programs compiled to check support are kept for the launches (one per sample).
     let cache = rtx_jit::Cache::new();
     let use_jit = match a.backend.as_str() {

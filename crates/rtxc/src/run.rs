@@ -8,13 +8,17 @@ pub struct RunArgs {
     /// An IR file with `; launch:` (and optionally `; var:`, `; buffer:`, `; instance:`,
     /// `; miss:`) directives; see `rtx_filetests::interpret` for their syntax.
     pub file: PathBuf,
+    /// Stop a launch that runs longer than this many seconds, naming the program that was
+    /// running (default: no limit but the fuel of each launch index).
+    #[arg(long, value_parser = crate::parse_time_limit)]
+    pub time_limit: Option<std::time::Duration>,
 }
 
 pub fn run(args: RunArgs) -> ExitCode {
     let Some((src, verified)) = crate::load(&args.file) else {
         return ExitCode::FAILURE;
     };
-    match rtx_filetests::interpret::run_launch(&verified, &src) {
+    match rtx_filetests::interpret::run_launch(&verified, &src, args.time_limit) {
         Ok(r) => {
             print!("{}", r.output);
             if r.failed_indices > 0 {

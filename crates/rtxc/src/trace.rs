@@ -47,6 +47,10 @@ pub struct TraceArgs {
     pub quality: String,
     #[arg(long, value_parser = crate::parse_threads)]
     pub threads: Option<usize>,
+    /// Stop a launch that runs longer than this many seconds, naming the program that was
+    /// running (default: no limit but the fuel of each launch index).
+    #[arg(long, value_parser = crate::parse_time_limit)]
+    pub time_limit: Option<std::time::Duration>,
     /// Timed repetitions (the fastest is reported).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub repeats: u32,
@@ -105,6 +109,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let built = (|| {
         let mut q = rtx_scene::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
+        q.ctx.config.interp.time_limit = a.time_limit;
         if jit {
             q.set_rays(&rays, any)?;
         }
