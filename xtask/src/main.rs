@@ -3,6 +3,10 @@
 //! - `bless`: rerun the golden tests with RTXC_TEST_BLESS=1, rewriting expected outputs
 //!   (filetests, examples and `ir-spec/instructions.md`). Review the diff afterwards.
 //! - `ci`: what `.ci/run` does: tests, formatting, clippy.
+//! - `fuzz TARGET|all [--seconds N] [--stable] [--seed S]`: runs fuzz targets (the
+//!   `rtx-fuzz` crate) for N seconds each: with libFuzzer (`cargo +nightly fuzz run`) where a
+//!   nightly toolchain with cargo-fuzz is installed, else (or with `--stable`) with the
+//!   stable driver over the same targets. It prints which mode ran.
 
 use std::process::{Command, ExitCode};
 
@@ -35,8 +39,11 @@ fn main() -> ExitCode {
                     false,
                 )
         }
+        "fuzz" => fuzz(&std::env::args().skip(2).collect::<Vec<_>>()),
         _ => {
-            eprintln!("usage: cargo xtask bless|ci");
+            eprintln!(
+                "usage: cargo xtask bless|ci|fuzz TARGET|all [--seconds N] [--stable] [--seed S]"
+            );
             false
         }
     };
@@ -45,4 +52,98 @@ fn main() -> ExitCode {
     } else {
         ExitCode::FAILURE
     }
+}
+
+const FUZZ_TARGETS: &[&str] = &["parse", "passes", "scene", "mesh", "jit", "differential"];
+
+/// Whether `cargo +nightly fuzz` works here.
+fn libfuzzer_available() -> bool {
+    Command::new("cargo")
+        .args(["+nightly", "fuzz", "--version"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+fn fuzz(args: &[String]) -> bool {
+    let flag = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+    };
+    let seconds = flag("--seconds").map_or("60", |s| s.as_str()).to_string();
+    let seed = flag("--seed").cloned();
+    let Some(which) = args.first().filter(|a| !a.starts_with("--")) else {
+        eprintln!(
+            "usage: cargo xtask fuzz TARGET|all [--seconds N] [--stable] [--seed S]; targets: {}",
+            FUZZ_TARGETS.join(", ")
+        );
+        return false;
+    };
+    let targets: Vec<&str> = if which == "all" {
+        FUZZ_TARGETS.to_vec()
+    } else if FUZZ_TARGETS.contains(&which.as_str()) {
+        vec![which.as_str()]
+    } else {
+        eprintln!(
+            "no fuzz target `{which}` (targets: {})",
+            FUZZ_TARGETS.join(", ")
+        );
+        return false;
+    };
+    let libfuzzer = !args.iter().any(|a| a == "--stable") && libfuzzer_available();
+    if libfuzzer {
+        println!("fuzz mode: libFuzzer (cargo +nightly fuzz), {seconds} s per target");
+    } else if args.iter().any(|a| a == "--stable") {
+        println!("fuzz mode: stable loop (--stable), {seconds} s per target");
+    } else {
+        println!(
+            "fuzz mode: stable loop (no nightly toolchain with cargo-fuzz here: `rustup toolchain install nightly` and `cargo install cargo-fuzz` for libFuzzer), {seconds} s per target"
+        );
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for t in targets {
+        let ok = if libfuzzer {
+            // New inputs go to a scratch corpus; fuzz/corpus/TARGET (the seeds kept in the
+            // repository) is read only.
+            let scratch = root.join("target/fuzz-corpus").join(t);
+            let _ = std::fs::create_dir_all(&scratch);
+            let mut c = Command::new("cargo");
+            c.current_dir(&root)
+                .args(["+nightly", "fuzz", "run", t])
+                .arg(&scratch)
+                .arg(root.join("fuzz/corpus").join(t))
+                .arg("--")
+                .arg(format!("-max_total_time={seconds}"))
+                .arg("-rss_limit_mb=8192")
+                .arg("-timeout=60");
+            if let Some(s) = &seed {
+                c.arg(format!("-seed={s}"));
+            }
+            c.status().is_ok_and(|s| s.success())
+        } else {
+            let mut a = vec![
+                "run",
+                "--release",
+                "-q",
+                "-p",
+                "rtx-fuzz",
+                "--bin",
+                "rtx-fuzz",
+                "--",
+                "run",
+                t,
+                "--seconds",
+                &seconds,
+            ];
+            if let Some(s) = &seed {
+                a.extend(["--seed", s.as_str()]);
+            }
+            cargo(&a, false)
+        };
+        if !ok {
+            eprintln!("fuzz target `{t}` found a problem (its input is under fuzz/artifacts/{t}/)");
+            return false;
+        }
+    }
+    true
 }

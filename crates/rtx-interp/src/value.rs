@@ -279,6 +279,29 @@ pub enum BinOp {
     Pow,
 }
 
+/// The canonical quiet NaN of each float type: what every arithmetic operation that computes
+/// a NaN returns (`ir-spec/semantics.md`), so that NaN bits do not depend on which operand
+/// the hardware or a compiler's operand order happened to propagate.
+pub const CANONICAL_NAN_F32: u32 = 0x7fc0_0000;
+pub const CANONICAL_NAN_F64: u64 = 0x7ff8_0000_0000_0000;
+
+// On the bits: LLVM treats NaN payloads as unspecified and may fold a float-typed
+// `if x.is_nan() { NAN } else { x }` into `x`.
+fn canon32(x: f32) -> f32 {
+    if x.to_bits() & 0x7fff_ffff > 0x7f80_0000 {
+        f32::from_bits(CANONICAL_NAN_F32)
+    } else {
+        x
+    }
+}
+fn canon64(x: f64) -> f64 {
+    if x.to_bits() & 0x7fff_ffff_ffff_ffff > 0x7ff0_0000_0000_0000 {
+        f64::from_bits(CANONICAL_NAN_F64)
+    } else {
+        x
+    }
+}
+
 /// IEEE minNum with a fixed answer for equal operands (the first), so zeros are deterministic.
 fn fmin<T: PartialOrd + Copy>(a: T, b: T, a_nan: bool, b_nan: bool) -> T {
     if a_nan || !b_nan && b < a {
@@ -366,24 +389,25 @@ pub fn binop(op: BinOp, a: Scalar, b: Scalar) -> Scalar {
         };
     }
     match (a, b) {
+        // Min and max select an operand, so they keep its bits; arithmetic canonicalises.
         (Scalar::F32(x), Scalar::F32(y)) => Scalar::F32(match op {
-            Add => x + y,
-            Sub => x - y,
-            Mul => x * y,
-            Div => x / y,
+            Add => canon32(x + y),
+            Sub => canon32(x - y),
+            Mul => canon32(x * y),
+            Div => canon32(x / y),
             Min => fmin(x, y, x.is_nan(), y.is_nan()),
             Max => fmax(x, y, x.is_nan(), y.is_nan()),
-            Pow => x.powf(y),
+            Pow => canon32(x.powf(y)),
             _ => x,
         }),
         (Scalar::F64(x), Scalar::F64(y)) => Scalar::F64(match op {
-            Add => x + y,
-            Sub => x - y,
-            Mul => x * y,
-            Div => x / y,
+            Add => canon64(x + y),
+            Sub => canon64(x - y),
+            Mul => canon64(x * y),
+            Div => canon64(x / y),
             Min => fmin(x, y, x.is_nan(), y.is_nan()),
             Max => fmax(x, y, x.is_nan(), y.is_nan()),
-            Pow => x.powf(y),
+            Pow => canon64(x.powf(y)),
             _ => x,
         }),
         (Scalar::Pred(x), Scalar::Pred(y)) => Scalar::Pred(match op {
@@ -427,26 +451,27 @@ pub enum UnOp {
 
 pub fn unop(op: UnOp, a: Scalar) -> Scalar {
     use UnOp::*;
+    // Neg and abs change the sign bit only (a NaN keeps its payload); the rest canonicalise.
     macro_rules! float {
-        ($x:expr, $t:ident) => {
+        ($x:expr, $t:ident, $canon:ident) => {
             Scalar::$t(match op {
                 Neg => -$x,
                 Abs => $x.abs(),
-                Sqrt => $x.sqrt(),
-                Rsqrt => 1.0 / $x.sqrt(),
-                Sin => $x.sin(),
-                Cos => $x.cos(),
-                Exp => $x.exp(),
-                Log => $x.ln(),
-                Floor => $x.floor(),
-                Ceil => $x.ceil(),
+                Sqrt => $canon($x.sqrt()),
+                Rsqrt => $canon(1.0 / $canon($x.sqrt())),
+                Sin => $canon($x.sin()),
+                Cos => $canon($x.cos()),
+                Exp => $canon($x.exp()),
+                Log => $canon($x.ln()),
+                Floor => $canon($x.floor()),
+                Ceil => $canon($x.ceil()),
                 Not => $x,
             })
         };
     }
     match a {
-        Scalar::F32(x) => float!(x, F32),
-        Scalar::F64(x) => float!(x, F64),
+        Scalar::F32(x) => float!(x, F32, canon32),
+        Scalar::F64(x) => float!(x, F64, canon64),
         Scalar::Pred(x) => Scalar::Pred(if op == Not { !x } else { x }),
         Scalar::I32(x) => Scalar::I32(match op {
             Neg => x.wrapping_neg(),
@@ -500,8 +525,8 @@ pub fn compare(op: CmpOp, a: Scalar, b: Scalar) -> bool {
 
 pub fn fma(a: Scalar, b: Scalar, c: Scalar) -> Scalar {
     match (a, b, c) {
-        (Scalar::F32(x), Scalar::F32(y), Scalar::F32(z)) => Scalar::F32(x.mul_add(y, z)),
-        (Scalar::F64(x), Scalar::F64(y), Scalar::F64(z)) => Scalar::F64(x.mul_add(y, z)),
+        (Scalar::F32(x), Scalar::F32(y), Scalar::F32(z)) => Scalar::F32(canon32(x.mul_add(y, z))),
+        (Scalar::F64(x), Scalar::F64(y), Scalar::F64(z)) => Scalar::F64(canon64(x.mul_add(y, z))),
         (x, _, _) => x,
     }
 }
@@ -516,8 +541,8 @@ pub fn convert(a: Scalar, to: ScalarType) -> Scalar {
                 ScalarType::U32 => Scalar::U32($v as u32),
                 ScalarType::I64 => Scalar::I64($v as i64),
                 ScalarType::U64 => Scalar::U64($v as u64),
-                ScalarType::F32 => Scalar::F32($v as f32),
-                ScalarType::F64 => Scalar::F64($v as f64),
+                ScalarType::F32 => Scalar::F32(canon32($v as f32)),
+                ScalarType::F64 => Scalar::F64(canon64($v as f64)),
                 ScalarType::Pred => Scalar::Pred(($v as f64) != 0.0),
             }
         };

@@ -688,6 +688,10 @@ fn compile_for(
     };
     set(&mut fb, "opt_level", "speed")?;
     set(&mut fb, "is_pic", "false")?;
+    // Every float operation that computes a NaN gives the canonical NaN, as the interpreter
+    // does (`ir-spec/semantics.md`): which operand's NaN an x86 instruction propagates
+    // depends on the operand order Cranelift chose, which is no rule.
+    set(&mut fb, "enable_nan_canonicalization", "true")?;
     set(
         &mut fb,
         "enable_verifier",

@@ -777,3 +777,50 @@ fn a_launch_past_its_time_limit_stops_and_names_the_program() {
         assert!(e.0.contains(want), "{schedule:?}: {}", e.0);
     }
 }
+
+/// NaN bits are a rule, not an accident of operand order (found by the differential
+/// fuzzer: `length` of a vector holding the NaN 0xffc00001 gave 0x7fc00000 on the
+/// interpreter and 0xffc00001 on the JIT). Checked against the constants of
+/// `ir-spec/semantics.md`, on every executor.
+#[test]
+fn nan_results_are_canonical_and_moves_keep_nan_bits() {
+    let module = rtx_reader::parse_and_verify(include_str!("nan.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let pairs: [[u32; 2]; 4] = [
+        [0xffc0_0001, 0x7fc0_0002],
+        [0x7f80_0001, 0xffff_ffff],
+        [0x7fc0_0000, 0xffc0_0000],
+        [0xffc0_1234, 0x3f80_0000],
+    ];
+    let u2 = Type::Vector(ScalarType::U32, 2);
+    let u4 = Type::Vector(ScalarType::U32, 4);
+    let nans = ctx.create_buffer(u2, &[4]).unwrap();
+    ctx.buffer(nans).write_u32s(&pairs.concat()).unwrap();
+    ctx.set(Object::Context, "nans", nans).unwrap();
+    let out = ctx.create_buffer(u4, &[4]).unwrap();
+    let kept = ctx.create_buffer(u4, &[4]).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "kept", kept).unwrap();
+    compare(&mut ctx, &[out, kept], &[4]);
+    let words = |b| words(&ctx.buffer(b).map().clone());
+    // add both ways, length, fma: the canonical NaN.
+    assert!(
+        words(out).iter().all(|&w| w == 0x7fc0_0000),
+        "{:x?}",
+        words(out)
+    );
+    let kept = words(kept);
+    for (k, [a, b]) in pairs.iter().enumerate() {
+        let b_nan = f32::from_bits(*b).is_nan();
+        assert_eq!(kept[4 * k], a ^ 0x8000_0000, "neg flips the sign bit only");
+        assert_eq!(kept[4 * k + 1], b & 0x7fff_ffff, "abs clears it");
+        assert_eq!(
+            kept[4 * k + 2],
+            *b,
+            "min of a NaN is the other operand {b_nan}"
+        );
+        assert_eq!(kept[4 * k + 3], 0x7fc0_0000, "sqrt computes");
+    }
+}
