@@ -153,8 +153,9 @@ fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
     );
 }
 
-/// Not a timed assertion: prints the interpreter's and the JIT's time for the same launch
-/// (run with `cargo test --release -p rtx-jit -- --ignored --nocapture`).
+/// A million launch indices of divergent loops: the JIT's buffers equal the interpreter's
+/// (the assertion); it also prints both times, which no test asserts (run with
+/// `cargo test --release -p rtx-jit -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn speed_of_the_jit_against_the_interpreter() {
@@ -179,10 +180,20 @@ fn speed_of_the_jit_against_the_interpreter() {
     let t = std::time::Instant::now();
     ctx.launch(0, &[w, h]).unwrap();
     let interp = t.elapsed();
+    let want: Vec<Vec<u8>> = [out, small, codes]
+        .iter()
+        .map(|b| std::mem::take(&mut *ctx.buffer(*b).map_mut()))
+        .collect();
+    for (b, w) in [out, small, codes].iter().zip(&want) {
+        *ctx.buffer(*b).map_mut() = vec![0; w.len()];
+    }
     let t = std::time::Instant::now();
     let (_, report) = rtx_jit::launch(&mut ctx, 0, &[w, h]).unwrap();
     let compile = report.compile;
     let jit = t.elapsed();
+    for (k, (b, w)) in [out, small, codes].iter().zip(&want).enumerate() {
+        assert!(*ctx.buffer(*b).map() == *w, "buffer {k} differs on the JIT");
+    }
     eprintln!(
         "{} launch indices: interpreter {:.3} s, JIT {:.3} s including {:.2} ms compile: {:.1}x",
         w * h,

@@ -1,5 +1,7 @@
 //! Scenes rendered by the JIT (recursive mode) against the interpreter, bit for bit.
 
+mod shared;
+
 use std::path::{Path, PathBuf};
 
 fn manifest(p: &str) -> PathBuf {
@@ -40,8 +42,7 @@ fn the_jit_renders_triangle_scenes_like_the_interpreter() {
 
 #[test]
 fn the_jit_renders_sibenik_like_the_interpreter_when_present() {
-    if !manifest("../../../shared/scenes/sibenik").is_dir() {
-        eprintln!("skipping: ../shared/scenes/sibenik is absent");
+    if shared::scene_dir("sibenik").is_none() {
         return;
     }
     let (a, b, _) = both(&manifest("../../examples/sibenik.toml"), [64, 48]);
@@ -159,11 +160,9 @@ fn ao_programs_match_the_hand_written_renderer() {
         fov_y_deg: 45.0,
     };
     ao_agrees(mesh, &cam, [40, 30]);
-    let dir = manifest("../../../shared/scenes/cornell_box");
-    if !dir.is_dir() {
-        eprintln!("skipping the Cornell box: ../shared/scenes/cornell_box is absent");
+    let Some(dir) = shared::scene_dir("cornell_box") else {
         return;
-    }
+    };
     let obj = std::fs::read_dir(&dir)
         .unwrap()
         .flatten()

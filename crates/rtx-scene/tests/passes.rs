@@ -3,6 +3,8 @@
 //! the scopes that bind them, transforms elided where there are none, continuations split),
 //! and with every variable bound once folded to a constant.
 
+mod shared;
+
 use std::path::{Path, PathBuf};
 
 fn manifest(p: &str) -> PathBuf {
@@ -82,8 +84,7 @@ fn transforms_overrides_and_shared_structures_render_identically_after_the_passe
 #[test]
 fn sibenik_renders_identically_after_the_passes_when_present() {
     let p = manifest("../../examples/sibenik.toml");
-    if !manifest("../../../shared/scenes/sibenik").is_dir() {
-        eprintln!("skipping: ../shared/scenes/sibenik is absent");
+    if shared::scene_dir("sibenik").is_none() {
         return;
     }
     let ir = check(&p, [24, 18], &[]);

@@ -1,18 +1,13 @@
 //! The same primary rays as `../shared/peers` (its camera convention, 1024x768) hit exactly as
 //! many triangles as Embree 4 and Mitsuba 3 did on this machine (`../shared/peers/README.md`).
-//! Skips with a message when ../shared is absent.
+//! Skips with a message when ../shared is absent, and fails in CI, which has it.
+
+mod shared;
 
 use rtx_host::*;
-use std::path::Path;
 
 fn hits(scene: &str, obj: &str) -> Option<usize> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/scenes")
-        .join(scene);
-    if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
-        return None;
-    }
+    let dir = shared::scene_dir(scene)?;
     let mesh = rtx_scene::mesh::load(&dir.join(obj)).unwrap();
     let cam = rtx_scene::read_camera(&dir.join("camera.json")).unwrap();
     let rays = rtx_scene::rays::primary_rays(&cam, 1024, 768);
@@ -44,5 +39,26 @@ fn primary_hits_equal_embree_and_mitsuba_on_sibenik() {
 fn primary_hits_equal_embree_and_mitsuba_on_cornell_box() {
     if let Some(n) = hits("cornell_box", "cornell_box.obj") {
         assert_eq!(n, 550_163);
+    }
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_dragon() {
+    if let Some(n) = hits("dragon", "dragon.obj") {
+        assert_eq!(n, 204_866);
+    }
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_sponza() {
+    if let Some(n) = hits("sponza", "sponza.obj") {
+        assert_eq!(n, 769_378);
+    }
+}
+
+#[test]
+fn primary_hits_equal_embree_and_mitsuba_on_conference() {
+    if let Some(n) = hits("conference", "conference.obj") {
+        assert_eq!(n, 786_432);
     }
 }

@@ -5,19 +5,15 @@
 //! keep CI short; run with 100000 locally in release for the full check). Skips with a
 //! message when ../shared is absent.
 
+mod shared;
+
 use rayon::prelude::*;
 use rtx_host::*;
 use rtx_ir::ScalarType;
 use std::path::{Path, PathBuf};
 
 fn shared_scenes() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes");
-    if p.is_dir() {
-        Some(p)
-    } else {
-        eprintln!("skipping: {} is absent", p.display());
-        None
-    }
+    shared::scene_dir("")
 }
 
 fn rays_per_scene(default: usize) -> usize {

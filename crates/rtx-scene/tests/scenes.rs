@@ -2,6 +2,8 @@
 //! host bit for bit, and bad scene files give the errors in tests/bad/*.err (bless with
 //! RTXC_TEST_BLESS=1).
 
+mod shared;
+
 use rtx_interp::testing::TestBuffer;
 use std::path::Path;
 
@@ -109,8 +111,7 @@ fn rendering_is_identical_for_any_thread_count_and_tile_size() {
 #[test]
 fn the_sibenik_example_renders_when_the_shared_scenes_exist() {
     let p = manifest("../../examples/sibenik.toml");
-    if !manifest("../../../shared/scenes/sibenik").is_dir() {
-        eprintln!("skipping: ../shared/scenes/sibenik is absent");
+    if shared::scene_dir("sibenik").is_none() {
         return;
     }
     let mut scene = rtx_scene::load(&p).unwrap();
