@@ -835,3 +835,170 @@ fn nan_results_are_canonical_and_moves_keep_nan_bits() {
         assert_eq!(kept[4 * k + 3], 0x7fc0_0000, "sqrt computes");
     }
 }
+
+/// Comparisons, rounding, atomics' old values and the 3D launch index on both executors,
+/// checked against Rust's operators (bugs planted in review passed the suite before: signed
+/// `lt` as unsigned, `le` as `lt`, ordered `ne`, `ceil` as `floor`, atomics returning the
+/// new value, the z launch index forced to 0).
+#[test]
+fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
+    let module = rtx_reader::parse_and_verify(include_str!("edges.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let f = |x: f32| x.to_bits();
+    let pairs: Vec<[u32; 2]> = vec![
+        [1, 2],
+        [2, 1],
+        [5, 5],
+        [0xffff_ffff, 1],
+        [1, 0xffff_ffff],
+        [0x8000_0000, 0x7fff_ffff],
+        [f(-1.5), f(2.5)],
+        [f(2.5), f(-1.5)],
+        [f(f32::NAN), f(1.0)],
+        [f(1.0), f(f32::NAN)],
+        [f(-0.0), f(0.0)],
+        [f(-2.5), f(3.5)],
+        [f(f32::INFINITY), f(-0.5)],
+        [0x7fc0_0000, 0x7fc0_0000],
+    ];
+    let n = pairs.len() as u32;
+    let u = |k| Type::Vector(ScalarType::U32, k);
+    let pb = ctx.create_buffer(u(2), &[n]).unwrap();
+    ctx.buffer(pb).write_u32s(&pairs.concat()).unwrap();
+    ctx.set(Object::Context, "pairs", pb).unwrap();
+    let cmps = ctx.create_buffer(u(4), &[n, 5]).unwrap();
+    let rounds = ctx.create_buffer(f4(), &[n]).unwrap();
+    let olds = ctx.create_buffer(u(4), &[n]).unwrap();
+    let counters = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[3 * n])
+        .unwrap();
+    let init: Vec<u32> = pairs.iter().flat_map(|p| [p[0]; 3]).collect();
+    ctx.buffer(counters).write_u32s(&init).unwrap();
+    let index = ctx.create_buffer(u(4), &[n, 1, 2]).unwrap();
+    for (name, b) in [
+        ("cmps", cmps),
+        ("rounds", rounds),
+        ("olds", olds),
+        ("counters", counters),
+        ("index", index),
+    ] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    compare(&mut ctx, &[cmps, rounds, olds, counters, index], &[n, 1, 2]);
+    // What the last executor left, against Rust.
+    let words = |b| words(&ctx.buffer(b).map().clone());
+    let (c, r, o, k, ix) = (
+        words(cmps),
+        words(rounds),
+        words(olds),
+        words(counters),
+        words(index),
+    );
+    let bit = |p: bool| p as u32;
+    for (x, &[a, b]) in pairs.iter().enumerate() {
+        let (sa, sb) = (a as i32, b as i32);
+        let (fa, fb) = (f32::from_bits(a), f32::from_bits(b));
+        let row = |y: usize| &c[(y * n as usize + x) * 4..][..4];
+        assert_eq!(
+            row(0),
+            [bit(a < b), bit(a <= b), bit(a > b), bit(a >= b)],
+            "u32 {a:#x} {b:#x}"
+        );
+        assert_eq!(
+            row(1),
+            [bit(sa < sb), bit(sa <= sb), bit(sa > sb), bit(sa >= sb)],
+            "i32 {sa} {sb}"
+        );
+        assert_eq!(
+            row(2),
+            [bit(fa < fb), bit(fa <= fb), bit(fa > fb), bit(fa >= fb)],
+            "f32 {fa} {fb}"
+        );
+        assert_eq!(
+            row(3),
+            [bit(a == b), bit(a != b), bit(fa == fb), bit(fa != fb)],
+            "eq/ne {fa} {fb}"
+        );
+        assert_eq!(&row(4)[..2], [bit(sa == sb), bit(sa != sb)]);
+        let canon = |v: f32| if v.is_nan() { 0x7fc0_0000 } else { v.to_bits() };
+        assert_eq!(
+            &r[x * 4..][..4],
+            [
+                canon(fa.ceil()),
+                canon(fa.floor()),
+                canon(fb.ceil()),
+                canon(fb.floor())
+            ],
+            "ceil/floor {fa} {fb}"
+        );
+        assert_eq!(&o[x * 4..][..3], [a, a, a], "atomics return the old value");
+        assert_eq!(&k[x * 3..][..3], [a.wrapping_add(b), a.min(b), a.max(b)]);
+    }
+    for z in 0..2u32 {
+        for x in 0..n {
+            let at = ((z * n + x) * 4) as usize;
+            assert_eq!(&ix[at..at + 4], [x, 0, z, 7], "launch index ({x}, 0, {z})");
+        }
+    }
+}
+
+/// Semantic values and transforms in a closest hit program under a Transform node, on both
+/// executors, against the matrix (planted in review and not caught before: `ray_tmax`
+/// reading tmin, `point_to_world` applying the inverse).
+#[test]
+fn ray_extents_and_transforms_match_the_matrix() {
+    let module = rtx_reader::parse_and_verify(include_str!("semantics.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let seen = ctx.program("seen").unwrap();
+    let quad = TriangleMesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles("quad", quad).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(seen)).unwrap();
+    let i = ctx.create_instance("quad", g, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    // x scaled by 2, then moved 5 along z: the quad covers [0, 2] x [0, 1] at z = 5.
+    let matrix = Matrix::new([
+        [2.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 5.0],
+    ])
+    .unwrap();
+    let xf = ctx.create_transform("xf", matrix, Some(gg)).unwrap();
+    let ta = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", vec![xf], ta).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let n = 6u32;
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 3), &[n, 5])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[n]);
+    let v = ctx.buffer(out).to_f32s();
+    let row = |i: u32, k: u32| &v[((k * n + i) * 3) as usize..][..3];
+    for i in 0..n {
+        // Rays at x = 0.3 + 0.25 i, from z = -1 along +z: x < 2 hits the quad at t = 6.
+        let [tmin, tmax, t] = [row(i, 0)[0], row(i, 0)[1], row(i, 0)[2]];
+        assert_eq!(tmin, 0.25, "ray_tmin ({i})");
+        assert!((t - 6.0).abs() < 1e-5, "hit_t {t} ({i})");
+        assert_eq!(tmax, t, "ray_tmax is the closest hit so far ({i})");
+        // p = M (1, 2, 3); v = L (1, 2, 3); n = L^-T (1, 2, 3); q = M^-1 (1, 2, 3).
+        assert_eq!(row(i, 1), [2.0, 2.0, 8.0], "point_to_world");
+        assert_eq!(row(i, 2), [2.0, 2.0, 3.0], "vector_to_world");
+        assert_eq!(row(i, 3), [0.5, 2.0, 3.0], "normal_to_world");
+        assert_eq!(row(i, 4), [0.5, 2.0, -2.0], "point_to_object");
+    }
+}
