@@ -10,7 +10,7 @@ mod shared;
 use rayon::prelude::*;
 use rtx_host::*;
 use rtx_ir::ScalarType;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn shared_scenes() -> Option<PathBuf> {
     shared::scene_dir("")
