@@ -163,7 +163,7 @@ fn scene() -> (TriangleMesh, Vec<[f64; 3]>) {
 #[test]
 fn traversal_agrees_with_an_independent_f64_oracle_and_is_watertight() {
     let (mesh, seams) = scene();
-    let mut rng = Rng(0x5eed_0f_0ac1e);
+    let mut rng = Rng(0x05ee_d0f0_ac1e);
     let mut rays = Vec::new();
     for _ in 0..6000 {
         let o = [
