@@ -445,6 +445,7 @@ extern "C" fn host_atom(
             }
         };
         data[at..at + 4].copy_from_slice(&(new.bits() as u32).to_le_bytes());
+        // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index; slab 2 takes the old values.
         unsafe { *val.add(2 * LANES + lane) = w };
     })
 }
@@ -501,10 +502,12 @@ extern "C" fn host_math(_: *mut Env, code: u32, mask: u32, x: *const u32, out: *
                 2 => unop(UnOp::Exp, a),
                 3 => unop(UnOp::Log, a),
                 _ => {
+                    // SAFETY: the JIT wrote the second operand's slabs 4 slabs after the first's.
                     let b = f32::from_bits(unsafe { *x.add((4 + k) * LANES + lane) });
                     binop(BinOp::Pow, a, Scalar::F32(b))
                 }
             };
+            // SAFETY: one result slab per component, written for the masked lanes only.
             unsafe { *out.add(k * LANES + lane) = r.bits() as u32 };
         }
     }
@@ -1414,6 +1417,7 @@ extern "C" fn host_potential(
         let tmin = ix.rays[lane].map_or(0.0, |r| r.tmin);
         let ok = t >= tmin && t <= ix.tmax[lane];
         ix.pending[lane] = ok.then_some(t);
+        // SAFETY: as above: `lane` < LANES, inside the answer slab.
         unsafe { *out.add(lane) = if ok { u32::MAX } else { 0 } };
     }
     0
@@ -1491,6 +1495,7 @@ extern "C" fn host_report(
         for w in 0..words {
             ix.committed[w * LANES + lane] = pending[w * LANES + lane];
         }
+        // SAFETY: as above: one slab of answers, `lane` < LANES.
         unsafe { *out.add(lane) = u32::MAX };
         if decision == rtx_host::AnyHit::Terminate {
             ix.terminated |= 1 << lane;
