@@ -3,6 +3,10 @@
 //! - `bless`: rerun the golden tests with RTXC_TEST_BLESS=1, rewriting expected outputs
 //!   (filetests, examples and `ir-spec/instructions.md`). Review the diff afterwards.
 //! - `ci`: what `.ci/run` does: tests, formatting, clippy.
+//! - `mutants jit|traversal|interp [--shard K/N] [-- ARGS]`: mutation testing with
+//!   cargo-mutants over one area's files, running the tests that guard it (the JIT's code
+//!   generator and host calls; traversal and the triangle test; the interpreter's
+//!   arithmetic). `--shard K/N` runs a bounded sample. Results in `mutants.out/`.
 //! - `fuzz TARGET|all [--seconds N] [--stable] [--seed S]`: runs fuzz targets (the
 //!   `rtx-fuzz` crate) for N seconds each: with libFuzzer (`cargo +nightly fuzz run`) where a
 //!   nightly toolchain with cargo-fuzz is installed, else (or with `--stable`) with the
@@ -40,6 +44,7 @@ fn main() -> ExitCode {
                 )
         }
         "fuzz" => fuzz(&std::env::args().skip(2).collect::<Vec<_>>()),
+        "mutants" => mutants(&std::env::args().skip(2).collect::<Vec<_>>()),
         _ => {
             eprintln!(
                 "usage: cargo xtask bless|ci|fuzz TARGET|all [--seconds N] [--stable] [--seed S]"
@@ -146,4 +151,60 @@ fn fuzz(args: &[String]) -> bool {
         }
     }
     true
+}
+
+/// The areas `cargo xtask mutants` covers: the files mutated and the packages whose tests
+/// must catch the mutants.
+const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
+    (
+        "jit",
+        &["crates/rtx-jit/src/codegen.rs", "crates/rtx-jit/src/lib.rs"],
+        &["rtx-jit"],
+    ),
+    (
+        "traversal",
+        &[
+            "crates/rtx-host/src/accel.rs",
+            "crates/rtx-host/src/triangle.rs",
+        ],
+        &["rtx-host"],
+    ),
+    (
+        "interp",
+        &["crates/rtx-interp/src/value.rs"],
+        &["rtx-interp", "rtx-filetests", "rtx-jit"],
+    ),
+];
+
+fn mutants(args: &[String]) -> bool {
+    let Some(area) = MUTANT_AREAS
+        .iter()
+        .find(|a| args.first().is_some_and(|x| x == a.0))
+    else {
+        eprintln!(
+            "usage: cargo xtask mutants {} [--shard K/N] [-- ARGS] (needs `cargo install cargo-mutants`)",
+            MUTANT_AREAS.iter().map(|a| a.0).collect::<Vec<_>>().join("|")
+        );
+        return false;
+    };
+    let mut c = Command::new("cargo");
+    c.args(["mutants", "--no-shuffle", "-j", "1"]);
+    for f in area.1 {
+        c.args(["-f", f]);
+    }
+    for p in area.2 {
+        c.args(["--test-package", p]);
+    }
+    let rest = &args[1..];
+    let (ours, extra) = match rest.iter().position(|a| a == "--") {
+        Some(i) => (&rest[..i], &rest[i + 1..]),
+        None => (rest, &[][..]),
+    };
+    if let Some(i) = ours.iter().position(|a| a == "--shard") {
+        if let Some(k) = ours.get(i + 1) {
+            c.args(["--shard", k]);
+        }
+    }
+    c.args(extra);
+    c.status().is_ok_and(|s| s.success())
 }
