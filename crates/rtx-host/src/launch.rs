@@ -20,6 +20,29 @@ const WORKER_STACK: usize = rtx_interp::STACK_BYTES;
 /// The largest recursion limit a launch accepts (`trace` and `call` nesting).
 pub use rtx_interp::MAX_DEPTH;
 
+/// The most launch indices one launch may have (all dimensions together).
+pub const MAX_LAUNCH_INDICES: u64 = 1 << 40;
+
+/// The launch grid of `dims` (1 to 3 sizes, each at least 1, at most `MAX_LAUNCH_INDICES`
+/// in all), padded with 1s: the one check of a launch's size for every executor.
+pub fn launch_grid(dims: &[u32]) -> Result<[u32; 3], HostError> {
+    if dims.is_empty() || dims.len() > 3 {
+        return Err(HostError::new("a launch has 1 to 3 dimensions"));
+    }
+    let mut dim = [1u32; 3];
+    dim[..dims.len()].copy_from_slice(dims);
+    let total = dim.iter().try_fold(1u64, |a, &d| a.checked_mul(d as u64));
+    match total {
+        Some(0) => Err(HostError::new(format!(
+            "the launch {dims:?} has no launch index"
+        ))),
+        Some(n) if n <= MAX_LAUNCH_INDICES => Ok(dim),
+        _ => Err(HostError::new(format!(
+            "the launch {dims:?} has more than {MAX_LAUNCH_INDICES} launch indices"
+        ))),
+    }
+}
+
 /// Receives `printf` lines.
 pub type PrintSink = Arc<dyn Fn(&str) + Send + Sync>;
 
@@ -346,11 +369,7 @@ impl Context {
                 self.config.interp.max_depth
             )));
         }
-        if dims.is_empty() || dims.len() > 3 {
-            return Err(HostError::new("a launch has 1 to 3 dimensions"));
-        }
-        let mut dim = [1u32; 3];
-        dim[..dims.len()].copy_from_slice(dims);
+        let dim = launch_grid(dims)?;
         self.validate(Some(entry))?;
         let builds = self.build()?;
         let start = Instant::now();

@@ -22,7 +22,9 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use launch::{LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH};
+pub use launch::{
+    launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
+};
 pub use rtx_interp::{Ray, Scalar, Transform, Value};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,

@@ -652,3 +652,23 @@ fn nan_rays_hit_nothing_and_finish() {
         }
     }
 }
+
+/// A launch's size is checked once for every executor: no dimension, an empty grid or more
+/// indices than `MAX_LAUNCH_INDICES` (u32::MAX cubed overflowed a u64 count) is an error.
+#[test]
+fn launch_sizes_are_checked() {
+    for (dims, want) in [
+        (&[][..], "1 to 3 dimensions"),
+        (&[1, 2, 3, 4][..], "1 to 3 dimensions"),
+        (&[4, 0][..], "no launch index"),
+        (&[u32::MAX, u32::MAX, u32::MAX][..], "more than"),
+        (&[1 << 20, 1 << 20, 2][..], "more than"),
+    ] {
+        let e = launch_grid(dims).expect_err("refused");
+        assert!(e.to_string().contains(want), "{dims:?}: {e}");
+        let (mut ctx, ..) = squares(&[0.0]);
+        let e = ctx.launch(0, dims).expect_err("refused");
+        assert!(e.to_string().contains(want), "{dims:?}: {e}");
+    }
+    assert_eq!(launch_grid(&[3, 2]).unwrap(), [3, 2, 1]);
+}

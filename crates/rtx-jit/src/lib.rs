@@ -1909,11 +1909,7 @@ pub fn launch_opts(
     let Some(e) = ctx.entries().get(entry).copied() else {
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
-    if dims.is_empty() || dims.len() > 3 {
-        return Err(JitError("a launch has 1 to 3 dimensions".into()));
-    }
-    let mut dim = [1u32; 3];
-    dim[..dims.len()].copy_from_slice(dims);
+    let dim = rtx_host::launch_grid(dims)?;
     ctx.validate(Some(entry))?;
     let builds = ctx.build()?;
     let summary = ctx.summary();
