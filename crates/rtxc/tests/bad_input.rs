@@ -233,3 +233,31 @@ fn huge_generated_inputs_are_checked_in_linear_time() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }
+
+/// Flags out of their range are refused before anything runs (`--spp 0` once rendered and
+/// reported 1 spp; `--threads 0` said "0 threads").
+#[test]
+fn flags_out_of_range_are_refused() {
+    let mut failures = Vec::new();
+    let scene = "examples/figure4.toml";
+    let out = std::env::temp_dir().join(format!("rtx-flags-{}.png", std::process::id()));
+    let out = out.to_str().unwrap();
+    for flags in [
+        &["--spp", "0"][..],
+        &["--threads", "0"],
+        &["--time-limit", "0"],
+        &["--time-limit", "-3"],
+        &["--size", "0x10"],
+        &["--size", "100000x100000"],
+    ] {
+        let mut args = vec!["render", scene, "-o", out];
+        args.extend(flags);
+        let o = rtxc(&args);
+        // clap's usage errors exit with 2, the engine's with 1.
+        if !matches!(o.code, Some(1) | Some(2)) || !o.stderr.contains("error") {
+            failures.push(format!("{flags:?}: exit {:?}\n{}", o.code, o.stderr));
+        }
+    }
+    assert!(!Path::new(out).exists(), "a refused render wrote {out}");
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
