@@ -634,3 +634,7 @@ impl Bvh {
         }
     }
 }
+
+#[cfg(test)]
+#[path = "accel_tests.rs"]
+mod tests;
