@@ -71,6 +71,10 @@ fn statistics_count_every_array() {
             + 37 * std::mem::size_of::<Aabb>();
         assert_eq!(s.bytes, want, "{}", q.name());
         assert_eq!(s.bytes_per_primitive(), want as f64 / 37.0);
+        if let Some(t) = &b.bvh {
+            // Only `sah_splits` builds with spatial splits (which allow duplicate references).
+            assert_eq!(t.uses_spatial_splits, q == BuildQuality::SahSplits, "{}", q.name());
+        }
         if q == BuildQuality::None {
             assert_eq!((nodes, b.wide.len()), (0, 0));
         } else {
