@@ -73,7 +73,12 @@ fn statistics_count_every_array() {
         assert_eq!(s.bytes_per_primitive(), want as f64 / 37.0);
         if let Some(t) = &b.bvh {
             // Only `sah_splits` builds with spatial splits (which allow duplicate references).
-            assert_eq!(t.uses_spatial_splits, q == BuildQuality::SahSplits, "{}", q.name());
+            assert_eq!(
+                t.uses_spatial_splits,
+                q == BuildQuality::SahSplits,
+                "{}",
+                q.name()
+            );
         }
         if q == BuildQuality::None {
             assert_eq!((nodes, b.wide.len()), (0, 0));
@@ -142,4 +147,110 @@ fn a_refit_rebuilds_when_it_cannot_keep_the_tree() {
     // Spatial splits are recomputed, never refitted.
     let mut s = Bvh::build(BuildQuality::SahSplits, boxes.clone());
     assert!(!s.refit(boxes));
+}
+
+/// Traversal culls: a ray visits the primitives whose boxes it enters before `tmax`, and
+/// no others (a slab test that let every box in would still give right answers, only slowly,
+/// so the answer tests cannot see it).
+#[test]
+fn traversal_visits_only_the_boxes_the_ray_enters() {
+    let boxes = unit_boxes(64);
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+            let miss = Ray {
+                origin: [-5.0, 5.0, 0.5],
+                ..along_x(p)
+            };
+            assert!(
+                visited(&b, &miss).is_empty(),
+                "{} {p:?}: above every box",
+                q.name()
+            );
+            // Down through box 9 only (x in [18, 19]).
+            let down = Ray {
+                origin: [18.5, 10.0, 0.5],
+                direction: [0.0, -1.0, 0.0],
+                ..along_x(p)
+            };
+            // Leaves hold a few primitives each: box 9 and at most its leaf's neighbours.
+            let v = visited(&b, &down);
+            assert!(v.contains(&9) && v.len() <= 8, "{} {p:?}: {v:?}", q.name());
+            // Along x but ending before box 3 (x = 6): boxes 0, 1 and 2.
+            let short = Ray {
+                tmax: 10.5,
+                ..along_x(p)
+            };
+            let mut out: Vec<u32> = Vec::new();
+            b.traverse(
+                &short,
+                &mut out,
+                |_| 10.5,
+                |v, k| {
+                    v.push(k);
+                    Ok(Flow::Continue)
+                },
+            )
+            .unwrap();
+            out.sort();
+            assert!(
+                out.starts_with(&[0, 1, 2]) && out.iter().all(|&k| k < 10),
+                "{} {p:?}: tmax ends the search: {out:?}",
+                q.name()
+            );
+            // Starting past box 61 (x = 122): only 62 and 63 lie ahead.
+            let late = Ray {
+                tmin: 128.5,
+                ..along_x(p)
+            };
+            let v = visited(&b, &late);
+            assert!(
+                v.ends_with(&[62, 63]) && v.iter().all(|&k| k >= 54),
+                "{} {p:?}: tmin: {v:?}",
+                q.name()
+            );
+            // Parallel to the slabs' planes, inside one box's y and z range: every box.
+            assert_eq!(visited(&b, &along_x(p)).len(), 64, "{} {p:?}", q.name());
+            // Terminate stops at once.
+            let mut n = 0;
+            let flow = b
+                .traverse(
+                    &along_x(p),
+                    &mut n,
+                    |_| f64::INFINITY,
+                    |n, _| {
+                        *n += 1;
+                        Ok(Flow::Terminate)
+                    },
+                )
+                .unwrap();
+            assert_eq!((flow, n), (Flow::Terminate, 1));
+        }
+    }
+}
+
+/// A tree deeper than the traversal stack's fixed part (64 entries): nested boxes, each
+/// half the size of the one around it, so each level splits one box off. Every box is
+/// still visited once the stack spills to the heap.
+#[test]
+fn deep_trees_spill_the_traversal_stack() {
+    let boxes: Vec<Aabb> = (0..150)
+        .map(|i| {
+            let s = 1000.0 * 0.9f32.powi(i);
+            bx([0.0, 0.0, 0.0], [s, s, s])
+        })
+        .collect();
+    for q in [BuildQuality::Fast, BuildQuality::Sah] {
+        let b = Bvh::build(q, boxes.clone());
+        let r = Ray {
+            origin: [-1.0, 1e-6, 1e-6],
+            ..along_x(rtx_ir::ScalarType::F64)
+        };
+        assert_eq!(visited(&b, &r).len(), 150, "{}", q.name());
+        let r32 = Ray {
+            precision: rtx_ir::ScalarType::F32,
+            ..r
+        };
+        assert_eq!(visited(&b, &r32).len(), 150, "{}", q.name());
+    }
 }
