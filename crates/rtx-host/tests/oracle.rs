@@ -14,7 +14,8 @@ use rtx_ir::ScalarType;
 const MARGIN: f64 = 1e-7;
 
 enum Answer {
-    Hit(f64),
+    /// t, the triangle, and the barycentric weights of its vertices 1 and 2.
+    Hit(f64, u32, f64, f64),
     Miss,
     Unsure,
 }
@@ -30,7 +31,8 @@ fn oracle(mesh: &TriangleMesh, o: [f64; 3], d: [f64; 3]) -> Answer {
     };
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let (mut best, mut unsure_before) = (f64::INFINITY, f64::INFINITY);
-    for tri in &mesh.indices {
+    let mut best_hit = (0u32, 0.0, 0.0);
+    for (k, tri) in mesh.indices.iter().enumerate() {
         let p = tri.map(|i| mesh.vertices[i as usize].map(|x| x as f64));
         let (e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]));
         let pv = cross(d, e2);
@@ -57,7 +59,10 @@ fn oracle(mesh: &TriangleMesh, o: [f64; 3], d: [f64; 3]) -> Answer {
             continue;
         }
         if inside && t > t_scale {
-            best = best.min(t);
+            if t < best {
+                best = t;
+                best_hit = (k as u32, u, v);
+            }
         } else {
             unsure_before = unsure_before.min(t.max(0.0));
         }
@@ -65,7 +70,7 @@ fn oracle(mesh: &TriangleMesh, o: [f64; 3], d: [f64; 3]) -> Answer {
     if unsure_before.is_finite() && unsure_before <= best * (1.0 + 1e-5) + MARGIN {
         Answer::Unsure
     } else if best.is_finite() {
-        Answer::Hit(best)
+        Answer::Hit(best, best_hit.0, best_hit.1, best_hit.2)
     } else {
         Answer::Miss
     }
@@ -178,9 +183,37 @@ fn traversal_agrees_with_an_independent_f64_oracle_and_is_watertight() {
         ];
         rays.push((o, [0, 1, 2].map(|k| target[k] - o[k])));
     }
+    // Axis-aligned rays: direction components exactly zero.
+    for k in 0..1200 {
+        let o = [
+            rng.range(-7.0, 7.0),
+            rng.range(-7.0, 7.0),
+            rng.range(-7.0, 7.0),
+        ];
+        let mut d = [0.0; 3];
+        d[k % 3] = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let mut o = o;
+        o[k % 3] = -20.0 * d[k % 3];
+        rays.push((o, d));
+    }
+    let mut seams = seams;
+    // Straight down onto the grid through its edges, vertices and diagonals (every point of
+    // this lattice lies on one), where the watertight test's edge functions are exactly zero.
+    for y in 0..=16 {
+        for x in 0..=16 {
+            let (px, pz) = (-6.0 + x as f64 * 0.25, -2.0 + y as f64 * 0.25);
+            if px > -6.0 && px < -2.0 && pz > -2.0 && pz < 2.0 {
+                seams.push([px, -3.0, pz]);
+            }
+        }
+    }
     let seam_rays: Vec<_> = seams
         .iter()
         .map(|p| {
+            if p[1] == -3.0 {
+                // Onto the grid from above, along -y.
+                return ([p[0], 8.0, p[2]], [0.0, -1.0, 0.0]);
+            }
             // From outside the sphere, through the seam point.
             let o = [p[0] + (p[0] - 2.0) * 3.0, p[1] * 4.0, p[2] * 4.0];
             (o, [0, 1, 2].map(|k| p[k] - o[k]))
@@ -216,7 +249,14 @@ fn traversal_agrees_with_an_independent_f64_oracle_and_is_watertight() {
             let (mut hits, mut misses, mut unsure) = (0, 0, 0);
             for (r, g) in rs.iter().zip(&got) {
                 match (oracle(&mesh, r.origin, r.direction), g) {
-                    (Answer::Hit(t), Some(h)) => {
+                    (Answer::Hit(t, prim, u, v), Some(h)) => {
+                        assert_eq!(h.primitive, prim, "{precision:?} {}: {r:?}", q.name());
+                        let (b1, b2) = (h.barycentrics[0] as f64, h.barycentrics[1] as f64);
+                        assert!(
+                            (b1 - u).abs() < 1e-4 && (b2 - v).abs() < 1e-4,
+                            "{precision:?} {}: barycentrics ({b1}, {b2}) for ({u}, {v}): {r:?}",
+                            q.name()
+                        );
                         let tol = 1e-5 * t.max(1.0);
                         assert!(
                             (h.t - t).abs() <= tol,
@@ -228,7 +268,7 @@ fn traversal_agrees_with_an_independent_f64_oracle_and_is_watertight() {
                     }
                     (Answer::Miss, None) => misses += 1,
                     (Answer::Unsure, _) => unsure += 1,
-                    (Answer::Hit(t), None) => {
+                    (Answer::Hit(t, ..), None) => {
                         panic!(
                             "{precision:?} {}: missed a certain hit at {t}: {r:?}",
                             q.name()
