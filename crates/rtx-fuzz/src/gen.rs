@@ -213,15 +213,8 @@ impl Gen<'_, '_> {
                     format!("{d} = bitcast.u32.f32 {a}")
                 }
                 _ => {
-                    let a = self.any_reg(Ty::U32)?;
-                    format!(
-                        "{d} = mov.i32 {}",
-                        if self.u.arbitrary()? {
-                            a.replace('u', "s")
-                        } else {
-                            "-5".into()
-                        }
-                    )
+                    let a = self.operand(Ty::I32)?;
+                    format!("{d} = mov.i32 {a}")
                 }
             },
             Ty::F32 => match self.u.choose_index(8)? {
