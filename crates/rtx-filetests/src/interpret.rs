@@ -308,8 +308,7 @@ fn run_here(
                             config.time_limit = Some(
                                 val.parse::<f64>()
                                     .ok()
-                                    .and_then(|t| std::time::Duration::try_from_secs_f64(t).ok())
-                                    .filter(|d| !d.is_zero())
+                                    .and_then(rtx_interp::time_limit_from_secs)
                                     .ok_or("bad time_limit (seconds)")?,
                             )
                         }

@@ -46,18 +46,9 @@ fn scene_mesh() -> TriangleMesh {
 }
 
 /// The context of a generated program: its buffers, a geometry group of `scene_mesh`
-/// with one material (closest hit and any hit for ray type 0), the miss program, entry 0.
-fn context(g: &Generated) -> Result<(Context, Vec<BufferHandle>), String> {
-    let module = rtx_reader::parse_and_verify(&g.text).map_err(|e| {
-        format!(
-            "the generator wrote a module that does not verify: {:?}\n{}",
-            e, g.text
-        )
-    })?;
-    context_for(module, g)
-}
-
-/// [`context`] for `module` (the generated module, or what a pass pipeline made of it).
+/// The context of a generated program's `module` (as generated, or what a pass pipeline
+/// made of it): its buffers, a geometry group of `scene_mesh` with one material (closest
+/// hit and any hit for ray type 0), the miss program, entry 0.
 pub fn context_for(
     module: rtx_ir::Verified,
     g: &Generated,
@@ -108,8 +99,8 @@ fn words(b: &[u8]) -> Vec<u32> {
 }
 
 /// Runs `g` on every executor; `Err` describes the first difference.
-pub fn check(g: &Generated) -> Result<(), String> {
-    let (mut ctx, bufs) = context(g)?;
+pub fn check(g: &Generated, module: rtx_ir::Verified) -> Result<(), String> {
+    let (mut ctx, bufs) = context_for(module, g)?;
     let init: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
     let dims = [g.width];
     let interp = ctx.launch(0, &dims).map_err(|e| e.to_string());

@@ -610,3 +610,16 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
         traces,
     })
 }
+
+/// [`generate`] and verify: `None` when `data` is too short for a module, `Err` when the
+/// generated module does not verify (a generator or verifier bug: a finding).
+pub fn generate_verified(data: &[u8]) -> Option<Result<(Generated, rtx_ir::Verified), String>> {
+    let g = generate(data).ok()?;
+    Some(match rtx_reader::parse_and_verify(&g.text) {
+        Ok(v) => Ok((g, v)),
+        Err(e) => Err(format!(
+            "the generator wrote a module that does not verify: {e:?}\n{}",
+            g.text
+        )),
+    })
+}

@@ -54,11 +54,10 @@ pub fn parse(data: &[u8]) -> Result<(), String> {
 
 /// A generated module through the default pipeline; the launch output must not change.
 pub fn passes(data: &[u8]) -> Result<(), String> {
-    let Ok(g) = gen::generate(data) else {
+    let Some(r) = gen::generate_verified(data) else {
         return Ok(());
     };
-    let v = rtx_reader::parse_and_verify(&g.text)
-        .map_err(|e| format!("the generator wrote a module that does not verify: {e:?}"))?;
+    let (g, v) = r?;
     let opts = rtx_passes::Options {
         verify_each: true,
         ..Default::default()
@@ -207,11 +206,10 @@ pub fn mesh(data: &[u8]) -> Result<(), String> {
 
 /// Every program of a generated module through the JIT's compiler.
 pub fn jit(data: &[u8]) -> Result<(), String> {
-    let Ok(g) = gen::generate(data) else {
+    let Some(r) = gen::generate_verified(data) else {
         return Ok(());
     };
-    let v = rtx_reader::parse_and_verify(&g.text)
-        .map_err(|e| format!("the generator wrote a module that does not verify: {e:?}"))?;
+    let (g, v) = r?;
     for (i, p) in v.module().programs.iter().enumerate() {
         if p.kind == rtx_ir::ProgramKind::Exception {
             continue;
@@ -224,8 +222,9 @@ pub fn jit(data: &[u8]) -> Result<(), String> {
 
 /// A generated module on the interpreter and the JIT: bit-identical output.
 pub fn differential(data: &[u8]) -> Result<(), String> {
-    let Ok(g) = gen::generate(data) else {
+    let Some(r) = gen::generate_verified(data) else {
         return Ok(());
     };
-    diff::check(&g).map_err(|e| format!("{e}\n--- program ---\n{}", g.text))
+    let (g, v) = r?;
+    diff::check(&g, v).map_err(|e| format!("{e}\n--- program ---\n{}", g.text))
 }

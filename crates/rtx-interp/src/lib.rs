@@ -165,6 +165,14 @@ pub fn time_limit_message(limit: std::time::Duration, program: &str) -> String {
     )
 }
 
+/// A time limit of `seconds`, if that is a positive, finite number of seconds: the one
+/// reading of `--time-limit`, `[launch] time_limit` and `; config: time_limit=`.
+pub fn time_limit_from_secs(seconds: f64) -> Option<std::time::Duration> {
+    std::time::Duration::try_from_secs_f64(seconds)
+        .ok()
+        .filter(|d| !d.is_zero())
+}
+
 /// How often (in instructions, or in the JIT's block steps) an executor looks at the clock
 /// for `Config::time_limit`: a power of two, so that the check is a mask of the fuel count.
 pub const TIME_CHECK_INTERVAL: u64 = 1 << 12;

@@ -423,15 +423,12 @@ impl<'a> Builder<'a> {
                 self.ctx.config.interp.fuel = f;
             }
             if let Some(t) = l.time_limit {
-                let limit = std::time::Duration::try_from_secs_f64(t)
-                    .ok()
-                    .filter(|d| !d.is_zero())
-                    .ok_or_else(|| {
-                        self.err(
-                            "launch.time_limit",
-                            format!("expected a positive number of seconds, found {t}"),
-                        )
-                    })?;
+                let limit = rtx_interp::time_limit_from_secs(t).ok_or_else(|| {
+                    self.err(
+                        "launch.time_limit",
+                        format!("expected a positive number of seconds, found {t}"),
+                    )
+                })?;
                 self.ctx.config.interp.time_limit = Some(limit);
             }
             if let Some(d) = l.max_depth {

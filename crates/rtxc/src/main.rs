@@ -297,7 +297,6 @@ pub(crate) fn parse_time_limit(s: &str) -> Result<std::time::Duration, String> {
     s.trim()
         .parse::<f64>()
         .ok()
-        .and_then(|t| std::time::Duration::try_from_secs_f64(t).ok())
-        .filter(|d| !d.is_zero())
+        .and_then(rtx_interp::time_limit_from_secs)
         .ok_or_else(|| format!("expected a positive number of seconds, found `{s}`"))
 }
