@@ -230,10 +230,11 @@ fn traversal_visits_only_the_boxes_the_ray_enters() {
 }
 
 /// A tree deeper than the traversal stack's fixed part (64 entries): nested boxes, each
-/// half the size of the one around it, so each level splits one box off. Every box is
-/// still visited once the stack spills to the heap.
+/// 0.9 the size of the one around it, so each level splits about one box off. Every box is
+/// visited. (The stack itself stays shallow here: near children are popped first, so this
+/// does not reach the stack's spill to the heap; mutation testing shows that path unguarded.)
 #[test]
-fn deep_trees_spill_the_traversal_stack() {
+fn deep_trees_visit_every_box() {
     let boxes: Vec<Aabb> = (0..150)
         .map(|i| {
             let s = 1000.0 * 0.9f32.powi(i);
@@ -242,6 +243,21 @@ fn deep_trees_spill_the_traversal_stack() {
         .collect();
     for q in [BuildQuality::Fast, BuildQuality::Sah] {
         let b = Bvh::build(q, boxes.clone());
+        let t = b.bvh.as_ref().unwrap();
+        let mut depth = vec![0usize; t.nodes.len()];
+        for (n, node) in t.nodes.iter().enumerate() {
+            if !node.is_leaf() {
+                let f = node.first_index as usize;
+                depth[f] = depth[n] + 1;
+                depth[f + 1] = depth[n] + 1;
+            }
+        }
+        let deepest = *depth.iter().max().unwrap();
+        assert!(
+            deepest > 64,
+            "{}: the tree is only {deepest} deep",
+            q.name()
+        );
         let r = Ray {
             origin: [-1.0, 1e-6, 1e-6],
             ..along_x(rtx_ir::ScalarType::F64)
