@@ -2,6 +2,7 @@
 //! shown with. Backends never depend on this crate: it exists for tools and tests.
 
 mod lexer;
+mod names;
 mod parser;
 
 pub use parser::{parse, parse_const};

@@ -6,6 +6,7 @@
 //! except that immediates take the type the opcode table gives their position.
 
 use crate::lexer::{describe, lex, Tok, Token};
+use crate::names::{NameKind, Names};
 use crate::Diagnostic;
 use rtx_ir::typing;
 use rtx_ir::*;
@@ -71,71 +72,6 @@ struct Parser {
     /// Byte offset of each program's closing brace, for comments before it.
     ends: Vec<u32>,
     names: Names,
-}
-
-/// Hash indexes of the names declared so far, so that resolving a name costs the same in
-/// a module of 10 declarations and of 10^6 (a linear search per use made parsing
-/// quadratic). The first declaration of a name wins, as `Module::find_*` would find it.
-#[derive(Default)]
-struct Names {
-    structs: HashMap<String, u32>,
-    /// Sweep 0's struct for each struct name token, by its byte offset.
-    struct_at: HashMap<u32, u32>,
-    module: HashMap<(NameKind, String), u32>,
-    /// The current program's registers and blocks.
-    regs: HashMap<String, u32>,
-    blocks: HashMap<String, u32>,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, Hash)]
-enum NameKind {
-    Var,
-    Buffer,
-    Texture,
-    Attr,
-    RayType,
-    Program,
-}
-
-impl Names {
-    /// Indexes the module-level declarations of sweep 1.
-    fn index_declarations(&mut self, m: &Module) {
-        let kinds: [(NameKind, Vec<&str>); 6] = [
-            (
-                NameKind::Var,
-                m.variables.iter().map(|d| d.name.as_str()).collect(),
-            ),
-            (
-                NameKind::Buffer,
-                m.buffers.iter().map(|d| d.name.as_str()).collect(),
-            ),
-            (
-                NameKind::Texture,
-                m.textures.iter().map(|d| d.name.as_str()).collect(),
-            ),
-            (
-                NameKind::Attr,
-                m.attributes.iter().map(|d| d.name.as_str()).collect(),
-            ),
-            (
-                NameKind::RayType,
-                m.ray_types.iter().map(|d| d.name.as_str()).collect(),
-            ),
-            (
-                NameKind::Program,
-                m.programs.iter().map(|d| d.name.as_str()).collect(),
-            ),
-        ];
-        for (kind, names) in kinds {
-            for (i, n) in names.into_iter().enumerate() {
-                self.module.entry((kind, n.to_string())).or_insert(i as u32);
-            }
-        }
-    }
-    fn find(&self, kind: NameKind, name: &str) -> Option<u32> {
-        // A tuple key needs an owned String; the index is built once, looked up often.
-        self.module.get(&(kind, name.to_string())).copied()
-    }
 }
 
 struct Header {
