@@ -182,7 +182,8 @@ impl Bvh {
     /// The box around everything (invalid when empty).
     pub fn bounds(&self) -> Aabb {
         match &self.bvh {
-            Some(b) if !b.nodes.is_empty() => *b.nodes[0].aabb(),
+            // A tree is built only over at least one valid box, so it has a root.
+            Some(b) => *b.nodes[0].aabb(),
             _ => self
                 .boxes
                 .iter()
@@ -260,22 +261,24 @@ impl Bvh {
 }
 
 /// A traversal stack on the machine stack, spilling to the heap only for very deep trees.
-struct Stack {
-    fixed: [u32; 64],
+/// Entries in `spill` always lie above those in `fixed` (it fills only once `fixed` is
+/// full, and empties before `fixed` is popped), so the order is last in, first out.
+struct Stack<T> {
+    fixed: [T; 64],
     len: usize,
-    spill: Vec<u32>,
+    spill: Vec<T>,
 }
 
-impl Stack {
-    fn new() -> Stack {
+impl<T: Copy + Default> Stack<T> {
+    fn new() -> Stack<T> {
         Stack {
-            fixed: [0; 64],
+            fixed: [T::default(); 64],
             len: 0,
             spill: Vec::new(),
         }
     }
     #[inline]
-    fn push(&mut self, x: u32) {
+    fn push(&mut self, x: T) {
         if self.len < self.fixed.len() {
             self.fixed[self.len] = x;
             self.len += 1;
@@ -284,7 +287,7 @@ impl Stack {
         }
     }
     #[inline]
-    fn pop(&mut self) -> Option<u32> {
+    fn pop(&mut self) -> Option<T> {
         if let Some(x) = self.spill.pop() {
             return Some(x);
         }
@@ -530,9 +533,14 @@ fn enter4(
     }
 }
 
+/// [`enter4`] without intrinsics: the version for other targets, and on x86-64 the oracle
+/// that the SSE version is tested against bit for bit.
 #[cfg(not(target_arch = "x86_64"))]
+use enter4_portable as enter4;
+
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
-fn enter4(
+fn enter4_portable(
     n: &Node4,
     org: &[f32; 3],
     inv: &[f32; 3],
@@ -582,17 +590,10 @@ impl Bvh {
         let neg = inv.map(|x| x.is_sign_negative());
         let tmin = ray.tmin as f32;
         // Entries: a node index, or a leaf (count > 0) with its first primitive.
-        let mut stack: Vec<(u32, u32)> = Vec::new();
-        let mut fixed = [(0u32, 0u32); 64];
-        let mut len = 1usize;
-        fixed[0] = (0, 0);
+        let mut stack: Stack<(u32, u32)> = Stack::new();
+        stack.push((0, 0));
         loop {
-            let (child, count) = if let Some(x) = stack.pop() {
-                x
-            } else if len > 0 {
-                len -= 1;
-                fixed[len]
-            } else {
+            let Some((child, count)) = stack.pop() else {
                 return Ok(Flow::Continue);
             };
             if count > 0 {
@@ -621,13 +622,7 @@ impl Bvh {
             }
             for &(_, k) in &order[..m] {
                 let e = (n.child[k], n.count[k]);
-                if e.0 == EMPTY_SLOT {
-                    continue;
-                }
-                if len < fixed.len() && stack.is_empty() {
-                    fixed[len] = e;
-                    len += 1;
-                } else {
+                if e.0 != EMPTY_SLOT {
                     stack.push(e);
                 }
             }

@@ -270,3 +270,319 @@ fn deep_trees_visit_every_box() {
         assert_eq!(visited(&b, &r32).len(), 150, "{}", q.name());
     }
 }
+
+#[test]
+fn the_stack_is_last_in_first_out_and_spills_only_past_its_fixed_part() {
+    let mut s: Stack<u32> = Stack::new();
+    assert_eq!(s.pop(), None);
+    for i in 0..64 {
+        s.push(i);
+    }
+    assert!(s.spill.is_empty(), "64 entries fit on the machine stack");
+    for i in 64..200 {
+        s.push(i);
+    }
+    assert_eq!(s.spill.len(), 136);
+    for i in (0..200).rev() {
+        assert_eq!(s.pop(), Some(i));
+    }
+    assert_eq!(s.pop(), None);
+}
+
+/// A closest-hit search that accepts every primitive at its box's entry distance along
+/// +x or -x: visiting near boxes first, it narrows `tmax` at once and skips the rest.
+fn closest_search_visits(b: &Bvh, ray: &Ray) -> (usize, f64) {
+    struct Search {
+        tmax: f64,
+        visits: usize,
+        x0: f64,
+        dx: f64,
+    }
+    let mut s = Search {
+        tmax: ray.tmax,
+        visits: 0,
+        x0: ray.origin[0],
+        dx: ray.direction[0],
+    };
+    let boxes = &b.boxes;
+    b.traverse(
+        ray,
+        &mut s,
+        |s| s.tmax,
+        |s, p| {
+            s.visits += 1;
+            let bx = &boxes[p as usize];
+            let face = if s.dx > 0.0 { bx.min.x } else { bx.max.x };
+            let t = (face as f64 - s.x0) / s.dx;
+            if t < s.tmax {
+                s.tmax = t;
+            }
+            Ok(Flow::Continue)
+        },
+    )
+    .unwrap();
+    (s.visits, s.tmax)
+}
+
+#[test]
+fn the_nearest_boxes_are_visited_first() {
+    let boxes = unit_boxes(256);
+    for q in [
+        BuildQuality::Fast,
+        BuildQuality::Sah,
+        BuildQuality::SahSplits,
+    ] {
+        let b = Bvh::build(q, boxes.clone());
+        for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+            let fwd = along_x(p);
+            let (n, t) = closest_search_visits(&b, &fwd);
+            assert_eq!(t, 5.0, "{} {p:?}", q.name());
+            assert!(n <= 16, "{} {p:?}: {n} visits forwards", q.name());
+            let back = Ray {
+                origin: [600.0, 0.5, 0.5],
+                direction: [-1.0, 0.0, 0.0],
+                ..fwd
+            };
+            let (n, t) = closest_search_visits(&b, &back);
+            assert_eq!(t, 600.0 - 511.0, "{} {p:?}", q.name());
+            assert!(n <= 16, "{} {p:?}: {n} visits backwards", q.name());
+        }
+    }
+}
+
+/// Boxes flat in x at x = 0 (the only coordinate whose padding is zero) and rays in their
+/// plane or through them at a single distance.
+#[test]
+fn flat_boxes_are_entered_by_rays_in_their_plane_and_across_it() {
+    let boxes = vec![
+        bx([0.0, 0.0, 0.0], [0.0, 1.0, 1.0]),
+        bx([0.0, 3.0, 0.0], [0.0, 4.0, 1.0]),
+    ];
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+            let in_plane = Ray {
+                origin: [0.0, 0.5, -5.0],
+                direction: [0.0, 0.0, 1.0],
+                ..along_x(p)
+            };
+            assert_eq!(
+                visited(&b, &in_plane),
+                [0],
+                "{} {p:?}: in the plane",
+                q.name()
+            );
+            let beside = Ray {
+                origin: [1e-3, 0.5, -5.0],
+                ..in_plane
+            };
+            assert!(
+                visited(&b, &beside).is_empty(),
+                "{} {p:?}: beside",
+                q.name()
+            );
+            let across = Ray {
+                origin: [-5.0, 0.5, 0.5],
+                direction: [1.0, 0.0, 0.0],
+                ..in_plane
+            };
+            assert_eq!(visited(&b, &across), [0], "{} {p:?}: across", q.name());
+        }
+    }
+}
+
+/// A ray with a zero (or negative zero) direction component whose origin lies exactly on a
+/// box's face: the slab test sees 0 x infinity there, and the ray is inside that slab.
+#[test]
+fn rays_along_a_face_are_inside_its_slab() {
+    let boxes = vec![bx([1.0, 0.0, 0.0], [2.0, 1.0, 1.0])];
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        let grown = pad_box(&boxes[0]);
+        for face in [grown.min.x, grown.max.x] {
+            for dx in [0.0, -0.0] {
+                for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+                    let r = Ray {
+                        origin: [face as f64, 0.5, -5.0],
+                        direction: [dx, 0.0, 1.0],
+                        ..along_x(p)
+                    };
+                    assert_eq!(
+                        visited(&b, &r),
+                        [0],
+                        "{} {p:?} x = {face} dx = {dx}",
+                        q.name()
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Rays that pass a box closely enter it only when they touch it: through a corner (which
+/// rounding in the slab test could miss without the boxes' padding) and not beside it.
+#[test]
+fn rays_through_corners_enter_and_rays_beside_do_not() {
+    let boxes = vec![bx([0.25, 0.5, 1.0], [1.75, 1.5, 3.0])];
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut unit = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        let bb = boxes[0];
+        for i in 0..2000 {
+            let corner = [
+                if i & 1 == 0 { bb.min.x } else { bb.max.x } as f64,
+                if i & 2 == 0 { bb.min.y } else { bb.max.y } as f64,
+                if i & 4 == 0 { bb.min.z } else { bb.max.z } as f64,
+            ];
+            let origin = [
+                unit() * 20.0 - 10.0,
+                unit() * 20.0 - 10.0,
+                -10.0 - unit() * 10.0,
+            ];
+            let direction = [0, 1, 2].map(|a| corner[a] - origin[a]);
+            for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+                let r = Ray {
+                    origin,
+                    direction,
+                    ..along_x(p)
+                };
+                assert_eq!(
+                    visited(&b, &r),
+                    [0],
+                    "{} {p:?}: through corner {r:?}",
+                    q.name()
+                );
+            }
+        }
+        // Diagonally over the box's top (y = 1.5), at least 0.125 above it: it never enters.
+        for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+            let past = Ray {
+                origin: [-1.0, 1.9, 2.0],
+                direction: [1.0, -0.1, 0.0],
+                ..along_x(p)
+            };
+            assert!(visited(&b, &past).is_empty(), "{} {p:?}", q.name());
+        }
+    }
+}
+
+#[test]
+fn the_sse_slab_test_matches_the_portable_one_bit_for_bit() {
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut f = move |scale: f32| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        ((seed >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
+    };
+    let specials = [0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN];
+    for i in 0..20_000 {
+        let mut n = Node4::EMPTY;
+        for slot in 0..(i % 4 + 1) {
+            let lo = [f(10.0), f(10.0), f(10.0)];
+            let size = [f(3.0).abs(), f(3.0).abs(), f(3.0).abs()];
+            let b = bx(lo, [0, 1, 2].map(|a| lo[a] + size[a]));
+            n.set(slot, &b, slot as u32, 0);
+        }
+        let org = [f(20.0), f(20.0), f(20.0)];
+        let mut dir = [f(1.0), f(1.0), f(1.0)];
+        if i % 7 == 0 {
+            dir[i % 3] = specials[i / 7 % specials.len()];
+        }
+        let inv = dir.map(|d| 1.0 / d);
+        let neg = inv.map(|x| x.is_sign_negative());
+        let (tmin, tmax) = (f(1.0).abs(), [f(50.0).abs(), f32::INFINITY][i % 2]);
+        let (e0, m0) = enter4(&n, &org, &inv, &neg, tmin, tmax);
+        let (e1, m1) = enter4_portable(&n, &org, &inv, &neg, tmin, tmax);
+        assert_eq!(m0, m1, "{i}: mask");
+        for k in 0..4 {
+            assert_eq!(e0[k].to_bits(), e1[k].to_bits(), "{i}: slot {k} entry");
+        }
+    }
+    // Some rays enter and some do not: the comparison is not of two constant answers.
+    let mut n = Node4::EMPTY;
+    n.set(0, &bx([0.0; 3], [1.0; 3]), 0, 1);
+    n.set(2, &bx([0.0, 5.0, 0.0], [1.0, 6.0, 1.0]), 1, 1);
+    let org = [-1.0, 0.5, 0.5];
+    let inv = [1.0, f32::INFINITY, f32::INFINITY];
+    let (e, m) = enter4_portable(&n, &org, &inv, &[false; 3], 0.0, 100.0);
+    assert_eq!((m, e[0]), (0b0001, 1.0));
+}
+
+/// Pre-splitting: a box far larger than the average is halved along its longest axis at
+/// most four times (16 pieces), and stops once a piece is within 8x the average area.
+#[test]
+fn spatial_splits_halve_large_boxes_up_to_four_times() {
+    let count = |small: usize, long: f32| {
+        let mut boxes = unit_boxes(small);
+        boxes.push(bx([0.0, 5.0, 0.0], [long, 6.0, 1.0]));
+        let b = Bvh::build(BuildQuality::SahSplits, boxes);
+        let t = b.bvh.as_ref().unwrap();
+        let pieces = t
+            .primitive_indices
+            .iter()
+            .filter(|&&p| p as usize == small)
+            .count();
+        let total = t.primitive_indices.len();
+        (pieces, total - pieces)
+    };
+    // Unit cubes have half area 3; a 100 x 1 x 1 box 201, over 8x the average (4.96) until
+    // it is 12.5 long (26): three halvings.
+    assert_eq!(count(100, 100.0), (8, 100));
+    // 1e5 long among 1,000 cubes: still over 8x the average after four halvings.
+    assert_eq!(count(1000, 1e5), (16, 1000));
+    // A box within the bound is not split.
+    assert_eq!(count(100, 10.0), (1, 100));
+}
+
+#[test]
+fn wide_nodes_take_four_children() {
+    let b = Bvh::build(BuildQuality::Sah, unit_boxes(64));
+    let root = &b.wide[0];
+    assert!(
+        root.child.iter().all(|&c| c != EMPTY_SLOT),
+        "{:?}",
+        root.child
+    );
+    let full = b
+        .wide
+        .iter()
+        .filter(|n| n.child.iter().all(|&c| c != EMPTY_SLOT))
+        .count();
+    assert!(
+        full * 2 > b.wide.len(),
+        "{full} of {} nodes are full",
+        b.wide.len()
+    );
+}
+
+/// f64 rays keep their precision through traversal: an origin 1e7 away from a box 1e-3
+/// wide, which rounding to f32 (an ulp of 1 there) would move off the box.
+#[test]
+fn f64_rays_far_from_the_origin_keep_their_precision() {
+    let boxes: Vec<Aabb> = (0..8)
+        .map(|i| {
+            let x = i as f32 * 0.01;
+            bx([x, 0.0, 0.0], [x + 1e-3, 1e-3, 1e-3])
+        })
+        .collect();
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        for i in 0..8 {
+            let target = [i as f64 * 0.01 + 5e-4, 5e-4, 5e-4];
+            let origin = [1e7 + 0.3, 1e7 + 0.3, 0.7];
+            let r = Ray {
+                origin,
+                direction: [0, 1, 2].map(|a| target[a] - origin[a]),
+                ..along_x(rtx_ir::ScalarType::F64)
+            };
+            assert!(visited(&b, &r).contains(&i), "{} box {i}", q.name());
+        }
+    }
+}

@@ -306,4 +306,115 @@ mod tests {
             );
         }
     }
+
+    /// The shear's z axis is the direction's largest component; ties go to the later axis
+    /// (z over y over x), a fixed rule so that every executor shears alike.
+    #[test]
+    fn axes_take_the_largest_component_and_refuse_zero_or_non_finite_directions() {
+        assert_eq!(axes([3.0, -1.0, 2.0]), Some([1, 2, 0]));
+        assert_eq!(axes([0.5, -4.0, 2.0]), Some([0, 2, 1]));
+        assert_eq!(
+            axes([0.5, 1.0, -2.0]),
+            Some([1, 0, 2]),
+            "z backwards swaps x and y"
+        );
+        assert_eq!(axes([1.0, 1.0, 0.0]), Some([2, 0, 1]));
+        assert_eq!(axes([1.0, 0.0, 1.0]), Some([0, 1, 2]));
+        assert_eq!(axes([0.0, 1.0, 1.0]), Some([0, 1, 2]));
+        assert_eq!(axes([1.0, 1.0, 1.0]), Some([0, 1, 2]));
+        assert_eq!(axes([0.0; 3]), None);
+        assert_eq!(axes([f64::INFINITY, 0.0, 0.0]), None);
+        assert_eq!(axes([0.0, 1.0, f64::NAN]), None);
+        assert_eq!(axes([0.0, 0.0, -0.0]), None);
+    }
+
+    /// Rays exactly through an edge or a vertex hit (the edge functions are exactly zero
+    /// there), whatever the winding, in both precisions; just outside, they miss.
+    #[test]
+    fn edges_and_vertices_are_part_of_the_triangle() {
+        let ccw = [[0.0f32, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]];
+        let cw = [ccw[0], ccw[2], ccw[1]];
+        let on = [
+            [0.5, 0.0],
+            [0.0, 0.5],
+            [0.5, 0.5],
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [0.0, 1.0],
+        ];
+        let off = [
+            [0.5, -1e-3],
+            [-1e-3, 0.5],
+            [0.5, 0.5 + 1e-3],
+            [1.0 + 1e-3, 0.0],
+        ];
+        for tri in [ccw, cw] {
+            let t64 = tri.map(|p| p.map(|x| x as f64));
+            for (points, hits) in [(&on[..], true), (&off[..], false)] {
+                for &[x, y] in points {
+                    let h = intersect_f32([x, y, 0.0], [0.0, 0.0, 1.0], tri, 0.0, 9.0);
+                    assert_eq!(h.map(|h| h.t), hits.then_some(1.0), "f32 {x} {y} {tri:?}");
+                    let o = [x as f64, y as f64, 2.0];
+                    let h = intersect_f64(o, [0.0, 0.0, -1.0], t64, 0.0, 9.0);
+                    assert_eq!(h.map(|h| h.t), hits.then_some(1.0), "f64 {x} {y} {tri:?}");
+                }
+            }
+        }
+    }
+
+    /// An edge function whose two f32 products round to the same value, though they differ
+    /// by 2^-46: f32 says the ray is on the edge, exact arithmetic says it passes just
+    /// outside. The f64 recomputation decides, so only the triangle on the ray's side of
+    /// the edge is hit, whichever edge function (u, v or w) it is.
+    #[test]
+    fn an_edge_function_rounded_to_zero_is_decided_in_f64() {
+        let e = 2f32.powi(-23);
+        let b = [1.0, 1.0 + e, 1.0];
+        let c = [-(1.0 + e), -(1.0 + 2.0 * e), 1.0];
+        let away = [-1.0, 1.0, 1.0]; // on the side of bc that the ray misses
+        let near = [1.0, -1.0, 1.0]; // on the side it passes
+        let (o, d) = ([0.0f32; 3], [0.0, 0.0, 1.0]);
+        // The premise: in f32 both products are the same, exactly they are not.
+        assert_eq!(c[0] * b[1], c[1] * b[0]);
+        assert!((c[0] as f64) * (b[1] as f64) < (c[1] as f64) * (b[0] as f64));
+        for tri in [[away, b, c], [b, c, away], [c, away, b]] {
+            assert_eq!(intersect_f32(o, d, tri, 0.0, 9.0), None, "{tri:?}");
+            let t64 = tri.map(|p| p.map(|x| x as f64));
+            assert_eq!(
+                intersect_f64([0.0; 3], [0.0, 0.0, 1.0], t64, 0.0, 9.0),
+                None
+            );
+        }
+        for tri in [[near, c, b], [c, b, near], [b, near, c]] {
+            assert!(intersect_f32(o, d, tri, 0.0, 9.0).is_some(), "{tri:?}");
+            let t64 = tri.map(|p| p.map(|x| x as f64));
+            assert!(intersect_f64([0.0; 3], [0.0, 0.0, 1.0], t64, 0.0, 9.0).is_some());
+        }
+    }
+
+    #[test]
+    fn brute_force_finds_the_closest_hit_and_keeps_the_lower_index_on_ties() {
+        let mut mesh = crate::TriangleMesh::default();
+        for z in [5.0f32, 2.0, 2.0, 3.0] {
+            let b = mesh.vertices.len() as u32;
+            mesh.vertices
+                .extend([[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]);
+            mesh.indices.push([b, b + 1, b + 2]);
+        }
+        for precision in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
+            let ray = rtx_interp::Ray {
+                origin: [0.0; 3],
+                direction: [0.0, 0.0, 1.0],
+                tmin: 0.0,
+                tmax: f64::INFINITY,
+                ray_type: 0,
+                precision,
+            };
+            assert_eq!(
+                brute_force_closest(&mesh, &ray),
+                Some((2.0, 1)),
+                "{precision:?}"
+            );
+        }
+    }
 }
