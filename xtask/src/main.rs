@@ -7,6 +7,9 @@
 //!   cargo-mutants over one area's files, running the tests that guard it (the JIT's code
 //!   generator and host calls; traversal and the triangle test; the interpreter's
 //!   arithmetic). `--shard K/N` runs a bounded sample. Results in `mutants.out/`.
+//! - `mutants changed [BASE] [--max N]`: the mutants on the lines of the areas' files that
+//!   changed since BASE (default `HEAD~1`), at most N of them (default 40, an even sample
+//!   beyond); what CI runs. Known equivalent mutants are excluded in `.cargo/mutants.toml`.
 //! - `fuzz TARGET|all [--seconds N] [--stable] [--seed S]`: runs fuzz targets (the
 //!   `rtx-fuzz` crate) for N seconds each: with libFuzzer (`cargo +nightly fuzz run`) where a
 //!   nightly toolchain with cargo-fuzz is installed, else (or with `--stable`) with the
@@ -177,16 +180,36 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
 ];
 
 fn mutants(args: &[String]) -> bool {
+    if args.first().is_some_and(|a| a == "changed") {
+        return mutants_changed(&args[1..]);
+    }
     let Some(area) = MUTANT_AREAS
         .iter()
         .find(|a| args.first().is_some_and(|x| x == a.0))
     else {
         eprintln!(
-            "usage: cargo xtask mutants {} [--shard K/N] [-- ARGS] (needs `cargo install cargo-mutants`)",
+            "usage: cargo xtask mutants {}|changed [--shard K/N] [-- ARGS] (needs `cargo install cargo-mutants`)",
             MUTANT_AREAS.iter().map(|a| a.0).collect::<Vec<_>>().join("|")
         );
         return false;
     };
+    let rest = &args[1..];
+    let (ours, extra) = match rest.iter().position(|a| a == "--") {
+        Some(i) => (&rest[..i], &rest[i + 1..]),
+        None => (rest, &[][..]),
+    };
+    let mut c = mutants_command(area);
+    if let Some(i) = ours.iter().position(|a| a == "--shard") {
+        if let Some(k) = ours.get(i + 1) {
+            c.args(["--shard", k]);
+        }
+    }
+    c.args(extra);
+    c.status().is_ok_and(|s| s.success())
+}
+
+/// `cargo mutants` over one area: its files, and the packages whose tests guard them.
+fn mutants_command(area: &(&str, &[&str], &[&str])) -> Command {
     let mut c = Command::new("cargo");
     c.args(["mutants", "--no-shuffle", "-j", "1"]);
     for f in area.1 {
@@ -195,16 +218,89 @@ fn mutants(args: &[String]) -> bool {
     for p in area.2 {
         c.args(["--test-package", p]);
     }
-    let rest = &args[1..];
-    let (ours, extra) = match rest.iter().position(|a| a == "--") {
-        Some(i) => (&rest[..i], &rest[i + 1..]),
-        None => (rest, &[][..]),
+    c
+}
+
+/// Mutation testing of what changed: for each area, the mutants on lines of its files that
+/// differ from the base revision, capped by an even sample so that CI's time stays bounded.
+fn mutants_changed(args: &[String]) -> bool {
+    let max: usize = match args.iter().position(|a| a == "--max") {
+        Some(i) => match args.get(i + 1).and_then(|n| n.parse().ok()) {
+            Some(n) if n > 0 => n,
+            _ => {
+                eprintln!("--max takes a positive count");
+                return false;
+            }
+        },
+        None => 40,
     };
-    if let Some(i) = ours.iter().position(|a| a == "--shard") {
-        if let Some(k) = ours.get(i + 1) {
-            c.args(["--shard", k]);
+    let base = args
+        .first()
+        .filter(|a| !a.starts_with("--"))
+        .map_or("HEAD~1", |s| s.as_str());
+    let mut ok = true;
+    for area in MUTANT_AREAS {
+        let diff = Command::new("git")
+            .args(["diff", "-U0", base, "--"])
+            .args(area.1)
+            .output();
+        let diff = match diff {
+            Ok(o) if o.status.success() => o.stdout,
+            _ => {
+                eprintln!("mutants: `git diff {base}` failed (a shallow clone?)");
+                return false;
+            }
+        };
+        if diff.is_empty() {
+            println!("mutants {}: no change since {base}", area.0);
+            continue;
         }
+        let path = std::env::temp_dir().join(format!("rtx-mutants-{}.diff", area.0));
+        if std::fs::write(&path, &diff).is_err() {
+            eprintln!("mutants: cannot write {}", path.display());
+            return false;
+        }
+        let listed = mutants_command(area)
+            .arg("--in-diff")
+            .arg(&path)
+            .arg("--list")
+            .output();
+        let count = match listed {
+            Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).lines().count(),
+            _ => {
+                eprintln!("mutants: `cargo mutants --list` failed (is cargo-mutants installed?)");
+                return false;
+            }
+        };
+        if count == 0 {
+            println!(
+                "mutants {}: the change since {base} makes no mutants",
+                area.0
+            );
+            continue;
+        }
+        let shards = count.div_ceil(max);
+        println!(
+            "mutants {}: {count} mutants in the change since {base}; testing {}",
+            area.0,
+            if shards > 1 {
+                format!("every {shards}th (shard 0/{shards})")
+            } else {
+                "all".into()
+            }
+        );
+        let mut c = mutants_command(area);
+        c.arg("--in-diff").arg(&path);
+        c.args(["-o", &format!("mutants.out.{}", area.0)]);
+        if shards > 1 {
+            c.args([
+                "--shard",
+                &format!("0/{shards}"),
+                "--sharding",
+                "round-robin",
+            ]);
+        }
+        ok &= c.status().is_ok_and(|s| s.success());
     }
-    c.args(extra);
-    c.status().is_ok_and(|s| s.success())
+    ok
 }

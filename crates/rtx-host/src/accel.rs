@@ -179,17 +179,13 @@ impl Bvh {
         true
     }
 
-    /// The box around everything (invalid when empty).
+    /// The box around every valid primitive box (invalid when there is none): exact, not
+    /// grown as the nodes are (a parent structure grows its own nodes).
     pub fn bounds(&self) -> Aabb {
-        match &self.bvh {
-            // A tree is built only over at least one valid box, so it has a root.
-            Some(b) => *b.nodes[0].aabb(),
-            _ => self
-                .boxes
-                .iter()
-                .filter(|b| valid(b))
-                .fold(Aabb::INVALID, |a, b| a.union(b)),
-        }
+        self.boxes
+            .iter()
+            .filter(|b| valid(b))
+            .fold(Aabb::INVALID, |a, b| a.union(b))
     }
 
     /// Visits the primitives whose boxes `ray` enters before `tmax(cx)`, nearest box first,

@@ -586,3 +586,20 @@ fn f64_rays_far_from_the_origin_keep_their_precision() {
         }
     }
 }
+
+#[test]
+fn bounds_are_the_exact_union_of_the_valid_boxes() {
+    let mut boxes = unit_boxes(5);
+    boxes.push(bx([1.0, 1.0, 1.0], [0.0, 0.0, 0.0]));
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        let u = b.bounds();
+        assert_eq!(
+            (u.min, u.max),
+            (Vec3A::ZERO, Vec3A::new(9.0, 1.0, 1.0)),
+            "{}",
+            q.name()
+        );
+    }
+    assert!(!valid(&Bvh::build(BuildQuality::Sah, Vec::new()).bounds()));
+}
