@@ -1550,3 +1550,7 @@ pub fn build(
     g.b.finalize(target);
     Ok((g.sites, g.printfs))
 }
+
+#[cfg(test)]
+#[path = "codegen_tests.rs"]
+mod tests;

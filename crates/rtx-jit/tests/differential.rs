@@ -921,7 +921,11 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
             [bit(a == b), bit(a != b), bit(fa == fb), bit(fa != fb)],
             "eq/ne {fa} {fb}"
         );
-        assert_eq!(&row(4)[..2], [bit(sa == sb), bit(sa != sb)]);
+        assert_eq!(
+            row(4),
+            [bit(sa == sb), bit(sa != sb), bit(sa != sb) * u32::MAX, a],
+            "i32 eq/ne, pred constants {a:#x} {b:#x}"
+        );
         let canon = |v: f32| if v.is_nan() { 0x7fc0_0000 } else { v.to_bits() };
         assert_eq!(
             &r[x * 4..][..4],

@@ -1,0 +1,139 @@
+//! Unit tests of the code generator's static decisions (mutation testing found these
+//! unguarded: a wrong answer there only costs speed, or is applied by a path the
+//! differential tests do not reach).
+
+use super::*;
+
+const MODULE: &str = r#"
+struct P {
+    c: f32x3,
+    n: u32,
+    hit: pred,
+    far: f64,
+}
+
+ray_type shadow = 0, P
+
+any_hit @shadow payload P {
+entry:
+    st.payload.f32x3 c, <0.0, 0.125, -2.0>
+    st.payload.u32 n, 7
+    terminate_ray
+}
+
+any_hit @only_terminates payload P {
+entry:
+    terminate_ray
+}
+
+any_hit @ignores payload P {
+entry:
+    st.payload.u32 n, 7
+    ignore_intersection
+}
+
+any_hit @stores_a_register payload P {
+    reg %x: u32
+entry:
+    %x = add.u32 3, 4
+    st.payload.u32 n, %x
+    terminate_ray
+}
+
+any_hit @stores_a_pred payload P {
+entry:
+    st.payload.pred hit, true
+    terminate_ray
+}
+
+any_hit @stores_an_f64 payload P {
+entry:
+    st.payload.f64 far, 1.0
+    terminate_ray
+}
+
+any_hit @two_blocks payload P {
+entry:
+    bra next
+next:
+    st.payload.u32 n, 7
+    terminate_ray
+}
+
+closest_hit @not_any_hit payload P {
+entry:
+    st.payload.u32 n, 7
+    ret
+}
+"#;
+
+fn module() -> Module {
+    rtx_reader::parse_and_verify(MODULE)
+        .unwrap_or_else(|e| panic!("{e:?}"))
+        .module()
+        .clone()
+}
+
+fn constant(m: &Module, name: &str) -> Option<Vec<(usize, u32)>> {
+    let p = m.programs.iter().find(|p| p.name == name).unwrap();
+    constant_any_hit(m, p)
+}
+
+#[test]
+fn a_constant_any_hit_program_is_the_payload_words_it_stores() {
+    let m = module();
+    assert_eq!(
+        constant(&m, "shadow"),
+        Some(vec![
+            (0, 0.0f32.to_bits()),
+            (1, 0.125f32.to_bits()),
+            (2, (-2.0f32).to_bits()),
+            (3, 7),
+        ])
+    );
+    assert_eq!(constant(&m, "only_terminates"), Some(vec![]));
+    for name in [
+        "ignores",
+        "stores_a_register",
+        "stores_a_pred",
+        "stores_an_f64",
+        "two_blocks",
+        "not_any_hit",
+    ] {
+        assert_eq!(constant(&m, name), None, "{name}");
+    }
+}
+
+#[test]
+fn components_are_the_32_bit_words_of_a_type() {
+    let m = module();
+    let f32x3 = Type::Vector(ScalarType::F32, 3);
+    assert_eq!(components(&m, f32x3), Some(vec![ScalarType::F32; 3]));
+    assert_eq!(
+        components(&m, Type::Scalar(ScalarType::Pred)),
+        Some(vec![ScalarType::Pred])
+    );
+    assert_eq!(components(&m, Type::Vector(ScalarType::F64, 2)), None);
+    assert_eq!(components(&m, Type::Scalar(ScalarType::U64)), None);
+    assert_eq!(components(&m, Type::Node), Some(vec![ScalarType::U32]));
+    // The struct holds an f64: not representable.
+    assert_eq!(
+        components(&m, Type::Struct(m.programs[0].payload.unwrap())),
+        None
+    );
+}
+
+/// The frame: one slab per register component, then the PCs, then 16 scratch slabs, packed
+/// without overlap or gaps (the frame is allocated per lane group, so its size is the
+/// cache footprint of a group).
+#[test]
+fn the_frame_packs_registers_pcs_and_scratch() {
+    let m = module();
+    let prog = |name: &str| m.programs.iter().find(|p| p.name == name).unwrap();
+    let l = layout(&m, prog("shadow")).unwrap();
+    assert!(l.regs.is_empty());
+    assert_eq!((l.pcs, l.scratch, l.size), (0, SLAB, 17 * SLAB));
+    let l = layout(&m, prog("stores_a_register")).unwrap();
+    assert_eq!(l.regs, vec![vec![(0, ScalarType::U32)]]);
+    assert_eq!((l.pcs, l.scratch, l.size), (SLAB, 2 * SLAB, 18 * SLAB));
+}
