@@ -562,28 +562,33 @@ fn wide_nodes_take_four_children() {
     );
 }
 
-/// f64 rays keep their precision through traversal: an origin 1e7 away from a box 1e-3
-/// wide, which rounding to f32 (an ulp of 1 there) would move off the box.
+/// f64 rays are culled in f64: a ray from 1e7 away (direction components of 1e7) aimed at
+/// a box 1e-3 wide. f32's conservative slab test grows each exit by about 2e-7 of the
+/// distance, 5 units here, so an f32 ray also visits the box 2 units along; in f64 only
+/// the one it hits is visited.
 #[test]
-fn f64_rays_far_from_the_origin_keep_their_precision() {
+fn f64_rays_are_culled_in_f64() {
     let boxes: Vec<Aabb> = (0..8)
         .map(|i| {
-            let x = i as f32 * 0.01;
+            let x = i as f32 * 2.0;
             bx([x, 0.0, 0.0], [x + 1e-3, 1e-3, 1e-3])
         })
         .collect();
     for q in BuildQuality::ALL {
         let b = Bvh::build(q, boxes.clone());
-        for i in 0..8 {
-            let target = [i as f64 * 0.01 + 5e-4, 5e-4, 5e-4];
-            let origin = [1e7 + 0.3, 1e7 + 0.3, 0.7];
-            let r = Ray {
-                origin,
-                direction: [0, 1, 2].map(|a| target[a] - origin[a]),
-                ..along_x(rtx_ir::ScalarType::F64)
-            };
-            assert!(visited(&b, &r).contains(&i), "{} box {i}", q.name());
-        }
+        let target = [5e-4; 3];
+        let origin = [1e7 + 0.3, -1e7 + 0.3, 0.7];
+        let r = Ray {
+            origin,
+            direction: [0, 1, 2].map(|a| target[a] - origin[a]),
+            ..along_x(rtx_ir::ScalarType::F64)
+        };
+        assert_eq!(visited(&b, &r), [0], "{}", q.name());
+        let r32 = Ray {
+            precision: rtx_ir::ScalarType::F32,
+            ..r
+        };
+        assert!(visited(&b, &r32).contains(&0), "{}", q.name());
     }
 }
 
