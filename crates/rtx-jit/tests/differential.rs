@@ -464,8 +464,9 @@ fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
         // Lane 3 (x = 1.5) hits the floor under the roof; its up ray meets the roof.
         let v = ctx.buffer_get(bufs[0], [3, 0, 0]).unwrap();
         match program {
-            // Ignored (+10), then the sky (+1 for ray type 1), then the floor's hit (+1).
-            "pass" => assert_eq!(v.lanes()[3], Scalar::F32(12.0)),
+            // Ignored (+10), then the sky (+1 for ray type 1), then the floor's hit (+1);
+            // the raygen adds what it kept across the trace: 100 for an odd lane, x = 1.5.
+            "pass" => assert_eq!(v.lanes()[3], Scalar::F32(113.5)),
             // Stopped at the roof, whose closest hit then writes (0.25, 0, 0), plus the
             // floor's base (0.25).
             _ => assert_eq!(v.lanes()[0], Scalar::F32(0.5)),
