@@ -7,9 +7,10 @@
 //!   cargo-mutants over one area's files, running the tests that guard it (the JIT's code
 //!   generator and host calls; traversal and the triangle test; the interpreter's
 //!   arithmetic). `--shard K/N` runs a bounded sample. Results in `mutants.out/`.
-//! - `mutants changed [BASE] [--max N]`: the mutants on the lines of the areas' files that
-//!   changed since BASE (default `HEAD~1`), at most N of them (default 40, an even sample
-//!   beyond); what CI runs. Known equivalent mutants are excluded in `.cargo/mutants.toml`.
+//! - `mutants changed [BASE] [--max N] [-- ARGS]`: the mutants on the lines of the areas'
+//!   files that changed since BASE (default `HEAD~1`), at most N per area (default 40, an
+//!   even sample beyond); what CI runs. Known equivalent mutants are excluded in
+//!   `.cargo/mutants.toml`, each with its reason.
 //! - `fuzz TARGET|all [--seconds N] [--stable] [--seed S]`: runs fuzz targets (the
 //!   `rtx-fuzz` crate) for N seconds each: with libFuzzer (`cargo +nightly fuzz run`) where a
 //!   nightly toolchain with cargo-fuzz is installed, else (or with `--stable`) with the
@@ -224,6 +225,10 @@ fn mutants_command(area: &(&str, &[&str], &[&str])) -> Command {
 /// Mutation testing of what changed: for each area, the mutants on lines of its files that
 /// differ from the base revision, capped by an even sample so that CI's time stays bounded.
 fn mutants_changed(args: &[String]) -> bool {
+    let (args, extra) = match args.iter().position(|a| a == "--") {
+        Some(i) => (&args[..i], &args[i + 1..]),
+        None => (args, &[][..]),
+    };
     let max: usize = match args.iter().position(|a| a == "--max") {
         Some(i) => match args.get(i + 1).and_then(|n| n.parse().ok()) {
             Some(n) if n > 0 => n,
@@ -292,6 +297,7 @@ fn mutants_changed(args: &[String]) -> bool {
         let mut c = mutants_command(area);
         c.arg("--in-diff").arg(&path);
         c.args(["-o", &format!("mutants.out.{}", area.0)]);
+        c.args(extra);
         if shards > 1 {
             c.args([
                 "--shard",

@@ -137,3 +137,38 @@ fn the_frame_packs_registers_pcs_and_scratch() {
     assert_eq!(l.regs, vec![vec![(0, ScalarType::U32)]]);
     assert_eq!((l.pcs, l.scratch, l.size), (SLAB, 2 * SLAB, 18 * SLAB));
 }
+
+/// Without Transform nodes in the scene, `xform` is compiled as a copy: the matrices are
+/// never loaded (the transform elision of the paper's section 6, done in the backend).
+#[test]
+fn xform_is_a_copy_when_the_scene_has_no_transforms() {
+    let v = rtx_reader::parse_and_verify(
+        r#"
+struct P { c: f32x3 }
+ray_type r = 0, P
+closest_hit @ch payload P {
+    reg %v: f32x3
+entry:
+    %v = xform.f32x3 point_to_world, <1.0, 2.0, 3.0>
+    st.payload.f32x3 c, %v
+    ret
+}
+"#,
+    )
+    .unwrap_or_else(|e| panic!("{e:?}"));
+    let p = v
+        .module()
+        .programs
+        .iter()
+        .position(|p| p.name == "ch")
+        .unwrap();
+    let p = rtx_ir::ProgId::new(p);
+    let with = crate::compile_with(&v, p, false).unwrap();
+    let without = crate::compile_with(&v, p, true).unwrap();
+    assert!(
+        without.clif_insts + 24 <= with.clif_insts,
+        "{} instructions without transforms, {} with",
+        without.clif_insts,
+        with.clif_insts
+    );
+}
