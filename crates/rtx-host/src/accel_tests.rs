@@ -440,11 +440,23 @@ fn rays_through_corners_enter_and_rays_beside_do_not() {
                 if i & 2 == 0 { bb.min.y } else { bb.max.y } as f64,
                 if i & 4 == 0 { bb.min.z } else { bb.max.z } as f64,
             ];
-            let origin = [
-                unit() * 20.0 - 10.0,
-                unit() * 20.0 - 10.0,
-                -10.0 - unit() * 10.0,
-            ];
+            // Near origins anywhere; far ones on whole numbers, so that the ray is the same
+            // in f32 and passes exactly through the corner, and the slab test's rounding
+            // (relative to the distance) dwarfs the boxes' padding (relative to their
+            // coordinates): only Ize's bound keeps these rays in.
+            let origin = if i % 16 < 8 {
+                [
+                    unit() * 20.0 - 10.0,
+                    unit() * 20.0 - 10.0,
+                    -10.0 - unit() * 10.0,
+                ]
+            } else {
+                [
+                    (unit() * 2000.0 - 1000.0).round(),
+                    (unit() * 2000.0 - 1000.0).round(),
+                    (-1000.0 - unit() * 1000.0).round(),
+                ]
+            };
             let direction = [0, 1, 2].map(|a| corner[a] - origin[a]);
             for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
                 let r = Ray {

@@ -878,7 +878,9 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
     let init: Vec<u32> = pairs.iter().flat_map(|p| [p[0]; 3]).collect();
     ctx.buffer(counters).write_u32s(&init).unwrap();
     let index = ctx.create_buffer(u(4), &[n, 1, 2]).unwrap();
+    let ints = ctx.create_buffer(u(4), &[n, 2]).unwrap();
     for (name, b) in [
+        ("ints", ints),
         ("cmps", cmps),
         ("rounds", rounds),
         ("olds", olds),
@@ -887,15 +889,20 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
     ] {
         ctx.set(Object::Context, name, b).unwrap();
     }
-    compare(&mut ctx, &[cmps, rounds, olds, counters, index], &[n, 1, 2]);
+    compare(
+        &mut ctx,
+        &[cmps, rounds, olds, counters, index, ints],
+        &[n, 1, 2],
+    );
     // What the last executor left, against Rust.
     let words = |b| words(&ctx.buffer(b).map().clone());
-    let (c, r, o, k, ix) = (
+    let (c, r, o, k, ix, is) = (
         words(cmps),
         words(rounds),
         words(olds),
         words(counters),
         words(index),
+        words(ints),
     );
     let bit = |p: bool| p as u32;
     for (x, &[a, b]) in pairs.iter().enumerate() {
@@ -940,6 +947,17 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
         );
         assert_eq!(&o[x * 4..][..3], [a, a, a], "atomics return the old value");
         assert_eq!(&k[x * 3..][..3], [a.wrapping_add(b), a.min(b), a.max(b)]);
+        let int_row = |y: usize| &is[(y * n as usize + x) * 4..][..4];
+        assert_eq!(
+            int_row(0),
+            [a.min(b), a.max(b), sa.min(sb) as u32, sa.max(sb) as u32],
+            "min/max {a:#x} {b:#x}"
+        );
+        assert_eq!(
+            int_row(1),
+            [a | b, a & b, a ^ b, sa.wrapping_neg() as u32],
+            "bitwise {a:#x} {b:#x}"
+        );
     }
     for z in 0..2u32 {
         for x in 0..n {
