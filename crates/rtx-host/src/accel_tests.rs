@@ -517,6 +517,35 @@ fn the_sse_slab_test_matches_the_portable_one_bit_for_bit() {
             assert_eq!(e0[k].to_bits(), e1[k].to_bits(), "{i}: slot {k} entry");
         }
     }
+    // Rays through a slot's corner from far away, where entry and grown exit are within
+    // a few ulps: the two must round alike at the boundary too.
+    for i in 0..4000 {
+        let mut n = Node4::EMPTY;
+        let b = bx([0.25, 0.5, 1.0], [1.75, 1.5, 3.0]);
+        n.set(i % 4, &b, 0, 1);
+        let corner = [
+            if i & 4 == 0 { b.min.x } else { b.max.x },
+            if i & 8 == 0 { b.min.y } else { b.max.y },
+            if i & 16 == 0 { b.min.z } else { b.max.z },
+        ];
+        let org = [
+            f(1000.0).round(),
+            f(1000.0).round(),
+            -1000.0 - f(1000.0).abs().round(),
+        ];
+        let dir: [f32; 3] = [0, 1, 2].map(|a| corner[a] - org[a]);
+        let inv = dir.map(|d| 1.0 / d);
+        let neg = inv.map(|x| x.is_sign_negative());
+        let (e0, m0) = enter4(&n, &org, &inv, &neg, 0.0, f32::INFINITY);
+        let (e1, m1) = enter4_portable(&n, &org, &inv, &neg, 0.0, 1.0);
+        let (e2, m2) = enter4(&n, &org, &inv, &neg, 0.0, 1.0);
+        assert_eq!(
+            (m1, e1[i % 4].to_bits()),
+            (m2, e2[i % 4].to_bits()),
+            "{i}: at t = 1"
+        );
+        assert_eq!(m0 & (1 << (i % 4)), 1 << (i % 4), "{i}: entered");
+    }
     // Some rays enter and some do not: the comparison is not of two constant answers.
     let mut n = Node4::EMPTY;
     n.set(0, &bx([0.0; 3], [1.0; 3]), 0, 1);

@@ -3,7 +3,8 @@
 //! The ray is sheared so that it runs along +z from the origin; the triangle's 2D edge
 //! functions are then evaluated in a way that gives the same sign for a shared edge from
 //! both of its triangles, so a ray through an edge or vertex never slips between them. When
-//! an f32 edge function is exactly zero it is recomputed in f64, as the paper prescribes.
+//! an f32 edge function is exactly zero it is recomputed in f64, as the paper prescribes;
+//! when the f32 determinant (their sum) overflows, the distance is computed in f64.
 //! Backfaces are not culled.
 
 /// A hit: the distance along the (unnormalised) direction and the barycentrics of vertices 1
@@ -148,12 +149,27 @@ fn sheared_k<const KX: usize, const KY: usize, const KZ: usize>(
         return None;
     }
     let det = u + v + w;
-    if det == 0.0 || !det.is_finite() {
+    if det == 0.0 {
         return None;
     }
     let az = sz * pa[kz];
     let bz = sz * pb[kz];
     let cz = sz * pc[kz];
+    if !det.is_finite() {
+        // The edge functions are finite but their sum overflows (a triangle some 1e19 across
+        // seen from near it): the distance and barycentrics in f64, rounded once.
+        let (u, v, w) = (u as f64, v as f64, w as f64);
+        let det = u + v + w;
+        let t = ((u * az as f64 + v * bz as f64 + w * cz as f64) / det) as f32;
+        if !(t >= tmin && t <= tmax) {
+            return None;
+        }
+        return Some(TriangleHit {
+            t: t as f64,
+            b1: (v / det) as f32,
+            b2: (w / det) as f32,
+        });
+    }
     let t_scaled = u * az + v * bz + w * cz;
     let inv = 1.0 / det;
     let t = t_scaled * inv;
@@ -416,5 +432,25 @@ mod tests {
                 "{precision:?}"
             );
         }
+    }
+
+    /// Edge functions near 1.2e38 each, whose f32 sum overflows: the hit is still found, at
+    /// the right distance (it was a miss, and with the overflow unchecked a hit at t = 0).
+    #[test]
+    fn a_determinant_that_overflows_f32_is_summed_in_f64() {
+        let s = 1.1e19f32;
+        let z = 1e-10f32;
+        let tri = [[-s, -s, z], [s, -s, z], [0.0, s, z]];
+        let (o, d) = ([0.0f32, 0.0, 0.0], [0.0f32, 0.0, 1.0]);
+        let h = intersect_f32(o, d, tri, 0.0, f32::INFINITY).expect("a hit");
+        assert_eq!(h.t, z as f64);
+        assert!(
+            (h.b1 - 0.25).abs() < 1e-6 && (h.b2 - 0.5).abs() < 1e-6,
+            "{h:?}"
+        );
+        assert_eq!(intersect_f32(o, d, tri, 2e-10, f32::INFINITY), None);
+        let t64 = tri.map(|p| p.map(|x| x as f64));
+        let h64 = intersect_f64([0.0; 3], [0.0, 0.0, 1.0], t64, 0.0, f64::INFINITY).unwrap();
+        assert_eq!(h64.t as f32, h.t as f32);
     }
 }
