@@ -536,7 +536,7 @@ fn the_sse_slab_test_matches_the_portable_one_bit_for_bit() {
         let dir: [f32; 3] = [0, 1, 2].map(|a| corner[a] - org[a]);
         let inv = dir.map(|d| 1.0 / d);
         let neg = inv.map(|x| x.is_sign_negative());
-        let (e0, m0) = enter4(&n, &org, &inv, &neg, 0.0, f32::INFINITY);
+        let (_, m0) = enter4(&n, &org, &inv, &neg, 0.0, f32::INFINITY);
         let (e1, m1) = enter4_portable(&n, &org, &inv, &neg, 0.0, 1.0);
         let (e2, m2) = enter4(&n, &org, &inv, &neg, 0.0, 1.0);
         assert_eq!(
