@@ -374,9 +374,13 @@ fn nested_context() -> (Context, Vec<BufferHandle>) {
     let codes = ctx
         .create_buffer(Type::Scalar(ScalarType::U32), &[9])
         .unwrap();
+    let twice = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[9])
+        .unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
     ctx.set(Object::Context, "codes", codes).unwrap();
-    (ctx, vec![out, codes])
+    ctx.set(Object::Context, "twice", twice).unwrap();
+    (ctx, vec![out, codes, twice])
 }
 
 #[test]
@@ -962,7 +966,11 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
     for z in 0..2u32 {
         for x in 0..n {
             let at = ((z * n + x) * 4) as usize;
-            assert_eq!(&ix[at..at + 4], [x, 0, z, 7], "launch index ({x}, 0, {z})");
+            assert_eq!(
+                &ix[at..at + 4],
+                [x, 0, z, n * 10000 + 102],
+                "launch index ({x}, 0, {z}) and size"
+            );
         }
     }
 }
