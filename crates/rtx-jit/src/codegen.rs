@@ -561,7 +561,7 @@ impl Gen<'_, '_> {
                     Log => 3,
                     _ => 4,
                 };
-                self.host_call(self.imports.math, op | ((x.len() as i64) << 8), 0, 8);
+                self.host_call(self.imports.math, op | ((x.len() as i64) << 8), 8);
                 (0..x.len() as u32)
                     .map(|k| self.load_comp(scratch + (8 + k) * SLAB, ScalarType::F32))
                     .collect()
@@ -825,7 +825,7 @@ impl Gen<'_, '_> {
                 } else {
                     self.imports.report
                 };
-                let stopped = self.host_call(f, 0, 0, 1);
+                let stopped = self.host_call(f, 0, 1);
                 self.retire(stopped);
                 vec![self.load_comp(scratch + SLAB, ScalarType::Pred)]
             }
@@ -907,7 +907,7 @@ impl Gen<'_, '_> {
                     format: fmt.clone(),
                     types,
                 });
-                self.host_call(self.imports.printf, site, 0, 0);
+                self.host_call(self.imports.printf, site, 0);
                 return Ok(());
             }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
@@ -1135,7 +1135,7 @@ impl Gen<'_, '_> {
         } else {
             self.imports.ld_buf
         };
-        let fault = self.host_call(f, buf.index() as i64, 0, 3);
+        let fault = self.host_call(f, buf.index() as i64, 3);
         self.retire(fault);
         if !store {
             let vals: Vec<Comp> = elem
@@ -1245,7 +1245,7 @@ impl Gen<'_, '_> {
             let c = self.operand(inst, 3)?;
             self.store_comp(scratch + 4 * SLAB, c[0]);
         }
-        let fault = self.host_call(self.imports.atom, (buf.index() as i64) | (op << 24), 0, 3);
+        let fault = self.host_call(self.imports.atom, (buf.index() as i64) | (op << 24), 3);
         self.retire(fault);
         if let Some(d) = inst.dst {
             let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
@@ -1265,7 +1265,7 @@ impl Gen<'_, '_> {
         for (k, c) in coord.iter().enumerate() {
             self.store_comp(scratch + k as u32 * SLAB, *c);
         }
-        self.host_call(self.imports.tex, t.index() as i64, 0, 3);
+        self.host_call(self.imports.tex, t.index() as i64, 3);
         let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as u32;
         let vals: std::vec::Vec<Comp> = (0..n)
             .map(|k| self.load_comp(scratch + (3 + k) * SLAB, ScalarType::F32))
@@ -1277,22 +1277,14 @@ impl Gen<'_, '_> {
     }
 
     /// Calls host function `f(env, code, mask, in, out)`, the signature every host call
-    /// shares, with `in` and `out` pointing at scratch slabs `in_slab` and `out_slab`;
-    /// returns its u32 result (for most calls, the lanes that stopped).
-    fn host_call(
-        &mut self,
-        f: cranelift_codegen::ir::FuncRef,
-        code: i64,
-        in_slab: u32,
-        out_slab: u32,
-    ) -> Value {
+    /// shares, with `in` pointing at the first scratch slab (every call's arguments start
+    /// there) and `out` at scratch slab `out_slab`; returns its u32 result (for most calls,
+    /// the lanes that stopped).
+    fn host_call(&mut self, f: cranelift_codegen::ir::FuncRef, code: i64, out_slab: u32) -> Value {
         let mask = self.mask_bits();
         let code = self.b.ins().iconst(types::I32, code);
         let scratch = self.l.scratch;
-        let a = self
-            .b
-            .ins()
-            .iadd_imm_s(self.frame, (scratch + in_slab * SLAB) as i64);
+        let a = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
         let b = self
             .b
             .ins()
@@ -1396,7 +1388,7 @@ impl Gen<'_, '_> {
                 let codes = self.operand(inst, 0)?;
                 let scratch = self.l.scratch;
                 self.store_comp(scratch + 3 * SLAB, codes[0]);
-                let stopped = self.host_call(self.imports.throw, 0, 0, 3);
+                let stopped = self.host_call(self.imports.throw, 0, 3);
                 self.retire(stopped);
                 splat(self, EXIT as i64)
             }

@@ -883,8 +883,12 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
     ctx.buffer(counters).write_u32s(&init).unwrap();
     let index = ctx.create_buffer(u(4), &[n, 1, 2]).unwrap();
     let ints = ctx.create_buffer(u(4), &[n, 2]).unwrap();
+    let tally = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n, 2])
+        .unwrap();
     for (name, b) in [
         ("ints", ints),
+        ("tally", tally),
         ("cmps", cmps),
         ("rounds", rounds),
         ("olds", olds),
@@ -895,9 +899,13 @@ fn comparisons_rounding_atomics_and_the_launch_index_match_rust() {
     }
     compare(
         &mut ctx,
-        &[cmps, rounds, olds, counters, index, ints],
+        &[cmps, rounds, olds, counters, index, ints, tally],
         &[n, 1, 2],
     );
+    let n = n as usize;
+    let want: Vec<u32> = [vec![0; n], vec![5; n]].concat();
+    assert_eq!(words(&ctx.buffer(tally).map().clone()), want, "tally");
+    let n = n as u32;
     // What the last executor left, against Rust.
     let words = |b| words(&ctx.buffer(b).map().clone());
     let (c, r, o, k, ix, is) = (
