@@ -1298,11 +1298,7 @@ impl Gen<'_, '_> {
         let mut acc = self.b.ins().iconst(types::I32, 0);
         for h in 0..HALVES {
             let bits = self.b.ins().vhigh_bits(types::I32, self.mask[h]);
-            let bits = if h > 0 {
-                self.b.ins().ishl_imm_s(bits, 4 * h as i64)
-            } else {
-                bits
-            };
+            let bits = self.b.ins().ishl_imm_s(bits, 4 * h as i64);
             acc = self.b.ins().bor(acc, bits);
         }
         acc
