@@ -649,3 +649,21 @@ fn bounds_are_the_exact_union_of_the_valid_boxes() {
     }
     assert!(!valid(&Bvh::build(BuildQuality::Sah, Vec::new()).bounds()));
 }
+
+/// An origin at infinity moving further out along the same axis: the slab test sees
+/// infinity x 0 there (NaN) and must find the origin outside the slab, not inside it.
+#[test]
+fn rays_from_infinity_enter_no_box() {
+    let boxes = unit_boxes(4);
+    for q in BuildQuality::ALL {
+        let b = Bvh::build(q, boxes.clone());
+        for x in [f64::INFINITY, f64::NEG_INFINITY] {
+            let r = Ray {
+                origin: [x, 0.5, 0.5],
+                direction: [x, 0.0, 0.0],
+                ..along_x(rtx_ir::ScalarType::F64)
+            };
+            assert!(visited(&b, &r).is_empty(), "{} from {x}", q.name());
+        }
+    }
+}
