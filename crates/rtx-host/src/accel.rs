@@ -368,8 +368,8 @@ impl Slab {
         for a in 0..3 {
             // The box is already grown (see `pad_box`).
             let (l, h) = (lo[a] as f64, hi[a] as f64);
-            let mut ta = (l - self.org[a]) * self.inv[a];
-            let mut tb = (h - self.org[a]) * self.inv[a];
+            let ta = (l - self.org[a]) * self.inv[a];
+            let tb = (h - self.org[a]) * self.inv[a];
             if ta.is_nan() || tb.is_nan() {
                 // 0 * inf: the ray lies in the slab's plane; inside it if the origin is.
                 if self.org[a] < l || self.org[a] > h {
@@ -377,11 +377,9 @@ impl Slab {
                 }
                 continue;
             }
-            if ta > tb {
-                std::mem::swap(&mut ta, &mut tb);
-            }
-            t0 = t0.max(ta);
-            t1 = t1.min(tb);
+            // Neither is NaN here: the near side is the smaller.
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
             if t0 > t1 {
                 return None;
             }
@@ -479,9 +477,10 @@ fn make_node4(b: &Bvh2, n: usize, out: &mut Vec<Node4>) -> u32 {
     at as u32
 }
 
-/// The relative error bound of three f32 roundings (Pharr, Jakob and Humphreys' gamma(3)):
-/// the subtraction, the multiplication and the reciprocal of the direction.
-const GAMMA3: f32 = 3.0 * f32::EPSILON * 0.5 / (1.0 - 3.0 * f32::EPSILON * 0.5);
+/// The relative error bound of three f32 roundings (Pharr, Jakob and Humphreys' gamma(3),
+/// 3u / (1 - 3u) for the unit roundoff u = 2^-24): the subtraction, the multiplication and
+/// the reciprocal of the direction. A test checks the literal against the formula.
+const GAMMA3: f32 = 1.788_139_6e-7;
 
 /// The four-box slab test of an f32 ray, conservative by Ize's argument ("Robust BVH Ray
 /// Traversal", JCGT 2013): each exit distance is grown by 1 + 2 gamma(3), so rounding can

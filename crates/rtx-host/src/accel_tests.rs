@@ -667,3 +667,9 @@ fn rays_from_infinity_enter_no_box() {
         }
     }
 }
+
+#[test]
+fn gamma3_is_the_textbook_bound() {
+    let u = f32::EPSILON * 0.5;
+    assert_eq!(GAMMA3, 3.0 * u / (1.0 - 3.0 * u));
+}

@@ -42,7 +42,8 @@ fn axes(dir: [f64; 3]) -> Option<[usize; 3]> {
         return None;
     }
     let (kx, ky) = ((kz + 1) % 3, (kz + 2) % 3);
-    Some(if dir[kz] < 0.0 {
+    // dir[kz] is not zero here, so its sign bit is its sign.
+    Some(if dir[kz].is_sign_negative() {
         [ky, kx, kz]
     } else {
         [kx, ky, kz]

@@ -530,7 +530,8 @@ impl Gen<'_, '_> {
                     }
                 })
             }
-            Rsqrt if is_f => {
+            // Float only (the verifier's rule), and f32 only (the layout refuses f64).
+            Rsqrt => {
                 // 1 / sqrt(x), two roundings, as the interpreter defines it.
                 let x = self.operand(inst, 0)?;
                 self.lanewise(&x, &mut |g, a| {
@@ -540,7 +541,7 @@ impl Gen<'_, '_> {
                     g.b.ins().fdiv(one, s)
                 })
             }
-            Sin | Cos | Exp | Log | Pow if is_f => {
+            Sin | Cos | Exp | Log | Pow => {
                 // Rust's f32 functions through the host, lane by lane, so that the results
                 // are the interpreter's bit for bit.
                 let x = self.operand(inst, 0)?;
@@ -626,14 +627,11 @@ impl Gen<'_, '_> {
                 let to = elem.ok_or_else(unsupported)?;
                 let from = inst.src_ty.and_then(|t| t.elem()).ok_or_else(unsupported)?;
                 let x = self.operand(inst, 0)?;
-                if from == ScalarType::Pred || to == ScalarType::Pred {
-                    return Err(unsupported());
-                }
+                // The verifier refuses conversions from and to `pred`.
                 let op = inst.opcode;
                 self.lanewise(&x, &mut |g, a| {
                     let i = g.b.ins();
                     match (op, from, to) {
-                        (_, f, t) if f == t => a,
                         (Bitcast, _, ScalarType::F32) => g.as_ty(a, types::F32X4),
                         (Bitcast, _, _) => g.as_ty(a, types::I32X4),
                         (Cvt, ScalarType::F32, ScalarType::I32) => {
@@ -883,8 +881,9 @@ impl Gen<'_, '_> {
                 let mut slab = 0u32;
                 for i in 1..inst.args.len() {
                     let ty = match &inst.args[i] {
+                        // The reader refuses constants here (their type is unknown), and no
+                        // pass makes one.
                         Operand::Reg(r) => self.l_ty(*r),
-                        Operand::Imm(c) => c.ty(),
                         _ => return Err(unsupported()),
                     };
                     if matches!(ty, Type::Struct(_)) {
@@ -1177,10 +1176,11 @@ impl Gen<'_, '_> {
             .ins()
             .iconst(types::I32, self.m.ray_types[rt.index()].index as i64);
         let args_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        // A payload without components is never read or written: any address will do.
         let pay_off = self.l.regs[payload.index()]
             .first()
             .map(|c| c.0)
-            .unwrap_or(scratch + 15 * SLAB);
+            .unwrap_or(scratch);
         let pay_ptr = self.b.ins().iadd_imm_s(self.frame, pay_off as i64);
         if self.imports.scheduled {
             // The lanes suspend: the host records each one's ray and payload, and the
