@@ -175,7 +175,10 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
     ),
     (
         "interp",
-        &["crates/rtx-interp/src/value.rs"],
+        &[
+            "crates/rtx-core/src/value.rs",
+            "crates/rtx-core/src/eval.rs",
+        ],
         &["rtx-interp", "rtx-filetests", "rtx-jit"],
     ),
 ];

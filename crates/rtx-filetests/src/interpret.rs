@@ -16,6 +16,7 @@
 //!
 //! The output lists exceptions per launch index, printed lines, and every buffer.
 
+use rtx_core::*;
 use rtx_interp::testing::{TestBuffer, TestHost, TestInstance};
 use rtx_interp::*;
 use rtx_ir::*;
@@ -93,7 +94,7 @@ pub fn run(v: &Verified, src: &str) -> Result<String, String> {
     run_launch(v, src, None).map(|r| r.output)
 }
 
-/// Runs the launch on a thread whose stack holds `rtx_interp::MAX_DEPTH` nested traces and
+/// Runs the launch on a thread whose stack holds `rtx_core::MAX_DEPTH` nested traces and
 /// calls (the interpreter recurses natively; the main thread's stack holds far fewer).
 /// `time_limit`, when given, replaces the file's `; config: time_limit=`.
 pub fn run_launch(
@@ -104,7 +105,7 @@ pub fn run_launch(
     std::thread::scope(|s| {
         std::thread::Builder::new()
             .name("rtx-interpret".into())
-            .stack_size(rtx_interp::STACK_BYTES)
+            .stack_size(rtx_core::STACK_BYTES)
             .spawn_scoped(s, || run_here(v, src, time_limit))
             .map_err(|e| format!("cannot start the launch thread: {e}"))?
             .join()
@@ -308,7 +309,7 @@ fn run_here(
                             config.time_limit = Some(
                                 val.parse::<f64>()
                                     .ok()
-                                    .and_then(rtx_interp::time_limit_from_secs)
+                                    .and_then(rtx_core::time_limit_from_secs)
                                     .ok_or("bad time_limit (seconds)")?,
                             )
                         }

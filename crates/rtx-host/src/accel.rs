@@ -5,7 +5,7 @@ use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{builder::build_bvh2, Bvh2};
 use obvhs::BvhBuildParams;
-use rtx_interp::{Flow, Ray, Trap};
+use rtx_core::{Flow, Ray, Trap};
 use std::time::{Duration, Instant};
 
 /// How an acceleration structure is built (chosen per acceleration object).

@@ -6,7 +6,7 @@
 //! it is the layout a Rust program writes with `to_le_bytes`, and what a backend reads.
 
 use crate::HostError;
-use rtx_interp::{Scalar, Value};
+use rtx_core::{Scalar, Value};
 use rtx_ir::{ScalarType, StructDecl, Type};
 use std::sync::RwLock;
 

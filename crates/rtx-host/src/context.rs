@@ -6,7 +6,7 @@ use crate::accel::{BuildQuality, Bvh};
 use crate::buffer::{Buffer, TextureSampler};
 use crate::launch::LaunchConfig;
 use crate::HostError;
-use rtx_interp::Value;
+use rtx_core::Value;
 use rtx_ir::{Module, ProgId, ProgramKind, Type, Verified};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -549,12 +549,12 @@ impl Context {
     /// Writes element `index` of a buffer; the value must have the element type.
     pub fn buffer_set(&self, h: BufferHandle, index: [u32; 3], v: &Value) -> Result<(), HostError> {
         let b = &self.buffers[h.index()];
-        if !rtx_interp::value_has_type(v, b.elem, self.module()) {
+        if !rtx_core::value_has_type(v, b.elem, self.module()) {
             return err(format!(
                 "buffer {} holds {}, not {}",
                 h.0,
                 self.module().type_name(b.elem),
-                rtx_interp::value::display(v)
+                rtx_core::value::display(v)
             ));
         }
         let off = b.offset(index).ok_or_else(|| {

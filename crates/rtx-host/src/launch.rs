@@ -8,17 +8,18 @@ use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use rayon::prelude::*;
-use rtx_interp::{Interpreter, LaunchOutcome, Ray, Scope, Trap};
+use rtx_core::{Ray, Trap};
+use rtx_interp::{Interpreter, LaunchOutcome, Scope};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Stack size of launch threads: enough for `MAX_DEPTH` nested traces in a debug build.
-const WORKER_STACK: usize = rtx_interp::STACK_BYTES;
+const WORKER_STACK: usize = rtx_core::STACK_BYTES;
 
 /// The largest recursion limit a launch accepts (`trace` and `call` nesting).
-pub use rtx_interp::MAX_DEPTH;
+pub use rtx_core::MAX_DEPTH;
 
 /// The most launch indices one launch may have (all dimensions together).
 pub const MAX_LAUNCH_INDICES: u64 = 1 << 40;

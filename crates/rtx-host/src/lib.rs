@@ -8,8 +8,9 @@
 //! [`Context::launch`] validates variable bindings against the programs' declarations,
 //! builds what is dirty, and runs the launch grid in parallel tiles.
 //!
-//! Until the JIT exists, launches run on the reference interpreter ([`rtx_interp`]); the
-//! traversal, triangle test and variable resolution here are shared by every backend.
+//! [`Context::launch`] runs the reference interpreter ([`rtx_interp`]); `rtx-jit` runs the
+//! same launches compiled. The traversal, triangle test and variable resolution here are
+//! shared by both; values, rays and transforms come from `rtx-core`.
 
 pub mod accel;
 pub mod buffer;
@@ -25,7 +26,7 @@ pub use context::*;
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
-pub use rtx_interp::{Ray, Scalar, Transform, Value};
+pub use rtx_core::{Ray, Scalar, Transform, Value};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
     Reported, TriangleAttributes,

@@ -4,7 +4,8 @@
 
 use crate::context::*;
 use crate::HostError;
-use rtx_interp::{value_has_type, Scope};
+use rtx_core::value_has_type;
+use rtx_interp::Scope;
 use rtx_ir::{Operand, ProgId, Type};
 use std::collections::BTreeSet;
 
@@ -360,11 +361,11 @@ fn mismatch(ctx: &Context, slot: Slot, b: &Binding) -> Option<String> {
             if !value_has_type(v, decl.ty, m) {
                 return Some(format!(
                     "{}, which is not {}",
-                    rtx_interp::value::display(v),
+                    rtx_core::value::display(v),
                     m.type_name(decl.ty)
                 ));
             }
-            if let rtx_interp::Value::Node(n) = v {
+            if let rtx_core::Value::Node(n) = v {
                 if *n as usize >= ctx.nodes.len() {
                     return Some(format!("node {n}, which does not exist"));
                 }
@@ -397,7 +398,7 @@ fn mismatch(ctx: &Context, slot: Slot, b: &Binding) -> Option<String> {
                 None
             }
         }
-        (_, Binding::Value(v)) => Some(format!("the value {}", rtx_interp::value::display(v))),
+        (_, Binding::Value(v)) => Some(format!("the value {}", rtx_core::value::display(v))),
         (_, Binding::Buffer(h)) => Some(format!("buffer {}", h.0)),
         (_, Binding::Texture(h)) => Some(format!("texture {}", h.0)),
     }

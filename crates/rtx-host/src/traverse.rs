@@ -7,10 +7,8 @@
 use crate::context::*;
 use crate::scope::{Slot, Tables};
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay};
-use rtx_interp::{
-    transform_ray, Candidate, FixedHit, Flow, Host, MaterialBinding, Ray, Scalar, Scope, Transform,
-    Trap, Traversal, Value,
-};
+use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
+use rtx_interp::{Candidate, FixedHit, Host, MaterialBinding, Scope, Traversal};
 use rtx_ir::{AttrId, BufferId, ProgId, ScalarType, TextureId, VarId};
 use std::sync::atomic::{AtomicU64, Ordering};
 

@@ -224,10 +224,7 @@ pub fn intersect_f64(
 
 /// The closest hit of `ray` among all triangles of `mesh` by a linear scan: the oracle that
 /// BVH traversal is tested against. Returns (t, triangle).
-pub fn brute_force_closest(
-    mesh: &crate::TriangleMesh,
-    ray: &rtx_interp::Ray,
-) -> Option<(f64, u32)> {
+pub fn brute_force_closest(mesh: &crate::TriangleMesh, ray: &rtx_core::Ray) -> Option<(f64, u32)> {
     let mut best: Option<(f64, u32)> = None;
     let f64_ray = ray.precision == rtx_ir::ScalarType::F64;
     let (o32, d32) = (
@@ -419,7 +416,7 @@ mod tests {
             mesh.indices.push([b, b + 1, b + 2]);
         }
         for precision in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {
-            let ray = rtx_interp::Ray {
+            let ray = rtx_core::Ray {
                 origin: [0.0; 3],
                 direction: [0.0, 0.0, 1.0],
                 tmin: 0.0,

@@ -11,13 +11,16 @@
 //! protocol itself lives here so that every host gets the same semantics.
 
 pub mod testing;
-pub mod value;
 
+use rtx_core::eval::{eval_pure, is_pure, value_has_type};
+use rtx_core::geom::{apply_f32, apply_f64, transpose_linear};
+use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
+use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_INTERVAL};
+use rtx_core::value::{self, Scalar, Value};
+use rtx_core::{Flow, Trap};
 use rtx_ir::opcodes::exception_codes as codes;
 use rtx_ir::*;
 use value::*;
-
-pub use value::{Scalar, Value};
 
 /// The objects active for a program, which decide how its variables resolve (the paper's
 /// dynamic inheritance). The ids mean whatever the host says they mean.
@@ -27,57 +30,6 @@ pub struct Scope {
     pub geometry: Option<u32>,
     pub material: Option<u32>,
     pub node: Option<u32>,
-}
-
-/// A bounding box: (min, max) corners.
-pub type Aabb = ([f32; 3], [f32; 3]);
-
-/// An affine transform: object to world as a 3x4 row-major matrix, and its inverse.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Transform {
-    pub object_to_world: [[f64; 4]; 3],
-    pub world_to_object: [[f64; 4]; 3],
-}
-
-impl Transform {
-    pub const IDENTITY: Transform = Transform {
-        object_to_world: [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-        ],
-        world_to_object: [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-        ],
-    };
-}
-
-/// A ray. f32 rays keep f32-representable values and are transformed in f32.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Ray {
-    pub origin: [f64; 3],
-    pub direction: [f64; 3],
-    pub tmin: f64,
-    pub tmax: f64,
-    pub ray_type: u32,
-    pub precision: ScalarType,
-}
-
-impl Ray {
-    /// Whether the ray can hit anything: a NaN in its origin, direction, `tmin` or `tmax`
-    /// makes every distance NaN, so it hits nothing and its miss program runs (the rule of
-    /// `ir-spec/README.md`, in one place for every traversal).
-    pub fn can_hit(&self) -> bool {
-        !(self
-            .origin
-            .iter()
-            .chain(&self.direction)
-            .any(|x| x.is_nan())
-            || self.tmin.is_nan()
-            || self.tmax.is_nan())
-    }
 }
 
 /// Programs of one material slot, for the ray type being traced.
@@ -113,79 +65,6 @@ pub struct FixedHit<'a> {
     pub material: u32,
     /// Attributes the hit writes (the others stay unset).
     pub attributes: &'a [(AttrId, Value)],
-}
-
-/// Whether traversal goes on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Flow {
-    Continue,
-    /// `terminate_ray` was called: stop traversal and shade the hit found.
-    Terminate,
-}
-
-/// Why a program stopped other than by returning.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Trap {
-    /// An exception: the entry's exception program runs with the code.
-    Exception { code: u32, detail: [u32; 3] },
-    /// The launch ran out of fuel (a runaway loop).
-    OutOfFuel,
-    /// The launch ran past `Config::time_limit`; `program` was running when it was noticed.
-    TimeLimit {
-        limit: std::time::Duration,
-        program: String,
-    },
-    /// The host could not serve a request (a missing variable, say): a launch error.
-    Host(String),
-}
-
-impl std::fmt::Display for Trap {
-    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        match self {
-            Trap::Exception { code, detail } => {
-                write!(f, "exception {} (detail {detail:?})", exception_name(*code))
-            }
-            Trap::OutOfFuel => write!(
-                f,
-                "out of fuel: the program ran more instructions than allowed (a runaway loop?)"
-            ),
-            Trap::TimeLimit { limit, program } => {
-                write!(f, "{}", time_limit_message(*limit, program))
-            }
-            Trap::Host(m) => write!(f, "{m}"),
-        }
-    }
-}
-
-/// The message of a launch stopped by its time limit, the same from every executor.
-pub fn time_limit_message(limit: std::time::Duration, program: &str) -> String {
-    format!(
-        "time limit of {} s exceeded while @{program} was running (a runaway loop? raise it with --time-limit)",
-        limit.as_secs_f64()
-    )
-}
-
-/// A time limit of `seconds`, if that is a positive, finite number of seconds: the one
-/// reading of `--time-limit`, `[launch] time_limit` and `; config: time_limit=`.
-pub fn time_limit_from_secs(seconds: f64) -> Option<std::time::Duration> {
-    std::time::Duration::try_from_secs_f64(seconds)
-        .ok()
-        .filter(|d| !d.is_zero())
-}
-
-/// How often (in instructions, or in the JIT's block steps) an executor looks at the clock
-/// for `Config::time_limit`: a power of two, so that the check is a mask of the fuel count.
-pub const TIME_CHECK_INTERVAL: u64 = 1 << 12;
-
-pub fn exception_name(code: u32) -> String {
-    match code {
-        codes::STACK_OVERFLOW => "STACK_OVERFLOW".into(),
-        codes::BUFFER_INDEX_OUT_OF_RANGE => "BUFFER_INDEX_OUT_OF_RANGE".into(),
-        codes::INVALID_USER_CODE => "INVALID_USER_CODE".into(),
-        codes::MATERIAL_INDEX_OUT_OF_RANGE => "MATERIAL_INDEX_OUT_OF_RANGE".into(),
-        c if c >= codes::USER_EXCEPTION_BASE => format!("USER({c})"),
-        c => format!("{c}"),
-    }
 }
 
 /// What the interpreter needs from the world. Methods take `&self` so that one host can
@@ -254,15 +133,6 @@ pub enum PrintFilter {
     /// Only the launch index given.
     Index([u32; 3]),
 }
-
-/// The largest recursion limit (`Config::max_depth`, `trace` and `call` nesting) an
-/// interpreter accepts: the interpreter recurses natively, and [`STACK_BYTES`] holds this
-/// many levels in a debug build.
-pub const MAX_DEPTH: u32 = 256;
-
-/// The stack a thread running the interpreter (or the JIT's recursive traces) needs for
-/// [`MAX_DEPTH`] nested levels in a debug build.
-pub const STACK_BYTES: usize = 64 << 20;
 
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -525,59 +395,6 @@ impl<'a> Traversal<'a> {
         )?;
         Ok(flow)
     }
-}
-
-/// The ray in the object space of `t`: f32 rays in f32, f64 rays in f64 (the host's
-/// traversal and the interpreter must transform identically).
-pub fn transform_ray(r: &Ray, t: &Transform) -> Ray {
-    let m = &t.world_to_object;
-    let mut out = *r;
-    if r.precision == ScalarType::F32 {
-        let o = r.origin.map(|x| x as f32);
-        let d = r.direction.map(|x| x as f32);
-        out.origin = apply_f32(m, o, true).map(|x| x as f64);
-        out.direction = apply_f32(m, d, false).map(|x| x as f64);
-    } else {
-        out.origin = apply_f64(m, r.origin, true);
-        out.direction = apply_f64(m, r.direction, false);
-    }
-    out
-}
-
-/// `m * (v, w)` for a 3x4 matrix, each row summed left to right with one rounding per step.
-fn apply_f32(m: &[[f64; 4]; 3], v: [f32; 3], point: bool) -> [f32; 3] {
-    let mut out = [0f32; 3];
-    for (i, row) in m.iter().enumerate() {
-        let r = row.map(|x| x as f32);
-        let mut acc = r[0] * v[0] + r[1] * v[1] + r[2] * v[2];
-        if point {
-            acc += r[3];
-        }
-        out[i] = acc;
-    }
-    out
-}
-
-fn apply_f64(m: &[[f64; 4]; 3], v: [f64; 3], point: bool) -> [f64; 3] {
-    let mut out = [0f64; 3];
-    for (i, row) in m.iter().enumerate() {
-        let mut acc = row[0] * v[0] + row[1] * v[1] + row[2] * v[2];
-        if point {
-            acc += row[3];
-        }
-        out[i] = acc;
-    }
-    out
-}
-
-fn transpose_linear(m: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
-    let mut t = [[0.0; 4]; 3];
-    for (i, row) in t.iter_mut().enumerate() {
-        for (j, x) in row.iter_mut().take(3).enumerate() {
-            *x = m[j][i];
-        }
-    }
-    t
 }
 
 fn exception(code: u32) -> Trap {
@@ -1386,235 +1203,8 @@ fn poison(ty: Type, structs: &[StructDecl]) -> Value {
     }
 }
 
-/// Whether an opcode computes its result from its operands alone (no host, no ray state,
-/// no memory), so that passes may fold it with [`eval_pure`].
-pub fn is_pure(op: Opcode) -> bool {
-    use Opcode::*;
-    matches!(
-        op,
-        Mov | Zero
-            | Select
-            | Add
-            | Sub
-            | Mul
-            | Div
-            | Rem
-            | Min
-            | Max
-            | And
-            | Or
-            | Xor
-            | Shl
-            | Shr
-            | Pow
-            | Neg
-            | Abs
-            | Not
-            | Sqrt
-            | Rsqrt
-            | Sin
-            | Cos
-            | Exp
-            | Log
-            | Floor
-            | Ceil
-            | Fma
-            | Eq
-            | Ne
-            | Lt
-            | Le
-            | Gt
-            | Ge
-            | Cvt
-            | Bitcast
-            | Dot
-            | Length
-            | Normalize
-            | Cross
-            | Extract
-            | Insert
-            | Swizzle
-            | Vec
-            | Splat
-            | GetField
-            | SetField
-    )
-}
-
-/// Evaluates a pure instruction ([`is_pure`]) on its operand values (`val(i)` is operand
-/// `i`). This is the interpreter's own definition, so folding agrees with it bit for bit.
-pub fn eval_pure(inst: &Inst, val: &dyn Fn(usize) -> Value, structs: &[StructDecl]) -> Value {
-    use Opcode::*;
-    let ctrl = inst.ty;
-    match inst.opcode {
-        Mov => val(0),
-        Zero => Value::zero(ctrl.unwrap(), structs),
-        Select => {
-            if val(0).as_pred() {
-                val(1)
-            } else {
-                val(2)
-            }
-        }
-        Add | Sub | Mul | Div | Rem | Min | Max | And | Or | Xor | Shl | Shr | Pow => {
-            let op = match inst.opcode {
-                Add => BinOp::Add,
-                Sub => BinOp::Sub,
-                Mul => BinOp::Mul,
-                Div => BinOp::Div,
-                Rem => BinOp::Rem,
-                Min => BinOp::Min,
-                Max => BinOp::Max,
-                And => BinOp::And,
-                Or => BinOp::Or,
-                Xor => BinOp::Xor,
-                Shl => BinOp::Shl,
-                Shr => BinOp::Shr,
-                _ => BinOp::Pow,
-            };
-            val(0).zip(&val(1), |a, b| binop(op, a, b))
-        }
-        Neg | Abs | Not | Sqrt | Rsqrt | Sin | Cos | Exp | Log | Floor | Ceil => {
-            let op = match inst.opcode {
-                Neg => UnOp::Neg,
-                Abs => UnOp::Abs,
-                Not => UnOp::Not,
-                Sqrt => UnOp::Sqrt,
-                Rsqrt => UnOp::Rsqrt,
-                Sin => UnOp::Sin,
-                Cos => UnOp::Cos,
-                Exp => UnOp::Exp,
-                Log => UnOp::Log,
-                Floor => UnOp::Floor,
-                _ => UnOp::Ceil,
-            };
-            val(0).map(|a| unop(op, a))
-        }
-        Fma => {
-            let (a, b, c) = (val(0), val(1), val(2));
-            let lanes: std::vec::Vec<Scalar> = (0..a.lanes().len())
-                .map(|i| fma(a.lanes()[i], b.lanes()[i], c.lanes()[i]))
-                .collect();
-            Value::from_lanes(&lanes)
-        }
-        Eq | Ne | Lt | Le | Gt | Ge => {
-            let op = match inst.opcode {
-                Eq => CmpOp::Eq,
-                Ne => CmpOp::Ne,
-                Lt => CmpOp::Lt,
-                Le => CmpOp::Le,
-                Gt => CmpOp::Gt,
-                _ => CmpOp::Ge,
-            };
-            Value::S(Scalar::Pred(compare(op, val(0).scalar(), val(1).scalar())))
-        }
-        Cvt => {
-            let to = ctrl.unwrap().elem().unwrap();
-            val(0).map(|a| convert(a, to))
-        }
-        Bitcast => {
-            let to = ctrl.unwrap().elem().unwrap();
-            val(0).map(|a| Scalar::from_bits(to, a.bits()))
-        }
-        Dot => Value::S(dot(&val(0), &val(1))),
-        Length => {
-            let v = val(0);
-            Value::S(unop(UnOp::Sqrt, dot(&v, &v)))
-        }
-        Normalize => {
-            let v = val(0);
-            let len = unop(UnOp::Sqrt, dot(&v, &v));
-            let one = convert(Scalar::F32(1.0), len.ty());
-            let inv = binop(BinOp::Div, one, len);
-            v.map(|x| binop(BinOp::Mul, x, inv))
-        }
-        Cross => {
-            let (a, b) = (val(0), val(1));
-            let (a, b) = (a.lanes(), b.lanes());
-            let mul = |x, y| binop(BinOp::Mul, x, y);
-            let sub = |x, y| binop(BinOp::Sub, x, y);
-            Value::from_lanes(&[
-                sub(mul(a[1], b[2]), mul(a[2], b[1])),
-                sub(mul(a[2], b[0]), mul(a[0], b[2])),
-                sub(mul(a[0], b[1]), mul(a[1], b[0])),
-            ])
-        }
-        Extract => {
-            let Operand::Lane(l) = inst.args[1] else {
-                unreachable!()
-            };
-            Value::S(val(0).lanes()[l as usize])
-        }
-        Insert => {
-            let Operand::Lane(l) = inst.args[1] else {
-                unreachable!()
-            };
-            let mut lanes = val(0).lanes().to_vec();
-            lanes[l as usize] = val(2).scalar();
-            Value::from_lanes(&lanes)
-        }
-        Swizzle => {
-            let Operand::Swizzle(s) = inst.args[1] else {
-                unreachable!()
-            };
-            let v = val(0);
-            let lanes: std::vec::Vec<Scalar> =
-                s.lanes().iter().map(|l| v.lanes()[*l as usize]).collect();
-            Value::from_lanes(&lanes)
-        }
-        Vec => {
-            let lanes: std::vec::Vec<Scalar> =
-                (0..inst.args.len()).map(|i| val(i).scalar()).collect();
-            Value::from_lanes(&lanes)
-        }
-        Splat => {
-            let n = ctrl.unwrap().lanes().unwrap() as usize;
-            Value::from_lanes(&vec![val(0).scalar(); n])
-        }
-        GetField => {
-            let Operand::Field(f) = inst.args[1] else {
-                unreachable!()
-            };
-            match val(0) {
-                Value::Struct(fields) => fields[f as usize].clone(),
-                _ => unreachable!(),
-            }
-        }
-        SetField => {
-            let Operand::Field(f) = inst.args[1] else {
-                unreachable!()
-            };
-            let mut s = val(0);
-            if let Value::Struct(fields) = &mut s {
-                fields[f as usize] = val(2);
-            }
-            s
-        }
-        op => unreachable!("eval_pure on {op:?}"),
-    }
-}
-
 enum Step {
     Next,
     Jump(Block),
     Exit(Exit),
-}
-
-/// Whether a host-supplied value has the declared type.
-pub fn value_has_type(v: &Value, ty: Type, m: &Module) -> bool {
-    match (v, ty) {
-        (Value::S(s), Type::Scalar(t)) => s.ty() == t,
-        (Value::V(l, n), Type::Vector(t, k)) => {
-            *n == k && l[..*n as usize].iter().all(|s| s.ty() == t)
-        }
-        (Value::Node(_), Type::Node) => true,
-        (Value::Struct(f), Type::Struct(s)) => {
-            let d = &m.structs[s.index()];
-            f.len() == d.fields.len()
-                && f.iter()
-                    .zip(&d.fields)
-                    .all(|(v, fd)| value_has_type(v, fd.ty, m))
-        }
-        _ => false,
-    }
 }

@@ -1459,7 +1459,7 @@ pub fn build(
     let run = b.create_block();
     let low = b
         .ins()
-        .band_imm_u(fuel1, (rtx_interp::TIME_CHECK_INTERVAL - 1) as i64);
+        .band_imm_u(fuel1, (rtx_core::TIME_CHECK_INTERVAL - 1) as i64);
     b.ins().brif(low, run, &[], poll, &[]);
     b.switch_to_block(poll);
     let program = b.ins().iconst(types::I32, prog_index as i64);

@@ -150,7 +150,7 @@ impl CallCounts {
 fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32> {
     let mut out = vec![0u32; 24 * LANES];
     for (lane, t) in xf.iter().enumerate() {
-        let t = t.unwrap_or(rtx_interp::Transform::IDENTITY);
+        let t = t.unwrap_or(rtx_core::Transform::IDENTITY);
         for (m, mat) in [t.object_to_world, t.world_to_object].iter().enumerate() {
             for i in 0..3 {
                 for j in 0..4 {
@@ -327,7 +327,7 @@ extern "C" fn host_poll(env: *mut Env, program: u32, _: u32, _: *const u32, _: *
             .programs
             .get(program as usize)
             .map_or("?", |p| p.name.as_str());
-        *e = Some(rtx_interp::time_limit_message(limit, name));
+        *e = Some(rtx_core::time_limit_message(limit, name));
     }
     1
 }
@@ -409,8 +409,8 @@ extern "C" fn host_atom(
     idx: *const u32,
     val: *mut u32,
 ) -> u32 {
-    use rtx_interp::value::{binop, BinOp};
-    use rtx_interp::Scalar;
+    use rtx_core::value::{binop, BinOp};
+    use rtx_core::Scalar;
     // SAFETY: as in `host_ld_buf`.
     let hc = unsafe { &mut *(*env).host };
     let (buf, op) = (bufop & 0xFF_FFFF, bufop >> 24);
@@ -486,8 +486,8 @@ extern "C" fn host_tex(
 /// (in that order) and the component count above; operands in slabs 0 to 3 (and 4 to 7 for
 /// `pow`'s exponent), results to `out`.
 extern "C" fn host_math(_: *mut Env, code: u32, mask: u32, x: *const u32, out: *mut u32) -> u32 {
-    use rtx_interp::value::{binop, unop, BinOp, UnOp};
-    use rtx_interp::Scalar;
+    use rtx_core::value::{binop, unop, BinOp, UnOp};
+    use rtx_core::Scalar;
     let (op, n) = (code & 0xFF, (code >> 8) as usize);
     for lane in 0..LANES {
         if mask & (1 << lane) == 0 {
@@ -524,7 +524,8 @@ extern "C" fn host_printf(
     args: *const u32,
     _: *mut u32,
 ) -> u32 {
-    use rtx_interp::{PrintFilter, Scalar};
+    use rtx_core::Scalar;
+    use rtx_interp::PrintFilter;
     // SAFETY: the env and host context outlive the call.
     let env_ref = unsafe { &*env };
     let hc = unsafe { &*env_ref.host };
@@ -577,7 +578,7 @@ extern "C" fn host_printf(
         out.push_str(parts.next().unwrap_or(""));
         for (k, part) in parts.enumerate() {
             if let Some(v) = values.get(k) {
-                out.push_str(&rtx_interp::value::display(v));
+                out.push_str(&rtx_core::value::display(v));
             }
             out.push_str(part);
         }

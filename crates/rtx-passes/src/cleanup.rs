@@ -4,7 +4,7 @@
 
 use crate::cfg::{def, is_in_out, must_keep, predecessors, reachable, successors, uses};
 use crate::liveness;
-use rtx_interp::{eval_pure, is_pure, Value};
+use rtx_core::{eval_pure, is_pure, Value};
 use rtx_ir::opcodes::{OperandKind, TyRule};
 use rtx_ir::{Block, Const, Inst, Module, Opcode, Operand, Program, Reg};
 

@@ -83,7 +83,7 @@ fn loops(p: &Program) -> Vec<(usize, Vec<usize>)> {
 }
 
 fn movable(inst: &Inst) -> bool {
-    if rtx_interp::is_pure(inst.opcode) {
+    if rtx_core::is_pure(inst.opcode) {
         return true;
     }
     matches!(

@@ -423,7 +423,7 @@ impl<'a> Builder<'a> {
                 self.ctx.config.interp.fuel = f;
             }
             if let Some(t) = l.time_limit {
-                let limit = rtx_interp::time_limit_from_secs(t).ok_or_else(|| {
+                let limit = rtx_core::time_limit_from_secs(t).ok_or_else(|| {
                     self.err(
                         "launch.time_limit",
                         format!("expected a positive number of seconds, found {t}"),
@@ -790,7 +790,7 @@ impl<'a> Builder<'a> {
         };
         let dims = declared.map(|d| d.dims as usize);
         // Contents: from a mesh, from data, or zero.
-        let mut elems: Option<Vec<rtx_interp::Value>> = None;
+        let mut elems: Option<Vec<rtx_core::Value>> = None;
         if let Some(mesh) = &b.mesh {
             let Some(mm) = self.meshes.get(mesh) else {
                 return Err(self.err(
@@ -798,14 +798,14 @@ impl<'a> Builder<'a> {
                     format!("expected a mesh of [meshes], found `{mesh}`"),
                 ));
             };
-            let vals: Vec<rtx_interp::Value> = match b.field.as_deref() {
+            let vals: Vec<rtx_core::Value> = match b.field.as_deref() {
                 Some("positions") if elem == Type::Vector(ScalarType::F32, 3) => {
-                    mm.vertices.iter().map(|v| rtx_interp::Value::f32x3(*v)).collect()
+                    mm.vertices.iter().map(|v| rtx_core::Value::f32x3(*v)).collect()
                 }
                 Some("indices") if elem == Type::Vector(ScalarType::U32, 3) => mm
                     .indices
                     .iter()
-                    .map(|t| rtx_interp::Value::from_lanes(&t.map(rtx_interp::Scalar::U32)))
+                    .map(|t| rtx_core::Value::from_lanes(&t.map(rtx_core::Scalar::U32)))
                     .collect(),
                 f => {
                     return Err(self.err(
@@ -1133,8 +1133,8 @@ impl<'a> Builder<'a> {
     }
 
     /// A TOML value as an IR value of type `ty`.
-    fn value(&self, key: &str, ty: Type, v: &toml::Value) -> Result<rtx_interp::Value, String> {
-        use rtx_interp::{Scalar, Value};
+    fn value(&self, key: &str, ty: Type, v: &toml::Value) -> Result<rtx_core::Value, String> {
+        use rtx_core::{Scalar, Value};
         let m = self.ctx.module();
         let expected = || self.err(key, format!("expected {}, found {v}", describe_type(m, ty)));
         let scalar = |s: ScalarType, v: &toml::Value| -> Option<Scalar> {
@@ -1309,7 +1309,7 @@ impl Scene {
         let Some(c) = self.camera else { return Ok(()) };
         let (fwd, right, up) = c.frame();
         let h = (c.fov_y_deg.to_radians() / 2.0).tan();
-        let f = |v: [f64; 3], s: f64| rtx_interp::Value::f32x3(v.map(|x| (x * s) as f32));
+        let f = |v: [f64; 3], s: f64| rtx_core::Value::f32x3(v.map(|x| (x * s) as f32));
         let vals = [
             ("eye", f(c.eye, 1.0)),
             ("U", f(right, h * aspect)),
@@ -1388,7 +1388,7 @@ impl Scene {
                     .set(
                         Object::Context,
                         "sample_index",
-                        rtx_interp::Value::S(rtx_interp::Scalar::U32(s)),
+                        rtx_core::Value::S(rtx_core::Scalar::U32(s)),
                     )
                     .map_err(|e| e.to_string())?;
             }

@@ -297,6 +297,6 @@ pub(crate) fn parse_time_limit(s: &str) -> Result<std::time::Duration, String> {
     s.trim()
         .parse::<f64>()
         .ok()
-        .and_then(rtx_interp::time_limit_from_secs)
+        .and_then(rtx_core::time_limit_from_secs)
         .ok_or_else(|| format!("expected a positive number of seconds, found `{s}`"))
 }
