@@ -55,13 +55,8 @@ pub fn constant_any_hit(m: &Module, p: &Program) -> Option<Vec<(usize, u32)>> {
             {
                 vec![s.bits as u32]
             }
-            Const::Vector(v)
-                if v.iter().all(|s| {
-                    s.ty != ScalarType::Pred && components(m, Type::Scalar(s.ty)).is_some()
-                }) =>
-            {
-                v.iter().map(|s| s.bits as u32).collect()
-            }
+            // No vector has pred lanes, and `field_span` has refused fields of 64-bit ones.
+            Const::Vector(v) => v.iter().map(|s| s.bits as u32).collect(),
             _ => return None,
         };
         if words.len() != n {
