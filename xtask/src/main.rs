@@ -225,6 +225,36 @@ fn mutants_command(area: &(&str, &[&str], &[&str])) -> Command {
     c
 }
 
+/// Mutants that no test can catch because they do not change behaviour, each with the
+/// reason (full-area runs still count them, as missed). `mutants changed` excludes them so
+/// that CI fails only on a mutant that a test could catch.
+const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
+    (
+        r"replace > with >= in split_build",
+        "a box exactly at the split bound: only the number of pieces changes",
+    ),
+    (
+        r"replace < with <= in Bvh::traverse_wide",
+        "children at equal entry distances in the other order (ties are unordered)",
+    ),
+    (
+        r"replace \| with \^ in Gen",
+        "bit fields packed into disjoint ranges (ray type and trace site, buffer and op)",
+    ),
+    (
+        r"delete match arm \(Bitcast",
+        "a bitcast's result is retyped when it is written to its register",
+    ),
+    (
+        r"replace match guard elem (==|!=) Some\(ScalarType::F(32|64)\) with true",
+        "64-bit values never reach code generation: the frame layout refuses them",
+    ),
+    (
+        r"replace \|\| with && in constant_any_hit",
+        "only any hit programs may call terminate_ray, so the kind check is implied",
+    ),
+];
+
 /// Mutation testing of what changed: for each area, the mutants on lines of its files that
 /// differ from the base revision, capped by an even sample so that CI's time stays bounded.
 fn mutants_changed(args: &[String]) -> bool {
@@ -268,11 +298,12 @@ fn mutants_changed(args: &[String]) -> bool {
             eprintln!("mutants: cannot write {}", path.display());
             return false;
         }
-        let listed = mutants_command(area)
-            .arg("--in-diff")
-            .arg(&path)
-            .arg("--list")
-            .output();
+        let mut list = mutants_command(area);
+        list.arg("--in-diff").arg(&path).arg("--list");
+        for (re, _) in EQUIVALENT_MUTANTS {
+            list.args(["--exclude-re", re]);
+        }
+        let listed = list.output();
         let count = match listed {
             Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).lines().count(),
             _ => {
@@ -300,6 +331,9 @@ fn mutants_changed(args: &[String]) -> bool {
         let mut c = mutants_command(area);
         c.arg("--in-diff").arg(&path);
         c.args(["-o", &format!("mutants.out.{}", area.0)]);
+        for (re, _) in EQUIVALENT_MUTANTS {
+            c.args(["--exclude-re", re]);
+        }
         c.args(extra);
         if shards > 1 {
             c.args([
