@@ -13,7 +13,7 @@ pub use eval::{eval_pure, is_pure, value_has_type};
 pub use geom::{transform_ray, Aabb, Ray, Transform};
 pub use limits::{
     exception_name, time_limit_from_secs, time_limit_message, MAX_DEPTH, STACK_BYTES,
-    TIME_CHECK_INTERVAL,
+    TIME_CHECK_INTERVAL, TIME_CHECK_MASK,
 };
 pub use value::{Scalar, Value};
 

@@ -31,6 +31,9 @@ pub fn time_limit_from_secs(seconds: f64) -> Option<std::time::Duration> {
 /// for `Config::time_limit`: a power of two, so that the check is a mask of the fuel count.
 pub const TIME_CHECK_INTERVAL: u64 = 1 << 12;
 
+/// The low bits of the fuel count that are all zero every [`TIME_CHECK_INTERVAL`] steps.
+pub const TIME_CHECK_MASK: u64 = TIME_CHECK_INTERVAL - 1;
+
 pub fn exception_name(code: u32) -> String {
     match code {
         codes::STACK_OVERFLOW => "STACK_OVERFLOW".into(),

@@ -15,7 +15,7 @@ pub mod testing;
 use rtx_core::eval::{eval_pure, is_pure, value_has_type};
 use rtx_core::geom::{apply_f32, apply_f64, transpose_linear};
 use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
-use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_INTERVAL};
+use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_MASK};
 use rtx_core::value::{self, Scalar, Value};
 use rtx_core::{Flow, Trap};
 use rtx_ir::opcodes::exception_codes as codes;
@@ -679,7 +679,7 @@ impl<'m> Interpreter<'m> {
                     return Err(Trap::OutOfFuel);
                 }
                 thread.fuel -= 1;
-                if thread.fuel & (TIME_CHECK_INTERVAL - 1) == 0 {
+                if thread.fuel & TIME_CHECK_MASK == 0 {
                     if let Some(d) = self.deadline {
                         if std::time::Instant::now() >= d {
                             return Err(Trap::TimeLimit {

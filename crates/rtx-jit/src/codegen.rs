@@ -1452,9 +1452,7 @@ pub fn build(
     let poll = b.create_block();
     let timeout = b.create_block();
     let run = b.create_block();
-    let low = b
-        .ins()
-        .band_imm_u(fuel1, (rtx_core::TIME_CHECK_INTERVAL - 1) as i64);
+    let low = b.ins().band_imm_u(fuel1, rtx_core::TIME_CHECK_MASK as i64);
     b.ins().brif(low, run, &[], poll, &[]);
     b.switch_to_block(poll);
     let program = b.ins().iconst(types::I32, prog_index as i64);
