@@ -202,7 +202,7 @@ fn mutants(args: &[String]) -> bool {
         Some(i) => (&rest[..i], &rest[i + 1..]),
         None => (rest, &[][..]),
     };
-    let mut c = mutants_command(area);
+    let mut c = mutants_command(area, extra.iter().any(|a| a == "--in-place"));
     if let Some(i) = ours.iter().position(|a| a == "--shard") {
         if let Some(k) = ours.get(i + 1) {
             c.args(["--shard", k]);
@@ -212,10 +212,14 @@ fn mutants(args: &[String]) -> bool {
     c.status().is_ok_and(|s| s.success())
 }
 
-/// `cargo mutants` over one area: its files, and the packages whose tests guard them.
-fn mutants_command(area: &(&str, &[&str], &[&str])) -> Command {
+/// `cargo mutants` over one area: its files, and the packages whose tests guard them. One
+/// job at a time in a scratch copy, or in place (where cargo-mutants runs one anyway).
+fn mutants_command(area: &(&str, &[&str], &[&str]), in_place: bool) -> Command {
     let mut c = Command::new("cargo");
-    c.args(["mutants", "--no-shuffle", "-j", "1"]);
+    c.args(["mutants", "--no-shuffle"]);
+    if !in_place {
+        c.args(["-j", "1"]);
+    }
     for f in area.1 {
         c.args(["-f", f]);
     }
@@ -302,7 +306,8 @@ fn mutants_changed(args: &[String]) -> bool {
             eprintln!("mutants: cannot write {}", path.display());
             return false;
         }
-        let mut list = mutants_command(area);
+        let in_place = extra.iter().any(|a| a == "--in-place");
+        let mut list = mutants_command(area, in_place);
         list.arg("--in-diff").arg(&path).arg("--list");
         for (re, _) in EQUIVALENT_MUTANTS {
             list.args(["--exclude-re", re]);
@@ -332,7 +337,7 @@ fn mutants_changed(args: &[String]) -> bool {
                 "all".into()
             }
         );
-        let mut c = mutants_command(area);
+        let mut c = mutants_command(area, in_place);
         c.arg("--in-diff").arg(&path);
         c.args(["-o", &format!("mutants.out.{}", area.0)]);
         for (re, _) in EQUIVALENT_MUTANTS {
