@@ -371,7 +371,9 @@ impl Slab {
             let ta = (l - self.org[a]) * self.inv[a];
             let tb = (h - self.org[a]) * self.inv[a];
             if ta.is_nan() || tb.is_nan() {
-                // 0 * inf: the ray lies in the slab's plane; inside it if the origin is.
+                // 0 * inf: the ray runs parallel to the slab from an origin on its face, or
+                // along an infinite direction from an infinite origin; inside it only if the
+                // origin is.
                 if self.org[a] < l || self.org[a] > h {
                     return None;
                 }
