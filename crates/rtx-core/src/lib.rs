@@ -1,15 +1,17 @@
 //! The ground floor every stage shares: runtime values and the IR's exact arithmetic
 //! (`value`), the evaluation of pure instructions (`eval`, which the passes fold with),
 //! rays and transforms (`geom`), how a program stops (`Flow`, `Trap`) and the limits every
-//! executor applies (`limits`). No executor, host or scene lives here, so the host, the
+//! executor applies (`limits`), and what specialisation may assume about a scene (`facts`). No executor, host or scene lives here, so the host, the
 //! interpreter, the JIT and the passes can all depend on it.
 
 pub mod eval;
+pub mod facts;
 pub mod geom;
 pub mod limits;
 pub mod value;
 
 pub use eval::{eval_pure, is_pure, value_has_type};
+pub use facts::{SceneFacts, VarBinding};
 pub use geom::{transform_ray, Aabb, Ray, Transform};
 pub use limits::{
     exception_name, time_limit_from_secs, time_limit_message, MAX_DEPTH, STACK_BYTES,

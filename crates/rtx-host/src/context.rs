@@ -290,17 +290,6 @@ impl Acceleration {
     }
 }
 
-/// What a scene uses (see [`Context::summary`]).
-#[derive(Clone, Debug, PartialEq)]
-pub struct SceneSummary {
-    pub has_transforms: bool,
-    pub has_selectors: bool,
-    /// All geometry is built-in triangles.
-    pub triangle_only: bool,
-    /// Ray types for which some material has an any hit program.
-    pub any_hit_ray_types: Vec<u32>,
-}
-
 /// One launchable entry point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Entry {
@@ -974,38 +963,6 @@ impl Context {
     }
     pub fn set_node_ray_mask(&mut self, n: NodeHandle, mask: u32) {
         self.nodes[n.index()].ray_mask = mask;
-    }
-
-    /// What the scene uses, for specialisation: the passes' and backends' scene facts.
-    pub fn summary(&self) -> SceneSummary {
-        let mut any_hit_ray_types: Vec<u32> = self
-            .materials
-            .iter()
-            .flat_map(|m| {
-                m.programs
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, (_, ah))| ah.is_some())
-                    .map(|(rt, _)| rt as u32)
-            })
-            .collect();
-        any_hit_ray_types.sort();
-        any_hit_ray_types.dedup();
-        SceneSummary {
-            has_transforms: self
-                .nodes
-                .iter()
-                .any(|n| matches!(n.kind, NodeKind::Transform { .. })),
-            has_selectors: self
-                .nodes
-                .iter()
-                .any(|n| matches!(n.kind, NodeKind::Selector { .. })),
-            triangle_only: self
-                .geometries
-                .iter()
-                .all(|g| matches!(g.kind, GeometryKind::Triangles(_))),
-            any_hit_ray_types,
-        }
     }
 
     /// Every object that binds `name`, with its binding (for the passes' scene facts).

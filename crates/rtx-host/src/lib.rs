@@ -15,6 +15,7 @@
 pub mod accel;
 pub mod buffer;
 mod context;
+mod facts;
 mod launch;
 mod scope;
 mod traverse;
@@ -26,7 +27,7 @@ pub use context::*;
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
-pub use rtx_core::{Ray, Scalar, Transform, Value};
+pub use rtx_core::{Ray, Scalar, SceneFacts, Transform, Value, VarBinding};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
     Reported, TriangleAttributes,

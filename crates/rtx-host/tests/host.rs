@@ -672,3 +672,66 @@ fn launch_sizes_are_checked() {
     }
     assert_eq!(launch_grid(&[3, 2]).unwrap(), [3, 2, 1]);
 }
+
+/// The facts an embedding application's passes specialise to come from the context alone:
+/// node and geometry kinds, the ray types with an any hit, and each variable's bindings.
+#[test]
+fn facts_describe_the_context() {
+    let (mut ctx, insts, mats, gg) = squares(&[0.0, 2.0]);
+    let f = ctx.facts();
+    assert!(!f.has_transforms && !f.has_selectors && f.triangle_only);
+    assert!(f.any_hit_ray_types.is_empty());
+    let top = f.binding("top").expect("top is bound");
+    assert_eq!(
+        (top.objects, top.scopes, top.value.clone()),
+        (1, rtx_ir::ScopeSet::CONTEXT, None)
+    );
+    assert!(
+        f.binding("id").is_none(),
+        "id is declared but bound nowhere yet"
+    );
+
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.5)))
+        .unwrap();
+    let f = ctx.facts();
+    let id = f.binding("id").unwrap();
+    assert_eq!(id.objects, 1);
+    assert_eq!(
+        id.value,
+        Value::S(Scalar::F32(1.5)).to_const(),
+        "bound once: a constant"
+    );
+
+    ctx.set(Object::Instance(insts[1]), "id", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    ctx.set(Object::Material(mats[0]), "id", Value::S(Scalar::F32(3.0)))
+        .unwrap();
+    let rec = ctx.program("record").unwrap();
+    ctx.set(Object::Program(rec), "id", Value::S(Scalar::F32(4.0)))
+        .unwrap();
+    let f = ctx.facts();
+    let id = f.binding("id").unwrap();
+    use rtx_ir::ScopeSet as S;
+    assert_eq!(id.objects, 4);
+    assert_eq!(id.value, None, "bound four times: no single value");
+    assert_eq!(id.scopes, S::CONTEXT | S::INSTANCE | S::MATERIAL);
+    assert_eq!(id.programs, ["record"]);
+
+    let skip = ctx.program("skip_first").unwrap();
+    ctx.set_any_hit(mats[1], 0, Some(skip)).unwrap();
+    let f = ctx.facts();
+    assert_eq!(f.any_hit_ray_types, [0]);
+    assert!(!f.has_transforms && f.triangle_only);
+    ctx.create_transform("moved", Matrix::translation([1.0, 0.0, 0.0]), Some(gg))
+        .unwrap();
+    let f = ctx.facts();
+    assert!(f.has_transforms && f.triangle_only && !f.has_selectors);
+    let b = ctx.program("square_bounds").unwrap();
+    let is = ctx.program("square_intersect").unwrap();
+    ctx.create_geometry("prog", 1, b, is).unwrap();
+    let f = ctx.facts();
+    assert!(!f.triangle_only && !f.has_selectors);
+    let lod = ctx.program("lod").unwrap();
+    ctx.create_selector("pick", vec![gg], lod).unwrap();
+    assert!(ctx.facts().has_selectors);
+}

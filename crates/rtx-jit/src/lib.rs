@@ -1913,7 +1913,7 @@ pub fn launch_opts(
     let dim = rtx_host::launch_grid(dims)?;
     ctx.validate(Some(entry))?;
     let builds = ctx.build()?;
-    let summary = ctx.summary();
+    let summary = ctx.facts();
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
@@ -2163,7 +2163,7 @@ fn materials_may_be_missing(ctx: &Context) -> bool {
 }
 
 /// What the recursive mode handles: every node kind but selectors.
-fn scene_supported(summary: &rtx_host::SceneSummary) -> Result<(), JitError> {
+fn scene_supported(summary: &rtx_host::SceneFacts) -> Result<(), JitError> {
     if summary.has_selectors {
         return Err(JitError(
             "selector nodes are not handled by the JIT yet".into(),
@@ -2183,7 +2183,7 @@ pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), J
     let Some(e) = ctx.entries().get(entry).copied() else {
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
-    let summary = ctx.summary();
+    let summary = ctx.facts();
     scene_supported(&summary)?;
     let v = ctx.verified();
     let fp = fingerprint(v);

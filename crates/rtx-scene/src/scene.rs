@@ -1251,57 +1251,6 @@ impl Scene {
         self.camera
     }
 
-    /// What the passes may assume about this scene: its node kinds, geometry kinds, which
-    /// ray types have any hit programs, and where each variable is bound.
-    pub fn facts(&self) -> rtx_passes::SceneFacts {
-        let sum = self.ctx.summary();
-        let m = self.ctx.module();
-        let bindings = m
-            .variables
-            .iter()
-            .filter_map(|v| {
-                let sites = self.ctx.bindings_of(&v.name);
-                if sites.is_empty() {
-                    return None;
-                }
-                let value = match sites.as_slice() {
-                    [(_, Binding::Value(val))] => val.to_const(),
-                    _ => None,
-                };
-                let mut scopes = 0u8;
-                let mut programs = Vec::new();
-                for (o, _) in &sites {
-                    use rtx_ir::ScopeSet as S;
-                    scopes |= match o {
-                        Object::Context => S::CONTEXT,
-                        Object::Geometry(_) => S::GEOMETRY,
-                        Object::Instance(_) => S::INSTANCE,
-                        Object::Material(_) => S::MATERIAL,
-                        Object::Node(_) => S::NODE,
-                        Object::Program(p) => {
-                            programs.push(m.program(*p).name.clone());
-                            0
-                        }
-                    };
-                }
-                Some(rtx_passes::VarBinding {
-                    name: v.name.clone(),
-                    objects: sites.len(),
-                    value,
-                    scopes,
-                    programs,
-                })
-            })
-            .collect();
-        rtx_passes::SceneFacts {
-            has_transforms: sum.has_transforms,
-            bindings,
-            any_hit_ray_types: sum.any_hit_ray_types,
-            triangle_only: sum.triangle_only,
-            has_selectors: sum.has_selectors,
-        }
-    }
-
     /// Sets the camera variables the module declares (`eye`, `U`, `V`, `W`, all f32x3) for
     /// an image of `aspect` = width / height: the ray through pixel (x, y) is
     /// `W + dx U + dy V` with dx, dy in [-1, 1] across the image, y down.

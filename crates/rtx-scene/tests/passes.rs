@@ -24,7 +24,7 @@ fn render(scene: &mut rtx_scene::Scene, size: [u32; 2]) -> Vec<u32> {
 fn check(path: &Path, size: [u32; 2], fold: &[&str]) -> String {
     let mut plain = rtx_scene::load(path).unwrap();
     let expected = render(&mut plain, size);
-    let facts = plain.facts();
+    let facts = plain.ctx.facts();
     let mut printed = String::new();
     let mut opt = rtx_scene::load_with(path, |v| {
         let o = rtx_passes::Options {

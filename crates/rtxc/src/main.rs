@@ -133,7 +133,7 @@ fn compile(file: &Path, emit: Option<&str>, scene: Option<&Path>) -> ExitCode {
     let no_transforms = match scene {
         Some(path) => match rtx_scene::load(path) {
             Ok(sc) => {
-                let t = sc.ctx.summary().has_transforms;
+                let t = sc.ctx.facts().has_transforms;
                 eprintln!(
                     "for {}: {}",
                     path.display(),

@@ -64,7 +64,7 @@ pub fn run(a: OptArgs) -> ExitCode {
     if let Some(scene) = &a.scene {
         match rtx_scene::load(scene) {
             Ok(s) => {
-                o.scene = Some(s.facts());
+                o.scene = Some(s.ctx.facts());
                 // The scene's own check: every binding its programs read, before anything runs.
                 if let Err(e) = s.ctx.validate(None) {
                     eprintln!("error: {}: {e}", scene.display());
