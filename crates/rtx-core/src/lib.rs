@@ -19,6 +19,16 @@ pub use limits::{
 };
 pub use value::{Scalar, Value};
 
+/// The objects active for a program, which decide how its variables resolve (the paper's
+/// dynamic inheritance). The ids mean whatever the host says they mean.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Scope {
+    pub geometry_instance: Option<u32>,
+    pub geometry: Option<u32>,
+    pub material: Option<u32>,
+    pub node: Option<u32>,
+}
+
 /// Whether traversal goes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Flow {

@@ -2,14 +2,15 @@
 
 use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
-use crate::scope::{validate, Tables};
+use crate::scope::Tables;
 use crate::traverse::{walk, QueryHit, QueryHooks, QueryVisitor, SceneHost};
 use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use rayon::prelude::*;
+use rtx_core::Scope;
 use rtx_core::{Ray, Trap};
-use rtx_interp::{Interpreter, LaunchOutcome, Scope};
+use rtx_interp::{Interpreter, LaunchOutcome};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -109,8 +110,7 @@ impl Context {
     /// Checks every variable, buffer and texture the scene's programs read (for entry
     /// `entry`'s programs, or all entries), without launching.
     pub fn validate(&self, entry: Option<usize>) -> Result<(), HostError> {
-        let tables = Tables::new(self);
-        validate(self, &tables, entry)
+        self.plan(entry).map(|_| ())
     }
 
     /// Builds or refits every acceleration structure that needs it. Independent
@@ -371,11 +371,10 @@ impl Context {
             )));
         }
         let dim = launch_grid(dims)?;
-        self.validate(Some(entry))?;
+        let plan = self.plan(Some(entry))?;
         let builds = self.build()?;
         let start = Instant::now();
-        let tables = Tables::new(self);
-        let host = SceneHost::new(self, &tables);
+        let host = SceneHost::new(self, &plan.tables);
         let module = self.module.clone();
         let interp = Interpreter::new(&module, self.config.interp.clone());
         let [tw, th] = self.config.tile.map(|t| t.max(1));

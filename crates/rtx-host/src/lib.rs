@@ -17,6 +17,7 @@ pub mod buffer;
 mod context;
 mod facts;
 mod launch;
+mod plan;
 mod scope;
 mod traverse;
 pub mod triangle;
@@ -27,7 +28,8 @@ pub use context::*;
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
-pub use rtx_core::{Ray, Scalar, SceneFacts, Transform, Value, VarBinding};
+pub use plan::{LaunchPlan, Place};
+pub use rtx_core::{Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
     Reported, TriangleAttributes,

@@ -3,9 +3,10 @@
 //! can run, to a binding of the declared type.
 
 use crate::context::*;
+use crate::plan::Place;
 use crate::HostError;
 use rtx_core::value_has_type;
-use rtx_interp::Scope;
+use rtx_core::Scope;
 use rtx_ir::{Operand, ProgId, Type};
 use std::collections::BTreeSet;
 
@@ -102,7 +103,7 @@ impl Tables {
         scope: &Scope,
         s: Slot,
     ) -> Option<(&Binding, Object)> {
-        self.lookup_in(program, scope, s, rtx_ir::ScopeSet(63))
+        self.lookup_in(program, scope, s, rtx_ir::ScopeSet::ALL)
     }
 
     /// As `lookup`, searching only the objects whose kind is in `set` (`ld.scoped`).
@@ -163,109 +164,14 @@ fn slots_of(ctx: &Context, p: ProgId) -> BTreeSet<(Slot, u8)> {
     out
 }
 
-fn callees(ctx: &Context, p: ProgId) -> Vec<ProgId> {
-    let prog = ctx.module().program(p);
-    let mut out = Vec::new();
-    for b in &prog.blocks {
-        for inst in &b.insts {
-            for a in &inst.args {
-                if let Operand::Callee(c) = a {
-                    out.push(*c);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// Where each program can run: (program, the scope it runs with).
-fn use_sites(ctx: &Context, entry: Option<usize>) -> Vec<(ProgId, Scope)> {
-    let mut sites = Vec::new();
-    let entries: Vec<&Entry> = match entry {
-        Some(e) => ctx.entries.get(e).into_iter().collect(),
-        None => ctx.entries.iter().collect(),
-    };
-    for e in entries {
-        sites.push((e.raygen, Scope::default()));
-        if let Some(x) = e.exception {
-            sites.push((x, Scope::default()));
-        }
-    }
-    for p in ctx.miss.iter().flatten() {
-        sites.push((*p, Scope::default()));
-    }
-    let used: BTreeSet<u32> = ctx
-        .nodes
-        .iter()
-        .flat_map(|n| match &n.kind {
-            NodeKind::GeometryGroup { children, .. } => children.clone(),
-            _ => Vec::new(),
-        })
-        .map(|i| i.0)
-        .collect();
-    for &i in &used {
-        let inst = &ctx.instances[i as usize];
-        let g = inst.geometry;
-        let scope = Scope {
-            geometry_instance: Some(i),
-            geometry: Some(g.0),
-            material: None,
-            node: None,
-        };
-        if let GeometryKind::Programmable {
-            bounds,
-            intersection,
-            ..
-        } = ctx.geometries[g.index()].kind
-        {
-            sites.push((bounds, scope));
-            sites.push((intersection, scope));
-        }
-        for m in &inst.materials {
-            for (ch, ah) in &ctx.materials[m.index()].programs {
-                let s = Scope {
-                    material: Some(m.0),
-                    ..scope
-                };
-                for p in [ch, ah].into_iter().flatten() {
-                    sites.push((*p, s));
-                }
-            }
-        }
-    }
-    for (n, node) in ctx.nodes.iter().enumerate() {
-        if let NodeKind::Selector { visit, .. } = node.kind {
-            sites.push((
-                visit,
-                Scope {
-                    node: Some(n as u32),
-                    ..Scope::default()
-                },
-            ));
-        }
-    }
-    sites
-}
-
-/// Checks every binding the programs of `entry` (all entries when `None`) and of the scene
-/// will read. The error lists each problem once, at most 20.
-pub(crate) fn validate(
-    ctx: &Context,
-    tables: &Tables,
-    entry: Option<usize>,
-) -> Result<(), HostError> {
+/// Checks every binding the programs at `places` will read. The error lists each problem
+/// once, at most 20.
+pub(crate) fn validate(ctx: &Context, tables: &Tables, places: &[Place]) -> Result<(), HostError> {
     let m = ctx.module();
     let mut problems: Vec<String> = Vec::new();
     let mut seen = BTreeSet::new();
-    for (site, scope) in use_sites(ctx, entry) {
-        // The program and everything it calls, with the same scope.
-        let mut stack = vec![site];
-        let mut visited = BTreeSet::new();
-        while let Some(p) = stack.pop() {
-            if !visited.insert(p) {
-                continue;
-            }
-            stack.extend(callees(ctx, p));
+    for &Place { program: p, scope } in places {
+        {
             let prog = m.program(p);
             for (slot, set) in slots_of(ctx, p) {
                 let (what, name, ty_text) = match slot {

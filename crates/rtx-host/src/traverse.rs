@@ -7,8 +7,9 @@
 use crate::context::*;
 use crate::scope::{Slot, Tables};
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay};
+use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
-use rtx_interp::{Candidate, FixedHit, Host, MaterialBinding, Scope, Traversal};
+use rtx_interp::{Candidate, FixedHit, Host, MaterialBinding, Traversal};
 use rtx_ir::{AttrId, BufferId, ProgId, ScalarType, TextureId, VarId};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -107,7 +108,7 @@ fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
 
 impl Host for SceneHost<'_> {
     fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String> {
-        self.variable_in(program, scope, var, rtx_ir::ScopeSet(63))
+        self.variable_in(program, scope, var, rtx_ir::ScopeSet::ALL)
     }
     fn variable_in(
         &self,

@@ -17,20 +17,11 @@ use rtx_core::geom::{apply_f32, apply_f64, transpose_linear};
 use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
 use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_MASK};
 use rtx_core::value::{self, Scalar, Value};
+pub use rtx_core::Scope;
 use rtx_core::{Flow, Trap};
 use rtx_ir::opcodes::exception_codes as codes;
 use rtx_ir::*;
 use value::*;
-
-/// The objects active for a program, which decide how its variables resolve (the paper's
-/// dynamic inheritance). The ids mean whatever the host says they mean.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct Scope {
-    pub geometry_instance: Option<u32>,
-    pub geometry: Option<u32>,
-    pub material: Option<u32>,
-    pub node: Option<u32>,
-}
 
 /// Programs of one material slot, for the ray type being traced.
 #[derive(Clone, Copy, Debug, PartialEq)]

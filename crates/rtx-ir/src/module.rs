@@ -522,6 +522,8 @@ impl ScopeSet {
     pub const GEOMETRY: u8 = 8;
     pub const NODE: u8 = 16;
     pub const CONTEXT: u8 = 32;
+    /// Every scope: what `ld.var` searches.
+    pub const ALL: ScopeSet = ScopeSet(63);
     pub const ORDER: [(u8, &'static str); 6] = [
         (ScopeSet::PROGRAM, "program"),
         (ScopeSet::INSTANCE, "instance"),

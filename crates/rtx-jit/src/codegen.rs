@@ -20,7 +20,9 @@ use cranelift_codegen::ir::{
     types, AbiParam, BlockCall, InstBuilder, JumpTableData, MemFlagsData, Type as Cty, Value,
 };
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
-use rtx_ir::{Const, Inst, Module, Opcode, Operand, Program, ScalarType, Semantic, Type};
+use rtx_ir::{
+    Const, Inst, Module, Opcode, Operand, Program, ScalarType, ScopeSet, Semantic, Type, VarId,
+};
 
 /// Rays per lane group: two f32x4 per 32-bit value.
 pub const LANES: usize = 8;
@@ -205,10 +207,29 @@ pub fn packed_offsets(m: &Module, ty: Type) -> Option<Vec<u32>> {
     )
 }
 
+/// A variable read's place in the variables block: the variable, the scopes the read
+/// searches, and the byte offset of its value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VarSlot {
+    pub var: VarId,
+    pub scopes: ScopeSet,
+    pub offset: u32,
+}
+
+/// The variable an instruction reads, with the scopes it searches: `ld.var` all of them,
+/// `ld.scoped` those it lists.
+pub fn var_read(inst: &Inst) -> Option<(VarId, ScopeSet)> {
+    match (inst.opcode, inst.args.first(), inst.args.get(1)) {
+        (Opcode::LdVar, Some(&Operand::Var(v)), _) => Some((v, ScopeSet::ALL)),
+        (Opcode::LdScoped, Some(&Operand::Var(v)), Some(&Operand::Scopes(s))) => Some((v, s)),
+        _ => None,
+    }
+}
+
 /// What the function needs from the driver besides the frame and the environment.
 pub struct Imports {
-    /// Byte offset of each variable's value in the variables block (by VarId), when read.
-    pub var_offsets: Vec<Option<u32>>,
+    /// Where each variable read's value lies in the variables block.
+    pub var_slots: Vec<VarSlot>,
     pub ld_buf: cranelift_codegen::ir::FuncRef,
     pub st_buf: cranelift_codegen::ir::FuncRef,
     pub throw: cranelift_codegen::ir::FuncRef,
@@ -1057,11 +1078,15 @@ impl Gen<'_, '_> {
                     _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
                 }
             }
-            LdVar => {
-                let Operand::Var(v) = inst.args[0] else {
-                    return Err(unsupported());
-                };
-                let off = self.imports.var_offsets[v.index()].ok_or_else(unsupported)?;
+            LdVar | LdScoped => {
+                let (v, scopes) = var_read(inst).ok_or_else(unsupported)?;
+                let off = self
+                    .imports
+                    .var_slots
+                    .iter()
+                    .find(|s| s.var == v && s.scopes == scopes)
+                    .ok_or_else(unsupported)?
+                    .offset;
                 let comps =
                     components(self.m, self.m.variables[v.index()].ty).ok_or_else(unsupported)?;
                 let base = self

@@ -21,8 +21,10 @@ use cranelift_frontend::FunctionBuilderContext;
 use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{default_libcall_names, Linkage, Module as _};
 use rayon::prelude::*;
-use rtx_host::{Binding, Buffer, Context, HostError, LaunchStats, Object, Value};
-use rtx_ir::{ProgId, ProgramKind, ScalarType, Type, Verified};
+use rtx_host::{
+    Binding, Buffer, Context, HostError, LaunchPlan, LaunchStats, Object, Place, Value,
+};
+use rtx_ir::{BufferId, ProgId, ProgramKind, ScalarType, TextureId, Type, Verified};
 pub use sched::{SchedStats, Schedule};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -240,7 +242,8 @@ pub struct Compiled {
     _module: JITModule,
     func: EntryFn,
     layout: Layout,
-    var_offsets: Vec<Option<u32>>,
+    /// The variable block's layout: see [`var_slots`].
+    var_slots: Vec<codegen::VarSlot>,
     vars_size: usize,
     /// First slab of each attribute in the attribute block, and the block's slab count.
     attr_slabs: Vec<Option<u32>>,
@@ -627,6 +630,37 @@ fn var_words(ty: Type) -> Option<usize> {
     }
 }
 
+/// The variable block of every program of `m`: one slot per distinct read, a variable with
+/// the scopes the read searches (`ld.var` searches all of them, `ld.scoped` those it lists),
+/// so that each read finds what the plan resolves for exactly that search. The layout is
+/// the module's, not a program's, so one block per place serves whichever program runs.
+fn var_slots(m: &rtx_ir::Module) -> (Vec<codegen::VarSlot>, usize) {
+    let mut reads: Vec<(rtx_ir::VarId, rtx_ir::ScopeSet)> = Vec::new();
+    for p in &m.programs {
+        for inst in p.blocks.iter().flat_map(|b| &b.insts) {
+            if let Some(r) = codegen::var_read(inst) {
+                if !reads.contains(&r) {
+                    reads.push(r);
+                }
+            }
+        }
+    }
+    reads.sort_by_key(|(v, set)| (v.index(), set.0));
+    let mut off = 0u32;
+    let mut slots = Vec::new();
+    for (v, set) in reads {
+        if let Some(w) = var_words(m.variables[v.index()].ty) {
+            slots.push(codegen::VarSlot {
+                var: v,
+                scopes: set,
+                offset: off,
+            });
+            off += 4 * w as u32;
+        }
+    }
+    (slots, off as usize)
+}
+
 /// Compiles program `p` of `v` (ray generation, closest hit or miss), with `xform`
 /// unsupported (no scene says there are no transforms).
 pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
@@ -677,14 +711,7 @@ fn compile_for(
         }
     }
     let layout = codegen::layout(m, prog).map_err(|e| JitError(format!("@{}: {e}", prog.name)))?;
-    let mut var_offsets = vec![None; m.variables.len()];
-    let mut off = 0u32;
-    for (i, d) in m.variables.iter().enumerate() {
-        if let Some(w) = var_words(d.ty) {
-            var_offsets[i] = Some(off);
-            off += 4 * w as u32;
-        }
-    }
+    let (var_slots, vars_size) = var_slots(m);
     let mut fb = settings::builder();
     let set = |fb: &mut settings::Builder, k: &str, v: &str| {
         fb.set(k, v)
@@ -787,7 +814,7 @@ fn compile_for(
     let pf_ref = module.declare_func_in_func(pf, &mut ctx.func);
     let pl_ref = module.declare_func_in_func(pl, &mut ctx.func);
     let imports = Imports {
-        var_offsets: var_offsets.clone(),
+        var_slots: var_slots.clone(),
         ld_buf: ld_ref,
         st_buf: st_ref,
         throw: th_ref,
@@ -827,8 +854,8 @@ fn compile_for(
         _module: module,
         func,
         layout,
-        var_offsets,
-        vars_size: off as usize,
+        var_slots,
+        vars_size,
         attr_slabs,
         attr_total,
         compile_time: start.elapsed(),
@@ -976,59 +1003,33 @@ impl Cache {
     }
 }
 
-/// The binding `name` has for a program running with the objects `chain`, first to last.
-fn binding_in<'c>(ctx: &'c Context, chain: &[Object], name: &str) -> Option<&'c Binding> {
-    chain.iter().find_map(|o| ctx.get(*o, name))
-}
-
-/// A program's scope chain in a launch: the program, then for hit and intersection
-/// programs the geometry instance and the material or geometry, then the context.
+/// A place as the JIT's calls name it: the program, and for hit and intersection programs
+/// the geometry instance with the material or the geometry it runs with.
 type ChainKey = (ProgId, Option<(rtx_host::InstanceHandle, Object)>);
 
-fn chain_of(k: &ChainKey) -> Vec<Object> {
-    let mut c = vec![Object::Program(k.0)];
-    if let Some((i, o)) = k.1 {
-        c.push(Object::Instance(i));
-        c.push(o);
-    }
-    c.push(Object::Context);
-    c
+fn chain_key(place: &Place) -> ChainKey {
+    let s = &place.scope;
+    let with = s.geometry_instance.map(|i| {
+        let o = match (s.material, s.geometry) {
+            (Some(m), _) => Object::Material(rtx_host::MaterialHandle(m)),
+            (None, g) => Object::Geometry(rtx_host::GeometryHandle(g.unwrap_or(0))),
+        };
+        (rtx_host::InstanceHandle(i), o)
+    });
+    (place.program, with)
 }
 
-/// Every chain a launch of `raygen` can call a program with, bound.
+/// Every place of the plan whose program the JIT runs, bound.
 fn bind_all<'c>(
     ctx: &'c Context,
+    plan: &LaunchPlan,
     c: &Compiled,
-    raygen: ProgId,
+    programs: &rustc_hash::FxHashMap<ProgId, std::sync::Arc<Compiled>>,
 ) -> rustc_hash::FxHashMap<ChainKey, Bound<'c>> {
-    let mut keys: Vec<ChainKey> = vec![(raygen, None)];
-    for rt in 0..ctx.ray_type_count() {
-        if let Some(p) = ctx.miss_program(rt) {
-            keys.push((p, None));
-        }
-    }
-    for i in 0..ctx.instance_count() {
-        let ih = rtx_host::InstanceHandle(i as u32);
-        let inst = ctx.instance(ih);
-        if let rtx_host::GeometryKind::Programmable { intersection, .. } =
-            &ctx.geometry(inst.geometry).kind
-        {
-            keys.push((*intersection, Some((ih, Object::Geometry(inst.geometry)))));
-        }
-        for &m in &inst.materials {
-            for rt in 0..ctx.ray_type_count() {
-                let (ch, ah) = ctx.material(m).hit_programs(rt);
-                for p in [ch, ah].into_iter().flatten() {
-                    keys.push((p, Some((ih, Object::Material(m)))));
-                }
-            }
-        }
-    }
-    keys.into_iter()
-        .map(|k| {
-            let b = bind(ctx, c, &chain_of(&k));
-            (k, b)
-        })
+    plan.places
+        .iter()
+        .filter(|pl| programs.contains_key(&pl.program))
+        .map(|pl| (chain_key(pl), bind(ctx, plan, c, pl)))
         .collect()
 }
 
@@ -1042,20 +1043,20 @@ struct Bound<'c> {
     textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
 }
 
-fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
+/// The bindings a program at `place` reads, as the plan resolves them: each variable read
+/// (a variable with the scopes its reads search) in its slot of the variable block.
+fn bind<'c>(ctx: &'c Context, plan: &LaunchPlan, c: &Compiled, place: &Place) -> Bound<'c> {
     let m = ctx.module();
     let mut vars = vec![0u8; c.vars_size.max(4)];
-    for (i, d) in m.variables.iter().enumerate() {
-        let Some(off) = c.var_offsets[i] else {
-            continue;
-        };
-        if let Some(Binding::Value(v)) = binding_in(ctx, chain, &d.name) {
-            let lanes: Vec<u32> = match v {
+    for slot in &c.var_slots {
+        let off = slot.offset;
+        if let Some((Binding::Value(val), _)) = plan.variable(place, slot.var, slot.scopes) {
+            let lanes: Vec<u32> = match val {
                 Value::S(s) if s.ty() == ScalarType::Pred => {
                     vec![if s.bits() != 0 { u32::MAX } else { 0 }]
                 }
                 Value::S(s) => vec![s.bits() as u32],
-                Value::V(..) => v.lanes().iter().map(|s| s.bits() as u32).collect(),
+                Value::V(..) => val.lanes().iter().map(|s| s.bits() as u32).collect(),
                 Value::Node(n) => vec![*n],
                 _ => continue,
             };
@@ -1065,23 +1066,15 @@ fn bind<'c>(ctx: &'c Context, c: &Compiled, chain: &[Object]) -> Bound<'c> {
             }
         }
     }
-    let buffers = m
-        .buffers
-        .iter()
-        .map(|b| match binding_in(ctx, chain, &b.name) {
-            Some(Binding::Buffer(h)) => Some(ctx.buffer(*h)),
-            _ => None,
-        })
+    let buffers = (0..m.buffers.len())
+        .map(|i| plan.buffer(place, BufferId::new(i)).map(|h| ctx.buffer(h)))
         .collect();
-    let textures = m
-        .textures
-        .iter()
-        .map(|t| match binding_in(ctx, chain, &t.name) {
-            Some(Binding::Texture(h)) => {
-                let s = ctx.texture(*h);
-                Some((s, ctx.buffer(s.buffer)))
-            }
-            _ => None,
+    let textures = (0..m.textures.len())
+        .map(|i| {
+            plan.texture(place, TextureId::new(i)).map(|h| {
+                let s = ctx.texture(h);
+                (s, ctx.buffer(s.buffer))
+            })
         })
         .collect();
     Bound {
@@ -1160,8 +1153,9 @@ fn call_program<'a>(
     };
     let Some(bound) = tc.bound.get(&(call.program, call.with)) else {
         return Err(format!(
-            "internal error: no bindings for the scope chain {:?}",
-            chain_of(&(call.program, call.with))
+            "internal error: @{} has no bindings with {:?}",
+            tc.ctx.module().program(call.program).name,
+            call.with
         ));
     };
     let mut ray_slabs = [0u32; 8 * LANES];
@@ -1854,32 +1848,20 @@ pub fn launch(
     launch_with(ctx, entry, dims, &Cache::new())
 }
 
-/// Every program a launch of `entry` can run that the JIT compiles: the ray generation
-/// program first, then the miss, closest hit, any hit and intersection programs, each once.
-fn programs_of(ctx: &Context, raygen: ProgId) -> Vec<ProgId> {
-    let mut out = vec![raygen];
-    let mut add = |p: ProgId| {
-        if !out.contains(&p) {
-            out.push(p);
-        }
-    };
-    for rt in 0..ctx.ray_type_count() {
-        if let Some(p) = ctx.miss_program(rt) {
-            add(p);
-        }
-        for mi in 0..ctx.material_count() {
-            let (ch, ah) = ctx
-                .material(rtx_host::MaterialHandle(mi as u32))
-                .hit_programs(rt);
-            for p in [ch, ah].into_iter().flatten() {
-                add(p);
-            }
-        }
-    }
-    for p in intersection_programs(ctx) {
-        add(p);
-    }
-    out
+/// The programs of `plan` that the JIT compiles: every place's but the exception program
+/// (run on the interpreter for the indices that raised one), bounds programs (run when a
+/// structure is built) and callables (a program that calls one does not compile yet), each
+/// once, the ray generation program first.
+fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
+    plan.programs()
+        .into_iter()
+        .filter(|&p| {
+            !matches!(
+                ctx.module().program(p).kind,
+                ProgramKind::Exception | ProgramKind::Bounds | ProgramKind::Callable
+            )
+        })
+        .collect()
 }
 
 /// Launches entry `entry` of `ctx` over `dims` with its programs compiled, taking them from
@@ -1911,9 +1893,9 @@ pub fn launch_opts(
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
     let dim = rtx_host::launch_grid(dims)?;
-    ctx.validate(Some(entry))?;
+    let plan = ctx.plan(Some(entry))?;
     let builds = ctx.build()?;
-    let summary = ctx.facts();
+    let summary = plan.facts.clone();
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
@@ -1926,7 +1908,7 @@ pub fn launch_opts(
         (v, fp)
     };
     let mut programs = rustc_hash::FxHashMap::default();
-    for p in programs_of(ctx, e.raygen) {
+    for p in programs_of(ctx, &plan) {
         programs.insert(
             p,
             cache.get_for(&verified, fp, p, no_transforms, scheduled)?,
@@ -1939,7 +1921,7 @@ pub fn launch_opts(
     // Read guards on every buffer bound under a `read` declaration, held for the launch
     // (declared first, so that they outlive the bindings that borrow them).
     let mut guards: Vec<(*const Buffer, std::sync::RwLockReadGuard<'_, Vec<u8>>)> = Vec::new();
-    let bound_ctx = bind_all(ctx_ref, &raygen, e.raygen);
+    let bound_ctx = bind_all(ctx_ref, &plan, &raygen, &programs);
     let m = ctx_ref.module();
     for b in bound_ctx.values() {
         for (i, buf) in b.buffers.iter().enumerate() {
@@ -2180,31 +2162,13 @@ pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
 
 /// [`supports`], keeping what it compiled in `cache` for the launches that follow.
 pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), JitError> {
-    let Some(e) = ctx.entries().get(entry).copied() else {
-        return Err(JitError(format!("entry point {entry} does not exist")));
-    };
-    let summary = ctx.facts();
-    scene_supported(&summary)?;
+    let plan = ctx.plan(Some(entry))?;
+    let summary = &plan.facts;
+    scene_supported(summary)?;
     let v = ctx.verified();
     let fp = fingerprint(v);
-    for p in programs_of(ctx, e.raygen) {
+    for p in programs_of(ctx, &plan) {
         cache.get(v, fp, p, !summary.has_transforms)?;
     }
     Ok(())
-}
-
-/// The intersection programs of the scene's programmable geometry, each once.
-fn intersection_programs(ctx: &Context) -> Vec<ProgId> {
-    let mut out: Vec<ProgId> = Vec::new();
-    for i in 0..ctx.instance_count() {
-        let inst = ctx.instance(rtx_host::InstanceHandle(i as u32));
-        if let rtx_host::GeometryKind::Programmable { intersection, .. } =
-            &ctx.geometry(inst.geometry).kind
-        {
-            if !out.contains(intersection) {
-                out.push(*intersection);
-            }
-        }
-    }
-    out
 }

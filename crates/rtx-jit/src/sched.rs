@@ -450,8 +450,8 @@ fn run_step(
     let c = &tc.programs[&program];
     let Some(bound) = tc.bound.get(&(program, with)) else {
         return Err(format!(
-            "internal error: no bindings for the scope chain {:?}",
-            chain_of(&(program, with))
+            "internal error: @{} has no bindings with {with:?}",
+            tc.ctx.module().program(program).name
         ));
     };
     let mut frame = take_frame(c.layout.size);

@@ -586,7 +586,8 @@ fn the_cache_compiles_each_program_once_per_specialisation() {
     let first = cache.events();
     assert!(first.iter().all(|e| e.reason == "first use"), "{first:?}");
     let names: Vec<&str> = first.iter().map(|e| e.program.as_str()).collect();
-    assert_eq!(names, ["rg", "sky", "shade", "forever"]);
+    // In the plan's order: ray generation, the miss programs, then the hit programs.
+    assert_eq!(names, ["rg", "sky", "forever", "shade"]);
     let m = rtx_host::MaterialHandle(0);
     ctx.set(Object::Material(m), "base", Value::f32x3([0.125, 0.5, 0.5]))
         .unwrap();
@@ -1040,4 +1041,70 @@ fn ray_extents_and_transforms_match_the_matrix() {
         assert_eq!(row(i, 3), [0.5, 2.0, 3.0], "normal_to_world");
         assert_eq!(row(i, 4), [0.5, 2.0, -2.0], "point_to_object");
     }
+}
+
+/// `ld.scoped` searches only the scopes it lists, on the JIT as on the host's interpreter:
+/// one variable bound on the context, a program, a material and one instance reads
+/// differently through each scope set, and each read has its own slot.
+#[test]
+fn scoped_reads_search_only_their_scopes() {
+    let module = rtx_reader::parse_and_verify(include_str!("scoped.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    ctx.set_miss(0, Some(ctx.program("sky").unwrap())).unwrap();
+    let shade = ctx.program("shade").unwrap();
+    let square = |x0: f32| TriangleMesh {
+        vertices: vec![
+            [x0, 0.0, 0.0],
+            [x0 + 1.0, 0.0, 0.0],
+            [x0 + 1.0, 1.0, 0.0],
+            [x0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let mat = ctx.create_material("m");
+    ctx.set_closest_hit(mat, 0, Some(shade)).unwrap();
+    let a = ctx.create_triangles("a", square(0.0)).unwrap();
+    let b = ctx.create_triangles("b", square(2.0)).unwrap();
+    let ia = ctx.create_instance("a", a, vec![mat]).unwrap();
+    let ib = ctx.create_instance("b", b, vec![mat]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![ia, ib], acc).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let f = |x: f32| Value::S(Scalar::F32(x));
+    ctx.set(Object::Context, "v", f(1.0)).unwrap();
+    ctx.set(Object::Program(rg), "v", f(5.0)).unwrap();
+    ctx.set(Object::Material(mat), "v", f(2.0)).unwrap();
+    ctx.set(Object::Instance(ib), "v", f(3.0)).unwrap();
+    let out = ctx.create_buffer(f4(), &[3]).unwrap();
+    let gen = ctx.create_buffer(f4(), &[3]).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "gen", gen).unwrap();
+    compare(&mut ctx, &[out, gen], &[3]);
+    let row = |b, i| -> Vec<f32> {
+        let v = ctx.buffer_get(b, [i, 0, 0]).unwrap();
+        v.lanes().iter().map(|s| s.as_f64() as f32).collect()
+    };
+    assert_eq!(
+        row(gen, 0),
+        [5.0, 1.0, 5.0, 0.0],
+        "raygen: program, context, program"
+    );
+    assert_eq!(
+        row(out, 0),
+        [2.0, 2.0, 1.0, 1.0],
+        "instance a binds nothing"
+    );
+    assert_eq!(
+        row(out, 1),
+        [1.0, 1.0, -1.0, -1.0],
+        "the miss sees the context"
+    );
+    assert_eq!(
+        row(out, 2),
+        [3.0, 2.0, 1.0, 3.0],
+        "instance b wins over the material"
+    );
 }
