@@ -298,7 +298,11 @@ pub struct Entry {
 }
 
 pub struct Context {
+    /// What the executors run: `raw` after the passes (see `specialise.rs`).
     pub(crate) module: Arc<Verified>,
+    /// The module as the application gave it.
+    pub(crate) raw: Arc<Verified>,
+    pub(crate) specialised: Option<crate::specialise::Specialisation>,
     pub(crate) entries: Vec<Entry>,
     pub(crate) miss: Vec<Option<ProgId>>,
     pub(crate) vars: Vars,
@@ -329,8 +333,11 @@ impl Context {
         let m = module.module();
         let ray_types = m.ray_types.iter().map(|r| r.index + 1).max().unwrap_or(0) as usize;
         let programs = m.programs.len();
+        let module = Arc::new(module);
         Context {
-            module: Arc::new(module),
+            raw: module.clone(),
+            specialised: None,
+            module,
             entries: Vec::new(),
             miss: vec![None; ray_types],
             vars: Vars::new(),
@@ -351,7 +358,8 @@ impl Context {
     pub fn module(&self) -> &Module {
         self.module.module()
     }
-    /// The verified module (what a backend compiles).
+    /// The verified module a backend compiles: the raw module after the passes of the last
+    /// [`Context::specialise`] (the raw module before the first launch).
     pub fn verified(&self) -> &Verified {
         &self.module
     }

@@ -67,6 +67,8 @@ pub struct LaunchConfig {
     pub tile: [u32; 2],
     /// Where `printf` lines go; standard output when `None`.
     pub print: Option<PrintSink>,
+    /// The passes every launch runs first (the default pipeline unless changed).
+    pub passes: crate::PassConfig,
 }
 
 impl Default for LaunchConfig {
@@ -79,6 +81,7 @@ impl Default for LaunchConfig {
             threads: None,
             tile: [16, 16],
             print: None,
+            passes: Default::default(),
         }
     }
 }
@@ -345,8 +348,9 @@ impl Context {
         b
     }
 
-    /// Builds what is dirty, validates entry `entry`'s bindings, and runs its ray generation
-    /// program for every index of the grid (`dims`: 1 to 3 sizes).
+    /// Specialises the programs ([`Context::specialise`]), builds what is dirty, validates
+    /// entry `entry`'s bindings, and runs its ray generation program on the interpreter for
+    /// every index of the grid (`dims`: 1 to 3 sizes).
     pub fn launch(&mut self, entry: usize, dims: &[u32]) -> Result<LaunchStats, HostError> {
         self.launch_with_progress(entry, dims, &|_, _| {})
     }
@@ -371,6 +375,7 @@ impl Context {
             )));
         }
         let dim = launch_grid(dims)?;
+        self.specialise()?;
         let plan = self.plan(Some(entry))?;
         let builds = self.build()?;
         let start = Instant::now();

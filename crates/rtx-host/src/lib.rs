@@ -19,6 +19,7 @@ mod facts;
 mod launch;
 mod plan;
 mod scope;
+mod specialise;
 mod traverse;
 pub mod triangle;
 
@@ -30,6 +31,7 @@ pub use launch::{
 };
 pub use plan::{LaunchPlan, Place};
 pub use rtx_core::{Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
+pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
     Reported, TriangleAttributes,

@@ -735,3 +735,65 @@ fn facts_describe_the_context() {
     ctx.create_selector("pick", vec![gg], lod).unwrap();
     assert!(ctx.facts().has_selectors);
 }
+
+/// Every launch runs the default passes specialised to the context's facts, and runs them
+/// again only when something they read changed.
+#[test]
+fn launches_specialise_the_programs_and_only_when_the_facts_change() {
+    let (mut ctx, _, _, gg) = squares(&[0.0, 2.0]);
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    assert!(
+        ctx.specialisation().is_none(),
+        "nothing ran before a launch"
+    );
+    let rays = [([0.5, 0.5, 1.0], DOWN), ([2.5, 0.5, 1.0], DOWN)];
+    let first = probe(&mut ctx, &rays);
+    let s = ctx.specialisation().expect("the launch specialised");
+    assert_eq!(s.runs, 1);
+    let text = rtx_ir::print_module(ctx.module());
+    assert!(text.contains("ld.scoped.f32 id, context"), "{text}");
+    assert!(!rtx_ir::print_module(ctx.raw_verified().module()).contains("ld.scoped"));
+    // A new value of a variable that is not folded changes nothing the passes read.
+    ctx.set(Object::Context, "id", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    let again = probe(&mut ctx, &rays);
+    assert_eq!(ctx.specialisation().unwrap().runs, 1);
+    assert_eq!(again[0][2], 2.0, "the new value is read at the launch");
+    assert_eq!((again[0][0], again[1][1]), (first[0][0], first[1][1]));
+    // A binding on a new scope does: the read must search the instance too.
+    let inst = InstanceHandle(1);
+    ctx.set(Object::Instance(inst), "id", Value::S(Scalar::F32(7.0)))
+        .unwrap();
+    let h = probe(&mut ctx, &rays);
+    assert_eq!(ctx.specialisation().unwrap().runs, 2);
+    assert_eq!((h[0][2], h[1][2]), (2.0, 7.0));
+    assert!(rtx_ir::print_module(ctx.module()).contains("ld.scoped.f32 id, instance.context"));
+    // So does a Transform node (xform is elided only without one), and folding on request.
+    let xf = ctx
+        .create_transform("up", Matrix::translation([0.0, 0.0, 0.25]), Some(gg))
+        .unwrap();
+    ctx.set(Object::Context, "top", xf).unwrap();
+    let h = probe(&mut ctx, &rays);
+    assert_eq!(ctx.specialisation().unwrap().runs, 3);
+    assert_eq!(h[0][0], 0.75, "the square moved up");
+    // No passes: the programs run as written.
+    ctx.config.passes.passes = Passes::None;
+    let raw = probe(&mut ctx, &rays);
+    assert_eq!(ctx.specialisation().unwrap().runs, 4);
+    assert!(ctx.module() == ctx.raw_verified().module());
+    assert_eq!(
+        raw.iter()
+            .flatten()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>(),
+        h.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    assert!(Passes::parse("cleanup,nonsense")
+        .unwrap_err()
+        .contains("no pass `nonsense`"));
+    assert_eq!(
+        Passes::parse("cleanup, licm").unwrap(),
+        Passes::List(vec!["cleanup".into(), "licm".into()])
+    );
+}

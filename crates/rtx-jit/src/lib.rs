@@ -1893,6 +1893,7 @@ pub fn launch_opts(
         return Err(JitError(format!("entry point {entry} does not exist")));
     };
     let dim = rtx_host::launch_grid(dims)?;
+    ctx.specialise()?;
     let plan = ctx.plan(Some(entry))?;
     let builds = ctx.build()?;
     let summary = plan.facts.clone();

@@ -49,6 +49,18 @@ fn accepts_imm(inst: &Inst, i: usize) -> bool {
     matches!(kind, Some(OperandKind::Value(t)) if t != TyRule::AnyReg)
 }
 
+/// Whether the verifier accepts `c` written into `inst`: `throw` of an immediate below the
+/// user code base is refused as a static error, while the same code from a register is the
+/// run-time exception INVALID_USER_CODE, so such a register stays a register.
+fn immediate_allowed(inst: &Inst, c: &Const) -> bool {
+    match (inst.opcode, c) {
+        (Opcode::Throw, Const::Scalar(s)) => {
+            s.bits as u32 >= rtx_ir::opcodes::exception_codes::USER_EXCEPTION_BASE
+        }
+        _ => true,
+    }
+}
+
 fn transfer(m: &Module, inst: &Inst, state: &mut [Lat]) -> Option<Value> {
     let d = def(inst)?;
     let folded = if is_pure(inst.opcode) {
@@ -131,7 +143,7 @@ pub fn const_fold(m: &mut Module, notes: &mut Vec<String>) -> bool {
                             continue;
                         }
                         if let Lat::Const(v) = &st[r.index()] {
-                            if let Some(c) = v.to_const() {
+                            if let Some(c) = v.to_const().filter(|c| immediate_allowed(inst, c)) {
                                 inst.args[i] = Operand::Imm(c);
                                 changed = true;
                             }
