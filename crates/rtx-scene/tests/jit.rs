@@ -1,4 +1,6 @@
-//! Scenes rendered by the JIT (recursive mode) against the interpreter, bit for bit.
+//! Scenes rendered by the JIT (recursive mode) against the interpreter, bit for bit: the
+//! interpreter on the programs as written, the interpreter after the default passes, and
+//! the JIT after the default passes (what every launch runs) must all agree.
 
 mod shared;
 
@@ -8,13 +10,25 @@ fn manifest(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
+/// (interpreter on the raw programs, JIT after the passes, rays the JIT traced).
 fn both(path: &Path, size: [u32; 2]) -> (Vec<u32>, Vec<u32>, u64) {
     let mut scene = rtx_scene::load(path).unwrap();
     let opts = rtx_scene::RenderOptions {
         size: Some(size),
         ..Default::default()
     };
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    scene.ctx.config.passes.passes = rtx_host::Passes::None;
     let interp = scene.render(&opts).unwrap();
+    assert!(scene.ctx.module() == scene.ctx.raw_verified().module());
+    scene.ctx.config.passes.passes = rtx_host::Passes::Default;
+    let passed = scene.render(&opts).unwrap();
+    assert!(
+        bits(&passed.rgba) == bits(&interp.rgba),
+        "{}: the interpreter renders differently after the passes",
+        path.display()
+    );
+    assert!(scene.ctx.module() != scene.ctx.raw_verified().module());
     let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
         rtx_jit::launch(ctx, entry, dims)
             .map(|(s, _)| s)
@@ -26,7 +40,6 @@ fn both(path: &Path, size: [u32; 2]) -> (Vec<u32>, Vec<u32>, u64) {
         ..Default::default()
     };
     let jitted = scene.render(&opts).unwrap();
-    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     (bits(&interp.rgba), bits(&jitted.rgba), jitted.stats[0].rays)
 }
 

@@ -31,6 +31,8 @@ pub struct BenchArgs {
     /// Skip the programmability-cost table.
     #[arg(long)]
     pub no_programs: bool,
+    #[command(flatten)]
+    pub passes: crate::passes::PassArgs,
 }
 
 pub fn run(a: BenchArgs) -> ExitCode {
@@ -158,6 +160,7 @@ fn programmability(
     let mut s = rtx_scene::ao::scene(mesh, cam, a.width, a.height, samples, quality)
         .map_err(|e| e.to_string())?;
     s.ctx.config.threads = a.threads;
+    a.passes.apply(&mut s.ctx);
     let cache = rtx_jit::Cache::new();
     let schedules = [
         rtx_jit::Schedule::Regroup { tile: 64 },
@@ -189,6 +192,9 @@ fn programmability(
                     .zip(&hand)
                     .all(|(x, y)| x.to_bits() == y.to_bits());
         }
+    }
+    if !a.passes.report(&s.ctx) {
+        return Err("the IR dump could not be written".into());
     }
     let compile_ms: f64 = cache
         .events()

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 mod bench;
 mod opt;
+mod passes;
 mod render;
 mod run;
 mod trace;

@@ -59,6 +59,8 @@ pub struct RenderArgs {
     /// Launch indices per tile for `--schedule regroup`.
     #[arg(long, default_value_t = 64)]
     pub tile: usize,
+    #[command(flatten)]
+    pub passes: crate::passes::PassArgs,
 }
 
 pub(crate) fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -111,6 +113,15 @@ pub fn run(a: RenderArgs) -> ExitCode {
     if a.time_limit.is_some() {
         scene.ctx.config.interp.time_limit = a.time_limit;
     }
+    a.passes.apply(&mut scene.ctx);
+    if let Some(p) = a.printf {
+        scene.ctx.config.interp.printf = p;
+    }
+    // Specialised now, so that the support check compiles what the launches run.
+    if let Err(e) = scene.ctx.specialise() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     // Programs compiled to check support are kept for the launches (one per sample).
     let cache = rtx_jit::Cache::new();
     let use_jit = match a.backend.as_str() {
@@ -124,9 +135,6 @@ pub fn run(a: RenderArgs) -> ExitCode {
             }
         },
     };
-    if let Some(p) = a.printf {
-        scene.ctx.config.interp.printf = p;
-    }
     let load_time = start.elapsed();
     // The bar appears only when a launch has run for more than a second.
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
@@ -179,6 +187,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
         pb.finish_and_clear();
     }
+    let reported = a.passes.report(&scene.ctx);
     let img = match result {
         Ok(i) => i,
         Err(e) => {
@@ -186,6 +195,9 @@ pub fn run(a: RenderArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if !reported {
+        return ExitCode::FAILURE;
+    }
     let png = PngOptions {
         exposure: a.exposure,
         tonemap: a.tonemap,

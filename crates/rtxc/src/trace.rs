@@ -58,6 +58,8 @@ pub struct TraceArgs {
     /// `host`: fixed-function queries on the host's traversal.
     #[arg(long, default_value = "jit", value_parser = ["jit", "host"])]
     pub backend: String,
+    #[command(flatten)]
+    pub passes: crate::passes::PassArgs,
 }
 
 fn fail(e: impl std::fmt::Display) -> ExitCode {
@@ -110,6 +112,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
         let mut q = rtx_scene::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
         q.ctx.config.interp.time_limit = a.time_limit;
+        a.passes.apply(&mut q.ctx);
         if jit {
             q.set_rays(&rays, any)?;
         }
@@ -177,6 +180,9 @@ pub fn run(a: TraceArgs) -> ExitCode {
         a.threads
             .map_or_else(|| "all".to_string(), |n| n.to_string())
     );
+    if !a.passes.report(&q.ctx) {
+        return ExitCode::FAILURE;
+    }
     if jit {
         let ms: f64 = cache
             .events()
