@@ -8,13 +8,12 @@ use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use rayon::prelude::*;
+use rtx_core::Ray;
 use rtx_core::Scope;
-use rtx_core::{Ray, Trap};
-use rtx_interp::{Interpreter, LaunchOutcome};
+use rtx_interp::Interpreter;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::time::Duration;
 
 /// Stack size of launch threads: enough for `MAX_DEPTH` nested traces in a debug build.
 const WORKER_STACK: usize = rtx_core::STACK_BYTES;
@@ -346,104 +345,6 @@ impl Context {
         };
         memo.insert(n, b);
         b
-    }
-
-    /// Specialises the programs ([`Context::specialise`]), builds what is dirty, validates
-    /// entry `entry`'s bindings, and runs its ray generation program on the interpreter for
-    /// every index of the grid (`dims`: 1 to 3 sizes).
-    pub fn launch(&mut self, entry: usize, dims: &[u32]) -> Result<LaunchStats, HostError> {
-        self.launch_with_progress(entry, dims, &|_, _| {})
-    }
-
-    /// As [`Context::launch`], calling `progress(done, total)` as tiles finish.
-    pub fn launch_with_progress(
-        &mut self,
-        entry: usize,
-        dims: &[u32],
-        progress: &(dyn Fn(u64, u64) + Sync),
-    ) -> Result<LaunchStats, HostError> {
-        let Some(&e) = self.entries.get(entry) else {
-            return Err(HostError::new(format!(
-                "entry point {entry} does not exist ({} entries)",
-                self.entries.len()
-            )));
-        };
-        if self.config.interp.max_depth > MAX_DEPTH {
-            return Err(HostError::new(format!(
-                "the recursion limit {} is above the maximum of {MAX_DEPTH}",
-                self.config.interp.max_depth
-            )));
-        }
-        let dim = launch_grid(dims)?;
-        self.specialise()?;
-        let plan = self.plan(Some(entry))?;
-        let builds = self.build()?;
-        let start = Instant::now();
-        let host = SceneHost::new(self, &plan.tables);
-        let module = self.module.clone();
-        let interp = Interpreter::new(&module, self.config.interp.clone());
-        let [tw, th] = self.config.tile.map(|t| t.max(1));
-        let mut tiles = Vec::new();
-        for z in 0..dim[2] {
-            for y in (0..dim[1]).step_by(th as usize) {
-                for x in (0..dim[0]).step_by(tw as usize) {
-                    tiles.push([x, y, z]);
-                }
-            }
-        }
-        let total = dim.iter().map(|&d| d as u64).product::<u64>();
-        let done = AtomicU64::new(0);
-        let exceptions = AtomicU64::new(0);
-        let abort = AtomicBool::new(false);
-        // The first error in launch order, so that the message is the same on every run.
-        let first_error: Mutex<Option<(u64, Trap)>> = Mutex::new(None);
-        let run_tile = |t: &[u32; 3]| {
-            if abort.load(Ordering::Relaxed) {
-                return;
-            }
-            let mut n = 0u64;
-            for y in t[1]..(t[1] + th).min(dim[1]) {
-                for x in t[0]..(t[0] + tw).min(dim[0]) {
-                    let idx = [x, y, t[2]];
-                    n += 1;
-                    match interp.launch_index(&host, e.raygen, e.exception, idx, dim) {
-                        Ok(LaunchOutcome::Completed) => {}
-                        Ok(LaunchOutcome::Exception { .. }) => {
-                            exceptions.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(trap) => {
-                            let linear = (idx[2] as u64 * dim[1] as u64 + idx[1] as u64)
-                                * dim[0] as u64
-                                + idx[0] as u64;
-                            let mut fe = first_error.lock().unwrap_or_else(|p| p.into_inner());
-                            if fe.as_ref().is_none_or(|(i, _)| linear < *i) {
-                                *fe = Some((linear, trap));
-                            }
-                            abort.store(true, Ordering::Relaxed);
-                            return;
-                        }
-                    }
-                }
-            }
-            let d = done.fetch_add(n, Ordering::Relaxed) + n;
-            progress(d, total);
-        };
-        self.in_pool(|| tiles.par_iter().for_each(run_tile))?;
-        if let Some((linear, trap)) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
-            let x = linear % dim[0] as u64;
-            let y = linear / dim[0] as u64 % dim[1] as u64;
-            let z = linear / (dim[0] as u64 * dim[1] as u64);
-            return Err(HostError::new(format!(
-                "launch index ({x}, {y}, {z}): {trap}"
-            )));
-        }
-        Ok(LaunchStats {
-            indices: total,
-            exceptions: exceptions.into_inner(),
-            rays: host.rays.load(Ordering::Relaxed),
-            time: start.elapsed(),
-            builds,
-        })
     }
 
     /// Runs entry `entry`'s exception program (if it has one) for launch index `index`, as

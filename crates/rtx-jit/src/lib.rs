@@ -22,7 +22,8 @@ use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{default_libcall_names, Linkage, Module as _};
 use rayon::prelude::*;
 use rtx_host::{
-    Binding, Buffer, Context, HostError, LaunchPlan, LaunchStats, Object, Place, Value,
+    Binding, Buffer, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchStats, Object,
+    Place, RunCounts, Value,
 };
 use rtx_ir::{BufferId, ProgId, ProgramKind, ScalarType, TextureId, Type, Verified};
 pub use sched::{SchedStats, Schedule};
@@ -1889,13 +1890,74 @@ pub fn launch_opts(
     cache: &Cache,
     opts: &LaunchOptions,
 ) -> Result<(LaunchStats, JitReport), JitError> {
-    let Some(e) = ctx.entries().get(entry).copied() else {
-        return Err(JitError(format!("entry point {entry} does not exist")));
-    };
-    let dim = rtx_host::launch_grid(dims)?;
-    ctx.specialise()?;
-    let plan = ctx.plan(Some(entry))?;
-    let builds = ctx.build()?;
+    let jit = Jit::new(cache, *opts);
+    let stats = ctx.launch_on(&jit, entry, dims, None, &|_, _| {})?;
+    let report = jit.reports().pop().unwrap_or_default();
+    Ok((stats, report))
+}
+
+/// The JIT as an [`Executor`]: compiles the programs of the plan (or takes them from its
+/// cache), binds every place, and runs the range in lane groups. Each run's [`JitReport`]
+/// is kept ([`Jit::reports`]).
+pub struct Jit<'c> {
+    pub cache: &'c Cache,
+    pub options: LaunchOptions,
+    reports: Mutex<Vec<JitReport>>,
+}
+
+impl<'c> Jit<'c> {
+    pub fn new(cache: &'c Cache, options: LaunchOptions) -> Jit<'c> {
+        Jit {
+            cache,
+            options,
+            reports: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The report of every run so far, in order.
+    pub fn reports(&self) -> Vec<JitReport> {
+        self.reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+}
+
+impl Executor for Jit<'_> {
+    fn name(&self) -> &str {
+        "JIT"
+    }
+
+    fn run(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        entry: usize,
+        grid: [u32; 3],
+        range: LaunchRange,
+        progress: &(dyn Fn(u64, u64) + Sync),
+    ) -> Result<RunCounts, HostError> {
+        let (counts, report) = run_jit(ctx, plan, entry, grid, range, self, progress)
+            .map_err(|e| HostError::new(e.0))?;
+        self.reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(report);
+        Ok(counts)
+    }
+}
+
+fn run_jit(
+    ctx: &Context,
+    plan: &LaunchPlan,
+    entry: usize,
+    dim: [u32; 3],
+    range: LaunchRange,
+    jit: &Jit,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(RunCounts, JitReport), JitError> {
+    let (cache, opts) = (jit.cache, &jit.options);
+    let e = ctx.entries()[entry];
     let summary = plan.facts.clone();
     scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
@@ -1909,7 +1971,7 @@ pub fn launch_opts(
         (v, fp)
     };
     let mut programs = rustc_hash::FxHashMap::default();
-    for p in programs_of(ctx, &plan) {
+    for p in programs_of(ctx, plan) {
         programs.insert(
             p,
             cache.get_for(&verified, fp, p, no_transforms, scheduled)?,
@@ -1922,7 +1984,7 @@ pub fn launch_opts(
     // Read guards on every buffer bound under a `read` declaration, held for the launch
     // (declared first, so that they outlive the bindings that borrow them).
     let mut guards: Vec<(*const Buffer, std::sync::RwLockReadGuard<'_, Vec<u8>>)> = Vec::new();
-    let bound_ctx = bind_all(ctx_ref, &plan, &raygen, &programs);
+    let bound_ctx = bind_all(ctx_ref, plan, &raygen, &programs);
     let m = ctx_ref.module();
     for b in bound_ctx.values() {
         for (i, buf) in b.buffers.iter().enumerate() {
@@ -1981,7 +2043,8 @@ pub fn launch_opts(
         };
         let (f, t, mut st) = match opts.schedule {
             Schedule::Recursive => {
-                let (f, t, groups, lanes) = run_groups(ctx_ref, &raygen, e.raygen, &tc, dim)?;
+                let (f, t, groups, lanes) =
+                    run_groups(ctx_ref, &raygen, e.raygen, &tc, dim, range, progress)?;
                 let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
                 let st = SchedStats {
                     steps: groups + n.hit_calls,
@@ -1990,27 +2053,21 @@ pub fn launch_opts(
                 };
                 (f, t, st)
             }
-            s => sched::run(ctx_ref, e.raygen, &tc, dim, s)?,
+            s => sched::run(ctx_ref, e.raygen, &tc, dim, range, s, progress)?,
         };
         let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
         st.traversal_calls = n.traversal_calls;
         Ok::<_, JitError>((f, t, n.rays, st))
     });
-    let (faults, time, rays, sched) = result?;
+    let (faults, _time, rays, sched) = result?;
+    let all = LaunchRange::full(dim);
     for (linear, code, detail) in &faults {
-        let x = (linear % dim[0] as u64) as u32;
-        let y = (linear / dim[0] as u64 % dim[1] as u64) as u32;
-        let z = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
-        ctx.run_exception_program(entry, [x, y, z], dim, *code, *detail)?;
+        ctx.run_exception_program(entry, all.index(*linear), dim, *code, *detail)?;
     }
-    let total = dim.iter().map(|&d| d as u64).product::<u64>();
     Ok((
-        LaunchStats {
-            indices: total,
+        RunCounts {
             exceptions: faults.len() as u64,
             rays,
-            time,
-            builds,
         },
         JitReport {
             compile: compile_time,
@@ -2050,6 +2107,8 @@ fn run_groups<'a>(
     raygen: ProgId,
     tc: &'a TraceCx<'a>,
     dim: [u32; 3],
+    range: LaunchRange,
+    progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Faults, Duration, u64, u64), JitError> {
     let start = Instant::now();
     let Some(bound) = tc.bound.get(&(raygen, None)) else {
@@ -2057,7 +2116,8 @@ fn run_groups<'a>(
             "internal error: the ray generation program is not bound".into(),
         ));
     };
-    let total = dim.iter().map(|&d| d as u64).product::<u64>();
+    let total = range.len();
+    let done = std::sync::atomic::AtomicU64::new(0);
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
     let faults: Mutex<Faults> = Mutex::new(Vec::new());
@@ -2077,12 +2137,15 @@ fn run_groups<'a>(
         let mut counts = CallCounts::default();
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
+        let mut linear = [0u64; LANES];
         for lane in 0..LANES {
-            let linear = g * LANES as u64 + lane as u64;
-            let pc = if linear < total { 0 } else { EXIT };
-            index[lane] = (linear % dim[0] as u64) as u32;
-            index[LANES + lane] = (linear / dim[0] as u64 % dim[1] as u64) as u32;
-            index[2 * LANES + lane] = (linear / (dim[0] as u64 * dim[1] as u64)) as u32;
+            let i = g * LANES as u64 + lane as u64;
+            let pc = if i < total { 0 } else { EXIT };
+            let idx = range.index(i.min(total - 1));
+            linear[lane] = rtx_host::linear_index(idx, dim);
+            for (k, c) in idx.iter().enumerate() {
+                index[k * LANES + lane] = *c;
+            }
             // SAFETY: the PC slab lies inside the frame.
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
@@ -2101,11 +2164,18 @@ fn run_groups<'a>(
             starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
         }
         counts.merge_into(&tc.counts);
-        let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
-        for (lane, fault) in hc.faults.iter().enumerate() {
-            if let Some((code, detail)) = fault {
-                f.push((g * LANES as u64 + lane as u64, *code, *detail));
+        if hc.faults.iter().any(|f| f.is_some()) {
+            let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
+            for (lane, fault) in hc.faults.iter().enumerate() {
+                if let Some((code, detail)) = fault {
+                    f.push((linear[lane], *code, *detail));
+                }
             }
+        }
+        // Progress in steps of 32 groups (256 launch indices, the interpreter's tile).
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if d & 31 == 0 || d == groups {
+            progress((d * LANES as u64).min(total), total);
         }
     };
     // The context's pool: its workers have large stacks for `trace` recursion.

@@ -209,10 +209,13 @@ pub(crate) fn run<'a>(
     raygen: ProgId,
     tc: &'a TraceCx<'a>,
     dim: [u32; 3],
+    range: LaunchRange,
     schedule: Schedule,
+    progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Faults, Duration, SchedStats), JitError> {
+    let done = std::sync::atomic::AtomicU64::new(0);
     let start = Instant::now();
-    let total = dim.iter().map(|&d| d as u64).product::<u64>();
+    let total = range.len();
     let tile = match schedule {
         Schedule::Regroup { tile } => tile.max(LANES) as u64,
         _ => LANES as u64,
@@ -229,14 +232,11 @@ pub(crate) fn run<'a>(
         .collect();
     let run_tile = |t: u64| -> Result<(), String> {
         let mut lanes = Vec::new();
-        for linear in t * tile..((t + 1) * tile).min(total) {
+        for i in t * tile..((t + 1) * tile).min(total) {
+            let index = range.index(i);
             lanes.push(Lane {
-                linear,
-                index: [
-                    (linear % dim[0] as u64) as u32,
-                    (linear / dim[0] as u64 % dim[1] as u64) as u32,
-                    (linear / (dim[0] as u64 * dim[1] as u64)) as u32,
-                ],
+                linear: rtx_host::linear_index(index, dim),
+                index,
                 stack: vec![activation(tc, raygen, None, 0)?],
                 request: None,
                 fuel,
@@ -277,6 +277,9 @@ pub(crate) fn run<'a>(
         }
         stats.lock().unwrap_or_else(|p| p.into_inner()).add(&out.st);
         out.counts.merge_into(&tc.counts);
+        let n = lanes.len() as u64;
+        let d = done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n;
+        progress(d, total);
         faults
             .lock()
             .unwrap_or_else(|p| p.into_inner())

@@ -1108,3 +1108,88 @@ fn scoped_reads_search_only_their_scopes() {
         "instance b wins over the material"
     );
 }
+
+/// A launch run as two ranges of its grid leaves what the whole launch leaves, on either
+/// executor and schedule (exceptions and nested traces included), and a range outside the
+/// grid is refused before anything runs.
+#[test]
+fn a_launch_split_into_ranges_matches_the_whole_launch() {
+    let (mut ctx, bufs) = nested_context();
+    let init: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    ctx.launch(0, &[9]).unwrap();
+    let want: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    let cache = rtx_jit::Cache::new();
+    let jit = rtx_jit::Jit::new(&cache, Default::default());
+    let regroup = rtx_jit::Jit::new(
+        &cache,
+        rtx_jit::LaunchOptions {
+            schedule: rtx_jit::Schedule::Regroup { tile: 16 },
+        },
+    );
+    let executors: [&dyn Executor; 3] = [&Interp, &jit, &regroup];
+    for exec in executors {
+        for (b, i) in bufs.iter().zip(&init) {
+            ctx.buffer(*b).map_mut().copy_from_slice(i);
+        }
+        let mut indices = 0;
+        for (offset, size) in [(5, 4), (0, 5)] {
+            let range = LaunchRange {
+                offset: [offset, 0, 0],
+                size: [size, 1, 1],
+            };
+            let st = ctx
+                .launch_on(exec, 0, &[9], Some(range), &|_, _| {})
+                .unwrap_or_else(|e| panic!("{}: {e}", exec.name()));
+            assert_eq!(st.indices, size as u64);
+            indices += st.indices;
+        }
+        assert_eq!(indices, 9);
+        for (k, (b, w)) in bufs.iter().zip(&want).enumerate() {
+            assert!(
+                *ctx.buffer(*b).map() == *w,
+                "{}: buffer {k} differs after the two ranges",
+                exec.name()
+            );
+        }
+        let outside = LaunchRange {
+            offset: [6, 0, 0],
+            size: [4, 1, 1],
+        };
+        let e = ctx
+            .launch_on(exec, 0, &[9], Some(outside), &|_, _| {})
+            .unwrap_err();
+        assert!(e.message.contains("outside the grid [9, 1, 1]"), "{e}");
+    }
+}
+
+/// Ranges index the whole grid: a 2d range's first index is its offset, x varies fastest,
+/// and the position in launch order counts over the grid.
+#[test]
+fn launch_ranges_enumerate_their_indices_in_launch_order() {
+    let r = LaunchRange {
+        offset: [2, 1, 0],
+        size: [3, 2, 1],
+    };
+    let all: Vec<[u32; 3]> = (0..r.len()).map(|i| r.index(i)).collect();
+    assert_eq!(
+        all,
+        [
+            [2, 1, 0],
+            [3, 1, 0],
+            [4, 1, 0],
+            [2, 2, 0],
+            [3, 2, 0],
+            [4, 2, 0]
+        ]
+    );
+    assert_eq!(linear_index([3, 2, 0], [5, 4, 1]), 13);
+    assert_eq!(linear_index([1, 2, 3], [5, 4, 7]), 3 * 20 + 2 * 5 + 1);
+    assert!(r.check([5, 3, 1]).is_ok());
+    assert!(r.check([4, 3, 1]).is_err(), "x reaches 5");
+    assert!(r.check([5, 2, 1]).is_err(), "y reaches 3");
+    let empty = LaunchRange {
+        offset: [0; 3],
+        size: [0, 1, 1],
+    };
+    assert!(empty.is_empty() && empty.check([1, 1, 1]).is_err());
+}

@@ -76,11 +76,7 @@ fn ao_icosphere(c: &mut Criterion) {
 fn figure4(c: &mut Criterion) {
     let mut scene = rtx_scene::load(&examples("figure4.toml")).unwrap();
     let cache = rtx_jit::Cache::new();
-    let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        rtx_jit::launch_opts(ctx, entry, dims, &cache, &rtx_jit::LaunchOptions::default())
-            .map(|(s, _)| s)
-            .map_err(|e| e.to_string())
-    };
+    let jit = rtx_jit::Jit::new(&cache, Default::default());
     let size = Some([160, 120]);
     let mut g = c.benchmark_group("figure4");
     g.sample_size(20);
@@ -89,7 +85,7 @@ fn figure4(c: &mut Criterion) {
             scene
                 .render(&rtx_scene::RenderOptions {
                     size,
-                    launch: Some(&jit),
+                    executor: Some(&jit),
                     ..Default::default()
                 })
                 .unwrap()

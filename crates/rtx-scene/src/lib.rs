@@ -9,4 +9,4 @@ pub mod query;
 pub mod rays;
 pub mod scene;
 
-pub use scene::{load, load_with, read_camera, Camera, Launcher, RenderOptions, Rendered, Scene};
+pub use scene::{load, load_with, read_camera, Camera, RenderOptions, Rendered, Scene};

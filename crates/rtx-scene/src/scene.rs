@@ -1218,13 +1218,10 @@ pub struct RenderOptions<'a> {
     /// declares it) counts them from 0.
     pub spp: u32,
     pub progress: &'a (dyn Fn(u64, u64) + Sync),
-    /// Runs a launch instead of the interpreter (how `rtxc render --backend jit` plugs the
-    /// JIT in without this crate depending on it).
-    pub launch: Option<&'a Launcher<'a>>,
+    /// What runs the launches (the interpreter when `None`): how `rtxc render` plugs the JIT
+    /// in without this crate depending on it.
+    pub executor: Option<&'a dyn rtx_host::Executor>,
 }
-
-/// A launch backend: (context, entry, launch size) to statistics.
-pub type Launcher<'l> = dyn Fn(&mut Context, usize, &[u32]) -> Result<LaunchStats, String> + 'l;
 
 impl Default for RenderOptions<'_> {
     fn default() -> Self {
@@ -1233,7 +1230,7 @@ impl Default for RenderOptions<'_> {
             entry: 0,
             spp: 1,
             progress: &|_, _| {},
-            launch: None,
+            executor: None,
         }
     }
 }
@@ -1341,14 +1338,11 @@ impl Scene {
                     )
                     .map_err(|e| e.to_string())?;
             }
-            let st = match o.launch {
-                Some(l) => l(&mut self.ctx, o.entry, &[w, h]),
-                None => self
-                    .ctx
-                    .launch_with_progress(o.entry, &[w, h], o.progress)
-                    .map_err(|e| e.to_string()),
-            }
-            .map_err(|e| format!("{file}: {e}"))?;
+            let exec = o.executor.unwrap_or(&rtx_host::Interp);
+            let st = self
+                .ctx
+                .launch_on(exec, o.entry, &[w, h], None, o.progress)
+                .map_err(|e| format!("{file}: {e}"))?;
             stats.push(st);
             let px = self.ctx.buffer(out).to_f32s();
             for (i, a) in acc.chunks_exact_mut(4).enumerate() {

@@ -29,14 +29,11 @@ fn both(path: &Path, size: [u32; 2]) -> (Vec<u32>, Vec<u32>, u64) {
         path.display()
     );
     assert!(scene.ctx.module() != scene.ctx.raw_verified().module());
-    let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        rtx_jit::launch(ctx, entry, dims)
-            .map(|(s, _)| s)
-            .map_err(|e| e.to_string())
-    };
+    let cache = rtx_jit::Cache::new();
+    let jit = rtx_jit::Jit::new(&cache, Default::default());
     let opts = rtx_scene::RenderOptions {
         size: Some(size),
-        launch: Some(&jit),
+        executor: Some(&jit),
         ..Default::default()
     };
     let jitted = scene.render(&opts).unwrap();
@@ -111,16 +108,11 @@ fn every_schedule_tile_size_and_thread_count_renders_the_same_image() {
     ] {
         scene.ctx.config.threads = Some(threads);
         let cache = rtx_jit::Cache::new();
-        let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-            let opts = rtx_jit::LaunchOptions { schedule };
-            rtx_jit::launch_opts(ctx, entry, dims, &cache, &opts)
-                .map(|(s, _)| s)
-                .map_err(|e| e.to_string())
-        };
+        let jit = rtx_jit::Jit::new(&cache, rtx_jit::LaunchOptions { schedule });
         let got = scene
             .render(&rtx_scene::RenderOptions {
                 size: Some(size),
-                launch: Some(&jit),
+                executor: Some(&jit),
                 ..Default::default()
             })
             .unwrap();
@@ -221,5 +213,46 @@ fn the_query_program_answers_like_fixed_function_queries() {
                 .collect();
             assert_eq!(got, want);
         }
+    }
+}
+
+/// Figure 4 launched as four 2d tiles of uneven sizes, on the JIT and on the interpreter,
+/// writes the bytes the whole launch writes.
+#[test]
+fn figure4_in_uneven_tiles_matches_the_whole_launch() {
+    let mut scene = rtx_scene::load(&manifest("../../examples/figure4.toml")).unwrap();
+    let size = [37u32, 23u32];
+    let opts = rtx_scene::RenderOptions {
+        size: Some(size),
+        ..Default::default()
+    };
+    scene.render(&opts).unwrap();
+    let out = scene.output.unwrap().0;
+    let want = scene.ctx.buffer(out).map().clone();
+    let cache = rtx_jit::Cache::new();
+    let jit = rtx_jit::Jit::new(&cache, Default::default());
+    let executors: [&dyn rtx_host::Executor; 2] = [&rtx_host::Interp, &jit];
+    for exec in executors {
+        scene.ctx.buffer(out).map_mut().fill(0);
+        for (offset, tile) in [
+            ([0, 0], [20, 9]),
+            ([20, 0], [17, 9]),
+            ([0, 9], [5, 14]),
+            ([5, 9], [32, 14]),
+        ] {
+            let range = rtx_host::LaunchRange {
+                offset: [offset[0], offset[1], 0],
+                size: [tile[0], tile[1], 1],
+            };
+            scene
+                .ctx
+                .launch_on(exec, 0, &size, Some(range), &|_, _| {})
+                .unwrap();
+        }
+        assert!(
+            *scene.ctx.buffer(out).map() == want,
+            "{}: the tiles differ from the whole launch",
+            exec.name()
+        );
     }
 }

@@ -163,25 +163,13 @@ pub fn run(a: RenderArgs) -> ExitCode {
         "recursive" => rtx_jit::Schedule::Recursive,
         _ => rtx_jit::Schedule::Regroup { tile: a.tile },
     };
-    let reports: Mutex<Vec<rtx_jit::JitReport>> = Mutex::new(Vec::new());
-    let jit = |ctx: &mut rtx_host::Context, entry: usize, dims: &[u32]| {
-        let opts = rtx_jit::LaunchOptions { schedule };
-        rtx_jit::launch_opts(ctx, entry, dims, &cache, &opts)
-            .map(|(stats, report)| {
-                reports
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .push(report);
-                stats
-            })
-            .map_err(|e| format!("JIT: {e}"))
-    };
+    let jit = rtx_jit::Jit::new(&cache, rtx_jit::LaunchOptions { schedule });
     let opts = rtx_scene::RenderOptions {
         size: a.size,
         entry: a.entry,
         spp: a.spp,
         progress: &progress,
-        launch: if use_jit { Some(&jit) } else { None },
+        executor: if use_jit { Some(&jit) } else { None },
     };
     let result = scene.render(&opts);
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
@@ -243,7 +231,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
                 total * 1e3
             );
             let mut st = rtx_jit::SchedStats::default();
-            for r in reports.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+            for r in jit.reports().iter() {
                 st.steps += r.sched.steps;
                 st.active_lanes += r.sched.active_lanes;
                 st.traversal_calls += r.sched.traversal_calls;
