@@ -162,7 +162,16 @@ fn fuzz(args: &[String]) -> bool {
 const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
     (
         "jit",
-        &["crates/rtx-jit/src/codegen.rs", "crates/rtx-jit/src/lib.rs"],
+        &[
+            "crates/rtx-jit/src/codegen.rs",
+            "crates/rtx-jit/src/lib.rs",
+            "crates/rtx-jit/src/bind.rs",
+            "crates/rtx-jit/src/cache.rs",
+            "crates/rtx-jit/src/compile.rs",
+            "crates/rtx-jit/src/hostcalls.rs",
+            "crates/rtx-jit/src/launch.rs",
+            "crates/rtx-jit/src/trace.rs",
+        ],
         &["rtx-jit"],
     ),
     (

@@ -1,0 +1,77 @@
+//! Each place of the host's launch plan that the JIT runs, bound: its variable block,
+//! buffers and textures, resolved through the plan before the launch starts.
+
+use super::*;
+
+pub(crate) fn chain_key(place: &Place) -> ChainKey {
+    let s = &place.scope;
+    let with = s.geometry_instance.map(|i| {
+        let o = match (s.material, s.geometry) {
+            (Some(m), _) => Object::Material(rtx_host::MaterialHandle(m)),
+            (None, g) => Object::Geometry(rtx_host::GeometryHandle(g.unwrap_or(0))),
+        };
+        (rtx_host::InstanceHandle(i), o)
+    });
+    (place.program, with)
+}
+
+/// Every place of the plan whose program the JIT runs, bound.
+pub(crate) fn bind_all<'c>(
+    ctx: &'c Context,
+    plan: &LaunchPlan,
+    c: &Compiled,
+    programs: &rustc_hash::FxHashMap<ProgId, std::sync::Arc<Compiled>>,
+) -> rustc_hash::FxHashMap<ChainKey, Bound<'c>> {
+    plan.places
+        .iter()
+        .filter(|pl| programs.contains_key(&pl.program))
+        .map(|pl| (chain_key(pl), bind(ctx, plan, c, pl)))
+        .collect()
+}
+
+/// The bindings a program at `place` reads, as the plan resolves them: each variable read
+/// (a variable with the scopes its reads search) in its slot of the variable block.
+pub(crate) fn bind<'c>(
+    ctx: &'c Context,
+    plan: &LaunchPlan,
+    c: &Compiled,
+    place: &Place,
+) -> Bound<'c> {
+    let m = ctx.module();
+    let mut vars = vec![0u8; c.vars_size.max(4)];
+    for slot in &c.var_slots {
+        let off = slot.offset;
+        if let Some((Binding::Value(val), _)) = plan.variable(place, slot.var, slot.scopes) {
+            let lanes: Vec<u32> = match val {
+                Value::S(s) if s.ty() == ScalarType::Pred => {
+                    vec![if s.bits() != 0 { u32::MAX } else { 0 }]
+                }
+                Value::S(s) => vec![s.bits() as u32],
+                Value::V(..) => val.lanes().iter().map(|s| s.bits() as u32).collect(),
+                Value::Node(n) => vec![*n],
+                _ => continue,
+            };
+            for (k, w) in lanes.iter().enumerate() {
+                let at = off as usize + 4 * k;
+                vars[at..at + 4].copy_from_slice(&w.to_le_bytes());
+            }
+        }
+    }
+    let buffers = (0..m.buffers.len())
+        .map(|i| plan.buffer(place, BufferId::new(i)).map(|h| ctx.buffer(h)))
+        .collect();
+    let textures = (0..m.textures.len())
+        .map(|i| {
+            plan.texture(place, TextureId::new(i)).map(|h| {
+                let s = ctx.texture(h);
+                (s, ctx.buffer(s.buffer))
+            })
+        })
+        .collect();
+    Bound {
+        vars,
+        buffers,
+        read: Vec::new(),
+        textures,
+    }
+}

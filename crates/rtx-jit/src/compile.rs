@@ -1,0 +1,253 @@
+//! Compiling one program: the variable block's layout, the ISA and Cranelift settings,
+//! the host-call imports, and the finished function.
+
+use super::*;
+
+pub(crate) fn var_words(ty: Type) -> Option<usize> {
+    match ty {
+        Type::Scalar(ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred) => {
+            Some(1)
+        }
+        Type::Vector(ScalarType::F32 | ScalarType::I32 | ScalarType::U32, n) => Some(n as usize),
+        Type::Node => Some(1),
+        _ => None,
+    }
+}
+
+/// The variable block of every program of `m`: one slot per distinct read, a variable with
+/// the scopes the read searches (`ld.var` searches all of them, `ld.scoped` those it lists),
+/// so that each read finds what the plan resolves for exactly that search. The layout is
+/// the module's, not a program's, so one block per place serves whichever program runs.
+pub(crate) fn var_slots(m: &rtx_ir::Module) -> (Vec<codegen::VarSlot>, usize) {
+    let mut reads: Vec<(rtx_ir::VarId, rtx_ir::ScopeSet)> = Vec::new();
+    for p in &m.programs {
+        for inst in p.blocks.iter().flat_map(|b| &b.insts) {
+            if let Some(r) = codegen::var_read(inst) {
+                if !reads.contains(&r) {
+                    reads.push(r);
+                }
+            }
+        }
+    }
+    reads.sort_by_key(|(v, set)| (v.index(), set.0));
+    let mut off = 0u32;
+    let mut slots = Vec::new();
+    for (v, set) in reads {
+        if let Some(w) = var_words(m.variables[v.index()].ty) {
+            slots.push(codegen::VarSlot {
+                var: v,
+                scopes: set,
+                offset: off,
+            });
+            off += 4 * w as u32;
+        }
+    }
+    (slots, off as usize)
+}
+
+/// Compiles program `p` of `v` (ray generation, closest hit or miss), with `xform`
+/// unsupported (no scene says there are no transforms).
+pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
+    compile_with(v, p, false)
+}
+
+/// Compiles program `p`; with `no_transforms`, `xform` is the identity.
+pub fn compile_with(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
+    compile_for(v, p, no_transforms, false, false)
+}
+
+/// [`compile_with`], also keeping the machine code's listing (`Compiled::asm`).
+pub fn compile_listing(v: &Verified, p: ProgId, no_transforms: bool) -> Result<Compiled, JitError> {
+    compile_for(v, p, no_transforms, false, true)
+}
+
+/// Compiles program `p`; with `scheduled`, `trace` suspends the lane for the scheduler
+/// (the program must be in continuation form).
+pub(crate) fn compile_for(
+    v: &Verified,
+    p: ProgId,
+    no_transforms: bool,
+    scheduled: bool,
+    disasm: bool,
+) -> Result<Compiled, JitError> {
+    let start = Instant::now();
+    let m = v.module();
+    let prog = m.program(p);
+    if !matches!(
+        prog.kind,
+        ProgramKind::RayGen
+            | ProgramKind::ClosestHit
+            | ProgramKind::AnyHit
+            | ProgramKind::Miss
+            | ProgramKind::Intersection
+    ) {
+        return Err(JitError(format!(
+            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit and miss programs only so far",
+            prog.name
+        )));
+    }
+    let mut attr_slabs = vec![None; m.attributes.len()];
+    let mut attr_total = 0u32;
+    for (i, a) in m.attributes.iter().enumerate() {
+        if let Some(w) = var_words(a.ty) {
+            attr_slabs[i] = Some(attr_total);
+            attr_total += w as u32;
+        }
+    }
+    let layout = codegen::layout(m, prog).map_err(|e| JitError(format!("@{}: {e}", prog.name)))?;
+    let (var_slots, vars_size) = var_slots(m);
+    let mut fb = settings::builder();
+    let set = |fb: &mut settings::Builder, k: &str, v: &str| {
+        fb.set(k, v)
+            .map_err(|e| JitError(format!("cranelift setting {k}: {e}")))
+    };
+    set(&mut fb, "opt_level", "speed")?;
+    set(&mut fb, "is_pic", "false")?;
+    // Every float operation that computes a NaN gives the canonical NaN, as the interpreter
+    // does (`ir-spec/semantics.md`): which operand's NaN an x86 instruction propagates
+    // depends on the operand order Cranelift chose, which is no rule.
+    set(&mut fb, "enable_nan_canonicalization", "true")?;
+    set(
+        &mut fb,
+        "enable_verifier",
+        if cfg!(debug_assertions) {
+            "true"
+        } else {
+            "false"
+        },
+    )?;
+    let isa = cranelift_native::builder()
+        .map_err(|e| JitError(format!("this CPU is not supported by Cranelift: {e}")))?
+        .finish(settings::Flags::new(fb))
+        .map_err(|e| JitError(format!("cranelift ISA: {e}")))?;
+    let mut jb = JITBuilder::with_isa(isa, default_libcall_names());
+    jb.symbol("rtx_ld_buf", host_ld_buf as *const u8);
+    jb.symbol("rtx_st_buf", host_st_buf as *const u8);
+    jb.symbol("rtx_throw", host_throw as *const u8);
+    jb.symbol("rtx_atom", host_atom as *const u8);
+    jb.symbol("rtx_tex", host_tex as *const u8);
+    jb.symbol("rtx_trace", host_trace as *const u8);
+    jb.symbol("rtx_potential", host_potential as *const u8);
+    jb.symbol("rtx_report", host_report as *const u8);
+    jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
+    jb.symbol("rtx_math", host_math as *const u8);
+    jb.symbol("rtx_printf", host_printf as *const u8);
+    jb.symbol("rtx_poll", host_poll as *const u8);
+    let mut module = JITModule::new(jb);
+    let ptr = types::I64;
+    let mut host_sig = module.make_signature();
+    for t in [ptr, types::I32, types::I32, ptr, ptr] {
+        host_sig.params.push(AbiParam::new(t));
+    }
+    host_sig.returns.push(AbiParam::new(types::I32));
+    let err = |e: cranelift_module::ModuleError| JitError(format!("cranelift: {e}"));
+    let ld = module
+        .declare_function("rtx_ld_buf", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let st = module
+        .declare_function("rtx_st_buf", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let th = module
+        .declare_function("rtx_throw", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let at = module
+        .declare_function("rtx_atom", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let tx = module
+        .declare_function("rtx_tex", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let tr = module
+        .declare_function("rtx_trace", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let po = module
+        .declare_function("rtx_potential", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let rp = module
+        .declare_function("rtx_report", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let su = module
+        .declare_function("rtx_suspend", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let ma = module
+        .declare_function("rtx_math", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let pf = module
+        .declare_function("rtx_printf", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let pl = module
+        .declare_function("rtx_poll", Linkage::Import, &host_sig)
+        .map_err(err)?;
+    let mut sig = module.make_signature();
+    sig.params.push(AbiParam::new(ptr));
+    sig.params.push(AbiParam::new(ptr));
+    let fid = module
+        .declare_function(&prog.name, Linkage::Local, &sig)
+        .map_err(err)?;
+    let mut ctx = module.make_context();
+    ctx.func.name = UserFuncName::user(0, fid.as_u32());
+    let ld_ref = module.declare_func_in_func(ld, &mut ctx.func);
+    let st_ref = module.declare_func_in_func(st, &mut ctx.func);
+    let th_ref = module.declare_func_in_func(th, &mut ctx.func);
+    let at_ref = module.declare_func_in_func(at, &mut ctx.func);
+    let tx_ref = module.declare_func_in_func(tx, &mut ctx.func);
+    let tr_ref = module.declare_func_in_func(tr, &mut ctx.func);
+    let po_ref = module.declare_func_in_func(po, &mut ctx.func);
+    let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
+    let su_ref = module.declare_func_in_func(su, &mut ctx.func);
+    let ma_ref = module.declare_func_in_func(ma, &mut ctx.func);
+    let pf_ref = module.declare_func_in_func(pf, &mut ctx.func);
+    let pl_ref = module.declare_func_in_func(pl, &mut ctx.func);
+    let imports = Imports {
+        var_slots: var_slots.clone(),
+        ld_buf: ld_ref,
+        st_buf: st_ref,
+        throw: th_ref,
+        atom: at_ref,
+        tex: tx_ref,
+        trace: tr_ref,
+        potential: po_ref,
+        report: rp_ref,
+        suspend: su_ref,
+        math: ma_ref,
+        printf: pf_ref,
+        poll: pl_ref,
+        scheduled,
+        attr_slabs: attr_slabs.clone(),
+        no_transforms,
+    };
+    let mut fctx = FunctionBuilderContext::new();
+    let target = module.target_config();
+    let (sites, printfs) =
+        codegen::build(m, prog, &layout, &mut ctx.func, &mut fctx, &imports, target)
+            .map_err(JitError)?;
+    let clif_insts = ctx.func.dfg.num_insts();
+    let clif = ctx.func.display().to_string();
+    ctx.set_disasm(disasm);
+    module.define_function(fid, &mut ctx).map_err(|e| {
+        JitError(format!(
+            "@{}: cranelift could not compile it: {e:?}",
+            prog.name
+        ))
+    })?;
+    let asm = ctx.compiled_code().and_then(|c| c.vcode.clone());
+    module.finalize_definitions().map_err(err)?;
+    let code = module.get_finalized_function(fid);
+    // SAFETY: the function was built with exactly this signature.
+    let func: EntryFn = unsafe { std::mem::transmute::<*const u8, EntryFn>(code) };
+    Ok(Compiled {
+        _module: module,
+        func,
+        layout,
+        var_slots,
+        vars_size,
+        attr_slabs,
+        attr_total,
+        compile_time: start.elapsed(),
+        clif_insts,
+        clif,
+        asm,
+        printfs,
+        sites,
+        cont_size: prog.continuation.unwrap_or(0),
+    })
+}

@@ -1,0 +1,387 @@
+//! The host calls generated code makes (buffers, atomics, textures, math, printf, throw,
+//! the clock check), each over a lane group with its mask, and the lane helpers they share.
+
+use super::*;
+
+/// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
+/// row-major object-to-world matrix then the world-to-object one (identity for `None`).
+pub(crate) fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32> {
+    let mut out = vec![0u32; 24 * LANES];
+    for (lane, t) in xf.iter().enumerate() {
+        let t = t.unwrap_or(rtx_core::Transform::IDENTITY);
+        for (m, mat) in [t.object_to_world, t.world_to_object].iter().enumerate() {
+            for i in 0..3 {
+                for j in 0..4 {
+                    out[(m * 12 + i * 4 + j) * LANES + lane] = (mat[i][j] as f32).to_bits();
+                }
+            }
+        }
+    }
+    out
+}
+
+pub(crate) fn index_of(idx: *const u32, lane: usize, dims: u8) -> [u32; 3] {
+    let mut i = [0u32; 3];
+    for (d, x) in i.iter_mut().enumerate().take(dims as usize) {
+        // SAFETY: the JIT wrote `dims` slabs of LANES u32 at `idx`.
+        *x = unsafe { *idx.add(d * LANES + lane) };
+    }
+    i
+}
+
+/// Calls `f(lane, element byte offset)` for each lane in `mask` whose index is inside the
+/// buffer, and records BUFFER_INDEX_OUT_OF_RANGE for the others; returns those lanes.
+pub(crate) fn each_lane(
+    hc: &mut HostCx,
+    b: &Buffer,
+    mask: u32,
+    idx: *const u32,
+    mut f: impl FnMut(usize, usize),
+) -> u32 {
+    let mut fault = 0;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let i = index_of(idx, lane, b.dimensions());
+        match b.offset(i) {
+            Some(o) => f(lane, o * b.element_size()),
+            None => {
+                fault |= 1 << lane;
+                hc.faults[lane] = Some((
+                    rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
+                    i,
+                ));
+            }
+        }
+    }
+    fault
+}
+
+/// Every `TIME_CHECK_INTERVAL` block steps: whether the launch is past its time limit
+/// (then the first program to notice records the message). `program` is the running
+/// program's index.
+pub(crate) extern "C" fn host_poll(
+    env: *mut Env,
+    program: u32,
+    _: u32,
+    _: *const u32,
+    _: *mut u32,
+) -> u32 {
+    // SAFETY: `env` and its host context outlive the call (the driver owns both).
+    let Some(tc) = (unsafe { (*env).host.as_ref() }).and_then(|hc| hc.trace) else {
+        return 0;
+    };
+    let Some((deadline, limit)) = tc.deadline else {
+        return 0;
+    };
+    if Instant::now() < deadline {
+        return 0;
+    }
+    let mut e = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+    if e.is_none() {
+        let name = tc
+            .ctx
+            .module()
+            .programs
+            .get(program as usize)
+            .map_or("?", |p| p.name.as_str());
+        *e = Some(rtx_core::time_limit_message(limit, name));
+    }
+    1
+}
+
+/// The error of a program that stopped with `status` (non-zero): the time limit's message
+/// when that stopped it, else running out of fuel.
+pub(crate) fn stopped(tc: &TraceCx, status: u32, what: &str) -> String {
+    if status == STATUS_TIME_LIMIT {
+        if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            return e;
+        }
+    }
+    format!(
+        "out of fuel: {what} ran more than {} block steps (a runaway loop?)",
+        tc.ctx.config.interp.fuel
+    )
+}
+
+pub(crate) extern "C" fn host_ld_buf(
+    env: *mut Env,
+    buf: u32,
+    mask: u32,
+    idx: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: `env` and its host context outlive the call (the driver owns both).
+    let hc = unsafe { &mut *(*env).host };
+    let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
+        return mask;
+    };
+    let guard;
+    let data: &[u8] = match hc.read.get(buf as usize).copied().flatten() {
+        Some(d) => d,
+        None => {
+            guard = b.map();
+            &guard
+        }
+    };
+    let comps = b.element_size() / 4;
+    each_lane(hc, b, mask, idx, |lane, at| {
+        for c in 0..comps {
+            let a = at + 4 * c;
+            let w = u32::from_le_bytes([data[a], data[a + 1], data[a + 2], data[a + 3]]);
+            // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index.
+            unsafe { *out.add(c * LANES + lane) = w };
+        }
+    })
+}
+
+pub(crate) extern "C" fn host_st_buf(
+    env: *mut Env,
+    buf: u32,
+    mask: u32,
+    idx: *const u32,
+    val: *const u32,
+) -> u32 {
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
+        return mask;
+    };
+    let mut data = b.map_mut();
+    let comps = b.element_size() / 4;
+    each_lane(hc, b, mask, idx, |lane, at| {
+        for c in 0..comps {
+            // SAFETY: the JIT wrote the value's slabs after the index.
+            let w = unsafe { *val.add(c * LANES + lane) };
+            data[at + 4 * c..at + 4 * c + 4].copy_from_slice(&w.to_le_bytes());
+        }
+    })
+}
+
+/// Atomics, lane by lane in lane order, with the interpreter's arithmetic; `bufop` is the
+/// buffer id with the operation in its top byte (add, min, max, exch, cas).
+pub(crate) extern "C" fn host_atom(
+    env: *mut Env,
+    bufop: u32,
+    mask: u32,
+    idx: *const u32,
+    val: *mut u32,
+) -> u32 {
+    use rtx_core::value::{binop, BinOp};
+    use rtx_core::Scalar;
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    let (buf, op) = (bufop & 0xFF_FFFF, bufop >> 24);
+    let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
+        return mask;
+    };
+    let elem = match b.element_type() {
+        Type::Scalar(s) => s,
+        _ => return mask,
+    };
+    let mut data = b.map_mut();
+    each_lane(hc, b, mask, idx, |lane, at| {
+        // SAFETY: the JIT wrote the operand slabs after the index; slab 5 takes the result.
+        let (a, c) = unsafe { (*val.add(lane), *val.add(LANES + lane)) };
+        let w = u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
+        let (o, a, c) = (
+            Scalar::from_bits(elem, w as u64),
+            Scalar::from_bits(elem, a as u64),
+            Scalar::from_bits(elem, c as u64),
+        );
+        let new = match op {
+            0 => binop(BinOp::Add, o, a),
+            1 => binop(BinOp::Min, o, a),
+            2 => binop(BinOp::Max, o, a),
+            3 => a,
+            _ => {
+                if o == a {
+                    c
+                } else {
+                    o
+                }
+            }
+        };
+        data[at..at + 4].copy_from_slice(&(new.bits() as u32).to_le_bytes());
+        // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index; slab 2 takes the old values.
+        unsafe { *val.add(2 * LANES + lane) = w };
+    })
+}
+
+/// `tex`: samples the bound sampler for each masked lane.
+pub(crate) extern "C" fn host_tex(
+    env: *mut Env,
+    tex: u32,
+    mask: u32,
+    coord: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    let Some((s, b)) = hc.textures.get(tex as usize).copied().flatten() else {
+        return 0;
+    };
+    let dims = b.dimensions() as usize;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let mut c = [0f32; 3];
+        for (d, x) in c.iter_mut().enumerate().take(dims) {
+            // SAFETY: the JIT wrote one slab per coordinate.
+            *x = f32::from_bits(unsafe { *coord.add(d * LANES + lane) });
+        }
+        let v = rtx_host::buffer::sample(s, b, c);
+        for (k, l) in v.lanes().iter().enumerate() {
+            // SAFETY: four result slabs follow.
+            unsafe { *out.add(k * LANES + lane) = l.bits() as u32 };
+        }
+    }
+    0
+}
+
+/// `sin`, `cos`, `exp`, `log` and `pow` on f32: `code` is the operation in its low byte
+/// (in that order) and the component count above; operands in slabs 0 to 3 (and 4 to 7 for
+/// `pow`'s exponent), results to `out`.
+pub(crate) extern "C" fn host_math(
+    _: *mut Env,
+    code: u32,
+    mask: u32,
+    x: *const u32,
+    out: *mut u32,
+) -> u32 {
+    use rtx_core::value::{binop, unop, BinOp, UnOp};
+    use rtx_core::Scalar;
+    let (op, n) = (code & 0xFF, (code >> 8) as usize);
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        for k in 0..n {
+            // SAFETY: the JIT wrote the operand slabs and reads the result slabs.
+            let a = Scalar::F32(f32::from_bits(unsafe { *x.add(k * LANES + lane) }));
+            let r = match op {
+                0 => unop(UnOp::Sin, a),
+                1 => unop(UnOp::Cos, a),
+                2 => unop(UnOp::Exp, a),
+                3 => unop(UnOp::Log, a),
+                _ => {
+                    // SAFETY: the JIT wrote the second operand's slabs 4 slabs after the first's.
+                    let b = f32::from_bits(unsafe { *x.add((4 + k) * LANES + lane) });
+                    binop(BinOp::Pow, a, Scalar::F32(b))
+                }
+            };
+            // SAFETY: one result slab per component, written for the masked lanes only.
+            unsafe { *out.add(k * LANES + lane) = r.bits() as u32 };
+        }
+    }
+    0
+}
+
+/// `printf`: for each masked lane that the launch's printf filter lets through, formats
+/// the arguments (their components in slabs, one after another) as the interpreter does and
+/// sends the line to the context's print sink.
+pub(crate) extern "C" fn host_printf(
+    env: *mut Env,
+    site: u32,
+    mask: u32,
+    args: *const u32,
+    _: *mut u32,
+) -> u32 {
+    use rtx_core::Scalar;
+    use rtx_interp::PrintFilter;
+    // SAFETY: the env and host context outlive the call.
+    let env_ref = unsafe { &*env };
+    let hc = unsafe { &*env_ref.host };
+    let (Some(tc), Some(p)) = (hc.trace, hc.printfs.get(site as usize)) else {
+        return 0;
+    };
+    let filter = &tc.ctx.config.interp.printf;
+    if *filter == PrintFilter::Off {
+        return 0;
+    }
+    let m = tc.ctx.module();
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        let index = index_of(env_ref.launch_index, lane, 3);
+        if let PrintFilter::Index(i) = filter {
+            if *i != index {
+                continue;
+            }
+        }
+        let mut slab = 0usize;
+        // SAFETY: the JIT wrote one slab per argument component.
+        let mut word = || {
+            let w = unsafe { *args.add(slab * LANES + lane) };
+            slab += 1;
+            w
+        };
+        let mut scalar = |s: ScalarType| {
+            let w = word();
+            match s {
+                ScalarType::Pred => Scalar::Pred(w != 0),
+                s => Scalar::from_bits(s, w as u64),
+            }
+        };
+        let values: Vec<Value> = p
+            .types
+            .iter()
+            .map(|ty| match *ty {
+                Type::Scalar(s) => Value::S(scalar(s)),
+                Type::Vector(s, n) => {
+                    Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>())
+                }
+                Type::Node => Value::Node(scalar(ScalarType::U32).bits() as u32),
+                Type::Struct(_) => Value::zero(*ty, &m.structs),
+            })
+            .collect();
+        let mut out = String::new();
+        let mut parts = p.format.split("{}");
+        out.push_str(parts.next().unwrap_or(""));
+        for (k, part) in parts.enumerate() {
+            if let Some(v) = values.get(k) {
+                out.push_str(&rtx_core::value::display(v));
+            }
+            out.push_str(part);
+        }
+        match &tc.ctx.config.print {
+            Some(f) => f(&out),
+            None => println!("{out}"),
+        }
+    }
+    0
+}
+
+/// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,
+/// with the code as the detail, as the interpreter defines).
+pub(crate) extern "C" fn host_throw(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    _: *const u32,
+    codes: *const u32,
+) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    // SAFETY: as in `host_ld_buf`.
+    let hc = unsafe { &mut *(*env).host };
+    for lane in 0..LANES {
+        if mask & (1 << lane) != 0 {
+            // SAFETY: the JIT wrote one slab of codes.
+            let code = unsafe { *codes.add(lane) };
+            hc.faults[lane] = Some(if code < ec::USER_EXCEPTION_BASE {
+                (ec::INVALID_USER_CODE, [code, 0, 0])
+            } else {
+                (code, [0; 3])
+            });
+        }
+    }
+    mask
+}
+
+pub(crate) fn record_error(tc: &TraceCx, e: String) {
+    let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
+    err.get_or_insert(e);
+}

@@ -1,0 +1,384 @@
+//! The JIT as an executor: compiling a plan's programs, binding, and running a launch
+//! range in lane groups (or through the scheduler), with the support check `rtxc` uses.
+
+use super::*;
+
+/// Launches entry `entry` of `ctx` over `dims` with its programs compiled (see
+/// [`launch_with`]); nothing is kept for the next launch.
+pub fn launch(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+) -> Result<(LaunchStats, JitReport), JitError> {
+    launch_with(ctx, entry, dims, &Cache::new())
+}
+
+/// The programs of `plan` that the JIT compiles: every place's but the exception program
+/// (run on the interpreter for the indices that raised one), bounds programs (run when a
+/// structure is built) and callables (a program that calls one does not compile yet), each
+/// once, the ray generation program first.
+pub(crate) fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
+    plan.programs()
+        .into_iter()
+        .filter(|&p| {
+            !matches!(
+                ctx.module().program(p).kind,
+                ProgramKind::Exception | ProgramKind::Bounds | ProgramKind::Callable
+            )
+        })
+        .collect()
+}
+
+/// Launches entry `entry` of `ctx` over `dims` with its programs compiled, taking them from
+/// `cache` when they are there. Bindings are checked first, as for an interpreted launch.
+/// `trace` runs in recursive mode: the host traverses each lane's ray, running compiled any
+/// hit and intersection programs, and calls the compiled closest hit or miss program for
+/// each group of lanes that reached the same object (no continuations or state scheduler
+/// yet). Exceptions run the entry's exception program on the interpreter for their launch
+/// indices. Returns the launch's statistics and the time spent compiling.
+pub fn launch_with(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+    cache: &Cache,
+) -> Result<(LaunchStats, JitReport), JitError> {
+    launch_opts(ctx, entry, dims, cache, &LaunchOptions::default())
+}
+
+/// [`launch_with`] with the schedule chosen: the recursive mode (the default) or the state
+/// scheduler over the programs' continuation form.
+pub fn launch_opts(
+    ctx: &mut Context,
+    entry: usize,
+    dims: &[u32],
+    cache: &Cache,
+    opts: &LaunchOptions,
+) -> Result<(LaunchStats, JitReport), JitError> {
+    let jit = Jit::new(cache, *opts);
+    let stats = ctx.launch_on(&jit, entry, dims, None, &|_, _| {})?;
+    let report = jit.reports().pop().unwrap_or_default();
+    Ok((stats, report))
+}
+
+/// The JIT as an [`Executor`]: compiles the programs of the plan (or takes them from its
+/// cache), binds every place, and runs the range in lane groups. Each run's [`JitReport`]
+/// is kept ([`Jit::reports`]).
+pub struct Jit<'c> {
+    pub cache: &'c Cache,
+    pub options: LaunchOptions,
+    reports: Mutex<Vec<JitReport>>,
+}
+
+impl<'c> Jit<'c> {
+    pub fn new(cache: &'c Cache, options: LaunchOptions) -> Jit<'c> {
+        Jit {
+            cache,
+            options,
+            reports: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The report of every run so far, in order.
+    pub fn reports(&self) -> Vec<JitReport> {
+        self.reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+}
+
+impl Executor for Jit<'_> {
+    fn name(&self) -> &str {
+        "JIT"
+    }
+
+    fn run(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        entry: usize,
+        grid: [u32; 3],
+        range: LaunchRange,
+        progress: &(dyn Fn(u64, u64) + Sync),
+    ) -> Result<RunCounts, HostError> {
+        let (counts, report) = run_jit(ctx, plan, entry, grid, range, self, progress)
+            .map_err(|e| HostError::new(e.0))?;
+        self.reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(report);
+        Ok(counts)
+    }
+}
+
+pub(crate) fn run_jit(
+    ctx: &Context,
+    plan: &LaunchPlan,
+    entry: usize,
+    dim: [u32; 3],
+    range: LaunchRange,
+    jit: &Jit,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(RunCounts, JitReport), JitError> {
+    let (cache, opts) = (jit.cache, &jit.options);
+    let e = ctx.entries()[entry];
+    let summary = plan.facts.clone();
+    scene_supported(&summary)?;
+    let no_transforms = !summary.has_transforms;
+    let start_compile = Instant::now();
+    let scheduled = opts.schedule != Schedule::Recursive;
+    let (verified, fp) = if scheduled {
+        cache.continuation_form(ctx.verified())?
+    } else {
+        let v = ctx.verified().clone();
+        let fp = fingerprint(&v);
+        (v, fp)
+    };
+    let mut programs = rustc_hash::FxHashMap::default();
+    for p in programs_of(ctx, plan) {
+        programs.insert(
+            p,
+            cache.get_for(&verified, fp, p, no_transforms, scheduled)?,
+        );
+    }
+    let raygen = programs[&e.raygen].clone();
+    let ray_types = ctx.ray_type_count();
+    let compile_time = start_compile.elapsed();
+    let ctx_ref: &Context = ctx;
+    // Read guards on every buffer bound under a `read` declaration, held for the launch
+    // (declared first, so that they outlive the bindings that borrow them).
+    let mut guards: Vec<(*const Buffer, std::sync::RwLockReadGuard<'_, Vec<u8>>)> = Vec::new();
+    let bound_ctx = bind_all(ctx_ref, plan, &raygen, &programs);
+    let m = ctx_ref.module();
+    for b in bound_ctx.values() {
+        for (i, buf) in b.buffers.iter().enumerate() {
+            if let Some(buf) = buf {
+                let p = *buf as *const Buffer;
+                if m.buffers[i].access == rtx_ir::Access::Read && !guards.iter().any(|g| g.0 == p) {
+                    guards.push((p, buf.map()));
+                }
+            }
+        }
+    }
+    let mut bound: rustc_hash::FxHashMap<ChainKey, Bound<'_>> = bound_ctx;
+    for b in bound.values_mut() {
+        b.read = b
+            .buffers
+            .iter()
+            .map(|buf| {
+                let p = (*buf)? as *const Buffer;
+                guards.iter().find(|g| g.0 == p).map(|g| g.1.as_slice())
+            })
+            .collect();
+    }
+    let constant_any_hit = programs
+        .keys()
+        .filter_map(|&p| {
+            let m = verified.module();
+            codegen::constant_any_hit(m, m.program(p)).map(|w| (p, w))
+        })
+        .collect();
+    let launch_start = Instant::now();
+    let result = ctx_ref.with_queries(|query| {
+        let tc = TraceCx {
+            ctx: ctx_ref,
+            query,
+            programs,
+            max_depth: ctx_ref.config.interp.max_depth,
+            attr_total: raygen.attr_total,
+            triangle_slabs: TriangleSlabs::new(ctx_ref.module(), &raygen.attr_slabs),
+            constant_any_hit,
+            triangle_only: summary.triangle_only,
+            has_transforms: summary.has_transforms,
+            filter_needed: (0..ray_types)
+                .map(|rt| {
+                    summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
+                })
+                .collect(),
+            bound,
+            error: Mutex::new(None),
+            deadline: ctx_ref
+                .config
+                .interp
+                .time_limit
+                .and_then(|l| Some((launch_start.checked_add(l)?, l))),
+            counts: Mutex::new(CallCounts::default()),
+            identity: xform_slabs(&[None; LANES]),
+        };
+        let (f, t, mut st) = match opts.schedule {
+            Schedule::Recursive => {
+                let (f, t, groups, lanes) =
+                    run_groups(ctx_ref, &raygen, e.raygen, &tc, dim, range, progress)?;
+                let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
+                let st = SchedStats {
+                    steps: groups + n.hit_calls,
+                    active_lanes: lanes + n.hit_lanes,
+                    ..Default::default()
+                };
+                (f, t, st)
+            }
+            s => sched::run(ctx_ref, e.raygen, &tc, dim, range, s, progress)?,
+        };
+        let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
+        st.traversal_calls = n.traversal_calls;
+        Ok::<_, JitError>((f, t, n.rays, st))
+    });
+    let (faults, _time, rays, sched) = result?;
+    let all = LaunchRange::full(dim);
+    for (linear, code, detail) in &faults {
+        ctx.run_exception_program(entry, all.index(*linear), dim, *code, *detail)?;
+    }
+    Ok((
+        RunCounts {
+            exceptions: faults.len() as u64,
+            rays,
+        },
+        JitReport {
+            compile: compile_time,
+            sched,
+        },
+    ))
+}
+
+pub(crate) fn run_groups<'a>(
+    ctx: &'a Context,
+    compiled: &Compiled,
+    raygen: ProgId,
+    tc: &'a TraceCx<'a>,
+    dim: [u32; 3],
+    range: LaunchRange,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(Faults, Duration, u64, u64), JitError> {
+    let start = Instant::now();
+    let Some(bound) = tc.bound.get(&(raygen, None)) else {
+        return Err(JitError(
+            "internal error: the ray generation program is not bound".into(),
+        ));
+    };
+    let total = range.len();
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let groups = total.div_ceil(LANES as u64);
+    let fuel = ctx.config.interp.fuel;
+    let faults: Mutex<Faults> = Mutex::new(Vec::new());
+    // The status of the first group that stopped early (out of fuel, time limit), or 0.
+    let starved = std::sync::atomic::AtomicU32::new(0);
+    let words = (compiled.layout.size as usize).div_ceil(16);
+    // Ray generation has no transform above it.
+    let identity = xform_slabs(&[None; LANES]);
+    let run_group = |g: u64, frame: &mut Vec<u128>| {
+        // The launch fails at the first group out of fuel, as the interpreter stops at the
+        // first index out of fuel: the other groups would only run their fuel out too.
+        if starved.load(std::sync::atomic::Ordering::Relaxed) != 0 {
+            return;
+        }
+        frame.iter_mut().for_each(|w| *w = 0);
+        let mut cont = vec![0u32; compiled.cont_size.max(1) as usize * LANES];
+        let mut counts = CallCounts::default();
+        let base = frame.as_mut_ptr() as *mut u8;
+        let mut index = [0u32; 3 * LANES];
+        let mut linear = [0u64; LANES];
+        for lane in 0..LANES {
+            let i = g * LANES as u64 + lane as u64;
+            let pc = if i < total { 0 } else { EXIT };
+            let idx = range.index(i.min(total - 1));
+            linear[lane] = rtx_host::linear_index(idx, dim);
+            for (k, c) in idx.iter().enumerate() {
+                index[k * LANES + lane] = *c;
+            }
+            // SAFETY: the PC slab lies inside the frame.
+            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        }
+        let mut hc = HostCx::new(&compiled.printfs, bound, Some(tc));
+        let mut env = Env {
+            vars: bound.vars.as_ptr(),
+            host: (&mut hc as *mut HostCx).cast(),
+            xforms: identity.as_ptr(),
+            cont: cont.as_mut_ptr(),
+            counts: &mut counts,
+            ..Env::new(index.as_ptr(), dim, fuel)
+        };
+        // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
+        unsafe { (compiled.func)(base, &mut env) };
+        if env.status != 0 {
+            starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
+        }
+        counts.merge_into(&tc.counts);
+        if hc.faults.iter().any(|f| f.is_some()) {
+            let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
+            for (lane, fault) in hc.faults.iter().enumerate() {
+                if let Some((code, detail)) = fault {
+                    f.push((linear[lane], *code, *detail));
+                }
+            }
+        }
+        // Progress in steps of 32 groups (256 launch indices, the interpreter's tile).
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if d & 31 == 0 || d == groups {
+            progress((d * LANES as u64).min(total), total);
+        }
+    };
+    // The context's pool: its workers have large stacks for `trace` recursion.
+    ctx.in_pool(|| {
+        (0..groups)
+            .into_par_iter()
+            .for_each_init(|| vec![0u128; words], |frame, g| run_group(g, frame))
+    })?;
+    if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        return Err(JitError(e));
+    }
+    let status = starved.into_inner();
+    if status != 0 {
+        return Err(JitError(stopped(tc, status, "a lane group")));
+    }
+    let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
+    faults.sort();
+    let lanes = total.min(groups * LANES as u64);
+    Ok((faults, start.elapsed(), groups, lanes))
+}
+
+/// Whether some instance's mesh names a material slot the instance lacks (then every
+/// candidate is checked, as the interpreter reports MATERIAL_INDEX_OUT_OF_RANGE for any
+/// candidate, not only the closest).
+pub(crate) fn materials_may_be_missing(ctx: &Context) -> bool {
+    (0..ctx.instance_count()).any(|i| {
+        let inst = ctx.instance(rtx_host::InstanceHandle(i as u32));
+        let slots = match &ctx.geometry(inst.geometry).kind {
+            rtx_host::GeometryKind::Triangles(m) => m
+                .material_indices
+                .as_ref()
+                .and_then(|mi| mi.iter().max().copied())
+                .unwrap_or(0),
+            _ => 0,
+        };
+        slots as usize >= inst.materials.len()
+    })
+}
+
+/// What the recursive mode handles: every node kind but selectors.
+pub(crate) fn scene_supported(summary: &rtx_host::SceneFacts) -> Result<(), JitError> {
+    if summary.has_selectors {
+        return Err(JitError(
+            "selector nodes are not handled by the JIT yet".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether the JIT can run entry `entry` of this scene: its node graph and geometry are of
+/// the kinds it handles and every program it would call compiles. The error says why not.
+pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
+    supports_with(ctx, entry, &Cache::new())
+}
+
+/// [`supports`], keeping what it compiled in `cache` for the launches that follow.
+pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), JitError> {
+    let plan = ctx.plan(Some(entry))?;
+    let summary = &plan.facts;
+    scene_supported(summary)?;
+    let v = ctx.verified();
+    let fp = fingerprint(v);
+    for p in programs_of(ctx, &plan) {
+        cache.get(v, fp, p, !summary.has_transforms)?;
+    }
+    Ok(())
+}

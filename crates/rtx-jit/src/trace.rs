@@ -1,0 +1,754 @@
+//! `trace` in recursive mode and the intersection protocol per lane: the host's traversal
+//! calls back into compiled any hit and intersection programs, and closest hit and miss
+//! programs run for the lanes that reached the same object.
+
+use super::*;
+
+thread_local! {
+    /// Buffers of earlier calls on this thread, so that a call (one per candidate of
+    /// programmable geometry) allocates nothing. Calls nest, so this is a pool, not one
+    /// buffer.
+    static WORDS: std::cell::RefCell<Vec<Vec<u32>>> = const { std::cell::RefCell::new(Vec::new()) };
+    static FRAMES: std::cell::RefCell<Vec<Vec<u128>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// `n` zeroed words from the pool.
+pub(crate) fn take_words(n: usize) -> Vec<u32> {
+    let mut v = WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.clear();
+    v.resize(n, 0);
+    v
+}
+
+pub(crate) fn give_words(v: Vec<u32>) {
+    WORDS.with(|p| p.borrow_mut().push(v));
+}
+
+/// A zeroed frame of `bytes` (16-byte aligned) from the pool.
+pub(crate) fn take_frame(bytes: u32) -> Vec<u128> {
+    let mut v = FRAMES.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.clear();
+    v.resize((bytes as usize).div_ceil(16), 0);
+    v
+}
+
+pub(crate) fn give_frame(v: Vec<u128>) {
+    FRAMES.with(|p| p.borrow_mut().push(v));
+}
+
+/// How a program is called: which lanes, with what ray, hit and attributes.
+pub(crate) struct Call<'c> {
+    pub(crate) program: ProgId,
+    /// The instance and material or geometry the program runs with.
+    pub(crate) with: Option<(rtx_host::InstanceHandle, Object)>,
+    pub(crate) mask: u32,
+    pub(crate) rays: &'c [Option<rtx_host::Ray>; LANES],
+    pub(crate) hits: &'c [Option<rtx_host::QueryHit>; LANES],
+    /// The tmax each lane's program sees.
+    pub(crate) tmax: &'c [f64; LANES],
+    /// Attribute slabs to pass as they are (programmable hits and any hit programs run from
+    /// a report); otherwise triangle hits' attributes are computed.
+    pub(crate) attrs: Option<&'c [u32]>,
+    /// What `xform` applies in each lane.
+    pub(crate) transforms: &'c [Option<rtx_host::Transform>; LANES],
+    pub(crate) payload: *mut u8,
+    pub(crate) ray_type: u32,
+    pub(crate) decision: *mut u32,
+    pub(crate) isect: *mut IsectCx,
+}
+
+/// Runs a compiled program for the lanes of `call`, on a fresh frame. Returns the lanes'
+/// exceptions.
+pub(crate) fn call_program<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    call: &Call,
+) -> Result<LaneFaults, String> {
+    let Some(callee) = tc.programs.get(&call.program) else {
+        return Err(format!("program {} was not compiled", call.program.0));
+    };
+    let Some(bound) = tc.bound.get(&(call.program, call.with)) else {
+        return Err(format!(
+            "internal error: @{} has no bindings with {:?}",
+            tc.ctx.module().program(call.program).name,
+            call.with
+        ));
+    };
+    let mut ray_slabs = [0u32; 8 * LANES];
+    let mut hit_t = [0u32; LANES];
+    let mut prim = [0u32; LANES];
+    let mut attrs = take_words(callee.attr_total.max(1) as usize * LANES);
+    if let Some(a) = call.attrs {
+        let n = a.len().min(attrs.len());
+        attrs[..n].copy_from_slice(&a[..n]);
+    }
+    for lane in 0..LANES {
+        if call.mask & (1 << lane) == 0 {
+            continue;
+        }
+        let Some(r) = call.rays[lane] else { continue };
+        for k in 0..3 {
+            ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
+            ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
+        }
+        ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
+        ray_slabs[7 * LANES + lane] = (call.tmax[lane] as f32).to_bits();
+        let Some(h) = call.hits[lane] else { continue };
+        hit_t[lane] = (h.t as f32).to_bits();
+        prim[lane] = h.primitive;
+        if call.attrs.is_some() {
+            continue;
+        }
+        triangle_attrs(tc.ctx, &tc.triangle_slabs, &h, |slab, w| {
+            attrs[slab * LANES + lane] = w;
+        });
+    }
+    let mut frame = take_frame(callee.layout.size);
+    let base = frame.as_mut_ptr() as *mut u8;
+    for lane in 0..LANES {
+        let pc = if call.mask & (1 << lane) != 0 {
+            0
+        } else {
+            EXIT
+        };
+        // SAFETY: the PC slab lies inside the frame.
+        unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+    }
+    let mut chc = HostCx::new(&callee.printfs, bound, hc.trace);
+    let owned;
+    let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
+        &tc.identity
+    } else {
+        owned = xform_slabs(call.transforms);
+        &owned
+    };
+    let mut cont = take_words(callee.cont_size.max(1) as usize * LANES);
+    if !call.isect.is_null() {
+        // SAFETY: the caller's intersection state outlives the call.
+        unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
+    }
+    let [dx, dy, dz, _] = caller.launch_dim;
+    let mut cenv = Env {
+        vars: bound.vars.as_ptr(),
+        depth: caller.depth + 1,
+        host: (&mut chc as *mut HostCx).cast(),
+        ray: ray_slabs.as_ptr(),
+        hit_t: hit_t.as_ptr(),
+        prim: prim.as_ptr(),
+        attrs: attrs.as_mut_ptr(),
+        payload: call.payload,
+        ray_type: call.ray_type,
+        decision: call.decision,
+        isect: call.isect,
+        xforms: xforms.as_ptr(),
+        cont: cont.as_mut_ptr(),
+        counts: caller.counts,
+        ..Env::new(caller.launch_index, [dx, dy, dz], caller.fuel)
+    };
+    // SAFETY: the frame has the callee's layout size, `cenv` matches `codegen::env`.
+    unsafe { (callee.func)(base, &mut cenv) };
+    // SAFETY: the root of the call chain owns the counters.
+    if let Some(n) = unsafe { caller.counts.as_mut() } {
+        if call.decision.is_null() && call.isect.is_null() {
+            n.hit_calls += 1;
+            n.hit_lanes += call.mask.count_ones() as u64;
+        } else {
+            n.traversal_calls += 1;
+        }
+    }
+    caller.fuel = cenv.fuel;
+    if cenv.status != 0 {
+        caller.status = cenv.status;
+    }
+    give_words(attrs);
+    give_words(cont);
+    give_frame(frame);
+    Ok(chc.faults)
+}
+
+/// Where the built-in triangle attributes the module declares start in the attribute
+/// block: barycentrics, normal, shading normal, uv.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct TriangleSlabs(pub(crate) [Option<usize>; 4]);
+
+impl TriangleSlabs {
+    pub(crate) fn new(m: &rtx_ir::Module, attr_slabs: &[Option<u32>]) -> TriangleSlabs {
+        let names = [
+            "triangle_barycentrics",
+            "triangle_normal",
+            "triangle_shading_normal",
+            "triangle_uv",
+        ];
+        TriangleSlabs(names.map(|n| {
+            m.attributes
+                .iter()
+                .position(|a| a.name == n)
+                .and_then(|i| attr_slabs[i])
+                .map(|s| s as usize)
+        }))
+    }
+}
+
+/// Writes the attribute words of a built-in triangle hit with `put(slab, word)`, computing
+/// only the attributes the module declares; nothing for programmable geometry.
+pub(crate) fn triangle_attrs(
+    ctx: &Context,
+    slabs: &TriangleSlabs,
+    h: &rtx_host::QueryHit,
+    mut put: impl FnMut(usize, u32),
+) {
+    let [bary, normal, shading, uv] = slabs.0;
+    if slabs.0.iter().all(Option::is_none) {
+        return;
+    }
+    let inst = ctx.instance(h.instance);
+    let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind else {
+        return;
+    };
+    let mut write = |start: Option<usize>, vals: &[f32]| {
+        if let Some(s) = start {
+            for (k, v) in vals.iter().enumerate() {
+                put(s + k, v.to_bits());
+            }
+        }
+    };
+    write(bary, &h.barycentrics);
+    if shading.is_some() || uv.is_some() {
+        let ta =
+            rtx_host::triangle_attributes(mesh, h.primitive, h.barycentrics[0], h.barycentrics[1]);
+        write(normal, &ta.normal);
+        write(shading, &ta.shading_normal);
+        write(uv, &ta.uv);
+    } else if normal.is_some() {
+        write(normal, &rtx_host::triangle_normal(mesh, h.primitive));
+    }
+}
+
+/// The material of a hit's slot, or the slot when the instance lacks it.
+pub(crate) fn material_of(
+    ctx: &Context,
+    h: &rtx_host::QueryHit,
+) -> Result<rtx_host::MaterialHandle, u32> {
+    let inst = ctx.instance(h.instance);
+    inst.materials
+        .get(h.material as usize)
+        .copied()
+        .ok_or(h.material)
+}
+
+/// Runs an any hit program for one lane's candidate `cand` (`ray` in its object space,
+/// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
+/// decision, or the lane's exception.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_any_hit<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    lane: usize,
+    cand: &rtx_host::QueryHit,
+    ray: &rtx_host::Ray,
+    transform: Option<&rtx_host::Transform>,
+    tmax: f64,
+    attrs: Option<&[u32]>,
+    payload: *mut u8,
+    ray_type: u32,
+) -> Result<rtx_host::AnyHit, (u32, [u32; 3])> {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let mat = material_of(tc.ctx, cand)
+        .map_err(|slot| (ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]))?;
+    let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
+        return Ok(rtx_host::AnyHit::Accept);
+    };
+    if let Some(words) = tc.constant_any_hit.get(&ah) {
+        let p = payload as *mut u32;
+        for &(slab, w) in words {
+            // SAFETY: the payload block has a slab per payload component.
+            unsafe { *p.add(slab * LANES + lane) = w };
+        }
+        return Ok(rtx_host::AnyHit::Terminate);
+    }
+    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    rays[lane] = Some(*ray);
+    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    hits[lane] = Some(*cand);
+    let mut tm = [0f64; LANES];
+    tm[lane] = tmax;
+    let mut decision = [0u32; LANES];
+    let mut transforms = [None; LANES];
+    transforms[lane] = transform.copied();
+    let call = Call {
+        program: ah,
+        with: Some((cand.instance, Object::Material(mat))),
+        mask: 1 << lane,
+        rays: &rays,
+        hits: &hits,
+        tmax: &tm,
+        attrs,
+        transforms: &transforms,
+        payload,
+        ray_type,
+        decision: decision.as_mut_ptr(),
+        isect: std::ptr::null_mut(),
+    };
+    match call_program(tc, hc, caller, &call) {
+        Ok(f) => match f[lane] {
+            Some(x) => Err(x),
+            None => Ok(match decision[lane] {
+                1 => rtx_host::AnyHit::Ignore,
+                2 => rtx_host::AnyHit::Terminate,
+                _ => rtx_host::AnyHit::Accept,
+            }),
+        },
+        Err(e) => {
+            record_error(tc, e);
+            Err((0, [0; 3]))
+        }
+    }
+}
+
+/// `potential_intersection`: opens each masked lane's candidate at its distance if it lies
+/// in [tmin, tmax]; the answers go to the out slab.
+pub(crate) extern "C" fn host_potential(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    t: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: the intersection program's env and state outlive the call.
+    let ix = unsafe { &mut *(*env).isect };
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        // SAFETY: the JIT wrote one slab of distances and reads one slab of answers.
+        let t = f32::from_bits(unsafe { *t.add(lane) }) as f64;
+        let tmin = ix.rays[lane].map_or(0.0, |r| r.tmin);
+        let ok = t >= tmin && t <= ix.tmax[lane];
+        ix.pending[lane] = ok.then_some(t);
+        // SAFETY: as above: `lane` < LANES, inside the answer slab.
+        unsafe { *out.add(lane) = if ok { u32::MAX } else { 0 } };
+    }
+    0
+}
+
+/// `report_intersection`: runs the any hit program of the reported material for each lane
+/// with a pending candidate, and keeps the candidate unless it was ignored. Lanes that
+/// terminated or raised an exception stop (the returned mask).
+pub(crate) extern "C" fn host_report(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    slots: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: the intersection program's env, host context and state outlive the call.
+    let env_ref = unsafe { &mut *env };
+    let hc = unsafe { &mut *env_ref.host };
+    let ix = unsafe { &mut *env_ref.isect };
+    let Some(tc) = hc.trace else {
+        return mask;
+    };
+    let words = ix.committed.len() / LANES;
+    let mut stopped = 0u32;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        // SAFETY: one slab of material slots in, one slab of answers out.
+        unsafe { *out.add(lane) = 0 };
+        let Some(t) = ix.pending[lane].take() else {
+            continue;
+        };
+        let (Some(ray), slot) = (ix.rays[lane], unsafe { *slots.add(lane) }) else {
+            continue;
+        };
+        let cand = rtx_host::QueryHit {
+            t,
+            primitive: ix.primitive[lane],
+            instance: ix.instance[lane],
+            barycentrics: [0.0; 2],
+            material: slot,
+        };
+        // The any hit program sees the pending attributes of this lane.
+        let pending: Vec<u32> = (0..words * LANES)
+            // SAFETY: the pending block has `words` slabs.
+            .map(|i| unsafe { *ix.pending_attrs.add(i) })
+            .collect();
+        let decision = run_any_hit(
+            tc,
+            hc,
+            env_ref,
+            lane,
+            &cand,
+            &ray,
+            ix.transform[lane].as_ref(),
+            ix.tmax[lane],
+            Some(&pending),
+            ix.payload,
+            ix.ray_type,
+        );
+        let decision = match decision {
+            Ok(d) => d,
+            Err(f) => {
+                hc.faults[lane] = Some(f);
+                stopped |= 1 << lane;
+                continue;
+            }
+        };
+        if decision == rtx_host::AnyHit::Ignore {
+            continue;
+        }
+        ix.accepted[lane] = Some((t, slot));
+        ix.tmax[lane] = t;
+        for w in 0..words {
+            ix.committed[w * LANES + lane] = pending[w * LANES + lane];
+        }
+        // SAFETY: as above: one slab of answers, `lane` < LANES.
+        unsafe { *out.add(lane) = u32::MAX };
+        if decision == rtx_host::AnyHit::Terminate {
+            ix.terminated |= 1 << lane;
+            stopped |= 1 << lane;
+        }
+    }
+    stopped
+}
+
+/// Runs the programs a host query of one lane meets: the any hit programs of triangle
+/// candidates and the intersection programs of programmable ones, each compiled, for that
+/// lane alone.
+pub(crate) struct LaneHooks<'t, 'a> {
+    pub(crate) tc: &'a TraceCx<'a>,
+    pub(crate) hc: &'t HostCx<'a>,
+    pub(crate) caller: &'t mut Env,
+    pub(crate) lane: usize,
+    pub(crate) ray_type: u32,
+    pub(crate) payload: *mut u8,
+    /// Whether triangle candidates need the any hit filter.
+    pub(crate) filter: bool,
+    pub(crate) fault: Option<(u32, [u32; 3])>,
+    /// The attribute slabs of the closest programmable hit so far (this lane's words).
+    pub(crate) attrs: Vec<u32>,
+    /// The transform above the closest hit so far.
+    pub(crate) transform: Option<rtx_host::Transform>,
+}
+
+impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
+    fn triangle(
+        &mut self,
+        cand: &rtx_host::QueryHit,
+        ray: &rtx_host::Ray,
+        transform: Option<&rtx_host::Transform>,
+        tmax: f64,
+    ) -> rtx_host::AnyHit {
+        if self.fault.is_some() {
+            return rtx_host::AnyHit::Terminate;
+        }
+        if !self.filter {
+            self.transform = transform.copied();
+            return rtx_host::AnyHit::Accept;
+        }
+        let d = match run_any_hit(
+            self.tc,
+            self.hc,
+            self.caller,
+            self.lane,
+            cand,
+            ray,
+            transform,
+            tmax,
+            None,
+            self.payload,
+            self.ray_type,
+        ) {
+            Ok(d) => d,
+            Err(f) => {
+                self.fault = Some(f);
+                rtx_host::AnyHit::Terminate
+            }
+        };
+        if d != rtx_host::AnyHit::Ignore {
+            self.transform = transform.copied();
+        }
+        d
+    }
+
+    fn programmable(
+        &mut self,
+        c: &rtx_host::ProgrammableCandidate,
+        tmax: f64,
+    ) -> Result<rtx_host::Reported, String> {
+        let stop = rtx_host::Reported {
+            hit: None,
+            terminate: true,
+        };
+        if self.fault.is_some() {
+            return Ok(stop);
+        }
+        let lane = self.lane;
+        let mut ix = IsectCx {
+            rays: [None; LANES],
+            instance: [c.instance; LANES],
+            primitive: [c.primitive; LANES],
+            transform: [c.transform; LANES],
+            tmax: [tmax; LANES],
+            pending: [None; LANES],
+            accepted: [None; LANES],
+            terminated: 0,
+            ray_type: self.ray_type,
+            payload: self.payload,
+            pending_attrs: std::ptr::null(),
+            committed: std::mem::take(&mut self.attrs),
+        };
+        ix.rays[lane] = Some(c.ray);
+        let rays = ix.rays;
+        let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+        hits[lane] = Some(rtx_host::QueryHit {
+            t: 0.0,
+            primitive: c.primitive,
+            instance: c.instance,
+            barycentrics: [0.0; 2],
+            material: 0,
+        });
+        let tm = [tmax; LANES];
+        let geometry = self.tc.ctx.instance(c.instance).geometry;
+        let call = Call {
+            program: c.intersection,
+            with: Some((c.instance, Object::Geometry(geometry))),
+            mask: 1 << lane,
+            rays: &rays,
+            hits: &hits,
+            tmax: &tm,
+            attrs: None,
+            transforms: &[c.transform; LANES],
+            payload: std::ptr::null_mut(),
+            ray_type: self.ray_type,
+            decision: std::ptr::null_mut(),
+            isect: &mut ix,
+        };
+        let faults = call_program(self.tc, self.hc, self.caller, &call);
+        // The closest hit's attributes so far, replaced by an accepted report's.
+        self.attrs = std::mem::take(&mut ix.committed);
+        if let Some(f) = faults?[lane] {
+            self.fault = Some(f);
+            return Ok(stop);
+        }
+        if ix.accepted[lane].is_some() {
+            self.transform = c.transform;
+        }
+        Ok(rtx_host::Reported {
+            hit: ix.accepted[lane],
+            terminate: ix.terminated & (1 << lane) != 0,
+        })
+    }
+}
+
+/// The node and the f32 ray a `trace` passed for `lane` in its 9 argument slabs (node,
+/// origin, direction, tmin, tmax).
+pub(crate) fn traced_ray(args: *const u32, lane: usize, ray_type: u32) -> (u32, rtx_host::Ray) {
+    // SAFETY: the JIT wrote the 9 argument slabs.
+    let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
+    let f = |k| f32::from_bits(word(k)) as f64;
+    (
+        word(0),
+        rtx_host::Ray {
+            origin: [f(1), f(2), f(3)],
+            direction: [f(4), f(5), f(6)],
+            tmin: f(7),
+            tmax: f(8),
+            ray_type,
+            precision: ScalarType::F32,
+        },
+    )
+}
+
+/// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
+/// and intersection programs of its candidates for that lane ([`LaneHooks`]). The lanes are
+/// then grouped by what they reached (a geometry instance and material, or nothing); each
+/// group runs its closest hit or miss program, compiled, on a fresh frame with the others
+/// masked, writing the caller's payload slabs in place. Returns the lanes that raised an
+/// exception.
+pub(crate) extern "C" fn host_trace(
+    env: *mut Env,
+    ray_type: u32,
+    mask: u32,
+    args: *const u32,
+    payload: *mut u8,
+) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    // SAFETY: the caller's env and host context outlive the call.
+    let env_ref = unsafe { &mut *env };
+    let hc = unsafe { &mut *env_ref.host };
+    let Some(tc) = hc.trace else {
+        return mask;
+    };
+    let mut fault = 0u32;
+    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    let words = tc.attr_total.max(1) as usize * LANES;
+    let mut hit_attrs: Option<Vec<u32>> = None;
+    let mut hit_xf: [Option<rtx_host::Transform>; LANES] = [None; LANES];
+    let filter = tc
+        .filter_needed
+        .get(ray_type as usize)
+        .copied()
+        .unwrap_or(false);
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 {
+            continue;
+        }
+        if env_ref.depth >= tc.max_depth {
+            hc.faults[lane] = Some((ec::STACK_OVERFLOW, [0; 3]));
+            fault |= 1 << lane;
+            continue;
+        }
+        let (node, ray) = traced_ray(args, lane, ray_type);
+        // SAFETY: as above.
+        if let Some(n) = unsafe { env_ref.counts.as_mut() } {
+            n.rays += 1;
+        }
+        let node = rtx_host::NodeHandle(node);
+        let (result, lane_fault, attrs) = if filter || !tc.triangle_only || tc.has_transforms {
+            let mut hooks = LaneHooks {
+                tc,
+                hc,
+                caller: env_ref,
+                lane,
+                ray_type,
+                payload,
+                filter,
+                fault: None,
+                // Only programmable geometry reports attributes through the hooks.
+                attrs: if tc.triangle_only {
+                    Vec::new()
+                } else {
+                    vec![0; words]
+                },
+                transform: None,
+            };
+            let r = (tc.query)(node, &ray, false, Some(&mut hooks));
+            hit_xf[lane] = hooks.transform;
+            (r, hooks.fault, Some(hooks.attrs))
+        } else {
+            ((tc.query)(node, &ray, false, None), None, None)
+        };
+        if let Some(lf) = lane_fault {
+            hc.faults[lane] = Some(lf);
+            fault |= 1 << lane;
+            continue;
+        }
+        match result {
+            Ok(h) => hits[lane] = h,
+            Err(e) => {
+                record_error(tc, e.message);
+                hc.faults[lane] = Some((0, [0; 3]));
+                fault |= 1 << lane;
+                continue;
+            }
+        }
+        // A programmable hit's attributes: this lane's words of its hooks' block.
+        if let (Some(h), Some(a)) = (hits[lane], attrs) {
+            let inst = tc.ctx.instance(h.instance);
+            if !matches!(
+                tc.ctx.geometry(inst.geometry).kind,
+                rtx_host::GeometryKind::Triangles(_)
+            ) {
+                let block = hit_attrs.get_or_insert_with(|| vec![0; words]);
+                for w in 0..words / LANES {
+                    block[w * LANES + lane] = a[w * LANES + lane];
+                }
+            }
+        }
+        rays[lane] = Some(ray);
+    }
+    // Group the lanes by (instance, material), or miss.
+    let mut groups: Vec<(
+        Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>,
+        u32,
+    )> = Vec::new();
+    for lane in 0..LANES {
+        if rays[lane].is_none() {
+            continue;
+        }
+        let key = match hits[lane] {
+            None => None,
+            Some(h) => match material_of(tc.ctx, &h) {
+                Ok(m) => Some((h.instance, m)),
+                Err(slot) => {
+                    hc.faults[lane] =
+                        Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, h.primitive, 0]));
+                    fault |= 1 << lane;
+                    continue;
+                }
+            },
+        };
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, m)) => *m |= 1 << lane,
+            None => groups.push((key, 1 << lane)),
+        }
+    }
+    for (key, gmask) in groups {
+        let program = match key {
+            Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
+            None => tc.ctx.miss_program(ray_type),
+        };
+        let Some(program) = program else {
+            continue;
+        };
+        let (with, attrs) = match key {
+            Some((i, m)) => {
+                let inst = tc.ctx.instance(i);
+                let programmable = !matches!(
+                    tc.ctx.geometry(inst.geometry).kind,
+                    rtx_host::GeometryKind::Triangles(_)
+                );
+                (
+                    Some((i, Object::Material(m))),
+                    if programmable {
+                        hit_attrs.as_deref()
+                    } else {
+                        None
+                    },
+                )
+            }
+            None => (None, None),
+        };
+        // Closest hit programs see tmax = the hit's distance, miss programs the ray's own.
+        let mut tm = [0f64; LANES];
+        for lane in 0..LANES {
+            if let Some(r) = rays[lane] {
+                tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
+            }
+        }
+        let call = Call {
+            program,
+            with,
+            mask: gmask,
+            rays: &rays,
+            hits: &hits,
+            tmax: &tm,
+            attrs,
+            transforms: &hit_xf,
+            payload,
+            ray_type,
+            decision: std::ptr::null_mut(),
+            isect: std::ptr::null_mut(),
+        };
+        match call_program(tc, hc, env_ref, &call) {
+            Ok(f) => {
+                for lane in 0..LANES {
+                    if let Some(x) = f[lane] {
+                        hc.faults[lane] = Some(x);
+                        fault |= 1 << lane;
+                    }
+                }
+            }
+            Err(e) => {
+                record_error(tc, e);
+                return mask;
+            }
+        }
+    }
+    fault
+}
