@@ -347,33 +347,6 @@ impl Context {
         b
     }
 
-    /// Runs entry `entry`'s exception program (if it has one) for launch index `index`, as
-    /// if exception `code` with `detail` had been raised there: how a compiled backend hands
-    /// its exceptions to the program the user wrote.
-    pub fn run_exception_program(
-        &self,
-        entry: usize,
-        index: [u32; 3],
-        dim: [u32; 3],
-        code: u32,
-        detail: [u32; 3],
-    ) -> Result<(), HostError> {
-        let Some(e) = self.entries.get(entry) else {
-            return Err(HostError::new(format!(
-                "entry point {entry} does not exist"
-            )));
-        };
-        let Some(exc) = e.exception else {
-            return Ok(());
-        };
-        let tables = Tables::new(self);
-        let host = SceneHost::new(self, &tables);
-        let interp = Interpreter::new(&self.module, self.config.interp.clone());
-        interp
-            .run_exception(&host, exc, index, dim, code, detail)
-            .map_err(|t| HostError::new(format!("launch index {index:?}: {t}")))
-    }
-
     /// A fixed-function ray query against built-in triangles under `root`: the closest hit,
     /// or with `any` the first hit found. Structures must be built ([`Context::build`]).
     pub fn query(

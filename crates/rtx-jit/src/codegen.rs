@@ -169,6 +169,7 @@ pub mod env {
     pub const DECISION: i32 = offset_of!(Env, decision) as i32;
     pub const XFORMS: i32 = offset_of!(Env, xforms) as i32;
     pub const CONT: i32 = offset_of!(Env, cont) as i32;
+    pub const EXCEPTION: i32 = offset_of!(Env, exception) as i32;
 }
 
 /// A `trace` of a program compiled for the scheduler: where the lane resumes and where its
@@ -1074,6 +1075,25 @@ impl Gen<'_, '_> {
                             .ins()
                             .load(types::I32, self.flags, self.env, env::RAY_TYPE);
                         vec![[self.b.ins().splat(types::I32X4, t); HALVES]]
+                    }
+                    Semantic::ExceptionCode | Semantic::ExceptionDetail => {
+                        let first = if s == Semantic::ExceptionCode { 0 } else { 1 };
+                        let base =
+                            self.b
+                                .ins()
+                                .load(types::I64, self.flags, self.env, env::EXCEPTION);
+                        (0..n)
+                            .map(|k| {
+                                std::array::from_fn(|h| {
+                                    self.b.ins().load(
+                                        types::I32X4,
+                                        self.flags,
+                                        base,
+                                        ((first + k) * LANES * 4 + 16 * h) as i32,
+                                    )
+                                })
+                            })
+                            .collect()
                     }
                     _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
                 }

@@ -80,9 +80,10 @@ pub(crate) fn compile_for(
             | ProgramKind::AnyHit
             | ProgramKind::Miss
             | ProgramKind::Intersection
+            | ProgramKind::Exception
     ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit and miss programs only so far",
+            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit, miss and exception programs only so far",
             prog.name
         )));
     }

@@ -13,17 +13,16 @@ pub fn launch(
     launch_with(ctx, entry, dims, &Cache::new())
 }
 
-/// The programs of `plan` that the JIT compiles: every place's but the exception program
-/// (run on the interpreter for the indices that raised one), bounds programs (run when a
-/// structure is built) and callables (a program that calls one does not compile yet), each
-/// once, the ray generation program first.
+/// The programs of `plan` that the JIT compiles: every place's but bounds programs (run when
+/// a structure is built) and callables (a program that calls one does not compile yet),
+/// each once, the ray generation program first.
 pub(crate) fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
     plan.programs()
         .into_iter()
         .filter(|&p| {
             !matches!(
                 ctx.module().program(p).kind,
-                ProgramKind::Exception | ProgramKind::Bounds | ProgramKind::Callable
+                ProgramKind::Bounds | ProgramKind::Callable
             )
         })
         .collect()
@@ -34,8 +33,8 @@ pub(crate) fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
 /// `trace` runs in recursive mode: the host traverses each lane's ray, running compiled any
 /// hit and intersection programs, and calls the compiled closest hit or miss program for
 /// each group of lanes that reached the same object (no continuations or state scheduler
-/// yet). Exceptions run the entry's exception program on the interpreter for their launch
-/// indices. Returns the launch's statistics and the time spent compiling.
+/// yet). After the launch, the compiled exception program runs for the launch indices that
+/// raised an exception. Returns the launch's statistics and the time spent compiling.
 pub fn launch_with(
     ctx: &mut Context,
     entry: usize,
@@ -219,15 +218,14 @@ pub(crate) fn run_jit(
             }
             s => sched::run(ctx_ref, e.raygen, &tc, dim, range, s, progress)?,
         };
+        if let (Some(exc), true) = (e.exception, ctx_ref.config.interp.exceptions) {
+            run_exception_groups(ctx_ref, &tc, exc, &f, dim)?;
+        }
         let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
         st.traversal_calls = n.traversal_calls;
         Ok::<_, JitError>((f, t, n.rays, st))
     });
     let (faults, _time, rays, sched) = result?;
-    let all = LaunchRange::full(dim);
-    for (linear, code, detail) in &faults {
-        ctx.run_exception_program(entry, all.index(*linear), dim, *code, *detail)?;
-    }
     Ok((
         RunCounts {
             exceptions: faults.len() as u64,
@@ -238,6 +236,86 @@ pub(crate) fn run_jit(
             sched,
         },
     ))
+}
+
+/// Runs the compiled exception program for the launch indices that raised an exception,
+/// in groups of `LANES` in launch order, each lane with its code and detail. An exception
+/// raised by the exception program itself ends the launch, naming the first such index, as
+/// on the interpreter.
+fn run_exception_groups(
+    ctx: &Context,
+    tc: &TraceCx,
+    exc: ProgId,
+    faults: &Faults,
+    dim: [u32; 3],
+) -> Result<(), JitError> {
+    let Some(compiled) = tc.programs.get(&exc) else {
+        return Err(JitError(format!(
+            "internal error: the exception program @{} was not compiled",
+            ctx.module().program(exc).name
+        )));
+    };
+    let Some(bound) = tc.bound.get(&(exc, None)) else {
+        return Err(JitError(
+            "internal error: the exception program is not bound".into(),
+        ));
+    };
+    let all = LaunchRange::full(dim);
+    let fuel = ctx.config.interp.fuel;
+    let run = |group: &[(u64, u32, [u32; 3])]| -> Result<(), JitError> {
+        let mut frame = vec![0u128; (compiled.layout.size as usize).div_ceil(16)];
+        let base = frame.as_mut_ptr() as *mut u8;
+        let mut index = [0u32; 3 * LANES];
+        let mut words = [0u32; 4 * LANES];
+        for lane in 0..LANES {
+            let pc = match group.get(lane) {
+                Some(&(linear, code, detail)) => {
+                    let idx = all.index(linear);
+                    for k in 0..3 {
+                        index[k * LANES + lane] = idx[k];
+                        words[(k + 1) * LANES + lane] = detail[k];
+                    }
+                    words[lane] = code;
+                    0
+                }
+                None => EXIT,
+            };
+            // SAFETY: the PC slab lies inside the frame.
+            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        }
+        let mut counts = CallCounts::default();
+        let mut hc = HostCx::new(&compiled.printfs, bound, Some(tc));
+        let mut env = Env {
+            vars: bound.vars.as_ptr(),
+            host: (&mut hc as *mut HostCx).cast(),
+            xforms: tc.identity.as_ptr(),
+            counts: &mut counts,
+            exception: words.as_ptr(),
+            ..Env::new(index.as_ptr(), dim, fuel)
+        };
+        // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
+        unsafe { (compiled.func)(base, &mut env) };
+        counts.merge_into(&tc.counts);
+        if env.status != 0 {
+            return Err(JitError(stopped(tc, env.status, "the exception program")));
+        }
+        if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            return Err(JitError(e));
+        }
+        if let Some((lane, Some((code, detail)))) =
+            hc.faults.iter().enumerate().find(|(_, f)| f.is_some())
+        {
+            let [x, y, z] = all.index(group[lane].0);
+            let trap = rtx_core::Trap::Exception {
+                code: *code,
+                detail: *detail,
+            };
+            return Err(JitError(format!("launch index ({x}, {y}, {z}): {trap}")));
+        }
+        Ok(())
+    };
+    // Groups in launch order, so that the first failing index is the one reported.
+    faults.chunks(LANES).try_for_each(run)
 }
 
 pub(crate) fn run_groups<'a>(

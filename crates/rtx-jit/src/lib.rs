@@ -5,7 +5,7 @@
 //! What it compiles it runs bit-identically to the interpreter (the differential tests
 //! check that); what it does not yet compile is a [`JitError`] naming the instruction.
 //! Out-of-range buffer accesses stop their lane with BUFFER_INDEX_OUT_OF_RANGE, and the
-//! entry's exception program then runs for that launch index on the interpreter.
+//! entry's compiled exception program then runs for that launch index.
 //!
 //! This file holds the types the roles share (the `Env` the generated code receives, the
 //! per-call host context, the per-launch trace context, a compiled program); the roles are
@@ -99,6 +99,8 @@ pub(crate) struct Env {
     suspended: *mut sched::Suspended,
     /// The lane group's counters (shared by every call it makes, so no atomics).
     counts: *mut CallCounts,
+    /// Exception programs: the code and the three detail words (4 slabs).
+    exception: *const u32,
 }
 
 impl Env {
@@ -126,6 +128,7 @@ impl Env {
             cont: std::ptr::null_mut(),
             suspended: std::ptr::null_mut(),
             counts: std::ptr::null_mut(),
+            exception: std::ptr::null(),
         }
     }
 }

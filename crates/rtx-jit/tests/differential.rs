@@ -586,8 +586,10 @@ fn the_cache_compiles_each_program_once_per_specialisation() {
     let first = cache.events();
     assert!(first.iter().all(|e| e.reason == "first use"), "{first:?}");
     let names: Vec<&str> = first.iter().map(|e| e.program.as_str()).collect();
-    // In the plan's order: ray generation, the miss programs, then the hit programs.
-    assert_eq!(names, ["rg", "sky", "forever", "shade"]);
+    // In the plan's order: ray generation, its exception program, the miss programs,
+    // then the hit programs.
+    assert_eq!(names, ["rg", "ex", "sky", "forever", "shade"]);
+
     let m = rtx_host::MaterialHandle(0);
     ctx.set(Object::Material(m), "base", Value::f32x3([0.125, 0.5, 0.5]))
         .unwrap();
@@ -1192,4 +1194,57 @@ fn launch_ranges_enumerate_their_indices_in_launch_order() {
         size: [0, 1, 1],
     };
     assert!(empty.is_empty() && empty.check([1, 1, 1]).is_err());
+}
+
+/// Exception programs run compiled, each lane with its own code and detail, and an
+/// exception raised inside one ends the launch with the interpreter's message.
+#[test]
+fn exception_programs_run_compiled_with_their_code_and_detail() {
+    let module = rtx_reader::parse_and_verify(include_str!("exceptions.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, Some(ctx.program("record").unwrap()))
+        .unwrap();
+    ctx.add_entry(main, Some(ctx.program("rethrow").unwrap()))
+        .unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[3])
+        .unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[21])
+        .unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[codes], &[21]);
+    let row = |ctx: &Context, i: u32| -> Vec<u32> {
+        let v = ctx.buffer_get(codes, [i, 0, 0]).unwrap();
+        v.lanes().iter().map(|s| s.bits() as u32).collect()
+    };
+    assert_eq!(row(&ctx, 3), [1027, 0, 0, 7], "a user code, no detail");
+    let oob = rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE;
+    assert_eq!(
+        row(&ctx, 8)[..2],
+        [oob, 108],
+        "the index read is the detail"
+    );
+    assert_eq!(row(&ctx, 2), [1, 0, 0, 0], "no exception");
+    let (jit, _) = rtx_jit::launch(&mut ctx, 0, &[21]).unwrap();
+    assert_eq!(jit.exceptions, 10 + 6);
+    // The exception program raises one of its own (index 0's code is a valid index of
+    // `small`, index 1's is not): the first such index in launch order ends the launch.
+    let interp = ctx.launch(1, &[21]).unwrap_err().message;
+    let jit = rtx_jit::launch_opts(
+        &mut ctx,
+        1,
+        &[21],
+        &rtx_jit::Cache::new(),
+        &Default::default(),
+    )
+    .unwrap_err()
+    .0;
+    assert_eq!(jit, interp);
+    assert_eq!(
+        interp,
+        "launch index (1, 0, 0): exception BUFFER_INDEX_OUT_OF_RANGE (detail [1025, 0, 0])"
+    );
 }
