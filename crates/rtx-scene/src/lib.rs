@@ -2,11 +2,8 @@
 //! [`rtx_host::Context`] ([`scene`]), meshes from OBJ and PLY ([`mesh`]), and EXR and PNG
 //! output ([`image`]). The format is documented in `docs/scene-format.md`.
 
-pub mod ao;
 pub mod image;
 pub mod mesh;
-pub mod query;
-pub mod rays;
 pub mod scene;
 
 pub use scene::{load, load_with, read_camera, Camera, RenderOptions, Rendered, Scene};

@@ -3,8 +3,8 @@
 //! then the cost of programmability (the paper's Table 1): the AO programs of
 //! `examples/ao.rtx` on the JIT against a hand-written Rust renderer of the same rays.
 
+use rtx_apps::rays;
 use rtx_host::{BuildQuality, Context};
-use rtx_scene::rays;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -157,7 +157,7 @@ fn programmability(
     cam: &rtx_scene::Camera,
     samples: u32,
 ) -> Result<String, String> {
-    let mut s = rtx_scene::ao::scene(mesh, cam, a.width, a.height, samples, quality)
+    let mut s = rtx_apps::ao::scene(mesh, cam, a.width, a.height, samples, quality)
         .map_err(|e| e.to_string())?;
     s.ctx.config.threads = a.threads;
     a.passes.apply(&mut s.ctx);
@@ -171,7 +171,7 @@ fn programmability(
     let mut identical = true;
     for _ in 0..a.repeats.max(1) {
         let t = Instant::now();
-        let (hand, n) = rtx_scene::ao::handwritten(&s).map_err(|e| e.to_string())?;
+        let (hand, n) = rtx_apps::ao::handwritten(&s).map_err(|e| e.to_string())?;
         best[0] = best[0].min(t.elapsed().as_secs_f64());
         rays = n;
         for (k, schedule) in schedules.iter().enumerate() {
@@ -185,7 +185,7 @@ fn programmability(
                     .map_err(|e| e.to_string())?;
             best[k + 1] = best[k + 1].min(t.elapsed().as_secs_f64());
             let _ = report;
-            let img = rtx_scene::ao::image(&s);
+            let img = rtx_apps::ao::image(&s);
             identical &= stats.rays == n
                 && img
                     .iter()

@@ -2,8 +2,8 @@
 //! images (collision, visibility, scientific ray casting), and to compare the engine with
 //! Embree on identical rays (`../shared/peers` dumps).
 
+use rtx_apps::rays;
 use rtx_host::{BuildQuality, Ray};
-use rtx_scene::rays;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -109,7 +109,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let any = a.query == Query::Any;
     let jit = a.backend == "jit";
     let built = (|| {
-        let mut q = rtx_scene::query::QueryScene::new(mesh, quality)?;
+        let mut q = rtx_apps::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
         q.ctx.config.interp.time_limit = a.time_limit;
         a.passes.apply(&mut q.ctx);

@@ -1,4 +1,4 @@
-//! Criterion benchmarks (`cargo bench -p rtx-scene`), run by hand; CI only builds them.
+//! Criterion benchmarks (`cargo bench -p rtx-apps`), run by hand; CI only builds them.
 //! Each group measures things side by side in one run, so compare within a group:
 //! - `jit_compile`: compiling the Figure 4 programs (the JIT latency target).
 //! - `ao_icosphere`: the Table 1 workload on a small mesh, hand-written Rust against the AO
@@ -51,12 +51,12 @@ fn ao_icosphere(c: &mut Criterion) {
         fov_y_deg: 45.0,
     };
     let (w, h) = (160, 120);
-    let mut s = rtx_scene::ao::scene(mesh, &cam, w, h, 4, rtx_host::BuildQuality::Sah).unwrap();
+    let mut s = rtx_apps::ao::scene(mesh, &cam, w, h, 4, rtx_host::BuildQuality::Sah).unwrap();
     let cache = rtx_jit::Cache::new();
     let mut g = c.benchmark_group("ao_icosphere");
     g.sample_size(20);
     g.bench_function("hand_written", |b| {
-        b.iter(|| rtx_scene::ao::handwritten(&s).unwrap())
+        b.iter(|| rtx_apps::ao::handwritten(&s).unwrap())
     });
     for (name, schedule) in [
         ("jit_regroup", rtx_jit::Schedule::Regroup { tile: 64 }),

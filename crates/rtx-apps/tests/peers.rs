@@ -10,7 +10,7 @@ fn hits(scene: &str, obj: &str) -> Option<usize> {
     let dir = shared::scene_dir(scene)?;
     let mesh = rtx_scene::mesh::load(&dir.join(obj)).unwrap();
     let cam = rtx_scene::read_camera(&dir.join("camera.json")).unwrap();
-    let rays = rtx_scene::rays::primary_rays(&cam, 1024, 768);
+    let rays = rtx_apps::rays::primary_rays(&cam, 1024, 768);
     let mut ctx = Context::new(rtx_reader::parse_and_verify("").unwrap());
     let g = ctx.create_triangles(scene, mesh).unwrap();
     let i = ctx.create_instance(scene, g, vec![]).unwrap();

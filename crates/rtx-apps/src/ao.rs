@@ -4,10 +4,10 @@
 //! operations and queries the same BVH through the same traversal. Both give the same image
 //! bit for bit, so their time difference is the cost of programmability.
 
-use crate::Camera;
 use rayon::prelude::*;
 use rtx_host::{BufferHandle, BuildQuality, Context, HostError, NodeHandle, Object, Ray, Value};
 use rtx_ir::{ScalarType, Type};
+use rtx_scene::Camera;
 
 /// The AO programs (`examples/ao.rtx`).
 pub const PROGRAMS: &str = include_str!("../../../examples/ao.rtx");

@@ -3,9 +3,9 @@
 //! direction; tmin 0, tmax inf), `ao_rays.f32` (7: origin, direction, tmax); answers as
 //! `*_t.f32` (inf for a miss) with `*_prim.i32` (-1 for a miss), or one occluded byte per ray.
 
-use crate::Camera;
 use rtx_host::Ray;
 use rtx_ir::ScalarType;
+use rtx_scene::Camera;
 use std::path::Path;
 
 /// The peers' pinhole rays (`common.py`): pixel centres, y = 0 at the top, computed in f64

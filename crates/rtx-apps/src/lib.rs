@@ -1,0 +1,9 @@
+//! Applications built on the engine, each through the host API as a user's would be:
+//! [`ao`], the paper's Table 1 ambient occlusion workload (the IR programs of
+//! `examples/ao.rtx` and a hand-written Rust renderer of the same rays); [`query`], the
+//! built-in ray program behind `rtxc trace`; and [`rays`], the `../shared/peers` conventions
+//! for cameras, ray files and answer dumps.
+
+pub mod ao;
+pub mod query;
+pub mod rays;
