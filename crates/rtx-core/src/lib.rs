@@ -29,6 +29,37 @@ pub struct Scope {
     pub node: Option<u32>,
 }
 
+impl Scope {
+    /// A closest or any hit program's: the geometry instance hit and the material that
+    /// shades it (the geometry is recorded too, though hit programs do not search it).
+    pub fn hit(instance: u32, geometry: u32, material: u32) -> Scope {
+        Scope {
+            geometry_instance: Some(instance),
+            geometry: Some(geometry),
+            material: Some(material),
+            node: None,
+        }
+    }
+
+    /// An intersection or bounds program's: the geometry instance and its geometry.
+    pub fn intersection(instance: u32, geometry: u32) -> Scope {
+        Scope {
+            geometry_instance: Some(instance),
+            geometry: Some(geometry),
+            material: None,
+            node: None,
+        }
+    }
+
+    /// A visit program's: the selector node.
+    pub fn visit(node: u32) -> Scope {
+        Scope {
+            node: Some(node),
+            ..Scope::default()
+        }
+    }
+}
+
 /// Whether traversal goes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Flow {

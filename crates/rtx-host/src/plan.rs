@@ -138,12 +138,7 @@ fn places(ctx: &Context, entry: Option<usize>) -> Vec<Place> {
     for &i in &used {
         let inst = &ctx.instances[i as usize];
         let g = inst.geometry;
-        let scope = Scope {
-            geometry_instance: Some(i),
-            geometry: Some(g.0),
-            material: None,
-            node: None,
-        };
+        let scope = Scope::intersection(i, g.0);
         if let GeometryKind::Programmable {
             bounds,
             intersection,
@@ -155,10 +150,7 @@ fn places(ctx: &Context, entry: Option<usize>) -> Vec<Place> {
         }
         for m in &inst.materials {
             for (ch, ah) in &ctx.materials[m.index()].programs {
-                let s = Scope {
-                    material: Some(m.0),
-                    ..scope
-                };
+                let s = Scope::hit(i, g.0, m.0);
                 for p in [ch, ah].into_iter().flatten() {
                     at(*p, s);
                 }
@@ -167,13 +159,7 @@ fn places(ctx: &Context, entry: Option<usize>) -> Vec<Place> {
     }
     for (n, node) in ctx.nodes.iter().enumerate() {
         if let NodeKind::Selector { visit, .. } = node.kind {
-            at(
-                visit,
-                Scope {
-                    node: Some(n as u32),
-                    ..Scope::default()
-                },
-            );
+            at(visit, Scope::visit(n as u32));
         }
     }
     // Each place once, then the callables each reaches, at the caller's scope.

@@ -4,15 +4,7 @@
 use super::*;
 
 pub(crate) fn chain_key(place: &Place) -> ChainKey {
-    let s = &place.scope;
-    let with = s.geometry_instance.map(|i| {
-        let o = match (s.material, s.geometry) {
-            (Some(m), _) => Object::Material(rtx_host::MaterialHandle(m)),
-            (None, g) => Object::Geometry(rtx_host::GeometryHandle(g.unwrap_or(0))),
-        };
-        (rtx_host::InstanceHandle(i), o)
-    });
-    (place.program, with)
+    (place.program, place.scope)
 }
 
 /// Every place of the plan whose program the JIT runs, bound.

@@ -255,7 +255,7 @@ fn run_exception_groups(
             ctx.module().program(exc).name
         )));
     };
-    let Some(bound) = tc.bound.get(&(exc, None)) else {
+    let Some(bound) = tc.bound.get(&(exc, rtx_core::Scope::default())) else {
         return Err(JitError(
             "internal error: the exception program is not bound".into(),
         ));
@@ -328,7 +328,7 @@ pub(crate) fn run_groups<'a>(
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Faults, Duration, u64, u64), JitError> {
     let start = Instant::now();
-    let Some(bound) = tc.bound.get(&(raygen, None)) else {
+    let Some(bound) = tc.bound.get(&(raygen, rtx_core::Scope::default())) else {
         return Err(JitError(
             "internal error: the ray generation program is not bound".into(),
         ));

@@ -43,8 +43,8 @@ use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{default_libcall_names, Linkage, Module as _};
 use rayon::prelude::*;
 use rtx_host::{
-    Binding, Buffer, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchStats, Object,
-    Place, RunCounts, Value,
+    Binding, Buffer, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchStats, Place,
+    RunCounts, Value,
 };
 use rtx_ir::{BufferId, ProgId, ProgramKind, ScalarType, TextureId, Type, Verified};
 pub use sched::{SchedStats, Schedule};
@@ -278,9 +278,8 @@ unsafe impl Sync for Compiled {}
 pub(crate) const STATUS_OUT_OF_FUEL: u32 = 1;
 pub(crate) const STATUS_TIME_LIMIT: u32 = 2;
 
-/// A place as the JIT's calls name it: the program, and for hit and intersection programs
-/// the geometry instance with the material or the geometry it runs with.
-type ChainKey = (ProgId, Option<(rtx_host::InstanceHandle, Object)>);
+/// A place as the JIT's calls name it: the program and its scope, as the plan has it.
+type ChainKey = (ProgId, rtx_core::Scope);
 
 /// A program's variables, buffers and textures for one scope chain.
 struct Bound<'c> {

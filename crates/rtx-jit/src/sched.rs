@@ -108,7 +108,7 @@ pub(crate) extern "C" fn host_suspend(
 /// One activation of a program for one lane.
 struct Activation {
     program: ProgId,
-    with: Option<(rtx_host::InstanceHandle, Object)>,
+    with: rtx_core::Scope,
     ray_type: u32,
     /// The block to start (0) or resume at.
     resume: i32,
@@ -143,7 +143,7 @@ struct Lane {
     done: bool,
 }
 
-type StateKey = (ProgId, Option<(rtx_host::InstanceHandle, Object)>, u32);
+type StateKey = (ProgId, rtx_core::Scope, u32);
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum State {
@@ -178,7 +178,7 @@ fn priority(ray_gen: &[bool], s: &State) -> u64 {
 fn activation(
     tc: &TraceCx,
     program: ProgId,
-    with: Option<(rtx_host::InstanceHandle, Object)>,
+    with: rtx_core::Scope,
     ray_type: u32,
 ) -> Result<Activation, String> {
     let c = tc
@@ -237,7 +237,7 @@ pub(crate) fn run<'a>(
             lanes.push(Lane {
                 linear: rtx_host::linear_index(index, dim),
                 index,
-                stack: vec![activation(tc, raygen, None, 0)?],
+                stack: vec![activation(tc, raygen, rtx_core::Scope::default(), 0)?],
                 request: None,
                 fuel,
                 done: false,
@@ -393,11 +393,11 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     give_words(payload);
     let payload = words_back;
     let (program, with) = match hit {
-        None => (tc.ctx.miss_program(ray_type), None),
+        None => (tc.ctx.miss_program(ray_type), rtx_core::Scope::default()),
         Some(h) => match material_of(tc.ctx, &h) {
             Ok(m) => (
                 tc.ctx.material(m).hit_programs(ray_type).0,
-                Some((h.instance, Object::Material(m))),
+                hit_scope(tc.ctx, h.instance, m),
             ),
             Err(slot) => {
                 fail(

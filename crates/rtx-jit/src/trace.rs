@@ -40,7 +40,7 @@ pub(crate) fn give_frame(v: Vec<u128>) {
 pub(crate) struct Call<'c> {
     pub(crate) program: ProgId,
     /// The instance and material or geometry the program runs with.
-    pub(crate) with: Option<(rtx_host::InstanceHandle, Object)>,
+    pub(crate) with: rtx_core::Scope,
     pub(crate) mask: u32,
     pub(crate) rays: &'c [Option<rtx_host::Ray>; LANES],
     pub(crate) hits: &'c [Option<rtx_host::QueryHit>; LANES],
@@ -241,6 +241,15 @@ pub(crate) fn material_of(
 /// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
 /// decision, or the lane's exception.
 #[allow(clippy::too_many_arguments)]
+/// The scope of a hit program shading `instance` with material `m`.
+pub(crate) fn hit_scope(
+    ctx: &Context,
+    instance: rtx_host::InstanceHandle,
+    m: rtx_host::MaterialHandle,
+) -> rtx_core::Scope {
+    rtx_core::Scope::hit(instance.0, ctx.instance(instance).geometry.0, m.0)
+}
+
 pub(crate) fn run_any_hit<'a>(
     tc: &'a TraceCx<'a>,
     hc: &HostCx<'a>,
@@ -279,7 +288,7 @@ pub(crate) fn run_any_hit<'a>(
     transforms[lane] = transform.copied();
     let call = Call {
         program: ah,
-        with: Some((cand.instance, Object::Material(mat))),
+        with: hit_scope(tc.ctx, cand.instance, mat),
         mask: 1 << lane,
         rays: &rays,
         hits: &hits,
@@ -515,7 +524,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
         let geometry = self.tc.ctx.instance(c.instance).geometry;
         let call = Call {
             program: c.intersection,
-            with: Some((c.instance, Object::Geometry(geometry))),
+            with: rtx_core::Scope::intersection(c.instance.0, geometry.0),
             mask: 1 << lane,
             rays: &rays,
             hits: &hits,
@@ -704,7 +713,7 @@ pub(crate) extern "C" fn host_trace(
                     rtx_host::GeometryKind::Triangles(_)
                 );
                 (
-                    Some((i, Object::Material(m))),
+                    hit_scope(tc.ctx, i, m),
                     if programmable {
                         hit_attrs.as_deref()
                     } else {
@@ -712,7 +721,7 @@ pub(crate) extern "C" fn host_trace(
                     },
                 )
             }
-            None => (None, None),
+            None => (rtx_core::Scope::default(), None),
         };
         // Closest hit programs see tmax = the hit's distance, miss programs the ray's own.
         let mut tm = [0f64; LANES];
