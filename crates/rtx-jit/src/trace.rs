@@ -237,9 +237,6 @@ pub(crate) fn material_of(
         .ok_or(h.material)
 }
 
-/// Runs an any hit program for one lane's candidate `cand` (`ray` in its object space,
-/// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
-/// decision, or the lane's exception.
 /// The scope of a hit program shading `instance` with material `m`.
 pub(crate) fn hit_scope(
     ctx: &Context,
@@ -249,6 +246,9 @@ pub(crate) fn hit_scope(
     rtx_core::Scope::hit(instance.0, ctx.instance(instance).geometry.0, m.0)
 }
 
+/// Runs an any hit program for one lane's candidate `cand` (`ray` in its object space,
+/// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
+/// decision, or the lane's exception.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_any_hit<'a>(
     tc: &'a TraceCx<'a>,
