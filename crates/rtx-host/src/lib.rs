@@ -32,11 +32,11 @@ pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
 pub use plan::{LaunchPlan, Place};
-pub use rtx_core::{Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
+pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
 pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
-    Reported, TriangleAttributes,
+    Reported, SelectorCandidate, TriangleAttributes, VisitChild,
 };
 
 /// An error from the host API or a launch. The message names the objects involved.

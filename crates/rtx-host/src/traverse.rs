@@ -316,6 +316,31 @@ pub trait QueryHooks {
     /// Runs the intersection program of a candidate, with `tmax` the closest distance so
     /// far. An error stops the query.
     fn programmable(&mut self, c: &ProgrammableCandidate, tmax: f64) -> Result<Reported, String>;
+    /// Runs the visit program of a selector the ray reached. Each `visit i` the program
+    /// executes calls `child(hooks, i)` with the hooks to traverse child `i` with (these
+    /// hooks, or a view of them), which says whether the ray terminated; after a
+    /// termination the program's further visits do nothing. Returns whether the ray
+    /// terminated; an error stops the query.
+    fn selector(
+        &mut self,
+        s: &SelectorCandidate,
+        child: &mut VisitChild<'_>,
+    ) -> Result<Flow, String>;
+}
+
+/// What a selector's visit program calls for each `visit` (see [`QueryHooks::selector`]).
+pub type VisitChild<'v> = dyn FnMut(&mut dyn QueryHooks, u32) -> Result<Flow, String> + 'v;
+
+/// A selector that traversal reached, for [`QueryHooks::selector`].
+#[derive(Clone, Copy, Debug)]
+pub struct SelectorCandidate {
+    pub visit: ProgId,
+    pub node: NodeHandle,
+    pub children: u32,
+    /// The ray in the selector's space (the transforms above it applied).
+    pub ray: Ray,
+    /// The product of the transforms above the selector, if any.
+    pub transform: Option<Transform>,
 }
 
 pub(crate) struct QueryVisitor<'f> {
@@ -416,19 +441,46 @@ impl Visitor for QueryVisitor<'_> {
     }
     fn selector(
         &mut self,
-        _: ProgId,
-        _: Scope,
-        _: Option<Transform>,
+        visit: ProgId,
+        scope: Scope,
+        xf: Option<Transform>,
         children: usize,
         child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
     ) -> Result<Flow, Trap> {
-        // Without programs a selector is a group: every child is traversed.
-        for i in 0..children as u32 {
-            if child(self, i)? == Flow::Terminate {
-                return Ok(Flow::Terminate);
+        let Some(hooks) = self.hooks.take() else {
+            // Without programs a selector is a group: every child is traversed.
+            for i in 0..children as u32 {
+                if child(self, i)? == Flow::Terminate {
+                    return Ok(Flow::Terminate);
+                }
             }
-        }
-        Ok(Flow::Continue)
+            return Ok(Flow::Continue);
+        };
+        let s = SelectorCandidate {
+            visit,
+            node: NodeHandle(scope.node.unwrap_or(0)),
+            children: children as u32,
+            ray: self.object_ray(&xf),
+            transform: xf,
+        };
+        // Each visited child is traversed by a visitor that shares this one's ray, interval
+        // and closest hit, with the hooks the visit program hands back.
+        let mut visit_child = |h: &mut dyn QueryHooks, i: u32| -> Result<Flow, String> {
+            let mut sub = QueryVisitor {
+                ray: self.ray,
+                tmax: self.tmax,
+                any: self.any,
+                hit: self.hit,
+                hooks: Some(h),
+            };
+            let r = child(&mut sub, i);
+            self.tmax = sub.tmax;
+            self.hit = sub.hit;
+            r.map_err(|t| t.to_string())
+        };
+        let r = hooks.selector(&s, &mut visit_child);
+        self.hooks = Some(hooks);
+        r.map_err(Trap::Host)
     }
 }
 

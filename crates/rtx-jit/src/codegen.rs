@@ -170,6 +170,7 @@ pub mod env {
     pub const XFORMS: i32 = offset_of!(Env, xforms) as i32;
     pub const CONT: i32 = offset_of!(Env, cont) as i32;
     pub const EXCEPTION: i32 = offset_of!(Env, exception) as i32;
+    pub const VISIT: i32 = offset_of!(Env, visit) as i32;
 }
 
 /// A `trace` of a program compiled for the scheduler: where the lane resumes and where its
@@ -228,22 +229,71 @@ pub fn var_read(inst: &Inst) -> Option<(VarId, ScopeSet)> {
 }
 
 /// What the function needs from the driver besides the frame and the environment.
+/// Every call generated code makes into Rust. All take `(env, code, mask, in, out)` and
+/// return a lane mask (`compile.rs` declares each from `HostCall::ALL`, with the function
+/// `host_fn` gives it, so a call cannot be declared without an implementation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HostCall {
+    LdBuf,
+    StBuf,
+    Throw,
+    Atom,
+    Tex,
+    Trace,
+    Potential,
+    Report,
+    Suspend,
+    Math,
+    Printf,
+    /// Looks at the clock for the launch's time limit.
+    Poll,
+    /// `visit`: traverses a selector's child for the lane.
+    Visit,
+}
+
+impl HostCall {
+    pub const ALL: [HostCall; 13] = [
+        HostCall::LdBuf,
+        HostCall::StBuf,
+        HostCall::Throw,
+        HostCall::Atom,
+        HostCall::Tex,
+        HostCall::Trace,
+        HostCall::Potential,
+        HostCall::Report,
+        HostCall::Suspend,
+        HostCall::Math,
+        HostCall::Printf,
+        HostCall::Poll,
+        HostCall::Visit,
+    ];
+
+    /// The symbol the JIT module links it by.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            HostCall::LdBuf => "rtx_ld_buf",
+            HostCall::StBuf => "rtx_st_buf",
+            HostCall::Throw => "rtx_throw",
+            HostCall::Atom => "rtx_atom",
+            HostCall::Tex => "rtx_tex",
+            HostCall::Trace => "rtx_trace",
+            HostCall::Potential => "rtx_potential",
+            HostCall::Report => "rtx_report",
+            HostCall::Suspend => "rtx_suspend",
+            HostCall::Math => "rtx_math",
+            HostCall::Printf => "rtx_printf",
+            HostCall::Poll => "rtx_poll",
+            HostCall::Visit => "rtx_visit",
+        }
+    }
+}
+
+/// What the function needs from the driver besides the frame and the environment.
 pub struct Imports {
     /// Where each variable read's value lies in the variables block.
     pub var_slots: Vec<VarSlot>,
-    pub ld_buf: cranelift_codegen::ir::FuncRef,
-    pub st_buf: cranelift_codegen::ir::FuncRef,
-    pub throw: cranelift_codegen::ir::FuncRef,
-    pub atom: cranelift_codegen::ir::FuncRef,
-    pub tex: cranelift_codegen::ir::FuncRef,
-    pub trace: cranelift_codegen::ir::FuncRef,
-    pub potential: cranelift_codegen::ir::FuncRef,
-    pub report: cranelift_codegen::ir::FuncRef,
-    pub suspend: cranelift_codegen::ir::FuncRef,
-    pub math: cranelift_codegen::ir::FuncRef,
-    pub printf: cranelift_codegen::ir::FuncRef,
-    /// Looks at the clock for the launch's time limit (`host_poll`).
-    pub poll: cranelift_codegen::ir::FuncRef,
+    /// The function reference of each host call, in the order of `HostCall::ALL`.
+    pub calls: Vec<cranelift_codegen::ir::FuncRef>,
     /// Compiled for the scheduler: `trace` suspends the lane instead of calling the host
     /// traversal (the program must be in continuation form).
     pub scheduled: bool,
@@ -251,6 +301,12 @@ pub struct Imports {
     pub attr_slabs: Vec<Option<u32>>,
     /// The scene has no Transform node: `xform` is the identity.
     pub no_transforms: bool,
+}
+
+impl Imports {
+    pub fn call(&self, c: HostCall) -> cranelift_codegen::ir::FuncRef {
+        self.calls[c as usize]
+    }
 }
 
 fn vec_ty(s: ScalarType) -> Cty {
@@ -579,7 +635,11 @@ impl Gen<'_, '_> {
                     Log => 3,
                     _ => 4,
                 };
-                self.host_call(self.imports.math, op | ((x.len() as i64) << 8), 8);
+                self.host_call(
+                    self.imports.call(HostCall::Math),
+                    op | ((x.len() as i64) << 8),
+                    8,
+                );
                 (0..x.len() as u32)
                     .map(|k| self.load_comp(scratch + (8 + k) * SLAB, ScalarType::F32))
                     .collect()
@@ -825,6 +885,16 @@ impl Gen<'_, '_> {
                 }
                 return Ok(());
             }
+            Visit => {
+                // Through the host, which traverses the selector's child for the lane (and
+                // runs the programs that traversal meets) before the program goes on.
+                let x = self.operand(inst, 0)?;
+                let scratch = self.l.scratch;
+                self.store_comp(scratch, x[0]);
+                let stopped = self.host_call(self.imports.call(HostCall::Visit), 0, 1);
+                self.retire(stopped);
+                return Ok(());
+            }
             PotentialIntersection | ReportIntersection => {
                 if inst.opcode == PotentialIntersection && elem != Some(ScalarType::F32) {
                     return Err("`potential_intersection.f64` is not handled by the JIT yet".into());
@@ -836,9 +906,9 @@ impl Gen<'_, '_> {
                 let scratch = self.l.scratch;
                 self.store_comp(scratch, x[0]);
                 let f = if inst.opcode == PotentialIntersection {
-                    self.imports.potential
+                    self.imports.call(HostCall::Potential)
                 } else {
-                    self.imports.report
+                    self.imports.call(HostCall::Report)
                 };
                 let stopped = self.host_call(f, 0, 1);
                 self.retire(stopped);
@@ -923,7 +993,7 @@ impl Gen<'_, '_> {
                     format: fmt.clone(),
                     types,
                 });
-                self.host_call(self.imports.printf, site, 0);
+                self.host_call(self.imports.call(HostCall::Printf), site, 0);
                 return Ok(());
             }
             Xform if self.imports.no_transforms => self.operand(inst, 1)?,
@@ -1170,9 +1240,9 @@ impl Gen<'_, '_> {
             }
         }
         let f = if store {
-            self.imports.st_buf
+            self.imports.call(HostCall::StBuf)
         } else {
-            self.imports.ld_buf
+            self.imports.call(HostCall::LdBuf)
         };
         let fault = self.host_call(f, buf.index() as i64, 3);
         self.retire(fault);
@@ -1243,7 +1313,7 @@ impl Gen<'_, '_> {
                 (site << 16) | self.m.ray_types[rt.index()].index as i64,
             );
             self.b.ins().call(
-                self.imports.suspend,
+                self.imports.call(HostCall::Suspend),
                 &[self.env, code, mask, args_ptr, pay_ptr],
             );
             let all = self.mask_bits();
@@ -1251,7 +1321,7 @@ impl Gen<'_, '_> {
             return Ok(());
         }
         let call = self.b.ins().call(
-            self.imports.trace,
+            self.imports.call(HostCall::Trace),
             &[self.env, rtc, mask, args_ptr, pay_ptr],
         );
         // The hit or miss program wrote the payload register's slabs in place.
@@ -1285,7 +1355,11 @@ impl Gen<'_, '_> {
             let c = self.operand(inst, 3)?;
             self.store_comp(scratch + 4 * SLAB, c[0]);
         }
-        let fault = self.host_call(self.imports.atom, (buf.index() as i64) | (op << 24), 3);
+        let fault = self.host_call(
+            self.imports.call(HostCall::Atom),
+            (buf.index() as i64) | (op << 24),
+            3,
+        );
         self.retire(fault);
         if let Some(d) = inst.dst {
             let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
@@ -1305,7 +1379,7 @@ impl Gen<'_, '_> {
         for (k, c) in coord.iter().enumerate() {
             self.store_comp(scratch + k as u32 * SLAB, *c);
         }
-        self.host_call(self.imports.tex, t.index() as i64, 3);
+        self.host_call(self.imports.call(HostCall::Tex), t.index() as i64, 3);
         let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as u32;
         let vals: std::vec::Vec<Comp> = (0..n)
             .map(|k| self.load_comp(scratch + (3 + k) * SLAB, ScalarType::F32))
@@ -1424,7 +1498,7 @@ impl Gen<'_, '_> {
                 let codes = self.operand(inst, 0)?;
                 let scratch = self.l.scratch;
                 self.store_comp(scratch + 3 * SLAB, codes[0]);
-                let stopped = self.host_call(self.imports.throw, 0, 3);
+                let stopped = self.host_call(self.imports.call(HostCall::Throw), 0, 3);
                 self.retire(stopped);
                 splat(self, EXIT as i64)
             }
@@ -1502,9 +1576,10 @@ pub fn build(
     b.switch_to_block(poll);
     let program = b.ins().iconst(types::I32, prog_index as i64);
     let zero = b.ins().iconst(types::I32, 0);
-    let call = b
-        .ins()
-        .call(imports.poll, &[envp, program, zero, frame, frame]);
+    let call = b.ins().call(
+        imports.call(HostCall::Poll),
+        &[envp, program, zero, frame, frame],
+    );
     let late = b.inst_results(call)[0];
     b.ins().brif(late, timeout, &[], run, &[]);
     b.switch_to_block(timeout);

@@ -3,6 +3,29 @@
 
 use super::*;
 
+/// The Rust function behind each host call.
+fn host_fn(c: codegen::HostCall) -> HostFn {
+    use codegen::HostCall as H;
+    match c {
+        H::LdBuf => host_ld_buf,
+        H::StBuf => host_st_buf,
+        H::Throw => host_throw,
+        H::Atom => host_atom,
+        H::Tex => host_tex,
+        H::Trace => host_trace,
+        H::Potential => host_potential,
+        H::Report => host_report,
+        H::Suspend => sched::host_suspend,
+        H::Math => host_math,
+        H::Printf => host_printf,
+        H::Poll => host_poll,
+        H::Visit => host_visit,
+    }
+}
+
+/// The signature every host call has (see `codegen::HostCall`).
+type HostFn = extern "C" fn(*mut Env, u32, u32, *const u32, *mut u32) -> u32;
+
 pub(crate) fn var_words(ty: Type) -> Option<usize> {
     match ty {
         Type::Scalar(ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred) => {
@@ -81,9 +104,10 @@ pub(crate) fn compile_for(
             | ProgramKind::Miss
             | ProgramKind::Intersection
             | ProgramKind::Exception
+            | ProgramKind::Visit
     ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit, miss and exception programs only so far",
+            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit, miss, exception and visit programs only so far",
             prog.name
         )));
     }
@@ -122,18 +146,9 @@ pub(crate) fn compile_for(
         .finish(settings::Flags::new(fb))
         .map_err(|e| JitError(format!("cranelift ISA: {e}")))?;
     let mut jb = JITBuilder::with_isa(isa, default_libcall_names());
-    jb.symbol("rtx_ld_buf", host_ld_buf as *const u8);
-    jb.symbol("rtx_st_buf", host_st_buf as *const u8);
-    jb.symbol("rtx_throw", host_throw as *const u8);
-    jb.symbol("rtx_atom", host_atom as *const u8);
-    jb.symbol("rtx_tex", host_tex as *const u8);
-    jb.symbol("rtx_trace", host_trace as *const u8);
-    jb.symbol("rtx_potential", host_potential as *const u8);
-    jb.symbol("rtx_report", host_report as *const u8);
-    jb.symbol("rtx_suspend", sched::host_suspend as *const u8);
-    jb.symbol("rtx_math", host_math as *const u8);
-    jb.symbol("rtx_printf", host_printf as *const u8);
-    jb.symbol("rtx_poll", host_poll as *const u8);
+    for c in codegen::HostCall::ALL {
+        jb.symbol(c.symbol(), host_fn(c) as *const u8);
+    }
     let mut module = JITModule::new(jb);
     let ptr = types::I64;
     let mut host_sig = module.make_signature();
@@ -142,42 +157,14 @@ pub(crate) fn compile_for(
     }
     host_sig.returns.push(AbiParam::new(types::I32));
     let err = |e: cranelift_module::ModuleError| JitError(format!("cranelift: {e}"));
-    let ld = module
-        .declare_function("rtx_ld_buf", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let st = module
-        .declare_function("rtx_st_buf", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let th = module
-        .declare_function("rtx_throw", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let at = module
-        .declare_function("rtx_atom", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let tx = module
-        .declare_function("rtx_tex", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let tr = module
-        .declare_function("rtx_trace", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let po = module
-        .declare_function("rtx_potential", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let rp = module
-        .declare_function("rtx_report", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let su = module
-        .declare_function("rtx_suspend", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let ma = module
-        .declare_function("rtx_math", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let pf = module
-        .declare_function("rtx_printf", Linkage::Import, &host_sig)
-        .map_err(err)?;
-    let pl = module
-        .declare_function("rtx_poll", Linkage::Import, &host_sig)
-        .map_err(err)?;
+    let mut declared = Vec::new();
+    for c in codegen::HostCall::ALL {
+        declared.push(
+            module
+                .declare_function(c.symbol(), Linkage::Import, &host_sig)
+                .map_err(err)?,
+        );
+    }
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
     sig.params.push(AbiParam::new(ptr));
@@ -186,32 +173,13 @@ pub(crate) fn compile_for(
         .map_err(err)?;
     let mut ctx = module.make_context();
     ctx.func.name = UserFuncName::user(0, fid.as_u32());
-    let ld_ref = module.declare_func_in_func(ld, &mut ctx.func);
-    let st_ref = module.declare_func_in_func(st, &mut ctx.func);
-    let th_ref = module.declare_func_in_func(th, &mut ctx.func);
-    let at_ref = module.declare_func_in_func(at, &mut ctx.func);
-    let tx_ref = module.declare_func_in_func(tx, &mut ctx.func);
-    let tr_ref = module.declare_func_in_func(tr, &mut ctx.func);
-    let po_ref = module.declare_func_in_func(po, &mut ctx.func);
-    let rp_ref = module.declare_func_in_func(rp, &mut ctx.func);
-    let su_ref = module.declare_func_in_func(su, &mut ctx.func);
-    let ma_ref = module.declare_func_in_func(ma, &mut ctx.func);
-    let pf_ref = module.declare_func_in_func(pf, &mut ctx.func);
-    let pl_ref = module.declare_func_in_func(pl, &mut ctx.func);
+    let calls = declared
+        .iter()
+        .map(|f| module.declare_func_in_func(*f, &mut ctx.func))
+        .collect();
     let imports = Imports {
         var_slots: var_slots.clone(),
-        ld_buf: ld_ref,
-        st_buf: st_ref,
-        throw: th_ref,
-        atom: at_ref,
-        tex: tx_ref,
-        trace: tr_ref,
-        potential: po_ref,
-        report: rp_ref,
-        suspend: su_ref,
-        math: ma_ref,
-        printf: pf_ref,
-        poll: pl_ref,
+        calls,
         scheduled,
         attr_slabs: attr_slabs.clone(),
         no_transforms,

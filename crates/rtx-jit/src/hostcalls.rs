@@ -86,7 +86,7 @@ pub(crate) extern "C" fn host_poll(
             .programs
             .get(program as usize)
             .map_or("?", |p| p.name.as_str());
-        *e = Some(rtx_core::time_limit_message(limit, name));
+        *e = Some((0, rtx_core::time_limit_message(limit, name)));
     }
     1
 }
@@ -95,7 +95,7 @@ pub(crate) extern "C" fn host_poll(
 /// when that stopped it, else running out of fuel.
 pub(crate) fn stopped(tc: &TraceCx, status: u32, what: &str) -> String {
     if status == STATUS_TIME_LIMIT {
-        if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+        if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).clone() {
             return e;
         }
     }
@@ -141,7 +141,7 @@ pub(crate) extern "C" fn host_st_buf(
     buf: u32,
     mask: u32,
     idx: *const u32,
-    val: *const u32,
+    val: *mut u32,
 ) -> u32 {
     // SAFETY: as in `host_ld_buf`.
     let hc = unsafe { &mut *(*env).host };
@@ -362,7 +362,7 @@ pub(crate) extern "C" fn host_throw(
     _: u32,
     mask: u32,
     _: *const u32,
-    codes: *const u32,
+    codes: *mut u32,
 ) -> u32 {
     use rtx_ir::opcodes::exception_codes as ec;
     // SAFETY: as in `host_ld_buf`.
@@ -381,7 +381,19 @@ pub(crate) extern "C" fn host_throw(
     mask
 }
 
-pub(crate) fn record_error(tc: &TraceCx, e: String) {
+/// Records the launch error `e` of launch index `index` (of the grid `dim`), named as the
+/// interpreter names it; the launch reports the first index's in launch order.
+pub(crate) fn record_error(tc: &TraceCx, index: [u32; 3], dim: [u32; 3], e: String) {
+    let key = rtx_host::linear_index(index, dim);
+    let [x, y, z] = index;
     let mut err = tc.error.lock().unwrap_or_else(|p| p.into_inner());
-    err.get_or_insert(e);
+    if err.as_ref().is_none_or(|(k, _)| key < *k) {
+        *err = Some((key, format!("launch index ({x}, {y}, {z}): {e}")));
+    }
+}
+
+/// [`record_error`] for `lane` of the lane group running with `env`.
+pub(crate) fn record_lane_error(tc: &TraceCx, env: &Env, lane: usize, e: String) {
+    let [dx, dy, dz, _] = env.launch_dim;
+    record_error(tc, index_of(env.launch_index, lane, 3), [dx, dy, dz], e);
 }

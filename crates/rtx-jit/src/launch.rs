@@ -122,7 +122,6 @@ pub(crate) fn run_jit(
     let (cache, opts) = (jit.cache, &jit.options);
     let e = ctx.entries()[entry];
     let summary = plan.facts.clone();
-    scene_supported(&summary)?;
     let no_transforms = !summary.has_transforms;
     let start_compile = Instant::now();
     let scheduled = opts.schedule != Schedule::Recursive;
@@ -189,6 +188,7 @@ pub(crate) fn run_jit(
             constant_any_hit,
             triangle_only: summary.triangle_only,
             has_transforms: summary.has_transforms,
+            has_selectors: summary.has_selectors,
             filter_needed: (0..ray_types)
                 .map(|rt| {
                     summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
@@ -299,7 +299,7 @@ fn run_exception_groups(
         if env.status != 0 {
             return Err(JitError(stopped(tc, env.status, "the exception program")));
         }
-        if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
             return Err(JitError(e));
         }
         if let Some((lane, Some((code, detail)))) =
@@ -401,7 +401,7 @@ pub(crate) fn run_groups<'a>(
             .into_par_iter()
             .for_each_init(|| vec![0u128; words], |frame, g| run_group(g, frame))
     })?;
-    if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+    if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
     }
     let status = starved.into_inner();
@@ -432,16 +432,6 @@ pub(crate) fn materials_may_be_missing(ctx: &Context) -> bool {
     })
 }
 
-/// What the recursive mode handles: every node kind but selectors.
-pub(crate) fn scene_supported(summary: &rtx_host::SceneFacts) -> Result<(), JitError> {
-    if summary.has_selectors {
-        return Err(JitError(
-            "selector nodes are not handled by the JIT yet".into(),
-        ));
-    }
-    Ok(())
-}
-
 /// Whether the JIT can run entry `entry` of this scene: its node graph and geometry are of
 /// the kinds it handles and every program it would call compiles. The error says why not.
 pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
@@ -452,7 +442,6 @@ pub fn supports(ctx: &Context, entry: usize) -> Result<(), JitError> {
 pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), JitError> {
     let plan = ctx.plan(Some(entry))?;
     let summary = &plan.facts;
-    scene_supported(summary)?;
     let v = ctx.verified();
     let fp = fingerprint(v);
     for p in programs_of(ctx, &plan) {

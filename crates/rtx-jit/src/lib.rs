@@ -101,6 +101,8 @@ pub(crate) struct Env {
     counts: *mut CallCounts,
     /// Exception programs: the code and the three detail words (4 slabs).
     exception: *const u32,
+    /// Visit programs: what `visit` calls (see `trace::VisitCx`).
+    visit: *mut VisitCx<'static>,
 }
 
 impl Env {
@@ -129,6 +131,7 @@ impl Env {
             suspended: std::ptr::null_mut(),
             counts: std::ptr::null_mut(),
             exception: std::ptr::null(),
+            visit: std::ptr::null_mut(),
         }
     }
 }
@@ -225,6 +228,8 @@ struct TraceCx<'a> {
     triangle_only: bool,
     /// Some Transform node exists: queries record each hit's transform.
     has_transforms: bool,
+    /// Some Selector node exists: queries run its visit program through the hooks.
+    has_selectors: bool,
     /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
     /// material slot some instance lacks).
     filter_needed: Vec<bool>,
@@ -234,7 +239,9 @@ struct TraceCx<'a> {
     /// Bindings per scope chain, resolved before the launch (they cannot change during it),
     /// so that calls look them up without a lock.
     bound: rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
-    error: Mutex<Option<String>>,
+    /// The launch's error: the one of the first launch index in launch order (the key is
+    /// its position; a time limit, which stops every lane, has key 0).
+    error: Mutex<Option<(u64, String)>>,
     /// When the launch's time limit runs out (`Config::time_limit`), and the limit.
     deadline: Option<(Instant, Duration)>,
     /// What every lane group counted, merged when each finishes.

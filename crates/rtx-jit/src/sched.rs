@@ -80,8 +80,9 @@ pub(crate) extern "C" fn host_suspend(
     code: u32,
     mask: u32,
     args: *const u32,
-    payload: *mut u8,
+    payload: *mut u32,
 ) -> u32 {
+    let payload = payload as *mut u8;
     // SAFETY: the scheduler's env and request area outlive the call.
     let out = unsafe { &mut *(*env).suspended };
     let (site, ray_type) = (code >> 16, code & 0xFFFF);
@@ -289,7 +290,7 @@ pub(crate) fn run<'a>(
     let result: Result<(), String> = ctx
         .in_pool(|| (0..tiles).into_par_iter().try_for_each(run_tile))
         .map_err(|e| JitError(e.message))?;
-    if let Some(e) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+    if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
     }
     result.map_err(JitError)?;
@@ -350,7 +351,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         ..Env::new(index.as_ptr(), dim, lane.fuel)
     };
     let node = rtx_host::NodeHandle(req.node);
-    let hooked = filter || !tc.triangle_only || tc.has_transforms;
+    let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
     let mut hooks = LaneHooks {
         tc,
         hc: &hc,
@@ -384,7 +385,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     let hit = match result {
         Ok(h) => h,
         Err(e) => {
-            record_error(tc, e.message);
+            record_error(tc, lane.index, dim, e.message);
             fail(lane, 0, [0; 3]);
             return Ok(());
         }

@@ -55,6 +55,8 @@ pub(crate) struct Call<'c> {
     pub(crate) ray_type: u32,
     pub(crate) decision: *mut u32,
     pub(crate) isect: *mut IsectCx,
+    /// Visit programs: what `visit` calls.
+    pub(crate) visit: *mut VisitCx<'static>,
 }
 
 /// Runs a compiled program for the lanes of `call`, on a fresh frame. Returns the lanes'
@@ -141,6 +143,7 @@ pub(crate) fn call_program<'a>(
         ray_type: call.ray_type,
         decision: call.decision,
         isect: call.isect,
+        visit: call.visit,
         xforms: xforms.as_ptr(),
         cont: cont.as_mut_ptr(),
         counts: caller.counts,
@@ -299,6 +302,7 @@ pub(crate) fn run_any_hit<'a>(
         ray_type,
         decision: decision.as_mut_ptr(),
         isect: std::ptr::null_mut(),
+        visit: std::ptr::null_mut(),
     };
     match call_program(tc, hc, caller, &call) {
         Ok(f) => match f[lane] {
@@ -310,7 +314,7 @@ pub(crate) fn run_any_hit<'a>(
             }),
         },
         Err(e) => {
-            record_error(tc, e);
+            record_lane_error(tc, caller, lane, e);
             Err((0, [0; 3]))
         }
     }
@@ -535,6 +539,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             ray_type: self.ray_type,
             decision: std::ptr::null_mut(),
             isect: &mut ix,
+            visit: std::ptr::null_mut(),
         };
         let faults = call_program(self.tc, self.hc, self.caller, &call);
         // The closest hit's attributes so far, replaced by an accepted report's.
@@ -551,6 +556,141 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             terminate: ix.terminated & (1 << lane) != 0,
         })
     }
+
+    fn selector(
+        &mut self,
+        s: &rtx_host::SelectorCandidate,
+        child: &mut rtx_host::VisitChild<'_>,
+    ) -> Result<rtx_host::Flow, String> {
+        if self.fault.is_some() {
+            return Ok(rtx_host::Flow::Terminate);
+        }
+        let (tc, hc, lane, ray_type, payload, filter) = (
+            self.tc,
+            self.hc,
+            self.lane,
+            self.ray_type,
+            self.payload,
+            self.filter,
+        );
+        // What the lane's traversal carries from candidate to candidate moves into the
+        // hooks of each visited child and back.
+        let state = std::cell::RefCell::new((
+            self.fault.take(),
+            std::mem::take(&mut self.attrs),
+            self.transform,
+        ));
+        let (faults, vcx_error, vcx_terminated) = {
+            let mut visit_child = |env: *mut Env, i: u32| -> Result<rtx_host::Flow, String> {
+                let (fault, attrs, transform) = std::mem::take(&mut *state.borrow_mut());
+                let mut nested = LaneHooks {
+                    tc,
+                    hc,
+                    // SAFETY: the visit program's environment, live while it runs `visit`.
+                    caller: unsafe { &mut *env },
+                    lane,
+                    ray_type,
+                    payload,
+                    filter,
+                    fault,
+                    attrs,
+                    transform,
+                };
+                let r = child(&mut nested, i);
+                let stop = nested.fault.is_some();
+                *state.borrow_mut() = (nested.fault, nested.attrs, nested.transform);
+                match r {
+                    Ok(_) if stop => Ok(rtx_host::Flow::Terminate),
+                    r => r,
+                }
+            };
+            let mut vcx = VisitCx {
+                child: &mut visit_child,
+                terminated: false,
+                error: None,
+            };
+            let mut rays = [None; LANES];
+            rays[lane] = Some(s.ray);
+            let hits = [None; LANES];
+            let call = Call {
+                program: s.visit,
+                with: rtx_core::Scope::visit(s.node.0),
+                mask: 1 << lane,
+                rays: &rays,
+                hits: &hits,
+                tmax: &[s.ray.tmax; LANES],
+                attrs: None,
+                transforms: &[s.transform; LANES],
+                payload: std::ptr::null_mut(),
+                ray_type,
+                decision: std::ptr::null_mut(),
+                isect: std::ptr::null_mut(),
+                // SAFETY (of the lifetime erased here): the VisitCx outlives the call, and the
+                // program's environment is its only holder.
+                visit: (&mut vcx as *mut VisitCx<'_>).cast(),
+            };
+            let faults = call_program(tc, hc, self.caller, &call);
+            (faults, vcx.error, vcx.terminated)
+        };
+        let (fault, attrs, transform) = state.into_inner();
+        self.fault = fault;
+        self.attrs = attrs;
+        self.transform = transform;
+        let faults = faults?;
+        if let Some(e) = vcx_error {
+            return Err(e);
+        }
+        if let Some(f) = faults[lane] {
+            self.fault.get_or_insert(f);
+        }
+        Ok(if self.fault.is_some() || vcx_terminated {
+            rtx_host::Flow::Terminate
+        } else {
+            rtx_host::Flow::Continue
+        })
+    }
+}
+
+/// What a running visit program's `visit` calls: `child(visit_env, i)` traverses child `i`
+/// of the selector for the lane, with the visit program as the caller of the programs the
+/// traversal runs; after a termination further visits do nothing.
+pub(crate) struct VisitCx<'v> {
+    pub(crate) child: &'v mut dyn FnMut(*mut Env, u32) -> Result<rtx_host::Flow, String>,
+    pub(crate) terminated: bool,
+    pub(crate) error: Option<String>,
+}
+
+/// `visit`: the child index of each lane in `mask` in the first scratch slab. Returns the
+/// lanes that must stop (an error, kept in the `VisitCx`, stops the query).
+pub(crate) extern "C" fn host_visit(
+    env: *mut Env,
+    _: u32,
+    mask: u32,
+    args: *const u32,
+    _: *mut u32,
+) -> u32 {
+    // SAFETY: `env` is the visit program's environment; `visit` points at the live VisitCx
+    // of the selector hook that runs the program, or is null outside one.
+    let Some(vcx) = (unsafe { (*env).visit.as_mut() }) else {
+        return mask;
+    };
+    let mut stopped = 0;
+    for lane in 0..LANES {
+        if mask & (1 << lane) == 0 || vcx.terminated {
+            continue;
+        }
+        // SAFETY: the JIT wrote one slab of child indices.
+        let i = unsafe { *args.add(lane) };
+        match (vcx.child)(env, i) {
+            Ok(rtx_host::Flow::Terminate) => vcx.terminated = true,
+            Ok(rtx_host::Flow::Continue) => {}
+            Err(e) => {
+                vcx.error.get_or_insert(e);
+                stopped |= 1 << lane;
+            }
+        }
+    }
+    stopped
 }
 
 /// The node and the f32 ray a `trace` passed for `lane` in its 9 argument slabs (node,
@@ -583,8 +723,9 @@ pub(crate) extern "C" fn host_trace(
     ray_type: u32,
     mask: u32,
     args: *const u32,
-    payload: *mut u8,
+    payload: *mut u32,
 ) -> u32 {
+    let payload = payload as *mut u8;
     use rtx_ir::opcodes::exception_codes as ec;
     // SAFETY: the caller's env and host context outlive the call.
     let env_ref = unsafe { &mut *env };
@@ -618,7 +759,8 @@ pub(crate) extern "C" fn host_trace(
             n.rays += 1;
         }
         let node = rtx_host::NodeHandle(node);
-        let (result, lane_fault, attrs) = if filter || !tc.triangle_only || tc.has_transforms {
+        let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
+        let (result, lane_fault, attrs) = if hooked {
             let mut hooks = LaneHooks {
                 tc,
                 hc,
@@ -650,7 +792,7 @@ pub(crate) extern "C" fn host_trace(
         match result {
             Ok(h) => hits[lane] = h,
             Err(e) => {
-                record_error(tc, e.message);
+                record_lane_error(tc, env_ref, lane, e.message);
                 hc.faults[lane] = Some((0, [0; 3]));
                 fault |= 1 << lane;
                 continue;
@@ -743,6 +885,7 @@ pub(crate) extern "C" fn host_trace(
             ray_type,
             decision: std::ptr::null_mut(),
             isect: std::ptr::null_mut(),
+            visit: std::ptr::null_mut(),
         };
         match call_program(tc, hc, env_ref, &call) {
             Ok(f) => {
@@ -754,7 +897,8 @@ pub(crate) extern "C" fn host_trace(
                 }
             }
             Err(e) => {
-                record_error(tc, e);
+                let first = (0..LANES).find(|l| gmask & (1 << l) != 0).unwrap_or(0);
+                record_lane_error(tc, env_ref, first, e);
                 return mask;
             }
         }

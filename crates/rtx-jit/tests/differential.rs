@@ -1248,3 +1248,160 @@ fn exception_programs_run_compiled_with_their_code_and_detail() {
         "launch index (1, 0, 0): exception BUFFER_INDEX_OUT_OF_RANGE (detail [1025, 0, 0])"
     );
 }
+
+/// A unit square at height `z` over [0, 1]^2 in its own GeometryGroup, shaded with `id`
+/// (and counted by `count` when `any_hit`).
+fn square_group(ctx: &mut Context, name: &str, z: f32, id: f32, any_hit: bool) -> NodeHandle {
+    let mesh = TriangleMesh {
+        vertices: vec![[0.0, 0.0, z], [1.0, 0.0, z], [1.0, 1.0, z], [0.0, 1.0, z]],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles(name, mesh).unwrap();
+    let m = ctx.create_material(name);
+    ctx.set_closest_hit(m, 0, Some(ctx.program("record").unwrap()))
+        .unwrap();
+    if any_hit {
+        ctx.set_any_hit(m, 0, Some(ctx.program("count").unwrap()))
+            .unwrap();
+    }
+    ctx.set(Object::Material(m), "id", Value::S(Scalar::F32(id)))
+        .unwrap();
+    let i = ctx.create_instance(name, g, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Fast);
+    ctx.create_geometry_group(name, vec![i], a).unwrap()
+}
+
+fn selector_context(rays: &[([f32; 3], [f32; 3])]) -> (Context, Vec<BufferHandle>) {
+    let module = rtx_reader::parse_and_verify(include_str!("selectors.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    ctx.set(Object::Context, "stop", Value::S(Scalar::U32(0)))
+        .unwrap();
+    let n = rays.len() as u32;
+    let f3 = Type::Vector(ScalarType::F32, 3);
+    let o = ctx.create_buffer(f3, &[n]).unwrap();
+    let d = ctx.create_buffer(f3, &[n]).unwrap();
+    let h = ctx.create_buffer(f4(), &[n]).unwrap();
+    ctx.buffer(o)
+        .write_f32s(&rays.iter().flat_map(|r| r.0).collect::<Vec<_>>())
+        .unwrap();
+    ctx.buffer(d)
+        .write_f32s(&rays.iter().flat_map(|r| r.1).collect::<Vec<_>>())
+        .unwrap();
+    ctx.set(Object::Context, "origins", o).unwrap();
+    ctx.set(Object::Context, "dirs", d).unwrap();
+    ctx.set(Object::Context, "hits", h).unwrap();
+    (ctx, vec![h])
+}
+
+fn hit_rows(ctx: &Context, h: BufferHandle) -> Vec<[f32; 3]> {
+    ctx.buffer(h)
+        .to_f32s()
+        .chunks(4)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect()
+}
+
+/// Visit programs run compiled: two selectors share @lod with their own node variables,
+/// one under a transform (its ray in the selector's space), and pick a child per ray; and
+/// in a scene of triangles alone, with no transform and no any hit program.
+#[test]
+fn selectors_choose_children_like_the_interpreter() {
+    const DOWN: [f32; 3] = [0.0, 0.0, -1.0];
+    let near_far = [([0.5, 0.5, 2.0], DOWN), ([0.5, 0.5, 10.0], DOWN)];
+    let (mut ctx, bufs) = selector_context(&near_far);
+    let fine = square_group(&mut ctx, "fine", 0.0, 1.0, false);
+    let coarse = square_group(&mut ctx, "coarse", 0.0, 2.0, false);
+    let lod = ctx.program("lod").unwrap();
+    let a = ctx.create_selector("a", vec![fine, coarse], lod).unwrap();
+    ctx.set(Object::Node(a), "lod_center", Value::f32x3([0.5, 0.5, 0.0]))
+        .unwrap();
+    ctx.set(Object::Node(a), "lod_distance", Value::S(Scalar::F32(3.0)))
+        .unwrap();
+    ctx.set(Object::Context, "top", a).unwrap();
+    compare(&mut ctx, &bufs, &[2]);
+    assert_eq!(hit_rows(&ctx, bufs[0]), [[2.0, 1.0, 0.0], [10.0, 2.0, 0.0]]);
+
+    let rays = [
+        ([0.5, 0.5, 2.0], DOWN),
+        ([0.5, 0.5, 10.0], DOWN),
+        ([3.5, 0.5, 10.0], DOWN),
+        ([3.5, 0.5, 30.0], DOWN),
+        ([9.0, 9.0, 1.0], DOWN),
+    ];
+    let (mut ctx, bufs) = selector_context(&rays);
+    let fine = square_group(&mut ctx, "fine", 0.0, 1.0, false);
+    let coarse = square_group(&mut ctx, "coarse", 0.0, 2.0, false);
+    let lod = ctx.program("lod").unwrap();
+    let a = ctx.create_selector("a", vec![fine, coarse], lod).unwrap();
+    let b = ctx.create_selector("b", vec![fine, coarse], lod).unwrap();
+    for (sel, dist) in [(a, 3.0), (b, 20.0)] {
+        ctx.set(
+            Object::Node(sel),
+            "lod_center",
+            Value::f32x3([0.5, 0.5, 0.0]),
+        )
+        .unwrap();
+        ctx.set(
+            Object::Node(sel),
+            "lod_distance",
+            Value::S(Scalar::F32(dist)),
+        )
+        .unwrap();
+    }
+    let moved = ctx
+        .create_transform("moved", Matrix::translation([3.0, 0.0, 0.0]), Some(b))
+        .unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", vec![a, moved], acc).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    compare(&mut ctx, &bufs, &[rays.len() as u32]);
+    assert_eq!(
+        hit_rows(&ctx, bufs[0]),
+        [
+            [2.0, 1.0, 0.0],
+            [10.0, 2.0, 0.0],
+            [10.0, 1.0, 0.0],
+            [30.0, 2.0, 0.0],
+            [-1.0, 0.0, 0.0]
+        ]
+    );
+}
+
+/// A visit program that visits both children runs the any hit programs of each; after
+/// `terminate_ray` in the first, the second visit does nothing; a visit of a child that
+/// does not exist ends the launch with the interpreter's message.
+#[test]
+fn visits_run_in_order_stop_after_termination_and_check_the_child() {
+    let rays = [([0.5, 0.5, 1.0], [0.0, 0.0, -1.0])];
+    let (mut ctx, bufs) = selector_context(&rays);
+    let upper = square_group(&mut ctx, "upper", 0.0, 1.0, true);
+    let lower = square_group(&mut ctx, "lower", -1.0, 2.0, true);
+    let both = ctx.program("both").unwrap();
+    let sel = ctx
+        .create_selector("both", vec![upper, lower], both)
+        .unwrap();
+    ctx.set(Object::Context, "top", sel).unwrap();
+    compare(&mut ctx, &bufs, &[1]);
+    assert_eq!(hit_rows(&ctx, bufs[0]), [[1.0, 1.0, 2.0]], "both visited");
+    ctx.set(Object::Context, "stop", Value::S(Scalar::U32(1)))
+        .unwrap();
+    compare(&mut ctx, &bufs, &[1]);
+    assert_eq!(
+        hit_rows(&ctx, bufs[0]),
+        [[1.0, 1.0, 1.0]],
+        "the second visit did nothing"
+    );
+    let bad = ctx.program("bad").unwrap();
+    let sel = ctx.create_selector("bad", vec![upper], bad).unwrap();
+    ctx.set(Object::Context, "top", sel).unwrap();
+    let interp = ctx.launch(0, &[1]).unwrap_err().message;
+    let jit = rtx_jit::launch(&mut ctx, 0, &[1]).unwrap_err().0;
+    assert!(
+        interp.contains("visits child 5, but it has 1 children"),
+        "{interp}"
+    );
+    assert_eq!(jit, interp);
+}

@@ -54,8 +54,8 @@ enum Command {
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
     /// Compile the programs of an IR file with the JIT (ray generation, intersection, closest
-    /// hit, any hit, miss and exception programs; the other kinds run on the interpreter so
-    /// far), with compile times.
+    /// hit, any hit, miss, exception and visit programs; the other kinds run on the
+    /// interpreter so far), with compile times.
     Compile {
         file: PathBuf,
         /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`).
@@ -159,7 +159,13 @@ fn compile(file: &Path, emit: Option<&str>, scene: Option<&Path>) -> ExitCode {
     for (i, p) in v.module().programs.iter().enumerate() {
         if !matches!(
             p.kind,
-            K::RayGen | K::Intersection | K::ClosestHit | K::AnyHit | K::Miss | K::Exception
+            K::RayGen
+                | K::Intersection
+                | K::ClosestHit
+                | K::AnyHit
+                | K::Miss
+                | K::Exception
+                | K::Visit
         ) {
             eprintln!(
                 "@{}: {} programs run on the interpreter so far",
