@@ -121,6 +121,26 @@ pub(crate) fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)>
     None
 }
 
+/// Scratch slabs a program needs: 16 for the host calls' arguments and answers, or more for
+/// a `printf` whose arguments have more components.
+fn scratch_slabs(m: &Module, p: &Program) -> u32 {
+    let mut most = 16;
+    for inst in p.blocks.iter().flat_map(|b| &b.insts) {
+        if inst.opcode != Opcode::Printf {
+            continue;
+        }
+        let n: usize = inst.args[1..]
+            .iter()
+            .filter_map(|a| match a {
+                Operand::Reg(r) => components(m, p.regs[r.index()].ty).map(|c| c.len()),
+                _ => None,
+            })
+            .sum();
+        most = most.max(n as u32);
+    }
+    most
+}
+
 pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
     let mut off = 0u32;
     let mut regs = Vec::new();
@@ -142,7 +162,7 @@ pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
     let pcs = off;
     off += SLAB;
     let scratch = off;
-    off += 16 * SLAB;
+    off += scratch_slabs(m, p) * SLAB;
     Ok(Layout {
         regs,
         pcs,
@@ -973,16 +993,8 @@ impl Gen<'_, '_> {
                         Operand::Reg(r) => self.l_ty(*r),
                         _ => return Err(unsupported()),
                     };
-                    if matches!(ty, Type::Struct(_)) {
-                        return Err("`printf` of a struct is not handled by the JIT yet".into());
-                    }
+                    // The layout's scratch holds every component (`scratch_slabs`).
                     for c in self.operand(inst, i)? {
-                        if slab >= 16 {
-                            return Err(
-                                "`printf` with more than 16 components is not handled by the JIT yet"
-                                    .into(),
-                            );
-                        }
                         self.store_comp(self.l.scratch + slab * SLAB, c);
                         slab += 1;
                     }

@@ -329,14 +329,7 @@ pub(crate) extern "C" fn host_printf(
         let values: Vec<Value> = p
             .types
             .iter()
-            .map(|ty| match *ty {
-                Type::Scalar(s) => Value::S(scalar(s)),
-                Type::Vector(s, n) => {
-                    Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>())
-                }
-                Type::Node => Value::Node(scalar(ScalarType::U32).bits() as u32),
-                Type::Struct(_) => Value::zero(*ty, &m.structs),
-            })
+            .map(|ty| from_components(m, *ty, &mut scalar))
             .collect();
         let mut out = String::new();
         let mut parts = p.format.split("{}");
@@ -353,6 +346,27 @@ pub(crate) extern "C" fn host_printf(
         }
     }
     0
+}
+
+/// A value of type `ty` from its components in order (`codegen::components`: a struct's
+/// fields one after another, recursively).
+fn from_components(
+    m: &rtx_ir::Module,
+    ty: Type,
+    scalar: &mut impl FnMut(ScalarType) -> rtx_core::Scalar,
+) -> Value {
+    match ty {
+        Type::Scalar(s) => Value::S(scalar(s)),
+        Type::Vector(s, n) => Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>()),
+        Type::Node => Value::Node(scalar(ScalarType::U32).bits() as u32),
+        Type::Struct(id) => Value::Struct(
+            m.structs[id.index()]
+                .fields
+                .iter()
+                .map(|f| from_components(m, f.ty, scalar))
+                .collect(),
+        ),
+    }
 }
 
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,

@@ -1405,3 +1405,45 @@ fn visits_run_in_order_stop_after_termination_and_check_the_child() {
     );
     assert_eq!(jit, interp);
 }
+
+/// `printf` of structs (nested, with a predicate field) and of more components than the
+/// host calls' 16 scratch slabs prints what the interpreter prints.
+#[test]
+fn printf_of_structs_and_many_components_prints_what_the_interpreter_prints() {
+    let src = "struct Inner {\n    a: pred,\n    b: f32x2,\n}\n\nstruct Outer {\n    i: u32,\n    inner: Inner,\n    w: f32x4,\n}\n\n\
+raygen @main {\n    reg %i: u32\n    reg %f: f32\n    reg %o: Outer\n    reg %in: Inner\n    reg %p: pred\n    reg %v: f32x2\n    reg %w: f32x4\n    reg %m: f32x4\n\
+entry:\n    %i = sreg.u32 launch_index\n    %f = cvt.f32.u32 %i\n    %p = lt.u32 %i, 2\n    %v = vec.f32x2 %f, -0.0\n    %in = zero.Inner\n    %in = setfield.Inner %in, a, %p\n    %in = setfield.Inner %in, b, %v\n\
+    %o = zero.Outer\n    %o = setfield.Outer %o, i, %i\n    %o = setfield.Outer %o, inner, %in\n    %w = splat.f32x4 %f\n    %o = setfield.Outer %o, w, %w\n    %m = vec.f32x4 1.0, 2.0, 3.0, nan\n\
+    printf \"{} {} | {} {} {} {} {}\", %o, %in, %w, %m, %w, %m, %f\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let sink = lines.clone();
+    ctx.config.print = Some(std::sync::Arc::new(move |l: &str| {
+        sink.lock().unwrap().push(l.to_string())
+    }));
+    ctx.config.interp.printf = rtx_interp::PrintFilter::All;
+    let take = || {
+        let mut v = std::mem::take(&mut *lines.lock().unwrap());
+        v.sort();
+        v
+    };
+    ctx.launch(0, &[11]).unwrap();
+    let want = take();
+    assert_eq!(want.len(), 11);
+    assert!(
+        want[0].starts_with("{0, {true, <0.0, -0.0>}, <0.0, 0.0, 0.0, 0.0>} {true,"),
+        "{}",
+        want[0]
+    );
+    for schedule in [
+        rtx_jit::Schedule::Recursive,
+        rtx_jit::Schedule::Regroup { tile: 16 },
+    ] {
+        let opts = rtx_jit::LaunchOptions { schedule };
+        rtx_jit::launch_opts(&mut ctx, 0, &[11], &rtx_jit::Cache::new(), &opts).unwrap();
+        assert_eq!(take(), want, "{schedule:?}");
+    }
+}

@@ -40,7 +40,7 @@ pub struct RenderArgs {
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
     /// Which executor runs the launch: `jit` (every node kind; programs of every kind but
-    /// callables, 64-bit types and printf of structs; bounds programs run on the
+    /// callables and 64-bit types; bounds programs run on the
     /// interpreter), `interp` (the reference interpreter), or `auto`: the JIT when it can
     /// run the scene, else the interpreter, saying why.
     #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp"])]
