@@ -84,7 +84,7 @@ const SLAB: u32 = (LANES * 4) as u32;
 
 /// The 32-bit components a value of `ty` occupies: scalars and vectors lane by lane,
 /// `node` as a u32 handle, structs field after field.
-fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
+pub(crate) fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
     let ok = |s: ScalarType| {
         matches!(
             s,
@@ -122,23 +122,35 @@ pub(crate) fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)>
 }
 
 /// Scratch slabs a program needs: 16 for the host calls' arguments and answers, or more for
-/// a `printf` whose arguments have more components.
+/// a `printf` or `call` whose arguments (and result) have more components.
 fn scratch_slabs(m: &Module, p: &Program) -> u32 {
     let mut most = 16;
     for inst in p.blocks.iter().flat_map(|b| &b.insts) {
-        if inst.opcode != Opcode::Printf {
+        if !matches!(inst.opcode, Opcode::Printf | Opcode::Call) {
             continue;
         }
-        let n: usize = inst.args[1..]
+        let args: usize = inst.args[1..]
             .iter()
-            .filter_map(|a| match a {
-                Operand::Reg(r) => components(m, p.regs[r.index()].ty).map(|c| c.len()),
-                _ => None,
-            })
+            .map(|a| operand_components(m, p, a))
             .sum();
-        most = most.max(n as u32);
+        let result = inst
+            .ty
+            .filter(|_| inst.opcode == Opcode::Call)
+            .and_then(|t| components(m, t))
+            .map_or(0, |c| c.len());
+        most = most.max((args + result) as u32);
     }
     most
+}
+
+/// Components of an argument: a register's, or a constant's (scalars and vectors).
+fn operand_components(m: &Module, p: &Program, a: &Operand) -> usize {
+    match a {
+        Operand::Reg(r) => components(m, p.regs[r.index()].ty).map_or(0, |c| c.len()),
+        Operand::Imm(Const::Vector(v)) => v.len(),
+        Operand::Imm(_) => 1,
+        _ => 0,
+    }
 }
 
 pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
@@ -191,6 +203,7 @@ pub mod env {
     pub const CONT: i32 = offset_of!(Env, cont) as i32;
     pub const EXCEPTION: i32 = offset_of!(Env, exception) as i32;
     pub const VISIT: i32 = offset_of!(Env, visit) as i32;
+    pub const RET: i32 = offset_of!(Env, ret) as i32;
 }
 
 /// A `trace` of a program compiled for the scheduler: where the lane resumes and where its
@@ -269,10 +282,12 @@ pub enum HostCall {
     Poll,
     /// `visit`: traverses a selector's child for the lane.
     Visit,
+    /// `call`: runs a callable program for the lanes.
+    Call,
 }
 
 impl HostCall {
-    pub const ALL: [HostCall; 13] = [
+    pub const ALL: [HostCall; 14] = [
         HostCall::LdBuf,
         HostCall::StBuf,
         HostCall::Throw,
@@ -286,6 +301,7 @@ impl HostCall {
         HostCall::Printf,
         HostCall::Poll,
         HostCall::Visit,
+        HostCall::Call,
     ];
 
     /// The symbol the JIT module links it by.
@@ -304,6 +320,7 @@ impl HostCall {
             HostCall::Printf => "rtx_printf",
             HostCall::Poll => "rtx_poll",
             HostCall::Visit => "rtx_visit",
+            HostCall::Call => "rtx_call",
         }
     }
 }
@@ -905,6 +922,36 @@ impl Gen<'_, '_> {
                 }
                 return Ok(());
             }
+            Call => {
+                // Through the host, which runs the callable's compiled function for the
+                // masked lanes: the arguments' components in scratch slabs, the result's
+                // after them; lanes whose callable raised an exception stop.
+                let Operand::Callee(callee) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let mut slab = 0u32;
+                for i in 1..inst.args.len() {
+                    for c in self.operand(inst, i)? {
+                        self.store_comp(self.l.scratch + slab * SLAB, c);
+                        slab += 1;
+                    }
+                }
+                let stopped = self.host_call(
+                    self.imports.call(HostCall::Call),
+                    callee.index() as i64,
+                    slab,
+                );
+                self.retire(stopped);
+                let Some(ty) = inst.ty else {
+                    return Ok(());
+                };
+                let comps = components(self.m, ty).ok_or_else(unsupported)?;
+                comps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, s)| self.load_comp(self.l.scratch + (slab + k as u32) * SLAB, *s))
+                    .collect()
+            }
             Visit => {
                 // Through the host, which traverses the selector's child for the lane (and
                 // runs the programs that traversal meets) before the program goes on.
@@ -1485,6 +1532,25 @@ impl Gen<'_, '_> {
                 std::array::from_fn(|h| self.b.ins().bitselect(c[h], t[h], f[h]))
             }
             Opcode::Ret if inst.args.is_empty() => splat(self, EXIT as i64),
+            Opcode::Ret => {
+                // A callable's value: its components, for the masked lanes, in the slabs the
+                // caller's host call reads.
+                let v = self.operand(inst, 0)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::RET);
+                for (k, c) in v.iter().enumerate() {
+                    for h in 0..HALVES {
+                        let off = (k as u32 * SLAB + 16 * h as u32) as i32;
+                        let ty = self.b.func.dfg.value_type(c[h]);
+                        let old = self.b.ins().load(ty, self.flags, base, off);
+                        let new = self.blend(self.mask[h], c[h], old);
+                        self.b.ins().store(self.flags, new, base, off);
+                    }
+                }
+                splat(self, EXIT as i64)
+            }
             Opcode::IgnoreIntersection | Opcode::TerminateRay => {
                 // An any hit program's decision per lane: 1 ignore, 2 terminate (0 accept).
                 let d = if inst.opcode == Opcode::IgnoreIntersection {

@@ -20,6 +20,7 @@ fn host_fn(c: codegen::HostCall) -> HostFn {
         H::Printf => host_printf,
         H::Poll => host_poll,
         H::Visit => host_visit,
+        H::Call => host_callable,
     }
 }
 
@@ -105,9 +106,10 @@ pub(crate) fn compile_for(
             | ProgramKind::Intersection
             | ProgramKind::Exception
             | ProgramKind::Visit
+            | ProgramKind::Callable
     ) {
         return Err(JitError(format!(
-            "@{}: the JIT compiles ray generation, intersection, closest hit, any hit, miss, exception and visit programs only so far",
+            "@{}: the JIT compiles every kind of program but bounds programs so far",
             prog.name
         )));
     }

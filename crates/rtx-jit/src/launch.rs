@@ -14,17 +14,11 @@ pub fn launch(
 }
 
 /// The programs of `plan` that the JIT compiles: every place's but bounds programs (run when
-/// a structure is built) and callables (a program that calls one does not compile yet),
-/// each once, the ray generation program first.
+/// a structure is built), each once, the ray generation program first.
 pub(crate) fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
     plan.programs()
         .into_iter()
-        .filter(|&p| {
-            !matches!(
-                ctx.module().program(p).kind,
-                ProgramKind::Bounds | ProgramKind::Callable
-            )
-        })
+        .filter(|&p| !matches!(ctx.module().program(p).kind, ProgramKind::Bounds))
         .collect()
 }
 
@@ -136,7 +130,15 @@ pub(crate) fn run_jit(
     for p in programs_of(ctx, plan) {
         programs.insert(
             p,
-            cache.get_for(&verified, fp, p, no_transforms, scheduled)?,
+            // Callables run to completion inside their caller's host call, so a `trace` in
+            // one is recursive under every schedule.
+            cache.get_for(
+                &verified,
+                fp,
+                p,
+                no_transforms,
+                scheduled && ctx.module().program(p).kind != ProgramKind::Callable,
+            )?,
         );
     }
     let raygen = programs[&e.raygen].clone();
@@ -284,7 +286,12 @@ fn run_exception_groups(
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
         let mut counts = CallCounts::default();
-        let mut hc = HostCx::new(&compiled.printfs, bound, Some(tc));
+        let mut hc = HostCx::new(
+            &compiled.printfs,
+            bound,
+            Some(tc),
+            rtx_core::Scope::default(),
+        );
         let mut env = Env {
             vars: bound.vars.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),
@@ -366,7 +373,12 @@ pub(crate) fn run_groups<'a>(
             // SAFETY: the PC slab lies inside the frame.
             unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
-        let mut hc = HostCx::new(&compiled.printfs, bound, Some(tc));
+        let mut hc = HostCx::new(
+            &compiled.printfs,
+            bound,
+            Some(tc),
+            rtx_core::Scope::default(),
+        );
         let mut env = Env {
             vars: bound.vars.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),

@@ -103,6 +103,8 @@ pub(crate) struct Env {
     exception: *const u32,
     /// Visit programs: what `visit` calls (see `trace::VisitCx`).
     visit: *mut VisitCx<'static>,
+    /// Callables: where `ret.T` leaves each lane's value (one slab per component).
+    ret: *mut u32,
 }
 
 impl Env {
@@ -132,6 +134,7 @@ impl Env {
             counts: std::ptr::null_mut(),
             exception: std::ptr::null(),
             visit: std::ptr::null_mut(),
+            ret: std::ptr::null_mut(),
         }
     }
 }
@@ -142,6 +145,7 @@ impl<'a> HostCx<'a> {
         printfs: &'a [codegen::PrintfSite],
         bound: &'a Bound<'a>,
         trace: Option<&'a TraceCx<'a>>,
+        scope: rtx_core::Scope,
     ) -> HostCx<'a> {
         HostCx {
             printfs,
@@ -150,6 +154,7 @@ impl<'a> HostCx<'a> {
             textures: &bound.textures,
             faults: [None; LANES],
             trace,
+            scope,
         }
     }
 }
@@ -210,6 +215,8 @@ struct HostCx<'a> {
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
     trace: Option<&'a TraceCx<'a>>,
+    /// The scope the program runs with: callables it calls run with it too.
+    scope: rtx_core::Scope,
 }
 
 /// A closest-hit (false) or any-hit (true) query of the host's structures.

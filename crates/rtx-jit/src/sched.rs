@@ -343,6 +343,8 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         textures: &[],
         faults: [None; LANES],
         trace: Some(tc),
+        // Traversal runs no callable.
+        scope: rtx_core::Scope::default(),
     };
     let mut env = Env {
         depth: lane.stack.len() as u32,
@@ -527,7 +529,7 @@ fn run_step(
         lanes: Default::default(),
         payload_words: c.sites.iter().map(|s| s.payload_words).collect(),
     };
-    let mut hc = HostCx::new(&c.printfs, bound, Some(tc));
+    let mut hc = HostCx::new(&c.printfs, bound, Some(tc), with);
     let mut env = Env {
         vars: bound.vars.as_ptr(),
         depth: lanes[group[0]].stack.len() as u32 - 1,

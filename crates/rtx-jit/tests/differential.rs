@@ -1447,3 +1447,67 @@ entry:\n    %i = sreg.u32 launch_index\n    %f = cvt.f32.u32 %i\n    %p = lt.u32
         assert_eq!(take(), want, "{schedule:?}");
     }
 }
+
+/// Callables run compiled: recursion to the recursion limit (STACK_OVERFLOW past it), a
+/// struct argument and result, a variable resolved through the caller's scopes, and an
+/// exception inside a callable that the caller's launch index takes.
+#[test]
+fn callables_match_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("callables.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, Some(ctx.program("record").unwrap()))
+        .unwrap();
+    ctx.set_miss(0, Some(ctx.program("sky").unwrap())).unwrap();
+    ctx.config.interp.max_depth = 8;
+    let mesh = TriangleMesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+            [3.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles("floor", mesh).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(ctx.program("shade").unwrap()))
+        .unwrap();
+    ctx.set(Object::Material(m), "tint", Value::S(Scalar::F32(0.25)))
+        .unwrap();
+    ctx.set(Object::Context, "tint", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    let i = ctx.create_instance("floor", g, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[9])
+        .unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[2])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    compare(&mut ctx, &[out], &[9]);
+    let row = |ctx: &Context, i: u32| -> Vec<u32> {
+        let v = ctx.buffer_get(out, [i, 0, 0]).unwrap();
+        v.lanes().iter().map(|s| s.bits() as u32).collect()
+    };
+    assert_eq!(
+        row(&ctx, 4),
+        [24, 0, 12, 0.25f32.to_bits()],
+        "hit: the material's tint"
+    );
+    assert_eq!(row(&ctx, 5)[..3], [120, 1, 15]);
+    assert_eq!(
+        row(&ctx, 7)[3],
+        (-2.0f32).to_bits(),
+        "miss: the context's tint"
+    );
+    let oob = rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE;
+    assert_eq!(row(&ctx, 6), [oob; 4], "the callable's exception");
+    let overflow = rtx_ir::opcodes::exception_codes::STACK_OVERFLOW;
+    assert_eq!(row(&ctx, 8), [overflow; 4], "past the recursion limit");
+}

@@ -54,8 +54,8 @@ enum Command {
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
     /// Compile the programs of an IR file with the JIT (ray generation, intersection, closest
-    /// hit, any hit, miss, exception and visit programs; the other kinds run on the
-    /// interpreter so far), with compile times.
+    /// hit, any hit, miss, exception, visit and callable programs; bounds programs run on
+    /// the interpreter so far), with compile times.
     Compile {
         file: PathBuf,
         /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`).
@@ -166,6 +166,7 @@ fn compile(file: &Path, emit: Option<&str>, scene: Option<&Path>) -> ExitCode {
                 | K::Miss
                 | K::Exception
                 | K::Visit
+                | K::Callable
         ) {
             eprintln!(
                 "@{}: {} programs run on the interpreter so far",
