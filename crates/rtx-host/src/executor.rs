@@ -5,7 +5,7 @@
 
 use crate::context::Context;
 use crate::launch::{launch_grid, LaunchStats, MAX_DEPTH};
-use crate::plan::LaunchPlan;
+use crate::plan::{LaunchPlan, Place};
 use crate::traverse::SceneHost;
 use crate::HostError;
 use rayon::prelude::*;
@@ -101,7 +101,21 @@ pub trait Executor: Sync {
         range: LaunchRange,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError>;
+
+    /// Runs the bounds program at `place` (of `plan`) for primitives 0..`primitives` of its
+    /// geometry: each primitive's box as its last `report_bounds` gave it, if any. An error
+    /// is the primitive it stopped at and why.
+    fn bounds(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        place: &Place,
+        primitives: u32,
+    ) -> Result<Vec<ReportedBox>, (u32, String)>;
 }
+
+/// A box (lo, hi) a bounds program reported, if it reported one.
+pub type ReportedBox = Option<([f32; 3], [f32; 3])>;
 
 impl Context {
     /// Runs the launch of entry `entry` over `dims` (1 to 3 sizes) on `executor`: specialises
@@ -132,7 +146,7 @@ impl Context {
         range.check(grid)?;
         self.specialise()?;
         let plan = self.plan(Some(entry))?;
-        let builds = self.build()?;
+        let builds = self.build_on(executor, Some(&plan))?;
         let start = Instant::now();
         let counts = executor.run(self, &plan, entry, grid, range, progress)?;
         Ok(LaunchStats {
@@ -239,5 +253,23 @@ impl Executor for Interp {
             exceptions: exceptions.into_inner(),
             rays: host.rays.load(Ordering::Relaxed),
         })
+    }
+
+    fn bounds(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        place: &Place,
+        primitives: u32,
+    ) -> Result<Vec<ReportedBox>, (u32, String)> {
+        let host = SceneHost::new(ctx, &plan.tables);
+        let interp = Interpreter::new(&ctx.module, ctx.config.interp.clone());
+        (0..primitives)
+            .map(|p| {
+                interp
+                    .bounds(&host, place.program, &place.scope, p)
+                    .map_err(|t| (p, t.to_string()))
+            })
+            .collect()
     }
 }

@@ -2,6 +2,8 @@
 
 use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
+use crate::executor::Executor;
+use crate::plan::{LaunchPlan, Place};
 use crate::scope::Tables;
 use crate::traverse::{walk, QueryHit, QueryHooks, QueryVisitor, SceneHost};
 use crate::HostError;
@@ -10,7 +12,6 @@ use obvhs::aabb::Aabb;
 use rayon::prelude::*;
 use rtx_core::Ray;
 use rtx_core::Scope;
-use rtx_interp::Interpreter;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
@@ -117,7 +118,18 @@ impl Context {
 
     /// Builds or refits every acceleration structure that needs it. Independent
     /// GeometryGroup structures build in parallel; Group structures follow, children first.
+    /// Bounds programs run on the interpreter; a launch runs them on its executor.
     pub fn build(&mut self) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
+        self.build_on(&crate::Interp, None)
+    }
+
+    /// [`Context::build`] with the bounds programs run by `exec`, at the places of `plan`
+    /// (without one, the bindings are read unchecked).
+    pub(crate) fn build_on(
+        &mut self,
+        exec: &dyn Executor,
+        plan: Option<&LaunchPlan>,
+    ) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
         let order = self.post_order()?;
         let mut report = Vec::new();
         // 1. GeometryGroups: one job per acceleration object (shared objects build once).
@@ -145,15 +157,20 @@ impl Context {
         }
         let changed = !jobs.is_empty() || self.graph_changed;
         if !jobs.is_empty() {
-            let tables = Tables::new(self);
-            let host = SceneHost::new(self, &tables);
-            let interp_module = self.module.clone();
-            let interp = Interpreter::new(&interp_module, self.config.interp.clone());
+            let owned;
+            let plan = match plan {
+                Some(p) => p,
+                None => {
+                    owned = LaunchPlan::unchecked(self);
+                    &owned
+                }
+            };
+            let ctx: &Context = self;
             let run = |jobs: &mut Vec<Job>| {
                 jobs.par_iter_mut().for_each(|job| {
-                    job.result = Some(geometry_group_boxes(&host, &interp, job.node).map(
+                    job.result = Some(geometry_group_boxes(ctx, exec, plan, job.node).map(
                         |(prims, boxes)| {
-                            let quality = host.ctx.accels[job.accel.index()].quality;
+                            let quality = ctx.accels[job.accel.index()].quality;
                             let bvh = match (job.refit, job.old.take()) {
                                 (true, Some(mut old)) => {
                                     old.refit(boxes);
@@ -421,11 +438,11 @@ impl Context {
 /// The primitive table and boxes of a GeometryGroup: exact boxes for triangles, the bounds
 /// program's boxes for programmable geometry.
 fn geometry_group_boxes(
-    host: &SceneHost,
-    interp: &Interpreter,
+    ctx: &Context,
+    exec: &dyn Executor,
+    plan: &LaunchPlan,
     node: NodeHandle,
 ) -> Result<PrimBoxes, HostError> {
-    let ctx = host.ctx;
     let NodeKind::GeometryGroup { children, .. } = &ctx.nodes[node.index()].kind else {
         unreachable!()
     };
@@ -448,21 +465,21 @@ fn geometry_group_boxes(
             GeometryKind::Programmable {
                 primitives, bounds, ..
             } => {
-                let scope = Scope {
-                    geometry_instance: Some(ih.0),
-                    geometry: Some(inst.geometry.0),
-                    material: None,
-                    node: None,
+                let place = Place {
+                    program: *bounds,
+                    scope: Scope::intersection(ih.0, inst.geometry.0),
                 };
-                for p in 0..*primitives {
-                    let b = interp.bounds(host, *bounds, &scope, p).map_err(|t| {
+                let reported = exec
+                    .bounds(ctx, plan, &place, *primitives)
+                    .map_err(|(p, e)| {
                         HostError::new(format!(
-                            "bounds program @{} for primitive {p} of {}: {t}",
+                            "bounds program @{} for primitive {p} of {}: {e}",
                             ctx.module().program(*bounds).name,
                             ctx.describe(Object::Instance(*ih))
                         ))
                     })?;
-                    prims.push((slot as u32, p));
+                for (p, b) in reported.into_iter().enumerate() {
+                    prims.push((slot as u32, p as u32));
                     // A primitive without a box can never be hit.
                     boxes.push(match b {
                         Some((lo, hi)) => Aabb::new(Vec3A::from(lo), Vec3A::from(hi)),

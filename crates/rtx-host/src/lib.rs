@@ -27,7 +27,7 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use executor::{linear_index, Executor, Interp, LaunchRange, RunCounts};
+pub use executor::{linear_index, Executor, Interp, LaunchRange, ReportedBox, RunCounts};
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };

@@ -31,6 +31,16 @@ pub struct LaunchPlan {
 }
 
 impl LaunchPlan {
+    /// The bindings alone, unchecked and with no places: what [`Context::build`] reads when
+    /// no launch planned it.
+    pub(crate) fn unchecked(ctx: &Context) -> LaunchPlan {
+        LaunchPlan {
+            places: Vec::new(),
+            facts: ctx.facts(),
+            tables: Tables::new(ctx),
+        }
+    }
+
     /// Each program of the plan once, in the order of its first place.
     pub fn programs(&self) -> Vec<ProgId> {
         let mut seen = HashSet::new();

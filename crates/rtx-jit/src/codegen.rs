@@ -922,6 +922,29 @@ impl Gen<'_, '_> {
                 }
                 return Ok(());
             }
+            ReportBounds => {
+                // A bounds program's box, for the masked lanes: lo and hi in the first six
+                // slabs of `env.ret`, all ones in the seventh (a box was reported). The last
+                // report wins, as on the interpreter.
+                let lo = self.operand(inst, 0)?;
+                let hi = self.operand(inst, 1)?;
+                let base = self
+                    .b
+                    .ins()
+                    .load(types::I64, self.flags, self.env, env::RET);
+                let one = self.b.ins().iconst(types::I32, -1);
+                let ones = [self.b.ins().splat(types::I32X4, one); HALVES];
+                for (k, c) in lo.iter().chain(hi.iter()).chain([&ones]).enumerate() {
+                    for h in 0..HALVES {
+                        let off = (k as u32 * SLAB + 16 * h as u32) as i32;
+                        let ty = self.b.func.dfg.value_type(c[h]);
+                        let old = self.b.ins().load(ty, self.flags, base, off);
+                        let new = self.blend(self.mask[h], c[h], old);
+                        self.b.ins().store(self.flags, new, base, off);
+                    }
+                }
+                return Ok(());
+            }
             Call => {
                 // Through the host, which runs the callable's compiled function for the
                 // masked lanes: the arguments' components in scratch slabs, the result's

@@ -97,22 +97,6 @@ pub(crate) fn compile_for(
     let start = Instant::now();
     let m = v.module();
     let prog = m.program(p);
-    if !matches!(
-        prog.kind,
-        ProgramKind::RayGen
-            | ProgramKind::ClosestHit
-            | ProgramKind::AnyHit
-            | ProgramKind::Miss
-            | ProgramKind::Intersection
-            | ProgramKind::Exception
-            | ProgramKind::Visit
-            | ProgramKind::Callable
-    ) {
-        return Err(JitError(format!(
-            "@{}: the JIT compiles every kind of program but bounds programs so far",
-            prog.name
-        )));
-    }
     let mut attr_slabs = vec![None; m.attributes.len()];
     let mut attr_total = 0u32;
     for (i, a) in m.attributes.iter().enumerate() {

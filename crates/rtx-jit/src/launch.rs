@@ -13,13 +13,11 @@ pub fn launch(
     launch_with(ctx, entry, dims, &Cache::new())
 }
 
-/// The programs of `plan` that the JIT compiles: every place's but bounds programs (run when
-/// a structure is built), each once, the ray generation program first.
-pub(crate) fn programs_of(ctx: &Context, plan: &LaunchPlan) -> Vec<ProgId> {
+/// The programs of `plan`, each once, the ray generation program first: the JIT compiles
+/// every one (bounds programs run when a structure is built, exception programs after the
+/// launch).
+pub(crate) fn programs_of(plan: &LaunchPlan) -> Vec<ProgId> {
     plan.programs()
-        .into_iter()
-        .filter(|&p| !matches!(ctx.module().program(p).kind, ProgramKind::Bounds))
-        .collect()
 }
 
 /// Launches entry `entry` of `ctx` over `dims` with its programs compiled, taking them from
@@ -102,6 +100,133 @@ impl Executor for Jit<'_> {
             .push(report);
         Ok(counts)
     }
+
+    fn bounds(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        place: &Place,
+        primitives: u32,
+    ) -> Result<Vec<rtx_host::ReportedBox>, (u32, String)> {
+        run_bounds(ctx, plan, place, primitives, self.cache).map_err(|(p, e)| (p, e.0))
+    }
+}
+
+/// Runs the compiled bounds program at `place` over primitives 0..`n` in lane groups: each
+/// lane's `report_bounds` leaves its box in `env.ret` (six slabs and a flag).
+fn run_bounds(
+    ctx: &Context,
+    plan: &LaunchPlan,
+    place: &Place,
+    n: u32,
+    cache: &Cache,
+) -> Result<Vec<rtx_host::ReportedBox>, (u32, JitError)> {
+    let at0 = |e: JitError| (0, e);
+    let v = ctx.verified();
+    let fp = fingerprint(v);
+    let no_transforms = !plan.facts.has_transforms;
+    let mut programs = rustc_hash::FxHashMap::default();
+    for p in programs_of(plan) {
+        programs.insert(
+            p,
+            cache.get_for(v, fp, p, no_transforms, false).map_err(at0)?,
+        );
+    }
+    let Some(compiled) = programs.get(&place.program).cloned() else {
+        return Err(at0(JitError(format!(
+            "internal error: the bounds program @{} is not in the launch plan",
+            ctx.module().program(place.program).name
+        ))));
+    };
+    let bound = bind_all(ctx, plan, &compiled, &programs);
+    // A bounds program cannot trace; the query is there for the context's shape.
+    let no_query = |_: rtx_host::NodeHandle,
+                    _: &rtx_host::Ray,
+                    _: bool,
+                    _: Option<&mut dyn rtx_host::QueryHooks>|
+     -> Result<Option<rtx_host::QueryHit>, HostError> {
+        Err(HostError::new("a bounds program cannot trace"))
+    };
+    let start = Instant::now();
+    let tc = TraceCx {
+        ctx,
+        query: &no_query,
+        programs,
+        max_depth: ctx.config.interp.max_depth,
+        attr_total: compiled.attr_total,
+        triangle_slabs: TriangleSlabs::new(ctx.module(), &compiled.attr_slabs),
+        constant_any_hit: Default::default(),
+        triangle_only: plan.facts.triangle_only,
+        has_transforms: plan.facts.has_transforms,
+        has_selectors: plan.facts.has_selectors,
+        filter_needed: Vec::new(),
+        bound,
+        error: Mutex::new(None),
+        deadline: ctx
+            .config
+            .interp
+            .time_limit
+            .and_then(|l| Some((start.checked_add(l)?, l))),
+        counts: Mutex::new(CallCounts::default()),
+        identity: xform_slabs(&[None; LANES]),
+    };
+    let Some(bound) = tc.bound.get(&(place.program, place.scope)) else {
+        return Err(at0(JitError(
+            "internal error: the bounds program's place is not bound".into(),
+        )));
+    };
+    let mut out = Vec::with_capacity(n as usize);
+    let index = [0u32; 3 * LANES];
+    for first in (0..n).step_by(LANES) {
+        let mut frame = vec![0u128; (compiled.layout.size as usize).div_ceil(16)];
+        let base = frame.as_mut_ptr() as *mut u8;
+        let mut prim = [0u32; LANES];
+        for lane in 0..LANES {
+            let p = first + lane as u32;
+            prim[lane] = p;
+            let pc = if p < n { 0 } else { EXIT };
+            // SAFETY: the PC slab lies inside the frame.
+            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        }
+        let mut ret = [0u32; 7 * LANES];
+        let mut counts = CallCounts::default();
+        let mut hc = HostCx::new(&compiled.printfs, bound, Some(&tc), place.scope);
+        let mut env = Env {
+            vars: bound.vars.as_ptr(),
+            host: (&mut hc as *mut HostCx).cast(),
+            prim: prim.as_ptr(),
+            xforms: tc.identity.as_ptr(),
+            counts: &mut counts,
+            ret: ret.as_mut_ptr(),
+            ..Env::new(index.as_ptr(), [0; 3], ctx.config.interp.fuel)
+        };
+        // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
+        unsafe { (compiled.func)(base, &mut env) };
+        if env.status != 0 {
+            return Err((
+                first,
+                JitError(stopped(&tc, env.status, "a bounds program")),
+            ));
+        }
+        if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            return Err((first, JitError(e)));
+        }
+        for lane in 0..LANES {
+            let p = first + lane as u32;
+            if p >= n {
+                break;
+            }
+            if let Some((code, detail)) = hc.faults[lane] {
+                let trap = rtx_core::Trap::Exception { code, detail };
+                return Err((p, JitError(trap.to_string())));
+            }
+            let w = |k: usize| f32::from_bits(ret[k * LANES + lane]);
+            out.push(
+                (ret[6 * LANES + lane] != 0).then(|| ([w(0), w(1), w(2)], [w(3), w(4), w(5)])),
+            );
+        }
+    }
+    Ok(out)
 }
 
 pub(crate) fn run_jit(
@@ -127,7 +252,7 @@ pub(crate) fn run_jit(
         (v, fp)
     };
     let mut programs = rustc_hash::FxHashMap::default();
-    for p in programs_of(ctx, plan) {
+    for p in programs_of(plan) {
         programs.insert(
             p,
             // Callables run to completion inside their caller's host call, so a `trace` in
@@ -456,7 +581,7 @@ pub fn supports_with(ctx: &Context, entry: usize, cache: &Cache) -> Result<(), J
     let summary = &plan.facts;
     let v = ctx.verified();
     let fp = fingerprint(v);
-    for p in programs_of(ctx, &plan) {
+    for p in programs_of(&plan) {
         cache.get(v, fp, p, !summary.has_transforms)?;
     }
     Ok(())

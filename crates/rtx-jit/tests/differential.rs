@@ -1511,3 +1511,41 @@ fn callables_match_the_interpreter() {
     let overflow = rtx_ir::opcodes::exception_codes::STACK_OVERFLOW;
     assert_eq!(row(&ctx, 8), [overflow; 4], "past the recursion limit");
 }
+
+/// A bounds program's exception stops the build with the same message on both executors,
+/// naming the program, the primitive and the instance.
+#[test]
+fn a_bounds_program_exception_stops_the_build_like_the_interpreter() {
+    let src = "buffer small: f32, 1d, read\nstruct P {\n    x: f32,\n}\n\
+raygen @rg {\n    reg %top: node\n    reg %p: P\nentry:\n    %top = ld.var.node top\n    %p = zero.P\n    trace.f32 %top, <0.0, 0.0, 1.0>, <0.0, 0.0, -1.0>, r, 0.0, inf, %p\n    ret\n}\n\
+variable top: node\nray_type r = 0, P\n\
+bounds @b {\n    reg %i: u32\n    reg %x: f32\n    reg %lo: f32x3\nentry:\n    %i = sreg.u32 primitive_index\n    %i = mul.u32 %i, 2\n    %x = ld.buf.f32 small, %i\n    %lo = splat.f32x3 %x\n    report_bounds.f32 %lo, %lo\n    ret\n}\n\
+intersection @is {\nentry:\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[3])
+        .unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    let g = ctx
+        .create_geometry(
+            "g",
+            3,
+            ctx.program("b").unwrap(),
+            ctx.program("is").unwrap(),
+        )
+        .unwrap();
+    let i = ctx.create_instance("one", g, vec![]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], acc).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let interp = ctx.launch(0, &[1]).unwrap_err().message;
+    let jit = rtx_jit::launch(&mut ctx, 0, &[1]).unwrap_err().0;
+    assert_eq!(jit, interp);
+    assert!(
+        interp.starts_with("bounds program @b for primitive 2 of geometry instance `one`: exception BUFFER_INDEX_OUT_OF_RANGE"),
+        "{interp}"
+    );
+}

@@ -167,3 +167,44 @@ fn figure4_in_uneven_tiles_matches_the_whole_launch() {
         );
     }
 }
+
+/// Bounds programs run compiled: every programmable geometry of the Figure 4 scenes gets
+/// the same boxes, bit for bit, from the JIT as from the interpreter.
+#[test]
+fn bounds_programs_give_the_interpreters_boxes() {
+    use rtx_host::Executor;
+    for scene in [
+        "../../examples/figure4.toml",
+        "tests/scenes/figure4_tetra.toml",
+    ] {
+        let mut s = rtx_scene::load(&manifest(scene)).unwrap();
+        s.ctx.specialise().unwrap();
+        let plan = s.ctx.plan(Some(0)).unwrap();
+        let cache = rtx_jit::Cache::new();
+        let jit = rtx_jit::Jit::new(&cache, Default::default());
+        let mut checked = 0;
+        for place in &plan.places {
+            if s.ctx.module().program(place.program).kind != rtx_ir::ProgramKind::Bounds {
+                continue;
+            }
+            let g = rtx_host::GeometryHandle(place.scope.geometry.unwrap());
+            let rtx_host::GeometryKind::Programmable { primitives, .. } = s.ctx.geometry(g).kind
+            else {
+                panic!("a bounds program on triangles");
+            };
+            let want = rtx_host::Interp
+                .bounds(&s.ctx, &plan, place, primitives)
+                .unwrap();
+            let got = jit.bounds(&s.ctx, &plan, place, primitives).unwrap();
+            let bits = |v: &[rtx_host::ReportedBox]| {
+                v.iter()
+                    .map(|b| b.map(|(lo, hi)| (lo.map(f32::to_bits), hi.map(f32::to_bits))))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&got), bits(&want), "{scene}");
+            assert!(want.iter().all(|b| b.is_some()));
+            checked += primitives;
+        }
+        assert!(checked >= 5, "{scene}: {checked} primitives");
+    }
+}

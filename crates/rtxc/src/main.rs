@@ -53,9 +53,7 @@ enum Command {
     Run(run::RunArgs),
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
-    /// Compile the programs of an IR file with the JIT (ray generation, intersection, closest
-    /// hit, any hit, miss, exception, visit and callable programs; bounds programs run on
-    /// the interpreter so far), with compile times.
+    /// Compile the programs of an IR file with the JIT (every kind), with compile times.
     Compile {
         file: PathBuf,
         /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`).
@@ -153,28 +151,9 @@ fn compile(file: &Path, emit: Option<&str>, scene: Option<&Path>) -> ExitCode {
         },
         None => false,
     };
-    use rtx_ir::ProgramKind as K;
     let mut ok = true;
     let mut total = 0.0;
     for (i, p) in v.module().programs.iter().enumerate() {
-        if !matches!(
-            p.kind,
-            K::RayGen
-                | K::Intersection
-                | K::ClosestHit
-                | K::AnyHit
-                | K::Miss
-                | K::Exception
-                | K::Visit
-                | K::Callable
-        ) {
-            eprintln!(
-                "@{}: {} programs run on the interpreter so far",
-                p.name,
-                p.kind.keyword()
-            );
-            continue;
-        }
         let id = rtx_ir::ProgId::new(i);
         let compiled = if emit == Some("asm") {
             rtx_jit::compile_listing(&v, id, no_transforms)

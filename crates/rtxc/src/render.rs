@@ -39,9 +39,9 @@ pub struct RenderArgs {
     /// Print `printf` output: `all`, or only launch index `X,Y`.
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
-    /// Which executor runs the launch: `jit` (every node and program kind, 32-bit types; bounds
-    /// programs run on the interpreter), `interp` (the reference interpreter), or `auto`: the
-    /// JIT when it can run the scene, else the interpreter, saying why.
+    /// Which executor runs the launch: `jit` (every node and program kind, 32-bit types),
+    /// `interp` (the reference interpreter), or `auto`: the JIT when it can run the scene,
+    /// else the interpreter, saying why.
     #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp"])]
     pub backend: String,
     /// Print build and launch statistics.
