@@ -40,6 +40,7 @@ pub fn exception_name(code: u32) -> String {
         codes::BUFFER_INDEX_OUT_OF_RANGE => "BUFFER_INDEX_OUT_OF_RANGE".into(),
         codes::INVALID_USER_CODE => "INVALID_USER_CODE".into(),
         codes::MATERIAL_INDEX_OUT_OF_RANGE => "MATERIAL_INDEX_OUT_OF_RANGE".into(),
+        codes::INVALID_PROGRAM_ID => "INVALID_PROGRAM_ID".into(),
         c if c >= codes::USER_EXCEPTION_BASE => format!("USER({c})"),
         c => format!("{c}"),
     }

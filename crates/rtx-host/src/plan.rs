@@ -23,7 +23,8 @@ pub struct LaunchPlan {
     /// then its exception program, the miss programs, for every geometry instance that a
     /// GeometryGroup holds its bounds and intersection programs (programmable geometry) and
     /// its materials' hit programs, each selector's visit program, and every callable
-    /// reachable by `call` at its caller's place.
+    /// reachable by `call` at its caller's place (for `call.indirect`, every callable of the
+    /// prototype's signature).
     pub places: Vec<Place>,
     /// The facts the passes specialise to.
     pub facts: SceneFacts,
@@ -105,16 +106,23 @@ impl Context {
     }
 }
 
-/// The programs `p` names in a `call`.
-fn callees(ctx: &Context, p: ProgId) -> impl Iterator<Item = ProgId> + '_ {
-    ctx.module().program(p).blocks.iter().flat_map(|b| {
-        b.insts.iter().flat_map(|i| {
-            i.args.iter().filter_map(|a| match a {
-                Operand::Callee(c) => Some(*c),
-                _ => None,
-            })
-        })
-    })
+/// The callables `p` may call: those a `call` names, and for a `call.indirect` every
+/// callable of its prototype's signature.
+fn callees(ctx: &Context, p: ProgId) -> Vec<ProgId> {
+    let m = ctx.module();
+    let mut out = Vec::new();
+    for i in m.program(p).blocks.iter().flat_map(|b| &b.insts) {
+        for a in &i.args {
+            if let Operand::Callee(c) = a {
+                if i.opcode == rtx_ir::Opcode::CallIndirect {
+                    out.extend(m.indirect_targets(*c));
+                } else {
+                    out.push(*c);
+                }
+            }
+        }
+    }
+    out
 }
 
 /// See [`LaunchPlan::places`].
@@ -182,6 +190,7 @@ fn places(ctx: &Context, entry: Option<usize>) -> Vec<Place> {
         }
         out.push(pl);
         let mut called: Vec<Place> = callees(ctx, pl.program)
+            .into_iter()
             .map(|program| Place { program, ..pl })
             .collect();
         called.reverse();

@@ -1042,11 +1042,25 @@ impl<'m> Interpreter<'m> {
                 }
                 return Ok(Step::Next);
             }
-            Call => {
-                let Operand::Callee(c) = inst.args[0] else {
-                    unreachable!()
+            Call | CallIndirect => {
+                let (c, first) = match (inst.opcode, &inst.args[0], inst.args.get(1)) {
+                    (Call, &Operand::Callee(c), _) => (c, 1),
+                    (_, _, Some(&Operand::Callee(proto))) => {
+                        let Value::S(id) = val(0) else { unreachable!() };
+                        let id = id.bits() as u32;
+                        match m.indirect_target(proto, id) {
+                            Some(c) => (c, 2),
+                            None => {
+                                return Err(Trap::Exception {
+                                    code: codes::INVALID_PROGRAM_ID,
+                                    detail: [id, 0, 0],
+                                })
+                            }
+                        }
+                    }
+                    _ => unreachable!(),
                 };
-                let args: std::vec::Vec<Value> = (1..inst.args.len()).map(val).collect();
+                let args: std::vec::Vec<Value> = (first..inst.args.len()).map(val).collect();
                 if thread.depth >= self.config.max_depth {
                     return Err(exception(codes::STACK_OVERFLOW));
                 }

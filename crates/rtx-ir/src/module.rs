@@ -287,6 +287,33 @@ pub struct Program {
     pub span: Span,
 }
 
+impl Module {
+    /// Whether callables `a` and `b` take the same parameter types and return the same type:
+    /// the rule a `call.indirect` target must meet against its prototype.
+    pub fn same_signature(&self, a: ProgId, b: ProgId) -> bool {
+        let (p, q) = (self.program(a), self.program(b));
+        let types = |x: &Program| x.params.iter().map(|r| x.reg_type(*r)).collect::<Vec<_>>();
+        p.kind == ProgramKind::Callable
+            && q.kind == ProgramKind::Callable
+            && p.ret == q.ret
+            && types(p) == types(q)
+    }
+
+    /// The callable a `call.indirect` of prototype `proto` reaches with program id `id`, if
+    /// `id` names a callable of that signature.
+    pub fn indirect_target(&self, proto: ProgId, id: u32) -> Option<ProgId> {
+        let p = ProgId::new(id as usize);
+        ((id as usize) < self.programs.len() && self.same_signature(proto, p)).then_some(p)
+    }
+
+    /// Every callable a `call.indirect` of prototype `proto` may reach.
+    pub fn indirect_targets(&self, proto: ProgId) -> impl Iterator<Item = ProgId> + '_ {
+        (0..self.programs.len())
+            .map(ProgId::new)
+            .filter(move |&p| self.same_signature(proto, p))
+    }
+}
+
 impl Program {
     pub fn reg_type(&self, r: Reg) -> Type {
         self.regs[r.index()].ty

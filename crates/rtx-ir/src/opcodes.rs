@@ -401,6 +401,8 @@ opcodes! {
         "Read a value saved in the continuation frame, after a suspension (continuation form only).";
     Call = "call", C::OptAny, None, R::OptCtrl, [O::Callee], Some(O::Value(T::Param)), SIDE_EFFECT | SUSPENDS, ALL,
         "Call a callable program with arguments; the suffix is its return type, if any.";
+    CallIndirect = "call.indirect", C::OptAny, None, R::OptCtrl, [O::Value(T::U32), O::Callee], Some(O::Value(T::Param)), SIDE_EFFECT | SUSPENDS, ALL,
+        "Call the callable whose program id is the first operand (dynamic dispatch), which must have the signature of the named callable; arguments follow.";
 }
 
 impl Opcode {
@@ -423,5 +425,7 @@ pub mod exception_codes {
     pub const INVALID_USER_CODE: u32 = 3;
     /// `report_intersection` with a material index the geometry instance does not have.
     pub const MATERIAL_INDEX_OUT_OF_RANGE: u32 = 4;
+    /// `call.indirect` with an id that is not a callable of the prototype's signature.
+    pub const INVALID_PROGRAM_ID: u32 = 5;
     pub const USER_EXCEPTION_BASE: u32 = 1024;
 }

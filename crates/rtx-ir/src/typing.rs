@@ -104,13 +104,13 @@ pub fn operand_type(
         }),
         TyRule::AnyReg => None,
         TyRule::Param => {
-            let callee = inst.args.iter().find_map(|a| match a {
-                Operand::Callee(p) => Some(*p),
+            // The parameters follow the callee (`call`) or the prototype (`call.indirect`).
+            let (at, callee) = inst.args.iter().enumerate().find_map(|(k, a)| match a {
+                Operand::Callee(p) => Some((k, *p)),
                 _ => None,
             })?;
             let callee = module.programs.get(callee.index())?;
-            // Operand 0 is the callee; parameters follow.
-            let param = *callee.params.get(index.checked_sub(1)?)?;
+            let param = *callee.params.get(index.checked_sub(at + 1)?)?;
             callee.regs.get(param.index()).map(|r| r.ty)
         }
     }

@@ -950,8 +950,11 @@ impl<'a> Verifier<'a> {
                     format!("`@{}` returns nothing: write `ret`", p.name),
                 ),
             },
-            Call => {
-                let Operand::Callee(c) = arg(0) else { return };
+            Call | CallIndirect => {
+                // `call.indirect` is checked against its prototype: every callable it may
+                // reach at run time has the prototype's signature.
+                let at = usize::from(inst.opcode == CallIndirect);
+                let Operand::Callee(c) = arg(at) else { return };
                 let callee = &m.programs[c.index()];
                 if callee.kind != ProgramKind::Callable {
                     self.err(
@@ -964,14 +967,14 @@ impl<'a> Verifier<'a> {
                     );
                     return;
                 }
-                if inst.args.len() - 1 != callee.params.len() {
+                if inst.args.len() - 1 - at != callee.params.len() {
                     self.err(
                         inst.span,
                         format!(
                             "`@{}` takes {} arguments, found {}",
                             callee.name,
                             callee.params.len(),
-                            inst.args.len() - 1
+                            inst.args.len() - 1 - at
                         ),
                     );
                 }

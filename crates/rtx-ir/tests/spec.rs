@@ -91,6 +91,10 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("visit", "visit %child"),
     ("report_bounds", "report_bounds.f32 %lo, %hi"),
     ("call", "%c = call.f32x3 @shade, %n, %l"),
+    (
+        "call.indirect",
+        "%c = call.indirect.f32x3 %id, @shade, %n, %l",
+    ),
 ];
 
 fn class(c: TypeClass) -> &'static str {

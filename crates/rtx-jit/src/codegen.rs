@@ -126,16 +126,16 @@ pub(crate) fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)>
 fn scratch_slabs(m: &Module, p: &Program) -> u32 {
     let mut most = 16;
     for inst in p.blocks.iter().flat_map(|b| &b.insts) {
-        if !matches!(inst.opcode, Opcode::Printf | Opcode::Call) {
+        if !matches!(
+            inst.opcode,
+            Opcode::Printf | Opcode::Call | Opcode::CallIndirect
+        ) {
             continue;
         }
-        let args: usize = inst.args[1..]
-            .iter()
-            .map(|a| operand_components(m, p, a))
-            .sum();
+        let args: usize = inst.args.iter().map(|a| operand_components(m, p, a)).sum();
         let result = inst
             .ty
-            .filter(|_| inst.opcode == Opcode::Call)
+            .filter(|_| inst.opcode != Opcode::Printf)
             .and_then(|t| components(m, t))
             .map_or(0, |c| c.len());
         most = most.max((args + result) as u32);
@@ -143,7 +143,8 @@ fn scratch_slabs(m: &Module, p: &Program) -> u32 {
     most
 }
 
-/// Components of an argument: a register's, or a constant's (scalars and vectors).
+/// Components of an argument: a register's, or a constant's (scalars and vectors); none for
+/// a format string or a callee.
 fn operand_components(m: &Module, p: &Program, a: &Operand) -> usize {
     match a {
         Operand::Reg(r) => components(m, p.regs[r.index()].ty).map_or(0, |c| c.len()),
@@ -284,10 +285,14 @@ pub enum HostCall {
     Visit,
     /// `call`: runs a callable program for the lanes.
     Call,
+    /// `call.indirect`: runs the callable each lane's program id names.
+    CallIndirect,
+    /// `buf.size`: a buffer's size per dimension.
+    BufSize,
 }
 
 impl HostCall {
-    pub const ALL: [HostCall; 14] = [
+    pub const ALL: [HostCall; 16] = [
         HostCall::LdBuf,
         HostCall::StBuf,
         HostCall::Throw,
@@ -302,6 +307,8 @@ impl HostCall {
         HostCall::Poll,
         HostCall::Visit,
         HostCall::Call,
+        HostCall::CallIndirect,
+        HostCall::BufSize,
     ];
 
     /// The symbol the JIT module links it by.
@@ -321,6 +328,8 @@ impl HostCall {
             HostCall::Poll => "rtx_poll",
             HostCall::Visit => "rtx_visit",
             HostCall::Call => "rtx_call",
+            HostCall::CallIndirect => "rtx_call_indirect",
+            HostCall::BufSize => "rtx_buf_size",
         }
     }
 }
@@ -945,25 +954,28 @@ impl Gen<'_, '_> {
                 }
                 return Ok(());
             }
-            Call => {
+            Call | CallIndirect => {
                 // Through the host, which runs the callable's compiled function for the
-                // masked lanes: the arguments' components in scratch slabs, the result's
-                // after them; lanes whose callable raised an exception stop.
-                let Operand::Callee(callee) = inst.args[0] else {
+                // masked lanes: (for `call.indirect` each lane's program id, then) the
+                // arguments' components in scratch slabs, the result's after them; lanes
+                // whose callable raised an exception stop.
+                let at = usize::from(inst.opcode == CallIndirect);
+                let Operand::Callee(callee) = inst.args[at] else {
                     return Err(unsupported());
                 };
                 let mut slab = 0u32;
-                for i in 1..inst.args.len() {
+                for i in (0..inst.args.len()).filter(|&i| i != at) {
                     for c in self.operand(inst, i)? {
                         self.store_comp(self.l.scratch + slab * SLAB, c);
                         slab += 1;
                     }
                 }
-                let stopped = self.host_call(
-                    self.imports.call(HostCall::Call),
-                    callee.index() as i64,
-                    slab,
-                );
+                let f = if at == 0 {
+                    HostCall::Call
+                } else {
+                    HostCall::CallIndirect
+                };
+                let stopped = self.host_call(self.imports.call(f), callee.index() as i64, slab);
                 self.retire(stopped);
                 let Some(ty) = inst.ty else {
                     return Ok(());
@@ -1285,7 +1297,27 @@ impl Gen<'_, '_> {
             LdBuf | StBuf => return self.buffer(inst),
             AtomAdd | AtomMin | AtomMax | AtomExch | AtomCas => return self.atomic(inst),
             Tex => return self.texture(inst),
-            _ => return Err(unsupported()),
+            Xform => return Err("`xform.f64` is not handled by the JIT yet".into()),
+            BufSize => {
+                // Through the host, which knows the buffer bound at this place.
+                let Operand::Buffer(b) = inst.args[0] else {
+                    return Err(unsupported());
+                };
+                let n = self.m.buffers[b.index()].dims as u32;
+                let stopped =
+                    self.host_call(self.imports.call(HostCall::BufSize), b.index() as i64, 0);
+                self.retire(stopped);
+                (0..n)
+                    .map(|k| self.load_comp(self.l.scratch + k * SLAB, ScalarType::U32))
+                    .collect()
+            }
+            // Terminators end a block and are lowered by `terminator`.
+            Bra | Cbr | Ret | IgnoreIntersection | TerminateRay | Throw => {
+                return Err(format!(
+                    "internal error: the terminator `{}` is not at the end of its block",
+                    inst.opcode.keyword()
+                ))
+            }
         };
         let Some(d) = inst.dst else {
             return Ok(());

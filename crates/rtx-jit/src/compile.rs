@@ -21,6 +21,8 @@ fn host_fn(c: codegen::HostCall) -> HostFn {
         H::Poll => host_poll,
         H::Visit => host_visit,
         H::Call => host_callable,
+        H::CallIndirect => host_call_indirect,
+        H::BufSize => host_buf_size,
     }
 }
 

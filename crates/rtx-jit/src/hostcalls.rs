@@ -105,6 +105,30 @@ pub(crate) fn stopped(tc: &TraceCx, status: u32, what: &str) -> String {
     )
 }
 
+/// `buf.size`: the size per dimension of buffer `buf` as bound for the calling program, in
+/// the first scratch slabs of every masked lane.
+pub(crate) extern "C" fn host_buf_size(
+    env: *mut Env,
+    buf: u32,
+    mask: u32,
+    _: *const u32,
+    out: *mut u32,
+) -> u32 {
+    // SAFETY: `env` and its host context outlive the call (the driver owns both).
+    let hc = unsafe { &*(*env).host };
+    let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
+        return mask;
+    };
+    let size = b.size();
+    for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+        for (k, s) in size.iter().enumerate() {
+            // SAFETY: the scratch area holds at least 3 slabs of LANES u32.
+            unsafe { *out.add(k * LANES + lane) = *s };
+        }
+    }
+    0
+}
+
 pub(crate) extern "C" fn host_ld_buf(
     env: *mut Env,
     buf: u32,

@@ -664,6 +664,55 @@ pub(crate) extern "C" fn host_callable(
     args: *const u32,
     out: *mut u32,
 ) -> u32 {
+    run_callable(env, ProgId::new(callee as usize), mask, args, out)
+}
+
+/// `call.indirect`: each lane's program id in the first scratch slab, the arguments after
+/// it; `proto` is the prototype. Lanes are grouped by the callable their id names and each
+/// group runs as a `call`; an id that names no callable of the prototype's signature is the
+/// lane's INVALID_PROGRAM_ID (detail: the id), as on the interpreter.
+pub(crate) extern "C" fn host_call_indirect(
+    env: *mut Env,
+    proto: u32,
+    mask: u32,
+    args: *const u32,
+    out: *mut u32,
+) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    // SAFETY: the caller's environment and host context outlive the call.
+    let (m, hc) = unsafe {
+        let hc = &mut *(*env).host;
+        let Some(tc) = hc.trace else {
+            return mask;
+        };
+        (tc.ctx.module(), hc)
+    };
+    let proto = ProgId::new(proto as usize);
+    let mut stopped = 0;
+    let mut groups: Vec<(ProgId, u32)> = Vec::new();
+    for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+        // SAFETY: the JIT wrote one slab of ids before the arguments.
+        let id = unsafe { *args.add(lane) };
+        match m.indirect_target(proto, id) {
+            Some(p) => match groups.iter_mut().find(|g| g.0 == p) {
+                Some(g) => g.1 |= 1 << lane,
+                None => groups.push((p, 1 << lane)),
+            },
+            None => {
+                hc.faults[lane] = Some((ec::INVALID_PROGRAM_ID, [id, 0, 0]));
+                stopped |= 1 << lane;
+            }
+        }
+    }
+    for (p, lanes) in groups {
+        // SAFETY: the arguments start one slab after the ids.
+        stopped |= run_callable(env, p, lanes, unsafe { args.add(LANES) }, out);
+    }
+    stopped
+}
+
+/// Runs callable `program` for the lanes in `mask` (see [`host_callable`]).
+fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out: *mut u32) -> u32 {
     use rtx_ir::opcodes::exception_codes as ec;
     // SAFETY: the caller's environment and host context outlive the call.
     let caller = unsafe { &mut *env };
@@ -671,7 +720,6 @@ pub(crate) extern "C" fn host_callable(
     let Some(tc) = hc.trace else {
         return mask;
     };
-    let program = ProgId::new(callee as usize);
     if caller.depth >= tc.max_depth {
         for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
             hc.faults[lane] = Some((ec::STACK_OVERFLOW, [0; 3]));

@@ -1549,3 +1549,82 @@ intersection @is {\nentry:\n    ret\n}\n";
         "{interp}"
     );
 }
+
+/// `call.indirect` dispatches on each lane's program id: lanes of one group call different
+/// callables, and an id of another signature or past the module is INVALID_PROGRAM_ID with
+/// the id as the detail, on both executors.
+#[test]
+fn indirect_calls_dispatch_per_lane_like_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("callables.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let dispatch = ctx.program("dispatch").unwrap();
+    ctx.add_entry(dispatch, Some(ctx.program("bad_id").unwrap()))
+        .unwrap();
+    let id = |name: &str| ctx.program(name).unwrap().index() as u32;
+    let ids = [id("fact"), id("is_odd"), id("is_even"), id("tinted"), 999];
+    let table = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[5])
+        .unwrap();
+    ctx.buffer(table).write_u32s(&ids).unwrap();
+    let ind = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 2), &[12])
+        .unwrap();
+    ctx.set(Object::Context, "table", table).unwrap();
+    ctx.set(Object::Context, "ind", ind).unwrap();
+    let want = {
+        ctx.launch(1, &[12]).unwrap();
+        ctx.buffer(ind).map().clone()
+    };
+    for schedule in [
+        rtx_jit::Schedule::Recursive,
+        rtx_jit::Schedule::Regroup { tile: 16 },
+    ] {
+        ctx.buffer(ind).map_mut().fill(0);
+        let opts = rtx_jit::LaunchOptions { schedule };
+        let (st, _) =
+            rtx_jit::launch_opts(&mut ctx, 1, &[12], &rtx_jit::Cache::new(), &opts).unwrap();
+        assert_eq!(st.exceptions, 4, "{schedule:?}");
+        assert!(*ctx.buffer(ind).map() == want, "{schedule:?}");
+    }
+    let row = |i: u32| -> Vec<u32> {
+        let v = ctx.buffer_get(ind, [i, 0, 0]).unwrap();
+        v.lanes().iter().map(|s| s.bits() as u32).collect()
+    };
+    let bad = rtx_ir::opcodes::exception_codes::INVALID_PROGRAM_ID;
+    assert_eq!(row(5), [120, ids[0]], "fact(5)");
+    assert_eq!(row(6), [0, ids[1]], "is_odd(6)");
+    assert_eq!(row(7), [0, ids[2]], "is_even(7)");
+    assert_eq!(row(8), [bad, ids[3]], "@tinted takes no argument");
+    assert_eq!(row(9), [bad, 999], "no program 999");
+}
+
+/// `buf.size` gives each dimension of the buffer bound for the program, on both executors.
+#[test]
+fn buffer_sizes_match_the_interpreter() {
+    let src = "buffer grid: f32, 2d, read\nbuffer line: u32, 1d, read\nbuffer out: u32x4, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %g: u32x2\n    reg %l: u32\n    reg %x: u32\n    reg %y: u32\n    reg %r: u32x4\n\
+entry:\n    %i = sreg.u32 launch_index\n    %g = buf.size.u32x2 grid\n    %l = buf.size.u32 line\n    %x = extract.u32x2 %g, 0\n    %y = extract.u32x2 %g, 1\n\
+    %r = vec.u32x4 %x, %y, %l, %i\n    st.buf.u32x4 out, %i, %r\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let grid = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[7, 3])
+        .unwrap();
+    let line = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[11])
+        .unwrap();
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[10])
+        .unwrap();
+    ctx.set(Object::Context, "grid", grid).unwrap();
+    ctx.set(Object::Context, "line", line).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[10]);
+    let v = ctx.buffer_get(out, [9, 0, 0]).unwrap();
+    let row: Vec<u32> = v.lanes().iter().map(|s| s.bits() as u32).collect();
+    assert_eq!(row, [7, 3, 11, 9]);
+}
