@@ -208,3 +208,35 @@ fn bounds_programs_give_the_interpreters_boxes() {
         assert!(checked >= 5, "{scene}: {checked} primitives");
     }
 }
+
+/// Every bundled scene file runs on the JIT after the passes: a construct the JIT cannot
+/// compile in one of them fails here, naming it, instead of falling back to the
+/// interpreter in `rtxc render --backend auto`.
+#[test]
+fn every_scene_file_runs_on_the_jit() {
+    let mut files = Vec::new();
+    for dir in ["../../examples", "tests/scenes"] {
+        for e in std::fs::read_dir(manifest(dir)).unwrap().flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                files.push(p);
+            }
+        }
+    }
+    files.sort();
+    assert!(files.len() >= 5, "{files:?}");
+    for f in files {
+        let mut scene = match rtx_scene::load(&f) {
+            Ok(s) => s,
+            // Scenes over ../shared/scenes are checked where it exists.
+            Err(e) if e.contains("shared/scenes") && shared::scene_dir("sibenik").is_none() => {
+                continue
+            }
+            Err(e) => panic!("{}: {e}", f.display()),
+        };
+        scene.ctx.specialise().unwrap();
+        if let Err(e) = rtx_jit::supports(&scene.ctx, 0) {
+            panic!("{}: the JIT cannot run it: {e}", f.display());
+        }
+    }
+}
