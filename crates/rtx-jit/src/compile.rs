@@ -29,48 +29,6 @@ fn host_fn(c: codegen::HostCall) -> HostFn {
 /// The signature every host call has (see `codegen::HostCall`).
 type HostFn = extern "C" fn(*mut Env, u32, u32, *const u32, *mut u32) -> u32;
 
-pub(crate) fn var_words(ty: Type) -> Option<usize> {
-    match ty {
-        Type::Scalar(ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred) => {
-            Some(1)
-        }
-        Type::Vector(ScalarType::F32 | ScalarType::I32 | ScalarType::U32, n) => Some(n as usize),
-        Type::Node => Some(1),
-        _ => None,
-    }
-}
-
-/// The variable block of every program of `m`: one slot per distinct read, a variable with
-/// the scopes the read searches (`ld.var` searches all of them, `ld.scoped` those it lists),
-/// so that each read finds what the plan resolves for exactly that search. The layout is
-/// the module's, not a program's, so one block per place serves whichever program runs.
-pub(crate) fn var_slots(m: &rtx_ir::Module) -> (Vec<codegen::VarSlot>, usize) {
-    let mut reads: Vec<(rtx_ir::VarId, rtx_ir::ScopeSet)> = Vec::new();
-    for p in &m.programs {
-        for inst in p.blocks.iter().flat_map(|b| &b.insts) {
-            if let Some(r) = codegen::var_read(inst) {
-                if !reads.contains(&r) {
-                    reads.push(r);
-                }
-            }
-        }
-    }
-    reads.sort_by_key(|(v, set)| (v.index(), set.0));
-    let mut off = 0u32;
-    let mut slots = Vec::new();
-    for (v, set) in reads {
-        if let Some(w) = var_words(m.variables[v.index()].ty) {
-            slots.push(codegen::VarSlot {
-                var: v,
-                scopes: set,
-                offset: off,
-            });
-            off += 4 * w as u32;
-        }
-    }
-    (slots, off as usize)
-}
-
 /// Compiles program `p` of `v` (ray generation, closest hit or miss), with `xform`
 /// unsupported (no scene says there are no transforms).
 pub fn compile(v: &Verified, p: ProgId) -> Result<Compiled, JitError> {
@@ -102,13 +60,13 @@ pub(crate) fn compile_for(
     let mut attr_slabs = vec![None; m.attributes.len()];
     let mut attr_total = 0u32;
     for (i, a) in m.attributes.iter().enumerate() {
-        if let Some(w) = var_words(a.ty) {
+        if let Some(w) = rtx_lower::var_words(a.ty) {
             attr_slabs[i] = Some(attr_total);
             attr_total += w as u32;
         }
     }
     let layout = codegen::layout(m, prog).map_err(|e| JitError(format!("@{}: {e}", prog.name)))?;
-    let (var_slots, vars_size) = var_slots(m);
+    let (var_slots, vars_size) = rtx_lower::var_slots(m);
     let mut fb = settings::builder();
     let set = |fb: &mut settings::Builder, k: &str, v: &str| {
         fb.set(k, v)

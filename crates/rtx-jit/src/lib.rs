@@ -264,7 +264,7 @@ pub struct Compiled {
     _module: JITModule,
     func: EntryFn,
     layout: Layout,
-    /// The variable block's layout: see [`var_slots`].
+    /// The variable block's layout: see [`rtx_lower::var_slots`].
     var_slots: Vec<codegen::VarSlot>,
     vars_size: usize,
     /// First slab of each attribute in the attribute block, and the block's slab count.
