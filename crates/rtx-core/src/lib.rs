@@ -8,6 +8,7 @@ pub mod eval;
 pub mod facts;
 pub mod geom;
 pub mod limits;
+pub mod protocol;
 pub mod value;
 
 pub use eval::{eval_pure, is_pure, value_has_type};
@@ -17,6 +18,7 @@ pub use limits::{
     exception_name, time_limit_from_secs, time_limit_message, MAX_DEPTH, STACK_BYTES,
     TIME_CHECK_INTERVAL, TIME_CHECK_MASK,
 };
+pub use protocol::{AnyHit, Candidacy};
 pub use value::{Scalar, Value};
 
 /// The objects active for a program, which decide how its variables resolve (the paper's

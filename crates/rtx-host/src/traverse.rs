@@ -270,14 +270,7 @@ pub struct QueryHit {
     pub material: u32,
 }
 
-/// What an any hit filter decides for a candidate (`ignore_intersection`,
-/// `terminate_ray`, or neither).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AnyHit {
-    Accept,
-    Ignore,
-    Terminate,
-}
+pub use rtx_core::AnyHit;
 
 /// A primitive of programmable geometry that traversal reached, for
 /// [`QueryHooks::programmable`].
@@ -371,7 +364,8 @@ impl Visitor for QueryVisitor<'_> {
         instance: InstanceHandle,
         bary: [f32; 2],
     ) -> Result<Flow, Trap> {
-        if hit.t > self.tmax {
+        let mut protocol = rtx_core::Candidacy::new(self.ray.tmin, self.tmax);
+        if !protocol.potential(hit.t) {
             return Ok(Flow::Continue);
         }
         let candidate = QueryHit {
@@ -391,12 +385,13 @@ impl Visitor for QueryVisitor<'_> {
             }
             false => AnyHit::Accept,
         };
-        if decision == AnyHit::Ignore {
+        protocol.take_pending();
+        if !protocol.decide(hit.t, hit.material, decision) {
             return Ok(Flow::Continue);
         }
-        self.tmax = hit.t;
+        self.tmax = protocol.tmax;
         self.hit = Some(candidate);
-        Ok(if self.any || decision == AnyHit::Terminate {
+        Ok(if self.any || protocol.terminated {
             Flow::Terminate
         } else {
             Flow::Continue

@@ -18,7 +18,7 @@ use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
 use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_MASK};
 use rtx_core::value::{self, Scalar, Value};
 pub use rtx_core::Scope;
-use rtx_core::{Flow, Trap};
+use rtx_core::{AnyHit, Candidacy, Flow, Trap};
 use rtx_ir::opcodes::exception_codes as codes;
 use rtx_ir::*;
 use value::*;
@@ -199,13 +199,6 @@ enum Role<'p, 'c> {
     Visit(&'p mut dyn FnMut(&mut Thread, u32) -> Result<Flow, Trap>),
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum AnyHitResult {
-    Accept,
-    Ignore,
-    Terminate,
-}
-
 /// The closest hit found so far.
 #[derive(Clone)]
 struct Hit {
@@ -230,18 +223,18 @@ pub struct Traversal<'a> {
 struct IsectState<'c> {
     tr_ray: Ray,
     candidate: Candidate<'c>,
-    pending_t: Option<f64>,
+    /// The protocol's state; its tmax is the traversal's, written back when a hit is kept.
+    protocol: Candidacy,
     pending_attrs: Vec<Option<Value>>,
     closest: &'c mut Option<Hit>,
     payload: &'c mut Value,
-    terminated: bool,
     world_tmax: &'c mut f64,
 }
 
 enum Exit {
     Return(Option<Value>),
     /// `terminate_ray` or `ignore_intersection` ended an any hit program.
-    AnyHit(AnyHitResult),
+    AnyHit(AnyHit),
 }
 
 impl<'a> Traversal<'a> {
@@ -260,11 +253,10 @@ impl<'a> Traversal<'a> {
         let mut st = IsectState {
             tr_ray: ray,
             candidate: c,
-            pending_t: None,
+            protocol: Candidacy::new(ray.tmin, self.world_ray.tmax),
             pending_attrs: vec![None; self.interp.module.attributes.len()],
             closest: &mut self.closest,
             payload: self.payload,
-            terminated: false,
             world_tmax: &mut self.world_ray.tmax,
         };
         let rcx = RayCx {
@@ -282,7 +274,7 @@ impl<'a> Traversal<'a> {
             &mut Role::Intersection(&mut st),
             &[],
         )?;
-        Ok(if st.terminated {
+        Ok(if st.protocol.terminated {
             Flow::Terminate
         } else {
             Flow::Continue
@@ -297,7 +289,8 @@ impl<'a> Traversal<'a> {
             Some(t) => transform_ray(&self.world_ray, t),
             None => self.world_ray,
         };
-        if !(hit.t >= ray.tmin && hit.t <= self.world_ray.tmax) {
+        let mut protocol = Candidacy::new(ray.tmin, self.world_ray.tmax);
+        if !protocol.potential(hit.t) {
             return Ok(Flow::Continue);
         }
         let mut pending_attrs = vec![None; self.interp.module.attributes.len()];
@@ -313,16 +306,15 @@ impl<'a> Traversal<'a> {
                 materials: hit.materials,
                 transform: hit.transform,
             },
-            pending_t: Some(hit.t),
+            protocol,
             pending_attrs,
             closest: &mut self.closest,
             payload: self.payload,
-            terminated: false,
             world_tmax: &mut self.world_ray.tmax,
         };
         self.interp
             .report(self.host, self.thread, &mut st, hit.material)?;
-        Ok(if st.terminated {
+        Ok(if st.protocol.terminated {
             Flow::Terminate
         } else {
             Flow::Continue
@@ -975,9 +967,7 @@ impl<'m> Interpreter<'m> {
                 let Role::Intersection(st) = role else {
                     unreachable!()
                 };
-                let ok = t >= st.tr_ray.tmin && t <= *st.world_tmax;
-                st.pending_t = if ok { Some(t) } else { None };
-                Value::S(Scalar::Pred(ok))
+                Value::S(Scalar::Pred(st.protocol.potential(t)))
             }
             ReportIntersection => {
                 let material = val(0).as_u32();
@@ -985,15 +975,15 @@ impl<'m> Interpreter<'m> {
                     unreachable!()
                 };
                 let accepted = self.report(host, thread, st, material)?;
-                let stop = st.terminated;
+                let stop = st.protocol.terminated;
                 if stop {
                     // terminate_ray unwinds the intersection program too.
                     return Ok(Step::Exit(Exit::Return(None)));
                 }
                 Value::S(Scalar::Pred(accepted))
             }
-            IgnoreIntersection => return Ok(Step::Exit(Exit::AnyHit(AnyHitResult::Ignore))),
-            TerminateRay => return Ok(Step::Exit(Exit::AnyHit(AnyHitResult::Terminate))),
+            IgnoreIntersection => return Ok(Step::Exit(Exit::AnyHit(AnyHit::Ignore))),
+            TerminateRay => return Ok(Step::Exit(Exit::AnyHit(AnyHit::Terminate))),
             Throw => {
                 let code = val(0).as_u32();
                 if code < codes::USER_EXCEPTION_BASE {
@@ -1089,7 +1079,7 @@ impl<'m> Interpreter<'m> {
         st: &mut IsectState,
         material: u32,
     ) -> Result<bool, Trap> {
-        let Some(t) = st.pending_t.take() else {
+        let Some(t) = st.protocol.take_pending() else {
             return Ok(false);
         };
         let Some(binding) = st.candidate.materials.get(material as usize).copied() else {
@@ -1098,7 +1088,7 @@ impl<'m> Interpreter<'m> {
                 detail: [material, st.candidate.primitive, 0],
             });
         };
-        let mut result = AnyHitResult::Accept;
+        let mut result = AnyHit::Accept;
         if let Some(ah) = binding.any_hit {
             let mut r = st.tr_ray;
             r.tmax = *st.world_tmax;
@@ -1127,7 +1117,7 @@ impl<'m> Interpreter<'m> {
                 Exit::Return(_) => {}
             }
         }
-        if result == AnyHitResult::Ignore {
+        if !st.protocol.decide(t, material, result) {
             return Ok(false);
         }
         *st.closest = Some(Hit {
@@ -1138,10 +1128,7 @@ impl<'m> Interpreter<'m> {
             attrs: st.pending_attrs.clone(),
             transform: st.candidate.transform,
         });
-        *st.world_tmax = t;
-        if result == AnyHitResult::Terminate {
-            st.terminated = true;
-        }
+        *st.world_tmax = st.protocol.tmax;
         Ok(true)
     }
 

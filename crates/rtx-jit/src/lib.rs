@@ -189,13 +189,9 @@ struct IsectCx {
     instance: [rtx_host::InstanceHandle; LANES],
     primitive: [u32; LANES],
     transform: [Option<rtx_host::Transform>; LANES],
-    /// The closest distance accepted so far (shrinks as reports are accepted).
-    tmax: [f64; LANES],
-    /// What `potential_intersection` opened and no report has consumed yet.
-    pending: [Option<f64>; LANES],
-    /// The last accepted report: distance and material slot.
-    accepted: [Option<(f64, u32)>; LANES],
-    terminated: u32,
+    /// Each lane's protocol state (the candidate's interval, the open distance, the last
+    /// accepted report and whether it terminated), the interpreter's rule.
+    protocol: [rtx_core::Candidacy; LANES],
     ray_type: u32,
     payload: *mut u8,
     /// The pending attribute slabs (the intersection program's `env.attrs`) and the

@@ -337,9 +337,7 @@ pub(crate) extern "C" fn host_potential(
         }
         // SAFETY: the JIT wrote one slab of distances and reads one slab of answers.
         let t = f32::from_bits(unsafe { *t.add(lane) }) as f64;
-        let tmin = ix.rays[lane].map_or(0.0, |r| r.tmin);
-        let ok = t >= tmin && t <= ix.tmax[lane];
-        ix.pending[lane] = ok.then_some(t);
+        let ok = ix.protocol[lane].potential(t);
         // SAFETY: as above: `lane` < LANES, inside the answer slab.
         unsafe { *out.add(lane) = if ok { u32::MAX } else { 0 } };
     }
@@ -371,7 +369,7 @@ pub(crate) extern "C" fn host_report(
         }
         // SAFETY: one slab of material slots in, one slab of answers out.
         unsafe { *out.add(lane) = 0 };
-        let Some(t) = ix.pending[lane].take() else {
+        let Some(t) = ix.protocol[lane].take_pending() else {
             continue;
         };
         let (Some(ray), slot) = (ix.rays[lane], unsafe { *slots.add(lane) }) else {
@@ -397,7 +395,7 @@ pub(crate) extern "C" fn host_report(
             &cand,
             &ray,
             ix.transform[lane].as_ref(),
-            ix.tmax[lane],
+            ix.protocol[lane].tmax,
             Some(&pending),
             ix.payload,
             ix.ray_type,
@@ -410,18 +408,15 @@ pub(crate) extern "C" fn host_report(
                 continue;
             }
         };
-        if decision == rtx_host::AnyHit::Ignore {
+        if !ix.protocol[lane].decide(t, slot, decision) {
             continue;
         }
-        ix.accepted[lane] = Some((t, slot));
-        ix.tmax[lane] = t;
         for w in 0..words {
             ix.committed[w * LANES + lane] = pending[w * LANES + lane];
         }
         // SAFETY: as above: one slab of answers, `lane` < LANES.
         unsafe { *out.add(lane) = u32::MAX };
-        if decision == rtx_host::AnyHit::Terminate {
-            ix.terminated |= 1 << lane;
+        if ix.protocol[lane].terminated {
             stopped |= 1 << lane;
         }
     }
@@ -505,10 +500,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             instance: [c.instance; LANES],
             primitive: [c.primitive; LANES],
             transform: [c.transform; LANES],
-            tmax: [tmax; LANES],
-            pending: [None; LANES],
-            accepted: [None; LANES],
-            terminated: 0,
+            protocol: [rtx_core::Candidacy::new(c.ray.tmin, tmax); LANES],
             ray_type: self.ray_type,
             payload: self.payload,
             pending_attrs: std::ptr::null(),
@@ -548,12 +540,12 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             self.fault = Some(f);
             return Ok(stop);
         }
-        if ix.accepted[lane].is_some() {
+        if ix.protocol[lane].accepted.is_some() {
             self.transform = c.transform;
         }
         Ok(rtx_host::Reported {
-            hit: ix.accepted[lane],
-            terminate: ix.terminated & (1 << lane) != 0,
+            hit: ix.protocol[lane].accepted,
+            terminate: ix.protocol[lane].terminated,
         })
     }
 
