@@ -7,6 +7,7 @@
 //!   interpreter.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use rtx_interp::Launch;
 use std::path::Path;
 
 fn examples(p: &str) -> std::path::PathBuf {

@@ -2,6 +2,7 @@
 //! hand-written renderer of the same rays, and the query program against fixed-function
 //! queries.
 
+use rtx_interp::Launch;
 mod shared;
 
 use std::path::{Path, PathBuf};

@@ -4,11 +4,13 @@
 //! executor applies (`limits`), and what specialisation may assume about a scene (`facts`). No executor, host or scene lives here, so the host, the
 //! interpreter, the JIT and the passes can all depend on it.
 
+pub mod config;
 pub mod eval;
 pub mod facts;
 pub mod geom;
 pub mod limits;
 pub mod protocol;
+pub mod traversal;
 pub mod value;
 
 pub use eval::{eval_pure, is_pure, value_has_type};

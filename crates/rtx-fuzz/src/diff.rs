@@ -6,6 +6,7 @@
 
 use crate::gen::{Generated, OUT_WORDS};
 use rtx_host::*;
+use rtx_interp::Launch;
 use rtx_ir::{ScalarType, Type};
 
 fn u32s() -> Type {

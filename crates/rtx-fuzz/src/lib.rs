@@ -17,6 +17,7 @@
 pub mod diff;
 pub mod gen;
 
+use rtx_interp::Launch;
 use std::path::{Path, PathBuf};
 
 /// A fuzz target: `Ok` when the input was handled correctly (a clear error included).

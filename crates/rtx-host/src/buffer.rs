@@ -201,9 +201,25 @@ impl Buffer {
         Ok(())
     }
 
-    pub(crate) fn load(&self, i: usize, structs: &[StructDecl]) -> Value {
+    /// Element `i` (an offset from [`Buffer::offset`]).
+    pub fn load(&self, i: usize, structs: &[StructDecl]) -> Value {
         let d = self.map();
         decode(&d[i * self.elem_size..], self.elem, structs)
+    }
+    /// Replaces element `i` with `f` of it under one write lock (so atomics are atomic);
+    /// returns the old value.
+    pub fn update(
+        &self,
+        i: usize,
+        structs: &[StructDecl],
+        f: &mut dyn FnMut(&Value) -> Value,
+    ) -> Value {
+        let mut d = self.map_mut();
+        let at = i * self.elem_size;
+        let old = decode(&d[at..], self.elem, structs);
+        let new = f(&old);
+        encode(&new, self.elem, structs, &mut d[at..]);
+        old
     }
     pub(crate) fn store(&self, i: usize, v: &Value, structs: &[StructDecl]) {
         let mut d = self.map_mut();

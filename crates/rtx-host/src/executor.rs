@@ -1,18 +1,12 @@
 //! One interface for every executor: the host prepares a launch (specialises the programs,
 //! plans and checks it, builds the structures) and an [`Executor`] runs a range of its
-//! launch indices. The interpreter ([`Interp`]) and the JIT implement it; a launch split
-//! across threads or machines is a set of ranges.
+//! launch indices. The interpreter (`rtx_interp::Interp`) and the JIT (`rtx_jit::Jit`)
+//! implement it; a launch split across threads or machines is a set of ranges.
 
 use crate::context::Context;
 use crate::launch::{launch_grid, LaunchStats, MAX_DEPTH};
 use crate::plan::{LaunchPlan, Place};
-use crate::traverse::SceneHost;
 use crate::HostError;
-use rayon::prelude::*;
-use rtx_core::Trap;
-use rtx_interp::{Interpreter, LaunchOutcome};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// A box of launch indices inside a launch's grid: `offset` is its first index, `size` its
@@ -146,7 +140,7 @@ impl Context {
         range.check(grid)?;
         self.specialise()?;
         let plan = self.plan(Some(entry))?;
-        let builds = self.build_on(executor, Some(&plan))?;
+        let builds = self.build_on(Some(executor), Some(&plan))?;
         let start = Instant::now();
         let counts = executor.run(self, &plan, entry, grid, range, progress)?;
         Ok(LaunchStats {
@@ -156,120 +150,5 @@ impl Context {
             time: start.elapsed(),
             builds,
         })
-    }
-
-    /// [`Context::launch_on`] the interpreter over the whole grid.
-    pub fn launch(&mut self, entry: usize, dims: &[u32]) -> Result<LaunchStats, HostError> {
-        self.launch_on(&Interp, entry, dims, None, &|_, _| {})
-    }
-
-    /// As [`Context::launch`], calling `progress(done, total)` as tiles finish.
-    pub fn launch_with_progress(
-        &mut self,
-        entry: usize,
-        dims: &[u32],
-        progress: &(dyn Fn(u64, u64) + Sync),
-    ) -> Result<LaunchStats, HostError> {
-        self.launch_on(&Interp, entry, dims, None, progress)
-    }
-}
-
-/// The reference interpreter as an executor: one launch index at a time, in parallel tiles
-/// of `LaunchConfig::tile` indices.
-pub struct Interp;
-
-impl Executor for Interp {
-    fn name(&self) -> &str {
-        "interpreter"
-    }
-
-    fn run(
-        &self,
-        ctx: &Context,
-        plan: &LaunchPlan,
-        entry: usize,
-        grid: [u32; 3],
-        range: LaunchRange,
-        progress: &(dyn Fn(u64, u64) + Sync),
-    ) -> Result<RunCounts, HostError> {
-        let e = ctx.entries[entry];
-        let host = SceneHost::new(ctx, &plan.tables);
-        let module = ctx.module.clone();
-        let interp = Interpreter::new(&module, ctx.config.interp.clone());
-        let [tw, th] = ctx.config.tile.map(|t| t.max(1));
-        let (o, s) = (range.offset, range.size);
-        let mut tiles = Vec::new();
-        for z in o[2]..o[2] + s[2] {
-            for y in (o[1]..o[1] + s[1]).step_by(th as usize) {
-                for x in (o[0]..o[0] + s[0]).step_by(tw as usize) {
-                    tiles.push([x, y, z]);
-                }
-            }
-        }
-        let total = range.len();
-        let done = AtomicU64::new(0);
-        let exceptions = AtomicU64::new(0);
-        let abort = AtomicBool::new(false);
-        // The first error in launch order, so that the message is the same on every run.
-        let first_error: Mutex<Option<(u64, [u32; 3], Trap)>> = Mutex::new(None);
-        let run_tile = |t: &[u32; 3]| {
-            if abort.load(Ordering::Relaxed) {
-                return;
-            }
-            let mut n = 0u64;
-            for y in t[1]..(t[1] + th).min(o[1] + s[1]) {
-                for x in t[0]..(t[0] + tw).min(o[0] + s[0]) {
-                    let idx = [x, y, t[2]];
-                    n += 1;
-                    match interp.launch_index(&host, e.raygen, e.exception, idx, grid) {
-                        Ok(LaunchOutcome::Completed) => {}
-                        Ok(LaunchOutcome::Exception { .. }) => {
-                            exceptions.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(trap) => {
-                            let linear = linear_index(idx, grid);
-                            let mut fe = first_error.lock().unwrap_or_else(|p| p.into_inner());
-                            if fe.as_ref().is_none_or(|(i, _, _)| linear < *i) {
-                                *fe = Some((linear, idx, trap));
-                            }
-                            abort.store(true, Ordering::Relaxed);
-                            return;
-                        }
-                    }
-                }
-            }
-            let d = done.fetch_add(n, Ordering::Relaxed) + n;
-            progress(d, total);
-        };
-        ctx.in_pool(|| tiles.par_iter().for_each(run_tile))?;
-        if let Some((_, [x, y, z], trap)) =
-            first_error.into_inner().unwrap_or_else(|p| p.into_inner())
-        {
-            return Err(HostError::new(format!(
-                "launch index ({x}, {y}, {z}): {trap}"
-            )));
-        }
-        Ok(RunCounts {
-            exceptions: exceptions.into_inner(),
-            rays: host.rays.load(Ordering::Relaxed),
-        })
-    }
-
-    fn bounds(
-        &self,
-        ctx: &Context,
-        plan: &LaunchPlan,
-        place: &Place,
-        primitives: u32,
-    ) -> Result<Vec<ReportedBox>, (u32, String)> {
-        let host = SceneHost::new(ctx, &plan.tables);
-        let interp = Interpreter::new(&ctx.module, ctx.config.interp.clone());
-        (0..primitives)
-            .map(|p| {
-                interp
-                    .bounds(&host, place.program, &place.scope, p)
-                    .map_err(|t| (p, t.to_string()))
-            })
-            .collect()
     }
 }

@@ -4,8 +4,7 @@ use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
 use crate::executor::Executor;
 use crate::plan::{LaunchPlan, Place};
-use crate::scope::Tables;
-use crate::traverse::{walk, QueryHit, QueryHooks, QueryVisitor, SceneHost};
+use crate::traverse::{QueryHit, QueryHooks, QueryVisitor, WalkCx};
 use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
@@ -60,7 +59,7 @@ pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<&mut dyn QueryHooks
 #[derive(Clone)]
 pub struct LaunchConfig {
     /// Fuel, recursion limit, printf filter, whether exceptions run the exception program.
-    pub interp: rtx_interp::Config,
+    pub interp: rtx_core::config::Config,
     /// Worker threads; `None` uses rayon's global pool (one per core).
     pub threads: Option<usize>,
     /// Tile size in launch indices (x, y); tiles are the unit of parallel work.
@@ -74,8 +73,8 @@ pub struct LaunchConfig {
 impl Default for LaunchConfig {
     fn default() -> LaunchConfig {
         LaunchConfig {
-            interp: rtx_interp::Config {
-                printf: rtx_interp::PrintFilter::Off,
+            interp: rtx_core::config::Config {
+                printf: rtx_core::config::PrintFilter::Off,
                 ..Default::default()
             },
             threads: None,
@@ -118,16 +117,26 @@ impl Context {
 
     /// Builds or refits every acceleration structure that needs it. Independent
     /// GeometryGroup structures build in parallel; Group structures follow, children first.
-    /// Bounds programs run on the interpreter; a launch runs them on its executor.
+    /// Programmable geometry needs an executor for its bounds programs: use
+    /// [`Context::build_with`] (a launch builds with its own executor).
     pub fn build(&mut self) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
-        self.build_on(&crate::Interp, None)
+        self.build_on(None, None)
     }
 
-    /// [`Context::build`] with the bounds programs run by `exec`, at the places of `plan`
-    /// (without one, the bindings are read unchecked).
-    pub(crate) fn build_on(
+    /// [`Context::build`] with the bounds programs run by `exec` (the bindings they read are
+    /// not checked first; a launch checks them).
+    pub fn build_with(
         &mut self,
         exec: &dyn Executor,
+    ) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
+        self.build_on(Some(exec), None)
+    }
+
+    /// The build, with the bounds programs run by `exec` at the places of `plan` (without
+    /// one, the bindings are read unchecked).
+    pub(crate) fn build_on(
+        &mut self,
+        exec: Option<&dyn Executor>,
         plan: Option<&LaunchPlan>,
     ) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
         let order = self.post_order()?;
@@ -372,8 +381,7 @@ impl Context {
         ray: &Ray,
         any: bool,
     ) -> Result<Option<QueryHit>, HostError> {
-        let tables = Tables::new(self);
-        let host = SceneHost::new(self, &tables);
+        let host = WalkCx::new(self);
         self.query_with(&host, root, ray, any)
     }
 
@@ -381,8 +389,7 @@ impl Context {
     /// compiled backend's trace calls use. `any` stops at the first accepted hit; hooks,
     /// when given, decide each candidate as any hit and intersection programs would.
     pub fn with_queries<R>(&self, f: impl FnOnce(&Queries) -> R) -> R {
-        let tables = Tables::new(self);
-        let host = SceneHost::new(self, &tables);
+        let host = WalkCx::new(self);
         let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
             self.query_filtered(&host, root, ray, any, hooks)
         };
@@ -396,8 +403,7 @@ impl Context {
         rays: &[Ray],
         any: bool,
     ) -> Result<Vec<Option<QueryHit>>, HostError> {
-        let tables = Tables::new(self);
-        let host = SceneHost::new(self, &tables);
+        let host = WalkCx::new(self);
         self.in_pool(|| {
             rays.par_iter()
                 .map(|r| self.query_with(&host, root, r, any))
@@ -407,7 +413,7 @@ impl Context {
 
     fn query_with(
         &self,
-        host: &SceneHost,
+        host: &WalkCx,
         root: NodeHandle,
         ray: &Ray,
         any: bool,
@@ -417,7 +423,7 @@ impl Context {
 
     fn query_filtered(
         &self,
-        host: &SceneHost,
+        host: &WalkCx,
         root: NodeHandle,
         ray: &Ray,
         any: bool,
@@ -430,7 +436,8 @@ impl Context {
             hit: None,
             hooks,
         };
-        walk(host, &mut v, root.0, ray, None).map_err(|t| HostError::new(t.to_string()))?;
+        host.walk(&mut v, root.0, ray)
+            .map_err(|t| HostError::new(t.to_string()))?;
         Ok(v.hit)
     }
 }
@@ -439,7 +446,7 @@ impl Context {
 /// program's boxes for programmable geometry.
 fn geometry_group_boxes(
     ctx: &Context,
-    exec: &dyn Executor,
+    exec: Option<&dyn Executor>,
     plan: &LaunchPlan,
     node: NodeHandle,
 ) -> Result<PrimBoxes, HostError> {
@@ -465,6 +472,13 @@ fn geometry_group_boxes(
             GeometryKind::Programmable {
                 primitives, bounds, ..
             } => {
+                let Some(exec) = exec else {
+                    return Err(HostError::new(format!(
+                        "{} is programmable geometry: its bounds program @{} needs an executor (build with Context::build_with, or launch)",
+                        ctx.describe(Object::Instance(*ih)),
+                        ctx.module().program(*bounds).name
+                    )));
+                };
                 let place = Place {
                     program: *bounds,
                     scope: Scope::intersection(ih.0, inst.geometry.0),

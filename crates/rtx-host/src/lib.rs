@@ -5,12 +5,13 @@
 //! program), a miss program per ray type, typed variables on every object, buffers, texture
 //! samplers, the node graph (Group, GeometryGroup, Transform, Selector over
 //! GeometryInstances of Geometry and Materials) and its acceleration structures.
-//! [`Context::launch`] validates variable bindings against the programs' declarations,
-//! builds what is dirty, and runs the launch grid in parallel tiles.
-//!
-//! [`Context::launch`] runs the reference interpreter ([`rtx_interp`]); `rtx-jit` runs the
-//! same launches compiled. The traversal, triangle test and variable resolution here are
-//! shared by both; values, rays and transforms come from `rtx-core`.
+//! [`Context::launch_on`] specialises the programs with the domain passes, plans the launch
+//! and checks every binding against the programs' declarations, builds what is dirty, and
+//! runs a range of the launch grid on an [`Executor`]: the reference interpreter
+//! (`rtx_interp::Interp`, which also gives `Context` a plain `launch`) or the JIT
+//! (`rtx_jit::Jit`). The traversal, triangle test, variable resolution and launch plan here
+//! serve both; values, rays, transforms and the intersection protocol come from `rtx-core`.
+//! This crate depends on no executor.
 
 pub mod accel;
 pub mod buffer;
@@ -27,7 +28,7 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use executor::{linear_index, Executor, Interp, LaunchRange, ReportedBox, RunCounts};
+pub use executor::{linear_index, Executor, LaunchRange, ReportedBox, RunCounts};
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
@@ -36,7 +37,7 @@ pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBi
 pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
-    Reported, SelectorCandidate, TriangleAttributes, VisitChild,
+    Reported, SelectorCandidate, TriangleAttributes, VisitChild, Visitor, WalkCx,
 };
 
 /// An error from the host API or a launch. The message names the objects involved.

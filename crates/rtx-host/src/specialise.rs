@@ -120,7 +120,7 @@ impl Context {
         let key = Key {
             config: self.config.passes.clone(),
             facts,
-            printf: self.config.interp.printf != rtx_interp::PrintFilter::Off,
+            printf: self.config.interp.printf != rtx_core::config::PrintFilter::Off,
             exceptions: self.config.interp.exceptions,
         };
         if self.specialised.as_ref().is_some_and(|s| s.key == key) {

@@ -1,32 +1,31 @@
-//! The scene as the interpreter sees it: variable lookups through the scope tables, buffer
-//! and texture access, and traversal of the node graph with its transform stack.
+//! Traversal of the node graph with its transform stack, ray masks and selectors.
 //!
-//! One walk serves two visitors: the interpreter's (which runs intersection, any hit and
-//! visit programs) and the fixed-function query used by tests and batch ray queries.
+//! One walk serves every visitor: the interpreter's (in `rtx-interp`, which runs
+//! intersection, any hit and visit programs) and the query visitor of fixed-function and
+//! compiled traces (whose hooks run a compiled backend's programs).
 
 use crate::context::*;
-use crate::scope::{Slot, Tables};
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay};
+use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
-use rtx_interp::{Candidate, FixedHit, Host, MaterialBinding, Traversal};
-use rtx_ir::{AttrId, BufferId, ProgId, ScalarType, TextureId, VarId};
-use std::sync::atomic::{AtomicU64, Ordering};
+use rtx_ir::{AttrId, ProgId, ScalarType};
 
-pub(crate) struct SceneHost<'a> {
+/// What a walk of the node graph needs besides the graph: the programs of each material slot
+/// per instance and ray type, and where the module wants the built-in triangle attributes.
+/// Made once per launch (or batch of queries); every visitor walks through one.
+pub struct WalkCx<'a> {
     pub ctx: &'a Context,
-    pub tables: &'a Tables,
     /// Material bindings per instance, per ray type.
-    pub bindings: Vec<Vec<Vec<MaterialBinding>>>,
-    pub barycentrics: Option<AttrId>,
-    pub normal: Option<AttrId>,
-    pub shading_normal: Option<AttrId>,
-    pub uv: Option<AttrId>,
-    pub rays: AtomicU64,
+    bindings: Vec<Vec<Vec<MaterialBinding>>>,
+    barycentrics: Option<AttrId>,
+    normal: Option<AttrId>,
+    shading_normal: Option<AttrId>,
+    uv: Option<AttrId>,
 }
 
-impl<'a> SceneHost<'a> {
-    pub(crate) fn new(ctx: &'a Context, tables: &'a Tables) -> SceneHost<'a> {
+impl<'a> WalkCx<'a> {
+    pub fn new(ctx: &'a Context) -> WalkCx<'a> {
         let m = ctx.module();
         let bindings = ctx
             .instances
@@ -49,42 +48,19 @@ impl<'a> SceneHost<'a> {
                     .collect()
             })
             .collect();
-        SceneHost {
+        WalkCx {
             ctx,
-            tables,
             bindings,
             barycentrics: m.find_attr("triangle_barycentrics"),
             normal: m.find_attr("triangle_normal"),
             shading_normal: m.find_attr("triangle_shading_normal"),
             uv: m.find_attr("triangle_uv"),
-            rays: AtomicU64::new(0),
         }
     }
 
-    fn binding(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        s: Slot,
-        name: &str,
-    ) -> Result<&Binding, String> {
-        self.tables
-            .lookup(program, scope, s)
-            .map(|(b, _)| b)
-            .ok_or_else(|| format!("`{name}` is not set in any scope this program searches"))
-    }
-
-    fn buffer_of(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        buf: BufferId,
-    ) -> Result<&crate::Buffer, String> {
-        let name = &self.ctx.module().buffers[buf.index()].name;
-        match self.binding(program, scope, Slot::Buffer(buf.index()), name)? {
-            Binding::Buffer(h) => Ok(&self.ctx.buffers[h.index()]),
-            _ => Err(format!("`{name}` is not bound to a buffer")),
-        }
+    /// Walks the graph under `node` for `world_ray`, reporting to `v`.
+    pub fn walk(&self, v: &mut dyn Visitor, node: u32, world_ray: &Ray) -> Result<Flow, Trap> {
+        walk(self, v, node, world_ray, None)
     }
 }
 
@@ -106,110 +82,9 @@ fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
     }
 }
 
-impl Host for SceneHost<'_> {
-    fn variable(&self, program: ProgId, scope: &Scope, var: VarId) -> Result<Value, String> {
-        self.variable_in(program, scope, var, rtx_ir::ScopeSet::ALL)
-    }
-    fn variable_in(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        var: VarId,
-        scopes: rtx_ir::ScopeSet,
-    ) -> Result<Value, String> {
-        let name = &self.ctx.module().variables[var.index()].name;
-        match self
-            .tables
-            .lookup_in(program, scope, Slot::Var(var.index()), scopes)
-        {
-            Some((Binding::Value(v), _)) => Ok(v.clone()),
-            Some(_) => Err(format!(
-                "`{name}` is bound to a buffer or texture, not a value"
-            )),
-            None if scopes.0 == 63 => Err(format!(
-                "`{name}` is not set in any scope this program searches"
-            )),
-            None => Err(format!(
-                "`{name}` is not set in the scopes {} (ld.scoped)",
-                scopes.name()
-            )),
-        }
-    }
-    fn buffer_size(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        buf: BufferId,
-    ) -> Result<[u32; 3], String> {
-        Ok(self.buffer_of(program, scope, buf)?.size)
-    }
-    fn buffer_load(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        buf: BufferId,
-        index: [u32; 3],
-    ) -> Result<Value, String> {
-        let b = self.buffer_of(program, scope, buf)?;
-        let off = b.offset(index).ok_or("index out of range")?;
-        Ok(b.load(off, &self.ctx.module().structs))
-    }
-    fn buffer_update(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        buf: BufferId,
-        index: [u32; 3],
-        f: &mut dyn FnMut(&Value) -> Value,
-    ) -> Result<Value, String> {
-        let b = self.buffer_of(program, scope, buf)?;
-        let off = b.offset(index).ok_or("index out of range")?;
-        let structs = &self.ctx.module().structs;
-        // One write lock around read-modify-write makes atomics atomic.
-        let mut d = b.map_mut();
-        let at = off * b.elem_size;
-        let old = crate::buffer::decode(&d[at..], b.elem, structs);
-        let new = f(&old);
-        crate::buffer::encode(&new, b.elem, structs, &mut d[at..]);
-        Ok(old)
-    }
-    fn texture(
-        &self,
-        program: ProgId,
-        scope: &Scope,
-        tex: TextureId,
-        coord: [f32; 3],
-    ) -> Result<Value, String> {
-        let name = &self.ctx.module().textures[tex.index()].name;
-        match self.binding(program, scope, Slot::Texture(tex.index()), name)? {
-            Binding::Texture(h) => {
-                let s = &self.ctx.textures[h.index()];
-                Ok(crate::buffer::sample(
-                    s,
-                    &self.ctx.buffers[s.buffer.index()],
-                    coord,
-                ))
-            }
-            _ => Err(format!("`{name}` is not bound to a texture")),
-        }
-    }
-    fn traverse(&self, node: u32, ray: &Ray, tr: &mut Traversal) -> Result<Flow, Trap> {
-        self.rays.fetch_add(1, Ordering::Relaxed);
-        walk(self, &mut InterpVisitor { tr }, node, ray, None)
-    }
-    fn miss_program(&self, ray_type: u32) -> Option<ProgId> {
-        self.ctx.miss.get(ray_type as usize).copied().flatten()
-    }
-    fn print(&self, line: &str) {
-        match &self.ctx.config.print {
-            Some(f) => f(line),
-            None => println!("{line}"),
-        }
-    }
-}
-
-/// What a walk reports to.
-pub(crate) trait Visitor {
+/// What a walk reports to: the interpreter's visitor runs the programs, the query's answers
+/// fixed-function queries (with hooks for a compiled backend's programs).
+pub trait Visitor {
     fn tmax(&self) -> f64;
     fn triangle(
         &mut self,
@@ -226,34 +101,6 @@ pub(crate) trait Visitor {
         children: usize,
         child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
     ) -> Result<Flow, Trap>;
-}
-
-struct InterpVisitor<'t, 'a> {
-    tr: &'t mut Traversal<'a>,
-}
-
-impl Visitor for InterpVisitor<'_, '_> {
-    fn tmax(&self) -> f64 {
-        self.tr.tmax()
-    }
-    fn triangle(&mut self, hit: FixedHit, _: InstanceHandle, _: [f32; 2]) -> Result<Flow, Trap> {
-        self.tr.fixed_function_hit(hit)
-    }
-    fn programmable(&mut self, c: Candidate, _: &str) -> Result<Flow, Trap> {
-        self.tr.candidate(c)
-    }
-    fn selector(
-        &mut self,
-        visit: ProgId,
-        scope: Scope,
-        xf: Option<Transform>,
-        _children: usize,
-        child: &mut dyn FnMut(&mut dyn Visitor, u32) -> Result<Flow, Trap>,
-    ) -> Result<Flow, Trap> {
-        self.tr.visit(visit, scope, xf, &mut |sub, i| {
-            child(&mut InterpVisitor { tr: sub }, i)
-        })
-    }
 }
 
 /// The closest (or any) hit of a query: a built-in triangle, or a primitive of programmable
@@ -484,8 +331,8 @@ fn tmax_of(v: &dyn Visitor) -> f64 {
 }
 
 /// Walks the graph under `node` for `world_ray`, with the transform stack's product `xf`.
-pub(crate) fn walk(
-    host: &SceneHost,
+fn walk(
+    host: &WalkCx,
     v: &mut dyn Visitor,
     node: u32,
     world_ray: &Ray,

@@ -2,6 +2,7 @@
 //! transforms, selectors, refits, and errors before a launch.
 
 use rtx_host::*;
+use rtx_interp::Launch;
 use rtx_ir::{ScalarType, Type};
 
 fn context() -> Context {

@@ -2,6 +2,7 @@
 //! transform hierarchies.
 
 use rtx_host::*;
+use rtx_interp::Launch;
 use rtx_ir::{ScalarType, Type};
 
 fn u(x: u32) -> Value {

@@ -10,53 +10,22 @@
 //! buffers and textures, and enumerates candidate primitives for a ray. The intersection
 //! protocol itself lives here so that every host gets the same semantics.
 
+pub mod scene;
 pub mod testing;
 
+pub use rtx_core::config::{Config, PrintFilter};
 use rtx_core::eval::{eval_pure, is_pure, value_has_type};
 use rtx_core::geom::{apply_f32, apply_f64, transpose_linear};
 use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
 use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_MASK};
+pub use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::value::{self, Scalar, Value};
 pub use rtx_core::Scope;
 use rtx_core::{AnyHit, Candidacy, Flow, Trap};
 use rtx_ir::opcodes::exception_codes as codes;
 use rtx_ir::*;
+pub use scene::{Interp, Launch, SceneHost};
 use value::*;
-
-/// Programs of one material slot, for the ray type being traced.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MaterialBinding {
-    /// The host's id of the material, for its variable scope.
-    pub material: u32,
-    pub closest_hit: Option<ProgId>,
-    pub any_hit: Option<ProgId>,
-}
-
-/// A primitive the traversal found worth testing.
-#[derive(Clone, Copy, Debug)]
-pub struct Candidate<'a> {
-    pub intersection: ProgId,
-    pub primitive: u32,
-    /// The geometry instance and geometry (the material is chosen by the report).
-    pub scope: Scope,
-    pub materials: &'a [MaterialBinding],
-    /// The transform stack's product at this primitive, if any transform lies above it.
-    pub transform: Option<Transform>,
-}
-
-/// A hit computed by the host's fixed-function code (a built-in triangle).
-#[derive(Clone, Copy, Debug)]
-pub struct FixedHit<'a> {
-    pub t: f64,
-    pub primitive: u32,
-    pub scope: Scope,
-    pub materials: &'a [MaterialBinding],
-    pub transform: Option<Transform>,
-    /// The material slot reported.
-    pub material: u32,
-    /// Attributes the hit writes (the others stay unset).
-    pub attributes: &'a [(AttrId, Value)],
-}
 
 /// What the interpreter needs from the world. Methods take `&self` so that one host can
 /// serve a traversal that re-enters the interpreter, and many threads at once.
@@ -115,40 +84,6 @@ pub trait Host {
     fn miss_program(&self, ray_type: u32) -> Option<ProgId>;
     /// Receives a `printf` line.
     fn print(&self, line: &str);
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PrintFilter {
-    Off,
-    All,
-    /// Only the launch index given.
-    Index([u32; 3]),
-}
-
-#[derive(Clone, Debug)]
-pub struct Config {
-    /// Instructions one launch index may execute, all programs together.
-    pub fuel: u64,
-    /// Nested `trace` and `call` depth allowed before STACK_OVERFLOW.
-    pub max_depth: u32,
-    pub printf: PrintFilter,
-    /// Whether exceptions run the exception program (when off, they end the launch index quietly).
-    pub exceptions: bool,
-    /// The longest a launch may run, from the executor's start, all launch indices
-    /// together; past it the launch stops with [`Trap::TimeLimit`]. `None`: no limit but fuel.
-    pub time_limit: Option<std::time::Duration>,
-}
-
-impl Default for Config {
-    fn default() -> Config {
-        Config {
-            fuel: 10_000_000,
-            max_depth: 31,
-            printf: PrintFilter::All,
-            exceptions: true,
-            time_limit: None,
-        }
-    }
 }
 
 /// What one launch index did.

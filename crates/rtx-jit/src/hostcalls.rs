@@ -313,8 +313,8 @@ pub(crate) extern "C" fn host_printf(
     args: *const u32,
     _: *mut u32,
 ) -> u32 {
+    use rtx_core::config::PrintFilter;
     use rtx_core::Scalar;
-    use rtx_interp::PrintFilter;
     // SAFETY: the env and host context outlive the call.
     let env_ref = unsafe { &*env };
     let hc = unsafe { &*env_ref.host };

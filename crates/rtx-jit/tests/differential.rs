@@ -2,6 +2,7 @@
 //! `rtx_jit::launch` must leave every buffer bit-identical.
 
 use rtx_host::*;
+use rtx_interp::{Interp, Launch};
 use rtx_ir::{ScalarType, Type};
 
 fn f4() -> Type {

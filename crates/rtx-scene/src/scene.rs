@@ -1338,7 +1338,7 @@ impl Scene {
                     )
                     .map_err(|e| e.to_string())?;
             }
-            let exec = o.executor.unwrap_or(&rtx_host::Interp);
+            let exec = o.executor.unwrap_or(&rtx_interp::Interp);
             let st = self
                 .ctx
                 .launch_on(exec, o.entry, &[w, h], None, o.progress)

@@ -142,7 +142,7 @@ fn figure4_in_uneven_tiles_matches_the_whole_launch() {
     let want = scene.ctx.buffer(out).map().clone();
     let cache = rtx_jit::Cache::new();
     let jit = rtx_jit::Jit::new(&cache, Default::default());
-    let executors: [&dyn rtx_host::Executor; 2] = [&rtx_host::Interp, &jit];
+    let executors: [&dyn rtx_host::Executor; 2] = [&rtx_interp::Interp, &jit];
     for exec in executors {
         scene.ctx.buffer(out).map_mut().fill(0);
         for (offset, tile) in [
@@ -192,7 +192,7 @@ fn bounds_programs_give_the_interpreters_boxes() {
             else {
                 panic!("a bounds program on triangles");
             };
-            let want = rtx_host::Interp
+            let want = rtx_interp::Interp
                 .bounds(&s.ctx, &plan, place, primitives)
                 .unwrap();
             let got = jit.bounds(&s.ctx, &plan, place, primitives).unwrap();
