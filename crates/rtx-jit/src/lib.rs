@@ -18,6 +18,7 @@
 
 mod bind;
 mod cache;
+mod calls;
 pub mod codegen;
 mod compile;
 mod hostcalls;
@@ -28,6 +29,7 @@ mod trace;
 use bind::*;
 use cache::*;
 pub use cache::{Cache, CompileEvent};
+use calls::*;
 use compile::*;
 pub use compile::{compile, compile_listing, compile_with};
 use hostcalls::*;

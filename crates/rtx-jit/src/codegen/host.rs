@@ -1,0 +1,253 @@
+//! The instructions lowered to host calls: buffer access, `trace`, atomics, textures, and
+//! the call mechanism they share (the mask in, the faulted lanes out).
+
+use super::*;
+
+impl Gen<'_, '_> {
+    /// `ld.buf` and `st.buf` through the host: the index (and value) go through the scratch
+    /// area; lanes whose index is out of range stop with BUFFER_INDEX_OUT_OF_RANGE.
+    pub(super) fn buffer(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Buffer(buf) = inst.args[0] else {
+            unreachable!()
+        };
+        let decl = &self.m.buffers[buf.index()];
+        let elem = components(self.m, decl.elem)
+            .filter(|c| !c.contains(&ScalarType::Pred))
+            .ok_or_else(|| {
+                format!(
+                    "buffers of {} are not handled by the JIT yet",
+                    self.m.type_name(decl.elem)
+                )
+            })?;
+        let index = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in index.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        let store = inst.opcode == Opcode::StBuf;
+        if store {
+            let v = self.operand(inst, 2)?;
+            for (k, c) in v.iter().enumerate() {
+                self.store_comp(scratch + (3 + k as u32) * SLAB, *c);
+            }
+        }
+        let f = if store {
+            self.imports.call(HostCall::StBuf)
+        } else {
+            self.imports.call(HostCall::LdBuf)
+        };
+        let fault = self.host_call(f, buf.index() as i64, 3);
+        self.retire(fault);
+        if !store {
+            let vals: Vec<Comp> = elem
+                .iter()
+                .enumerate()
+                .map(|(k, s)| self.load_comp(scratch + (3 + k as u32) * SLAB, *s))
+                .collect();
+            if let Some(d) = inst.dst {
+                self.write(d, vals);
+            }
+        }
+        Ok(())
+    }
+
+    /// `trace.f32`: the ray goes to the host in scratch slabs (node, origin, direction,
+    /// tmin, tmax), with a pointer to the payload register's slabs, which the hit or miss
+    /// program writes in place. Lanes whose trace raised an exception stop.
+    pub(super) fn trace(&mut self, inst: &Inst) -> Result<(), String> {
+        if inst.ty != Some(Type::Scalar(ScalarType::F32)) {
+            return Err("`trace.f64` is not handled by the JIT yet".into());
+        }
+        let Operand::RayType(rt) = inst.args[3] else {
+            unreachable!()
+        };
+        let Operand::Reg(payload) = inst.args[6] else {
+            unreachable!()
+        };
+        let scratch = self.l.scratch;
+        let mut slab = 0u32;
+        for i in [0usize, 1, 2, 4, 5] {
+            for c in self.operand(inst, i)? {
+                self.store_comp(scratch + slab * SLAB, c);
+                slab += 1;
+            }
+        }
+        let mask = self.mask_bits();
+        let rtc = self
+            .b
+            .ins()
+            .iconst(types::I32, self.m.ray_types[rt.index()].index as i64);
+        let args_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        // A payload without components is never read or written: any address will do.
+        let pay_off = self.l.regs[payload.index()]
+            .first()
+            .map(|c| c.0)
+            .unwrap_or(scratch);
+        let pay_ptr = self.b.ins().iadd_imm_s(self.frame, pay_off as i64);
+        if self.imports.scheduled {
+            // The lanes suspend: the host records each one's ray and payload, and the
+            // scheduler resumes it at the block after the trace once its hit or miss
+            // program has run.
+            let Some(resume) = self.resume else {
+                return Err(
+                    "a `trace` compiled for the scheduler must be followed by `bra` (continuation form)"
+                        .into(),
+                );
+            };
+            let site = self.sites.len() as i64;
+            self.sites.push(TraceSite {
+                resume,
+                payload_offset: pay_off,
+                payload_words: self.l.regs[payload.index()].len() as u32,
+            });
+            let code = self.b.ins().iconst(
+                types::I32,
+                (site << 16) | self.m.ray_types[rt.index()].index as i64,
+            );
+            self.b.ins().call(
+                self.imports.call(HostCall::Suspend),
+                &[self.env, code, mask, args_ptr, pay_ptr],
+            );
+            let all = self.mask_bits();
+            self.retire(all);
+            return Ok(());
+        }
+        let call = self.b.ins().call(
+            self.imports.call(HostCall::Trace),
+            &[self.env, rtc, mask, args_ptr, pay_ptr],
+        );
+        // The hit or miss program wrote the payload register's slabs in place.
+        self.cache[payload.index()] = None;
+        let fault = self.b.inst_results(call)[0];
+        self.retire(fault);
+        Ok(())
+    }
+
+    /// Atomics through the host, one lane at a time in lane order, under the buffer's
+    /// lock; the old values come back in scratch slab 5.
+    pub(super) fn atomic(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Buffer(buf) = inst.args[0] else {
+            unreachable!()
+        };
+        let op = match inst.opcode {
+            Opcode::AtomAdd => 0,
+            Opcode::AtomMin => 1,
+            Opcode::AtomMax => 2,
+            Opcode::AtomExch => 3,
+            _ => 4,
+        };
+        let index = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in index.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        let a = self.operand(inst, 2)?;
+        self.store_comp(scratch + 3 * SLAB, a[0]);
+        if inst.opcode == Opcode::AtomCas {
+            let c = self.operand(inst, 3)?;
+            self.store_comp(scratch + 4 * SLAB, c[0]);
+        }
+        let fault = self.host_call(
+            self.imports.call(HostCall::Atom),
+            (buf.index() as i64) | (op << 24),
+            3,
+        );
+        self.retire(fault);
+        if let Some(d) = inst.dst {
+            let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
+            let old = self.load_comp(scratch + 5 * SLAB, s);
+            self.write(d, vec![old]);
+        }
+        Ok(())
+    }
+
+    /// `tex` through the host's sampler; the texels come back in scratch slabs 3 to 6.
+    pub(super) fn texture(&mut self, inst: &Inst) -> Result<(), String> {
+        let Operand::Texture(t) = inst.args[0] else {
+            unreachable!()
+        };
+        let coord = self.operand(inst, 1)?;
+        let scratch = self.l.scratch;
+        for (k, c) in coord.iter().enumerate() {
+            self.store_comp(scratch + k as u32 * SLAB, *c);
+        }
+        self.host_call(self.imports.call(HostCall::Tex), t.index() as i64, 3);
+        let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as u32;
+        let vals: std::vec::Vec<Comp> = (0..n)
+            .map(|k| self.load_comp(scratch + (3 + k) * SLAB, ScalarType::F32))
+            .collect();
+        if let Some(d) = inst.dst {
+            self.write(d, vals);
+        }
+        Ok(())
+    }
+
+    /// Calls host function `f(env, code, mask, in, out)`, the signature every host call
+    /// shares, with `in` pointing at the first scratch slab (every call's arguments start
+    /// there) and `out` at scratch slab `out_slab`; returns its u32 result (for most calls,
+    /// the lanes that stopped).
+    pub(super) fn host_call(
+        &mut self,
+        f: cranelift_codegen::ir::FuncRef,
+        code: i64,
+        out_slab: u32,
+    ) -> Value {
+        let mask = self.mask_bits();
+        let code = self.b.ins().iconst(types::I32, code);
+        let scratch = self.l.scratch;
+        let a = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
+        let b = self
+            .b
+            .ins()
+            .iadd_imm_s(self.frame, (scratch + out_slab * SLAB) as i64);
+        let call = self.b.ins().call(f, &[self.env, code, mask, a, b]);
+        self.b.inst_results(call)[0]
+    }
+
+    /// The current mask as a lane bitmask (bit i = lane i active).
+    pub(super) fn mask_bits(&mut self) -> Value {
+        let mut acc = self.b.ins().iconst(types::I32, 0);
+        for h in 0..HALVES {
+            let bits = self.b.ins().vhigh_bits(types::I32, self.mask[h]);
+            let bits = self.b.ins().ishl_imm_s(bits, 4 * h as i64);
+            acc = self.b.ins().bor(acc, bits);
+        }
+        acc
+    }
+
+    /// Lanes set in `fault` stop: their PC becomes EXIT and they leave the mask.
+    pub(super) fn retire(&mut self, fault: Value) {
+        let pcs = self.l.pcs;
+        let exit = self.b.ins().iconst(types::I32, EXIT as i64);
+        let exit = self.b.ins().splat(types::I32X4, exit);
+        let fv = self.b.ins().splat(types::I32X4, fault);
+        for h in 0..HALVES {
+            let lanes: [i64; 4] = std::array::from_fn(|k| 1 << (4 * h + k));
+            let bits = {
+                let c = self.b.ins().iconst(types::I32, 0);
+                let mut v = self.b.ins().splat(types::I32X4, c);
+                for (k, b) in lanes.iter().enumerate() {
+                    let x = self.b.ins().iconst(types::I32, *b);
+                    v = self.b.ins().insertlane(v, x, k as u8);
+                }
+                v
+            };
+            let hit = self.b.ins().band(fv, bits);
+            let zero = self.b.ins().iconst(types::I32, 0);
+            let zero = self.b.ins().splat(types::I32X4, zero);
+            let faulted = self.b.ins().icmp(IntCC::NotEqual, hit, zero);
+            let old = self.b.ins().load(
+                types::I32X4,
+                self.flags,
+                self.frame,
+                (pcs + 16 * h as u32) as i32,
+            );
+            let new = self.b.ins().bitselect(faulted, exit, old);
+            self.b
+                .ins()
+                .store(self.flags, new, self.frame, (pcs + 16 * h as u32) as i32);
+            let keep = self.b.ins().bnot(faulted);
+            self.mask[h] = self.b.ins().band(self.mask[h], keep);
+        }
+    }
+}

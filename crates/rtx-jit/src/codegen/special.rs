@@ -1,0 +1,169 @@
+//! Special registers (`sreg`) and `xform`: values the program reads from its environment
+//! rather than from its registers.
+
+use super::*;
+
+impl Gen<'_, '_> {
+    /// `sreg`: the launch index and size, the ray, the hit, the ray type, the exception.
+    pub(super) fn sreg(&mut self, inst: &Inst) -> Result<Vec<Comp>, String> {
+        let unsupported = || format!("`{}` is not handled by the JIT yet", inst.opcode.keyword());
+        let elem = inst.ty.and_then(|t| t.elem());
+        Ok({
+            let Operand::Semantic(s) = inst.args[0] else {
+                return Err(unsupported());
+            };
+            let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
+            match s {
+                Semantic::LaunchIndex => {
+                    let base =
+                        self.b
+                            .ins()
+                            .load(types::I64, self.flags, self.env, env::LAUNCH_INDEX);
+                    (0..n)
+                        .map(|k| {
+                            std::array::from_fn(|h| {
+                                self.b.ins().load(
+                                    types::I32X4,
+                                    self.flags,
+                                    base,
+                                    (k * LANES * 4 + 16 * h) as i32,
+                                )
+                            })
+                        })
+                        .collect()
+                }
+                Semantic::LaunchDim => (0..n)
+                    .map(|k| {
+                        let d = self.b.ins().load(
+                            types::I32,
+                            self.flags,
+                            self.env,
+                            env::LAUNCH_DIM + 4 * k as i32,
+                        );
+                        [self.b.ins().splat(types::I32X4, d); HALVES]
+                    })
+                    .collect(),
+                Semantic::RayOrigin
+                | Semantic::RayDirection
+                | Semantic::RayTmin
+                | Semantic::RayTmax
+                | Semantic::HitT
+                | Semantic::PrimitiveIndex
+                    if elem != Some(ScalarType::F64) =>
+                {
+                    let (field, first) = match s {
+                        Semantic::RayOrigin => (env::RAY, 0),
+                        Semantic::RayDirection => (env::RAY, 3),
+                        Semantic::RayTmin => (env::RAY, 6),
+                        Semantic::RayTmax => (env::RAY, 7),
+                        Semantic::HitT => (env::HIT_T, 0),
+                        _ => (env::PRIM, 0),
+                    };
+                    let ty = if s == Semantic::PrimitiveIndex {
+                        types::I32X4
+                    } else {
+                        types::F32X4
+                    };
+                    let base = self.b.ins().load(types::I64, self.flags, self.env, field);
+                    (0..n)
+                        .map(|k| {
+                            std::array::from_fn(|h| {
+                                self.b.ins().load(
+                                    ty,
+                                    self.flags,
+                                    base,
+                                    ((first + k) * LANES * 4 + 16 * h) as i32,
+                                )
+                            })
+                        })
+                        .collect()
+                }
+                Semantic::RayType => {
+                    let t = self
+                        .b
+                        .ins()
+                        .load(types::I32, self.flags, self.env, env::RAY_TYPE);
+                    vec![[self.b.ins().splat(types::I32X4, t); HALVES]]
+                }
+                Semantic::ExceptionCode | Semantic::ExceptionDetail => {
+                    let first = if s == Semantic::ExceptionCode { 0 } else { 1 };
+                    let base = self
+                        .b
+                        .ins()
+                        .load(types::I64, self.flags, self.env, env::EXCEPTION);
+                    (0..n)
+                        .map(|k| {
+                            std::array::from_fn(|h| {
+                                self.b.ins().load(
+                                    types::I32X4,
+                                    self.flags,
+                                    base,
+                                    ((first + k) * LANES * 4 + 16 * h) as i32,
+                                )
+                            })
+                        })
+                        .collect()
+                }
+                _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
+            }
+        })
+    }
+
+    /// `xform` of an f32 point, vector or normal by each lane's transform.
+    pub(super) fn xform(&mut self, inst: &Inst) -> Result<Vec<Comp>, String> {
+        let unsupported = || format!("`{}` is not handled by the JIT yet", inst.opcode.keyword());
+        Ok({
+            // Each lane's matrices, rounded to f32, in 24 slabs: object to world then
+            // world to object, 3x4 row-major. Normals use the other matrix's linear
+            // part transposed. Sums run left to right without FMA, as the interpreter's.
+            let Operand::Xform(k) = inst.args[0] else {
+                return Err(unsupported());
+            };
+            use rtx_ir::XformKind as X;
+            let (first, point, transpose) = match k {
+                X::PointToWorld => (0, true, false),
+                X::VectorToWorld => (0, false, false),
+                X::NormalToWorld => (12, false, true),
+                X::PointToObject => (12, true, false),
+                X::VectorToObject => (12, false, false),
+                X::NormalToObject => (0, false, true),
+            };
+            let v = self.operand(inst, 1)?;
+            let base = self
+                .b
+                .ins()
+                .load(types::I64, self.flags, self.env, env::XFORMS);
+            let mut out = std::vec::Vec::new();
+            for i in 0..3usize {
+                let acc: Comp = std::array::from_fn(|h| {
+                    let mut acc = None;
+                    for j in 0..4usize {
+                        if j == 3 && !point {
+                            break;
+                        }
+                        let e = if transpose { j * 4 + i } else { i * 4 + j };
+                        let r = self.b.ins().load(
+                            types::F32X4,
+                            self.flags,
+                            base,
+                            ((first + e) * LANES * 4 + 16 * h) as i32,
+                        );
+                        let term = if j == 3 {
+                            r
+                        } else {
+                            let x = self.as_ty(v[j][h], types::F32X4);
+                            self.b.ins().fmul(r, x)
+                        };
+                        acc = Some(match acc {
+                            None => term,
+                            Some(a) => self.b.ins().fadd(a, term),
+                        });
+                    }
+                    acc.unwrap()
+                });
+                out.push(acc);
+            }
+            out
+        })
+    }
+}
