@@ -48,7 +48,8 @@ impl Passes {
         }
     }
 
-    fn names(&self) -> Vec<&str> {
+    /// The pass names, in order.
+    pub fn names(&self) -> Vec<&str> {
         match self {
             Passes::None => Vec::new(),
             Passes::Default => rtx_passes::DEFAULT_PIPELINE.to_vec(),

@@ -142,7 +142,7 @@ pub fn run(a: BenchArgs) -> ExitCode {
         }
     }
     eprintln!(
-        "(each time the best of {} interleaved runs; cost = programs / hand-written - 1)",
+        "(times: the median of {} interleaved runs; cost: the median and range over the runs of programs / hand-written - 1, each run against its own hand-written time)",
         a.repeats.max(1)
     );
     ExitCode::SUCCESS
@@ -166,13 +166,14 @@ fn programmability(
         rtx_jit::Schedule::Regroup { tile: 64 },
         rtx_jit::Schedule::Recursive,
     ];
-    let mut best = [f64::INFINITY; 3];
+    // Per run: the hand-written time, then each schedule's; runs interleave the three.
+    let mut times: [Vec<f64>; 3] = Default::default();
     let mut rays = 0;
     let mut identical = true;
     for _ in 0..a.repeats.max(1) {
         let t = Instant::now();
         let (hand, n) = rtx_apps::ao::handwritten(&s).map_err(|e| e.to_string())?;
-        best[0] = best[0].min(t.elapsed().as_secs_f64());
+        times[0].push(t.elapsed().as_secs_f64());
         rays = n;
         for (k, schedule) in schedules.iter().enumerate() {
             s.ctx.buffer(s.out).map_mut().fill(0);
@@ -183,7 +184,7 @@ fn programmability(
             let (stats, report) =
                 rtx_jit::launch_opts(&mut s.ctx, 0, &[a.width, a.height], &cache, &opts)
                     .map_err(|e| e.to_string())?;
-            best[k + 1] = best[k + 1].min(t.elapsed().as_secs_f64());
+            times[k + 1].push(t.elapsed().as_secs_f64());
             let _ = report;
             let img = rtx_apps::ao::image(&s);
             identical &= stats.rays == n
@@ -202,14 +203,33 @@ fn programmability(
         .map(|e| e.time.as_secs_f64())
         .sum::<f64>()
         * 1e3;
-    let cost = |t: f64| format!("{:+.0} %", (t / best[0] - 1.0) * 100.0);
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    // The cost of each run against the hand-written time of the same run, so that a
+    // machine slowing down between runs does not show as a cost.
+    let cost = |k: usize| {
+        let c: Vec<f64> = times[k]
+            .iter()
+            .zip(&times[0])
+            .map(|(j, h)| (j / h - 1.0) * 100.0)
+            .collect();
+        let (lo, hi) = c
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+                (l.min(*x), h.max(*x))
+            });
+        format!("{:+.0} % ({lo:+.0} to {hi:+.0})", median(&c))
+    };
     Ok(format!(
         "{rays} | {:.3} | {:.3} | {} | {:.3} | {} | {compile_ms:.1} | {}",
-        best[0],
-        best[1],
-        cost(best[1]),
-        best[2],
-        cost(best[2]),
+        median(&times[0]),
+        median(&times[1]),
+        cost(1),
+        median(&times[2]),
+        cost(2),
         if identical { "yes" } else { "NO" }
     ))
 }
