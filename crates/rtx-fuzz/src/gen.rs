@@ -3,8 +3,10 @@
 //! every 32-bit type the JIT compiles (u32, i32, f32, pred, f32x3), with arithmetic,
 //! comparisons, selects, conversions, bit casts, vector and transcendental operations,
 //! nested branches, bounded loops (fixed and data-dependent trip counts, early exits),
-//! buffer loads, stores that may run out of range, atomics, user exceptions and `trace`
-//! into a triangle scene with closest hit, any hit and miss programs. Every register is
+//! buffer loads, stores that may run out of range, atomics, user exceptions, calls of
+//! callables (direct, and `call.indirect` through program ids some of which are invalid),
+//! an exception program that records each code, and `trace` into a triangle scene with
+//! closest hit, any hit and miss programs. Every register is
 //! stored to the output buffer at the end, floats as their bits, so that any difference
 //! between executors shows.
 //!
@@ -59,6 +61,18 @@ impl Ty {
 }
 
 const TYPES: [Ty; 5] = [Ty::U32, Ty::I32, Ty::F32, Ty::Pred, Ty::V3];
+
+/// Program ids 0 to `CALLABLE_IDS - 1` are `@rg`, `@cu`, `@cu2` and `@cf`, in the order the
+/// module declares them.
+const CALLABLE_IDS: u32 = 4;
+
+/// A callable over two operands of `ty` with one operation from `ops`.
+fn callable(u: &mut Unstructured, name: &str, ty: &str, ops: &[&str]) -> Result<String> {
+    let op = u.choose(ops)?;
+    Ok(format!(
+        "callable @{name}(%a: {ty}, %b: {ty}) -> {ty} {{\n    reg %r: {ty}\nentry:\n    %r = {op}.{ty} %a, %b\n    ret.{ty} %r\n}}\n\n"
+    ))
+}
 
 /// A generated module and the launch to run it with.
 #[derive(Clone, Debug)]
@@ -383,6 +397,45 @@ impl Gen<'_, '_> {
         Ok(())
     }
 
+    /// A call of a callable: direct (`@cu`, `@cf`), or `call.indirect` through a program id
+    /// from a register, which names `@rg`, `@cu`, `@cu2` or `@cf` (see [`CALLABLE_IDS`]): the
+    /// two that share `@cu`'s signature run, the others raise INVALID_PROGRAM_ID.
+    fn call(&mut self) -> Result<()> {
+        match self.u.choose_index(3)? {
+            0 => {
+                let (a, b, d) = (
+                    self.operand(Ty::U32)?,
+                    self.any_reg(Ty::U32)?,
+                    self.any_reg(Ty::U32)?,
+                );
+                let (ta, tb) = (self.temp(Ty::U32), self.temp(Ty::U32));
+                self.line(&format!("{ta} = mov.u32 {a}"));
+                self.line(&format!("{tb} = mov.u32 {b}"));
+                self.line(&format!("{d} = call.u32 @cu, {ta}, {tb}"));
+            }
+            1 => {
+                let (a, b, d) = (
+                    self.any_reg(Ty::F32)?,
+                    self.any_reg(Ty::F32)?,
+                    self.any_reg(Ty::F32)?,
+                );
+                self.line(&format!("{d} = call.f32 @cf, {a}, {b}"));
+            }
+            _ => {
+                let (sel, a, b, d) = (
+                    self.any_reg(Ty::U32)?,
+                    self.any_reg(Ty::U32)?,
+                    self.any_reg(Ty::U32)?,
+                    self.any_reg(Ty::U32)?,
+                );
+                let id = self.temp(Ty::U32);
+                self.line(&format!("{id} = and.u32 {sel}, {}", CALLABLE_IDS - 1));
+                self.line(&format!("{d} = call.indirect.u32 {id}, @cu, {a}, {b}"));
+            }
+        }
+        Ok(())
+    }
+
     fn statements(&mut self) -> Result<()> {
         let n = self.u.int_in_range(1..=6)?;
         for _ in 0..n {
@@ -396,6 +449,7 @@ impl Gen<'_, '_> {
                 1 if can_nest => self.repeat()?,
                 2 => self.effect()?,
                 3 => self.trace()?,
+                4 => self.call()?,
                 _ => self.op()?,
             }
         }
@@ -595,6 +649,17 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
     text.push_str("entry:\n");
     text.push_str(&body);
     text.push_str("}\n\n");
+    let int_ops = [
+        "add", "sub", "mul", "xor", "min", "max", "shl", "shr", "rem", "div",
+    ];
+    text.push_str(&callable(&mut u, "cu", "u32", &int_ops)?);
+    text.push_str(&callable(&mut u, "cu2", "u32", &int_ops)?);
+    text.push_str(&callable(
+        &mut u,
+        "cf",
+        "f32",
+        &["add", "sub", "mul", "div", "min", "max"],
+    )?);
     text.push_str(&hit_program(&mut u, "closest_hit @ch payload P")?);
     text.push('\n');
     text.push_str(&hit_program(&mut u, "any_hit @ah payload P")?);

@@ -29,6 +29,7 @@ fn every_target_handles_its_corpus() {
 fn generated_modules_verify() {
     let mut state = 0x1234_5678_9abc_def1u64;
     let mut ok = 0;
+    let mut seen = [0usize; 4];
     for len in 0..300 {
         let data: Vec<u8> = (0..len * 7)
             .map(|_| {
@@ -41,7 +42,18 @@ fn generated_modules_verify() {
         if let Ok(g) = rtx_fuzz::gen::generate(&data) {
             rtx_reader::parse_and_verify(&g.text).unwrap_or_else(|e| panic!("{e:?}\n{}", g.text));
             ok += 1;
+            for (k, what) in ["trace.f32", "call.u32 @cu", "call.f32 @cf", "call.indirect"]
+                .iter()
+                .enumerate()
+            {
+                seen[k] += g.text.contains(what) as usize;
+            }
         }
     }
     assert!(ok > 250, "only {ok} of 300 inputs generated a module");
+    // Each construct the generator knows shows up in a fair share of the programs.
+    assert!(
+        seen.iter().all(|&n| n > 20),
+        "programs with trace, call, call of f32, indirect call: {seen:?}"
+    );
 }
