@@ -270,10 +270,6 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "64-bit values never reach code generation: the frame layout refuses them",
     ),
     (
-        r"replace match guard inst.args.is_empty\(\) with true in Gen<'_, '_>::terminator",
-        "`ret` with a value ends a callable, which the JIT does not compile yet",
-    ),
-    (
         r"replace \|\| with && in constant_any_hit",
         "only any hit programs may call terminate_ray, so the kind check is implied",
     ),

@@ -83,7 +83,8 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         tc.programs.get(&program),
         tc.bound.get(&(program, hc.scope)),
     ) else {
-        let first = (0..LANES).find(|l| mask & (1 << l) != 0).unwrap_or(0);
+        // The error names the first lane of the call (internal errors only).
+        let first = mask.trailing_zeros() as usize % LANES;
         record_lane_error(
             tc,
             caller,

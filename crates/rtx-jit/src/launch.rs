@@ -194,8 +194,8 @@ fn run_bounds(
         let mut env = Env {
             vars: bound.vars.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),
+            // Bounds programs may not use `xform`, so `xforms` stays null.
             prim: prim.as_ptr(),
-            xforms: tc.identity.as_ptr(),
             counts: &mut counts,
             ret: ret.as_mut_ptr(),
             ..Env::new(index.as_ptr(), [0; 3], ctx.config.interp.fuel)

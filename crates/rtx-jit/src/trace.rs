@@ -847,7 +847,8 @@ pub(crate) extern "C" fn host_trace(
                 }
             }
             Err(e) => {
-                let first = (0..LANES).find(|l| gmask & (1 << l) != 0).unwrap_or(0);
+                // An internal error: it names the group's first lane.
+                let first = gmask.trailing_zeros() as usize % LANES;
                 record_lane_error(tc, env_ref, first, e);
                 return mask;
             }

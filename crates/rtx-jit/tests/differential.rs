@@ -1629,3 +1629,45 @@ entry:\n    %i = sreg.u32 launch_index\n    %g = buf.size.u32x2 grid\n    %l = b
     let row: Vec<u32> = v.lanes().iter().map(|s| s.bits() as u32).collect();
     assert_eq!(row, [7, 3, 11, 9]);
 }
+
+/// A launch reports its progress on either executor: the last report is the whole range,
+/// and the counts never go down.
+#[test]
+fn launches_report_progress_up_to_the_whole_range() {
+    let src = "buffer out: u32, 1d, write\nraygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    st.buf.u32 out, %i, %i\n    ret\n}\n";
+    let mut ctx = Context::new(rtx_reader::parse_and_verify(src).unwrap());
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[2000])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    let cache = rtx_jit::Cache::new();
+    let jit = rtx_jit::Jit::new(&cache, Default::default());
+    let regroup = rtx_jit::Jit::new(
+        &cache,
+        rtx_jit::LaunchOptions {
+            schedule: rtx_jit::Schedule::Regroup { tile: 16 },
+        },
+    );
+    let executors: [&dyn Executor; 3] = [&Interp, &jit, &regroup];
+    for exec in executors {
+        for n in [9u32, 300, 2000] {
+            let seen = std::sync::Mutex::new(Vec::new());
+            let progress = |done: u64, total: u64| seen.lock().unwrap().push((done, total));
+            let st = ctx
+                .launch_on(exec, 0, &[n], None, &progress)
+                .unwrap_or_else(|e| panic!("{}: {e}", exec.name()));
+            let mut seen = seen.into_inner().unwrap();
+            seen.sort();
+            assert_eq!(st.indices, n as u64);
+            assert_eq!(
+                seen.last(),
+                Some(&(n as u64, n as u64)),
+                "{} over {n}",
+                exec.name()
+            );
+            assert!(seen.iter().all(|&(d, t)| t == n as u64 && d <= t));
+        }
+    }
+}
