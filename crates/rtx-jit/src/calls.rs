@@ -5,8 +5,7 @@
 use super::*;
 
 /// `call`: runs callable `callee` for the lanes in `mask` on a fresh frame, with the
-/// caller's scope (callables search what their caller searches), its ray and hit, and the
-/// arguments' components from `args` in the parameter registers; leaves the result's
+/// caller's scope (callables search what their caller searches) and the arguments' components from `args` in the parameter registers; leaves the result's
 /// components in `out`. Returns the lanes that stop: those whose callable raised an
 /// exception (the caller's lane takes it) or that are past the recursion limit
 /// (STACK_OVERFLOW, as on the interpreter).
@@ -43,17 +42,17 @@ pub(crate) extern "C" fn host_call_indirect(
     let proto = ProgId::new(proto as usize);
     let mut stopped = 0;
     let mut groups: Vec<(ProgId, u32)> = Vec::new();
-    for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
         // SAFETY: the JIT wrote one slab of ids before the arguments.
         let id = unsafe { *args.add(lane) };
         match m.indirect_target(proto, id) {
             Some(p) => match groups.iter_mut().find(|g| g.0 == p) {
-                Some(g) => g.1 |= 1 << lane,
-                None => groups.push((p, 1 << lane)),
+                Some(g) => g.1 |= bit(lane),
+                None => groups.push((p, bit(lane))),
             },
             None => {
                 hc.faults[lane] = Some((ec::INVALID_PROGRAM_ID, [id, 0, 0]));
-                stopped |= 1 << lane;
+                stopped |= bit(lane);
             }
         }
     }
@@ -74,7 +73,7 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         return mask;
     };
     if caller.depth >= tc.max_depth {
-        for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+        for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
             hc.faults[lane] = Some((ec::STACK_OVERFLOW, [0; 3]));
         }
         return mask;
@@ -83,8 +82,8 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         tc.programs.get(&program),
         tc.bound.get(&(program, hc.scope)),
     ) else {
-        // The error names the first lane of the call (internal errors only).
-        let first = mask.trailing_zeros() as usize % LANES;
+        // An internal error: it names the call's launch index in lane 0.
+        let first = 0;
         record_lane_error(
             tc,
             caller,
@@ -115,7 +114,7 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         }
     }
     for lane in 0..LANES {
-        let pc = if mask & (1 << lane) != 0 { 0 } else { EXIT };
+        let pc = if lane_in(mask, lane) { 0 } else { EXIT };
         // SAFETY: the PC slab lies inside the frame.
         unsafe { *(base.add(c.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
@@ -131,13 +130,9 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
     let mut cenv = Env {
         vars: bound.vars.as_ptr(),
         depth: caller.depth + 1,
+        // Callables read no ray, hit, attribute or transform (the verifier refuses those
+        // in them), so those fields stay empty.
         host: (&mut chc as *mut HostCx).cast(),
-        ray: caller.ray,
-        hit_t: caller.hit_t,
-        prim: caller.prim,
-        attrs: caller.attrs,
-        ray_type: caller.ray_type,
-        xforms: caller.xforms,
         cont: cont.as_mut_ptr(),
         counts: caller.counts,
         ret: ret.as_mut_ptr(),
@@ -150,10 +145,10 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         caller.status = cenv.status;
     }
     let mut stopped = 0;
-    for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
         if let Some(f) = chc.faults[lane] {
             hc.faults[lane] = Some(f);
-            stopped |= 1 << lane;
+            stopped |= bit(lane);
             continue;
         }
         for k in 0..ret_words {
@@ -177,7 +172,8 @@ pub(crate) struct VisitCx<'v> {
 }
 
 /// `visit`: the child index of each lane in `mask` in the first scratch slab. Returns the
-/// lanes that must stop (an error, kept in the `VisitCx`, stops the query).
+/// lanes that must stop: all of them on an error (kept in the `VisitCx`; it stops the
+/// query), else none.
 pub(crate) extern "C" fn host_visit(
     env: *mut Env,
     _: u32,
@@ -190,9 +186,8 @@ pub(crate) extern "C" fn host_visit(
     let Some(vcx) = (unsafe { (*env).visit.as_mut() }) else {
         return mask;
     };
-    let mut stopped = 0;
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 || vcx.terminated {
+        if !lane_in(mask, lane) || vcx.terminated {
             continue;
         }
         // SAFETY: the JIT wrote one slab of child indices.
@@ -201,10 +196,11 @@ pub(crate) extern "C" fn host_visit(
             Ok(rtx_host::Flow::Terminate) => vcx.terminated = true,
             Ok(rtx_host::Flow::Continue) => {}
             Err(e) => {
+                // The error ends the query, so the lanes stop with it.
                 vcx.error.get_or_insert(e);
-                stopped |= 1 << lane;
+                return mask;
             }
         }
     }
-    stopped
+    0
 }

@@ -40,14 +40,14 @@ pub(crate) fn each_lane(
 ) -> u32 {
     let mut fault = 0;
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         let i = index_of(idx, lane, b.dimensions());
         match b.offset(i) {
             Some(o) => f(lane, o * b.element_size()),
             None => {
-                fault |= 1 << lane;
+                fault |= bit(lane);
                 hc.faults[lane] = Some((
                     rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
                     i,
@@ -120,7 +120,7 @@ pub(crate) extern "C" fn host_buf_size(
         return mask;
     };
     let size = b.size();
-    for lane in (0..LANES).filter(|l| mask & (1 << l) != 0) {
+    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
         for (k, s) in size.iter().enumerate() {
             // SAFETY: the scratch area holds at least 3 slabs of LANES u32.
             unsafe { *out.add(k * LANES + lane) = *s };
@@ -248,7 +248,7 @@ pub(crate) extern "C" fn host_tex(
     };
     let dims = b.dimensions() as usize;
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         let mut c = [0f32; 3];
@@ -279,7 +279,7 @@ pub(crate) extern "C" fn host_math(
     use rtx_core::Scalar;
     let (op, n) = (code & 0xFF, (code >> 8) as usize);
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         for k in 0..n {
@@ -327,7 +327,7 @@ pub(crate) extern "C" fn host_printf(
     }
     let m = tc.ctx.module();
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         let index = index_of(env_ref.launch_index, lane, 3);
@@ -406,7 +406,7 @@ pub(crate) extern "C" fn host_throw(
     // SAFETY: as in `host_ld_buf`.
     let hc = unsafe { &mut *(*env).host };
     for lane in 0..LANES {
-        if mask & (1 << lane) != 0 {
+        if lane_in(mask, lane) {
             // SAFETY: the JIT wrote one slab of codes.
             let code = unsafe { *codes.add(lane) };
             hc.faults[lane] = Some(if code < ec::USER_EXCEPTION_BASE {

@@ -526,11 +526,8 @@ pub(crate) fn run_groups<'a>(
                 }
             }
         }
-        // Progress in steps of 32 groups (256 launch indices, the interpreter's tile).
         let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        if d & 31 == 0 || d == groups {
-            progress((d * LANES as u64).min(total), total);
-        }
+        progress((d * LANES as u64).min(total), total);
     };
     // The context's pool: its workers have large stacks for `trace` recursion.
     ctx.in_pool(|| {

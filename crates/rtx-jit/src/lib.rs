@@ -68,6 +68,16 @@ impl From<HostError> for JitError {
     }
 }
 
+/// The bit of `lane` in a lane mask (bit i = lane i).
+fn bit(lane: usize) -> u32 {
+    1 << lane
+}
+
+/// Whether `lane` is set in `mask`.
+fn lane_in(mask: u32, lane: usize) -> bool {
+    mask & bit(lane) != 0
+}
+
 /// The environment of one lane group's call; `codegen::env` takes its field offsets.
 #[repr(C)]
 pub(crate) struct Env {

@@ -89,7 +89,7 @@ pub(crate) extern "C" fn host_suspend(
     let words = out.payload_words.get(site as usize).copied().unwrap_or(0) as usize;
     let payload = payload as *const u32;
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         let (node, ray) = traced_ray(args, lane, ray_type);

@@ -86,7 +86,7 @@ pub(crate) fn call_program<'a>(
         attrs[..n].copy_from_slice(&a[..n]);
     }
     for lane in 0..LANES {
-        if call.mask & (1 << lane) == 0 {
+        if !lane_in(call.mask, lane) {
             continue;
         }
         let Some(r) = call.rays[lane] else { continue };
@@ -109,11 +109,7 @@ pub(crate) fn call_program<'a>(
     let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     for lane in 0..LANES {
-        let pc = if call.mask & (1 << lane) != 0 {
-            0
-        } else {
-            EXIT
-        };
+        let pc = if lane_in(call.mask, lane) { 0 } else { EXIT };
         // SAFETY: the PC slab lies inside the frame.
         unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
     }
@@ -292,7 +288,7 @@ pub(crate) fn run_any_hit<'a>(
     let call = Call {
         program: ah,
         with: hit_scope(tc.ctx, cand.instance, mat),
-        mask: 1 << lane,
+        mask: bit(lane),
         rays: &rays,
         hits: &hits,
         tmax: &tm,
@@ -332,7 +328,7 @@ pub(crate) extern "C" fn host_potential(
     // SAFETY: the intersection program's env and state outlive the call.
     let ix = unsafe { &mut *(*env).isect };
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         // SAFETY: the JIT wrote one slab of distances and reads one slab of answers.
@@ -364,7 +360,7 @@ pub(crate) extern "C" fn host_report(
     let words = ix.committed.len() / LANES;
     let mut stopped = 0u32;
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         // SAFETY: one slab of material slots in, one slab of answers out.
@@ -404,7 +400,7 @@ pub(crate) extern "C" fn host_report(
             Ok(d) => d,
             Err(f) => {
                 hc.faults[lane] = Some(f);
-                stopped |= 1 << lane;
+                stopped |= bit(lane);
                 continue;
             }
         };
@@ -417,7 +413,7 @@ pub(crate) extern "C" fn host_report(
         // SAFETY: as above: one slab of answers, `lane` < LANES.
         unsafe { *out.add(lane) = u32::MAX };
         if ix.protocol[lane].terminated {
-            stopped |= 1 << lane;
+            stopped |= bit(lane);
         }
     }
     stopped
@@ -521,7 +517,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
         let call = Call {
             program: c.intersection,
             with: rtx_core::Scope::intersection(c.instance.0, geometry.0),
-            mask: 1 << lane,
+            mask: bit(lane),
             rays: &rays,
             hits: &hits,
             tmax: &tm,
@@ -607,7 +603,7 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
             let call = Call {
                 program: s.visit,
                 with: rtx_core::Scope::visit(s.node.0),
-                mask: 1 << lane,
+                mask: bit(lane),
                 rays: &rays,
                 hits: &hits,
                 tmax: &[s.ray.tmax; LANES],
@@ -695,12 +691,12 @@ pub(crate) extern "C" fn host_trace(
         .copied()
         .unwrap_or(false);
     for lane in 0..LANES {
-        if mask & (1 << lane) == 0 {
+        if !lane_in(mask, lane) {
             continue;
         }
         if env_ref.depth >= tc.max_depth {
             hc.faults[lane] = Some((ec::STACK_OVERFLOW, [0; 3]));
-            fault |= 1 << lane;
+            fault |= bit(lane);
             continue;
         }
         let (node, ray) = traced_ray(args, lane, ray_type);
@@ -736,7 +732,7 @@ pub(crate) extern "C" fn host_trace(
         };
         if let Some(lf) = lane_fault {
             hc.faults[lane] = Some(lf);
-            fault |= 1 << lane;
+            fault |= bit(lane);
             continue;
         }
         match result {
@@ -744,7 +740,7 @@ pub(crate) extern "C" fn host_trace(
             Err(e) => {
                 record_lane_error(tc, env_ref, lane, e.message);
                 hc.faults[lane] = Some((0, [0; 3]));
-                fault |= 1 << lane;
+                fault |= bit(lane);
                 continue;
             }
         }
@@ -779,14 +775,14 @@ pub(crate) extern "C" fn host_trace(
                 Err(slot) => {
                     hc.faults[lane] =
                         Some((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, h.primitive, 0]));
-                    fault |= 1 << lane;
+                    fault |= bit(lane);
                     continue;
                 }
             },
         };
         match groups.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, m)) => *m |= 1 << lane,
-            None => groups.push((key, 1 << lane)),
+            Some((_, m)) => *m |= bit(lane),
+            None => groups.push((key, bit(lane))),
         }
     }
     for (key, gmask) in groups {
@@ -842,14 +838,13 @@ pub(crate) extern "C" fn host_trace(
                 for lane in 0..LANES {
                     if let Some(x) = f[lane] {
                         hc.faults[lane] = Some(x);
-                        fault |= 1 << lane;
+                        fault |= bit(lane);
                     }
                 }
             }
             Err(e) => {
-                // An internal error: it names the group's first lane.
-                let first = gmask.trailing_zeros() as usize % LANES;
-                record_lane_error(tc, env_ref, first, e);
+                // An internal error: it names the group's launch index in lane 0.
+                record_lane_error(tc, env_ref, 0, e);
                 return mask;
             }
         }

@@ -1671,3 +1671,111 @@ fn launches_report_progress_up_to_the_whole_range() {
         }
     }
 }
+
+/// A lane stops at the access that raised its exception: its later stores never happen,
+/// whichever lane of the group it is, as on the interpreter (no exception program here).
+#[test]
+fn a_lane_stops_at_its_out_of_range_access() {
+    let src = "buffer small: u32, 1d, read\nbuffer after: u32, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %v: u32\nentry:\n    %i = sreg.u32 launch_index\n    %v = ld.buf.u32 small, %i\n    %v = add.u32 %v, 7\n    st.buf.u32 after, %i, %v\n    ret\n}\n";
+    let mut ctx = Context::new(rtx_reader::parse_and_verify(src).unwrap());
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[3])
+        .unwrap();
+    let after = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[13])
+        .unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    ctx.set(Object::Context, "after", after).unwrap();
+    compare(&mut ctx, &[after], &[13]);
+    let got = words(&ctx.buffer(after).map().clone());
+    assert_eq!(got, [7, 7, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
+}
+
+/// The cache keys compiled programs by the module they were compiled from: when the
+/// passes specialise again (a binding on a new scope changes a read's scope set), the
+/// launch compiles the new programs instead of reusing the old ones.
+#[test]
+fn a_new_specialisation_is_compiled_not_taken_from_the_cache() {
+    let src = "variable v: f32\nbuffer out: f32, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %x: f32\nentry:\n    %i = sreg.u32 launch_index\n    %x = ld.var.f32 v\n    st.buf.f32 out, %i, %x\n    ret\n}\n";
+    let mut ctx = Context::new(rtx_reader::parse_and_verify(src).unwrap());
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[4])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "v", Value::S(Scalar::F32(1.0)))
+        .unwrap();
+    let cache = rtx_jit::Cache::new();
+    rtx_jit::launch_with(&mut ctx, 0, &[4], &cache).unwrap();
+    assert_eq!(ctx.buffer(out).to_f32s(), [1.0; 4]);
+    // Bound on the program too: the read now searches the program first.
+    ctx.set(Object::Program(main), "v", Value::S(Scalar::F32(2.0)))
+        .unwrap();
+    let (_, report) = rtx_jit::launch_with(&mut ctx, 0, &[4], &cache).unwrap();
+    assert_eq!(ctx.buffer(out).to_f32s(), [2.0; 4]);
+    assert_eq!(cache.events().len(), 2, "compiled again for the new module");
+    assert!(report.sched.steps >= 1, "the launch counts its steps");
+    assert_eq!(report.sched.active_lanes, 4);
+}
+
+/// Bounds programs give the same boxes compiled as interpreted, over more primitives than
+/// a lane group, and a primitive whose program reports nothing has no box on either.
+#[test]
+fn bounds_programs_report_the_interpreters_boxes() {
+    let src = "buffer pts: f32x3, 1d, read\nstruct P {\n    x: f32,\n}\nray_type r = 0, P\n\
+raygen @rg {\nentry:\n    ret\n}\n\
+bounds @b {\n    reg %i: u32\n    reg %lo: f32x3\n    reg %hi: f32x3\n    reg %odd: u32\n    reg %p: pred\nentry:\n    %i = sreg.u32 primitive_index\n    %odd = and.u32 %i, 3\n    %p = eq.u32 %odd, 3\n    cbr %p, none, some\nsome:\n    %lo = ld.buf.f32x3 pts, %i\n    %hi = add.f32x3 %lo, <0.5, 0.25, 1.0>\n    report_bounds.f32 %lo, %hi\n    ret\nnone:\n    ret\n}\n\
+intersection @is {\nentry:\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let n = 11u32;
+    let pts = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 3), &[n])
+        .unwrap();
+    let words: Vec<f32> = (0..n * 3).map(|k| k as f32 * 0.75 - 3.0).collect();
+    ctx.buffer(pts).write_f32s(&words).unwrap();
+    ctx.set(Object::Context, "pts", pts).unwrap();
+    let g = ctx
+        .create_geometry(
+            "g",
+            n,
+            ctx.program("b").unwrap(),
+            ctx.program("is").unwrap(),
+        )
+        .unwrap();
+    let i = ctx.create_instance("one", g, vec![]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], acc).unwrap();
+    let _ = gg;
+    ctx.specialise().unwrap();
+    let plan = ctx.plan(Some(0)).unwrap();
+    let place = *plan
+        .places
+        .iter()
+        .find(|p| p.program == ctx.program("b").unwrap())
+        .unwrap();
+    let want = Interp.bounds(&ctx, &plan, &place, n).unwrap();
+    let cache = rtx_jit::Cache::new();
+    let got = rtx_jit::Jit::new(&cache, Default::default())
+        .bounds(&ctx, &plan, &place, n)
+        .unwrap();
+    let bits = |v: &[rtx_host::ReportedBox]| {
+        v.iter()
+            .map(|b| b.map(|(lo, hi)| (lo.map(f32::to_bits), hi.map(f32::to_bits))))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&got), bits(&want));
+    assert_eq!(
+        want.iter().filter(|b| b.is_none()).count(),
+        2,
+        "primitives 3 and 7"
+    );
+    assert_eq!(want[1], Some(([-0.75, 0.0, 0.75], [-0.25, 0.25, 1.75])));
+}
