@@ -544,8 +544,8 @@ pub(crate) fn run_groups<'a>(
     }
     let mut faults = faults.into_inner().unwrap_or_else(|p| p.into_inner());
     faults.sort();
-    let lanes = total.min(groups * LANES as u64);
-    Ok((faults, start.elapsed(), groups, lanes))
+    // Every launch index ran in one lane of one group.
+    Ok((faults, start.elapsed(), groups, total))
 }
 
 /// Whether some instance's mesh names a material slot the instance lacks (then every

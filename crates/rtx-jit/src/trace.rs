@@ -149,7 +149,8 @@ pub(crate) fn call_program<'a>(
     unsafe { (callee.func)(base, &mut cenv) };
     // SAFETY: the root of the call chain owns the counters.
     if let Some(n) = unsafe { caller.counts.as_mut() } {
-        if call.decision.is_null() && call.isect.is_null() {
+        // Any hit, intersection and visit programs run from traversal.
+        if call.decision.is_null() && call.isect.is_null() && call.visit.is_null() {
             n.hit_calls += 1;
             n.hit_lanes += call.mask.count_ones() as u64;
         } else {

@@ -1387,6 +1387,11 @@ fn visits_run_in_order_stop_after_termination_and_check_the_child() {
     ctx.set(Object::Context, "top", sel).unwrap();
     compare(&mut ctx, &bufs, &[1]);
     assert_eq!(hit_rows(&ctx, bufs[0]), [[1.0, 1.0, 2.0]], "both visited");
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[1]).unwrap();
+    assert_eq!(
+        report.sched.traversal_calls, 3,
+        "the visit program and two any hits"
+    );
     ctx.set(Object::Context, "stop", Value::S(Scalar::U32(1)))
         .unwrap();
     compare(&mut ctx, &bufs, &[1]);
@@ -1778,4 +1783,30 @@ intersection @is {\nentry:\n    ret\n}\n";
         "primitives 3 and 7"
     );
     assert_eq!(want[1], Some(([-0.75, 0.0, 0.75], [-0.25, 0.25, 1.75])));
+}
+
+/// A `call.indirect` with a constant id and a struct argument of 16 components (more than
+/// the 16 scratch slabs a program has at least, with the id) passes every component.
+#[test]
+fn an_indirect_call_with_a_constant_id_passes_every_component() {
+    let src = "struct Big {\n    a: f32x4,\n    b: f32x4,\n    c: f32x4,\n    d: f32x4,\n}\n\
+buffer out: f32, 1d, write\n\
+callable @sum(%x: Big) -> f32 {\n    reg %v: f32x4\n    reg %w: f32x4\n    reg %s: f32\nentry:\n    %v = getfield.Big %x, a\n    %w = getfield.Big %x, d\n    %v = add.f32x4 %v, %w\n    %s = dot.f32x4 %v, <1.0, 10.0, 100.0, 1000.0>\n    ret.f32 %s\n}\n\
+raygen @main {\n    reg %i: u32\n    reg %f: f32\n    reg %v: f32x4\n    reg %b: Big\n    reg %s: f32\nentry:\n    %i = sreg.u32 launch_index\n    %f = cvt.f32.u32 %i\n    %v = splat.f32x4 %f\n    %b = zero.Big\n    %b = setfield.Big %b, a, %v\n    %v = add.f32x4 %v, <1.0, 2.0, 3.0, 4.0>\n    %b = setfield.Big %b, d, %v\n    %s = call.indirect.f32 0, @sum, %b\n    st.buf.f32 out, %i, %s\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    assert_eq!(
+        ctx.program("sum").unwrap().index(),
+        0,
+        "the constant id names @sum"
+    );
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[10])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[10]);
+    // Index 2: a = 2, d = <3, 4, 5, 6>; a + d dotted with <1, 10, 100, 1000>.
+    assert_eq!(ctx.buffer(out).to_f32s()[2], 5.0 + 60.0 + 700.0 + 8000.0);
 }
