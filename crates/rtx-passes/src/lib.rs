@@ -207,6 +207,7 @@ pub fn run(
             ),
         })?;
         (pass.run)(&mut m, o, &mut notes);
+        keep_continuation_forms(&original, &mut m);
         if cfg!(debug_assertions) || o.verify_each {
             if let Err(errs) = rtx_ir::verify(&m) {
                 return Err(PassError {
@@ -234,6 +235,17 @@ pub fn run(
             .join("; "),
     })?;
     Ok(Output { module, notes })
+}
+
+/// A program already in continuation form (the pipeline's own output, run through it again)
+/// is left as it is: the cleanup passes assume registers live across a suspension, which
+/// continuation form forbids, so running them over it could read a clobbered register.
+fn keep_continuation_forms(original: &Module, m: &mut Module) {
+    for (p, o) in m.programs.iter_mut().zip(&original.programs) {
+        if o.continuation.is_some() {
+            *p = o.clone();
+        }
+    }
 }
 
 /// Comments inside a program's body are anchored to instruction and block positions; a
