@@ -3,6 +3,8 @@
 //! queries.
 
 use rtx_interp::Launch;
+// The test helpers of the scene crate, which these tests share.
+#[path = "../../rtx-scene/tests/shared/mod.rs"]
 mod shared;
 
 use std::path::{Path, PathBuf};

@@ -2,6 +2,8 @@
 //! many triangles as Embree 4 and Mitsuba 3 did on this machine (`../shared/peers/README.md`).
 //! Skips with a message when ../shared is absent, and fails in CI, which has it.
 
+// The test helpers of the scene crate, which these tests share.
+#[path = "../../rtx-scene/tests/shared/mod.rs"]
 mod shared;
 
 use rtx_host::*;

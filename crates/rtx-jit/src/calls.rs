@@ -113,11 +113,7 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
             slab += 1;
         }
     }
-    for lane in 0..LANES {
-        let pc = if lane_in(mask, lane) { 0 } else { EXIT };
-        // SAFETY: the PC slab lies inside the frame.
-        unsafe { *(base.add(c.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
-    }
+    start_lanes(base, &c.layout, mask);
     let ret_words = m
         .program(program)
         .ret

@@ -181,13 +181,10 @@ fn run_bounds(
         let mut frame = vec![0u128; (compiled.layout.size as usize).div_ceil(16)];
         let base = frame.as_mut_ptr() as *mut u8;
         let mut prim = [0u32; LANES];
-        for lane in 0..LANES {
-            let p = first + lane as u32;
-            prim[lane] = p;
-            let pc = if p < n { 0 } else { EXIT };
-            // SAFETY: the PC slab lies inside the frame.
-            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        for (lane, p) in prim.iter_mut().enumerate() {
+            *p = first + lane as u32;
         }
+        start_lanes(base, &compiled.layout, first_lanes((n - first) as u64));
         let mut ret = [0u32; 7 * LANES];
         let mut counts = CallCounts::default();
         let mut hc = HostCx::new(&compiled.printfs, bound, Some(&tc), place.scope);
@@ -394,22 +391,15 @@ fn run_exception_groups(
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut words = [0u32; 4 * LANES];
-        for lane in 0..LANES {
-            let pc = match group.get(lane) {
-                Some(&(linear, code, detail)) => {
-                    let idx = all.index(linear);
-                    for k in 0..3 {
-                        index[k * LANES + lane] = idx[k];
-                        words[(k + 1) * LANES + lane] = detail[k];
-                    }
-                    words[lane] = code;
-                    0
-                }
-                None => EXIT,
-            };
-            // SAFETY: the PC slab lies inside the frame.
-            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+        for (lane, &(linear, code, detail)) in group.iter().enumerate() {
+            let idx = all.index(linear);
+            for k in 0..3 {
+                index[k * LANES + lane] = idx[k];
+                words[(k + 1) * LANES + lane] = detail[k];
+            }
+            words[lane] = code;
         }
+        start_lanes(base, &compiled.layout, first_lanes(group.len() as u64));
         let mut counts = CallCounts::default();
         let mut hc = HostCx::new(
             &compiled.printfs,
@@ -489,15 +479,17 @@ pub(crate) fn run_groups<'a>(
         let mut linear = [0u64; LANES];
         for lane in 0..LANES {
             let i = g * LANES as u64 + lane as u64;
-            let pc = if i < total { 0 } else { EXIT };
             let idx = range.index(i.min(total - 1));
             linear[lane] = rtx_host::linear_index(idx, dim);
             for (k, c) in idx.iter().enumerate() {
                 index[k * LANES + lane] = *c;
             }
-            // SAFETY: the PC slab lies inside the frame.
-            unsafe { *(base.add(compiled.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
         }
+        start_lanes(
+            base,
+            &compiled.layout,
+            first_lanes(total - g * LANES as u64),
+        );
         let mut hc = HostCx::new(
             &compiled.printfs,
             bound,

@@ -78,6 +78,21 @@ fn lane_in(mask: u32, lane: usize) -> bool {
     mask & bit(lane) != 0
 }
 
+/// The mask of lanes 0 to `n - 1` (all of them past `LANES`).
+fn first_lanes(n: u64) -> u32 {
+    ((1u64 << n.min(LANES as u64)) - 1) as u32
+}
+
+/// Starts the lanes of `mask` at the entry block of a fresh frame laid out by `layout`; the
+/// others exit at once.
+fn start_lanes(base: *mut u8, layout: &Layout, mask: u32) {
+    for lane in 0..LANES {
+        let pc = if lane_in(mask, lane) { 0 } else { EXIT };
+        // SAFETY: the caller's frame has `layout`'s size, so its PC slab lies inside.
+        unsafe { *(base.add(layout.pcs as usize + 4 * lane) as *mut i32) = pc };
+    }
+}
+
 /// The environment of one lane group's call; `codegen::env` takes its field offsets.
 #[repr(C)]
 pub(crate) struct Env {

@@ -108,11 +108,7 @@ pub(crate) fn call_program<'a>(
     }
     let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
-    for lane in 0..LANES {
-        let pc = if lane_in(call.mask, lane) { 0 } else { EXIT };
-        // SAFETY: the PC slab lies inside the frame.
-        unsafe { *(base.add(callee.layout.pcs as usize + 4 * lane) as *mut i32) = pc };
-    }
+    start_lanes(base, &callee.layout, call.mask);
     let mut chc = HostCx::new(&callee.printfs, bound, hc.trace, call.with);
     let owned;
     let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
