@@ -1732,9 +1732,9 @@ raygen @main {\n    reg %i: u32\n    reg %x: f32\nentry:\n    %i = sreg.u32 laun
 /// a lane group, and a primitive whose program reports nothing has no box on either.
 #[test]
 fn bounds_programs_report_the_interpreters_boxes() {
-    let src = "buffer pts: f32x3, 1d, read\nstruct P {\n    x: f32,\n}\nray_type r = 0, P\n\
+    let src = "buffer pts: f32x3, 1d, read\nbuffer calls: u32, 1d, read_write\nstruct P {\n    x: f32,\n}\nray_type r = 0, P\n\
 raygen @rg {\nentry:\n    ret\n}\n\
-bounds @b {\n    reg %i: u32\n    reg %lo: f32x3\n    reg %hi: f32x3\n    reg %odd: u32\n    reg %p: pred\nentry:\n    %i = sreg.u32 primitive_index\n    %odd = and.u32 %i, 3\n    %p = eq.u32 %odd, 3\n    cbr %p, none, some\nsome:\n    %lo = ld.buf.f32x3 pts, %i\n    %hi = add.f32x3 %lo, <0.5, 0.25, 1.0>\n    report_bounds.f32 %lo, %hi\n    ret\nnone:\n    ret\n}\n\
+bounds @b {\n    reg %i: u32\n    reg %lo: f32x3\n    reg %hi: f32x3\n    reg %odd: u32\n    reg %p: pred\n    reg %c: u32\nentry:\n    %c = atom.add.u32 calls, 0, 1\n    %i = sreg.u32 primitive_index\n    %odd = and.u32 %i, 3\n    %p = eq.u32 %odd, 3\n    cbr %p, none, some\nsome:\n    %lo = ld.buf.f32x3 pts, %i\n    %hi = add.f32x3 %lo, <0.5, 0.25, 1.0>\n    report_bounds.f32 %lo, %hi\n    ret\nnone:\n    ret\n}\n\
 intersection @is {\nentry:\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
     let mut ctx = Context::new(module);
@@ -1744,9 +1744,13 @@ intersection @is {\nentry:\n    ret\n}\n";
     let pts = ctx
         .create_buffer(Type::Vector(ScalarType::F32, 3), &[n])
         .unwrap();
-    let words: Vec<f32> = (0..n * 3).map(|k| k as f32 * 0.75 - 3.0).collect();
-    ctx.buffer(pts).write_f32s(&words).unwrap();
+    let coords: Vec<f32> = (0..n * 3).map(|k| k as f32 * 0.75 - 3.0).collect();
+    ctx.buffer(pts).write_f32s(&coords).unwrap();
     ctx.set(Object::Context, "pts", pts).unwrap();
+    let calls = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[1])
+        .unwrap();
+    ctx.set(Object::Context, "calls", calls).unwrap();
     let g = ctx
         .create_geometry(
             "g",
@@ -1767,10 +1771,20 @@ intersection @is {\nentry:\n    ret\n}\n";
         .find(|p| p.program == ctx.program("b").unwrap())
         .unwrap();
     let want = Interp.bounds(&ctx, &plan, &place, n).unwrap();
+    assert_eq!(
+        words(&ctx.buffer(calls).map().clone()),
+        [n],
+        "once per primitive"
+    );
     let cache = rtx_jit::Cache::new();
     let got = rtx_jit::Jit::new(&cache, Default::default())
         .bounds(&ctx, &plan, &place, n)
         .unwrap();
+    assert_eq!(
+        words(&ctx.buffer(calls).map().clone()),
+        [2 * n],
+        "once per primitive, compiled too"
+    );
     let bits = |v: &[rtx_host::ReportedBox]| {
         v.iter()
             .map(|b| b.map(|(lo, hi)| (lo.map(f32::to_bits), hi.map(f32::to_bits))))
