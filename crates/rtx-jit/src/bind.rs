@@ -34,16 +34,9 @@ pub(crate) fn bind<'c>(
     for slot in &c.var_slots {
         let off = slot.offset;
         if let Some((Binding::Value(val), _)) = plan.variable(place, slot.var, slot.scopes) {
-            let lanes: Vec<u32> = match val {
-                Value::S(s) if s.ty() == ScalarType::Pred => {
-                    vec![if s.bits() != 0 { u32::MAX } else { 0 }]
-                }
-                Value::S(s) => vec![s.bits() as u32],
-                Value::V(..) => val.lanes().iter().map(|s| s.bits() as u32).collect(),
-                Value::Node(n) => vec![*n],
-                _ => continue,
-            };
-            for (k, w) in lanes.iter().enumerate() {
+            let mut words = Vec::new();
+            rtx_lower::value_words(val, &mut words);
+            for (k, w) in words.iter().enumerate() {
                 let at = off as usize + 4 * k;
                 vars[at..at + 4].copy_from_slice(&w.to_le_bytes());
             }

@@ -10,7 +10,8 @@
 //! lanes that faulted, which stop with an exception.
 //!
 //! Every opcode has its arm in `Gen::inst` or `Gen::terminator` (no catch-all); what the JIT
-//! does not lower yet (64-bit types) is a compile error naming it, never a wrong result. The
+//! does not lower is a compile error naming it, never a wrong result. 64-bit values are two
+//! words per lane; their arithmetic is `wide`'s. The
 //! layout decisions (components, frame, variable block) and the host-call interface come
 //! from `rtx-lower`, which a SPIR-V backend can share.
 
@@ -134,25 +135,27 @@ impl Gen<'_, '_> {
         let c = self.as_ty(c, ty);
         self.b.ins().bitselect(c, x, y)
     }
-    fn splat_const(&mut self, c: &rtx_ir::ScalarConst) -> Comp {
-        let v = match c.ty {
-            ScalarType::F32 => {
-                let f = self.b.ins().f32const(f32::from_bits(c.bits as u32));
-                self.b.ins().splat(types::F32X4, f)
-            }
-            ScalarType::Pred => {
-                let i = self
-                    .b
-                    .ins()
-                    .iconst(types::I32, if c.bits != 0 { -1 } else { 0 });
-                self.b.ins().splat(types::I32X4, i)
-            }
-            _ => {
-                let i = self.b.ins().iconst(types::I32, c.bits as u32 as i32 as i64);
-                self.b.ins().splat(types::I32X4, i)
-            }
+    /// One word in every lane, as a vector of `ty` (F32X4 or I32X4).
+    fn splat_word(&mut self, w: u32, ty: Cty) -> Comp {
+        let v = if ty == types::F32X4 {
+            let f = self.b.ins().f32const(f32::from_bits(w));
+            self.b.ins().splat(types::F32X4, f)
+        } else {
+            let i = self.b.ins().iconst(types::I32, w as i32 as i64);
+            self.b.ins().splat(types::I32X4, i)
         };
         [v; HALVES]
+    }
+    /// A 32-bit constant in every lane.
+    fn splat_const(&mut self, c: &rtx_ir::ScalarConst) -> Comp {
+        self.const_comps(c)[0]
+    }
+    /// A constant's words (two for a 64-bit one) in every lane.
+    fn const_comps(&mut self, c: &rtx_ir::ScalarConst) -> std::vec::Vec<Comp> {
+        rtx_lower::layout::const_words(c)
+            .into_iter()
+            .map(|w| self.splat_word(w, vec_ty(c.ty)))
+            .collect()
     }
     fn operand(&mut self, inst: &Inst, i: usize) -> Result<Vec<Comp>, String> {
         match &inst.args[i] {
@@ -168,8 +171,10 @@ impl Gen<'_, '_> {
                 self.cache[r.index()] = Some(v.clone());
                 Ok(v)
             }
-            Operand::Imm(Const::Scalar(c)) => Ok(vec![self.splat_const(c)]),
-            Operand::Imm(Const::Vector(v)) => Ok(v.iter().map(|c| self.splat_const(c)).collect()),
+            Operand::Imm(Const::Scalar(c)) => Ok(self.const_comps(c)),
+            Operand::Imm(Const::Vector(v)) => {
+                Ok(v.iter().flat_map(|c| self.const_comps(c)).collect())
+            }
             _ => Err("operand is not a value".into()),
         }
     }
@@ -289,6 +294,14 @@ impl Gen<'_, '_> {
         let elem = inst.ty.and_then(|t| t.elem());
         let is_f = elem == Some(ScalarType::F32);
         let signed = elem == Some(ScalarType::I32);
+        let words = elem.map_or(1, rtx_lower::layout::scalar_words);
+        if wide::lowers(self.p, inst) {
+            let result = self.wide(inst)?;
+            if let Some(d) = inst.dst {
+                self.write(d, result);
+            }
+            return Ok(());
+        }
         let result: std::vec::Vec<Comp> = match inst.opcode {
             Mov => self.operand(inst, 0)?,
             Zero => {
@@ -296,7 +309,7 @@ impl Gen<'_, '_> {
                 let comps = components(self.m, ty).ok_or_else(unsupported)?;
                 comps
                     .into_iter()
-                    .map(|s| self.splat_const(&rtx_ir::ScalarConst { ty: s, bits: 0 }))
+                    .map(|s| self.splat_word(0, vec_ty(s)))
                     .collect()
             }
             Select => {
@@ -530,18 +543,22 @@ impl Gen<'_, '_> {
                 };
                 vec![term(self, 1, 2), term(self, 2, 0), term(self, 0, 1)]
             }
+            // Lanes of 64-bit vectors are two words each (`scalar_words`).
             Extract => {
                 let Operand::Lane(l) = inst.args[1] else {
                     return Err(unsupported());
                 };
-                vec![self.operand(inst, 0)?[l as usize]]
+                let (w, l) = (words, l as usize);
+                self.operand(inst, 0)?[l * w..(l + 1) * w].to_vec()
             }
             Insert => {
                 let Operand::Lane(l) = inst.args[1] else {
                     return Err(unsupported());
                 };
+                let (w, l) = (words, l as usize);
                 let mut v = self.operand(inst, 0)?;
-                v[l as usize] = self.operand(inst, 2)?[0];
+                let x = self.operand(inst, 2)?;
+                v.splice(l * w..(l + 1) * w, x);
                 v
             }
             Swizzle => {
@@ -549,18 +566,21 @@ impl Gen<'_, '_> {
                     return Err(unsupported());
                 };
                 let v = self.operand(inst, 0)?;
-                s.lanes().iter().map(|l| v[*l as usize]).collect()
+                s.lanes()
+                    .iter()
+                    .flat_map(|l| v[*l as usize * words..(*l as usize + 1) * words].to_vec())
+                    .collect()
             }
             Vec => {
                 let mut out = std::vec::Vec::new();
                 for i in 0..inst.args.len() {
-                    out.push(self.operand(inst, i)?[0]);
+                    out.extend(self.operand(inst, i)?);
                 }
                 out
             }
             Splat => {
                 let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
-                vec![self.operand(inst, 0)?[0]; n]
+                self.operand(inst, 0)?.repeat(n)
             }
             LdPayload | LdAttr => {
                 let (base_off, start, n, s_tys) = match (inst.opcode, inst.args[0].clone()) {
@@ -714,23 +734,25 @@ impl Gen<'_, '_> {
                 return Ok(());
             }
             PotentialIntersection | ReportIntersection => {
-                if inst.opcode == PotentialIntersection && elem != Some(ScalarType::F32) {
-                    return Err("`potential_intersection.f64` is not handled by the JIT yet".into());
-                }
                 // Through the host, which keeps each lane's pending distance and closest
                 // hit; a report also runs the any hit program and may retire lanes (faults,
-                // or terminate_ray, which ends the intersection program too).
+                // or terminate_ray, which ends the intersection program too). The operand's
+                // words (two for an f64 distance, the code says how many) come first, the
+                // answer after them.
                 let x = self.operand(inst, 0)?;
                 let scratch = self.l.scratch;
-                self.store_comp(scratch, x[0]);
+                for (k, c) in x.iter().enumerate() {
+                    self.store_comp(scratch + k as u32 * SLAB, *c);
+                }
                 let f = if inst.opcode == PotentialIntersection {
                     self.imports.call(HostCall::Potential)
                 } else {
                     self.imports.call(HostCall::Report)
                 };
-                let stopped = self.host_call(f, 0, 1);
+                let n = x.len() as u32;
+                let stopped = self.host_call(f, n as i64, n);
                 self.retire(stopped);
-                vec![self.load_comp(scratch + SLAB, ScalarType::Pred)]
+                vec![self.load_comp(scratch + n * SLAB, ScalarType::Pred)]
             }
             ContSave | ContRestore => {
                 // The continuation frame is staged in `env.cont` with one slab per byte
@@ -863,7 +885,7 @@ impl Gen<'_, '_> {
             LdBuf | StBuf => return self.buffer(inst),
             AtomAdd | AtomMin | AtomMax | AtomExch | AtomCas => return self.atomic(inst),
             Tex => return self.texture(inst),
-            Xform => return Err("`xform.f64` is not handled by the JIT yet".into()),
+            Xform => self.xform64(inst)?,
             BufSize => {
                 // Through the host, which knows the buffer bound at this place.
                 let Operand::Buffer(b) = inst.args[0] else {
@@ -1028,6 +1050,8 @@ pub fn build(
 mod control;
 mod host;
 mod special;
+mod wide;
+pub(crate) use wide::{MATH_F64, MATH_SLABS_F64};
 
 #[cfg(test)]
 #[path = "codegen_tests.rs"]

@@ -113,14 +113,38 @@ fn components_are_the_32_bit_words_of_a_type() {
         components(&m, Type::Scalar(ScalarType::Pred)),
         Some(vec![ScalarType::Pred])
     );
-    assert_eq!(components(&m, Type::Vector(ScalarType::F64, 2)), None);
-    assert_eq!(components(&m, Type::Scalar(ScalarType::U64)), None);
+    // A 64-bit lane is two words, both of its type.
+    assert_eq!(
+        components(&m, Type::Vector(ScalarType::F64, 2)),
+        Some(vec![ScalarType::F64; 4])
+    );
+    assert_eq!(
+        components(&m, Type::Scalar(ScalarType::U64)),
+        Some(vec![ScalarType::U64; 2])
+    );
     assert_eq!(components(&m, Type::Node), Some(vec![ScalarType::U32]));
-    // The struct holds an f64: not representable.
+    assert_eq!(components(&m, Type::Vector(ScalarType::Pred, 2)), None);
+    // P is { f32x3, u32, pred, f64 }: field after field.
+    use ScalarType::*;
     assert_eq!(
         components(&m, Type::Struct(m.programs[0].payload.unwrap())),
-        None
+        Some(vec![F32, F32, F32, U32, Pred, F64, F64])
     );
+}
+
+/// Constants' words: predicates as masks, 64-bit values low word first.
+#[test]
+fn constant_words_are_masks_and_low_words_first() {
+    use rtx_ir::ScalarConst;
+    let c = |ty, bits| rtx_lower::const_words(&ScalarConst { ty, bits });
+    assert_eq!(c(ScalarType::Pred, 1), vec![u32::MAX]);
+    assert_eq!(c(ScalarType::Pred, 0), vec![0]);
+    assert_eq!(c(ScalarType::U32, 7), vec![7]);
+    assert_eq!(
+        c(ScalarType::F64, 0x1122_3344_5566_7788),
+        vec![0x5566_7788, 0x1122_3344]
+    );
+    assert_eq!(c(ScalarType::I64, u64::MAX), vec![u32::MAX, u32::MAX]);
 }
 
 /// The frame: one slab per register component, then the PCs, then 16 scratch slabs, packed

@@ -60,7 +60,7 @@ pub(crate) fn compile_for(
     let mut attr_slabs = vec![None; m.attributes.len()];
     let mut attr_total = 0u32;
     for (i, a) in m.attributes.iter().enumerate() {
-        if let Some(w) = rtx_lower::var_words(a.ty) {
+        if let Some(w) = rtx_lower::var_words(m, a.ty) {
             attr_slabs[i] = Some(attr_total);
             attr_total += w as u32;
         }

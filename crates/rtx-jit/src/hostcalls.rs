@@ -4,21 +4,29 @@
 use super::*;
 
 /// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
-/// row-major object-to-world matrix then the world-to-object one (identity for `None`).
+/// row-major object-to-world matrix then the world-to-object one (identity for `None`),
+/// then the same 24 entries in f64, two word slabs each (low first) from slab 24.
 pub(crate) fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32> {
-    let mut out = vec![0u32; 24 * LANES];
+    let mut out = vec![0u32; XFORM_SLABS * LANES];
     for (lane, t) in xf.iter().enumerate() {
         let t = t.unwrap_or(rtx_core::Transform::IDENTITY);
         for (m, mat) in [t.object_to_world, t.world_to_object].iter().enumerate() {
             for i in 0..3 {
                 for j in 0..4 {
-                    out[(m * 12 + i * 4 + j) * LANES + lane] = (mat[i][j] as f32).to_bits();
+                    let e = m * 12 + i * 4 + j;
+                    out[e * LANES + lane] = (mat[i][j] as f32).to_bits();
+                    let bits = mat[i][j].to_bits();
+                    out[(24 + 2 * e) * LANES + lane] = bits as u32;
+                    out[(25 + 2 * e) * LANES + lane] = (bits >> 32) as u32;
                 }
             }
         }
     }
     out
 }
+
+/// Slabs of `xform_slabs`: 24 f32 entries and 24 f64 ones.
+pub(crate) const XFORM_SLABS: usize = 72;
 
 pub(crate) fn index_of(idx: *const u32, lane: usize, dims: u8) -> [u32; 3] {
     let mut i = [0u32; 3];
@@ -204,15 +212,25 @@ pub(crate) extern "C" fn host_atom(
         Type::Scalar(s) => s,
         _ => return mask,
     };
+    let words = rtx_lower::scalar_words(elem);
+    let size = 4 * words;
     let mut data = b.map_mut();
     each_lane(hc, b, mask, idx, |lane, at| {
-        // SAFETY: the JIT wrote the operand slabs after the index; slab 5 takes the result.
-        let (a, c) = unsafe { (*val.add(lane), *val.add(LANES + lane)) };
-        let w = u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
+        // SAFETY: `val` is scratch slab 3, where the JIT wrote the operand's words, the
+        // comparand's after them; the old value's words go after those (`Gen::atomic`).
+        let read = |first: usize| {
+            (0..words).fold(0u64, |acc, k| {
+                acc | (unsafe { *val.add((first + k) * LANES + lane) } as u64) << (32 * k)
+            })
+        };
+        let (a, c) = (read(0), read(words));
+        let mut old = [0u8; 8];
+        old[..size].copy_from_slice(&data[at..at + size]);
+        let old = u64::from_le_bytes(old);
         let (o, a, c) = (
-            Scalar::from_bits(elem, w as u64),
-            Scalar::from_bits(elem, a as u64),
-            Scalar::from_bits(elem, c as u64),
+            Scalar::from_bits(elem, old),
+            Scalar::from_bits(elem, a),
+            Scalar::from_bits(elem, c),
         );
         let new = match op {
             0 => binop(BinOp::Add, o, a),
@@ -227,9 +245,11 @@ pub(crate) extern "C" fn host_atom(
                 }
             }
         };
-        data[at..at + 4].copy_from_slice(&(new.bits() as u32).to_le_bytes());
-        // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index; slab 2 takes the old values.
-        unsafe { *val.add(2 * LANES + lane) = w };
+        data[at..at + size].copy_from_slice(&new.bits().to_le_bytes()[..size]);
+        for k in 0..words {
+            // SAFETY: the scratch area holds 16 slabs; these are 3 + 2 * words onwards.
+            unsafe { *val.add((2 * words + k) * LANES + lane) = (old >> (32 * k)) as u32 };
+        }
     })
 }
 
@@ -265,9 +285,10 @@ pub(crate) extern "C" fn host_tex(
     0
 }
 
-/// `sin`, `cos`, `exp`, `log` and `pow` on f32: `code` is the operation in its low byte
-/// (in that order) and the component count above; operands in slabs 0 to 3 (and 4 to 7 for
-/// `pow`'s exponent), results to `out`.
+/// `sin`, `cos`, `exp`, `log` and `pow`: `code` is the operation in its low 7 bits (in that
+/// order), `MATH_F64` for f64 operands, and the component count above. f32 operands are in
+/// slabs 0 to 3 (and 4 to 7 for `pow`'s exponent), f64 ones in two slabs per component from
+/// slab 0 (and from `MATH_SLABS_F64`); results go to `out` in the operands' layout.
 pub(crate) extern "C" fn host_math(
     _: *mut Env,
     code: u32,
@@ -275,29 +296,40 @@ pub(crate) extern "C" fn host_math(
     x: *const u32,
     out: *mut u32,
 ) -> u32 {
+    use crate::codegen::{MATH_F64, MATH_SLABS_F64};
     use rtx_core::value::{binop, unop, BinOp, UnOp};
     use rtx_core::Scalar;
-    let (op, n) = (code & 0xFF, (code >> 8) as usize);
+    let (op, n) = (code & 0x7F, (code >> 8) as usize);
+    let f64s = code & MATH_F64 as u32 != 0;
+    let (ty, words, second) = if f64s {
+        (ScalarType::F64, 2, MATH_SLABS_F64)
+    } else {
+        (ScalarType::F32, 1, 4)
+    };
+    // SAFETY: the JIT wrote the operand slabs; `lane` < LANES.
+    let read = |slab: usize, lane: usize| {
+        let w = |k: usize| unsafe { *x.add((slab + k) * LANES + lane) } as u64;
+        let bits = if words == 2 { w(0) | w(1) << 32 } else { w(0) };
+        Scalar::from_bits(ty, bits)
+    };
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
         }
         for k in 0..n {
-            // SAFETY: the JIT wrote the operand slabs and reads the result slabs.
-            let a = Scalar::F32(f32::from_bits(unsafe { *x.add(k * LANES + lane) }));
+            let a = read(k * words, lane);
             let r = match op {
                 0 => unop(UnOp::Sin, a),
                 1 => unop(UnOp::Cos, a),
                 2 => unop(UnOp::Exp, a),
                 3 => unop(UnOp::Log, a),
-                _ => {
-                    // SAFETY: the JIT wrote the second operand's slabs 4 slabs after the first's.
-                    let b = f32::from_bits(unsafe { *x.add((4 + k) * LANES + lane) });
-                    binop(BinOp::Pow, a, Scalar::F32(b))
-                }
+                _ => binop(BinOp::Pow, a, read(second + k * words, lane)),
             };
-            // SAFETY: one result slab per component, written for the masked lanes only.
-            unsafe { *out.add(k * LANES + lane) = r.bits() as u32 };
+            for w in 0..words {
+                // SAFETY: the result slabs follow the operands' in the scratch area, written
+                // for the masked lanes only.
+                unsafe { *out.add((k * words + w) * LANES + lane) = (r.bits() >> (32 * w)) as u32 };
+            }
         }
     }
     0
@@ -314,7 +346,6 @@ pub(crate) extern "C" fn host_printf(
     _: *mut u32,
 ) -> u32 {
     use rtx_core::config::PrintFilter;
-    use rtx_core::Scalar;
     // SAFETY: the env and host context outlive the call.
     let env_ref = unsafe { &*env };
     let hc = unsafe { &*env_ref.host };
@@ -343,17 +374,10 @@ pub(crate) extern "C" fn host_printf(
             slab += 1;
             w
         };
-        let mut scalar = |s: ScalarType| {
-            let w = word();
-            match s {
-                ScalarType::Pred => Scalar::Pred(w != 0),
-                s => Scalar::from_bits(s, w as u64),
-            }
-        };
         let values: Vec<Value> = p
             .types
             .iter()
-            .map(|ty| from_components(m, *ty, &mut scalar))
+            .map(|ty| rtx_lower::words_value(m, *ty, &mut word))
             .collect();
         let mut out = String::new();
         let mut parts = p.format.split("{}");
@@ -370,27 +394,6 @@ pub(crate) extern "C" fn host_printf(
         }
     }
     0
-}
-
-/// A value of type `ty` from its components in order (`codegen::components`: a struct's
-/// fields one after another, recursively).
-fn from_components(
-    m: &rtx_ir::Module,
-    ty: Type,
-    scalar: &mut impl FnMut(ScalarType) -> rtx_core::Scalar,
-) -> Value {
-    match ty {
-        Type::Scalar(s) => Value::S(scalar(s)),
-        Type::Vector(s, n) => Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>()),
-        Type::Node => Value::Node(scalar(ScalarType::U32).bits() as u32),
-        Type::Struct(id) => Value::Struct(
-            m.structs[id.index()]
-                .fields
-                .iter()
-                .map(|f| from_components(m, f.ty, scalar))
-                .collect(),
-        ),
-    }
 }
 
 /// `throw`: every masked lane stops with its code (codes below 1024 are INVALID_USER_CODE,

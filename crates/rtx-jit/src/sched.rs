@@ -85,14 +85,14 @@ pub(crate) extern "C" fn host_suspend(
     let payload = payload as *mut u8;
     // SAFETY: the scheduler's env and request area outlive the call.
     let out = unsafe { &mut *(*env).suspended };
-    let (site, ray_type) = (code >> 16, code & 0xFFFF);
+    let (site, code) = (code >> 16, code & 0xFFFF);
     let words = out.payload_words.get(site as usize).copied().unwrap_or(0) as usize;
     let payload = payload as *const u32;
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
         }
-        let (node, ray) = traced_ray(args, lane, ray_type);
+        let (node, ray) = traced_ray(args, lane, code);
         out.lanes[lane] = Some(Request {
             node,
             ray,
@@ -463,8 +463,7 @@ fn run_step(
     let mut frame = take_frame(c.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     let mut index = [0u32; 3 * LANES];
-    let mut ray_slabs = [0u32; 8 * LANES];
-    let mut hit_t = [0u32; LANES];
+    let mut ray_slabs = crate::trace::RaySlabs::new();
     let mut prim = [0u32; LANES];
     let mut attrs = take_words(tc.attr_total.max(1) as usize * LANES);
     let mut transforms = [None; LANES];
@@ -502,15 +501,10 @@ fn run_step(
             }
         }
         if let Some(r) = a.ray {
-            for k in 0..3 {
-                ray_slabs[k * LANES + slot] = (r.origin[k] as f32).to_bits();
-                ray_slabs[(3 + k) * LANES + slot] = (r.direction[k] as f32).to_bits();
-            }
-            ray_slabs[6 * LANES + slot] = (r.tmin as f32).to_bits();
-            ray_slabs[7 * LANES + slot] = (a.tmax as f32).to_bits();
+            ray_slabs.set_ray(slot, &r, a.tmax);
         }
         if let Some(h) = a.hit {
-            hit_t[slot] = (h.t as f32).to_bits();
+            ray_slabs.set_hit_t(slot, h.t);
             prim[slot] = h.primitive;
         }
         for (w, x) in a.attrs.iter().enumerate() {
@@ -534,8 +528,8 @@ fn run_step(
         vars: bound.vars.as_ptr(),
         depth: lanes[group[0]].stack.len() as u32 - 1,
         host: (&mut hc as *mut HostCx).cast(),
-        ray: ray_slabs.as_ptr(),
-        hit_t: hit_t.as_ptr(),
+        ray: ray_slabs.ray.as_ptr(),
+        hit_t: ray_slabs.hit_t.as_ptr(),
         prim: prim.as_ptr(),
         attrs: attrs.as_mut_ptr(),
         payload: payload.as_mut_ptr() as *mut u8,

@@ -36,6 +36,50 @@ pub(crate) fn give_frame(v: Vec<u128>) {
     FRAMES.with(|p| p.borrow_mut().push(v));
 }
 
+/// What `sreg` reads of the ray and the hit, per lane, in the precision the read asks for
+/// (`codegen::special`): the ray as 8 f32 slabs (origin, direction, tmin, tmax) then the
+/// same in f64 words (16 slabs, low words first); the hit distance as one f32 slab then two
+/// f64 word slabs. The host rounds with `as f32`, as the interpreter's `sreg` does.
+pub(crate) struct RaySlabs {
+    pub(crate) ray: [u32; 24 * LANES],
+    pub(crate) hit_t: [u32; 3 * LANES],
+}
+
+impl RaySlabs {
+    pub(crate) fn new() -> RaySlabs {
+        RaySlabs {
+            ray: [0; 24 * LANES],
+            hit_t: [0; 3 * LANES],
+        }
+    }
+
+    /// Lane `lane`'s ray, with the `tmax` its program sees.
+    pub(crate) fn set_ray(&mut self, lane: usize, r: &rtx_host::Ray, tmax: f64) {
+        let vals = [
+            r.origin[0],
+            r.origin[1],
+            r.origin[2],
+            r.direction[0],
+            r.direction[1],
+            r.direction[2],
+            r.tmin,
+            tmax,
+        ];
+        for (k, x) in vals.into_iter().enumerate() {
+            self.ray[k * LANES + lane] = (x as f32).to_bits();
+            let bits = x.to_bits();
+            self.ray[(8 + 2 * k) * LANES + lane] = bits as u32;
+            self.ray[(9 + 2 * k) * LANES + lane] = (bits >> 32) as u32;
+        }
+    }
+
+    pub(crate) fn set_hit_t(&mut self, lane: usize, t: f64) {
+        self.hit_t[lane] = (t as f32).to_bits();
+        self.hit_t[LANES + lane] = t.to_bits() as u32;
+        self.hit_t[2 * LANES + lane] = (t.to_bits() >> 32) as u32;
+    }
+}
+
 /// How a program is called: which lanes, with what ray, hit and attributes.
 pub(crate) struct Call<'c> {
     pub(crate) program: ProgId,
@@ -77,8 +121,7 @@ pub(crate) fn call_program<'a>(
             call.with
         ));
     };
-    let mut ray_slabs = [0u32; 8 * LANES];
-    let mut hit_t = [0u32; LANES];
+    let mut ray_slabs = RaySlabs::new();
     let mut prim = [0u32; LANES];
     let mut attrs = take_words(callee.attr_total.max(1) as usize * LANES);
     if let Some(a) = call.attrs {
@@ -90,14 +133,9 @@ pub(crate) fn call_program<'a>(
             continue;
         }
         let Some(r) = call.rays[lane] else { continue };
-        for k in 0..3 {
-            ray_slabs[k * LANES + lane] = (r.origin[k] as f32).to_bits();
-            ray_slabs[(3 + k) * LANES + lane] = (r.direction[k] as f32).to_bits();
-        }
-        ray_slabs[6 * LANES + lane] = (r.tmin as f32).to_bits();
-        ray_slabs[7 * LANES + lane] = (call.tmax[lane] as f32).to_bits();
+        ray_slabs.set_ray(lane, &r, call.tmax[lane]);
         let Some(h) = call.hits[lane] else { continue };
-        hit_t[lane] = (h.t as f32).to_bits();
+        ray_slabs.set_hit_t(lane, h.t);
         prim[lane] = h.primitive;
         if call.attrs.is_some() {
             continue;
@@ -127,8 +165,8 @@ pub(crate) fn call_program<'a>(
         vars: bound.vars.as_ptr(),
         depth: caller.depth + 1,
         host: (&mut chc as *mut HostCx).cast(),
-        ray: ray_slabs.as_ptr(),
-        hit_t: hit_t.as_ptr(),
+        ray: ray_slabs.ray.as_ptr(),
+        hit_t: ray_slabs.hit_t.as_ptr(),
         prim: prim.as_ptr(),
         attrs: attrs.as_mut_ptr(),
         payload: call.payload,
@@ -314,10 +352,11 @@ pub(crate) fn run_any_hit<'a>(
 }
 
 /// `potential_intersection`: opens each masked lane's candidate at its distance if it lies
-/// in [tmin, tmax]; the answers go to the out slab.
+/// in [tmin, tmax]; the answers go to the out slab. `words` is 1 for an f32 distance, 2 for
+/// an f64 one (low word first).
 pub(crate) extern "C" fn host_potential(
     env: *mut Env,
-    _: u32,
+    words: u32,
     mask: u32,
     t: *const u32,
     out: *mut u32,
@@ -329,7 +368,12 @@ pub(crate) extern "C" fn host_potential(
             continue;
         }
         // SAFETY: the JIT wrote one slab of distances and reads one slab of answers.
-        let t = f32::from_bits(unsafe { *t.add(lane) }) as f64;
+        let t = if words == 2 {
+            let w = |k: usize| unsafe { *t.add(k * LANES + lane) } as u64;
+            f64::from_bits(w(0) | w(1) << 32)
+        } else {
+            f32::from_bits(unsafe { *t.add(lane) }) as f64
+        };
         let ok = ix.protocol[lane].potential(t);
         // SAFETY: as above: `lane` < LANES, inside the answer slab.
         unsafe { *out.add(lane) = if ok { u32::MAX } else { 0 } };
@@ -636,12 +680,19 @@ impl rtx_host::QueryHooks for LaneHooks<'_, '_> {
     }
 }
 
-/// The node and the f32 ray a `trace` passed for `lane` in its 9 argument slabs (node,
-/// origin, direction, tmin, tmax).
-pub(crate) fn traced_ray(args: *const u32, lane: usize, ray_type: u32) -> (u32, rtx_host::Ray) {
-    // SAFETY: the JIT wrote the 9 argument slabs.
+/// The node and the ray a `trace` passed for `lane` in its argument slabs (node, origin,
+/// direction, tmin, tmax: `rtx_lower::TRACE_F64`), for the ray type and precision of `code`.
+pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_host::Ray) {
+    // SAFETY: the JIT wrote the argument slabs.
     let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
-    let f = |k| f32::from_bits(word(k)) as f64;
+    let f64s = code & rtx_lower::TRACE_F64 != 0;
+    let f = |k: usize| {
+        if f64s {
+            f64::from_bits(word(2 * k - 1) as u64 | (word(2 * k) as u64) << 32)
+        } else {
+            f32::from_bits(word(k)) as f64
+        }
+    };
     (
         word(0),
         rtx_host::Ray {
@@ -649,8 +700,12 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, ray_type: u32) -> (u32, 
             direction: [f(4), f(5), f(6)],
             tmin: f(7),
             tmax: f(8),
-            ray_type,
-            precision: ScalarType::F32,
+            ray_type: code & !rtx_lower::TRACE_F64,
+            precision: if f64s {
+                ScalarType::F64
+            } else {
+                ScalarType::F32
+            },
         },
     )
 }
@@ -663,11 +718,12 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, ray_type: u32) -> (u32, 
 /// exception.
 pub(crate) extern "C" fn host_trace(
     env: *mut Env,
-    ray_type: u32,
+    code: u32,
     mask: u32,
     args: *const u32,
     payload: *mut u32,
 ) -> u32 {
+    let ray_type = code & !rtx_lower::TRACE_F64;
     let payload = payload as *mut u8;
     use rtx_ir::opcodes::exception_codes as ec;
     // SAFETY: the caller's env and host context outlive the call.
@@ -696,7 +752,7 @@ pub(crate) extern "C" fn host_trace(
             fault |= bit(lane);
             continue;
         }
-        let (node, ray) = traced_ray(args, lane, ray_type);
+        let (node, ray) = traced_ray(args, lane, code);
         // SAFETY: as above.
         if let Some(n) = unsafe { env_ref.counts.as_mut() } {
             n.rays += 1;

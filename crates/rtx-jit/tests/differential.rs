@@ -55,6 +55,89 @@ fn arithmetic_matches_the_interpreter_bit_for_bit() {
     compare(&mut ctx, &outs, &[n]);
 }
 
+/// 64-bit arithmetic, comparisons and conversions on edge cases of each type: every
+/// input pair is read as f64, i64 and u64 (`arith64.rtx`).
+#[test]
+fn arithmetic_of_64_bit_types_matches_the_interpreter_bit_for_bit() {
+    let module = rtx_reader::parse_and_verify(include_str!("arith64.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let f = |x: f64| x.to_bits();
+    let interesting: Vec<u64> = vec![
+        0,
+        1,
+        u64::MAX,
+        1 << 63,
+        i64::MAX as u64,
+        f(1.5),
+        f(-2.25),
+        f(0.1),
+        f(-0.0),
+        f(f64::NAN),
+        0xfff8_0000_0000_0001,
+        f(f64::INFINITY),
+        f(f64::NEG_INFINITY),
+        f(1e-310),
+        f(1e300),
+        f(9.3e18),
+        f(-9.3e18),
+        f(4294967296.5),
+        f(-2147483648.7),
+        f(2.0),
+        63,
+        64,
+        65,
+        0x8000_0000,
+        0xffff_ffff,
+        0x1_0000_0001,
+        (-1i64) as u64 - 5,
+    ];
+    let mut pairs = Vec::new();
+    for (k, a) in interesting.iter().enumerate() {
+        for b in [
+            interesting[(k * 7 + 3) % interesting.len()],
+            *a,
+            0,
+            interesting[k / 2],
+        ] {
+            pairs.extend([*a, b]);
+        }
+    }
+    let n = (pairs.len() / 2) as u32;
+    let src = ctx
+        .create_buffer(Type::Vector(ScalarType::U64, 2), &[n])
+        .unwrap();
+    let bytes: Vec<u8> = pairs.iter().flat_map(|w| w.to_le_bytes()).collect();
+    ctx.buffer(src).map_mut().copy_from_slice(&bytes);
+    let columns = 98;
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::U64), &[columns, n])
+        .unwrap();
+    ctx.set(Object::Context, "src", src).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "scale", Value::S(Scalar::F64(-3.75)))
+        .unwrap();
+    ctx.set(
+        Object::Context,
+        "offset",
+        Value::S(Scalar::I64(i64::MIN + 3)),
+    )
+    .unwrap();
+    compare(&mut ctx, &[src, out], &[n]);
+    // Every column was written: the interpreter's result has no word left at its initial
+    // zero in a column that can never be zero (columns 18 to 35, the comparisons' 1 or 2).
+    let got = ctx.buffer(out).map().clone();
+    let cmp_col = |c: usize, i: usize| {
+        u64::from_le_bytes(
+            got[8 * (i * columns as usize + c)..][..8]
+                .try_into()
+                .unwrap(),
+        )
+    };
+    assert!((0..n as usize).all(|i| (18..36).all(|c| matches!(cmp_col(c, i), 1 | 2))));
+}
+
 #[test]
 fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
     let module = rtx_reader::parse_and_verify(include_str!("control.rtx")).unwrap();
@@ -92,13 +175,14 @@ fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
 
 #[test]
 fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
-    let src = "raygen @main {\n    reg %i: u32\n    reg %x: f64\nentry:\n    %i = sreg.u32 launch_index\n    %x = cvt.f64.u32 %i\n    ret\n}\n";
+    // Buffers whose elements hold a `pred` (one byte in buffer layout, not a word).
+    let src = "buffer flags: pred, 1d, write\nraygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    st.buf.pred flags, %i, true\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap();
     let main = module.module().find_program("main").unwrap();
     let e = rtx_jit::compile(&module, main).err().unwrap().0;
     assert_eq!(
         e,
-        "@main: register `%x` has type f64, which the JIT does not handle yet (32-bit scalars, vectors, node and structs of them only)"
+        "@main entry: buffers of pred are not handled by the JIT yet"
     );
 }
 
@@ -385,7 +469,19 @@ fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
 /// material slot the instance lacks, an out-of-range load).
 #[test]
 fn intersection_programs_match_the_interpreter() {
-    let module = rtx_reader::parse_and_verify(include_str!("spheres.rtx")).unwrap();
+    spheres_match_the_interpreter(include_str!("spheres.rtx"), false);
+}
+
+/// The same scene with f64 rays and f64 programs (`spheres64.rtx`).
+#[test]
+fn f64_rays_and_programs_match_the_interpreter() {
+    spheres_match_the_interpreter(include_str!("spheres64.rtx"), true);
+}
+
+/// The scene of `spheres.rtx` (or its f64 twin, `wide`) on both executors: the answers and
+/// the exception codes, each checked against its expected value too.
+fn spheres_match_the_interpreter(src: &str, wide: bool) {
+    let module = rtx_reader::parse_and_verify(src).unwrap();
     let mut ctx = Context::new(module);
     let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
     let (rg, ex) = (p(&ctx, "rg"), p(&ctx, "ex"));
@@ -442,13 +538,32 @@ fn intersection_programs_match_the_interpreter() {
         .unwrap();
     }
     ctx.set(Object::Context, "centers", centers).unwrap();
-    let out = ctx.create_buffer(f4(), &[16]).unwrap();
+    let out_ty = Type::Vector(
+        if wide {
+            ScalarType::F64
+        } else {
+            ScalarType::F32
+        },
+        4,
+    );
+    let out = ctx.create_buffer(out_ty, &[16]).unwrap();
+    let mut bufs = vec![out];
+    if wide {
+        let reports = ctx
+            .create_buffer(Type::Scalar(ScalarType::U64), &[1])
+            .unwrap();
+        ctx.set(Object::Context, "reports", reports).unwrap();
+        ctx.set(Object::Context, "lift", Value::S(Scalar::F64(0.1)))
+            .unwrap();
+        bufs.push(reports);
+    }
     let codes = ctx
         .create_buffer(Type::Scalar(ScalarType::U32), &[16])
         .unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
     ctx.set(Object::Context, "codes", codes).unwrap();
-    compare(&mut ctx, &[out, codes], &[16]);
+    bufs.push(codes);
+    compare(&mut ctx, &bufs, &[16]);
     // Lane i starts at object-space x = 0.25 i - 2.25 (the transform adds 0.25).
     let code = |i: u32| ctx.buffer_get(codes, [i, 0, 0]).unwrap();
     let out_of = |i: u32| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes().to_vec();
@@ -461,9 +576,11 @@ fn intersection_programs_match_the_interpreter() {
         .collect();
     let got_codes: Vec<u32> = (0..16).map(|i| code(i).as_u32()).collect();
     assert_eq!(got_codes, want_codes);
+    // The f64 twin adds 3 x (0.25 i - 2) + 0.1 (its callable) to the report count.
     let reports: Vec<f32> = (0..16)
         .map(|i| match out_of(i)[3] {
             Scalar::F32(x) => x,
+            Scalar::F64(x) => (x - (3.0 * (0.25 * i as f64 - 2.0) + 0.1)).round() as f32,
             _ => unreachable!(),
         })
         .collect();
@@ -473,8 +590,13 @@ fn intersection_programs_match_the_interpreter() {
     assert_eq!(&reports[5..7], &[102.0, 102.0]);
     // Lane 4 passes between spheres 0 and 1 and hits the wall; lane 15 misses everything.
     assert_eq!(reports[4], 0.0);
-    assert_ne!(out_of(4)[0], Scalar::F32(0.1));
-    assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
+    if wide {
+        assert_ne!(out_of(4)[0], Scalar::F64(0.1));
+        assert_eq!(out_of(15)[..3], [0.1, 0.2, 0.3].map(Scalar::F64));
+    } else {
+        assert_ne!(out_of(4)[0], Scalar::F32(0.1));
+        assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
+    }
 }
 
 /// The compile cache: a second launch compiles nothing, a new variable value neither (and

@@ -74,6 +74,12 @@ impl HostCall {
     }
 }
 
+/// A `trace`'s code (`HostCall::Trace`'s, and the low 16 bits of `HostCall::Suspend`'s):
+/// the ray type, with this flag for an f64 ray. Its arguments are in scratch slabs from
+/// the first: the node, then origin, direction, tmin and tmax, one word each for f32 and
+/// two (low first) for f64.
+pub const TRACE_F64: u32 = 0x8000;
+
 /// A `trace` of a program compiled for the scheduler: where the lane resumes and where its
 /// payload register lives in the frame.
 #[derive(Clone, Copy, Debug)]

@@ -1,8 +1,16 @@
 //! Where values live: the 32-bit components of each IR type, the SoA frame of a lane group
 //! (one slab of `LANES` words per register component), the packed continuation layout, and
 //! the variable block shared by every program of a module.
+//!
+//! A component is a 32-bit word. A 64-bit scalar (`i64`, `u64`, `f64`) is two of them, its
+//! low word first, so that a lane's two words in order are the value's little-endian bytes
+//! (as buffers and the variable block hold it); both words carry the scalar's type, which
+//! tells a backend that they form one value. Predicates are one word, all ones for true.
 
-use rtx_ir::{Const, Inst, Module, Opcode, Operand, Program, ScalarType, ScopeSet, Type, VarId};
+use rtx_core::{Scalar, Value};
+use rtx_ir::{
+    Const, Inst, Module, Opcode, Operand, Program, ScalarConst, ScalarType, ScopeSet, Type, VarId,
+};
 
 /// Rays per lane group: a register component is a slab of `LANES` 32-bit words.
 pub const LANES: usize = 8;
@@ -22,18 +30,22 @@ pub struct Layout {
 
 pub const SLAB: u32 = (LANES * 4) as u32;
 
-/// The 32-bit components a value of `ty` occupies: scalars and vectors lane by lane,
-/// `node` as a u32 handle, structs field after field.
+/// The 32-bit words a scalar of type `s` occupies: two for 64-bit types, one otherwise.
+pub fn scalar_words(s: ScalarType) -> usize {
+    if s.size() == 8 {
+        2
+    } else {
+        1
+    }
+}
+
+/// The 32-bit components a value of `ty` occupies: scalars and vectors lane by lane (a
+/// 64-bit lane as two words, low first), `node` as a u32 handle, structs field after field.
 pub fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
-    let ok = |s: ScalarType| {
-        matches!(
-            s,
-            ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred
-        )
-    };
     match ty {
-        Type::Scalar(s) if ok(s) => Some(vec![s]),
-        Type::Vector(s, n) if ok(s) && s != ScalarType::Pred => Some(vec![s; n as usize]),
+        Type::Scalar(s) => Some(vec![s; scalar_words(s)]),
+        Type::Vector(s, n) if s != ScalarType::Pred => Some(vec![s; scalar_words(s) * n as usize]),
+        Type::Vector(..) => None,
         Type::Node => Some(vec![ScalarType::U32]),
         Type::Struct(id) => {
             let mut out = Vec::new();
@@ -42,7 +54,16 @@ pub fn components(m: &Module, ty: Type) -> Option<Vec<ScalarType>> {
             }
             Some(out)
         }
-        _ => None,
+    }
+}
+
+/// The words of a scalar constant as a lane holds them: a predicate as a mask (all ones
+/// for true), a 64-bit value low word first.
+pub fn const_words(c: &ScalarConst) -> Vec<u32> {
+    match c.ty {
+        ScalarType::Pred => vec![if c.bits != 0 { u32::MAX } else { 0 }],
+        s if scalar_words(s) == 2 => vec![c.bits as u32, (c.bits >> 32) as u32],
+        _ => vec![c.bits as u32],
     }
 }
 
@@ -62,23 +83,29 @@ pub fn field_span(m: &Module, ty: Type, f: u32) -> Option<(usize, usize)> {
 }
 
 /// Scratch slabs a program needs: 16 for the host calls' arguments and answers, or more for
-/// a `printf` or `call` whose arguments (and result) have more components.
+/// an instruction whose operands and results have more components (a `printf`, a `call`,
+/// a buffer of large elements, a `trace.f64`, f64 transcendental functions).
 fn scratch_slabs(m: &Module, p: &Program) -> u32 {
     let mut most = 16;
     for inst in p.blocks.iter().flat_map(|b| &b.insts) {
-        if !matches!(
-            inst.opcode,
-            Opcode::Printf | Opcode::Call | Opcode::CallIndirect
-        ) {
-            continue;
-        }
         let args: usize = inst.args.iter().map(|a| operand_components(m, p, a)).sum();
-        let result = inst
-            .ty
-            .filter(|_| inst.opcode != Opcode::Printf)
-            .and_then(|t| components(m, t))
-            .map_or(0, |c| c.len());
-        most = most.max((args + result) as u32);
+        let result = || {
+            inst.ty
+                .and_then(|t| components(m, t))
+                .map_or(0, |c| c.len())
+        };
+        let need = match inst.opcode {
+            Opcode::Printf | Opcode::Trace => args,
+            Opcode::Call | Opcode::CallIndirect => args + result(),
+            // The index in three slabs, then the element.
+            Opcode::LdBuf | Opcode::StBuf => 3 + result(),
+            // Operands and results at fixed places: 3 x 8 slabs for f64 (`HostCall::Math`).
+            Opcode::Sin | Opcode::Cos | Opcode::Exp | Opcode::Log | Opcode::Pow => {
+                3 * 4 * result().div_ceil(inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize)
+            }
+            _ => 0,
+        };
+        most = most.max(need as u32);
     }
     most
 }
@@ -88,8 +115,8 @@ fn scratch_slabs(m: &Module, p: &Program) -> u32 {
 fn operand_components(m: &Module, p: &Program, a: &Operand) -> usize {
     match a {
         Operand::Reg(r) => components(m, p.regs[r.index()].ty).map_or(0, |c| c.len()),
-        Operand::Imm(Const::Vector(v)) => v.len(),
-        Operand::Imm(_) => 1,
+        Operand::Imm(Const::Vector(v)) => v.iter().map(|c| scalar_words(c.ty)).sum(),
+        Operand::Imm(Const::Scalar(c)) => scalar_words(c.ty),
         _ => 0,
     }
 }
@@ -100,7 +127,7 @@ pub fn layout(m: &Module, p: &Program) -> Result<Layout, String> {
     for r in &p.regs {
         let comps = components(m, r.ty).ok_or_else(|| {
             format!(
-                "register `%{}` has type {}, which the JIT does not handle yet (32-bit scalars, vectors, node and structs of them only)",
+                "register `%{}` has type {}, which has no frame layout (a vector of pred?)",
                 r.name,
                 m.type_name(r.ty)
             )
@@ -160,17 +187,9 @@ pub fn var_read(inst: &Inst) -> Option<(VarId, ScopeSet)> {
     }
 }
 
-/// The 32-bit words a variable of type `ty` takes in the variable block, when the block can
-/// hold it.
-pub fn var_words(ty: Type) -> Option<usize> {
-    match ty {
-        Type::Scalar(ScalarType::F32 | ScalarType::I32 | ScalarType::U32 | ScalarType::Pred) => {
-            Some(1)
-        }
-        Type::Vector(ScalarType::F32 | ScalarType::I32 | ScalarType::U32, n) => Some(n as usize),
-        Type::Node => Some(1),
-        _ => None,
-    }
+/// The 32-bit words a variable of type `ty` takes in the variable block: its components.
+pub fn var_words(m: &Module, ty: Type) -> Option<usize> {
+    components(m, ty).map(|c| c.len())
 }
 
 /// The variable block of every program of `m`: one slot per distinct read, a variable with
@@ -192,7 +211,7 @@ pub fn var_slots(m: &Module) -> (Vec<VarSlot>, usize) {
     let mut off = 0u32;
     let mut slots = Vec::new();
     for (v, set) in reads {
-        if let Some(w) = var_words(m.variables[v.index()].ty) {
+        if let Some(w) = var_words(m, m.variables[v.index()].ty) {
             slots.push(VarSlot {
                 var: v,
                 scopes: set,
@@ -202,4 +221,45 @@ pub fn var_slots(m: &Module) -> (Vec<VarSlot>, usize) {
         }
     }
     (slots, off as usize)
+}
+
+/// The words of `v` in component order, as a lane holds them.
+pub fn value_words(v: &Value, out: &mut Vec<u32>) {
+    match v {
+        Value::S(_) | Value::V(..) => {
+            for s in v.lanes() {
+                out.extend(const_words(&ScalarConst {
+                    ty: s.ty(),
+                    bits: s.bits(),
+                }));
+            }
+        }
+        Value::Node(n) => out.push(*n),
+        Value::Struct(fields) => fields.iter().for_each(|f| value_words(f, out)),
+    }
+}
+
+/// A value of type `ty` from its words in component order (`next` gives each in turn).
+pub fn words_value(m: &Module, ty: Type, next: &mut impl FnMut() -> u32) -> Value {
+    let mut scalar = |s: ScalarType| {
+        let lo = next() as u64;
+        let bits = match s {
+            ScalarType::Pred => (lo != 0) as u64,
+            s if scalar_words(s) == 2 => lo | (next() as u64) << 32,
+            _ => lo,
+        };
+        Scalar::from_bits(s, bits)
+    };
+    match ty {
+        Type::Scalar(s) => Value::S(scalar(s)),
+        Type::Vector(s, n) => Value::from_lanes(&(0..n).map(|_| scalar(s)).collect::<Vec<_>>()),
+        Type::Node => Value::Node(next()),
+        Type::Struct(id) => Value::Struct(
+            m.structs[id.index()]
+                .fields
+                .iter()
+                .map(|f| words_value(m, f.ty, next))
+                .collect(),
+        ),
+    }
 }

@@ -8,9 +8,9 @@ pub mod abi;
 pub mod analysis;
 pub mod layout;
 
-pub use abi::{HostCall, PrintfSite, TraceSite};
+pub use abi::{HostCall, PrintfSite, TraceSite, TRACE_F64};
 pub use analysis::constant_any_hit;
 pub use layout::{
-    components, field_span, layout, packed_offsets, var_read, var_slots, var_words, Layout,
-    VarSlot, EXIT, LANES, SLAB,
+    components, const_words, field_span, layout, packed_offsets, scalar_words, value_words,
+    var_read, var_slots, var_words, words_value, Layout, VarSlot, EXIT, LANES, SLAB,
 };

@@ -51,13 +51,15 @@ impl Gen<'_, '_> {
         Ok(())
     }
 
-    /// `trace.f32`: the ray goes to the host in scratch slabs (node, origin, direction,
-    /// tmin, tmax), with a pointer to the payload register's slabs, which the hit or miss
+    /// `trace`: the ray goes to the host in scratch slabs (node, origin, direction, tmin,
+    /// tmax, as `rtx_lower::TRACE_F64` lays them out), with a pointer to the payload register's slabs, which the hit or miss
     /// program writes in place. Lanes whose trace raised an exception stop.
     pub(super) fn trace(&mut self, inst: &Inst) -> Result<(), String> {
-        if inst.ty != Some(Type::Scalar(ScalarType::F32)) {
-            return Err("`trace.f64` is not handled by the JIT yet".into());
-        }
+        let precision = if inst.ty == Some(Type::Scalar(ScalarType::F64)) {
+            rtx_lower::TRACE_F64 as i64
+        } else {
+            0
+        };
         let Operand::RayType(rt) = inst.args[3] else {
             unreachable!()
         };
@@ -73,10 +75,10 @@ impl Gen<'_, '_> {
             }
         }
         let mask = self.mask_bits();
-        let rtc = self
-            .b
-            .ins()
-            .iconst(types::I32, self.m.ray_types[rt.index()].index as i64);
+        let rtc = self.b.ins().iconst(
+            types::I32,
+            self.m.ray_types[rt.index()].index as i64 | precision,
+        );
         let args_ptr = self.b.ins().iadd_imm_s(self.frame, scratch as i64);
         // A payload without components is never read or written: any address will do.
         let pay_off = self.l.regs[payload.index()]
@@ -102,7 +104,7 @@ impl Gen<'_, '_> {
             });
             let code = self.b.ins().iconst(
                 types::I32,
-                (site << 16) | self.m.ray_types[rt.index()].index as i64,
+                (site << 16) | self.m.ray_types[rt.index()].index as i64 | precision,
             );
             self.b.ins().call(
                 self.imports.call(HostCall::Suspend),
@@ -124,7 +126,7 @@ impl Gen<'_, '_> {
     }
 
     /// Atomics through the host, one lane at a time in lane order, under the buffer's
-    /// lock; the old values come back in scratch slab 5.
+    /// lock; the old values come back after the operands.
     pub(super) fn atomic(&mut self, inst: &Inst) -> Result<(), String> {
         let Operand::Buffer(buf) = inst.args[0] else {
             unreachable!()
@@ -141,11 +143,18 @@ impl Gen<'_, '_> {
         for (k, c) in index.iter().enumerate() {
             self.store_comp(scratch + k as u32 * SLAB, *c);
         }
+        // The operand's words from slab 3, the comparand's after them, the old value's
+        // after those (one word each, two for 64-bit elements).
         let a = self.operand(inst, 2)?;
-        self.store_comp(scratch + 3 * SLAB, a[0]);
+        let w = a.len() as u32;
+        for (k, x) in a.iter().enumerate() {
+            self.store_comp(scratch + (3 + k as u32) * SLAB, *x);
+        }
         if inst.opcode == Opcode::AtomCas {
             let c = self.operand(inst, 3)?;
-            self.store_comp(scratch + 4 * SLAB, c[0]);
+            for (k, x) in c.iter().enumerate() {
+                self.store_comp(scratch + (3 + w + k as u32) * SLAB, *x);
+            }
         }
         let fault = self.host_call(
             self.imports.call(HostCall::Atom),
@@ -155,8 +164,10 @@ impl Gen<'_, '_> {
         self.retire(fault);
         if let Some(d) = inst.dst {
             let s = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::U32);
-            let old = self.load_comp(scratch + 5 * SLAB, s);
-            self.write(d, vec![old]);
+            let old = (0..w)
+                .map(|k| self.load_comp(scratch + (3 + 2 * w + k) * SLAB, s))
+                .collect();
+            self.write(d, old);
         }
         Ok(())
     }

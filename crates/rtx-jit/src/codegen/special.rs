@@ -48,9 +48,36 @@ impl Gen<'_, '_> {
                 | Semantic::RayTmin
                 | Semantic::RayTmax
                 | Semantic::HitT
-                | Semantic::PrimitiveIndex
-                    if elem != Some(ScalarType::F64) =>
+                    if elem == Some(ScalarType::F64) =>
                 {
+                    // The f64 words after the f32 slabs (`trace::RaySlabs`).
+                    let (field, first) = match s {
+                        Semantic::RayOrigin => (env::RAY, 8),
+                        Semantic::RayDirection => (env::RAY, 14),
+                        Semantic::RayTmin => (env::RAY, 20),
+                        Semantic::RayTmax => (env::RAY, 22),
+                        _ => (env::HIT_T, 1),
+                    };
+                    let base = self.b.ins().load(types::I64, self.flags, self.env, field);
+                    (0..2 * n)
+                        .map(|k| {
+                            std::array::from_fn(|h| {
+                                self.b.ins().load(
+                                    types::I32X4,
+                                    self.flags,
+                                    base,
+                                    ((first + k) * LANES * 4 + 16 * h) as i32,
+                                )
+                            })
+                        })
+                        .collect()
+                }
+                Semantic::RayOrigin
+                | Semantic::RayDirection
+                | Semantic::RayTmin
+                | Semantic::RayTmax
+                | Semantic::HitT
+                | Semantic::PrimitiveIndex => {
                     let (field, first) = match s {
                         Semantic::RayOrigin => (env::RAY, 0),
                         Semantic::RayDirection => (env::RAY, 3),
@@ -104,30 +131,17 @@ impl Gen<'_, '_> {
                         })
                         .collect()
                 }
-                _ => return Err(format!("`sreg {}` is not handled by the JIT yet", s.name())),
             }
         })
     }
 
     /// `xform` of an f32 point, vector or normal by each lane's transform.
     pub(super) fn xform(&mut self, inst: &Inst) -> Result<Vec<Comp>, String> {
-        let unsupported = || format!("`{}` is not handled by the JIT yet", inst.opcode.keyword());
         Ok({
             // Each lane's matrices, rounded to f32, in 24 slabs: object to world then
             // world to object, 3x4 row-major. Normals use the other matrix's linear
             // part transposed. Sums run left to right without FMA, as the interpreter's.
-            let Operand::Xform(k) = inst.args[0] else {
-                return Err(unsupported());
-            };
-            use rtx_ir::XformKind as X;
-            let (first, point, transpose) = match k {
-                X::PointToWorld => (0, true, false),
-                X::VectorToWorld => (0, false, false),
-                X::NormalToWorld => (12, false, true),
-                X::PointToObject => (12, true, false),
-                X::VectorToObject => (12, false, false),
-                X::NormalToObject => (0, false, true),
-            };
+            let (first, point, transpose) = xform_matrix(inst)?;
             let v = self.operand(inst, 1)?;
             let base = self
                 .b
@@ -166,4 +180,21 @@ impl Gen<'_, '_> {
             out
         })
     }
+}
+
+/// Which matrix `xform` applies (the first of its 12 entries in the transform slabs), to a
+/// point or not, transposed (normals) or not.
+pub(super) fn xform_matrix(inst: &Inst) -> Result<(usize, bool, bool), String> {
+    use rtx_ir::XformKind as X;
+    let Operand::Xform(k) = inst.args[0] else {
+        return Err("`xform` without its kind".into());
+    };
+    Ok(match k {
+        X::PointToWorld => (0, true, false),
+        X::VectorToWorld => (0, false, false),
+        X::NormalToWorld => (12, false, true),
+        X::PointToObject => (12, true, false),
+        X::VectorToObject => (12, false, false),
+        X::NormalToObject => (0, false, true),
+    })
 }
