@@ -53,10 +53,24 @@ pub(crate) fn bind<'c>(
             })
         })
         .collect();
+    let packed = m
+        .buffers
+        .iter()
+        .map(|b| {
+            let words = rtx_lower::components(m, b.elem)?;
+            words.contains(&ScalarType::Pred).then(|| {
+                words
+                    .iter()
+                    .map(|s| if *s == ScalarType::Pred { 1 } else { 4 })
+                    .collect()
+            })
+        })
+        .collect();
     Bound {
         vars,
         buffers,
         read: Vec::new(),
         textures,
+        packed,
     }
 }

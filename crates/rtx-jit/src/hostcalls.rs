@@ -157,12 +157,32 @@ pub(crate) extern "C" fn host_ld_buf(
             &guard
         }
     };
+    if let Some(Some(sizes)) = hc.packed.get(buf as usize) {
+        // An element with predicates: a pred is one byte, a lane's word a mask.
+        let sizes = sizes.clone();
+        return each_lane(hc, b, mask, idx, |lane, mut a| {
+            for (c, size) in sizes.iter().enumerate() {
+                let w = if *size == 1 {
+                    if data[a] != 0 {
+                        u32::MAX
+                    } else {
+                        0
+                    }
+                } else {
+                    u32::from_le_bytes([data[a], data[a + 1], data[a + 2], data[a + 3]])
+                };
+                a += *size as usize;
+                // SAFETY: the scratch area holds the element's slabs after the index.
+                unsafe { *out.add(c * LANES + lane) = w };
+            }
+        });
+    }
     let comps = b.element_size() / 4;
     each_lane(hc, b, mask, idx, |lane, at| {
         for c in 0..comps {
             let a = at + 4 * c;
             let w = u32::from_le_bytes([data[a], data[a + 1], data[a + 2], data[a + 3]]);
-            // SAFETY: the scratch area holds 4 slabs of LANES u32 after the index.
+            // SAFETY: the scratch area holds the element's slabs after the index.
             unsafe { *out.add(c * LANES + lane) = w };
         }
     })
@@ -181,6 +201,22 @@ pub(crate) extern "C" fn host_st_buf(
         return mask;
     };
     let mut data = b.map_mut();
+    if let Some(Some(sizes)) = hc.packed.get(buf as usize) {
+        // An element with predicates: a pred is stored as one byte, 1 for true.
+        let sizes = sizes.clone();
+        return each_lane(hc, b, mask, idx, |lane, mut at| {
+            for (c, size) in sizes.iter().enumerate() {
+                // SAFETY: the JIT wrote the value's slabs after the index.
+                let w = unsafe { *val.add(c * LANES + lane) };
+                if *size == 1 {
+                    data[at] = u8::from(w != 0);
+                } else {
+                    data[at..at + 4].copy_from_slice(&w.to_le_bytes());
+                }
+                at += *size as usize;
+            }
+        });
+    }
     let comps = b.element_size() / 4;
     each_lane(hc, b, mask, idx, |lane, at| {
         for c in 0..comps {

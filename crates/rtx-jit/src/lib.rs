@@ -179,6 +179,7 @@ impl<'a> HostCx<'a> {
             buffers: &bound.buffers,
             read: &bound.read,
             textures: &bound.textures,
+            packed: &bound.packed,
             faults: [None; LANES],
             trace,
             scope,
@@ -235,6 +236,7 @@ struct HostCx<'a> {
     buffers: &'a [Option<&'a Buffer>],
     read: &'a [Option<&'a [u8]>],
     textures: &'a [Option<(&'a rtx_host::TextureSampler, &'a Buffer)>],
+    packed: &'a [Option<Vec<u8>>],
     /// Per lane: (exception code, detail) when it faulted.
     faults: [Option<(u32, [u32; 3])>; LANES],
     trace: Option<&'a TraceCx<'a>>,
@@ -326,6 +328,9 @@ struct Bound<'c> {
     /// (nothing can write them during it), so loads take no lock.
     read: Vec<Option<&'c [u8]>>,
     textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
+    /// Per buffer whose element holds a `pred` (one byte in buffer layout): the byte size
+    /// of each of the element's words, which the host packs and unpacks.
+    packed: Vec<Option<Vec<u8>>>,
 }
 
 type LaneFaults = [Option<(u32, [u32; 3])>; LANES];

@@ -341,6 +341,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         buffers: &[],
         read: &[],
         textures: &[],
+        packed: &[],
         faults: [None; LANES],
         trace: Some(tc),
         // Traversal runs no callable.

@@ -173,17 +173,48 @@ fn divergent_loops_and_branches_reconverge_and_exceptions_reach_the_program() {
     compare(&mut ctx, &[out, small, codes], &[1]);
 }
 
+/// Buffers whose elements hold predicates (one byte each in buffer layout, between words
+/// of other types): loads, stores and a struct element round trip.
 #[test]
-fn what_the_jit_does_not_handle_is_an_error_not_a_wrong_result() {
-    // Buffers whose elements hold a `pred` (one byte in buffer layout, not a word).
-    let src = "buffer flags: pred, 1d, write\nraygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    st.buf.pred flags, %i, true\n    ret\n}\n";
-    let module = rtx_reader::parse_and_verify(src).unwrap();
-    let main = module.module().find_program("main").unwrap();
-    let e = rtx_jit::compile(&module, main).err().unwrap().0;
-    assert_eq!(
-        e,
-        "@main entry: buffers of pred are not handled by the JIT yet"
-    );
+fn buffers_of_predicates_match_the_interpreter() {
+    let src = "struct F {\n    on: pred,\n    x: f32,\n    w: u64,\n    off: pred,\n}\n\
+buffer flags: pred, 1d, read_write\nbuffer recs: F, 1d, read_write\n\
+raygen @main {\n    reg %i: u32\n    reg %p: pred\n    reg %q: pred\n    reg %r: F\n    reg %x: f32\n    reg %w: u64\nentry:\n\
+    %i = sreg.u32 launch_index\n    %p = ld.buf.pred flags, %i\n    %r = ld.buf.F recs, %i\n    %q = getfield.F %r, on\n\
+    %q = xor.pred %q, %p\n    %p = not.pred %p\n    st.buf.pred flags, %i, %p\n    %x = getfield.F %r, x\n\
+    %x = select.f32 %q, %x, -1.5\n    %r = setfield.F %r, x, %x\n    %w = getfield.F %r, w\n    %w = add.u64 %w, 3\n\
+    %r = setfield.F %r, w, %w\n    %r = setfield.F %r, off, %q\n    %r = setfield.F %r, on, %p\n    st.buf.F recs, %i, %r\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let n = 11u32;
+    let flags = ctx
+        .create_buffer(Type::Scalar(ScalarType::Pred), &[n])
+        .unwrap();
+    let rec_ty = Type::Struct(ctx.module().find_struct("F").unwrap());
+    let recs = ctx.create_buffer(rec_ty, &[n]).unwrap();
+    for i in 0..n {
+        ctx.buffer_set(flags, [i, 0, 0], &Value::S(Scalar::Pred(i % 3 == 0)))
+            .unwrap();
+        let rec = Value::Struct(vec![
+            Value::S(Scalar::Pred(i % 2 == 0)),
+            Value::S(Scalar::F32(i as f32 * 0.5)),
+            Value::S(Scalar::U64(u64::MAX - 15 + i as u64)),
+            Value::S(Scalar::Pred(true)),
+        ]);
+        ctx.buffer_set(recs, [i, 0, 0], &rec).unwrap();
+    }
+    ctx.set(Object::Context, "flags", flags).unwrap();
+    ctx.set(Object::Context, "recs", recs).unwrap();
+    compare(&mut ctx, &[flags, recs], &[n]);
+    // Index 1: flag false, on false: the flag becomes true, x is -1.5, off false.
+    let r = ctx.buffer_get(recs, [1, 0, 0]).unwrap();
+    let Value::Struct(f) = r else { panic!("{r:?}") };
+    assert_eq!(f[0], Value::S(Scalar::Pred(true)));
+    assert_eq!(f[1], Value::S(Scalar::F32(-1.5)));
+    assert_eq!(f[2], Value::S(Scalar::U64(u64::MAX - 11)));
+    assert_eq!(f[3], Value::S(Scalar::Pred(false)));
 }
 
 /// A million launch indices of divergent loops: the JIT's buffers equal the interpreter's

@@ -11,14 +11,12 @@ impl Gen<'_, '_> {
             unreachable!()
         };
         let decl = &self.m.buffers[buf.index()];
-        let elem = components(self.m, decl.elem)
-            .filter(|c| !c.contains(&ScalarType::Pred))
-            .ok_or_else(|| {
-                format!(
-                    "buffers of {} are not handled by the JIT yet",
-                    self.m.type_name(decl.elem)
-                )
-            })?;
+        let elem = components(self.m, decl.elem).ok_or_else(|| {
+            format!(
+                "buffers of {} are not handled by the JIT yet",
+                self.m.type_name(decl.elem)
+            )
+        })?;
         let index = self.operand(inst, 1)?;
         let scratch = self.l.scratch;
         for (k, c) in index.iter().enumerate() {
