@@ -113,11 +113,35 @@ pub fn run_launch(
     })
 }
 
+/// A file's launch as its directives describe it: the brute-force scene and buffers, the
+/// configuration, the entry point and what to run and print after it.
+pub struct Directives {
+    pub host: TestHost,
+    pub config: Config,
+    pub raygen: ProgId,
+    pub dim: [u32; 3],
+    pub exception: Option<ProgId>,
+    /// The written buffers, in the order the output lists them.
+    pub buffer_order: Vec<String>,
+    /// `; bounds:` runs: the program, the instance and the primitive count.
+    pub bounds: Vec<(ProgId, u32, u32)>,
+}
+
 fn run_here(
     v: &Verified,
     src: &str,
     time_limit: Option<std::time::Duration>,
 ) -> Result<Run, String> {
+    let d = directives(v, src, time_limit)?;
+    run_directives(v, d)
+}
+
+/// Parses the launch directives of `src` (`time_limit`, when given, replaces the file's).
+pub fn directives(
+    v: &Verified,
+    src: &str,
+    time_limit: Option<std::time::Duration>,
+) -> Result<Directives, String> {
     let m = v.module();
     let mut host = TestHost::new(m);
     let mut config = Config::default();
@@ -371,6 +395,28 @@ fn run_here(
             ));
         }
     }
+    Ok(Directives {
+        host,
+        config,
+        raygen,
+        dim,
+        exception,
+        buffer_order,
+        bounds,
+    })
+}
+
+fn run_directives(v: &Verified, d: Directives) -> Result<Run, String> {
+    let m = v.module();
+    let Directives {
+        host,
+        config,
+        raygen,
+        dim,
+        exception,
+        buffer_order,
+        bounds,
+    } = d;
     let interp = Interpreter::new(v, config);
     let mut out = String::new();
     let mut failed_indices = 0;

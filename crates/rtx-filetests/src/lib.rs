@@ -15,8 +15,10 @@
 //!   notes. When the file also describes a launch, the interpreter's output before and after
 //!   the passes must be identical.
 //!
-//! Every file that parses is also round-tripped through the printer.
+//! Every file that parses is also round-tripped through the printer, and every file that
+//! describes a launch also runs it on both executors ([`executors`]), which must agree.
 
+pub mod executors;
 pub mod filecheck;
 pub mod interpret;
 
@@ -109,7 +111,9 @@ pub fn run_one(path: &Path, name: &str, bless: bool) -> Result<(), String> {
         "interpret" => {
             let v = rtx_reader::parse_and_verify(&body)
                 .map_err(|d| rtx_reader::render(name, &body, &d))?;
-            interpret::run(&v, &body)?
+            let out = interpret::run(&v, &body)?;
+            executors::compare(&body)?;
+            out
         }
         "opt" => {
             let v = rtx_reader::parse_and_verify(&body)
@@ -270,6 +274,7 @@ fn opt(v: &rtx_ir::Verified, src: &str) -> Result<String, String> {
         // The passes must not change what the launch computes.
         let before = interpret::run(v, src)?;
         let after = interpret::run(&out.module, src)?;
+        executors::compare(src)?;
         if before != after {
             let diff = similar::TextDiff::from_lines(&before, &after)
                 .unified_diff()

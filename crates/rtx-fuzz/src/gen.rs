@@ -1,12 +1,12 @@
 //! A generator of well-typed ray programs from unstructured bytes (`arbitrary`), for the
 //! differential and pass-pipeline targets: a ray generation program over registers of
-//! every 32-bit type the JIT compiles (u32, i32, f32, pred, f32x3), with arithmetic,
+//! every type (u32, i32, f32, pred, f32x3 and the 64-bit u64, i64, f64, f64x3), with arithmetic,
 //! comparisons, selects, conversions, bit casts, vector and transcendental operations,
 //! nested branches, bounded loops (fixed and data-dependent trip counts, early exits),
 //! buffer loads, stores that may run out of range, atomics, user exceptions, calls of
 //! callables (direct, and `call.indirect` through program ids some of which are invalid),
-//! an exception program that records each code, and `trace` into a triangle scene with
-//! closest hit, any hit and miss programs. Every register is
+//! an exception program that records each code, and `trace` (f32 and f64 rays) into a
+//! triangle scene with closest hit, any hit and miss programs. Every register is
 //! stored to the output buffer at the end, floats as their bits, so that any difference
 //! between executors shows.
 //!
@@ -27,8 +27,9 @@ const MAX_DEPTH: usize = 3;
 const MAX_TRIPS: u32 = 4;
 /// Words of `scratch` each launch index owns (a power of two).
 pub const SCRATCH_WORDS: usize = 4;
-/// Words each launch index writes to `out`: every register, lane by lane.
-pub const OUT_WORDS: usize = REGS * 4 + REGS * 3;
+/// Words each launch index writes to `out`: every register, lane by lane (64-bit lanes as
+/// two words, low first).
+pub const OUT_WORDS: usize = REGS * 4 + REGS * 3 + REGS * 3 * 2 + REGS * 3 * 2;
 
 #[derive(Clone, Copy, PartialEq, Debug)]
 enum Ty {
@@ -37,6 +38,10 @@ enum Ty {
     F32,
     Pred,
     V3,
+    U64,
+    I64,
+    F64,
+    D3,
 }
 
 impl Ty {
@@ -47,6 +52,10 @@ impl Ty {
             Ty::F32 => "f32",
             Ty::Pred => "pred",
             Ty::V3 => "f32x3",
+            Ty::U64 => "u64",
+            Ty::I64 => "i64",
+            Ty::F64 => "f64",
+            Ty::D3 => "f64x3",
         }
     }
     fn prefix(self) -> &'static str {
@@ -56,11 +65,29 @@ impl Ty {
             Ty::F32 => "f",
             Ty::Pred => "p",
             Ty::V3 => "v",
+            Ty::U64 => "lu",
+            Ty::I64 => "ls",
+            Ty::F64 => "d",
+            Ty::D3 => "dv",
         }
+    }
+    fn wide(self) -> bool {
+        matches!(self, Ty::U64 | Ty::I64 | Ty::F64 | Ty::D3)
     }
 }
 
-const TYPES: [Ty; 5] = [Ty::U32, Ty::I32, Ty::F32, Ty::Pred, Ty::V3];
+/// In the order the entry block fills them (a vector after its lanes' scalar type).
+const TYPES: [Ty; 9] = [
+    Ty::U32,
+    Ty::I32,
+    Ty::F32,
+    Ty::Pred,
+    Ty::V3,
+    Ty::U64,
+    Ty::I64,
+    Ty::F64,
+    Ty::D3,
+];
 
 /// Program ids 0 to `CALLABLE_IDS - 1` are `@rg`, `@cu`, `@cu2` and `@cf`, in the order the
 /// module declares them.
@@ -153,10 +180,35 @@ impl Gen<'_, '_> {
 
     /// A register or an immediate of type `t` (immediates only for scalars).
     fn operand(&mut self, t: Ty) -> Result<String> {
-        if t == Ty::V3 || t == Ty::Pred || self.u.ratio(3, 4)? {
+        if matches!(t, Ty::V3 | Ty::D3 | Ty::Pred) || self.u.ratio(3, 4)? {
             return self.any_reg(t);
         }
         Ok(match t {
+            Ty::U64 => format!(
+                "{}",
+                self.pick(&[0u64, 1, 63, 64, u64::MAX, 1 << 63, 1 << 32, 0xffff_ffff])?
+            ),
+            Ty::I64 => format!(
+                "{}",
+                self.pick(&[0i64, 1, -1, -7, 65, i64::MIN, i64::MAX, -(1 << 32)])?
+            ),
+            Ty::F64 => self
+                .pick(&[
+                    "0.0",
+                    "-0.0",
+                    "1.0",
+                    "0.1",
+                    "-2.5",
+                    "inf",
+                    "-inf",
+                    "nan",
+                    "1e-310",
+                    "1e300",
+                    "9.3e18",
+                    "4294967296.5",
+                    "3.4e39",
+                ])?
+                .to_string(),
             Ty::U32 => format!(
                 "{}",
                 self.pick(&[0u32, 1, 2, 7, 31, 32, 0xffff_ffff, 0x8000_0000])?
@@ -206,8 +258,9 @@ impl Gen<'_, '_> {
                     format!("{d} = {op}.{n} {a}")
                 }
                 4 => {
-                    let a = self.any_reg(Ty::F32)?;
-                    format!("{d} = cvt.{n}.f32 {a}")
+                    let s = self.pick(&[Ty::F32, Ty::F64, Ty::U64, Ty::I64])?;
+                    let a = self.any_reg(s)?;
+                    format!("{d} = cvt.{n}.{} {a}", s.name())
                 }
                 5 => {
                     let (s, a) = if t == Ty::U32 {
@@ -254,9 +307,13 @@ impl Gen<'_, '_> {
                     }
                 }
                 5 => {
-                    let s = self.pick(&[Ty::U32, Ty::I32])?;
+                    let s = self.pick(&[Ty::U32, Ty::I32, Ty::F64, Ty::U64, Ty::I64])?;
                     let a = self.any_reg(s)?;
-                    let op = self.pick(&["cvt", "bitcast"])?;
+                    let op = if s.wide() {
+                        "cvt"
+                    } else {
+                        self.pick(&["cvt", "bitcast"])?
+                    };
                     format!("{d} = {op}.f32.{} {a}", s.name())
                 }
                 6 => {
@@ -277,7 +334,7 @@ impl Gen<'_, '_> {
             },
             Ty::Pred => match self.u.choose_index(3)? {
                 0 | 1 => {
-                    let s = self.pick(&[Ty::U32, Ty::I32, Ty::F32])?;
+                    let s = self.pick(&[Ty::U32, Ty::I32, Ty::F32, Ty::U64, Ty::I64, Ty::F64])?;
                     let op = self.pick(&["eq", "ne", "lt", "le", "gt", "ge"])?;
                     let (a, b) = (self.any_reg(s)?, self.operand(s)?);
                     format!("{d} = {op}.{} {a}, {b}", s.name())
@@ -302,7 +359,12 @@ impl Gen<'_, '_> {
                 1 => {
                     let a = self.any_reg(t)?;
                     let op = self.pick(&["normalize", "neg", "abs", "floor"])?;
-                    format!("{d} = {op}.f32x3 {a}")
+                    if self.u.ratio(1, 5)? {
+                        let w = self.any_reg(Ty::D3)?;
+                        format!("{d} = cvt.f32x3.f64x3 {w}")
+                    } else {
+                        format!("{d} = {op}.f32x3 {a}")
+                    }
                 }
                 2 => {
                     let (a, b, c) = (
@@ -326,9 +388,135 @@ impl Gen<'_, '_> {
                     format!("{d} = insert.f32x3 {a}, {k}, {x}")
                 }
             },
+            Ty::U64 | Ty::I64 | Ty::F64 | Ty::D3 => self.wide_op(t, &d)?,
         };
         self.line(&text);
         Ok(())
+    }
+
+    /// One instruction writing `d`, a register of 64-bit type `t`.
+    fn wide_op(&mut self, t: Ty, d: &str) -> Result<String> {
+        let n = t.name();
+        Ok(match t {
+            Ty::U64 | Ty::I64 => match self.u.choose_index(7)? {
+                0..=2 => {
+                    let op = self.pick(&[
+                        "add", "sub", "mul", "div", "rem", "min", "max", "and", "or", "xor", "shl",
+                        "shr",
+                    ])?;
+                    let (a, b) = (self.operand(t)?, self.operand(t)?);
+                    format!("{d} = {op}.{n} {a}, {b}")
+                }
+                3 => {
+                    let op = if t == Ty::I64 {
+                        self.pick(&["neg", "abs", "not"])?
+                    } else {
+                        "not"
+                    };
+                    let a = self.any_reg(t)?;
+                    format!("{d} = {op}.{n} {a}")
+                }
+                4 => {
+                    let s = self.pick(&[Ty::F32, Ty::F64, Ty::U32, Ty::I32, Ty::U64, Ty::I64])?;
+                    let s = if s == t { Ty::F64 } else { s };
+                    let a = self.any_reg(s)?;
+                    format!("{d} = cvt.{n}.{} {a}", s.name())
+                }
+                5 => {
+                    let s = self.pick(&[Ty::F64, if t == Ty::U64 { Ty::I64 } else { Ty::U64 }])?;
+                    let a = self.any_reg(s)?;
+                    format!("{d} = bitcast.{n}.{} {a}", s.name())
+                }
+                _ => {
+                    let (p, a, b) = (self.any_reg(Ty::Pred)?, self.operand(t)?, self.operand(t)?);
+                    format!("{d} = select.{n} {p}, {a}, {b}")
+                }
+            },
+            Ty::F64 => match self.u.choose_index(8)? {
+                0..=2 => {
+                    let op = self.pick(&["add", "sub", "mul", "div", "min", "max"])?;
+                    let (a, b) = (self.operand(t)?, self.operand(t)?);
+                    format!("{d} = {op}.f64 {a}, {b}")
+                }
+                3 => {
+                    let op = self.pick(&[
+                        "neg", "abs", "sqrt", "rsqrt", "floor", "ceil", "sin", "cos", "exp", "log",
+                    ])?;
+                    let a = self.any_reg(t)?;
+                    format!("{d} = {op}.f64 {a}")
+                }
+                4 => {
+                    let (a, b, c) = (self.operand(t)?, self.operand(t)?, self.operand(t)?);
+                    if self.u.arbitrary()? {
+                        format!("{d} = fma.f64 {a}, {b}, {c}")
+                    } else {
+                        format!("{d} = pow.f64 {a}, {b}")
+                    }
+                }
+                5 => {
+                    let s = self.pick(&[Ty::U32, Ty::I32, Ty::F32, Ty::U64, Ty::I64])?;
+                    let a = self.any_reg(s)?;
+                    let op = if s.wide() && self.u.arbitrary()? {
+                        "bitcast"
+                    } else {
+                        "cvt"
+                    };
+                    format!("{d} = {op}.f64.{} {a}", s.name())
+                }
+                6 => {
+                    let v = self.any_reg(Ty::D3)?;
+                    match self.u.choose_index(3)? {
+                        0 => format!("{d} = extract.f64x3 {v}, {}", self.u.choose_index(3)?),
+                        1 => format!("{d} = length.f64x3 {v}"),
+                        _ => {
+                            let w = self.any_reg(Ty::D3)?;
+                            format!("{d} = dot.f64x3 {v}, {w}")
+                        }
+                    }
+                }
+                _ => {
+                    let (p, a, b) = (self.any_reg(Ty::Pred)?, self.operand(t)?, self.operand(t)?);
+                    format!("{d} = select.f64 {p}, {a}, {b}")
+                }
+            },
+            _ => match self.u.choose_index(6)? {
+                0 => {
+                    let op = self.pick(&["add", "sub", "mul", "min", "max", "cross"])?;
+                    let (a, b) = (self.any_reg(t)?, self.any_reg(t)?);
+                    format!("{d} = {op}.f64x3 {a}, {b}")
+                }
+                1 => {
+                    let a = self.any_reg(t)?;
+                    let op = self.pick(&["normalize", "neg", "abs", "floor"])?;
+                    format!("{d} = {op}.f64x3 {a}")
+                }
+                2 => {
+                    let (a, b, c) = (
+                        self.operand(Ty::F64)?,
+                        self.operand(Ty::F64)?,
+                        self.any_reg(Ty::F64)?,
+                    );
+                    format!("{d} = vec.f64x3 {a}, {b}, {c}")
+                }
+                3 => {
+                    let a = self.any_reg(t)?;
+                    let sw = self.pick(&["zyx", "xxy", "yzx", "zzz"])?;
+                    format!("{d} = swizzle.f64x3 {a}, {sw}")
+                }
+                4 => {
+                    let a = self.any_reg(Ty::V3)?;
+                    format!("{d} = cvt.f64x3.f32x3 {a}")
+                }
+                _ => {
+                    let (a, k, x) = (
+                        self.any_reg(t)?,
+                        self.u.choose_index(3)?,
+                        self.any_reg(Ty::F64)?,
+                    );
+                    format!("{d} = insert.f64x3 {a}, {k}, {x}")
+                }
+            },
+        })
     }
 
     /// A store, atomic or exception that may fault (out of range) or raise.
@@ -376,15 +564,22 @@ impl Gen<'_, '_> {
         Ok(())
     }
 
+    /// A `trace`, of an f32 or an f64 ray.
     fn trace(&mut self) -> Result<()> {
         self.traces = true;
-        let (o, dir) = (self.any_reg(Ty::V3)?, self.any_reg(Ty::V3)?);
-        let (tmin, tmax) = (self.operand(Ty::F32)?, self.operand(Ty::F32)?);
+        let (v, s) = if self.u.arbitrary()? {
+            (Ty::D3, Ty::F64)
+        } else {
+            (Ty::V3, Ty::F32)
+        };
+        let (o, dir) = (self.any_reg(v)?, self.any_reg(v)?);
+        let (tmin, tmax) = (self.operand(s)?, self.operand(s)?);
         self.line("%pay = zero.P");
         let seed = self.any_reg(Ty::U32)?;
         self.line(&format!("%pay = setfield.P %pay, b, {seed}"));
         self.line(&format!(
-            "trace.f32 %top, {o}, {dir}, r, {tmin}, {tmax}, %pay"
+            "trace.{} %top, {o}, {dir}, r, {tmin}, {tmax}, %pay",
+            s.name()
         ));
         let (f, u, v) = (
             self.any_reg(Ty::F32)?,
@@ -401,7 +596,17 @@ impl Gen<'_, '_> {
     /// from a register, which names `@rg`, `@cu`, `@cu2` or `@cf` (see [`CALLABLE_IDS`]): the
     /// two that share `@cu`'s signature run, the others raise INVALID_PROGRAM_ID.
     fn call(&mut self) -> Result<()> {
-        match self.u.choose_index(3)? {
+        match self.u.choose_index(4)? {
+            3 => {
+                let (a, b, d) = (
+                    self.operand(Ty::F64)?,
+                    self.any_reg(Ty::F64)?,
+                    self.any_reg(Ty::F64)?,
+                );
+                let ta = self.temp(Ty::F64);
+                self.line(&format!("{ta} = mov.f64 {a}"));
+                self.line(&format!("{d} = call.f64 @cd, {ta}, {b}"));
+            }
             0 => {
                 let (a, b, d) = (
                     self.operand(Ty::U32)?,
@@ -513,17 +718,24 @@ impl Gen<'_, '_> {
 fn hit_program(u: &mut Unstructured, kind: &str) -> Result<String> {
     let mut s = String::new();
     let _ = writeln!(s, "{kind} {{");
-    s.push_str("    reg %t: f32\n    reg %q: u32\n    reg %d: f32x3\n    reg %x: f32\nentry:\n");
+    s.push_str("    reg %t: f32\n    reg %q: u32\n    reg %d: f32x3\n    reg %x: f32\n    reg %e: f64\n    reg %e2: f64\n    reg %o: f64x3\nentry:\n");
     if kind.starts_with("closest_hit") || kind.starts_with("any_hit") {
-        s.push_str("    %t = sreg.f32 hit_t\n    %q = sreg.u32 primitive_index\n");
+        s.push_str(
+            "    %t = sreg.f32 hit_t\n    %q = sreg.u32 primitive_index\n    %e = sreg.f64 hit_t\n",
+        );
     } else {
-        s.push_str("    %t = sreg.f32 ray_tmax\n    %q = sreg.u32 ray_type\n");
+        s.push_str(
+            "    %t = sreg.f32 ray_tmax\n    %q = sreg.u32 ray_type\n    %e = sreg.f64 ray_tmin\n",
+        );
     }
+    // The ray in f64 too (an f32 ray's values exactly, an f64 ray's before rounding).
+    s.push_str("    %o = sreg.f64x3 ray_origin\n    %e2 = extract.f64x3 %o, 1\n    %e = fma.f64 %e, 0.1, %e2\n");
     s.push_str("    %d = sreg.f32x3 ray_direction\n");
     let ops = ["add", "mul", "sub", "max"];
     let op = *u.choose(&ops)?;
     let _ = writeln!(s, "    %x = extract.f32x3 %d, {}", u.choose_index(3)?);
     let _ = writeln!(s, "    %x = {op}.f32 %x, %t");
+    s.push_str("    %t = cvt.f32.f64 %e\n    %x = add.f32 %x, %t\n");
     s.push_str("    st.payload.f32 a, %x\n");
     s.push_str("    st.payload.f32x3 c, %d\n");
     if kind.starts_with("any_hit") {
@@ -572,7 +784,29 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
             g.line(&format!("%w = add.u32 %w, {slot}"));
             g.line(&format!("%w = rem.u32 %w, {INPUT_WORDS}"));
             g.line("%w = ld.buf.u32 inp, %w");
+            if t.wide() {
+                // The next input word is the high one.
+                g.line("%wl = cvt.u64.u32 %w");
+                g.line(&format!("%w = mul.u32 %idx, {}", 3 + k));
+                g.line(&format!("%w = add.u32 %w, {}", slot + 1));
+                g.line(&format!("%w = rem.u32 %w, {INPUT_WORDS}"));
+                g.line("%w = ld.buf.u32 inp, %w");
+                g.line("%wh = cvt.u64.u32 %w");
+                g.line("%wh = shl.u64 %wh, 32");
+                g.line("%wl = or.u64 %wl, %wh");
+            }
             let text = match t {
+                Ty::U64 => format!("{r} = mov.u64 %wl"),
+                Ty::I64 => format!("{r} = bitcast.i64.u64 %wl"),
+                Ty::F64 => format!("{r} = bitcast.f64.u64 %wl"),
+                Ty::D3 => {
+                    g.line("%wd = bitcast.f64.u64 %wl");
+                    format!(
+                        "{r} = vec.f64x3 %wd, {}, {}",
+                        reg(Ty::F64, k),
+                        reg(Ty::F64, (k + 1) % REGS)
+                    )
+                }
                 Ty::U32 => format!("{r} = mov.u32 %w"),
                 Ty::I32 => format!("{r} = bitcast.i32.u32 %w"),
                 Ty::F32 => format!("{r} = bitcast.f32.u32 %w"),
@@ -626,6 +860,36 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
             slot += 1;
         }
     }
+    // 64-bit registers as two words each, low first.
+    let mut wide = Vec::new();
+    for t in [Ty::U64, Ty::I64, Ty::F64] {
+        for k in 0..REGS {
+            wide.push(match t {
+                Ty::U64 => format!("%wl = mov.u64 {}", reg(t, k)),
+                _ => format!("%wl = bitcast.u64.{} {}", t.name(), reg(t, k)),
+            });
+        }
+    }
+    for k in 0..REGS {
+        for lane in 0..3 {
+            wide.push(format!(
+                "%wd = extract.f64x3 {}, {lane}\n    %wl = bitcast.u64.f64 %wd",
+                reg(Ty::D3, k)
+            ));
+        }
+    }
+    for to_bits in wide {
+        g.line(&to_bits);
+        for half in ["%wl", "%wh"] {
+            if half == "%wh" {
+                g.line("%wh = shr.u64 %wl, 32");
+            }
+            g.line(&format!("%w = cvt.u32.u64 {half}"));
+            g.line(&format!("%at = add.u32 %base, {slot}"));
+            g.line("st.buf.u32 out, %at, %w");
+            slot += 1;
+        }
+    }
     g.line("ret");
     let body = std::mem::take(&mut g.out);
     let (extra, traces) = (std::mem::take(&mut g.extra), g.traces);
@@ -642,7 +906,7 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
             let _ = writeln!(text, "    reg {}: {}", reg(t, k), t.name());
         }
     }
-    text.push_str("    reg %idx: u32\n    reg %w: u32\n    reg %wf: f32\n    reg %base: u32\n    reg %at: u32\n    reg %top: node\n    reg %pay: P\n");
+    text.push_str("    reg %idx: u32\n    reg %w: u32\n    reg %wf: f32\n    reg %wl: u64\n    reg %wh: u64\n    reg %wd: f64\n    reg %base: u32\n    reg %at: u32\n    reg %top: node\n    reg %pay: P\n");
     for (name, t) in &extra {
         let _ = writeln!(text, "    reg {name}: {}", t.name());
     }
@@ -658,6 +922,12 @@ pub fn generate(data: &[u8]) -> Result<Generated> {
         &mut u,
         "cf",
         "f32",
+        &["add", "sub", "mul", "div", "min", "max"],
+    )?);
+    text.push_str(&callable(
+        &mut u,
+        "cd",
+        "f64",
         &["add", "sub", "mul", "div", "min", "max"],
     )?);
     text.push_str(&hit_program(&mut u, "closest_hit @ch payload P")?);
@@ -687,4 +957,50 @@ pub fn generate_verified(data: &[u8]) -> Option<Result<(Generated, rtx_ir::Verif
             g.text
         )),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    /// The generator reaches the 64-bit types: over a fixed set of inputs, every 64-bit
+    /// operation family and an f64 trace appear in some generated program, and each
+    /// program verifies.
+    #[test]
+    fn generated_programs_verify_and_use_64_bit_types() {
+        let mut seen = std::collections::BTreeSet::new();
+        let mut state = 0x1234_5678_9abc_def0u64;
+        for _ in 0..200 {
+            let data: Vec<u8> = (0..4000)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    state as u8
+                })
+                .collect();
+            let Some(r) = super::generate_verified(&data) else {
+                continue;
+            };
+            let (g, _) = r.unwrap_or_else(|e| panic!("{e}"));
+            for needle in [
+                "div.i64",
+                "mul.u64",
+                "shr.u64",
+                "add.f64",
+                "sqrt.f64",
+                "sin.f64",
+                "cvt.f32.f64",
+                "cvt.f64.u64",
+                "lt.f64",
+                "lt.i64",
+                "cross.f64x3",
+                "trace.f64",
+                "call.f64",
+            ] {
+                if g.text.contains(needle) {
+                    seen.insert(needle);
+                }
+            }
+        }
+        assert_eq!(seen.len(), 13, "only {seen:?}");
+    }
 }
