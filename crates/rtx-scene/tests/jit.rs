@@ -209,8 +209,9 @@ fn bounds_programs_give_the_interpreters_boxes() {
     }
 }
 
-/// Every bundled scene file runs on the JIT after the passes: a construct the JIT cannot
-/// compile in one of them fails here, naming it, instead of falling back to the
+/// Every bundled scene file runs on the JIT after the passes, and renders (at a small
+/// size) the image the interpreter renders from the programs as written: a construct the
+/// JIT cannot compile in one of them fails here, naming it, instead of falling back to the
 /// interpreter in `rtxc render --backend auto`.
 #[test]
 fn every_scene_file_runs_on_the_jit() {
@@ -238,5 +239,7 @@ fn every_scene_file_runs_on_the_jit() {
         if let Err(e) = rtx_jit::supports(&scene.ctx, 0) {
             panic!("{}: the JIT cannot run it: {e}", f.display());
         }
+        let (a, b, _) = both(&f, [24, 18]);
+        assert!(a == b, "{}: the JIT's image differs", f.display());
     }
 }
