@@ -175,6 +175,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-jit/src/codegen/control.rs",
             "crates/rtx-jit/src/codegen/host.rs",
             "crates/rtx-jit/src/codegen/special.rs",
+            "crates/rtx-jit/src/codegen/wide.rs",
             "crates/rtx-lower/src/layout.rs",
             "crates/rtx-lower/src/abi.rs",
             "crates/rtx-lower/src/analysis.rs",
@@ -264,10 +265,6 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
     (
         r"delete match arm \(Bitcast",
         "a bitcast's result is retyped when it is written to its register",
-    ),
-    (
-        r"replace match guard elem (==|!=) Some\(ScalarType::F(32|64)\) with true",
-        "64-bit values never reach code generation: the frame layout refuses them",
     ),
     (
         r"replace \|\| with && in constant_any_hit",

@@ -39,6 +39,8 @@ pub mod env {
     pub const STATUS: i32 = offset_of!(Env, status) as i32;
     pub const RAY: i32 = offset_of!(Env, ray) as i32;
     pub const HIT_T: i32 = offset_of!(Env, hit_t) as i32;
+    pub const RAY64: i32 = offset_of!(Env, ray64) as i32;
+    pub const HIT_T64: i32 = offset_of!(Env, hit_t64) as i32;
     pub const PRIM: i32 = offset_of!(Env, prim) as i32;
     pub const ATTRS: i32 = offset_of!(Env, attrs) as i32;
     pub const PAYLOAD: i32 = offset_of!(Env, payload) as i32;

@@ -164,5 +164,25 @@ pub(crate) fn compile_for(
         printfs,
         sites,
         cont_size: prog.continuation.unwrap_or(0),
+        reads_f64_ray: reads_f64_ray(prog),
+    })
+}
+
+/// Whether `p` reads the ray or the hit distance in f64, so that its callers pass them.
+fn reads_f64_ray(p: &rtx_ir::Program) -> bool {
+    use rtx_ir::{Opcode, Operand, ScalarType, Semantic};
+    p.blocks.iter().flat_map(|b| &b.insts).any(|i| {
+        i.opcode == Opcode::Sreg
+            && i.ty.and_then(|t| t.elem()) == Some(ScalarType::F64)
+            && matches!(
+                i.args.first(),
+                Some(Operand::Semantic(
+                    Semantic::RayOrigin
+                        | Semantic::RayDirection
+                        | Semantic::RayTmin
+                        | Semantic::RayTmax
+                        | Semantic::HitT
+                ))
+            )
     })
 }

@@ -156,6 +156,7 @@ fn run_bounds(
         attr_total: compiled.attr_total,
         triangle_slabs: TriangleSlabs::new(ctx.module(), &compiled.attr_slabs),
         constant_any_hit: Default::default(),
+        occlusion: Vec::new(),
         triangle_only: plan.facts.triangle_only,
         has_transforms: plan.facts.has_transforms,
         has_selectors: plan.facts.has_selectors,
@@ -300,6 +301,9 @@ pub(crate) fn run_jit(
             codegen::constant_any_hit(m, m.program(p)).map(|w| (p, w))
         })
         .collect();
+    let occlusion = (0..ray_types)
+        .map(|rt| occlusion_words(ctx_ref, &summary, &constant_any_hit, rt))
+        .collect();
     let launch_start = Instant::now();
     let result = ctx_ref.with_queries(|query| {
         let tc = TraceCx {
@@ -310,6 +314,7 @@ pub(crate) fn run_jit(
             attr_total: raygen.attr_total,
             triangle_slabs: TriangleSlabs::new(ctx_ref.module(), &raygen.attr_slabs),
             constant_any_hit,
+            occlusion,
             triangle_only: summary.triangle_only,
             has_transforms: summary.has_transforms,
             has_selectors: summary.has_selectors,
@@ -471,8 +476,8 @@ pub(crate) fn run_groups<'a>(
         if starved.load(std::sync::atomic::Ordering::Relaxed) != 0 {
             return;
         }
-        frame.iter_mut().for_each(|w| *w = 0);
-        let mut cont = vec![0u32; compiled.cont_size.max(1) as usize * LANES];
+        // The frame is reused unchanged (see `trace::take_frame`).
+        let mut cont = crate::trace::take_words(compiled.cont_size.max(1) as usize * LANES);
         let mut counts = CallCounts::default();
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
@@ -510,6 +515,7 @@ pub(crate) fn run_groups<'a>(
             starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
         }
         counts.merge_into(&tc.counts);
+        crate::trace::give_words(cont);
         if hc.faults.iter().any(|f| f.is_some()) {
             let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
             for (lane, fault) in hc.faults.iter().enumerate() {
@@ -543,6 +549,35 @@ pub(crate) fn run_groups<'a>(
 /// Whether some instance's mesh names a material slot the instance lacks (then every
 /// candidate is checked, as the interpreter reports MATERIAL_INDEX_OUT_OF_RANGE for any
 /// candidate, not only the closest).
+/// The payload words of ray type `rt` when its traces are occlusion tests: the scene has
+/// triangles only and no selector, every material an instance uses has the same constant
+/// any hit program for `rt` (stores of constants, then `terminate_ray`) and no closest hit
+/// program, and no material slot is missing. Then a trace's only effect is those stores if
+/// anything lies in [tmin, tmax], which the host's any-hit query answers without hooks; the
+/// hit it reports runs nothing (no closest hit program), so which one it is does not matter.
+pub(crate) fn occlusion_words(
+    ctx: &Context,
+    facts: &rtx_host::SceneFacts,
+    constant: &rustc_hash::FxHashMap<ProgId, Vec<(usize, u32)>>,
+    rt: u32,
+) -> Option<Vec<(usize, u32)>> {
+    if !facts.triangle_only || facts.has_selectors || materials_may_be_missing(ctx) {
+        return None;
+    }
+    let mut words: Option<&Vec<(usize, u32)>> = None;
+    for i in 0..ctx.instance_count() {
+        for m in &ctx.instance(rtx_host::InstanceHandle(i as u32)).materials {
+            let (ch, ah) = ctx.material(*m).hit_programs(rt);
+            let w = constant.get(&ah?)?;
+            if ch.is_some() || words.is_some_and(|x| x != w) {
+                return None;
+            }
+            words = Some(w);
+        }
+    }
+    words.cloned()
+}
+
 pub(crate) fn materials_may_be_missing(ctx: &Context) -> bool {
     (0..ctx.instance_count()).any(|i| {
         let inst = ctx.instance(rtx_host::InstanceHandle(i as u32));

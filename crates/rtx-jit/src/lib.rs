@@ -107,6 +107,9 @@ pub(crate) struct Env {
     /// Hit and miss programs: the ray (8 slabs: origin, direction, tmin, tmax).
     ray: *const u32,
     hit_t: *const u32,
+    /// The same in f64 words, for programs that read them (`trace::RaySlabs`).
+    ray64: *const u32,
+    hit_t64: *const u32,
     prim: *const u32,
     /// The attribute slabs (see `Compiled::attr_slabs`).
     attrs: *mut u32,
@@ -148,6 +151,8 @@ impl Env {
             host: std::ptr::null_mut(),
             ray: std::ptr::null(),
             hit_t: std::ptr::null(),
+            ray64: std::ptr::null(),
+            hit_t64: std::ptr::null(),
             prim: std::ptr::null(),
             attrs: std::ptr::null_mut(),
             payload: std::ptr::null_mut(),
@@ -268,6 +273,9 @@ struct TraceCx<'a> {
     /// Any hit programs that only store constants into the payload and terminate: the
     /// words they store (see `codegen::constant_any_hit`), applied without a call.
     constant_any_hit: rustc_hash::FxHashMap<ProgId, Vec<(usize, u32)>>,
+    /// Per ray type: the payload words of an occlusion test (`launch::occlusion_words`),
+    /// which then runs as the host's any-hit query with no hooks.
+    occlusion: Vec<Option<Vec<(usize, u32)>>>,
     /// Bindings per scope chain, resolved before the launch (they cannot change during it),
     /// so that calls look them up without a lock.
     bound: rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
@@ -307,6 +315,8 @@ pub struct Compiled {
     sites: Vec<codegen::TraceSite>,
     /// Bytes of the continuation frame (`continuation N`), so slabs of staging.
     cont_size: u32,
+    /// It reads the ray or the hit distance in f64 (`sreg.f64`).
+    reads_f64_ray: bool,
 }
 
 // SAFETY: the code and the module's memory are immutable once finalized.

@@ -464,7 +464,7 @@ fn run_step(
     let mut frame = take_frame(c.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     let mut index = [0u32; 3 * LANES];
-    let mut ray_slabs = crate::trace::RaySlabs::new();
+    let mut ray_slabs = crate::trace::RaySlabs::new(c.reads_f64_ray);
     let mut prim = [0u32; LANES];
     let mut attrs = take_words(tc.attr_total.max(1) as usize * LANES);
     let mut transforms = [None; LANES];
@@ -531,6 +531,8 @@ fn run_step(
         host: (&mut hc as *mut HostCx).cast(),
         ray: ray_slabs.ray.as_ptr(),
         hit_t: ray_slabs.hit_t.as_ptr(),
+        ray64: ray_slabs.wide_ptrs().0,
+        hit_t64: ray_slabs.wide_ptrs().1,
         prim: prim.as_ptr(),
         attrs: attrs.as_mut_ptr(),
         payload: payload.as_mut_ptr() as *mut u8,

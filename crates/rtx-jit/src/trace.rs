@@ -24,11 +24,16 @@ pub(crate) fn give_words(v: Vec<u32>) {
     WORDS.with(|p| p.borrow_mut().push(v));
 }
 
-/// A zeroed frame of `bytes` (16-byte aligned) from the pool.
+/// A frame of at least `bytes` (16-byte aligned) from the pool. It is not cleared: a frame
+/// holds registers, which the verifier proves written before they are read, the PCs, which
+/// the caller sets, and scratch slabs, which each host call writes before it reads them;
+/// what an earlier call left reaches only masked lanes, which nothing observes.
 pub(crate) fn take_frame(bytes: u32) -> Vec<u128> {
     let mut v = FRAMES.with(|p| p.borrow_mut().pop()).unwrap_or_default();
-    v.clear();
-    v.resize((bytes as usize).div_ceil(16), 0);
+    let n = (bytes as usize).div_ceil(16);
+    if v.len() < n {
+        v.resize(n, 0);
+    }
     v
 }
 
@@ -37,19 +42,38 @@ pub(crate) fn give_frame(v: Vec<u128>) {
 }
 
 /// What `sreg` reads of the ray and the hit, per lane, in the precision the read asks for
-/// (`codegen::special`): the ray as 8 f32 slabs (origin, direction, tmin, tmax) then the
-/// same in f64 words (16 slabs, low words first); the hit distance as one f32 slab then two
-/// f64 word slabs. The host rounds with `as f32`, as the interpreter's `sreg` does.
+/// (`codegen::special`): the ray as 8 f32 slabs (origin, direction, tmin, tmax) and the hit
+/// distance as one; for a program that reads them in f64, the same in f64 words (low words
+/// first). The host rounds with `as f32`, as the interpreter's `sreg` does.
 pub(crate) struct RaySlabs {
-    pub(crate) ray: [u32; 24 * LANES],
-    pub(crate) hit_t: [u32; 3 * LANES],
+    pub(crate) ray: [u32; 8 * LANES],
+    pub(crate) hit_t: [u32; LANES],
+    /// The f64 words (16 slabs of the ray, then 2 of the hit distance), only for a program
+    /// that reads them (`Compiled::reads_f64_ray`).
+    pub(crate) wide: Option<Vec<u32>>,
 }
 
 impl RaySlabs {
-    pub(crate) fn new() -> RaySlabs {
+    pub(crate) fn new(wide: bool) -> RaySlabs {
         RaySlabs {
-            ray: [0; 24 * LANES],
-            hit_t: [0; 3 * LANES],
+            ray: [0; 8 * LANES],
+            hit_t: [0; LANES],
+            wide: wide.then(|| take_words(18 * LANES)),
+        }
+    }
+
+    /// Where `sreg` finds the f64 ray and hit distance (null when no program reads them).
+    pub(crate) fn wide_ptrs(&self) -> (*const u32, *const u32) {
+        match &self.wide {
+            Some(w) => (w.as_ptr(), w[16 * LANES..].as_ptr()),
+            None => (std::ptr::null(), std::ptr::null()),
+        }
+    }
+
+    /// Returns the f64 words to the pool.
+    pub(crate) fn finish(self) {
+        if let Some(w) = self.wide {
+            give_words(w);
         }
     }
 
@@ -67,16 +91,22 @@ impl RaySlabs {
         ];
         for (k, x) in vals.into_iter().enumerate() {
             self.ray[k * LANES + lane] = (x as f32).to_bits();
-            let bits = x.to_bits();
-            self.ray[(8 + 2 * k) * LANES + lane] = bits as u32;
-            self.ray[(9 + 2 * k) * LANES + lane] = (bits >> 32) as u32;
+        }
+        if let Some(w) = &mut self.wide {
+            for (k, x) in vals.into_iter().enumerate() {
+                let bits = x.to_bits();
+                w[2 * k * LANES + lane] = bits as u32;
+                w[(2 * k + 1) * LANES + lane] = (bits >> 32) as u32;
+            }
         }
     }
 
     pub(crate) fn set_hit_t(&mut self, lane: usize, t: f64) {
         self.hit_t[lane] = (t as f32).to_bits();
-        self.hit_t[LANES + lane] = t.to_bits() as u32;
-        self.hit_t[2 * LANES + lane] = (t.to_bits() >> 32) as u32;
+        if let Some(w) = &mut self.wide {
+            w[16 * LANES + lane] = t.to_bits() as u32;
+            w[17 * LANES + lane] = (t.to_bits() >> 32) as u32;
+        }
     }
 }
 
@@ -121,7 +151,7 @@ pub(crate) fn call_program<'a>(
             call.with
         ));
     };
-    let mut ray_slabs = RaySlabs::new();
+    let mut ray_slabs = RaySlabs::new(callee.reads_f64_ray);
     let mut prim = [0u32; LANES];
     let mut attrs = take_words(callee.attr_total.max(1) as usize * LANES);
     if let Some(a) = call.attrs {
@@ -167,6 +197,8 @@ pub(crate) fn call_program<'a>(
         host: (&mut chc as *mut HostCx).cast(),
         ray: ray_slabs.ray.as_ptr(),
         hit_t: ray_slabs.hit_t.as_ptr(),
+        ray64: ray_slabs.wide_ptrs().0,
+        hit_t64: ray_slabs.wide_ptrs().1,
         prim: prim.as_ptr(),
         attrs: attrs.as_mut_ptr(),
         payload: call.payload,
@@ -198,6 +230,7 @@ pub(crate) fn call_program<'a>(
     give_words(attrs);
     give_words(cont);
     give_frame(frame);
+    ray_slabs.finish();
     Ok(chc.faults)
 }
 
@@ -759,7 +792,18 @@ pub(crate) extern "C" fn host_trace(
         }
         let node = rtx_host::NodeHandle(node);
         let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
-        let (result, lane_fault, attrs) = if hooked {
+        let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
+        let (result, lane_fault, attrs) = if let Some(words) = occlusion {
+            let r = (tc.query)(node, &ray, true, None);
+            if let Ok(Some(_)) = r {
+                let p = payload as *mut u32;
+                for &(slab, w) in words {
+                    // SAFETY: the payload block has a slab per payload component.
+                    unsafe { *p.add(slab * LANES + lane) = w };
+                }
+            }
+            (r, None, None)
+        } else if hooked {
             let mut hooks = LaneHooks {
                 tc,
                 hc,

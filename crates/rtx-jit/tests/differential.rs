@@ -1249,3 +1249,85 @@ fn launch_ranges_enumerate_their_indices_in_launch_order() {
     };
     assert!(empty.is_empty() && empty.check([1, 1, 1]).is_err());
 }
+
+const OCCLUSION: &str = "struct S {\n    seen: f32,\n    n: u32,\n}\n\
+ray_type shadow = 0, S\nvariable top: node\nbuffer out: f32x2, 1d, write\n\
+raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %p: S\n    reg %s: f32\n    reg %n: u32\n    reg %v: f32x2\nentry:\n\
+    %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %o = vec.f32x3 %x, 0.5, 5.0\n    %top = ld.var.node top\n\
+    %p = zero.S\n    trace.f32 %top, %o, <0.0, 0.0, -1.0>, shadow, 0.0, inf, %p\n    %s = getfield.S %p, seen\n    %n = getfield.S %p, n\n\
+    %x = cvt.f32.u32 %n\n    %v = vec.f32x2 %s, %x\n    st.buf.f32x2 out, %i, %v\n    ret\n}\n\
+any_hit @stop1 payload S {\nentry:\n    st.payload.f32 seen, 1.0\n    terminate_ray\n}\n\
+any_hit @stop2 payload S {\nentry:\n    st.payload.f32 seen, 2.0\n    terminate_ray\n}\n\
+closest_hit @count payload S {\n    reg %n: u32\n    reg %w: f32x3\n    reg %z: f32\nentry:\n    %n = ld.payload.u32 n\n    %n = add.u32 %n, 1\n    st.payload.u32 n, %n\n\
+    %w = xform.f32x3 point_to_world, <0.0, 0.0, 0.0>\n    %z = extract.f32x3 %w, 2\n    st.payload.f32 seen, %z\n    ret\n}\n\
+miss @sky payload S {\nentry:\n    st.payload.u32 n, 7\n    ret\n}\n";
+
+/// Shadow rays whose any hit programs only store constants and terminate: when every
+/// material has the same such program and no closest hit program, the JIT answers them
+/// with the host's any-hit query; when one material stores other constants, has a closest
+/// hit program or no any hit program, it must not. Each case against the interpreter.
+#[test]
+fn occlusion_tests_match_the_interpreter_in_every_case() {
+    for case in ["same", "other_constant", "closest_hit", "no_any_hit"] {
+        let module = rtx_reader::parse_and_verify(OCCLUSION).unwrap();
+        let mut ctx = Context::new(module);
+        let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+        let rg = p(&ctx, "rg");
+        ctx.add_entry(rg, None).unwrap();
+        ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+        let quad = |x0: f32, x1: f32, z: f32| TriangleMesh {
+            vertices: vec![[x0, 0.0, z], [x1, 0.0, z], [x1, 1.0, z], [x0, 1.0, z]],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
+        let (a, b) = (ctx.create_material("a"), ctx.create_material("b"));
+        ctx.set_any_hit(a, 0, Some(p(&ctx, "stop1"))).unwrap();
+        let b_any = match case {
+            "other_constant" => Some(p(&ctx, "stop2")),
+            "no_any_hit" => None,
+            _ => Some(p(&ctx, "stop1")),
+        };
+        ctx.set_any_hit(b, 0, b_any).unwrap();
+        if case == "closest_hit" {
+            ctx.set_closest_hit(b, 0, Some(p(&ctx, "count"))).unwrap();
+        }
+        let low = ctx.create_triangles("low", quad(0.0, 2.0, 0.0)).unwrap();
+        let high = ctx.create_triangles("high", quad(1.0, 3.0, 1.0)).unwrap();
+        let li = ctx.create_instance("low", low, vec![a]).unwrap();
+        let hi = ctx.create_instance("high", high, vec![b]).unwrap();
+        // The high quad sits under a transform (z + 0.5), which a closest hit program sees.
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let low_g = ctx.create_geometry_group("low", vec![li], acc).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let high_g = ctx.create_geometry_group("high", vec![hi], acc).unwrap();
+        let lift = Matrix::new([
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.5],
+        ])
+        .unwrap();
+        let up = ctx.create_transform("up", lift, Some(high_g)).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let top = ctx.create_group("top", vec![low_g, up], acc).unwrap();
+        ctx.set(Object::Context, "top", top).unwrap();
+        let out = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 2), &[16])
+            .unwrap();
+        ctx.set(Object::Context, "out", out).unwrap();
+        compare(&mut ctx, &[out], &[16]);
+        let at = |i: u32| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes().to_vec();
+        let f = |x: f32| Scalar::F32(x);
+        // x = 0.25 i: the low quad alone for x < 1, the high one alone for x > 2, nothing
+        // past 3.
+        assert_eq!(at(1), [f(1.0), f(0.0)], "{case}");
+        assert_eq!(at(13), [f(0.0), f(7.0)], "{case}");
+        let high_alone = at(10);
+        match case {
+            "same" => assert_eq!(high_alone, [f(1.0), f(0.0)]),
+            "other_constant" => assert_eq!(high_alone, [f(2.0), f(0.0)]),
+            // The closest hit program ran for the terminating hit, under its transform.
+            "closest_hit" => assert_eq!(high_alone, [f(0.5), f(1.0)]),
+            _ => assert_eq!(high_alone, [f(0.0), f(0.0)]),
+        }
+    }
+}

@@ -50,13 +50,13 @@ impl Gen<'_, '_> {
                 | Semantic::HitT
                     if elem == Some(ScalarType::F64) =>
                 {
-                    // The f64 words after the f32 slabs (`trace::RaySlabs`).
+                    // The f64 words (`trace::RaySlabs`).
                     let (field, first) = match s {
-                        Semantic::RayOrigin => (env::RAY, 8),
-                        Semantic::RayDirection => (env::RAY, 14),
-                        Semantic::RayTmin => (env::RAY, 20),
-                        Semantic::RayTmax => (env::RAY, 22),
-                        _ => (env::HIT_T, 1),
+                        Semantic::RayOrigin => (env::RAY64, 0),
+                        Semantic::RayDirection => (env::RAY64, 6),
+                        Semantic::RayTmin => (env::RAY64, 12),
+                        Semantic::RayTmax => (env::RAY64, 14),
+                        _ => (env::HIT_T64, 0),
                     };
                     let base = self.b.ins().load(types::I64, self.flags, self.env, field);
                     (0..2 * n)
