@@ -297,7 +297,7 @@ impl Gen<'_, '_> {
         let is_f = elem == Some(ScalarType::F32);
         let signed = elem == Some(ScalarType::I32);
         let words = elem.map_or(1, rtx_lower::layout::scalar_words);
-        if wide::lowers(self.p, inst) {
+        if wide::lowers(inst) {
             let result = self.wide(inst)?;
             if let Some(d) = inst.dst {
                 self.write(d, result);

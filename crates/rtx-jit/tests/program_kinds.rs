@@ -229,9 +229,10 @@ fn visits_run_in_order_stop_after_termination_and_check_the_child() {
 /// host calls' 16 scratch slabs prints what the interpreter prints.
 #[test]
 fn printf_of_structs_and_many_components_prints_what_the_interpreter_prints() {
-    let src = "struct Inner {\n    a: pred,\n    b: f32x2,\n}\n\nstruct Outer {\n    i: u32,\n    inner: Inner,\n    w: f32x4,\n}\n\n\
-raygen @main {\n    reg %i: u32\n    reg %f: f32\n    reg %o: Outer\n    reg %in: Inner\n    reg %p: pred\n    reg %v: f32x2\n    reg %w: f32x4\n    reg %m: f32x4\n\
+    let src = "struct Inner {\n    a: pred,\n    b: f32x2,\n    c: f64,\n    d: i64,\n}\n\nstruct Outer {\n    i: u32,\n    inner: Inner,\n    w: f32x4,\n}\n\n\
+raygen @main {\n    reg %i: u32\n    reg %f: f32\n    reg %o: Outer\n    reg %in: Inner\n    reg %p: pred\n    reg %v: f32x2\n    reg %w: f32x4\n    reg %m: f32x4\n    reg %c: f64\n    reg %d: i64\n\
 entry:\n    %i = sreg.u32 launch_index\n    %f = cvt.f32.u32 %i\n    %p = lt.u32 %i, 2\n    %v = vec.f32x2 %f, -0.0\n    %in = zero.Inner\n    %in = setfield.Inner %in, a, %p\n    %in = setfield.Inner %in, b, %v\n\
+    %c = cvt.f64.u32 %i\n    %c = mul.f64 %c, 0.1\n    %in = setfield.Inner %in, c, %c\n    %d = cvt.i64.u32 %i\n    %d = sub.i64 -4294967296, %d\n    %in = setfield.Inner %in, d, %d\n\
     %o = zero.Outer\n    %o = setfield.Outer %o, i, %i\n    %o = setfield.Outer %o, inner, %in\n    %w = splat.f32x4 %f\n    %o = setfield.Outer %o, w, %w\n    %m = vec.f32x4 1.0, 2.0, 3.0, nan\n\
     printf \"{} {} | {} {} {} {} {}\", %o, %in, %w, %m, %w, %m, %f\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
@@ -253,7 +254,8 @@ entry:\n    %i = sreg.u32 launch_index\n    %f = cvt.f32.u32 %i\n    %p = lt.u32
     let want = take();
     assert_eq!(want.len(), 11);
     assert!(
-        want[0].starts_with("{0, {true, <0.0, -0.0>}, <0.0, 0.0, 0.0, 0.0>} {true,"),
+        want[0]
+            .starts_with("{0, {true, <0.0, -0.0>, 0.0, -4294967296}, <0.0, 0.0, 0.0, 0.0>} {true,"),
         "{}",
         want[0]
     );

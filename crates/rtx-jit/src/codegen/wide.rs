@@ -49,7 +49,7 @@ fn lane_ty(s: ScalarType) -> Cty {
 }
 
 /// Whether `inst` is arithmetic with a 64-bit operand or result, which `Gen::wide` lowers.
-pub(super) fn lowers(p: &Program, inst: &Inst) -> bool {
+pub(super) fn lowers(inst: &Inst) -> bool {
     use Opcode::*;
     let computes = matches!(
         inst.opcode,
@@ -90,14 +90,10 @@ pub(super) fn lowers(p: &Program, inst: &Inst) -> bool {
             | Length
             | Normalize
     );
+    // The type suffix is the operands' type (a comparison's too), and `src_ty` the source
+    // of a conversion: the verifier holds every operand to them.
     let wide_ty = |t: Option<Type>| t.and_then(|t| t.elem()).is_some_and(is_wide);
-    computes
-        && (wide_ty(inst.ty)
-            || wide_ty(inst.src_ty)
-            || inst.args.iter().any(|a| match a {
-                Operand::Reg(r) => wide_ty(Some(p.regs[r.index()].ty)),
-                _ => false,
-            }))
+    computes && (wide_ty(inst.ty) || wide_ty(inst.src_ty))
 }
 
 impl Gen<'_, '_> {
