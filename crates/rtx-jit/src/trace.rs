@@ -79,6 +79,8 @@ impl RaySlabs {
 
     /// Lane `lane`'s ray, with the `tmax` its program sees.
     pub(crate) fn set_ray(&mut self, lane: usize, r: &rtx_host::Ray, tmax: f64) {
+        // In range by construction, which lets the compiler drop the bounds checks.
+        let lane = lane % LANES;
         let vals = [
             r.origin[0],
             r.origin[1],
@@ -102,6 +104,7 @@ impl RaySlabs {
     }
 
     pub(crate) fn set_hit_t(&mut self, lane: usize, t: f64) {
+        let lane = lane % LANES;
         self.hit_t[lane] = (t as f32).to_bits();
         if let Some(w) = &mut self.wide {
             w[16 * LANES + lane] = t.to_bits() as u32;
@@ -855,6 +858,13 @@ pub(crate) extern "C" fn host_trace(
             }
         }
         rays[lane] = Some(ray);
+    }
+    // An occlusion test runs no closest hit program; with no miss program either, nothing
+    // is left to run.
+    if tc.occlusion.get(ray_type as usize).is_some_and(Option::is_some)
+        && tc.ctx.miss_program(ray_type).is_none()
+    {
+        return fault;
     }
     // Group the lanes by (instance, material), or miss.
     let mut groups: Vec<(
