@@ -449,29 +449,37 @@ pub enum UnOp {
     Ceil,
 }
 
+// Neg and abs change the sign bit only (a NaN keeps its payload); the rest canonicalise.
+macro_rules! float_unop {
+    ($name:ident, $t:ty, $canon:ident) => {
+        /// [`unop`] on a float of this type, for callers that hold one (the JIT's host
+        /// calls for transcendental functions).
+        pub fn $name(op: UnOp, x: $t) -> $t {
+            use UnOp::*;
+            match op {
+                Neg => -x,
+                Abs => x.abs(),
+                Sqrt => $canon(x.sqrt()),
+                Rsqrt => $canon(1.0 / $canon(x.sqrt())),
+                Sin => $canon(x.sin()),
+                Cos => $canon(x.cos()),
+                Exp => $canon(x.exp()),
+                Log => $canon(x.ln()),
+                Floor => $canon(x.floor()),
+                Ceil => $canon(x.ceil()),
+                Not => x,
+            }
+        }
+    };
+}
+float_unop!(unop_f32, f32, canon32);
+float_unop!(unop_f64, f64, canon64);
+
 pub fn unop(op: UnOp, a: Scalar) -> Scalar {
     use UnOp::*;
-    // Neg and abs change the sign bit only (a NaN keeps its payload); the rest canonicalise.
-    macro_rules! float {
-        ($x:expr, $t:ident, $canon:ident) => {
-            Scalar::$t(match op {
-                Neg => -$x,
-                Abs => $x.abs(),
-                Sqrt => $canon($x.sqrt()),
-                Rsqrt => $canon(1.0 / $canon($x.sqrt())),
-                Sin => $canon($x.sin()),
-                Cos => $canon($x.cos()),
-                Exp => $canon($x.exp()),
-                Log => $canon($x.ln()),
-                Floor => $canon($x.floor()),
-                Ceil => $canon($x.ceil()),
-                Not => $x,
-            })
-        };
-    }
     match a {
-        Scalar::F32(x) => float!(x, F32, canon32),
-        Scalar::F64(x) => float!(x, F64, canon64),
+        Scalar::F32(x) => Scalar::F32(unop_f32(op, x)),
+        Scalar::F64(x) => Scalar::F64(unop_f64(op, x)),
         Scalar::Pred(x) => Scalar::Pred(if op == Not { !x } else { x }),
         Scalar::I32(x) => Scalar::I32(match op {
             Neg => x.wrapping_neg(),

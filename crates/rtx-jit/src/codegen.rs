@@ -102,6 +102,8 @@ struct Gen<'a, 'b> {
     /// Register values written or read earlier in the current block, so that later reads
     /// reuse them instead of loading the slabs again (only the active lanes matter).
     cache: Vec<Option<Vec<Comp>>>,
+    /// Registers no block reads before writing (`rtx_lower::block_local_registers`).
+    local: Vec<bool>,
 }
 
 impl Gen<'_, '_> {
@@ -188,6 +190,14 @@ impl Gen<'_, '_> {
             .map(|((_, s), v)| std::array::from_fn(|h| self.as_ty(v[h], vec_ty(*s))))
             .collect();
         self.cache[dst.index()] = Some(typed);
+        if self.local[dst.index()] {
+            // No lane reads this register before writing it: masked lanes need no old value.
+            for ((off, s), v) in comps.into_iter().zip(vals) {
+                let x = std::array::from_fn(|h| self.as_ty(v[h], vec_ty(s)));
+                self.store_comp(off, x);
+            }
+            return;
+        }
         for ((off, s), v) in comps.into_iter().zip(vals) {
             let old = self.load_comp(off, s);
             let mask = self.mask;
@@ -1019,6 +1029,7 @@ pub fn build(
         sites: Vec::new(),
         printfs: Vec::new(),
         cache: vec![None; p.regs.len()],
+        local: rtx_lower::block_local_registers(p),
     };
     for (k, blk) in p.blocks.iter().enumerate() {
         g.b.switch_to_block(blocks[k]);

@@ -337,6 +337,20 @@ pub(crate) extern "C" fn host_math(
     use rtx_core::Scalar;
     let (op, n) = (code & 0x7F, (code >> 8) as usize);
     let f64s = code & MATH_F64 as u32 != 0;
+    let unary = [UnOp::Sin, UnOp::Cos, UnOp::Exp, UnOp::Log].get(op as usize);
+    if let (Some(&u), false) = (unary, f64s) {
+        // The common case (sin and cos of f32 in shading) without the scalar enum.
+        for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
+            for k in 0..n.min(4) {
+                // SAFETY: the JIT wrote the operand slabs and reads the result slabs.
+                unsafe {
+                    let a = f32::from_bits(*x.add(k * LANES + lane));
+                    *out.add(k * LANES + lane) = rtx_core::value::unop_f32(u, a).to_bits();
+                }
+            }
+        }
+        return 0;
+    }
     let (ty, words, second) = if f64s {
         (ScalarType::F64, 2, MATH_SLABS_F64)
     } else {

@@ -861,7 +861,10 @@ pub(crate) extern "C" fn host_trace(
     }
     // An occlusion test runs no closest hit program; with no miss program either, nothing
     // is left to run.
-    if tc.occlusion.get(ray_type as usize).is_some_and(Option::is_some)
+    if tc
+        .occlusion
+        .get(ray_type as usize)
+        .is_some_and(Option::is_some)
         && tc.ctx.miss_program(ray_type).is_none()
     {
         return fault;

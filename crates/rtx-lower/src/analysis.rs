@@ -41,3 +41,28 @@ pub fn constant_any_hit(m: &Module, p: &Program) -> Option<Vec<(usize, u32)>> {
     }
     Some(out)
 }
+
+/// Per register of `p`: whether it is local to blocks, that is, no block reads it before it
+/// has written it (its old value is live into no block). Such a register's slabs need not
+/// keep the values of the lanes a block does not run for: those lanes write it again before
+/// they read it, wherever they are, so a backend may store it without blending.
+pub fn block_local_registers(p: &Program) -> Vec<bool> {
+    let mut local = vec![true; p.regs.len()];
+    let mut written = vec![false; p.regs.len()];
+    for b in &p.blocks {
+        written.iter_mut().for_each(|w| *w = false);
+        for inst in &b.insts {
+            for a in &inst.args {
+                if let Operand::Reg(r) = a {
+                    if !written[r.index()] {
+                        local[r.index()] = false;
+                    }
+                }
+            }
+            if let Some(d) = inst.dst {
+                written[d.index()] = true;
+            }
+        }
+    }
+    local
+}

@@ -9,7 +9,7 @@ pub mod analysis;
 pub mod layout;
 
 pub use abi::{HostCall, PrintfSite, TraceSite, TRACE_F64};
-pub use analysis::constant_any_hit;
+pub use analysis::{block_local_registers, constant_any_hit};
 pub use layout::{
     components, const_words, field_span, layout, packed_offsets, scalar_words, value_words,
     var_read, var_slots, var_words, words_value, Layout, VarSlot, EXIT, LANES, SLAB,
