@@ -196,3 +196,28 @@ entry:
         with.clif_insts
     );
 }
+
+/// Registers local to blocks: written before read in every block that reads them. `%a` is
+/// read in `join` before it is written there, `%b` is never read, `%t`, `%u` and `%p`
+/// are temporaries of the blocks that use them.
+#[test]
+fn block_local_registers_are_those_no_block_reads_first() {
+    let src = "raygen @g {\n    reg %a: u32\n    reg %b: u32\n    reg %t: u32\n    reg %u: u32\n    reg %p: pred\n\
+entry:\n    %a = sreg.u32 launch_index\n    %t = add.u32 %a, 1\n    %p = lt.u32 %t, 3\n    cbr %p, join, other\n\
+other:\n    %u = mul.u32 %a, 2\n    %a = add.u32 %u, %u\n    bra join\n\
+join:\n    %t = add.u32 %a, 5\n    %u = mov.u32 %t\n    ret\n}\n";
+    let v = rtx_reader::parse_and_verify(src).unwrap();
+    let p = &v.module().programs[0];
+    let local = rtx_lower::block_local_registers(p);
+    let names: Vec<(&str, bool)> = p.regs.iter().map(|r| r.name.as_str()).zip(local).collect();
+    assert_eq!(
+        names,
+        [
+            ("a", false),
+            ("b", true),
+            ("t", true),
+            ("u", true),
+            ("p", true)
+        ]
+    );
+}
