@@ -251,6 +251,10 @@ fn mutants_command(area: &(&str, &[&str], &[&str]), in_place: bool) -> Command {
 /// that CI fails only on a mutant that a test could catch.
 const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
     (
+        r"replace reads_f64_ray -> bool with true",
+        "the f64 ray words filled for a program that does not read them: time only",
+    ),
+    (
         r"replace > with >= in split_build",
         "a box exactly at the split bound: only the number of pieces changes",
     ),

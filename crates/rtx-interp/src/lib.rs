@@ -851,26 +851,11 @@ impl<'m> Interpreter<'m> {
                 let Operand::Xform(k) = inst.args[0] else {
                     unreachable!()
                 };
-                let t = rcx.transform.unwrap_or(Transform::IDENTITY);
-                let (mat, point) = match k {
-                    XformKind::PointToWorld => (t.object_to_world, true),
-                    XformKind::VectorToWorld => (t.object_to_world, false),
-                    XformKind::NormalToWorld => (transpose_linear(&t.world_to_object), false),
-                    XformKind::PointToObject => (t.world_to_object, true),
-                    XformKind::VectorToObject => (t.world_to_object, false),
-                    XformKind::NormalToObject => (transpose_linear(&t.object_to_world), false),
-                };
-                let v = val(1);
-                match v.lanes()[0] {
-                    Scalar::F32(_) => {
-                        let l = v.lanes();
-                        let x = [l[0], l[1], l[2]].map(|s| s.as_f64() as f32);
-                        Value::f32x3(apply_f32(&mat, x, point))
-                    }
-                    _ => {
-                        let r = apply_f64(&mat, v.as_f64x3(), point);
-                        Value::from_lanes(&r.map(Scalar::F64))
-                    }
+                // No transform above the primitive: the value itself (no arithmetic, so
+                // -0.0, infinities and NaNs pass through), as `elide-transforms` assumes.
+                match rcx.transform {
+                    None => val(1),
+                    Some(t) => xform_value(k, &t, &val(1)),
                 }
             }
             Trace => {
@@ -1134,4 +1119,42 @@ enum Step {
     Next,
     Jump(Block),
     Exit(Exit),
+}
+
+/// `xform` of `v` by transform `t`: f32 values in f32, f64 ones in f64 (`rtx_core::geom`),
+/// a NaN result canonical as every arithmetic result is (`semantics.md`).
+fn xform_value(k: XformKind, t: &Transform, v: &Value) -> Value {
+    use rtx_core::value::{CANONICAL_NAN_F32, CANONICAL_NAN_F64};
+    let (mat, point) = match k {
+        XformKind::PointToWorld => (t.object_to_world, true),
+        XformKind::VectorToWorld => (t.object_to_world, false),
+        XformKind::NormalToWorld => (transpose_linear(&t.world_to_object), false),
+        XformKind::PointToObject => (t.world_to_object, true),
+        XformKind::VectorToObject => (t.world_to_object, false),
+        XformKind::NormalToObject => (transpose_linear(&t.object_to_world), false),
+    };
+    match v.lanes()[0] {
+        Scalar::F32(_) => {
+            let l = v.lanes();
+            let x = [l[0], l[1], l[2]].map(|s| s.as_f64() as f32);
+            let r = apply_f32(&mat, x, point);
+            Value::f32x3(r.map(|x| {
+                if x.is_nan() {
+                    f32::from_bits(CANONICAL_NAN_F32)
+                } else {
+                    x
+                }
+            }))
+        }
+        _ => {
+            let r = apply_f64(&mat, v.as_f64x3(), point);
+            Value::from_lanes(&r.map(|x| {
+                Scalar::F64(if x.is_nan() {
+                    f64::from_bits(CANONICAL_NAN_F64)
+                } else {
+                    x
+                })
+            }))
+        }
+    }
 }

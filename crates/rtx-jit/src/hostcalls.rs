@@ -5,10 +5,15 @@ use super::*;
 
 /// The transforms of a lane group as `xform` reads them: 24 slabs of f32, the 3x4
 /// row-major object-to-world matrix then the world-to-object one (identity for `None`),
-/// then the same 24 entries in f64, two word slabs each (low first) from slab 24.
+/// then the same 24 entries in f64, two word slabs each (low first) from slab 24, then
+/// `XFORM_MASK`: all ones in the lanes that have a transform (`xform` leaves the others'
+/// values as they are).
 pub(crate) fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32> {
     let mut out = vec![0u32; XFORM_SLABS * LANES];
     for (lane, t) in xf.iter().enumerate() {
+        if t.is_some() {
+            out[XFORM_MASK * LANES + lane] = u32::MAX;
+        }
         let t = t.unwrap_or(rtx_core::Transform::IDENTITY);
         for (m, mat) in [t.object_to_world, t.world_to_object].iter().enumerate() {
             for i in 0..3 {
@@ -25,8 +30,9 @@ pub(crate) fn xform_slabs(xf: &[Option<rtx_host::Transform>; LANES]) -> Vec<u32>
     out
 }
 
-/// Slabs of `xform_slabs`: 24 f32 entries and 24 f64 ones.
-pub(crate) const XFORM_SLABS: usize = 72;
+/// Slabs of `xform_slabs`: 24 f32 entries, 24 f64 ones, the mask.
+pub(crate) const XFORM_SLABS: usize = 73;
+pub(crate) const XFORM_MASK: usize = 72;
 
 pub(crate) fn index_of(idx: *const u32, lane: usize, dims: u8) -> [u32; 3] {
     let mut i = [0u32; 3];

@@ -1331,3 +1331,100 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
         }
     }
 }
+
+const XFORMS: &str = "struct P {\n    v: f32x3,\n    w: f64x3,\n}\n\
+ray_type r = 0, P\nvariable top: node\nbuffer out: f32x3, 1d, write\nbuffer out64: f64x3, 1d, write\n\
+raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %p: P\n    reg %v: f32x3\n    reg %w: f64x3\nentry:\n\
+    %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %o = vec.f32x3 %x, 0.5, 5.0\n    %top = ld.var.node top\n\
+    %p = zero.P\n    trace.f32 %top, %o, <0.0, 0.0, -1.0>, r, 0.0, inf, %p\n    %v = getfield.P %p, v\n    %w = getfield.P %p, w\n\
+    st.buf.f32x3 out, %i, %v\n    st.buf.f64x3 out64, %i, %w\n    ret\n}\n\
+closest_hit @ch payload P {\n    reg %a: f32x3\n    reg %b: f64x3\nentry:\n\
+    %a = xform.f32x3 normal_to_world, <-0.0, inf, 1.0>\n    %b = xform.f64x3 vector_to_world, <-0.0, -inf, nan>\n\
+    st.payload.f32x3 v, %a\n    st.payload.f64x3 w, %b\n    ret\n}\n";
+
+/// `xform` where no transform lies above the primitive is the value itself, with no
+/// arithmetic (-0.0, infinities and NaNs pass through), on the interpreter over the raw
+/// module, after the passes and on the JIT; under a transform it is the product. Scenes
+/// with and without a Transform node (the JIT's and the passes' identity shortcut).
+#[test]
+fn xform_without_a_transform_is_the_value_itself() {
+    for with_transform in [false, true] {
+        let module = rtx_reader::parse_and_verify(XFORMS).unwrap();
+        let mut ctx = Context::new(module);
+        let rg = ctx.program("rg").unwrap();
+        ctx.add_entry(rg, None).unwrap();
+        let m = ctx.create_material("m");
+        ctx.set_closest_hit(m, 0, Some(ctx.program("ch").unwrap()))
+            .unwrap();
+        let quad = |x0: f32, x1: f32| TriangleMesh {
+            vertices: vec![
+                [x0, 0.0, 0.0],
+                [x1, 0.0, 0.0],
+                [x1, 1.0, 0.0],
+                [x0, 1.0, 0.0],
+            ],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
+        let plain = ctx.create_triangles("plain", quad(0.0, 2.0)).unwrap();
+        let pi = ctx.create_instance("plain", plain, vec![m]).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let plain_g = ctx.create_geometry_group("plain", vec![pi], acc).unwrap();
+        let top = if with_transform {
+            let moved = ctx.create_triangles("moved", quad(2.0, 4.0)).unwrap();
+            let mi = ctx.create_instance("moved", moved, vec![m]).unwrap();
+            let acc = ctx.create_acceleration(BuildQuality::Sah);
+            let moved_g = ctx.create_geometry_group("moved", vec![mi], acc).unwrap();
+            let scale = Matrix::new([
+                [2.0, 0.0, 0.0, -2.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ])
+            .unwrap();
+            let t = ctx.create_transform("t", scale, Some(moved_g)).unwrap();
+            let acc = ctx.create_acceleration(BuildQuality::Sah);
+            ctx.create_group("top", vec![plain_g, t], acc).unwrap()
+        } else {
+            plain_g
+        };
+        ctx.set(Object::Context, "top", top).unwrap();
+        let out = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 3), &[24])
+            .unwrap();
+        let out64 = ctx
+            .create_buffer(Type::Vector(ScalarType::F64, 3), &[24])
+            .unwrap();
+        ctx.set(Object::Context, "out", out).unwrap();
+        ctx.set(Object::Context, "out64", out64).unwrap();
+        compare(&mut ctx, &[out, out64], &[24]);
+        let after = (
+            ctx.buffer(out).map().clone(),
+            ctx.buffer(out64).map().clone(),
+        );
+        ctx.config.passes.passes = Passes::None;
+        ctx.launch(0, &[24]).unwrap();
+        let raw = (
+            ctx.buffer(out).map().clone(),
+            ctx.buffer(out64).map().clone(),
+        );
+        assert!(
+            raw == after,
+            "the raw module differs from the passes' output"
+        );
+        // Lane 1 (x = 0.25) hits the plain quad: the constants themselves, bit for bit.
+        let v = ctx.buffer_get(out, [1, 0, 0]).unwrap();
+        let bits: Vec<u64> = v.lanes().iter().map(|s| s.bits()).collect();
+        assert_eq!(bits, [0x8000_0000, 0x7f80_0000, 0x3f80_0000]);
+        let w = ctx.buffer_get(out64, [1, 0, 0]).unwrap();
+        assert_eq!(w.lanes()[0].bits(), 0x8000_0000_0000_0000);
+        assert_eq!(w.lanes()[1], Scalar::F64(f64::NEG_INFINITY));
+        if with_transform {
+            // Lane 10 (x = 2.5) hits the moved quad: 0 x inf in the products makes the x
+            // components NaN, canonical on every executor.
+            let v = ctx.buffer_get(out, [10, 0, 0]).unwrap();
+            assert_eq!(v.lanes()[0].bits(), 0x7fc0_0000);
+            let w = ctx.buffer_get(out64, [10, 0, 0]).unwrap();
+            assert_eq!(w.lanes()[0].bits(), 0x7ff8_0000_0000_0000);
+        }
+    }
+}

@@ -177,8 +177,29 @@ impl Gen<'_, '_> {
                 });
                 out.push(acc);
             }
+            self.keep_untransformed(&mut out, &v);
             out
         })
+    }
+
+    /// Lanes without a transform keep `v` itself (the `XFORM_MASK` slab of `env.xforms`),
+    /// as the interpreter's `xform` does: no arithmetic, so -0.0, infinities and NaNs pass.
+    pub(super) fn keep_untransformed(&mut self, out: &mut [Comp], v: &[Comp]) {
+        let base = self
+            .b
+            .ins()
+            .load(types::I64, self.flags, self.env, env::XFORMS);
+        let has: Comp = std::array::from_fn(|h| {
+            let off = (crate::hostcalls::XFORM_MASK * LANES * 4 + 16 * h) as i32;
+            self.b.ins().load(types::I32X4, self.flags, base, off)
+        });
+        for (o, x) in out.iter_mut().zip(v) {
+            *o = std::array::from_fn(|h| {
+                let ty = self.b.func.dfg.value_type(o[h]);
+                let x = self.as_ty(x[h], ty);
+                self.blend(has[h], o[h], x)
+            });
+        }
     }
 }
 

@@ -534,7 +534,9 @@ impl Gen<'_, '_> {
             }
             out.push(acc.expect("a row has terms"));
         }
-        Ok(self.words(&out))
+        let mut words = self.words(&out);
+        self.keep_untransformed(&mut words, &w);
+        Ok(words)
     }
 
     /// `sin`, `cos`, `exp`, `log` and `pow` of f64 through the host, lane by lane with
