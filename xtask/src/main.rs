@@ -251,7 +251,7 @@ fn mutants_command(area: &(&str, &[&str], &[&str]), in_place: bool) -> Command {
 /// that CI fails only on a mutant that a test could catch.
 const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
     (
-        r"replace reads_f64_ray -> bool with true",
+        r"replace reads_f64_ray -> bool with true|replace && with \|\| in reads_f64_ray",
         "the f64 ray words filled for a program that does not read them: time only",
     ),
     (

@@ -684,7 +684,8 @@ fn transcendental_functions_match_the_interpreter() {
 raygen @main {\n    reg %i: u32\n    reg %j: u32\n    reg %a: f32\n    reg %b: f32\n    reg %v: f32x2\n    reg %w: f32x2\n    reg %r: f32x4\n    reg %s: f32\n\
 entry:\n    %i = sreg.u32 launch_index\n    %a = ld.buf.f32 x, %i\n    %j = add.u32 %i, 1\n    %j = rem.u32 %j, 12\n    %b = ld.buf.f32 x, %j\n\
     %s = sin.f32 %a\n    %r = splat.f32x4 %s\n    %s = cos.f32 %a\n    %r = insert.f32x4 %r, 1, %s\n    %s = exp.f32 %a\n    %r = insert.f32x4 %r, 2, %s\n    %s = log.f32 %a\n    %r = insert.f32x4 %r, 3, %s\n\
-    st.buf.f32x4 out, %i, %r\n    %j = add.u32 %i, 12\n    %v = vec.f32x2 %a, %b\n    %w = vec.f32x2 %b, %a\n    %v = pow.f32x2 %v, %w\n    %s = rsqrt.f32 %a\n    %r = swizzle.f32x2 %v, xyxy\n    %r = insert.f32x4 %r, 2, %s\n    st.buf.f32x4 out, %j, %r\n    ret\n}\n";
+    st.buf.f32x4 out, %i, %r\n    %j = add.u32 %i, 12\n    %v = vec.f32x2 %a, %b\n    %w = vec.f32x2 %b, %a\n    %v = pow.f32x2 %v, %w\n    %s = rsqrt.f32 %a\n    %r = swizzle.f32x2 %v, xyxy\n    %r = insert.f32x4 %r, 2, %s\n\
+    %w = vec.f32x2 %b, %a\n    %w = sin.f32x2 %w\n    %s = extract.f32x2 %w, 1\n    %r = insert.f32x4 %r, 3, %s\n    st.buf.f32x4 out, %j, %r\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
     let mut ctx = Context::new(module);
     let main = ctx.program("main").unwrap();
