@@ -255,6 +255,14 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "the f64 ray words filled for a program that does not read them: time only",
     ),
     (
+        r"replace < with <= in take_frame|replace RaySlabs::finish with \(\)",
+        "a pooled buffer resized to its own length, or not returned to the pool: allocation only",
+    ),
+    (
+        r"replace occlusion_words -> Option<Vec<\(usize, u32\)>> with None",
+        "occlusion traces then run with hooks, which give the same answers: time only",
+    ),
+    (
         r"replace > with >= in split_build",
         "a box exactly at the split bound: only the number of pieces changes",
     ),

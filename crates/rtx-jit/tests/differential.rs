@@ -1261,21 +1261,34 @@ any_hit @stop1 payload S {\nentry:\n    st.payload.f32 seen, 1.0\n    terminate_
 any_hit @stop2 payload S {\nentry:\n    st.payload.f32 seen, 2.0\n    terminate_ray\n}\n\
 closest_hit @count payload S {\n    reg %n: u32\n    reg %w: f32x3\n    reg %z: f32\nentry:\n    %n = ld.payload.u32 n\n    %n = add.u32 %n, 1\n    st.payload.u32 n, %n\n\
     %w = xform.f32x3 point_to_world, <0.0, 0.0, 0.0>\n    %z = extract.f32x3 %w, 2\n    st.payload.f32 seen, %z\n    ret\n}\n\
-miss @sky payload S {\nentry:\n    st.payload.u32 n, 7\n    ret\n}\n";
+miss @sky payload S {\nentry:\n    st.payload.u32 n, 7\n    ret\n}\n\
+intersection @slab {\n    reg %ok: pred\nentry:\n    %ok = potential_intersection.f32 3.5\n    cbr %ok, hit, none\nhit:\n    %ok = report_intersection 0\n    ret\nnone:\n    ret\n}\n\
+bounds @slab_box {\nentry:\n    report_bounds.f32 <1.0, 0.0, 0.5>, <3.0, 1.0, 1.5>\n    ret\n}\n";
 
 /// Shadow rays whose any hit programs only store constants and terminate: when every
 /// material has the same such program and no closest hit program, the JIT answers them
 /// with the host's any-hit query; when one material stores other constants, has a closest
-/// hit program or no any hit program, it must not. Each case against the interpreter.
+/// hit program or no any hit program, when the geometry is programmable or a material slot
+/// is missing, it must not. Each case against the interpreter.
 #[test]
 fn occlusion_tests_match_the_interpreter_in_every_case() {
-    for case in ["same", "other_constant", "closest_hit", "no_any_hit"] {
+    for case in [
+        "same",
+        "other_constant",
+        "closest_hit",
+        "no_any_hit",
+        "programmable",
+        "missing_material",
+    ] {
         let module = rtx_reader::parse_and_verify(OCCLUSION).unwrap();
         let mut ctx = Context::new(module);
         let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
         let rg = p(&ctx, "rg");
         ctx.add_entry(rg, None).unwrap();
-        ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+        // Without a miss program an occlusion test returns right after traversal.
+        if case != "missing_material" {
+            ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+        }
         let quad = |x0: f32, x1: f32, z: f32| TriangleMesh {
             vertices: vec![[x0, 0.0, z], [x1, 0.0, z], [x1, 1.0, z], [x0, 1.0, z]],
             indices: vec![[0, 1, 2], [0, 2, 3]],
@@ -1293,8 +1306,19 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
             ctx.set_closest_hit(b, 0, Some(p(&ctx, "count"))).unwrap();
         }
         let low = ctx.create_triangles("low", quad(0.0, 2.0, 0.0)).unwrap();
-        let high = ctx.create_triangles("high", quad(1.0, 3.0, 1.0)).unwrap();
-        let li = ctx.create_instance("low", low, vec![a]).unwrap();
+        let high = if case == "programmable" {
+            // A slab at z = 1.5 (t = 3.5) over x in [1, 3], lifted by the transform below.
+            let (is, bb) = (p(&ctx, "slab"), p(&ctx, "slab_box"));
+            ctx.create_geometry("slab", 1, bb, is).unwrap()
+        } else {
+            ctx.create_triangles("high", quad(1.0, 3.0, 1.0)).unwrap()
+        };
+        let low_mats = if case == "missing_material" {
+            vec![]
+        } else {
+            vec![a]
+        };
+        let li = ctx.create_instance("low", low, low_mats).unwrap();
         let hi = ctx.create_instance("high", high, vec![b]).unwrap();
         // The high quad sits under a transform (z + 0.5), which a closest hit program sees.
         let acc = ctx.create_acceleration(BuildQuality::Sah);
@@ -1320,11 +1344,20 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
         let f = |x: f32| Scalar::F32(x);
         // x = 0.25 i: the low quad alone for x < 1, the high one alone for x > 2, nothing
         // past 3.
-        assert_eq!(at(1), [f(1.0), f(0.0)], "{case}");
-        assert_eq!(at(13), [f(0.0), f(7.0)], "{case}");
+        // (A missing material is MATERIAL_INDEX_OUT_OF_RANGE, so the lane writes nothing.)
+        let low_alone = if case == "missing_material" {
+            [f(0.0), f(0.0)]
+        } else {
+            [f(1.0), f(0.0)]
+        };
+        assert_eq!(at(1), low_alone, "{case}");
+        let nothing = if case == "missing_material" { 0.0 } else { 7.0 };
+        assert_eq!(at(13), [f(0.0), f(nothing)], "{case}");
         let high_alone = at(10);
         match case {
-            "same" => assert_eq!(high_alone, [f(1.0), f(0.0)]),
+            "same" | "programmable" | "missing_material" => {
+                assert_eq!(high_alone, [f(1.0), f(0.0)])
+            }
             "other_constant" => assert_eq!(high_alone, [f(2.0), f(0.0)]),
             // The closest hit program ran for the terminating hit, under its transform.
             "closest_hit" => assert_eq!(high_alone, [f(0.5), f(1.0)]),
