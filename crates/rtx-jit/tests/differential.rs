@@ -1257,7 +1257,7 @@ raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top:
     %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %o = vec.f32x3 %x, 0.5, 5.0\n    %top = ld.var.node top\n\
     %p = zero.S\n    trace.f32 %top, %o, <0.0, 0.0, -1.0>, shadow, 0.0, inf, %p\n    %s = getfield.S %p, seen\n    %n = getfield.S %p, n\n\
     %x = cvt.f32.u32 %n\n    %v = vec.f32x2 %s, %x\n    st.buf.f32x2 out, %i, %v\n    ret\n}\n\
-any_hit @stop1 payload S {\nentry:\n    st.payload.f32 seen, 1.0\n    terminate_ray\n}\n\
+any_hit @stop1 payload S {\nentry:\n    st.payload.f32 seen, 1.0\n    st.payload.u32 n, 3\n    terminate_ray\n}\n\
 any_hit @stop2 payload S {\nentry:\n    st.payload.f32 seen, 2.0\n    terminate_ray\n}\n\
 closest_hit @count payload S {\n    reg %n: u32\n    reg %w: f32x3\n    reg %z: f32\nentry:\n    %n = ld.payload.u32 n\n    %n = add.u32 %n, 1\n    st.payload.u32 n, %n\n\
     %w = xform.f32x3 point_to_world, <0.0, 0.0, 0.0>\n    %z = extract.f32x3 %w, 2\n    st.payload.f32 seen, %z\n    ret\n}\n\
@@ -1348,7 +1348,7 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
         let low_alone = if case == "missing_material" {
             [f(0.0), f(0.0)]
         } else {
-            [f(1.0), f(0.0)]
+            [f(1.0), f(3.0)]
         };
         assert_eq!(at(1), low_alone, "{case}");
         let nothing = if case == "missing_material" { 0.0 } else { 7.0 };
@@ -1356,11 +1356,11 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
         let high_alone = at(10);
         match case {
             "same" | "programmable" | "missing_material" => {
-                assert_eq!(high_alone, [f(1.0), f(0.0)])
+                assert_eq!(high_alone, [f(1.0), f(3.0)])
             }
             "other_constant" => assert_eq!(high_alone, [f(2.0), f(0.0)]),
             // The closest hit program ran for the terminating hit, under its transform.
-            "closest_hit" => assert_eq!(high_alone, [f(0.5), f(1.0)]),
+            "closest_hit" => assert_eq!(high_alone, [f(0.5), f(4.0)]),
             _ => assert_eq!(high_alone, [f(0.0), f(0.0)]),
         }
     }
