@@ -243,38 +243,7 @@ impl Gen<'_, '_> {
                 for k in 0..4u8 {
                     let a = self.b.ins().extractlane(cx[h], k);
                     let b = self.b.ins().extractlane(cy[h], k);
-                    let r = match op {
-                        Opcode::Shl => self.b.ins().ishl(a, b),
-                        Opcode::Shr if signed => self.b.ins().sshr(a, b),
-                        Opcode::Shr => self.b.ins().ushr(a, b),
-                        _ => {
-                            // Guard the trapping cases: b = 0, and MIN / -1 when signed.
-                            let zero = self.b.ins().iconst(types::I32, 0);
-                            let one = self.b.ins().iconst(types::I32, 1);
-                            let b_zero = self.b.ins().icmp(IntCC::Equal, b, zero);
-                            let overflow = if signed {
-                                let min = self.b.ins().iconst(types::I32, i32::MIN as i64);
-                                let m1 = self.b.ins().iconst(types::I32, -1);
-                                let a_min = self.b.ins().icmp(IntCC::Equal, a, min);
-                                let b_m1 = self.b.ins().icmp(IntCC::Equal, b, m1);
-                                self.b.ins().band(a_min, b_m1)
-                            } else {
-                                self.b.ins().icmp(IntCC::NotEqual, zero, zero)
-                            };
-                            let bad = self.b.ins().bor(b_zero, overflow);
-                            let safe_b = self.b.ins().select(bad, one, b);
-                            let q = match (op, signed) {
-                                (Opcode::Div, true) => self.b.ins().sdiv(a, safe_b),
-                                (Opcode::Div, false) => self.b.ins().udiv(a, safe_b),
-                                (_, true) => self.b.ins().srem(a, safe_b),
-                                (_, false) => self.b.ins().urem(a, safe_b),
-                            };
-                            // MIN / -1 wraps to MIN; MIN % -1 is 0; anything by 0 is 0.
-                            let wrapped = if op == Opcode::Div { a } else { zero };
-                            let q = self.b.ins().select(overflow, wrapped, q);
-                            self.b.ins().select(b_zero, zero, q)
-                        }
-                    };
+                    let r = self.int_lane(op, signed, a, b);
                     v = self.b.ins().insertlane(v, r, k);
                 }
                 v
@@ -285,6 +254,54 @@ impl Gen<'_, '_> {
             self.write(d, out);
         }
         Ok(())
+    }
+
+    /// Integer `op` on one lane's scalars (i32 or i64), as `rtx_core::value::binop`
+    /// defines it; for the operations SIMD lacks (and, for 64-bit lanes, multiply, min and
+    /// max). Shift amounts are taken modulo the width (Cranelift's rule and the IR's);
+    /// division and remainder by zero give 0, `MIN / -1` wraps and `MIN % -1` is 0.
+    pub(super) fn int_lane(&mut self, op: Opcode, signed: bool, a: Value, b: Value) -> Value {
+        let ty = self.b.func.dfg.value_type(a);
+        let i = self.b.ins();
+        match op {
+            Opcode::Mul => i.imul(a, b),
+            Opcode::Min if signed => i.smin(a, b),
+            Opcode::Min => i.umin(a, b),
+            Opcode::Max if signed => i.smax(a, b),
+            Opcode::Max => i.umax(a, b),
+            Opcode::Shl => i.ishl(a, b),
+            Opcode::Shr if signed => i.sshr(a, b),
+            Opcode::Shr => i.ushr(a, b),
+            _ => {
+                // Guard the trapping cases: b = 0, and MIN / -1 when signed.
+                let zero = self.b.ins().iconst(ty, 0);
+                let one = self.b.ins().iconst(ty, 1);
+                let b_zero = self.b.ins().icmp(IntCC::Equal, b, zero);
+                let overflow = if signed {
+                    let min = if ty == types::I64 {
+                        i64::MIN
+                    } else {
+                        i32::MIN as i64
+                    };
+                    let a_min = self.b.ins().icmp_imm_s(IntCC::Equal, a, min);
+                    let b_m1 = self.b.ins().icmp_imm_s(IntCC::Equal, b, -1);
+                    self.b.ins().band(a_min, b_m1)
+                } else {
+                    self.b.ins().iconst(types::I8, 0)
+                };
+                let bad = self.b.ins().bor(b_zero, overflow);
+                let safe_b = self.b.ins().select(bad, one, b);
+                let q = match (op, signed) {
+                    (Opcode::Div, true) => self.b.ins().sdiv(a, safe_b),
+                    (Opcode::Div, false) => self.b.ins().udiv(a, safe_b),
+                    (_, true) => self.b.ins().srem(a, safe_b),
+                    (_, false) => self.b.ins().urem(a, safe_b),
+                };
+                let wrapped = if op == Opcode::Div { a } else { zero };
+                let q = self.b.ins().select(overflow, wrapped, q);
+                self.b.ins().select(b_zero, zero, q)
+            }
+        }
     }
 
     /// minNum with the interpreter's tie rule: `b` if `a` is NaN or `b < a`, else `a`.

@@ -14,24 +14,7 @@ impl Gen<'_, '_> {
             };
             let n = inst.ty.and_then(|t| t.lanes()).unwrap_or(1) as usize;
             match s {
-                Semantic::LaunchIndex => {
-                    let base =
-                        self.b
-                            .ins()
-                            .load(types::I64, self.flags, self.env, env::LAUNCH_INDEX);
-                    (0..n)
-                        .map(|k| {
-                            std::array::from_fn(|h| {
-                                self.b.ins().load(
-                                    types::I32X4,
-                                    self.flags,
-                                    base,
-                                    (k * LANES * 4 + 16 * h) as i32,
-                                )
-                            })
-                        })
-                        .collect()
-                }
+                Semantic::LaunchIndex => self.env_slabs(env::LAUNCH_INDEX, 0, n, types::I32X4),
                 Semantic::LaunchDim => (0..n)
                     .map(|k| {
                         let d = self.b.ins().load(
@@ -58,19 +41,7 @@ impl Gen<'_, '_> {
                         Semantic::RayTmax => (env::RAY64, 14),
                         _ => (env::HIT_T64, 0),
                     };
-                    let base = self.b.ins().load(types::I64, self.flags, self.env, field);
-                    (0..2 * n)
-                        .map(|k| {
-                            std::array::from_fn(|h| {
-                                self.b.ins().load(
-                                    types::I32X4,
-                                    self.flags,
-                                    base,
-                                    ((first + k) * LANES * 4 + 16 * h) as i32,
-                                )
-                            })
-                        })
-                        .collect()
+                    self.env_slabs(field, first, 2 * n, types::I32X4)
                 }
                 Semantic::RayOrigin
                 | Semantic::RayDirection
@@ -91,19 +62,7 @@ impl Gen<'_, '_> {
                     } else {
                         types::F32X4
                     };
-                    let base = self.b.ins().load(types::I64, self.flags, self.env, field);
-                    (0..n)
-                        .map(|k| {
-                            std::array::from_fn(|h| {
-                                self.b.ins().load(
-                                    ty,
-                                    self.flags,
-                                    base,
-                                    ((first + k) * LANES * 4 + 16 * h) as i32,
-                                )
-                            })
-                        })
-                        .collect()
+                    self.env_slabs(field, first, n, ty)
                 }
                 Semantic::RayType => {
                     let t = self
@@ -114,25 +73,24 @@ impl Gen<'_, '_> {
                 }
                 Semantic::ExceptionCode | Semantic::ExceptionDetail => {
                     let first = if s == Semantic::ExceptionCode { 0 } else { 1 };
-                    let base = self
-                        .b
-                        .ins()
-                        .load(types::I64, self.flags, self.env, env::EXCEPTION);
-                    (0..n)
-                        .map(|k| {
-                            std::array::from_fn(|h| {
-                                self.b.ins().load(
-                                    types::I32X4,
-                                    self.flags,
-                                    base,
-                                    ((first + k) * LANES * 4 + 16 * h) as i32,
-                                )
-                            })
-                        })
-                        .collect()
+                    self.env_slabs(env::EXCEPTION, first, n, types::I32X4)
                 }
             }
         })
+    }
+
+    /// Slabs `first..first + count` of the block the `Env` pointer at offset `field` points
+    /// to, as vectors of `ty`.
+    fn env_slabs(&mut self, field: i32, first: usize, count: usize, ty: Cty) -> Vec<Comp> {
+        let base = self.b.ins().load(types::I64, self.flags, self.env, field);
+        (first..first + count)
+            .map(|k| {
+                std::array::from_fn(|h| {
+                    let off = (k * LANES * 4 + 16 * h) as i32;
+                    self.b.ins().load(ty, self.flags, base, off)
+                })
+            })
+            .collect()
     }
 
     /// `xform` of an f32 point, vector or normal by each lane's transform.

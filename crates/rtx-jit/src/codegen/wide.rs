@@ -237,46 +237,6 @@ impl Gen<'_, '_> {
         self.b.ins().splat(types::F64X2, one)
     }
 
-    /// Integer `op` on one lane's i64 scalars, as `rtx_core::value::binop` defines it.
-    fn int_lane(&mut self, op: Opcode, signed: bool, a: Value, b: Value) -> Value {
-        let i = self.b.ins();
-        match op {
-            Opcode::Mul => i.imul(a, b),
-            Opcode::Min if signed => i.smin(a, b),
-            Opcode::Min => i.umin(a, b),
-            Opcode::Max if signed => i.smax(a, b),
-            Opcode::Max => i.umax(a, b),
-            // Cranelift takes the amount modulo 64, as the IR does.
-            Opcode::Shl => i.ishl(a, b),
-            Opcode::Shr if signed => i.sshr(a, b),
-            Opcode::Shr => i.ushr(a, b),
-            _ => {
-                // Division and remainder: by zero gives 0, MIN / -1 wraps, MIN % -1 is 0.
-                let zero = self.b.ins().iconst(types::I64, 0);
-                let one = self.b.ins().iconst(types::I64, 1);
-                let b_zero = self.b.ins().icmp(IntCC::Equal, b, zero);
-                let overflow = if signed {
-                    let a_min = self.b.ins().icmp_imm_s(IntCC::Equal, a, i64::MIN);
-                    let b_m1 = self.b.ins().icmp_imm_s(IntCC::Equal, b, -1);
-                    self.b.ins().band(a_min, b_m1)
-                } else {
-                    self.b.ins().iconst(types::I8, 0)
-                };
-                let bad = self.b.ins().bor(b_zero, overflow);
-                let safe_b = self.b.ins().select(bad, one, b);
-                let q = match (op, signed) {
-                    (Opcode::Div, true) => self.b.ins().sdiv(a, safe_b),
-                    (Opcode::Div, false) => self.b.ins().udiv(a, safe_b),
-                    (_, true) => self.b.ins().srem(a, safe_b),
-                    (_, false) => self.b.ins().urem(a, safe_b),
-                };
-                let wrapped = if op == Opcode::Div { a } else { zero };
-                let q = self.b.ins().select(overflow, wrapped, q);
-                self.b.ins().select(b_zero, zero, q)
-            }
-        }
-    }
-
     /// `cvt` of one lane from `from` to `to` (Rust's `as`, the IR's rule; at least one of
     /// them 64-bit): floats round to nearest, float to integer truncates and saturates
     /// (NaN to 0), integers wrap or extend by the source's signedness.
