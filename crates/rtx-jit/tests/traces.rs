@@ -1,0 +1,513 @@
+//! The JIT against the interpreter on launches that trace rays: nested traces and the
+//! recursion limit, any hit and intersection programs (f32 and f64 rays), ray extents under
+//! transforms, occlusion tests and `xform` without a transform. The other differential
+//! tests are in `differential.rs` and `program_kinds.rs`.
+
+use rtx_host::*;
+use rtx_interp::Launch;
+use rtx_ir::{ScalarType, Type};
+
+mod common;
+use common::*;
+
+#[test]
+fn nested_traces_match_the_interpreter() {
+    let (mut ctx, bufs) = nested_context();
+    compare(&mut ctx, &bufs, &[9]);
+    // Lanes over x in [1, 2) see the roof above the floor: their up ray hit.
+    let v = ctx.buffer_get(bufs[0], [3, 0, 0]).unwrap();
+    assert_eq!(v.lanes()[0], Scalar::F32(0.75));
+}
+
+#[test]
+fn endless_recursion_stops_with_stack_overflow_like_the_interpreter() {
+    let (mut ctx, bufs) = nested_context();
+    ctx.set(Object::Context, "mode", Value::S(Scalar::U32(1)))
+        .unwrap();
+    ctx.config.interp.max_depth = 12;
+    compare(&mut ctx, &bufs, &[9]);
+    assert_eq!(
+        ctx.buffer_get(bufs[1], [4, 0, 0]).unwrap(),
+        Value::S(Scalar::U32(1))
+    );
+}
+
+/// Any hit programs: the roof lets `up` rays through (counting them in the payload) in one
+/// run, and stops them at the first candidate in the other.
+#[test]
+fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
+    for program in ["pass", "stop"] {
+        let (mut ctx, bufs) = nested_context();
+        let ah = ctx.program(program).unwrap();
+        let shade = ctx.program("shade").unwrap();
+        let m = ctx.create_material(program);
+        for rt in 0..2 {
+            ctx.set_closest_hit(m, rt, Some(shade)).unwrap();
+        }
+        ctx.set_any_hit(m, 1, Some(ah)).unwrap();
+        ctx.set(Object::Material(m), "base", Value::f32x3([0.5, 0.5, 0.5]))
+            .unwrap();
+        // Rebuild the scene with the roof using this material.
+        let roof = ctx
+            .create_triangles(
+                "roof2",
+                TriangleMesh {
+                    vertices: vec![
+                        [1.0, 0.0, 2.0],
+                        [3.0, 0.0, 2.0],
+                        [3.0, 1.0, 2.0],
+                        [1.0, 1.0, 2.0],
+                    ],
+                    indices: vec![[0, 1, 2], [0, 2, 3]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let floor = ctx
+            .create_triangles(
+                "floor2",
+                TriangleMesh {
+                    vertices: vec![
+                        [0.0, 0.0, 0.0],
+                        [2.0, 0.0, 0.0],
+                        [2.0, 1.0, 0.0],
+                        [0.0, 1.0, 0.0],
+                    ],
+                    indices: vec![[0, 1, 2], [0, 2, 3]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let fm = ctx.create_material("floor");
+        ctx.set_closest_hit(fm, 0, Some(shade)).unwrap();
+        ctx.set(
+            Object::Material(fm),
+            "base",
+            Value::f32x3([0.25, 0.25, 0.25]),
+        )
+        .unwrap();
+        let fi = ctx.create_instance("floor2", floor, vec![fm]).unwrap();
+        let ri = ctx.create_instance("roof2", roof, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group("gg2", vec![fi, ri], a).unwrap();
+        ctx.set(Object::Context, "top", gg).unwrap();
+        compare(&mut ctx, &bufs, &[9]);
+        // Lane 3 (x = 1.5) hits the floor under the roof; its up ray meets the roof.
+        let v = ctx.buffer_get(bufs[0], [3, 0, 0]).unwrap();
+        match program {
+            // Ignored (+10), then the sky (+1 for ray type 1), then the floor's hit (+1);
+            // the raygen adds what it kept across the trace: 100 for an odd lane, x = 1.5.
+            "pass" => assert_eq!(v.lanes()[3], Scalar::F32(113.5)),
+            // Stopped at the roof, whose closest hit then writes (0.25, 0, 0), plus the
+            // floor's base (0.25).
+            _ => assert_eq!(v.lanes()[0], Scalar::F32(0.5)),
+        }
+    }
+}
+
+/// Programmable spheres and a triangle under a transform: the intersection protocol (two
+/// reports per candidate, any hit ignoring one), attributes from intersection programs,
+/// `xform` under a transform, and exceptions raised inside intersection programs (a
+/// material slot the instance lacks, an out-of-range load).
+#[test]
+fn intersection_programs_match_the_interpreter() {
+    spheres_match_the_interpreter(include_str!("spheres.rtx"), false);
+}
+
+/// The same scene with f64 rays and f64 programs (`spheres64.rtx`).
+#[test]
+fn f64_rays_and_programs_match_the_interpreter() {
+    spheres_match_the_interpreter(include_str!("spheres64.rtx"), true);
+}
+
+/// The scene of `spheres.rtx` (or its f64 twin, `wide`) on both executors: the answers and
+/// the exception codes, each checked against its expected value too.
+fn spheres_match_the_interpreter(src: &str, wide: bool) {
+    let module = rtx_reader::parse_and_verify(src).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let (rg, ex) = (p(&ctx, "rg"), p(&ctx, "ex"));
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let (sphere, bounds) = (p(&ctx, "sphere"), p(&ctx, "sphere_bounds"));
+    let geo = ctx.create_geometry("spheres", 4, bounds, sphere).unwrap();
+    let m = ctx.create_material("sphere");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    ctx.set_any_hit(m, 0, Some(p(&ctx, "count"))).unwrap();
+    let flat = ctx.create_material("flat");
+    ctx.set_closest_hit(flat, 0, Some(p(&ctx, "flat"))).unwrap();
+    let wall = ctx
+        .create_triangles(
+            "wall",
+            TriangleMesh {
+                vertices: vec![[-3.0, -3.0, -2.0], [3.0, -3.0, -2.5], [0.0, 3.0, -2.0]],
+                indices: vec![[0, 1, 2]],
+                ..Default::default()
+            },
+        )
+        .unwrap();
+    let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
+    let wi = ctx.create_instance("wall", wall, vec![flat]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![si, wi], a).unwrap();
+    let xf = ctx
+        .create_transform(
+            "stretch",
+            Matrix::new([
+                [1.0, 0.0, 0.0, 0.25],
+                [0.0, 1.5, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ])
+            .unwrap(),
+            Some(gg),
+        )
+        .unwrap();
+    ctx.set(Object::Context, "top", xf).unwrap();
+    let centers = ctx.create_buffer(f4(), &[3]).unwrap();
+    for (k, c) in [
+        [-1.8, 0.0, 0.0, 0.4],
+        [-0.9, 0.0, 0.0, 0.3],
+        [0.0, 0.0, -0.5, 0.3],
+    ]
+    .iter()
+    .enumerate()
+    {
+        ctx.buffer_set(
+            centers,
+            [k as u32, 0, 0],
+            &Value::from_lanes(&c.map(Scalar::F32)),
+        )
+        .unwrap();
+    }
+    ctx.set(Object::Context, "centers", centers).unwrap();
+    let out_ty = Type::Vector(
+        if wide {
+            ScalarType::F64
+        } else {
+            ScalarType::F32
+        },
+        4,
+    );
+    let out = ctx.create_buffer(out_ty, &[16]).unwrap();
+    let mut bufs = vec![out];
+    if wide {
+        let reports = ctx
+            .create_buffer(Type::Scalar(ScalarType::U64), &[1])
+            .unwrap();
+        ctx.set(Object::Context, "reports", reports).unwrap();
+        ctx.set(Object::Context, "lift", Value::S(Scalar::F64(0.1)))
+            .unwrap();
+        bufs.push(reports);
+    }
+    let codes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[16])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    bufs.push(codes);
+    compare(&mut ctx, &bufs, &[16]);
+    // Lane i starts at object-space x = 0.25 i - 2.25 (the transform adds 0.25).
+    let code = |i: u32| ctx.buffer_get(codes, [i, 0, 0]).unwrap();
+    let out_of = |i: u32| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes().to_vec();
+    let want_codes: Vec<u32> = (0..16)
+        .map(|i| match i {
+            8..=10 => 4,  // sphere 2 reports slot 1: MATERIAL_INDEX_OUT_OF_RANGE
+            11..=14 => 2, // primitive 3 has no center: BUFFER_INDEX_OUT_OF_RANGE
+            _ => 0,
+        })
+        .collect();
+    let got_codes: Vec<u32> = (0..16).map(|i| code(i).as_u32()).collect();
+    assert_eq!(got_codes, want_codes);
+    // The f64 twin adds 3 x (0.25 i - 2) + 0.1 (its callable) to the report count.
+    let reports: Vec<f32> = (0..16)
+        .map(|i| match out_of(i)[3] {
+            Scalar::F32(x) => x,
+            Scalar::F64(x) => (x - (3.0 * (0.25 * i as f64 - 2.0) + 0.1)).round() as f32,
+            _ => unreachable!(),
+        })
+        .collect();
+    // Sphere 0: the near root is accepted and the far one lies beyond tmax (one report).
+    // Sphere 1: the near root is ignored, the far root accepted (two reports, which = 1).
+    assert_eq!(&reports[1..4], &[1.0, 1.0, 1.0]);
+    assert_eq!(&reports[5..7], &[102.0, 102.0]);
+    // Lane 4 passes between spheres 0 and 1 and hits the wall; lane 15 misses everything.
+    assert_eq!(reports[4], 0.0);
+    if wide {
+        assert_ne!(out_of(4)[0], Scalar::F64(0.1));
+        assert_eq!(out_of(15)[..3], [0.1, 0.2, 0.3].map(Scalar::F64));
+    } else {
+        assert_ne!(out_of(4)[0], Scalar::F32(0.1));
+        assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
+    }
+}
+
+/// Semantic values and transforms in a closest hit program under a Transform node, on both
+/// executors, against the matrix (planted in review and not caught before: `ray_tmax`
+/// reading tmin, `point_to_world` applying the inverse).
+#[test]
+fn ray_extents_and_transforms_match_the_matrix() {
+    let module = rtx_reader::parse_and_verify(include_str!("semantics.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let seen = ctx.program("seen").unwrap();
+    let quad = TriangleMesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles("quad", quad).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(seen)).unwrap();
+    let i = ctx.create_instance("quad", g, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    // x scaled by 2, then moved 5 along z: the quad covers [0, 2] x [0, 1] at z = 5.
+    let matrix = Matrix::new([
+        [2.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 5.0],
+    ])
+    .unwrap();
+    let xf = ctx.create_transform("xf", matrix, Some(gg)).unwrap();
+    let ta = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", vec![xf], ta).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let n = 6u32;
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 3), &[n, 5])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[n]);
+    let v = ctx.buffer(out).to_f32s();
+    let row = |i: u32, k: u32| &v[((k * n + i) * 3) as usize..][..3];
+    for i in 0..n {
+        // Rays at x = 0.3 + 0.25 i, from z = -1 along +z: x < 2 hits the quad at t = 6.
+        let [tmin, tmax, t] = [row(i, 0)[0], row(i, 0)[1], row(i, 0)[2]];
+        assert_eq!(tmin, 0.25, "ray_tmin ({i})");
+        assert!((t - 6.0).abs() < 1e-5, "hit_t {t} ({i})");
+        assert_eq!(tmax, t, "ray_tmax is the closest hit so far ({i})");
+        // p = M (1, 2, 3); v = L (1, 2, 3); n = L^-T (1, 2, 3); q = M^-1 (1, 2, 3).
+        assert_eq!(row(i, 1), [2.0, 2.0, 8.0], "point_to_world");
+        assert_eq!(row(i, 2), [2.0, 2.0, 3.0], "vector_to_world");
+        assert_eq!(row(i, 3), [0.5, 2.0, 3.0], "normal_to_world");
+        assert_eq!(row(i, 4), [0.5, 2.0, -2.0], "point_to_object");
+    }
+}
+
+const OCCLUSION: &str = "struct S {\n    seen: f32,\n    n: u32,\n}\n\
+ray_type shadow = 0, S\nvariable top: node\nbuffer out: f32x2, 1d, write\n\
+raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %p: S\n    reg %s: f32\n    reg %n: u32\n    reg %v: f32x2\nentry:\n\
+    %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %o = vec.f32x3 %x, 0.5, 5.0\n    %top = ld.var.node top\n\
+    %p = zero.S\n    trace.f32 %top, %o, <0.0, 0.0, -1.0>, shadow, 0.0, inf, %p\n    %s = getfield.S %p, seen\n    %n = getfield.S %p, n\n\
+    %x = cvt.f32.u32 %n\n    %v = vec.f32x2 %s, %x\n    st.buf.f32x2 out, %i, %v\n    ret\n}\n\
+any_hit @stop1 payload S {\nentry:\n    st.payload.f32 seen, 1.0\n    st.payload.u32 n, 3\n    terminate_ray\n}\n\
+any_hit @stop2 payload S {\nentry:\n    st.payload.f32 seen, 2.0\n    terminate_ray\n}\n\
+closest_hit @count payload S {\n    reg %n: u32\n    reg %w: f32x3\n    reg %z: f32\nentry:\n    %n = ld.payload.u32 n\n    %n = add.u32 %n, 1\n    st.payload.u32 n, %n\n\
+    %w = xform.f32x3 point_to_world, <0.0, 0.0, 0.0>\n    %z = extract.f32x3 %w, 2\n    st.payload.f32 seen, %z\n    ret\n}\n\
+miss @sky payload S {\nentry:\n    st.payload.u32 n, 7\n    ret\n}\n\
+intersection @slab {\n    reg %ok: pred\nentry:\n    %ok = potential_intersection.f32 3.5\n    cbr %ok, hit, none\nhit:\n    %ok = report_intersection 0\n    ret\nnone:\n    ret\n}\n\
+bounds @slab_box {\nentry:\n    report_bounds.f32 <1.0, 0.0, 0.5>, <3.0, 1.0, 1.5>\n    ret\n}\n";
+
+/// Shadow rays whose any hit programs only store constants and terminate: when every
+/// material has the same such program and no closest hit program, the JIT answers them
+/// with the host's any-hit query; when one material stores other constants, has a closest
+/// hit program or no any hit program, when the geometry is programmable or a material slot
+/// is missing, it must not. Each case against the interpreter.
+#[test]
+fn occlusion_tests_match_the_interpreter_in_every_case() {
+    for case in [
+        "same",
+        "other_constant",
+        "closest_hit",
+        "no_any_hit",
+        "programmable",
+        "missing_material",
+    ] {
+        let module = rtx_reader::parse_and_verify(OCCLUSION).unwrap();
+        let mut ctx = Context::new(module);
+        let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+        let rg = p(&ctx, "rg");
+        ctx.add_entry(rg, None).unwrap();
+        // Without a miss program an occlusion test returns right after traversal.
+        if case != "missing_material" {
+            ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+        }
+        let quad = |x0: f32, x1: f32, z: f32| TriangleMesh {
+            vertices: vec![[x0, 0.0, z], [x1, 0.0, z], [x1, 1.0, z], [x0, 1.0, z]],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
+        let (a, b) = (ctx.create_material("a"), ctx.create_material("b"));
+        ctx.set_any_hit(a, 0, Some(p(&ctx, "stop1"))).unwrap();
+        let b_any = match case {
+            "other_constant" => Some(p(&ctx, "stop2")),
+            "no_any_hit" => None,
+            _ => Some(p(&ctx, "stop1")),
+        };
+        ctx.set_any_hit(b, 0, b_any).unwrap();
+        if case == "closest_hit" {
+            ctx.set_closest_hit(b, 0, Some(p(&ctx, "count"))).unwrap();
+        }
+        let low = ctx.create_triangles("low", quad(0.0, 2.0, 0.0)).unwrap();
+        let high = if case == "programmable" {
+            // A slab at z = 1.5 (t = 3.5) over x in [1, 3], lifted by the transform below.
+            let (is, bb) = (p(&ctx, "slab"), p(&ctx, "slab_box"));
+            ctx.create_geometry("slab", 1, bb, is).unwrap()
+        } else {
+            ctx.create_triangles("high", quad(1.0, 3.0, 1.0)).unwrap()
+        };
+        let low_mats = if case == "missing_material" {
+            vec![]
+        } else {
+            vec![a]
+        };
+        let li = ctx.create_instance("low", low, low_mats).unwrap();
+        let hi = ctx.create_instance("high", high, vec![b]).unwrap();
+        // The high quad sits under a transform (z + 0.5), which a closest hit program sees.
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let low_g = ctx.create_geometry_group("low", vec![li], acc).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let high_g = ctx.create_geometry_group("high", vec![hi], acc).unwrap();
+        let lift = Matrix::new([
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.5],
+        ])
+        .unwrap();
+        let up = ctx.create_transform("up", lift, Some(high_g)).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let top = ctx.create_group("top", vec![low_g, up], acc).unwrap();
+        ctx.set(Object::Context, "top", top).unwrap();
+        let out = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 2), &[16])
+            .unwrap();
+        ctx.set(Object::Context, "out", out).unwrap();
+        compare(&mut ctx, &[out], &[16]);
+        let at = |i: u32| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes().to_vec();
+        let f = |x: f32| Scalar::F32(x);
+        // x = 0.25 i: the low quad alone for x < 1, the high one alone for x > 2, nothing
+        // past 3.
+        // (A missing material is MATERIAL_INDEX_OUT_OF_RANGE, so the lane writes nothing.)
+        let low_alone = if case == "missing_material" {
+            [f(0.0), f(0.0)]
+        } else {
+            [f(1.0), f(3.0)]
+        };
+        assert_eq!(at(1), low_alone, "{case}");
+        let nothing = if case == "missing_material" { 0.0 } else { 7.0 };
+        assert_eq!(at(13), [f(0.0), f(nothing)], "{case}");
+        let high_alone = at(10);
+        match case {
+            "same" | "programmable" | "missing_material" => {
+                assert_eq!(high_alone, [f(1.0), f(3.0)])
+            }
+            "other_constant" => assert_eq!(high_alone, [f(2.0), f(0.0)]),
+            // The closest hit program ran for the terminating hit, under its transform.
+            "closest_hit" => assert_eq!(high_alone, [f(0.5), f(4.0)]),
+            _ => assert_eq!(high_alone, [f(0.0), f(0.0)]),
+        }
+    }
+}
+
+const XFORMS: &str = "struct P {\n    v: f32x3,\n    w: f64x3,\n}\n\
+ray_type r = 0, P\nvariable top: node\nbuffer out: f32x3, 1d, write\nbuffer out64: f64x3, 1d, write\n\
+raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %p: P\n    reg %v: f32x3\n    reg %w: f64x3\nentry:\n\
+    %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %o = vec.f32x3 %x, 0.5, 5.0\n    %top = ld.var.node top\n\
+    %p = zero.P\n    trace.f32 %top, %o, <0.0, 0.0, -1.0>, r, 0.0, inf, %p\n    %v = getfield.P %p, v\n    %w = getfield.P %p, w\n\
+    st.buf.f32x3 out, %i, %v\n    st.buf.f64x3 out64, %i, %w\n    ret\n}\n\
+closest_hit @ch payload P {\n    reg %a: f32x3\n    reg %b: f64x3\nentry:\n\
+    %a = xform.f32x3 normal_to_world, <-0.0, inf, 1.0>\n    %b = xform.f64x3 vector_to_world, <-0.0, -inf, nan>\n\
+    st.payload.f32x3 v, %a\n    st.payload.f64x3 w, %b\n    ret\n}\n";
+
+/// `xform` where no transform lies above the primitive is the value itself, with no
+/// arithmetic (-0.0, infinities and NaNs pass through), on the interpreter over the raw
+/// module, after the passes and on the JIT; under a transform it is the product. Scenes
+/// with and without a Transform node (the JIT's and the passes' identity shortcut).
+#[test]
+fn xform_without_a_transform_is_the_value_itself() {
+    for with_transform in [false, true] {
+        let module = rtx_reader::parse_and_verify(XFORMS).unwrap();
+        let mut ctx = Context::new(module);
+        let rg = ctx.program("rg").unwrap();
+        ctx.add_entry(rg, None).unwrap();
+        let m = ctx.create_material("m");
+        ctx.set_closest_hit(m, 0, Some(ctx.program("ch").unwrap()))
+            .unwrap();
+        let quad = |x0: f32, x1: f32| TriangleMesh {
+            vertices: vec![
+                [x0, 0.0, 0.0],
+                [x1, 0.0, 0.0],
+                [x1, 1.0, 0.0],
+                [x0, 1.0, 0.0],
+            ],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
+        let plain = ctx.create_triangles("plain", quad(0.0, 2.0)).unwrap();
+        let pi = ctx.create_instance("plain", plain, vec![m]).unwrap();
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let plain_g = ctx.create_geometry_group("plain", vec![pi], acc).unwrap();
+        let top = if with_transform {
+            let moved = ctx.create_triangles("moved", quad(2.0, 4.0)).unwrap();
+            let mi = ctx.create_instance("moved", moved, vec![m]).unwrap();
+            let acc = ctx.create_acceleration(BuildQuality::Sah);
+            let moved_g = ctx.create_geometry_group("moved", vec![mi], acc).unwrap();
+            let scale = Matrix::new([
+                [2.0, 0.0, 0.0, -2.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ])
+            .unwrap();
+            let t = ctx.create_transform("t", scale, Some(moved_g)).unwrap();
+            let acc = ctx.create_acceleration(BuildQuality::Sah);
+            ctx.create_group("top", vec![plain_g, t], acc).unwrap()
+        } else {
+            plain_g
+        };
+        ctx.set(Object::Context, "top", top).unwrap();
+        let out = ctx
+            .create_buffer(Type::Vector(ScalarType::F32, 3), &[24])
+            .unwrap();
+        let out64 = ctx
+            .create_buffer(Type::Vector(ScalarType::F64, 3), &[24])
+            .unwrap();
+        ctx.set(Object::Context, "out", out).unwrap();
+        ctx.set(Object::Context, "out64", out64).unwrap();
+        compare(&mut ctx, &[out, out64], &[24]);
+        let after = (
+            ctx.buffer(out).map().clone(),
+            ctx.buffer(out64).map().clone(),
+        );
+        ctx.config.passes.passes = Passes::None;
+        ctx.launch(0, &[24]).unwrap();
+        let raw = (
+            ctx.buffer(out).map().clone(),
+            ctx.buffer(out64).map().clone(),
+        );
+        assert!(
+            raw == after,
+            "the raw module differs from the passes' output"
+        );
+        // Lane 1 (x = 0.25) hits the plain quad: the constants themselves, bit for bit.
+        let v = ctx.buffer_get(out, [1, 0, 0]).unwrap();
+        let bits: Vec<u64> = v.lanes().iter().map(|s| s.bits()).collect();
+        assert_eq!(bits, [0x8000_0000, 0x7f80_0000, 0x3f80_0000]);
+        let w = ctx.buffer_get(out64, [1, 0, 0]).unwrap();
+        assert_eq!(w.lanes()[0].bits(), 0x8000_0000_0000_0000);
+        assert_eq!(w.lanes()[1], Scalar::F64(f64::NEG_INFINITY));
+        if with_transform {
+            // Lane 10 (x = 2.5) hits the moved quad: 0 x inf in the products makes the x
+            // components NaN, canonical on every executor.
+            let v = ctx.buffer_get(out, [10, 0, 0]).unwrap();
+            assert_eq!(v.lanes()[0].bits(), 0x7fc0_0000);
+            let w = ctx.buffer_get(out64, [10, 0, 0]).unwrap();
+            assert_eq!(w.lanes()[0].bits(), 0x7ff8_0000_0000_0000);
+        }
+    }
+}
