@@ -163,9 +163,10 @@ pub(crate) extern "C" fn host_ld_buf(
             &guard
         }
     };
-    if let Some(Some(sizes)) = hc.packed.get(buf as usize) {
+    // The table outlives `hc`'s borrow (it is the binding's), so it is read without a copy.
+    let packed: &[Option<Vec<u8>>] = hc.packed;
+    if let Some(Some(sizes)) = packed.get(buf as usize) {
         // An element with predicates: a pred is one byte, a lane's word a mask.
-        let sizes = sizes.clone();
         return each_lane(hc, b, mask, idx, |lane, mut a| {
             for (c, size) in sizes.iter().enumerate() {
                 let w = if *size == 1 {
@@ -207,9 +208,9 @@ pub(crate) extern "C" fn host_st_buf(
         return mask;
     };
     let mut data = b.map_mut();
-    if let Some(Some(sizes)) = hc.packed.get(buf as usize) {
+    let packed: &[Option<Vec<u8>>] = hc.packed;
+    if let Some(Some(sizes)) = packed.get(buf as usize) {
         // An element with predicates: a pred is stored as one byte, 1 for true.
-        let sizes = sizes.clone();
         return each_lane(hc, b, mask, idx, |lane, mut at| {
             for (c, size) in sizes.iter().enumerate() {
                 // SAFETY: the JIT wrote the value's slabs after the index.

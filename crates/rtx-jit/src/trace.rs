@@ -779,6 +779,7 @@ pub(crate) extern "C" fn host_trace(
         .get(ray_type as usize)
         .copied()
         .unwrap_or(false);
+    let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
@@ -795,7 +796,6 @@ pub(crate) extern "C" fn host_trace(
         }
         let node = rtx_host::NodeHandle(node);
         let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
-        let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
         let (result, lane_fault, attrs) = if let Some(words) = occlusion {
             let r = (tc.query)(node, &ray, true, None);
             if let Ok(Some(_)) = r {
@@ -861,12 +861,7 @@ pub(crate) extern "C" fn host_trace(
     }
     // An occlusion test runs no closest hit program; with no miss program either, nothing
     // is left to run.
-    if tc
-        .occlusion
-        .get(ray_type as usize)
-        .is_some_and(Option::is_some)
-        && tc.ctx.miss_program(ray_type).is_none()
-    {
+    if occlusion.is_some() && tc.ctx.miss_program(ray_type).is_none() {
         return fault;
     }
     // Group the lanes by (instance, material), or miss.
