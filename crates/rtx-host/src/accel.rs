@@ -5,6 +5,8 @@ use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{builder::build_bvh2, Bvh2};
 use obvhs::BvhBuildParams;
+use rtx_bvh::node::{collapse, enter4, pad_box, pad_nodes, Node4, EMPTY_SLOT};
+use rtx_bvh::{Stack, TriBvh};
 use rtx_core::{Flow, Ray, Trap};
 use std::time::{Duration, Instant};
 
@@ -83,6 +85,9 @@ pub struct Bvh {
     /// The BVH2 collapsed to 4-wide nodes, which f32 rays traverse (the BVH2 serves f64
     /// rays and refits).
     wide: Vec<Node4>,
+    /// For a structure over triangles only ([`Bvh::set_triangles`]): the same 4-wide nodes
+    /// with blocks of four triangles as leaves, which f32 rays traverse instead of `wide`.
+    tris: Option<TriBvh>,
     pub stats: BuildStats,
 }
 
@@ -121,6 +126,7 @@ impl Bvh {
             bvh,
             boxes,
             wide,
+            tris: None,
             stats: BuildStats::default(),
         };
         b.stats = b.measure(start.elapsed(), false);
@@ -137,6 +143,7 @@ impl Bvh {
             nodes,
             bytes: nodes * std::mem::size_of::<obvhs::bvh2::node::Bvh2Node>()
                 + self.wide.len() * std::mem::size_of::<Node4>()
+                + self.tris.as_ref().map_or(0, TriBvh::bytes)
                 + indices * 4
                 + self.boxes.len() * std::mem::size_of::<Aabb>(),
             time,
@@ -174,9 +181,29 @@ impl Bvh {
             bvh.refit_all();
             pad_nodes(bvh);
             self.wide = collapse(bvh);
+            // The caller sets the triangles again (their vertices moved).
+            self.tris = None;
         }
         self.stats = self.measure(start.elapsed(), true);
         true
+    }
+
+    /// Makes the structure a triangle BVH: the primitives are triangles whose vertices
+    /// `tri` gives (after every build and refit). f32 rays then traverse blocks of four
+    /// triangles in place of the primitives' boxes. Nothing changes for quality `none`,
+    /// which has no tree.
+    pub fn set_triangles(&mut self, tri: impl Fn(u32) -> [[f32; 3]; 3]) {
+        if let Some(b) = &self.bvh {
+            let start = Instant::now();
+            self.tris = Some(TriBvh::from_bvh2(b, tri));
+            self.wide = Vec::new();
+            self.stats = self.measure(self.stats.time + start.elapsed(), self.stats.refit);
+        }
+    }
+
+    /// The triangle BVH, if [`Bvh::set_triangles`] made one.
+    pub fn triangles(&self) -> Option<&TriBvh> {
+        self.tris.as_ref()
     }
 
     /// The box around every valid primitive box (invalid when there is none): exact, not
@@ -256,66 +283,6 @@ impl Bvh {
     }
 }
 
-/// A traversal stack on the machine stack, spilling to the heap only for very deep trees.
-/// Entries in `spill` always lie above those in `fixed` (it fills only once `fixed` is
-/// full, and empties before `fixed` is popped), so the order is last in, first out.
-struct Stack<T> {
-    fixed: [T; 64],
-    len: usize,
-    spill: Vec<T>,
-}
-
-impl<T: Copy + Default> Stack<T> {
-    fn new() -> Stack<T> {
-        Stack {
-            fixed: [T::default(); 64],
-            len: 0,
-            spill: Vec::new(),
-        }
-    }
-    #[inline]
-    fn push(&mut self, x: T) {
-        if self.len < self.fixed.len() {
-            self.fixed[self.len] = x;
-            self.len += 1;
-        } else {
-            self.spill.push(x);
-        }
-    }
-    #[inline]
-    fn pop(&mut self) -> Option<T> {
-        if let Some(x) = self.spill.pop() {
-            return Some(x);
-        }
-        if self.len == 0 {
-            return None;
-        }
-        self.len -= 1;
-        Some(self.fixed[self.len])
-    }
-}
-
-/// A box grown by a few f32 ulps of its own coordinates, so that rounding in the geometry
-/// and the ray can never cull a primitive the exact test hits. Node boxes are stored grown,
-/// which keeps the slab test itself plain.
-fn pad_box(b: &Aabb) -> Aabb {
-    let mut out = *b;
-    for a in 0..3 {
-        let (l, h) = (b.min[a] as f64, b.max[a] as f64);
-        let pad = l.abs().max(h.abs()) * 4e-7;
-        out.min[a] = (l - pad) as f32;
-        out.max[a] = (h + pad) as f32;
-    }
-    out
-}
-
-fn pad_nodes(bvh: &mut Bvh2) {
-    for n in bvh.nodes.iter_mut() {
-        let b = pad_box(n.aabb());
-        n.set_aabb(b);
-    }
-}
-
 fn split_build(boxes: &[Aabb], params: BvhBuildParams) -> Bvh2 {
     // obvhs splits triangles, not boxes: split each large box into halves along its longest
     // axis until it is no larger than a few times the average, then build over the pieces.
@@ -388,185 +355,6 @@ impl Slab {
         }
         Some(t0)
     }
-}
-
-/// A node of the 4-wide BVH that f32 rays traverse: its children's boxes in SoA form (one
-/// array of four per axis and side, so one pass tests all four), and for each child either
-/// a node index (`count` 0) or a leaf's range in the primitive index list. Empty slots have
-/// inverted infinite boxes, which no finite ray enters, and the child `EMPTY_SLOT`, which
-/// traversal never follows whatever the slab test says (a NaN or infinite ray).
-#[derive(Clone, Copy, Debug)]
-#[repr(C, align(16))]
-pub(crate) struct Node4 {
-    lo: [[f32; 4]; 3],
-    hi: [[f32; 4]; 3],
-    child: [u32; 4],
-    count: [u32; 4],
-}
-
-/// The child of an empty slot of a [`Node4`].
-const EMPTY_SLOT: u32 = u32::MAX;
-
-impl Node4 {
-    const EMPTY: Node4 = Node4 {
-        lo: [[f32::INFINITY; 4]; 3],
-        hi: [[f32::NEG_INFINITY; 4]; 3],
-        child: [EMPTY_SLOT; 4],
-        count: [0; 4],
-    };
-    fn set(&mut self, slot: usize, b: &Aabb, child: u32, count: u32) {
-        for a in 0..3 {
-            self.lo[a][slot] = b.min[a];
-            self.hi[a][slot] = b.max[a];
-        }
-        self.child[slot] = child;
-        self.count[slot] = count;
-    }
-}
-
-/// Collapses a BVH2 (node boxes already grown) into 4-wide nodes: each node takes its two
-/// children and then repeatedly opens the inner child with the largest surface until it has
-/// four. Node 0 is the root.
-pub(crate) fn collapse(b: &Bvh2) -> Vec<Node4> {
-    let mut out = Vec::with_capacity(b.nodes.len() / 2 + 1);
-    if b.nodes.is_empty() {
-        return out;
-    }
-    let root = &b.nodes[0];
-    if root.is_leaf() {
-        let mut n = Node4::EMPTY;
-        n.set(0, root.aabb(), root.first_index, root.prim_count);
-        out.push(n);
-        return out;
-    }
-    make_node4(b, 0, &mut out);
-    out
-}
-
-fn make_node4(b: &Bvh2, n: usize, out: &mut Vec<Node4>) -> u32 {
-    let at = out.len();
-    out.push(Node4::EMPTY);
-    let first = b.nodes[n].first_index as usize;
-    let mut kids = vec![first, first + 1];
-    while kids.len() < 4 {
-        let open = kids
-            .iter()
-            .enumerate()
-            .filter(|(_, &k)| !b.nodes[k].is_leaf())
-            .max_by(|x, y| {
-                let (ax, ay) = (
-                    b.nodes[*x.1].aabb().half_area(),
-                    b.nodes[*y.1].aabb().half_area(),
-                );
-                ax.total_cmp(&ay)
-            })
-            .map(|(i, _)| i);
-        let Some(i) = open else { break };
-        let k = kids.remove(i);
-        let f = b.nodes[k].first_index as usize;
-        kids.push(f);
-        kids.push(f + 1);
-    }
-    for (slot, &k) in kids.iter().enumerate() {
-        let node = &b.nodes[k];
-        let (child, count) = if node.is_leaf() {
-            (node.first_index, node.prim_count)
-        } else {
-            (make_node4(b, k, out), 0)
-        };
-        out[at].set(slot, node.aabb(), child, count);
-    }
-    at as u32
-}
-
-/// The relative error bound of three f32 roundings (Pharr, Jakob and Humphreys' gamma(3),
-/// 3u / (1 - 3u) for the unit roundoff u = 2^-24): the subtraction, the multiplication and
-/// the reciprocal of the direction. A test checks the literal against the formula.
-const GAMMA3: f32 = 1.788_139_6e-7;
-
-/// The four-box slab test of an f32 ray, conservative by Ize's argument ("Robust BVH Ray
-/// Traversal", JCGT 2013): each exit distance is grown by 1 + 2 gamma(3), so rounding can
-/// only let a ray into a box it misses, never keep it out of one it enters. NaN (the ray in
-/// a slab's plane, parallel to it) leaves the distances as they are, which counts the ray
-/// inside that slab; `f32::max`/`min` ignore NaN. Returns each slot's entry distance, and a
-/// bit mask of the slots entered within [tmin, tmax].
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn enter4(
-    n: &Node4,
-    org: &[f32; 3],
-    inv: &[f32; 3],
-    neg: &[bool; 3],
-    tmin: f32,
-    tmax: f32,
-) -> ([f32; 4], u32) {
-    // SSE is part of x86-64, so this needs no run-time detection. `maxps`/`minps` return
-    // their second operand when the first is NaN, which ignores a NaN distance as
-    // `f32::max`/`min` do in the portable version below.
-    use std::arch::x86_64::*;
-    // SAFETY: SSE is always present on x86-64; the loads read the node's 16-byte-aligned
-    // arrays of four f32.
-    unsafe {
-        let mut entry = _mm_set1_ps(tmin);
-        let mut exit = _mm_set1_ps(tmax);
-        for a in 0..3 {
-            let (near, far) = if neg[a] {
-                (&n.hi[a], &n.lo[a])
-            } else {
-                (&n.lo[a], &n.hi[a])
-            };
-            let o = _mm_set1_ps(org[a]);
-            let iv = _mm_set1_ps(inv[a]);
-            let t0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(near.as_ptr()), o), iv);
-            let t1 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(far.as_ptr()), o), iv);
-            entry = _mm_max_ps(t0, entry);
-            exit = _mm_min_ps(t1, exit);
-        }
-        let grown = _mm_mul_ps(exit, _mm_set1_ps(1.0 + 2.0 * GAMMA3));
-        let mask = _mm_movemask_ps(_mm_cmple_ps(entry, grown)) as u32;
-        let mut e = [0f32; 4];
-        _mm_storeu_ps(e.as_mut_ptr(), entry);
-        (e, mask)
-    }
-}
-
-/// [`enter4`] without intrinsics: the version for other targets, and on x86-64 the oracle
-/// that the SSE version is tested against bit for bit.
-#[cfg(not(target_arch = "x86_64"))]
-use enter4_portable as enter4;
-
-#[cfg(any(test, not(target_arch = "x86_64")))]
-#[inline(always)]
-fn enter4_portable(
-    n: &Node4,
-    org: &[f32; 3],
-    inv: &[f32; 3],
-    neg: &[bool; 3],
-    tmin: f32,
-    tmax: f32,
-) -> ([f32; 4], u32) {
-    let mut entry = [tmin; 4];
-    let mut exit = [tmax; 4];
-    for a in 0..3 {
-        let (near, far) = if neg[a] {
-            (&n.hi[a], &n.lo[a])
-        } else {
-            (&n.lo[a], &n.hi[a])
-        };
-        for k in 0..4 {
-            let t0 = (near[k] - org[a]) * inv[a];
-            let t1 = (far[k] - org[a]) * inv[a];
-            entry[k] = t0.max(entry[k]);
-            exit[k] = t1.min(exit[k]);
-        }
-    }
-    let mut mask = 0;
-    for k in 0..4 {
-        if entry[k] <= exit[k] * (1.0 + 2.0 * GAMMA3) {
-            mask |= 1 << k;
-        }
-    }
-    (entry, mask)
 }
 
 impl Bvh {

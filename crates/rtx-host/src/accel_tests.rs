@@ -3,6 +3,7 @@
 //! the traversal tests pass whatever they say).
 
 use super::*;
+use rtx_bvh::node::Node4;
 
 fn bx(lo: [f32; 3], hi: [f32; 3]) -> Aabb {
     Aabb::new(Vec3A::from(lo), Vec3A::from(hi))
@@ -271,24 +272,6 @@ fn deep_trees_visit_every_box() {
     }
 }
 
-#[test]
-fn the_stack_is_last_in_first_out_and_spills_only_past_its_fixed_part() {
-    let mut s: Stack<u32> = Stack::new();
-    assert_eq!(s.pop(), None);
-    for i in 0..64 {
-        s.push(i);
-    }
-    assert!(s.spill.is_empty(), "64 entries fit on the machine stack");
-    for i in 64..200 {
-        s.push(i);
-    }
-    assert_eq!(s.spill.len(), 136);
-    for i in (0..200).rev() {
-        assert_eq!(s.pop(), Some(i));
-    }
-    assert_eq!(s.pop(), None);
-}
-
 /// A closest-hit search that accepts every primitive at its box's entry distance along
 /// +x or -x: visiting near boxes first, it narrows `tmax` at once and skips the rest.
 fn closest_search_visits(b: &Bvh, ray: &Ray) -> (usize, f64) {
@@ -484,78 +467,6 @@ fn rays_through_corners_enter_and_rays_beside_do_not() {
     }
 }
 
-#[test]
-fn the_sse_slab_test_matches_the_portable_one_bit_for_bit() {
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut f = move |scale: f32| {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        ((seed >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
-    };
-    let specials = [0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN];
-    for i in 0..20_000 {
-        let mut n = Node4::EMPTY;
-        for slot in 0..(i % 4 + 1) {
-            let lo = [f(10.0), f(10.0), f(10.0)];
-            let size = [f(3.0).abs(), f(3.0).abs(), f(3.0).abs()];
-            let b = bx(lo, [0, 1, 2].map(|a| lo[a] + size[a]));
-            n.set(slot, &b, slot as u32, 0);
-        }
-        let org = [f(20.0), f(20.0), f(20.0)];
-        let mut dir = [f(1.0), f(1.0), f(1.0)];
-        if i % 7 == 0 {
-            dir[i % 3] = specials[i / 7 % specials.len()];
-        }
-        let inv = dir.map(|d| 1.0 / d);
-        let neg = inv.map(|x| x.is_sign_negative());
-        let (tmin, tmax) = (f(1.0).abs(), [f(50.0).abs(), f32::INFINITY][i % 2]);
-        let (e0, m0) = enter4(&n, &org, &inv, &neg, tmin, tmax);
-        let (e1, m1) = enter4_portable(&n, &org, &inv, &neg, tmin, tmax);
-        assert_eq!(m0, m1, "{i}: mask");
-        for k in 0..4 {
-            assert_eq!(e0[k].to_bits(), e1[k].to_bits(), "{i}: slot {k} entry");
-        }
-    }
-    // Rays through a slot's corner from far away, where entry and grown exit are within
-    // a few ulps: the two must round alike at the boundary too.
-    for i in 0..4000 {
-        let mut n = Node4::EMPTY;
-        let b = bx([0.25, 0.5, 1.0], [1.75, 1.5, 3.0]);
-        n.set(i % 4, &b, 0, 1);
-        let corner = [
-            if i & 4 == 0 { b.min.x } else { b.max.x },
-            if i & 8 == 0 { b.min.y } else { b.max.y },
-            if i & 16 == 0 { b.min.z } else { b.max.z },
-        ];
-        let org = [
-            f(1000.0).round(),
-            f(1000.0).round(),
-            -1000.0 - f(1000.0).abs().round(),
-        ];
-        let dir: [f32; 3] = [0, 1, 2].map(|a| corner[a] - org[a]);
-        let inv = dir.map(|d| 1.0 / d);
-        let neg = inv.map(|x| x.is_sign_negative());
-        let (_, m0) = enter4(&n, &org, &inv, &neg, 0.0, f32::INFINITY);
-        let (e1, m1) = enter4_portable(&n, &org, &inv, &neg, 0.0, 1.0);
-        let (e2, m2) = enter4(&n, &org, &inv, &neg, 0.0, 1.0);
-        assert_eq!(
-            (m1, e1[i % 4].to_bits()),
-            (m2, e2[i % 4].to_bits()),
-            "{i}: at t = 1"
-        );
-        assert_eq!(m0 & (1 << (i % 4)), 1 << (i % 4), "{i}: entered");
-    }
-    // Some rays enter and some do not: the comparison is not of two constant answers.
-    let mut n = Node4::EMPTY;
-    n.set(0, &bx([0.0; 3], [1.0; 3]), 0, 1);
-    n.set(2, &bx([0.0, 5.0, 0.0], [1.0, 6.0, 1.0]), 1, 1);
-    let org = [-1.0, 0.5, 0.5];
-    let inv = [1.0, f32::INFINITY, f32::INFINITY];
-    let (e, m) = enter4_portable(&n, &org, &inv, &[false; 3], 0.0, 100.0);
-    assert_eq!((m, e[0]), (0b0001, 1.0));
-}
-
 /// Pre-splitting: a box far larger than the average is halved along its longest axis at
 /// most four times (16 pieces), and stops once a piece is within 8x the average area.
 #[test]
@@ -666,10 +577,4 @@ fn rays_from_infinity_enter_no_box() {
             assert!(visited(&b, &r).is_empty(), "{} from {x}", q.name());
         }
     }
-}
-
-#[test]
-fn gamma3_is_the_textbook_bound() {
-    let u = f32::EPSILON * 0.5;
-    assert_eq!(GAMMA3, 3.0 * u / (1.0 - 3.0 * u));
 }

@@ -68,6 +68,10 @@ pub struct LaunchConfig {
     pub print: Option<PrintSink>,
     /// The passes every launch runs first (the default pipeline unless changed).
     pub passes: crate::PassConfig,
+    /// The traversal kernel of f32 rays over triangles; `None` takes
+    /// [`rtx_bvh::Kernel::selected`] (the `RTX_KERNEL` variable, else the best this CPU
+    /// has). A kernel the CPU lacks is refused by [`Context::set_kernel`].
+    pub kernel: Option<rtx_bvh::Kernel>,
 }
 
 impl Default for LaunchConfig {
@@ -81,6 +85,7 @@ impl Default for LaunchConfig {
             tile: [16, 16],
             print: None,
             passes: Default::default(),
+            kernel: None,
         }
     }
 }
@@ -139,6 +144,8 @@ impl Context {
         exec: Option<&dyn Executor>,
         plan: Option<&LaunchPlan>,
     ) -> Result<Vec<(AccelHandle, BuildStats)>, HostError> {
+        // An RTX_KERNEL this CPU cannot run stops here, before anything traverses.
+        self.kernel()?;
         let order = self.post_order()?;
         let mut report = Vec::new();
         // 1. GeometryGroups: one job per acceleration object (shared objects build once).
@@ -180,13 +187,20 @@ impl Context {
                     job.result = Some(geometry_group_boxes(ctx, exec, plan, job.node).map(
                         |(prims, boxes)| {
                             let quality = ctx.accels[job.accel.index()].quality;
-                            let bvh = match (job.refit, job.old.take()) {
+                            let mut bvh = match (job.refit, job.old.take()) {
                                 (true, Some(mut old)) => {
                                     old.refit(boxes);
                                     old
                                 }
                                 _ => Bvh::build(quality, boxes),
                             };
+                            if let Some(meshes) = triangle_meshes(ctx, job.node) {
+                                bvh.set_triangles(|p| {
+                                    let (slot, prim) = prims[p as usize];
+                                    let m = meshes[slot as usize];
+                                    m.indices[prim as usize].map(|i| m.vertices[i as usize])
+                                });
+                            }
                             (prims, bvh)
                         },
                     ));
@@ -238,6 +252,25 @@ impl Context {
         }
         self.graph_changed = false;
         Ok(report)
+    }
+
+    /// Forces the traversal kernel of f32 rays over triangles (`None`: the default, see
+    /// [`LaunchConfig::kernel`]); a kernel this CPU lacks is an error naming the ones it has.
+    pub fn set_kernel(&mut self, k: Option<rtx_bvh::Kernel>) -> Result<(), HostError> {
+        if let Some(k) = k {
+            rtx_bvh::Kernel::parse_available(k.name()).map_err(HostError::new)?;
+        }
+        self.config.kernel = k;
+        Ok(())
+    }
+
+    /// The kernel that traversal uses now: the forced one, else [`rtx_bvh::Kernel::selected`]
+    /// (an `RTX_KERNEL` this CPU cannot run is an error).
+    pub fn kernel(&self) -> Result<rtx_bvh::Kernel, HostError> {
+        match self.config.kernel {
+            Some(k) => Ok(k),
+            None => rtx_bvh::Kernel::selected().map_err(HostError::new),
+        }
     }
 
     /// Runs `f` on this context's worker pool: `config.threads` threads (one per core by
@@ -440,6 +473,23 @@ impl Context {
             .map_err(|t| HostError::new(t.to_string()))?;
         Ok(v.hit)
     }
+}
+
+/// The meshes of a GeometryGroup's children, slot by slot, when every child is a triangle
+/// mesh: then its structure is a triangle BVH.
+fn triangle_meshes(ctx: &Context, node: NodeHandle) -> Option<Vec<&TriangleMesh>> {
+    let NodeKind::GeometryGroup { children, .. } = &ctx.nodes[node.index()].kind else {
+        return None;
+    };
+    children
+        .iter()
+        .map(
+            |ih| match &ctx.geometries[ctx.instances[ih.index()].geometry.index()].kind {
+                GeometryKind::Triangles(mesh) => Some(mesh),
+                GeometryKind::Programmable { .. } => None,
+            },
+        )
+        .collect()
 }
 
 /// The primitive table and boxes of a GeometryGroup: exact boxes for triangles, the bounds

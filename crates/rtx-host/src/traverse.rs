@@ -5,7 +5,8 @@
 //! compiled traces (whose hooks run a compiled backend's programs).
 
 use crate::context::*;
-use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay};
+use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay, TriangleHit};
+use rtx_bvh::{Candidates, Kernel, Ray32, Verdict};
 use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
@@ -22,6 +23,8 @@ pub struct WalkCx<'a> {
     normal: Option<AttrId>,
     shading_normal: Option<AttrId>,
     uv: Option<AttrId>,
+    /// The traversal kernel of f32 rays over triangles.
+    kernel: Kernel,
 }
 
 impl<'a> WalkCx<'a> {
@@ -55,6 +58,8 @@ impl<'a> WalkCx<'a> {
             normal: m.find_attr("triangle_normal"),
             shading_normal: m.find_attr("triangle_shading_normal"),
             uv: m.find_attr("triangle_uv"),
+            // An unusable RTX_KERNEL is an error of every build, which a walk needs first.
+            kernel: ctx.kernel().unwrap_or_else(|_| Kernel::best()),
         }
     }
 
@@ -377,39 +382,47 @@ fn walk(
             let acc = &ctx.accels[accel.index()];
             let bvh = built(accel)?;
             let oray = object_ray();
+            let g = GroupCx {
+                host,
+                children,
+                prims: &acc.prims,
+                ray_type: world_ray.ray_type,
+                xf,
+            };
+            if let (Some(tris), ScalarType::F32) = (bvh.triangles(), oray.precision) {
+                // Triangles only: the kernel tests blocks of them, and the lookups run
+                // for its hits alone.
+                let ray = Ray32 {
+                    org: oray.origin.map(|x| x as f32),
+                    dir: oray.direction.map(|x| x as f32),
+                    tmin: oray.tmin as f32,
+                    tmax: v.tmax() as f32,
+                };
+                let mut c = TriangleCandidates {
+                    g: &g,
+                    v,
+                    result: Ok(Flow::Continue),
+                };
+                tris.traverse(host.kernel, &ray, &mut c);
+                return c.result;
+            }
             // The triangle test's shear depends on the ray alone: once per group.
             let sheared = ShearedRay::new(
                 oray.origin.map(|x| x as f32),
                 oray.direction.map(|x| x as f32),
             );
-            let rt = world_ray.ray_type as usize;
             bvh.traverse(&oray, v, tmax_of, |v, p| {
                 let (slot, prim) = acc.prims[p as usize];
-                let Some(&ih) = children.get(slot as usize) else {
+                let Some((ih, inst, geo)) = g.instance(slot) else {
                     return Ok(Flow::Continue);
                 };
-                let inst = &ctx.instances[ih.index()];
-                if !visible(inst.ray_mask, world_ray.ray_type) {
-                    return Ok(Flow::Continue);
-                }
-                let geo = &ctx.geometries[inst.geometry.index()];
-                let scope = Scope {
-                    geometry_instance: Some(ih.0),
-                    geometry: Some(inst.geometry.0),
-                    material: None,
-                    node: None,
-                };
-                let materials: &[MaterialBinding] = host.bindings[ih.index()]
-                    .get(rt)
-                    .map(|b| b.as_slice())
-                    .unwrap_or(&[]);
                 match &geo.kind {
                     GeometryKind::Programmable { intersection, .. } => v.programmable(
                         Candidate {
                             intersection: *intersection,
                             primitive: prim,
-                            scope,
-                            materials,
+                            scope: g.scope(ih, inst),
+                            materials: g.materials(ih),
                             transform: xf,
                         },
                         &geo.name,
@@ -432,47 +445,10 @@ fn walk(
                                 intersect_sheared(r, p, oray.tmin as f32, v.tmax() as f32)
                             })
                         };
-                        let Some(h) = hit else {
-                            return Ok(Flow::Continue);
-                        };
-                        // No allocation unless the module declares triangle attributes.
-                        let mut attrs: Vec<(AttrId, Value)> = Vec::new();
-                        if let Some(a) = host.barycentrics {
-                            attrs.push((
-                                a,
-                                Value::from_lanes(&[Scalar::F32(h.b1), Scalar::F32(h.b2)]),
-                            ));
+                        match hit {
+                            Some(h) => g.triangle_hit(v, ih, inst, mesh, prim, &h),
+                            None => Ok(Flow::Continue),
                         }
-                        if let Some(a) = host.normal {
-                            attrs.push((a, Value::f32x3(face_normal(p.map(|q| *q)))));
-                        }
-                        if host.shading_normal.is_some() || host.uv.is_some() {
-                            let ta = triangle_attributes(mesh, prim, h.b1, h.b2);
-                            if let Some(a) = host.shading_normal {
-                                attrs.push((a, Value::f32x3(ta.shading_normal)));
-                            }
-                            if let Some(a) = host.uv {
-                                attrs.push((a, Value::from_lanes(&ta.uv.map(Scalar::F32))));
-                            }
-                        }
-                        let material = mesh
-                            .material_indices
-                            .as_ref()
-                            .and_then(|m| m.get(prim as usize).copied())
-                            .unwrap_or(0);
-                        v.triangle(
-                            FixedHit {
-                                t: h.t,
-                                primitive: prim,
-                                scope,
-                                materials,
-                                transform: xf,
-                                material,
-                                attributes: &attrs,
-                            },
-                            ih,
-                            [h.b1, h.b2],
-                        )
                     }
                 }
             })
@@ -490,6 +466,129 @@ fn walk(
                     children.len()
                 ))),
             })
+        }
+    }
+}
+
+/// What the primitives of one GeometryGroup share in a walk: its children, its primitive
+/// table, the ray type and the transform above it.
+struct GroupCx<'g, 'a> {
+    host: &'g WalkCx<'a>,
+    children: &'g [InstanceHandle],
+    prims: &'g [(u32, u32)],
+    ray_type: u32,
+    xf: Option<Transform>,
+}
+
+impl<'a> GroupCx<'_, 'a> {
+    /// The instance in child slot `slot`, if it exists and the ray type sees it.
+    #[inline]
+    fn instance(&self, slot: u32) -> Option<(InstanceHandle, &'a GeometryInstance, &'a Geometry)> {
+        let ctx = self.host.ctx;
+        let &ih = self.children.get(slot as usize)?;
+        let inst = &ctx.instances[ih.index()];
+        if !visible(inst.ray_mask, self.ray_type) {
+            return None;
+        }
+        Some((ih, inst, &ctx.geometries[inst.geometry.index()]))
+    }
+
+    fn scope(&self, ih: InstanceHandle, inst: &GeometryInstance) -> Scope {
+        Scope {
+            geometry_instance: Some(ih.0),
+            geometry: Some(inst.geometry.0),
+            material: None,
+            node: None,
+        }
+    }
+
+    fn materials(&self, ih: InstanceHandle) -> &[MaterialBinding] {
+        self.host.bindings[ih.index()]
+            .get(self.ray_type as usize)
+            .map(|b| b.as_slice())
+            .unwrap_or(&[])
+    }
+
+    /// Reports a hit on triangle `prim` of `mesh` to the visitor, with the triangle
+    /// attributes the module declares.
+    fn triangle_hit(
+        &self,
+        v: &mut dyn Visitor,
+        ih: InstanceHandle,
+        inst: &GeometryInstance,
+        mesh: &TriangleMesh,
+        prim: u32,
+        h: &TriangleHit,
+    ) -> Result<Flow, Trap> {
+        let host = self.host;
+        // No allocation unless the module declares triangle attributes.
+        let mut attrs: Vec<(AttrId, Value)> = Vec::new();
+        if let Some(a) = host.barycentrics {
+            attrs.push((
+                a,
+                Value::from_lanes(&[Scalar::F32(h.b1), Scalar::F32(h.b2)]),
+            ));
+        }
+        if let Some(a) = host.normal {
+            attrs.push((a, Value::f32x3(triangle_normal(mesh, prim))));
+        }
+        if host.shading_normal.is_some() || host.uv.is_some() {
+            let ta = triangle_attributes(mesh, prim, h.b1, h.b2);
+            if let Some(a) = host.shading_normal {
+                attrs.push((a, Value::f32x3(ta.shading_normal)));
+            }
+            if let Some(a) = host.uv {
+                attrs.push((a, Value::from_lanes(&ta.uv.map(Scalar::F32))));
+            }
+        }
+        let material = mesh
+            .material_indices
+            .as_ref()
+            .and_then(|m| m.get(prim as usize).copied())
+            .unwrap_or(0);
+        v.triangle(
+            FixedHit {
+                t: h.t,
+                primitive: prim,
+                scope: self.scope(ih, inst),
+                materials: self.materials(ih),
+                transform: self.xf,
+                material,
+                attributes: &attrs,
+            },
+            ih,
+            [h.b1, h.b2],
+        )
+    }
+}
+
+/// The kernel's hits in a triangle-only GeometryGroup, decided by the walk's visitor.
+struct TriangleCandidates<'c, 'g, 'a> {
+    g: &'c GroupCx<'g, 'a>,
+    v: &'c mut dyn Visitor,
+    /// What the walk returns: a termination or an error ends the traversal.
+    result: Result<Flow, Trap>,
+}
+
+impl Candidates for TriangleCandidates<'_, '_, '_> {
+    fn hit(&mut self, p: u32, h: &TriangleHit) -> Verdict {
+        let (slot, prim) = self.g.prims[p as usize];
+        let Some((ih, inst, geo)) = self.g.instance(slot) else {
+            return Verdict::Ignore;
+        };
+        let GeometryKind::Triangles(mesh) = &geo.kind else {
+            return Verdict::Ignore;
+        };
+        let before = self.v.tmax();
+        let r = self.g.triangle_hit(self.v, ih, inst, mesh, prim, h);
+        let accepted = self.v.tmax() != before;
+        match r {
+            Ok(Flow::Continue) if accepted => Verdict::Accept,
+            Ok(Flow::Continue) => Verdict::Ignore,
+            r => {
+                self.result = r;
+                Verdict::Stop
+            }
         }
     }
 }

@@ -1,0 +1,139 @@
+//! The four-wide tests in SSE intrinsics, and the kernels that compile the loop around them
+//! for SSE4.1, AVX2 and AVX-512VL.
+//!
+//! The triangle test is the scalar one (`triangle::intersect_sheared`) lane for lane: the
+//! same operations in the same order, with no fused multiply-add (which would round
+//! differently), so a lane it decides gets the scalar test's bits. Lanes where an edge
+//! function is exactly zero or the determinant is not finite need the scalar test's f64
+//! corrections and are handed to it.
+
+use super::{traverse_in, BlockHits, Isa, Setup};
+use crate::node::{Node4, GAMMA3};
+use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE};
+use std::arch::x86_64::*;
+
+pub(super) struct Sse;
+
+impl Isa for Sse {
+    /// `node::enter4` with the planes chosen once per ray: the same operations, without a
+    /// branch per axis.
+    #[inline(always)]
+    fn enter(n: &Node4, s: &Setup, tmax: f32) -> ([f32; 4], u32) {
+        let planes = n as *const Node4 as *const f32;
+        // SAFETY: a Node4 starts with six 16-byte-aligned arrays of four f32 (lo x, y, z,
+        // hi x, y, z), and `near`/`far` index them (0..6).
+        unsafe {
+            let mut entry = _mm_set1_ps(s.tmin);
+            let mut exit = _mm_set1_ps(tmax);
+            for a in 0..3 {
+                let o = _mm_set1_ps(s.org[a]);
+                let iv = _mm_set1_ps(s.inv[a]);
+                let near = _mm_load_ps(planes.add(4 * s.near[a]));
+                let far = _mm_load_ps(planes.add(4 * s.far[a]));
+                entry = _mm_max_ps(_mm_mul_ps(_mm_sub_ps(near, o), iv), entry);
+                exit = _mm_min_ps(_mm_mul_ps(_mm_sub_ps(far, o), iv), exit);
+            }
+            let grown = _mm_mul_ps(exit, _mm_set1_ps(1.0 + 2.0 * GAMMA3));
+            let mask = _mm_movemask_ps(_mm_cmple_ps(entry, grown)) as u32;
+            let mut e = [0f32; 4];
+            _mm_storeu_ps(e.as_mut_ptr(), entry);
+            (e, mask)
+        }
+    }
+
+    #[inline(always)]
+    fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        let [kx, ky, kz] = s.shear.k;
+        let [sx, sy, sz] = s.shear.s;
+        let o = s.shear.org;
+        // SAFETY: SSE2 is part of x86-64; the loads read the block's 16-byte-aligned arrays
+        // of four.
+        unsafe {
+            let (ox, oy, oz) = (_mm_set1_ps(o[kx]), _mm_set1_ps(o[ky]), _mm_set1_ps(o[kz]));
+            let (vsx, vsy, vsz) = (_mm_set1_ps(sx), _mm_set1_ps(sy), _mm_set1_ps(sz));
+            // Each vertex relative to the origin, sheared: (x - sx z, y - sy z, sz z).
+            let vert = |v: usize| {
+                let p = &b.v[v];
+                let px = _mm_sub_ps(_mm_load_ps(p[kx].as_ptr()), ox);
+                let py = _mm_sub_ps(_mm_load_ps(p[ky].as_ptr()), oy);
+                let pz = _mm_sub_ps(_mm_load_ps(p[kz].as_ptr()), oz);
+                (
+                    _mm_sub_ps(px, _mm_mul_ps(vsx, pz)),
+                    _mm_sub_ps(py, _mm_mul_ps(vsy, pz)),
+                    _mm_mul_ps(vsz, pz),
+                )
+            };
+            let (ax, ay, az) = vert(0);
+            let (bx, by, bz) = vert(1);
+            let (cx, cy, cz) = vert(2);
+            let u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
+            let v = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
+            let w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
+            let zero = _mm_setzero_ps();
+            let any_zero = _mm_or_ps(
+                _mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(v, zero)),
+                _mm_cmpeq_ps(w, zero),
+            );
+            let any_neg = _mm_or_ps(
+                _mm_or_ps(_mm_cmplt_ps(u, zero), _mm_cmplt_ps(v, zero)),
+                _mm_cmplt_ps(w, zero),
+            );
+            let any_pos = _mm_or_ps(
+                _mm_or_ps(_mm_cmpgt_ps(u, zero), _mm_cmpgt_ps(v, zero)),
+                _mm_cmpgt_ps(w, zero),
+            );
+            let det = _mm_add_ps(_mm_add_ps(u, v), w);
+            let abs_det = _mm_andnot_ps(_mm_set1_ps(-0.0), det);
+            let finite = _mm_cmplt_ps(abs_det, _mm_set1_ps(f32::INFINITY));
+            let t_scaled = _mm_add_ps(
+                _mm_add_ps(_mm_mul_ps(u, az), _mm_mul_ps(v, bz)),
+                _mm_mul_ps(w, cz),
+            );
+            let inv = _mm_div_ps(_mm_set1_ps(1.0), det);
+            let t = _mm_mul_ps(t_scaled, inv);
+            let inside = _mm_andnot_ps(_mm_and_ps(any_neg, any_pos), _mm_cmpneq_ps(det, zero));
+            let in_range = _mm_and_ps(
+                _mm_cmpge_ps(t, _mm_set1_ps(s.tmin)),
+                _mm_cmple_ps(t, _mm_set1_ps(tmax)),
+            );
+            let live = _mm_castsi128_ps(_mm_xor_si128(
+                _mm_cmpeq_epi32(
+                    _mm_load_si128(b.prim.as_ptr() as *const __m128i),
+                    _mm_set1_epi32(EMPTY_LANE as i32),
+                ),
+                _mm_set1_epi32(-1),
+            ));
+            let special = _mm_and_ps(live, _mm_or_ps(any_zero, _mm_andnot_ps(finite, live)));
+            let plain = _mm_andnot_ps(special, live);
+            let hit = _mm_and_ps(plain, _mm_and_ps(inside, in_range));
+            let mut h = BlockHits {
+                hit: _mm_movemask_ps(hit) as u32,
+                scalar: _mm_movemask_ps(special) as u32,
+                t: [0.0; 4],
+                b1: [0.0; 4],
+                b2: [0.0; 4],
+            };
+            if h.hit != 0 {
+                _mm_storeu_ps(h.t.as_mut_ptr(), t);
+                _mm_storeu_ps(h.b1.as_mut_ptr(), _mm_mul_ps(v, inv));
+                _mm_storeu_ps(h.b2.as_mut_ptr(), _mm_mul_ps(w, inv));
+            }
+            h
+        }
+    }
+}
+
+#[target_feature(enable = "sse4.1")]
+pub(super) unsafe fn traverse_sse41<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
+    traverse_in::<Sse, C>(bvh, s, c)
+}
+
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(super) unsafe fn traverse_avx2<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
+    traverse_in::<Sse, C>(bvh, s, c)
+}
+
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
+    traverse_in::<Sse, C>(bvh, s, c)
+}

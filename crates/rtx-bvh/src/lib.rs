@@ -1,0 +1,22 @@
+//! Traversal at the ground floor of rtx: what the host, both executors and `rtxc trace` run
+//! every ray through, with no IR or executor dependency.
+//!
+//! - [`node`]: the 4-wide node (child boxes in SoA form), its conservative slab test, and the
+//!   collapse of obvhs's binary BVH into it.
+//! - [`triangle`]: the watertight ray-triangle test, in f32 and f64.
+//! - [`tris`]: the triangle BVH, whose leaves are blocks of four triangles in SoA form, and
+//!   the [`Candidates`] interface through which a traversal's hits are decided.
+//! - [`kernel`]: the traversal loop, compiled per instruction set ([`Kernel`]), chosen once
+//!   at run time.
+
+pub mod kernel;
+pub mod node;
+pub mod stack;
+pub mod triangle;
+pub mod tris;
+
+pub use kernel::{Kernel, KERNEL_VAR};
+pub use node::{collapse, Node4, EMPTY_SLOT, GAMMA3};
+pub use stack::Stack;
+pub use triangle::TriangleHit;
+pub use tris::{AcceptAll, Candidates, Ray32, TriBlock4, TriBvh, Verdict, EMPTY_LANE};

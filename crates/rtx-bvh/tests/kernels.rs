@@ -1,0 +1,320 @@
+//! Every traversal kernel this CPU has against brute force (the scalar triangle test over
+//! every triangle, which shares no traversal code with them), and against each other: the
+//! same candidates in the same order, bit for bit.
+
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::builder::build_bvh2;
+use obvhs::BvhBuildParams;
+use rtx_bvh::node::pad_nodes;
+use rtx_bvh::triangle::intersect_f32;
+use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, TriBvh, TriangleHit, Verdict};
+
+type Tri = [[f32; 3]; 3];
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+    fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+fn build(tris: &[Tri], max_leaf: u32) -> TriBvh {
+    let boxes: Vec<Aabb> = tris
+        .iter()
+        .map(|t| {
+            let v = t.map(glam::Vec3A::from);
+            Aabb::new(v[0].min(v[1]).min(v[2]), v[0].max(v[1]).max(v[2]))
+        })
+        .collect();
+    let mut params = BvhBuildParams::medium_build();
+    params.pre_split = false;
+    params.max_prims_per_leaf = max_leaf;
+    let mut bvh = build_bvh2(&boxes, params, &mut Default::default());
+    pad_nodes(&mut bvh);
+    let t = TriBvh::from_bvh2(&bvh, |p| tris[p as usize]);
+    t.validate(true).expect("a valid tree");
+    t
+}
+
+/// A soup of small random triangles in a box, and a few large ones across it.
+fn soup(n: usize, seed: u64) -> Vec<Tri> {
+    let mut r = Rng(seed);
+    let mut tris = Vec::new();
+    for i in 0..n {
+        let size = if i % 50 == 0 { 6.0 } else { 0.4 };
+        let c = [r.range(-5.0, 5.0), r.range(-5.0, 5.0), r.range(-5.0, 5.0)];
+        tris.push([0, 1, 2].map(|_| [0, 1, 2].map(|a| c[a] + r.range(-size, size))));
+    }
+    tris
+}
+
+/// A grid of unit squares in the plane z = 0, two triangles each, sharing every edge and
+/// vertex: a ray through an edge or vertex must hit one of them.
+fn grid(n: usize) -> Vec<Tri> {
+    let mut tris = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            let (x, y) = (i as f32, j as f32);
+            let p = [
+                [x, y, 0.0],
+                [x + 1.0, y, 0.0],
+                [x + 1.0, y + 1.0, 0.0],
+                [x, y + 1.0, 0.0],
+            ];
+            tris.push([p[0], p[1], p[2]]);
+            tris.push([p[0], p[2], p[3]]);
+        }
+    }
+    tris
+}
+
+fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f32, u32)> {
+    let mut best: Option<(f32, u32)> = None;
+    for (p, t) in tris.iter().enumerate() {
+        if !keep(p as u32) {
+            continue;
+        }
+        let tmax = best.map_or(ray.tmax, |b| b.0);
+        if let Some(h) = intersect_f32(ray.org, ray.dir, *t, ray.tmin, tmax) {
+            if best.is_none_or(|b| (h.t as f32) < b.0) {
+                best = Some((h.t as f32, p as u32));
+            }
+        }
+    }
+    best
+}
+
+/// Records every candidate and accepts those `keep` allows.
+struct Record<F> {
+    keep: F,
+    any: bool,
+    calls: Vec<(u32, u64, u32, u32)>,
+    best: Option<(f32, u32)>,
+}
+
+impl<F: Fn(u32) -> bool> Candidates for Record<F> {
+    fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict {
+        self.calls
+            .push((prim, h.t.to_bits(), h.b1.to_bits(), h.b2.to_bits()));
+        if !(self.keep)(prim) {
+            return Verdict::Ignore;
+        }
+        self.best = Some((h.t as f32, prim));
+        if self.any {
+            Verdict::AcceptStop
+        } else {
+            Verdict::Accept
+        }
+    }
+}
+
+fn run<F: Fn(u32) -> bool + Copy>(
+    bvh: &TriBvh,
+    k: Kernel,
+    ray: &Ray32,
+    keep: F,
+    any: bool,
+) -> Record<F> {
+    let mut rec = Record {
+        keep,
+        any,
+        calls: Vec::new(),
+        best: None,
+    };
+    let stopped = bvh.traverse(k, ray, &mut rec);
+    assert_eq!(stopped, any && rec.best.is_some(), "{k:?} {ray:?}");
+    rec
+}
+
+/// Checks one ray on every kernel: the closest hit is brute force's (an equal-`t` tie may
+/// name another triangle, which must then be hit at that `t`), the any hit query finds a
+/// hit exactly when there is one, and every kernel makes the same calls as the scalar one.
+fn check(tris: &[Tri], bvh: &TriBvh, ray: &Ray32, keep: impl Fn(u32) -> bool + Copy) -> bool {
+    let want = brute(tris, ray, keep);
+    let reference = run(bvh, Kernel::Scalar, ray, keep, false);
+    for k in Kernel::available() {
+        let got = run(bvh, k, ray, keep, false);
+        assert_eq!(got.calls, reference.calls, "{k:?} {ray:?}: calls");
+        match (got.best, want) {
+            (None, None) => {}
+            (Some(g), Some(w)) => {
+                if g.1 == w.1 {
+                    assert_eq!(g.0.to_bits(), w.0.to_bits(), "{k:?} {ray:?}: t");
+                } else {
+                    // A tie (-0 and +0 among them: a ray from a vertex).
+                    assert_eq!(g.0, w.0, "{k:?} {ray:?}: t");
+                    let h = intersect_f32(ray.org, ray.dir, tris[g.1 as usize], ray.tmin, g.0);
+                    assert_eq!(h.map(|h| h.t as f32), Some(g.0), "{k:?} {ray:?}: tie");
+                }
+            }
+            (g, w) => panic!("{k:?} {ray:?}: got {g:?}, brute force {w:?}"),
+        }
+        let any = run(bvh, k, ray, keep, true);
+        assert_eq!(any.best.is_some(), want.is_some(), "{k:?} {ray:?}: any hit");
+        let all = bvh.traverse(k, ray, &mut AcceptAll);
+        assert!(!all, "accepting never stops");
+    }
+    want.is_some()
+}
+
+#[test]
+fn every_kernel_this_cpu_has_is_tested() {
+    let names: Vec<_> = Kernel::available().iter().map(|k| k.name()).collect();
+    eprintln!("kernels: {names:?}");
+    assert_eq!(Kernel::available()[0], Kernel::Scalar);
+    #[cfg(target_arch = "x86_64")]
+    assert!(Kernel::available().contains(&Kernel::Sse41), "{names:?}");
+    for k in Kernel::ALL {
+        assert_eq!(Kernel::from_name(k.name()), Some(k));
+    }
+    assert!(Kernel::parse_available("avx9")
+        .unwrap_err()
+        .contains("not a kernel"));
+}
+
+#[test]
+fn random_rays_into_a_soup_match_brute_force() {
+    for (seed, max_leaf) in [(1u64, 4u32), (2, 8), (3, 1), (4, 16)] {
+        let tris = soup(1500, seed);
+        let bvh = build(&tris, max_leaf);
+        let mut r = Rng(seed * 7919);
+        let mut hits = 0;
+        for i in 0..1500 {
+            let org = [r.range(-9.0, 9.0), r.range(-9.0, 9.0), r.range(-9.0, 9.0)];
+            let to = [r.range(-4.0, 4.0), r.range(-4.0, 4.0), r.range(-4.0, 4.0)];
+            let dir = [0, 1, 2].map(|a| to[a] - org[a]);
+            let tmin = [0.0, 0.3][i % 2];
+            let tmax = [f32::INFINITY, 0.8, 2.0][i % 3];
+            let ray = Ray32 {
+                org,
+                dir,
+                tmin,
+                tmax,
+            };
+            hits += check(&tris, &bvh, &ray, |_| true) as usize;
+            check(&tris, &bvh, &ray, |p| p % 3 != 0);
+        }
+        assert!(
+            hits > 300 && hits < 1450,
+            "{hits} of 1500 hit: a test of both answers"
+        );
+    }
+}
+
+#[test]
+fn rays_through_shared_edges_and_vertices_hit_and_axis_rays_take_zero_components() {
+    let tris = grid(8);
+    let bvh = build(&tris, 4);
+    let mut r = Rng(99);
+    for i in 0..3000 {
+        // Aim at a grid point or an edge midpoint (exactly representable), from above.
+        let gx = (r.next() * 16.0).floor() / 2.0;
+        let gy = (r.next() * 16.0).floor() / 2.0;
+        let (gx, gy) = (gx.clamp(0.5, 7.5), gy.clamp(0.5, 7.5));
+        let org = match i % 3 {
+            0 => [gx, gy, 5.0],
+            1 => [gx + r.range(-3.0, 3.0), gy + r.range(-3.0, 3.0), 4.0],
+            _ => [gx + r.range(-3.0, 3.0), gy, -4.0],
+        };
+        let dir = [gx - org[0], gy - org[1], -org[2]];
+        let ray = Ray32 {
+            org,
+            dir,
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        };
+        assert!(
+            check(&tris, &bvh, &ray, |_| true),
+            "{ray:?} slipped through"
+        );
+    }
+}
+
+#[test]
+fn rays_in_slab_planes_and_degenerate_rays_miss_or_hit_and_never_hang() {
+    let tris = grid(4);
+    let bvh = build(&tris, 4);
+    let specials = [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        0.0,
+        -0.0,
+        1e-30,
+        1e30,
+    ];
+    for (i, &x) in specials.iter().enumerate() {
+        for a in 0..3 {
+            for &(org, dir) in &[
+                ([1.5f32, 1.5, 2.0], [0.0f32, 0.0, -1.0]),
+                ([1.0, 1.0, 0.0], [1.0, 0.0, 0.0]),
+                ([0.0, 2.0, 1.0], [0.5, 0.0, -1.0]),
+            ] {
+                let (mut o, mut d) = (org, dir);
+                if i % 2 == 0 {
+                    o[a] = x;
+                } else {
+                    d[a] = x;
+                }
+                for tmax in [f32::INFINITY, f32::NAN, 3.0] {
+                    let ray = Ray32 {
+                        org: o,
+                        dir: d,
+                        tmin: 0.0,
+                        tmax,
+                    };
+                    check(&tris, &bvh, &ray, |_| true);
+                }
+            }
+        }
+    }
+    // The ray in the grid's plane: the triangles are edge-on, and a hit is decided by the
+    // scalar test's f64 path; every kernel must agree with it.
+    let ray = Ray32 {
+        org: [-1.0, 0.5, 0.0],
+        dir: [1.0, 0.0, 0.0],
+        tmin: 0.0,
+        tmax: f32::INFINITY,
+    };
+    check(&tris, &bvh, &ray, |_| true);
+}
+
+#[test]
+fn an_empty_tree_and_a_single_leaf_work() {
+    let one = [[[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]];
+    let bvh = build(&one, 4);
+    let ray = Ray32 {
+        org: [0.2, 0.2, 0.0],
+        dir: [0.0, 0.0, 1.0],
+        tmin: 0.0,
+        tmax: f32::INFINITY,
+    };
+    assert!(check(&one, &bvh, &ray, |_| true));
+    for k in Kernel::available() {
+        assert!(!TriBvh::default().traverse(k, &ray, &mut AcceptAll));
+    }
+}
+
+#[test]
+fn leaves_are_blocks_in_leaf_order_with_empty_lanes_at_the_end() {
+    let tris = soup(103, 5);
+    let bvh = build(&tris, 4);
+    let mut prims: Vec<u32> = bvh
+        .blocks
+        .iter()
+        .flat_map(|b| b.prim)
+        .filter(|&p| p != rtx_bvh::EMPTY_LANE)
+        .collect();
+    prims.sort();
+    assert_eq!(prims, (0..103).collect::<Vec<_>>());
+    let mut broken = bvh.clone();
+    broken.blocks[0].v[0][0][0] += 100.0;
+    assert!(broken.validate(true).is_err());
+    assert_eq!(broken.validate(false), Ok(()), "only the boxes are wrong");
+}
