@@ -11,9 +11,9 @@
 //! corrections.
 
 use crate::node::{enter4_portable, Node4, EMPTY_SLOT};
-use crate::stack::Stack;
 use crate::triangle::{intersect_sheared, ShearedRay, TriangleHit};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE};
+use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
 /// A traversal kernel: which instruction set the loop is compiled for.
@@ -49,8 +49,21 @@ impl Kernel {
         Kernel::ALL.into_iter().find(|k| k.name() == s)
     }
 
-    /// Whether this CPU can run the kernel.
+    /// Whether this CPU can run the kernel (detected once; every traversal asks).
+    #[inline]
     pub fn is_available(self) -> bool {
+        static AVAILABLE: OnceLock<u8> = OnceLock::new();
+        let bits = AVAILABLE.get_or_init(|| {
+            Kernel::ALL
+                .iter()
+                .enumerate()
+                .filter(|(_, k)| k.detect())
+                .fold(0, |m, (i, _)| m | 1 << i)
+        });
+        bits & (1 << self as u8) != 0
+    }
+
+    fn detect(self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
             match self {
@@ -63,7 +76,7 @@ impl Kernel {
                         && is_x86_feature_detected!("bmi2")
                 }
                 Kernel::Avx512 => {
-                    Kernel::Avx2.is_available()
+                    Kernel::Avx2.detect()
                         && is_x86_feature_detected!("avx512f")
                         && is_x86_feature_detected!("avx512vl")
                 }
@@ -230,14 +243,43 @@ impl Isa for Portable {
     }
 }
 
-/// The traversal loop (see the module comment). The node or leaf in hand stays in
-/// registers; only the farther children go on the stack.
+/// An entry of the traversal stack: a node (count 0) or a leaf's blocks, with the distance
+/// at which the ray enters its box.
+type Entry = (u32, u32, f32);
+
+/// The traversal loop (see the module comment). Each level of the tree leaves at most three
+/// entries on the stack, so the depth bounds it: on the machine stack unless the tree is
+/// very deep.
 #[inline(always)]
 pub(crate) fn traverse_in<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
+    const FIXED: usize = 192;
+    let need = 3 * bvh.depth as usize + 1;
+    if need <= FIXED {
+        let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
+        walk::<I, C>(bvh, s, c, &mut fixed)
+    } else {
+        deep::<I, C>(bvh, s, c, need)
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn deep<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C, need: usize) -> bool {
+    let mut heap = vec![MaybeUninit::<Entry>::uninit(); need];
+    walk::<I, C>(bvh, s, c, &mut heap)
+}
+
+/// The loop of [`traverse_in`] over a stack of at least `3 * depth + 1` entries. The node or
+/// leaf in hand stays in registers; only the farther children go on the stack.
+#[inline(always)]
+fn walk<I: Isa, C: Candidates>(
+    bvh: &TriBvh,
+    s: &Setup,
+    c: &mut C,
+    stack: &mut [MaybeUninit<Entry>],
+) -> bool {
     let mut tmax = s.tmax;
-    // Entries: a node (count 0) or a leaf's blocks, with the distance at which the ray
-    // enters its box.
-    let mut stack: Stack<(u32, u32, f32)> = Stack::new();
+    let mut len = 0;
     let (mut child, mut count) = (0u32, 0u32);
     loop {
         if count == 0 {
@@ -273,7 +315,8 @@ pub(crate) fn traverse_in<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mu
                 }
                 if m > 0 {
                     for &(e, k) in &order[..m - 1] {
-                        stack.push((n.child[k], n.count[k], e));
+                        stack[len].write((n.child[k], n.count[k], e));
+                        len += 1;
                     }
                     let k = order[m - 1].1;
                     (child, count) = (n.child[k], n.count[k]);
@@ -289,9 +332,12 @@ pub(crate) fn traverse_in<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mu
         }
         // Next: the nearest entry on the stack that is not behind the closest hit.
         loop {
-            let Some((ch, co, entry)) = stack.pop() else {
+            if len == 0 {
                 return false;
-            };
+            }
+            len -= 1;
+            // SAFETY: entries below `len` were written by the push above.
+            let (ch, co, entry) = unsafe { stack[len].assume_init() };
             if entry <= tmax {
                 (child, count) = (ch, co);
                 break;

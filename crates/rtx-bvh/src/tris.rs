@@ -39,6 +39,9 @@ impl TriBlock4 {
 pub struct TriBvh {
     pub nodes: Vec<Node4>,
     pub blocks: Vec<TriBlock4>,
+    /// Inner nodes on the longest path from the root: a traversal's stack never holds
+    /// more than three entries per level.
+    pub depth: u32,
 }
 
 impl TriBvh {
@@ -89,7 +92,12 @@ impl TriBvh {
                 n.child[slot] = first;
             }
         }
-        TriBvh { nodes, blocks }
+        let depth = depth(&nodes);
+        TriBvh {
+            nodes,
+            blocks,
+            depth,
+        }
     }
 
     pub fn bytes(&self) -> usize {
@@ -150,6 +158,23 @@ impl TriBvh {
             None => Ok(()),
         }
     }
+}
+
+/// The inner nodes on the longest path from the root (nodes come parent before child).
+fn depth(nodes: &[Node4]) -> u32 {
+    let mut d = vec![0u32; nodes.len()];
+    let mut deepest = 0;
+    for i in 0..nodes.len() {
+        let level = d[i].max(1);
+        deepest = deepest.max(level);
+        for s in 0..4 {
+            let (c, count) = (nodes[i].child[s], nodes[i].count[s]);
+            if c != EMPTY_SLOT && count == 0 && (c as usize) < nodes.len() {
+                d[c as usize] = d[c as usize].max(level + 1);
+            }
+        }
+    }
+    deepest
 }
 
 /// What traversal does with a candidate, decided by [`Candidates::hit`].

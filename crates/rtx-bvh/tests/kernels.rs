@@ -318,3 +318,11 @@ fn leaves_are_blocks_in_leaf_order_with_empty_lanes_at_the_end() {
     assert!(broken.validate(true).is_err());
     assert_eq!(broken.validate(false), Ok(()), "only the boxes are wrong");
 }
+
+#[test]
+fn the_depth_bounds_the_stack() {
+    let tris = soup(3000, 11);
+    let bvh = build(&tris, 4);
+    eprintln!("depth {} of {} nodes", bvh.depth, bvh.nodes.len());
+    assert!(bvh.depth >= 4 && bvh.depth < 40, "{}", bvh.depth);
+}

@@ -94,6 +94,17 @@ pub struct TriangleMesh {
     pub uvs: Option<Vec<[f32; 2]>>,
 }
 
+impl TriangleMesh {
+    /// The material slot of triangle `prim` (slot 0 without a material list).
+    #[inline]
+    pub fn material(&self, prim: u32) -> u32 {
+        self.material_indices
+            .as_ref()
+            .and_then(|m| m.get(prim as usize).copied())
+            .unwrap_or(0)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum GeometryKind {
     /// User primitives: a bounds program and an intersection program.

@@ -4,7 +4,7 @@ use crate::accel::{BuildStats, Bvh};
 use crate::context::*;
 use crate::executor::Executor;
 use crate::plan::{LaunchPlan, Place};
-use crate::traverse::{QueryHit, QueryHooks, QueryVisitor, WalkCx};
+use crate::traverse::{QueryHit, QueryHooks, QueryState, QueryVisitor, WalkCx};
 use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
@@ -463,10 +463,12 @@ impl Context {
         hooks: Option<&mut dyn QueryHooks>,
     ) -> Result<Option<QueryHit>, HostError> {
         let mut v = QueryVisitor {
-            ray: *ray,
-            tmax: ray.tmax,
-            any,
-            hit: None,
+            q: QueryState {
+                ray: *ray,
+                tmax: ray.tmax,
+                any,
+                hit: None,
+            },
             hooks,
         };
         host.walk(&mut v, root.0, ray)

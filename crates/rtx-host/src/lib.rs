@@ -37,7 +37,7 @@ pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBi
 pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
-    Reported, SelectorCandidate, TriangleAttributes, VisitChild, Visitor, WalkCx,
+    QueryState, Reported, SelectorCandidate, TriangleAttributes, VisitChild, Visitor, WalkCx,
 };
 
 /// An error from the host API or a launch. The message names the objects involved.

@@ -91,6 +91,11 @@ fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
 /// fixed-function queries (with hooks for a compiled backend's programs).
 pub trait Visitor {
     fn tmax(&self) -> f64;
+    /// A fixed-function query with no hooks: its hits need no attributes, scope or program,
+    /// so a triangle-only group decides them in place (see [`PlainCandidates`]).
+    fn plain_query(&mut self) -> Option<&mut QueryState> {
+        None
+    }
     fn triangle(
         &mut self,
         hit: FixedHit,
@@ -188,16 +193,57 @@ pub struct SelectorCandidate {
     pub transform: Option<Transform>,
 }
 
-pub(crate) struct QueryVisitor<'f> {
+/// Where a query stands: its ray, the closest distance accepted so far and that hit.
+pub struct QueryState {
     /// The world-space ray (its tmax is not updated; `tmax` is).
-    pub ray: Ray,
-    pub tmax: f64,
-    pub any: bool,
-    pub hit: Option<QueryHit>,
+    pub(crate) ray: Ray,
+    pub(crate) tmax: f64,
+    /// Whether the first accepted hit ends the query.
+    pub(crate) any: bool,
+    pub(crate) hit: Option<QueryHit>,
+}
+
+pub(crate) struct QueryVisitor<'f> {
+    pub q: QueryState,
     pub hooks: Option<&'f mut dyn QueryHooks>,
 }
 
-impl QueryVisitor<'_> {
+impl std::ops::Deref for QueryVisitor<'_> {
+    type Target = QueryState;
+    fn deref(&self) -> &QueryState {
+        &self.q
+    }
+}
+
+impl std::ops::DerefMut for QueryVisitor<'_> {
+    fn deref_mut(&mut self) -> &mut QueryState {
+        &mut self.q
+    }
+}
+
+impl QueryState {
+    /// The intersection protocol for a triangle hit: a candidate within the interval is
+    /// decided by `decide` (the any hit hook, if any) and kept unless ignored.
+    #[inline]
+    fn take(&mut self, candidate: QueryHit, decide: impl FnOnce(&Self) -> AnyHit) -> Flow {
+        let mut protocol = rtx_core::Candidacy::new(self.ray.tmin, self.tmax);
+        if !protocol.potential(candidate.t) {
+            return Flow::Continue;
+        }
+        let decision = decide(self);
+        protocol.take_pending();
+        if !protocol.decide(candidate.t, candidate.material, decision) {
+            return Flow::Continue;
+        }
+        self.tmax = protocol.tmax;
+        self.hit = Some(candidate);
+        if self.any || protocol.terminated {
+            Flow::Terminate
+        } else {
+            Flow::Continue
+        }
+    }
+
     fn object_ray(&self, xf: &Option<Transform>) -> Ray {
         match xf {
             Some(t) => transform_ray(&self.ray, t),
@@ -216,10 +262,6 @@ impl Visitor for QueryVisitor<'_> {
         instance: InstanceHandle,
         bary: [f32; 2],
     ) -> Result<Flow, Trap> {
-        let mut protocol = rtx_core::Candidacy::new(self.ray.tmin, self.tmax);
-        if !protocol.potential(hit.t) {
-            return Ok(Flow::Continue);
-        }
         let candidate = QueryHit {
             t: hit.t,
             primitive: hit.primitive,
@@ -227,27 +269,24 @@ impl Visitor for QueryVisitor<'_> {
             barycentrics: bary,
             material: hit.material,
         };
-        let decision = match self.hooks.is_some() {
-            true => {
-                let ray = self.object_ray(&hit.transform);
-                let tmax = self.tmax;
-                self.hooks.as_mut().map_or(AnyHit::Accept, |h| {
-                    h.triangle(&candidate, &ray, hit.transform.as_ref(), tmax)
-                })
+        let xf = hit.transform;
+        let hooks = &mut self.hooks;
+        Ok(self.q.take(candidate, |q| match hooks.as_mut() {
+            Some(h) => {
+                let ray = match &xf {
+                    Some(t) => transform_ray(&q.ray, t),
+                    None => q.ray,
+                };
+                h.triangle(&candidate, &ray, xf.as_ref(), q.tmax)
             }
-            false => AnyHit::Accept,
-        };
-        protocol.take_pending();
-        if !protocol.decide(hit.t, hit.material, decision) {
-            return Ok(Flow::Continue);
+            None => AnyHit::Accept,
+        }))
+    }
+    fn plain_query(&mut self) -> Option<&mut QueryState> {
+        match self.hooks {
+            None => Some(&mut self.q),
+            Some(_) => None,
         }
-        self.tmax = protocol.tmax;
-        self.hit = Some(candidate);
-        Ok(if self.any || protocol.terminated {
-            Flow::Terminate
-        } else {
-            Flow::Continue
-        })
     }
     fn programmable(&mut self, c: Candidate, geometry: &str) -> Result<Flow, Trap> {
         let ray = self.object_ray(&c.transform);
@@ -314,10 +353,12 @@ impl Visitor for QueryVisitor<'_> {
         // and closest hit, with the hooks the visit program hands back.
         let mut visit_child = |h: &mut dyn QueryHooks, i: u32| -> Result<Flow, String> {
             let mut sub = QueryVisitor {
-                ray: self.ray,
-                tmax: self.tmax,
-                any: self.any,
-                hit: self.hit,
+                q: QueryState {
+                    ray: self.ray,
+                    tmax: self.tmax,
+                    any: self.any,
+                    hit: self.hit,
+                },
                 hooks: Some(h),
             };
             let r = child(&mut sub, i);
@@ -398,6 +439,19 @@ fn walk(
                     tmin: oray.tmin as f32,
                     tmax: v.tmax() as f32,
                 };
+                if let Some(q) = v.plain_query() {
+                    let mut c = PlainCandidates {
+                        g: &g,
+                        q,
+                        stopped: false,
+                    };
+                    tris.traverse(host.kernel, &ray, &mut c);
+                    return Ok(if c.stopped {
+                        Flow::Terminate
+                    } else {
+                        Flow::Continue
+                    });
+                }
                 let mut c = TriangleCandidates {
                     g: &g,
                     v,
@@ -541,11 +595,7 @@ impl<'a> GroupCx<'_, 'a> {
                 attrs.push((a, Value::from_lanes(&ta.uv.map(Scalar::F32))));
             }
         }
-        let material = mesh
-            .material_indices
-            .as_ref()
-            .and_then(|m| m.get(prim as usize).copied())
-            .unwrap_or(0);
+        let material = mesh.material(prim);
         v.triangle(
             FixedHit {
                 t: h.t,
@@ -589,6 +639,44 @@ impl Candidates for TriangleCandidates<'_, '_, '_> {
                 self.result = r;
                 Verdict::Stop
             }
+        }
+    }
+}
+
+/// The kernel's hits in a triangle-only GeometryGroup for a query with no hooks: the
+/// instance's mask and the triangle's material, then the protocol of every query.
+struct PlainCandidates<'c, 'g, 'a> {
+    g: &'c GroupCx<'g, 'a>,
+    q: &'c mut QueryState,
+    stopped: bool,
+}
+
+impl Candidates for PlainCandidates<'_, '_, '_> {
+    #[inline]
+    fn hit(&mut self, p: u32, h: &TriangleHit) -> Verdict {
+        let (slot, prim) = self.g.prims[p as usize];
+        let Some((ih, _, geo)) = self.g.instance(slot) else {
+            return Verdict::Ignore;
+        };
+        let GeometryKind::Triangles(mesh) = &geo.kind else {
+            return Verdict::Ignore;
+        };
+        let candidate = QueryHit {
+            t: h.t,
+            primitive: prim,
+            instance: ih,
+            barycentrics: [h.b1, h.b2],
+            material: mesh.material(prim),
+        };
+        let before = self.q.tmax;
+        let flow = self.q.take(candidate, |_| AnyHit::Accept);
+        if flow == Flow::Terminate {
+            self.stopped = true;
+            Verdict::AcceptStop
+        } else if self.q.tmax != before {
+            Verdict::Accept
+        } else {
+            Verdict::Ignore
         }
     }
 }
