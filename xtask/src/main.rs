@@ -49,9 +49,18 @@ fn main() -> ExitCode {
         }
         "fuzz" => fuzz(&std::env::args().skip(2).collect::<Vec<_>>()),
         "mutants" => mutants(&std::env::args().skip(2).collect::<Vec<_>>()),
+        // Ours and the peers side by side (bench/peers.py): by hand, never in CI.
+        "bench-peers" => {
+            cargo(&["build", "--release", "-p", "rtxc"], false)
+                && Command::new("python3")
+                    .arg("bench/peers.py")
+                    .args(std::env::args().skip(2))
+                    .status()
+                    .is_ok_and(|s| s.success())
+        }
         _ => {
             eprintln!(
-                "usage: cargo xtask bless|ci|fuzz TARGET|all [--seconds N] [--stable] [--seed S]"
+                "usage: cargo xtask bless|ci|fuzz TARGET|all [--seconds N] [--stable] [--seed S]|mutants ...|bench-peers SCENE_DIR... [--rounds N]"
             );
             false
         }

@@ -107,7 +107,9 @@ impl Kernel {
         static SELECTED: OnceLock<Result<Kernel, String>> = OnceLock::new();
         SELECTED
             .get_or_init(|| match std::env::var(KERNEL_VAR) {
-                Ok(name) => Kernel::parse_available(&name),
+                Ok(name) => {
+                    Kernel::parse_available(&name).map_err(|e| format!("{KERNEL_VAR}: {e}"))
+                }
                 Err(_) => Ok(Kernel::best()),
             })
             .clone()
@@ -125,12 +127,12 @@ impl Kernel {
         match Kernel::from_name(name) {
             Some(k) if k.is_available() => Ok(k),
             Some(k) => Err(format!(
-                "{KERNEL_VAR}={}: this CPU lacks it (it has {})",
+                "kernel `{}`: this CPU lacks it (it has {})",
                 k.name(),
                 names()
             )),
             None => Err(format!(
-                "{KERNEL_VAR}={name}: not a kernel (this CPU has {})",
+                "`{name}` is not a kernel (scalar, sse41, avx2 or avx512; this CPU has {})",
                 names()
             )),
         }

@@ -33,6 +33,7 @@ pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PrintSink, Queries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
 pub use plan::{LaunchPlan, Place};
+pub use rtx_bvh::Kernel;
 pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
 pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{

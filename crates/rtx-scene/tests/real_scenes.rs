@@ -88,13 +88,35 @@ fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
         rays_per_scene(default_rays),
         0x9E3779B97F4A7C15,
     );
-    let got = ctx.query_batch(gg, &rays, false).unwrap();
     let brute: Vec<Option<(f64, u32)>> = rays
         .par_iter()
         .map(|r| triangle::brute_force_closest(&mesh, r))
         .collect();
+    // Every traversal kernel this CPU has, against the same brute-force answers.
+    for kernel in rtx_host::Kernel::available() {
+        ctx.set_kernel(Some(kernel)).unwrap();
+        check_kernel(
+            &ctx,
+            gg,
+            &mesh,
+            &rays,
+            &brute,
+            &format!("{name} {}", kernel.name()),
+        );
+    }
+}
+
+fn check_kernel(
+    ctx: &Context,
+    gg: rtx_host::NodeHandle,
+    mesh: &rtx_host::TriangleMesh,
+    rays: &[Ray],
+    brute: &[Option<(f64, u32)>],
+    name: &str,
+) {
+    let got = ctx.query_batch(gg, rays, false).unwrap();
     let mut hits = 0;
-    for (k, (g, b)) in got.iter().zip(&brute).enumerate() {
+    for (k, (g, b)) in got.iter().zip(brute).enumerate() {
         assert_eq!(
             g.map(|h| h.t),
             b.map(|b| b.0),
@@ -125,8 +147,8 @@ fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
         }
     }
     // Any-hit queries agree on whether something is hit.
-    let any = ctx.query_batch(gg, &rays, true).unwrap();
-    for (k, (a, b)) in any.iter().zip(&brute).enumerate() {
+    let any = ctx.query_batch(gg, rays, true).unwrap();
+    for (k, (a, b)) in any.iter().zip(brute).enumerate() {
         assert_eq!(a.is_some(), b.is_some(), "{name} any-hit ray {k}");
     }
     eprintln!(

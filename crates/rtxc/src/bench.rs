@@ -31,6 +31,14 @@ pub struct BenchArgs {
     /// Skip the programmability-cost table.
     #[arg(long)]
     pub no_programs: bool,
+    /// Traversal kernels to time, interleaved: a name (scalar, sse41, avx2, avx512), a
+    /// comma-separated list, or `all` (every one this CPU has). Default: the one traversal
+    /// uses (`RTX_KERNEL`, else the best).
+    #[arg(long)]
+    pub kernels: Option<String>,
+    /// Also write the host table as JSON (one object per scene and kernel).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
 }
@@ -40,9 +48,17 @@ pub fn run(a: BenchArgs) -> ExitCode {
         eprintln!("error: --quality: expected none, fast, sah or sah_splits");
         return ExitCode::FAILURE;
     };
+    let kernels = match kernel_list(a.kernels.as_deref()) {
+        Ok(k) => k,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let mut loaded = Vec::new();
-    println!("| scene | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    let mut json = Vec::new();
+    println!("| scene | kernel | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
     for dir in &a.scenes {
         let mesh_path = std::fs::read_dir(dir).ok().and_then(|rd| {
             rd.flatten()
@@ -67,7 +83,7 @@ pub fn run(a: BenchArgs) -> ExitCode {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        loaded.push((name, mesh.clone(), cam));
+        loaded.push((name.clone(), mesh.clone(), cam));
         let mut ctx =
             Context::new(rtx_reader::parse_and_verify("").expect("the empty module verifies"));
         ctx.config.threads = a.threads;
@@ -89,35 +105,59 @@ pub fn run(a: BenchArgs) -> ExitCode {
             }
         };
         let primary = rays::primary_rays(&cam, a.width, a.height);
-        let timed = |rays: &[rtx_host::Ray], any: bool| {
-            let mut best = f64::INFINITY;
-            let mut out = Vec::new();
-            for _ in 0..a.repeats.max(1) {
-                let t = Instant::now();
-                out = ctx
-                    .query_batch(root, rays, any)
-                    .expect("triangle-only queries");
-                best = best.min(t.elapsed().as_secs_f64());
-            }
-            (best, out)
-        };
-        let (tp, hits) = timed(&primary, false);
+        // The AO rays come from the primary hits, which every kernel finds alike.
+        let hits = ctx
+            .query_batch(root, &primary, false)
+            .expect("triangle-only queries");
         let h: Vec<Option<(f64, u32)>> =
             hits.iter().map(|x| x.map(|x| (x.t, x.primitive))).collect();
         let ao = rays::ao_rays(&mesh, &primary, &h, a.ao, 1234);
-        let (ta, occ) = timed(&ao, true);
-        println!(
-            "| {} | {tris} | {:.1} | {:.1} | {:.2} | {} | {:.2} | {} |",
-            dir.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            build.as_secs_f64() * 1e3,
-            stats[0].1.bytes_per_primitive(),
-            primary.len() as f64 / tp / 1e6,
-            hits.iter().filter(|x| x.is_some()).count(),
-            ao.len() as f64 / ta / 1e6,
-            occ.iter().filter(|x| x.is_some()).count()
-        );
+        // Per repeat, every kernel in turn: the fastest time of each counts.
+        let mut best = vec![(f64::INFINITY, f64::INFINITY, 0, 0); kernels.len()];
+        for _ in 0..a.repeats.max(1) {
+            for (k, &kernel) in kernels.iter().enumerate() {
+                ctx.set_kernel(Some(kernel)).expect("an available kernel");
+                let t = Instant::now();
+                let hits = ctx
+                    .query_batch(root, &primary, false)
+                    .expect("triangle-only queries");
+                let tp = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let occ = ctx
+                    .query_batch(root, &ao, true)
+                    .expect("triangle-only queries");
+                let ta = t.elapsed().as_secs_f64();
+                let b = &mut best[k];
+                b.0 = b.0.min(tp);
+                b.1 = b.1.min(ta);
+                b.2 = hits.iter().filter(|x| x.is_some()).count();
+                b.3 = occ.iter().filter(|x| x.is_some()).count();
+            }
+        }
+        for (k, &(tp, ta, hits, occluded)) in kernels.iter().zip(&best) {
+            let (pm, am) = (primary.len() as f64 / tp / 1e6, ao.len() as f64 / ta / 1e6);
+            println!(
+                "| {name} | {} | {tris} | {:.1} | {:.1} | {pm:.2} | {hits} | {am:.2} | {occluded} |",
+                k.name(),
+                build.as_secs_f64() * 1e3,
+                stats[0].1.bytes_per_primitive(),
+            );
+            json.push(format!(
+                "{{\"scene\": \"{name}\", \"kernel\": \"{}\", \"triangles\": {tris}, \"build_ms\": {:.3}, \"bytes_per_triangle\": {:.2}, \"primary_rays\": {}, \"primary_mrays_s\": {pm:.4}, \"hits\": {hits}, \"ao_rays\": {}, \"ao_mrays_s\": {am:.4}, \"occluded\": {occluded}}}",
+                k.name(),
+                build.as_secs_f64() * 1e3,
+                stats[0].1.bytes_per_primitive(),
+                primary.len(),
+                ao.len(),
+            ));
+        }
+    }
+    if let Some(path) = &a.json {
+        let text = format!("[\n  {}\n]\n", json.join(",\n  "));
+        if let Err(e) = crate::write_atomically(path, text.as_bytes()) {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::FAILURE;
+        }
     }
     eprintln!(
         "(host traversal, fixed-function queries, {} threads)",
@@ -146,6 +186,18 @@ pub fn run(a: BenchArgs) -> ExitCode {
         a.repeats.max(1)
     );
     ExitCode::SUCCESS
+}
+
+/// The kernels `--kernels` names (see [`BenchArgs::kernels`]).
+fn kernel_list(arg: Option<&str>) -> Result<Vec<rtx_host::Kernel>, String> {
+    match arg {
+        None => Ok(vec![rtx_host::Kernel::selected()?]),
+        Some("all") => Ok(rtx_host::Kernel::available()),
+        Some(list) => list
+            .split(',')
+            .map(|n| rtx_host::Kernel::parse_available(n.trim()))
+            .collect(),
+    }
 }
 
 /// One row of the programmability table: the AO workload with `samples` occlusion rays
