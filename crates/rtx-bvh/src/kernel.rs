@@ -281,6 +281,7 @@ fn walk<I: Isa, C: Candidates>(
     stack: &mut [MaybeUninit<Entry>],
 ) -> bool {
     let mut tmax = s.tmax;
+    let any = c.any();
     let mut len = 0;
     let (mut child, mut count) = (0u32, 0u32);
     loop {
@@ -295,6 +296,23 @@ fn walk<I: Isa, C: Candidates>(
                         (child, count) = (n.child[k], n.count[k]);
                         continue;
                     }
+                }
+            } else if any {
+                // An occlusion test: any entered child will do, in slot order; the rest go
+                // on the stack.
+                let k = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                while mask != 0 {
+                    let j = 31 - mask.leading_zeros() as usize;
+                    mask &= !(1 << j);
+                    if n.child[j] != EMPTY_SLOT {
+                        stack[len].write((n.child[j], n.count[j], entries[j]));
+                        len += 1;
+                    }
+                }
+                if n.child[k] != EMPTY_SLOT {
+                    (child, count) = (n.child[k], n.count[k]);
+                    continue;
                 }
             } else {
                 // Sort the entered children near to far; take the nearest, push the rest

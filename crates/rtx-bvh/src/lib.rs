@@ -6,16 +6,18 @@
 //! - [`triangle`]: the watertight ray-triangle test, in f32 and f64.
 //! - [`tris`]: the triangle BVH, whose leaves are blocks of four triangles in SoA form, and
 //!   the [`Candidates`] interface through which a traversal's hits are decided.
-//! - [`kernel`]: the traversal loop, compiled per instruction set ([`Kernel`]), chosen once
-//!   at run time.
+//! - [`kernel`]: the traversal loop of f32 rays, compiled per instruction set ([`Kernel`]),
+//!   chosen once at run time; [`kernel64`]: f64 rays, in scalar code.
 
 pub mod kernel;
+pub mod kernel64;
 pub mod node;
 pub mod stack;
 pub mod triangle;
 pub mod tris;
 
 pub use kernel::{Kernel, KERNEL_VAR};
+pub use kernel64::Ray64;
 pub use node::{collapse, Node4, EMPTY_SLOT, GAMMA3};
 pub use stack::Stack;
 pub use triangle::TriangleHit;

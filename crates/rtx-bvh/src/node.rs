@@ -203,6 +203,60 @@ pub fn pad_nodes(bvh: &mut Bvh2) {
     }
 }
 
+/// The slab test in f64 against f32 boxes (grown by `pad_box`): what f64 rays are culled by.
+pub struct Slab {
+    org: [f64; 3],
+    inv: [f64; 3],
+}
+
+impl Slab {
+    pub fn new(org: [f64; 3], dir: [f64; 3]) -> Slab {
+        Slab {
+            org,
+            inv: dir.map(|d| 1.0 / d),
+        }
+    }
+
+    pub fn enter_box(&self, b: &Aabb, tmin: f64, tmax: f64) -> Option<f64> {
+        self.enter(b.min.into(), b.max.into(), tmin, tmax)
+    }
+
+    /// The distance at which the ray enters the box `[lo, hi]` within `[tmin, tmax]`.
+    pub fn enter(&self, lo: [f32; 3], hi: [f32; 3], tmin: f64, tmax: f64) -> Option<f64> {
+        let mut t0 = tmin;
+        let mut t1 = tmax;
+        for a in 0..3 {
+            // The box is already grown (see `pad_box`).
+            let (l, h) = (lo[a] as f64, hi[a] as f64);
+            let ta = (l - self.org[a]) * self.inv[a];
+            let tb = (h - self.org[a]) * self.inv[a];
+            if ta.is_nan() || tb.is_nan() {
+                // 0 * inf: the ray runs parallel to the slab from an origin on its face, or
+                // along an infinite direction from an infinite origin; inside it only if the
+                // origin is.
+                if self.org[a] < l || self.org[a] > h {
+                    return None;
+                }
+                continue;
+            }
+            // Neither is NaN here: the near side is the smaller.
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+            if t0 > t1 {
+                return None;
+            }
+        }
+        Some(t0)
+    }
+
+    /// [`Slab::enter`] for slot `k` of a node.
+    pub fn enter_slot(&self, n: &Node4, k: usize, tmin: f64, tmax: f64) -> Option<f64> {
+        let lo = [n.lo[0][k], n.lo[1][k], n.lo[2][k]];
+        let hi = [n.hi[0][k], n.hi[1][k], n.hi[2][k]];
+        self.enter(lo, hi, tmin, tmax)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,8 +6,9 @@
 //! leaf in the same order whatever kernel runs; lanes past the end of a leaf are empty
 //! (primitive [`EMPTY_LANE`]) and never hit.
 
-use crate::node::{collapse, Node4, EMPTY_SLOT};
+use crate::node::{collapse, pad_box, Node4, EMPTY_SLOT};
 use crate::triangle::TriangleHit;
+use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 
 /// Triangles per leaf block.
@@ -97,6 +98,54 @@ impl TriBvh {
             nodes,
             blocks,
             depth,
+        }
+    }
+
+    /// Moves the triangles to the vertices `tri` gives now, keeping the tree: each block's
+    /// lanes are rewritten, each leaf slot's box becomes the grown box of its triangles and
+    /// each inner slot's the union of its child's (children come after their parents, so
+    /// one backward pass suffices). The tree's quality degrades as things move.
+    pub fn refit(&mut self, tri: impl Fn(u32) -> [[f32; 3]; 3]) {
+        for b in self.blocks.iter_mut() {
+            let first = tri(b.prim[0]);
+            for k in 0..BLOCK {
+                let t = if b.prim[k] == EMPTY_LANE {
+                    first
+                } else {
+                    tri(b.prim[k])
+                };
+                for (bv, tv) in b.v.iter_mut().zip(t) {
+                    for (ba, ta) in bv.iter_mut().zip(tv) {
+                        ba[k] = ta;
+                    }
+                }
+            }
+        }
+        for i in (0..self.nodes.len()).rev() {
+            for s in 0..4 {
+                let (c, count) = (self.nodes[i].child[s], self.nodes[i].count[s]);
+                if c == EMPTY_SLOT {
+                    continue;
+                }
+                let mut b = Aabb::INVALID;
+                if count == 0 {
+                    let n = &self.nodes[c as usize];
+                    for k in (0..4).filter(|&k| n.child[k] != EMPTY_SLOT) {
+                        b.extend(glam::Vec3A::new(n.lo[0][k], n.lo[1][k], n.lo[2][k]));
+                        b.extend(glam::Vec3A::new(n.hi[0][k], n.hi[1][k], n.hi[2][k]));
+                    }
+                } else {
+                    for blk in &self.blocks[c as usize..(c + count) as usize] {
+                        for k in (0..BLOCK).filter(|&k| blk.prim[k] != EMPTY_LANE) {
+                            for p in blk.triangle(k) {
+                                b.extend(p.into());
+                            }
+                        }
+                    }
+                    b = pad_box(&b);
+                }
+                self.nodes[i].set(s, &b, c, count);
+            }
         }
     }
 
@@ -195,6 +244,12 @@ pub enum Verdict {
 /// run for actual hits only, never for the primitives merely visited.
 pub trait Candidates {
     fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict;
+    /// Whether the first accepted hit ends the traversal (an occlusion test): then the
+    /// children of a node are visited in slot order, unsorted, as no hit needs to be the
+    /// nearest.
+    fn any(&self) -> bool {
+        false
+    }
 }
 
 /// Accepts every hit: a closest-hit query with nothing to filter.

@@ -6,8 +6,8 @@ use obvhs::aabb::Aabb;
 use obvhs::bvh2::builder::build_bvh2;
 use obvhs::BvhBuildParams;
 use rtx_bvh::node::pad_nodes;
-use rtx_bvh::triangle::intersect_f32;
-use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, TriBvh, TriangleHit, Verdict};
+use rtx_bvh::triangle::{intersect_f32, intersect_f64};
+use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, Ray64, TriBvh, TriangleHit, Verdict};
 
 type Tri = [[f32; 3]; 3];
 
@@ -99,6 +99,9 @@ struct Record<F> {
 }
 
 impl<F: Fn(u32) -> bool> Candidates for Record<F> {
+    fn any(&self) -> bool {
+        self.any
+    }
     fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict {
         self.calls
             .push((prim, h.t.to_bits(), h.b1.to_bits(), h.b2.to_bits()));
@@ -156,6 +159,11 @@ fn check(tris: &[Tri], bvh: &TriBvh, ray: &Ray32, keep: impl Fn(u32) -> bool + C
             (g, w) => panic!("{k:?} {ray:?}: got {g:?}, brute force {w:?}"),
         }
         let any = run(bvh, k, ray, keep, true);
+        let any_reference = run(bvh, Kernel::Scalar, ray, keep, true);
+        assert_eq!(
+            any.calls, any_reference.calls,
+            "{k:?} {ray:?}: any hit calls"
+        );
         assert_eq!(any.best.is_some(), want.is_some(), "{k:?} {ray:?}: any hit");
         let all = bvh.traverse(k, ray, &mut AcceptAll);
         assert!(!all, "accepting never stops");
@@ -325,4 +333,109 @@ fn the_depth_bounds_the_stack() {
     let bvh = build(&tris, 4);
     eprintln!("depth {} of {} nodes", bvh.depth, bvh.nodes.len());
     assert!(bvh.depth >= 4 && bvh.depth < 40, "{}", bvh.depth);
+}
+
+/// The f64 closest hit by a linear scan.
+fn brute64(tris: &[Tri], ray: &Ray64) -> Option<(f64, u32)> {
+    let mut best: Option<(f64, u32)> = None;
+    for (p, t) in tris.iter().enumerate() {
+        let tmax = best.map_or(ray.tmax, |b| b.0);
+        let t64 = t.map(|v| v.map(|x| x as f64));
+        if let Some(h) = intersect_f64(ray.org, ray.dir, t64, ray.tmin, tmax) {
+            if best.is_none_or(|b| h.t < b.0) {
+                best = Some((h.t, p as u32));
+            }
+        }
+    }
+    best
+}
+
+struct Closest(Option<(f64, u32)>, bool);
+impl Candidates for Closest {
+    fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict {
+        self.0 = Some((h.t, prim));
+        if self.1 {
+            Verdict::AcceptStop
+        } else {
+            Verdict::Accept
+        }
+    }
+    fn any(&self) -> bool {
+        self.1
+    }
+}
+
+#[test]
+fn f64_rays_match_the_f64_brute_force() {
+    let tris = soup(1200, 21);
+    let bvh = build(&tris, 8);
+    let mut r = Rng(4242);
+    let mut hits = 0;
+    for i in 0..1500 {
+        let org = [0, 1, 2].map(|_| r.range(-9.0, 9.0) as f64 + 1e-9);
+        let to = [0, 1, 2].map(|_| r.range(-4.0, 4.0) as f64);
+        let ray = Ray64 {
+            org,
+            dir: [0, 1, 2].map(|a| to[a] - org[a]),
+            tmin: [0.0, 0.25][i % 2],
+            tmax: [f64::INFINITY, 0.9][i % 3 / 2],
+        };
+        let want = brute64(&tris, &ray);
+        let mut c = Closest(None, false);
+        bvh.traverse_f64(&ray, &mut c);
+        match (c.0, want) {
+            (Some(g), Some(w)) => {
+                assert_eq!(g.0.to_bits(), w.0.to_bits(), "{ray:?}");
+                hits += 1;
+            }
+            (None, None) => {}
+            (g, w) => panic!("{ray:?}: got {g:?}, brute force {w:?}"),
+        }
+        let mut any = Closest(None, true);
+        assert_eq!(bvh.traverse_f64(&ray, &mut any), want.is_some(), "{ray:?}");
+    }
+    assert!(hits > 200 && hits < 1450, "{hits}");
+    let nan = Ray64 {
+        org: [f64::NAN, 0.0, 0.0],
+        dir: [1.0, 0.0, 0.0],
+        tmin: 0.0,
+        tmax: f64::INFINITY,
+    };
+    assert!(!bvh.traverse_f64(&nan, &mut Closest(None, true)));
+}
+
+#[test]
+fn a_refit_moves_the_triangles_and_keeps_every_answer_right() {
+    let mut tris = soup(800, 31);
+    let mut bvh = build(&tris, 4);
+    let nodes = bvh.nodes.len();
+    // Move every triangle: a shear and a shift, so that boxes change shape.
+    for t in tris.iter_mut() {
+        for v in t.iter_mut() {
+            v[0] += 0.3 * v[1] + 2.0;
+            v[2] *= 1.5;
+        }
+    }
+    bvh.refit(|p| tris[p as usize]);
+    bvh.validate(true)
+        .expect("the refitted boxes hold their triangles");
+    assert_eq!(bvh.nodes.len(), nodes, "the tree is kept");
+    let mut r = Rng(77);
+    let mut hits = 0;
+    for _ in 0..800 {
+        let org = [
+            r.range(-12.0, 12.0),
+            r.range(-9.0, 9.0),
+            r.range(-12.0, 12.0),
+        ];
+        let to = [r.range(-2.0, 6.0), r.range(-4.0, 4.0), r.range(-6.0, 6.0)];
+        let ray = Ray32 {
+            org,
+            dir: [0, 1, 2].map(|a| to[a] - org[a]),
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        };
+        hits += check(&tris, &bvh, &ray, |_| true) as usize;
+    }
+    assert!(hits > 100, "{hits}");
 }

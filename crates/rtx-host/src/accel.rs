@@ -1,12 +1,11 @@
 //! Acceleration structures: binary BVHs built with obvhs over primitive boxes, and the
 //! traversal loop every ray query shares.
 
-use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{builder::build_bvh2, Bvh2};
 use obvhs::BvhBuildParams;
-use rtx_bvh::node::{collapse, enter4, pad_box, pad_nodes, Node4, EMPTY_SLOT};
-use rtx_bvh::{Stack, TriBvh};
+use rtx_bvh::node::{collapse, enter4, pad_box, pad_nodes, Node4, Slab, EMPTY_SLOT};
+use rtx_bvh::{Ray64, Stack, TriBvh, EMPTY_LANE};
 use rtx_core::{Flow, Ray, Trap};
 use std::time::{Duration, Instant};
 
@@ -78,9 +77,11 @@ impl BuildStats {
 #[derive(Clone)]
 pub struct Bvh {
     quality: BuildQuality,
-    /// Empty for quality `none`, and when there are no valid boxes.
+    /// Empty for quality `none`, when there are no valid boxes, and once the structure is a
+    /// triangle BVH.
     bvh: Option<Bvh2>,
-    /// The boxes built over (invalid boxes are kept but never entered).
+    /// The boxes built over (invalid boxes are kept but never entered); empty once the
+    /// structure is a triangle BVH, which keeps `valid` and `bounds` instead.
     boxes: Vec<Aabb>,
     /// The BVH2 collapsed to 4-wide nodes, which f32 rays traverse (the BVH2 serves f64
     /// rays and refits).
@@ -88,6 +89,11 @@ pub struct Bvh {
     /// For a structure over triangles only ([`Bvh::set_triangles`]): the same 4-wide nodes
     /// with blocks of four triangles as leaves, which f32 rays traverse instead of `wide`.
     tris: Option<TriBvh>,
+    /// A triangle BVH's primitive count, which of them are valid (one bit each: a refit
+    /// that changes them rebuilds), and the exact box around the valid ones.
+    count: usize,
+    valid: Vec<u64>,
+    exact: Aabb,
     pub stats: BuildStats,
 }
 
@@ -127,6 +133,9 @@ impl Bvh {
             boxes,
             wide,
             tris: None,
+            count: 0,
+            valid: Vec::new(),
+            exact: Aabb::INVALID,
             stats: BuildStats::default(),
         };
         b.stats = b.measure(start.elapsed(), false);
@@ -138,14 +147,16 @@ impl Bvh {
             Some(b) => (b.nodes.len(), b.primitive_indices.len()),
             None => (0, 0),
         };
+        let nodes = nodes + self.tris.as_ref().map_or(0, |t| t.nodes.len());
         BuildStats {
-            primitives: self.boxes.len(),
+            primitives: self.boxes.len().max(self.count),
             nodes,
             bytes: nodes * std::mem::size_of::<obvhs::bvh2::node::Bvh2Node>()
                 + self.wide.len() * std::mem::size_of::<Node4>()
                 + self.tris.as_ref().map_or(0, TriBvh::bytes)
                 + indices * 4
-                + self.boxes.len() * std::mem::size_of::<Aabb>(),
+                + self.boxes.len() * std::mem::size_of::<Aabb>()
+                + self.valid.len() * 8,
             time,
             refit,
         }
@@ -153,8 +164,11 @@ impl Bvh {
 
     /// Refits to new boxes (same count, same order): leaf boxes are recomputed and inner
     /// nodes grown bottom-up. The tree shape is kept, so quality degrades as things move.
+    /// A triangle BVH is rebuilt over the boxes as a box structure (see
+    /// [`Bvh::refit_triangles`]).
     pub fn refit(&mut self, boxes: Vec<Aabb>) -> bool {
-        if boxes.len() != self.boxes.len()
+        if self.tris.is_some()
+            || boxes.len() != self.boxes.len()
             || boxes
                 .iter()
                 .zip(&self.boxes)
@@ -189,16 +203,58 @@ impl Bvh {
     }
 
     /// Makes the structure a triangle BVH: the primitives are triangles whose vertices
-    /// `tri` gives (after every build and refit). f32 rays then traverse blocks of four
-    /// triangles in place of the primitives' boxes. Nothing changes for quality `none`,
-    /// which has no tree.
+    /// `tri` gives. Rays then traverse blocks of four triangles in place of the primitives'
+    /// boxes, and the binary tree and the boxes are dropped. Nothing changes for quality
+    /// `none`, which has no tree.
     pub fn set_triangles(&mut self, tri: impl Fn(u32) -> [[f32; 3]; 3]) {
-        if let Some(b) = &self.bvh {
-            let start = Instant::now();
-            self.tris = Some(TriBvh::from_bvh2(b, tri));
-            self.wide = Vec::new();
-            self.stats = self.measure(self.stats.time + start.elapsed(), self.stats.refit);
+        let Some(b) = self.bvh.take() else {
+            return;
+        };
+        let start = Instant::now();
+        self.exact = self.bounds();
+        self.tris = Some(TriBvh::from_bvh2(&b, tri));
+        self.count = self.boxes.len();
+        self.valid = vec![0; self.count.div_ceil(64)];
+        for (i, bx) in self.boxes.iter().enumerate() {
+            if valid(bx) {
+                self.valid[i / 64] |= 1 << (i % 64);
+            }
         }
+        self.boxes = Vec::new();
+        self.wide = Vec::new();
+        self.stats = self.measure(self.stats.time + start.elapsed(), self.stats.refit);
+    }
+
+    /// [`Bvh::refit`] for a triangle BVH: the triangles move to the vertices `tri` gives
+    /// (their boxes are `boxes`) and the tree is kept; a primitive that appeared or became
+    /// invalid, or spatial splits, rebuild it.
+    pub fn refit_triangles(
+        &mut self,
+        boxes: Vec<Aabb>,
+        tri: impl Fn(u32) -> [[f32; 3]; 3],
+    ) -> bool {
+        let same = self.tris.is_some()
+            && self.quality != BuildQuality::SahSplits
+            && boxes.len() == self.count
+            && boxes
+                .iter()
+                .enumerate()
+                .all(|(i, b)| valid(b) == (self.valid[i / 64] >> (i % 64) & 1 == 1));
+        if !same {
+            *self = Bvh::build(self.quality, boxes);
+            self.set_triangles(tri);
+            return false;
+        }
+        let start = Instant::now();
+        if let Some(t) = &mut self.tris {
+            t.refit(tri);
+        }
+        self.exact = boxes
+            .iter()
+            .filter(|b| valid(b))
+            .fold(Aabb::INVALID, |a, b| a.union(b));
+        self.stats = self.measure(start.elapsed(), true);
+        true
     }
 
     /// The triangle BVH, if [`Bvh::set_triangles`] made one.
@@ -209,6 +265,9 @@ impl Bvh {
     /// The box around every valid primitive box (invalid when there is none): exact, not
     /// grown as the nodes are (a parent structure grows its own nodes).
     pub fn bounds(&self) -> Aabb {
+        if self.tris.is_some() {
+            return self.exact;
+        }
         self.boxes
             .iter()
             .filter(|b| valid(b))
@@ -229,14 +288,39 @@ impl Bvh {
         if !ray.can_hit() {
             return Ok(Flow::Continue);
         }
+        if let Some(t) = &self.tris {
+            // A triangle BVH's primitives are those of the leaves it enters, culled in f64.
+            let r = Ray64 {
+                org: ray.origin,
+                dir: ray.direction,
+                tmin: ray.tmin,
+                tmax: ray.tmax,
+            };
+            let mut out = Ok(Flow::Continue);
+            let mut t_end = tmax(cx);
+            t.visit_f64(&r, &mut t_end, |b, t_end| {
+                for &p in b.prim.iter().filter(|&&p| p != EMPTY_LANE) {
+                    match leaf(cx, p) {
+                        Ok(Flow::Continue) => {}
+                        r => {
+                            out = r;
+                            return true;
+                        }
+                    }
+                }
+                *t_end = tmax(cx);
+                false
+            });
+            return out;
+        }
         if ray.precision == rtx_ir::ScalarType::F32 && !self.wide.is_empty() {
             return self.traverse_wide(ray, cx, tmax, &mut leaf);
         }
-        let slab = Slab::new(ray);
+        let slab = Slab::new(ray.origin, ray.direction);
         let Some(bvh) = &self.bvh else {
             for (i, b) in self.boxes.iter().enumerate() {
                 if valid(b)
-                    && slab.enter(&pad_box(b), ray.tmin, tmax(cx)).is_some()
+                    && slab.enter_box(&pad_box(b), ray.tmin, tmax(cx)).is_some()
                     && leaf(cx, i as u32)? == Flow::Terminate
                 {
                     return Ok(Flow::Terminate);
@@ -246,7 +330,10 @@ impl Bvh {
         };
         let nodes = &bvh.nodes;
         let mut stack = Stack::new();
-        if slab.enter(nodes[0].aabb(), ray.tmin, tmax(cx)).is_some() {
+        if slab
+            .enter_box(nodes[0].aabb(), ray.tmin, tmax(cx))
+            .is_some()
+        {
             stack.push(0);
         }
         while let Some(n) = stack.pop() {
@@ -261,8 +348,8 @@ impl Bvh {
             }
             let t = tmax(cx);
             let (l, r) = (node.first_index, node.first_index + 1);
-            let tl = slab.enter(nodes[l as usize].aabb(), ray.tmin, t);
-            let tr = slab.enter(nodes[r as usize].aabb(), ray.tmin, t);
+            let tl = slab.enter_box(nodes[l as usize].aabb(), ray.tmin, t);
+            let tr = slab.enter_box(nodes[r as usize].aabb(), ray.tmin, t);
             match (tl, tr) {
                 (Some(a), Some(b)) => {
                     // Push the far child first so the near one is popped next.
@@ -313,48 +400,6 @@ fn split_build(boxes: &[Aabb], params: BvhBuildParams) -> Bvh2 {
     }
     bvh.uses_spatial_splits = true;
     bvh
-}
-
-/// The slab test in f64 against f32 boxes (grown by `pad_box`).
-struct Slab {
-    org: [f64; 3],
-    inv: [f64; 3],
-}
-
-impl Slab {
-    fn new(r: &Ray) -> Slab {
-        Slab {
-            org: r.origin,
-            inv: r.direction.map(|d| 1.0 / d),
-        }
-    }
-    fn enter(&self, b: &Aabb, tmin: f64, tmax: f64) -> Option<f64> {
-        let (lo, hi): (Vec3A, Vec3A) = (b.min, b.max);
-        let mut t0 = tmin;
-        let mut t1 = tmax;
-        for a in 0..3 {
-            // The box is already grown (see `pad_box`).
-            let (l, h) = (lo[a] as f64, hi[a] as f64);
-            let ta = (l - self.org[a]) * self.inv[a];
-            let tb = (h - self.org[a]) * self.inv[a];
-            if ta.is_nan() || tb.is_nan() {
-                // 0 * inf: the ray runs parallel to the slab from an origin on its face, or
-                // along an infinite direction from an infinite origin; inside it only if the
-                // origin is.
-                if self.org[a] < l || self.org[a] > h {
-                    return None;
-                }
-                continue;
-            }
-            // Neither is NaN here: the near side is the smaller.
-            t0 = t0.max(ta.min(tb));
-            t1 = t1.min(ta.max(tb));
-            if t0 > t1 {
-                return None;
-            }
-        }
-        Some(t0)
-    }
 }
 
 impl Bvh {

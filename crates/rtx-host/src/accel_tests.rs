@@ -3,6 +3,7 @@
 //! the traversal tests pass whatever they say).
 
 use super::*;
+use glam::Vec3A;
 use rtx_bvh::node::Node4;
 
 fn bx(lo: [f32; 3], hi: [f32; 3]) -> Aabb {

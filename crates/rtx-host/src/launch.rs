@@ -187,20 +187,29 @@ impl Context {
                     job.result = Some(geometry_group_boxes(ctx, exec, plan, job.node).map(
                         |(prims, boxes)| {
                             let quality = ctx.accels[job.accel.index()].quality;
-                            let mut bvh = match (job.refit, job.old.take()) {
-                                (true, Some(mut old)) => {
+                            let meshes = triangle_meshes(ctx, job.node);
+                            let tri = |p: u32| {
+                                let (slot, prim) = prims[p as usize];
+                                let m = meshes.as_ref().expect("a triangle group")[slot as usize];
+                                m.indices[prim as usize].map(|i| m.vertices[i as usize])
+                            };
+                            let bvh = match (job.refit, job.old.take(), meshes.is_some()) {
+                                (true, Some(mut old), true) => {
+                                    old.refit_triangles(boxes, tri);
+                                    old
+                                }
+                                (true, Some(mut old), false) => {
                                     old.refit(boxes);
                                     old
                                 }
-                                _ => Bvh::build(quality, boxes),
+                                (_, _, triangles) => {
+                                    let mut b = Bvh::build(quality, boxes);
+                                    if triangles {
+                                        b.set_triangles(tri);
+                                    }
+                                    b
+                                }
                             };
-                            if let Some(meshes) = triangle_meshes(ctx, job.node) {
-                                bvh.set_triangles(|p| {
-                                    let (slot, prim) = prims[p as usize];
-                                    let m = meshes[slot as usize];
-                                    m.indices[prim as usize].map(|i| m.vertices[i as usize])
-                                });
-                            }
                             (prims, bvh)
                         },
                     ));

@@ -6,7 +6,7 @@
 
 use crate::context::*;
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay, TriangleHit};
-use rtx_bvh::{Candidates, Kernel, Ray32, Verdict};
+use rtx_bvh::{Candidates, Kernel, Ray32, Ray64, TriBvh, Verdict};
 use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
@@ -430,14 +430,12 @@ fn walk(
                 ray_type: world_ray.ray_type,
                 xf,
             };
-            if let (Some(tris), ScalarType::F32) = (bvh.triangles(), oray.precision) {
+            if let Some(tris) = bvh.triangles() {
                 // Triangles only: the kernel tests blocks of them, and the lookups run
                 // for its hits alone.
-                let ray = Ray32 {
-                    org: oray.origin.map(|x| x as f32),
-                    dir: oray.direction.map(|x| x as f32),
-                    tmin: oray.tmin as f32,
-                    tmax: v.tmax() as f32,
+                let ray = Ray {
+                    tmax: v.tmax(),
+                    ..oray
                 };
                 if let Some(q) = v.plain_query() {
                     let mut c = PlainCandidates {
@@ -445,7 +443,7 @@ fn walk(
                         q,
                         stopped: false,
                     };
-                    tris.traverse(host.kernel, &ray, &mut c);
+                    traverse_triangles(tris, host.kernel, &ray, &mut c);
                     return Ok(if c.stopped {
                         Flow::Terminate
                     } else {
@@ -457,7 +455,7 @@ fn walk(
                     v,
                     result: Ok(Flow::Continue),
                 };
-                tris.traverse(host.kernel, &ray, &mut c);
+                traverse_triangles(tris, host.kernel, &ray, &mut c);
                 return c.result;
             }
             // The triangle test's shear depends on the ray alone: once per group.
@@ -521,6 +519,32 @@ fn walk(
                 ))),
             })
         }
+    }
+}
+
+/// Runs the kernel of `ray`'s precision over a triangle BVH (the ray's `tmax` is the end of
+/// its interval so far).
+fn traverse_triangles(tris: &TriBvh, kernel: Kernel, ray: &Ray, c: &mut impl Candidates) -> bool {
+    match ray.precision {
+        ScalarType::F64 => tris.traverse_f64(
+            &Ray64 {
+                org: ray.origin,
+                dir: ray.direction,
+                tmin: ray.tmin,
+                tmax: ray.tmax,
+            },
+            c,
+        ),
+        _ => tris.traverse(
+            kernel,
+            &Ray32 {
+                org: ray.origin.map(|x| x as f32),
+                dir: ray.direction.map(|x| x as f32),
+                tmin: ray.tmin as f32,
+                tmax: ray.tmax as f32,
+            },
+            c,
+        ),
     }
 }
 
@@ -652,6 +676,9 @@ struct PlainCandidates<'c, 'g, 'a> {
 }
 
 impl Candidates for PlainCandidates<'_, '_, '_> {
+    fn any(&self) -> bool {
+        self.q.any
+    }
     #[inline]
     fn hit(&mut self, p: u32, h: &TriangleHit) -> Verdict {
         let (slot, prim) = self.g.prims[p as usize];
