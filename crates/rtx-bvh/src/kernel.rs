@@ -3,16 +3,16 @@
 //! the near and far planes chosen once per ray by the signs of its direction.
 //!
 //! One loop, [`traverse_in`], is generic over the instruction set of its two tests (the
-//! four-box slab test and the four-triangle watertight test). Each [`Kernel`] instantiates
+//! eight-box slab test and the four-triangle watertight test). Each [`Kernel`] instantiates
 //! it, the SIMD ones inside a function compiled for their target features, so the whole
 //! loop is compiled for them. Every kernel gives the same answers bit for bit: the
 //! portable one runs the scalar triangle test lane by lane and is the oracle of the
 //! others; the SIMD ones hand a lane to it whenever the f32 test would need its f64
 //! corrections.
 
-use crate::node::{enter4_portable, Node4, EMPTY_SLOT};
+use crate::node::{enter_portable, Node8, EMPTY_SLOT};
 use crate::triangle::{intersect_sheared, ShearedRay, TriangleHit};
-use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE};
+use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
@@ -21,12 +21,12 @@ use std::sync::OnceLock;
 pub enum Kernel {
     /// Plain Rust, one triangle at a time: the reference, and the path on other CPUs.
     Scalar,
-    /// SSE4.1: four boxes and four triangles per instruction.
+    /// SSE4.1: four boxes (half a node) and four triangles per instruction.
     Sse41,
-    /// The same four-wide tests compiled with AVX2 and FMA (VEX encoding, BMI).
+    /// AVX2: a node's eight boxes per instruction, four triangles (VEX encoding, BMI).
     Avx2,
-    /// The same compiled with AVX-512VL (EVEX encoding and mask registers, 256 bits at
-    /// most, which keeps this CPU family at its full clock).
+    /// The AVX2 kernel compiled with AVX-512VL (EVEX encoding, 32 vector registers and
+    /// mask registers, 256 bits at most, which keeps this CPU family at its full clock).
     Avx512,
 }
 
@@ -171,8 +171,8 @@ pub(crate) struct Setup {
     pub org: [f32; 3],
     pub inv: [f32; 3],
     pub neg: [bool; 3],
-    /// Per axis, the plane (an index into a node's six arrays of four: lo x, y, z, then
-    /// hi x, y, z) where the ray enters the slab, and where it leaves.
+    /// Per axis, the plane (an index into a node's six arrays: lo x, y, z, then hi x, y,
+    /// z) where the ray enters the slab, and where it leaves.
     pub near: [usize; 3],
     pub far: [usize; 3],
     pub tmin: f32,
@@ -215,7 +215,7 @@ pub(crate) struct BlockHits {
 
 /// The two tests of the loop, in one instruction set.
 pub(crate) trait Isa {
-    fn enter(n: &Node4, s: &Setup, tmax: f32) -> ([f32; 4], u32);
+    fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32);
     fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits;
 }
 
@@ -224,8 +224,8 @@ struct Portable;
 
 impl Isa for Portable {
     #[inline(always)]
-    fn enter(n: &Node4, s: &Setup, tmax: f32) -> ([f32; 4], u32) {
-        enter4_portable(n, &s.org, &s.inv, &s.neg, s.tmin, tmax)
+    fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32) {
+        enter_portable(n, &s.org, &s.inv, &s.neg, s.tmin, tmax)
     }
     #[inline(always)]
     fn block(b: &TriBlock4, _: &Setup, _: f32) -> BlockHits {
@@ -249,13 +249,13 @@ impl Isa for Portable {
 /// at which the ray enters its box.
 type Entry = (u32, u32, f32);
 
-/// The traversal loop (see the module comment). Each level of the tree leaves at most three
-/// entries on the stack, so the depth bounds it: on the machine stack unless the tree is
+/// The traversal loop (see the module comment). Each level of the tree leaves at most
+/// `WIDTH - 1` entries on the stack, so the depth bounds it: on the machine stack unless the tree is
 /// very deep.
 #[inline(always)]
 pub(crate) fn traverse_in<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
     const FIXED: usize = 192;
-    let need = 3 * bvh.depth as usize + 1;
+    let need = (WIDTH - 1) * bvh.depth as usize + 1;
     if need <= FIXED {
         let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
         walk::<I, C>(bvh, s, c, &mut fixed)
@@ -271,7 +271,7 @@ fn deep<I: Isa, C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C, need: usize) 
     walk::<I, C>(bvh, s, c, &mut heap)
 }
 
-/// The loop of [`traverse_in`] over a stack of at least `3 * depth + 1` entries. The node or
+/// The loop of [`traverse_in`] over a stack of at least `(WIDTH - 1) * depth + 1` entries. The node or
 /// leaf in hand stays in registers; only the farther children go on the stack.
 #[inline(always)]
 fn walk<I: Isa, C: Candidates>(
@@ -317,7 +317,7 @@ fn walk<I: Isa, C: Candidates>(
             } else {
                 // Sort the entered children near to far; take the nearest, push the rest
                 // far first so that the next nearest is popped next.
-                let mut order = [(0f32, 0usize); 4];
+                let mut order = [(0f32, 0usize); WIDTH];
                 let mut m = 0;
                 while mask != 0 {
                     let k = mask.trailing_zeros() as usize;

@@ -4,7 +4,7 @@
 
 use crate::node::{Slab, EMPTY_SLOT};
 use crate::triangle::intersect_f64;
-use crate::tris::{Candidates, TriBlock4, TriBvh, Verdict, EMPTY_LANE};
+use crate::tris::{Candidates, TriBlock4, TriBvh, Verdict, EMPTY_LANE, WIDTH};
 
 /// An f64 ray: origin, direction and the interval [tmin, tmax].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -50,9 +50,9 @@ impl TriBvh {
             let n = &self.nodes[child as usize];
             // Far first on the stack, so the nearest is popped next (ties: the later slot
             // first, as in the f32 kernels).
-            let mut order = [(0f64, 0usize); 4];
+            let mut order = [(0f64, 0usize); WIDTH];
             let mut m = 0;
-            for k in 0..4 {
+            for k in 0..WIDTH {
                 if n.child[k] == EMPTY_SLOT {
                     continue;
                 }

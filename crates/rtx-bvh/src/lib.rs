@@ -18,7 +18,7 @@ pub mod tris;
 
 pub use kernel::{Kernel, KERNEL_VAR};
 pub use kernel64::Ray64;
-pub use node::{collapse, Node4, EMPTY_SLOT, GAMMA3};
+pub use node::{collapse, Node, Node4, Node8, EMPTY_SLOT, GAMMA3};
 pub use stack::Stack;
 pub use triangle::TriangleHit;
 pub use tris::{AcceptAll, Candidates, Ray32, TriBlock4, TriBvh, Verdict, EMPTY_LANE};

@@ -1,32 +1,38 @@
-//! The 4-wide node of every f32 traversal: child boxes in SoA form, the conservative slab
-//! test over them, and the collapse of obvhs's binary BVH into these nodes.
+//! The wide nodes of every traversal (4 children for box structures, 8 for triangle BVHs):
+//! child boxes in SoA form, the conservative slab tests over them, and the collapse of
+//! obvhs's binary BVH into these nodes.
 
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 
-/// A node of the 4-wide BVH that f32 rays traverse: its children's boxes in SoA form (one
-/// array of four per axis and side, so one pass tests all four), and for each child either
-/// a node index (`count` 0) or a leaf's range in the primitive index list. Empty slots have
-/// inverted infinite boxes, which no finite ray enters, and the child `EMPTY_SLOT`, which
-/// traversal never follows whatever the slab test says (a NaN or infinite ray).
+/// A node of a `W`-wide BVH: its children's boxes in SoA form (one array of `W` per axis
+/// and side, so one pass tests them all), and for each child either a node index (`count`
+/// 0) or a leaf's range. Empty slots have inverted infinite boxes, which no finite ray
+/// enters, and the child `EMPTY_SLOT`, which traversal never follows whatever the slab test
+/// says (a NaN or infinite ray).
 #[derive(Clone, Copy, Debug)]
-#[repr(C, align(16))]
-pub struct Node4 {
-    pub lo: [[f32; 4]; 3],
-    pub hi: [[f32; 4]; 3],
-    pub child: [u32; 4],
-    pub count: [u32; 4],
+#[repr(C, align(32))]
+pub struct Node<const W: usize> {
+    pub lo: [[f32; W]; 3],
+    pub hi: [[f32; W]; 3],
+    pub child: [u32; W],
+    pub count: [u32; W],
 }
 
-/// The child of an empty slot of a [`Node4`].
+/// The node of box structures (SSE-wide).
+pub type Node4 = Node<4>;
+/// The node of triangle BVHs (AVX-wide).
+pub type Node8 = Node<8>;
+
+/// The child of an empty slot of a [`Node`].
 pub const EMPTY_SLOT: u32 = u32::MAX;
 
-impl Node4 {
-    pub const EMPTY: Node4 = Node4 {
-        lo: [[f32::INFINITY; 4]; 3],
-        hi: [[f32::NEG_INFINITY; 4]; 3],
-        child: [EMPTY_SLOT; 4],
-        count: [0; 4],
+impl<const W: usize> Node<W> {
+    pub const EMPTY: Node<W> = Node {
+        lo: [[f32::INFINITY; W]; 3],
+        hi: [[f32::NEG_INFINITY; W]; 3],
+        child: [EMPTY_SLOT; W],
+        count: [0; W],
     };
     pub fn set(&mut self, slot: usize, b: &Aabb, child: u32, count: u32) {
         for a in 0..3 {
@@ -38,31 +44,31 @@ impl Node4 {
     }
 }
 
-/// Collapses a BVH2 (node boxes already grown) into 4-wide nodes: each node takes its two
+/// Collapses a BVH2 (node boxes already grown) into `W`-wide nodes: each node takes its two
 /// children and then repeatedly opens the inner child with the largest surface until it has
-/// four. Node 0 is the root.
-pub fn collapse(b: &Bvh2) -> Vec<Node4> {
+/// `W`. Node 0 is the root; children come after their parents.
+pub fn collapse<const W: usize>(b: &Bvh2) -> Vec<Node<W>> {
     let mut out = Vec::with_capacity(b.nodes.len() / 2 + 1);
     if b.nodes.is_empty() {
         return out;
     }
     let root = &b.nodes[0];
     if root.is_leaf() {
-        let mut n = Node4::EMPTY;
+        let mut n = Node::EMPTY;
         n.set(0, root.aabb(), root.first_index, root.prim_count);
         out.push(n);
         return out;
     }
-    make_node4(b, 0, &mut out);
+    make_node(b, 0, &mut out);
     out
 }
 
-fn make_node4(b: &Bvh2, n: usize, out: &mut Vec<Node4>) -> u32 {
+fn make_node<const W: usize>(b: &Bvh2, n: usize, out: &mut Vec<Node<W>>) -> u32 {
     let at = out.len();
-    out.push(Node4::EMPTY);
+    out.push(Node::EMPTY);
     let first = b.nodes[n].first_index as usize;
     let mut kids = vec![first, first + 1];
-    while kids.len() < 4 {
+    while kids.len() < W {
         let open = kids
             .iter()
             .enumerate()
@@ -86,7 +92,7 @@ fn make_node4(b: &Bvh2, n: usize, out: &mut Vec<Node4>) -> u32 {
         let (child, count) = if node.is_leaf() {
             (node.first_index, node.prim_count)
         } else {
-            (make_node4(b, k, out), 0)
+            (make_node(b, k, out), 0)
         };
         out[at].set(slot, node.aabb(), child, count);
     }
@@ -158,15 +164,28 @@ pub fn enter4_portable(
     tmin: f32,
     tmax: f32,
 ) -> ([f32; 4], u32) {
-    let mut entry = [tmin; 4];
-    let mut exit = [tmax; 4];
+    enter_portable(n, org, inv, neg, tmin, tmax)
+}
+
+/// The slab test of any width without intrinsics (see [`enter4`]).
+#[inline(always)]
+pub fn enter_portable<const W: usize>(
+    n: &Node<W>,
+    org: &[f32; 3],
+    inv: &[f32; 3],
+    neg: &[bool; 3],
+    tmin: f32,
+    tmax: f32,
+) -> ([f32; W], u32) {
+    let mut entry = [tmin; W];
+    let mut exit = [tmax; W];
     for a in 0..3 {
         let (near, far) = if neg[a] {
             (&n.hi[a], &n.lo[a])
         } else {
             (&n.lo[a], &n.hi[a])
         };
-        for k in 0..4 {
+        for k in 0..W {
             let t0 = (near[k] - org[a]) * inv[a];
             let t1 = (far[k] - org[a]) * inv[a];
             entry[k] = t0.max(entry[k]);
@@ -174,7 +193,7 @@ pub fn enter4_portable(
         }
     }
     let mut mask = 0;
-    for k in 0..4 {
+    for k in 0..W {
         if entry[k] <= exit[k] * (1.0 + 2.0 * GAMMA3) {
             mask |= 1 << k;
         }
@@ -250,7 +269,13 @@ impl Slab {
     }
 
     /// [`Slab::enter`] for slot `k` of a node.
-    pub fn enter_slot(&self, n: &Node4, k: usize, tmin: f64, tmax: f64) -> Option<f64> {
+    pub fn enter_slot<const W: usize>(
+        &self,
+        n: &Node<W>,
+        k: usize,
+        tmin: f64,
+        tmax: f64,
+    ) -> Option<f64> {
         let lo = [n.lo[0][k], n.lo[1][k], n.lo[2][k]];
         let hi = [n.hi[0][k], n.hi[1][k], n.hi[2][k]];
         self.enter(lo, hi, tmin, tmax)

@@ -1,18 +1,22 @@
-//! The triangle BVH: [`Node4`]s whose leaves are blocks of four triangles with their
-//! vertices in SoA form, so that one pass of the watertight test decides four triangles.
+//! The triangle BVH: [`Node8`]s (eight children, one AVX register per plane) whose leaves
+//! are blocks of four triangles with their vertices in SoA form, so that one pass of the
+//! watertight test decides four triangles.
 //!
 //! A leaf slot of a node holds (first block, block count) where an inner slot holds (node,
 //! 0). Blocks keep the order of the binary BVH's leaves, so a ray meets the triangles of a
 //! leaf in the same order whatever kernel runs; lanes past the end of a leaf are empty
 //! (primitive [`EMPTY_LANE`]) and never hit.
 
-use crate::node::{collapse, pad_box, Node4, EMPTY_SLOT};
+use crate::node::{collapse, pad_box, Node8, EMPTY_SLOT};
 use crate::triangle::TriangleHit;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 
 /// Triangles per leaf block.
 pub const BLOCK: usize = 4;
+
+/// Children per node.
+pub const WIDTH: usize = 8;
 
 /// The primitive of an empty lane of a [`TriBlock4`].
 pub const EMPTY_LANE: u32 = u32::MAX;
@@ -26,7 +30,7 @@ pub struct TriBlock4 {
 }
 
 const _: () = assert!(std::mem::size_of::<TriBlock4>() == 160);
-const _: () = assert!(std::mem::size_of::<Node4>() == 128);
+const _: () = assert!(std::mem::size_of::<Node8>() == 256);
 
 impl TriBlock4 {
     /// The triangle of lane `k` (empty lanes repeat the block's first triangle).
@@ -38,10 +42,10 @@ impl TriBlock4 {
 /// A BVH over triangles for f32 rays.
 #[derive(Clone, Debug, Default)]
 pub struct TriBvh {
-    pub nodes: Vec<Node4>,
+    pub nodes: Vec<Node8>,
     pub blocks: Vec<TriBlock4>,
     /// Inner nodes on the longest path from the root: a traversal's stack never holds
-    /// more than three entries per level.
+    /// more than `WIDTH - 1` entries per level.
     pub depth: u32,
 }
 
@@ -49,7 +53,7 @@ impl TriBvh {
     /// The triangle BVH of a binary BVH whose node boxes are grown (`node::pad_nodes`) and
     /// whose leaves index primitives that `tri` gives the vertices of.
     pub fn from_bvh2(b: &Bvh2, tri: impl Fn(u32) -> [[f32; 3]; 3]) -> TriBvh {
-        let t = TriBvh::from_nodes(collapse(b), &b.primitive_indices, tri);
+        let t = TriBvh::from_nodes(collapse::<WIDTH>(b), &b.primitive_indices, tri);
         debug_assert_eq!(t.validate(!b.uses_spatial_splits), Ok(()));
         t
     }
@@ -57,13 +61,13 @@ impl TriBvh {
     /// Turns collapsed nodes whose leaf slots are ranges of `order` (primitive ids in leaf
     /// order) into a triangle BVH, reading each primitive's vertices from `tri`.
     pub fn from_nodes(
-        mut nodes: Vec<Node4>,
+        mut nodes: Vec<Node8>,
         order: &[u32],
         tri: impl Fn(u32) -> [[f32; 3]; 3],
     ) -> TriBvh {
         let mut blocks = Vec::with_capacity(order.len() / 2 + 1);
         for n in nodes.iter_mut() {
-            for slot in 0..4 {
+            for slot in 0..WIDTH {
                 let (child, count) = (n.child[slot], n.count[slot]);
                 if child == EMPTY_SLOT || count == 0 {
                     continue;
@@ -122,7 +126,7 @@ impl TriBvh {
             }
         }
         for i in (0..self.nodes.len()).rev() {
-            for s in 0..4 {
+            for s in 0..WIDTH {
                 let (c, count) = (self.nodes[i].child[s], self.nodes[i].count[s]);
                 if c == EMPTY_SLOT {
                     continue;
@@ -130,7 +134,7 @@ impl TriBvh {
                 let mut b = Aabb::INVALID;
                 if count == 0 {
                     let n = &self.nodes[c as usize];
-                    for k in (0..4).filter(|&k| n.child[k] != EMPTY_SLOT) {
+                    for k in (0..WIDTH).filter(|&k| n.child[k] != EMPTY_SLOT) {
                         b.extend(glam::Vec3A::new(n.lo[0][k], n.lo[1][k], n.lo[2][k]));
                         b.extend(glam::Vec3A::new(n.hi[0][k], n.hi[1][k], n.hi[2][k]));
                     }
@@ -150,7 +154,7 @@ impl TriBvh {
     }
 
     pub fn bytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Node4>()
+        self.nodes.len() * std::mem::size_of::<Node8>()
             + self.blocks.len() * std::mem::size_of::<TriBlock4>()
     }
 
@@ -162,7 +166,7 @@ impl TriBvh {
     pub fn validate(&self, contained: bool) -> Result<(), String> {
         let mut seen = vec![false; self.blocks.len()];
         for (i, n) in self.nodes.iter().enumerate() {
-            for s in 0..4 {
+            for s in 0..WIDTH {
                 let (c, count) = (n.child[s], n.count[s]);
                 if c == EMPTY_SLOT {
                     continue;
@@ -210,13 +214,13 @@ impl TriBvh {
 }
 
 /// The inner nodes on the longest path from the root (nodes come parent before child).
-fn depth(nodes: &[Node4]) -> u32 {
+fn depth(nodes: &[Node8]) -> u32 {
     let mut d = vec![0u32; nodes.len()];
     let mut deepest = 0;
     for i in 0..nodes.len() {
         let level = d[i].max(1);
         deepest = deepest.max(level);
-        for s in 0..4 {
+        for s in 0..WIDTH {
             let (c, count) = (nodes[i].child[s], nodes[i].count[s]);
             if c != EMPTY_SLOT && count == 0 && (c as usize) < nodes.len() {
                 d[c as usize] = d[c as usize].max(level + 1);

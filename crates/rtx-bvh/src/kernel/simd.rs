@@ -8,37 +8,40 @@
 //! corrections and are handed to it.
 
 use super::{traverse_in, BlockHits, Isa, Setup};
-use crate::node::{Node4, GAMMA3};
-use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE};
+use crate::node::{Node8, GAMMA3};
+use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
 pub(super) struct Sse;
 
 impl Isa for Sse {
-    /// `node::enter4` with the planes chosen once per ray: the same operations, without a
-    /// branch per axis.
+    /// `node::enter_portable` in two halves of four, with the planes chosen once per ray:
+    /// the same operations, without a branch per axis.
     #[inline(always)]
-    fn enter(n: &Node4, s: &Setup, tmax: f32) -> ([f32; 4], u32) {
-        let planes = n as *const Node4 as *const f32;
-        // SAFETY: a Node4 starts with six 16-byte-aligned arrays of four f32 (lo x, y, z,
-        // hi x, y, z), and `near`/`far` index them (0..6).
-        unsafe {
-            let mut entry = _mm_set1_ps(s.tmin);
-            let mut exit = _mm_set1_ps(tmax);
-            for a in 0..3 {
-                let o = _mm_set1_ps(s.org[a]);
-                let iv = _mm_set1_ps(s.inv[a]);
-                let near = _mm_load_ps(planes.add(4 * s.near[a]));
-                let far = _mm_load_ps(planes.add(4 * s.far[a]));
-                entry = _mm_max_ps(_mm_mul_ps(_mm_sub_ps(near, o), iv), entry);
-                exit = _mm_min_ps(_mm_mul_ps(_mm_sub_ps(far, o), iv), exit);
+    fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32) {
+        let planes = n as *const Node8 as *const f32;
+        let mut e = [0f32; WIDTH];
+        let mut mask = 0;
+        for half in 0..2 {
+            // SAFETY: a Node8 starts with six 32-byte-aligned arrays of eight f32 (lo x, y,
+            // z, hi x, y, z), `near`/`far` index them (0..6), and each half is aligned.
+            unsafe {
+                let mut entry = _mm_set1_ps(s.tmin);
+                let mut exit = _mm_set1_ps(tmax);
+                for a in 0..3 {
+                    let o = _mm_set1_ps(s.org[a]);
+                    let iv = _mm_set1_ps(s.inv[a]);
+                    let near = _mm_load_ps(planes.add(WIDTH * s.near[a] + 4 * half));
+                    let far = _mm_load_ps(planes.add(WIDTH * s.far[a] + 4 * half));
+                    entry = _mm_max_ps(_mm_mul_ps(_mm_sub_ps(near, o), iv), entry);
+                    exit = _mm_min_ps(_mm_mul_ps(_mm_sub_ps(far, o), iv), exit);
+                }
+                let grown = _mm_mul_ps(exit, _mm_set1_ps(1.0 + 2.0 * GAMMA3));
+                mask |= (_mm_movemask_ps(_mm_cmple_ps(entry, grown)) as u32) << (4 * half);
+                _mm_storeu_ps(e.as_mut_ptr().add(4 * half), entry);
             }
-            let grown = _mm_mul_ps(exit, _mm_set1_ps(1.0 + 2.0 * GAMMA3));
-            let mask = _mm_movemask_ps(_mm_cmple_ps(entry, grown)) as u32;
-            let mut e = [0f32; 4];
-            _mm_storeu_ps(e.as_mut_ptr(), entry);
-            (e, mask)
         }
+        (e, mask)
     }
 
     #[inline(always)]
@@ -123,6 +126,42 @@ impl Isa for Sse {
     }
 }
 
+/// The AVX tests: a node's eight boxes at once; the triangles as in [`Sse`].
+pub(super) struct Avx;
+
+impl Isa for Avx {
+    /// [`Sse::enter`] in one pass of eight. Only inlined into the AVX2 kernels, whose
+    /// target features let the 256-bit intrinsics inline.
+    #[inline(always)]
+    fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32) {
+        let planes = n as *const Node8 as *const f32;
+        // SAFETY: as in `Sse::enter`; this runs only in the AVX2 kernels (see
+        // `Kernel::is_available`).
+        unsafe {
+            let mut entry = _mm256_set1_ps(s.tmin);
+            let mut exit = _mm256_set1_ps(tmax);
+            for a in 0..3 {
+                let o = _mm256_set1_ps(s.org[a]);
+                let iv = _mm256_set1_ps(s.inv[a]);
+                let near = _mm256_load_ps(planes.add(WIDTH * s.near[a]));
+                let far = _mm256_load_ps(planes.add(WIDTH * s.far[a]));
+                entry = _mm256_max_ps(_mm256_mul_ps(_mm256_sub_ps(near, o), iv), entry);
+                exit = _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(far, o), iv), exit);
+            }
+            let grown = _mm256_mul_ps(exit, _mm256_set1_ps(1.0 + 2.0 * GAMMA3));
+            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(entry, grown)) as u32;
+            let mut e = [0f32; WIDTH];
+            _mm256_storeu_ps(e.as_mut_ptr(), entry);
+            (e, mask)
+        }
+    }
+
+    #[inline(always)]
+    fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        Sse::block(b, s, tmax)
+    }
+}
+
 #[target_feature(enable = "sse4.1")]
 pub(super) unsafe fn traverse_sse41<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
     traverse_in::<Sse, C>(bvh, s, c)
@@ -130,10 +169,10 @@ pub(super) unsafe fn traverse_sse41<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(super) unsafe fn traverse_avx2<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
-    traverse_in::<Sse, C>(bvh, s, c)
+    traverse_in::<Avx, C>(bvh, s, c)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
-    traverse_in::<Sse, C>(bvh, s, c)
+    traverse_in::<Avx, C>(bvh, s, c)
 }
