@@ -53,18 +53,26 @@ pub(crate) fn each_lane(
     mut f: impl FnMut(usize, usize),
 ) -> u32 {
     let mut fault = 0;
+    let (size, dims, elem) = (b.size(), b.dimensions(), b.element_size());
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
         }
-        let i = index_of(idx, lane, b.dimensions());
-        match b.offset(i) {
-            Some(o) => f(lane, o * b.element_size()),
+        // SAFETY: the JIT wrote `dims` slabs of LANES u32 at `idx`.
+        let x = unsafe { *idx.add(lane) };
+        let offset = if dims == 1 {
+            // The common case, without the general index's loop (unused dimensions are 1).
+            (x < size[0]).then_some(x as usize)
+        } else {
+            b.offset(index_of(idx, lane, dims))
+        };
+        match offset {
+            Some(o) => f(lane, o * elem),
             None => {
                 fault |= bit(lane);
                 hc.faults[lane] = Some((
                     rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE,
-                    i,
+                    index_of(idx, lane, dims),
                 ));
             }
         }
@@ -186,9 +194,9 @@ pub(crate) extern "C" fn host_ld_buf(
     }
     let comps = b.element_size() / 4;
     each_lane(hc, b, mask, idx, |lane, at| {
-        for c in 0..comps {
-            let a = at + 4 * c;
-            let w = u32::from_le_bytes([data[a], data[a + 1], data[a + 2], data[a + 3]]);
+        let element = &data[at..at + 4 * comps];
+        for (c, w) in element.chunks_exact(4).enumerate() {
+            let w = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
             // SAFETY: the scratch area holds the element's slabs after the index.
             unsafe { *out.add(c * LANES + lane) = w };
         }
@@ -226,10 +234,11 @@ pub(crate) extern "C" fn host_st_buf(
     }
     let comps = b.element_size() / 4;
     each_lane(hc, b, mask, idx, |lane, at| {
-        for c in 0..comps {
+        let element = &mut data[at..at + 4 * comps];
+        for (c, w) in element.chunks_exact_mut(4).enumerate() {
             // SAFETY: the JIT wrote the value's slabs after the index.
-            let w = unsafe { *val.add(c * LANES + lane) };
-            data[at + 4 * c..at + 4 * c + 4].copy_from_slice(&w.to_le_bytes());
+            let v = unsafe { *val.add(c * LANES + lane) };
+            w.copy_from_slice(&v.to_le_bytes());
         }
     })
 }
