@@ -49,11 +49,11 @@ fn main() -> ExitCode {
         }
         "fuzz" => fuzz(&std::env::args().skip(2).collect::<Vec<_>>()),
         "mutants" => mutants(&std::env::args().skip(2).collect::<Vec<_>>()),
-        // Ours and the peers side by side (bench/peers.py): by hand, never in CI.
+        // Ours and the peers side by side (scripts/peers.py): by hand, never in CI.
         "bench-peers" => {
             cargo(&["build", "--release", "-p", "rtxc"], false)
                 && Command::new("python3")
-                    .arg("bench/peers.py")
+                    .arg("scripts/peers.py")
                     .args(std::env::args().skip(2))
                     .status()
                     .is_ok_and(|s| s.success())

@@ -96,8 +96,13 @@ impl Kernel {
             .collect()
     }
 
-    /// The best kernel this CPU has.
+    /// The fastest kernel this CPU has: AVX2 where it can run, since the AVX-512VL build of
+    /// the same loop measured slower on this project's Xeon (BENCHMARKS.md, section 2);
+    /// else the widest there is.
     pub fn best() -> Kernel {
+        if Kernel::Avx2.is_available() {
+            return Kernel::Avx2;
+        }
         *Kernel::available().last().unwrap_or(&Kernel::Scalar)
     }
 

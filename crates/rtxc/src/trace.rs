@@ -58,6 +58,10 @@ pub struct TraceArgs {
     /// `host`: fixed-function queries on the host's traversal.
     #[arg(long, default_value = "jit", value_parser = ["jit", "host"])]
     pub backend: String,
+    /// Trace the rays in f64 (the same values, widened): the f64 traversal and triangle
+    /// test. Host backend only (the built-in ray program traces in f32).
+    #[arg(long)]
+    pub f64: bool,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
 }
@@ -108,6 +112,19 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let triangles = mesh.indices.len();
     let any = a.query == Query::Any;
     let jit = a.backend == "jit";
+    if a.f64 && jit {
+        return fail("--f64 needs --backend host (the built-in ray program traces in f32)");
+    }
+    let rays: Vec<Ray> = if a.f64 {
+        rays.into_iter()
+            .map(|r| Ray {
+                precision: rtx_ir::ScalarType::F64,
+                ..r
+            })
+            .collect()
+    } else {
+        rays
+    };
     let built = (|| {
         let mut q = rtx_apps::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
@@ -174,6 +191,8 @@ pub fn run(a: TraceArgs) -> ExitCode {
         rays.len() as f64 / best / 1e6,
         if jit {
             "ray program on the JIT"
+        } else if a.f64 {
+            "host traversal, f64"
         } else {
             "host traversal"
         },

@@ -79,3 +79,31 @@ fn an_unknown_kernel_is_an_error_that_names_the_choices() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("RTX_KERNEL: `avx9`"), "{err}");
 }
+
+#[test]
+fn f64_rays_hit_what_f32_rays_hit_on_a_real_scene() {
+    let scene = root().join("../shared/scenes/cornell_box");
+    if !scene.exists() {
+        eprintln!("skipped: {} is not here", scene.display());
+        return;
+    }
+    let hits = |f64: bool| {
+        let out = Command::new(env!("CARGO_BIN_EXE_rtxc"))
+            .arg("trace")
+            .arg(scene.join("cornell_box.obj"))
+            .arg("--camera")
+            .arg(scene.join("camera.json"))
+            .args(["--size", "64x48", "--backend", "host"])
+            .args(if f64 { &["--f64"][..] } else { &[][..] })
+            .output()
+            .expect("run rtxc");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{err}");
+        assert_eq!(err.contains("host traversal, f64"), f64, "{err}");
+        let at = err.find("rays: ").expect("a summary") + 6;
+        err[at..].split(' ').next().unwrap().parse::<u32>().unwrap()
+    };
+    let n = hits(false);
+    assert!(n > 1000, "{n}");
+    assert_eq!(hits(true), n);
+}

@@ -15,7 +15,7 @@ then prints the markdown table of BENCHMARKS.md: medians over the rounds, Mrays/
 triangle and build time come from `rtxc trace` and `embree_c.sh` (`bvh_mb`).
 
     cargo build --release -p rtxc
-    python3 bench/peers.py ../shared/scenes/* [--rounds 3] [--no-mitsuba] [--no-embree3]
+    python3 scripts/peers.py ../shared/scenes/* [--rounds 3] [--no-mitsuba] [--no-embree3]
 
 The peer kit is for runs by hand (`bash ../shared/peers/setup.sh` once); never CI.
 """
@@ -55,7 +55,7 @@ DISAGREE = re.compile(r"against .*: (.*disagreements)")
 
 def rtx_trace(rtxc, mesh, rays, any_hit, expect, backend, kernel, repeats):
     cmd = [rtxc, "trace", mesh, "--rays", rays, "--expect", expect, "--backend", backend,
-           "--repeats", str(repeats)]
+           "--repeats", str(repeats), "--stride", "7" if any_hit else "6"]
     if any_hit:
         cmd += ["--query", "any"]
     env = dict(os.environ, RTX_KERNEL=kernel)
