@@ -194,10 +194,18 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
     (
         "traversal",
         &[
+            "crates/rtx-bvh/src/node.rs",
+            "crates/rtx-bvh/src/triangle.rs",
+            "crates/rtx-bvh/src/tris.rs",
+            "crates/rtx-bvh/src/kernel.rs",
+            "crates/rtx-bvh/src/kernel/simd.rs",
+            "crates/rtx-bvh/src/kernel64.rs",
+            "crates/rtx-bvh/src/stack.rs",
             "crates/rtx-host/src/accel.rs",
             "crates/rtx-host/src/triangle.rs",
+            "crates/rtx-host/src/traverse.rs",
         ],
-        &["rtx-host"],
+        &["rtx-bvh", "rtx-host", "rtx-scene"],
     ),
     (
         "interp",
@@ -276,8 +284,12 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "a box exactly at the split bound: only the number of pieces changes",
     ),
     (
-        r"replace < with <= in Bvh::traverse_wide",
+        r"replace < with <= in (Bvh::traverse_wide|walk|TriBvh::visit_f64)",
         "children at equal entry distances in the other order (ties are unordered)",
+    ),
+    (
+        r"replace (\+ with -|\+ with \*|\* with \+|\* with /|- with \+|- with /|<= with >) in traverse_in",
+        "the stack bound only chooses the fixed or the heap stack, and either holds what the tree needs: time only",
     ),
     (
         r"replace \| with \^ in Gen",

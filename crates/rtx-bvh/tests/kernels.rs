@@ -439,3 +439,129 @@ fn a_refit_moves_the_triangles_and_keeps_every_answer_right() {
     }
     assert!(hits > 100, "{hits}");
 }
+
+/// Every triangle the ray hits within its interval, by brute force.
+fn all_hits(tris: &[Tri], ray: &Ray32) -> Vec<u32> {
+    (0..tris.len() as u32)
+        .filter(|&p| {
+            intersect_f32(ray.org, ray.dir, tris[p as usize], ray.tmin, ray.tmax).is_some()
+        })
+        .collect()
+}
+
+/// With every hit ignored, a traversal must meet each triangle the ray hits exactly once,
+/// closest and occlusion queries alike: nothing missed, nothing visited twice.
+fn check_each_hit_once(tris: &[Tri], bvh: &TriBvh, ray: &Ray32) -> usize {
+    let want = all_hits(tris, ray);
+    for k in Kernel::available() {
+        for any in [false, true] {
+            let rec = run(bvh, k, ray, |_| false, any);
+            let mut got: Vec<u32> = rec.calls.iter().map(|c| c.0).collect();
+            got.sort();
+            assert_eq!(got, want, "{k:?} any={any} {ray:?}");
+        }
+    }
+    want.len()
+}
+
+#[test]
+fn ignoring_every_hit_meets_each_hit_triangle_once() {
+    // Large triangles that all overlap one column, so that a ray down it enters nearly
+    // every box at every level and the stack fills as far as it can.
+    let mut r = Rng(555);
+    let tris: Vec<Tri> = (0..700)
+        .map(|_| {
+            let z = r.range(-50.0, 50.0);
+            let c = [r.range(-1.0, 1.0), r.range(-1.0, 1.0)];
+            [
+                [c[0] - 6.0, c[1] - 6.0, z],
+                [c[0] + 6.0, c[1] - 5.0, z + r.range(-1.0, 1.0)],
+                [c[0], c[1] + 6.0, z],
+            ]
+        })
+        .collect();
+    let bvh = build(&tris, 4);
+    let mut most = 0;
+    for i in 0..40 {
+        let org = [r.range(-0.5, 0.5), r.range(-0.5, 0.5), 60.0];
+        let ray = Ray32 {
+            org,
+            dir: [r.range(-0.01, 0.01), r.range(-0.01, 0.01), -1.0],
+            tmin: 0.0,
+            tmax: [f32::INFINITY, 70.0][i % 2],
+        };
+        most = most.max(check_each_hit_once(&tris, &bvh, &ray));
+    }
+    assert!(most > 300, "{most}: the rays must cross most triangles");
+    let soup = soup(900, 8);
+    let bvh = build(&soup, 8);
+    for _ in 0..300 {
+        let org = [r.range(-9.0, 9.0), r.range(-9.0, 9.0), r.range(-9.0, 9.0)];
+        let ray = Ray32 {
+            org,
+            dir: [r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0)],
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        };
+        check_each_hit_once(&soup, &bvh, &ray);
+    }
+}
+
+/// Children are visited near to far: along a stack of parallel triangles, the first hit
+/// accepted is the nearest, and every box behind it is skipped, so a closest-hit query
+/// meets one or two candidates where a far-first order would meet all of them.
+#[test]
+fn the_nearest_children_are_visited_first() {
+    let tris: Vec<Tri> = (0..256)
+        .map(|i| {
+            let z = i as f32 * 0.5;
+            [[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]
+        })
+        .collect();
+    let bvh = build(&tris, 1);
+    for dir in [1.0f32, -1.0] {
+        let ray = Ray32 {
+            org: [0.01, 0.02, if dir > 0.0 { -1.0 } else { 200.0 }],
+            dir: [0.0, 0.0, dir],
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        };
+        for k in Kernel::available() {
+            let rec = run(&bvh, k, &ray, |_| true, false);
+            let want = if dir > 0.0 { 0 } else { 255 };
+            assert_eq!(rec.best.map(|b| b.1), Some(want), "{k:?}");
+            assert!(
+                rec.calls.len() <= 2,
+                "{k:?} dir {dir}: {} candidates",
+                rec.calls.len()
+            );
+        }
+    }
+}
+
+/// The stack that a tree too deep for the fixed one gets (on the heap): obvhs's PLOC builds
+/// shallow trees even from nested triangles, so the tree here only claims to be deep, which
+/// sends every traversal to that stack; the answers must not change.
+#[test]
+fn a_tree_claiming_great_depth_runs_on_the_heap_stack() {
+    let tris = soup(600, 13);
+    let mut bvh = build(&tris, 4);
+    let real = bvh.depth;
+    bvh.depth = 400;
+    let mut r = Rng(9);
+    let mut hits = 0;
+    for i in 0..400 {
+        let org = [r.range(-9.0, 9.0), r.range(-9.0, 9.0), r.range(-9.0, 9.0)];
+        let to = [r.range(-4.0, 4.0), r.range(-4.0, 4.0), r.range(-4.0, 4.0)];
+        let ray = Ray32 {
+            org,
+            dir: [0, 1, 2].map(|a| to[a] - org[a]),
+            tmin: 0.0,
+            tmax: [f32::INFINITY, 3.0][i % 2],
+        };
+        hits += check(&tris, &bvh, &ray, |_| true) as usize;
+        check_each_hit_once(&tris, &bvh, &ray);
+    }
+    assert!(hits > 50, "{hits}");
+    assert!(real < 40, "{real}");
+}
