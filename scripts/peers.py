@@ -75,6 +75,16 @@ def kernels(rtxc):
     return [k.strip() for k in m.group(1).split(",")]
 
 
+def default_kernel(rtxc, scene):
+    """The kernel traversal uses by default (`Kernel::selected`), from a tiny `rtxc bench`."""
+    out = run([rtxc, "bench", scene, "--no-programs", "--width", "8", "--height", "8",
+               "--repeats", "1"])
+    m = re.search(r"^\| (?!scene )[^|]+ \| ([a-z0-9]+) \|", out, re.M)
+    if not m:
+        sys.exit(f"cannot find the default kernel in:\n{out}")
+    return m.group(1)
+
+
 def median(xs):
     return statistics.median(xs) if xs else float("nan")
 
@@ -101,6 +111,7 @@ def main():
     if not a.rtxc.exists():
         sys.exit(f"{a.rtxc}: cargo build --release -p rtxc first")
     ks = kernels(a.rtxc)
+    best = default_kernel(a.rtxc, a.scenes[0])
     size = ["--width", str(a.width), "--height", str(a.height), "--ao", str(a.ao)]
     results = {}
     with tempfile.TemporaryDirectory(prefix="rtx-peers-") as tmp:
@@ -152,9 +163,9 @@ def main():
                     r["rtx_build_ms"], r["rtx_bytes_per_triangle"] = bms, bpt
                     r["notes"].append(f"{k}: primary {d1}; AO {d2}")
                 p, _, _, d1, _ = rtx_trace(a.rtxc, mesh, dump / "primary_rays.f32", False, dump, "jit",
-                                        ks[-1], a.repeats)
+                                        best, a.repeats)
                 ao, _, _, d2, _ = rtx_trace(a.rtxc, mesh, dump / "ao_rays.f32", True, dump, "jit",
-                                         ks[-1], a.repeats)
+                                         best, a.repeats)
                 r["rtx_jit"][0].append(p)
                 r["rtx_jit"][1].append(ao)
                 r["notes"].append(f"jit: primary {d1}; AO {d2}")
@@ -167,7 +178,6 @@ def main():
     def ratio(x, y):
         return f"{median(x[0]) / median(y[0]):.2f} / {median(x[1]) / median(y[1]):.2f}"
 
-    best = ks[-1]
     print(f"Mrays/s primary / AO, {a.width}x{a.height}, {a.ao} AO rays per hit, median of {a.rounds} "
           f"interleaved rounds (each engine's fastest of {a.repeats} repeats per round); rtx on "
           f"Embree's dumped rays.\n")
