@@ -274,10 +274,11 @@ impl Context {
     }
 
     /// The kernel that traversal uses now: the forced one, else [`rtx_bvh::Kernel::selected`]
-    /// (an `RTX_KERNEL` this CPU cannot run is an error).
+    /// (a kernel or an `RTX_KERNEL` this CPU cannot run is an error).
     pub fn kernel(&self) -> Result<rtx_bvh::Kernel, HostError> {
         match self.config.kernel {
-            Some(k) => Ok(k),
+            // `config.kernel` is public: one set without `set_kernel` is checked here.
+            Some(k) => rtx_bvh::Kernel::parse_available(k.name()).map_err(HostError::new),
             None => rtx_bvh::Kernel::selected().map_err(HostError::new),
         }
     }

@@ -798,3 +798,57 @@ fn launches_specialise_the_programs_and_only_when_the_facts_change() {
         Passes::List(vec!["cleanup".into(), "licm".into()])
     );
 }
+
+/// A forced kernel runs the queries (every kernel the CPU has gives the same answers), a
+/// kernel the CPU lacks is refused by `set_kernel` and, set directly in the config, by the
+/// next build; f64 rays through the triangle BVH hit what f32 rays hit.
+#[test]
+fn every_kernel_and_f64_rays_agree_through_the_host() {
+    let n = 16;
+    let mut ctx = context();
+    let g = ctx.create_triangles("grid", grid_mesh(n, 0.7)).unwrap();
+    let i = ctx.create_instance("grid", g, vec![]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i], a).unwrap();
+    ctx.build().unwrap();
+    let rays = grid_rays(n);
+    let reference = ctx.query_batch(gg, &rays, false).unwrap();
+    assert!(reference.iter().filter(|h| h.is_some()).count() > 500);
+    for k in Kernel::ALL {
+        if k.is_available() {
+            ctx.set_kernel(Some(k)).unwrap();
+            assert_eq!(ctx.kernel().unwrap(), k);
+            assert_eq!(
+                ctx.query_batch(gg, &rays, false).unwrap(),
+                reference,
+                "{k:?}"
+            );
+        } else {
+            assert!(ctx.set_kernel(Some(k)).is_err(), "{k:?}");
+            ctx.config.kernel = Some(k);
+            ctx.mark_dirty(a);
+            let e = ctx.build().unwrap_err().to_string();
+            assert!(e.contains("lacks"), "{e}");
+            ctx.config.kernel = None;
+            ctx.build().unwrap();
+        }
+    }
+    ctx.set_kernel(None).unwrap();
+    let f64_rays: Vec<Ray> = rays
+        .iter()
+        .map(|r| Ray {
+            precision: ScalarType::F64,
+            ..*r
+        })
+        .collect();
+    let wide = ctx.query_batch(gg, &f64_rays, false).unwrap();
+    for (k, (a, b)) in wide.iter().zip(&reference).enumerate() {
+        assert_eq!(a.map(|h| h.primitive), b.map(|h| h.primitive), "ray {k}");
+        if let (Some(a), Some(b)) = (a, b) {
+            assert!(
+                (a.t - b.t).abs() <= 1e-5 * b.t.abs().max(1.0),
+                "ray {k}: {a:?} {b:?}"
+            );
+        }
+    }
+}
