@@ -8,7 +8,8 @@ machine that slows down slows every engine alike):
 - Embree 3's native C API: single rays, 8- and 16-wide packets, streams (`embree_c.sh`,
   which needs Debian's libembree-dev),
 - rtx on the rays Embree dumped (`rtxc trace --rays`): the host's fixed-function queries
-  with every traversal kernel this CPU has, and the ray-program path on the JIT,
+  with every traversal kernel this CPU has, in packets of eight and one ray at a time, and
+  the ray-program path on the JIT,
 
 then prints the markdown table of BENCHMARKS.md: medians over the rounds, Mrays/s primary
 / AO, and the ratios against the best single-ray peer and Embree's packets. Bytes per
@@ -53,9 +54,10 @@ BUILD = re.compile(r"build ([0-9.]+) ms \(([0-9.]+) bytes/triangle\)")
 DISAGREE = re.compile(r"against .*: (.*disagreements)")
 
 
-def rtx_trace(rtxc, mesh, rays, any_hit, expect, backend, kernel, repeats):
+def rtx_trace(rtxc, mesh, rays, any_hit, expect, backend, kernel, repeats, packets=True):
     cmd = [rtxc, "trace", mesh, "--rays", rays, "--expect", expect, "--backend", backend,
-           "--repeats", str(repeats), "--stride", "7" if any_hit else "6"]
+           "--repeats", str(repeats), "--stride", "7" if any_hit else "6",
+           "--packets", "on" if packets else "off"]
     if any_hit:
         cmd += ["--query", "any"]
     env = dict(os.environ, RTX_KERNEL=kernel)
@@ -112,6 +114,10 @@ def main():
         sys.exit(f"{a.rtxc}: cargo build --release -p rtxc first")
     ks = kernels(a.rtxc)
     best = default_kernel(a.rtxc, a.scenes[0])
+    # Each kernel in packets (the default) and one ray at a time.
+    runs = [(k, p) for k in ks for p in (True, False)]
+    label = lambda k, p: k if p else f"{k} single"
+    labels = [label(k, p) for k, p in runs]
     size = ["--width", str(a.width), "--height", str(a.height), "--ao", str(a.ao)]
     results = {}
     with tempfile.TemporaryDirectory(prefix="rtx-peers-") as tmp:
@@ -123,7 +129,7 @@ def main():
             print(f"[{name}] dumping Embree's rays and answers", file=sys.stderr)
             run([py, a.peers / "embree_bench.py", mesh, "--camera", cam, *size, "--repeats", "1",
                  "--dump", dump])
-            r = results[name] = {"kernels": ks, "rtx_host": {k: ([], []) for k in ks},
+            r = results[name] = {"kernels": labels, "rtx_host": {k: ([], []) for k in labels},
                                  "rtx_jit": ([], []), "embree4": ([], []), "mitsuba3": ([], []),
                                  "embree3": {}, "notes": []}
             for rnd in range(a.rounds):
@@ -153,15 +159,15 @@ def main():
                         p, ao = r["embree3"].setdefault(mode, ([], []))
                         p.append(v["primary_mrays_s"])
                         ao.append(v["ao_mrays_s"])
-                for k in ks:
+                for k, pk in runs:
                     p, bms, bpt, d1, r["triangles"] = rtx_trace(a.rtxc, mesh, dump / "primary_rays.f32", False, dump,
-                                                "host", k, a.repeats)
+                                                "host", k, a.repeats, pk)
                     ao, _, _, d2, _ = rtx_trace(a.rtxc, mesh, dump / "ao_rays.f32", True, dump, "host",
-                                             k, a.repeats)
-                    r["rtx_host"][k][0].append(p)
-                    r["rtx_host"][k][1].append(ao)
+                                             k, a.repeats, pk)
+                    r["rtx_host"][label(k, pk)][0].append(p)
+                    r["rtx_host"][label(k, pk)][1].append(ao)
                     r["rtx_build_ms"], r["rtx_bytes_per_triangle"] = bms, bpt
-                    r["notes"].append(f"{k}: primary {d1}; AO {d2}")
+                    r["notes"].append(f"{label(k, pk)}: primary {d1}; AO {d2}")
                 p, _, _, d1, _ = rtx_trace(a.rtxc, mesh, dump / "primary_rays.f32", False, dump, "jit",
                                         best, a.repeats)
                 ao, _, _, d2, _ = rtx_trace(a.rtxc, mesh, dump / "ao_rays.f32", True, dump, "jit",
@@ -198,14 +204,14 @@ def main():
               f"{pair(r['mitsuba3']) if r['mitsuba3'][0] else '-'} | {pair(pk) if pk else '-'} | "
               f"{ratio(ours, peer)} | {ratio(ours, pk) if pk else '-'} | "
               f"{r['rtx_bytes_per_triangle']:.0f} / {e3bpt} | {r['rtx_build_ms']:.0f} / {r['embree4_build_ms']:.0f} |")
-    print("\nrtx host by kernel (Mrays/s primary / AO):\n")
-    print("| scene | " + " | ".join(ks) + " |")
-    print("|---|" + "---|" * len(ks))
+    print("\nrtx host by kernel, in packets and single rays (Mrays/s primary / AO):\n")
+    print("| scene | " + " | ".join(labels) + " |")
+    print("|---|" + "---|" * len(labels))
     for name, r in results.items():
-        print(f"| {name} | " + " | ".join(pair(r["rtx_host"][k]) for k in ks) + " |")
+        print(f"| {name} | " + " | ".join(pair(r["rtx_host"][k]) for k in labels) + " |")
     print("\nAgreement with Embree (last round):")
     for name, r in results.items():
-        for n in r["notes"][-len(ks) - 1:]:
+        for n in r["notes"][-len(labels) - 1:]:
             print(f"- {name} {n}")
 
 

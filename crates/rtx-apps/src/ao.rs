@@ -133,7 +133,8 @@ pub fn handwritten(s: &AoScene) -> Result<(Vec<f32>, u64), HostError> {
         .num_threads(s.ctx.config.threads.unwrap_or(0))
         .build()
         .map_err(|e| HostError::new(format!("threads: {e}")))?;
-    s.ctx.with_queries(|q| pool.install(|| render_rows(s, q)))
+    s.ctx
+        .with_queries(|q, _| pool.install(|| render_rows(s, q)))
 }
 
 fn render_rows(s: &AoScene, query: &rtx_host::Queries) -> Result<(Vec<f32>, u64), HostError> {

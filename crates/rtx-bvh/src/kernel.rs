@@ -10,7 +10,7 @@
 //! others; the SIMD ones hand a lane to it whenever the f32 test would need its f64
 //! corrections.
 
-use crate::node::{enter_portable, Node8, EMPTY_SLOT};
+use crate::node::{enter_portable, Node8, EMPTY_SLOT, GAMMA3};
 use crate::triangle::{intersect_sheared, ShearedRay, TriangleHit};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
@@ -174,6 +174,7 @@ impl TriBvh {
 /// signs, and the triangle test's shear.
 pub(crate) struct Setup {
     pub org: [f32; 3],
+    pub dir: [f32; 3],
     pub inv: [f32; 3],
     pub neg: [bool; 3],
     /// Per axis, the plane (an index into a node's six arrays: lo x, y, z, then hi x, y,
@@ -188,7 +189,7 @@ pub(crate) struct Setup {
 impl Setup {
     /// `None` for a ray that can hit nothing: a NaN origin or interval, or a zero or
     /// non-finite direction (which the triangle test refuses).
-    fn new(r: &Ray32) -> Option<Setup> {
+    pub(crate) fn new(r: &Ray32) -> Option<Setup> {
         if r.org.iter().any(|x| x.is_nan()) || r.tmin.is_nan() || r.tmax.is_nan() {
             return None;
         }
@@ -197,6 +198,7 @@ impl Setup {
         let neg = inv.map(|x| x.is_sign_negative());
         Some(Setup {
             org: r.org,
+            dir: r.dir,
             inv,
             neg,
             near: [0, 1, 2].map(|a| a + 3 * neg[a] as usize),
@@ -286,76 +288,36 @@ fn walk<I: Isa, C: Candidates>(
     stack: &mut [MaybeUninit<Entry>],
 ) -> bool {
     let mut tmax = s.tmax;
+    // The primitive of the closest hit so far (see `ties_lose`).
+    let mut best = u32::MAX;
     let any = c.any();
     let mut len = 0;
     let (mut child, mut count) = (0u32, 0u32);
     loop {
         if count == 0 {
             let n = &bvh.nodes[child as usize];
-            let (entries, mut mask) = I::enter(n, s, tmax);
-            if mask & (mask.wrapping_sub(1)) == 0 {
-                // One child entered (the common case deep in the tree), or none.
-                if mask != 0 {
-                    let k = mask.trailing_zeros() as usize;
-                    if n.child[k] != EMPTY_SLOT {
-                        (child, count) = (n.child[k], n.count[k]);
-                        continue;
-                    }
-                }
-            } else if any {
-                // An occlusion test: any entered child will do, in slot order; the rest go
-                // on the stack.
-                let k = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                while mask != 0 {
-                    let j = 31 - mask.leading_zeros() as usize;
-                    mask &= !(1 << j);
-                    if n.child[j] != EMPTY_SLOT {
-                        stack[len].write((n.child[j], n.count[j], entries[j]));
-                        len += 1;
-                    }
-                }
-                if n.child[k] != EMPTY_SLOT {
-                    (child, count) = (n.child[k], n.count[k]);
-                    continue;
-                }
-            } else {
-                // Sort the entered children near to far; take the nearest, push the rest
-                // far first so that the next nearest is popped next.
-                let mut order = [(0f32, 0usize); WIDTH];
-                let mut m = 0;
-                while mask != 0 {
-                    let k = mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    if n.child[k] == EMPTY_SLOT {
-                        continue;
-                    }
-                    let mut j = m;
-                    while j > 0 && order[j - 1].0 < entries[k] {
-                        order[j] = order[j - 1];
-                        j -= 1;
-                    }
-                    order[j] = (entries[k], k);
-                    m += 1;
-                }
-                if m > 0 {
-                    for &(e, k) in &order[..m - 1] {
-                        stack[len].write((n.child[k], n.count[k], e));
-                        len += 1;
-                    }
-                    let k = order[m - 1].1;
-                    (child, count) = (n.child[k], n.count[k]);
-                    continue;
-                }
+            let (entries, mask) = I::enter(n, s, tmax);
+            let mut take = |k: usize| Some((n.child[k], n.count[k], entries[k]));
+            let mut push = |e: Entry| {
+                stack[len].write(e);
+                len += 1;
+            };
+            if let Some((ch, co, _)) = order_children(n, &entries, mask, any, &mut take, &mut push)
+            {
+                (child, count) = (ch, co);
+                continue;
             }
         } else {
             for b in &bvh.blocks[child as usize..(child + count) as usize] {
-                if leaf::<I, C>(b, s, &mut tmax, c) {
+                if leaf::<I, C>(b, s, &mut tmax, &mut best, c) {
                     return true;
                 }
             }
         }
-        // Next: the nearest entry on the stack that is not behind the closest hit.
+        // Next: the nearest entry on the stack that is not behind the closest hit, by the
+        // slab test's own rule (`grown`): a triangle's computed distance may fall a few
+        // ulps short of its box's computed entry.
+        let reach = grown(tmax);
         loop {
             if len == 0 {
                 return false;
@@ -363,7 +325,7 @@ fn walk<I: Isa, C: Candidates>(
             len -= 1;
             // SAFETY: entries below `len` were written by the push above.
             let (ch, co, entry) = unsafe { stack[len].assume_init() };
-            if entry <= tmax {
+            if entry <= reach {
                 (child, count) = (ch, co);
                 break;
             }
@@ -374,7 +336,13 @@ fn walk<I: Isa, C: Candidates>(
 /// Tests one block and hands its hits to `c` in lane order, each against the interval as
 /// the lanes before it left it. Returns whether `c` stopped the traversal.
 #[inline(always)]
-fn leaf<I: Isa, C: Candidates>(b: &TriBlock4, s: &Setup, tmax: &mut f32, c: &mut C) -> bool {
+fn leaf<I: Isa, C: Candidates>(
+    b: &TriBlock4,
+    s: &Setup,
+    tmax: &mut f32,
+    best: &mut u32,
+    c: &mut C,
+) -> bool {
     let h = I::block(b, s, *tmax);
     let mut lanes = h.hit | h.scalar;
     while lanes != 0 {
@@ -397,13 +365,106 @@ fn leaf<I: Isa, C: Candidates>(b: &TriBlock4, s: &Setup, tmax: &mut f32, c: &mut
                 b2: h.b2[k],
             }
         };
+        if ties_lose(hit.t as f32 == *tmax, b.prim[k], *best) {
+            continue;
+        }
         match c.hit(b.prim[k], &hit) {
             Verdict::Ignore => {}
-            Verdict::Accept => *tmax = hit.t as f32,
+            Verdict::Accept => {
+                *tmax = hit.t as f32;
+                *best = b.prim[k];
+            }
             Verdict::AcceptStop | Verdict::Stop => return true,
         }
     }
     false
+}
+
+/// The end of a ray's interval as the slab tests compare entry distances with it: grown by
+/// the relative error of the slab test, so that culling a box never loses a hit that the
+/// same box's test would let through.
+#[inline(always)]
+pub(crate) fn grown(tmax: f32) -> f32 {
+    tmax * (1.0 + 2.0 * GAMMA3)
+}
+
+/// The tie rule of every kernel: of hits at the same distance, the one with the lowest
+/// primitive is the closest. A candidate at the distance of the closest hit so far (`tmax`,
+/// with primitive `best`) is not offered unless its primitive is lower, so a traversal ends
+/// with the same hit whatever order it meets the candidates in (single rays and packets
+/// alike), provided each candidate is decided by itself alone.
+#[inline(always)]
+pub(crate) fn ties_lose(at_tmax: bool, prim: u32, best: u32) -> bool {
+    at_tmax && prim > best
+}
+
+/// The entered children of `n` (the slots of `mask`, bar empty ones and those `take`
+/// refuses) in the order a traversal takes them: returns the first, and pushes the others
+/// so that the next one is popped next. Closest-hit traversals take them near to far by
+/// `entries` (ties: the lower slot first); an occlusion test (`any`) takes them in slot
+/// order, unsorted, as no hit needs to be the nearest.
+#[inline(always)]
+pub(crate) fn order_children<E: Copy>(
+    n: &Node8,
+    entries: &[f32; WIDTH],
+    mut mask: u32,
+    any: bool,
+    take: &mut impl FnMut(usize) -> Option<E>,
+    push: &mut impl FnMut(E),
+) -> Option<E> {
+    let mut live = |k: usize| (n.child[k] != EMPTY_SLOT).then(|| take(k)).flatten();
+    if mask & (mask.wrapping_sub(1)) == 0 {
+        // One child entered (the common case deep in the tree), or none.
+        return if mask != 0 {
+            live(mask.trailing_zeros() as usize)
+        } else {
+            None
+        };
+    }
+    if any {
+        // The lowest slot first; the rest go on the stack, highest first.
+        let mut first = None;
+        while mask != 0 {
+            let k = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            if let Some(e) = live(k) {
+                first = Some(e);
+                break;
+            }
+        }
+        while mask != 0 {
+            let j = 31 - mask.leading_zeros() as usize;
+            mask &= !(1 << j);
+            if let Some(e) = live(j) {
+                push(e);
+            }
+        }
+        return first;
+    }
+    // Sort near to far; push the rest far first so that the next nearest is popped next.
+    let mut order = [(0f32, MaybeUninit::<E>::uninit()); WIDTH];
+    let mut m = 0;
+    while mask != 0 {
+        let k = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        let Some(e) = live(k) else { continue };
+        let mut j = m;
+        while j > 0 && order[j - 1].0 < entries[k] {
+            order[j] = order[j - 1];
+            j -= 1;
+        }
+        order[j] = (entries[k], MaybeUninit::new(e));
+        m += 1;
+    }
+    if m == 0 {
+        return None;
+    }
+    for (_, e) in &order[..m - 1] {
+        // SAFETY: the first `m` entries were written above.
+        push(unsafe { e.assume_init() });
+    }
+    // SAFETY: as above.
+    Some(unsafe { order[m - 1].1.assume_init() })
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -77,6 +77,7 @@ impl TriBvh {
     /// `c` stopped it.
     pub fn traverse_f64<C: Candidates>(&self, ray: &Ray64, c: &mut C) -> bool {
         let mut tmax = ray.tmax;
+        let mut best = u32::MAX;
         self.visit_f64(ray, &mut tmax, |b, tmax| {
             for k in 0..4 {
                 if b.prim[k] == EMPTY_LANE {
@@ -86,9 +87,15 @@ impl TriBvh {
                 let Some(h) = intersect_f64(ray.org, ray.dir, tri, ray.tmin, *tmax) else {
                     continue;
                 };
+                if crate::kernel::ties_lose(h.t == *tmax, b.prim[k], best) {
+                    continue;
+                }
                 match c.hit(b.prim[k], &h) {
                     Verdict::Ignore => {}
-                    Verdict::Accept => *tmax = h.t,
+                    Verdict::Accept => {
+                        *tmax = h.t;
+                        best = b.prim[k];
+                    }
                     Verdict::AcceptStop | Verdict::Stop => return true,
                 }
             }

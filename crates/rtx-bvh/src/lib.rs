@@ -7,11 +7,13 @@
 //! - [`tris`]: the triangle BVH, whose leaves are blocks of four triangles in SoA form, and
 //!   the [`Candidates`] interface through which a traversal's hits are decided.
 //! - [`kernel`]: the traversal loop of f32 rays, compiled per instruction set ([`Kernel`]),
-//!   chosen once at run time; [`kernel64`]: f64 rays, in scalar code.
+//!   chosen once at run time; [`packet`]: packets of eight coherent rays over the same
+//!   tree; [`kernel64`]: f64 rays, in scalar code.
 
 pub mod kernel;
 pub mod kernel64;
 pub mod node;
+pub mod packet;
 pub mod stack;
 pub mod triangle;
 pub mod tris;
@@ -19,6 +21,7 @@ pub mod tris;
 pub use kernel::{Kernel, KERNEL_VAR};
 pub use kernel64::Ray64;
 pub use node::{collapse, Node, Node4, Node8, EMPTY_SLOT, GAMMA3};
+pub use packet::{PacketCandidates, PACKET};
 pub use stack::Stack;
 pub use triangle::TriangleHit;
 pub use tris::{AcceptAll, Candidates, Ray32, TriBlock4, TriBvh, Verdict, EMPTY_LANE};

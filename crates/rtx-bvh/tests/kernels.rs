@@ -2,93 +2,11 @@
 //! every triangle, which shares no traversal code with them), and against each other: the
 //! same candidates in the same order, bit for bit.
 
-use obvhs::aabb::Aabb;
-use obvhs::bvh2::builder::build_bvh2;
-use obvhs::BvhBuildParams;
-use rtx_bvh::node::pad_nodes;
+mod common;
+
+use common::*;
 use rtx_bvh::triangle::{intersect_f32, intersect_f64};
 use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, Ray64, TriBvh, TriangleHit, Verdict};
-
-type Tri = [[f32; 3]; 3];
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-    fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.next()
-    }
-}
-
-fn build(tris: &[Tri], max_leaf: u32) -> TriBvh {
-    let boxes: Vec<Aabb> = tris
-        .iter()
-        .map(|t| {
-            let v = t.map(glam::Vec3A::from);
-            Aabb::new(v[0].min(v[1]).min(v[2]), v[0].max(v[1]).max(v[2]))
-        })
-        .collect();
-    let mut params = BvhBuildParams::medium_build();
-    params.pre_split = false;
-    params.max_prims_per_leaf = max_leaf;
-    let mut bvh = build_bvh2(&boxes, params, &mut Default::default());
-    pad_nodes(&mut bvh);
-    let t = TriBvh::from_bvh2(&bvh, |p| tris[p as usize]);
-    t.validate(true).expect("a valid tree");
-    t
-}
-
-/// A soup of small random triangles in a box, and a few large ones across it.
-fn soup(n: usize, seed: u64) -> Vec<Tri> {
-    let mut r = Rng(seed);
-    let mut tris = Vec::new();
-    for i in 0..n {
-        let size = if i % 50 == 0 { 6.0 } else { 0.4 };
-        let c = [r.range(-5.0, 5.0), r.range(-5.0, 5.0), r.range(-5.0, 5.0)];
-        tris.push([0, 1, 2].map(|_| [0, 1, 2].map(|a| c[a] + r.range(-size, size))));
-    }
-    tris
-}
-
-/// A grid of unit squares in the plane z = 0, two triangles each, sharing every edge and
-/// vertex: a ray through an edge or vertex must hit one of them.
-fn grid(n: usize) -> Vec<Tri> {
-    let mut tris = Vec::new();
-    for i in 0..n {
-        for j in 0..n {
-            let (x, y) = (i as f32, j as f32);
-            let p = [
-                [x, y, 0.0],
-                [x + 1.0, y, 0.0],
-                [x + 1.0, y + 1.0, 0.0],
-                [x, y + 1.0, 0.0],
-            ];
-            tris.push([p[0], p[1], p[2]]);
-            tris.push([p[0], p[2], p[3]]);
-        }
-    }
-    tris
-}
-
-fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f32, u32)> {
-    let mut best: Option<(f32, u32)> = None;
-    for (p, t) in tris.iter().enumerate() {
-        if !keep(p as u32) {
-            continue;
-        }
-        let tmax = best.map_or(ray.tmax, |b| b.0);
-        if let Some(h) = intersect_f32(ray.org, ray.dir, *t, ray.tmin, tmax) {
-            if best.is_none_or(|b| (h.t as f32) < b.0) {
-                best = Some((h.t as f32, p as u32));
-            }
-        }
-    }
-    best
-}
 
 /// Records every candidate and accepts those `keep` allows.
 struct Record<F> {
@@ -135,29 +53,20 @@ fn run<F: Fn(u32) -> bool + Copy>(
     rec
 }
 
-/// Checks one ray on every kernel: the closest hit is brute force's (an equal-`t` tie may
-/// name another triangle, which must then be hit at that `t`), the any hit query finds a
-/// hit exactly when there is one, and every kernel makes the same calls as the scalar one.
+/// Checks one ray on every kernel: the closest hit is brute force's, bit for bit (a tie at
+/// equal `t` goes to the lowest primitive), the any hit query finds a hit exactly when
+/// there is one, and every kernel makes the same calls as the scalar one.
 fn check(tris: &[Tri], bvh: &TriBvh, ray: &Ray32, keep: impl Fn(u32) -> bool + Copy) -> bool {
     let want = brute(tris, ray, keep);
     let reference = run(bvh, Kernel::Scalar, ray, keep, false);
     for k in Kernel::available() {
         let got = run(bvh, k, ray, keep, false);
         assert_eq!(got.calls, reference.calls, "{k:?} {ray:?}: calls");
-        match (got.best, want) {
-            (None, None) => {}
-            (Some(g), Some(w)) => {
-                if g.1 == w.1 {
-                    assert_eq!(g.0.to_bits(), w.0.to_bits(), "{k:?} {ray:?}: t");
-                } else {
-                    // A tie (-0 and +0 among them: a ray from a vertex).
-                    assert_eq!(g.0, w.0, "{k:?} {ray:?}: t");
-                    let h = intersect_f32(ray.org, ray.dir, tris[g.1 as usize], ray.tmin, g.0);
-                    assert_eq!(h.map(|h| h.t as f32), Some(g.0), "{k:?} {ray:?}: tie");
-                }
-            }
-            (g, w) => panic!("{k:?} {ray:?}: got {g:?}, brute force {w:?}"),
-        }
+        assert_eq!(
+            got.best.map(|(t, p)| (t.to_bits(), p)),
+            want.map(|(t, p)| (t.to_bits(), p)),
+            "{k:?} {ray:?}: the closest hit"
+        );
         let any = run(bvh, k, ray, keep, true);
         let any_reference = run(bvh, Kernel::Scalar, ray, keep, true);
         assert_eq!(
@@ -564,4 +473,21 @@ fn a_tree_claiming_great_depth_runs_on_the_heap_stack() {
     }
     assert!(hits > 50, "{hits}");
     assert!(real < 40, "{real}");
+}
+
+#[test]
+fn a_box_entered_a_few_ulps_past_the_closest_hit_is_still_visited() {
+    // Through a vertex of the grid's plane z = 0: the box of the triangles there is flat
+    // (no padding at 0), its computed entry is 1.0, and the two triangles' computed
+    // distances fall one and two ulps short of it. Popping that box against the raw
+    // closest distance would keep the farther of the two.
+    let tris = grid(8);
+    let bvh = build(&tris, 4);
+    let ray = Ray32 {
+        org: [0.270_720_48, 5.898_13, -5.0],
+        dir: [5.729_279_5, -2.898_13, 5.0],
+        tmin: 0.0,
+        tmax: f32::INFINITY,
+    };
+    assert!(check(&tris, &bvh, &ray, |_| true));
 }

@@ -9,6 +9,7 @@ use crate::HostError;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use rayon::prelude::*;
+use rtx_bvh::PACKET;
 use rtx_core::Ray;
 use rtx_core::Scope;
 use std::collections::HashMap;
@@ -55,6 +56,11 @@ pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<&mut dyn QueryHooks
     + Sync
     + 'q;
 
+/// A packet query function of [`Context::with_queries`]: up to [`PACKET`] rays with no
+/// hooks, or `None` when they must be asked one by one.
+pub type PacketQueries<'q> =
+    dyn Fn(NodeHandle, &[Ray], bool) -> Option<[Option<QueryHit>; PACKET]> + Sync + 'q;
+
 /// How launches run.
 #[derive(Clone)]
 pub struct LaunchConfig {
@@ -72,6 +78,9 @@ pub struct LaunchConfig {
     /// [`rtx_bvh::Kernel::selected`] (the `RTX_KERNEL` variable, else the best this CPU
     /// has). A kernel the CPU lacks is refused by [`Context::set_kernel`].
     pub kernel: Option<rtx_bvh::Kernel>,
+    /// Whether queries with no hooks traverse eight at a time as packets where the rays
+    /// allow (`rtx_bvh::packet`); the answers are the same either way.
+    pub packets: bool,
 }
 
 impl Default for LaunchConfig {
@@ -86,6 +95,7 @@ impl Default for LaunchConfig {
             print: None,
             passes: Default::default(),
             kernel: None,
+            packets: true,
         }
     }
 }
@@ -428,18 +438,24 @@ impl Context {
         self.query_with(&host, root, ray, any)
     }
 
-    /// Runs `f` with a query function over the built structures, set up once: what a
-    /// compiled backend's trace calls use. `any` stops at the first accepted hit; hooks,
-    /// when given, decide each candidate as any hit and intersection programs would.
-    pub fn with_queries<R>(&self, f: impl FnOnce(&Queries) -> R) -> R {
+    /// Runs `f` with query functions over the built structures, set up once: what a
+    /// compiled backend's trace calls use. The first answers one ray: `any` stops at the
+    /// first accepted hit; hooks, when given, decide each candidate as any hit and
+    /// intersection programs would. The second answers a packet of rays with no hooks in
+    /// one traversal, or `None` when they must be asked one by one
+    /// ([`crate::traverse::WalkCx::plain_packet`]).
+    pub fn with_queries<R>(&self, f: impl FnOnce(&Queries, &PacketQueries) -> R) -> R {
         let host = WalkCx::new(self);
         let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
             self.query_filtered(&host, root, ray, any, hooks)
         };
-        f(&q)
+        let packet =
+            |root: NodeHandle, rays: &[Ray], any: bool| host.plain_packet(root.0, rays, any);
+        f(&q, &packet)
     }
 
-    /// Many queries in parallel (one result per ray, in order).
+    /// Many queries in parallel (one result per ray, in order), in packets where the
+    /// structure allows.
     pub fn query_batch(
         &self,
         root: NodeHandle,
@@ -447,11 +463,18 @@ impl Context {
         any: bool,
     ) -> Result<Vec<Option<QueryHit>>, HostError> {
         let host = WalkCx::new(self);
-        self.in_pool(|| {
-            rays.par_iter()
-                .map(|r| self.query_with(&host, root, r, any))
-                .collect::<Result<Vec<_>, _>>()
-        })?
+        let chunks = self.in_pool(|| {
+            rays.par_chunks(PACKET)
+                .map(|chunk| match host.plain_packet(root.0, chunk, any) {
+                    Some(hits) => Ok(hits[..chunk.len()].to_vec()),
+                    None => chunk
+                        .iter()
+                        .map(|r| self.query_with(&host, root, r, any))
+                        .collect(),
+                })
+                .collect::<Result<Vec<Vec<_>>, _>>()
+        })??;
+        Ok(chunks.into_iter().flatten().collect())
     }
 
     fn query_with(

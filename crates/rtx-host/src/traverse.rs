@@ -6,7 +6,7 @@
 
 use crate::context::*;
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay, TriangleHit};
-use rtx_bvh::{Candidates, Kernel, Ray32, Ray64, TriBvh, Verdict};
+use rtx_bvh::{Candidates, Kernel, PacketCandidates, Ray32, Ray64, TriBvh, Verdict, PACKET};
 use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
@@ -25,6 +25,8 @@ pub struct WalkCx<'a> {
     uv: Option<AttrId>,
     /// The traversal kernel of f32 rays over triangles.
     kernel: Kernel,
+    /// Whether plain queries may traverse as packets (`LaunchConfig::packets`).
+    packets: bool,
 }
 
 impl<'a> WalkCx<'a> {
@@ -60,6 +62,7 @@ impl<'a> WalkCx<'a> {
             uv: m.find_attr("triangle_uv"),
             // An unusable RTX_KERNEL is an error of every build, which a walk needs first.
             kernel: ctx.kernel().unwrap_or_else(|_| Kernel::best()),
+            packets: ctx.config.packets,
         }
     }
 
@@ -96,12 +99,13 @@ pub trait Visitor {
     fn plain_query(&mut self) -> Option<&mut QueryState> {
         None
     }
+    /// A built-in triangle's hit: whether to go on, and whether it was kept as the closest.
     fn triangle(
         &mut self,
         hit: FixedHit,
         instance: InstanceHandle,
         bary: [f32; 2],
-    ) -> Result<Flow, Trap>;
+    ) -> Result<(Flow, bool), Trap>;
     fn programmable(&mut self, c: Candidate, geometry: &str) -> Result<Flow, Trap>;
     fn selector(
         &mut self,
@@ -223,24 +227,25 @@ impl std::ops::DerefMut for QueryVisitor<'_> {
 
 impl QueryState {
     /// The intersection protocol for a triangle hit: a candidate within the interval is
-    /// decided by `decide` (the any hit hook, if any) and kept unless ignored.
+    /// decided by `decide` (the any hit hook, if any) and kept unless ignored. Returns
+    /// whether to go on, and whether the candidate was kept.
     #[inline]
-    fn take(&mut self, candidate: QueryHit, decide: impl FnOnce(&Self) -> AnyHit) -> Flow {
+    fn take(&mut self, candidate: QueryHit, decide: impl FnOnce(&Self) -> AnyHit) -> (Flow, bool) {
         let mut protocol = rtx_core::Candidacy::new(self.ray.tmin, self.tmax);
         if !protocol.potential(candidate.t) {
-            return Flow::Continue;
+            return (Flow::Continue, false);
         }
         let decision = decide(self);
         protocol.take_pending();
         if !protocol.decide(candidate.t, candidate.material, decision) {
-            return Flow::Continue;
+            return (Flow::Continue, false);
         }
         self.tmax = protocol.tmax;
         self.hit = Some(candidate);
         if self.any || protocol.terminated {
-            Flow::Terminate
+            (Flow::Terminate, true)
         } else {
-            Flow::Continue
+            (Flow::Continue, true)
         }
     }
 
@@ -261,7 +266,7 @@ impl Visitor for QueryVisitor<'_> {
         hit: FixedHit,
         instance: InstanceHandle,
         bary: [f32; 2],
-    ) -> Result<Flow, Trap> {
+    ) -> Result<(Flow, bool), Trap> {
         let candidate = QueryHit {
             t: hit.t,
             primitive: hit.primitive,
@@ -498,7 +503,7 @@ fn walk(
                             })
                         };
                         match hit {
-                            Some(h) => g.triangle_hit(v, ih, inst, mesh, prim, &h),
+                            Some(h) => g.triangle_hit(v, ih, inst, mesh, prim, &h).map(|r| r.0),
                             None => Ok(Flow::Continue),
                         }
                     }
@@ -535,16 +540,17 @@ fn traverse_triangles(tris: &TriBvh, kernel: Kernel, ray: &Ray, c: &mut impl Can
             },
             c,
         ),
-        _ => tris.traverse(
-            kernel,
-            &Ray32 {
-                org: ray.origin.map(|x| x as f32),
-                dir: ray.direction.map(|x| x as f32),
-                tmin: ray.tmin as f32,
-                tmax: ray.tmax as f32,
-            },
-            c,
-        ),
+        _ => tris.traverse(kernel, &ray32(ray), c),
+    }
+}
+
+/// An f32 ray for the kernels (its components are f32 values).
+fn ray32(ray: &Ray) -> Ray32 {
+    Ray32 {
+        org: ray.origin.map(|x| x as f32),
+        dir: ray.direction.map(|x| x as f32),
+        tmin: ray.tmin as f32,
+        tmax: ray.tmax as f32,
     }
 }
 
@@ -587,6 +593,31 @@ impl<'a> GroupCx<'_, 'a> {
             .unwrap_or(&[])
     }
 
+    /// Decides a kernel's hit on the group's primitive `p` for a query with no hooks: the
+    /// instance's mask and the triangle's material, then the protocol of every query.
+    #[inline]
+    fn plain_hit(&self, q: &mut QueryState, p: u32, h: &TriangleHit) -> Verdict {
+        let (slot, prim) = self.prims[p as usize];
+        let Some((ih, _, geo)) = self.instance(slot) else {
+            return Verdict::Ignore;
+        };
+        let GeometryKind::Triangles(mesh) = &geo.kind else {
+            return Verdict::Ignore;
+        };
+        let candidate = QueryHit {
+            t: h.t,
+            primitive: prim,
+            instance: ih,
+            barycentrics: [h.b1, h.b2],
+            material: mesh.material(prim),
+        };
+        match q.take(candidate, |_| AnyHit::Accept) {
+            (Flow::Terminate, _) => Verdict::AcceptStop,
+            (_, true) => Verdict::Accept,
+            (_, false) => Verdict::Ignore,
+        }
+    }
+
     /// Reports a hit on triangle `prim` of `mesh` to the visitor, with the triangle
     /// attributes the module declares.
     fn triangle_hit(
@@ -597,7 +628,7 @@ impl<'a> GroupCx<'_, 'a> {
         mesh: &TriangleMesh,
         prim: u32,
         h: &TriangleHit,
-    ) -> Result<Flow, Trap> {
+    ) -> Result<(Flow, bool), Trap> {
         let host = self.host;
         // No allocation unless the module declares triangle attributes.
         let mut attrs: Vec<(AttrId, Value)> = Vec::new();
@@ -653,14 +684,15 @@ impl Candidates for TriangleCandidates<'_, '_, '_> {
         let GeometryKind::Triangles(mesh) = &geo.kind else {
             return Verdict::Ignore;
         };
-        let before = self.v.tmax();
-        let r = self.g.triangle_hit(self.v, ih, inst, mesh, prim, h);
-        let accepted = self.v.tmax() != before;
-        match r {
-            Ok(Flow::Continue) if accepted => Verdict::Accept,
-            Ok(Flow::Continue) => Verdict::Ignore,
-            r => {
-                self.result = r;
+        match self.g.triangle_hit(self.v, ih, inst, mesh, prim, h) {
+            Ok((Flow::Continue, true)) => Verdict::Accept,
+            Ok((Flow::Continue, false)) => Verdict::Ignore,
+            Ok((flow, _)) => {
+                self.result = Ok(flow);
+                Verdict::Stop
+            }
+            Err(e) => {
+                self.result = Err(e);
                 Verdict::Stop
             }
         }
@@ -681,30 +713,84 @@ impl Candidates for PlainCandidates<'_, '_, '_> {
     }
     #[inline]
     fn hit(&mut self, p: u32, h: &TriangleHit) -> Verdict {
-        let (slot, prim) = self.g.prims[p as usize];
-        let Some((ih, _, geo)) = self.g.instance(slot) else {
-            return Verdict::Ignore;
+        let v = self.g.plain_hit(self.q, p, h);
+        self.stopped |= v == Verdict::AcceptStop;
+        v
+    }
+}
+
+/// A packet of queries with no hooks in a triangle-only GeometryGroup: each ray's hits go
+/// through [`GroupCx::plain_hit`], as a single ray's would.
+struct PlainPacket<'c, 'g, 'a> {
+    g: &'c GroupCx<'g, 'a>,
+    q: &'c mut [QueryState],
+}
+
+impl PacketCandidates for PlainPacket<'_, '_, '_> {
+    fn any(&self) -> bool {
+        self.q.first().is_some_and(|q| q.any)
+    }
+    #[inline]
+    fn hit(&mut self, lane: usize, p: u32, h: &TriangleHit) -> Verdict {
+        self.g.plain_hit(&mut self.q[lane], p, h)
+    }
+}
+
+impl WalkCx<'_> {
+    /// Queries with no hooks for up to [`PACKET`] rays from `root` in one traversal, when
+    /// `root` is a triangle-only GeometryGroup and the rays are f32 rays of one ray type
+    /// that see it; `None` otherwise (ask them one by one). Each ray's answer is what
+    /// [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
+    pub fn plain_packet(
+        &self,
+        root: u32,
+        rays: &[Ray],
+        any: bool,
+    ) -> Option<[Option<QueryHit>; PACKET]> {
+        let first = rays.first().filter(|_| self.packets)?;
+        let n = self.ctx.nodes.get(root as usize)?;
+        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
+            return None;
         };
-        let GeometryKind::Triangles(mesh) = &geo.kind else {
-            return Verdict::Ignore;
-        };
-        let candidate = QueryHit {
-            t: h.t,
-            primitive: prim,
-            instance: ih,
-            barycentrics: [h.b1, h.b2],
-            material: mesh.material(prim),
-        };
-        let before = self.q.tmax;
-        let flow = self.q.take(candidate, |_| AnyHit::Accept);
-        if flow == Flow::Terminate {
-            self.stopped = true;
-            Verdict::AcceptStop
-        } else if self.q.tmax != before {
-            Verdict::Accept
-        } else {
-            Verdict::Ignore
+        let acc = &self.ctx.accels[accel.index()];
+        let tris = acc.built.as_ref()?.triangles()?;
+        if rays.len() > PACKET
+            || !visible(n.ray_mask, first.ray_type)
+            || rays
+                .iter()
+                .any(|r| r.precision == ScalarType::F64 || r.ray_type != first.ray_type)
+        {
+            return None;
         }
+        let g = GroupCx {
+            host: self,
+            children,
+            prims: &acc.prims,
+            ray_type: first.ray_type,
+            xf: None,
+        };
+        let mut q: Vec<QueryState> = rays
+            .iter()
+            .map(|r| QueryState {
+                ray: *r,
+                tmax: r.tmax,
+                any,
+                hit: None,
+            })
+            .collect();
+        let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(&rays[l.min(rays.len() - 1)]));
+        let active = (1u32 << rays.len()) - 1;
+        tris.traverse_packet(
+            self.kernel,
+            &r32,
+            active,
+            &mut PlainPacket { g: &g, q: &mut q },
+        );
+        let mut out = [None; PACKET];
+        for (o, q) in out.iter_mut().zip(q) {
+            *o = q.hit;
+        }
+        Some(out)
     }
 }
 

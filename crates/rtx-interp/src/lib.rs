@@ -218,15 +218,16 @@ impl<'a> Traversal<'a> {
 
     /// Offers a hit the host computed itself (built-in triangles): the candidate protocol as
     /// if an intersection program had called `potential_intersection` with `hit.t`, stored
-    /// `hit.attributes` and reported `hit.material`.
-    pub fn fixed_function_hit(&mut self, hit: FixedHit) -> Result<Flow, Trap> {
+    /// `hit.attributes` and reported `hit.material`. Returns whether to go on, and whether
+    /// the hit was kept as the closest.
+    pub fn fixed_function_hit(&mut self, hit: FixedHit) -> Result<(Flow, bool), Trap> {
         let ray = match &hit.transform {
             Some(t) => transform_ray(&self.world_ray, t),
             None => self.world_ray,
         };
         let mut protocol = Candidacy::new(ray.tmin, self.world_ray.tmax);
         if !protocol.potential(hit.t) {
-            return Ok(Flow::Continue);
+            return Ok((Flow::Continue, false));
         }
         let mut pending_attrs = vec![None; self.interp.module.attributes.len()];
         for (a, v) in hit.attributes {
@@ -247,13 +248,15 @@ impl<'a> Traversal<'a> {
             payload: self.payload,
             world_tmax: &mut self.world_ray.tmax,
         };
-        self.interp
+        let kept = self
+            .interp
             .report(self.host, self.thread, &mut st, hit.material)?;
-        Ok(if st.protocol.terminated {
+        let flow = if st.protocol.terminated {
             Flow::Terminate
         } else {
             Flow::Continue
-        })
+        };
+        Ok((flow, kept))
     }
 
     /// Runs a selector's visit program; each `visit` it executes calls `child`.

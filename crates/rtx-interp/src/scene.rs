@@ -162,7 +162,12 @@ impl Visitor for InterpVisitor<'_, '_> {
     fn tmax(&self) -> f64 {
         self.tr.tmax()
     }
-    fn triangle(&mut self, hit: FixedHit, _: InstanceHandle, _: [f32; 2]) -> Result<Flow, Trap> {
+    fn triangle(
+        &mut self,
+        hit: FixedHit,
+        _: InstanceHandle,
+        _: [f32; 2],
+    ) -> Result<(Flow, bool), Trap> {
         self.tr.fixed_function_hit(hit)
     }
     fn programmable(&mut self, c: Candidate, _: &str) -> Result<Flow, Trap> {

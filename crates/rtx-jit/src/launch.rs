@@ -147,10 +147,12 @@ fn run_bounds(
      -> Result<Option<rtx_host::QueryHit>, HostError> {
         Err(HostError::new("a bounds program cannot trace"))
     };
+    let no_packet = |_: rtx_host::NodeHandle, _: &[rtx_host::Ray], _: bool| None;
     let start = Instant::now();
     let tc = TraceCx {
         ctx,
         query: &no_query,
+        packet: &no_packet,
         programs,
         max_depth: ctx.config.interp.max_depth,
         attr_total: compiled.attr_total,
@@ -305,10 +307,11 @@ pub(crate) fn run_jit(
         .map(|rt| occlusion_words(ctx_ref, &summary, &constant_any_hit, rt))
         .collect();
     let launch_start = Instant::now();
-    let result = ctx_ref.with_queries(|query| {
+    let result = ctx_ref.with_queries(|query, packet| {
         let tc = TraceCx {
             ctx: ctx_ref,
             query,
+            packet,
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
             attr_total: raygen.attr_total,

@@ -256,6 +256,8 @@ type Query<'q> = rtx_host::Queries<'q>;
 struct TraceCx<'a> {
     ctx: &'a Context,
     query: &'a Query<'a>,
+    /// Queries with no hooks for a lane group at once (one packet traversal).
+    packet: &'a rtx_host::PacketQueries<'a>,
     programs: rustc_hash::FxHashMap<ProgId, std::sync::Arc<Compiled>>,
     max_depth: u32,
     /// Slabs of the module's attribute block (the same in every program).

@@ -746,6 +746,39 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
     )
 }
 
+/// The answers of the masked lanes' queries without hooks from one packet traversal, by
+/// lane; `None` when they must be asked one by one (the lanes trace from different nodes,
+/// or the host cannot take them as a packet).
+fn plain_packet(
+    tc: &TraceCx,
+    args: *const u32,
+    mask: u32,
+    code: u32,
+    any: bool,
+) -> Option<[Option<rtx_host::QueryHit>; LANES]> {
+    const _: () = assert!(LANES == rtx_host::PACKET);
+    let first = (0..LANES).find(|&l| lane_in(mask, l))?;
+    let (node, ray) = traced_ray(args, first, code);
+    let mut rays = [ray; LANES];
+    let mut lanes = [0usize; LANES];
+    let mut n = 0;
+    for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
+        let (nd, ray) = traced_ray(args, lane, code);
+        if nd != node {
+            return None;
+        }
+        rays[n] = ray;
+        lanes[n] = lane;
+        n += 1;
+    }
+    let hits = (tc.packet)(rtx_host::NodeHandle(node), &rays[..n], any)?;
+    let mut out = [None; LANES];
+    for (i, &lane) in lanes[..n].iter().enumerate() {
+        out[lane] = hits[i];
+    }
+    Some(out)
+}
+
 /// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
 /// and intersection programs of its candidates for that lane ([`LaneHooks`]). The lanes are
 /// then grouped by what they reached (a geometry instance and material, or nothing); each
@@ -780,6 +813,13 @@ pub(crate) extern "C" fn host_trace(
         .copied()
         .unwrap_or(false);
     let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
+    let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
+    // Lanes whose queries need no hooks traverse as one packet, when the structure allows.
+    let packet = if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
+        plain_packet(tc, args, mask, code, occlusion.is_some())
+    } else {
+        None
+    };
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
@@ -795,9 +835,11 @@ pub(crate) extern "C" fn host_trace(
             n.rays += 1;
         }
         let node = rtx_host::NodeHandle(node);
-        let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
         let (result, lane_fault, attrs) = if let Some(words) = occlusion {
-            let r = (tc.query)(node, &ray, true, None);
+            let r = match &packet {
+                Some(hits) => Ok(hits[lane]),
+                None => (tc.query)(node, &ray, true, None),
+            };
             if let Ok(Some(_)) = r {
                 let p = payload as *mut u32;
                 for &(slab, w) in words {
@@ -828,7 +870,11 @@ pub(crate) extern "C" fn host_trace(
             hit_xf[lane] = hooks.transform;
             (r, hooks.fault, Some(hooks.attrs))
         } else {
-            ((tc.query)(node, &ray, false, None), None, None)
+            let r = match &packet {
+                Some(hits) => Ok(hits[lane]),
+                None => (tc.query)(node, &ray, false, None),
+            };
+            (r, None, None)
         };
         if let Some(lf) = lane_fault {
             hc.faults[lane] = Some(lf);

@@ -184,18 +184,20 @@ fn selectors_choose_children_like_the_interpreter() {
     );
 }
 
-/// A visit program that visits both children runs the any hit programs of each; after
+/// A visit program that visits both children runs the any hit programs of each (the
+/// farther child first, so that the nearer one's hit is a candidate too); after
 /// `terminate_ray` in the first, the second visit does nothing; a visit of a child that
 /// does not exist ends the launch with the interpreter's message.
 #[test]
 fn visits_run_in_order_stop_after_termination_and_check_the_child() {
-    let rays = [([0.5, 0.5, 1.0], [0.0, 0.0, -1.0])];
+    // Off the squares' diagonal, so that one triangle of each is hit.
+    let rays = [([0.25, 0.5, 1.0], [0.0, 0.0, -1.0])];
     let (mut ctx, bufs) = selector_context(&rays);
     let upper = square_group(&mut ctx, "upper", 0.0, 1.0, true);
     let lower = square_group(&mut ctx, "lower", -1.0, 2.0, true);
     let both = ctx.program("both").unwrap();
     let sel = ctx
-        .create_selector("both", vec![upper, lower], both)
+        .create_selector("both", vec![lower, upper], both)
         .unwrap();
     ctx.set(Object::Context, "top", sel).unwrap();
     compare(&mut ctx, &bufs, &[1]);
@@ -210,7 +212,7 @@ fn visits_run_in_order_stop_after_termination_and_check_the_child() {
     compare(&mut ctx, &bufs, &[1]);
     assert_eq!(
         hit_rows(&ctx, bufs[0]),
-        [[1.0, 1.0, 1.0]],
+        [[2.0, 2.0, 1.0]],
         "the second visit did nothing"
     );
     let bad = ctx.program("bad").unwrap();

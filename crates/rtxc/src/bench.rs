@@ -36,7 +36,11 @@ pub struct BenchArgs {
     /// uses (`RTX_KERNEL`, else the best).
     #[arg(long)]
     pub kernels: Option<String>,
-    /// Also write the host table as JSON (one object per scene and kernel).
+    /// Whether the host's queries traverse as packets of eight coherent rays where they
+    /// allow (`on`, the default), one ray at a time (`off`), or `both`, interleaved.
+    #[arg(long, default_value = "on", value_parser = ["on", "off", "both"])]
+    pub packets: String,
+    /// Also write the host table as JSON (one object per scene, kernel and ray mode).
     #[arg(long)]
     pub json: Option<PathBuf>,
     #[command(flatten)]
@@ -55,10 +59,19 @@ pub fn run(a: BenchArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let modes: &[bool] = match a.packets.as_str() {
+        "off" => &[false],
+        "both" => &[true, false],
+        _ => &[true],
+    };
+    let runs: Vec<(rtx_host::Kernel, bool)> = kernels
+        .iter()
+        .flat_map(|&k| modes.iter().map(move |&p| (k, p)))
+        .collect();
     let mut loaded = Vec::new();
     let mut json = Vec::new();
-    println!("| scene | kernel | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| scene | kernel | rays | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|");
     for dir in &a.scenes {
         let mesh_path = std::fs::read_dir(dir).ok().and_then(|rd| {
             rd.flatten()
@@ -112,11 +125,12 @@ pub fn run(a: BenchArgs) -> ExitCode {
         let h: Vec<Option<(f64, u32)>> =
             hits.iter().map(|x| x.map(|x| (x.t, x.primitive))).collect();
         let ao = rays::ao_rays(&mesh, &primary, &h, a.ao, 1234);
-        // Per repeat, every kernel in turn: the fastest time of each counts.
-        let mut best = vec![(f64::INFINITY, f64::INFINITY, 0, 0); kernels.len()];
+        // Per repeat, every kernel and ray mode in turn: the fastest time of each counts.
+        let mut best = vec![(f64::INFINITY, f64::INFINITY, 0, 0); runs.len()];
         for _ in 0..a.repeats.max(1) {
-            for (k, &kernel) in kernels.iter().enumerate() {
+            for (k, &(kernel, packets)) in runs.iter().enumerate() {
                 ctx.set_kernel(Some(kernel)).expect("an available kernel");
+                ctx.config.packets = packets;
                 let t = Instant::now();
                 let hits = ctx
                     .query_batch(root, &primary, false)
@@ -134,16 +148,17 @@ pub fn run(a: BenchArgs) -> ExitCode {
                 b.3 = occ.iter().filter(|x| x.is_some()).count();
             }
         }
-        for (k, &(tp, ta, hits, occluded)) in kernels.iter().zip(&best) {
+        for (&(k, packets), &(tp, ta, hits, occluded)) in runs.iter().zip(&best) {
             let (pm, am) = (primary.len() as f64 / tp / 1e6, ao.len() as f64 / ta / 1e6);
+            let mode = if packets { "packets" } else { "single" };
             println!(
-                "| {name} | {} | {tris} | {:.1} | {:.1} | {pm:.2} | {hits} | {am:.2} | {occluded} |",
+                "| {name} | {} | {mode} | {tris} | {:.1} | {:.1} | {pm:.2} | {hits} | {am:.2} | {occluded} |",
                 k.name(),
                 build.as_secs_f64() * 1e3,
                 stats[0].1.bytes_per_primitive(),
             );
             json.push(format!(
-                "{{\"scene\": \"{name}\", \"kernel\": \"{}\", \"triangles\": {tris}, \"build_ms\": {:.3}, \"bytes_per_triangle\": {:.2}, \"primary_rays\": {}, \"primary_mrays_s\": {pm:.4}, \"hits\": {hits}, \"ao_rays\": {}, \"ao_mrays_s\": {am:.4}, \"occluded\": {occluded}}}",
+                "{{\"scene\": \"{name}\", \"kernel\": \"{}\", \"packets\": {packets}, \"triangles\": {tris}, \"build_ms\": {:.3}, \"bytes_per_triangle\": {:.2}, \"primary_rays\": {}, \"primary_mrays_s\": {pm:.4}, \"hits\": {hits}, \"ao_rays\": {}, \"ao_mrays_s\": {am:.4}, \"occluded\": {occluded}}}",
                 k.name(),
                 build.as_secs_f64() * 1e3,
                 stats[0].1.bytes_per_primitive(),

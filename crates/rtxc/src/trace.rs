@@ -62,6 +62,10 @@ pub struct TraceArgs {
     /// test. Host backend only (the built-in ray program traces in f32).
     #[arg(long)]
     pub f64: bool,
+    /// Whether queries with no hooks traverse as packets of eight coherent rays where they
+    /// allow (the answers are the same either way).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub packets: String,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
 }
@@ -129,6 +133,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
         let mut q = rtx_apps::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
         q.ctx.config.interp.time_limit = a.time_limit;
+        q.ctx.config.packets = a.packets == "on";
         a.passes.apply(&mut q.ctx);
         if jit {
             q.set_rays(&rays, any)?;
@@ -183,7 +188,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
         b.bytes_per_primitive()
     );
     eprintln!(
-        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s ({}, {} threads)",
+        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s ({}, {}, {} threads)",
         rays.len(),
         if any { "any-hit" } else { "closest-hit" },
         if any { "occluded" } else { "hits" },
@@ -195,6 +200,11 @@ pub fn run(a: TraceArgs) -> ExitCode {
             "host traversal, f64"
         } else {
             "host traversal"
+        },
+        if a.packets == "on" && !a.f64 {
+            "packets where coherent"
+        } else {
+            "single rays"
         },
         a.threads
             .map_or_else(|| "all".to_string(), |n| n.to_string())

@@ -1,0 +1,526 @@
+//! Packets of eight coherent rays through a [`TriBvh`].
+//!
+//! A packet whose rays share the signs of their directions and the shear axes of the
+//! triangle test (the same octant and dominant axis: primary rays of a tile, mostly) walks
+//! the tree once for all of them:
+//!
+//! - an inner node's eight boxes are tested against the packet's interval bounds (the
+//!   smallest and largest origin and reciprocal direction per axis), one test for the whole
+//!   packet, which enters every box that any ray's own slab test would enter (rounding is
+//!   monotone, so the bounds computed with the same operations bound each ray's);
+//! - a leaf's box is tested per ray, exactly as the single-ray kernels do, giving the
+//!   packet's active mask for that leaf;
+//! - each triangle of a leaf's blocks is tested against the active rays at once, lane for
+//!   lane the scalar watertight test (the same operations in the same order, no fused
+//!   multiply-add), handing a lane that needs the test's f64 corrections to it.
+//!
+//! Other packets, and packets with fewer than [`MIN_COHERENT`] valid rays, run each ray
+//! through the single-ray kernel; an occlusion packet whose active rays drop below it
+//! finishes them one by one. The code is plain Rust over arrays of eight, which the
+//! compiler turns into vector instructions when the loop is compiled for each [`Kernel`]'s
+//! target features.
+//!
+//! A packet's rays meet their candidates in another order than the single-ray kernel's;
+//! with candidates decided by the candidate alone (no any hit program) and ties at equal
+//! distance going to the lowest primitive in every kernel (`kernel::ties_lose`), each ray
+//! ends with the same closest hit either way, bit for bit.
+
+// Lane loops index several arrays at once: that is the form the compiler vectorises.
+#![allow(clippy::needless_range_loop)]
+
+use crate::kernel::{grown, order_children, ties_lose, Kernel, Setup};
+use crate::node::{Node8, GAMMA3};
+use crate::triangle::{intersect_sheared, TriangleHit};
+use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
+use std::mem::MaybeUninit;
+
+/// Rays per packet.
+pub const PACKET: usize = 8;
+
+/// The fewest valid (or, for occlusion, still active) rays that traverse as a packet.
+pub const MIN_COHERENT: u32 = 3;
+
+type Lanes = [f32; PACKET];
+
+/// Decides the candidates of a packet traversal: a triangle that the ray of `lane` hits
+/// within its current interval (see [`Candidates`]).
+pub trait PacketCandidates {
+    fn hit(&mut self, lane: usize, prim: u32, h: &TriangleHit) -> Verdict;
+    /// Whether each ray's first accepted hit ends its traversal.
+    fn any(&self) -> bool {
+        false
+    }
+}
+
+/// One ray of a packet, traversed alone.
+struct OneLane<'c, C> {
+    c: &'c mut C,
+    lane: usize,
+}
+
+impl<C: PacketCandidates> Candidates for OneLane<'_, C> {
+    #[inline(always)]
+    fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict {
+        self.c.hit(self.lane, prim, h)
+    }
+    fn any(&self) -> bool {
+        self.c.any()
+    }
+}
+
+impl TriBvh {
+    /// Traverses the rays of `rays` whose bit is set in `active` with kernel `k` (which must
+    /// be available), as a packet when they are coherent, reporting each ray's hits to `c`
+    /// with its lane. Returns the lanes whose traversal `c` stopped.
+    pub fn traverse_packet<C: PacketCandidates>(
+        &self,
+        k: Kernel,
+        rays: &[Ray32; PACKET],
+        active: u32,
+        c: &mut C,
+    ) -> u32 {
+        if self.nodes.is_empty() {
+            return 0;
+        }
+        assert!(k.is_available(), "kernel {} is not available", k.name());
+        let setups: [Option<Setup>; PACKET] =
+            std::array::from_fn(|l| (active >> l & 1 != 0).then(|| Setup::new(&rays[l]))?);
+        if let Some(mut p) = Packet::new(&setups) {
+            return match k {
+                Kernel::Scalar => packet_in(self, k, &mut p, &setups, c),
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
+                Kernel::Sse41 => unsafe { packet_sse41(self, &mut p, &setups, c) },
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx2 => unsafe { packet_avx2(self, &mut p, &setups, c) },
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx512 => unsafe { packet_avx512(self, &mut p, &setups, c) },
+                #[cfg(not(target_arch = "x86_64"))]
+                _ => packet_in(self, k, &mut p, &setups, c),
+            };
+        }
+        let mut stopped = 0;
+        for (lane, r) in rays.iter().enumerate() {
+            if setups[lane].is_some() && self.traverse(k, r, &mut OneLane { c, lane }) {
+                stopped |= 1 << lane;
+            }
+        }
+        stopped
+    }
+}
+
+/// A coherent packet in SoA form, with its interval bounds.
+struct Packet {
+    org: [Lanes; 3],
+    inv: [Lanes; 3],
+    /// The shear of the triangle test per ray (its axes are the packet's `k`).
+    s: [Lanes; 3],
+    tmin: Lanes,
+    tmax: Lanes,
+    /// Per ray, the primitive of its closest hit so far (`u32::MAX`: none yet).
+    best: [u32; PACKET],
+    active: u32,
+    neg: [bool; 3],
+    k: [usize; 3],
+    org_lo: [f32; 3],
+    org_hi: [f32; 3],
+    inv_lo: [f32; 3],
+    inv_hi: [f32; 3],
+    tmin_lo: f32,
+}
+
+impl Packet {
+    /// The packet of the valid rays, if at least [`MIN_COHERENT`] of them share their signs and
+    /// shear axes and have finite reciprocal directions (so that the bounds have no NaN).
+    fn new(setups: &[Option<Setup>; PACKET]) -> Option<Packet> {
+        let first = setups.iter().flatten().next()?;
+        let mut active = 0u32;
+        for (l, s) in setups.iter().enumerate() {
+            let Some(s) = s else { continue };
+            if s.neg != first.neg
+                || s.shear.k != first.shear.k
+                || s.inv.iter().any(|x| !x.is_finite())
+            {
+                return None;
+            }
+            active |= 1 << l;
+        }
+        if active.count_ones() < MIN_COHERENT {
+            return None;
+        }
+        // Invalid lanes repeat the first valid ray, so their arithmetic stays tame; the
+        // active mask keeps them out of every decision.
+        let lane = |l: usize| setups[l].as_ref().unwrap_or(first);
+        let per = |f: &dyn Fn(&Setup) -> f32| -> Lanes { std::array::from_fn(|l| f(lane(l))) };
+        let live = |x: &Lanes, pick: fn(f32, f32) -> f32| {
+            (0..PACKET)
+                .filter(|l| active >> l & 1 != 0)
+                .map(|l| x[l])
+                .reduce(pick)
+                .unwrap_or(0.0)
+        };
+        let org = [0, 1, 2].map(|a| per(&|s| s.org[a]));
+        let inv = [0, 1, 2].map(|a| per(&|s| s.inv[a]));
+        let tmin = per(&|s| s.tmin);
+        Some(Packet {
+            s: [0, 1, 2].map(|a| per(&|s| s.shear.s[a])),
+            tmax: per(&|s| s.tmax),
+            best: [u32::MAX; PACKET],
+            active,
+            neg: first.neg,
+            k: first.shear.k,
+            org_lo: [0, 1, 2].map(|a| live(&org[a], f32::min)),
+            org_hi: [0, 1, 2].map(|a| live(&org[a], f32::max)),
+            inv_lo: [0, 1, 2].map(|a| live(&inv[a], f32::min)),
+            inv_hi: [0, 1, 2].map(|a| live(&inv[a], f32::max)),
+            tmin_lo: live(&tmin, f32::min),
+            org,
+            inv,
+            tmin,
+        })
+    }
+
+    /// The largest `tmax` of the active rays: no box beyond it can hold a hit.
+    #[inline(always)]
+    fn tmax_hi(&self) -> f32 {
+        let mut m = f32::NEG_INFINITY;
+        for l in 0..PACKET {
+            if self.active >> l & 1 != 0 && self.tmax[l] > m {
+                m = self.tmax[l];
+            }
+        }
+        m
+    }
+}
+
+/// `max` and `min` as the SIMD slab tests take them: a NaN first operand gives the second.
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+#[inline(always)]
+fn min(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The packet's test of a node's eight boxes: lower bounds of the distances where its rays
+/// enter them, and the boxes some ray may enter before `tmax_hi`.
+#[inline(always)]
+fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
+    let mut entry = [p.tmin_lo; WIDTH];
+    let mut exit = [tmax_hi; WIDTH];
+    for a in 0..3 {
+        let (lo, hi) = (p.inv_lo[a], p.inv_hi[a]);
+        if p.neg[a] {
+            // Reciprocals below zero: a distance falls as the origin's offset grows.
+            for k in 0..WIDTH {
+                let near = n.hi[a][k] - p.org_lo[a];
+                let far = n.lo[a][k] - p.org_hi[a];
+                entry[k] = max(min(near * lo, near * hi), entry[k]);
+                exit[k] = min(max(far * lo, far * hi), exit[k]);
+            }
+        } else {
+            for k in 0..WIDTH {
+                let near = n.lo[a][k] - p.org_hi[a];
+                let far = n.hi[a][k] - p.org_lo[a];
+                entry[k] = max(min(near * lo, near * hi), entry[k]);
+                exit[k] = min(max(far * lo, far * hi), exit[k]);
+            }
+        }
+    }
+    let mut mask = 0;
+    for k in 0..WIDTH {
+        mask |= ((entry[k] <= exit[k] * (1.0 + 2.0 * GAMMA3)) as u32) << k;
+    }
+    (entry, mask)
+}
+
+/// Each active ray's own slab test of slot `k` of `n` (the single-ray kernels' test).
+#[inline(always)]
+fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
+    let mut entry = p.tmin;
+    let mut exit = p.tmax;
+    for a in 0..3 {
+        let (near, far) = if p.neg[a] {
+            (n.hi[a][k], n.lo[a][k])
+        } else {
+            (n.lo[a][k], n.hi[a][k])
+        };
+        for l in 0..PACKET {
+            entry[l] = max((near - p.org[a][l]) * p.inv[a][l], entry[l]);
+            exit[l] = min((far - p.org[a][l]) * p.inv[a][l], exit[l]);
+        }
+    }
+    let mut mask = 0;
+    for l in 0..PACKET {
+        mask |= ((entry[l] <= exit[l] * (1.0 + 2.0 * GAMMA3)) as u32) << l;
+    }
+    mask & p.active
+}
+
+/// The watertight test of lane `j` of block `b` against every ray of the packet (the
+/// operations of `triangle::intersect_sheared` lane for lane): the rays of `rays` it hits
+/// within their intervals, the rays the scalar test must decide, and the distances and
+/// barycentrics.
+#[inline(always)]
+fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+    let [kx, ky, kz] = p.k;
+    let vert = |v: usize| {
+        let (vx, vy, vz) = (b.v[v][kx][j], b.v[v][ky][j], b.v[v][kz][j]);
+        let mut out = [[0f32; PACKET]; 3];
+        for l in 0..PACKET {
+            let px = vx - p.org[kx][l];
+            let py = vy - p.org[ky][l];
+            let pz = vz - p.org[kz][l];
+            out[0][l] = px - p.s[0][l] * pz;
+            out[1][l] = py - p.s[1][l] * pz;
+            out[2][l] = p.s[2][l] * pz;
+        }
+        out
+    };
+    let (a, bb, c) = (vert(0), vert(1), vert(2));
+    let mut tb = [[0f32; PACKET]; 3];
+    let (mut hit, mut special) = (0u32, 0u32);
+    for l in 0..PACKET {
+        let u = c[0][l] * bb[1][l] - c[1][l] * bb[0][l];
+        let v = a[0][l] * c[1][l] - a[1][l] * c[0][l];
+        let w = bb[0][l] * a[1][l] - bb[1][l] * a[0][l];
+        let any_zero = u == 0.0 || v == 0.0 || w == 0.0;
+        let any_neg = u < 0.0 || v < 0.0 || w < 0.0;
+        let any_pos = u > 0.0 || v > 0.0 || w > 0.0;
+        let det = u + v + w;
+        let finite = det.abs() < f32::INFINITY;
+        let t_scaled = u * a[2][l] + v * bb[2][l] + w * c[2][l];
+        let inv = 1.0 / det;
+        let t = t_scaled * inv;
+        let inside = !(any_neg && any_pos) && det != 0.0;
+        let in_range = t >= p.tmin[l] && t <= p.tmax[l];
+        let odd = any_zero || !finite;
+        special |= (odd as u32) << l;
+        hit |= ((!odd && inside && in_range) as u32) << l;
+        tb[0][l] = t;
+        tb[1][l] = v * inv;
+        tb[2][l] = w * inv;
+    }
+    (hit & rays, special & rays, tb)
+}
+
+/// An entry of the packet's stack: a node (count 0) or a leaf's blocks, the lower bound of
+/// the packet's entry distance, and (for a leaf) the rays that enter its box.
+type Entry = (u32, u32, f32, u32);
+
+/// The packet loop, its stack on the machine stack unless the tree is very deep.
+#[inline(always)]
+fn packet_in<C: PacketCandidates>(
+    bvh: &TriBvh,
+    k: Kernel,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    const FIXED: usize = 192;
+    let need = (WIDTH - 1) * bvh.depth as usize + 1;
+    if need <= FIXED {
+        let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
+        walk_packet(bvh, k, p, setups, c, &mut fixed)
+    } else {
+        let mut heap = vec![MaybeUninit::<Entry>::uninit(); need];
+        walk_packet(bvh, k, p, setups, c, &mut heap)
+    }
+}
+
+#[inline(always)]
+fn walk_packet<C: PacketCandidates>(
+    bvh: &TriBvh,
+    kernel: Kernel,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+    stack: &mut [MaybeUninit<Entry>],
+) -> u32 {
+    let any = c.any();
+    let mut stopped = 0u32;
+    let mut tmax_hi = p.tmax_hi();
+    let mut len = 0;
+    let (mut child, mut count, mut rays) = (0u32, 0u32, p.active);
+    loop {
+        if count == 0 {
+            let n = &bvh.nodes[child as usize];
+            let (entries, mask) = frustum(n, p, tmax_hi);
+            // A leaf's rays are its own slab test's; an inner node's, the packet's.
+            let mut take = |slot: usize| {
+                let co = n.count[slot];
+                let r = if co == 0 {
+                    p.active
+                } else {
+                    rays_entering(n, slot, p)
+                };
+                (r != 0).then_some((n.child[slot], co, entries[slot], r))
+            };
+            let mut push = |e: Entry| {
+                stack[len].write(e);
+                len += 1;
+            };
+            if let Some((ch, co, _, r)) =
+                order_children(n, &entries, mask, any, &mut take, &mut push)
+            {
+                (child, count, rays) = (ch, co, r);
+                continue;
+            }
+        } else {
+            for b in &bvh.blocks[child as usize..(child + count) as usize] {
+                rays &= p.active;
+                if rays == 0 {
+                    break;
+                }
+                stopped |= leaf(b, p, setups, rays, c);
+            }
+            if p.active == 0 {
+                return stopped;
+            }
+            if any && p.active.count_ones() < MIN_COHERENT {
+                return stopped | finish_alone(bvh, kernel, p, setups, c);
+            }
+            tmax_hi = p.tmax_hi();
+        }
+        let reach = grown(tmax_hi);
+        loop {
+            if len == 0 {
+                return stopped;
+            }
+            len -= 1;
+            // SAFETY: entries below `len` were written by the push above.
+            let (ch, co, entry, r) = unsafe { stack[len].assume_init() };
+            if entry <= reach && r & p.active != 0 {
+                (child, count, rays) = (ch, co, r & p.active);
+                break;
+            }
+        }
+    }
+}
+
+/// Tests one block against the packet's rays in `rays` and hands each ray's hits to `c`,
+/// triangle by triangle. Returns the rays whose traversal `c` stopped (they leave the
+/// active mask).
+#[inline(always)]
+fn leaf<C: PacketCandidates>(
+    b: &TriBlock4,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    rays: u32,
+    c: &mut C,
+) -> u32 {
+    let mut stopped = 0;
+    for j in 0..BLOCK {
+        let prim = b.prim[j];
+        let live = rays & p.active;
+        if prim == EMPTY_LANE || live == 0 {
+            break;
+        }
+        let (hit, special, tb) = rays_hitting(b, j, p, live);
+        let mut lanes = hit | special;
+        while lanes != 0 {
+            let l = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let h = if special & (1 << l) != 0 {
+                let Some(s) = &setups[l] else { continue };
+                let t = b.triangle(j);
+                match intersect_sheared(&s.shear, [&t[0], &t[1], &t[2]], p.tmin[l], p.tmax[l]) {
+                    Some(x) => x,
+                    None => continue,
+                }
+            } else {
+                TriangleHit {
+                    t: tb[0][l] as f64,
+                    b1: tb[1][l],
+                    b2: tb[2][l],
+                }
+            };
+            if ties_lose(h.t as f32 == p.tmax[l], prim, p.best[l]) {
+                continue;
+            }
+            match c.hit(l, prim, &h) {
+                Verdict::Ignore => {}
+                Verdict::Accept => {
+                    p.tmax[l] = h.t as f32;
+                    p.best[l] = prim;
+                }
+                Verdict::AcceptStop | Verdict::Stop => {
+                    stopped |= 1 << l;
+                    p.active &= !(1 << l);
+                }
+            }
+        }
+    }
+    stopped
+}
+
+/// Finishes the packet's active rays one at a time from the root (an occlusion packet
+/// with few rays left, whose rays have accepted nothing yet). Returns those `c` stopped.
+#[cold]
+fn finish_alone<C: PacketCandidates>(
+    bvh: &TriBvh,
+    k: Kernel,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    let mut stopped = 0;
+    for (lane, s) in setups.iter().enumerate() {
+        let Some(s) = s.as_ref().filter(|_| p.active >> lane & 1 != 0) else {
+            continue;
+        };
+        let ray = Ray32 {
+            org: s.org,
+            dir: s.dir,
+            tmin: s.tmin,
+            tmax: p.tmax[lane],
+        };
+        if bvh.traverse(k, &ray, &mut OneLane { c, lane }) {
+            stopped |= 1 << lane;
+        }
+    }
+    p.active = 0;
+    stopped
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse4.1")]
+unsafe fn packet_sse41<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in(bvh, Kernel::Sse41, p, setups, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn packet_avx2<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in(bvh, Kernel::Avx2, p, setups, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn packet_avx512<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in(bvh, Kernel::Avx512, p, setups, c)
+}
