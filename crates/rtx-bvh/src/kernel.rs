@@ -154,27 +154,37 @@ impl TriBvh {
         let Some(setup) = Setup::new(ray) else {
             return false;
         };
+        self.traverse_setup(k, &setup, c)
+    }
+
+    /// [`TriBvh::traverse`] of a ray set up already.
+    pub(crate) fn traverse_setup<C: Candidates>(
+        &self,
+        k: Kernel,
+        setup: &Setup,
+        c: &mut C,
+    ) -> bool {
         assert!(k.is_available(), "kernel {} is not available", k.name());
         match k {
-            Kernel::Scalar => traverse_in::<Portable, C>(self, &setup, c),
+            Kernel::Scalar => traverse_in::<Portable, C>(self, setup, c),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-            Kernel::Sse41 => unsafe { simd::traverse_sse41(self, &setup, c) },
+            Kernel::Sse41 => unsafe { simd::traverse_sse41(self, setup, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { simd::traverse_avx2(self, &setup, c) },
+            Kernel::Avx2 => unsafe { simd::traverse_avx2(self, setup, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { simd::traverse_avx512(self, &setup, c) },
+            Kernel::Avx512 => unsafe { simd::traverse_avx512(self, setup, c) },
             #[cfg(not(target_arch = "x86_64"))]
-            _ => traverse_in::<Portable, C>(self, &setup, c),
+            _ => traverse_in::<Portable, C>(self, setup, c),
         }
     }
 }
 
 /// What a ray's traversal works out once: the slab test's origin, reciprocal direction and
 /// signs, and the triangle test's shear.
+#[derive(Clone, Copy)]
 pub(crate) struct Setup {
     pub org: [f32; 3],
-    pub dir: [f32; 3],
     pub inv: [f32; 3],
     pub neg: [bool; 3],
     /// Per axis, the plane (an index into a node's six arrays: lo x, y, z, then hi x, y,
@@ -198,7 +208,6 @@ impl Setup {
         let neg = inv.map(|x| x.is_sign_negative());
         Some(Setup {
             org: r.org,
-            dir: r.dir,
             inv,
             neg,
             near: [0, 1, 2].map(|a| a + 3 * neg[a] as usize),
@@ -227,7 +236,7 @@ pub(crate) trait Isa {
 }
 
 /// Plain Rust: the portable slab test, and every lane through the scalar triangle test.
-struct Portable;
+pub(crate) struct Portable;
 
 impl Isa for Portable {
     #[inline(always)]
@@ -297,14 +306,12 @@ fn walk<I: Isa, C: Candidates>(
         if count == 0 {
             let n = &bvh.nodes[child as usize];
             let (entries, mask) = I::enter(n, s, tmax);
-            let mut take = |k: usize| Some((n.child[k], n.count[k], entries[k]));
-            let mut push = |e: Entry| {
-                stack[len].write(e);
+            let push = |k: usize| {
+                stack[len].write((n.child[k], n.count[k], entries[k]));
                 len += 1;
             };
-            if let Some((ch, co, _)) = order_children(n, &entries, mask, any, &mut take, &mut push)
-            {
-                (child, count) = (ch, co);
+            if let Some(k) = order_children(n, &entries, mask, any, |_| true, push) {
+                (child, count) = (n.child[k], n.count[k]);
                 continue;
             }
         } else {
@@ -336,7 +343,7 @@ fn walk<I: Isa, C: Candidates>(
 /// Tests one block and hands its hits to `c` in lane order, each against the interval as
 /// the lanes before it left it. Returns whether `c` stopped the traversal.
 #[inline(always)]
-fn leaf<I: Isa, C: Candidates>(
+pub(crate) fn leaf<I: Isa, C: Candidates>(
     b: &TriBlock4,
     s: &Setup,
     tmax: &mut f32,
@@ -398,28 +405,25 @@ pub(crate) fn ties_lose(at_tmax: bool, prim: u32, best: u32) -> bool {
     at_tmax && prim > best
 }
 
-/// The entered children of `n` (the slots of `mask`, bar empty ones and those `take`
-/// refuses) in the order a traversal takes them: returns the first, and pushes the others
-/// so that the next one is popped next. Closest-hit traversals take them near to far by
-/// `entries` (ties: the lower slot first); an occlusion test (`any`) takes them in slot
+/// The entered children of `n` (the slots of `mask`, bar empty ones and those `keep`
+/// refuses) in the order a traversal takes them: returns the first slot, and pushes the
+/// others so that the next one is popped next. Closest-hit traversals take them near to far
+/// by `entries` (ties: the lower slot first); an occlusion test (`any`) takes them in slot
 /// order, unsorted, as no hit needs to be the nearest.
 #[inline(always)]
-pub(crate) fn order_children<E: Copy>(
+pub(crate) fn order_children(
     n: &Node8,
     entries: &[f32; WIDTH],
     mut mask: u32,
     any: bool,
-    take: &mut impl FnMut(usize) -> Option<E>,
-    push: &mut impl FnMut(E),
-) -> Option<E> {
-    let mut live = |k: usize| (n.child[k] != EMPTY_SLOT).then(|| take(k)).flatten();
+    keep: impl Fn(usize) -> bool,
+    mut push: impl FnMut(usize),
+) -> Option<usize> {
+    let live = |k: usize| n.child[k] != EMPTY_SLOT && keep(k);
     if mask & (mask.wrapping_sub(1)) == 0 {
         // One child entered (the common case deep in the tree), or none.
-        return if mask != 0 {
-            live(mask.trailing_zeros() as usize)
-        } else {
-            None
-        };
+        let k = mask.trailing_zeros() as usize;
+        return (mask != 0 && live(k)).then_some(k);
     }
     if any {
         // The lowest slot first; the rest go on the stack, highest first.
@@ -427,47 +431,47 @@ pub(crate) fn order_children<E: Copy>(
         while mask != 0 {
             let k = mask.trailing_zeros() as usize;
             mask &= mask - 1;
-            if let Some(e) = live(k) {
-                first = Some(e);
+            if live(k) {
+                first = Some(k);
                 break;
             }
         }
         while mask != 0 {
             let j = 31 - mask.leading_zeros() as usize;
             mask &= !(1 << j);
-            if let Some(e) = live(j) {
-                push(e);
+            if live(j) {
+                push(j);
             }
         }
         return first;
     }
     // Sort near to far; push the rest far first so that the next nearest is popped next.
-    let mut order = [(0f32, MaybeUninit::<E>::uninit()); WIDTH];
+    let mut order = [(0f32, 0usize); WIDTH];
     let mut m = 0;
     while mask != 0 {
         let k = mask.trailing_zeros() as usize;
         mask &= mask - 1;
-        let Some(e) = live(k) else { continue };
+        if !live(k) {
+            continue;
+        }
         let mut j = m;
         while j > 0 && order[j - 1].0 < entries[k] {
             order[j] = order[j - 1];
             j -= 1;
         }
-        order[j] = (entries[k], MaybeUninit::new(e));
+        order[j] = (entries[k], k);
         m += 1;
     }
     if m == 0 {
         return None;
     }
-    for (_, e) in &order[..m - 1] {
-        // SAFETY: the first `m` entries were written above.
-        push(unsafe { e.assume_init() });
+    for &(_, k) in &order[..m - 1] {
+        push(k);
     }
-    // SAFETY: as above.
-    Some(unsafe { order[m - 1].1.assume_init() })
+    Some(order[m - 1].1)
 }
 
 #[cfg(target_arch = "x86_64")]
-mod simd;
+pub(crate) mod simd;
 
 const _: () = assert!(BLOCK == 4);

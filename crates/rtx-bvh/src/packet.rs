@@ -28,7 +28,12 @@
 // Lane loops index several arrays at once: that is the form the compiler vectorises.
 #![allow(clippy::needless_range_loop)]
 
-use crate::kernel::{grown, order_children, ties_lose, Kernel, Setup};
+#[cfg(target_arch = "x86_64")]
+use crate::kernel::simd::{packet_avx2, packet_avx512, packet_sse41};
+use crate::kernel::{
+    grown, leaf as single_leaf, order_children, ties_lose, traverse_in, Isa, Kernel, Portable,
+    Setup,
+};
 use crate::node::{Node8, GAMMA3};
 use crate::triangle::{intersect_sheared, TriangleHit};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
@@ -39,6 +44,10 @@ pub const PACKET: usize = 8;
 
 /// The fewest valid (or, for occlusion, still active) rays that traverse as a packet.
 pub const MIN_COHERENT: u32 = 3;
+
+/// A leaf that fewer of the packet's rays enter is tested ray by ray, four triangles at a
+/// time: the packet's test costs the same for one ray as for eight.
+const FEW_RAYS: u32 = 4;
 
 type Lanes = [f32; PACKET];
 
@@ -87,7 +96,7 @@ impl TriBvh {
             std::array::from_fn(|l| (active >> l & 1 != 0).then(|| Setup::new(&rays[l]))?);
         if let Some(mut p) = Packet::new(&setups) {
             return match k {
-                Kernel::Scalar => packet_in(self, k, &mut p, &setups, c),
+                Kernel::Scalar => packet_in::<Portable, C>(self, &mut p, &setups, c),
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
                 Kernel::Sse41 => unsafe { packet_sse41(self, &mut p, &setups, c) },
@@ -96,13 +105,15 @@ impl TriBvh {
                 #[cfg(target_arch = "x86_64")]
                 Kernel::Avx512 => unsafe { packet_avx512(self, &mut p, &setups, c) },
                 #[cfg(not(target_arch = "x86_64"))]
-                _ => packet_in(self, k, &mut p, &setups, c),
+                _ => packet_in::<Portable, C>(self, &mut p, &setups, c),
             };
         }
         let mut stopped = 0;
-        for (lane, r) in rays.iter().enumerate() {
-            if setups[lane].is_some() && self.traverse(k, r, &mut OneLane { c, lane }) {
-                stopped |= 1 << lane;
+        for (lane, s) in setups.iter().enumerate() {
+            if let Some(s) = s {
+                if self.traverse_setup(k, s, &mut OneLane { c, lane }) {
+                    stopped |= 1 << lane;
+                }
             }
         }
         stopped
@@ -110,7 +121,7 @@ impl TriBvh {
 }
 
 /// A coherent packet in SoA form, with its interval bounds.
-struct Packet {
+pub(crate) struct Packet {
     org: [Lanes; 3],
     inv: [Lanes; 3],
     /// The shear of the triangle test per ray (its axes are the packet's `k`).
@@ -266,27 +277,35 @@ fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
     mask & p.active
 }
 
+/// Vertex `v` of lane `j` of block `b` relative to each ray's origin, sheared: (x - sx z,
+/// y - sy z, sz z) in the packet's shear axes.
+#[inline(always)]
+fn sheared(b: &TriBlock4, v: usize, j: usize, p: &Packet) -> [Lanes; 3] {
+    let [kx, ky, kz] = p.k;
+    let (vx, vy, vz) = (b.v[v][kx][j], b.v[v][ky][j], b.v[v][kz][j]);
+    let mut out = [[0f32; PACKET]; 3];
+    for l in 0..PACKET {
+        let px = vx - p.org[kx][l];
+        let py = vy - p.org[ky][l];
+        let pz = vz - p.org[kz][l];
+        out[0][l] = px - p.s[0][l] * pz;
+        out[1][l] = py - p.s[1][l] * pz;
+        out[2][l] = p.s[2][l] * pz;
+    }
+    out
+}
+
 /// The watertight test of lane `j` of block `b` against every ray of the packet (the
 /// operations of `triangle::intersect_sheared` lane for lane): the rays of `rays` it hits
 /// within their intervals, the rays the scalar test must decide, and the distances and
 /// barycentrics.
 #[inline(always)]
 fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
-    let [kx, ky, kz] = p.k;
-    let vert = |v: usize| {
-        let (vx, vy, vz) = (b.v[v][kx][j], b.v[v][ky][j], b.v[v][kz][j]);
-        let mut out = [[0f32; PACKET]; 3];
-        for l in 0..PACKET {
-            let px = vx - p.org[kx][l];
-            let py = vy - p.org[ky][l];
-            let pz = vz - p.org[kz][l];
-            out[0][l] = px - p.s[0][l] * pz;
-            out[1][l] = py - p.s[1][l] * pz;
-            out[2][l] = p.s[2][l] * pz;
-        }
-        out
-    };
-    let (a, bb, c) = (vert(0), vert(1), vert(2));
+    let (a, bb, c) = (
+        sheared(b, 0, j, p),
+        sheared(b, 1, j, p),
+        sheared(b, 2, j, p),
+    );
     let mut tb = [[0f32; PACKET]; 3];
     let (mut hit, mut special) = (0u32, 0u32);
     for l in 0..PACKET {
@@ -319,9 +338,8 @@ type Entry = (u32, u32, f32, u32);
 
 /// The packet loop, its stack on the machine stack unless the tree is very deep.
 #[inline(always)]
-fn packet_in<C: PacketCandidates>(
+pub(crate) fn packet_in<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
-    k: Kernel,
     p: &mut Packet,
     setups: &[Option<Setup>; PACKET],
     c: &mut C,
@@ -330,17 +348,16 @@ fn packet_in<C: PacketCandidates>(
     let need = (WIDTH - 1) * bvh.depth as usize + 1;
     if need <= FIXED {
         let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
-        walk_packet(bvh, k, p, setups, c, &mut fixed)
+        walk_packet::<I, C>(bvh, p, setups, c, &mut fixed)
     } else {
         let mut heap = vec![MaybeUninit::<Entry>::uninit(); need];
-        walk_packet(bvh, k, p, setups, c, &mut heap)
+        walk_packet::<I, C>(bvh, p, setups, c, &mut heap)
     }
 }
 
 #[inline(always)]
-fn walk_packet<C: PacketCandidates>(
+fn walk_packet<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
-    kernel: Kernel,
     p: &mut Packet,
     setups: &[Option<Setup>; PACKET],
     c: &mut C,
@@ -356,23 +373,23 @@ fn walk_packet<C: PacketCandidates>(
             let n = &bvh.nodes[child as usize];
             let (entries, mask) = frustum(n, p, tmax_hi);
             // A leaf's rays are its own slab test's; an inner node's, the packet's.
-            let mut take = |slot: usize| {
-                let co = n.count[slot];
-                let r = if co == 0 {
+            let mut rays_of = [0u32; WIDTH];
+            let mut m = mask;
+            while m != 0 {
+                let k = m.trailing_zeros() as usize;
+                m &= m - 1;
+                rays_of[k] = if n.count[k] == 0 {
                     p.active
                 } else {
-                    rays_entering(n, slot, p)
+                    rays_entering(n, k, p)
                 };
-                (r != 0).then_some((n.child[slot], co, entries[slot], r))
-            };
-            let mut push = |e: Entry| {
-                stack[len].write(e);
+            }
+            let push = |k: usize| {
+                stack[len].write((n.child[k], n.count[k], entries[k], rays_of[k]));
                 len += 1;
             };
-            if let Some((ch, co, _, r)) =
-                order_children(n, &entries, mask, any, &mut take, &mut push)
-            {
-                (child, count, rays) = (ch, co, r);
+            if let Some(k) = order_children(n, &entries, mask, any, |k| rays_of[k] != 0, push) {
+                (child, count, rays) = (n.child[k], n.count[k], rays_of[k]);
                 continue;
             }
         } else {
@@ -381,13 +398,17 @@ fn walk_packet<C: PacketCandidates>(
                 if rays == 0 {
                     break;
                 }
-                stopped |= leaf(b, p, setups, rays, c);
+                stopped |= if rays.count_ones() < FEW_RAYS {
+                    leaf_per_ray::<I, C>(b, p, setups, rays, c)
+                } else {
+                    leaf(b, p, setups, rays, c)
+                };
             }
             if p.active == 0 {
                 return stopped;
             }
             if any && p.active.count_ones() < MIN_COHERENT {
-                return stopped | finish_alone(bvh, kernel, p, setups, c);
+                return stopped | finish_alone::<I, C>(bvh, p, setups, c);
             }
             tmax_hi = p.tmax_hi();
         }
@@ -463,12 +484,36 @@ fn leaf<C: PacketCandidates>(
     stopped
 }
 
+/// Tests one block against each ray of `rays` alone (the single-ray kernels' test of four
+/// triangles at once), for a leaf that few of the packet's rays enter. Returns the rays
+/// whose traversal `c` stopped.
+#[inline(always)]
+fn leaf_per_ray<I: Isa, C: PacketCandidates>(
+    b: &TriBlock4,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    mut rays: u32,
+    c: &mut C,
+) -> u32 {
+    let mut stopped = 0;
+    while rays != 0 {
+        let l = rays.trailing_zeros() as usize;
+        rays &= rays - 1;
+        let Some(s) = &setups[l] else { continue };
+        let mut one = OneLane { c, lane: l };
+        if single_leaf::<I, _>(b, s, &mut p.tmax[l], &mut p.best[l], &mut one) {
+            stopped |= 1 << l;
+            p.active &= !(1 << l);
+        }
+    }
+    stopped
+}
+
 /// Finishes the packet's active rays one at a time from the root (an occlusion packet
 /// with few rays left, whose rays have accepted nothing yet). Returns those `c` stopped.
-#[cold]
-fn finish_alone<C: PacketCandidates>(
+#[inline(always)]
+fn finish_alone<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
-    k: Kernel,
     p: &mut Packet,
     setups: &[Option<Setup>; PACKET],
     c: &mut C,
@@ -478,49 +523,14 @@ fn finish_alone<C: PacketCandidates>(
         let Some(s) = s.as_ref().filter(|_| p.active >> lane & 1 != 0) else {
             continue;
         };
-        let ray = Ray32 {
-            org: s.org,
-            dir: s.dir,
-            tmin: s.tmin,
+        let s = Setup {
             tmax: p.tmax[lane],
+            ..*s
         };
-        if bvh.traverse(k, &ray, &mut OneLane { c, lane }) {
+        if traverse_in::<I, _>(bvh, &s, &mut OneLane { c, lane }) {
             stopped |= 1 << lane;
         }
     }
     p.active = 0;
     stopped
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "sse4.1")]
-unsafe fn packet_sse41<C: PacketCandidates>(
-    bvh: &TriBvh,
-    p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
-    c: &mut C,
-) -> u32 {
-    packet_in(bvh, Kernel::Sse41, p, setups, c)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-unsafe fn packet_avx2<C: PacketCandidates>(
-    bvh: &TriBvh,
-    p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
-    c: &mut C,
-) -> u32 {
-    packet_in(bvh, Kernel::Avx2, p, setups, c)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-unsafe fn packet_avx512<C: PacketCandidates>(
-    bvh: &TriBvh,
-    p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
-    c: &mut C,
-) -> u32 {
-    packet_in(bvh, Kernel::Avx512, p, setups, c)
 }

@@ -463,18 +463,22 @@ impl Context {
         any: bool,
     ) -> Result<Vec<Option<QueryHit>>, HostError> {
         let host = WalkCx::new(self);
-        let chunks = self.in_pool(|| {
+        let mut out = vec![None; rays.len()];
+        self.in_pool(|| {
             rays.par_chunks(PACKET)
-                .map(|chunk| match host.plain_packet(root.0, chunk, any) {
-                    Some(hits) => Ok(hits[..chunk.len()].to_vec()),
-                    None => chunk
-                        .iter()
-                        .map(|r| self.query_with(&host, root, r, any))
-                        .collect(),
+                .zip(out.par_chunks_mut(PACKET))
+                .try_for_each(|(chunk, out)| {
+                    if let Some(hits) = host.plain_packet(root.0, chunk, any) {
+                        out.copy_from_slice(&hits[..chunk.len()]);
+                        return Ok(());
+                    }
+                    for (o, r) in out.iter_mut().zip(chunk) {
+                        *o = self.query_with(&host, root, r, any)?;
+                    }
+                    Ok(())
                 })
-                .collect::<Result<Vec<Vec<_>>, _>>()
         })??;
-        Ok(chunks.into_iter().flatten().collect())
+        Ok(out)
     }
 
     fn query_with(

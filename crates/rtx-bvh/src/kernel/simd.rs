@@ -9,10 +9,11 @@
 
 use super::{traverse_in, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
+use crate::packet::{packet_in, Packet, PacketCandidates, PACKET};
 use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
-pub(super) struct Sse;
+pub(crate) struct Sse;
 
 impl Isa for Sse {
     /// `node::enter_portable` in two halves of four, with the planes chosen once per ray:
@@ -127,7 +128,7 @@ impl Isa for Sse {
 }
 
 /// The AVX tests: a node's eight boxes at once; the triangles as in [`Sse`].
-pub(super) struct Avx;
+pub(crate) struct Avx;
 
 impl Isa for Avx {
     /// [`Sse::enter`] in one pass of eight. Only inlined into the AVX2 kernels, whose
@@ -175,4 +176,34 @@ pub(super) unsafe fn traverse_avx2<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &m
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
     traverse_in::<Avx, C>(bvh, s, c)
+}
+
+#[target_feature(enable = "sse4.1")]
+pub(crate) unsafe fn packet_sse41<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in::<Sse, C>(bvh, p, setups, c)
+}
+
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) unsafe fn packet_avx2<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in::<Avx, C>(bvh, p, setups, c)
+}
+
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) unsafe fn packet_avx512<C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet,
+    setups: &[Option<Setup>; PACKET],
+    c: &mut C,
+) -> u32 {
+    packet_in::<Avx, C>(bvh, p, setups, c)
 }
