@@ -11,6 +11,7 @@
 //! corrections.
 
 use crate::node::{enter_portable, Node8, EMPTY_SLOT, GAMMA3};
+use crate::packet::{self, Lanes, Packet};
 use crate::triangle::{intersect_sheared, ShearedRay, TriangleHit};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
@@ -229,10 +230,23 @@ pub(crate) struct BlockHits {
     pub b2: [f32; 4],
 }
 
-/// The two tests of the loop, in one instruction set.
+/// The tests of the loops, in one instruction set: a single ray's two, and a packet's three
+/// (portable Rust unless the instruction set has its own).
 pub(crate) trait Isa {
     fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32);
     fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits;
+    #[inline(always)]
+    fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
+        packet::frustum(n, p, tmax_hi)
+    }
+    #[inline(always)]
+    fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
+        packet::rays_entering(n, k, p)
+    }
+    #[inline(always)]
+    fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+        packet::rays_hitting(b, j, p, rays)
+    }
 }
 
 /// Plain Rust: the portable slab test, and every lane through the scalar triangle test.

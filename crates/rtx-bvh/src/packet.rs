@@ -49,7 +49,7 @@ pub const MIN_COHERENT: u32 = 3;
 /// time: the packet's test costs the same for one ray as for eight.
 const FEW_RAYS: u32 = 4;
 
-type Lanes = [f32; PACKET];
+pub(crate) type Lanes = [f32; PACKET];
 
 /// Decides the candidates of a packet traversal: a triangle that the ray of `lane` hits
 /// within its current interval (see [`Candidates`]).
@@ -121,23 +121,24 @@ impl TriBvh {
 }
 
 /// A coherent packet in SoA form, with its interval bounds.
+#[repr(C, align(32))]
 pub(crate) struct Packet {
-    org: [Lanes; 3],
-    inv: [Lanes; 3],
+    pub org: [Lanes; 3],
+    pub inv: [Lanes; 3],
     /// The shear of the triangle test per ray (its axes are the packet's `k`).
-    s: [Lanes; 3],
-    tmin: Lanes,
-    tmax: Lanes,
+    pub s: [Lanes; 3],
+    pub tmin: Lanes,
+    pub tmax: Lanes,
     /// Per ray, the primitive of its closest hit so far (`u32::MAX`: none yet).
-    best: [u32; PACKET],
-    active: u32,
-    neg: [bool; 3],
-    k: [usize; 3],
-    org_lo: [f32; 3],
-    org_hi: [f32; 3],
-    inv_lo: [f32; 3],
-    inv_hi: [f32; 3],
-    tmin_lo: f32,
+    pub best: [u32; PACKET],
+    pub active: u32,
+    pub neg: [bool; 3],
+    pub k: [usize; 3],
+    pub org_lo: [f32; 3],
+    pub org_hi: [f32; 3],
+    pub inv_lo: [f32; 3],
+    pub inv_hi: [f32; 3],
+    pub tmin_lo: f32,
 }
 
 impl Packet {
@@ -159,36 +160,40 @@ impl Packet {
         if active.count_ones() < MIN_COHERENT {
             return None;
         }
-        // Invalid lanes repeat the first valid ray, so their arithmetic stays tame; the
-        // active mask keeps them out of every decision.
-        let lane = |l: usize| setups[l].as_ref().unwrap_or(first);
-        let per = |f: &dyn Fn(&Setup) -> f32| -> Lanes { std::array::from_fn(|l| f(lane(l))) };
-        let live = |x: &Lanes, pick: fn(f32, f32) -> f32| {
-            (0..PACKET)
-                .filter(|l| active >> l & 1 != 0)
-                .map(|l| x[l])
-                .reduce(pick)
-                .unwrap_or(0.0)
-        };
-        let org = [0, 1, 2].map(|a| per(&|s| s.org[a]));
-        let inv = [0, 1, 2].map(|a| per(&|s| s.inv[a]));
-        let tmin = per(&|s| s.tmin);
-        Some(Packet {
-            s: [0, 1, 2].map(|a| per(&|s| s.shear.s[a])),
-            tmax: per(&|s| s.tmax),
+        let mut p = Packet {
+            org: [[0.0; PACKET]; 3],
+            inv: [[0.0; PACKET]; 3],
+            s: [[0.0; PACKET]; 3],
+            tmin: [0.0; PACKET],
+            tmax: [0.0; PACKET],
             best: [u32::MAX; PACKET],
             active,
             neg: first.neg,
             k: first.shear.k,
-            org_lo: [0, 1, 2].map(|a| live(&org[a], f32::min)),
-            org_hi: [0, 1, 2].map(|a| live(&org[a], f32::max)),
-            inv_lo: [0, 1, 2].map(|a| live(&inv[a], f32::min)),
-            inv_hi: [0, 1, 2].map(|a| live(&inv[a], f32::max)),
-            tmin_lo: live(&tmin, f32::min),
-            org,
-            inv,
-            tmin,
-        })
+            org_lo: first.org,
+            org_hi: first.org,
+            inv_lo: first.inv,
+            inv_hi: first.inv,
+            tmin_lo: first.tmin,
+        };
+        for l in 0..PACKET {
+            // Invalid lanes repeat the first valid ray, so their arithmetic stays tame; the
+            // active mask keeps them out of every decision.
+            let r = setups[l].as_ref().unwrap_or(first);
+            for a in 0..3 {
+                p.org[a][l] = r.org[a];
+                p.inv[a][l] = r.inv[a];
+                p.s[a][l] = r.shear.s[a];
+                p.org_lo[a] = min(p.org_lo[a], r.org[a]);
+                p.org_hi[a] = max(p.org_hi[a], r.org[a]);
+                p.inv_lo[a] = min(p.inv_lo[a], r.inv[a]);
+                p.inv_hi[a] = max(p.inv_hi[a], r.inv[a]);
+            }
+            p.tmin[l] = r.tmin;
+            p.tmax[l] = r.tmax;
+            p.tmin_lo = min(p.tmin_lo, r.tmin);
+        }
+        Some(p)
     }
 
     /// The largest `tmax` of the active rays: no box beyond it can hold a hit.
@@ -225,7 +230,7 @@ fn min(a: f32, b: f32) -> f32 {
 /// The packet's test of a node's eight boxes: lower bounds of the distances where its rays
 /// enter them, and the boxes some ray may enter before `tmax_hi`.
 #[inline(always)]
-fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
+pub(crate) fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
     let mut entry = [p.tmin_lo; WIDTH];
     let mut exit = [tmax_hi; WIDTH];
     for a in 0..3 {
@@ -256,7 +261,7 @@ fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
 
 /// Each active ray's own slab test of slot `k` of `n` (the single-ray kernels' test).
 #[inline(always)]
-fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
+pub(crate) fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
     let mut entry = p.tmin;
     let mut exit = p.tmax;
     for a in 0..3 {
@@ -300,7 +305,12 @@ fn sheared(b: &TriBlock4, v: usize, j: usize, p: &Packet) -> [Lanes; 3] {
 /// within their intervals, the rays the scalar test must decide, and the distances and
 /// barycentrics.
 #[inline(always)]
-fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+pub(crate) fn rays_hitting(
+    b: &TriBlock4,
+    j: usize,
+    p: &Packet,
+    rays: u32,
+) -> (u32, u32, [Lanes; 3]) {
     let (a, bb, c) = (
         sheared(b, 0, j, p),
         sheared(b, 1, j, p),
@@ -371,7 +381,7 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
     loop {
         if count == 0 {
             let n = &bvh.nodes[child as usize];
-            let (entries, mask) = frustum(n, p, tmax_hi);
+            let (entries, mask) = I::frustum(n, p, tmax_hi);
             // A leaf's rays are its own slab test's; an inner node's, the packet's.
             let mut rays_of = [0u32; WIDTH];
             let mut m = mask;
@@ -381,7 +391,7 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
                 rays_of[k] = if n.count[k] == 0 {
                     p.active
                 } else {
-                    rays_entering(n, k, p)
+                    I::rays_entering(n, k, p)
                 };
             }
             let push = |k: usize| {
@@ -401,7 +411,7 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
                 stopped |= if rays.count_ones() < FEW_RAYS {
                     leaf_per_ray::<I, C>(b, p, setups, rays, c)
                 } else {
-                    leaf(b, p, setups, rays, c)
+                    leaf::<I, C>(b, p, setups, rays, c)
                 };
             }
             if p.active == 0 {
@@ -432,7 +442,7 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
 /// triangle by triangle. Returns the rays whose traversal `c` stopped (they leave the
 /// active mask).
 #[inline(always)]
-fn leaf<C: PacketCandidates>(
+fn leaf<I: Isa, C: PacketCandidates>(
     b: &TriBlock4,
     p: &mut Packet,
     setups: &[Option<Setup>; PACKET],
@@ -446,7 +456,7 @@ fn leaf<C: PacketCandidates>(
         if prim == EMPTY_LANE || live == 0 {
             break;
         }
-        let (hit, special, tb) = rays_hitting(b, j, p, live);
+        let (hit, special, tb) = I::rays_hitting(b, j, p, live);
         let mut lanes = hit | special;
         while lanes != 0 {
             let l = lanes.trailing_zeros() as usize;

@@ -9,7 +9,7 @@
 
 use super::{traverse_in, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
-use crate::packet::{packet_in, Packet, PacketCandidates, PACKET};
+use crate::packet::{packet_in, Lanes, Packet, PacketCandidates, PACKET};
 use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
@@ -160,6 +160,164 @@ impl Isa for Avx {
     #[inline(always)]
     fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
         Sse::block(b, s, tmax)
+    }
+
+    /// `packet::frustum` in one pass of eight boxes.
+    #[inline(always)]
+    fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
+        // SAFETY: AVX2 kernels only (see `enter`); the loads read a node's arrays of eight.
+        unsafe {
+            let mut entry = _mm256_set1_ps(p.tmin_lo);
+            let mut exit = _mm256_set1_ps(tmax_hi);
+            for a in 0..3 {
+                let (lo, hi) = (_mm256_set1_ps(p.inv_lo[a]), _mm256_set1_ps(p.inv_hi[a]));
+                let (near, far) = if p.neg[a] {
+                    (
+                        _mm256_sub_ps(
+                            _mm256_load_ps(n.hi[a].as_ptr()),
+                            _mm256_set1_ps(p.org_lo[a]),
+                        ),
+                        _mm256_sub_ps(
+                            _mm256_load_ps(n.lo[a].as_ptr()),
+                            _mm256_set1_ps(p.org_hi[a]),
+                        ),
+                    )
+                } else {
+                    (
+                        _mm256_sub_ps(
+                            _mm256_load_ps(n.lo[a].as_ptr()),
+                            _mm256_set1_ps(p.org_hi[a]),
+                        ),
+                        _mm256_sub_ps(
+                            _mm256_load_ps(n.hi[a].as_ptr()),
+                            _mm256_set1_ps(p.org_lo[a]),
+                        ),
+                    )
+                };
+                let l = _mm256_min_ps(_mm256_mul_ps(near, lo), _mm256_mul_ps(near, hi));
+                let u = _mm256_max_ps(_mm256_mul_ps(far, lo), _mm256_mul_ps(far, hi));
+                entry = _mm256_max_ps(l, entry);
+                exit = _mm256_min_ps(u, exit);
+            }
+            let grown = _mm256_mul_ps(exit, _mm256_set1_ps(1.0 + 2.0 * GAMMA3));
+            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(entry, grown)) as u32;
+            let mut e = [0f32; WIDTH];
+            _mm256_storeu_ps(e.as_mut_ptr(), entry);
+            (e, mask)
+        }
+    }
+
+    /// `packet::rays_entering`, the eight rays at once.
+    #[inline(always)]
+    fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
+        // SAFETY: AVX2 kernels only; the loads read the packet's arrays of eight.
+        unsafe {
+            let mut entry = _mm256_loadu_ps(p.tmin.as_ptr());
+            let mut exit = _mm256_loadu_ps(p.tmax.as_ptr());
+            for a in 0..3 {
+                let (near, far) = if p.neg[a] {
+                    (n.hi[a][k], n.lo[a][k])
+                } else {
+                    (n.lo[a][k], n.hi[a][k])
+                };
+                let o = _mm256_loadu_ps(p.org[a].as_ptr());
+                let iv = _mm256_loadu_ps(p.inv[a].as_ptr());
+                let t0 = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(near), o), iv);
+                let t1 = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(far), o), iv);
+                entry = _mm256_max_ps(t0, entry);
+                exit = _mm256_min_ps(t1, exit);
+            }
+            let grown = _mm256_mul_ps(exit, _mm256_set1_ps(1.0 + 2.0 * GAMMA3));
+            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(entry, grown)) as u32 & p.active
+        }
+    }
+
+    /// `packet::rays_hitting`, the eight rays at once: the same operations in the same
+    /// order, no fused multiply-add.
+    #[inline(always)]
+    fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+        let [kx, ky, kz] = p.k;
+        // SAFETY: AVX2 kernels only; the loads read the packet's arrays of eight.
+        unsafe {
+            // Macros, not closures: a closure is not compiled for the kernel's target
+            // features, and its intrinsics would not inline.
+            macro_rules! ld {
+                ($x:expr) => {
+                    _mm256_loadu_ps($x.as_ptr())
+                };
+            }
+            let (ox, oy, oz) = (ld!(p.org[kx]), ld!(p.org[ky]), ld!(p.org[kz]));
+            let (sx, sy, sz) = (ld!(p.s[0]), ld!(p.s[1]), ld!(p.s[2]));
+            macro_rules! vert {
+                ($v:expr) => {{
+                    let px = _mm256_sub_ps(_mm256_set1_ps(b.v[$v][kx][j]), ox);
+                    let py = _mm256_sub_ps(_mm256_set1_ps(b.v[$v][ky][j]), oy);
+                    let pz = _mm256_sub_ps(_mm256_set1_ps(b.v[$v][kz][j]), oz);
+                    (
+                        _mm256_sub_ps(px, _mm256_mul_ps(sx, pz)),
+                        _mm256_sub_ps(py, _mm256_mul_ps(sy, pz)),
+                        _mm256_mul_ps(sz, pz),
+                    )
+                }};
+            }
+            let (ax, ay, az) = vert!(0);
+            let (bx, by, bz) = vert!(1);
+            let (cx, cy, cz) = vert!(2);
+            let u = _mm256_sub_ps(_mm256_mul_ps(cx, by), _mm256_mul_ps(cy, bx));
+            let v = _mm256_sub_ps(_mm256_mul_ps(ax, cy), _mm256_mul_ps(ay, cx));
+            let w = _mm256_sub_ps(_mm256_mul_ps(bx, ay), _mm256_mul_ps(by, ax));
+            let zero = _mm256_setzero_ps();
+            macro_rules! eq {
+                ($x:expr) => {
+                    _mm256_cmp_ps::<_CMP_EQ_OQ>($x, zero)
+                };
+            }
+            macro_rules! lt {
+                ($x:expr) => {
+                    _mm256_cmp_ps::<_CMP_LT_OQ>($x, zero)
+                };
+            }
+            macro_rules! gt {
+                ($x:expr) => {
+                    _mm256_cmp_ps::<_CMP_GT_OQ>($x, zero)
+                };
+            }
+            let any_zero = _mm256_or_ps(_mm256_or_ps(eq!(u), eq!(v)), eq!(w));
+            let any_neg = _mm256_or_ps(_mm256_or_ps(lt!(u), lt!(v)), lt!(w));
+            let any_pos = _mm256_or_ps(_mm256_or_ps(gt!(u), gt!(v)), gt!(w));
+            let det = _mm256_add_ps(_mm256_add_ps(u, v), w);
+            let abs_det = _mm256_andnot_ps(_mm256_set1_ps(-0.0), det);
+            let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(abs_det, _mm256_set1_ps(f32::INFINITY));
+            let t_scaled = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(u, az), _mm256_mul_ps(v, bz)),
+                _mm256_mul_ps(w, cz),
+            );
+            let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+            let t = _mm256_mul_ps(t_scaled, inv);
+            let inside = _mm256_andnot_ps(
+                _mm256_and_ps(any_neg, any_pos),
+                _mm256_cmp_ps::<_CMP_NEQ_UQ>(det, zero),
+            );
+            let in_range = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GE_OQ>(t, ld!(p.tmin)),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(t, ld!(p.tmax)),
+            );
+            let odd = _mm256_or_ps(
+                any_zero,
+                _mm256_xor_ps(finite, _mm256_castsi256_ps(_mm256_set1_epi32(-1))),
+            );
+            let special = _mm256_movemask_ps(odd) as u32 & rays;
+            let hit = _mm256_movemask_ps(_mm256_andnot_ps(odd, _mm256_and_ps(inside, in_range)))
+                as u32
+                & rays;
+            let mut tb = [[0f32; 8]; 3];
+            if hit != 0 {
+                _mm256_storeu_ps(tb[0].as_mut_ptr(), t);
+                _mm256_storeu_ps(tb[1].as_mut_ptr(), _mm256_mul_ps(v, inv));
+                _mm256_storeu_ps(tb[2].as_mut_ptr(), _mm256_mul_ps(w, inv));
+            }
+            (hit, special, tb)
+        }
     }
 }
 
