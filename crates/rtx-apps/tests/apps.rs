@@ -82,9 +82,30 @@ fn the_query_program_answers_like_fixed_function_queries() {
         r.tmax = if k % 3 == 0 { 1.5 } else { f64::INFINITY };
     }
     let mut q = rtx_apps::query::QueryScene::new(mesh, rtx_host::BuildQuality::Sah).unwrap();
-    for any in [false, true] {
+    for (any, packets) in [(false, true), (true, true), (false, false), (true, false)] {
+        q.ctx.config.packets = packets;
         q.set_rays(&rays, any).unwrap();
-        rtx_jit::launch(&mut q.ctx, 0, &[rays.len() as u32]).unwrap();
+        let (_, report) = rtx_jit::launch(&mut q.ctx, 0, &[rays.len() as u32]).unwrap();
+        // The lane groups' rays are coherent: most go as packets, unless packets are off.
+        let groups = rays.len().div_ceil(8) as u64;
+        if packets {
+            assert!(report.sched.packet_traversals * 2 > groups, "{report:?}");
+        } else {
+            assert_eq!(report.sched.packet_traversals, 0);
+        }
+        let jit = (q.closest(rays.len()), q.occluded(rays.len()));
+        // The interpreter (single rays through the same host traversal) answers alike.
+        rtx_interp::Launch::launch(&mut q.ctx, 0, &[rays.len() as u32]).unwrap();
+        assert_eq!((q.closest(rays.len()), q.occluded(rays.len())), jit);
+        q.ctx.config.packets = !packets;
+        assert_eq!(
+            q.ctx.query_batch(q.root, &rays, any).unwrap(),
+            {
+                q.ctx.config.packets = packets;
+                q.ctx.query_batch(q.root, &rays, any).unwrap()
+            },
+            "host queries in packets and single rays"
+        );
         let want = q.ctx.query_batch(q.root, &rays, any).unwrap();
         if any {
             let got = q.occluded(rays.len());

@@ -355,6 +355,7 @@ pub(crate) fn run_jit(
         }
         let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
         st.traversal_calls = n.traversal_calls;
+        st.packet_traversals = n.packets;
         Ok::<_, JitError>((f, t, n.rays, st))
     });
     let (faults, _time, rays, sched) = result?;

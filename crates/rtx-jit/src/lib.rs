@@ -201,6 +201,8 @@ struct CallCounts {
     hit_calls: u64,
     hit_lanes: u64,
     traversal_calls: u64,
+    /// Lane groups whose rays traversed as one packet.
+    packets: u64,
 }
 
 impl CallCounts {
@@ -210,6 +212,7 @@ impl CallCounts {
         t.hit_calls += self.hit_calls;
         t.hit_lanes += self.hit_lanes;
         t.traversal_calls += self.traversal_calls;
+        t.packets += self.packets;
     }
 }
 

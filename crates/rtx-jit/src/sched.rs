@@ -42,6 +42,8 @@ pub struct SchedStats {
     pub traversal_calls: u64,
     /// Traversal steps (each traverses every lane waiting for one).
     pub traversal_steps: u64,
+    /// `trace`s of a lane group whose rays traversed as one packet (over the whole launch).
+    pub packet_traversals: u64,
 }
 
 impl SchedStats {
@@ -54,6 +56,7 @@ impl SchedStats {
         self.active_lanes += o.active_lanes;
         self.traversal_calls += o.traversal_calls;
         self.traversal_steps += o.traversal_steps;
+        self.packet_traversals += o.packet_traversals;
     }
 }
 

@@ -820,6 +820,12 @@ pub(crate) extern "C" fn host_trace(
     } else {
         None
     };
+    if packet.is_some() {
+        // SAFETY: as below.
+        if let Some(n) = unsafe { env_ref.counts.as_mut() } {
+            n.packets += 1;
+        }
+    }
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;

@@ -22,13 +22,16 @@ pub fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
     };
     let interp = ctx.launch(0, dims).unwrap_or_else(|e| panic!("{e}"));
     let want: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
-    for schedule in [
-        rtx_jit::Schedule::Recursive,
-        rtx_jit::Schedule::LaneGroups,
-        rtx_jit::Schedule::Regroup { tile: 16 },
-        rtx_jit::Schedule::Regroup { tile: 64 },
+    // Each schedule, and lane groups with packets off (one ray at a time).
+    for (schedule, packets) in [
+        (rtx_jit::Schedule::Recursive, true),
+        (rtx_jit::Schedule::LaneGroups, true),
+        (rtx_jit::Schedule::LaneGroups, false),
+        (rtx_jit::Schedule::Regroup { tile: 16 }, true),
+        (rtx_jit::Schedule::Regroup { tile: 64 }, true),
     ] {
         reset(ctx);
+        ctx.config.packets = packets;
         let (jit, report) = rtx_jit::launch_opts(
             ctx,
             0,
@@ -36,24 +39,28 @@ pub fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
             &rtx_jit::Cache::new(),
             &rtx_jit::LaunchOptions { schedule },
         )
-        .unwrap_or_else(|e| panic!("{schedule:?}: {e}"));
-        assert_eq!(interp.exceptions, jit.exceptions, "{schedule:?}");
-        assert_eq!(interp.rays, jit.rays, "{schedule:?}");
+        .unwrap_or_else(|e| panic!("{schedule:?} packets={packets}: {e}"));
+        assert_eq!(
+            interp.exceptions, jit.exceptions,
+            "{schedule:?} packets={packets}"
+        );
+        assert_eq!(interp.rays, jit.rays, "{schedule:?} packets={packets}");
         for (k, (b, w)) in bufs.iter().zip(&want).enumerate() {
             let got = ctx.buffer(*b).map().clone();
             assert!(
                 got == *w,
-                "{schedule:?}: buffer {k} differs:\ninterp {:?}\njit    {:?}",
+                "{schedule:?} packets={packets}: buffer {k} differs:\ninterp {:?}\njit    {:?}",
                 words(w),
                 words(&got)
             );
         }
         eprintln!(
-            "{dims:?} {schedule:?}: identical, compiled in {:.2} ms, {:?}",
+            "{dims:?} {schedule:?} packets={packets}: identical, compiled in {:.2} ms, {:?}",
             report.compile.as_secs_f64() * 1e3,
             report.sched
         );
     }
+    ctx.config.packets = true;
 }
 
 pub fn words(b: &[u8]) -> Vec<u32> {
