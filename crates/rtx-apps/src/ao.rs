@@ -5,6 +5,7 @@
 //! bit for bit, so their time difference is the cost of programmability.
 
 use rayon::prelude::*;
+use rtx_host::PACKET;
 use rtx_host::{BufferHandle, BuildQuality, Context, HostError, NodeHandle, Object, Ray, Value};
 use rtx_ir::{ScalarType, Type};
 use rtx_scene::Camera;
@@ -127,17 +128,52 @@ fn next(seed: &mut u32) -> f32 {
 }
 
 /// The hand-written renderer: the AO image (row-major, `width` x `height`) and the number
-/// of rays it traced. Queries run on the host's traversal in parallel rows.
+/// of rays it traced. Queries run on the host's traversal in parallel rows, eight pixels
+/// at a time as the JIT's lane groups do: their primary rays as one packet, then their AO
+/// rays sample by sample as one packet each (where the host can take them as packets).
 pub fn handwritten(s: &AoScene) -> Result<(Vec<f32>, u64), HostError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(s.ctx.config.threads.unwrap_or(0))
         .build()
         .map_err(|e| HostError::new(format!("threads: {e}")))?;
     s.ctx
-        .with_queries(|q, _| pool.install(|| render_rows(s, q)))
+        .with_queries(|q, packet| pool.install(|| render_rows(s, q, packet)))
 }
 
-fn render_rows(s: &AoScene, query: &rtx_host::Queries) -> Result<(Vec<f32>, u64), HostError> {
+/// The answers for `rays` (at most [`PACKET`]): one packet traversal, or one query each.
+fn trace_all(
+    query: &rtx_host::Queries,
+    packet: &rtx_host::PacketQueries,
+    root: rtx_host::NodeHandle,
+    rays: &[rtx_host::Ray],
+    any: bool,
+) -> Result<[Option<rtx_host::QueryHit>; PACKET], HostError> {
+    if let Some(h) = packet(root, rays, any) {
+        return Ok(h);
+    }
+    let mut out = [None; PACKET];
+    for (o, r) in out.iter_mut().zip(rays) {
+        *o = query(root, r, any, None)?;
+    }
+    Ok(out)
+}
+
+/// What a pixel's AO rays start from: the hit point, the normal and its tangent frame, and
+/// the pixel's random sequence.
+#[derive(Clone, Copy, Default)]
+struct Frame {
+    pt: [f32; 3],
+    n: [f32; 3],
+    tv: [f32; 3],
+    bv: [f32; 3],
+    seed: u32,
+}
+
+fn render_rows(
+    s: &AoScene,
+    query: &rtx_host::Queries,
+    packet: &rtx_host::PacketQueries,
+) -> Result<(Vec<f32>, u64), HostError> {
     let p = s.params;
     let (ctx, root) = (&s.ctx, s.root);
     let rows: Vec<Result<(Vec<f32>, u64), HostError>> = (0..p.height)
@@ -145,54 +181,85 @@ fn render_rows(s: &AoScene, query: &rtx_host::Queries) -> Result<(Vec<f32>, u64)
         .map(|y| {
             let mut row = Vec::with_capacity(p.width as usize);
             let mut rays = 0u64;
-            for x in 0..p.width {
-                let sx = (x as f32 + 0.5) / p.width as f32 * 2.0 - 1.0;
-                let sy = 1.0 - (y as f32 + 0.5) / p.height as f32 * 2.0;
-                let mut d = add(add(p.w, scale(p.u, sx)), scale(p.v, sy));
-                let inv = 1.0 / dot(d, d).sqrt();
-                d = scale(d, inv);
-                rays += 1;
-                let Some(h) = query(root, &ray(p.eye, d, f32::INFINITY), false, None)? else {
-                    row.push(0.0);
-                    continue;
-                };
-                let t = h.t as f32;
-                let mesh = match &ctx.geometry(ctx.instance(h.instance).geometry).kind {
-                    rtx_host::GeometryKind::Triangles(m) => m,
-                    _ => unreachable!("the AO scene is one triangle mesh"),
-                };
-                let mut n = rtx_host::triangle_attributes(
-                    mesh,
-                    h.primitive,
-                    h.barycentrics[0],
-                    h.barycentrics[1],
-                )
-                .normal;
-                if dot(n, d) > 0.0 {
-                    n = n.map(|c| -c);
+            for x0 in (0..p.width).step_by(PACKET) {
+                let count = (p.width - x0).min(PACKET as u32) as usize;
+                let mut dirs = [[0f32; 3]; PACKET];
+                let mut primary = [ray([0.0; 3], [0.0; 3], 0.0); PACKET];
+                for i in 0..count {
+                    let x = x0 + i as u32;
+                    let sx = (x as f32 + 0.5) / p.width as f32 * 2.0 - 1.0;
+                    let sy = 1.0 - (y as f32 + 0.5) / p.height as f32 * 2.0;
+                    let d = add(add(p.w, scale(p.u, sx)), scale(p.v, sy));
+                    let inv = 1.0 / dot(d, d).sqrt();
+                    dirs[i] = scale(d, inv);
+                    primary[i] = ray(p.eye, dirs[i], f32::INFINITY);
                 }
-                let pt = add(add(p.eye, scale(d, t)), scale(n, p.eps));
-                let sign = if n[2] >= 0.0 { 1.0f32 } else { -1.0 };
-                let a = -1.0 / (sign + n[2]);
-                let b = n[0] * n[1] * a;
-                let tv = [1.0 + sign * n[0] * n[0] * a, sign * b, -(sign * n[0])];
-                let bv = [b, sign + n[1] * n[1] * a, -n[1]];
-                let mut seed =
-                    (y.wrapping_mul(9277).wrapping_add(x.wrapping_mul(1973)) ^ 0x9E37_79B9) | 1;
-                let mut visible = 0.0f32;
+                rays += count as u64;
+                let hits = trace_all(query, packet, root, &primary[..count], false)?;
+                let mut frames = [None; PACKET];
+                for i in 0..count {
+                    let Some(h) = hits[i] else { continue };
+                    let (x, d, t) = (x0 + i as u32, dirs[i], h.t as f32);
+                    let mesh = match &ctx.geometry(ctx.instance(h.instance).geometry).kind {
+                        rtx_host::GeometryKind::Triangles(m) => m,
+                        _ => unreachable!("the AO scene is one triangle mesh"),
+                    };
+                    let mut n = rtx_host::triangle_attributes(
+                        mesh,
+                        h.primitive,
+                        h.barycentrics[0],
+                        h.barycentrics[1],
+                    )
+                    .normal;
+                    if dot(n, d) > 0.0 {
+                        n = n.map(|c| -c);
+                    }
+                    let sign = if n[2] >= 0.0 { 1.0f32 } else { -1.0 };
+                    let a = -1.0 / (sign + n[2]);
+                    let b = n[0] * n[1] * a;
+                    frames[i] = Some(Frame {
+                        pt: add(add(p.eye, scale(d, t)), scale(n, p.eps)),
+                        n,
+                        tv: [1.0 + sign * n[0] * n[0] * a, sign * b, -(sign * n[0])],
+                        bv: [b, sign + n[1] * n[1] * a, -n[1]],
+                        seed: (y.wrapping_mul(9277).wrapping_add(x.wrapping_mul(1973))
+                            ^ 0x9E37_79B9)
+                            | 1,
+                    });
+                }
+                let mut visible = [0f32; PACKET];
                 for _ in 0..p.samples {
-                    let u1 = next(&mut seed);
-                    let u2 = next(&mut seed);
-                    let r = u1.sqrt();
-                    let phi = u2 * 6.283_185_5;
-                    let (cx, cy) = (r * phi.cos(), r * phi.sin());
-                    let z = (1.0 - u1).max(0.0).sqrt();
-                    let dir = add(add(scale(tv, cx), scale(bv, cy)), scale(n, z));
-                    rays += 1;
-                    let occluded = query(root, &ray(pt, dir, p.radius), true, None)?.is_some();
-                    visible += 1.0 - if occluded { 1.0 } else { 0.0 };
+                    let mut ao = [primary[0]; PACKET];
+                    let mut lanes = [0usize; PACKET];
+                    let mut m = 0;
+                    for (i, f) in frames.iter_mut().enumerate() {
+                        let Some(f) = f else { continue };
+                        let u1 = next(&mut f.seed);
+                        let u2 = next(&mut f.seed);
+                        let r = u1.sqrt();
+                        let phi = u2 * 6.283_185_5;
+                        let (cx, cy) = (r * phi.cos(), r * phi.sin());
+                        let z = (1.0 - u1).max(0.0).sqrt();
+                        let dir = add(add(scale(f.tv, cx), scale(f.bv, cy)), scale(f.n, z));
+                        ao[m] = ray(f.pt, dir, p.radius);
+                        lanes[m] = i;
+                        m += 1;
+                    }
+                    if m == 0 {
+                        break;
+                    }
+                    rays += m as u64;
+                    let occluded = trace_all(query, packet, root, &ao[..m], true)?;
+                    for (k, &i) in lanes[..m].iter().enumerate() {
+                        visible[i] += 1.0 - if occluded[k].is_some() { 1.0 } else { 0.0 };
+                    }
                 }
-                row.push(visible / (p.samples as f32).max(1.0));
+                for i in 0..count {
+                    row.push(match frames[i] {
+                        Some(_) => visible[i] / (p.samples as f32).max(1.0),
+                        None => 0.0,
+                    });
+                }
             }
             Ok((row, rays))
         })

@@ -292,18 +292,35 @@ fn f64_rays_match_the_f64_brute_force() {
         let want = brute64(&tris, &ray);
         let mut c = Closest(None, false);
         bvh.traverse_f64(&ray, &mut c);
-        match (c.0, want) {
-            (Some(g), Some(w)) => {
-                assert_eq!(g.0.to_bits(), w.0.to_bits(), "{ray:?}");
-                hits += 1;
-            }
-            (None, None) => {}
-            (g, w) => panic!("{ray:?}: got {g:?}, brute force {w:?}"),
-        }
+        assert_eq!(
+            c.0.map(|(t, p)| (t.to_bits(), p)),
+            want.map(|(t, p)| (t.to_bits(), p)),
+            "{ray:?}"
+        );
+        hits += want.is_some() as usize;
         let mut any = Closest(None, true);
         assert_eq!(bvh.traverse_f64(&ray, &mut any), want.is_some(), "{ray:?}");
     }
     assert!(hits > 200 && hits < 1450, "{hits}");
+    // Through the grid's vertices and edge midpoints: ties at equal `t` go to the lowest
+    // primitive in f64 too.
+    let tris = grid(6);
+    let bvh = build(&tris, 4);
+    for i in 0..400 {
+        let g = [(i % 12) as f64 / 2.0 + 0.5, (i / 12 % 12) as f64 / 2.0 + 0.5];
+        let org = [g[0] + (i % 5) as f64 - 2.0, g[1] - (i % 3) as f64 + 1.0, 3.0];
+        let ray = Ray64 {
+            org,
+            dir: [g[0] - org[0], g[1] - org[1], -3.0],
+            tmin: 0.0,
+            tmax: f64::INFINITY,
+        };
+        let want = brute64(&tris, &ray);
+        let mut c = Closest(None, false);
+        bvh.traverse_f64(&ray, &mut c);
+        assert!(want.is_some(), "{ray:?}");
+        assert_eq!(c.0, want, "{ray:?}");
+    }
     let nan = Ray64 {
         org: [f64::NAN, 0.0, 0.0],
         dir: [1.0, 0.0, 0.0],
