@@ -201,6 +201,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-bvh/src/kernel/simd.rs",
             "crates/rtx-bvh/src/kernel64.rs",
             "crates/rtx-bvh/src/stack.rs",
+            "crates/rtx-bvh/src/packet.rs",
             "crates/rtx-host/src/accel.rs",
             "crates/rtx-host/src/triangle.rs",
             "crates/rtx-host/src/traverse.rs",

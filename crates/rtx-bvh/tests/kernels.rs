@@ -307,8 +307,15 @@ fn f64_rays_match_the_f64_brute_force() {
     let tris = grid(6);
     let bvh = build(&tris, 4);
     for i in 0..400 {
-        let g = [(i % 12) as f64 / 2.0 + 0.5, (i / 12 % 12) as f64 / 2.0 + 0.5];
-        let org = [g[0] + (i % 5) as f64 - 2.0, g[1] - (i % 3) as f64 + 1.0, 3.0];
+        let g = [
+            (i % 12) as f64 / 2.0 + 0.5,
+            (i / 12 % 12) as f64 / 2.0 + 0.5,
+        ];
+        let org = [
+            g[0] + (i % 5) as f64 - 2.0,
+            g[1] - (i % 3) as f64 + 1.0,
+            3.0,
+        ];
         let ray = Ray64 {
             org,
             dir: [g[0] - org[0], g[1] - org[1], -3.0],

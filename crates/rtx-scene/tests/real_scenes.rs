@@ -23,8 +23,9 @@ fn rays_per_scene(default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// Rays from random points in the scene's box in random directions, and rays from the
-/// camera through random points of its view (so that many of them hit).
+/// Rays from random points in the scene's box in random directions, rays from the camera
+/// through random points of its view (so that many of them hit), and groups of eight from
+/// the camera through a small patch around a random point (coherent packets).
 fn random_rays(mesh: &TriangleMesh, eye: [f32; 3], n: usize, seed: u64) -> Vec<Ray> {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
@@ -41,10 +42,19 @@ fn random_rays(mesh: &TriangleMesh, eye: [f32; 3], n: usize, seed: u64) -> Vec<R
         s ^= s << 17;
         (s >> 40) as f32 / (1u64 << 24) as f32
     };
-    (0..n)
-        .map(|i| {
-            let p = [0, 1, 2].map(|k| lo[k] + rnd() * (hi[k] - lo[k]));
-            let (o, d) = if i % 2 == 0 {
+    let ray = |o: [f32; 3], d: [f32; 3]| Ray {
+        origin: o.map(|x| x as f64),
+        direction: d.map(|x| x as f64),
+        tmin: 0.0,
+        tmax: f32::INFINITY as f64,
+        ray_type: 0,
+        precision: ScalarType::F32,
+    };
+    let mut rays = Vec::with_capacity(n);
+    while rays.len() < n {
+        let p = [0, 1, 2].map(|k| lo[k] + rnd() * (hi[k] - lo[k]));
+        match rays.len() / 8 % 3 {
+            0 => {
                 let d = loop {
                     let d = [rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0];
                     let l = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
@@ -52,20 +62,21 @@ fn random_rays(mesh: &TriangleMesh, eye: [f32; 3], n: usize, seed: u64) -> Vec<R
                         break d;
                     }
                 };
-                (p, d)
-            } else {
-                (eye, [p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]])
-            };
-            Ray {
-                origin: o.map(|x| x as f64),
-                direction: d.map(|x| x as f64),
-                tmin: 0.0,
-                tmax: f32::INFINITY as f64,
-                ray_type: 0,
-                precision: ScalarType::F32,
+                rays.push(ray(p, d));
             }
-        })
-        .collect()
+            1 => rays.push(ray(eye, [p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]])),
+            _ => {
+                // A patch about a thousandth of the box across, around p.
+                let w = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max) * 1e-3;
+                for j in 0..8 {
+                    let q = [p[0] + w * (j % 4) as f32, p[1] + w * (j / 4) as f32, p[2]];
+                    rays.push(ray(eye, [q[0] - eye[0], q[1] - eye[1], q[2] - eye[2]]));
+                }
+            }
+        }
+    }
+    rays.truncate(n);
+    rays
 }
 
 fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
@@ -92,24 +103,26 @@ fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
         .par_iter()
         .map(|r| triangle::brute_force_closest(&mesh, r))
         .collect();
-    // Every traversal kernel this CPU has, against the same brute-force answers.
+    // Every traversal kernel this CPU has, in packets and single rays, against the same
+    // brute-force answers.
     for kernel in rtx_host::Kernel::available() {
-        ctx.set_kernel(Some(kernel)).unwrap();
-        check_kernel(
-            &ctx,
-            gg,
-            &mesh,
-            &rays,
-            &brute,
-            &format!("{name} {}", kernel.name()),
-        );
+        for packets in [true, false] {
+            ctx.set_kernel(Some(kernel)).unwrap();
+            ctx.config.packets = packets;
+            check_kernel(
+                &ctx,
+                gg,
+                &rays,
+                &brute,
+                &format!("{name} {} packets={packets}", kernel.name()),
+            );
+        }
     }
 }
 
 fn check_kernel(
     ctx: &Context,
     gg: rtx_host::NodeHandle,
-    mesh: &rtx_host::TriangleMesh,
     rays: &[Ray],
     brute: &[Option<(f64, u32)>],
     name: &str,
@@ -117,34 +130,14 @@ fn check_kernel(
     let got = ctx.query_batch(gg, rays, false).unwrap();
     let mut hits = 0;
     for (k, (g, b)) in got.iter().zip(brute).enumerate() {
+        // The same distance and triangle (ties at equal t go to the lowest index).
         assert_eq!(
-            g.map(|h| h.t),
-            b.map(|b| b.0),
+            g.map(|h| (h.t, h.primitive)),
+            *b,
             "{name} ray {k}: {:?}",
             rays[k]
         );
-        if let (Some(g), Some(b)) = (g, b) {
-            hits += 1;
-            if g.primitive != b.1 {
-                // A tie: the BVH's triangle must be hit at the same t too.
-                let tri = mesh.indices[g.primitive as usize].map(|i| mesh.vertices[i as usize]);
-                let r = &rays[k];
-                let h = triangle::intersect_f32(
-                    r.origin.map(|x| x as f32),
-                    r.direction.map(|x| x as f32),
-                    tri,
-                    0.0,
-                    f32::INFINITY,
-                );
-                assert_eq!(
-                    h.map(|h| h.t),
-                    Some(b.0),
-                    "{name} ray {k}: triangle {} vs {}",
-                    g.primitive,
-                    b.1
-                );
-            }
-        }
+        hits += g.is_some() as usize;
     }
     // Any-hit queries agree on whether something is hit.
     let any = ctx.query_batch(gg, rays, true).unwrap();
