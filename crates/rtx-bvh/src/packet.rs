@@ -35,7 +35,7 @@ use crate::kernel::{
     Setup,
 };
 use crate::node::{Node8, GAMMA3};
-use crate::triangle::{intersect_sheared, TriangleHit};
+use crate::triangle::{intersect_sheared, shear_axes, ShearedRay, TriangleHit};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
 
@@ -92,28 +92,28 @@ impl TriBvh {
             return 0;
         }
         assert!(k.is_available(), "kernel {} is not available", k.name());
-        let setups: [Option<Setup>; PACKET] =
-            std::array::from_fn(|l| (active >> l & 1 != 0).then(|| Setup::new(&rays[l]))?);
-        if let Some(mut p) = Packet::new(&setups) {
+        if let Some(mut p) = Packet::new(rays, active) {
             return match k {
-                Kernel::Scalar => packet_in::<Portable, C>(self, &mut p, &setups, c),
+                Kernel::Scalar => packet_in::<Portable, C>(self, &mut p, c),
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-                Kernel::Sse41 => unsafe { packet_sse41(self, &mut p, &setups, c) },
+                Kernel::Sse41 => unsafe { packet_sse41(self, &mut p, c) },
                 #[cfg(target_arch = "x86_64")]
-                Kernel::Avx2 => unsafe { packet_avx2(self, &mut p, &setups, c) },
+                Kernel::Avx2 => unsafe { packet_avx2(self, &mut p, c) },
                 #[cfg(target_arch = "x86_64")]
-                Kernel::Avx512 => unsafe { packet_avx512(self, &mut p, &setups, c) },
+                Kernel::Avx512 => unsafe { packet_avx512(self, &mut p, c) },
                 #[cfg(not(target_arch = "x86_64"))]
-                _ => packet_in::<Portable, C>(self, &mut p, &setups, c),
+                _ => packet_in::<Portable, C>(self, &mut p, c),
             };
         }
         let mut stopped = 0;
-        for (lane, s) in setups.iter().enumerate() {
-            if let Some(s) = s {
-                if self.traverse_setup(k, s, &mut OneLane { c, lane }) {
-                    stopped |= 1 << lane;
-                }
+        for (lane, r) in rays.iter().enumerate() {
+            if active >> lane & 1 == 0 {
+                continue;
+            }
+            let Some(s) = Setup::new(r) else { continue };
+            if self.traverse_setup(k, &s, &mut OneLane { c, lane }) {
+                stopped |= 1 << lane;
             }
         }
         stopped
@@ -142,24 +142,38 @@ pub(crate) struct Packet {
 }
 
 impl Packet {
-    /// The packet of the valid rays, if at least [`MIN_COHERENT`] of them share their signs and
-    /// shear axes and have finite reciprocal directions (so that the bounds have no NaN).
-    fn new(setups: &[Option<Setup>; PACKET]) -> Option<Packet> {
-        let first = setups.iter().flatten().next()?;
-        let mut active = 0u32;
-        for (l, s) in setups.iter().enumerate() {
-            let Some(s) = s else { continue };
-            if s.neg != first.neg
-                || s.shear.k != first.shear.k
-                || s.inv.iter().any(|x| !x.is_finite())
+    /// The packet of the valid rays of `active` (those `Setup::new` accepts), if at least
+    /// [`MIN_COHERENT`] of them share their direction signs and shear axes and have finite
+    /// reciprocal directions (so that the bounds have no NaN). Computed in SoA form with the
+    /// operations of `Setup::new` and `ShearedRay::new`, so each lane holds the same bits.
+    fn new(rays: &[Ray32; PACKET], active: u32) -> Option<Packet> {
+        let mut valid = 0u32;
+        let mut first = None;
+        let (mut k, mut neg) = ([0usize; 3], [false; 3]);
+        for (l, r) in rays.iter().enumerate() {
+            if active >> l & 1 == 0
+                || r.org.iter().any(|x| x.is_nan())
+                || r.tmin.is_nan()
+                || r.tmax.is_nan()
             {
-                return None;
+                continue;
             }
-            active |= 1 << l;
+            let Some(kl) = shear_axes(r.dir) else {
+                continue;
+            };
+            let nl = r.dir.map(|d| d.is_sign_negative());
+            match first {
+                None => (first, k, neg) = (Some(l), kl, nl),
+                Some(_) if kl != k || nl != neg => return None,
+                Some(_) => {}
+            }
+            valid |= 1 << l;
         }
-        if active.count_ones() < MIN_COHERENT {
+        let first = &rays[first?];
+        if valid.count_ones() < MIN_COHERENT {
             return None;
         }
+        let [kx, ky, kz] = k;
         let mut p = Packet {
             org: [[0.0; PACKET]; 3],
             inv: [[0.0; PACKET]; 3],
@@ -167,33 +181,65 @@ impl Packet {
             tmin: [0.0; PACKET],
             tmax: [0.0; PACKET],
             best: [u32::MAX; PACKET],
-            active,
-            neg: first.neg,
-            k: first.shear.k,
+            active: valid,
+            neg,
+            k,
             org_lo: first.org,
             org_hi: first.org,
-            inv_lo: first.inv,
-            inv_hi: first.inv,
+            inv_lo: [f32::INFINITY; 3],
+            inv_hi: [f32::NEG_INFINITY; 3],
             tmin_lo: first.tmin,
         };
         for l in 0..PACKET {
             // Invalid lanes repeat the first valid ray, so their arithmetic stays tame; the
             // active mask keeps them out of every decision.
-            let r = setups[l].as_ref().unwrap_or(first);
+            let r = if valid >> l & 1 != 0 { &rays[l] } else { first };
             for a in 0..3 {
                 p.org[a][l] = r.org[a];
-                p.inv[a][l] = r.inv[a];
-                p.s[a][l] = r.shear.s[a];
-                p.org_lo[a] = min(p.org_lo[a], r.org[a]);
-                p.org_hi[a] = max(p.org_hi[a], r.org[a]);
-                p.inv_lo[a] = min(p.inv_lo[a], r.inv[a]);
-                p.inv_hi[a] = max(p.inv_hi[a], r.inv[a]);
+                p.inv[a][l] = 1.0 / r.dir[a];
             }
+            p.s[0][l] = r.dir[kx] / r.dir[kz];
+            p.s[1][l] = r.dir[ky] / r.dir[kz];
+            p.s[2][l] = 1.0 / r.dir[kz];
             p.tmin[l] = r.tmin;
             p.tmax[l] = r.tmax;
-            p.tmin_lo = min(p.tmin_lo, r.tmin);
+        }
+        for l in 0..PACKET {
+            for a in 0..3 {
+                p.org_lo[a] = min(p.org_lo[a], p.org[a][l]);
+                p.org_hi[a] = max(p.org_hi[a], p.org[a][l]);
+                p.inv_lo[a] = min(p.inv_lo[a], p.inv[a][l]);
+                p.inv_hi[a] = max(p.inv_hi[a], p.inv[a][l]);
+            }
+            p.tmin_lo = min(p.tmin_lo, p.tmin[l]);
+        }
+        // Every lane is a valid ray or a copy of one: a NaN or infinite reciprocal anywhere
+        // (a zero or NaN component) would make the bounds meaningless.
+        if p.inv.iter().flatten().any(|x| !x.is_finite()) {
+            return None;
         }
         Some(p)
+    }
+
+    /// Lane `l`'s single-ray setup (what `Setup::new` gives its ray), with the interval as
+    /// the packet left it.
+    #[inline(always)]
+    fn setup(&self, l: usize) -> Setup {
+        let org = [0, 1, 2].map(|a| self.org[a][l]);
+        Setup {
+            org,
+            inv: [0, 1, 2].map(|a| self.inv[a][l]),
+            neg: self.neg,
+            near: [0, 1, 2].map(|a| a + 3 * self.neg[a] as usize),
+            far: [0, 1, 2].map(|a| a + 3 * !self.neg[a] as usize),
+            tmin: self.tmin[l],
+            tmax: self.tmax[l],
+            shear: ShearedRay {
+                org,
+                k: self.k,
+                s: [0, 1, 2].map(|a| self.s[a][l]),
+            },
+        }
     }
 
     /// The largest `tmax` of the active rays: no box beyond it can hold a hit.
@@ -351,17 +397,16 @@ type Entry = (u32, u32, f32, u32);
 pub(crate) fn packet_in<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     c: &mut C,
 ) -> u32 {
     const FIXED: usize = 192;
     let need = (WIDTH - 1) * bvh.depth as usize + 1;
     if need <= FIXED {
         let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
-        walk_packet::<I, C>(bvh, p, setups, c, &mut fixed)
+        walk_packet::<I, C>(bvh, p, c, &mut fixed)
     } else {
         let mut heap = vec![MaybeUninit::<Entry>::uninit(); need];
-        walk_packet::<I, C>(bvh, p, setups, c, &mut heap)
+        walk_packet::<I, C>(bvh, p, c, &mut heap)
     }
 }
 
@@ -369,7 +414,6 @@ pub(crate) fn packet_in<I: Isa, C: PacketCandidates>(
 fn walk_packet<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     c: &mut C,
     stack: &mut [MaybeUninit<Entry>],
 ) -> u32 {
@@ -409,16 +453,16 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
                     break;
                 }
                 stopped |= if rays.count_ones() < FEW_RAYS {
-                    leaf_per_ray::<I, C>(b, p, setups, rays, c)
+                    leaf_per_ray::<I, C>(b, p, rays, c)
                 } else {
-                    leaf::<I, C>(b, p, setups, rays, c)
+                    leaf::<I, C>(b, p, rays, c)
                 };
             }
             if p.active == 0 {
                 return stopped;
             }
             if any && p.active.count_ones() < MIN_COHERENT {
-                return stopped | finish_alone::<I, C>(bvh, p, setups, c);
+                return stopped | finish_alone::<I, C>(bvh, p, c);
             }
             tmax_hi = p.tmax_hi();
         }
@@ -442,13 +486,7 @@ fn walk_packet<I: Isa, C: PacketCandidates>(
 /// triangle by triangle. Returns the rays whose traversal `c` stopped (they leave the
 /// active mask).
 #[inline(always)]
-fn leaf<I: Isa, C: PacketCandidates>(
-    b: &TriBlock4,
-    p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
-    rays: u32,
-    c: &mut C,
-) -> u32 {
+fn leaf<I: Isa, C: PacketCandidates>(b: &TriBlock4, p: &mut Packet, rays: u32, c: &mut C) -> u32 {
     let mut stopped = 0;
     for j in 0..BLOCK {
         let prim = b.prim[j];
@@ -462,9 +500,9 @@ fn leaf<I: Isa, C: PacketCandidates>(
             let l = lanes.trailing_zeros() as usize;
             lanes &= lanes - 1;
             let h = if special & (1 << l) != 0 {
-                let Some(s) = &setups[l] else { continue };
+                let shear = p.setup(l).shear;
                 let t = b.triangle(j);
-                match intersect_sheared(&s.shear, [&t[0], &t[1], &t[2]], p.tmin[l], p.tmax[l]) {
+                match intersect_sheared(&shear, [&t[0], &t[1], &t[2]], p.tmin[l], p.tmax[l]) {
                     Some(x) => x,
                     None => continue,
                 }
@@ -501,7 +539,6 @@ fn leaf<I: Isa, C: PacketCandidates>(
 fn leaf_per_ray<I: Isa, C: PacketCandidates>(
     b: &TriBlock4,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     mut rays: u32,
     c: &mut C,
 ) -> u32 {
@@ -509,9 +546,9 @@ fn leaf_per_ray<I: Isa, C: PacketCandidates>(
     while rays != 0 {
         let l = rays.trailing_zeros() as usize;
         rays &= rays - 1;
-        let Some(s) = &setups[l] else { continue };
+        let s = p.setup(l);
         let mut one = OneLane { c, lane: l };
-        if single_leaf::<I, _>(b, s, &mut p.tmax[l], &mut p.best[l], &mut one) {
+        if single_leaf::<I, _>(b, &s, &mut p.tmax[l], &mut p.best[l], &mut one) {
             stopped |= 1 << l;
             p.active &= !(1 << l);
         }
@@ -522,22 +559,10 @@ fn leaf_per_ray<I: Isa, C: PacketCandidates>(
 /// Finishes the packet's active rays one at a time from the root (an occlusion packet
 /// with few rays left, whose rays have accepted nothing yet). Returns those `c` stopped.
 #[inline(always)]
-fn finish_alone<I: Isa, C: PacketCandidates>(
-    bvh: &TriBvh,
-    p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
-    c: &mut C,
-) -> u32 {
+fn finish_alone<I: Isa, C: PacketCandidates>(bvh: &TriBvh, p: &mut Packet, c: &mut C) -> u32 {
     let mut stopped = 0;
-    for (lane, s) in setups.iter().enumerate() {
-        let Some(s) = s.as_ref().filter(|_| p.active >> lane & 1 != 0) else {
-            continue;
-        };
-        let s = Setup {
-            tmax: p.tmax[lane],
-            ..*s
-        };
-        if traverse_in::<I, _>(bvh, &s, &mut OneLane { c, lane }) {
+    for lane in (0..PACKET).filter(|&l| p.active >> l & 1 != 0) {
+        if traverse_in::<I, _>(bvh, &p.setup(lane), &mut OneLane { c, lane }) {
             stopped |= 1 << lane;
         }
     }

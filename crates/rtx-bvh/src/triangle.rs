@@ -66,10 +66,16 @@ pub struct ShearedRay {
     pub(crate) s: [f32; 3],
 }
 
+/// The shear axes of an f32 direction (see `axes`): what [`ShearedRay::new`] chooses.
+#[inline]
+pub(crate) fn shear_axes(dir: [f32; 3]) -> Option<[usize; 3]> {
+    axes(dir.map(|x| x as f64))
+}
+
 impl ShearedRay {
     /// `None` for a zero or non-finite direction, which hits nothing.
     pub fn new(org: [f32; 3], dir: [f32; 3]) -> Option<ShearedRay> {
-        let [kx, ky, kz] = axes(dir.map(|x| x as f64))?;
+        let [kx, ky, kz] = shear_axes(dir)?;
         Some(ShearedRay {
             org,
             k: [kx, ky, kz],

@@ -197,6 +197,11 @@ fn incoherent_and_invalid_lanes_are_answered_one_by_one() {
         }
         rays[2].dir[1] = [0.0, 1.0][i % 2];
         check(&tris, &bvh, &rays, 0xff, |_| true);
+        // A NaN in a component that is not the shear axis: the ray passes the shear's
+        // checks but its reciprocal is NaN, which the packet bounds refuse too.
+        rays[2].dir[1] = 1.0;
+        rays[4].dir = [f32::NAN, 0.7, 9.0];
+        check(&tris, &bvh, &rays, 0xff, |_| true);
     }
     let empty = TriBvh::default();
     let rays = [Ray32 {

@@ -9,7 +9,7 @@
 
 use super::{traverse_in, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
-use crate::packet::{packet_in, Lanes, Packet, PacketCandidates, PACKET};
+use crate::packet::{packet_in, Lanes, Packet, PacketCandidates};
 use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
@@ -340,28 +340,25 @@ pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: 
 pub(crate) unsafe fn packet_sse41<C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     c: &mut C,
 ) -> u32 {
-    packet_in::<Sse, C>(bvh, p, setups, c)
+    packet_in::<Sse, C>(bvh, p, c)
 }
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(crate) unsafe fn packet_avx2<C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     c: &mut C,
 ) -> u32 {
-    packet_in::<Avx, C>(bvh, p, setups, c)
+    packet_in::<Avx, C>(bvh, p, c)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(crate) unsafe fn packet_avx512<C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet,
-    setups: &[Option<Setup>; PACKET],
     c: &mut C,
 ) -> u32 {
-    packet_in::<Avx, C>(bvh, p, setups, c)
+    packet_in::<Avx, C>(bvh, p, c)
 }
