@@ -269,6 +269,18 @@ fn mutants_command(area: &(&str, &[&str], &[&str]), in_place: bool) -> Command {
 /// that CI fails only on a mutant that a test could catch.
 const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
     (
+        r"replace <impl Candidates for OneLane<'_, C>>::any -> bool with (true|false)",
+        "the order in which a packet's ray traversed alone takes children; the closest hit does not depend on it (ties go to the lowest primitive): time only",
+    ),
+    (
+        r"replace & with \| in Packet::tmax_hi|replace > with >= in Packet::tmax_hi",
+        "the largest tmax taken over inactive lanes too, or the later of equal ones, which only culls fewer boxes (leaves are tested per active ray): time only",
+    ),
+    (
+        r"packet\.rs:.*(replace > with >= in max|replace < with <= in min)$",
+        "the packet tests' max or min of two equal values (or +0 and -0, which every comparison after them treats alike)",
+    ),
+    (
         r"replace reads_f64_ray -> bool with true|replace && with \|\| in reads_f64_ray",
         "the f64 ray words filled for a program that does not read them: time only",
     ),

@@ -14,11 +14,13 @@
 //!   lane the scalar watertight test (the same operations in the same order, no fused
 //!   multiply-add), handing a lane that needs the test's f64 corrections to it.
 //!
-//! Other packets, and packets with fewer than [`MIN_COHERENT`] valid rays, run each ray
-//! through the single-ray kernel; an occlusion packet whose active rays drop below it
-//! finishes them one by one. The code is plain Rust over arrays of eight, which the
-//! compiler turns into vector instructions when the loop is compiled for each [`Kernel`]'s
-//! target features.
+//! A leaf that fewer than four of the packet's rays enter is tested ray by ray with the
+//! single-ray kernels' four-triangle test. Other packets, and packets with fewer than
+//! [`MIN_COHERENT`] valid rays, run each ray through the single-ray kernel; an occlusion
+//! packet whose active rays drop below it finishes them one by one. The three packet tests
+//! are methods of the kernel's `Isa`: AVX intrinsics in the AVX2 and AVX-512 kernels
+//! (`kernel/simd.rs`), the portable Rust over arrays of eight here elsewhere; the loop is
+//! compiled whole for each [`Kernel`]'s target features.
 //!
 //! A packet's rays meet their candidates in another order than the single-ray kernel's;
 //! with candidates decided by the candidate alone (no any hit program) and ties at equal
@@ -56,9 +58,7 @@ pub(crate) type Lanes = [f32; PACKET];
 pub trait PacketCandidates {
     fn hit(&mut self, lane: usize, prim: u32, h: &TriangleHit) -> Verdict;
     /// Whether each ray's first accepted hit ends its traversal.
-    fn any(&self) -> bool {
-        false
-    }
+    fn any(&self) -> bool;
 }
 
 /// One ray of a packet, traversed alone.

@@ -244,3 +244,44 @@ fn an_occlusion_packet_offers_no_more_than_its_rays_need() {
         assert_eq!(c.offered, 8, "{k:?}: one candidate per ray");
     }
 }
+
+#[test]
+fn a_packet_visits_the_nearest_boxes_first() {
+    // 256 parallel triangles one behind the other: a packet that tests boxes near to far
+    // meets the nearest triangle first and culls the rest behind it.
+    let tris: Vec<Tri> = (0..256)
+        .map(|i| {
+            let z = i as f32 * 0.5;
+            [[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]
+        })
+        .collect();
+    let bvh = build(&tris, 1);
+    for dir in [1.0f32, -1.0] {
+        let rays: [Ray32; PACKET] = std::array::from_fn(|l| Ray32 {
+            org: [
+                0.01 * (l % 4) as f32,
+                0.01 * (l / 4) as f32,
+                if dir > 0.0 { -1.0 } else { 200.0 },
+            ],
+            dir: [1e-3, 2e-3, dir],
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        });
+        for k in Kernel::available() {
+            let mut c = Lanes {
+                keep: |_| true,
+                any: false,
+                best: [None; PACKET],
+                offered: 0,
+            };
+            bvh.traverse_packet(k, &rays, 0xff, &mut c);
+            let want = if dir > 0.0 { 0 } else { 255 };
+            assert!(c.best.iter().all(|b| b.map(|b| b.1) == Some(want)), "{k:?}");
+            assert!(
+                c.offered <= 2 * PACKET,
+                "{k:?} dir {dir}: {} candidates",
+                c.offered
+            );
+        }
+    }
+}
