@@ -72,7 +72,15 @@ fn main() -> ExitCode {
     }
 }
 
-const FUZZ_TARGETS: &[&str] = &["parse", "passes", "scene", "mesh", "jit", "differential"];
+const FUZZ_TARGETS: &[&str] = &[
+    "parse",
+    "passes",
+    "scene",
+    "mesh",
+    "jit",
+    "differential",
+    "traversal",
+];
 
 /// Whether `cargo +nightly fuzz` works here.
 fn libfuzzer_available() -> bool {

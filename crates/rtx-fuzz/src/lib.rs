@@ -10,12 +10,17 @@
 //! - `jit`: a generated module compiled by the JIT (every program).
 //! - `differential`: a generated module run on the interpreter and the JIT under every
 //!   schedule; every buffer must be bit-identical ([`diff`]).
+//! - `traversal`: a triangle soup and rays with extreme values through every kernel, in
+//!   packets and single rays, against each other and brute force ([`traversal`]).
 //!
 //! A target returns `Err` for a finding; a panic is a finding too. Bad input is not a
 //! finding: a clear error is the right answer to it.
 
 pub mod diff;
 pub mod gen;
+pub mod traversal;
+
+pub use traversal::traversal;
 
 use rtx_interp::Launch;
 use std::path::{Path, PathBuf};
@@ -30,6 +35,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("mesh", mesh),
     ("jit", jit),
     ("differential", differential),
+    ("traversal", traversal),
 ];
 
 pub fn target(name: &str) -> Option<Target> {
