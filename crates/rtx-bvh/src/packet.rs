@@ -146,7 +146,7 @@ impl Packet {
     /// [`MIN_COHERENT`] of them share their direction signs and shear axes and have finite
     /// reciprocal directions (so that the bounds have no NaN). Computed in SoA form with the
     /// operations of `Setup::new` and `ShearedRay::new`, so each lane holds the same bits.
-    fn new(rays: &[Ray32; PACKET], active: u32) -> Option<Packet> {
+    pub(crate) fn new(rays: &[Ray32; PACKET], active: u32) -> Option<Packet> {
         let mut valid = 0u32;
         let mut first = None;
         let (mut k, mut neg) = ([0usize; 3], [false; 3]);

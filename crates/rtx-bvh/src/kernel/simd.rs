@@ -362,3 +362,133 @@ pub(crate) unsafe fn packet_avx512<C: PacketCandidates>(
 ) -> u32 {
     packet_in::<Avx, C>(bvh, p, c)
 }
+
+/// The AVX packet tests against the portable ones (`packet.rs`), written separately from
+/// the same formulas: the same bits on random packets, nodes and triangles.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::packet::{self, PACKET};
+    use crate::tris::{Ray32, TriBlock4};
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f32 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 40) as f32 / (1u64 << 24) as f32
+        }
+        fn range(&mut self, lo: f32, hi: f32) -> f32 {
+            lo + (hi - lo) * self.next()
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    unsafe fn avx(n: &Node8, b: &TriBlock4, p: &Packet, tmax: f32) -> ([f32; 8], u32, Vec<u32>) {
+        let (e, m) = Avx::frustum(n, p, tmax);
+        let mut out = vec![m];
+        for k in 0..WIDTH {
+            out.push(Avx::rays_entering(n, k, p));
+        }
+        for j in 0..4 {
+            let (h, s, tb) = Avx::rays_hitting(b, j, p, 0xff);
+            out.extend([h, s]);
+            // Distances and barycentrics mean something for the lanes hit only.
+            for l in (0..8).filter(|l| h >> l & 1 != 0) {
+                out.extend(tb.iter().map(|x| x[l].to_bits()));
+            }
+        }
+        (e, m, out)
+    }
+
+    fn portable(n: &Node8, b: &TriBlock4, p: &Packet, tmax: f32) -> ([f32; 8], u32, Vec<u32>) {
+        let (e, m) = packet::frustum(n, p, tmax);
+        let mut out = vec![m];
+        for k in 0..WIDTH {
+            out.push(packet::rays_entering(n, k, p));
+        }
+        for j in 0..4 {
+            let (h, s, tb) = packet::rays_hitting(b, j, p, 0xff);
+            out.extend([h, s]);
+            // Distances and barycentrics mean something for the lanes hit only.
+            for l in (0..8).filter(|l| h >> l & 1 != 0) {
+                out.extend(tb.iter().map(|x| x[l].to_bits()));
+            }
+        }
+        (e, m, out)
+    }
+
+    #[test]
+    fn the_avx_packet_tests_match_the_portable_ones() {
+        if !crate::Kernel::Avx2.is_available() {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let mut r = Rng(77);
+        let mut packets = 0;
+        for i in 0..3000 {
+            // One origin or eight nearby, directions in one octant, every sign pattern.
+            let signs = [0, 1, 2].map(|a| if i >> a & 1 == 0 { 1.0 } else { -1.0 });
+            let o = [0, 1, 2].map(|_| r.range(-3.0, 3.0));
+            let rays: [Ray32; PACKET] = std::array::from_fn(|_| {
+                let jitter = if i % 2 == 0 { 0.0 } else { 0.3 };
+                Ray32 {
+                    org: o.map(|x| x + r.range(-jitter, jitter)),
+                    // The same dominant axis in every lane: the same shear.
+                    dir: [0, 1, 2].map(|a| {
+                        let m = if a == i / 8 % 3 {
+                            r.range(0.8, 1.0)
+                        } else {
+                            r.range(0.05, 0.5)
+                        };
+                        signs[a] * m
+                    }),
+                    tmin: r.range(0.0, 0.5),
+                    tmax: if i % 3 == 0 {
+                        f32::INFINITY
+                    } else {
+                        r.range(1.0, 9.0)
+                    },
+                }
+            });
+            let Some(p) = Packet::new(&rays, 0xff) else {
+                continue;
+            };
+            packets += 1;
+            let mut n = Node8::EMPTY;
+            for k in 0..WIDTH - (i % 3) {
+                let c = [0, 1, 2].map(|_| r.range(-6.0, 6.0));
+                let h = [0, 1, 2].map(|_| r.range(0.0, 2.0));
+                for a in 0..3 {
+                    n.lo[a][k] = c[a] - h[a];
+                    n.hi[a][k] = c[a] + h[a];
+                }
+                n.child[k] = k as u32;
+            }
+            let mut b = TriBlock4 {
+                v: [[[0.0; 4]; 3]; 3],
+                prim: [0, 1, 2, 3],
+            };
+            for v in 0..3 {
+                for a in 0..3 {
+                    for l in 0..4 {
+                        b.v[v][a][l] = r.range(-4.0, 4.0);
+                    }
+                }
+            }
+            let tmax = [f32::INFINITY, 5.0, 0.7][i % 3];
+            // SAFETY: AVX2 is available (checked above).
+            let (ea, ma, a) = unsafe { avx(&n, &b, &p, tmax) };
+            let (ep, mp, q) = portable(&n, &b, &p, tmax);
+            assert_eq!(ma, mp, "packet {i}: frustum mask");
+            for k in 0..WIDTH {
+                if ma >> k & 1 != 0 {
+                    assert_eq!(ea[k].to_bits(), ep[k].to_bits(), "packet {i}: entry {k}");
+                }
+            }
+            assert_eq!(a, q, "packet {i}");
+        }
+        assert!(packets > 2000, "{packets} coherent packets");
+    }
+}
