@@ -445,12 +445,7 @@ fn ignoring_every_hit_meets_each_hit_triangle_once() {
 /// meets one or two candidates where a far-first order would meet all of them.
 #[test]
 fn the_nearest_children_are_visited_first() {
-    let tris: Vec<Tri> = (0..256)
-        .map(|i| {
-            let z = i as f32 * 0.5;
-            [[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]
-        })
-        .collect();
+    let tris = stacked(256);
     let bvh = build(&tris, 1);
     for dir in [1.0f32, -1.0] {
         let ray = Ray32 {

@@ -35,6 +35,17 @@ impl<F: Fn(u32) -> bool> PacketCandidates for Lanes<F> {
     }
 }
 
+impl<F: Fn(u32) -> bool> Lanes<F> {
+    fn new(keep: F, any: bool) -> Lanes<F> {
+        Lanes {
+            keep,
+            any,
+            best: [None; PACKET],
+            offered: 0,
+        }
+    }
+}
+
 /// Checks a packet (the lanes of `active`) on every kernel against the single-ray kernel
 /// and brute force. Returns how many of its rays hit.
 fn check(
@@ -211,12 +222,7 @@ fn incoherent_and_invalid_lanes_are_answered_one_by_one() {
         tmax: f32::INFINITY,
     }; PACKET];
     for k in Kernel::available() {
-        let mut c = Lanes {
-            keep: |_| true,
-            any: false,
-            best: [None; PACKET],
-            offered: 0,
-        };
+        let mut c = Lanes::new(|_| true, false);
         assert_eq!(empty.traverse_packet(k, &rays, 0xff, &mut c), 0);
         assert_eq!(c.offered, 0);
     }
@@ -234,12 +240,7 @@ fn an_occlusion_packet_offers_no_more_than_its_rays_need() {
     let mut r = Rng(3);
     for k in Kernel::available() {
         let rays = tile(&mut r, [0.1, 0.2, 0.0], [0.3, 0.4, 2.0], 0.5);
-        let mut c = Lanes {
-            keep: |_| true,
-            any: true,
-            best: [None; PACKET],
-            offered: 0,
-        };
+        let mut c = Lanes::new(|_| true, true);
         assert_eq!(bvh.traverse_packet(k, &rays, 0xff, &mut c), 0xff, "{k:?}");
         assert_eq!(c.offered, 8, "{k:?}: one candidate per ray");
     }
@@ -249,12 +250,7 @@ fn an_occlusion_packet_offers_no_more_than_its_rays_need() {
 fn a_packet_visits_the_nearest_boxes_first() {
     // 256 parallel triangles one behind the other: a packet that tests boxes near to far
     // meets the nearest triangle first and culls the rest behind it.
-    let tris: Vec<Tri> = (0..256)
-        .map(|i| {
-            let z = i as f32 * 0.5;
-            [[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]
-        })
-        .collect();
+    let tris = stacked(256);
     let bvh = build(&tris, 1);
     for dir in [1.0f32, -1.0] {
         let rays: [Ray32; PACKET] = std::array::from_fn(|l| Ray32 {
@@ -268,12 +264,7 @@ fn a_packet_visits_the_nearest_boxes_first() {
             tmax: f32::INFINITY,
         });
         for k in Kernel::available() {
-            let mut c = Lanes {
-                keep: |_| true,
-                any: false,
-                best: [None; PACKET],
-                offered: 0,
-            };
+            let mut c = Lanes::new(|_| true, false);
             bvh.traverse_packet(k, &rays, 0xff, &mut c);
             let want = if dir > 0.0 { 0 } else { 255 };
             assert!(c.best.iter().all(|b| b.map(|b| b.1) == Some(want)), "{k:?}");

@@ -90,3 +90,13 @@ pub fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f
     }
     best
 }
+
+/// `n` parallel triangles one behind the other along z, half a unit apart.
+pub fn stacked(n: usize) -> Vec<Tri> {
+    (0..n)
+        .map(|i| {
+            let z = i as f32 * 0.5;
+            [[-1.0, -1.0, z], [1.0, -1.0, z], [0.0, 1.0, z]]
+        })
+        .collect()
+}
