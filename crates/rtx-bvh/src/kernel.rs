@@ -152,10 +152,21 @@ impl TriBvh {
         if self.nodes.is_empty() {
             return false;
         }
-        let Some(setup) = Setup::new(ray) else {
-            return false;
-        };
-        self.traverse_setup(k, &setup, c)
+        assert!(k.is_available(), "kernel {} is not available", k.name());
+        // The ray is set up inside each kernel's function, so that its arithmetic is
+        // compiled for the same instruction set as the loop.
+        match k {
+            Kernel::Scalar => traverse_ray::<Portable, C>(self, ray, c),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
+            Kernel::Sse41 => unsafe { simd::ray_sse41(self, ray, c) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { simd::ray_avx2(self, ray, c) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { simd::ray_avx512(self, ray, c) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => traverse_ray::<Portable, C>(self, ray, c),
+        }
     }
 
     /// [`TriBvh::traverse`] of a ray set up already.
@@ -200,6 +211,7 @@ pub(crate) struct Setup {
 impl Setup {
     /// `None` for a ray that can hit nothing: a NaN origin or interval, or a zero or
     /// non-finite direction (which the triangle test refuses).
+    #[inline(always)]
     pub(crate) fn new(r: &Ray32) -> Option<Setup> {
         if r.org.iter().any(|x| x.is_nan()) || r.tmin.is_nan() || r.tmax.is_nan() {
             return None;
@@ -272,6 +284,15 @@ impl Isa for Portable {
             b1: [0.0; 4],
             b2: [0.0; 4],
         }
+    }
+}
+
+/// [`traverse_in`] of a ray not yet set up.
+#[inline(always)]
+pub(crate) fn traverse_ray<I: Isa, C: Candidates>(bvh: &TriBvh, ray: &Ray32, c: &mut C) -> bool {
+    match Setup::new(ray) {
+        Some(s) => traverse_in::<I, C>(bvh, &s, c),
+        None => false,
     }
 }
 

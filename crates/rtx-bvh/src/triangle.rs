@@ -21,12 +21,41 @@ struct Shear {
     s: [f64; 3],
 }
 
+/// A direction component, f32 or f64, for [`axes`].
+trait Component: Copy + PartialOrd {
+    fn abs(self) -> Self;
+    fn usable(self) -> bool;
+    fn negative(self) -> bool;
+}
+
+macro_rules! component {
+    ($t:ty) => {
+        impl Component for $t {
+            #[inline(always)]
+            fn abs(self) -> Self {
+                <$t>::abs(self)
+            }
+            #[inline(always)]
+            fn usable(self) -> bool {
+                self != 0.0 && self.is_finite()
+            }
+            #[inline(always)]
+            fn negative(self) -> bool {
+                self.is_sign_negative()
+            }
+        }
+    };
+}
+component!(f32);
+component!(f64);
+
 /// The axes of the shear: z along the largest component of the direction, x and y the
 /// others, swapped when z points backwards to keep the winding. `None` for a zero or
-/// non-finite direction. (f32 components convert to f64 exactly, so both precisions choose
-/// the same axes.)
-fn axes(dir: [f64; 3]) -> Option<[usize; 3]> {
-    let a = dir.map(f64::abs);
+/// non-finite direction. (Comparisons of f32 values and of their exact f64 conversions
+/// agree, so both precisions choose the same axes.)
+#[inline(always)]
+fn axes<T: Component>(dir: [T; 3]) -> Option<[usize; 3]> {
+    let a = dir.map(T::abs);
     let kz = if a[0] > a[1] {
         if a[0] > a[2] {
             0
@@ -38,12 +67,12 @@ fn axes(dir: [f64; 3]) -> Option<[usize; 3]> {
     } else {
         2
     };
-    if dir[kz] == 0.0 || !dir[kz].is_finite() {
+    if !dir[kz].usable() {
         return None;
     }
     let (kx, ky) = ((kz + 1) % 3, (kz + 2) % 3);
     // dir[kz] is not zero here, so its sign bit is its sign.
-    Some(if dir[kz].is_sign_negative() {
+    Some(if dir[kz].negative() {
         [ky, kx, kz]
     } else {
         [kx, ky, kz]
@@ -69,11 +98,12 @@ pub struct ShearedRay {
 /// The shear axes of an f32 direction (see `axes`): what [`ShearedRay::new`] chooses.
 #[inline]
 pub(crate) fn shear_axes(dir: [f32; 3]) -> Option<[usize; 3]> {
-    axes(dir.map(|x| x as f64))
+    axes(dir)
 }
 
 impl ShearedRay {
     /// `None` for a zero or non-finite direction, which hits nothing.
+    #[inline]
     pub fn new(org: [f32; 3], dir: [f32; 3]) -> Option<ShearedRay> {
         let [kx, ky, kz] = shear_axes(dir)?;
         Some(ShearedRay {

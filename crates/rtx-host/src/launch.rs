@@ -435,6 +435,10 @@ impl Context {
         any: bool,
     ) -> Result<Option<QueryHit>, HostError> {
         let host = WalkCx::new(self);
+        let mut out = [None];
+        if host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out) {
+            return Ok(out[0]);
+        }
         self.query_with(&host, root, ray, any)
     }
 
@@ -462,14 +466,33 @@ impl Context {
         rays: &[Ray],
         any: bool,
     ) -> Result<Vec<Option<QueryHit>>, HostError> {
-        let host = WalkCx::new(self);
         let mut out = vec![None; rays.len()];
+        self.query_batch_into(root, rays, any, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Context::query_batch`] into a caller's slice (as long as `rays`), so that a caller
+    /// tracing batch after batch reuses one allocation.
+    pub fn query_batch_into(
+        &self,
+        root: NodeHandle,
+        rays: &[Ray],
+        any: bool,
+        out: &mut [Option<QueryHit>],
+    ) -> Result<(), HostError> {
+        if out.len() != rays.len() {
+            return Err(HostError::new(format!(
+                "query_batch_into: {} answers for {} rays",
+                out.len(),
+                rays.len()
+            )));
+        }
+        let host = WalkCx::new(self);
         self.in_pool(|| {
             rays.par_chunks(PACKET)
                 .zip(out.par_chunks_mut(PACKET))
                 .try_for_each(|(chunk, out)| {
-                    if let Some(hits) = host.plain_packet(root.0, chunk, any) {
-                        out.copy_from_slice(&hits[..chunk.len()]);
+                    if host.plain_rays(root.0, chunk, any, out) {
                         return Ok(());
                     }
                     for (o, r) in out.iter_mut().zip(chunk) {
@@ -477,8 +500,7 @@ impl Context {
                     }
                     Ok(())
                 })
-        })??;
-        Ok(out)
+        })?
     }
 
     fn query_with(

@@ -738,29 +738,56 @@ impl PacketCandidates for PlainPacket<'_, '_, '_> {
 
 impl WalkCx<'_> {
     /// Queries with no hooks for up to [`PACKET`] rays from `root` in one traversal, when
-    /// `root` is a triangle-only GeometryGroup and the rays are f32 rays of one ray type
-    /// that see it; `None` otherwise (ask them one by one). Each ray's answer is what
-    /// [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
+    /// packets are on, `root` is a triangle-only GeometryGroup and the rays are f32 rays of
+    /// one ray type that see it; `None` otherwise (ask them one by one). Each ray's answer
+    /// is what [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
     pub fn plain_packet(
         &self,
         root: u32,
         rays: &[Ray],
         any: bool,
     ) -> Option<[Option<QueryHit>; PACKET]> {
-        let first = rays.first().filter(|_| self.packets)?;
-        let n = self.ctx.nodes.get(root as usize)?;
-        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
+        if !self.packets {
             return None;
+        }
+        let mut out = [None; PACKET];
+        self.plain_rays(root, rays, any, &mut out[..rays.len().min(PACKET)])
+            .then_some(out)
+    }
+
+    /// Queries with no hooks for up to [`PACKET`] rays straight from the triangle BVH of
+    /// `root`, with none of the walk's lookups: as a packet when packets are on, one ray at
+    /// a time otherwise. `false` (and `out` untouched) unless `root` is a triangle-only
+    /// GeometryGroup and the rays are f32 rays of one ray type that see it; then ask
+    /// [`WalkCx::walk`], whose answers these are.
+    pub fn plain_rays(
+        &self,
+        root: u32,
+        rays: &[Ray],
+        any: bool,
+        out: &mut [Option<QueryHit>],
+    ) -> bool {
+        let Some(first) = rays.first() else {
+            return false;
+        };
+        let Some(n) = self.ctx.nodes.get(root as usize) else {
+            return false;
+        };
+        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
+            return false;
         };
         let acc = &self.ctx.accels[accel.index()];
-        let tris = acc.built.as_ref()?.triangles()?;
+        let Some(tris) = acc.built.as_ref().and_then(|b| b.triangles()) else {
+            return false;
+        };
         if rays.len() > PACKET
+            || out.len() != rays.len()
             || !visible(n.ray_mask, first.ray_type)
             || rays
                 .iter()
                 .any(|r| r.precision == ScalarType::F64 || r.ray_type != first.ray_type)
         {
-            return None;
+            return false;
         }
         let g = GroupCx {
             host: self,
@@ -769,15 +796,27 @@ impl WalkCx<'_> {
             ray_type: first.ray_type,
             xf: None,
         };
-        let mut q: Vec<QueryState> = rays
-            .iter()
-            .map(|r| QueryState {
-                ray: *r,
-                tmax: r.tmax,
-                any,
-                hit: None,
-            })
-            .collect();
+        let state = |r: &Ray| QueryState {
+            ray: *r,
+            tmax: r.tmax,
+            any,
+            hit: None,
+        };
+        if !self.packets || rays.len() == 1 {
+            for (o, r) in out.iter_mut().zip(rays) {
+                let mut q = state(r);
+                let mut c = PlainCandidates {
+                    g: &g,
+                    q: &mut q,
+                    stopped: false,
+                };
+                tris.traverse(self.kernel, &ray32(r), &mut c);
+                *o = q.hit;
+            }
+            return true;
+        }
+        let mut q: [QueryState; PACKET] =
+            std::array::from_fn(|l| state(&rays[l.min(rays.len() - 1)]));
         let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(&rays[l.min(rays.len() - 1)]));
         let active = (1u32 << rays.len()) - 1;
         tris.traverse_packet(
@@ -786,11 +825,10 @@ impl WalkCx<'_> {
             active,
             &mut PlainPacket { g: &g, q: &mut q },
         );
-        let mut out = [None; PACKET];
-        for (o, q) in out.iter_mut().zip(q) {
+        for (o, q) in out.iter_mut().zip(&q) {
             *o = q.hit;
         }
-        Some(out)
+        true
     }
 }
 

@@ -852,3 +852,41 @@ fn every_kernel_and_f64_rays_agree_through_the_host() {
         }
     }
 }
+
+/// Queries on a triangle-only GeometryGroup take the direct path (`WalkCx::plain_rays`:
+/// packets, or single rays straight from the triangle BVH); the same group under a Group
+/// takes the general walk. Their answers must be the same, closest and any hit, in packets
+/// and single rays, one query and batches, for two instances, one hidden from ray type 1.
+#[test]
+fn the_direct_query_path_answers_as_the_walk_does() {
+    let n = 16;
+    let mut ctx = context();
+    let g = ctx.create_triangles("grid", grid_mesh(n, 0.7)).unwrap();
+    let h = ctx.create_triangles("grid2", grid_mesh(n, 0.2)).unwrap();
+    let i = ctx.create_instance("grid", g, vec![]).unwrap();
+    let j = ctx.create_instance("grid2", h, vec![]).unwrap();
+    ctx.set_instance_ray_mask(j, !2);
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![i, j], a).unwrap();
+    let top = ctx.create_acceleration(BuildQuality::Sah);
+    let group = ctx.create_group("top", vec![gg], top).unwrap();
+    ctx.build().unwrap();
+    let mut rays = grid_rays(n);
+    for (k, r) in rays.iter_mut().enumerate() {
+        r.ray_type = (k / 24 % 2) as u32;
+    }
+    let mut hits = 0;
+    for packets in [true, false] {
+        ctx.config.packets = packets;
+        for any in [false, true] {
+            let direct = ctx.query_batch(gg, &rays, any).unwrap();
+            let walked = ctx.query_batch(group, &rays, any).unwrap();
+            assert_eq!(direct, walked, "packets {packets}, any {any}");
+            for (k, r) in rays.iter().enumerate().step_by(7) {
+                assert_eq!(ctx.query(gg, r, any).unwrap(), direct[k], "ray {k}");
+            }
+            hits += direct.iter().filter(|h| h.is_some()).count();
+        }
+    }
+    assert!(hits > 2000, "{hits} hits");
+}

@@ -148,6 +148,12 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let mut best = f64::INFINITY;
     // Per ray: the closest hit's (t, primitive), or for `any` a hit at t = 0.
     let mut answers: Vec<Option<(f32, i32)>> = Vec::new();
+    // The host's answers, one allocation for every repeat (as a renderer would keep it).
+    let mut hits = if jit {
+        Vec::new()
+    } else {
+        vec![None; rays.len()]
+    };
     let cache = rtx_jit::Cache::new();
     for _ in 0..a.repeats.max(1) {
         let t = Instant::now();
@@ -167,15 +173,17 @@ pub fn run(a: TraceArgs) -> ExitCode {
                 q.closest(rays.len())
             };
         } else {
-            answers = match q.ctx.query_batch(q.root, &rays, any) {
-                Ok(h) => h
-                    .iter()
-                    .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
-                    .collect(),
-                Err(e) => return fail(e),
-            };
+            if let Err(e) = q.ctx.query_batch_into(q.root, &rays, any, &mut hits) {
+                return fail(e);
+            }
             best = best.min(t.elapsed().as_secs_f64());
         }
+    }
+    if !jit {
+        answers = hits
+            .iter()
+            .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
+            .collect();
     }
     let hits = answers.iter().filter(|h| h.is_some()).count();
     let b = &stats[0].1;

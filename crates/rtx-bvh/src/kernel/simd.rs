@@ -7,10 +7,10 @@
 //! function is exactly zero or the determinant is not finite need the scalar test's f64
 //! corrections and are handed to it.
 
-use super::{traverse_in, BlockHits, Isa, Setup};
+use super::{traverse_in, traverse_ray, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
 use crate::packet::{packet_in, Lanes, Packet, PacketCandidates};
-use crate::tris::{Candidates, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
+use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
 pub(crate) struct Sse;
@@ -334,6 +334,21 @@ pub(super) unsafe fn traverse_avx2<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &m
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
     traverse_in::<Avx, C>(bvh, s, c)
+}
+
+#[target_feature(enable = "sse4.1")]
+pub(super) unsafe fn ray_sse41<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<Sse, C>(bvh, r, c)
+}
+
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(super) unsafe fn ray_avx2<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<Avx, C>(bvh, r, c)
+}
+
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(super) unsafe fn ray_avx512<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<Avx, C>(bvh, r, c)
 }
 
 #[target_feature(enable = "sse4.1")]
