@@ -37,6 +37,41 @@ pub fn primary_rays(c: &Camera, width: u32, height: u32) -> Vec<Ray> {
     out
 }
 
+/// The pixels of a `width` x `height` image (one ray each, in scanline order) in tile
+/// order: square tiles of `tile` pixels a side, left to right and top to bottom, each in
+/// scanline order, so that consecutive rays (a packet, a thread's run) lie close together
+/// in the image and in the scene. Tiles cut by the image's edge keep their pixels in the
+/// image. Returns the order as indices into the scanline order; `tile` 0 or 1 is the
+/// scanline order itself.
+pub fn tile_order(width: u32, height: u32, tile: u32) -> Vec<u32> {
+    let t = tile.max(1);
+    let mut out = Vec::with_capacity(width as usize * height as usize);
+    for ty in (0..height).step_by(t as usize) {
+        for tx in (0..width).step_by(t as usize) {
+            for y in ty..(ty + t).min(height) {
+                out.extend((tx..(tx + t).min(width)).map(|x| y * width + x));
+            }
+        }
+    }
+    out
+}
+
+/// The width and height of the image whose pixels a peer dump's rays are (its
+/// `meta.json`, beside the ray file), when the file holds one ray per pixel.
+pub fn dump_image(rays_file: &Path, rays: usize) -> Option<(u32, u32)> {
+    let meta = std::fs::read_to_string(rays_file.parent()?.join("meta.json")).ok()?;
+    let field = |k: &str| -> Option<u32> {
+        let at = meta.find(&format!("\"{k}\""))? + k.len() + 2;
+        let rest = meta[at..].trim_start().strip_prefix(':')?.trim_start();
+        let end = rest
+            .find(|c: char| !c.is_ascii_digit())
+            .unwrap_or(rest.len());
+        rest[..end].parse().ok()
+    };
+    let (w, h) = (field("width")?, field("height")?);
+    (w as usize * h as usize == rays).then_some((w, h))
+}
+
 fn f32s(path: &Path) -> Result<Vec<f32>, String> {
     let b = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if b.len() % 4 != 0 {
@@ -271,4 +306,40 @@ pub fn ao_rays(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tile_order_visits_every_pixel_once_tile_by_tile() {
+        assert_eq!(tile_order(3, 2, 0), vec![0, 1, 2, 3, 4, 5]);
+        // 5x3 in tiles of 2: the right column and the bottom row are cut tiles.
+        assert_eq!(
+            tile_order(5, 3, 2),
+            vec![0, 1, 5, 6, 2, 3, 7, 8, 4, 9, 10, 11, 12, 13, 14]
+        );
+        let mut o = tile_order(1024, 768, 4);
+        // The first packet of eight is a 4x2 block.
+        assert_eq!(&o[..8], &[0, 1, 2, 3, 1024, 1025, 1026, 1027]);
+        o.sort_unstable();
+        assert!(o.iter().enumerate().all(|(i, &p)| i as u32 == p));
+    }
+
+    #[test]
+    fn a_dump_names_its_image_when_it_has_a_ray_per_pixel() {
+        let dir = std::env::temp_dir().join(format!("rtx-dump-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("meta.json"),
+            "{\n  \"engine\": \"embree\",\n  \"width\": 64,\n  \"height\": 48,\n  \"ao_spp\": 4\n}",
+        )
+        .unwrap();
+        let rays = dir.join("primary_rays.f32");
+        assert_eq!(dump_image(&rays, 64 * 48), Some((64, 48)));
+        assert_eq!(dump_image(&rays, 64 * 48 * 4 - 3), None, "AO rays");
+        assert_eq!(dump_image(&dir.join("none").join("x.f32"), 64 * 48), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -66,6 +66,12 @@ pub struct TraceArgs {
     /// allow (the answers are the same either way).
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub packets: String,
+    /// Trace rays that are one per pixel of an image (--camera, or a peer dump's
+    /// primary rays, whose meta.json gives the image) in square tiles of this many pixels
+    /// a side, as the peers' C benchmark does; 0 keeps the order given. Answers are written
+    /// and compared in the order given.
+    #[arg(long, default_value_t = 4)]
+    pub tile: u32,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
 }
@@ -112,6 +118,19 @@ pub fn run(a: TraceArgs) -> ExitCode {
             rays::primary_rays(&cam, w, h)
         }
         (None, None) => return fail("give --rays FILE or --camera camera.json"),
+    };
+    // The image the rays are the pixels of, for tile order.
+    let image = match (&a.rays, &a.camera) {
+        (Some(p), _) => rays::dump_image(p, rays.len()),
+        (None, _) => crate::render::parse_size(&a.size).ok().map(|[w, h]| (w, h)),
+    };
+    let order = match image {
+        Some((w, h)) if a.tile > 1 => Some(rays::tile_order(w, h, a.tile)),
+        _ => None,
+    };
+    let rays: Vec<Ray> = match &order {
+        Some(o) => o.iter().map(|&i| rays[i as usize]).collect(),
+        None => rays,
     };
     let triangles = mesh.indices.len();
     let any = a.query == Query::Any;
@@ -185,6 +204,14 @@ pub fn run(a: TraceArgs) -> ExitCode {
             .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
             .collect();
     }
+    // Back to the order given.
+    if let Some(o) = &order {
+        let mut given = vec![None; answers.len()];
+        for (a, &i) in answers.iter().zip(o) {
+            given[i as usize] = *a;
+        }
+        answers = given;
+    }
     let hits = answers.iter().filter(|h| h.is_some()).count();
     let b = &stats[0].1;
     eprintln!(
@@ -196,7 +223,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
         b.bytes_per_primitive()
     );
     eprintln!(
-        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s ({}, {}, {} threads)",
+        "{} {} rays: {hits} {} in {:.3} s, {:.2} Mrays/s ({}, {}, {} threads, {})",
         rays.len(),
         if any { "any-hit" } else { "closest-hit" },
         if any { "occluded" } else { "hits" },
@@ -215,7 +242,12 @@ pub fn run(a: TraceArgs) -> ExitCode {
             "single rays"
         },
         a.threads
-            .map_or_else(|| "all".to_string(), |n| n.to_string())
+            .map_or_else(|| "all".to_string(), |n| n.to_string()),
+        if order.is_some() {
+            format!("tiles of {0}x{0}", a.tile)
+        } else {
+            "in the order given".to_string()
+        }
     );
     if !a.passes.report(&q.ctx) {
         return ExitCode::FAILURE;
