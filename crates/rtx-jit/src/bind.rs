@@ -42,7 +42,7 @@ pub(crate) fn bind<'c>(
             }
         }
     }
-    let buffers = (0..m.buffers.len())
+    let buffers: Vec<_> = (0..m.buffers.len())
         .map(|i| plan.buffer(place, BufferId::new(i)).map(|h| ctx.buffer(h)))
         .collect();
     let textures = (0..m.textures.len())
@@ -68,6 +68,7 @@ pub(crate) fn bind<'c>(
         .collect();
     Bound {
         vars,
+        views: vec![BufView::NONE; buffers.len()],
         buffers,
         read: Vec::new(),
         textures,

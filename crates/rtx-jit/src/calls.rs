@@ -125,6 +125,7 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
     let [dx, dy, dz, _] = caller.launch_dim;
     let mut cenv = Env {
         vars: bound.vars.as_ptr(),
+        views: bound.views.as_ptr(),
         depth: caller.depth + 1,
         // Callables read no ray, hit, attribute or transform (the verifier refuses those
         // in them), so those fields stay empty.

@@ -51,6 +51,7 @@ pub mod env {
     pub const EXCEPTION: i32 = offset_of!(Env, exception) as i32;
     pub const VISIT: i32 = offset_of!(Env, visit) as i32;
     pub const RET: i32 = offset_of!(Env, ret) as i32;
+    pub const VIEWS: i32 = offset_of!(Env, views) as i32;
 }
 
 /// What the function needs from the driver besides the frame and the environment.

@@ -193,6 +193,7 @@ fn run_bounds(
         let mut hc = HostCx::new(&compiled.printfs, bound, Some(&tc), place.scope);
         let mut env = Env {
             vars: bound.vars.as_ptr(),
+            views: bound.views.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),
             // Bounds programs may not use `xform`, so `xforms` stays null.
             prim: prim.as_ptr(),
@@ -293,6 +294,21 @@ pub(crate) fn run_jit(
             .map(|buf| {
                 let p = (*buf)? as *const Buffer;
                 guards.iter().find(|g| g.0 == p).map(|g| g.1.as_slice())
+            })
+            .collect();
+        b.views = (0..b.buffers.len())
+            .map(|i| match (b.buffers[i], b.read[i], &b.packed[i]) {
+                (Some(buf), Some(data), None)
+                    if buf.dimensions() == 1 && buf.element_size() > 0 =>
+                {
+                    BufView {
+                        ptr: data.as_ptr(),
+                        // Never past the mapped contents, whatever the size says.
+                        len: buf.size()[0].min((data.len() / buf.element_size()) as u32),
+                        stride: buf.element_size() as u32,
+                    }
+                }
+                _ => BufView::NONE,
             })
             .collect();
     }
@@ -418,6 +434,7 @@ fn run_exception_groups(
         );
         let mut env = Env {
             vars: bound.vars.as_ptr(),
+            views: bound.views.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),
             xforms: tc.identity.as_ptr(),
             counts: &mut counts,
@@ -507,6 +524,7 @@ pub(crate) fn run_groups<'a>(
         );
         let mut env = Env {
             vars: bound.vars.as_ptr(),
+            views: bound.views.as_ptr(),
             host: (&mut hc as *mut HostCx).cast(),
             xforms: identity.as_ptr(),
             cont: cont.as_mut_ptr(),

@@ -135,7 +135,36 @@ pub(crate) struct Env {
     visit: *mut VisitCx<'static>,
     /// Callables: where `ret.T` leaves each lane's value (one slab per component).
     ret: *mut u32,
+    /// The program's buffers as compiled loads read them (`BufView`, one per buffer), or
+    /// null: then every load goes through the host.
+    views: *const BufView,
 }
+
+/// A buffer as a compiled `ld.buf` reads it without a host call: the contents and the size
+/// of a one-dimensional buffer declared `read` (mapped for the whole launch, so nothing
+/// writes it), with 32-bit words only. Any other buffer has `len` 0, which sends every load
+/// to the host (`host_ld_buf`), as does a lane whose index is out of range.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BufView {
+    pub(crate) ptr: *const u8,
+    pub(crate) len: u32,
+    /// Bytes per element.
+    pub(crate) stride: u32,
+}
+
+impl BufView {
+    pub(crate) const NONE: BufView = BufView {
+        ptr: std::ptr::null(),
+        len: 0,
+        stride: 0,
+    };
+}
+
+// SAFETY: a view only reads contents that a read guard keeps mapped and unwritten for the
+// launch that made it (`launch::launch_opts`), on whatever thread runs a lane group.
+unsafe impl Send for BufView {}
+unsafe impl Sync for BufView {}
 
 impl Env {
     /// An environment for `launch_index` slabs in a launch of `dim` with `fuel`; every other
@@ -167,6 +196,7 @@ impl Env {
             exception: std::ptr::null(),
             visit: std::ptr::null_mut(),
             ret: std::ptr::null_mut(),
+            views: std::ptr::null(),
         }
     }
 }
@@ -342,6 +372,8 @@ struct Bound<'c> {
     /// The contents of the buffers declared `read`, mapped once for the whole launch
     /// (nothing can write them during it), so loads take no lock.
     read: Vec<Option<&'c [u8]>>,
+    /// What compiled loads read directly, one per buffer (see [`BufView`]).
+    views: Vec<BufView>,
     textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
     /// Per buffer whose element holds a `pred` (one byte in buffer layout): the byte size
     /// of each of the element's words, which the host packs and unpacks.

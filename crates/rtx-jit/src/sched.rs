@@ -530,6 +530,7 @@ fn run_step(
     let mut hc = HostCx::new(&c.printfs, bound, Some(tc), with);
     let mut env = Env {
         vars: bound.vars.as_ptr(),
+        views: bound.views.as_ptr(),
         depth: lanes[group[0]].stack.len() as u32 - 1,
         host: (&mut hc as *mut HostCx).cast(),
         ray: ray_slabs.ray.as_ptr(),

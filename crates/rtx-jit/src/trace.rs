@@ -196,6 +196,7 @@ pub(crate) fn call_program<'a>(
     let [dx, dy, dz, _] = caller.launch_dim;
     let mut cenv = Env {
         vars: bound.vars.as_ptr(),
+        views: bound.views.as_ptr(),
         depth: caller.depth + 1,
         host: (&mut chc as *mut HostCx).cast(),
         ray: ray_slabs.ray.as_ptr(),

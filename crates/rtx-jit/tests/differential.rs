@@ -218,6 +218,101 @@ raygen @main {\n    reg %i: u32\n    reg %p: pred\n    reg %q: pred\n    reg %r:
     assert_eq!(f[3], Value::S(Scalar::Pred(false)));
 }
 
+/// Loads from buffers declared `read` that compiled code makes itself, without a host call
+/// (one-dimensional buffers of 32-bit words): a lane group whose active lanes all read in
+/// range, groups where some lanes read past the end (those go to the host, whose
+/// exceptions the exception program records), a lane that does not load at all, struct
+/// elements of several words, an empty buffer, and a two-dimensional buffer (always the
+/// host). Every buffer equals the interpreter's.
+#[test]
+fn direct_buffer_loads_match_the_interpreter() {
+    let src = "struct S {\n    a: f32x3,\n    b: u32,\n}\n\
+buffer xs: u32, 1d, read\nbuffer ss: S, 1d, read\nbuffer none: f32, 1d, read\nbuffer grid: f32, 2d, read\n\
+buffer out: u32x4, 1d, write\nbuffer codes: u32x4, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %j: u32\n    reg %k: u32\n    reg %x: u32\n    reg %s: S\n    reg %a: f32x3\n    reg %f: f32\n    reg %g: f32\n    reg %p: pred\n    reg %ij: u32x2\n    reg %r: u32x4\n\
+entry:\n    %i = sreg.u32 launch_index\n    %p = eq.u32 %i, 5\n    cbr %p, skip, load\n\
+load:\n    %j = mul.u32 %i, 7\n    %j = rem.u32 %j, 48\n    %x = ld.buf.u32 xs, %j\n    %k = rem.u32 %i, 8\n    %s = ld.buf.S ss, %k\n\
+    %a = getfield.S %s, a\n    %f = extract.f32x3 %a, 2\n    %k = and.u32 %i, 3\n    %ij = vec.u32x2 %k, 1\n    %g = ld.buf.f32 grid, %ij\n    %f = add.f32 %f, %g\n\
+    %k = cvt.u32.f32 %f\n    %j = getfield.S %s, b\n    %r = vec.u32x4 %x, %k, %j, %i\n    st.buf.u32x4 out, %i, %r\n\
+    %p = eq.u32 %i, 30\n    cbr %p, empty, done\n\
+empty:\n    %f = ld.buf.f32 none, %i\n    bra done\n\
+skip:\n    %r = vec.u32x4 5, 5, 5, 5\n    st.buf.u32x4 out, %i, %r\n    bra done\n\
+done:\n    ret\n}\n\
+exception @record {\n    reg %i: u32\n    reg %c: u32\n    reg %d: u32x3\n    reg %x: u32\n    reg %r: u32x4\n\
+entry:\n    %i = sreg.u32 launch_index\n    %c = sreg.u32 exception_code\n    %d = sreg.u32x3 exception_detail\n    %x = extract.u32x3 %d, 0\n    %r = vec.u32x4 %c, %x, 9, 9\n    st.buf.u32x4 codes, %i, %r\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, Some(ctx.program("record").unwrap()))
+        .unwrap();
+    let n = 40u32;
+    // 40 of the 48 indices that `7 i mod 48` reaches are in range.
+    let xs = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[40])
+        .unwrap();
+    for i in 0..40 {
+        ctx.buffer_set(xs, [i, 0, 0], &Value::S(Scalar::U32(1000 + i)))
+            .unwrap();
+    }
+    let s_ty = Type::Struct(ctx.module().find_struct("S").unwrap());
+    let ss = ctx.create_buffer(s_ty, &[8]).unwrap();
+    for i in 0..8u32 {
+        let v = Value::Struct(vec![
+            Value::V(
+                [
+                    Scalar::F32(i as f32),
+                    Scalar::F32(-1.0),
+                    Scalar::F32(10.0 * i as f32 + 0.5),
+                    Scalar::F32(0.0),
+                ],
+                3,
+            ),
+            Value::S(Scalar::U32(77 * i)),
+        ]);
+        ctx.buffer_set(ss, [i, 0, 0], &v).unwrap();
+    }
+    let none = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[0])
+        .unwrap();
+    let grid = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[4, 2])
+        .unwrap();
+    for i in 0..4u32 {
+        for j in 0..2u32 {
+            ctx.buffer_set(grid, [i, j, 0], &Value::S(Scalar::F32((i * 2 + j) as f32)))
+                .unwrap();
+        }
+    }
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
+        .unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
+        .unwrap();
+    for (name, b) in [
+        ("xs", xs),
+        ("ss", ss),
+        ("none", none),
+        ("grid", grid),
+        ("out", out),
+        ("codes", codes),
+    ] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    compare(&mut ctx, &[out, codes], &[n]);
+    let row = |ctx: &Context, b: BufferHandle, i: u32| -> Vec<u32> {
+        let v = ctx.buffer_get(b, [i, 0, 0]).unwrap();
+        v.lanes().iter().map(|s| s.bits() as u32).collect()
+    };
+    // Index 3: xs[21], ss[3] (z = 30.5, b = 231), grid[3, 1] = 7: 30.5 + 7 -> 37.
+    assert_eq!(row(&ctx, out, 3), [1021, 37, 231, 3]);
+    let oob = rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE;
+    // Index 6 reads xs[42]; index 30 reads xs[18], then the empty buffer.
+    assert_eq!(row(&ctx, codes, 6)[..2], [oob, 42]);
+    assert_eq!(row(&ctx, codes, 30)[..2], [oob, 30]);
+    assert_eq!(row(&ctx, out, 5), [5, 5, 5, 5], "a lane that loads nothing");
+}
+
 /// A million launch indices of divergent loops: the JIT's buffers equal the interpreter's
 /// (the assertion); it also prints both times, which no test asserts (run with
 /// `cargo test --release -p rtx-jit -- --ignored --nocapture`).

@@ -34,7 +34,12 @@ impl Gen<'_, '_> {
         } else {
             self.imports.call(HostCall::LdBuf)
         };
-        let fault = self.host_call(f, buf.index() as i64, 3);
+        let direct = !store && index.len() == 1 && !elem.contains(&ScalarType::Pred);
+        let fault = if direct {
+            self.load_direct(buf.index(), elem.len(), f)
+        } else {
+            self.host_call(f, buf.index() as i64, 3)
+        };
         self.retire(fault);
         if !store {
             let vals: Vec<Comp> = elem
@@ -47,6 +52,89 @@ impl Gen<'_, '_> {
             }
         }
         Ok(())
+    }
+
+    /// `ld.buf` of a one-dimensional buffer (its index in the first scratch slab) without a
+    /// host call when the buffer has a view (`BufView`) and every active lane's index is in
+    /// range: each lane's words are copied into the scratch slabs where `host_ld_buf` would
+    /// leave them. Otherwise the host call `ld` does it all, out-of-range lanes included.
+    /// Returns the faulted lanes (none on the direct path).
+    fn load_direct(
+        &mut self,
+        buf: usize,
+        words: usize,
+        ld: cranelift_codegen::ir::FuncRef,
+    ) -> Value {
+        let scratch = self.l.scratch;
+        let heap = MemFlagsData::trusted();
+        let (check, direct, host, join) = (
+            self.b.create_block(),
+            self.b.create_block(),
+            self.b.create_block(),
+            self.b.create_block(),
+        );
+        let fault = self.b.append_block_param(join, types::I32);
+        let views = self.b.ins().load(types::I64, heap, self.env, env::VIEWS);
+        self.b.ins().brif(views, check, &[], host, &[]);
+
+        self.b.switch_to_block(check);
+        let view = self.b.ins().iadd_imm_s(views, 16 * buf as i64);
+        let ptr = self.b.ins().load(types::I64, heap, view, 0);
+        let len = self.b.ins().load(types::I32, heap, view, 8);
+        let stride = self.b.ins().load(types::I32, heap, view, 12);
+        let mask = self.mask_bits();
+        let mut idx = Vec::with_capacity(LANES);
+        let mut ok = Vec::with_capacity(LANES);
+        let mut good = self.b.ins().iconst(types::I32, 0);
+        for lane in 0..LANES {
+            let i = self.b.ins().load(
+                types::I32,
+                self.flags,
+                self.frame,
+                (scratch + 4 * lane as u32) as i32,
+            );
+            let o = self.b.ins().icmp(IntCC::UnsignedLessThan, i, len);
+            let bit = self.b.ins().uextend(types::I32, o);
+            let bit = self.b.ins().ishl_imm_s(bit, lane as i64);
+            good = self.b.ins().bor(good, bit);
+            idx.push(i);
+            ok.push(o);
+        }
+        // Any active lane out of range (an empty buffer has no lane in range) goes to the
+        // host, which raises its exception.
+        let bad = self.b.ins().band_not(mask, good);
+        let zero = self.b.ins().iconst(types::I32, 0);
+        let empty = self.b.ins().icmp_imm_u(IntCC::Equal, len, 0);
+        let bad = self.b.ins().icmp_imm_u(IntCC::NotEqual, bad, 0);
+        let slow = self.b.ins().bor(bad, empty);
+        self.b.ins().brif(slow, host, &[], direct, &[]);
+
+        self.b.switch_to_block(direct);
+        let stride = self.b.ins().uextend(types::I64, stride);
+        for lane in 0..LANES {
+            // An inactive lane reads element 0 (its value is never used).
+            let i = self.b.ins().select(ok[lane], idx[lane], zero);
+            let i = self.b.ins().uextend(types::I64, i);
+            let at = self.b.ins().imul(i, stride);
+            let at = self.b.ins().iadd(ptr, at);
+            for k in 0..words {
+                let w = self.b.ins().load(types::I32, heap, at, 4 * k as i32);
+                self.b.ins().store(
+                    self.flags,
+                    w,
+                    self.frame,
+                    (scratch + (3 + k as u32) * SLAB + 4 * lane as u32) as i32,
+                );
+            }
+        }
+        self.b.ins().jump(join, &[zero.into()]);
+
+        self.b.switch_to_block(host);
+        let f = self.host_call(ld, buf as i64, 3);
+        self.b.ins().jump(join, &[f.into()]);
+
+        self.b.switch_to_block(join);
+        fault
     }
 
     /// `trace`: the ray goes to the host in scratch slabs (node, origin, direction, tmin,
