@@ -168,28 +168,6 @@ impl TriBvh {
             _ => traverse_ray::<Portable, C>(self, ray, c),
         }
     }
-
-    /// [`TriBvh::traverse`] of a ray set up already.
-    pub(crate) fn traverse_setup<C: Candidates>(
-        &self,
-        k: Kernel,
-        setup: &Setup,
-        c: &mut C,
-    ) -> bool {
-        assert!(k.is_available(), "kernel {} is not available", k.name());
-        match k {
-            Kernel::Scalar => traverse_in::<Portable, C>(self, setup, c),
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-            Kernel::Sse41 => unsafe { simd::traverse_sse41(self, setup, c) },
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { simd::traverse_avx2(self, setup, c) },
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { simd::traverse_avx512(self, setup, c) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => traverse_in::<Portable, C>(self, setup, c),
-        }
-    }
 }
 
 /// What a ray's traversal works out once: the slab test's origin, reciprocal direction and

@@ -92,32 +92,46 @@ impl TriBvh {
             return 0;
         }
         assert!(k.is_available(), "kernel {} is not available", k.name());
-        if let Some(mut p) = Packet::new(rays, active) {
-            return match k {
-                Kernel::Scalar => packet_in::<Portable, C>(self, &mut p, c),
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-                Kernel::Sse41 => unsafe { packet_sse41(self, &mut p, c) },
-                #[cfg(target_arch = "x86_64")]
-                Kernel::Avx2 => unsafe { packet_avx2(self, &mut p, c) },
-                #[cfg(target_arch = "x86_64")]
-                Kernel::Avx512 => unsafe { packet_avx512(self, &mut p, c) },
-                #[cfg(not(target_arch = "x86_64"))]
-                _ => packet_in::<Portable, C>(self, &mut p, c),
-            };
+        // The packet is set up inside each kernel's function, compiled for its instruction
+        // set (the reciprocals of eight rays at once).
+        match k {
+            Kernel::Scalar => packet_rays::<Portable, C>(self, rays, active, c),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
+            Kernel::Sse41 => unsafe { packet_sse41(self, rays, active, c) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { packet_avx2(self, rays, active, c) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { packet_avx512(self, rays, active, c) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => packet_rays::<Portable, C>(self, rays, active, c),
         }
-        let mut stopped = 0;
-        for (lane, r) in rays.iter().enumerate() {
-            if active >> lane & 1 == 0 {
-                continue;
-            }
-            let Some(s) = Setup::new(r) else { continue };
-            if self.traverse_setup(k, &s, &mut OneLane { c, lane }) {
-                stopped |= 1 << lane;
-            }
-        }
-        stopped
     }
+}
+
+/// [`TriBvh::traverse_packet`] in one instruction set: the packet loop when the rays are
+/// coherent, else each ray alone through the single-ray loop.
+#[inline(always)]
+pub(crate) fn packet_rays<I: Isa, C: PacketCandidates>(
+    bvh: &TriBvh,
+    rays: &[Ray32; PACKET],
+    active: u32,
+    c: &mut C,
+) -> u32 {
+    if let Some(mut p) = Packet::new(rays, active) {
+        return packet_in::<I, C>(bvh, &mut p, c);
+    }
+    let mut stopped = 0;
+    for (lane, r) in rays.iter().enumerate() {
+        if active >> lane & 1 == 0 {
+            continue;
+        }
+        let Some(s) = Setup::new(r) else { continue };
+        if traverse_in::<I, _>(bvh, &s, &mut OneLane { c, lane }) {
+            stopped |= 1 << lane;
+        }
+    }
+    stopped
 }
 
 /// A coherent packet in SoA form, with its interval bounds.
@@ -146,6 +160,7 @@ impl Packet {
     /// [`MIN_COHERENT`] of them share their direction signs and shear axes and have finite
     /// reciprocal directions (so that the bounds have no NaN). Computed in SoA form with the
     /// operations of `Setup::new` and `ShearedRay::new`, so each lane holds the same bits.
+    #[inline(always)]
     pub(crate) fn new(rays: &[Ray32; PACKET], active: u32) -> Option<Packet> {
         let mut valid = 0u32;
         let mut first = None;
@@ -190,19 +205,29 @@ impl Packet {
             inv_hi: [f32::NEG_INFINITY; 3],
             tmin_lo: first.tmin,
         };
+        // The directions in SoA form first, so that the divisions below run eight at a time.
+        let mut d = [[0f32; PACKET]; 3];
         for l in 0..PACKET {
             // Invalid lanes repeat the first valid ray, so their arithmetic stays tame; the
             // active mask keeps them out of every decision.
             let r = if valid >> l & 1 != 0 { &rays[l] } else { first };
             for a in 0..3 {
                 p.org[a][l] = r.org[a];
-                p.inv[a][l] = 1.0 / r.dir[a];
+                d[a][l] = r.dir[a];
             }
-            p.s[0][l] = r.dir[kx] / r.dir[kz];
-            p.s[1][l] = r.dir[ky] / r.dir[kz];
-            p.s[2][l] = 1.0 / r.dir[kz];
             p.tmin[l] = r.tmin;
             p.tmax[l] = r.tmax;
+        }
+        for a in 0..3 {
+            for l in 0..PACKET {
+                p.inv[a][l] = 1.0 / d[a][l];
+            }
+        }
+        let (dx, dy, dz) = (d[kx], d[ky], d[kz]);
+        for l in 0..PACKET {
+            p.s[0][l] = dx[l] / dz[l];
+            p.s[1][l] = dy[l] / dz[l];
+            p.s[2][l] = 1.0 / dz[l];
         }
         for l in 0..PACKET {
             for a in 0..3 {

@@ -7,9 +7,9 @@
 //! function is exactly zero or the determinant is not finite need the scalar test's f64
 //! corrections and are handed to it.
 
-use super::{traverse_in, traverse_ray, BlockHits, Isa, Setup};
+use super::{traverse_ray, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
-use crate::packet::{packet_in, Lanes, Packet, PacketCandidates};
+use crate::packet::{packet_rays, Lanes, Packet, PacketCandidates, PACKET};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
@@ -322,21 +322,6 @@ impl Isa for Avx {
 }
 
 #[target_feature(enable = "sse4.1")]
-pub(super) unsafe fn traverse_sse41<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
-    traverse_in::<Sse, C>(bvh, s, c)
-}
-
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(super) unsafe fn traverse_avx2<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
-    traverse_in::<Avx, C>(bvh, s, c)
-}
-
-#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(super) unsafe fn traverse_avx512<C: Candidates>(bvh: &TriBvh, s: &Setup, c: &mut C) -> bool {
-    traverse_in::<Avx, C>(bvh, s, c)
-}
-
-#[target_feature(enable = "sse4.1")]
 pub(super) unsafe fn ray_sse41<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
     traverse_ray::<Sse, C>(bvh, r, c)
 }
@@ -354,28 +339,31 @@ pub(super) unsafe fn ray_avx512<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut 
 #[target_feature(enable = "sse4.1")]
 pub(crate) unsafe fn packet_sse41<C: PacketCandidates>(
     bvh: &TriBvh,
-    p: &mut Packet,
+    rays: &[Ray32; PACKET],
+    active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_in::<Sse, C>(bvh, p, c)
+    packet_rays::<Sse, C>(bvh, rays, active, c)
 }
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(crate) unsafe fn packet_avx2<C: PacketCandidates>(
     bvh: &TriBvh,
-    p: &mut Packet,
+    rays: &[Ray32; PACKET],
+    active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_in::<Avx, C>(bvh, p, c)
+    packet_rays::<Avx, C>(bvh, rays, active, c)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(crate) unsafe fn packet_avx512<C: PacketCandidates>(
     bvh: &TriBvh,
-    p: &mut Packet,
+    rays: &[Ray32; PACKET],
+    active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_in::<Avx, C>(bvh, p, c)
+    packet_rays::<Avx, C>(bvh, rays, active, c)
 }
 
 /// The AVX packet tests against the portable ones (`packet.rs`), written separately from
