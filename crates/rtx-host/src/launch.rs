@@ -451,6 +451,11 @@ impl Context {
     pub fn with_queries<R>(&self, f: impl FnOnce(&Queries, &PacketQueries) -> R) -> R {
         let host = WalkCx::new(self);
         let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
+            let mut out = [None];
+            if hooks.is_none() && host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out)
+            {
+                return Ok(out[0]);
+            }
             self.query_filtered(&host, root, ray, any, hooks)
         };
         let packet =

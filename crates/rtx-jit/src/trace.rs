@@ -749,22 +749,21 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
 
 /// The answers of the masked lanes' queries without hooks from one packet traversal, by
 /// lane; `None` when they must be asked one by one (the lanes trace from different nodes,
-/// or the host cannot take them as a packet).
+/// or the host cannot take them as a packet). `traced` is each lane's decoded node and ray.
 fn plain_packet(
     tc: &TraceCx,
-    args: *const u32,
+    traced: &[(u32, rtx_host::Ray); LANES],
     mask: u32,
-    code: u32,
     any: bool,
 ) -> Option<[Option<rtx_host::QueryHit>; LANES]> {
     const _: () = assert!(LANES == rtx_host::PACKET);
     let first = (0..LANES).find(|&l| lane_in(mask, l))?;
-    let (node, ray) = traced_ray(args, first, code);
-    let mut rays = [ray; LANES];
+    let node = traced[first].0;
+    let mut rays = [traced[first].1; LANES];
     let mut lanes = [0usize; LANES];
     let mut n = 0;
     for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
-        let (nd, ray) = traced_ray(args, lane, code);
+        let (nd, ray) = traced[lane];
         if nd != node {
             return None;
         }
@@ -816,8 +815,11 @@ pub(crate) extern "C" fn host_trace(
     let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
     let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
     // Lanes whose queries need no hooks traverse as one packet, when the structure allows.
+    // Each lane's node and ray, decoded once (an unmasked lane's words are never used).
+    let traced: [(u32, rtx_host::Ray); LANES] =
+        std::array::from_fn(|lane| traced_ray(args, lane, code));
     let packet = if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
-        plain_packet(tc, args, mask, code, occlusion.is_some())
+        plain_packet(tc, &traced, mask, occlusion.is_some())
     } else {
         None
     };
@@ -836,7 +838,7 @@ pub(crate) extern "C" fn host_trace(
             fault |= bit(lane);
             continue;
         }
-        let (node, ray) = traced_ray(args, lane, code);
+        let (node, ray) = traced[lane];
         // SAFETY: as above.
         if let Some(n) = unsafe { env_ref.counts.as_mut() } {
             n.rays += 1;
@@ -917,11 +919,10 @@ pub(crate) extern "C" fn host_trace(
     if occlusion.is_some() && tc.ctx.miss_program(ray_type).is_none() {
         return fault;
     }
-    // Group the lanes by (instance, material), or miss.
-    let mut groups: Vec<(
-        Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>,
-        u32,
-    )> = Vec::new();
+    // Group the lanes by (instance, material), or miss: at most one group per lane.
+    type Key = Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>;
+    let mut groups: [(Key, u32); LANES] = [(None, 0); LANES];
+    let mut n_groups = 0;
     for lane in 0..LANES {
         if rays[lane].is_none() {
             continue;
@@ -938,12 +939,15 @@ pub(crate) extern "C" fn host_trace(
                 }
             },
         };
-        match groups.iter_mut().find(|(k, _)| *k == key) {
+        match groups[..n_groups].iter_mut().find(|(k, _)| *k == key) {
             Some((_, m)) => *m |= bit(lane),
-            None => groups.push((key, bit(lane))),
+            None => {
+                groups[n_groups] = (key, bit(lane));
+                n_groups += 1;
+            }
         }
     }
-    for (key, gmask) in groups {
+    for &(key, gmask) in &groups[..n_groups] {
         let program = match key {
             Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
             None => tc.ctx.miss_program(ray_type),
