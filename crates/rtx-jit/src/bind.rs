@@ -69,6 +69,7 @@ pub(crate) fn bind<'c>(
     Bound {
         vars,
         views: vec![BufView::NONE; buffers.len()],
+        written: vec![None; buffers.len()],
         buffers,
         read: Vec::new(),
         textures,

@@ -215,6 +215,23 @@ pub(crate) extern "C" fn host_st_buf(
     let Some(b) = hc.buffers.get(buf as usize).copied().flatten() else {
         return mask;
     };
+    if let Some(v) = hc.written.get(buf as usize).copied().flatten() {
+        // Only written in this launch: no lock, each word an atomic store.
+        let comps = b.element_size() / 4;
+        return each_lane(hc, b, mask, idx, |lane, at| {
+            assert!(at + 4 * comps <= v.len, "store past the buffer's contents");
+            for c in 0..comps {
+                // SAFETY: the JIT wrote the value's slabs after the index; the view's words
+                // are 4-byte aligned, in bounds (checked above) and only ever stored to
+                // atomically while the launch holds the guard.
+                unsafe {
+                    let w = *val.add(c * LANES + lane);
+                    std::sync::atomic::AtomicU32::from_ptr(v.ptr.add(at + 4 * c).cast())
+                        .store(w.to_le(), std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        });
+    }
     let mut data = b.map_mut();
     let packed: &[Option<Vec<u8>>] = hc.packed;
     if let Some(Some(sizes)) = packed.get(buf as usize) {

@@ -271,21 +271,70 @@ pub(crate) fn run_jit(
     let ray_types = ctx.ray_type_count();
     let compile_time = start_compile.elapsed();
     let ctx_ref: &Context = ctx;
-    // Read guards on every buffer bound under a `read` declaration, held for the launch
-    // (declared first, so that they outlive the bindings that borrow them).
+    // Read guards on every buffer bound under a `read` declaration and under no
+    // declaration that writes, held for the launch (declared first, so that they outlive
+    // the bindings that borrow them). A buffer also bound for writing is mapped by each
+    // access instead: a guard held for the launch would stall its stores.
     let mut guards: Vec<(*const Buffer, std::sync::RwLockReadGuard<'_, Vec<u8>>)> = Vec::new();
     let bound_ctx = bind_all(ctx_ref, plan, &raygen, &programs);
     let m = ctx_ref.module();
+    // Whether every binding of the launch that binds buffer `p` does so under an access
+    // that `ok` accepts (and, with `sampled`, whether a texture may read it too).
+    let bound_only = |p: *const Buffer, ok: &dyn Fn(rtx_ir::Access) -> bool, sampled: bool| {
+        bound_ctx.values().all(|o| {
+            o.buffers
+                .iter()
+                .enumerate()
+                .all(|(j, x)| x.is_none_or(|x| !std::ptr::eq(x, p) || ok(m.buffers[j].access)))
+                && (sampled
+                    || o.textures
+                        .iter()
+                        .flatten()
+                        .all(|(_, t)| !std::ptr::eq(*t, p)))
+        })
+    };
     for b in bound_ctx.values() {
         for (i, buf) in b.buffers.iter().enumerate() {
             if let Some(buf) = buf {
                 let p = *buf as *const Buffer;
-                if m.buffers[i].access == rtx_ir::Access::Read && !guards.iter().any(|g| g.0 == p) {
+                if m.buffers[i].access == rtx_ir::Access::Read
+                    && !guards.iter().any(|g| g.0 == p)
+                    && bound_only(p, &|a| !a.can_write(), true)
+                {
                     guards.push((p, buf.map()));
                 }
             }
         }
     }
+    // Write guards on every buffer that each binding declares `write` and no texture
+    // samples: nothing reads it during the launch, so stores need no lock per lane group.
+    let mut written: Vec<(*const Buffer, std::sync::RwLockWriteGuard<'_, Vec<u8>>)> = Vec::new();
+    for b in bound_ctx.values() {
+        for (i, buf) in b.buffers.iter().enumerate() {
+            let Some(buf) = buf else { continue };
+            let p = *buf as *const Buffer;
+            if m.buffers[i].access == rtx_ir::Access::Write
+                && b.packed[i].is_none()
+                && !written.iter().any(|g| g.0 == p)
+                && bound_only(p, &|a| a == rtx_ir::Access::Write, false)
+            {
+                written.push((p, buf.map_mut()));
+            }
+        }
+    }
+    let written_views: Vec<(*const Buffer, WriteView)> = written
+        .iter_mut()
+        .filter(|g| (g.1.as_ptr() as usize).is_multiple_of(4))
+        .map(|g| {
+            (
+                g.0,
+                WriteView {
+                    ptr: g.1.as_mut_ptr(),
+                    len: g.1.len(),
+                },
+            )
+        })
+        .collect();
     let mut bound: rustc_hash::FxHashMap<ChainKey, Bound<'_>> = bound_ctx;
     for b in bound.values_mut() {
         b.read = b
@@ -294,6 +343,14 @@ pub(crate) fn run_jit(
             .map(|buf| {
                 let p = (*buf)? as *const Buffer;
                 guards.iter().find(|g| g.0 == p).map(|g| g.1.as_slice())
+            })
+            .collect();
+        b.written = b
+            .buffers
+            .iter()
+            .map(|buf| {
+                let p = (*buf)? as *const Buffer;
+                written_views.iter().find(|g| g.0 == p).map(|g| g.1)
             })
             .collect();
         b.views = (0..b.buffers.len())
@@ -491,7 +548,8 @@ pub(crate) fn run_groups<'a>(
     let words = (compiled.layout.size as usize).div_ceil(16);
     // Ray generation has no transform above it.
     let identity = xform_slabs(&[None; LANES]);
-    let run_group = |g: u64, frame: &mut Vec<u128>| {
+    let run_group = |g: u64, w: &mut Worker| {
+        let frame = &mut w.frame;
         // The launch fails at the first group out of fuel, as the interpreter stops at the
         // first index out of fuel: the other groups would only run their fuel out too.
         if starved.load(std::sync::atomic::Ordering::Relaxed) != 0 {
@@ -499,7 +557,6 @@ pub(crate) fn run_groups<'a>(
         }
         // The frame is reused unchanged (see `trace::take_frame`).
         let mut cont = crate::trace::take_words(compiled.cont_size.max(1) as usize * LANES);
-        let mut counts = CallCounts::default();
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut linear = [0u64; LANES];
@@ -528,7 +585,7 @@ pub(crate) fn run_groups<'a>(
             host: (&mut hc as *mut HostCx).cast(),
             xforms: identity.as_ptr(),
             cont: cont.as_mut_ptr(),
-            counts: &mut counts,
+            counts: &mut w.counts,
             ..Env::new(index.as_ptr(), dim, fuel)
         };
         // SAFETY: the frame has the layout's size, `env` matches `codegen::env`.
@@ -536,7 +593,6 @@ pub(crate) fn run_groups<'a>(
         if env.status != 0 {
             starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
         }
-        counts.merge_into(&tc.counts);
         crate::trace::give_words(cont);
         if hc.faults.iter().any(|f| f.is_some()) {
             let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
@@ -546,14 +602,25 @@ pub(crate) fn run_groups<'a>(
                 }
             }
         }
-        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        progress((d * LANES as u64).min(total), total);
+        w.groups += 1;
+        if w.groups == Worker::FLUSH {
+            w.flush();
+        }
     };
     // The context's pool: its workers have large stacks for `trace` recursion.
     ctx.in_pool(|| {
-        (0..groups)
-            .into_par_iter()
-            .for_each_init(|| vec![0u128; words], |frame, g| run_group(g, frame))
+        (0..groups).into_par_iter().for_each_init(
+            || Worker {
+                frame: vec![0u128; words],
+                counts: CallCounts::default(),
+                groups: 0,
+                shared: &tc.counts,
+                done: &done,
+                total,
+                progress,
+            },
+            |w, g| run_group(g, w),
+        )
     })?;
     if let Some((_, e)) = tc.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
         return Err(JitError(e));
@@ -566,6 +633,44 @@ pub(crate) fn run_groups<'a>(
     faults.sort();
     // Every launch index ran in one lane of one group.
     Ok((faults, start.elapsed(), groups, total))
+}
+
+/// What one of the pool's workers keeps across the lane groups it runs: its frame, and the
+/// counters and progress it reports every `FLUSH` groups and when it is done, so that the
+/// threads do not meet on a shared lock or counter after every group.
+struct Worker<'a> {
+    frame: Vec<u128>,
+    counts: CallCounts,
+    /// Groups run since the last report.
+    groups: u64,
+    shared: &'a Mutex<CallCounts>,
+    done: &'a std::sync::atomic::AtomicU64,
+    total: u64,
+    progress: &'a (dyn Fn(u64, u64) + Sync),
+}
+
+impl Worker<'_> {
+    const FLUSH: u64 = 64;
+
+    fn flush(&mut self) {
+        if self.groups == 0 {
+            return;
+        }
+        self.counts.merge_into(self.shared);
+        self.counts = CallCounts::default();
+        let d = self
+            .done
+            .fetch_add(self.groups, std::sync::atomic::Ordering::Relaxed)
+            + self.groups;
+        self.groups = 0;
+        (self.progress)((d * LANES as u64).min(self.total), self.total);
+    }
+}
+
+impl Drop for Worker<'_> {
+    fn drop(&mut self) {
+        self.flush();
+    }
 }
 
 /// Whether some instance's mesh names a material slot the instance lacks (then every

@@ -153,6 +153,21 @@ pub(crate) struct BufView {
     pub(crate) stride: u32,
 }
 
+/// The contents of a buffer that every binding of a launch declares `write` (so nothing
+/// reads it during the launch) and no texture samples, with 32-bit words only: a write
+/// guard held for the launch keeps them, and stores go in as relaxed atomic words (the
+/// lanes of different threads may write the same element), with no lock per lane group.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WriteView {
+    pub(crate) ptr: *mut u8,
+    pub(crate) len: usize,
+}
+
+// SAFETY: as for `BufView`: the guard outlives the launch, and every access through the
+// view is an atomic word store.
+unsafe impl Send for WriteView {}
+unsafe impl Sync for WriteView {}
+
 impl BufView {
     pub(crate) const NONE: BufView = BufView {
         ptr: std::ptr::null(),
@@ -213,6 +228,7 @@ impl<'a> HostCx<'a> {
             printfs,
             buffers: &bound.buffers,
             read: &bound.read,
+            written: &bound.written,
             textures: &bound.textures,
             packed: &bound.packed,
             faults: [None; LANES],
@@ -273,6 +289,7 @@ struct HostCx<'a> {
     printfs: &'a [codegen::PrintfSite],
     buffers: &'a [Option<&'a Buffer>],
     read: &'a [Option<&'a [u8]>],
+    written: &'a [Option<WriteView>],
     textures: &'a [Option<(&'a rtx_host::TextureSampler, &'a Buffer)>],
     packed: &'a [Option<Vec<u8>>],
     /// Per lane: (exception code, detail) when it faulted.
@@ -374,6 +391,8 @@ struct Bound<'c> {
     read: Vec<Option<&'c [u8]>>,
     /// What compiled loads read directly, one per buffer (see [`BufView`]).
     views: Vec<BufView>,
+    /// The contents of the buffers that the launch only writes (see [`WriteView`]).
+    written: Vec<Option<WriteView>>,
     textures: Vec<Option<(&'c rtx_host::TextureSampler, &'c Buffer)>>,
     /// Per buffer whose element holds a `pred` (one byte in buffer layout): the byte size
     /// of each of the element's words, which the host packs and unpacks.

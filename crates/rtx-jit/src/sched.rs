@@ -343,6 +343,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         printfs: &[],
         buffers: &[],
         read: &[],
+        written: &[],
         textures: &[],
         packed: &[],
         faults: [None; LANES],

@@ -313,6 +313,40 @@ entry:\n    %i = sreg.u32 launch_index\n    %c = sreg.u32 exception_code\n    %d
     assert_eq!(row(&ctx, out, 5), [5, 5, 5, 5], "a lane that loads nothing");
 }
 
+/// One buffer bound under a `read` and a `write` declaration at once (and another only
+/// written): a launch must neither hold a lock for the launch that its own stores then wait
+/// on, nor read the stores of other lane groups mid-launch differently from the
+/// interpreter; each index reads its own element before writing it.
+#[test]
+fn a_buffer_bound_for_reading_and_writing_at_once_does_not_stall() {
+    let src = "buffer src: u32, 1d, read\nbuffer dst: u32, 1d, write\nbuffer out: u32, 1d, write\n\
+raygen @main {\n    reg %i: u32\n    reg %v: u32\nentry:\n    %i = sreg.u32 launch_index\n    %v = ld.buf.u32 src, %i\n\
+    %v = add.u32 %v, 1\n    st.buf.u32 dst, %i, %v\n    %v = mul.u32 %v, 3\n    st.buf.u32 out, %i, %v\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let n = 100u32;
+    let shared = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n])
+        .unwrap();
+    for i in 0..n {
+        ctx.buffer_set(shared, [i, 0, 0], &Value::S(Scalar::U32(10 * i)))
+            .unwrap();
+    }
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n])
+        .unwrap();
+    ctx.set(Object::Context, "src", shared).unwrap();
+    ctx.set(Object::Context, "dst", shared).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[shared, out], &[n]);
+    assert_eq!(
+        ctx.buffer_get(out, [7, 0, 0]).unwrap(),
+        Value::S(Scalar::U32(213))
+    );
+}
+
 /// A million launch indices of divergent loops: the JIT's buffers equal the interpreter's
 /// (the assertion); it also prints both times, which no test asserts (run with
 /// `cargo test --release -p rtx-jit -- --ignored --nocapture`).
