@@ -353,19 +353,28 @@ pub(crate) fn run_jit(
                 written_views.iter().find(|g| g.0 == p).map(|g| g.1)
             })
             .collect();
+        // A buffer is mapped for the launch for reading or for writing, never both, so one
+        // view serves its loads or its stores.
         b.views = (0..b.buffers.len())
-            .map(|i| match (b.buffers[i], b.read[i], &b.packed[i]) {
-                (Some(buf), Some(data), None)
-                    if buf.dimensions() == 1 && buf.element_size() > 0 =>
-                {
-                    BufView {
-                        ptr: data.as_ptr(),
-                        // Never past the mapped contents, whatever the size says.
-                        len: buf.size()[0].min((data.len() / buf.element_size()) as u32),
-                        stride: buf.element_size() as u32,
+            .map(|i| {
+                let mapped = match (b.read[i], b.written[i]) {
+                    (Some(d), _) => Some((d.as_ptr(), d.len())),
+                    (None, Some(w)) => Some((w.ptr as *const u8, w.len)),
+                    _ => None,
+                };
+                match (b.buffers[i], mapped, &b.packed[i]) {
+                    (Some(buf), Some((ptr, bytes)), None)
+                        if buf.dimensions() == 1 && buf.element_size() > 0 =>
+                    {
+                        BufView {
+                            ptr,
+                            // Never past the mapped contents, whatever the size says.
+                            len: buf.size()[0].min((bytes / buf.element_size()) as u32),
+                            stride: buf.element_size() as u32,
+                        }
                     }
+                    _ => BufView::NONE,
                 }
-                _ => BufView::NONE,
             })
             .collect();
     }

@@ -140,10 +140,12 @@ pub(crate) struct Env {
     views: *const BufView,
 }
 
-/// A buffer as a compiled `ld.buf` reads it without a host call: the contents and the size
-/// of a one-dimensional buffer declared `read` (mapped for the whole launch, so nothing
-/// writes it), with 32-bit words only. Any other buffer has `len` 0, which sends every load
-/// to the host (`host_ld_buf`), as does a lane whose index is out of range.
+/// A buffer as a compiled `ld.buf` or `st.buf` reaches it without a host call: the
+/// contents and the size of a one-dimensional buffer with 32-bit words only that the launch
+/// maps for its whole run, for reading (declared `read` everywhere, so nothing writes it) or
+/// for writing (declared `write` everywhere, so nothing reads it: [`WriteView`]). Any other
+/// buffer has `len` 0, which sends every access to the host (`host_ld_buf`, `host_st_buf`),
+/// as does a group with a lane whose index is out of range.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct BufView {

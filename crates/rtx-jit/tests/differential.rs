@@ -218,22 +218,23 @@ raygen @main {\n    reg %i: u32\n    reg %p: pred\n    reg %q: pred\n    reg %r:
     assert_eq!(f[3], Value::S(Scalar::Pred(false)));
 }
 
-/// Loads from buffers declared `read` that compiled code makes itself, without a host call
-/// (one-dimensional buffers of 32-bit words): a lane group whose active lanes all read in
-/// range, groups where some lanes read past the end (those go to the host, whose
-/// exceptions the exception program records), a lane that does not load at all, struct
-/// elements of several words, an empty buffer, and a two-dimensional buffer (always the
-/// host). Every buffer equals the interpreter's.
+/// Loads from buffers declared `read` and stores to buffers declared `write` that compiled
+/// code makes itself, without a host call (one-dimensional buffers of 32-bit words): a lane
+/// group whose active lanes all access in range, groups where some lanes go past the end
+/// (those go to the host, whose exceptions the exception program records), a lane that
+/// neither loads nor stores, struct elements of several words, an empty buffer, and a
+/// two-dimensional buffer (always the host). Every buffer equals the interpreter's.
 #[test]
-fn direct_buffer_loads_match_the_interpreter() {
+fn direct_buffer_access_matches_the_interpreter() {
     let src = "struct S {\n    a: f32x3,\n    b: u32,\n}\n\
 buffer xs: u32, 1d, read\nbuffer ss: S, 1d, read\nbuffer none: f32, 1d, read\nbuffer grid: f32, 2d, read\n\
-buffer out: u32x4, 1d, write\nbuffer codes: u32x4, 1d, write\n\
+buffer out: u32x4, 1d, write\nbuffer codes: u32x4, 1d, write\nbuffer spill: u32, 1d, write\n\
 raygen @main {\n    reg %i: u32\n    reg %j: u32\n    reg %k: u32\n    reg %x: u32\n    reg %s: S\n    reg %a: f32x3\n    reg %f: f32\n    reg %g: f32\n    reg %p: pred\n    reg %ij: u32x2\n    reg %r: u32x4\n\
 entry:\n    %i = sreg.u32 launch_index\n    %p = eq.u32 %i, 5\n    cbr %p, skip, load\n\
 load:\n    %j = mul.u32 %i, 7\n    %j = rem.u32 %j, 48\n    %x = ld.buf.u32 xs, %j\n    %k = rem.u32 %i, 8\n    %s = ld.buf.S ss, %k\n\
     %a = getfield.S %s, a\n    %f = extract.f32x3 %a, 2\n    %k = and.u32 %i, 3\n    %ij = vec.u32x2 %k, 1\n    %g = ld.buf.f32 grid, %ij\n    %f = add.f32 %f, %g\n\
     %k = cvt.u32.f32 %f\n    %j = getfield.S %s, b\n    %r = vec.u32x4 %x, %k, %j, %i\n    st.buf.u32x4 out, %i, %r\n\
+    %k = mul.u32 %i, 5\n    %k = rem.u32 %k, 44\n    st.buf.u32 spill, %k, %i\n\
     %p = eq.u32 %i, 30\n    cbr %p, empty, done\n\
 empty:\n    %f = ld.buf.f32 none, %i\n    bra done\n\
 skip:\n    %r = vec.u32x4 5, 5, 5, 5\n    st.buf.u32x4 out, %i, %r\n    bra done\n\
@@ -289,6 +290,9 @@ entry:\n    %i = sreg.u32 launch_index\n    %c = sreg.u32 exception_code\n    %d
     let codes = ctx
         .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
         .unwrap();
+    let spill = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[40])
+        .unwrap();
     for (name, b) in [
         ("xs", xs),
         ("ss", ss),
@@ -296,10 +300,11 @@ entry:\n    %i = sreg.u32 launch_index\n    %c = sreg.u32 exception_code\n    %d
         ("grid", grid),
         ("out", out),
         ("codes", codes),
+        ("spill", spill),
     ] {
         ctx.set(Object::Context, name, b).unwrap();
     }
-    compare(&mut ctx, &[out, codes], &[n]);
+    compare(&mut ctx, &[out, codes, spill], &[n]);
     let row = |ctx: &Context, b: BufferHandle, i: u32| -> Vec<u32> {
         let v = ctx.buffer_get(b, [i, 0, 0]).unwrap();
         v.lanes().iter().map(|s| s.bits() as u32).collect()
@@ -311,6 +316,11 @@ entry:\n    %i = sreg.u32 launch_index\n    %c = sreg.u32 exception_code\n    %d
     assert_eq!(row(&ctx, codes, 6)[..2], [oob, 42]);
     assert_eq!(row(&ctx, codes, 30)[..2], [oob, 30]);
     assert_eq!(row(&ctx, out, 5), [5, 5, 5, 5], "a lane that loads nothing");
+    // Stores to spill at 5 i mod 44: index 9 writes element 1; index 8 writes at 40, past
+    // the end; index 5 stores nothing (its element, 25, stays 0).
+    assert_eq!(row(&ctx, spill, 1), [9]);
+    assert_eq!(row(&ctx, codes, 8)[..2], [oob, 40]);
+    assert_eq!(row(&ctx, spill, 25), [0]);
 }
 
 /// One buffer bound under a `read` and a `write` declaration at once (and another only

@@ -34,9 +34,9 @@ impl Gen<'_, '_> {
         } else {
             self.imports.call(HostCall::LdBuf)
         };
-        let direct = !store && index.len() == 1 && !elem.contains(&ScalarType::Pred);
+        let direct = index.len() == 1 && !elem.contains(&ScalarType::Pred);
         let fault = if direct {
-            self.load_direct(buf.index(), elem.len(), f)
+            self.direct(buf.index(), elem.len(), f, store)
         } else {
             self.host_call(f, buf.index() as i64, 3)
         };
@@ -54,16 +54,19 @@ impl Gen<'_, '_> {
         Ok(())
     }
 
-    /// `ld.buf` of a one-dimensional buffer (its index in the first scratch slab) without a
-    /// host call when the buffer has a view (`BufView`) and every active lane's index is in
-    /// range: each lane's words are copied into the scratch slabs where `host_ld_buf` would
-    /// leave them. Otherwise the host call `ld` does it all, out-of-range lanes included.
-    /// Returns the faulted lanes (none on the direct path).
-    fn load_direct(
+    /// `ld.buf` or `st.buf` of a one-dimensional buffer (its index in the first scratch
+    /// slab, a stored value in the slabs after the third) without a host call when the
+    /// buffer has a view (`BufView`) and every active lane's index is in range: a load
+    /// copies each lane's words into the scratch slabs where `host_ld_buf` would leave them,
+    /// a store writes each active lane's words in lane order, as `host_st_buf` does.
+    /// Otherwise the host call `call` does it all, out-of-range lanes included. Returns the
+    /// faulted lanes (none on the direct path).
+    fn direct(
         &mut self,
         buf: usize,
         words: usize,
-        ld: cranelift_codegen::ir::FuncRef,
+        call: cranelift_codegen::ir::FuncRef,
+        store: bool,
     ) -> Value {
         let scratch = self.l.scratch;
         let heap = MemFlagsData::trusted();
@@ -111,26 +114,39 @@ impl Gen<'_, '_> {
 
         self.b.switch_to_block(direct);
         let stride = self.b.ins().uextend(types::I64, stride);
+        let slab =
+            |k: usize, lane: usize| (scratch + (3 + k as u32) * SLAB + 4 * lane as u32) as i32;
         for lane in 0..LANES {
-            // An inactive lane reads element 0 (its value is never used).
+            // An inactive lane loads element 0 (its value is never used) and stores nothing.
             let i = self.b.ins().select(ok[lane], idx[lane], zero);
             let i = self.b.ins().uextend(types::I64, i);
             let at = self.b.ins().imul(i, stride);
             let at = self.b.ins().iadd(ptr, at);
-            for k in 0..words {
-                let w = self.b.ins().load(types::I32, heap, at, 4 * k as i32);
-                self.b.ins().store(
-                    self.flags,
-                    w,
-                    self.frame,
-                    (scratch + (3 + k as u32) * SLAB + 4 * lane as u32) as i32,
-                );
+            if store {
+                let (write, next) = (self.b.create_block(), self.b.create_block());
+                let on = self.b.ins().band_imm_s(mask, 1 << lane);
+                self.b.ins().brif(on, write, &[], next, &[]);
+                self.b.switch_to_block(write);
+                for k in 0..words {
+                    let w = self
+                        .b
+                        .ins()
+                        .load(types::I32, self.flags, self.frame, slab(k, lane));
+                    self.b.ins().store(heap, w, at, 4 * k as i32);
+                }
+                self.b.ins().jump(next, &[]);
+                self.b.switch_to_block(next);
+            } else {
+                for k in 0..words {
+                    let w = self.b.ins().load(types::I32, heap, at, 4 * k as i32);
+                    self.b.ins().store(self.flags, w, self.frame, slab(k, lane));
+                }
             }
         }
         self.b.ins().jump(join, &[zero.into()]);
 
         self.b.switch_to_block(host);
-        let f = self.host_call(ld, buf as i64, 3);
+        let f = self.host_call(call, buf as i64, 3);
         self.b.ins().jump(join, &[f.into()]);
 
         self.b.switch_to_block(join);
