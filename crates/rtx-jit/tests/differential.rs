@@ -357,6 +357,65 @@ raygen @main {\n    reg %i: u32\n    reg %v: u32\nentry:\n    %i = sreg.u32 laun
     );
 }
 
+/// A buffer that a texture samples and a `write` declaration binds: no write guard is
+/// held for the launch (the sampling would wait on it forever), and the answers are the
+/// interpreter's.
+#[test]
+fn a_buffer_sampled_and_written_in_one_launch_does_not_stall() {
+    let src = "buffer dst: f32x4, 1d, write\nbuffer out: f32x4, 1d, write\ntexture image: f32x4, 1d\n\
+raygen @main {\n    reg %i: u32\n    reg %x: f32\n    reg %c: f32x4\nentry:\n    %i = sreg.u32 launch_index\n\
+    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.04\n    %x = add.f32 %x, 0.1\n    %c = tex.f32x4 image, %x\n    st.buf.f32x4 out, %i, %c\n\
+    %c = splat.f32x4 %x\n    st.buf.f32x4 dst, 7, %c\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let n = 8u32;
+    // Lanes sample texels 0 to 3 and store to texel 7, so the order of the two does not
+    // change the answers.
+    let texels = ctx.create_buffer(f4(), &[8]).unwrap();
+    let data: Vec<f32> = (0..32).map(|i| i as f32).collect();
+    ctx.buffer(texels).write_f32s(&data).unwrap();
+    let tex = ctx.create_texture(TextureSampler::new(texels)).unwrap();
+    let out = ctx.create_buffer(f4(), &[n]).unwrap();
+    ctx.set(Object::Context, "dst", texels).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "image", tex).unwrap();
+    compare(&mut ctx, &[texels, out], &[n]);
+}
+
+/// One buffer bound `write` by two programs of a launch (ray generation and miss): it is
+/// mapped for writing once, and both programs' stores land.
+#[test]
+fn a_buffer_written_by_two_programs_is_mapped_once() {
+    let src = "struct P {\n    v: u32,\n}\nray_type primary = 0, P\nbuffer out: u32, 1d, write\nvariable top: node\n\
+raygen @main {\n    reg %i: u32\n    reg %p: u32\n    reg %top: node\n    reg %q: P\nentry:\n\
+    %i = sreg.u32 launch_index\n    %p = mul.u32 %i, 2\n    st.buf.u32 out, %p, %i\n    %top = ld.var.node top\n\
+    %q = zero.P\n    trace.f32 %top, <0.0, 0.0, 0.0>, <0.0, 0.0, 1.0>, primary, 0.0, inf, %q\n    ret\n}\n\
+miss @sky payload P {\n    reg %i: u32\n    reg %p: u32\nentry:\n    %i = sreg.u32 launch_index\n    %p = mul.u32 %i, 2\n\
+    %p = add.u32 %p, 1\n    %i = add.u32 %i, 100\n    st.buf.u32 out, %p, %i\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    ctx.add_entry(main, None).unwrap();
+    let sky = ctx.program("sky").unwrap();
+    ctx.set_miss(0, Some(sky)).unwrap();
+    let n = 16u32;
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[2 * n])
+        .unwrap();
+    let a = ctx.create_acceleration(BuildQuality::None);
+    let top = ctx.create_group("top", vec![], a).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    ctx.set(Object::Program(main), "out", out).unwrap();
+    ctx.set(Object::Program(sky), "out", out).unwrap();
+    compare(&mut ctx, &[out], &[n]);
+    assert_eq!(
+        ctx.buffer_get(out, [7, 0, 0]).unwrap(),
+        Value::S(Scalar::U32(103))
+    );
+}
+
 /// A million launch indices of divergent loops: the JIT's buffers equal the interpreter's
 /// (the assertion); it also prints both times, which no test asserts (run with
 /// `cargo test --release -p rtx-jit -- --ignored --nocapture`).
