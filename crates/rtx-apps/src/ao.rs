@@ -137,7 +137,7 @@ pub fn handwritten(s: &AoScene) -> Result<(Vec<f32>, u64), HostError> {
         .build()
         .map_err(|e| HostError::new(format!("threads: {e}")))?;
     s.ctx
-        .with_queries(|q, packet| pool.install(|| render_rows(s, q, packet)))
+        .with_queries(|q, packet, _| pool.install(|| render_rows(s, q, packet)))
 }
 
 /// The answers for `rays` (at most [`PACKET`]): one packet traversal, or one query each.

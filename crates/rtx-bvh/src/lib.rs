@@ -8,12 +8,14 @@
 //!   the [`Candidates`] interface through which a traversal's hits are decided.
 //! - [`kernel`]: the traversal loop of f32 rays, compiled per instruction set ([`Kernel`]),
 //!   chosen once at run time; [`packet`]: packets of eight coherent rays over the same
-//!   tree; [`kernel64`]: f64 rays, in scalar code.
+//!   tree; [`resume`]: a single ray's traversal that stops at each candidate, for lane
+//!   groups that decide candidates together; [`kernel64`]: f64 rays, in scalar code.
 
 pub mod kernel;
 pub mod kernel64;
 pub mod node;
 pub mod packet;
+pub mod resume;
 pub mod stack;
 pub mod triangle;
 pub mod tris;
@@ -22,6 +24,7 @@ pub use kernel::{Kernel, KERNEL_VAR};
 pub use kernel64::Ray64;
 pub use node::{collapse, Node, Node4, Node8, EMPTY_SLOT, GAMMA3};
 pub use packet::{PacketCandidates, PACKET};
+pub use resume::RayWalk;
 pub use stack::Stack;
 pub use triangle::TriangleHit;
 pub use tris::{AcceptAll, Candidates, Ray32, TriBlock4, TriBvh, Verdict, EMPTY_LANE};

@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use rtx_bvh::triangle::{intersect_f32, intersect_f64};
-use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, Ray64, TriBvh, TriangleHit, Verdict};
+use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, Ray64, RayWalk, TriBvh, TriangleHit, Verdict};
 
 /// Records every candidate and accepts those `keep` allows.
 struct Record<F> {
@@ -53,6 +53,31 @@ fn run<F: Fn(u32) -> bool + Copy>(
     rec
 }
 
+/// The same query through a [`RayWalk`] that is asked for each candidate and told each
+/// verdict: it must make the same calls as [`run`].
+fn run_resumed<F: Fn(u32) -> bool + Copy>(
+    bvh: &TriBvh,
+    k: Kernel,
+    ray: &Ray32,
+    keep: F,
+    any: bool,
+) -> Record<F> {
+    let mut rec = Record {
+        keep,
+        any,
+        calls: Vec::new(),
+        best: None,
+    };
+    let mut walk = RayWalk::default();
+    walk.start(bvh, k, ray, any);
+    while let Some((prim, h)) = walk.next(bvh) {
+        walk.decide(rec.hit(prim, &h));
+    }
+    assert!(walk.done());
+    assert!(walk.next(bvh).is_none(), "a walk that ended stays ended");
+    rec
+}
+
 /// Checks one ray on every kernel: the closest hit is brute force's, bit for bit (a tie at
 /// equal `t` goes to the lowest primitive), the any hit query finds a hit exactly when
 /// there is one, and every kernel makes the same calls as the scalar one.
@@ -74,6 +99,15 @@ fn check(tris: &[Tri], bvh: &TriBvh, ray: &Ray32, keep: impl Fn(u32) -> bool + C
             "{k:?} {ray:?}: any hit calls"
         );
         assert_eq!(any.best.is_some(), want.is_some(), "{k:?} {ray:?}: any hit");
+        for any in [false, true] {
+            let resumed = run_resumed(bvh, k, ray, keep, any);
+            let whole = if any { &any_reference } else { &reference };
+            assert_eq!(
+                resumed.calls, whole.calls,
+                "{k:?} {ray:?} any={any}: resumed"
+            );
+            assert_eq!(resumed.best, run(bvh, k, ray, keep, any).best);
+        }
         let all = bvh.traverse(k, ray, &mut AcceptAll);
         assert!(!all, "accepting never stops");
     }

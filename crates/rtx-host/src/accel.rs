@@ -411,31 +411,71 @@ impl Bvh {
         tmax: fn(&C) -> f64,
         leaf: &mut impl FnMut(&mut C, u32) -> Result<Flow, Trap>,
     ) -> Result<Flow, Trap> {
-        let Some(bvh) = &self.bvh else {
-            return Ok(Flow::Continue);
-        };
-        let nodes = &self.wide;
-        let org = ray.origin.map(|x| x as f32);
+        let mut w = BoxWalk::new(ray);
+        while let Some(p) = w.next(self, tmax(cx)) {
+            if leaf(cx, p)? == Flow::Terminate {
+                return Ok(Flow::Terminate);
+            }
+        }
+        Ok(Flow::Continue)
+    }
+
+    /// Whether f32 rays traverse the 4-wide nodes over primitive boxes ([`BoxWalk`]).
+    pub(crate) fn walks_boxes(&self) -> bool {
+        self.tris.is_none() && !self.wide.is_empty() && self.bvh.is_some()
+    }
+}
+
+/// An f32 ray's traversal of the 4-wide nodes over primitive boxes, resumable at each
+/// primitive of the leaves it enters: [`Bvh::traverse`] runs it to the end, and lane
+/// groups in lockstep run one per lane, deciding a round of candidates at once. Children
+/// are taken near to far, each node entered against the interval's end as it stands.
+pub(crate) struct BoxWalk {
+    org: [f32; 3],
+    inv: [f32; 3],
+    neg: [bool; 3],
+    tmin: f32,
+    /// Entries: a node index, or a leaf (count > 0) with its first primitive.
+    stack: Stack<(u32, u32)>,
+    /// The leaf primitives left: positions `next..end` of the primitive list.
+    next: u32,
+    end: u32,
+}
+
+impl BoxWalk {
+    /// Starts `ray`'s traversal (of a structure whose [`Bvh::walks_boxes`] holds).
+    pub(crate) fn new(ray: &Ray) -> BoxWalk {
         let inv = ray.direction.map(|d| 1.0 / d as f32);
-        let neg = inv.map(|x| x.is_sign_negative());
-        let tmin = ray.tmin as f32;
-        // Entries: a node index, or a leaf (count > 0) with its first primitive.
-        let mut stack: Stack<(u32, u32)> = Stack::new();
-        stack.push((0, 0));
+        let mut w = BoxWalk {
+            org: ray.origin.map(|x| x as f32),
+            inv,
+            neg: inv.map(|x| x.is_sign_negative()),
+            tmin: ray.tmin as f32,
+            stack: Stack::new(),
+            next: 0,
+            end: 0,
+        };
+        w.stack.push((0, 0));
+        w
+    }
+
+    /// The next primitive whose leaf the ray enters, with `tmax` the end of its interval
+    /// so far; `None` at the end.
+    pub(crate) fn next(&mut self, bvh: &Bvh, tmax: f64) -> Option<u32> {
+        let prims = &bvh.bvh.as_ref()?.primitive_indices;
         loop {
-            let Some((child, count)) = stack.pop() else {
-                return Ok(Flow::Continue);
-            };
+            if self.next < self.end {
+                self.next += 1;
+                return Some(prims[self.next as usize - 1]);
+            }
+            let (child, count) = self.stack.pop()?;
             if count > 0 {
-                for k in child..child + count {
-                    if leaf(cx, bvh.primitive_indices[k as usize])? == Flow::Terminate {
-                        return Ok(Flow::Terminate);
-                    }
-                }
+                (self.next, self.end) = (child, child + count);
                 continue;
             }
-            let n = &nodes[child as usize];
-            let (entry, mut mask) = enter4(n, &org, &inv, &neg, tmin, tmax(cx) as f32);
+            let n = &bvh.wide[child as usize];
+            let (entry, mut mask) =
+                enter4(n, &self.org, &self.inv, &self.neg, self.tmin, tmax as f32);
             // Push the entered children far to near, so the nearest is popped next.
             let mut order = [(0f32, 0usize); 4];
             let mut m = 0;
@@ -453,7 +493,7 @@ impl Bvh {
             for &(_, k) in &order[..m] {
                 let e = (n.child[k], n.count[k]);
                 if e.0 != EMPTY_SLOT {
-                    stack.push(e);
+                    self.stack.push(e);
                 }
             }
         }

@@ -61,6 +61,13 @@ pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<&mut dyn QueryHooks
 pub type PacketQueries<'q> =
     dyn Fn(NodeHandle, &[Ray], bool) -> Option<[Option<QueryHit>; PACKET]> + Sync + 'q;
 
+/// A lockstep query function of [`Context::with_queries`]: closest-hit queries of up to
+/// [`PACKET`] rays whose candidates are decided round by round, or `false` when they must
+/// be asked one by one ([`WalkCx::lockstep_rays`]).
+pub type RoundQueries<'q> = dyn Fn(NodeHandle, &[Ray], &mut dyn crate::RoundHooks, &mut [Option<QueryHit>]) -> bool
+    + Sync
+    + 'q;
+
 /// How launches run.
 #[derive(Clone)]
 pub struct LaunchConfig {
@@ -447,8 +454,12 @@ impl Context {
     /// first accepted hit; hooks, when given, decide each candidate as any hit and
     /// intersection programs would. The second answers a packet of rays with no hooks in
     /// one traversal, or `None` when they must be asked one by one
-    /// ([`crate::traverse::WalkCx::plain_packet`]).
-    pub fn with_queries<R>(&self, f: impl FnOnce(&Queries, &PacketQueries) -> R) -> R {
+    /// ([`crate::traverse::WalkCx::plain_packet`]). The third answers closest-hit queries
+    /// of a lane group whose candidates its hooks decide together ([`RoundQueries`]).
+    pub fn with_queries<R>(
+        &self,
+        f: impl FnOnce(&Queries, &PacketQueries, &RoundQueries) -> R,
+    ) -> R {
         let host = WalkCx::new(self);
         let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
             let mut out = [None];
@@ -460,7 +471,13 @@ impl Context {
         };
         let packet =
             |root: NodeHandle, rays: &[Ray], any: bool| host.plain_packet(root.0, rays, any);
-        f(&q, &packet)
+        let rounds = |root: NodeHandle,
+                      rays: &[Ray],
+                      hooks: &mut dyn crate::RoundHooks,
+                      out: &mut [Option<QueryHit>]| {
+            host.lockstep_rays(root.0, rays, hooks, out)
+        };
+        f(&q, &packet, &rounds)
     }
 
     /// Many queries in parallel (one result per ray, in order), in packets where the

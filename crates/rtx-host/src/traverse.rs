@@ -24,7 +24,7 @@ pub struct WalkCx<'a> {
     shading_normal: Option<AttrId>,
     uv: Option<AttrId>,
     /// The traversal kernel of f32 rays over triangles.
-    kernel: Kernel,
+    pub(crate) kernel: Kernel,
     /// Whether plain queries may traverse as packets (`LaunchConfig::packets`).
     packets: bool,
 }
@@ -230,7 +230,11 @@ impl QueryState {
     /// decided by `decide` (the any hit hook, if any) and kept unless ignored. Returns
     /// whether to go on, and whether the candidate was kept.
     #[inline]
-    fn take(&mut self, candidate: QueryHit, decide: impl FnOnce(&Self) -> AnyHit) -> (Flow, bool) {
+    pub(crate) fn take(
+        &mut self,
+        candidate: QueryHit,
+        decide: impl FnOnce(&Self) -> AnyHit,
+    ) -> (Flow, bool) {
         let mut protocol = rtx_core::Candidacy::new(self.ray.tmin, self.tmax);
         if !protocol.potential(candidate.t) {
             return (Flow::Continue, false);
@@ -246,6 +250,31 @@ impl QueryState {
             (Flow::Terminate, true)
         } else {
             (Flow::Continue, true)
+        }
+    }
+
+    /// What an intersection program reported for primitive `primitive` of `instance`
+    /// becomes the closest hit if it accepted one; returns whether to go on.
+    pub(crate) fn reported(
+        &mut self,
+        primitive: u32,
+        instance: InstanceHandle,
+        r: Reported,
+    ) -> Flow {
+        if let Some((t, material)) = r.hit {
+            self.tmax = t;
+            self.hit = Some(QueryHit {
+                t,
+                primitive,
+                instance,
+                barycentrics: [0.0; 2],
+                material,
+            });
+        }
+        if r.terminate || (self.any && r.hit.is_some()) {
+            Flow::Terminate
+        } else {
+            Flow::Continue
         }
     }
 
@@ -314,21 +343,7 @@ impl Visitor for QueryVisitor<'_> {
                 tmax,
             )
             .map_err(Trap::Host)?;
-        if let Some((t, material)) = r.hit {
-            self.tmax = t;
-            self.hit = Some(QueryHit {
-                t,
-                primitive: c.primitive,
-                instance,
-                barycentrics: [0.0; 2],
-                material,
-            });
-        }
-        Ok(if r.terminate || (self.any && r.hit.is_some()) {
-            Flow::Terminate
-        } else {
-            Flow::Continue
-        })
+        Ok(self.q.reported(c.primitive, instance, r))
     }
     fn selector(
         &mut self,
@@ -545,7 +560,7 @@ fn traverse_triangles(tris: &TriBvh, kernel: Kernel, ray: &Ray, c: &mut impl Can
 }
 
 /// An f32 ray for the kernels (its components are f32 values).
-fn ray32(ray: &Ray) -> Ray32 {
+pub(crate) fn ray32(ray: &Ray) -> Ray32 {
     Ray32 {
         org: ray.origin.map(|x| x as f32),
         dir: ray.direction.map(|x| x as f32),
@@ -556,10 +571,10 @@ fn ray32(ray: &Ray) -> Ray32 {
 
 /// What the primitives of one GeometryGroup share in a walk: its children, its primitive
 /// table, the ray type and the transform above it.
-struct GroupCx<'g, 'a> {
+pub(crate) struct GroupCx<'g, 'a> {
     host: &'g WalkCx<'a>,
-    children: &'g [InstanceHandle],
-    prims: &'g [(u32, u32)],
+    pub(crate) children: &'g [InstanceHandle],
+    pub(crate) prims: &'g [(u32, u32)],
     ray_type: u32,
     xf: Option<Transform>,
 }
@@ -567,7 +582,10 @@ struct GroupCx<'g, 'a> {
 impl<'a> GroupCx<'_, 'a> {
     /// The instance in child slot `slot`, if it exists and the ray type sees it.
     #[inline]
-    fn instance(&self, slot: u32) -> Option<(InstanceHandle, &'a GeometryInstance, &'a Geometry)> {
+    pub(crate) fn instance(
+        &self,
+        slot: u32,
+    ) -> Option<(InstanceHandle, &'a GeometryInstance, &'a Geometry)> {
         let ctx = self.host.ctx;
         let &ih = self.children.get(slot as usize)?;
         let inst = &ctx.instances[ih.index()];
@@ -597,25 +615,28 @@ impl<'a> GroupCx<'_, 'a> {
     /// instance's mask and the triangle's material, then the protocol of every query.
     #[inline]
     fn plain_hit(&self, q: &mut QueryState, p: u32, h: &TriangleHit) -> Verdict {
+        match self.candidate(p, h) {
+            Some(c) => verdict(q.take(c, |_| AnyHit::Accept)),
+            None => Verdict::Ignore,
+        }
+    }
+
+    /// A kernel's hit on the group's primitive `p` as a query's candidate: `None` when the
+    /// ray type does not see its instance.
+    #[inline]
+    pub(crate) fn candidate(&self, p: u32, h: &TriangleHit) -> Option<QueryHit> {
         let (slot, prim) = self.prims[p as usize];
-        let Some((ih, _, geo)) = self.instance(slot) else {
-            return Verdict::Ignore;
-        };
+        let (ih, _, geo) = self.instance(slot)?;
         let GeometryKind::Triangles(mesh) = &geo.kind else {
-            return Verdict::Ignore;
+            return None;
         };
-        let candidate = QueryHit {
+        Some(QueryHit {
             t: h.t,
             primitive: prim,
             instance: ih,
             barycentrics: [h.b1, h.b2],
             material: mesh.material(prim),
-        };
-        match q.take(candidate, |_| AnyHit::Accept) {
-            (Flow::Terminate, _) => Verdict::AcceptStop,
-            (_, true) => Verdict::Accept,
-            (_, false) => Verdict::Ignore,
-        }
+        })
     }
 
     /// Reports a hit on triangle `prim` of `mesh` to the visitor, with the triangle
@@ -664,6 +685,16 @@ impl<'a> GroupCx<'_, 'a> {
             ih,
             [h.b1, h.b2],
         )
+    }
+}
+
+/// What the kernel does with a candidate that [`QueryState::take`] answered.
+#[inline]
+pub(crate) fn verdict(taken: (Flow, bool)) -> Verdict {
+    match taken {
+        (Flow::Terminate, _) => Verdict::AcceptStop,
+        (_, true) => Verdict::Accept,
+        (_, false) => Verdict::Ignore,
     }
 }
 
@@ -737,6 +768,49 @@ impl PacketCandidates for PlainPacket<'_, '_, '_> {
 }
 
 impl WalkCx<'_> {
+    /// The group context and built structure of `root` for up to [`PACKET`] rays, when
+    /// `root` is a GeometryGroup and the rays are f32 rays of one ray type that see it.
+    pub(crate) fn group_root(
+        &self,
+        root: u32,
+        rays: &[Ray],
+    ) -> Option<(GroupCx<'_, '_>, &crate::accel::Bvh)> {
+        let first = rays.first()?;
+        let n = self.ctx.nodes.get(root as usize)?;
+        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
+            return None;
+        };
+        let acc = &self.ctx.accels[accel.index()];
+        let built = acc.built.as_ref()?;
+        if rays.len() > PACKET
+            || !visible(n.ray_mask, first.ray_type)
+            || rays
+                .iter()
+                .any(|r| r.precision == ScalarType::F64 || r.ray_type != first.ray_type)
+        {
+            return None;
+        }
+        let g = GroupCx {
+            host: self,
+            children,
+            prims: &acc.prims,
+            ray_type: first.ray_type,
+            xf: None,
+        };
+        Some((g, built))
+    }
+
+    /// [`WalkCx::group_root`] of a triangle-only GeometryGroup, with its triangle BVH: then
+    /// a query may go straight to the BVH with the same answers as [`WalkCx::walk`].
+    pub(crate) fn triangle_root(
+        &self,
+        root: u32,
+        rays: &[Ray],
+    ) -> Option<(GroupCx<'_, '_>, &rtx_bvh::TriBvh)> {
+        let (g, built) = self.group_root(root, rays)?;
+        Some((g, built.triangles()?))
+    }
+
     /// Queries with no hooks for up to [`PACKET`] rays from `root` in one traversal, when
     /// packets are on, `root` is a triangle-only GeometryGroup and the rays are f32 rays of
     /// one ray type that see it; `None` otherwise (ask them one by one). Each ray's answer
@@ -767,35 +841,12 @@ impl WalkCx<'_> {
         any: bool,
         out: &mut [Option<QueryHit>],
     ) -> bool {
-        let Some(first) = rays.first() else {
+        let Some((g, tris)) = self.triangle_root(root, rays) else {
             return false;
         };
-        let Some(n) = self.ctx.nodes.get(root as usize) else {
-            return false;
-        };
-        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
-            return false;
-        };
-        let acc = &self.ctx.accels[accel.index()];
-        let Some(tris) = acc.built.as_ref().and_then(|b| b.triangles()) else {
-            return false;
-        };
-        if rays.len() > PACKET
-            || out.len() != rays.len()
-            || !visible(n.ray_mask, first.ray_type)
-            || rays
-                .iter()
-                .any(|r| r.precision == ScalarType::F64 || r.ray_type != first.ray_type)
-        {
+        if out.len() != rays.len() {
             return false;
         }
-        let g = GroupCx {
-            host: self,
-            children,
-            prims: &acc.prims,
-            ray_type: first.ray_type,
-            xf: None,
-        };
         let state = |r: &Ray| QueryState {
             ray: *r,
             tmax: r.tmax,

@@ -148,11 +148,16 @@ fn run_bounds(
         Err(HostError::new("a bounds program cannot trace"))
     };
     let no_packet = |_: rtx_host::NodeHandle, _: &[rtx_host::Ray], _: bool| None;
+    let no_rounds = |_: rtx_host::NodeHandle,
+                     _: &[rtx_host::Ray],
+                     _: &mut dyn rtx_host::RoundHooks,
+                     _: &mut [Option<rtx_host::QueryHit>]| false;
     let start = Instant::now();
     let tc = TraceCx {
         ctx,
         query: &no_query,
         packet: &no_packet,
+        rounds: &no_rounds,
         programs,
         max_depth: ctx.config.interp.max_depth,
         attr_total: compiled.attr_total,
@@ -389,11 +394,12 @@ pub(crate) fn run_jit(
         .map(|rt| occlusion_words(ctx_ref, &summary, &constant_any_hit, rt))
         .collect();
     let launch_start = Instant::now();
-    let result = ctx_ref.with_queries(|query, packet| {
+    let result = ctx_ref.with_queries(|query, packet, rounds| {
         let tc = TraceCx {
             ctx: ctx_ref,
             query,
             packet,
+            rounds,
             programs,
             max_depth: ctx_ref.config.interp.max_depth,
             attr_total: raygen.attr_total,

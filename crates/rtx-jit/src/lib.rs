@@ -310,6 +310,8 @@ struct TraceCx<'a> {
     query: &'a Query<'a>,
     /// Queries with no hooks for a lane group at once (one packet traversal).
     packet: &'a rtx_host::PacketQueries<'a>,
+    /// Closest-hit queries of a lane group whose any hit programs run round by round.
+    rounds: &'a rtx_host::RoundQueries<'a>,
     programs: rustc_hash::FxHashMap<ProgId, std::sync::Arc<Compiled>>,
     max_depth: u32,
     /// Slabs of the module's attribute block (the same in every program).

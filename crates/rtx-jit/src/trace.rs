@@ -317,6 +317,9 @@ pub(crate) fn hit_scope(
     rtx_core::Scope::hit(instance.0, ctx.instance(instance).geometry.0, m.0)
 }
 
+/// What an any hit program decided for a lane's candidate, or the lane's exception.
+pub(crate) type Decided = Result<rtx_host::AnyHit, (u32, [u32; 3])>;
+
 /// Runs an any hit program for one lane's candidate `cand` (`ray` in its object space,
 /// `attrs` the candidate's attribute slabs when they are not a triangle's). Returns the
 /// decision, or the lane's exception.
@@ -333,57 +336,298 @@ pub(crate) fn run_any_hit<'a>(
     attrs: Option<&[u32]>,
     payload: *mut u8,
     ray_type: u32,
-) -> Result<rtx_host::AnyHit, (u32, [u32; 3])> {
-    use rtx_ir::opcodes::exception_codes as ec;
-    let mat = material_of(tc.ctx, cand)
-        .map_err(|slot| (ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]))?;
-    let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
-        return Ok(rtx_host::AnyHit::Accept);
-    };
-    if let Some(words) = tc.constant_any_hit.get(&ah) {
-        let p = payload as *mut u32;
-        for &(slab, w) in words {
-            // SAFETY: the payload block has a slab per payload component.
-            unsafe { *p.add(slab * LANES + lane) = w };
-        }
-        return Ok(rtx_host::AnyHit::Terminate);
-    }
+) -> Decided {
     let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     rays[lane] = Some(*ray);
     let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
     hits[lane] = Some(*cand);
     let mut tm = [0f64; LANES];
     tm[lane] = tmax;
-    let mut decision = [0u32; LANES];
     let mut transforms = [None; LANES];
     transforms[lane] = transform.copied();
-    let call = Call {
-        program: ah,
-        with: hit_scope(tc.ctx, cand.instance, mat),
+    let lanes = Lanes {
         mask: bit(lane),
         rays: &rays,
         hits: &hits,
         tmax: &tm,
-        attrs,
         transforms: &transforms,
-        payload,
-        ray_type,
-        decision: decision.as_mut_ptr(),
-        isect: std::ptr::null_mut(),
-        visit: std::ptr::null_mut(),
     };
-    match call_program(tc, hc, caller, &call) {
-        Ok(f) => match f[lane] {
-            Some(x) => Err(x),
-            None => Ok(match decision[lane] {
-                1 => rtx_host::AnyHit::Ignore,
-                2 => rtx_host::AnyHit::Terminate,
-                _ => rtx_host::AnyHit::Accept,
-            }),
-        },
-        Err(e) => {
-            record_lane_error(tc, caller, lane, e);
-            Err((0, [0; 3]))
+    run_any_hits(tc, hc, caller, &lanes, attrs, payload, ray_type)[lane]
+}
+
+/// The candidates of a lane group that any hit programs decide together: the masked lanes'
+/// candidates, each with its ray (in the candidate's object space), the closest distance
+/// accepted so far and the transform above it.
+pub(crate) struct Lanes<'l> {
+    pub(crate) mask: u32,
+    pub(crate) rays: &'l [Option<rtx_host::Ray>; LANES],
+    pub(crate) hits: &'l [Option<rtx_host::QueryHit>; LANES],
+    pub(crate) tmax: &'l [f64; LANES],
+    pub(crate) transforms: &'l [Option<rtx_host::Transform>; LANES],
+}
+
+/// Runs the any hit programs of the masked lanes' candidates: one call per program and
+/// scope (instance and material) among them, with those lanes' mask. Returns each masked
+/// lane's decision or exception (an unmasked lane's entry means nothing).
+pub(crate) fn run_any_hits<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    l: &Lanes,
+    attrs: Option<&[u32]>,
+    payload: *mut u8,
+    ray_type: u32,
+) -> [Decided; LANES] {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let mut out: [Decided; LANES] = [Ok(rtx_host::AnyHit::Accept); LANES];
+    let mut groups: [(ProgId, rtx_core::Scope, u32); LANES] =
+        [(ProgId(0), rtx_core::Scope::default(), 0); LANES];
+    let mut n_groups = 0;
+    for lane in 0..LANES {
+        let Some(cand) = l.hits[lane].filter(|_| lane_in(l.mask, lane)) else {
+            continue;
+        };
+        let mat = match material_of(tc.ctx, &cand) {
+            Ok(m) => m,
+            Err(slot) => {
+                out[lane] = Err((ec::MATERIAL_INDEX_OUT_OF_RANGE, [slot, cand.primitive, 0]));
+                continue;
+            }
+        };
+        let Some(ah) = tc.ctx.material(mat).hit_programs(ray_type).1 else {
+            continue;
+        };
+        if let Some(words) = tc.constant_any_hit.get(&ah) {
+            let p = payload as *mut u32;
+            for &(slab, w) in words {
+                // SAFETY: the payload block has a slab per payload component.
+                unsafe { *p.add(slab * LANES + lane) = w };
+            }
+            out[lane] = Ok(rtx_host::AnyHit::Terminate);
+            continue;
+        }
+        let with = hit_scope(tc.ctx, cand.instance, mat);
+        match groups[..n_groups]
+            .iter_mut()
+            .find(|g| g.0 == ah && g.1 == with)
+        {
+            Some(g) => g.2 |= bit(lane),
+            None => {
+                groups[n_groups] = (ah, with, bit(lane));
+                n_groups += 1;
+            }
+        }
+    }
+    for &(program, with, mask) in &groups[..n_groups] {
+        let mut decision = [0u32; LANES];
+        let call = Call {
+            program,
+            with,
+            mask,
+            rays: l.rays,
+            hits: l.hits,
+            tmax: l.tmax,
+            attrs,
+            transforms: l.transforms,
+            payload,
+            ray_type,
+            decision: decision.as_mut_ptr(),
+            isect: std::ptr::null_mut(),
+            visit: std::ptr::null_mut(),
+        };
+        match call_program(tc, hc, caller, &call) {
+            Ok(f) => {
+                for lane in (0..LANES).filter(|&lane| lane_in(mask, lane)) {
+                    out[lane] = match f[lane] {
+                        Some(x) => Err(x),
+                        None => Ok(match decision[lane] {
+                            1 => rtx_host::AnyHit::Ignore,
+                            2 => rtx_host::AnyHit::Terminate,
+                            _ => rtx_host::AnyHit::Accept,
+                        }),
+                    };
+                }
+            }
+            Err(e) => {
+                for lane in (0..LANES).filter(|&lane| lane_in(mask, lane)) {
+                    record_lane_error(tc, caller, lane, e.clone());
+                    out[lane] = Err((0, [0; 3]));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Decides the candidates of a lane group tracing in lockstep
+/// ([`rtx_host::Context::with_queries`]'s round queries): each round's any hit programs run
+/// once per program and scope for all the lanes that have a candidate.
+pub(crate) struct RoundLanes<'t, 'a> {
+    pub(crate) tc: &'a TraceCx<'a>,
+    pub(crate) hc: &'t HostCx<'a>,
+    pub(crate) caller: &'t mut Env,
+    pub(crate) ray_type: u32,
+    pub(crate) payload: *mut u8,
+    /// The lane of each query, in the order the queries were asked.
+    pub(crate) lanes: [usize; LANES],
+    pub(crate) rays: [Option<rtx_host::Ray>; LANES],
+    /// Each lane's exception: its query was told to terminate.
+    pub(crate) faults: [Option<(u32, [u32; 3])>; LANES],
+    /// The attribute slabs of each lane's closest programmable hit so far (its column).
+    pub(crate) attrs: Vec<u32>,
+}
+
+impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
+    fn programmable(
+        &mut self,
+        cands: &[Option<(rtx_host::ProgrammableCandidate, f64)>; rtx_host::PACKET],
+        out: &mut [rtx_host::Reported; rtx_host::PACKET],
+    ) {
+        // The lanes by intersection program and scope: one call for each.
+        let mut groups: [(ProgId, rtx_core::Scope, u32); LANES] =
+            [(ProgId(0), rtx_core::Scope::default(), 0); LANES];
+        let mut n_groups = 0;
+        let mut ix = IsectCx {
+            rays: [None; LANES],
+            instance: [rtx_host::InstanceHandle(0); LANES],
+            primitive: [0; LANES],
+            transform: [None; LANES],
+            protocol: [rtx_core::Candidacy::new(0.0, 0.0); LANES],
+            ray_type: self.ray_type,
+            payload: self.payload,
+            pending_attrs: std::ptr::null(),
+            committed: std::mem::take(&mut self.attrs),
+        };
+        let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+        let mut tmax = [0f64; LANES];
+        for (n, c) in cands.iter().enumerate() {
+            let Some((c, t)) = c else { continue };
+            let lane = self.lanes[n];
+            ix.rays[lane] = Some(c.ray);
+            ix.instance[lane] = c.instance;
+            ix.primitive[lane] = c.primitive;
+            ix.protocol[lane] = rtx_core::Candidacy::new(c.ray.tmin, *t);
+            hits[lane] = Some(rtx_host::QueryHit {
+                t: 0.0,
+                primitive: c.primitive,
+                instance: c.instance,
+                barycentrics: [0.0; 2],
+                material: 0,
+            });
+            tmax[lane] = *t;
+            let geometry = self.tc.ctx.instance(c.instance).geometry;
+            let with = rtx_core::Scope::intersection(c.instance.0, geometry.0);
+            match groups[..n_groups]
+                .iter_mut()
+                .find(|g| g.0 == c.intersection && g.1 == with)
+            {
+                Some(g) => g.2 |= bit(lane),
+                None => {
+                    groups[n_groups] = (c.intersection, with, bit(lane));
+                    n_groups += 1;
+                }
+            }
+        }
+        let rays = ix.rays;
+        let mut failed = 0u32;
+        for &(program, with, mask) in &groups[..n_groups] {
+            let call = Call {
+                program,
+                with,
+                mask,
+                rays: &rays,
+                hits: &hits,
+                tmax: &tmax,
+                attrs: None,
+                transforms: &[None; LANES],
+                payload: std::ptr::null_mut(),
+                ray_type: self.ray_type,
+                decision: std::ptr::null_mut(),
+                isect: &mut ix,
+                visit: std::ptr::null_mut(),
+            };
+            match call_program(self.tc, self.hc, self.caller, &call) {
+                Ok(f) => {
+                    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
+                        if let Some(x) = f[lane] {
+                            self.faults[lane] = Some(x);
+                            failed |= bit(lane);
+                        }
+                    }
+                }
+                Err(e) => {
+                    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
+                        record_lane_error(self.tc, self.caller, lane, e.clone());
+                        self.faults[lane] = Some((0, [0; 3]));
+                        failed |= bit(lane);
+                    }
+                }
+            }
+        }
+        // The closest hits' attributes so far, replaced by the accepted reports'.
+        self.attrs = std::mem::take(&mut ix.committed);
+        for (n, c) in cands.iter().enumerate() {
+            if c.is_none() {
+                continue;
+            }
+            let lane = self.lanes[n];
+            out[n] = if lane_in(failed, lane) {
+                rtx_host::Reported {
+                    hit: None,
+                    terminate: true,
+                }
+            } else {
+                rtx_host::Reported {
+                    hit: ix.protocol[lane].accepted,
+                    terminate: ix.protocol[lane].terminated,
+                }
+            };
+        }
+    }
+
+    fn triangles(
+        &mut self,
+        cands: &[Option<(rtx_host::QueryHit, f64)>; rtx_host::PACKET],
+        out: &mut [rtx_host::AnyHit; rtx_host::PACKET],
+    ) {
+        let mut hits = [None; LANES];
+        let mut tmax = [0f64; LANES];
+        let mut mask = 0;
+        for (n, c) in cands.iter().enumerate() {
+            if let Some((h, t)) = c {
+                let lane = self.lanes[n];
+                (hits[lane], tmax[lane]) = (Some(*h), *t);
+                mask |= bit(lane);
+            }
+        }
+        let lanes = Lanes {
+            mask,
+            rays: &self.rays,
+            hits: &hits,
+            tmax: &tmax,
+            transforms: &[None; LANES],
+        };
+        let decided = run_any_hits(
+            self.tc,
+            self.hc,
+            self.caller,
+            &lanes,
+            None,
+            self.payload,
+            self.ray_type,
+        );
+        for (n, c) in cands.iter().enumerate() {
+            if c.is_none() {
+                continue;
+            }
+            let lane = self.lanes[n];
+            out[n] = match decided[lane] {
+                Ok(d) => d,
+                Err(f) => {
+                    self.faults[lane] = Some(f);
+                    rtx_host::AnyHit::Terminate
+                }
+            };
         }
     }
 }
@@ -436,7 +680,10 @@ pub(crate) extern "C" fn host_report(
         return mask;
     };
     let words = ix.committed.len() / LANES;
-    let mut stopped = 0u32;
+    // The masked lanes' pending candidates, whose any hit programs run together.
+    let mut cands: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    let mut tmax = [0f64; LANES];
+    let mut open = 0u32;
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
@@ -446,35 +693,46 @@ pub(crate) extern "C" fn host_report(
         let Some(t) = ix.protocol[lane].take_pending() else {
             continue;
         };
-        let (Some(ray), slot) = (ix.rays[lane], unsafe { *slots.add(lane) }) else {
+        if ix.rays[lane].is_none() {
             continue;
-        };
-        let cand = rtx_host::QueryHit {
+        }
+        cands[lane] = Some(rtx_host::QueryHit {
             t,
             primitive: ix.primitive[lane],
             instance: ix.instance[lane],
             barycentrics: [0.0; 2],
-            material: slot,
-        };
-        // The any hit program sees the pending attributes of this lane.
-        let pending: Vec<u32> = (0..words * LANES)
-            // SAFETY: the pending block has `words` slabs.
-            .map(|i| unsafe { *ix.pending_attrs.add(i) })
-            .collect();
-        let decision = run_any_hit(
-            tc,
-            hc,
-            env_ref,
-            lane,
-            &cand,
-            &ray,
-            ix.transform[lane].as_ref(),
-            ix.protocol[lane].tmax,
-            Some(&pending),
-            ix.payload,
-            ix.ray_type,
-        );
-        let decision = match decision {
+            // SAFETY: as above.
+            material: unsafe { *slots.add(lane) },
+        });
+        tmax[lane] = ix.protocol[lane].tmax;
+        open |= bit(lane);
+    }
+    if open == 0 {
+        return 0;
+    }
+    // The any hit programs see the pending attributes of their lanes.
+    // SAFETY: the pending block has `words` slabs.
+    let pending = unsafe { std::slice::from_raw_parts(ix.pending_attrs, words * LANES) };
+    let lanes = Lanes {
+        mask: open,
+        rays: &ix.rays,
+        hits: &cands,
+        tmax: &tmax,
+        transforms: &ix.transform,
+    };
+    let decided = run_any_hits(
+        tc,
+        hc,
+        env_ref,
+        &lanes,
+        Some(pending),
+        ix.payload,
+        ix.ray_type,
+    );
+    let mut stopped = 0u32;
+    for lane in (0..LANES).filter(|&l| lane_in(open, l)) {
+        let Some(cand) = cands[lane] else { continue };
+        let decision = match decided[lane] {
             Ok(d) => d,
             Err(f) => {
                 hc.faults[lane] = Some(f);
@@ -482,7 +740,7 @@ pub(crate) extern "C" fn host_report(
                 continue;
             }
         };
-        if !ix.protocol[lane].decide(t, slot, decision) {
+        if !ix.protocol[lane].decide(cand.t, cand.material, decision) {
             continue;
         }
         for w in 0..words {
@@ -779,6 +1037,68 @@ fn plain_packet(
     Some(out)
 }
 
+/// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]): their answers
+/// and exceptions by lane and the attribute slabs of programmable hits, or `None` when they must be asked one by one (the lanes trace
+/// from different nodes, or the host cannot take them so).
+#[allow(clippy::type_complexity)]
+fn lockstep_lanes<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    traced: &[(u32, rtx_host::Ray); LANES],
+    mask: u32,
+    ray_type: u32,
+    payload: *mut u8,
+) -> Option<(
+    [Option<rtx_host::QueryHit>; LANES],
+    [Option<(u32, [u32; 3])>; LANES],
+    Vec<u32>,
+)> {
+    let first = (0..LANES).find(|&l| lane_in(mask, l))?;
+    let node = traced[first].0;
+    let mut queries = [traced[first].1; LANES];
+    let mut hooks = RoundLanes {
+        tc,
+        hc,
+        caller,
+        ray_type,
+        payload,
+        lanes: [0; LANES],
+        rays: [None; LANES],
+        faults: [None; LANES],
+        attrs: if tc.triangle_only {
+            Vec::new()
+        } else {
+            vec![0; tc.attr_total.max(1) as usize * LANES]
+        },
+    };
+    let mut n = 0;
+    for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
+        let (nd, ray) = traced[lane];
+        if nd != node {
+            return None;
+        }
+        queries[n] = ray;
+        hooks.lanes[n] = lane;
+        hooks.rays[lane] = Some(ray);
+        n += 1;
+    }
+    let mut answers = [None; LANES];
+    if !(tc.rounds)(
+        rtx_host::NodeHandle(node),
+        &queries[..n],
+        &mut hooks,
+        &mut answers[..n],
+    ) {
+        return None;
+    }
+    let mut hits = [None; LANES];
+    for (k, &lane) in hooks.lanes[..n].iter().enumerate() {
+        hits[lane] = answers[k];
+    }
+    Some((hits, hooks.faults, hooks.attrs))
+}
+
 /// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
 /// and intersection programs of its candidates for that lane ([`LaneHooks`]). The lanes are
 /// then grouped by what they reached (a geometry instance and material, or nothing); each
@@ -823,6 +1143,19 @@ pub(crate) extern "C" fn host_trace(
     } else {
         None
     };
+    // Lanes whose queries need only the any hit filter or intersection programs trace in
+    // lockstep instead.
+    let lockstep = if packet.is_none()
+        && occlusion.is_none()
+        && (filter || !tc.triangle_only)
+        && !tc.has_transforms
+        && !tc.has_selectors
+        && env_ref.depth < tc.max_depth
+    {
+        lockstep_lanes(tc, hc, env_ref, &traced, mask, ray_type, payload)
+    } else {
+        None
+    };
     if packet.is_some() {
         // SAFETY: as below.
         if let Some(n) = unsafe { env_ref.counts.as_mut() } {
@@ -857,6 +1190,8 @@ pub(crate) extern "C" fn host_trace(
                 }
             }
             (r, None, None)
+        } else if let Some((hits, faults, _)) = &lockstep {
+            (Ok(hits[lane]), faults[lane], None)
         } else if hooked {
             let mut hooks = LaneHooks {
                 tc,
@@ -913,6 +1248,13 @@ pub(crate) extern "C" fn host_trace(
             }
         }
         rays[lane] = Some(ray);
+    }
+    // Lanes in lockstep keep their programmable hits' attributes in one block, a column
+    // each.
+    if let Some((_, _, block)) = lockstep {
+        if !tc.triangle_only {
+            hit_attrs = Some(block);
+        }
     }
     // An occlusion test runs no closest hit program; with no miss program either, nothing
     // is left to run.

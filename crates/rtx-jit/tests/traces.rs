@@ -511,3 +511,123 @@ fn xform_without_a_transform_is_the_value_itself() {
         }
     }
 }
+
+/// Any hit programs of a lane group run round by round for all its lanes with a candidate
+/// (the host's lockstep queries): each lane's payload hash, call count and closest hit are
+/// still the interpreter's, over triangles that some lanes meet many of and others few or
+/// none, with programs that ignore, accept and terminate; and there are several times fewer
+/// program calls than candidates decided.
+#[test]
+fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("lockstep.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    ctx.add_entry(p(&ctx, "rg"), None).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let planes = |z0: f32, n: usize| TriangleMesh {
+        vertices: (0..n)
+            .flat_map(|k| {
+                let (k, z) = (k as f32, z0 + 0.1 * k as f32);
+                [
+                    [-2.0 + 0.12 * k, -1.0, z],
+                    [2.2, -1.0, z + 0.02 * k],
+                    [0.0, 3.0, z],
+                ]
+            })
+            .collect(),
+        indices: (0..n as u32)
+            .map(|k| [3 * k, 3 * k + 1, 3 * k + 2])
+            .collect(),
+        ..Default::default()
+    };
+    let mut instances = Vec::new();
+    for (name, z0, n, any_hit) in [
+        ("mixed", 0.0, 12, Some("mix")),
+        ("stopping", 1.25, 6, Some("stopper")),
+        ("solid", 2.5, 2, None),
+    ] {
+        let mesh = ctx.create_triangles(name, planes(z0, n)).unwrap();
+        let m = ctx.create_material(name);
+        ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+        if let Some(ah) = any_hit {
+            ctx.set_any_hit(m, 0, Some(p(&ctx, ah))).unwrap();
+        }
+        instances.push(ctx.create_instance(name, mesh, vec![m]).unwrap());
+    }
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let n = 80u32;
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
+        .unwrap();
+    let calls = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[1])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "calls", calls).unwrap();
+    compare(&mut ctx, &[out, calls], &[n]);
+    let got = words(&ctx.buffer(out).map());
+    let missed = (0..n as usize).filter(|&i| got[4 * i + 1] >= 10000).count();
+    let decided = words(&ctx.buffer(calls).map())[0];
+    assert!(
+        missed > 0 && missed < n as usize / 2,
+        "{missed} of {n} missed"
+    );
+    assert!(decided > 4 * n, "{decided} any hit calls: too few to test");
+    // One more launch for its counters (the buffers are as `compare` left them).
+    ctx.buffer(calls).write_u32s(&[0]).unwrap();
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[n]).unwrap();
+    assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
+    let program_calls = report.sched.traversal_calls;
+    eprintln!("{decided} candidates decided in {program_calls} any hit calls");
+    assert!(
+        program_calls * 3 < decided as u64,
+        "{program_calls} calls for {decided} candidates: not run together"
+    );
+}
+
+/// A GeometryGroup of programmable spheres alone (no transform, no triangles): the lanes of
+/// a group run their intersection programs together, round by round (the host's lockstep
+/// queries), with the same reports, any hit decisions, attributes and exceptions as the
+/// interpreter; and far fewer program calls than lanes that meet a sphere's box.
+#[test]
+fn intersection_programs_of_a_lane_group_run_together_like_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(include_str!("spheres.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let (rg, ex) = (p(&ctx, "rg"), p(&ctx, "ex"));
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let (sphere, bounds) = (p(&ctx, "sphere"), p(&ctx, "sphere_bounds"));
+    let geo = ctx.create_geometry("spheres", 4, bounds, sphere).unwrap();
+    let m = ctx.create_material("sphere");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    ctx.set_any_hit(m, 0, Some(p(&ctx, "count"))).unwrap();
+    let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![si], a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let centers = ctx.create_buffer(f4(), &[3]).unwrap();
+    let data = [
+        -1.8, 0.0, 0.0, 0.4, -0.9, 0.0, 0.0, 0.3, 0.0, 0.0, -0.5, 0.3f32,
+    ];
+    ctx.buffer(centers).write_f32s(&data).unwrap();
+    ctx.set(Object::Context, "centers", centers).unwrap();
+    let out = ctx.create_buffer(f4(), &[16]).unwrap();
+    let codes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[16])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[out, codes], &[16]);
+    // Lane i starts at x = 0.25 i - 2: lanes 0 to 13 lie over a sphere's box.
+    let got: Vec<u32> = words(&ctx.buffer(codes).map());
+    assert!(got.contains(&4) && got.contains(&2), "{got:?}: both faults");
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[16]).unwrap();
+    let calls = report.sched.traversal_calls;
+    assert!(
+        calls <= 8,
+        "{calls} program calls: one lane per call would need 14 intersection calls"
+    );
+}

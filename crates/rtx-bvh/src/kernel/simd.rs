@@ -10,6 +10,8 @@
 use super::{traverse_ray, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
 use crate::packet::{packet_rays, Lanes, Packet, PacketCandidates, PACKET};
+use crate::resume::RayWalk;
+use crate::triangle::TriangleHit;
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
@@ -334,6 +336,21 @@ pub(super) unsafe fn ray_avx2<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C)
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
 pub(super) unsafe fn ray_avx512<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
     traverse_ray::<Avx, C>(bvh, r, c)
+}
+
+#[target_feature(enable = "sse4.1")]
+pub(crate) unsafe fn next_sse41(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
+    w.next_in::<Sse>(bvh)
+}
+
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) unsafe fn next_avx2(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
+    w.next_in::<Avx>(bvh)
+}
+
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) unsafe fn next_avx512(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
+    w.next_in::<Avx>(bvh)
 }
 
 #[target_feature(enable = "sse4.1")]
