@@ -196,6 +196,8 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-lower/src/layout.rs",
             "crates/rtx-lower/src/abi.rs",
             "crates/rtx-lower/src/analysis.rs",
+            // The host's lockstep queries, which only the JIT's lane groups call.
+            "crates/rtx-host/src/lockstep.rs",
         ],
         &["rtx-jit"],
     ),
@@ -210,6 +212,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-bvh/src/kernel64.rs",
             "crates/rtx-bvh/src/stack.rs",
             "crates/rtx-bvh/src/packet.rs",
+            "crates/rtx-bvh/src/resume.rs",
             "crates/rtx-host/src/accel.rs",
             "crates/rtx-host/src/triangle.rs",
             "crates/rtx-host/src/traverse.rs",
