@@ -45,6 +45,28 @@ impl LaunchRange {
         ]
     }
 
+    /// The launch index of the range's `i`-th index in tile order: each z slice in bands of
+    /// `h` rows, each band in tiles of `w` columns left to right, each tile in scanline
+    /// order; the tiles cut by the range's edge keep only their indices inside it. So `w * h`
+    /// consecutive indices (a lane group) form a `w` x `h` block wherever whole tiles fit.
+    /// A bijection onto the range, as [`LaunchRange::index`] is.
+    pub fn tiled_index(&self, i: u64, w: u32, h: u32) -> [u32; 3] {
+        let [sx, sy, _] = self.size.map(|d| d.max(1) as u64);
+        let (w, h) = (w.max(1) as u64, h.max(1) as u64);
+        let (z, i) = (i / (sx * sy), i % (sx * sy));
+        let band = i / (sx * h);
+        let hb = h.min(sy - band * h);
+        let j = i % (sx * h);
+        let tile = j / (w * hb);
+        let wt = w.min(sx - tile * w);
+        let k = j % (w * hb);
+        [
+            self.offset[0] + (tile * w + k % wt) as u32,
+            self.offset[1] + (band * h + k / wt) as u32,
+            self.offset[2] + z as u32,
+        ]
+    }
+
     /// Checks that the range is non-empty and lies inside `grid`.
     pub fn check(&self, grid: [u32; 3]) -> Result<(), HostError> {
         let inside = (0..3).all(|k| {
@@ -150,5 +172,52 @@ impl Context {
             time: start.elapsed(),
             builds,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LaunchRange;
+
+    /// Tile order visits every index of the range once, and whole tiles are blocks.
+    #[test]
+    fn tile_order_is_a_bijection_whose_whole_tiles_are_blocks() {
+        for (size, offset) in [
+            ([5, 3, 1], [0, 0, 0]),
+            ([8, 4, 1], [2, 1, 0]),
+            ([7, 5, 2], [1, 0, 3]),
+            ([1, 9, 1], [0, 0, 0]),
+            ([13, 1, 1], [0, 0, 0]),
+            ([64, 48, 1], [0, 0, 0]),
+        ] {
+            let r = LaunchRange { offset, size };
+            let mut seen = std::collections::HashSet::new();
+            for i in 0..r.len() {
+                let t = r.tiled_index(i, 4, 2);
+                assert!(
+                    (0..3).all(|k| t[k] >= offset[k] && t[k] < offset[k] + size[k]),
+                    "{size:?} {i}: {t:?} is outside the range"
+                );
+                assert!(seen.insert(t), "{size:?} {i}: {t:?} twice");
+            }
+            assert_eq!(seen.len() as u64, r.len());
+            // Where 4x2 tiles fit, each group of eight is one.
+            if size[0] % 4 == 0 && size[1] % 2 == 0 {
+                for g in 0..r.len() / 8 {
+                    let t: Vec<[u32; 3]> = (0..8).map(|l| r.tiled_index(8 * g + l, 4, 2)).collect();
+                    let (x0, y0) = (t[0][0], t[0][1]);
+                    for (l, p) in t.iter().enumerate() {
+                        assert_eq!(
+                            (p[0], p[1]),
+                            (x0 + l as u32 % 4, y0 + l as u32 / 4),
+                            "{size:?} group {g}"
+                        );
+                    }
+                }
+            }
+        }
+        // Tiles of 1x1 are the scanline order.
+        let r = LaunchRange::full([6, 4, 2]);
+        assert!((0..r.len()).all(|i| r.tiled_index(i, 1, 1) == r.index(i)));
     }
 }

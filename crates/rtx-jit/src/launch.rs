@@ -563,6 +563,10 @@ pub(crate) fn run_groups<'a>(
     let words = (compiled.layout.size as usize).div_ceil(16);
     // Ray generation has no transform above it.
     let identity = xform_slabs(&[None; LANES]);
+    // A lane group of a launch with two or more dimensions takes a 4x2 block of launch
+    // indices rather than eight of a row: its rays (a packet) lie closer together.
+    const _: () = assert!(LANES == 8);
+    let tile = if range.size[1] > 1 { [4, 2] } else { [1, 1] };
     let run_group = |g: u64, w: &mut Worker| {
         let frame = &mut w.frame;
         // The launch fails at the first group out of fuel, as the interpreter stops at the
@@ -577,7 +581,7 @@ pub(crate) fn run_groups<'a>(
         let mut linear = [0u64; LANES];
         for lane in 0..LANES {
             let i = g * LANES as u64 + lane as u64;
-            let idx = range.index(i.min(total - 1));
+            let idx = range.tiled_index(i.min(total - 1), tile[0], tile[1]);
             linear[lane] = rtx_host::linear_index(idx, dim);
             for (k, c) in idx.iter().enumerate() {
                 index[k * LANES + lane] = *c;
