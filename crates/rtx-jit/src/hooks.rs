@@ -163,6 +163,8 @@ pub(crate) struct RoundLanes<'t, 'a> {
     pub(crate) rays: [Option<rtx_host::Ray>; LANES],
     /// Each lane's exception: its query was told to terminate.
     pub(crate) faults: [Option<(u32, [u32; 3])>; LANES],
+    /// Whether triangle candidates need the any hit filter (as [`LaneHooks::filter`]).
+    pub(crate) filter: bool,
     /// The attribute slabs of each lane's closest programmable hit so far (its column).
     pub(crate) attrs: Vec<u32>,
 }
@@ -280,6 +282,10 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
         cands: &[Option<(rtx_host::QueryHit, f64)>; rtx_host::PACKET],
         out: &mut [rtx_host::AnyHit; rtx_host::PACKET],
     ) {
+        if !self.filter {
+            *out = [rtx_host::AnyHit::Accept; rtx_host::PACKET];
+            return;
+        }
         let mut hits = [None; LANES];
         let mut tmax = [0f64; LANES];
         let mut mask = 0;

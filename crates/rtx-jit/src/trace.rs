@@ -391,8 +391,8 @@ fn lockstep_lanes<'a>(
     caller: &mut Env,
     traced: &[(u32, rtx_host::Ray); LANES],
     mask: u32,
-    ray_type: u32,
     payload: *mut u8,
+    filter: bool,
 ) -> Option<(
     [Option<rtx_host::QueryHit>; LANES],
     [Option<(u32, [u32; 3])>; LANES],
@@ -405,11 +405,12 @@ fn lockstep_lanes<'a>(
         tc,
         hc,
         caller,
-        ray_type,
+        ray_type: traced[first].1.ray_type,
         payload,
         lanes: [0; LANES],
         rays: [None; LANES],
         faults: [None; LANES],
+        filter,
         attrs: if tc.triangle_only {
             Vec::new()
         } else {
@@ -496,7 +497,7 @@ pub(crate) extern "C" fn host_trace(
         && !tc.has_selectors
         && env_ref.depth < tc.max_depth
     {
-        lockstep_lanes(tc, hc, env_ref, &traced, mask, ray_type, payload)
+        lockstep_lanes(tc, hc, env_ref, &traced, mask, payload, filter)
     } else {
         None
     };
