@@ -631,3 +631,53 @@ fn intersection_programs_of_a_lane_group_run_together_like_the_interpreter() {
         "{calls} program calls: one lane per call would need 14 intersection calls"
     );
 }
+
+/// A two-dimensional launch gives each lane group a 4x2 block of launch indices: here the
+/// left half of the image traces one GeometryGroup and the right half another, so a group
+/// of eight from a row would mix the two (and trace lane by lane), while each 4x2 block
+/// traces one as a packet. The answers are the interpreter's either way.
+#[test]
+fn lane_groups_of_a_two_dimensional_launch_are_4x2_blocks() {
+    let src = "struct P {\n    v: u32,\n}\nray_type primary = 0, P\nvariable left: node\nvariable right: node\n\
+buffer out: u32, 2d, write\n\
+raygen @rg {\n    reg %i: u32x2\n    reg %x: u32\n    reg %y: u32\n    reg %fx: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %q: P\n    reg %v: u32\n    reg %l: pred\n\
+entry:\n    %i = sreg.u32x2 launch_index\n    %x = extract.u32x2 %i, 0\n    %y = extract.u32x2 %i, 1\n    %fx = cvt.f32.u32 %x\n\
+    %fx = mul.f32 %fx, 0.1\n    %o = vec.f32x3 %fx, 0.1, -1.0\n    %l = lt.u32 %x, 4\n    %top = ld.var.node left\n    cbr %l, go, other\n\
+other:\n    %top = ld.var.node right\n    bra go\n\
+go:\n    %q = zero.P\n    trace.f32 %top, %o, <0.0, 0.0, 1.0>, primary, 0.0, inf, %q\n    %v = getfield.P %q, v\n    st.buf.u32 out, %i, %v\n    ret\n}\n\
+closest_hit @hit payload P {\n    reg %p: u32\nentry:\n    %p = sreg.u32 primitive_index\n    %p = add.u32 %p, 1\n    st.payload.u32 v, %p\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(ctx.program("hit").unwrap()))
+        .unwrap();
+    for (name, z) in [("left", 1.0f32), ("right", 2.0)] {
+        let mesh = ctx
+            .create_triangles(
+                name,
+                TriangleMesh {
+                    vertices: vec![[-1.0, -1.0, z], [2.0, -1.0, z], [0.0, 2.0, z]],
+                    indices: vec![[0, 1, 2]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let inst = ctx.create_instance(name, mesh, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group(name, vec![inst], a).unwrap();
+        ctx.set(Object::Context, name, gg).unwrap();
+    }
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[8, 2])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[8, 2]);
+    ctx.config.packets = true;
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[8, 2]).unwrap();
+    assert_eq!(
+        report.sched.packet_traversals, 2,
+        "two lane groups, each a 4x2 block that traces one group as a packet"
+    );
+}
