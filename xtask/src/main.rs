@@ -305,11 +305,15 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "occlusion traces then run with hooks, which give the same answers: time only",
     ),
     (
+        r"replace & with \| in (RayWalk::next_in|leaf)$",
+        "every lane of a block through the scalar triangle test, which the SIMD tests agree with lane for lane: time only",
+    ),
+    (
         r"replace > with >= in split_build",
         "a box exactly at the split bound: only the number of pieces changes",
     ),
     (
-        r"replace < with <= in (Bvh::traverse_wide|walk|TriBvh::visit_f64)",
+        r"replace < with <= in (BoxWalk::next|walk|TriBvh::visit_f64)",
         "children at equal entry distances in the other order (ties are unordered)",
     ),
     (
