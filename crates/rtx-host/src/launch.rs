@@ -544,12 +544,7 @@ impl Context {
         hooks: Option<&mut dyn QueryHooks>,
     ) -> Result<Option<QueryHit>, HostError> {
         let mut v = QueryVisitor {
-            q: QueryState {
-                ray: *ray,
-                tmax: ray.tmax,
-                any,
-                hit: None,
-            },
+            q: QueryState::new(ray, any),
             hooks,
         };
         host.walk(&mut v, root.0, ray)

@@ -65,12 +65,7 @@ impl WalkCx<'_> {
         let mut q: [Option<QueryState>; PACKET] = [const { None }; PACKET];
         for (l, r) in rays.iter().enumerate() {
             walks[l].start(tris, self.kernel, &ray32(r), false);
-            q[l] = Some(QueryState {
-                ray: *r,
-                tmax: r.tmax,
-                any: false,
-                hit: None,
-            });
+            q[l] = Some(QueryState::new(r, false));
         }
         let mut cands: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];
         let mut decisions = [AnyHit::Accept; PACKET];
@@ -140,12 +135,7 @@ impl WalkCx<'_> {
             if r.can_hit() {
                 walks[l] = Some(BoxWalk::new(r));
             }
-            q[l] = Some(QueryState {
-                ray: *r,
-                tmax: r.tmax,
-                any: false,
-                hit: None,
-            });
+            q[l] = Some(QueryState::new(r, false));
         }
         let mut cands: [Option<(ProgrammableCandidate, f64)>; PACKET] = [None; PACKET];
         let mut reported = [Reported::default(); PACKET];

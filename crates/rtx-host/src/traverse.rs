@@ -226,6 +226,16 @@ impl std::ops::DerefMut for QueryVisitor<'_> {
 }
 
 impl QueryState {
+    /// A query of `ray` with nothing accepted yet; `any` stops it at the first accepted hit.
+    pub(crate) fn new(ray: &Ray, any: bool) -> QueryState {
+        QueryState {
+            ray: *ray,
+            tmax: ray.tmax,
+            any,
+            hit: None,
+        }
+    }
+
     /// The intersection protocol for a triangle hit: a candidate within the interval is
     /// decided by `decide` (the any hit hook, if any) and kept unless ignored. Returns
     /// whether to go on, and whether the candidate was kept.
@@ -847,12 +857,7 @@ impl WalkCx<'_> {
         if out.len() != rays.len() {
             return false;
         }
-        let state = |r: &Ray| QueryState {
-            ray: *r,
-            tmax: r.tmax,
-            any,
-            hit: None,
-        };
+        let state = |r: &Ray| QueryState::new(r, any);
         if !self.packets || rays.len() == 1 {
             for (o, r) in out.iter_mut().zip(rays) {
                 let mut q = state(r);

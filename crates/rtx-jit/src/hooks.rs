@@ -7,6 +7,40 @@
 
 use super::*;
 
+/// The lanes of a round grouped by the program they run and its scope: one call each, in
+/// the order the groups first appear (at most one group per lane).
+struct ProgramGroups {
+    groups: [(ProgId, rtx_core::Scope, u32); LANES],
+    len: usize,
+}
+
+impl Default for ProgramGroups {
+    fn default() -> Self {
+        ProgramGroups {
+            groups: [(ProgId(0), rtx_core::Scope::default(), 0); LANES],
+            len: 0,
+        }
+    }
+}
+
+impl ProgramGroups {
+    fn add(&mut self, program: ProgId, with: rtx_core::Scope, lane: usize) {
+        let groups = &mut self.groups[..self.len];
+        match groups.iter_mut().find(|g| g.0 == program && g.1 == with) {
+            Some(g) => g.2 |= bit(lane),
+            None => {
+                self.groups[self.len] = (program, with, bit(lane));
+                self.len += 1;
+            }
+        }
+    }
+
+    /// Each group's program, scope and lane mask.
+    fn all(&self) -> &[(ProgId, rtx_core::Scope, u32)] {
+        &self.groups[..self.len]
+    }
+}
+
 /// What an any hit program decided for a lane's candidate, or the lane's exception.
 pub(crate) type Decided = Result<rtx_host::AnyHit, (u32, [u32; 3])>;
 
@@ -70,9 +104,7 @@ pub(crate) fn run_any_hits<'a>(
 ) -> [Decided; LANES] {
     use rtx_ir::opcodes::exception_codes as ec;
     let mut out: [Decided; LANES] = [Ok(rtx_host::AnyHit::Accept); LANES];
-    let mut groups: [(ProgId, rtx_core::Scope, u32); LANES] =
-        [(ProgId(0), rtx_core::Scope::default(), 0); LANES];
-    let mut n_groups = 0;
+    let mut groups = ProgramGroups::default();
     for lane in 0..LANES {
         let Some(cand) = l.hits[lane].filter(|_| lane_in(l.mask, lane)) else {
             continue;
@@ -97,18 +129,9 @@ pub(crate) fn run_any_hits<'a>(
             continue;
         }
         let with = hit_scope(tc.ctx, cand.instance, mat);
-        match groups[..n_groups]
-            .iter_mut()
-            .find(|g| g.0 == ah && g.1 == with)
-        {
-            Some(g) => g.2 |= bit(lane),
-            None => {
-                groups[n_groups] = (ah, with, bit(lane));
-                n_groups += 1;
-            }
-        }
+        groups.add(ah, with, lane);
     }
-    for &(program, with, mask) in &groups[..n_groups] {
+    for &(program, with, mask) in groups.all() {
         let mut decision = [0u32; LANES];
         let call = Call {
             program,
@@ -176,9 +199,7 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
         out: &mut [rtx_host::Reported; rtx_host::PACKET],
     ) {
         // The lanes by intersection program and scope: one call for each.
-        let mut groups: [(ProgId, rtx_core::Scope, u32); LANES] =
-            [(ProgId(0), rtx_core::Scope::default(), 0); LANES];
-        let mut n_groups = 0;
+        let mut groups = ProgramGroups::default();
         let mut ix = IsectCx {
             rays: [None; LANES],
             instance: [rtx_host::InstanceHandle(0); LANES],
@@ -209,20 +230,11 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
             tmax[lane] = *t;
             let geometry = self.tc.ctx.instance(c.instance).geometry;
             let with = rtx_core::Scope::intersection(c.instance.0, geometry.0);
-            match groups[..n_groups]
-                .iter_mut()
-                .find(|g| g.0 == c.intersection && g.1 == with)
-            {
-                Some(g) => g.2 |= bit(lane),
-                None => {
-                    groups[n_groups] = (c.intersection, with, bit(lane));
-                    n_groups += 1;
-                }
-            }
+            groups.add(c.intersection, with, lane);
         }
         let rays = ix.rays;
         let mut failed = 0u32;
-        for &(program, with, mask) in &groups[..n_groups] {
+        for &(program, with, mask) in groups.all() {
             let call = Call {
                 program,
                 with,
