@@ -305,6 +305,10 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "occlusion traces then run with hooks, which give the same answers: time only",
     ),
     (
+        r"replace WalkCx<'_>::plain_rays -> bool with false",
+        "the direct path refused: every query then takes the walk, whose answers these are (`the_direct_query_path_answers_as_the_walk_does`): time only",
+    ),
+    (
         r"replace & with \| in (RayWalk::next_in|leaf)$",
         "every lane of a block through the scalar triangle test, which the SIMD tests agree with lane for lane: time only",
     ),

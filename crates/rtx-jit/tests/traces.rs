@@ -541,13 +541,25 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
         ..Default::default()
     };
     let mut instances = Vec::new();
-    for (name, z0, n, any_hit) in [
-        ("mixed", 0.0, 12, Some("mix")),
+    // Two instances share the `mix` program with different `salt` values: one call per
+    // program and scope, never one per program.
+    for (k, (name, z0, n, any_hit)) in [
+        ("mixed", 0.0, 7, Some("mix")),
+        ("mixed2", 0.65, 7, Some("mix")),
         ("stopping", 1.25, 6, Some("stopper")),
         ("solid", 2.5, 2, None),
-    ] {
+    ]
+    .into_iter()
+    .enumerate()
+    {
         let mesh = ctx.create_triangles(name, planes(z0, n)).unwrap();
         let m = ctx.create_material(name);
+        ctx.set(
+            Object::Material(m),
+            "salt",
+            Value::S(Scalar::U32(1000 * k as u32)),
+        )
+        .unwrap();
         ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
         if let Some(ah) = any_hit {
             ctx.set_any_hit(m, 0, Some(p(&ctx, ah))).unwrap();
