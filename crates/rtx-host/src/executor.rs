@@ -67,6 +67,63 @@ impl LaunchRange {
         ]
     }
 
+    /// The tiled indices ([`LaunchRange::tiled_index`]) of the `out.len()` positions from
+    /// `first` on, each past the range's end taken as its last: what a lane group asks for
+    /// once per group, stepped through the tiles with one set of divisions.
+    pub fn tiled_indices(&self, first: u64, w: u32, h: u32, out: &mut [[u32; 3]]) {
+        let total = self.len();
+        if total == 0 || out.is_empty() {
+            return;
+        }
+        let [sx, sy, _] = self.size.map(|d| d.max(1) as u64);
+        let (w, h) = (w.max(1) as u64, h.max(1) as u64);
+        let last = total - 1;
+        let i = first.min(last);
+        // Where `i` lies: slice z, band, tile, and (kx, ky) inside the tile.
+        let (mut z, r) = (i / (sx * sy), i % (sx * sy));
+        let mut band = r / (sx * h);
+        let mut hb = h.min(sy - band * h);
+        let j = r % (sx * h);
+        let mut tile = j / (w * hb);
+        let mut wt = w.min(sx - tile * w);
+        let k = j % (w * hb);
+        let (mut kx, mut ky) = (k % wt, k / wt);
+        let at = |z: u64, band: u64, tile: u64, kx: u64, ky: u64| {
+            [
+                self.offset[0] + (tile * w + kx) as u32,
+                self.offset[1] + (band * h + ky) as u32,
+                self.offset[2] + z as u32,
+            ]
+        };
+        out[0] = at(z, band, tile, kx, ky);
+        for n in 1..out.len() {
+            if first + n as u64 > last {
+                out[n] = out[n - 1];
+                continue;
+            }
+            kx += 1;
+            if kx == wt {
+                kx = 0;
+                ky += 1;
+                if ky == hb {
+                    ky = 0;
+                    tile += 1;
+                    if tile * w >= sx {
+                        tile = 0;
+                        band += 1;
+                        if band * h >= sy {
+                            band = 0;
+                            z += 1;
+                        }
+                        hb = h.min(sy - band * h);
+                    }
+                    wt = w.min(sx - tile * w);
+                }
+            }
+            out[n] = at(z, band, tile, kx, ky);
+        }
+    }
+
     /// Checks that the range is non-empty and lies inside `grid`.
     pub fn check(&self, grid: [u32; 3]) -> Result<(), HostError> {
         let inside = (0..3).all(|k| {
@@ -212,6 +269,24 @@ mod tests {
                             (x0 + l as u32 % 4, y0 + l as u32 / 4),
                             "{size:?} group {g}"
                         );
+                    }
+                }
+            }
+        }
+        // Stepping through a group gives what `tiled_index` gives each of its indices.
+        for (size, offset) in [
+            ([5, 3, 1], [0, 0, 0]),
+            ([7, 5, 2], [1, 0, 3]),
+            ([13, 1, 1], [2, 0, 0]),
+        ] {
+            let r = LaunchRange { offset, size };
+            for (w, h) in [(4, 2), (1, 1), (3, 4), (8, 1)] {
+                for first in 0..r.len() + 3 {
+                    let mut out = [[0; 3]; 8];
+                    r.tiled_indices(first, w, h, &mut out);
+                    for (n, o) in out.iter().enumerate() {
+                        let i = (first + n as u64).min(r.len() - 1);
+                        assert_eq!(*o, r.tiled_index(i, w, h), "{size:?} {w}x{h} {first}+{n}");
                     }
                 }
             }

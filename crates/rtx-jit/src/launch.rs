@@ -579,9 +579,9 @@ pub(crate) fn run_groups<'a>(
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut linear = [0u64; LANES];
-        for lane in 0..LANES {
-            let i = g * LANES as u64 + lane as u64;
-            let idx = range.tiled_index(i.min(total - 1), tile[0], tile[1]);
+        let mut tiled = [[0u32; 3]; LANES];
+        range.tiled_indices(g * LANES as u64, tile[0], tile[1], &mut tiled);
+        for (lane, &idx) in tiled.iter().enumerate() {
             linear[lane] = rtx_host::linear_index(idx, dim);
             for (k, c) in idx.iter().enumerate() {
                 index[k * LANES + lane] = *c;

@@ -349,36 +349,79 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
     )
 }
 
-/// The answers of the masked lanes' queries without hooks from one packet traversal, by
-/// lane; `None` when they must be asked one by one (the lanes trace from different nodes,
-/// or the host cannot take them as a packet). `traced` is each lane's decoded node and ray.
-fn plain_packet(
+/// A lane group's `trace` whose queries need no hooks (closest hits with no any hit
+/// filter in a triangle-only scene, or occlusion tests), as one packet traversal of the
+/// f32 rays in the argument slabs, then the closest hit or miss programs ([`shade`]).
+/// Returns the lanes that raised an exception, or `None` when it does not apply (f64
+/// rays, lanes tracing from different nodes, a root the host cannot take as a packet):
+/// then the lanes are asked one by one.
+#[allow(clippy::too_many_arguments)]
+fn packet_trace(
     tc: &TraceCx,
-    traced: &[(u32, rtx_host::Ray); LANES],
+    hc: &mut HostCx,
+    caller: &mut Env,
+    args: *const u32,
+    code: u32,
     mask: u32,
-    any: bool,
-) -> Option<[Option<rtx_host::QueryHit>; LANES]> {
+    payload: *mut u8,
+    occlusion: Option<&[(usize, u32)]>,
+) -> Option<u32> {
     const _: () = assert!(LANES == rtx_host::PACKET);
+    if code & rtx_lower::TRACE_F64 != 0 {
+        return None;
+    }
+    let ray_type = code & !rtx_lower::TRACE_F64;
     let first = (0..LANES).find(|&l| lane_in(mask, l))?;
-    let node = traced[first].0;
-    let mut rays = [traced[first].1; LANES];
+    // SAFETY: the JIT wrote the argument slabs; slab 0 holds each lane's node.
+    let node_of = |lane: usize| unsafe { *args.add(lane) };
+    let node = node_of(first);
+    let mut rays = [traced_ray(args, first, code).1; LANES];
     let mut lanes = [0usize; LANES];
     let mut n = 0;
     for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
-        let (nd, ray) = traced[lane];
-        if nd != node {
+        if node_of(lane) != node {
             return None;
         }
-        rays[n] = ray;
+        rays[n] = traced_ray(args, lane, code).1;
         lanes[n] = lane;
         n += 1;
     }
-    let hits = (tc.packet)(rtx_host::NodeHandle(node), &rays[..n], any)?;
-    let mut out = [None; LANES];
-    for (i, &lane) in lanes[..n].iter().enumerate() {
-        out[lane] = hits[i];
+    let answers = (tc.packet)(rtx_host::NodeHandle(node), &rays[..n], occlusion.is_some())?;
+    // SAFETY: the root of the call chain owns the counters.
+    if let Some(c) = unsafe { caller.counts.as_mut() } {
+        c.packets += 1;
+        c.rays += n as u64;
     }
-    Some(out)
+    let mut live: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    let mut hits = [None; LANES];
+    for (k, &lane) in lanes[..n].iter().enumerate() {
+        live[lane] = Some(rays[k]);
+        hits[lane] = answers[k];
+    }
+    if let Some(words) = occlusion {
+        let p = payload as *mut u32;
+        for &lane in &lanes[..n] {
+            if hits[lane].is_some() {
+                for &(slab, w) in words {
+                    // SAFETY: the payload block has a slab per payload component.
+                    unsafe { *p.add(slab * LANES + lane) = w };
+                }
+            }
+        }
+        if tc.ctx.miss_program(ray_type).is_none() {
+            return Some(0);
+        }
+    }
+    let shaded = Shaded {
+        ray_type,
+        mask,
+        rays: &live,
+        hits: &hits,
+        attrs: None,
+        transforms: &[None; LANES],
+        payload,
+    };
+    Some(shade(tc, hc, caller, &shaded, 0))
 }
 
 /// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]): their answers
@@ -481,17 +524,17 @@ pub(crate) extern "C" fn host_trace(
     let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
     // Lanes whose queries need no hooks traverse as one packet, when the structure allows.
     // Each lane's node and ray, decoded once (an unmasked lane's words are never used).
+    if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
+        let words = occlusion.map(Vec::as_slice);
+        if let Some(f) = packet_trace(tc, hc, env_ref, args, code, mask, payload, words) {
+            return f;
+        }
+    }
     let traced: [(u32, rtx_host::Ray); LANES] =
         std::array::from_fn(|lane| traced_ray(args, lane, code));
-    let packet = if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
-        plain_packet(tc, &traced, mask, occlusion.is_some())
-    } else {
-        None
-    };
     // Lanes whose queries need only the any hit filter or intersection programs trace in
     // lockstep instead.
-    let lockstep = if packet.is_none()
-        && occlusion.is_none()
+    let lockstep = if occlusion.is_none()
         && (filter || !tc.triangle_only)
         && !tc.has_transforms
         && !tc.has_selectors
@@ -501,12 +544,6 @@ pub(crate) extern "C" fn host_trace(
     } else {
         None
     };
-    if packet.is_some() {
-        // SAFETY: as below.
-        if let Some(n) = unsafe { env_ref.counts.as_mut() } {
-            n.packets += 1;
-        }
-    }
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
@@ -523,10 +560,7 @@ pub(crate) extern "C" fn host_trace(
         }
         let node = rtx_host::NodeHandle(node);
         let (result, lane_fault, attrs) = if let Some(words) = occlusion {
-            let r = match &packet {
-                Some(hits) => Ok(hits[lane]),
-                None => (tc.query)(node, &ray, true, None),
-            };
+            let r = (tc.query)(node, &ray, true, None);
             if let Ok(Some(_)) = r {
                 let p = payload as *mut u32;
                 for &(slab, w) in words {
@@ -559,11 +593,7 @@ pub(crate) extern "C" fn host_trace(
             hit_xf[lane] = hooks.transform;
             (r, hooks.fault, Some(hooks.attrs))
         } else {
-            let r = match &packet {
-                Some(hits) => Ok(hits[lane]),
-                None => (tc.query)(node, &ray, false, None),
-            };
-            (r, None, None)
+            ((tc.query)(node, &ray, false, None), None, None)
         };
         if let Some(lf) = lane_fault {
             hc.faults[lane] = Some(lf);
@@ -606,6 +636,46 @@ pub(crate) extern "C" fn host_trace(
     if occlusion.is_some() && tc.ctx.miss_program(ray_type).is_none() {
         return fault;
     }
+    let shaded = Shaded {
+        ray_type,
+        mask,
+        rays: &rays,
+        hits: &hits,
+        attrs: hit_attrs.as_deref(),
+        transforms: &hit_xf,
+        payload,
+    };
+    shade(tc, hc, env_ref, &shaded, fault)
+}
+
+/// What a `trace` reached, by lane, for [`shade`].
+struct Shaded<'s> {
+    ray_type: u32,
+    /// The lanes that traced (all of them fail on an internal error).
+    mask: u32,
+    /// The lanes whose queries finished (the others faulted or were masked).
+    rays: &'s [Option<rtx_host::Ray>; LANES],
+    hits: &'s [Option<rtx_host::QueryHit>; LANES],
+    /// Programmable hits' attribute slabs, a column per lane.
+    attrs: Option<&'s [u32]>,
+    transforms: &'s [Option<rtx_host::Transform>; LANES],
+    payload: *mut u8,
+}
+
+/// Runs the closest hit or miss programs of a `trace`'s finished lanes, one call per group
+/// of lanes that reached the same instance and material (or missed), writing the caller's
+/// payload slabs in place. Returns `fault` with the lanes that raised an exception added.
+fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault: u32) -> u32 {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let Shaded {
+        ray_type,
+        mask,
+        rays,
+        hits,
+        attrs: hit_attrs,
+        transforms: hit_xf,
+        payload,
+    } = *s;
     // Group the lanes by (instance, material), or miss: at most one group per lane.
     type Key = Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>;
     let mut groups: [(Key, u32); LANES] = [(None, 0); LANES];
@@ -651,11 +721,7 @@ pub(crate) extern "C" fn host_trace(
                 );
                 (
                     hit_scope(tc.ctx, i, m),
-                    if programmable {
-                        hit_attrs.as_deref()
-                    } else {
-                        None
-                    },
+                    if programmable { hit_attrs } else { None },
                 )
             }
             None => (rtx_core::Scope::default(), None),
@@ -671,11 +737,11 @@ pub(crate) extern "C" fn host_trace(
             program,
             with,
             mask: gmask,
-            rays: &rays,
-            hits: &hits,
+            rays,
+            hits,
             tmax: &tm,
             attrs,
-            transforms: &hit_xf,
+            transforms: hit_xf,
             payload,
             ray_type,
             decision: std::ptr::null_mut(),
