@@ -2,8 +2,10 @@
 //! [`ao`], the paper's Table 1 ambient occlusion workload (the IR programs of
 //! `examples/ao.rtx` and a hand-written Rust renderer of the same rays); [`query`], the
 //! built-in ray program behind `rtxc trace`; and [`rays`], the `../shared/peers` conventions
-//! for cameras, ray files and answer dumps.
+//! for cameras, ray files and answer dumps; [`collision`], the paper's collision detection
+//! and line of sight, built in code with no scene file.
 
 pub mod ao;
+pub mod collision;
 pub mod query;
 pub mod rays;
