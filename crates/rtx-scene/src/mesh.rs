@@ -1,11 +1,36 @@
 //! Triangle meshes from OBJ (tobj) and PLY (ply-rs-bw) files. Polygons are fan
-//! triangulated; every object of an OBJ file goes into one mesh.
+//! triangulated; every object of an OBJ file goes into one mesh, each triangle with the
+//! slot of its object's `.mtl` material (one past the last for none).
 
 use rtx_host::TriangleMesh;
 use std::path::Path;
 
-/// Loads a mesh by extension (`.obj` or `.ply`). Errors name the file.
+/// A material of an OBJ file's `.mtl` library, as far as the engine reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MtlMaterial {
+    pub name: String,
+    /// `Kd`, `Ks`, `Ka` and `Ke` (absent ones are zero), `Ni` (1 when absent), `illum`.
+    pub diffuse: [f32; 3],
+    pub specular: [f32; 3],
+    pub ambient: [f32; 3],
+    pub emissive: [f32; 3],
+    pub ior: f32,
+    pub illum: u8,
+}
+
+/// Loads a mesh by extension (`.obj` or `.ply`), its geometry only: every triangle in
+/// material slot 0. Errors name the file.
 pub fn load(path: &Path) -> Result<TriangleMesh, String> {
+    load_with_materials(path).map(|(m, _)| TriangleMesh {
+        material_indices: None,
+        ..m
+    })
+}
+
+/// [`load`], and the materials of an OBJ file's `.mtl` library in the order of the mesh's
+/// material slots (none for PLY, or an OBJ without a library). Triangles of objects with no
+/// material take slot `materials.len()`.
+pub fn load_with_materials(path: &Path) -> Result<(TriangleMesh, Vec<MtlMaterial>), String> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -13,9 +38,9 @@ pub fn load(path: &Path) -> Result<TriangleMesh, String> {
     if let Err(e) = std::fs::metadata(path) {
         return Err(format!("{}: cannot read: {e}", path.display()));
     }
-    let mesh = match ext.as_deref() {
+    let (mesh, materials) = match ext.as_deref() {
         Some("obj") => load_obj(path),
-        Some("ply") => load_ply(path),
+        Some("ply") => load_ply(path).map(|m| (m, Vec::new())),
         _ => Err("expected a mesh file ending in .obj or .ply".to_string()),
     }
     .map_err(|e| format!("{}: {e}", path.display()))?;
@@ -34,10 +59,10 @@ pub fn load(path: &Path) -> Result<TriangleMesh, String> {
     if mesh.indices.is_empty() {
         return Err(format!("{}: the mesh has no triangles", path.display()));
     }
-    Ok(mesh)
+    Ok((mesh, materials))
 }
 
-fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
+fn load_obj(path: &Path) -> Result<(TriangleMesh, Vec<MtlMaterial>), String> {
     // One index per vertex for positions, normals and texture coordinates together.
     let opts = tobj::LoadOptions {
         triangulate: true,
@@ -45,9 +70,24 @@ fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
         ignore_points: true,
         ignore_lines: true,
     };
-    // Materials are not needed for geometry; a missing .mtl is not an error here.
-    let (models, _materials) =
+    // A missing or broken .mtl leaves the triangles without materials; geometry alone is
+    // still a mesh.
+    let (models, materials) =
         tobj::load_obj(path, &opts).map_err(|e| format!("not a valid OBJ file: {e}"))?;
+    let materials: Vec<MtlMaterial> = materials
+        .unwrap_or_default()
+        .into_iter()
+        .map(|m| MtlMaterial {
+            name: m.name,
+            diffuse: m.diffuse.unwrap_or([0.0; 3]),
+            specular: m.specular.unwrap_or([0.0; 3]),
+            ambient: m.ambient.unwrap_or([0.0; 3]),
+            emissive: m.emissive.unwrap_or([0.0; 3]),
+            ior: m.optical_density.unwrap_or(1.0),
+            illum: m.illumination_model.unwrap_or(2),
+        })
+        .collect();
+    let mut slots = Vec::new();
     let mut mesh = TriangleMesh::default();
     for m in models {
         let base = mesh.vertices.len() as u32;
@@ -84,6 +124,14 @@ fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
                 .chunks_exact(3)
                 .map(|c| [c[0] + base, c[1] + base, c[2] + base]),
         );
+        let slot = match m.mesh.material_id {
+            Some(k) if k < materials.len() => k as u32,
+            _ => materials.len() as u32,
+        };
+        slots.resize(mesh.indices.len(), slot);
+    }
+    if !materials.is_empty() {
+        mesh.material_indices = Some(slots);
     }
     if let Some(v) = mesh
         .vertices
@@ -92,7 +140,7 @@ fn load_obj(path: &Path) -> Result<TriangleMesh, String> {
     {
         return Err(format!("vertex {v} is not finite"));
     }
-    Ok(mesh)
+    Ok((mesh, materials))
 }
 
 fn load_ply(path: &Path) -> Result<TriangleMesh, String> {

@@ -112,6 +112,10 @@ struct MeshDef {
     /// Per-vertex normals and texture coordinates of an inline mesh.
     normals: Option<Vec<[f32; 3]>>,
     uvs: Option<Vec<[f32; 2]>>,
+    /// Keep the OBJ file's materials: each triangle in its `.mtl` material's slot, for
+    /// instances with `mtl`.
+    #[serde(default)]
+    mtl: bool,
 }
 
 #[derive(Deserialize)]
@@ -144,6 +148,9 @@ struct InstanceDef {
     geometry: String,
     #[serde(default)]
     materials: Vec<String>,
+    /// A material of [materials] to copy once per OBJ material of the geometry's mesh
+    /// (which needs `mtl = true`), instead of `materials` (see `mtl.rs`).
+    mtl: Option<String>,
     /// The ray types that see this instance (all when absent).
     ray_types: Option<Vec<String>>,
     #[serde(default)]
@@ -315,6 +322,10 @@ struct Builder<'a> {
     ctx: Context,
     ir_path: PathBuf,
     meshes: HashMap<String, TriangleMesh>,
+    /// The OBJ materials of meshes with `mtl = true`, in slot order.
+    mesh_materials: HashMap<String, Vec<crate::mesh::MtlMaterial>>,
+    /// The mesh each geometry of built-in triangles was made from.
+    geometry_mesh: HashMap<String, String>,
     buffers: HashMap<String, BufferHandle>,
     textures: HashMap<String, TextureHandle>,
     geometries: HashMap<String, GeometryHandle>,
@@ -355,6 +366,8 @@ impl<'a> Builder<'a> {
             ctx: Context::new(verified),
             ir_path,
             meshes: HashMap::new(),
+            mesh_materials: HashMap::new(),
+            geometry_mesh: HashMap::new(),
             buffers: HashMap::new(),
             textures: HashMap::new(),
             geometries: HashMap::new(),
@@ -468,6 +481,18 @@ impl<'a> Builder<'a> {
         for (name, m) in &def.meshes {
             let key = format!("meshes.{name}");
             let mesh = match (&m.file, &m.vertices, &m.indices) {
+                (Some(f), None, None) if m.mtl => {
+                    let (mesh, mats) = crate::mesh::load_with_materials(&self.dir.join(f))
+                        .map_err(|e| self.err(&format!("{key}.file"), e))?;
+                    if mats.is_empty() {
+                        return Err(self.err(
+                            &format!("{key}.mtl"),
+                            format!("`{f}` names no .mtl materials (an OBJ `mtllib` with `newmtl` entries)"),
+                        ));
+                    }
+                    self.mesh_materials.insert(name.clone(), mats);
+                    mesh
+                }
                 (Some(f), None, None) => crate::mesh::load(&self.dir.join(f))
                     .map_err(|e| self.err(&format!("{key}.file"), e))?,
                 (None, Some(v), Some(i)) => TriangleMesh {
@@ -566,6 +591,7 @@ impl<'a> Builder<'a> {
                         return Err(self.err(&format!("{key}.triangles"), format!("expected a mesh of [meshes], found `{mesh}`")));
                     };
                     let r = self.ctx.create_triangles(name, m.clone());
+                    self.geometry_mesh.insert(name.clone(), mesh.clone());
                     self.host(&key, r)?
                 }
                 (None, Some(isect), Some(bounds)) => {
@@ -598,28 +624,8 @@ impl<'a> Builder<'a> {
             )?;
         }
         for (name, m) in &def.materials {
-            let key = format!("materials.{name}");
-            let h = self.ctx.create_material(name);
-            for (rt, p) in &m.closest_hit {
-                let k = format!("{key}.closest_hit.{rt}");
-                let t = self.ray_type(&k, rt)?;
-                let prog = self.program(&k, p)?;
-                let r = self.ctx.set_closest_hit(h, t, Some(prog));
-                self.host(&k, r)?;
-            }
-            for (rt, p) in &m.any_hit {
-                let k = format!("{key}.any_hit.{rt}");
-                let t = self.ray_type(&k, rt)?;
-                let prog = self.program(&k, p)?;
-                let r = self.ctx.set_any_hit(h, t, Some(prog));
-                self.host(&k, r)?;
-            }
+            let h = self.material(&format!("materials.{name}"), name, m)?;
             self.materials.insert(name.clone(), h);
-            self.variables(
-                &format!("{key}.variables"),
-                Object::Material(h),
-                &m.variables,
-            )?;
         }
         for (name, i) in &def.instances {
             let key = format!("instances.{name}");
@@ -630,6 +636,9 @@ impl<'a> Builder<'a> {
                 ));
             };
             let mut mats = Vec::new();
+            if let Some(template) = &i.mtl {
+                mats = self.mtl_materials(&key, name, i, template, &def)?;
+            }
             for (k, m) in i.materials.iter().enumerate() {
                 match self.materials.get(m) {
                     Some(&h) => mats.push(h),
@@ -713,6 +722,91 @@ impl<'a> Builder<'a> {
             materials: self.materials,
             buffers: self.buffers,
         })
+    }
+
+    /// A material named `name` with the programs and variables of `m`.
+    fn material(
+        &mut self,
+        key: &str,
+        name: &str,
+        m: &MaterialDef,
+    ) -> Result<MaterialHandle, String> {
+        let h = self.ctx.create_material(name);
+        for (rt, p) in &m.closest_hit {
+            let k = format!("{key}.closest_hit.{rt}");
+            let t = self.ray_type(&k, rt)?;
+            let prog = self.program(&k, p)?;
+            let r = self.ctx.set_closest_hit(h, t, Some(prog));
+            self.host(&k, r)?;
+        }
+        for (rt, p) in &m.any_hit {
+            let k = format!("{key}.any_hit.{rt}");
+            let t = self.ray_type(&k, rt)?;
+            let prog = self.program(&k, p)?;
+            let r = self.ctx.set_any_hit(h, t, Some(prog));
+            self.host(&k, r)?;
+        }
+        self.variables(
+            &format!("{key}.variables"),
+            Object::Material(h),
+            &m.variables,
+        )?;
+        Ok(h)
+    }
+
+    /// The materials of an instance with `mtl = "TEMPLATE"`: one copy of the template per
+    /// OBJ material of its geometry's mesh, named `INSTANCE.MATERIAL`, with the variables of
+    /// `mtl.rs` the module declares; then the template itself, the slot of triangles with
+    /// no material.
+    fn mtl_materials(
+        &mut self,
+        key: &str,
+        name: &str,
+        i: &InstanceDef,
+        template: &str,
+        def: &SceneFile,
+    ) -> Result<Vec<MaterialHandle>, String> {
+        if !i.materials.is_empty() {
+            return Err(self.err(key, "give either `materials` or `mtl`, not both"));
+        }
+        let Some(t) = def.materials.get(template) else {
+            return Err(self.err(
+                &format!("{key}.mtl"),
+                format!("expected a material of [materials], found `{template}`"),
+            ));
+        };
+        let Some(mats) = self
+            .geometry_mesh
+            .get(&i.geometry)
+            .and_then(|m| self.mesh_materials.get(m))
+            .cloned()
+        else {
+            return Err(self.err(
+                &format!("{key}.mtl"),
+                format!(
+                    "geometry `{}` is not built-in triangles of a mesh with `mtl = true`",
+                    i.geometry
+                ),
+            ));
+        };
+        let mut out = Vec::new();
+        for m in &mats {
+            let mkey = format!("{key}.mtl.{}", m.name);
+            let full = format!("{name}.{}", m.name);
+            let h = self.material(&mkey, &full, t)?;
+            self.materials.insert(full, h);
+            for (var, ty, v) in crate::mtl::variables(m) {
+                let module = self.ctx.module();
+                let declared = module.find_var(var).map(|k| module.variables[k.index()].ty);
+                if declared == Some(ty) {
+                    let r = self.ctx.set(Object::Material(h), var, v);
+                    self.host(&mkey, r)?;
+                }
+            }
+            out.push(h);
+        }
+        out.push(self.materials[template]);
+        Ok(out)
     }
 
     fn quality(&self, key: &str, q: &str) -> Result<BuildQuality, String> {
