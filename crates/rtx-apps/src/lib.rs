@@ -3,9 +3,11 @@
 //! `examples/ao.rtx` and a hand-written Rust renderer of the same rays); [`query`], the
 //! built-in ray program behind `rtxc trace`; and [`rays`], the `../shared/peers` conventions
 //! for cameras, ray files and answer dumps; [`collision`], the paper's collision detection
-//! and line of sight, built in code with no scene file.
+//! and line of sight, built in code with no scene file; and [`photons`], photon mapping with
+//! an atomically appended photon map and a gather launch.
 
 pub mod ao;
 pub mod collision;
+pub mod photons;
 pub mod query;
 pub mod rays;
