@@ -89,7 +89,7 @@ fn nearest(o: V3, d: V3, tmin: f64, tmax: f64, close: &mut bool) -> Option<Hit> 
     let inside = |t: f64| t > tmin && t < tmax;
     let near_end = |t: f64| (t - tmin).abs() < MARGIN || (t - tmax).abs() < MARGIN;
     let mut best: Option<Hit> = None;
-    let mut take = |h: Hit, best: &mut Option<Hit>| {
+    let take = |h: Hit, best: &mut Option<Hit>| {
         if best.as_ref().is_none_or(|b| h.t < b.t) {
             *best = Some(h);
         }
