@@ -20,9 +20,6 @@ fn add(a: V3, b: V3) -> V3 {
 fn sub(a: V3, b: V3) -> V3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-fn mul(a: V3, b: V3) -> V3 {
-    [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
-}
 fn scale(a: V3, s: f64) -> V3 {
     a.map(|x| x * s)
 }
@@ -121,7 +118,7 @@ fn nearest(o: V3, d: V3, tmin: f64, tmax: f64, close: &mut bool) -> Option<Hit> 
                 ts.push((t2, 2, -1.0));
             }
         }
-        ts.sort_by(|a, b| a.1.cmp(&b.1));
+        ts.sort_by_key(|c| c.1);
         for (t, k, sign) in ts {
             *close |= near_end(t);
             if inside(t) {
