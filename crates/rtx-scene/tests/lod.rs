@@ -4,6 +4,8 @@
 //! sphere, the icosphere or the octahedron), and that level's tint lit by the surface's
 //! normal; the background where the ray misses all three.
 
+mod shared;
+
 use std::path::{Path, PathBuf};
 
 fn manifest(p: &str) -> PathBuf {
@@ -33,29 +35,6 @@ fn cross(a: V3, b: V3) -> V3 {
 }
 fn normalize(a: V3) -> V3 {
     scale(a, 1.0 / dot(a, a).sqrt())
-}
-
-/// The triangles of an OBJ file's `v` and `f` lines (read here, not by the engine).
-fn obj_triangles(path: &Path) -> Vec<[V3; 3]> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut v = Vec::new();
-    let mut tris = Vec::new();
-    for line in text.lines() {
-        let mut w = line.split_whitespace();
-        match w.next() {
-            Some("v") => v.push([0, 1, 2].map(|_| w.next().unwrap().parse::<f64>().unwrap())),
-            Some("f") => {
-                let idx: Vec<usize> = w
-                    .map(|s| s.split('/').next().unwrap().parse::<usize>().unwrap() - 1)
-                    .collect();
-                for k in 1..idx.len() - 1 {
-                    tris.push([v[idx[0]], v[idx[k]], v[idx[k + 1]]]);
-                }
-            }
-            _ => {}
-        }
-    }
-    tris
 }
 
 /// A hit: distance, unit normal, and whether it is too close to call in f32 (near an
@@ -166,7 +145,7 @@ fn the_selector_traces_each_copy_at_the_level_its_distance_selects() {
     let tints = [[1.0, 0.3, 0.3], [0.3, 1.0, 0.3], [0.3, 0.3, 1.0]];
     let light = [-0.48, 0.64, -0.6];
     let bg = [0.1f32, 0.1, 0.12];
-    let icosphere = obj_triangles(&manifest("../../examples/meshes/icosphere.obj"));
+    let icosphere = shared::obj_triangles(&manifest("../../examples/meshes/icosphere.obj"));
     let octahedron: Vec<[V3; 3]> = {
         let v = [
             [0.8, -0.2, 1.4],

@@ -19,3 +19,28 @@ pub fn scene_dir(name: &str) -> Option<PathBuf> {
     eprintln!("skipping: {} is absent", p.display());
     None
 }
+
+/// The triangles of an OBJ file's `v` and `f` lines (polygons fan triangulated), read
+/// here rather than by the engine, for oracles that share no code with it.
+#[allow(dead_code)]
+pub fn obj_triangles(path: &Path) -> Vec<[[f64; 3]; 3]> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut v = Vec::new();
+    let mut tris = Vec::new();
+    for line in text.lines() {
+        let mut w = line.split_whitespace();
+        match w.next() {
+            Some("v") => v.push([0, 1, 2].map(|_| w.next().unwrap().parse::<f64>().unwrap())),
+            Some("f") => {
+                let idx: Vec<usize> = w
+                    .map(|s| s.split('/').next().unwrap().parse::<usize>().unwrap() - 1)
+                    .collect();
+                for k in 1..idx.len() - 1 {
+                    tris.push([v[idx[0]], v[idx[k]], v[idx[k + 1]]]);
+                }
+            }
+            _ => {}
+        }
+    }
+    tris
+}
