@@ -2,9 +2,14 @@
 //! [`rtx_host::Context`] ([`scene`]), meshes from OBJ and PLY ([`mesh`]) with their OBJ
 //! materials ([`mtl`]), and EXR and PNG output ([`image`]). The format is documented in `docs/scene-format.md`.
 
+mod camera;
+mod file;
 pub mod image;
 pub mod mesh;
 pub mod mtl;
+mod render;
 pub mod scene;
 
-pub use scene::{load, load_with, read_camera, Camera, RenderOptions, Rendered, Scene};
+pub use camera::{read_camera, Camera};
+pub use render::{RenderOptions, Rendered};
+pub use scene::{load, load_with, Scene};
