@@ -161,3 +161,15 @@ fn the_cornell_box_takes_its_materials_from_its_mtl_file() {
     assert_eq!(var("box.white", "emission"), Value::f32x3([0.0; 3]));
     assert_eq!(var("box.white", "bsdf"), Value::S(Scalar::U32(0)));
 }
+
+/// An emitter shines from the front of its surface only (the side its geometric normal
+/// points to): seen from behind, an emissive square is black.
+#[test]
+fn area_lights_shine_from_their_front_only() {
+    let mut s = rtx_scene::load(&manifest("tests/scenes/emitter_sides.toml")).unwrap();
+    let img = render(&mut s, 1);
+    // Row 4 crosses both squares: the camera's left is +x.
+    let row = &img[4 * 16..5 * 16];
+    assert_eq!(row[3], 3.0, "the square facing the camera: {row:?}");
+    assert_eq!(row[12], 0.0, "the square facing away: {row:?}");
+}
