@@ -124,3 +124,57 @@ fn run(args: Vec<String>) -> Result<(), String> {
     println!("wrote {out}");
     Ok(())
 }
+
+/// `cargo test` runs the example at a small size (`[[example]] test = true`): the
+/// icosphere under a light inside it, on both executors, to the same image; bad options
+/// are refused.
+#[cfg(test)]
+mod tests {
+    fn run_to(backend: &str, dir: &std::path::Path) -> Vec<u8> {
+        let mesh = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../examples/meshes/icosphere.obj"
+        );
+        let cam = dir.join("camera.json");
+        std::fs::write(
+            &cam,
+            r#"{"eye": [0.0, -0.2, 1.4], "look_at": [0.0, -0.2, 3.0], "up": [0.0, 1.0, 0.0], "fov_y_deg": 90.0}"#,
+        )
+        .unwrap();
+        let out = dir.join(format!("{backend}.png"));
+        let args = [
+            mesh,
+            "--camera",
+            cam.to_str().unwrap(),
+            "--light",
+            "0,-0.2,1.4",
+            "--power",
+            "10",
+            "--photons",
+            "2000",
+            "--radius",
+            "0.2",
+            "--size",
+            "12x8",
+            "--backend",
+            backend,
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        super::run(args.iter().map(|s| s.to_string()).collect()).unwrap();
+        std::fs::read(&out).unwrap()
+    }
+
+    #[test]
+    fn the_example_runs_small_on_both_executors() {
+        let dir = std::env::temp_dir().join(format!("rtx-photons-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let jit = run_to("jit", &dir);
+        assert_eq!(jit, run_to("interp", &dir));
+        let _ = std::fs::remove_dir_all(&dir);
+        let e = super::run(vec!["m.obj".into(), "--size".into(), "0x4".into()]).unwrap_err();
+        assert!(e.contains("--size"), "{e}");
+        let e = super::run(vec!["m.obj".into()]).unwrap_err();
+        assert!(e.contains("usage"), "{e}");
+    }
+}

@@ -504,7 +504,22 @@ impl Context {
     }
 
     /// Sets a variable (or binds a buffer or texture name) on an object. Types are checked
-    /// against the programs' declarations when a launch starts.
+    /// against the programs' declarations when a launch starts. A program reads the
+    /// binding of the most specific object in its scope (see `ir-spec/README.md`): here a
+    /// material's value overrides the context's.
+    ///
+    /// ```
+    /// use rtx_host::{Binding, Context, Object, Scalar, Value};
+    /// let module = rtx_reader::parse_and_verify("variable gain: f32").unwrap();
+    /// let mut ctx = Context::new(module);
+    /// let m = ctx.create_material("bright");
+    /// ctx.set(Object::Context, "gain", Value::S(Scalar::F32(1.0))).unwrap();
+    /// ctx.set(Object::Material(m), "gain", Value::S(Scalar::F32(2.5))).unwrap();
+    /// assert_eq!(
+    ///     ctx.get(Object::Material(m), "gain"),
+    ///     Some(&Binding::Value(Value::S(Scalar::F32(2.5))))
+    /// );
+    /// ```
     pub fn set(&mut self, o: Object, name: &str, b: impl Into<Binding>) -> Result<(), HostError> {
         let b = b.into();
         match &b {
@@ -535,6 +550,21 @@ impl Context {
     }
 
     /// A zeroed buffer of `size` (1 to 3 dimensions) elements of `elem` (a module type).
+    /// Its bytes are little-endian elements, x fastest, read and written through
+    /// [`Buffer::map`] and [`Buffer::map_mut`]; a program sees it once it is bound by name.
+    ///
+    /// ```
+    /// use rtx_host::{Context, Object};
+    /// use rtx_ir::{ScalarType, Type};
+    /// let module = rtx_reader::parse_and_verify("buffer weights: f32, 1d, read").unwrap();
+    /// let mut ctx = Context::new(module);
+    /// let b = ctx.create_buffer(Type::Scalar(ScalarType::F32), &[3]).unwrap();
+    /// ctx.buffer(b).map_mut()[4..8].copy_from_slice(&0.5f32.to_le_bytes());
+    /// ctx.set(Object::Context, "weights", b).unwrap();
+    /// let bytes = ctx.buffer(b).map();
+    /// assert_eq!(f32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]), 0.5);
+    /// assert_eq!(ctx.buffer(b).size(), [3, 1, 1]);
+    /// ```
     pub fn create_buffer(&mut self, elem: Type, size: &[u32]) -> Result<BufferHandle, HostError> {
         let b = Buffer::new(elem, size, &self.module().structs)?;
         self.buffers.push(b);
@@ -914,6 +944,33 @@ impl Context {
         self.check_nodes(&children)?;
         Ok(self.add_node(name, NodeKind::Group { children, accel }))
     }
+    /// A GeometryGroup over `children` (geometry instances), with the acceleration structure
+    /// `accel`, built by [`Context::build`] or the first launch. It is a node: the root of a
+    /// `trace`, or a child of a Group, Transform or Selector.
+    ///
+    /// ```
+    /// use rtx_host::{BuildQuality, Context, Ray, TriangleMesh};
+    /// let mut ctx = Context::new(rtx_reader::parse_and_verify("").unwrap());
+    /// let tri = TriangleMesh {
+    ///     vertices: vec![[-1.0, -1.0, 2.0], [1.0, -1.0, 2.0], [0.0, 1.0, 2.0]],
+    ///     indices: vec![[0, 1, 2]],
+    ///     ..TriangleMesh::default()
+    /// };
+    /// let g = ctx.create_triangles("tri", tri).unwrap();
+    /// let i = ctx.create_instance("tri", g, vec![]).unwrap();
+    /// let accel = ctx.create_acceleration(BuildQuality::Sah);
+    /// let root = ctx.create_geometry_group("scene", vec![i], accel).unwrap();
+    /// ctx.build().unwrap();
+    /// let ray = Ray {
+    ///     origin: [0.0, 0.0, 0.0],
+    ///     direction: [0.0, 0.0, 1.0],
+    ///     tmin: 0.0,
+    ///     tmax: f64::INFINITY,
+    ///     ray_type: 0,
+    ///     precision: rtx_ir::ScalarType::F32,
+    /// };
+    /// assert_eq!(ctx.query(root, &ray, false).unwrap().map(|h| h.t), Some(2.0));
+    /// ```
     pub fn create_geometry_group(
         &mut self,
         name: &str,
