@@ -415,6 +415,57 @@ fn occlusion_tests_match_the_interpreter_in_every_case() {
     }
 }
 
+/// Occlusion tests of a lane group whose root is a triangle-only GeometryGroup trace as one
+/// packet, and each lane's payload gets its own answer: rays at x = 0.25 i over a quad
+/// covering x in [0.6, 2.1] give a run of occluded lanes inside each lane group, and the
+/// lanes around it run the miss program.
+#[test]
+fn occlusion_packets_answer_each_lane_like_the_interpreter() {
+    let module = rtx_reader::parse_and_verify(OCCLUSION).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let rg = p(&ctx, "rg");
+    ctx.add_entry(rg, None).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let m = ctx.create_material("a");
+    ctx.set_any_hit(m, 0, Some(p(&ctx, "stop1"))).unwrap();
+    let quad = TriangleMesh {
+        vertices: vec![
+            [0.6, 0.0, 0.0],
+            [2.1, 0.0, 0.0],
+            [2.1, 1.0, 0.0],
+            [0.6, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles("quad", quad).unwrap();
+    let i = ctx.create_instance("quad", g, vec![m]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_geometry_group("top", vec![i], acc).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 2), &[16])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[16]);
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[16]).unwrap();
+    assert_eq!(
+        report.sched.packet_traversals, 2,
+        "both lane groups trace as packets"
+    );
+    for k in 0..16u32 {
+        let got = ctx.buffer_get(out, [k, 0, 0]).unwrap().lanes().to_vec();
+        let x = 0.25 * k as f32;
+        let want = if (0.6..=2.1).contains(&x) {
+            [Scalar::F32(1.0), Scalar::F32(3.0)]
+        } else {
+            [Scalar::F32(0.0), Scalar::F32(7.0)]
+        };
+        assert_eq!(got, want, "lane {k} (x = {x})");
+    }
+}
+
 const XFORMS: &str = "struct P {\n    v: f32x3,\n    w: f64x3,\n}\n\
 ray_type r = 0, P\nvariable top: node\nbuffer out: f32x3, 1d, write\nbuffer out64: f64x3, 1d, write\n\
 raygen @rg {\n    reg %i: u32\n    reg %x: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %p: P\n    reg %v: f32x3\n    reg %w: f64x3\nentry:\n\
