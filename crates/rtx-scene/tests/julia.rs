@@ -4,26 +4,15 @@
 //! analytic sphere (silhouette, and the shading of its normal); with the example's c, every
 //! pixel an independent f64 ray marcher calls clearly hit or clearly missed is so.
 
+mod shared;
+
+use shared::v3::*;
+
 use rtx_host::{Object, Scalar, Value};
 use std::path::{Path, PathBuf};
 
 fn manifest(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-type V3 = [f64; 3];
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn scale(a: V3, s: f64) -> V3 {
-    a.map(|x| x * s)
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn normalize(a: V3) -> V3 {
-    scale(a, 1.0 / dot(a, a).sqrt())
 }
 
 const SIZE: [u32; 2] = [48, 36];

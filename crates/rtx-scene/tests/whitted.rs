@@ -6,28 +6,14 @@
 //! shadow outcomes and total internal reflections), away from every edge, must match to
 //! 2e-3; the others straddle a discontinuity, where f32 and f64 may go different ways.
 
+mod shared;
+
+use shared::v3::*;
+
 use std::path::{Path, PathBuf};
 
 fn manifest(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-type V3 = [f64; 3];
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn scale(a: V3, s: f64) -> V3 {
-    a.map(|x| x * s)
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn normalize(a: V3) -> V3 {
-    scale(a, 1.0 / dot(a, a).sqrt())
 }
 
 // The scene as whitted.toml gives it.

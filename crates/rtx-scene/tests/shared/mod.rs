@@ -44,3 +44,33 @@ pub fn obj_triangles(path: &Path) -> Vec<[[f64; 3]; 3]> {
     }
     tris
 }
+
+/// f64 vector arithmetic for the tests' own ray casters (oracles that share no code with
+/// the engine).
+#[allow(dead_code)]
+pub mod v3 {
+    pub type V3 = [f64; 3];
+
+    pub fn add(a: V3, b: V3) -> V3 {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    }
+    pub fn sub(a: V3, b: V3) -> V3 {
+        [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+    }
+    pub fn scale(a: V3, s: f64) -> V3 {
+        a.map(|x| x * s)
+    }
+    pub fn dot(a: V3, b: V3) -> f64 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+    pub fn cross(a: V3, b: V3) -> V3 {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    }
+    pub fn normalize(a: V3) -> V3 {
+        scale(a, 1.0 / dot(a, a).sqrt())
+    }
+}
