@@ -8,6 +8,7 @@
 //! Everything the host computes (starting positions, probe directions, the motion) is f32
 //! arithmetic in a fixed order, so a run is the same on every executor and thread count.
 
+use crate::Launcher;
 use rtx_host::{BufferHandle, BuildQuality, Context, HostError, NodeHandle, Object, Value};
 use rtx_ir::{ScalarType, Type};
 
@@ -90,10 +91,6 @@ pub struct World {
     probe_t: BufferHandle,
     blocked: BufferHandle,
 }
-
-/// A launch of the context's entry point over a grid, by whatever executor the caller
-/// chose.
-pub type Launcher<'l> = dyn FnMut(&mut Context, usize, &[u32]) -> Result<(), HostError> + 'l;
 
 /// SplitMix64: a small generator with a fixed sequence for a seed.
 struct Rng(u64);

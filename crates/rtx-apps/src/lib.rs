@@ -11,3 +11,8 @@ pub mod collision;
 pub mod photons;
 pub mod query;
 pub mod rays;
+
+/// A launch of a context's entry point over a grid, by whatever executor the caller chose:
+/// how the applications here run on the JIT or the interpreter without depending on either.
+pub type Launcher<'l> =
+    dyn FnMut(&mut rtx_host::Context, usize, &[u32]) -> Result<(), rtx_host::HostError> + 'l;

@@ -7,6 +7,7 @@
 //! The appends arrive in whatever order the executor's threads make them; sorting by cell,
 //! then by the photons' bits, gives the same map, and so the same image, every time.
 
+use crate::Launcher;
 use rtx_host::{BufferHandle, BuildQuality, Context, HostError, NodeHandle, Object, Value};
 use rtx_ir::{ScalarType, Type};
 
@@ -34,10 +35,6 @@ pub struct Params {
     /// max(Kd)).
     pub kd: [f32; 3],
 }
-
-/// A launch of the context's entry point over a grid, by whatever executor the caller
-/// chose.
-pub type Launcher<'l> = dyn FnMut(&mut Context, usize, &[u32]) -> Result<(), HostError> + 'l;
 
 /// The scene, its photon map and the gather's camera.
 pub struct PhotonMap {
