@@ -201,23 +201,69 @@ pub fn enter_portable<const W: usize>(
     (entry, mask)
 }
 
-/// A box grown by a few f32 ulps of its own coordinates, so that rounding in the geometry
-/// and the ray can never cull a primitive the exact test hits. Node boxes are stored grown,
-/// which keeps the slab test itself plain.
-pub fn pad_box(b: &Aabb) -> Aabb {
+/// A box grown so that rounding in the geometry and the ray can never cull a primitive the
+/// triangle test hits. The triangle test's rounding is relative to the vertices' distance
+/// from the ray's origin, not to their distance from the world's origin (a ray near a
+/// scene far from the origin subtracts coordinates exactly), so the pad is a few f32 ulps
+/// of the box's distance from `about`, the centre of the structure it belongs to: the
+/// same pad for the same scene wherever it lies (a scene 10^6 from the origin padded by
+/// 4e-7 of its coordinates would pad each box by 0.4). Rays from within the structure's own
+/// extent of its centre are covered, as before. Each side is rounded outward, by at least
+/// one ulp where the pad is smaller than that. Node boxes are stored grown, which keeps the
+/// slab test itself plain.
+pub fn pad_box(b: &Aabb, about: glam::Vec3A) -> Aabb {
     let mut out = *b;
     for a in 0..3 {
-        let (l, h) = (b.min[a] as f64, b.max[a] as f64);
-        let pad = l.abs().max(h.abs()) * 4e-7;
-        out.min[a] = (l - pad) as f32;
-        out.max[a] = (h + pad) as f32;
+        let (l, h, c) = (b.min[a] as f64, b.max[a] as f64, about[a] as f64);
+        let reach = (l - c).abs().max((h - c).abs());
+        if !reach.is_finite() {
+            continue;
+        }
+        let pad = reach * 4e-7;
+        out.min[a] = round_down(l - pad);
+        out.max[a] = round_up(h + pad);
     }
     out
 }
 
+/// `x` as the largest f32 not above it.
+fn round_down(x: f64) -> f32 {
+    let f = x as f32;
+    if f as f64 > x {
+        f.next_down()
+    } else {
+        f
+    }
+}
+
+/// `x` as the smallest f32 not below it.
+fn round_up(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) < x {
+        f.next_up()
+    } else {
+        f
+    }
+}
+
+/// The centre that [`pad_box`] pads the boxes of a structure about: its root box's.
+pub fn pad_centre(root: &Aabb) -> glam::Vec3A {
+    let c = (root.min + root.max) * 0.5;
+    if c.is_finite() {
+        c
+    } else {
+        glam::Vec3A::ZERO
+    }
+}
+
+/// Grows every node box of `bvh` by [`pad_box`], about its root's centre.
 pub fn pad_nodes(bvh: &mut Bvh2) {
+    let Some(root) = bvh.nodes.first() else {
+        return;
+    };
+    let about = pad_centre(root.aabb());
     for n in bvh.nodes.iter_mut() {
-        let b = pad_box(n.aabb());
+        let b = pad_box(n.aabb(), about);
         n.set_aabb(b);
     }
 }

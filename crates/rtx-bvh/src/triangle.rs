@@ -189,6 +189,11 @@ fn sheared_k<const KX: usize, const KY: usize, const KZ: usize>(
     if det == 0.0 {
         return None;
     }
+    if (u == 0.0 || v == 0.0 || w == 0.0)
+        && !owned([u, v, w], [[ax, ay], [bx, by], [cx, cy]], det > 0.0)
+    {
+        return None;
+    }
     let az = sz * pa[kz];
     let bz = sz * pb[kz];
     let cz = sz * pc[kz];
@@ -220,6 +225,35 @@ fn sheared_k<const KX: usize, const KY: usize, const KZ: usize>(
     })
 }
 
+/// Whether a ray whose sheared position makes some edge functions exactly zero (it passes
+/// through an edge or a vertex) belongs to this triangle: the top-left rule of
+/// rasterisation in the sheared plane. An edge function that is zero is owned when its edge,
+/// followed in the order the triangle winds in that plane (`positive`: the sign of the
+/// determinant), points up, or right along the horizontal. Two triangles that share an edge
+/// and are wound alike (a closed mesh seen from one side) follow it in opposite directions
+/// and compute the same coordinates and exactly negated edge functions, so exactly one of
+/// them owns a ray through it; around a shared vertex exactly one triangle owns both of
+/// its edges there. So a ray through an edge or vertex of a closed mesh hits it once.
+#[inline(never)]
+fn owned<T>(edge: [T; 3], p: [[T; 2]; 3], positive: bool) -> bool
+where
+    T: Copy + PartialOrd + From<i8> + std::ops::Sub<Output = T> + std::ops::Neg<Output = T>,
+{
+    let zero = T::from(0);
+    // The edge of each function: u is B to C, v is C to A, w is A to B.
+    let ends = [(1, 2), (2, 0), (0, 1)];
+    edge.iter().zip(ends).all(|(&e, (i, j))| {
+        if e != zero {
+            return true;
+        }
+        let (mut dx, mut dy) = (p[j][0] - p[i][0], p[j][1] - p[i][1]);
+        if !positive {
+            (dx, dy) = (-dx, -dy);
+        }
+        dy > zero || (dy == zero && dx > zero)
+    })
+}
+
 /// Double precision, for f64 rays.
 pub fn intersect_f64(
     org: [f64; 3],
@@ -245,6 +279,11 @@ pub fn intersect_f64(
     }
     let det = u + v + w;
     if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    if (u == 0.0 || v == 0.0 || w == 0.0)
+        && !owned([u, v, w], [[ax, ay], [bx, by], [cx, cy]], det > 0.0)
+    {
         return None;
     }
     let t = (u * s[2] * pa[kz] + v * s[2] * pb[kz] + w * s[2] * pc[kz]) / det;
@@ -290,7 +329,7 @@ mod tests {
         assert!(intersect_f32([0.2, 0.2, -1.0], [0.0, 0.0, 0.0], TRI, 0.0, 9.0).is_none());
     }
 
-    /// A ray through the shared edge of two triangles hits at least one of them, from any
+    /// A ray through the shared edge of two triangles hits exactly one of them, from any
     /// direction: the watertightness property.
     #[test]
     fn shared_edges_are_watertight() {
@@ -318,10 +357,74 @@ mod tests {
             let a = intersect_f32(o, d, t1, 0.0, f32::INFINITY);
             let b = intersect_f32(o, d, t2, 0.0, f32::INFINITY);
             assert!(
-                a.is_some() || b.is_some(),
-                "slipped through at {p:?} from {o:?}"
+                a.is_some() != b.is_some(),
+                "slipped through or hit twice at {p:?} from {o:?}"
             );
         }
+    }
+
+    /// Rays exactly through the shared edges and vertices of a grid of squares (straight
+    /// down, and at 45 degrees, so that edge functions are exactly zero in both precisions)
+    /// hit exactly one triangle: the ownership rule of `owned`.
+    #[test]
+    fn shared_edges_and_vertices_hit_exactly_once() {
+        let mut tris = Vec::new();
+        for i in -2..2 {
+            for j in -2..2 {
+                let (x, y) = (i as f32, j as f32);
+                let p = [
+                    [x, y, 0.0],
+                    [x + 1.0, y, 0.0],
+                    [x + 1.0, y + 1.0, 0.0],
+                    [x, y + 1.0, 0.0],
+                ];
+                tris.push([p[0], p[1], p[2]]);
+                tris.push([p[0], p[2], p[3]]);
+            }
+        }
+        let dirs = [
+            [0.0f32, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+            [1.0, 0.0, 1.0],
+            [0.0, -1.0, 1.0],
+            [1.0, 1.0, -1.0],
+            [-1.0, 1.0, 2.0],
+        ];
+        let mut checked = 0;
+        for xi in -3..=3 {
+            for yi in -3..=3 {
+                for (sx, sy) in [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5), (0.25, 0.25)] {
+                    let p = [xi as f32 * 0.5 + sx, yi as f32 * 0.5 + sy, 0.0f32];
+                    if p[0].abs() >= 2.0 || p[1].abs() >= 2.0 {
+                        continue;
+                    }
+                    for d in dirs {
+                        let o = [p[0] - 3.0 * d[0], p[1] - 3.0 * d[1], -3.0 * d[2]];
+                        let n32 = tris
+                            .iter()
+                            .filter(|t| intersect_f32(o, d, **t, 0.0, f32::INFINITY).is_some())
+                            .count();
+                        let n64 = tris
+                            .iter()
+                            .filter(|t| {
+                                let t = t.map(|v| v.map(|x| x as f64));
+                                intersect_f64(
+                                    o.map(|x| x as f64),
+                                    d.map(|x| x as f64),
+                                    t,
+                                    0.0,
+                                    f64::INFINITY,
+                                )
+                                .is_some()
+                            })
+                            .count();
+                        assert_eq!((n32, n64), (1, 1), "through {p:?} along {d:?}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 300);
     }
 
     /// The shear's z axis is the direction's largest component; ties go to the later axis
@@ -345,20 +448,14 @@ mod tests {
         assert_eq!(axes([0.0, 0.0, -0.0]), None);
     }
 
-    /// Rays exactly through an edge or a vertex hit (the edge functions are exactly zero
-    /// there), whatever the winding, in both precisions; just outside, they miss.
+    /// Rays just outside an edge or a vertex miss, whatever the winding, in both precisions;
+    /// inside, they hit. (Rays exactly on an edge hit only the triangle that owns it:
+    /// `shared_edges_and_vertices_hit_exactly_once`.)
     #[test]
-    fn edges_and_vertices_are_part_of_the_triangle() {
+    fn just_outside_misses_and_inside_hits() {
         let ccw = [[0.0f32, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]];
         let cw = [ccw[0], ccw[2], ccw[1]];
-        let on = [
-            [0.5, 0.0],
-            [0.0, 0.5],
-            [0.5, 0.5],
-            [0.0, 0.0],
-            [1.0, 0.0],
-            [0.0, 1.0],
-        ];
+        let on = [[0.25, 0.25], [1e-3, 1e-3], [0.5 - 1e-3, 0.5 - 1e-3]];
         let off = [
             [0.5, -1e-3],
             [-1e-3, 0.5],

@@ -7,7 +7,7 @@
 //! leaf in the same order whatever kernel runs; lanes past the end of a leaf are empty
 //! (primitive [`EMPTY_LANE`]) and never hit.
 
-use crate::node::{collapse, pad_box, Node8, EMPTY_SLOT};
+use crate::node::{collapse, pad_box, pad_centre, Node8, EMPTY_SLOT};
 use crate::triangle::TriangleHit;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
@@ -125,6 +125,16 @@ impl TriBvh {
                 }
             }
         }
+        // The pads are about the centre of the triangles where they are now (`pad_box`).
+        let mut all = Aabb::INVALID;
+        for blk in &self.blocks {
+            for k in (0..BLOCK).filter(|&k| blk.prim[k] != EMPTY_LANE) {
+                for p in blk.triangle(k) {
+                    all.extend(p.into());
+                }
+            }
+        }
+        let about = pad_centre(&all);
         for i in (0..self.nodes.len()).rev() {
             for s in 0..WIDTH {
                 let (c, count) = (self.nodes[i].child[s], self.nodes[i].count[s]);
@@ -146,7 +156,7 @@ impl TriBvh {
                             }
                         }
                     }
-                    b = pad_box(&b);
+                    b = pad_box(&b, about);
                 }
                 self.nodes[i].set(s, &b, c, count);
             }

@@ -336,14 +336,14 @@ fn f64_rays_match_the_f64_brute_force() {
         assert_eq!(bvh.traverse_f64(&ray, &mut any), want.is_some(), "{ray:?}");
     }
     assert!(hits > 200 && hits < 1450, "{hits}");
-    // Through the grid's vertices and edge midpoints: ties at equal `t` go to the lowest
-    // primitive in f64 too.
+    // Through the grid's inner vertices and edge midpoints (its outer edges are hit only
+    // from the side that owns them): ties at equal `t` go to the lowest primitive in f64 too.
     let tris = grid(6);
     let bvh = build(&tris, 4);
     for i in 0..400 {
         let g = [
-            (i % 12) as f64 / 2.0 + 0.5,
-            (i / 12 % 12) as f64 / 2.0 + 0.5,
+            (i % 11) as f64 / 2.0 + 0.5,
+            (i / 11 % 11) as f64 / 2.0 + 0.5,
         ];
         let org = [
             g[0] + (i % 5) as f64 - 2.0,

@@ -4,7 +4,7 @@
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{builder::build_bvh2, Bvh2};
 use obvhs::BvhBuildParams;
-use rtx_bvh::node::{collapse, enter4, pad_box, pad_nodes, Node4, Slab, EMPTY_SLOT};
+use rtx_bvh::node::{collapse, enter4, pad_box, pad_centre, pad_nodes, Node4, Slab, EMPTY_SLOT};
 use rtx_bvh::{Ray64, Stack, TriBvh, EMPTY_LANE};
 use rtx_core::{Flow, Ray, Trap};
 use std::time::{Duration, Instant};
@@ -318,9 +318,12 @@ impl Bvh {
         }
         let slab = Slab::new(ray.origin, ray.direction);
         let Some(bvh) = &self.bvh else {
+            let about = pad_centre(&self.bounds());
             for (i, b) in self.boxes.iter().enumerate() {
                 if valid(b)
-                    && slab.enter_box(&pad_box(b), ray.tmin, tmax(cx)).is_some()
+                    && slab
+                        .enter_box(&pad_box(b, about), ray.tmin, tmax(cx))
+                        .is_some()
                     && leaf(cx, i as u32)? == Flow::Terminate
                 {
                     return Ok(Flow::Terminate);

@@ -382,7 +382,7 @@ fn rays_along_a_face_are_inside_its_slab() {
     let boxes = vec![bx([1.0, 0.0, 0.0], [2.0, 1.0, 1.0])];
     for q in BuildQuality::ALL {
         let b = Bvh::build(q, boxes.clone());
-        let grown = pad_box(&boxes[0]);
+        let grown = pad_box(&boxes[0], pad_centre(&boxes[0]));
         for face in [grown.min.x, grown.max.x] {
             for dx in [0.0, -0.0] {
                 for p in [rtx_ir::ScalarType::F32, rtx_ir::ScalarType::F64] {

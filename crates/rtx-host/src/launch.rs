@@ -591,10 +591,17 @@ fn geometry_group_boxes(
                 for (p, t) in mesh.indices.iter().enumerate() {
                     let v = t.map(|i| Vec3A::from(mesh.vertices[i as usize]));
                     prims.push((slot as u32, p as u32));
-                    boxes.push(Aabb::new(
-                        v[0].min(v[1]).min(v[2]),
-                        v[0].max(v[1]).max(v[2]),
-                    ));
+                    // A triangle with two equal vertices is a segment that no triangle
+                    // test hits (an edge function is exactly zero and the other two are
+                    // exact negatives of each other), so it stays out of the tree: far from
+                    // the origin, where f32 merges the vertices of small triangles, most of
+                    // a mesh can be such segments piled on one another.
+                    let segment = v[0] == v[1] || v[1] == v[2] || v[0] == v[2];
+                    boxes.push(if segment {
+                        Aabb::INVALID
+                    } else {
+                        Aabb::new(v[0].min(v[1]).min(v[2]), v[0].max(v[1]).max(v[2]))
+                    });
                 }
             }
             GeometryKind::Programmable {
