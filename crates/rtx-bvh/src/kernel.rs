@@ -12,7 +12,7 @@
 
 use crate::node::{enter_portable, Node8, EMPTY_SLOT, GAMMA3};
 use crate::packet::{self, Lanes, Packet};
-use crate::triangle::{intersect_sheared, ShearedRay, TriangleHit};
+use crate::triangle::{intersect_fast, intersect_sheared, ShearedRay, TriangleHit, TriangleTest};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
 use std::sync::OnceLock;
@@ -146,26 +146,44 @@ impl Kernel {
 }
 
 impl TriBvh {
-    /// Traverses with kernel `k` (which must be available), reporting each hit within the
-    /// ray's narrowing interval to `c`, nearest boxes first. Returns whether `c` stopped it.
+    /// Traverses with kernel `k` (which must be available) and the watertight triangle test,
+    /// reporting each hit within the ray's narrowing interval to `c`, nearest boxes first.
+    /// Returns whether `c` stopped it.
     pub fn traverse<C: Candidates>(&self, k: Kernel, ray: &Ray32, c: &mut C) -> bool {
+        self.traverse_with(k, TriangleTest::Watertight, ray, c)
+    }
+
+    /// [`TriBvh::traverse`] with the triangle test `test`.
+    pub fn traverse_with<C: Candidates>(
+        &self,
+        k: Kernel,
+        test: TriangleTest,
+        ray: &Ray32,
+        c: &mut C,
+    ) -> bool {
         if self.nodes.is_empty() {
             return false;
         }
         assert!(k.is_available(), "kernel {} is not available", k.name());
         // The ray is set up inside each kernel's function, so that its arithmetic is
         // compiled for the same instruction set as the loop.
-        match k {
-            Kernel::Scalar => traverse_ray::<Portable, C>(self, ray, c),
+        use TriangleTest::{Fast as F, Watertight as W};
+        match (k, test) {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-            Kernel::Sse41 => unsafe { simd::ray_sse41(self, ray, c) },
+            (Kernel::Sse41, W) => unsafe { simd::ray_sse41::<simd::Sse, C>(self, ray, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { simd::ray_avx2(self, ray, c) },
+            (Kernel::Sse41, F) => unsafe { simd::ray_sse41::<Fast<simd::Sse>, C>(self, ray, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { simd::ray_avx512(self, ray, c) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => traverse_ray::<Portable, C>(self, ray, c),
+            (Kernel::Avx2, W) => unsafe { simd::ray_avx2::<simd::Avx, C>(self, ray, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2, F) => unsafe { simd::ray_avx2::<Fast<simd::Avx>, C>(self, ray, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, W) => unsafe { simd::ray_avx512::<simd::Avx, C>(self, ray, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, F) => unsafe { simd::ray_avx512::<Fast<simd::Avx>, C>(self, ray, c) },
+            (_, W) => traverse_ray::<Portable, C>(self, ray, c),
+            (_, F) => traverse_ray::<Fast<Portable>, C>(self, ray, c),
         }
     }
 }
@@ -175,6 +193,8 @@ impl TriBvh {
 #[derive(Clone, Copy)]
 pub(crate) struct Setup {
     pub org: [f32; 3],
+    /// The direction as given (the fast triangle test's; the watertight one uses `shear`).
+    pub dir: [f32; 3],
     pub inv: [f32; 3],
     pub neg: [bool; 3],
     /// Per axis, the plane (an index into a node's six arrays: lo x, y, z, then hi x, y,
@@ -199,6 +219,7 @@ impl Setup {
         let neg = inv.map(|x| x.is_sign_negative());
         Some(Setup {
             org: r.org,
+            dir: r.dir,
             inv,
             neg,
             near: [0, 1, 2].map(|a| a + 3 * neg[a] as usize),
@@ -262,6 +283,51 @@ impl Isa for Portable {
             b1: [0.0; 4],
             b2: [0.0; 4],
         }
+    }
+}
+
+/// Instruction set `I` with the Möller-Trumbore test ([`TriangleTest::Fast`]) in place of
+/// the watertight one: `I`'s box tests, and each triangle through
+/// [`triangle::intersect_fast`] lane by lane (every lane decided there, none handed on).
+pub(crate) struct Fast<I>(std::marker::PhantomData<I>);
+
+impl<I: Isa> Isa for Fast<I> {
+    #[inline(always)]
+    fn enter(n: &Node8, s: &Setup, tmax: f32) -> ([f32; WIDTH], u32) {
+        I::enter(n, s, tmax)
+    }
+    #[inline(always)]
+    fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        let mut h = BlockHits {
+            hit: 0,
+            scalar: 0,
+            t: [0.0; 4],
+            b1: [0.0; 4],
+            b2: [0.0; 4],
+        };
+        for k in 0..BLOCK {
+            if b.prim[k] == EMPTY_LANE {
+                continue;
+            }
+            let t = b.triangle(k);
+            if let Some(x) = intersect_fast(s.org, s.dir, [&t[0], &t[1], &t[2]], s.tmin, tmax) {
+                h.hit |= 1 << k;
+                (h.t[k], h.b1[k], h.b2[k]) = (x.t as f32, x.b1, x.b2);
+            }
+        }
+        h
+    }
+    #[inline(always)]
+    fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
+        I::frustum(n, p, tmax_hi)
+    }
+    #[inline(always)]
+    fn rays_entering(n: &Node8, k: usize, p: &Packet) -> u32 {
+        I::rays_entering(n, k, p)
+    }
+    #[inline(always)]
+    fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+        packet::rays_hitting_fast(b, j, p, rays)
     }
 }
 

@@ -26,5 +26,5 @@ pub use node::{collapse, Node, Node4, Node8, EMPTY_SLOT, GAMMA3};
 pub use packet::{PacketCandidates, PACKET};
 pub use resume::RayWalk;
 pub use stack::Stack;
-pub use triangle::TriangleHit;
+pub use triangle::{TriangleHit, TriangleTest};
 pub use tris::{AcceptAll, Candidates, Ray32, TriBlock4, TriBvh, Verdict, EMPTY_LANE};

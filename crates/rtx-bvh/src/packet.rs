@@ -37,7 +37,9 @@ use crate::kernel::{
     Setup,
 };
 use crate::node::{Node8, GAMMA3};
-use crate::triangle::{intersect_sheared, shear_axes, ShearedRay, TriangleHit};
+use crate::triangle::{
+    intersect_fast, intersect_sheared, shear_axes, ShearedRay, TriangleHit, TriangleTest,
+};
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
 
@@ -88,23 +90,44 @@ impl TriBvh {
         active: u32,
         c: &mut C,
     ) -> u32 {
+        self.traverse_packet_with(k, TriangleTest::Watertight, rays, active, c)
+    }
+
+    /// [`TriBvh::traverse_packet`] with the triangle test `test`.
+    pub fn traverse_packet_with<C: PacketCandidates>(
+        &self,
+        k: Kernel,
+        test: TriangleTest,
+        rays: &[Ray32; PACKET],
+        active: u32,
+        c: &mut C,
+    ) -> u32 {
         if self.nodes.is_empty() {
             return 0;
         }
         assert!(k.is_available(), "kernel {} is not available", k.name());
         // The packet is set up inside each kernel's function, compiled for its instruction
         // set (the reciprocals of eight rays at once).
-        match k {
-            Kernel::Scalar => packet_rays::<Portable, C>(self, rays, active, c),
+        #[cfg(target_arch = "x86_64")]
+        use crate::kernel::simd::{Avx, Sse};
+        use crate::kernel::Fast;
+        use TriangleTest::{Fast as F, Watertight as W};
+        match (k, test) {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the kernel is available, so the CPU has the features each is compiled for.
-            Kernel::Sse41 => unsafe { packet_sse41(self, rays, active, c) },
+            (Kernel::Sse41, W) => unsafe { packet_sse41::<Sse, C>(self, rays, active, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { packet_avx2(self, rays, active, c) },
+            (Kernel::Sse41, F) => unsafe { packet_sse41::<Fast<Sse>, C>(self, rays, active, c) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { packet_avx512(self, rays, active, c) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => packet_rays::<Portable, C>(self, rays, active, c),
+            (Kernel::Avx2, W) => unsafe { packet_avx2::<Avx, C>(self, rays, active, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2, F) => unsafe { packet_avx2::<Fast<Avx>, C>(self, rays, active, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, W) => unsafe { packet_avx512::<Avx, C>(self, rays, active, c) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, F) => unsafe { packet_avx512::<Fast<Avx>, C>(self, rays, active, c) },
+            (_, W) => packet_rays::<Portable, C>(self, rays, active, c),
+            (_, F) => packet_rays::<Fast<Portable>, C>(self, rays, active, c),
         }
     }
 }
@@ -138,6 +161,8 @@ pub(crate) fn packet_rays<I: Isa, C: PacketCandidates>(
 #[repr(C, align(32))]
 pub(crate) struct Packet {
     pub org: [Lanes; 3],
+    /// The directions as given (the fast triangle test's).
+    pub dir: [Lanes; 3],
     pub inv: [Lanes; 3],
     /// The shear of the triangle test per ray (its axes are the packet's `k`).
     pub s: [Lanes; 3],
@@ -191,6 +216,7 @@ impl Packet {
         let [kx, ky, kz] = k;
         let mut p = Packet {
             org: [[0.0; PACKET]; 3],
+            dir: [[0.0; PACKET]; 3],
             inv: [[0.0; PACKET]; 3],
             s: [[0.0; PACKET]; 3],
             tmin: [0.0; PACKET],
@@ -223,6 +249,7 @@ impl Packet {
                 p.inv[a][l] = 1.0 / d[a][l];
             }
         }
+        p.dir = d;
         let (dx, dy, dz) = (d[kx], d[ky], d[kz]);
         for l in 0..PACKET {
             p.s[0][l] = dx[l] / dz[l];
@@ -253,6 +280,7 @@ impl Packet {
         let org = [0, 1, 2].map(|a| self.org[a][l]);
         Setup {
             org,
+            dir: [0, 1, 2].map(|a| self.dir[a][l]),
             inv: [0, 1, 2].map(|a| self.inv[a][l]),
             neg: self.neg,
             near: [0, 1, 2].map(|a| a + 3 * self.neg[a] as usize),
@@ -411,6 +439,32 @@ pub(crate) fn rays_hitting(
         tb[2][l] = w * inv;
     }
     (hit & rays, special & rays, tb)
+}
+
+/// The fast test ([`crate::triangle::intersect_fast`]) of lane `j` of block `b` against each
+/// ray of `rays`, as [`rays_hitting`] gives the watertight one (no ray is handed on).
+#[inline(always)]
+pub(crate) fn rays_hitting_fast(
+    b: &TriBlock4,
+    j: usize,
+    p: &Packet,
+    rays: u32,
+) -> (u32, u32, [Lanes; 3]) {
+    let t = b.triangle(j);
+    let mut tb = [[0f32; PACKET]; 3];
+    let mut hit = 0u32;
+    for l in 0..PACKET {
+        if rays >> l & 1 == 0 {
+            continue;
+        }
+        let org = [0, 1, 2].map(|a| p.org[a][l]);
+        let dir = [0, 1, 2].map(|a| p.dir[a][l]);
+        if let Some(h) = intersect_fast(org, dir, [&t[0], &t[1], &t[2]], p.tmin[l], p.tmax[l]) {
+            hit |= 1 << l;
+            (tb[0][l], tb[1][l], tb[2][l]) = (h.t as f32, h.b1, h.b2);
+        }
+    }
+    (hit, 0, tb)
 }
 
 /// An entry of the packet's stack: a node (count 0) or a leaf's blocks, the lower bound of

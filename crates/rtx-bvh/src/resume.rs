@@ -10,7 +10,7 @@
 //! it traces).
 
 use crate::kernel::{grown, order_children, ties_lose, BlockHits, Isa, Kernel, Portable, Setup};
-use crate::triangle::{intersect_sheared, TriangleHit};
+use crate::triangle::{intersect_sheared, TriangleHit, TriangleTest};
 use crate::tris::{Ray32, TriBvh, Verdict};
 
 /// Where a walk stands between candidates.
@@ -30,6 +30,7 @@ enum At {
 /// allocation is kept from ray to ray.
 pub struct RayWalk {
     kernel: Kernel,
+    test: TriangleTest,
     setup: Option<Setup>,
     tmax: f32,
     /// The primitive of the closest hit so far (the tie rule's `best`).
@@ -50,6 +51,7 @@ impl Default for RayWalk {
     fn default() -> Self {
         RayWalk {
             kernel: Kernel::Scalar,
+            test: TriangleTest::Watertight,
             setup: None,
             tmax: 0.0,
             best: u32::MAX,
@@ -70,8 +72,21 @@ impl RayWalk {
     /// Starts `ray`'s traversal of `bvh` with kernel `k` (which must be available); `any`
     /// as [`Candidates::any`](crate::Candidates::any).
     pub fn start(&mut self, bvh: &TriBvh, k: Kernel, ray: &Ray32, any: bool) {
+        self.start_with(bvh, k, TriangleTest::Watertight, ray, any)
+    }
+
+    /// [`RayWalk::start`] with the triangle test `test`.
+    pub fn start_with(
+        &mut self,
+        bvh: &TriBvh,
+        k: Kernel,
+        test: TriangleTest,
+        ray: &Ray32,
+        any: bool,
+    ) {
         assert!(k.is_available(), "kernel {} is not available", k.name());
         self.kernel = k;
+        self.test = test;
         self.setup = Setup::new(ray);
         self.tmax = ray.tmax;
         self.best = u32::MAX;
@@ -99,15 +114,26 @@ impl RayWalk {
     /// before the next is asked for.
     pub fn next(&mut self, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
         assert!(self.pending.is_none(), "the last candidate is not decided");
-        match self.kernel {
+        #[cfg(target_arch = "x86_64")]
+        use crate::kernel::simd::{next_avx2, next_avx512, next_sse41, Avx, Sse};
+        use crate::kernel::Fast;
+        use TriangleTest::{Fast as F, Watertight as W};
+        match (self.kernel, self.test) {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `start` checked that the CPU has the kernel's features.
-            Kernel::Sse41 => unsafe { crate::kernel::simd::next_sse41(self, bvh) },
+            (Kernel::Sse41, W) => unsafe { next_sse41::<Sse>(self, bvh) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { crate::kernel::simd::next_avx2(self, bvh) },
+            (Kernel::Sse41, F) => unsafe { next_sse41::<Fast<Sse>>(self, bvh) },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { crate::kernel::simd::next_avx512(self, bvh) },
-            _ => self.next_in::<Portable>(bvh),
+            (Kernel::Avx2, W) => unsafe { next_avx2::<Avx>(self, bvh) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2, F) => unsafe { next_avx2::<Fast<Avx>>(self, bvh) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, W) => unsafe { next_avx512::<Avx>(self, bvh) },
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx512, F) => unsafe { next_avx512::<Fast<Avx>>(self, bvh) },
+            (_, W) => self.next_in::<Portable>(bvh),
+            (_, F) => self.next_in::<crate::kernel::Fast<Portable>>(bvh),
         }
     }
 

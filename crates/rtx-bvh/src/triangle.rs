@@ -254,6 +254,87 @@ where
     })
 }
 
+/// The triangle test of f32 rays, chosen per launch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum TriangleTest {
+    /// Woop, Benthin and Wald (2013), with the f64 corrections and the ownership rule: no
+    /// ray leaks through a shared edge or vertex, or hits it twice.
+    #[default]
+    Watertight,
+    /// Möller and Trumbore (1997) in f32: fewer operations, no guarantee at edges and
+    /// vertices (a ray may slip between two triangles or hit both), where rounding decides.
+    Fast,
+}
+
+impl TriangleTest {
+    pub const ALL: [TriangleTest; 2] = [TriangleTest::Watertight, TriangleTest::Fast];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            TriangleTest::Watertight => "watertight",
+            TriangleTest::Fast => "fast",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<TriangleTest> {
+        TriangleTest::ALL.into_iter().find(|t| t.name() == s)
+    }
+}
+
+/// The Möller-Trumbore test in f32 ([`TriangleTest::Fast`]): `dir` unnormalised, every
+/// operation rounded once in this order (no fused multiply-add), so that the kernels' lanes
+/// give the same bits. A triangle with two equal vertices (a segment) is never hit, as in
+/// the watertight test.
+#[inline(always)]
+pub fn intersect_fast(
+    org: [f32; 3],
+    dir: [f32; 3],
+    tri: [&[f32; 3]; 3],
+    tmin: f32,
+    tmax: f32,
+) -> Option<TriangleHit> {
+    let [p0, p1, p2] = tri;
+    if p0 == p1 || p1 == p2 || p0 == p2 {
+        return None;
+    }
+    let sub = |a: &[f32; 3], b: &[f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross = |a: [f32; 3], b: [f32; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let dot = |a: [f32; 3], b: [f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let e1 = sub(p1, p0);
+    let e2 = sub(p2, p0);
+    let pv = cross(dir, e2);
+    let det = dot(e1, pv);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tv = sub(&org, p0);
+    let u = dot(tv, pv) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let qv = cross(tv, e1);
+    let v = dot(dir, qv) * inv;
+    if !(v >= 0.0 && u + v <= 1.0) {
+        return None;
+    }
+    let t = dot(e2, qv) * inv;
+    if !(t >= tmin && t <= tmax) {
+        return None;
+    }
+    Some(TriangleHit {
+        t: t as f64,
+        b1: u,
+        b2: v,
+    })
+}
+
 /// Double precision, for f64 rays.
 pub fn intersect_f64(
     org: [f64; 3],

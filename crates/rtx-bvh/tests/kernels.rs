@@ -6,7 +6,10 @@ mod common;
 
 use common::*;
 use rtx_bvh::triangle::{intersect_f32, intersect_f64};
-use rtx_bvh::{AcceptAll, Candidates, Kernel, Ray32, Ray64, RayWalk, TriBvh, TriangleHit, Verdict};
+use rtx_bvh::{
+    AcceptAll, Candidates, Kernel, Ray32, Ray64, RayWalk, TriBvh, TriangleHit, TriangleTest,
+    Verdict,
+};
 
 /// Records every candidate and accepts those `keep` allows.
 struct Record<F> {
@@ -42,13 +45,24 @@ fn run<F: Fn(u32) -> bool + Copy>(
     keep: F,
     any: bool,
 ) -> Record<F> {
+    run_with(bvh, k, TriangleTest::Watertight, ray, keep, any)
+}
+
+fn run_with<F: Fn(u32) -> bool + Copy>(
+    bvh: &TriBvh,
+    k: Kernel,
+    test: TriangleTest,
+    ray: &Ray32,
+    keep: F,
+    any: bool,
+) -> Record<F> {
     let mut rec = Record {
         keep,
         any,
         calls: Vec::new(),
         best: None,
     };
-    let stopped = bvh.traverse(k, ray, &mut rec);
+    let stopped = bvh.traverse_with(k, test, ray, &mut rec);
     assert_eq!(stopped, any && rec.best.is_some(), "{k:?} {ray:?}");
     rec
 }
@@ -58,6 +72,7 @@ fn run<F: Fn(u32) -> bool + Copy>(
 fn run_resumed<F: Fn(u32) -> bool + Copy>(
     bvh: &TriBvh,
     k: Kernel,
+    test: TriangleTest,
     ray: &Ray32,
     keep: F,
     any: bool,
@@ -69,7 +84,7 @@ fn run_resumed<F: Fn(u32) -> bool + Copy>(
         best: None,
     };
     let mut walk = RayWalk::default();
-    walk.start(bvh, k, ray, any);
+    walk.start_with(bvh, k, test, ray, any);
     while let Some((prim, h)) = walk.next(bvh) {
         walk.decide(rec.hit(prim, &h));
     }
@@ -82,33 +97,58 @@ fn run_resumed<F: Fn(u32) -> bool + Copy>(
 /// equal `t` goes to the lowest primitive), the any hit query finds a hit exactly when
 /// there is one, and every kernel makes the same calls as the scalar one.
 fn check(tris: &[Tri], bvh: &TriBvh, ray: &Ray32, keep: impl Fn(u32) -> bool + Copy) -> bool {
-    let want = brute(tris, ray, keep);
-    let reference = run(bvh, Kernel::Scalar, ray, keep, false);
+    let fast = check_with(tris, bvh, ray, keep, TriangleTest::Fast);
+    let watertight = check_with(tris, bvh, ray, keep, TriangleTest::Watertight);
+    // Away from edges the two tests agree on what is hit (rarely, rounding decides).
+    FAST_DIFFERS.fetch_add(
+        (fast != watertight) as usize,
+        std::sync::atomic::Ordering::Relaxed,
+    );
+    watertight
+}
+
+/// How many rays the fast test answered differently (hit or miss) from the watertight one.
+static FAST_DIFFERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// [`check`] for one triangle test, against brute force with the same test.
+fn check_with(
+    tris: &[Tri],
+    bvh: &TriBvh,
+    ray: &Ray32,
+    keep: impl Fn(u32) -> bool + Copy,
+    test: TriangleTest,
+) -> bool {
+    let want = brute_with(tris, ray, keep, test);
+    let reference = run_with(bvh, Kernel::Scalar, test, ray, keep, false);
     for k in Kernel::available() {
-        let got = run(bvh, k, ray, keep, false);
-        assert_eq!(got.calls, reference.calls, "{k:?} {ray:?}: calls");
+        let got = run_with(bvh, k, test, ray, keep, false);
+        assert_eq!(got.calls, reference.calls, "{k:?} {test:?} {ray:?}: calls");
         assert_eq!(
             got.best.map(|(t, p)| (t.to_bits(), p)),
             want.map(|(t, p)| (t.to_bits(), p)),
-            "{k:?} {ray:?}: the closest hit"
+            "{k:?} {test:?} {ray:?}: the closest hit"
         );
-        let any = run(bvh, k, ray, keep, true);
-        let any_reference = run(bvh, Kernel::Scalar, ray, keep, true);
+        let any = run_with(bvh, k, test, ray, keep, true);
+        let any_reference = run_with(bvh, Kernel::Scalar, test, ray, keep, true);
         assert_eq!(
             any.calls, any_reference.calls,
-            "{k:?} {ray:?}: any hit calls"
+            "{k:?} {test:?} {ray:?}: any hit calls"
         );
-        assert_eq!(any.best.is_some(), want.is_some(), "{k:?} {ray:?}: any hit");
+        assert_eq!(
+            any.best.is_some(),
+            want.is_some(),
+            "{k:?} {test:?} {ray:?}: any hit"
+        );
         for any in [false, true] {
-            let resumed = run_resumed(bvh, k, ray, keep, any);
+            let resumed = run_resumed(bvh, k, test, ray, keep, any);
             let whole = if any { &any_reference } else { &reference };
             assert_eq!(
                 resumed.calls, whole.calls,
-                "{k:?} {ray:?} any={any}: resumed"
+                "{k:?} {test:?} {ray:?} any={any}: resumed"
             );
-            assert_eq!(resumed.best, run(bvh, k, ray, keep, any).best);
+            assert_eq!(resumed.best, run_with(bvh, k, test, ray, keep, any).best);
         }
-        let all = bvh.traverse(k, ray, &mut AcceptAll);
+        let all = bvh.traverse_with(k, test, ray, &mut AcceptAll);
         assert!(!all, "accepting never stops");
     }
     want.is_some()

@@ -6,7 +6,9 @@
 mod common;
 
 use common::*;
-use rtx_bvh::{Kernel, PacketCandidates, Ray32, TriBvh, TriangleHit, Verdict, PACKET};
+use rtx_bvh::{
+    Kernel, PacketCandidates, Ray32, TriBvh, TriangleHit, TriangleTest, Verdict, PACKET,
+};
 
 /// Each lane's closest accepted hit (or first, with `any`), accepting what `keep` allows;
 /// counts the candidates offered.
@@ -56,7 +58,10 @@ fn check(
     keep: impl Fn(u32) -> bool + Copy,
 ) -> usize {
     let mut hits = 0;
-    for k in Kernel::available() {
+    for (k, test) in Kernel::available()
+        .into_iter()
+        .flat_map(|k| TriangleTest::ALL.map(|t| (k, t)))
+    {
         for any in [false, true] {
             let mut got = Lanes {
                 keep,
@@ -64,13 +69,13 @@ fn check(
                 best: [None; PACKET],
                 offered: 0,
             };
-            let stopped = bvh.traverse_packet(k, rays, active, &mut got);
+            let stopped = bvh.traverse_packet_with(k, test, rays, active, &mut got);
             for (l, ray) in rays.iter().enumerate() {
                 if active >> l & 1 == 0 {
                     assert_eq!(got.best[l], None, "{k:?}: inactive lane {l} traversed");
                     continue;
                 }
-                let want = brute(tris, ray, keep);
+                let want = brute_with(tris, ray, keep, test);
                 assert_eq!(
                     stopped >> l & 1 != 0,
                     any && want.is_some(),
@@ -92,7 +97,7 @@ fn check(
                 };
                 let mut one = [*ray; PACKET];
                 one[0] = *ray;
-                bvh.traverse_packet(k, &one, 1, &mut single);
+                bvh.traverse_packet_with(k, test, &one, 1, &mut single);
                 assert_eq!(
                     got.best[l].map(|b| (b.0, b.1)),
                     want.map(|(t, p)| (t.to_bits(), p)),
@@ -102,7 +107,8 @@ fn check(
                     got.best[l], single.best[0],
                     "{k:?} lane {l} {ray:?}: against the single ray"
                 );
-                hits += (k == Kernel::Scalar && want.is_some()) as usize;
+                hits += (k == Kernel::Scalar && test == TriangleTest::Watertight && want.is_some())
+                    as usize;
             }
         }
     }

@@ -88,6 +88,63 @@ pub struct LaunchConfig {
     /// Whether queries with no hooks traverse eight at a time as packets where the rays
     /// allow (`rtx_bvh::packet`); the answers are the same either way.
     pub packets: bool,
+    /// The precision of traversal: a host setting, so changing it recompiles nothing.
+    pub precision: Precision,
+}
+
+/// How precisely a launch traces: the rays' precision and the triangle test of f32 rays
+/// (`docs/precision.md` measures each choice).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Precision {
+    pub rays: RayPrecision,
+    pub triangles: rtx_bvh::TriangleTest,
+}
+
+/// The precision rays are traced in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum RayPrecision {
+    /// Each ray in the precision its `trace` names: `trace.f32` in f32 (transform, boxes and
+    /// the triangle test), `trace.f64` in f64.
+    #[default]
+    F32,
+    /// Every ray in f64: an f32 ray is widened exactly, then transformed, culled and
+    /// intersected in f64, and programs read its hit distance (`hit_t`, `ray_tmax`) from
+    /// the f64 result, rounded once where they read it as f32.
+    F64,
+}
+
+impl RayPrecision {
+    pub fn name(self) -> &'static str {
+        match self {
+            RayPrecision::F32 => "f32",
+            RayPrecision::F64 => "f64",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<RayPrecision> {
+        [RayPrecision::F32, RayPrecision::F64]
+            .into_iter()
+            .find(|p| p.name() == s)
+    }
+}
+
+impl Precision {
+    /// The precision named by `rays` (`f32`, `f64`) and `triangles` (`watertight`, `fast`);
+    /// an unknown name is an error that lists the choices.
+    pub fn parse(rays: &str, triangles: &str) -> Result<Precision, String> {
+        Ok(Precision {
+            rays: RayPrecision::from_name(rays)
+                .ok_or_else(|| format!("precision `{rays}`: expected `f32` or `f64`"))?,
+            triangles: rtx_bvh::TriangleTest::from_name(triangles).ok_or_else(|| {
+                format!("triangle test `{triangles}`: expected `watertight` or `fast`")
+            })?,
+        })
+    }
+
+    /// `f32/watertight`, `f64/watertight`, `f32/fast`.
+    pub fn label(self) -> String {
+        format!("{}/{}", self.rays.name(), self.triangles.name())
+    }
 }
 
 impl Default for LaunchConfig {
@@ -103,6 +160,7 @@ impl Default for LaunchConfig {
             passes: Default::default(),
             kernel: None,
             packets: true,
+            precision: Precision::default(),
         }
     }
 }

@@ -151,12 +151,12 @@ pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
 pub use executor::{linear_index, Executor, LaunchRange, ReportedBox, RunCounts};
 pub use launch::{
-    launch_grid, LaunchConfig, LaunchStats, PacketQueries, PrintSink, Queries, RoundQueries,
-    MAX_DEPTH, MAX_LAUNCH_INDICES,
+    launch_grid, LaunchConfig, LaunchStats, PacketQueries, Precision, PrintSink, Queries,
+    RayPrecision, RoundQueries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
 pub use lockstep::RoundHooks;
 pub use plan::{LaunchPlan, Place};
-pub use rtx_bvh::{Kernel, PACKET};
+pub use rtx_bvh::{Kernel, TriangleTest, PACKET};
 pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
 pub use specialise::{PassConfig, Passes, Specialisation};
 pub use traverse::{

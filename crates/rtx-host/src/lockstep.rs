@@ -64,7 +64,7 @@ impl WalkCx<'_> {
         walks.resize_with(PACKET, RayWalk::default);
         let mut q: [Option<QueryState>; PACKET] = [const { None }; PACKET];
         for (l, r) in rays.iter().enumerate() {
-            walks[l].start(tris, self.kernel, &ray32(r), false);
+            walks[l].start_with(tris, self.kernel, self.test, &ray32(r), false);
             q[l] = Some(QueryState::new(r, false));
         }
         let mut cands: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];

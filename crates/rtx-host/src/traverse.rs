@@ -5,8 +5,12 @@
 //! compiled traces (whose hooks run a compiled backend's programs).
 
 use crate::context::*;
+use crate::launch::RayPrecision;
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay, TriangleHit};
-use rtx_bvh::{Candidates, Kernel, PacketCandidates, Ray32, Ray64, TriBvh, Verdict, PACKET};
+use rtx_bvh::triangle::intersect_fast;
+use rtx_bvh::{
+    Candidates, Kernel, PacketCandidates, Ray32, Ray64, TriBvh, TriangleTest, Verdict, PACKET,
+};
 use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
@@ -27,6 +31,9 @@ pub struct WalkCx<'a> {
     pub(crate) kernel: Kernel,
     /// Whether plain queries may traverse as packets (`LaunchConfig::packets`).
     packets: bool,
+    /// `LaunchConfig::precision`: every ray traced in f64, and the test of f32 rays.
+    pub(crate) rays_f64: bool,
+    pub(crate) test: TriangleTest,
 }
 
 impl<'a> WalkCx<'a> {
@@ -63,11 +70,22 @@ impl<'a> WalkCx<'a> {
             // An unusable RTX_KERNEL is an error of every build, which a walk needs first.
             kernel: ctx.kernel().unwrap_or_else(|_| Kernel::best()),
             packets: ctx.config.packets,
+            rays_f64: ctx.config.precision.rays == RayPrecision::F64,
+            test: ctx.config.precision.triangles,
         }
     }
 
-    /// Walks the graph under `node` for `world_ray`, reporting to `v`.
+    /// Walks the graph under `node` for `world_ray`, reporting to `v`. In a launch whose
+    /// rays are all f64 (`RayPrecision::F64`) an f32 ray is widened first (exactly), so it
+    /// is transformed, culled and intersected in f64, and its hit distance is the f64 one.
     pub fn walk(&self, v: &mut dyn Visitor, node: u32, world_ray: &Ray) -> Result<Flow, Trap> {
+        if self.rays_f64 && world_ray.precision != ScalarType::F64 {
+            let wide = Ray {
+                precision: ScalarType::F64,
+                ..*world_ray
+            };
+            return walk(self, v, node, &wide, None);
+        }
         walk(self, v, node, world_ray, None)
     }
 }
@@ -473,7 +491,7 @@ fn walk(
                         q,
                         stopped: false,
                     };
-                    traverse_triangles(tris, host.kernel, &ray, &mut c);
+                    traverse_triangles(tris, host, &ray, &mut c);
                     return Ok(if c.stopped {
                         Flow::Terminate
                     } else {
@@ -485,7 +503,7 @@ fn walk(
                     v,
                     result: Ok(Flow::Continue),
                 };
-                traverse_triangles(tris, host.kernel, &ray, &mut c);
+                traverse_triangles(tris, host, &ray, &mut c);
                 return c.result;
             }
             // The triangle test's shear depends on the ray alone: once per group.
@@ -522,6 +540,14 @@ fn walk(
                                 oray.tmin,
                                 v.tmax(),
                             )
+                        } else if host.test == TriangleTest::Fast {
+                            intersect_fast(
+                                oray.origin.map(|x| x as f32),
+                                oray.direction.map(|x| x as f32),
+                                p,
+                                oray.tmin as f32,
+                                v.tmax() as f32,
+                            )
                         } else {
                             sheared.as_ref().and_then(|r| {
                                 intersect_sheared(r, p, oray.tmin as f32, v.tmax() as f32)
@@ -553,8 +579,8 @@ fn walk(
 }
 
 /// Runs the kernel of `ray`'s precision over a triangle BVH (the ray's `tmax` is the end of
-/// its interval so far).
-fn traverse_triangles(tris: &TriBvh, kernel: Kernel, ray: &Ray, c: &mut impl Candidates) -> bool {
+/// its interval so far), with the launch's kernel and triangle test for f32 rays.
+fn traverse_triangles(tris: &TriBvh, host: &WalkCx, ray: &Ray, c: &mut impl Candidates) -> bool {
     match ray.precision {
         ScalarType::F64 => tris.traverse_f64(
             &Ray64 {
@@ -565,7 +591,7 @@ fn traverse_triangles(tris: &TriBvh, kernel: Kernel, ray: &Ray, c: &mut impl Can
             },
             c,
         ),
-        _ => tris.traverse(kernel, &ray32(ray), c),
+        _ => tris.traverse_with(host.kernel, host.test, &ray32(ray), c),
     }
 }
 
@@ -793,6 +819,7 @@ impl WalkCx<'_> {
         let acc = &self.ctx.accels[accel.index()];
         let built = acc.built.as_ref()?;
         if rays.len() > PACKET
+            || self.rays_f64
             || !visible(n.ray_mask, first.ray_type)
             || rays
                 .iter()
@@ -866,7 +893,7 @@ impl WalkCx<'_> {
                     q: &mut q,
                     stopped: false,
                 };
-                tris.traverse(self.kernel, &ray32(r), &mut c);
+                tris.traverse_with(self.kernel, self.test, &ray32(r), &mut c);
                 *o = q.hit;
             }
             return true;
@@ -875,8 +902,9 @@ impl WalkCx<'_> {
             std::array::from_fn(|l| state(&rays[l.min(rays.len() - 1)]));
         let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(&rays[l.min(rays.len() - 1)]));
         let active = (1u32 << rays.len()) - 1;
-        tris.traverse_packet(
+        tris.traverse_packet_with(
             self.kernel,
+            self.test,
             &r32,
             active,
             &mut PlainPacket { g: &g, q: &mut q },

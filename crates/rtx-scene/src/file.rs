@@ -71,6 +71,10 @@ pub(crate) struct LaunchDef {
     pub(crate) max_depth: Option<u32>,
     /// Seconds a launch may run before it stops with an error.
     pub(crate) time_limit: Option<f64>,
+    /// `f32` (each ray as its `trace` names it) or `f64` (every ray in f64).
+    pub(crate) precision: Option<String>,
+    /// The triangle test of f32 rays: `watertight` or `fast`.
+    pub(crate) triangle: Option<String>,
 }
 
 #[derive(Deserialize)]

@@ -194,6 +194,24 @@ impl<'a> Builder<'a> {
                 }
                 self.ctx.config.interp.max_depth = d;
             }
+            if let Some(p) = &l.precision {
+                self.ctx.config.precision.rays =
+                    rtx_host::RayPrecision::from_name(p).ok_or_else(|| {
+                        self.err(
+                            "launch.precision",
+                            format!("expected \"f32\" or \"f64\", found \"{p}\""),
+                        )
+                    })?;
+            }
+            if let Some(t) = &l.triangle {
+                self.ctx.config.precision.triangles = rtx_host::TriangleTest::from_name(t)
+                    .ok_or_else(|| {
+                        self.err(
+                            "launch.triangle",
+                            format!("expected \"watertight\" or \"fast\", found \"{t}\""),
+                        )
+                    })?;
+            }
         }
         if def.entry.is_empty() {
             return Err(self.err(

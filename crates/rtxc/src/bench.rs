@@ -45,6 +45,8 @@ pub struct BenchArgs {
     pub json: Option<PathBuf>,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
+    #[command(flatten)]
+    pub precision: crate::precision::PrecisionArgs,
 }
 
 pub fn run(a: BenchArgs) -> ExitCode {
@@ -100,6 +102,7 @@ pub fn run(a: BenchArgs) -> ExitCode {
         let mut ctx =
             Context::new(rtx_reader::parse_and_verify("").expect("the empty module verifies"));
         ctx.config.threads = a.threads;
+        a.precision.apply(&mut ctx);
         let tris = mesh.indices.len();
         let built = (|| {
             let g = ctx.create_triangles("mesh", mesh.clone())?;
@@ -228,6 +231,7 @@ fn programmability(
         .map_err(|e| e.to_string())?;
     s.ctx.config.threads = a.threads;
     a.passes.apply(&mut s.ctx);
+    a.precision.apply(&mut s.ctx);
     let cache = rtx_jit::Cache::new();
     let schedules = [
         rtx_jit::Schedule::Regroup { tile: 64 },

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod bench;
 mod opt;
 mod passes;
+mod precision;
 mod render;
 mod run;
 mod trace;

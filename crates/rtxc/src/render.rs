@@ -61,6 +61,8 @@ pub struct RenderArgs {
     pub tile: usize,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
+    #[command(flatten)]
+    pub precision: crate::precision::PrecisionArgs,
 }
 
 pub(crate) fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -114,6 +116,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         scene.ctx.config.interp.time_limit = a.time_limit;
     }
     a.passes.apply(&mut scene.ctx);
+    a.precision.apply(&mut scene.ctx);
     if let Some(p) = a.printf {
         scene.ctx.config.interp.printf = p;
     }

@@ -58,10 +58,6 @@ pub struct TraceArgs {
     /// `host`: fixed-function queries on the host's traversal.
     #[arg(long, default_value = "jit", value_parser = ["jit", "host"])]
     pub backend: String,
-    /// Trace the rays in f64 (the same values, widened): the f64 traversal and triangle
-    /// test. Host backend only (the built-in ray program traces in f32).
-    #[arg(long)]
-    pub f64: bool,
     /// Whether queries with no hooks traverse as packets of eight coherent rays where they
     /// allow (the answers are the same either way).
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
@@ -74,6 +70,8 @@ pub struct TraceArgs {
     pub tile: u32,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
+    #[command(flatten)]
+    pub precision: crate::precision::PrecisionArgs,
 }
 
 fn fail(e: impl std::fmt::Display) -> ExitCode {
@@ -135,25 +133,13 @@ pub fn run(a: TraceArgs) -> ExitCode {
     let triangles = mesh.indices.len();
     let any = a.query == Query::Any;
     let jit = a.backend == "jit";
-    if a.f64 && jit {
-        return fail("--f64 needs --backend host (the built-in ray program traces in f32)");
-    }
-    let rays: Vec<Ray> = if a.f64 {
-        rays.into_iter()
-            .map(|r| Ray {
-                precision: rtx_ir::ScalarType::F64,
-                ..r
-            })
-            .collect()
-    } else {
-        rays
-    };
     let built = (|| {
         let mut q = rtx_apps::query::QueryScene::new(mesh, quality)?;
         q.ctx.config.threads = a.threads;
         q.ctx.config.interp.time_limit = a.time_limit;
         q.ctx.config.packets = a.packets == "on";
         a.passes.apply(&mut q.ctx);
+        a.precision.apply(&mut q.ctx);
         if jit {
             q.set_rays(&rays, any)?;
         }
@@ -230,13 +216,11 @@ pub fn run(a: TraceArgs) -> ExitCode {
         best,
         rays.len() as f64 / best / 1e6,
         if jit {
-            "ray program on the JIT"
-        } else if a.f64 {
-            "host traversal, f64"
+            format!("ray program on the JIT, {}", q.ctx.config.precision.label())
         } else {
-            "host traversal"
+            format!("host traversal, {}", q.ctx.config.precision.label())
         },
-        if a.packets == "on" && !a.f64 {
+        if a.packets == "on" && q.ctx.config.precision.rays == rtx_host::RayPrecision::F32 {
             "packets where coherent"
         } else {
             "single rays"

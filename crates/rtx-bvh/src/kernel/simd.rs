@@ -324,63 +324,72 @@ impl Isa for Avx {
 }
 
 #[target_feature(enable = "sse4.1")]
-pub(super) unsafe fn ray_sse41<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
-    traverse_ray::<Sse, C>(bvh, r, c)
+pub(super) unsafe fn ray_sse41<I: Isa, C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<I, C>(bvh, r, c)
 }
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(super) unsafe fn ray_avx2<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
-    traverse_ray::<Avx, C>(bvh, r, c)
+pub(super) unsafe fn ray_avx2<I: Isa, C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<I, C>(bvh, r, c)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(super) unsafe fn ray_avx512<C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
-    traverse_ray::<Avx, C>(bvh, r, c)
+pub(super) unsafe fn ray_avx512<I: Isa, C: Candidates>(bvh: &TriBvh, r: &Ray32, c: &mut C) -> bool {
+    traverse_ray::<I, C>(bvh, r, c)
 }
 
 #[target_feature(enable = "sse4.1")]
-pub(crate) unsafe fn next_sse41(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
-    w.next_in::<Sse>(bvh)
+pub(crate) unsafe fn next_sse41<I: Isa>(
+    w: &mut RayWalk,
+    bvh: &TriBvh,
+) -> Option<(u32, TriangleHit)> {
+    w.next_in::<I>(bvh)
 }
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(crate) unsafe fn next_avx2(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
-    w.next_in::<Avx>(bvh)
+pub(crate) unsafe fn next_avx2<I: Isa>(
+    w: &mut RayWalk,
+    bvh: &TriBvh,
+) -> Option<(u32, TriangleHit)> {
+    w.next_in::<I>(bvh)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(crate) unsafe fn next_avx512(w: &mut RayWalk, bvh: &TriBvh) -> Option<(u32, TriangleHit)> {
-    w.next_in::<Avx>(bvh)
+pub(crate) unsafe fn next_avx512<I: Isa>(
+    w: &mut RayWalk,
+    bvh: &TriBvh,
+) -> Option<(u32, TriangleHit)> {
+    w.next_in::<I>(bvh)
 }
 
 #[target_feature(enable = "sse4.1")]
-pub(crate) unsafe fn packet_sse41<C: PacketCandidates>(
+pub(crate) unsafe fn packet_sse41<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
     rays: &[Ray32; PACKET],
     active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_rays::<Sse, C>(bvh, rays, active, c)
+    packet_rays::<I, C>(bvh, rays, active, c)
 }
 
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(crate) unsafe fn packet_avx2<C: PacketCandidates>(
+pub(crate) unsafe fn packet_avx2<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
     rays: &[Ray32; PACKET],
     active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_rays::<Avx, C>(bvh, rays, active, c)
+    packet_rays::<I, C>(bvh, rays, active, c)
 }
 
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-pub(crate) unsafe fn packet_avx512<C: PacketCandidates>(
+pub(crate) unsafe fn packet_avx512<I: Isa, C: PacketCandidates>(
     bvh: &TriBvh,
     rays: &[Ray32; PACKET],
     active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_rays::<Avx, C>(bvh, rays, active, c)
+    packet_rays::<I, C>(bvh, rays, active, c)
 }
 
 /// The AVX packet tests against the portable ones (`packet.rs`), written separately from

@@ -6,7 +6,8 @@ use obvhs::aabb::Aabb;
 use obvhs::bvh2::builder::build_bvh2;
 use obvhs::BvhBuildParams;
 use rtx_bvh::node::pad_nodes;
-use rtx_bvh::triangle::intersect_f32;
+use rtx_bvh::triangle::{intersect_f32, intersect_fast};
+use rtx_bvh::TriangleTest;
 use rtx_bvh::{Ray32, TriBvh};
 
 pub type Tri = [[f32; 3]; 3];
@@ -75,13 +76,29 @@ pub fn grid(n: usize) -> Vec<Tri> {
 }
 
 pub fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f32, u32)> {
+    brute_with(tris, ray, keep, TriangleTest::Watertight)
+}
+
+/// [`brute`] with the triangle test `test`.
+pub fn brute_with(
+    tris: &[Tri],
+    ray: &Ray32,
+    keep: impl Fn(u32) -> bool,
+    test: TriangleTest,
+) -> Option<(f32, u32)> {
     let mut best: Option<(f32, u32)> = None;
     for (p, t) in tris.iter().enumerate() {
         if !keep(p as u32) {
             continue;
         }
         let tmax = best.map_or(ray.tmax, |b| b.0);
-        if let Some(h) = intersect_f32(ray.org, ray.dir, *t, ray.tmin, tmax) {
+        let h = match test {
+            TriangleTest::Watertight => intersect_f32(ray.org, ray.dir, *t, ray.tmin, tmax),
+            TriangleTest::Fast => {
+                intersect_fast(ray.org, ray.dir, [&t[0], &t[1], &t[2]], ray.tmin, tmax)
+            }
+        };
+        if let Some(h) = h {
             // Ties (equal `t`, -0 and +0 among them) go to the lowest primitive.
             if best.is_none_or(|b| (h.t as f32) < b.0) {
                 best = Some((h.t as f32, p as u32));
