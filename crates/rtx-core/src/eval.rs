@@ -25,6 +25,7 @@ pub fn is_pure(op: Opcode) -> bool {
             | Shl
             | Shr
             | Pow
+            | OffsetRay
             | Neg
             | Abs
             | Not
@@ -74,7 +75,7 @@ pub fn eval_pure(inst: &Inst, val: &dyn Fn(usize) -> Value, structs: &[StructDec
                 val(2)
             }
         }
-        Add | Sub | Mul | Div | Rem | Min | Max | And | Or | Xor | Shl | Shr | Pow => {
+        Add | Sub | Mul | Div | Rem | Min | Max | And | Or | Xor | Shl | Shr | Pow | OffsetRay => {
             let op = match inst.opcode {
                 Add => BinOp::Add,
                 Sub => BinOp::Sub,
@@ -88,7 +89,8 @@ pub fn eval_pure(inst: &Inst, val: &dyn Fn(usize) -> Value, structs: &[StructDec
                 Xor => BinOp::Xor,
                 Shl => BinOp::Shl,
                 Shr => BinOp::Shr,
-                _ => BinOp::Pow,
+                Pow => BinOp::Pow,
+                _ => BinOp::OffsetRay,
             };
             val(0).zip(&val(1), |a, b| binop(op, a, b))
         }

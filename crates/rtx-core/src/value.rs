@@ -277,6 +277,46 @@ pub enum BinOp {
     Shl,
     Shr,
     Pow,
+    /// `offset_ray`, one coordinate: the point coordinate moved along the normal's.
+    OffsetRay,
+}
+
+/// One coordinate of `offset_ray` in f32 (Wächter and Binder, Ray Tracing Gems, 2019): `p`
+/// stepped by `trunc(256 n)` units in the last place, away from zero when `n` points away
+/// from zero; within 1/32 of zero, where ulps are too fine, by `n / 65536`. The normal's
+/// coordinate is clamped to [-1, 1] (a unit normal's are), so no step exceeds 256 ulps; a
+/// point coordinate that is not finite is returned as it is (canonical if NaN).
+pub fn offset_ray_f32(p: f32, n: f32) -> f32 {
+    let n = n.clamp(-1.0, 1.0);
+    if !p.is_finite() {
+        return canon32(p);
+    }
+    if p.abs() < 1.0 / 32.0 {
+        return canon32(p + n * (1.0 / 65536.0));
+    }
+    // Saturating, and 0 for a NaN normal (Rust's `as`, which the JIT calls too).
+    let step = (256.0 * n) as i32;
+    let step = if p < 0.0 { step.wrapping_neg() } else { step };
+    canon32(f32::from_bits(
+        (p.to_bits() as i32).wrapping_add(step) as u32
+    ))
+}
+
+/// [`offset_ray_f32`] for f64 coordinates: the same step in f64 ulps, and `n * 2^-45`
+/// near zero (the f32 scale shifted by the 29 extra bits of the significand).
+pub fn offset_ray_f64(p: f64, n: f64) -> f64 {
+    let n = n.clamp(-1.0, 1.0);
+    if !p.is_finite() {
+        return canon64(p);
+    }
+    if p.abs() < 1.0 / 32.0 {
+        return canon64(p + n * (1.0 / 35_184_372_088_832.0));
+    }
+    let step = (256.0 * n) as i64;
+    let step = if p < 0.0 { step.wrapping_neg() } else { step };
+    canon64(f64::from_bits(
+        (p.to_bits() as i64).wrapping_add(step) as u64
+    ))
 }
 
 /// The canonical quiet NaN of each float type: what every arithmetic operation that computes
@@ -398,6 +438,7 @@ pub fn binop(op: BinOp, a: Scalar, b: Scalar) -> Scalar {
             Min => fmin(x, y, x.is_nan(), y.is_nan()),
             Max => fmax(x, y, x.is_nan(), y.is_nan()),
             Pow => canon32(x.powf(y)),
+            OffsetRay => offset_ray_f32(x, y),
             _ => x,
         }),
         (Scalar::F64(x), Scalar::F64(y)) => Scalar::F64(match op {
@@ -408,6 +449,7 @@ pub fn binop(op: BinOp, a: Scalar, b: Scalar) -> Scalar {
             Min => fmin(x, y, x.is_nan(), y.is_nan()),
             Max => fmax(x, y, x.is_nan(), y.is_nan()),
             Pow => canon64(x.powf(y)),
+            OffsetRay => offset_ray_f64(x, y),
             _ => x,
         }),
         (Scalar::Pred(x), Scalar::Pred(y)) => Scalar::Pred(match op {
@@ -429,7 +471,7 @@ pub fn binop(op: BinOp, a: Scalar, b: Scalar) -> Scalar {
             Xor => int_arm!(a, b, xor),
             Shl => int_arm!(a, b, shl),
             Shr => int_arm!(a, b, shr),
-            Pow => a,
+            Pow | OffsetRay => a,
         },
     }
 }
@@ -574,4 +616,45 @@ pub fn dot(a: &Value, b: &Value) -> Scalar {
         acc = binop(BinOp::Add, acc, binop(BinOp::Mul, x[i], y[i]));
     }
     acc
+}
+
+#[cfg(test)]
+mod offset_tests {
+    use super::*;
+
+    /// `x` moved `k` representable values up (or down for negative `k`): the oracle, by
+    /// counting rather than by bits.
+    fn steps32(mut x: f32, k: i32) -> f32 {
+        for _ in 0..k.abs() {
+            x = if k > 0 { x.next_up() } else { x.next_down() };
+        }
+        x
+    }
+
+    #[test]
+    fn offset_ray_steps_ulps_along_the_normal_and_adds_near_zero() {
+        assert_eq!(offset_ray_f32(1.0, 1.0), steps32(1.0, 256));
+        assert_eq!(offset_ray_f32(1.0, -0.5), steps32(1.0, -128));
+        // Negative coordinates: a positive normal moves toward +infinity.
+        assert_eq!(offset_ray_f32(-2.0, 0.5), steps32(-2.0, 128));
+        assert_eq!(offset_ray_f32(-2.0, -1.0), steps32(-2.0, -256));
+        assert_eq!(offset_ray_f32(1e6, 0.999), steps32(1e6, 255));
+        // A normal beyond unit length is clamped: no more than 256 ulps.
+        assert_eq!(offset_ray_f32(3.0, 1e30), steps32(3.0, 256));
+        // Near zero a fixed scale of the normal.
+        assert_eq!(offset_ray_f32(0.01, -1.0), 0.01 - 1.0 / 65536.0);
+        assert_eq!(offset_ray_f32(-0.0, 0.5), 0.5 / 65536.0);
+        // Not finite: the point as it is; a NaN normal takes no step away from zero.
+        assert_eq!(offset_ray_f32(f32::INFINITY, 1.0), f32::INFINITY);
+        assert_eq!(offset_ray_f32(f32::NAN, 1.0).to_bits(), CANONICAL_NAN_F32);
+        assert_eq!(offset_ray_f32(5.0, f32::NAN), 5.0);
+        assert_eq!(offset_ray_f32(0.0, f32::NAN).to_bits(), CANONICAL_NAN_F32);
+        let mut x = 1.0f64;
+        for _ in 0..256 {
+            x = x.next_up();
+        }
+        assert_eq!(offset_ray_f64(1.0, 1.0), x);
+        assert_eq!(offset_ray_f64(0.0, 1.0), 2f64.powi(-45));
+        assert_eq!(offset_ray_f64(f64::NEG_INFINITY, 1.0), f64::NEG_INFINITY);
+    }
 }

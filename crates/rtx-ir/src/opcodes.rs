@@ -321,6 +321,8 @@ opcodes! {
         "Cross product of 3-vectors.";
     Length = "length", C::FloatVec, None, R::Elem, [O::Value(T::Ctrl)], None, 0, ALL,
         "Euclidean length, sqrt(dot(v, v)).";
+    OffsetRay = "offset_ray", C::Float3, None, R::Ctrl, [O::Value(T::Ctrl), O::Value(T::Ctrl)], None, 0, ALL,
+        "A hit point `p` moved off its surface along the normal `n` (pointing to the side the new ray leaves by), for spawning secondary rays with `tmin` 0: each coordinate stepped by `trunc(256 n)` ulps (by `n / 65536` within 1/32 of zero; for f64 by `n * 2^-45`), the method of Wachter and Binder (Ray Tracing Gems, 2019). A coordinate that is not finite stays as it is.";
     Normalize = "normalize", C::FloatVec, None, R::Ctrl, [O::Value(T::Ctrl)], None, 0, ALL,
         "v * (1 / length(v)).";
     Extract = "extract", C::Vector, None, R::Elem, [O::Value(T::Ctrl), O::Lane], None, 0, ALL,

@@ -47,6 +47,10 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("ceil", "%c = ceil.f32 %x"),
     ("dot", "%ndl = dot.f32x3 %n, %l"),
     ("cross", "%n = cross.f32x3 %e1, %e2"),
+    (
+        "offset_ray",
+        "%o = offset_ray.f32x3 %p, %n   ; then trace from %o with tmin 0",
+    ),
     ("length", "%dist = length.f32x3 %l"),
     ("normalize", "%dir = normalize.f32x3 %dir"),
     ("extract", "%x = extract.f32x2 %d, 0"),

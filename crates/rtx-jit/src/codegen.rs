@@ -419,7 +419,7 @@ impl Gen<'_, '_> {
                     g.b.ins().fdiv(one, s)
                 })
             }
-            Sin | Cos | Exp | Log | Pow => {
+            Sin | Cos | Exp | Log | Pow | OffsetRay => {
                 // Rust's f32 functions through the host, lane by lane, so that the results
                 // are the interpreter's bit for bit.
                 let x = self.operand(inst, 0)?;
@@ -427,7 +427,7 @@ impl Gen<'_, '_> {
                 for (k, c) in x.iter().enumerate() {
                     self.store_comp(scratch + k as u32 * SLAB, *c);
                 }
-                if inst.opcode == Pow {
+                if matches!(inst.opcode, Pow | OffsetRay) {
                     let y = self.operand(inst, 1)?;
                     for (k, c) in y.iter().enumerate() {
                         self.store_comp(scratch + (4 + k as u32) * SLAB, *c);
@@ -438,7 +438,8 @@ impl Gen<'_, '_> {
                     Cos => 1,
                     Exp => 2,
                     Log => 3,
-                    _ => 4,
+                    Pow => 4,
+                    _ => 5,
                 };
                 self.host_call(
                     self.imports.call(HostCall::Math),

@@ -354,8 +354,8 @@ pub(crate) extern "C" fn host_tex(
     0
 }
 
-/// `sin`, `cos`, `exp`, `log` and `pow`: `code` is the operation in its low 7 bits (in that
-/// order), `MATH_F64` for f64 operands, and the component count above. f32 operands are in
+/// `sin`, `cos`, `exp`, `log`, `pow` and `offset_ray`: `code` is the operation in its low 7
+/// bits (in that order), `MATH_F64` for f64 operands, and the component count above. f32 operands are in
 /// slabs 0 to 3 (and 4 to 7 for `pow`'s exponent), f64 ones in two slabs per component from
 /// slab 0 (and from `MATH_SLABS_F64`); results go to `out` in the operands' layout.
 pub(crate) extern "C" fn host_math(
@@ -406,7 +406,8 @@ pub(crate) extern "C" fn host_math(
                 1 => unop(UnOp::Cos, a),
                 2 => unop(UnOp::Exp, a),
                 3 => unop(UnOp::Log, a),
-                _ => binop(BinOp::Pow, a, read(second + k * words, lane)),
+                4 => binop(BinOp::Pow, a, read(second + k * words, lane)),
+                _ => binop(BinOp::OffsetRay, a, read(second + k * words, lane)),
             };
             for w in 0..words {
                 // SAFETY: the result slabs follow the operands' in the scratch area, written

@@ -36,6 +36,7 @@ fn arithmetic_matches_the_interpreter_bit_for_bit() {
     for (name, ty) in [
         ("fout", f4()),
         ("fout2", f4()),
+        ("fout3", f4()),
         ("iout", Type::Vector(ScalarType::U32, 4)),
         ("sout", Type::Vector(ScalarType::I32, 4)),
     ] {
@@ -111,7 +112,7 @@ fn arithmetic_of_64_bit_types_matches_the_interpreter_bit_for_bit() {
         .unwrap();
     let bytes: Vec<u8> = pairs.iter().flat_map(|w| w.to_le_bytes()).collect();
     ctx.buffer(src).map_mut().copy_from_slice(&bytes);
-    let columns = 98;
+    let columns = 101;
     let out = ctx
         .create_buffer(Type::Scalar(ScalarType::U64), &[columns, n])
         .unwrap();

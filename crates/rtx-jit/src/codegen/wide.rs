@@ -76,6 +76,7 @@ pub(super) fn lowers(inst: &Inst) -> bool {
             | Exp
             | Log
             | Pow
+            | OffsetRay
             | Fma
             | Eq
             | Ne
@@ -363,7 +364,7 @@ impl Gen<'_, '_> {
                     self.per_pair(&e, &mut |g, v| g.b.ins().fma(v[0], v[1], v[2]))
                 })
                 .collect(),
-            Sin | Cos | Exp | Log | Pow => return self.wide_math(inst, &args),
+            Sin | Cos | Exp | Log | Pow | OffsetRay => return self.wide_math(inst, &args),
             Eq | Ne | Lt | Le | Gt | Ge => {
                 let (x, y) = (&args[0], &args[1]);
                 (0..x.len())
@@ -520,7 +521,8 @@ impl Gen<'_, '_> {
             Opcode::Cos => 1,
             Opcode::Exp => 2,
             Opcode::Log => 3,
-            _ => 4,
+            Opcode::Pow => 4,
+            _ => 5,
         };
         let out = 2 * MATH_SLABS_F64 as u32;
         self.host_call(
