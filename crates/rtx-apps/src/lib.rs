@@ -6,6 +6,7 @@
 //! and line of sight, built in code with no scene file; and [`photons`], photon mapping with
 //! an atomically appended photon map and a gather launch.
 
+pub mod accuracy;
 pub mod ao;
 pub mod collision;
 pub mod photons;
