@@ -1,10 +1,15 @@
 //! f64 rays through a [`TriBvh`]: the same nodes and blocks, culled by the f64 slab test
-//! (conservative over the grown f32 boxes) and decided by the f64 watertight test, one
-//! triangle at a time. Slower than the f32 kernels, and exact to f64.
+//! (conservative over the grown f32 boxes) and decided by the f64 watertight test. The
+//! loop is the f32 kernels' shape (children near to far, a fixed stack of entries with
+//! their distances, the ray's shear worked out once), compiled for AVX2 where the CPU has
+//! it so that a node's eight f64 box tests run four at a time; every build gives the same
+//! bits (no fused multiply-add, the same operations in the same order).
 
-use crate::node::{Slab, EMPTY_SLOT};
-use crate::triangle::intersect_f64;
+use crate::node::{Node8, EMPTY_SLOT};
+use crate::triangle::{intersect_sheared_f64, Sheared64, TriangleHit};
 use crate::tris::{Candidates, TriBlock4, TriBvh, Verdict, EMPTY_LANE, WIDTH};
+use crate::Kernel;
+use std::mem::MaybeUninit;
 
 /// An f64 ray: origin, direction and the interval [tmin, tmax].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -15,10 +20,211 @@ pub struct Ray64 {
     pub tmax: f64,
 }
 
+/// The f64 slab test of a node's eight boxes (as `node::Slab::enter`, box by box): each
+/// box's entry distance within `[tmin, tmax]` and the mask of boxes entered. An axis along
+/// which the ray runs parallel from an origin on a face (0 x infinity) constrains nothing
+/// when the origin is inside the slab, and rules the box out when it is not.
+#[inline(always)]
+fn enter8(n: &Node8, org: &[f64; 3], inv: &[f64; 3], tmin: f64, tmax: f64) -> ([f64; WIDTH], u32) {
+    let mut t0 = [tmin; WIDTH];
+    let mut t1 = [tmax; WIDTH];
+    let mut out = [false; WIDTH];
+    for a in 0..3 {
+        for k in 0..WIDTH {
+            let (l, h) = (n.lo[a][k] as f64, n.hi[a][k] as f64);
+            let ta = (l - org[a]) * inv[a];
+            let tb = (h - org[a]) * inv[a];
+            let nan = ta.is_nan() | tb.is_nan();
+            out[k] |= nan & ((org[a] < l) | (org[a] > h));
+            let near = if ta < tb { ta } else { tb };
+            let far = if tb > ta { tb } else { ta };
+            if !nan {
+                t0[k] = if near > t0[k] { near } else { t0[k] };
+                t1[k] = if far < t1[k] { far } else { t1[k] };
+            }
+        }
+    }
+    let mut mask = 0;
+    for k in 0..WIDTH {
+        mask |= ((!out[k] & (t0[k] <= t1[k]) & (n.child[k] != EMPTY_SLOT)) as u32) << k;
+    }
+    (t0, mask)
+}
+
+/// [`enter8`] in AVX2, four boxes per instruction: the same comparisons and selections
+/// (`min_pd(a, b)` is `a < b ? a : b`, `max_pd(a, b)` is `a > b ? a : b`), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn enter8_avx2(
+    n: &Node8,
+    org: &[f64; 3],
+    inv: &[f64; 3],
+    parallel: bool,
+    tmin: f64,
+    tmax: f64,
+) -> ([f64; WIDTH], u32) {
+    use std::arch::x86_64::*;
+    let mut entries = [0f64; WIDTH];
+    let mut mask = 0u32;
+    for half in 0..2 {
+        let at = 4 * half;
+        let mut t0 = _mm256_set1_pd(tmin);
+        let mut t1 = _mm256_set1_pd(tmax);
+        let mut out = _mm256_setzero_pd();
+        for a in 0..3 {
+            let l = _mm256_cvtps_pd(_mm_loadu_ps(n.lo[a][at..].as_ptr()));
+            let h = _mm256_cvtps_pd(_mm_loadu_ps(n.hi[a][at..].as_ptr()));
+            let o = _mm256_set1_pd(org[a]);
+            let i = _mm256_set1_pd(inv[a]);
+            let ta = _mm256_mul_pd(_mm256_sub_pd(l, o), i);
+            let tb = _mm256_mul_pd(_mm256_sub_pd(h, o), i);
+            let near = _mm256_min_pd(ta, tb);
+            let far = _mm256_max_pd(tb, ta);
+            if !parallel {
+                // No 0 x infinity: the general case's selections would keep these.
+                t0 = _mm256_max_pd(near, t0);
+                t1 = _mm256_min_pd(far, t1);
+                continue;
+            }
+            let nan = _mm256_cmp_pd::<_CMP_UNORD_Q>(ta, tb);
+            let outside = _mm256_or_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(o, l),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(o, h),
+            );
+            out = _mm256_or_pd(out, _mm256_and_pd(nan, outside));
+            t0 = _mm256_blendv_pd(_mm256_max_pd(near, t0), t0, nan);
+            t1 = _mm256_blendv_pd(_mm256_min_pd(far, t1), t1, nan);
+        }
+        let enter = _mm256_andnot_pd(out, _mm256_cmp_pd::<_CMP_LE_OQ>(t0, t1));
+        mask |= (_mm256_movemask_pd(enter) as u32) << at;
+        _mm256_storeu_pd(entries[at..].as_mut_ptr(), t0);
+    }
+    for k in 0..WIDTH {
+        if n.child[k] == EMPTY_SLOT {
+            mask &= !(1 << k);
+        }
+    }
+    (entries, mask)
+}
+
+/// A block's f64 hits: lanes hit within the interval, lanes the scalar test must decide,
+/// and the distances and barycentrics of the hits.
+struct Hits64 {
+    hit: u32,
+    scalar: u32,
+    t: [f64; 4],
+    b1: [f32; 4],
+    b2: [f32; 4],
+}
+
+impl Hits64 {
+    fn scalar(lanes: u32) -> Hits64 {
+        Hits64 {
+            hit: 0,
+            scalar: lanes,
+            t: [0.0; 4],
+            b1: [0.0; 4],
+            b2: [0.0; 4],
+        }
+    }
+}
+
+/// `triangle::intersect_sheared_f64` on a block's four triangles at once, operation for
+/// operation (no fused multiply-add), so a lane it decides gets the scalar test's bits;
+/// a lane with an edge function of exactly zero goes to the scalar test, which applies the
+/// ownership rule.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block_avx2(b: &TriBlock4, r: &Sheared64, tmin: f64, tmax: f64) -> Hits64 {
+    use std::arch::x86_64::*;
+    let ([kx, ky, kz], s) = r.axes();
+    let (sx, sy, sz) = (
+        _mm256_set1_pd(s[0]),
+        _mm256_set1_pd(s[1]),
+        _mm256_set1_pd(s[2]),
+    );
+    let org = r.org;
+    let rel = |v: usize, a: usize| {
+        let p = _mm256_cvtps_pd(_mm_loadu_ps(b.v[v][a].as_ptr()));
+        _mm256_sub_pd(p, _mm256_set1_pd(org[a]))
+    };
+    let sheared = |v: usize| {
+        let (px, py, pz) = (rel(v, kx), rel(v, ky), rel(v, kz));
+        (
+            _mm256_sub_pd(px, _mm256_mul_pd(sx, pz)),
+            _mm256_sub_pd(py, _mm256_mul_pd(sy, pz)),
+            pz,
+        )
+    };
+    let (ax, ay, az) = sheared(0);
+    let (bx, by, bz) = sheared(1);
+    let (cx, cy, cz) = sheared(2);
+    let u = _mm256_sub_pd(_mm256_mul_pd(cx, by), _mm256_mul_pd(cy, bx));
+    let v = _mm256_sub_pd(_mm256_mul_pd(ax, cy), _mm256_mul_pd(ay, cx));
+    let w = _mm256_sub_pd(_mm256_mul_pd(bx, ay), _mm256_mul_pd(by, ax));
+    let zero = _mm256_setzero_pd();
+    let any = |x: __m256d, y: __m256d, z: __m256d| _mm256_or_pd(_mm256_or_pd(x, y), z);
+    let neg = any(
+        _mm256_cmp_pd::<_CMP_LT_OQ>(u, zero),
+        _mm256_cmp_pd::<_CMP_LT_OQ>(v, zero),
+        _mm256_cmp_pd::<_CMP_LT_OQ>(w, zero),
+    );
+    let pos = any(
+        _mm256_cmp_pd::<_CMP_GT_OQ>(u, zero),
+        _mm256_cmp_pd::<_CMP_GT_OQ>(v, zero),
+        _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero),
+    );
+    let on_edge = any(
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(u, zero),
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(v, zero),
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(w, zero),
+    );
+    let det = _mm256_add_pd(_mm256_add_pd(u, v), w);
+    let finite = _mm256_cmp_pd::<_CMP_LT_OQ>(
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), det),
+        _mm256_set1_pd(f64::INFINITY),
+    );
+    let inside = _mm256_and_pd(
+        _mm256_andnot_pd(_mm256_and_pd(neg, pos), finite),
+        _mm256_cmp_pd::<_CMP_NEQ_OQ>(det, zero),
+    );
+    let t = _mm256_div_pd(
+        _mm256_add_pd(
+            _mm256_add_pd(
+                _mm256_mul_pd(_mm256_mul_pd(u, sz), az),
+                _mm256_mul_pd(_mm256_mul_pd(v, sz), bz),
+            ),
+            _mm256_mul_pd(_mm256_mul_pd(w, sz), cz),
+        ),
+        det,
+    );
+    let in_range = _mm256_and_pd(
+        _mm256_cmp_pd::<_CMP_GE_OQ>(t, _mm256_set1_pd(tmin)),
+        _mm256_cmp_pd::<_CMP_LE_OQ>(t, _mm256_set1_pd(tmax)),
+    );
+    let scalar = _mm256_movemask_pd(_mm256_and_pd(on_edge, inside)) as u32;
+    let hit = _mm256_movemask_pd(_mm256_and_pd(inside, in_range)) as u32 & !scalar;
+    let mut out = Hits64::scalar(scalar);
+    out.hit = hit;
+    _mm256_storeu_pd(out.t.as_mut_ptr(), t);
+    let mut b1 = [0f64; 4];
+    let mut b2 = [0f64; 4];
+    _mm256_storeu_pd(b1.as_mut_ptr(), _mm256_div_pd(v, det));
+    _mm256_storeu_pd(b2.as_mut_ptr(), _mm256_div_pd(w, det));
+    out.b1 = b1.map(|x| x as f32);
+    out.b2 = b2.map(|x| x as f32);
+    out
+}
+
+/// An entry of the stack: a node (count 0) or a leaf's blocks, with its entry distance.
+type Entry = (u32, u32, f64);
+
 impl TriBvh {
     /// Visits the blocks of the leaves whose boxes `ray` enters within its interval, nearest
-    /// box first. `block` gets the interval's end so far and may narrow it; it returns
-    /// whether to stop (then so does this, returning true).
+    /// box first (of boxes entered at the same distance, the later slot first). `block`
+    /// gets the interval's end so far and may narrow it; it returns whether to stop (then
+    /// so does this, returning true).
     pub fn visit_f64(
         &self,
         ray: &Ray64,
@@ -33,59 +239,66 @@ impl TriBvh {
         {
             return false;
         }
-        let slab = Slab::new(ray.org, ray.dir);
-        let mut stack: Vec<(u32, u32, f64)> = vec![(0, 0, ray.tmin)];
-        while let Some((child, count, entry)) = stack.pop() {
-            if entry > *tmax {
-                continue;
-            }
-            if count > 0 {
-                for b in &self.blocks[child as usize..(child + count) as usize] {
-                    if block(b, tmax) {
-                        return true;
-                    }
-                }
-                continue;
-            }
-            let n = &self.nodes[child as usize];
-            // Far first on the stack, so the nearest is popped next (ties: the later slot
-            // first, as in the f32 kernels).
-            let mut order = [(0f64, 0usize); WIDTH];
-            let mut m = 0;
-            for k in 0..WIDTH {
-                if n.child[k] == EMPTY_SLOT {
-                    continue;
-                }
-                let Some(e) = slab.enter_slot(n, k, ray.tmin, *tmax) else {
-                    continue;
-                };
-                let mut j = m;
-                while j > 0 && order[j - 1].0 < e {
-                    order[j] = order[j - 1];
-                    j -= 1;
-                }
-                order[j] = (e, k);
-                m += 1;
-            }
-            stack.extend(order[..m].iter().map(|&(e, k)| (n.child[k], n.count[k], e)));
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::Avx2.is_available() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            return unsafe { visit_avx2(self, ray, tmax, &mut block) };
         }
-        false
+        visit_in::<false, _>(self, ray, tmax, &mut block)
     }
 
     /// Traverses with an f64 ray, reporting each hit within its narrowing interval to `c`
     /// in the order [`TriBvh::visit_f64`] meets the blocks, lane by lane. Returns whether
     /// `c` stopped it.
     pub fn traverse_f64<C: Candidates>(&self, ray: &Ray64, c: &mut C) -> bool {
+        let Some(sheared) = Sheared64::new(ray.org, ray.dir) else {
+            return false;
+        };
         let mut tmax = ray.tmax;
         let mut best = u32::MAX;
+        #[cfg(target_arch = "x86_64")]
+        let avx = Kernel::Avx2.is_available();
         self.visit_f64(ray, &mut tmax, |b, tmax| {
-            for k in 0..4 {
-                if b.prim[k] == EMPTY_LANE {
-                    break;
-                }
-                let tri = b.triangle(k).map(|p| p.map(|x| x as f64));
-                let Some(h) = intersect_f64(ray.org, ray.dir, tri, ray.tmin, *tmax) else {
-                    continue;
+            // The block's four tests at once where AVX2 allows; lanes with an edge function
+            // of zero go to the scalar test (the ownership rule), as do all without AVX2.
+            let live = b.prim.iter().take_while(|&&p| p != EMPTY_LANE).count() as u32;
+            let live = (1u32 << live) - 1;
+            #[cfg(target_arch = "x86_64")]
+            let h = if avx {
+                // SAFETY: the CPU has AVX2.
+                unsafe { block_avx2(b, &sheared, ray.tmin, *tmax) }
+            } else {
+                Hits64::scalar(live)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let h = Hits64::scalar(live);
+            let mut lanes = (h.hit | h.scalar) & live;
+            while lanes != 0 {
+                let k = lanes.trailing_zeros() as usize;
+                lanes &= lanes - 1;
+                let h = if h.scalar >> k & 1 != 0 {
+                    // Read in place (an array `map` here was a call per triangle).
+                    let mut tri = [[0f64; 3]; 3];
+                    for (v, p) in tri.iter_mut().enumerate() {
+                        for (a, x) in p.iter_mut().enumerate() {
+                            *x = b.v[v][a][k] as f64;
+                        }
+                    }
+                    match intersect_sheared_f64(&sheared, tri, ray.tmin, *tmax) {
+                        Some(h) => h,
+                        None => continue,
+                    }
+                } else {
+                    // Decided against the block's starting tmax: an earlier lane may have
+                    // narrowed it.
+                    if h.t[k] > *tmax {
+                        continue;
+                    }
+                    TriangleHit {
+                        t: h.t[k],
+                        b1: h.b1[k],
+                        b2: h.b2[k],
+                    }
                 };
                 if crate::kernel::ties_lose(h.t == *tmax, b.prim[k], best) {
                     continue;
@@ -101,5 +314,158 @@ impl TriBvh {
             }
             false
         })
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn visit_avx2<F: FnMut(&TriBlock4, &mut f64) -> bool>(
+    bvh: &TriBvh,
+    ray: &Ray64,
+    tmax: &mut f64,
+    block: &mut F,
+) -> bool {
+    visit_in::<true, F>(bvh, ray, tmax, block)
+}
+
+/// The loop of [`TriBvh::visit_f64`], on the machine stack unless the tree is very deep.
+#[inline(always)]
+fn visit_in<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
+    bvh: &TriBvh,
+    ray: &Ray64,
+    tmax: &mut f64,
+    block: &mut F,
+) -> bool {
+    const FIXED: usize = 192;
+    let need = WIDTH * bvh.depth as usize + 1;
+    if need <= FIXED {
+        let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
+        walk::<AVX, F>(bvh, ray, tmax, block, &mut fixed)
+    } else {
+        walk::<AVX, F>(
+            bvh,
+            ray,
+            tmax,
+            block,
+            &mut vec![MaybeUninit::uninit(); need],
+        )
+    }
+}
+
+#[inline(always)]
+fn walk<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
+    bvh: &TriBvh,
+    ray: &Ray64,
+    tmax: &mut f64,
+    block: &mut F,
+    stack: &mut [MaybeUninit<Entry>],
+) -> bool {
+    let inv = [1.0 / ray.dir[0], 1.0 / ray.dir[1], 1.0 / ray.dir[2]];
+    // 0 x infinity needs an infinite reciprocal: without one the slab test skips its check.
+    let parallel = inv.iter().any(|x| !x.is_finite());
+    // The node or leaf in hand, and the stack of the farther ones.
+    let (mut child, mut count, mut entry) = (0u32, 0u32, ray.tmin);
+    let mut len = 0;
+    loop {
+        if entry <= *tmax {
+            if count > 0 {
+                for b in &bvh.blocks[child as usize..(child + count) as usize] {
+                    if block(b, tmax) {
+                        return true;
+                    }
+                }
+            } else {
+                let n = &bvh.nodes[child as usize];
+                #[cfg(target_arch = "x86_64")]
+                let (entries, mut mask) = if AVX {
+                    // SAFETY: `AVX` only inside `visit_avx2`, which the CPU's AVX2 let run.
+                    unsafe { enter8_avx2(n, &ray.org, &inv, parallel, ray.tmin, *tmax) }
+                } else {
+                    enter8(n, &ray.org, &inv, ray.tmin, *tmax)
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                let (entries, mut mask) = enter8(n, &ray.org, &inv, ray.tmin, *tmax);
+                if mask.count_ones() == 1 {
+                    let k = mask.trailing_zeros() as usize;
+                    (child, count, entry) = (n.child[k], n.count[k], entries[k]);
+                    continue;
+                }
+                // Far first on the stack, so that the nearest is popped next: an insertion
+                // sort by entry, the later slot first among equals.
+                let base = len;
+                while mask != 0 {
+                    let k = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    let e = entries[k];
+                    let mut j = len;
+                    // SAFETY: entries from `base` to `len` were written by this loop.
+                    while j > base && unsafe { stack[j - 1].assume_init() }.2 < e {
+                        stack[j] = stack[j - 1];
+                        j -= 1;
+                    }
+                    stack[j].write((n.child[k], n.count[k], e));
+                    len += 1;
+                }
+            }
+        }
+        if len == 0 {
+            return false;
+        }
+        len -= 1;
+        // SAFETY: entries below `len` were written.
+        (child, count, entry) = unsafe { stack[len].assume_init() };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 slab test against the portable one, bit for bit, on random nodes and rays
+    /// (directions with zero components, origins on faces among them).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_slab_test_matches_the_portable_one_bit_for_bit() {
+        if !Kernel::Avx2.is_available() {
+            return;
+        }
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 8.0 - 4.0
+        };
+        for i in 0..20_000 {
+            let mut n = Node8 {
+                lo: [[0.0; WIDTH]; 3],
+                hi: [[0.0; WIDTH]; 3],
+                child: [0; WIDTH],
+                count: [0; WIDTH],
+            };
+            for k in 0..WIDTH {
+                for a in 0..3 {
+                    let (x, y) = (rnd(), rnd());
+                    (n.lo[a][k], n.hi[a][k]) = (x.min(y), x.max(y));
+                }
+                n.child[k] = if k == i % 9 { EMPTY_SLOT } else { k as u32 };
+            }
+            let mut org = [0, 1, 2].map(|_| rnd() as f64);
+            let mut dir = [0, 1, 2].map(|_| rnd() as f64);
+            if i % 3 == 0 {
+                dir[i % 2] = if i % 4 == 0 { 0.0 } else { -0.0 };
+                org[i % 2] = n.lo[i % 2][i % WIDTH] as f64;
+            }
+            let inv = dir.map(|d| 1.0 / d);
+            let parallel = inv.iter().any(|x| !x.is_finite());
+            let (tmin, tmax) = (0.0, [f64::INFINITY, 2.0][i % 2]);
+            let (e, m) = enter8(&n, &org, &inv, tmin, tmax);
+            // SAFETY: the CPU has AVX2.
+            let (ea, ma) = unsafe { enter8_avx2(&n, &org, &inv, parallel, tmin, tmax) };
+            assert_eq!(m, ma, "{org:?} {dir:?}");
+            for k in (0..WIDTH).filter(|k| m >> k & 1 != 0) {
+                assert_eq!(e[k].to_bits(), ea[k].to_bits(), "{org:?} {dir:?} slot {k}");
+            }
+        }
     }
 }

@@ -16,6 +16,7 @@ pub struct TriangleHit {
     pub b2: f32,
 }
 
+#[derive(Clone, Copy, Debug)]
 struct Shear {
     k: [usize; 3],
     s: [f64; 3],
@@ -343,7 +344,41 @@ pub fn intersect_f64(
     tmin: f64,
     tmax: f64,
 ) -> Option<TriangleHit> {
-    let Shear { k: [kx, ky, kz], s } = shear(dir)?;
+    intersect_sheared_f64(&Sheared64::new(org, dir)?, tri, tmin, tmax)
+}
+
+/// An f64 ray with its shear worked out once (what [`intersect_f64`] works out per call).
+#[derive(Clone, Copy, Debug)]
+pub struct Sheared64 {
+    pub(crate) org: [f64; 3],
+    shear: Shear,
+}
+
+impl Sheared64 {
+    /// The shear axes (x, y, z of the sheared frame) and factors (sx, sy, sz).
+    pub(crate) fn axes(&self) -> ([usize; 3], [f64; 3]) {
+        (self.shear.k, self.shear.s)
+    }
+
+    /// `None` for a zero or non-finite direction, which hits nothing.
+    #[inline]
+    pub fn new(org: [f64; 3], dir: [f64; 3]) -> Option<Sheared64> {
+        Some(Sheared64 {
+            org,
+            shear: shear(dir)?,
+        })
+    }
+}
+
+/// [`intersect_f64`] for a ray sheared once (the same arithmetic, bit for bit).
+#[inline(always)]
+pub fn intersect_sheared_f64(
+    r: &Sheared64,
+    tri: [[f64; 3]; 3],
+    tmin: f64,
+    tmax: f64,
+) -> Option<TriangleHit> {
+    let (org, Shear { k: [kx, ky, kz], s }) = (r.org, r.shear);
     let rel = |p: [f64; 3]| [p[0] - org[0], p[1] - org[1], p[2] - org[2]];
     let (pa, pb, pc) = (rel(tri[0]), rel(tri[1]), rel(tri[2]));
     let ax = pa[kx] - s[0] * pa[kz];
