@@ -6,8 +6,8 @@
 //! (`tests/extremes.rs`) are built on it.
 //!
 //! Definitions, in one place:
-//! - an **edge ray** aims from outside at a point of an edge that two triangles share (the
-//!   midpoint, exact in f64, rounded to f32) or at a vertex whose triangles close a fan
+//! - an **edge ray** aims from outside at a point of an edge that two triangles share (one
+//!   that f32 represents exactly, the midpoint where it can) or at a vertex whose triangles close a fan
 //!   around it, from a direction every one of them faces (it enters the solid there); its
 //!   **owners** are those triangles, and `target` the distance to the point;
 //! - a **leak**: the ray's closest hit is neither before the target (an occluder) nor
@@ -173,8 +173,9 @@ pub struct EdgeRay {
 /// from `distance` away (in units of the mesh's extent) along the outward side of the
 /// owners, spread over a cone so that they cross at every angle, and facing every owner (so
 /// that they enter the solid there rather than graze a silhouette). Only edges shared by two
-/// triangles that wind them in opposite directions, and vertices whose every edge is such
-/// an edge, are aimed at: there a closed surface has neither gap nor overlap to find.
+/// triangles of non-zero area that wind them in opposite directions, and vertices whose
+/// every edge is such an edge, are aimed at: there a closed surface has neither gap nor
+/// overlap to find.
 pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) -> Vec<EdgeRay> {
     let v = |i: u32| mesh.vertices[i as usize].map(|x| x as f64);
     // Directed edges: (from, to) -> triangle.
@@ -187,9 +188,15 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
                 .push(t as u32);
         }
     }
+    // A triangle of zero area (its vertices collinear in f32, as far from the origin
+    // small triangles become) is no surface: an edge it owns can let a ray through.
+    let flat = |t: u32| {
+        let [a, b, c] = mesh.indices[t as usize].map(v);
+        cross(sub(b, a), sub(c, a)) == [0.0; 3]
+    };
     let manifold = |a: u32, b: u32| {
         let (f, r) = (directed.get(&(a, b)), directed.get(&(b, a)));
-        matches!((f, r), (Some(f), Some(r)) if f.len() == 1 && r.len() == 1)
+        matches!((f, r), (Some(f), Some(r)) if f.len() == 1 && r.len() == 1 && !flat(f[0]) && !flat(r[0]))
     };
     let mut edges = Vec::new();
     let mut fans: HashMap<u32, Vec<u32>> = HashMap::new();
@@ -231,7 +238,11 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
     };
     let mut out = Vec::with_capacity(count);
     let (nv, ne) = (vertices.len(), edges.len());
-    for k in 0..count {
+    // Attempts that find no exact point on an edge or face no owner are skipped.
+    for k in 0..count * 4 {
+        if out.len() == count {
+            break;
+        }
         let (point, owners) = if k % 2 == 0 && nv > 0 || ne == 0 {
             if nv == 0 {
                 break;
@@ -240,8 +251,10 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
             (v(*a), ts.clone())
         } else {
             let (a, b, ts) = edges[(rnd() * ne as f64) as usize % ne];
-            let (p, q) = (v(a), v(b));
-            ([0, 1, 2].map(|i| (p[i] + q[i]) / 2.0), ts.to_vec())
+            let Some(p) = on_edge(v(a), v(b)) else {
+                continue;
+            };
+            (p, ts.to_vec())
         };
         let n = unit(owners.iter().fold([0.0; 3], |s, &t| add(s, normal(t))));
         // Within 60 degrees of the outward side, so that the point is seen from outside.
@@ -253,10 +266,12 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
         let target = point.map(|x| x as f32);
         let origin = [0, 1, 2].map(|i| (point[i] + distance * extent * dir_out[i]) as f32);
         let dir = [0, 1, 2].map(|i| target[i] - origin[i]);
-        // Only rays that enter the solid there: every owner faces them (a ray that grazes
-        // a silhouette edge touches the surface without passing through it).
-        let d64 = dir.map(|x| x as f64);
-        if dir.iter().all(|&d| d == 0.0) || owners.iter().any(|&t| dot(normal(t), d64) >= 0.0) {
+        // Only rays that enter the solid there: every owner faces them, by more than
+        // rounding (a ray that grazes a silhouette edge touches the surface without
+        // passing through it, and one along an owner's plane, which far from the origin
+        // happens exactly, sees that owner as a segment that covers nothing).
+        let d64 = unit(dir.map(|x| x as f64));
+        if dir.iter().all(|&d| d == 0.0) || owners.iter().any(|&t| dot(normal(t), d64) > -1e-9) {
             continue;
         }
         out.push(EdgeRay {
@@ -273,6 +288,26 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
         });
     }
     out
+}
+
+/// A point strictly inside the segment from `a` to `b` (f32 points) that f32 represents
+/// exactly, so that a ray aimed at it aims at the edge itself: the midpoint if f32 has it,
+/// else the nearest to it of the points `a + (b - a) j / 2^m` (exact in f64) up to m = 8.
+fn on_edge(a: [f64; 3], b: [f64; 3]) -> Option<[f64; 3]> {
+    for m in 1..=8u32 {
+        let steps = 1u32 << m;
+        // Odd numerators, nearest to the middle first.
+        let mut js: Vec<u32> = (1..steps).step_by(2).collect();
+        js.sort_by_key(|&j| (2 * j as i64 - steps as i64).abs());
+        for j in js {
+            let s = j as f64 / steps as f64;
+            let p = [0, 1, 2].map(|k| a[k] + (b[k] - a[k]) * s);
+            if p.iter().all(|&x| x as f32 as f64 == x) && p != a && p != b {
+                return Some(p);
+            }
+        }
+    }
+    None
 }
 
 /// What the edge rays found.

@@ -43,13 +43,58 @@ pub struct BenchArgs {
     /// Also write the host table as JSON (one object per scene, kernel and ray mode).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Instead of the speed tables: every precision mode on the same rays, for each scene
+    /// as given and moved by --far, with their errors (`docs/precision.md`); writes --csv
+    /// and --plot.
+    #[arg(long)]
+    pub accuracy: bool,
+    /// With --accuracy: how far the scene's copy is moved from where it is (each axis).
+    #[arg(long, default_value_t = 1e6)]
+    pub far: f64,
+    /// With --accuracy: rays aimed at shared edges and vertices per scene and placement.
+    #[arg(long, default_value_t = 20_000)]
+    pub edge_rays: usize,
+    /// With --accuracy: also write each scene's mesh and edge rays at each placement to a
+    /// folder of this one, for `scripts/embree_edge_leaks.c` (Embree on the same rays).
+    #[arg(long)]
+    pub dump_edge_rays: Option<PathBuf>,
+    /// With --accuracy: where the table goes as CSV.
+    #[arg(long, default_value = "accuracy.csv")]
+    pub csv: PathBuf,
+    /// With --accuracy: where the plot of speed against error goes (SVG).
+    #[arg(long, default_value = "accuracy.svg")]
+    pub plot: PathBuf,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
     #[command(flatten)]
     pub precision: crate::precision::PrecisionArgs,
 }
 
+/// A scene folder's name, mesh (its one .obj or .ply) and camera.json.
+pub fn load_scene(
+    dir: &std::path::Path,
+) -> Result<(String, rtx_host::TriangleMesh, rtx_scene::Camera), String> {
+    let mesh_path = std::fs::read_dir(dir).ok().and_then(|rd| {
+        rd.flatten()
+            .map(|e| e.path())
+            .find(|p| p.extension().is_some_and(|x| x == "obj" || x == "ply"))
+    });
+    let Some(mesh_path) = mesh_path else {
+        return Err(format!("{}: no .obj or .ply in the folder", dir.display()));
+    };
+    let mesh = rtx_scene::mesh::load(&mesh_path).map_err(|e| e.to_string())?;
+    let cam = rtx_scene::read_camera(&dir.join("camera.json")).map_err(|e| e.to_string())?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok((name, mesh, cam))
+}
+
 pub fn run(a: BenchArgs) -> ExitCode {
+    if a.accuracy {
+        return crate::accuracy::run(&a);
+    }
     let Some(quality) = BuildQuality::from_name(&a.quality) else {
         eprintln!("error: --quality: expected none, fast, sah or sah_splits");
         return ExitCode::FAILURE;
@@ -75,29 +120,13 @@ pub fn run(a: BenchArgs) -> ExitCode {
     println!("| scene | kernel | rays | triangles | build ms | bytes/triangle | primary Mrays/s | hits | AO Mrays/s | occluded |");
     println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|");
     for dir in &a.scenes {
-        let mesh_path = std::fs::read_dir(dir).ok().and_then(|rd| {
-            rd.flatten()
-                .map(|e| e.path())
-                .find(|p| p.extension().is_some_and(|x| x == "obj" || x == "ply"))
-        });
-        let Some(mesh_path) = mesh_path else {
-            eprintln!("error: {}: no .obj or .ply in the folder", dir.display());
-            return ExitCode::FAILURE;
-        };
-        let (mesh, cam) = match (
-            rtx_scene::mesh::load(&mesh_path),
-            rtx_scene::read_camera(&dir.join("camera.json")),
-        ) {
-            (Ok(m), Ok(c)) => (m, c),
-            (Err(e), _) | (_, Err(e)) => {
+        let (name, mesh, cam) = match load_scene(dir) {
+            Ok(x) => x,
+            Err(e) => {
                 eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
         };
-        let name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
         loaded.push((name.clone(), mesh.clone(), cam));
         let mut ctx =
             Context::new(rtx_reader::parse_and_verify("").expect("the empty module verifies"));
