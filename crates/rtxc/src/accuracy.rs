@@ -75,10 +75,8 @@ fn measure(a: &BenchArgs) -> Result<Vec<Row>, String> {
                 accuracy::moved(&mesh, 1.0, offset)
             };
             let mut cam = cam;
-            for k in 0..3 {
-                cam.eye[k] += offset[k];
-                cam.look_at[k] += offset[k];
-            }
+            cam.eye = [0, 1, 2].map(|k| cam.eye[k] + offset[k]);
+            cam.look_at = [0, 1, 2].map(|k| cam.look_at[k] + offset[k]);
             let placement = if far == 0.0 {
                 "as given".to_string()
             } else {
