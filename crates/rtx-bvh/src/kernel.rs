@@ -258,6 +258,39 @@ pub(crate) trait Isa {
     fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
         packet::rays_hitting(b, j, p, rays)
     }
+    /// The fast test ([`intersect_fast`]) of a block's four triangles, lane for lane.
+    #[inline(always)]
+    fn block_fast(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        block_fast_portable(b, s, tmax)
+    }
+    /// The fast test of lane `j` of block `b` against each ray of `rays`.
+    #[inline(always)]
+    fn rays_hitting_fast(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+        packet::rays_hitting_fast(b, j, p, rays)
+    }
+}
+
+/// [`Isa::block_fast`] in plain Rust: [`intersect_fast`] per lane.
+#[inline(always)]
+fn block_fast_portable(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+    let mut h = BlockHits {
+        hit: 0,
+        scalar: 0,
+        t: [0.0; 4],
+        b1: [0.0; 4],
+        b2: [0.0; 4],
+    };
+    for k in 0..BLOCK {
+        if b.prim[k] == EMPTY_LANE {
+            continue;
+        }
+        let t = b.triangle(k);
+        if let Some(x) = intersect_fast(s.org, s.dir, [&t[0], &t[1], &t[2]], s.tmin, tmax) {
+            h.hit |= 1 << k;
+            (h.t[k], h.b1[k], h.b2[k]) = (x.t as f32, x.b1, x.b2);
+        }
+    }
+    h
 }
 
 /// Plain Rust: the portable slab test, and every lane through the scalar triangle test.
@@ -287,8 +320,8 @@ impl Isa for Portable {
 }
 
 /// Instruction set `I` with the Möller-Trumbore test ([`TriangleTest::Fast`]) in place of
-/// the watertight one: `I`'s box tests, and each triangle through
-/// [`triangle::intersect_fast`] lane by lane (every lane decided there, none handed on).
+/// the watertight one: `I`'s box tests and its [`Isa::block_fast`] and
+/// [`Isa::rays_hitting_fast`] (every lane decided there, none handed on).
 pub(crate) struct Fast<I>(std::marker::PhantomData<I>);
 
 impl<I: Isa> Isa for Fast<I> {
@@ -298,24 +331,7 @@ impl<I: Isa> Isa for Fast<I> {
     }
     #[inline(always)]
     fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
-        let mut h = BlockHits {
-            hit: 0,
-            scalar: 0,
-            t: [0.0; 4],
-            b1: [0.0; 4],
-            b2: [0.0; 4],
-        };
-        for k in 0..BLOCK {
-            if b.prim[k] == EMPTY_LANE {
-                continue;
-            }
-            let t = b.triangle(k);
-            if let Some(x) = intersect_fast(s.org, s.dir, [&t[0], &t[1], &t[2]], s.tmin, tmax) {
-                h.hit |= 1 << k;
-                (h.t[k], h.b1[k], h.b2[k]) = (x.t as f32, x.b1, x.b2);
-            }
-        }
-        h
+        I::block_fast(b, s, tmax)
     }
     #[inline(always)]
     fn frustum(n: &Node8, p: &Packet, tmax_hi: f32) -> ([f32; WIDTH], u32) {
@@ -327,7 +343,7 @@ impl<I: Isa> Isa for Fast<I> {
     }
     #[inline(always)]
     fn rays_hitting(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
-        packet::rays_hitting_fast(b, j, p, rays)
+        I::rays_hitting_fast(b, j, p, rays)
     }
 }
 

@@ -127,6 +127,128 @@ impl Isa for Sse {
             h
         }
     }
+    /// `triangle::intersect_fast` on a block's four triangles at once, operation for
+    /// operation (no fused multiply-add), so each lane gets the scalar test's bits.
+    #[inline(always)]
+    fn block_fast(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        // Macros, not closures: a closure is a function of its own, compiled without the
+        // kernel's target features, so its intrinsics would be calls.
+        macro_rules! cross {
+            ($a:expr, $b:expr) => {{
+                let (a, b) = ($a, $b);
+                [
+                    _mm_sub_ps(_mm_mul_ps(a[1], b[2]), _mm_mul_ps(a[2], b[1])),
+                    _mm_sub_ps(_mm_mul_ps(a[2], b[0]), _mm_mul_ps(a[0], b[2])),
+                    _mm_sub_ps(_mm_mul_ps(a[0], b[1]), _mm_mul_ps(a[1], b[0])),
+                ]
+            }};
+        }
+        macro_rules! dot {
+            ($a:expr, $b:expr) => {{
+                let (a, b) = ($a, $b);
+                _mm_add_ps(
+                    _mm_add_ps(_mm_mul_ps(a[0], b[0]), _mm_mul_ps(a[1], b[1])),
+                    _mm_mul_ps(a[2], b[2]),
+                )
+            }};
+        }
+        macro_rules! same {
+            ($p:expr, $q:expr) => {{
+                let (p, q) = (&$p, &$q);
+                _mm_and_ps(
+                    _mm_and_ps(_mm_cmpeq_ps(p[0], q[0]), _mm_cmpeq_ps(p[1], q[1])),
+                    _mm_cmpeq_ps(p[2], q[2]),
+                )
+            }};
+        }
+        // SAFETY: SSE4.1 and AVX2 kernels only, which the CPU has (`Kernel::is_available`).
+        unsafe {
+            let v = &b.v;
+            let p0 = [
+                _mm_load_ps(v[0][0].as_ptr()),
+                _mm_load_ps(v[0][1].as_ptr()),
+                _mm_load_ps(v[0][2].as_ptr()),
+            ];
+            let p1 = [
+                _mm_load_ps(v[1][0].as_ptr()),
+                _mm_load_ps(v[1][1].as_ptr()),
+                _mm_load_ps(v[1][2].as_ptr()),
+            ];
+            let p2 = [
+                _mm_load_ps(v[2][0].as_ptr()),
+                _mm_load_ps(v[2][1].as_ptr()),
+                _mm_load_ps(v[2][2].as_ptr()),
+            ];
+            let segment = _mm_or_ps(_mm_or_ps(same!(p0, p1), same!(p1, p2)), same!(p0, p2));
+            let e1 = [
+                _mm_sub_ps(p1[0], p0[0]),
+                _mm_sub_ps(p1[1], p0[1]),
+                _mm_sub_ps(p1[2], p0[2]),
+            ];
+            let e2 = [
+                _mm_sub_ps(p2[0], p0[0]),
+                _mm_sub_ps(p2[1], p0[1]),
+                _mm_sub_ps(p2[2], p0[2]),
+            ];
+            let d = [
+                _mm_set1_ps(s.dir[0]),
+                _mm_set1_ps(s.dir[1]),
+                _mm_set1_ps(s.dir[2]),
+            ];
+            let pv = cross!(d, e2);
+            let det = dot!(e1, pv);
+            let zero = _mm_setzero_ps();
+            let one = _mm_set1_ps(1.0);
+            let finite = _mm_cmplt_ps(
+                _mm_andnot_ps(_mm_set1_ps(-0.0), det),
+                _mm_set1_ps(f32::INFINITY),
+            );
+            let inv = _mm_div_ps(one, det);
+            let tv = [
+                _mm_sub_ps(_mm_set1_ps(s.org[0]), p0[0]),
+                _mm_sub_ps(_mm_set1_ps(s.org[1]), p0[1]),
+                _mm_sub_ps(_mm_set1_ps(s.org[2]), p0[2]),
+            ];
+            let u = _mm_mul_ps(dot!(tv, pv), inv);
+            let qv = cross!(tv, e1);
+            let vv = _mm_mul_ps(dot!(d, qv), inv);
+            let t = _mm_mul_ps(dot!(e2, qv), inv);
+            let mut ok = _mm_and_ps(_mm_cmpneq_ps(det, zero), finite);
+            ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(u, zero), _mm_cmple_ps(u, one)));
+            ok = _mm_and_ps(
+                ok,
+                _mm_and_ps(_mm_cmpge_ps(vv, zero), _mm_cmple_ps(_mm_add_ps(u, vv), one)),
+            );
+            ok = _mm_and_ps(
+                ok,
+                _mm_and_ps(
+                    _mm_cmpge_ps(t, _mm_set1_ps(s.tmin)),
+                    _mm_cmple_ps(t, _mm_set1_ps(tmax)),
+                ),
+            );
+            let live = _mm_castsi128_ps(_mm_xor_si128(
+                _mm_cmpeq_epi32(
+                    _mm_load_si128(b.prim.as_ptr() as *const __m128i),
+                    _mm_set1_epi32(EMPTY_LANE as i32),
+                ),
+                _mm_set1_epi32(-1),
+            ));
+            let hit = _mm_and_ps(_mm_andnot_ps(segment, ok), live);
+            let mut h = BlockHits {
+                hit: _mm_movemask_ps(hit) as u32,
+                scalar: 0,
+                t: [0.0; 4],
+                b1: [0.0; 4],
+                b2: [0.0; 4],
+            };
+            if h.hit != 0 {
+                _mm_storeu_ps(h.t.as_mut_ptr(), t);
+                _mm_storeu_ps(h.b1.as_mut_ptr(), u);
+                _mm_storeu_ps(h.b2.as_mut_ptr(), vv);
+            }
+            h
+        }
+    }
 }
 
 /// The AVX tests: a node's eight boxes at once; the triangles as in [`Sse`].
@@ -162,6 +284,108 @@ impl Isa for Avx {
     #[inline(always)]
     fn block(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
         Sse::block(b, s, tmax)
+    }
+
+    #[inline(always)]
+    fn block_fast(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
+        Sse::block_fast(b, s, tmax)
+    }
+
+    /// `packet::rays_hitting_fast` for eight rays at once, operation for operation.
+    #[inline(always)]
+    fn rays_hitting_fast(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
+        macro_rules! cross {
+            ($a:expr, $b:expr) => {{
+                let (a, b) = ($a, $b);
+                [
+                    _mm256_sub_ps(_mm256_mul_ps(a[1], b[2]), _mm256_mul_ps(a[2], b[1])),
+                    _mm256_sub_ps(_mm256_mul_ps(a[2], b[0]), _mm256_mul_ps(a[0], b[2])),
+                    _mm256_sub_ps(_mm256_mul_ps(a[0], b[1]), _mm256_mul_ps(a[1], b[0])),
+                ]
+            }};
+        }
+        macro_rules! dot {
+            ($a:expr, $b:expr) => {{
+                let (a, b) = ($a, $b);
+                _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(a[0], b[0]), _mm256_mul_ps(a[1], b[1])),
+                    _mm256_mul_ps(a[2], b[2]),
+                )
+            }};
+        }
+        let (p0, p1, p2) = (
+            [b.v[0][0][j], b.v[0][1][j], b.v[0][2][j]],
+            [b.v[1][0][j], b.v[1][1][j], b.v[1][2][j]],
+            [b.v[2][0][j], b.v[2][1][j], b.v[2][2][j]],
+        );
+        if p0 == p1 || p1 == p2 || p0 == p2 {
+            return (0, 0, [[0.0; 8]; 3]);
+        }
+        // SAFETY: AVX2 kernels only (see `enter`).
+        unsafe {
+            let e1 = [
+                _mm256_set1_ps(p1[0] - p0[0]),
+                _mm256_set1_ps(p1[1] - p0[1]),
+                _mm256_set1_ps(p1[2] - p0[2]),
+            ];
+            let e2 = [
+                _mm256_set1_ps(p2[0] - p0[0]),
+                _mm256_set1_ps(p2[1] - p0[1]),
+                _mm256_set1_ps(p2[2] - p0[2]),
+            ];
+            let d = [
+                _mm256_loadu_ps(p.dir[0].as_ptr()),
+                _mm256_loadu_ps(p.dir[1].as_ptr()),
+                _mm256_loadu_ps(p.dir[2].as_ptr()),
+            ];
+            let pv = cross!(d, e2);
+            let det = dot!(e1, pv);
+            let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+            let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(
+                _mm256_andnot_ps(_mm256_set1_ps(-0.0), det),
+                _mm256_set1_ps(f32::INFINITY),
+            );
+            let inv = _mm256_div_ps(one, det);
+            let tv = [
+                _mm256_sub_ps(_mm256_loadu_ps(p.org[0].as_ptr()), _mm256_set1_ps(p0[0])),
+                _mm256_sub_ps(_mm256_loadu_ps(p.org[1].as_ptr()), _mm256_set1_ps(p0[1])),
+                _mm256_sub_ps(_mm256_loadu_ps(p.org[2].as_ptr()), _mm256_set1_ps(p0[2])),
+            ];
+            let u = _mm256_mul_ps(dot!(tv, pv), inv);
+            let qv = cross!(tv, e1);
+            let v = _mm256_mul_ps(dot!(d, qv), inv);
+            let t = _mm256_mul_ps(dot!(e2, qv), inv);
+            let mut ok = _mm256_and_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(det, zero), finite);
+            ok = _mm256_and_ps(
+                ok,
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
+                    _mm256_cmp_ps::<_CMP_LE_OQ>(u, one),
+                ),
+            );
+            ok = _mm256_and_ps(
+                ok,
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero),
+                    _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(u, v), one),
+                ),
+            );
+            ok = _mm256_and_ps(
+                ok,
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(t, _mm256_loadu_ps(p.tmin.as_ptr())),
+                    _mm256_cmp_ps::<_CMP_LE_OQ>(t, _mm256_loadu_ps(p.tmax.as_ptr())),
+                ),
+            );
+            let hit = _mm256_movemask_ps(ok) as u32 & rays;
+            let mut tb = [[0f32; 8]; 3];
+            if hit != 0 {
+                _mm256_storeu_ps(tb[0].as_mut_ptr(), t);
+                _mm256_storeu_ps(tb[1].as_mut_ptr(), u);
+                _mm256_storeu_ps(tb[2].as_mut_ptr(), v);
+            }
+            (hit, 0, tb)
+        }
     }
 
     /// `packet::frustum` in one pass of eight boxes.
