@@ -53,9 +53,11 @@ fn enter8(n: &Node8, org: &[f64; 3], inv: &[f64; 3], tmin: f64, tmax: f64) -> ([
 
 /// [`enter8`] in AVX2, four boxes per instruction: the same comparisons and selections
 /// (`min_pd(a, b)` is `a < b ? a : b`, `max_pd(a, b)` is `a > b ? a : b`), so the same bits.
+///
+/// Not a `target_feature` function (which would not inline): it is only called from
+/// [`visit_avx2`], into which it inlines, as the f32 kernels' `Isa` tests do.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline]
+#[inline(always)]
 unsafe fn enter8_avx2(
     n: &Node8,
     org: &[f64; 3],
@@ -398,12 +400,18 @@ fn walk<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
                     mask &= mask - 1;
                     let e = entries[k];
                     let mut j = len;
-                    // SAFETY: entries from `base` to `len` were written by this loop.
-                    while j > base && unsafe { stack[j - 1].assume_init() }.2 < e {
-                        stack[j] = stack[j - 1];
-                        j -= 1;
+                    // SAFETY: the stack holds `WIDTH * depth + 1` entries, more than a
+                    // walk ever has (`WIDTH - 1` per level and the root's children), and
+                    // entries from `base` to `len` were written by this loop.
+                    unsafe {
+                        while j > base && stack.get_unchecked(j - 1).assume_init_ref().2 < e {
+                            *stack.get_unchecked_mut(j) = *stack.get_unchecked(j - 1);
+                            j -= 1;
+                        }
+                        stack
+                            .get_unchecked_mut(j)
+                            .write((n.child[k], n.count[k], e));
                     }
-                    stack[j].write((n.child[k], n.count[k], e));
                     len += 1;
                 }
             }
@@ -413,7 +421,7 @@ fn walk<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
         }
         len -= 1;
         // SAFETY: entries below `len` were written.
-        (child, count, entry) = unsafe { stack[len].assume_init() };
+        (child, count, entry) = unsafe { stack.get_unchecked(len).assume_init() };
     }
 }
 

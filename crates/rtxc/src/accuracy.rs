@@ -37,6 +37,12 @@ struct Row {
     mode: Precision,
     mrays: f64,
     ratio: f64,
+    /// AO rays (occlusion, incoherent): Mrays/s and the ratio to the default.
+    ao_mrays: f64,
+    ao_ratio: f64,
+    /// AO rays whose occlusion differs from the f64 mode's.
+    ao_disagree: usize,
+    ao_rays: usize,
     agree: accuracy::Agreement,
     edges: accuracy::EdgeCounts,
     acne_eps: (usize, usize),
@@ -130,15 +136,27 @@ fn placement_rows(
     let eps = Spawn::Epsilon(1e-4 * diag);
     ctx.config.precision = MODES[2];
     let reference = ctx.query_batch(root, &primary, false).map_err(e)?;
+    // The peers' AO rays from the reference's hits: the same rays for every mode.
+    let h: Vec<Option<(f64, u32)>> = reference
+        .iter()
+        .map(|x| x.map(|x| (x.t, x.primitive)))
+        .collect();
+    let ao = rays::ao_rays(&mesh, &primary, &h, a.ao, 1234);
+    let ao_reference = ctx.query_batch(root, &ao, true).map_err(e)?;
     // Timed interleaved, the fastest of the repeats per mode.
     let mut best = [f64::INFINITY; 3];
+    let mut ao_best = [f64::INFINITY; 3];
     let mut answers = vec![Vec::new(); 3];
+    let mut ao_answers = vec![Vec::new(); 3];
     for _ in 0..a.repeats {
         for (m, mode) in MODES.iter().enumerate() {
             ctx.config.precision = *mode;
             let t = Instant::now();
             answers[m] = ctx.query_batch(root, &primary, false).map_err(e)?;
             best[m] = best[m].min(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            ao_answers[m] = ctx.query_batch(root, &ao, true).map_err(e)?;
+            ao_best[m] = ao_best[m].min(t.elapsed().as_secs_f64());
         }
     }
     let mut rows = Vec::new();
@@ -151,6 +169,14 @@ fn placement_rows(
             mode: *mode,
             mrays: primary.len() as f64 / best[m] / 1e6,
             ratio: best[0] / best[m],
+            ao_mrays: ao.len() as f64 / ao_best[m] / 1e6,
+            ao_ratio: ao_best[0] / ao_best[m],
+            ao_disagree: ao_answers[m]
+                .iter()
+                .zip(&ao_reference)
+                .filter(|(x, y)| x.is_some() != y.is_some())
+                .count(),
+            ao_rays: ao.len(),
             agree: accuracy::agreement(hits, &reference),
             edges: accuracy::count_edge_hits(&ctx, root, &edge).map_err(e)?,
             acne_eps: accuracy::acne(&ctx, root, &mesh, &primary, hits, eps, 9).map_err(e)?,
@@ -215,17 +241,20 @@ fn print_table(rows: &[Row], a: &BenchArgs) {
         a.edge_rays,
         a.threads.map_or("all".to_string(), |n| n.to_string())
     );
-    println!("| scene | placement | mode | Mrays/s | speed vs default | hit/miss vs f64 | mean rel. error of t | max rel. error of t | edge rays | leaks | double hits | acne, epsilon 1e-4 diag | acne, offset_ray |");
-    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| scene | placement | mode | primary Mrays/s | vs default | AO Mrays/s | vs default | hit/miss vs f64 | AO occlusion vs f64 | mean rel. error of t | max rel. error of t | edge rays | leaks | double hits | acne, epsilon 1e-4 diag | acne, offset_ray |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in rows {
         println!(
-            "| {} | {} | {} | {:.2} | {:.2} | {:.4} % | {:.2e} | {:.2e} | {} | {} | {} | {:.3} % | {:.3} % |",
+            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.4} % | {:.4} % | {:.2e} | {:.2e} | {} | {} | {} | {:.3} % | {:.3} % |",
             r.scene,
             r.placement,
             r.mode.label(),
             r.mrays,
             r.ratio,
+            r.ao_mrays,
+            r.ao_ratio,
             100.0 * r.agree.disagree as f64 / r.agree.rays.max(1) as f64,
+            100.0 * r.ao_disagree as f64 / r.ao_rays.max(1) as f64,
             r.agree.mean_rel_t,
             r.agree.max_rel_t,
             r.edges.rays - r.edges.occluded,
@@ -238,15 +267,19 @@ fn print_table(rows: &[Row], a: &BenchArgs) {
 }
 
 fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
-    let mut s = String::from("scene,placement,mode,mrays_s,speed_vs_default,rays,hit_miss_disagree,mean_rel_t_error,max_rel_t_error,edge_rays,edge_rays_occluded,leaks,double_hits,spawned,acne_epsilon,acne_offset_ray\n");
+    let mut s = String::from("scene,placement,mode,mrays_s,speed_vs_default,ao_mrays_s,ao_speed_vs_default,ao_rays,ao_disagree,rays,hit_miss_disagree,mean_rel_t_error,max_rel_t_error,edge_rays,edge_rays_occluded,leaks,double_hits,spawned,acne_epsilon,acne_offset_ray\n");
     for r in rows {
         s += &format!(
-            "{},{},{},{:.4},{:.4},{},{},{:e},{:e},{},{},{},{},{},{},{}\n",
+            "{},{},{},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{:e},{:e},{},{},{},{},{},{},{}\n",
             r.scene,
             r.placement,
             r.mode.label(),
             r.mrays,
             r.ratio,
+            r.ao_mrays,
+            r.ao_ratio,
+            r.ao_rays,
+            r.ao_disagree,
             r.agree.rays,
             r.agree.disagree,
             r.agree.mean_rel_t,

@@ -62,14 +62,18 @@ fn the_accuracy_bench_writes_its_table_csv_and_plot() {
         .collect();
     assert_eq!(rows.len(), 6, "{text}");
     for r in &rows {
-        // scene, placement, mode, ..., edge_rays (9), occluded (10), leaks (11), doubles (12).
-        let edge: usize = r[9].parse().unwrap();
+        // scene, placement, mode, ..., edge_rays (13), occluded (14), leaks (15), doubles (16).
+        let edge: usize = r[13].parse().unwrap();
         assert!(edge >= 250, "{text}");
         if r[2] != "f32/fast" {
-            assert_eq!((r[11], r[12]), ("0", "0"), "{}: {text}", r[2]);
+            assert_eq!((r[15], r[16]), ("0", "0"), "{}: {text}", r[2]);
         }
         if r[2] == "f64/watertight" {
-            assert_eq!(r[6], "0", "the reference disagrees with itself: {text}");
+            assert_eq!(
+                (r[8], r[10]),
+                ("0", "0"),
+                "the reference disagrees with itself: {text}"
+            );
         }
     }
     assert!(rows.iter().any(|r| r[1] == "moved by 1e5"), "{text}");
