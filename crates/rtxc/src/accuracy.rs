@@ -71,8 +71,24 @@ fn measure(a: &BenchArgs) -> Result<Vec<Row>, String> {
     let quality = BuildQuality::from_name(&a.quality)
         .ok_or("--quality: expected none, fast, sah or sah_splits")?;
     let mut rows = Vec::new();
+    let mut scenes = Vec::new();
     for dir in &a.scenes {
-        let (name, mesh, cam) = crate::bench::load_scene(dir)?;
+        scenes.push(crate::bench::load_scene(dir)?);
+    }
+    if let Some(r) = a.icosphere {
+        let cam = rtx_scene::Camera {
+            eye: [0.3 * r, 0.5 * r, 3.0 * r],
+            look_at: [0.0; 3],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 45.0,
+        };
+        scenes.push((
+            format!("icosphere r={r}"),
+            accuracy::icosphere(5, r, [0.0; 3]),
+            cam,
+        ));
+    }
+    for (name, mesh, cam) in scenes {
         for far in [0.0, a.far] {
             let offset = [far; 3];
             let mesh = if far == 0.0 {

@@ -12,7 +12,7 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Scene folders (each with one .obj or .ply and a camera.json).
-    #[arg(required = true)]
+    #[arg(required_unless_present = "icosphere")]
     pub scenes: Vec<PathBuf>,
     #[arg(long, default_value_t = 1024)]
     pub width: u32,
@@ -58,6 +58,11 @@ pub struct BenchArgs {
     /// folder of this one, for `scripts/embree_edge_leaks.c` (Embree on the same rays).
     #[arg(long)]
     pub dump_edge_rays: Option<PathBuf>,
+    /// With --accuracy: also measure a generated scene, an icosphere of 20,480 triangles and
+    /// this radius at the origin, seen from 3 radii away (at --far, a small sphere's
+    /// vertices merge in f32: the hardest case for traversal far from the origin).
+    #[arg(long)]
+    pub icosphere: Option<f64>,
     /// With --accuracy: where the table goes as CSV.
     #[arg(long, default_value = "accuracy.csv")]
     pub csv: PathBuf,
