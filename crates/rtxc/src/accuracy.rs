@@ -344,17 +344,22 @@ fn plot(path: &Path, rows: &[Row]) -> Result<(), String> {
         chart
             .configure_mesh()
             .x_desc("mean relative error of t vs f64 + (leaks + double hits) per edge ray")
+            .x_label_formatter(&|x| format!("{x:.0e}"))
             .y_desc("Mrays/s (primary, closest hit)")
             .draw()
             .map_err(e)?;
-        let placements: Vec<&str> = {
-            let mut p: Vec<&str> = rows.iter().map(|r| r.placement.as_str()).collect();
-            p.dedup();
-            p
-        };
-        for (i, place) in placements.iter().enumerate() {
+        // One series per scene and placement (rows come grouped that way).
+        let mut groups: Vec<(&str, &str)> = rows
+            .iter()
+            .map(|r| (r.scene.as_str(), r.placement.as_str()))
+            .collect();
+        groups.dedup();
+        for (i, &(scene, place)) in groups.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
-            let pts: Vec<&Row> = rows.iter().filter(|r| r.placement == *place).collect();
+            let pts: Vec<&Row> = rows
+                .iter()
+                .filter(|r| r.scene == scene && r.placement == place)
+                .collect();
             chart
                 .draw_series(
                     pts.iter()

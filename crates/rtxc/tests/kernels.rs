@@ -87,23 +87,32 @@ fn f64_rays_hit_what_f32_rays_hit_on_a_real_scene() {
         eprintln!("skipped: {} is not here", scene.display());
         return;
     }
-    let hits = |f64: bool| {
+    let hits = |backend: &str, precision: &str| {
         let out = Command::new(env!("CARGO_BIN_EXE_rtxc"))
             .arg("trace")
             .arg(scene.join("cornell_box.obj"))
             .arg("--camera")
             .arg(scene.join("camera.json"))
-            .args(["--size", "64x48", "--backend", "host"])
-            .args(if f64 { &["--f64"][..] } else { &[][..] })
+            .args([
+                "--size",
+                "64x48",
+                "--backend",
+                backend,
+                "--precision",
+                precision,
+            ])
             .output()
             .expect("run rtxc");
         let err = String::from_utf8_lossy(&out.stderr).into_owned();
         assert!(out.status.success(), "{err}");
-        assert_eq!(err.contains("host traversal, f64"), f64, "{err}");
+        assert!(err.contains(&format!("{precision}/watertight")), "{err}");
         let at = err.find("rays: ").expect("a summary") + 6;
         err[at..].split(' ').next().unwrap().parse::<u32>().unwrap()
     };
-    let n = hits(false);
+    let n = hits("host", "f32");
     assert!(n > 1000, "{n}");
-    assert_eq!(hits(true), n);
+    for backend in ["host", "jit"] {
+        assert_eq!(hits(backend, "f64"), n, "{backend}");
+    }
+    assert_eq!(hits("jit", "f32"), n);
 }
