@@ -317,3 +317,66 @@ fn accuracy_rng(seed: u64) -> impl FnMut() -> f64 {
         (s >> 11) as f64 / (1u64 << 53) as f64
     }
 }
+
+/// Rays from the world origin to a scene 10^6 away (the pads are relative to the scene's
+/// own extent, so these rays see the most rounding per pad): the closest hits are brute
+/// force's, bit for bit, on every kernel.
+#[test]
+fn rays_from_the_origin_to_a_far_scene_hit_what_brute_force_hits() {
+    use rtx_host::triangle::intersect_f32;
+    for (radius, at) in [(100.0, 1e6), (10.0, 1e5), (1e4, 1e7)] {
+        let m = accuracy::icosphere(4, radius, [at, at * 0.5, -at]);
+        let (mut ctx, root) = scene(m.clone());
+        let mut rays = Vec::new();
+        let mut rng = accuracy_rng(5);
+        for _ in 0..3000 {
+            let target = [0, 1, 2].map(|k| {
+                let c = [at, at * 0.5, -at][k];
+                (c + (rng() * 2.0 - 1.0) * radius * 1.2) as f32
+            });
+            rays.push(Ray {
+                origin: [0.0; 3],
+                direction: target.map(|x| x as f64),
+                tmin: 0.0,
+                tmax: f64::INFINITY,
+                ray_type: 0,
+                precision: ScalarType::F32,
+            });
+        }
+        let brute: Vec<Option<(u32, u32)>> = rays
+            .iter()
+            .map(|r| {
+                let d = r.direction.map(|x| x as f32);
+                let mut best: Option<(f32, u32)> = None;
+                for (p, t) in m.indices.iter().enumerate() {
+                    let tri = t.map(|i| m.vertices[i as usize]);
+                    let tmax = best.map_or(f32::INFINITY, |b| b.0);
+                    if let Some(h) = intersect_f32([0.0; 3], d, tri, 0.0, tmax) {
+                        if best.is_none_or(|b| (h.t as f32) < b.0) {
+                            best = Some((h.t as f32, p as u32));
+                        }
+                    }
+                }
+                best.map(|(t, p)| (t.to_bits(), p))
+            })
+            .collect();
+        let hits = brute.iter().flatten().count();
+        assert!(hits > 500, "{hits}");
+        for k in Kernel::available() {
+            for packets in [true, false] {
+                ctx.set_kernel(Some(k)).unwrap();
+                ctx.config.packets = packets;
+                let got = ctx.query_batch(root, &rays, false).unwrap();
+                let missed = got
+                    .iter()
+                    .zip(&brute)
+                    .filter(|(g, b)| g.map(|g| ((g.t as f32).to_bits(), g.primitive)) != **b)
+                    .count();
+                assert_eq!(
+                    missed, 0,
+                    "radius {radius} at {at}, {k:?} packets={packets}"
+                );
+            }
+        }
+    }
+}
