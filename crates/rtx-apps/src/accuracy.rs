@@ -16,7 +16,8 @@
 //! - a **double hit**: more than one owner reports a hit within `TOLERANCE` of the target
 //!   (every hit of the ray enumerated, none accepted);
 //! - **acne**: a ray spawned from a primary hit (towards the side the primary ray came
-//!   from) whose closest hit is the triangle it left.
+//!   from) whose closest hit is the triangle it left; with an epsilon from `o + t d`, with
+//!   `offset_ray` from the point the barycentrics give.
 
 use rtx_host::{
     AnyHit, Context, HostError, NodeHandle, ProgrammableCandidate, QueryHit, QueryHooks, Ray,
@@ -444,8 +445,8 @@ pub enum Spawn {
     /// From the computed hit point `o + t d`, with `tmin` this epsilon (the user's
     /// `scene_epsilon`).
     Epsilon(f64),
-    /// From `offset_ray(o + t d, n)` with `tmin` 0 (the IR's `offset_ray`, the same
-    /// function).
+    /// From `offset_ray(p, n)` with `tmin` 0 (the IR's `offset_ray`, the same function),
+    /// `p` interpolated from the hit's barycentrics.
     Offset,
 }
 
@@ -491,11 +492,26 @@ pub fn acne(
         if dot(n, r.direction) > 0.0 {
             n = n.map(|x| -x);
         }
-        let p: [f64; 3] = if f64s {
-            [0, 1, 2].map(|k| r.origin[k] + h.t * r.direction[k])
-        } else {
-            let t = h.t as f32;
-            [0, 1, 2].map(|k| (r.origin[k] as f32 + t * r.direction[k] as f32) as f64)
+        // The hit point as each method's users compute it: `o + t d` for an epsilon, and
+        // from the barycentrics (`p0 + b1 (p1 - p0) + b2 (p2 - p0)`) for `offset_ray`, as
+        // Wächter and Binder prescribe: `o + t d` errs by ulps of the ray's length, which
+        // 256 ulps of a coordinate near zero does not cover (a floor at y = -1.57 seen from
+        // 1000 units away), while the barycentric point errs by ulps of the coordinates.
+        let (b1, b2) = (h.barycentrics[0], h.barycentrics[1]);
+        let p: [f64; 3] = match (spawn, f64s) {
+            (Spawn::Epsilon(_), true) => [0, 1, 2].map(|k| r.origin[k] + h.t * r.direction[k]),
+            (Spawn::Epsilon(_), false) => {
+                let t = h.t as f32;
+                [0, 1, 2].map(|k| (r.origin[k] as f32 + t * r.direction[k] as f32) as f64)
+            }
+            (Spawn::Offset, true) => {
+                let (b1, b2) = (b1 as f64, b2 as f64);
+                [0, 1, 2].map(|k| a[k] + b1 * (b[k] - a[k]) + b2 * (c[k] - a[k]))
+            }
+            (Spawn::Offset, false) => {
+                let [a, b, c] = [a, b, c].map(|v| v.map(|x| x as f32));
+                [0, 1, 2].map(|k| (a[k] + b1 * (b[k] - a[k]) + b2 * (c[k] - a[k])) as f64)
+            }
         };
         let (origin, tmin) = match spawn {
             Spawn::Epsilon(e) => (p, e),
