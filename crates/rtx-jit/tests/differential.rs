@@ -37,6 +37,8 @@ fn arithmetic_matches_the_interpreter_bit_for_bit() {
         ("fout", f4()),
         ("fout2", f4()),
         ("fout3", f4()),
+        ("fout4", f4()),
+        ("fout5", f4()),
         ("iout", Type::Vector(ScalarType::U32, 4)),
         ("sout", Type::Vector(ScalarType::I32, 4)),
     ] {
