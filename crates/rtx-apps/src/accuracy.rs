@@ -26,6 +26,18 @@ use rtx_host::{
 use rtx_ir::ScalarType;
 use std::collections::HashMap;
 
+/// Uniform numbers in [0, 1) from `seed` (xorshift64): the rays of these measurements are
+/// the same on every run and machine.
+pub fn uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed | 1;
+    move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 /// The relative distance within which a hit counts as at the aimed-at point.
 pub const TOLERANCE: f64 = 1e-3;
 
@@ -225,13 +237,7 @@ pub fn edge_rays(mesh: &TriangleMesh, count: usize, distance: f64, seed: u64) ->
         [0, 1, 2].map(|k| m[k].max(p[k] as f64))
     });
     let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
-    let mut rng = seed | 1;
-    let mut rnd = move || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rnd = uniform(seed);
     let normal = |t: u32| {
         let [a, b, c] = mesh.indices[t as usize].map(v);
         let (e1, e2) = (sub(b, a), sub(c, a));
@@ -475,13 +481,7 @@ pub fn acne(
 ) -> Result<(usize, usize), HostError> {
     use rtx_core::value::{offset_ray_f32, offset_ray_f64};
     let f64s = ctx.config.precision.rays == rtx_host::RayPrecision::F64;
-    let mut rng = seed | 1;
-    let mut rnd = move || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rnd = uniform(seed);
     let mut rays = Vec::new();
     let mut from = Vec::new();
     for (r, h) in primary.iter().zip(hits) {

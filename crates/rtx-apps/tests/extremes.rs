@@ -273,7 +273,7 @@ fn hostile_rays_and_triangles_get_defined_answers_everywhere() {
         r([1e38, 1e38, 1e38], [-1.0, -1.0, -1.0], 0.0, inf),
         r([2.5, 0.0, 1.0], [0.0, 0.0, -1.0], 0.0, inf), // through the collinear triangle
     ];
-    let mut rng = accuracy_rng(11);
+    let mut rng = accuracy::uniform(11);
     for _ in 0..200 {
         let o = [0, 1, 2].map(|_| (rng() * 8.0 - 4.0) as f32);
         let d = [0, 1, 2].map(|_| (rng() * 2.0 - 1.0) as f32);
@@ -308,16 +308,6 @@ fn hostile_rays_and_triangles_get_defined_answers_everywhere() {
     }
 }
 
-fn accuracy_rng(seed: u64) -> impl FnMut() -> f64 {
-    let mut s = seed | 1;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Rays from the world origin to a scene 10^6 away (the pads are relative to the scene's
 /// own extent, so these rays see the most rounding per pad): the closest hits are brute
 /// force's, bit for bit, on every kernel.
@@ -328,7 +318,7 @@ fn rays_from_the_origin_to_a_far_scene_hit_what_brute_force_hits() {
         let m = accuracy::icosphere(4, radius, [at, at * 0.5, -at]);
         let (mut ctx, root) = scene(m.clone());
         let mut rays = Vec::new();
-        let mut rng = accuracy_rng(5);
+        let mut rng = accuracy::uniform(5);
         for _ in 0..3000 {
             let target = [0, 1, 2].map(|k| {
                 let c = [at, at * 0.5, -at][k];

@@ -15,6 +15,27 @@ use crate::triangle::TriangleHit;
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, EMPTY_LANE, WIDTH};
 use std::arch::x86_64::*;
 
+/// The cross and dot products of the fast triangle test over vectors of lanes, in the
+/// order of `triangle::intersect_fast` (no fused multiply-add), for either vector width.
+/// Macros, not closures: a closure is a function of its own, compiled without the kernel's
+/// target features, so its intrinsics would be calls.
+macro_rules! cross3 {
+    ($mul:ident, $sub:ident, $a:expr, $b:expr) => {{
+        let (a, b) = ($a, $b);
+        [
+            $sub($mul(a[1], b[2]), $mul(a[2], b[1])),
+            $sub($mul(a[2], b[0]), $mul(a[0], b[2])),
+            $sub($mul(a[0], b[1]), $mul(a[1], b[0])),
+        ]
+    }};
+}
+macro_rules! dot3 {
+    ($mul:ident, $add:ident, $a:expr, $b:expr) => {{
+        let (a, b) = ($a, $b);
+        $add($add($mul(a[0], b[0]), $mul(a[1], b[1])), $mul(a[2], b[2]))
+    }};
+}
+
 pub(crate) struct Sse;
 
 impl Isa for Sse {
@@ -131,26 +152,15 @@ impl Isa for Sse {
     /// operation (no fused multiply-add), so each lane gets the scalar test's bits.
     #[inline(always)]
     fn block_fast(b: &TriBlock4, s: &Setup, tmax: f32) -> BlockHits {
-        // Macros, not closures: a closure is a function of its own, compiled without the
-        // kernel's target features, so its intrinsics would be calls.
         macro_rules! cross {
-            ($a:expr, $b:expr) => {{
-                let (a, b) = ($a, $b);
-                [
-                    _mm_sub_ps(_mm_mul_ps(a[1], b[2]), _mm_mul_ps(a[2], b[1])),
-                    _mm_sub_ps(_mm_mul_ps(a[2], b[0]), _mm_mul_ps(a[0], b[2])),
-                    _mm_sub_ps(_mm_mul_ps(a[0], b[1]), _mm_mul_ps(a[1], b[0])),
-                ]
-            }};
+            ($a:expr, $b:expr) => {
+                cross3!(_mm_mul_ps, _mm_sub_ps, $a, $b)
+            };
         }
         macro_rules! dot {
-            ($a:expr, $b:expr) => {{
-                let (a, b) = ($a, $b);
-                _mm_add_ps(
-                    _mm_add_ps(_mm_mul_ps(a[0], b[0]), _mm_mul_ps(a[1], b[1])),
-                    _mm_mul_ps(a[2], b[2]),
-                )
-            }};
+            ($a:expr, $b:expr) => {
+                dot3!(_mm_mul_ps, _mm_add_ps, $a, $b)
+            };
         }
         macro_rules! same {
             ($p:expr, $q:expr) => {{
@@ -295,23 +305,14 @@ impl Isa for Avx {
     #[inline(always)]
     fn rays_hitting_fast(b: &TriBlock4, j: usize, p: &Packet, rays: u32) -> (u32, u32, [Lanes; 3]) {
         macro_rules! cross {
-            ($a:expr, $b:expr) => {{
-                let (a, b) = ($a, $b);
-                [
-                    _mm256_sub_ps(_mm256_mul_ps(a[1], b[2]), _mm256_mul_ps(a[2], b[1])),
-                    _mm256_sub_ps(_mm256_mul_ps(a[2], b[0]), _mm256_mul_ps(a[0], b[2])),
-                    _mm256_sub_ps(_mm256_mul_ps(a[0], b[1]), _mm256_mul_ps(a[1], b[0])),
-                ]
-            }};
+            ($a:expr, $b:expr) => {
+                cross3!(_mm256_mul_ps, _mm256_sub_ps, $a, $b)
+            };
         }
         macro_rules! dot {
-            ($a:expr, $b:expr) => {{
-                let (a, b) = ($a, $b);
-                _mm256_add_ps(
-                    _mm256_add_ps(_mm256_mul_ps(a[0], b[0]), _mm256_mul_ps(a[1], b[1])),
-                    _mm256_mul_ps(a[2], b[2]),
-                )
-            }};
+            ($a:expr, $b:expr) => {
+                dot3!(_mm256_mul_ps, _mm256_add_ps, $a, $b)
+            };
         }
         let (p0, p1, p2) = (
             [b.v[0][0][j], b.v[0][1][j], b.v[0][2][j]],
