@@ -1,0 +1,691 @@
+//! The module's programs as one SPIR-V compute shader.
+//!
+//! Every program becomes a function over its own registers (function-local variables of
+//! their IR types). The IR's control flow is unstructured, so a function is a state machine
+//! in structured form: a loop around a switch on a per-invocation program counter, one case
+//! per state. A state is a block, or the rest of a block after an instruction that may raise
+//! an exception (a buffer access), so that an exception ends its state and the program.
+//! Each step of the loop takes one unit of fuel, so a runaway loop ends the invocation
+//! instead of hanging the device. The entry point maps the invocation to a launch index
+//! and runs the ray generation or the exception program (the parameter block's mode).
+//!
+//! Arithmetic follows `ir-spec/semantics.md` exactly, not the looser rules of shading
+//! languages: float operations carry `NoContraction` (no fusing), the float controls ask
+//! for round-to-nearest-even and preserved signed zeros, infinities and NaN, NaN results
+//! are canonicalised with integer operations, and conversions saturate as the IR's do.
+
+use crate::layout::*;
+use rspirv::dr::{Builder, Operand as SpvOperand};
+use rspirv::spirv::{self, Capability, Decoration, StorageClass, Word};
+use rtx_ir::{Module, Opcode, ProgId, ProgramKind, ScalarType, Type, Verified};
+use std::collections::HashMap;
+
+/// An error of emission: a construct the backend does not compile, named with its program.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmitError(pub String);
+
+impl std::fmt::Display for EmitError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for EmitError {}
+
+pub(crate) type Res<T> = Result<T, EmitError>;
+
+/// What a launch needs beside the shader: the programs it compiled, and the variable
+/// block's layout (shared with the JIT through `rtx_lower`).
+pub struct Shader {
+    /// The SPIR-V words.
+    pub words: Vec<u32>,
+    pub raygen: ProgId,
+    pub exception: Option<ProgId>,
+    /// Words of one place's variable block.
+    pub block_words: usize,
+    pub var_slots: Vec<rtx_lower::VarSlot>,
+}
+
+/// A pointer's storage class and pointee, for the pointer type cache.
+type PtrKey = (u32, Word);
+
+/// Module-wide ids: types, constants, the globals every function reads.
+pub(crate) struct Emit<'m> {
+    pub b: Builder,
+    pub m: &'m Module,
+    pub glsl: Word,
+    pub t_void: Word,
+    pub t_bool: Word,
+    pub t_u32: Word,
+    types: HashMap<Type, Word>,
+    vectors: HashMap<(ScalarType, u8), Word>,
+    bool_vectors: HashMap<u8, Word>,
+    uint_vectors: HashMap<(u32, u8), Word>,
+    ptrs: HashMap<PtrKey, Word>,
+    consts: HashMap<(Word, u64), Word>,
+    composites: HashMap<(Word, Vec<Word>), Word>,
+    nulls: HashMap<Word, Word>,
+    pub uses_int64: bool,
+    pub uses_float64: bool,
+    /// The storage buffers: params, variable blocks, status, then the module's buffers.
+    pub g_params: Word,
+    pub g_vars: Word,
+    pub g_status: Word,
+    pub g_buffers: Vec<Word>,
+    /// Private per-invocation state: the launch index and grid, the exception state, fuel.
+    pub p_index: Word,
+    pub p_dim: Word,
+    pub p_state: Word,
+    pub p_code: Word,
+    pub p_detail: Word,
+    pub p_fuel: Word,
+    pub var_slots: Vec<rtx_lower::VarSlot>,
+    pub block_words: usize,
+    /// The function of each program, declared before any is emitted.
+    pub functions: HashMap<ProgId, Word>,
+    pub t_prog_fn: Word,
+}
+
+/// The state that ends a function's loop.
+pub const EXIT_STATE: u32 = u32::MAX;
+
+pub fn emit(v: &Verified, raygen: ProgId, exception: Option<ProgId>) -> Res<Shader> {
+    let m = v.module();
+    for p in std::iter::once(raygen).chain(exception) {
+        let kind = m.program(p).kind;
+        let want = if p == raygen {
+            ProgramKind::RayGen
+        } else {
+            ProgramKind::Exception
+        };
+        if kind != want {
+            return Err(EmitError(format!(
+                "@{} is {}, not {}",
+                m.program(p).name,
+                kind.described(),
+                want.described()
+            )));
+        }
+    }
+    let mut e = Emit::new(m);
+    let programs: Vec<ProgId> = std::iter::once(raygen).chain(exception).collect();
+    for &p in &programs {
+        let f = e.b.id();
+        e.functions.insert(p, f);
+    }
+    for &p in &programs {
+        crate::program::function(&mut e, p)?;
+    }
+    e.entry_point(raygen, exception)?;
+    let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
+    let words = e.finish();
+    Ok(Shader {
+        words,
+        raygen,
+        exception,
+        block_words,
+        var_slots,
+    })
+}
+
+impl<'m> Emit<'m> {
+    fn new(m: &'m Module) -> Emit<'m> {
+        let mut b = Builder::new();
+        b.set_version(1, 5);
+        b.capability(Capability::Shader);
+        b.memory_model(spirv::AddressingModel::Logical, spirv::MemoryModel::GLSL450);
+        let glsl = b.ext_inst_import("GLSL.std.450");
+        let t_void = b.type_void();
+        let t_bool = b.type_bool();
+        let t_u32 = b.type_int(32, 0);
+        let (slots, bytes) = rtx_lower::var_slots(m);
+        let mut e = Emit {
+            b,
+            m,
+            glsl,
+            t_void,
+            t_bool,
+            t_u32,
+            types: HashMap::new(),
+            vectors: HashMap::new(),
+            bool_vectors: HashMap::new(),
+            uint_vectors: HashMap::new(),
+            ptrs: HashMap::new(),
+            consts: HashMap::new(),
+            composites: HashMap::new(),
+            nulls: HashMap::new(),
+            uses_int64: false,
+            uses_float64: false,
+            g_params: 0,
+            g_vars: 0,
+            g_status: 0,
+            g_buffers: Vec::new(),
+            p_index: 0,
+            p_dim: 0,
+            p_state: 0,
+            p_code: 0,
+            p_detail: 0,
+            p_fuel: 0,
+            var_slots: slots,
+            block_words: bytes / 4,
+            functions: HashMap::new(),
+            t_prog_fn: 0,
+        };
+        // Every storage buffer is a runtime array of words.
+        let arr = e.b.type_runtime_array(t_u32);
+        e.b.decorate(arr, Decoration::ArrayStride, [SpvOperand::LiteralBit32(4)]);
+        let st = e.b.type_struct([arr]);
+        e.b.decorate(st, Decoration::Block, []);
+        e.b.member_decorate(st, 0, Decoration::Offset, [SpvOperand::LiteralBit32(0)]);
+        let pst = e.ptr(StorageClass::StorageBuffer, st);
+        let binding = |e: &mut Emit, n: u32, name: &str| {
+            let v = e.b.variable(pst, None, StorageClass::StorageBuffer, None);
+            e.b.decorate(v, Decoration::DescriptorSet, [SpvOperand::LiteralBit32(0)]);
+            e.b.decorate(v, Decoration::Binding, [SpvOperand::LiteralBit32(n)]);
+            e.b.name(v, name);
+            v
+        };
+        e.g_params = binding(&mut e, BINDING_PARAMS, "params");
+        e.g_vars = binding(&mut e, BINDING_VARS, "variables");
+        e.g_status = binding(&mut e, BINDING_STATUS, "status");
+        for (i, buf) in m.buffers.iter().enumerate() {
+            let v = binding(&mut e, BINDING_FIRST_BUFFER + i as u32, &buf.name);
+            e.g_buffers.push(v);
+        }
+        let uvec3 = e.uint_vec(32, 3);
+        let private = |e: &mut Emit, ty: Word, name: &str| {
+            let p = e.ptr(StorageClass::Private, ty);
+            let v = e.b.variable(p, None, StorageClass::Private, None);
+            e.b.name(v, name);
+            v
+        };
+        e.p_index = private(&mut e, uvec3, "launch_index");
+        e.p_dim = private(&mut e, uvec3, "launch_dim");
+        e.p_state = private(&mut e, t_u32, "state");
+        e.p_code = private(&mut e, t_u32, "exception_code");
+        e.p_detail = private(&mut e, uvec3, "exception_detail");
+        e.p_fuel = private(&mut e, t_u32, "fuel");
+        e.t_prog_fn = e.b.type_function(t_void, [t_u32]);
+        e
+    }
+
+    /// The words of the finished module, with the capabilities its types needed.
+    fn finish(mut self) -> Vec<u32> {
+        if self.uses_int64 {
+            self.b.capability(Capability::Int64);
+        }
+        if self.uses_float64 {
+            self.b.capability(Capability::Float64);
+        }
+        use rspirv::binary::Assemble;
+        self.b.module().assemble()
+    }
+
+    pub fn ptr(&mut self, sc: StorageClass, to: Word) -> Word {
+        if let Some(&p) = self.ptrs.get(&(sc as u32, to)) {
+            return p;
+        }
+        let p = self.b.type_pointer(None, sc, to);
+        self.ptrs.insert((sc as u32, to), p);
+        p
+    }
+
+    pub fn scalar(&mut self, s: ScalarType) -> Word {
+        self.ty(Type::Scalar(s))
+    }
+
+    /// The SPIR-V type of an IR type: `pred` is `bool`, `node` a u32 handle, structs are
+    /// structs of their fields.
+    pub fn ty(&mut self, t: Type) -> Word {
+        if let Some(&w) = self.types.get(&t) {
+            return w;
+        }
+        let w = match t {
+            Type::Scalar(s) => match s {
+                ScalarType::Pred => self.t_bool,
+                ScalarType::U32 => self.t_u32,
+                ScalarType::I32 => self.b.type_int(32, 1),
+                ScalarType::U64 => {
+                    self.uses_int64 = true;
+                    self.b.type_int(64, 0)
+                }
+                ScalarType::I64 => {
+                    self.uses_int64 = true;
+                    self.b.type_int(64, 1)
+                }
+                ScalarType::F32 => self.b.type_float(32, None),
+                ScalarType::F64 => {
+                    self.uses_float64 = true;
+                    self.b.type_float(64, None)
+                }
+            },
+            Type::Vector(s, n) => {
+                let e = self.scalar(s);
+                if let Some(&v) = self.vectors.get(&(s, n)) {
+                    v
+                } else {
+                    let v = self.b.type_vector(e, n as u32);
+                    self.vectors.insert((s, n), v);
+                    v
+                }
+            }
+            Type::Node => self.t_u32,
+            Type::Struct(id) => {
+                let fields: Vec<Type> = self.m.structs[id.index()]
+                    .fields
+                    .iter()
+                    .map(|f| f.ty)
+                    .collect();
+                let ids: Vec<Word> = fields.into_iter().map(|f| self.ty(f)).collect();
+                // Not deduplicated: two IR structs with the same fields stay two types.
+                let id_ = self.b.id();
+                self.b.type_struct_id(Some(id_), ids)
+            }
+        };
+        self.types.insert(t, w);
+        w
+    }
+
+    /// A bool vector of `n` lanes (a scalar bool for 1): comparison results lane by lane.
+    pub fn bool_vec(&mut self, n: u8) -> Word {
+        if n <= 1 {
+            return self.t_bool;
+        }
+        if let Some(&v) = self.bool_vectors.get(&n) {
+            return v;
+        }
+        let v = self.b.type_vector(self.t_bool, n as u32);
+        self.bool_vectors.insert(n, v);
+        v
+    }
+
+    /// An unsigned integer type of `bits` with `n` lanes (a scalar for 1): the bits of a float.
+    pub fn uint_vec(&mut self, bits: u32, n: u8) -> Word {
+        if let Some(&v) = self.uint_vectors.get(&(bits, n)) {
+            return v;
+        }
+        let s = if bits == 64 {
+            self.uses_int64 = true;
+            self.b.type_int(64, 0)
+        } else {
+            self.t_u32
+        };
+        let v = if n <= 1 {
+            s
+        } else {
+            self.b.type_vector(s, n as u32)
+        };
+        self.uint_vectors.insert((bits, n), v);
+        v
+    }
+
+    /// A scalar constant of SPIR-V type `ty` (a scalar type) with `bits`.
+    pub fn konst(&mut self, ty: Word, s: ScalarType, bits: u64) -> Word {
+        if let Some(&c) = self.consts.get(&(ty, bits)) {
+            return c;
+        }
+        let c = match s {
+            ScalarType::Pred => {
+                if bits != 0 {
+                    self.b.constant_true(ty)
+                } else {
+                    self.b.constant_false(ty)
+                }
+            }
+            s if s.size() == 8 => self.b.constant_bit64(ty, bits),
+            _ => self.b.constant_bit32(ty, bits as u32),
+        };
+        self.consts.insert((ty, bits), c);
+        c
+    }
+
+    pub fn c_u32(&mut self, v: u32) -> Word {
+        self.konst(self.t_u32, ScalarType::U32, v as u64)
+    }
+
+    /// A constant of IR scalar type `s` with `bits`, splatted to `n` lanes.
+    pub fn splat_const(&mut self, s: ScalarType, n: u8, bits: u64) -> Word {
+        let st = self.scalar(s);
+        let c = self.konst(st, s, bits);
+        if n <= 1 {
+            return c;
+        }
+        let vt = self.ty(Type::Vector(s, n));
+        self.composite_const(vt, vec![c; n as usize])
+    }
+
+    /// An unsigned constant of `bits` width splatted to `n` lanes (for float bit tricks).
+    pub fn uint_const(&mut self, bits: u32, n: u8, v: u64) -> Word {
+        let st = self.uint_vec(bits, 1);
+        let c = self.konst(
+            st,
+            if bits == 64 {
+                ScalarType::U64
+            } else {
+                ScalarType::U32
+            },
+            v,
+        );
+        if n <= 1 {
+            return c;
+        }
+        let vt = self.uint_vec(bits, n);
+        self.composite_const(vt, vec![c; n as usize])
+    }
+
+    pub fn composite_const(&mut self, ty: Word, parts: Vec<Word>) -> Word {
+        if let Some(&c) = self.composites.get(&(ty, parts.clone())) {
+            return c;
+        }
+        let c = self.b.constant_composite(ty, parts.clone());
+        self.composites.insert((ty, parts), c);
+        c
+    }
+
+    pub fn null(&mut self, ty: Word) -> Word {
+        if let Some(&c) = self.nulls.get(&ty) {
+            return c;
+        }
+        let c = self.b.constant_null(ty);
+        self.nulls.insert(ty, c);
+        c
+    }
+
+    /// A pointer to word `index` of storage buffer `var`.
+    pub fn word_ptr(&mut self, var: Word, index: Word) -> Res<Word> {
+        let p = self.ptr(StorageClass::StorageBuffer, self.t_u32);
+        let zero = self.c_u32(0);
+        self.b
+            .access_chain(p, None, var, [zero, index])
+            .map_err(internal)
+    }
+
+    pub fn load_word(&mut self, var: Word, index: Word) -> Res<Word> {
+        let p = self.word_ptr(var, index)?;
+        self.b.load(self.t_u32, None, p, None, []).map_err(internal)
+    }
+
+    pub fn store_word(&mut self, var: Word, index: Word, value: Word) -> Res<()> {
+        let p = self.word_ptr(var, index)?;
+        self.b.store(p, value, None, []).map_err(internal)
+    }
+
+    /// Word `k` of the parameter block.
+    pub fn param(&mut self, k: u32) -> Res<Word> {
+        let i = self.c_u32(k);
+        self.load_word(self.g_params, i)
+    }
+
+    pub fn iadd(&mut self, a: Word, b: Word) -> Res<Word> {
+        self.b.i_add(self.t_u32, None, a, b).map_err(internal)
+    }
+    pub fn imul(&mut self, a: Word, b: Word) -> Res<Word> {
+        self.b.i_mul(self.t_u32, None, a, b).map_err(internal)
+    }
+
+    /// The entry point: the invocation's place in the range, its launch index, then the
+    /// mode's program; the status record written at the end.
+    fn entry_point(&mut self, raygen: ProgId, exception: Option<ProgId>) -> Res<()> {
+        let uvec3 = self.uint_vec(32, 3);
+        let p_in = self.ptr(StorageClass::Input, uvec3);
+        let gid = self.b.variable(p_in, None, StorageClass::Input, None);
+        self.b.decorate(
+            gid,
+            Decoration::BuiltIn,
+            [SpvOperand::BuiltIn(spirv::BuiltIn::GlobalInvocationId)],
+        );
+        let t_main = self.b.type_function(self.t_void, []);
+        let main = self
+            .b
+            .begin_function(self.t_void, None, spirv::FunctionControl::NONE, t_main)
+            .map_err(internal)?;
+        self.b.begin_block(None).map_err(internal)?;
+        let g = self.b.load(uvec3, None, gid, None, []).map_err(internal)?;
+        let gx = self.extract(self.t_u32, g, 0)?;
+        let gy = self.extract(self.t_u32, g, 1)?;
+        let row = self.param(P_ROW)?;
+        let at = self.imul(gy, row)?;
+        let linear = self.iadd(at, gx)?;
+        let count = self.param(P_COUNT)?;
+        let inside = self
+            .b
+            .u_less_than(self.t_bool, None, linear, count)
+            .map_err(internal)?;
+        let (body, done) = (self.b.id(), self.b.id());
+        self.b
+            .selection_merge(done, spirv::SelectionControl::NONE)
+            .map_err(internal)?;
+        self.b
+            .branch_conditional(inside, body, done, [])
+            .map_err(internal)?;
+        self.b.begin_block(Some(body)).map_err(internal)?;
+        // The launch index of the range's `linear`-th index, x fastest (`LaunchRange::index`).
+        let mut size = [0; 3];
+        let mut off = [0; 3];
+        for k in 0..3 {
+            let s = self.param(P_SIZE + k)?;
+            let one = self.c_u32(1);
+            size[k as usize] = self.ext(self.t_u32, glsl::UMAX, &[s, one])?;
+            off[k as usize] = self.param(P_OFFSET + k)?;
+        }
+        let x = self
+            .b
+            .u_mod(self.t_u32, None, linear, size[0])
+            .map_err(internal)?;
+        let q = self
+            .b
+            .u_div(self.t_u32, None, linear, size[0])
+            .map_err(internal)?;
+        let y = self
+            .b
+            .u_mod(self.t_u32, None, q, size[1])
+            .map_err(internal)?;
+        let z = self
+            .b
+            .u_div(self.t_u32, None, q, size[1])
+            .map_err(internal)?;
+        let ix = self.iadd(off[0], x)?;
+        let iy = self.iadd(off[1], y)?;
+        let iz = self.iadd(off[2], z)?;
+        let idx = self
+            .b
+            .composite_construct(uvec3, None, [ix, iy, iz])
+            .map_err(internal)?;
+        self.b
+            .store(self.p_index, idx, None, [])
+            .map_err(internal)?;
+        let dims: Vec<Word> = (0..3).map(|k| self.param(P_GRID + k)).collect::<Res<_>>()?;
+        let dim = self
+            .b
+            .composite_construct(uvec3, None, dims)
+            .map_err(internal)?;
+        self.b.store(self.p_dim, dim, None, []).map_err(internal)?;
+        let fuel = self.param(P_FUEL)?;
+        self.b
+            .store(self.p_fuel, fuel, None, [])
+            .map_err(internal)?;
+        let base = self.c_u32(STATUS_WORDS);
+        let rec = self.imul(linear, base)?;
+        let mode = self.param(P_MODE)?;
+        let c_exc = self.c_u32(MODE_EXCEPTION);
+        let is_exc = self
+            .b
+            .i_equal(self.t_bool, None, mode, c_exc)
+            .map_err(internal)?;
+        let (run_exc, run_rg, ran) = (self.b.id(), self.b.id(), self.b.id());
+        self.b
+            .selection_merge(ran, spirv::SelectionControl::NONE)
+            .map_err(internal)?;
+        self.b
+            .branch_conditional(is_exc, run_exc, run_rg, [])
+            .map_err(internal)?;
+        // Exception mode: the record holds what the ray generation left. Indices that
+        // raised an exception run the exception program with its code and detail (their
+        // record then says how that ended); the others write their record back unchanged.
+        self.b.begin_block(Some(run_exc)).map_err(internal)?;
+        let rec_word = |e: &mut Emit, k: u32| -> Res<Word> {
+            let kk = e.c_u32(k);
+            let i = e.iadd(rec, kk)?;
+            e.load_word(e.g_status, i)
+        };
+        let state = rec_word(self, 0)?;
+        let code = rec_word(self, 1)?;
+        let d: Vec<Word> = (2..5).map(|k| rec_word(self, k)).collect::<Res<_>>()?;
+        self.b
+            .store(self.p_state, state, None, [])
+            .map_err(internal)?;
+        self.b
+            .store(self.p_code, code, None, [])
+            .map_err(internal)?;
+        let det = self
+            .b
+            .composite_construct(uvec3, None, d)
+            .map_err(internal)?;
+        self.b
+            .store(self.p_detail, det, None, [])
+            .map_err(internal)?;
+        if let Some(exc) = exception {
+            let c_raised = self.c_u32(STATE_EXCEPTION);
+            let raised = self
+                .b
+                .i_equal(self.t_bool, None, state, c_raised)
+                .map_err(internal)?;
+            let (call, called) = (self.b.id(), self.b.id());
+            self.b
+                .selection_merge(called, spirv::SelectionControl::NONE)
+                .map_err(internal)?;
+            self.b
+                .branch_conditional(raised, call, called, [])
+                .map_err(internal)?;
+            self.b.begin_block(Some(call)).map_err(internal)?;
+            let done_state = self.c_u32(STATE_DONE);
+            self.b
+                .store(self.p_state, done_state, None, [])
+                .map_err(internal)?;
+            let f = self.functions[&exc];
+            let place = self.c_u32(1);
+            self.b
+                .function_call(self.t_void, None, f, [place])
+                .map_err(internal)?;
+            self.b.branch(called).map_err(internal)?;
+            self.b.begin_block(Some(called)).map_err(internal)?;
+        }
+        self.b.branch(ran).map_err(internal)?;
+        self.b.begin_block(Some(run_rg)).map_err(internal)?;
+        let f = self.functions[&raygen];
+        let place = self.c_u32(0);
+        self.b
+            .function_call(self.t_void, None, f, [place])
+            .map_err(internal)?;
+        self.b.branch(ran).map_err(internal)?;
+        self.b.begin_block(Some(ran)).map_err(internal)?;
+        // The record: state, code, detail.
+        let state = self
+            .b
+            .load(self.t_u32, None, self.p_state, None, [])
+            .map_err(internal)?;
+        let code = self
+            .b
+            .load(self.t_u32, None, self.p_code, None, [])
+            .map_err(internal)?;
+        let det = self
+            .b
+            .load(uvec3, None, self.p_detail, None, [])
+            .map_err(internal)?;
+        let mut words = vec![state, code];
+        for k in 0..3 {
+            words.push(self.extract(self.t_u32, det, k)?);
+        }
+        for (k, w) in words.into_iter().enumerate() {
+            let kk = self.c_u32(k as u32);
+            let i = self.iadd(rec, kk)?;
+            self.store_word(self.g_status, i, w)?;
+        }
+        self.b.branch(done).map_err(internal)?;
+        self.b.begin_block(Some(done)).map_err(internal)?;
+        self.b.ret().map_err(internal)?;
+        self.b.end_function().map_err(internal)?;
+        self.b.entry_point(
+            spirv::ExecutionModel::GLCompute,
+            main,
+            "main",
+            self.interface(gid),
+        );
+        self.b
+            .execution_mode(main, spirv::ExecutionMode::LocalSize, [WORKGROUP, 1, 1]);
+        // Exact IEEE behaviour (the float controls of SPIR-V 1.4).
+        self.b.capability(Capability::SignedZeroInfNanPreserve);
+        self.b.capability(Capability::RoundingModeRTE);
+        let mut widths = vec![32];
+        if self.uses_float64 {
+            widths.push(64);
+        }
+        for w in widths {
+            self.b
+                .execution_mode(main, spirv::ExecutionMode::SignedZeroInfNanPreserve, [w]);
+            self.b
+                .execution_mode(main, spirv::ExecutionMode::RoundingModeRTE, [w]);
+        }
+        Ok(())
+    }
+
+    /// Every global the entry point reaches (SPIR-V 1.4 lists them all).
+    fn interface(&self, gid: Word) -> Vec<Word> {
+        let mut v = vec![gid, self.g_params, self.g_vars, self.g_status];
+        v.extend(&self.g_buffers);
+        v.extend([
+            self.p_index,
+            self.p_dim,
+            self.p_state,
+            self.p_code,
+            self.p_detail,
+            self.p_fuel,
+        ]);
+        v
+    }
+
+    /// A GLSL.std.450 extended instruction.
+    pub fn ext(&mut self, ty: Word, inst: u32, args: &[Word]) -> Res<Word> {
+        let ops: Vec<SpvOperand> = args.iter().map(|a| SpvOperand::IdRef(*a)).collect();
+        self.b
+            .ext_inst(ty, None, self.glsl, inst, ops)
+            .map_err(internal)
+    }
+
+    pub fn extract(&mut self, ty: Word, v: Word, k: u32) -> Res<Word> {
+        self.b.composite_extract(ty, None, v, [k]).map_err(internal)
+    }
+}
+
+/// GLSL.std.450 instruction numbers the emitter uses.
+pub mod glsl {
+    pub const FLOOR: u32 = 8;
+    pub const CEIL: u32 = 9;
+    pub const SIN: u32 = 13;
+    pub const COS: u32 = 14;
+    pub const POW: u32 = 26;
+    pub const EXP: u32 = 27;
+    pub const LOG: u32 = 28;
+    pub const SQRT: u32 = 31;
+    pub const FMIN: u32 = 37;
+    pub const FMAX: u32 = 40;
+    pub const UMAX: u32 = 41;
+    pub const FMA: u32 = 50;
+}
+
+pub(crate) fn internal(e: rspirv::dr::Error) -> EmitError {
+    EmitError(format!("internal error in the SPIR-V emitter: {e:?}"))
+}
+
+/// Whether an opcode may raise an exception and so ends its state.
+pub(crate) fn may_throw(op: Opcode) -> bool {
+    matches!(
+        op,
+        Opcode::LdBuf
+            | Opcode::StBuf
+            | Opcode::AtomAdd
+            | Opcode::AtomMin
+            | Opcode::AtomMax
+            | Opcode::AtomExch
+            | Opcode::AtomCas
+    )
+}

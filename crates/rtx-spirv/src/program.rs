@@ -1,0 +1,145 @@
+//! One program as a SPIR-V function: its registers, its states and the loop that steps
+//! them (see the crate's module comment in `emit.rs`). The instructions themselves are in
+//! `inst.rs`.
+
+use crate::emit::{internal, may_throw, Emit, EmitError, Res, EXIT_STATE};
+use crate::layout::*;
+use rspirv::dr::Operand as SpvOperand;
+use rspirv::spirv::{self, StorageClass, Word};
+use rtx_ir::{Block, ProgId, Program};
+
+/// The function being emitted: its registers, program counter and states.
+pub(crate) struct Func<'a, 'm> {
+    pub e: &'a mut Emit<'m>,
+    pub p: &'m Program,
+    /// A function-local variable per register.
+    pub regs: Vec<Word>,
+    pub pc: Word,
+    /// The function's parameter: which place's variable block it reads.
+    pub place: Word,
+    /// The state of each block's first instruction.
+    pub block_state: Vec<u32>,
+}
+
+impl Func<'_, '_> {
+    pub fn set_pc(&mut self, v: Word) -> Res<()> {
+        self.e.b.store(self.pc, v, None, []).map_err(internal)
+    }
+    pub fn state_of(&self, b: Block) -> u32 {
+        self.block_state[b.index()]
+    }
+    /// Names the program in a message about it.
+    pub fn unsupported(&self, what: &str) -> EmitError {
+        EmitError(format!(
+            "the SPIR-V backend does not compile {what} yet (in @{})",
+            self.p.name
+        ))
+    }
+}
+
+/// Emits program `pid` as the function declared for it.
+pub(crate) fn function(e: &mut Emit, pid: ProgId) -> Res<()> {
+    let m = e.m;
+    let p = m.program(pid);
+    let f = e.functions[&pid];
+    e.b.begin_function(e.t_void, Some(f), spirv::FunctionControl::NONE, e.t_prog_fn)
+        .map_err(internal)?;
+    e.b.name(f, &p.name);
+    let place = e.b.function_parameter(e.t_u32).map_err(internal)?;
+    e.b.begin_block(None).map_err(internal)?;
+    // Registers start zeroed, as on the interpreter.
+    let mut regs = Vec::new();
+    for r in &p.regs {
+        let t = e.ty(r.ty);
+        let pt = e.ptr(StorageClass::Function, t);
+        let init = e.null(t);
+        let v = e.b.variable(pt, None, StorageClass::Function, Some(init));
+        regs.push(v);
+    }
+    let pt = e.ptr(StorageClass::Function, e.t_u32);
+    let zero = e.c_u32(0);
+    let pc = e.b.variable(pt, None, StorageClass::Function, Some(zero));
+    // States: each block, and the rest of a block after an instruction that may throw.
+    let mut segments: Vec<(usize, usize, usize)> = Vec::new();
+    let mut block_state = Vec::new();
+    for (bi, blk) in p.blocks.iter().enumerate() {
+        block_state.push(segments.len() as u32);
+        let mut start = 0;
+        for (i, inst) in blk.insts.iter().enumerate() {
+            if may_throw(inst.opcode) && i + 1 < blk.insts.len() {
+                segments.push((bi, start, i + 1));
+                start = i + 1;
+            }
+        }
+        segments.push((bi, start, blk.insts.len()));
+    }
+    let (header, body, sw_merge, cont, merge) = (e.b.id(), e.b.id(), e.b.id(), e.b.id(), e.b.id());
+    let labels: Vec<Word> = segments.iter().map(|_| e.b.id()).collect();
+    e.b.branch(header).map_err(internal)?;
+    e.b.begin_block(Some(header)).map_err(internal)?;
+    e.b.loop_merge(merge, cont, spirv::LoopControl::NONE, [])
+        .map_err(internal)?;
+    e.b.branch(body).map_err(internal)?;
+    e.b.begin_block(Some(body)).map_err(internal)?;
+    let pcv = e.b.load(e.t_u32, None, pc, None, []).map_err(internal)?;
+    e.b.selection_merge(sw_merge, spirv::SelectionControl::NONE)
+        .map_err(internal)?;
+    let cases: Vec<(SpvOperand, Word)> = labels
+        .iter()
+        .enumerate()
+        .map(|(k, l)| (SpvOperand::LiteralBit32(k as u32), *l))
+        .collect();
+    e.b.switch(pcv, sw_merge, cases).map_err(internal)?;
+    let mut func = Func {
+        e,
+        p,
+        regs,
+        pc,
+        place,
+        block_state,
+    };
+    for (k, &(bi, start, end)) in segments.iter().enumerate() {
+        func.e.b.begin_block(Some(labels[k])).map_err(internal)?;
+        let insts = &p.blocks[bi].insts[start..end];
+        for (i, inst) in insts.iter().enumerate() {
+            let last = i + 1 == insts.len();
+            // A state ending after a throwing instruction goes on to the next state.
+            let next = (last && !inst.opcode.info().is_terminator()).then_some(k as u32 + 1);
+            crate::inst::lower(&mut func, inst, next)?;
+        }
+        func.e.b.branch(sw_merge).map_err(internal)?;
+    }
+    let e = func.e;
+    e.b.begin_block(Some(sw_merge)).map_err(internal)?;
+    e.b.branch(cont).map_err(internal)?;
+    // The step's fuel: at zero, the invocation stops as out of fuel.
+    e.b.begin_block(Some(cont)).map_err(internal)?;
+    let fuel =
+        e.b.load(e.t_u32, None, e.p_fuel, None, [])
+            .map_err(internal)?;
+    let one = e.c_u32(1);
+    let left = e.b.i_sub(e.t_u32, None, fuel, one).map_err(internal)?;
+    e.b.store(e.p_fuel, left, None, []).map_err(internal)?;
+    let empty = e.b.i_equal(e.t_bool, None, fuel, zero).map_err(internal)?;
+    let st =
+        e.b.load(e.t_u32, None, e.p_state, None, [])
+            .map_err(internal)?;
+    let oof = e.c_u32(STATE_OUT_OF_FUEL);
+    let st2 =
+        e.b.select(e.t_u32, None, empty, oof, st)
+            .map_err(internal)?;
+    e.b.store(e.p_state, st2, None, []).map_err(internal)?;
+    let exit = e.c_u32(EXIT_STATE);
+    let pcv = e.b.load(e.t_u32, None, pc, None, []).map_err(internal)?;
+    let pc2 =
+        e.b.select(e.t_u32, None, empty, exit, pcv)
+            .map_err(internal)?;
+    e.b.store(pc, pc2, None, []).map_err(internal)?;
+    let done = e.b.i_equal(e.t_bool, None, pc2, exit).map_err(internal)?;
+    e.b.branch_conditional(done, merge, header, [])
+        .map_err(internal)?;
+    e.b.begin_block(Some(merge)).map_err(internal)?;
+    e.b.ret().map_err(internal)?;
+    e.b.end_function().map_err(internal)?;
+    Ok(())
+}

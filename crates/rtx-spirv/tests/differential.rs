@@ -1,0 +1,299 @@
+//! The SPIR-V backend against the interpreter: the launches of the JIT's differential tests
+//! (their programs, the same inputs) on the interpreter over the raw module and on the
+//! Vulkan device after the passes; every buffer must be bit-identical, and the exception
+//! counts equal.
+//!
+//! Without a Vulkan device the tests say so and pass, unless `REQUIRE_VULKAN=1` (CI), which
+//! makes a missing device a failure.
+
+use rtx_host::*;
+use rtx_interp::Launch;
+use rtx_ir::{ScalarType, Type};
+use std::path::Path;
+use std::sync::OnceLock;
+
+fn program(name: &str) -> rtx_ir::Verified {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../rtx-jit/tests");
+    let src = std::fs::read_to_string(root.join(format!("{name}.rtx"))).unwrap();
+    rtx_reader::parse_and_verify(&src).unwrap()
+}
+
+/// The executor, or `None` (with the reason printed) where no Vulkan device opens.
+fn spirv() -> Option<&'static rtx_spirv::Spirv> {
+    static EXEC: OnceLock<rtx_spirv::Spirv> = OnceLock::new();
+    let exec = EXEC.get_or_init(rtx_spirv::Spirv::new);
+    match exec.device() {
+        Ok(d) => {
+            eprintln!("Vulkan device: {} ({})", d.name, d.driver);
+            Some(exec)
+        }
+        Err(e) if std::env::var("REQUIRE_VULKAN").is_ok_and(|v| v == "1") => {
+            panic!("REQUIRE_VULKAN=1 and no Vulkan device: {e}")
+        }
+        Err(e) => {
+            eprintln!("skipped: no Vulkan device ({e})");
+            None
+        }
+    }
+}
+
+fn words(b: &[u8]) -> Vec<u32> {
+    b.chunks(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+/// The launch on the interpreter (raw module), then on the SPIR-V backend (after the
+/// default passes) from the same initial buffers: every buffer's bytes and the exception
+/// count must agree.
+fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
+    let Some(exec) = spirv() else { return };
+    let init: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    ctx.config.passes.passes = Passes::None;
+    let want = ctx.launch(0, dims).unwrap_or_else(|e| panic!("{e}"));
+    let want_bufs: Vec<Vec<u8>> = bufs.iter().map(|b| ctx.buffer(*b).map().clone()).collect();
+    for (b, i) in bufs.iter().zip(&init) {
+        ctx.buffer(*b).map_mut().copy_from_slice(i);
+    }
+    ctx.config.passes.passes = Passes::Default;
+    let got = ctx
+        .launch_on(exec, 0, dims, None, &|_, _| {})
+        .unwrap_or_else(|e| panic!("SPIR-V: {e}"));
+    assert_eq!(want.exceptions, got.exceptions, "exception counts");
+    for (k, (b, w)) in bufs.iter().zip(&want_bufs).enumerate() {
+        let g = ctx.buffer(*b).map().clone();
+        assert!(
+            g == *w,
+            "buffer {k} differs:\ninterp {:x?}\nspirv  {:x?}",
+            words(w),
+            words(&g)
+        );
+    }
+}
+
+fn f4() -> Type {
+    Type::Vector(ScalarType::F32, 4)
+}
+
+fn entry(ctx: &mut Context, raygen: &str, exception: Option<&str>) {
+    let rg = ctx.program(raygen).unwrap();
+    let ex = exception.map(|e| ctx.program(e).unwrap());
+    ctx.add_entry(rg, ex).unwrap();
+}
+
+#[test]
+fn arithmetic_matches_the_interpreter_bit_for_bit() {
+    let mut ctx = Context::new(program("arith"));
+    entry(&mut ctx, "main", None);
+    let inputs: Vec<[f32; 4]> = vec![
+        [1.5, -2.25, 0.1, 4.0],
+        [f32::NAN, 3.0, -0.0, 0.0],
+        [3.0, f32::NAN, f32::INFINITY, -1.0],
+        [-0.0, 0.0, 1e-40, 1e30],
+        [1e10, -1e10, 2.5, 9.0],
+        [-7.5, 7.5, -3.0, f32::NEG_INFINITY],
+        [f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+        [0.3, 0.7, -0.3, 16.0],
+        [4294967296.0, -2147483904.0, 1.0, 2.0],
+        [123.456, -654.321, 0.001, 1e-3],
+        [2.0, 2.0, 2.0, 2.0],
+    ];
+    let n = inputs.len() as u32;
+    let src = ctx.create_buffer(f4(), &[n]).unwrap();
+    ctx.buffer(src).write_f32s(&inputs.concat()).unwrap();
+    let mut outs = vec![src];
+    // fout3 to fout5 hold the transcendental functions, which agree only to ulps.
+    for (name, ty) in [
+        ("fout", f4()),
+        ("fout2", f4()),
+        ("iout", Type::Vector(ScalarType::U32, 4)),
+        ("sout", Type::Vector(ScalarType::I32, 4)),
+    ] {
+        let b = ctx.create_buffer(ty, &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+        outs.push(b);
+    }
+    for name in ["fout3", "fout4", "fout5"] {
+        let b = ctx.create_buffer(f4(), &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    ctx.set(Object::Context, "src", src).unwrap();
+    ctx.set(Object::Context, "scale", Value::f32x3([0.5, -2.0, 3.0]))
+        .unwrap();
+    ctx.set(Object::Context, "bias", Value::S(Scalar::U32(0xFFFF_FFF0)))
+        .unwrap();
+    for flip in [true, false] {
+        ctx.set(Object::Context, "flip", Value::S(Scalar::Pred(flip)))
+            .unwrap();
+        compare(&mut ctx, &outs, &[n]);
+    }
+}
+
+#[test]
+fn integer_edges_and_throw_match_the_interpreter() {
+    let mut ctx = Context::new(program("intops"));
+    entry(&mut ctx, "main", Some("record"));
+    let pairs: Vec<[i32; 2]> = vec![
+        [7, 2],
+        [-7, 2],
+        [7, 0],
+        [i32::MIN, -1],
+        [i32::MIN, 1],
+        [-1, 33],
+        [12345, -3],
+        [-5, 31],
+        [13, 1],
+        [14, 1],
+        [i32::MAX, 32],
+        [0, 0],
+        [-2147483647, 7],
+    ];
+    let n = pairs.len() as u32;
+    let src = ctx
+        .create_buffer(Type::Vector(ScalarType::I32, 2), &[n])
+        .unwrap();
+    let w: Vec<u32> = pairs.iter().flatten().map(|x| *x as u32).collect();
+    ctx.buffer(src).write_u32s(&w).unwrap();
+    ctx.set(Object::Context, "src", src).unwrap();
+    let mut bufs = vec![src];
+    for (name, ty) in [
+        ("sout", Type::Vector(ScalarType::I32, 4)),
+        ("uout", Type::Vector(ScalarType::U32, 4)),
+        ("codes", Type::Vector(ScalarType::U32, 2)),
+    ] {
+        let b = ctx.create_buffer(ty, &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+        bufs.push(b);
+    }
+    compare(&mut ctx, &bufs, &[n]);
+}
+
+#[test]
+fn divergent_loops_and_exceptions_reach_the_exception_program() {
+    let mut ctx = Context::new(program("control"));
+    entry(&mut ctx, "main", Some("record"));
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 2), &[7, 3])
+        .unwrap();
+    let small = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[6])
+        .unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[7, 3])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "small", small).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    for dims in [&[7, 3][..], &[7, 2], &[1]] {
+        compare(&mut ctx, &[out, small, codes], dims);
+    }
+}
+
+#[test]
+fn structs_and_buffers_of_structs_match_the_interpreter() {
+    let mut ctx = Context::new(program("structs"));
+    entry(&mut ctx, "main", None);
+    let elem = ctx.module().parse_type("Elem").unwrap();
+    let n = 11;
+    let cells = ctx.create_buffer(elem, &[n]).unwrap();
+    let w: Vec<u32> = (0..n)
+        .flat_map(|i| {
+            [
+                (i as f32 * 0.5).to_bits(),
+                (1.0 - i as f32).to_bits(),
+                100 + i,
+            ]
+        })
+        .collect();
+    ctx.buffer(cells).write_u32s(&w).unwrap();
+    let out = ctx.create_buffer(f4(), &[n]).unwrap();
+    let nodes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n])
+        .unwrap();
+    let a = ctx.create_acceleration(BuildQuality::None);
+    let top = ctx.create_group("top", vec![], a).unwrap();
+    for (name, b) in [("cells", cells), ("out", out), ("nodes", nodes)] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    ctx.set(Object::Context, "top", top).unwrap();
+    compare(&mut ctx, &[cells, out, nodes], &[n]);
+}
+
+#[test]
+fn nan_results_are_canonical_and_moves_keep_nan_bits() {
+    let mut ctx = Context::new(program("nan"));
+    entry(&mut ctx, "main", None);
+    let pairs: [[u32; 2]; 4] = [
+        [0xffc0_0001, 0x7fc0_0002],
+        [0x7f80_0001, 0xffff_ffff],
+        [0x7fc0_0000, 0xffc0_0000],
+        [0xffc0_1234, 0x3f80_0000],
+    ];
+    let u2 = Type::Vector(ScalarType::U32, 2);
+    let u4 = Type::Vector(ScalarType::U32, 4);
+    let nans = ctx.create_buffer(u2, &[4]).unwrap();
+    ctx.buffer(nans).write_u32s(&pairs.concat()).unwrap();
+    ctx.set(Object::Context, "nans", nans).unwrap();
+    let out = ctx.create_buffer(u4, &[4]).unwrap();
+    let kept = ctx.create_buffer(u4, &[4]).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "kept", kept).unwrap();
+    compare(&mut ctx, &[out, kept], &[4]);
+}
+
+#[test]
+fn comparisons_rounding_atomics_and_the_launch_index_match() {
+    let mut ctx = Context::new(program("edges"));
+    entry(&mut ctx, "main", None);
+    let f = |x: f32| x.to_bits();
+    let pairs: Vec<[u32; 2]> = vec![
+        [1, 2],
+        [2, 1],
+        [5, 5],
+        [0xffff_ffff, 1],
+        [1, 0xffff_ffff],
+        [0x8000_0000, 0x7fff_ffff],
+        [f(-1.5), f(2.5)],
+        [f(2.5), f(-1.5)],
+        [f(f32::NAN), f(1.0)],
+        [f(1.0), f(f32::NAN)],
+        [f(-0.0), f(0.0)],
+        [f(-2.5), f(3.5)],
+        [f(f32::INFINITY), f(-0.5)],
+        [0x7fc0_0000, 0x7fc0_0000],
+    ];
+    let n = pairs.len() as u32;
+    let u = |k| Type::Vector(ScalarType::U32, k);
+    let pb = ctx.create_buffer(u(2), &[n]).unwrap();
+    ctx.buffer(pb).write_u32s(&pairs.concat()).unwrap();
+    ctx.set(Object::Context, "pairs", pb).unwrap();
+    let cmps = ctx.create_buffer(u(4), &[n, 5]).unwrap();
+    let rounds = ctx.create_buffer(f4(), &[n]).unwrap();
+    let olds = ctx.create_buffer(u(4), &[n]).unwrap();
+    let counters = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[3 * n])
+        .unwrap();
+    let init: Vec<u32> = pairs.iter().flat_map(|p| [p[0]; 3]).collect();
+    ctx.buffer(counters).write_u32s(&init).unwrap();
+    let index = ctx.create_buffer(u(4), &[n, 1, 2]).unwrap();
+    let ints = ctx.create_buffer(u(4), &[n, 2]).unwrap();
+    let tally = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[n, 2])
+        .unwrap();
+    for (name, b) in [
+        ("ints", ints),
+        ("tally", tally),
+        ("cmps", cmps),
+        ("rounds", rounds),
+        ("olds", olds),
+        ("counters", counters),
+        ("index", index),
+    ] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    compare(
+        &mut ctx,
+        &[cmps, rounds, olds, counters, index, ints, tally],
+        &[n, 1, 2],
+    );
+}
