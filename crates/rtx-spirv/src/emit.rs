@@ -43,6 +43,8 @@ pub struct Shader {
     /// Words of one place's variable block.
     pub block_words: usize,
     pub var_slots: Vec<rtx_lower::VarSlot>,
+    /// The module's buffers in binding order.
+    pub buffers: Vec<String>,
 }
 
 /// A pointer's storage class and pointee, for the pointer type cache.
@@ -124,6 +126,7 @@ pub fn emit(v: &Verified, raygen: ProgId, exception: Option<ProgId>) -> Res<Shad
         exception,
         block_words,
         var_slots,
+        buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
     })
 }
 

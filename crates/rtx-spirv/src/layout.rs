@@ -46,3 +46,22 @@ pub const WORKGROUP: u32 = 64;
 pub fn param_words(buffers: usize) -> usize {
     (P_BUFFERS as usize) + 4 * buffers
 }
+
+/// The bindings of a shader, for `rtxc` to print: what the runner fills each with.
+pub fn describe(s: &crate::Shader) -> String {
+    let mut parts = vec![
+        format!("{BINDING_PARAMS} parameters"),
+        format!(
+            "{BINDING_VARS} variable blocks ({} words each)",
+            s.block_words
+        ),
+        format!("{BINDING_STATUS} status records ({STATUS_WORDS} words per index)"),
+    ];
+    for (i, name) in s.buffers.iter().enumerate() {
+        parts.push(format!(
+            "{} buffer `{name}`",
+            BINDING_FIRST_BUFFER + i as u32
+        ));
+    }
+    parts.join(", ")
+}

@@ -11,6 +11,8 @@ mod passes;
 mod precision;
 mod render;
 mod run;
+#[cfg(feature = "spirv")]
+mod spirv;
 mod trace;
 
 // glibc's malloc serialised the interpreter's many small allocations across threads
@@ -55,12 +57,17 @@ enum Command {
     Run(run::RunArgs),
     /// Run domain passes over an IR file and print the result (`--list` for the passes).
     Opt(opt::OptArgs),
-    /// Compile the programs of an IR file with the JIT (every kind), with compile times.
+    /// Compile the programs of an IR file with the JIT (every kind), with compile times; or
+    /// with `--emit spirv|spvasm`, an entry's programs as one SPIR-V compute shader.
     Compile {
         file: PathBuf,
-        /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`).
-        #[arg(long, value_parser = ["clif", "asm"])]
+        /// Print the generated code: Cranelift IR (`clif`) or the machine code (`asm`); or
+        /// write the SPIR-V shader of entry 0 (`spirv`, binary; `spvasm`, its text).
+        #[arg(long, value_parser = ["clif", "asm", "spirv", "spvasm"])]
         emit: Option<String>,
+        /// Where `--emit spirv|spvasm` writes (default: `spvasm` to standard output).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
         /// Compile for this scene, as its launches would (`xform` is the identity when the
         /// scene has no Transform node; otherwise it reads each hit's transform).
         #[arg(long)]
@@ -86,7 +93,24 @@ fn main() -> ExitCode {
         Command::Opt(args) => opt::run(args),
         Command::Trace(args) => trace::run(args),
         Command::Bench(args) => bench::run(args),
-        Command::Compile { file, emit, scene } => compile(&file, emit.as_deref(), scene.as_deref()),
+        Command::Compile {
+            file,
+            emit: Some(emit),
+            scene,
+            output,
+        } if emit.starts_with("sp") => {
+            #[cfg(feature = "spirv")]
+            return spirv::compile(&file, &emit, scene.as_deref(), output.as_deref());
+            #[cfg(not(feature = "spirv"))]
+            {
+                let _ = (file, scene, output);
+                eprintln!("error: rtxc was built without the `spirv` feature");
+                ExitCode::FAILURE
+            }
+        }
+        Command::Compile {
+            file, emit, scene, ..
+        } => compile(&file, emit.as_deref(), scene.as_deref()),
     }
 }
 

@@ -40,9 +40,10 @@ pub struct RenderArgs {
     #[arg(long, value_parser = parse_printf)]
     pub printf: Option<rtx_interp::PrintFilter>,
     /// Which executor runs the launch: `jit` (every node and program kind, 32-bit types),
-    /// `interp` (the reference interpreter), or `auto`: the JIT when it can run the scene,
-    /// else the interpreter, saying why.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp"])]
+    /// `interp` (the reference interpreter), `spirv` (the Vulkan compute backend: ray
+    /// generation and exception programs so far), or `auto`: the JIT when it can run the
+    /// scene, else the interpreter, saying why.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "jit", "interp", "spirv"])]
     pub backend: String,
     /// Print build and launch statistics.
     #[arg(long)]
@@ -129,7 +130,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
     let cache = rtx_jit::Cache::new();
     let use_jit = match a.backend.as_str() {
         "jit" => true,
-        "interp" => false,
+        "interp" | "spirv" => false,
         _ => match rtx_jit::supports_with(&scene.ctx, a.entry, &cache) {
             Ok(()) => true,
             Err(e) => {
@@ -167,12 +168,26 @@ pub fn run(a: RenderArgs) -> ExitCode {
         _ => rtx_jit::Schedule::Regroup { tile: a.tile },
     };
     let jit = rtx_jit::Jit::new(&cache, rtx_jit::LaunchOptions { schedule });
+    #[cfg(feature = "spirv")]
+    let spirv = rtx_spirv::Spirv::new();
+    let executor: Option<&dyn rtx_host::Executor> = match a.backend.as_str() {
+        #[cfg(feature = "spirv")]
+        "spirv" => Some(&spirv),
+        #[cfg(not(feature = "spirv"))]
+        "spirv" => {
+            eprintln!("error: rtxc was built without the `spirv` feature");
+            return ExitCode::FAILURE;
+        }
+        _ if use_jit => Some(&jit),
+        _ => None,
+    };
+    let executor_name = executor.map_or("interpreter", |e| e.name()).to_string();
     let opts = rtx_scene::RenderOptions {
         size: a.size,
         entry: a.entry,
         spp: a.spp,
         progress: &progress,
-        executor: if use_jit { Some(&jit) } else { None },
+        executor,
     };
     let result = scene.render(&opts);
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
@@ -207,7 +222,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         img.height,
         a.spp,
         rays as f64 / launch.max(1e-9) / 1e6,
-        if use_jit { "JIT" } else { "interpreter" },
+        executor_name,
         if exceptions > 0 {
             format!(", {exceptions} launch indices raised exceptions")
         } else {
