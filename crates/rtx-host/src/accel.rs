@@ -423,6 +423,20 @@ impl Bvh {
         Ok(Flow::Continue)
     }
 
+    /// The 4-wide nodes f32 rays traverse over primitive boxes, when they do
+    /// ([`Bvh::walks_boxes`]): an inner slot's child is a node, a leaf slot's a position in
+    /// [`Bvh::leaf_order`].
+    pub fn wide_nodes(&self) -> Option<&[Node4]> {
+        self.walks_boxes().then_some(&self.wide[..])
+    }
+
+    /// The primitives of the leaves in order, which leaf slots of [`Bvh::wide_nodes`] index.
+    pub fn leaf_order(&self) -> Option<&[u32]> {
+        self.walks_boxes()
+            .then(|| self.bvh.as_ref().map(|b| &b.primitive_indices[..]))
+            .flatten()
+    }
+
     /// Whether f32 rays traverse the 4-wide nodes over primitive boxes ([`BoxWalk`]).
     pub(crate) fn walks_boxes(&self) -> bool {
         self.tris.is_none() && !self.wide.is_empty() && self.bvh.is_some()

@@ -136,6 +136,7 @@
 pub mod accel;
 pub mod buffer;
 mod context;
+pub mod device;
 mod executor;
 mod facts;
 mod launch;

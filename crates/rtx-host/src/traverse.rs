@@ -75,6 +75,14 @@ impl<'a> WalkCx<'a> {
         }
     }
 
+    /// The programs of each material slot of instance `ih` for rays of type `ray_type`.
+    pub fn materials_of(&self, ih: InstanceHandle, ray_type: u32) -> &[MaterialBinding] {
+        self.bindings
+            .get(ih.index())
+            .and_then(|b| b.get(ray_type as usize))
+            .map_or(&[], |b| b.as_slice())
+    }
+
     /// Walks the graph under `node` for `world_ray`, reporting to `v`. In a launch whose
     /// rays are all f64 (`RayPrecision::F64`) an f32 ray is widened first (exactly), so it
     /// is transformed, culled and intersected in f64, and its hit distance is the f64 one.
@@ -641,10 +649,7 @@ impl<'a> GroupCx<'_, 'a> {
     }
 
     fn materials(&self, ih: InstanceHandle) -> &[MaterialBinding] {
-        self.host.bindings[ih.index()]
-            .get(self.ray_type as usize)
-            .map(|b| b.as_slice())
-            .unwrap_or(&[])
+        self.host.materials_of(ih, self.ray_type)
     }
 
     /// Decides a kernel's hit on the group's primitive `p` for a query with no hooks: the

@@ -80,17 +80,111 @@ pub(crate) struct Emit<'m> {
     pub p_code: Word,
     pub p_detail: Word,
     pub p_fuel: Word,
+    /// A bounds program's primitive, and what its `report_bounds` left.
+    pub p_prim: Word,
+    pub p_lo: Word,
+    pub p_hi: Word,
+    pub p_reported: Word,
     pub var_slots: Vec<rtx_lower::VarSlot>,
     pub block_words: usize,
-    /// The function of each program, declared before any is emitted.
-    pub functions: HashMap<ProgId, Word>,
-    pub t_prog_fn: Word,
+    pub g_scene: Word,
+    /// Functions by what they run, each given an id when first called and emitted from
+    /// the worklist.
+    pub functions: HashMap<FnKey, Word>,
+    pub worklist: Vec<FnKey>,
+    /// `void(place)`: ray generation and exception programs.
+    pub t_plain_fn: Word,
+    /// Per payload struct: `void(place, ray, payload)` (hit, miss, any hit and
+    /// intersection programs) and `void(node, ray, payload)` (a trace).
+    pub t_payload_fns: HashMap<u32, Word>,
+    /// The ray context every function of a trace shares (`R_*` members).
+    pub t_rcx: Word,
+    /// The ray context's attribute word arrays.
+    pub t_attr_words: Word,
+    /// Per attribute: its first word in the ray context's attribute arrays.
+    pub attr_words: Vec<u32>,
+    pub attr_total: u32,
+    pub max_depth: u32,
+    /// The entry point and its invocation id input, registered when the module is done.
+    main: Option<(Word, Word)>,
+}
+
+/// What a function of the shader runs.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+pub enum FnKey {
+    /// A program at a trace depth (0 for programs that do not trace), and for intersection
+    /// programs the ray type whose any hit programs their reports run.
+    Program {
+        prog: ProgId,
+        depth: u32,
+        ray_type: u32,
+    },
+    /// A trace from depth `depth` of rays of type `ray_type`: traversal, then the closest
+    /// hit or miss program at `depth + 1`.
+    Trace { depth: u32, ray_type: u32 },
+    /// The traversal of rays of type `ray_type` (their any hit programs' payload type).
+    Traverse { ray_type: u32 },
+}
+
+/// Members of the ray context.
+pub mod rcx {
+    pub const ORIGIN: u32 = 0;
+    pub const DIR: u32 = 1;
+    pub const TMIN: u32 = 2;
+    pub const TMAX: u32 = 3;
+    pub const TYPE: u32 = 4;
+    /// The closest accepted distance so far (`ray_tmax` in every program of the trace).
+    pub const CLOSEST: u32 = 5;
+    /// `hit_t`: the candidate's distance in an any hit program, the hit's in closest hit.
+    pub const HIT_T: u32 = 6;
+    /// `primitive_index`: the candidate's, then the hit's.
+    pub const PRIM: u32 = 7;
+    /// The candidate's instance.
+    pub const INST: u32 = 8;
+    /// What `potential_intersection` opened (0 or 1) and its distance.
+    pub const PENDING: u32 = 9;
+    pub const PENDING_T: u32 = 10;
+    /// The accepted hit: whether there is one, its distance, primitive, instance, slot.
+    pub const ACCEPTED: u32 = 11;
+    pub const ACC_T: u32 = 12;
+    pub const ACC_PRIM: u32 = 13;
+    pub const ACC_INST: u32 = 14;
+    pub const ACC_SLOT: u32 = 15;
+    pub const TERMINATED: u32 = 16;
+    /// What the any hit program decided: `VERDICT_*`.
+    pub const VERDICT: u32 = 17;
+    /// Attribute words: the candidate's, and the accepted hit's.
+    pub const CAND: u32 = 18;
+    pub const COMMITTED: u32 = 19;
+    pub const VERDICT_ACCEPT: u32 = 0;
+    pub const VERDICT_IGNORE: u32 = 1;
+    pub const VERDICT_TERMINATE: u32 = 2;
+}
+
+/// What emission needs to know of the launch beside the module.
+#[derive(Clone, Copy, Debug)]
+pub struct EmitOptions {
+    /// Nested traces allowed (`Config::max_depth`): a trace deeper raises STACK_OVERFLOW.
+    pub max_depth: u32,
+}
+
+impl Default for EmitOptions {
+    fn default() -> EmitOptions {
+        EmitOptions {
+            max_depth: rtx_core::config::Config::default().max_depth,
+        }
+    }
 }
 
 /// The state that ends a function's loop.
 pub const EXIT_STATE: u32 = u32::MAX;
 
-pub fn emit(v: &Verified, raygen: ProgId, exception: Option<ProgId>) -> Res<Shader> {
+pub fn emit(
+    v: &Verified,
+    raygen: ProgId,
+    exception: Option<ProgId>,
+    opts: &EmitOptions,
+) -> Res<Shader> {
     let m = v.module();
     for p in std::iter::once(raygen).chain(exception) {
         let kind = m.program(p).kind;
@@ -109,21 +203,53 @@ pub fn emit(v: &Verified, raygen: ProgId, exception: Option<ProgId>) -> Res<Shad
         }
     }
     let mut e = Emit::new(m);
-    let programs: Vec<ProgId> = std::iter::once(raygen).chain(exception).collect();
-    for &p in &programs {
-        let f = e.b.id();
-        e.functions.insert(p, f);
-    }
-    for &p in &programs {
-        crate::program::function(&mut e, p)?;
-    }
+    e.max_depth = opts.max_depth;
     e.entry_point(raygen, exception)?;
+    while let Some(key) = e.worklist.pop() {
+        match key {
+            FnKey::Program { .. } => crate::program::function(&mut e, key)?,
+            FnKey::Trace { depth, ray_type } => crate::trace::function(&mut e, depth, ray_type)?,
+            FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
+        }
+    }
     let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
     let words = e.finish();
     Ok(Shader {
         words,
         raygen,
         exception,
+        block_words,
+        var_slots,
+        buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
+    })
+}
+
+/// The shader of a bounds program: one invocation per primitive.
+pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader> {
+    let m = v.module();
+    if m.program(prog).kind != ProgramKind::Bounds {
+        return Err(EmitError(format!(
+            "@{} is {}, not a bounds program",
+            m.program(prog).name,
+            m.program(prog).kind.described()
+        )));
+    }
+    let mut e = Emit::new(m);
+    e.max_depth = opts.max_depth;
+    e.bounds_entry_point(prog)?;
+    while let Some(key) = e.worklist.pop() {
+        match key {
+            FnKey::Program { .. } => crate::program::function(&mut e, key)?,
+            FnKey::Trace { depth, ray_type } => crate::trace::function(&mut e, depth, ray_type)?,
+            FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
+        }
+    }
+    let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
+    let words = e.finish();
+    Ok(Shader {
+        words,
+        raygen: prog,
+        exception: None,
         block_words,
         var_slots,
         buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
@@ -168,10 +294,23 @@ impl<'m> Emit<'m> {
             p_code: 0,
             p_detail: 0,
             p_fuel: 0,
+            p_prim: 0,
+            p_lo: 0,
+            p_hi: 0,
+            p_reported: 0,
             var_slots: slots,
             block_words: bytes / 4,
+            g_scene: 0,
             functions: HashMap::new(),
-            t_prog_fn: 0,
+            worklist: Vec::new(),
+            t_plain_fn: 0,
+            t_payload_fns: HashMap::new(),
+            t_rcx: 0,
+            t_attr_words: 0,
+            attr_words: Vec::new(),
+            attr_total: 0,
+            max_depth: 0,
+            main: None,
         };
         // Every storage buffer is a runtime array of words.
         let arr = e.b.type_runtime_array(t_u32);
@@ -190,14 +329,17 @@ impl<'m> Emit<'m> {
         e.g_params = binding(&mut e, BINDING_PARAMS, "params");
         e.g_vars = binding(&mut e, BINDING_VARS, "variables");
         e.g_status = binding(&mut e, BINDING_STATUS, "status");
+        e.g_scene = binding(&mut e, BINDING_SCENE, "scene");
         for (i, buf) in m.buffers.iter().enumerate() {
             let v = binding(&mut e, BINDING_FIRST_BUFFER + i as u32, &buf.name);
             e.g_buffers.push(v);
         }
         let uvec3 = e.uint_vec(32, 3);
+        // Private variables start zeroed (without an initializer they would be undefined).
         let private = |e: &mut Emit, ty: Word, name: &str| {
             let p = e.ptr(StorageClass::Private, ty);
-            let v = e.b.variable(p, None, StorageClass::Private, None);
+            let init = e.null(ty);
+            let v = e.b.variable(p, None, StorageClass::Private, Some(init));
             e.b.name(v, name);
             v
         };
@@ -207,12 +349,139 @@ impl<'m> Emit<'m> {
         e.p_code = private(&mut e, t_u32, "exception_code");
         e.p_detail = private(&mut e, uvec3, "exception_detail");
         e.p_fuel = private(&mut e, t_u32, "fuel");
-        e.t_prog_fn = e.b.type_function(t_void, [t_u32]);
+        e.p_prim = private(&mut e, t_u32, "primitive");
+        let f3 = e.ty(Type::Vector(ScalarType::F32, 3));
+        e.p_lo = private(&mut e, f3, "bounds_lo");
+        e.p_hi = private(&mut e, f3, "bounds_hi");
+        e.p_reported = private(&mut e, t_u32, "bounds_reported");
+        e.t_plain_fn = e.b.type_function(t_void, [t_u32]);
+        let mut at = 0;
+        for a in &m.attributes {
+            e.attr_words.push(at);
+            at += rtx_lower::components(m, a.ty).map_or(0, |c| c.len() as u32);
+        }
+        e.attr_total = at;
+        e.t_rcx = e.rcx_type();
         e
+    }
+
+    /// The ray context struct (`rcx` members).
+    fn rcx_type(&mut self) -> Word {
+        let f32t = self.scalar(ScalarType::F32);
+        let v3 = self.ty(Type::Vector(ScalarType::F32, 3));
+        let u = self.t_u32;
+        let n = self.c_u32(self.attr_total.max(1));
+        let words = self.b.type_array(u, n);
+        self.t_attr_words = words;
+        let members = [
+            v3, v3, f32t, f32t, u, f32t, f32t, u, u, u, f32t, u, f32t, u, u, u, u, u, words, words,
+        ];
+        let id = self.b.id();
+        self.b.type_struct_id(Some(id), members)
+    }
+
+    /// The function type of programs and traces that carry a payload of struct `payload`.
+    pub fn payload_fn_type(&mut self, payload: rtx_ir::StructId) -> Word {
+        let key = payload.index() as u32;
+        if let Some(&t) = self.t_payload_fns.get(&key) {
+            return t;
+        }
+        let st = self.ty(Type::Struct(payload));
+        let pp = self.ptr(StorageClass::Function, st);
+        let pr = self.ptr(StorageClass::Function, self.t_rcx);
+        let t = self.b.type_function(self.t_void, [self.t_u32, pr, pp]);
+        self.t_payload_fns.insert(key, t);
+        t
+    }
+
+    /// The function type of callable `prog`: `ret(place, ray, params...)`.
+    pub fn callable_fn_type(&mut self, prog: ProgId) -> Word {
+        let k = u32::MAX - prog.index() as u32;
+        if let Some(&t) = self.t_payload_fns.get(&k) {
+            return t;
+        }
+        let p = self.m.program(prog);
+        let ret = match p.ret {
+            Some(t) => self.ty(t),
+            None => self.t_void,
+        };
+        let pr = self.ptr(StorageClass::Function, self.t_rcx);
+        let mut args = vec![self.t_u32, pr];
+        for r in &p.params {
+            args.push(self.ty(p.reg_type(*r)));
+        }
+        let t = self.b.type_function(ret, args);
+        self.t_payload_fns.insert(k, t);
+        t
+    }
+
+    /// The position of callable `prog` among the module's callables (its column in the
+    /// scene's table of callee places).
+    pub fn callable_ordinal(&self, prog: ProgId) -> u32 {
+        self.m.programs[..prog.index()]
+            .iter()
+            .filter(|p| p.kind == ProgramKind::Callable)
+            .count() as u32
+    }
+
+    /// The function of `key`, emitted later if this is its first call.
+    pub fn func(&mut self, key: FnKey) -> Word {
+        if let Some(&f) = self.functions.get(&key) {
+            return f;
+        }
+        let f = self.b.id();
+        self.functions.insert(key, f);
+        self.worklist.push(key);
+        f
+    }
+
+    /// The key of program `prog` run at trace depth `depth` (programs that cannot trace run
+    /// at one depth whatever the caller's).
+    pub fn program_key(&self, prog: ProgId, depth: u32, ray_type: u32) -> FnKey {
+        let p = self.m.program(prog);
+        // Programs that trace or call run one copy per depth (SPIR-V has no recursion).
+        let traces = p.blocks.iter().flat_map(|b| &b.insts).any(|i| {
+            matches!(
+                i.opcode,
+                Opcode::Trace | Opcode::Call | Opcode::CallIndirect
+            )
+        });
+        FnKey::Program {
+            prog,
+            depth: if traces { depth } else { 0 },
+            ray_type: if p.kind == ProgramKind::Intersection {
+                ray_type
+            } else {
+                0
+            },
+        }
     }
 
     /// The words of the finished module, with the capabilities its types needed.
     fn finish(mut self) -> Vec<u32> {
+        if let Some((main, gid)) = self.main {
+            self.b.entry_point(
+                spirv::ExecutionModel::GLCompute,
+                main,
+                "main",
+                self.interface(gid),
+            );
+            self.b
+                .execution_mode(main, spirv::ExecutionMode::LocalSize, [WORKGROUP, 1, 1]);
+            // Exact IEEE behaviour (the float controls of SPIR-V 1.4).
+            self.b.capability(Capability::SignedZeroInfNanPreserve);
+            self.b.capability(Capability::RoundingModeRTE);
+            let mut widths = vec![32];
+            if self.uses_float64 {
+                widths.push(64);
+            }
+            for w in widths {
+                self.b
+                    .execution_mode(main, spirv::ExecutionMode::SignedZeroInfNanPreserve, [w]);
+                self.b
+                    .execution_mode(main, spirv::ExecutionMode::RoundingModeRTE, [w]);
+            }
+        }
         if self.uses_int64 {
             self.b.capability(Capability::Int64);
         }
@@ -427,7 +696,10 @@ impl<'m> Emit<'m> {
 
     /// The entry point: the invocation's place in the range, its launch index, then the
     /// mode's program; the status record written at the end.
-    fn entry_point(&mut self, raygen: ProgId, exception: Option<ProgId>) -> Res<()> {
+    /// The entry point's start: its function, the invocation id input, the invocation's
+    /// position in the range (`linear`), and the label that ends it; emission continues in
+    /// the block that runs for positions inside the range.
+    fn main_prologue(&mut self) -> Res<(Word, Word, Word, Word)> {
         let uvec3 = self.uint_vec(32, 3);
         let p_in = self.ptr(StorageClass::Input, uvec3);
         let gid = self.b.variable(p_in, None, StorageClass::Input, None);
@@ -461,6 +733,82 @@ impl<'m> Emit<'m> {
             .branch_conditional(inside, body, done, [])
             .map_err(internal)?;
         self.b.begin_block(Some(body)).map_err(internal)?;
+        Ok((main, gid, linear, done))
+    }
+
+    /// The entry point of a bounds shader: the program for primitive `linear`, and its
+    /// record of [`BOUNDS_WORDS`] words (state, code, detail, reported, lo, hi).
+    fn bounds_entry_point(&mut self, prog: ProgId) -> Res<()> {
+        let (main, gid, linear, done) = self.main_prologue()?;
+        self.b
+            .store(self.p_prim, linear, None, [])
+            .map_err(internal)?;
+        let fuel = self.param(P_FUEL)?;
+        self.b
+            .store(self.p_fuel, fuel, None, [])
+            .map_err(internal)?;
+        let key = self.program_key(prog, 0, 0);
+        let f = self.func(key);
+        let place = self.c_u32(0);
+        self.b
+            .function_call(self.t_void, None, f, [place])
+            .map_err(internal)?;
+        let uvec3 = self.uint_vec(32, 3);
+        let f3 = self.ty(Type::Vector(ScalarType::F32, 3));
+        let f32t = self.scalar(ScalarType::F32);
+        let state = self
+            .b
+            .load(self.t_u32, None, self.p_state, None, [])
+            .map_err(internal)?;
+        let code = self
+            .b
+            .load(self.t_u32, None, self.p_code, None, [])
+            .map_err(internal)?;
+        let det = self
+            .b
+            .load(uvec3, None, self.p_detail, None, [])
+            .map_err(internal)?;
+        let rep = self
+            .b
+            .load(self.t_u32, None, self.p_reported, None, [])
+            .map_err(internal)?;
+        let lo = self
+            .b
+            .load(f3, None, self.p_lo, None, [])
+            .map_err(internal)?;
+        let hi = self
+            .b
+            .load(f3, None, self.p_hi, None, [])
+            .map_err(internal)?;
+        let mut words = vec![state, code];
+        for k in 0..3 {
+            words.push(self.extract(self.t_u32, det, k)?);
+        }
+        words.push(rep);
+        for v in [lo, hi] {
+            for k in 0..3 {
+                let x = self.extract(f32t, v, k)?;
+                words.push(self.b.bitcast(self.t_u32, None, x).map_err(internal)?);
+            }
+        }
+        let bw = self.c_u32(BOUNDS_WORDS);
+        let rec = self.imul(linear, bw)?;
+        for (k, w) in words.into_iter().enumerate() {
+            let kk = self.c_u32(k as u32);
+            let i = self.iadd(rec, kk)?;
+            self.store_word(self.g_status, i, w)?;
+        }
+        self.b.branch(done).map_err(internal)?;
+        self.b.begin_block(Some(done)).map_err(internal)?;
+        self.b.ret().map_err(internal)?;
+        self.b.end_function().map_err(internal)?;
+        self.main = Some((main, gid));
+        Ok(())
+    }
+
+    fn entry_point(&mut self, raygen: ProgId, exception: Option<ProgId>) -> Res<()> {
+        let uvec3 = self.uint_vec(32, 3);
+        let (main, gid, linear, done) = self.main_prologue()?;
         // The launch index of the range's `linear`-th index, x fastest (`LaunchRange::index`).
         let mut size = [0; 3];
         let mut off = [0; 3];
@@ -564,8 +912,9 @@ impl<'m> Emit<'m> {
             self.b
                 .store(self.p_state, done_state, None, [])
                 .map_err(internal)?;
-            let f = self.functions[&exc];
-            let place = self.c_u32(1);
+            let key = self.program_key(exc, 0, 0);
+            let f = self.func(key);
+            let place = self.c_u32(PLACE_EXCEPTION);
             self.b
                 .function_call(self.t_void, None, f, [place])
                 .map_err(internal)?;
@@ -574,8 +923,9 @@ impl<'m> Emit<'m> {
         }
         self.b.branch(ran).map_err(internal)?;
         self.b.begin_block(Some(run_rg)).map_err(internal)?;
-        let f = self.functions[&raygen];
-        let place = self.c_u32(0);
+        let key = self.program_key(raygen, 0, 0);
+        let f = self.func(key);
+        let place = self.c_u32(PLACE_RAYGEN);
         self.b
             .function_call(self.t_void, None, f, [place])
             .map_err(internal)?;
@@ -607,33 +957,13 @@ impl<'m> Emit<'m> {
         self.b.begin_block(Some(done)).map_err(internal)?;
         self.b.ret().map_err(internal)?;
         self.b.end_function().map_err(internal)?;
-        self.b.entry_point(
-            spirv::ExecutionModel::GLCompute,
-            main,
-            "main",
-            self.interface(gid),
-        );
-        self.b
-            .execution_mode(main, spirv::ExecutionMode::LocalSize, [WORKGROUP, 1, 1]);
-        // Exact IEEE behaviour (the float controls of SPIR-V 1.4).
-        self.b.capability(Capability::SignedZeroInfNanPreserve);
-        self.b.capability(Capability::RoundingModeRTE);
-        let mut widths = vec![32];
-        if self.uses_float64 {
-            widths.push(64);
-        }
-        for w in widths {
-            self.b
-                .execution_mode(main, spirv::ExecutionMode::SignedZeroInfNanPreserve, [w]);
-            self.b
-                .execution_mode(main, spirv::ExecutionMode::RoundingModeRTE, [w]);
-        }
+        self.main = Some((main, gid));
         Ok(())
     }
 
     /// Every global the entry point reaches (SPIR-V 1.4 lists them all).
     fn interface(&self, gid: Word) -> Vec<Word> {
-        let mut v = vec![gid, self.g_params, self.g_vars, self.g_status];
+        let mut v = vec![gid, self.g_params, self.g_vars, self.g_status, self.g_scene];
         v.extend(&self.g_buffers);
         v.extend([
             self.p_index,
@@ -642,8 +972,153 @@ impl<'m> Emit<'m> {
             self.p_code,
             self.p_detail,
             self.p_fuel,
+            self.p_prim,
+            self.p_lo,
+            self.p_hi,
+            self.p_reported,
         ]);
         v
+    }
+
+    /// `if cond { body }` as a structured selection; emission goes on after it.
+    pub fn if_then(&mut self, cond: Word, body: impl FnOnce(&mut Self) -> Res<()>) -> Res<()> {
+        let (then, merge) = (self.b.id(), self.b.id());
+        self.b
+            .selection_merge(merge, spirv::SelectionControl::NONE)
+            .map_err(internal)?;
+        self.b
+            .branch_conditional(cond, then, merge, [])
+            .map_err(internal)?;
+        self.b.begin_block(Some(then)).map_err(internal)?;
+        body(self)?;
+        self.b.branch(merge).map_err(internal)?;
+        self.b.begin_block(Some(merge)).map_err(internal)?;
+        Ok(())
+    }
+
+    /// `if cond { a } else { b }` as a structured selection.
+    pub fn if_else(
+        &mut self,
+        cond: Word,
+        a: impl FnOnce(&mut Self) -> Res<()>,
+        b: impl FnOnce(&mut Self) -> Res<()>,
+    ) -> Res<()> {
+        let (then, other, merge) = (self.b.id(), self.b.id(), self.b.id());
+        self.b
+            .selection_merge(merge, spirv::SelectionControl::NONE)
+            .map_err(internal)?;
+        self.b
+            .branch_conditional(cond, then, other, [])
+            .map_err(internal)?;
+        self.b.begin_block(Some(then)).map_err(internal)?;
+        a(self)?;
+        self.b.branch(merge).map_err(internal)?;
+        self.b.begin_block(Some(other)).map_err(internal)?;
+        b(self)?;
+        self.b.branch(merge).map_err(internal)?;
+        self.b.begin_block(Some(merge)).map_err(internal)?;
+        Ok(())
+    }
+
+    /// Calls the function of the case `sel` equals, with `args`; none where no case does.
+    pub fn dispatch(&mut self, sel: Word, cases: &[(u32, Word)], args: &[Word]) -> Res<()> {
+        if cases.is_empty() {
+            return Ok(());
+        }
+        let merge = self.b.id();
+        let labels: Vec<Word> = cases.iter().map(|_| self.b.id()).collect();
+        self.b
+            .selection_merge(merge, spirv::SelectionControl::NONE)
+            .map_err(internal)?;
+        let targets: Vec<(SpvOperand, Word)> = cases
+            .iter()
+            .zip(&labels)
+            .map(|((v, _), l)| (SpvOperand::LiteralBit32(*v), *l))
+            .collect();
+        self.b.switch(sel, merge, targets).map_err(internal)?;
+        for ((_, f), l) in cases.iter().zip(&labels) {
+            self.b.begin_block(Some(*l)).map_err(internal)?;
+            self.b
+                .function_call(self.t_void, None, *f, args.iter().copied())
+                .map_err(internal)?;
+            self.b.branch(merge).map_err(internal)?;
+        }
+        self.b.begin_block(Some(merge)).map_err(internal)?;
+        Ok(())
+    }
+
+    /// A pointer to member `k` of the ray context at `rcx`, of SPIR-V type `ty`.
+    pub fn rcx_ptr(&mut self, rcx: Word, k: u32, ty: Word) -> Res<Word> {
+        let p = self.ptr(StorageClass::Function, ty);
+        let i = self.c_u32(k);
+        self.b.access_chain(p, None, rcx, [i]).map_err(internal)
+    }
+
+    /// The SPIR-V type of ray context member `k`.
+    pub fn rcx_member_type(&mut self, k: u32) -> Word {
+        use rcx::*;
+        match k {
+            ORIGIN | DIR => self.ty(Type::Vector(ScalarType::F32, 3)),
+            TMIN | TMAX | CLOSEST | HIT_T | PENDING_T | ACC_T => self.scalar(ScalarType::F32),
+            CAND | COMMITTED => self.t_attr_words,
+            _ => self.t_u32,
+        }
+    }
+
+    pub fn load_rcx(&mut self, rcx: Word, k: u32) -> Res<Word> {
+        let t = self.rcx_member_type(k);
+        let p = self.rcx_ptr(rcx, k, t)?;
+        self.b.load(t, None, p, None, []).map_err(internal)
+    }
+
+    pub fn store_rcx(&mut self, rcx: Word, k: u32, v: Word) -> Res<()> {
+        let t = self.rcx_member_type(k);
+        let p = self.rcx_ptr(rcx, k, t)?;
+        self.b.store(p, v, None, []).map_err(internal)
+    }
+
+    /// A pointer to attribute word `w` (an id) of the candidate's or the hit's words.
+    pub fn attr_word_ptr(&mut self, rcx: Word, member: u32, w: Word) -> Res<Word> {
+        let p = self.ptr(StorageClass::Function, self.t_u32);
+        let k = self.c_u32(member);
+        self.b.access_chain(p, None, rcx, [k, w]).map_err(internal)
+    }
+
+    /// Word `i` (an id) of the scene tables.
+    pub fn scene(&mut self, i: Word) -> Res<Word> {
+        self.load_word(self.g_scene, i)
+    }
+
+    /// Word `k` of the scene header (a table's offset).
+    pub fn scene_header(&mut self, k: u32) -> Res<Word> {
+        let i = self.c_u32(k);
+        self.scene(i)
+    }
+
+    /// Sets the invocation's state (`STATE_*`) with a code and detail.
+    pub fn raise(&mut self, state: u32, code: u32, detail: [Word; 3]) -> Res<()> {
+        let s = self.c_u32(state);
+        self.b.store(self.p_state, s, None, []).map_err(internal)?;
+        let c = self.c_u32(code);
+        self.b.store(self.p_code, c, None, []).map_err(internal)?;
+        let uvec3 = self.uint_vec(32, 3);
+        let d = self
+            .b
+            .composite_construct(uvec3, None, detail)
+            .map_err(internal)?;
+        self.b.store(self.p_detail, d, None, []).map_err(internal)
+    }
+
+    /// Whether the invocation is still running normally (no exception or stop).
+    pub fn running(&mut self) -> Res<Word> {
+        let st = self
+            .b
+            .load(self.t_u32, None, self.p_state, None, [])
+            .map_err(internal)?;
+        let done = self.c_u32(STATE_DONE);
+        self.b
+            .i_equal(self.t_bool, None, st, done)
+            .map_err(internal)
     }
 
     /// A GLSL.std.450 extended instruction.
@@ -683,7 +1158,11 @@ pub(crate) fn internal(e: rspirv::dr::Error) -> EmitError {
 pub(crate) fn may_throw(op: Opcode) -> bool {
     matches!(
         op,
-        Opcode::LdBuf
+        Opcode::Trace
+            | Opcode::Call
+            | Opcode::CallIndirect
+            | Opcode::ReportIntersection
+            | Opcode::LdBuf
             | Opcode::StBuf
             | Opcode::AtomAdd
             | Opcode::AtomMin

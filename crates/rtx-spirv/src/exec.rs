@@ -3,9 +3,11 @@
 //! blocks from `rtx_lower`'s layout, the host's buffers as they are), the range dispatched,
 //! then the exception program for the indices that raised one, as every executor does.
 
-use crate::emit::{emit, Shader};
+use crate::emit::{emit, EmitOptions, Shader};
 use crate::layout::*;
 use crate::runner::{Device, VulkanError};
+use rtx_core::Scope;
+use rtx_host::device::DeviceScene;
 use rtx_host::{Binding, Context, Executor, HostError, LaunchPlan, LaunchRange, Place, RunCounts};
 use rtx_ir::{BufferId, Operand, ProgId};
 use std::sync::OnceLock;
@@ -69,68 +71,36 @@ impl Executor for Spirv {
             .entries()
             .get(entry)
             .ok_or_else(|| host_err(format!("the context has no entry {entry}")))?;
-        let shader = emit(ctx.verified(), e.raygen, e.exception).map_err(host_err)?;
+        let opts = EmitOptions {
+            max_depth: ctx.config.interp.max_depth,
+        };
+        let shader = emit(ctx.verified(), e.raygen, e.exception, &opts).map_err(host_err)?;
         let device = self.device().map_err(host_err)?;
-        let places: Vec<Place> = std::iter::once(e.raygen)
-            .chain(e.exception)
-            .map(|p| place_of(plan, p))
-            .collect::<Result<_, _>>()?;
+        // Variable blocks: the entry's two programs, then every place of the plan.
+        let mut places: Vec<Place> = vec![place_of(plan, e.raygen)?];
+        places.push(match e.exception {
+            Some(x) => place_of(plan, x)?,
+            None => places[0],
+        });
+        places.extend(plan.places.iter().copied());
+        let scene = ctx.device_scene()?;
+        let tables = scene_tables(ctx, &scene, &places)?;
         let mut bindings = vec![Vec::new(), variable_blocks(plan, &shader, &places)];
         let total = range.len();
         bindings.push(vec![0; (STATUS_WORDS as u64 * total.max(1)) as usize]);
+        bindings.push(tables);
         let m = ctx.module();
-        let mut handles = Vec::new();
         let mut params = vec![0u32; param_words(m.buffers.len())];
-        for (i, decl) in m.buffers.iter().enumerate() {
-            let id = BufferId::new(i);
-            let h = plan.buffer(&places[0], id);
-            if let (Some(pl), Some(h)) = (places.get(1), h) {
-                if plan.buffer(pl, id) != Some(h) {
-                    return Err(host_err(format!(
-                        "the SPIR-V backend binds one buffer per name for a launch, and \
-                         `{}` is bound differently for the exception program",
-                        decl.name
-                    )));
-                }
-            }
-            let words = match h {
-                Some(h) => {
-                    let b = ctx.buffer(h);
-                    let size = b.size();
-                    params[(P_BUFFERS as usize) + 4 * i..][..3].copy_from_slice(&size);
-                    bytes_to_words(&b.map())
-                }
-                None => {
-                    if let Some(p) = places.iter().find(|pl| uses_buffer(ctx, pl.program, id)) {
-                        return Err(host_err(format!(
-                            "buffer `{}` is not bound for @{}",
-                            decl.name,
-                            m.program(p.program).name
-                        )));
-                    }
-                    Vec::new()
-                }
-            };
-            handles.push(h);
-            bindings.push(words);
-        }
-        let groups = total.div_ceil(WORKGROUP as u64);
-        let gx = groups.clamp(1, 65_535);
-        let gy = groups.div_ceil(gx).max(1);
-        if gy > 65_535 {
-            return Err(host_err(format!(
-                "a launch range of {total} indices is more than one SPIR-V dispatch covers"
-            )));
-        }
+        let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)?;
+        let (dispatch, row) = dispatch_size(total)?;
         params[P_GRID as usize..][..3].copy_from_slice(&grid);
         params[P_OFFSET as usize..][..3].copy_from_slice(&range.offset);
         params[P_SIZE as usize..][..3].copy_from_slice(&range.size);
         params[P_FUEL as usize] = ctx.config.interp.fuel.min(u32::MAX as u64) as u32;
         params[P_COUNT as usize] = total as u32;
-        params[P_ROW as usize] = (gx * WORKGROUP as u64) as u32;
+        params[P_ROW as usize] = row;
         params[P_MODE as usize] = MODE_RAYGEN;
         bindings[BINDING_PARAMS as usize] = params;
-        let dispatch = [gx as u32, gy as u32];
         device
             .run(&shader.words, &mut bindings, dispatch)
             .map_err(host_err)?;
@@ -141,9 +111,11 @@ impl Executor for Spirv {
         // Errors in launch order: the first index out of fuel ends the launch.
         let name = |p: ProgId| m.program(p).name.clone();
         for i in 0..total {
-            if status(&bindings, i).0 == STATE_OUT_OF_FUEL {
+            let (state, _, detail) = status(&bindings, i);
+            if state == STATE_OUT_OF_FUEL {
                 return Err(out_of_fuel(ctx, &name(e.raygen), range.index(i)));
             }
+            stopped(ctx, state, detail, range.index(i))?;
         }
         let exceptions = (0..total)
             .filter(|&i| status(&bindings, i).0 == STATE_EXCEPTION)
@@ -156,6 +128,7 @@ impl Executor for Spirv {
             for i in 0..total {
                 let (state, code, detail) = status(&bindings, i);
                 let [x, y, z] = range.index(i);
+                stopped(ctx, state, detail, [x, y, z])?;
                 if state == STATE_OUT_OF_FUEL {
                     return Err(out_of_fuel(ctx, &name(exc), [x, y, z]));
                 }
@@ -165,16 +138,7 @@ impl Executor for Spirv {
                 }
             }
         }
-        // The buffers back into the host's, as the shader left them.
-        for (k, h) in handles.iter().enumerate() {
-            if let Some(h) = h {
-                let words = &bindings[BINDING_FIRST_BUFFER as usize + k];
-                let mut dst = ctx.buffer(*h).map_mut();
-                for (c, w) in dst.chunks_exact_mut(4).zip(words) {
-                    c.copy_from_slice(&w.to_le_bytes());
-                }
-            }
-        }
+        write_back(ctx, &handles, &bindings);
         progress(total, total);
         Ok(RunCounts {
             exceptions,
@@ -185,18 +149,293 @@ impl Executor for Spirv {
     fn bounds(
         &self,
         ctx: &Context,
-        _: &LaunchPlan,
+        plan: &LaunchPlan,
         place: &Place,
-        _: u32,
+        primitives: u32,
     ) -> Result<Vec<rtx_host::ReportedBox>, (u32, String)> {
-        Err((
-            0,
-            format!(
-                "the SPIR-V backend does not run bounds programs yet (@{})",
-                ctx.module().program(place.program).name
-            ),
-        ))
+        let at0 = |e: String| (0, e);
+        let opts = EmitOptions {
+            max_depth: ctx.config.interp.max_depth,
+        };
+        let shader =
+            crate::emit::emit_bounds(ctx.verified(), place.program, &opts).map_err(|e| at0(e.0))?;
+        let device = self.device().map_err(|e| at0(e.0))?;
+        let n = primitives as u64;
+        let places = vec![*place];
+        let mut bindings = vec![
+            Vec::new(),
+            variable_blocks(plan, &shader, &places),
+            vec![0; (BOUNDS_WORDS as u64 * n.max(1)) as usize],
+            vec![0; SCENE_HEADER as usize],
+        ];
+        let mut params = vec![0u32; param_words(ctx.module().buffers.len())];
+        let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)
+            .map_err(|e| at0(e.to_string()))?;
+        let (dispatch, row) = dispatch_size(n).map_err(|e| at0(e.to_string()))?;
+        params[P_GRID as usize] = primitives;
+        params[P_SIZE as usize..][..3].copy_from_slice(&[primitives, 1, 1]);
+        params[P_FUEL as usize] = ctx.config.interp.fuel.min(u32::MAX as u64) as u32;
+        params[P_COUNT as usize] = primitives;
+        params[P_ROW as usize] = row;
+        bindings[BINDING_PARAMS as usize] = params;
+        if primitives > 0 {
+            device
+                .run(&shader.words, &mut bindings, dispatch)
+                .map_err(|e| at0(e.0))?;
+        }
+        write_back(ctx, &handles, &bindings);
+        let rec = &bindings[BINDING_STATUS as usize];
+        let name = &ctx.module().program(place.program).name;
+        (0..primitives)
+            .map(|p| {
+                let r = &rec[(p * BOUNDS_WORDS) as usize..][..BOUNDS_WORDS as usize];
+                match r[0] {
+                    STATE_EXCEPTION => Err((
+                        p,
+                        rtx_core::Trap::Exception {
+                            code: r[1],
+                            detail: [r[2], r[3], r[4]],
+                        }
+                        .to_string(),
+                    )),
+                    STATE_OUT_OF_FUEL => Err((
+                        p,
+                        format!(
+                            "out of fuel: @{name} ran more than {} block steps (a runaway loop?)",
+                            ctx.config.interp.fuel
+                        ),
+                    )),
+                    _ if r[5] != 0 => {
+                        let f = |k: usize| f32::from_bits(r[k]);
+                        Ok(Some(([f(6), f(7), f(8)], [f(9), f(10), f(11)])))
+                    }
+                    _ => Ok(None),
+                }
+            })
+            .collect()
     }
+}
+
+/// Workgroups for `total` invocations (rows of at most 65,535 groups), and the
+/// invocations per row.
+fn dispatch_size(total: u64) -> Result<([u32; 2], u32), HostError> {
+    let groups = total.div_ceil(WORKGROUP as u64);
+    let gx = groups.clamp(1, 65_535);
+    let gy = groups.div_ceil(gx).max(1);
+    if gy > 65_535 {
+        return Err(host_err(format!(
+            "a launch range of {total} indices is more than one SPIR-V dispatch covers"
+        )));
+    }
+    Ok(([gx as u32, gy as u32], (gx * WORKGROUP as u64) as u32))
+}
+
+/// The module's buffers as the programs at `places` read them, appended to `bindings`,
+/// with their sizes in `params`. One host buffer per name: a name bound to two buffers at
+/// places of one launch is an error here (not yet bound per place).
+fn bind_buffers(
+    ctx: &Context,
+    plan: &LaunchPlan,
+    places: &[Place],
+    params: &mut [u32],
+    bindings: &mut Vec<Vec<u32>>,
+) -> Result<Vec<Option<rtx_host::BufferHandle>>, HostError> {
+    let m = ctx.module();
+    let mut handles = Vec::new();
+    for (i, decl) in m.buffers.iter().enumerate() {
+        let id = BufferId::new(i);
+        let mut bound = None;
+        for pl in places.iter().filter(|pl| uses_buffer(ctx, pl.program, id)) {
+            match (plan.buffer(pl, id), bound) {
+                (None, _) => {
+                    return Err(host_err(format!(
+                        "buffer `{}` is not bound for @{}",
+                        decl.name,
+                        m.program(pl.program).name
+                    )))
+                }
+                (Some(h), Some(b)) if h != b => {
+                    return Err(host_err(format!(
+                        "the SPIR-V backend binds one buffer per name in a launch, and `{}` \
+                         is bound to two",
+                        decl.name
+                    )))
+                }
+                (Some(h), _) => bound = Some(h),
+            }
+        }
+        let words = match bound {
+            Some(h) => {
+                let b = ctx.buffer(h);
+                params[(P_BUFFERS as usize) + 4 * i..][..3].copy_from_slice(&b.size());
+                bytes_to_words(&b.map())
+            }
+            None => Vec::new(),
+        };
+        handles.push(bound);
+        bindings.push(words);
+    }
+    Ok(handles)
+}
+
+/// The buffers back into the host's, as the shader left them.
+fn write_back(ctx: &Context, handles: &[Option<rtx_host::BufferHandle>], bindings: &[Vec<u32>]) {
+    for (k, h) in handles.iter().enumerate() {
+        if let Some(h) = h {
+            let words = &bindings[BINDING_FIRST_BUFFER as usize + k];
+            let mut dst = ctx.buffer(*h).map_mut();
+            for (c, w) in dst.chunks_exact_mut(4).zip(words) {
+                c.copy_from_slice(&w.to_le_bytes());
+            }
+        }
+    }
+}
+
+/// The launch error of an index that stopped short of its end for a reason other than an
+/// exception or fuel: a trace the backend does not handle yet, or a missing node.
+fn stopped(
+    ctx: &Context,
+    state: u32,
+    detail: [u32; 3],
+    [x, y, z]: [u32; 3],
+) -> Result<(), HostError> {
+    let node = |n: u32| {
+        if (n as usize) < ctx.node_count() {
+            format!("`{}`", ctx.node(rtx_host::NodeHandle(n)).name)
+        } else {
+            format!("{n}")
+        }
+    };
+    let why = match state {
+        STATE_UNSUPPORTED if detail[1] == WHY_TRIANGLES => format!(
+            "the SPIR-V backend does not intersect built-in triangles yet (node {})",
+            node(detail[0])
+        ),
+        STATE_UNSUPPORTED => format!(
+            "the SPIR-V backend traces only into GeometryGroup nodes yet, and node {} is not one",
+            node(detail[0])
+        ),
+        STATE_NO_NODE => format!(
+            "trace on node {}, which does not exist ({} nodes)",
+            detail[0],
+            ctx.node_count()
+        ),
+        STATE_STACK_FULL => format!(
+            "the traversal stack ({TRAVERSAL_STACK} entries) overflowed under node {} \
+             (at box node {}, {} entries)",
+            node(detail[0]),
+            detail[1],
+            detail[2]
+        ),
+        _ => return Ok(()),
+    };
+    Err(host_err(format!("launch index ({x}, {y}, {z}): {why}")))
+}
+
+/// The scene tables of `layout.rs` (`SCENE_*`), with each program's place an index into
+/// `places` (the variable blocks).
+fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<u32>, HostError> {
+    let place = |program: ProgId, scope: Scope| -> Result<u32, HostError> {
+        places
+            .iter()
+            .skip(2)
+            .position(|p| p.program == program && p.scope == scope)
+            .map(|i| i as u32 + 2)
+            .ok_or_else(|| {
+                host_err(format!(
+                    "internal error: @{} has no place in the launch plan for {scope:?}",
+                    ctx.module().program(program).name
+                ))
+            })
+    };
+    let prog = |p: Option<ProgId>| p.map_or(NONE, |p| p.index() as u32);
+    let mut node_group = Vec::new();
+    let mut node_mask = Vec::new();
+    for (n, g) in s.node_group.iter().enumerate() {
+        node_group.push(*g);
+        node_mask.push(ctx.node(rtx_host::NodeHandle(n as u32)).ray_mask);
+    }
+    let roots: Vec<u32> = s.groups.iter().map(|g| g.root).collect();
+    let mut boxes = Vec::with_capacity(s.box_nodes.len() * NODE_WORDS as usize);
+    for n in &s.box_nodes {
+        for side in [&n.lo, &n.hi] {
+            for axis in side {
+                boxes.extend(axis.iter().map(|x| x.to_bits()));
+            }
+        }
+        boxes.extend(n.child);
+        boxes.extend(n.count);
+    }
+    let leaves: Vec<u32> = s.leaf_prims.iter().flatten().copied().collect();
+    let mut instances = Vec::new();
+    let mut materials = Vec::new();
+    for (i, inst) in s.instances.iter().enumerate() {
+        let count = inst.materials.first().map_or(0, |m| m.len()) as u32;
+        let isect_place = match inst.intersection {
+            Some(p) => place(p, inst.scope)?,
+            None => NONE,
+        };
+        instances.extend([
+            inst.ray_mask,
+            prog(inst.intersection),
+            isect_place,
+            (materials.len() / MATERIAL_WORDS as usize) as u32,
+            count,
+            0,
+        ]);
+        for per_type in &inst.materials {
+            for slot in 0..count as usize {
+                let b = per_type.get(slot).copied();
+                let scope = |m: u32| Scope::hit(i as u32, inst.geometry, m);
+                let (ch, ah) = b.map_or((None, None), |b| (b.closest_hit, b.any_hit));
+                let material = b.map_or(0, |b| b.material);
+                let chp = ch.map(|p| place(p, scope(material))).transpose()?;
+                let ahp = ah.map(|p| place(p, scope(material))).transpose()?;
+                materials.extend([prog(ch), chp.unwrap_or(NONE), prog(ah), ahp.unwrap_or(NONE)]);
+            }
+        }
+    }
+    let mut miss = Vec::new();
+    for rt in 0..ctx.ray_type_count() {
+        let m = ctx.miss_program(rt);
+        let mp = m.map(|p| place(p, Scope::default())).transpose()?;
+        miss.extend([prog(m), mp.unwrap_or(NONE)]);
+    }
+    // Callee places: per variable block, each callable at that block's scope.
+    let m = ctx.module();
+    let callables: Vec<ProgId> = (0..m.programs.len())
+        .map(ProgId::new)
+        .filter(|&p| m.program(p).kind == rtx_ir::ProgramKind::Callable)
+        .collect();
+    let mut call_places = Vec::new();
+    for pl in places {
+        for &c in &callables {
+            call_places.push(
+                places
+                    .iter()
+                    .skip(2)
+                    .position(|q| q.program == c && q.scope == pl.scope)
+                    .map_or(NONE, |i| i as u32 + 2),
+            );
+        }
+    }
+    let mut out = vec![0u32; SCENE_HEADER as usize];
+    out[SCENE_NODES as usize] = s.node_group.len() as u32;
+    for (k, table) in [
+        (SCENE_NODE_GROUP, node_group),
+        (SCENE_NODE_MASK, node_mask),
+        (SCENE_GROUP_ROOT, roots),
+        (SCENE_BOX_NODES, boxes),
+        (SCENE_LEAVES, leaves),
+        (SCENE_INSTANCES, instances),
+        (SCENE_MATERIALS, materials),
+        (SCENE_MISS, miss),
+        (SCENE_CALL_PLACES, call_places),
+    ] {
+        out[k as usize] = out.len() as u32;
+        out.extend(table);
+    }
+    Ok(out)
 }
 
 fn out_of_fuel(ctx: &Context, program: &str, [x, y, z]: [u32; 3]) -> HostError {

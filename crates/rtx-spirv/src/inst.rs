@@ -30,8 +30,9 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
             f.set_pc(pc)?;
         }
         Ret => {
-            if !inst.args.is_empty() {
-                return Err(f.unsupported("`ret` with a value (callable programs)"));
+            if let (Some(a), Some(rv)) = (inst.args.first(), f.retval) {
+                let v = value(f, a)?;
+                f.e.b.store(rv, v, None, []).map_err(internal)?;
             }
             let c = f.e.c_u32(EXIT_STATE);
             f.set_pc(c)?;
@@ -303,6 +304,10 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
             let Operand::Semantic(s) = inst.args[0] else {
                 unreachable!("the verifier checked the operands")
             };
+            if let Some(v) = crate::hit::semantic(f, s, t)? {
+                def(f, inst, v)?;
+                return Ok(());
+            }
             let e = &mut *f.e;
             let uvec3 = e.uint_vec(32, 3);
             let v = match s {
@@ -319,6 +324,11 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
                     e.b.load(e.t_u32, None, e.p_code, None, [])
                         .map_err(internal)?
                 }
+                // A bounds program's primitive.
+                Semantic::PrimitiveIndex => {
+                    e.b.load(e.t_u32, None, e.p_prim, None, [])
+                        .map_err(internal)?
+                }
                 // Ray generation and exception programs have no current ray or hit: the
                 // interpreter reads zeros.
                 _ => {
@@ -331,10 +341,65 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
         LdBuf | StBuf | AtomAdd | AtomMin | AtomMax | AtomExch | AtomCas => {
             crate::buffer::access(f, inst, next.unwrap_or(EXIT_STATE))?;
         }
+        Trace => crate::hit::trace(f, inst, next.unwrap_or(EXIT_STATE))?,
+        Call | CallIndirect => crate::call::call(f, inst, next.unwrap_or(EXIT_STATE))?,
+        ReportIntersection => crate::hit::report(f, inst, next.unwrap_or(EXIT_STATE))?,
+        PotentialIntersection => crate::hit::potential(f, inst)?,
+        IgnoreIntersection => crate::hit::verdict(f, crate::emit::rcx::VERDICT_IGNORE)?,
+        TerminateRay => crate::hit::verdict(f, crate::emit::rcx::VERDICT_TERMINATE)?,
+        LdPayload => crate::hit::payload(f, inst, false)?,
+        StPayload => crate::hit::payload(f, inst, true)?,
+        LdAttr => crate::hit::attribute(f, inst, false)?,
+        StAttr => crate::hit::attribute(f, inst, true)?,
         BufSize => crate::buffer::size(f, inst)?,
+        ContSave | ContRestore => continuation(f, inst)?,
+        ReportBounds => {
+            let (lo, hi) = (value(f, &inst.args[0])?, value(f, &inst.args[1])?);
+            let e = &mut *f.e;
+            e.b.store(e.p_lo, lo, None, []).map_err(internal)?;
+            e.b.store(e.p_hi, hi, None, []).map_err(internal)?;
+            let one = e.c_u32(1);
+            e.b.store(e.p_reported, one, None, []).map_err(internal)?;
+        }
         op => return Err(f.unsupported(&format!("`{}`", op.keyword()))),
     }
     Ok(())
+}
+
+/// `cont.save.T slot, v` and `%r = cont.restore.T slot`: the value's words in the frame at
+/// the packed layout's byte offsets from `slot`.
+fn continuation(f: &mut Func, inst: &Inst) -> Res<()> {
+    let Some(frame) = f.frame else {
+        return Err(f.unsupported("`cont.save` outside continuation form"));
+    };
+    let Operand::Slot(slot) = inst.args[0] else {
+        unreachable!("the verifier checked the operands")
+    };
+    let t = inst.ty.unwrap();
+    let offsets = rtx_lower::packed_offsets(f.e.m, t).unwrap_or_default();
+    let pw = f.e.ptr(rspirv::spirv::StorageClass::Function, f.e.t_u32);
+    let at = |e: &mut Emit, k: usize| -> Res<Word> {
+        let i = e.c_u32(slot + offsets[k]);
+        e.b.access_chain(pw, None, frame, [i]).map_err(internal)
+    };
+    if inst.opcode == Opcode::ContSave {
+        let v = value(f, &inst.args[1])?;
+        let mut words = std::vec::Vec::new();
+        to_words(f.e, t, v, &mut words)?;
+        for (k, w) in words.into_iter().enumerate() {
+            let p = at(f.e, k)?;
+            f.e.b.store(p, w, None, []).map_err(internal)?;
+        }
+        Ok(())
+    } else {
+        let mut words = std::vec::Vec::new();
+        for k in 0..offsets.len() {
+            let p = at(f.e, k)?;
+            words.push(f.e.b.load(f.e.t_u32, None, p, None, []).map_err(internal)?);
+        }
+        let v = from_words(f.e, t, &mut words.into_iter())?;
+        def(f, inst, v)
+    }
 }
 
 fn block_state(f: &Func, a: &Operand) -> u32 {
@@ -429,7 +494,7 @@ pub(crate) fn farith(e: &mut Emit, op: Opcode, t: Type, a: Word, b: Word) -> Res
 
 /// Whether each lane of float `x` is a NaN, by its bits (no float compare a driver could
 /// fold away).
-fn is_nan(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
+pub(crate) fn is_nan(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
     let (s, n) = (t.elem().unwrap(), lanes(t));
     let w = bits_of(s);
     let ut = e.uint_vec(w, n);

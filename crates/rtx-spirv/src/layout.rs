@@ -9,8 +9,47 @@ pub const BINDING_PARAMS: u32 = 0;
 pub const BINDING_VARS: u32 = 1;
 /// Binding 2: one [`STATUS_WORDS`]-word record per index of the launch range.
 pub const BINDING_STATUS: u32 = 2;
-/// Bindings from 3: the module's buffers in declaration order, as packed u32 words.
-pub const BINDING_FIRST_BUFFER: u32 = 3;
+/// Binding 3: the scene's tables (`SCENE_*` below, from `rtx_host::device`).
+pub const BINDING_SCENE: u32 = 3;
+/// Bindings from 4: the module's buffers in declaration order, as packed u32 words.
+pub const BINDING_FIRST_BUFFER: u32 = 4;
+
+/// The scene buffer's header: the node count, then the word offset of each table.
+pub const SCENE_NODES: u32 = 0;
+/// Per node: its GeometryGroup's index, or `NONE`.
+pub const SCENE_NODE_GROUP: u32 = 1;
+/// Per node: its ray mask.
+pub const SCENE_NODE_MASK: u32 = 2;
+/// Per group: its root in the box nodes.
+pub const SCENE_GROUP_ROOT: u32 = 3;
+/// The 4-wide box nodes, [`NODE_WORDS`] each (`rtx_bvh::Node4`'s layout).
+pub const SCENE_BOX_NODES: u32 = 4;
+/// The leaves' primitives: (instance, primitive) pairs.
+pub const SCENE_LEAVES: u32 = 5;
+/// Per instance: [`INSTANCE_WORDS`] words (`I_*`).
+pub const SCENE_INSTANCES: u32 = 6;
+/// Material entries: per instance, ray type and slot, (closest hit, place, any hit, place).
+pub const SCENE_MATERIALS: u32 = 7;
+/// Per ray type: (miss program, place).
+pub const SCENE_MISS: u32 = 8;
+/// Per variable block and callable (its position among the module's callables): the
+/// variable block of the callable called from there.
+pub const SCENE_CALL_PLACES: u32 = 9;
+/// Words of the header.
+pub const SCENE_HEADER: u32 = 16;
+/// "None" in a table: no group, program or place.
+pub const NONE: u32 = u32::MAX;
+
+pub const NODE_WORDS: u32 = 32;
+pub const INSTANCE_WORDS: u32 = 6;
+/// An instance's ray mask, intersection program and its place, first material entry (an
+/// index of entries, each [`MATERIAL_WORDS`] words) and material count.
+pub const I_MASK: u32 = 0;
+pub const I_ISECT: u32 = 1;
+pub const I_ISECT_PLACE: u32 = 2;
+pub const I_MATERIALS: u32 = 3;
+pub const I_MATERIAL_COUNT: u32 = 4;
+pub const MATERIAL_WORDS: u32 = 4;
 
 /// Parameter words: the launch grid (3), the range's offset (3) and size (3).
 pub const P_GRID: u32 = 0;
@@ -27,6 +66,10 @@ pub const P_ROW: u32 = 12;
 /// From here, four words per module buffer: its size per dimension, then one unused.
 pub const P_BUFFERS: u32 = 16;
 
+/// The places of the entry's programs in the variable blocks; the plan's other places follow.
+pub const PLACE_RAYGEN: u32 = 0;
+pub const PLACE_EXCEPTION: u32 = 1;
+
 pub const MODE_RAYGEN: u32 = 0;
 pub const MODE_EXCEPTION: u32 = 1;
 
@@ -38,6 +81,22 @@ pub const STATE_DONE: u32 = 0;
 pub const STATE_EXCEPTION: u32 = 1;
 /// The index ran out of fuel.
 pub const STATE_OUT_OF_FUEL: u32 = 2;
+/// A trace reached what the backend does not traverse yet (detail: the node, and the
+/// reason's `WHY_*` code).
+pub const STATE_UNSUPPORTED: u32 = 3;
+/// A trace named a node that does not exist (detail: the node).
+pub const STATE_NO_NODE: u32 = 4;
+/// The traversal stack of a trace overflowed (a structure deeper than it holds).
+pub const STATE_STACK_FULL: u32 = 5;
+pub const WHY_NOT_A_GROUP: u32 = 1;
+pub const WHY_TRIANGLES: u32 = 2;
+
+/// Entries of a trace's traversal stack.
+pub const TRAVERSAL_STACK: u32 = 192;
+
+/// A bounds shader's record per primitive: state, code, detail (3), whether it reported,
+/// the box's low and high corners.
+pub const BOUNDS_WORDS: u32 = 12;
 
 /// Invocations per workgroup (`LocalSize`).
 pub const WORKGROUP: u32 = 64;
@@ -56,6 +115,7 @@ pub fn describe(s: &crate::Shader) -> String {
             s.block_words
         ),
         format!("{BINDING_STATUS} status records ({STATUS_WORDS} words per index)"),
+        format!("{BINDING_SCENE} scene tables"),
     ];
     for (i, name) in s.buffers.iter().enumerate() {
         parts.push(format!(

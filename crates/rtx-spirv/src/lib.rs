@@ -8,14 +8,17 @@
 //! the construct (never a silent fallback to another executor).
 
 mod buffer;
+mod call;
 mod emit;
 mod exec;
+mod hit;
 mod inst;
 pub mod layout;
 mod program;
 mod runner;
+mod trace;
 
-pub use emit::{emit, EmitError, Shader};
+pub use emit::{emit, emit_bounds, EmitError, EmitOptions, Shader};
 pub use exec::Spirv;
 pub use runner::{Device, VulkanError};
 
@@ -32,5 +35,8 @@ pub fn emit_entry(ctx: &rtx_host::Context, entry: usize) -> Result<Shader, EmitE
     let Some(e) = ctx.entries().get(entry) else {
         return Err(EmitError(format!("the context has no entry {entry}")));
     };
-    emit(ctx.verified(), e.raygen, e.exception)
+    let opts = EmitOptions {
+        max_depth: ctx.config.interp.max_depth,
+    };
+    emit(ctx.verified(), e.raygen, e.exception, &opts)
 }

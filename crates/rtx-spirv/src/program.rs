@@ -2,11 +2,11 @@
 //! them (see the crate's module comment in `emit.rs`). The instructions themselves are in
 //! `inst.rs`.
 
-use crate::emit::{internal, may_throw, Emit, EmitError, Res, EXIT_STATE};
+use crate::emit::{internal, may_throw, Emit, EmitError, FnKey, Res, EXIT_STATE};
 use crate::layout::*;
 use rspirv::dr::Operand as SpvOperand;
 use rspirv::spirv::{self, StorageClass, Word};
-use rtx_ir::{Block, ProgId, Program};
+use rtx_ir::{Block, Opcode, Program, ProgramKind};
 
 /// The function being emitted: its registers, program counter and states.
 pub(crate) struct Func<'a, 'm> {
@@ -19,6 +19,21 @@ pub(crate) struct Func<'a, 'm> {
     pub place: Word,
     /// The state of each block's first instruction.
     pub block_state: Vec<u32>,
+    /// Hit, miss, any hit and intersection programs: the trace's ray context and payload.
+    pub rcx: Option<Word>,
+    pub payload: Option<Word>,
+    /// The trace depth this copy runs at, and (intersection programs) the ray type.
+    pub depth: u32,
+    pub ray_type: u32,
+    /// Where a trace of this program builds its ray (declared when the program traces).
+    pub child_rcx: Option<Word>,
+    /// What a call passes as the callee's ray context where this program has none.
+    pub call_rcx: Option<Word>,
+    /// A callable's return value, returned when its loop ends.
+    pub retval: Option<Word>,
+    /// The continuation frame of a program in continuation form: one word per byte offset
+    /// of the packed layout (`cont.save` and `cont.restore` slots).
+    pub frame: Option<Word>,
 }
 
 impl Func<'_, '_> {
@@ -37,16 +52,118 @@ impl Func<'_, '_> {
     }
 }
 
-/// Emits program `pid` as the function declared for it.
-pub(crate) fn function(e: &mut Emit, pid: ProgId) -> Res<()> {
+/// Emits the program of `key` as the function declared for it.
+pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
+    let FnKey::Program {
+        prog: pid,
+        depth,
+        ray_type,
+    } = key
+    else {
+        unreachable!("a program's key")
+    };
     let m = e.m;
     let p = m.program(pid);
-    let f = e.functions[&pid];
-    e.b.begin_function(e.t_void, Some(f), spirv::FunctionControl::NONE, e.t_prog_fn)
+    let f = e.functions[&key];
+    // The payload struct: the program's own, or for an intersection program its ray type's.
+    let payload_struct = match p.kind {
+        ProgramKind::Intersection => m
+            .ray_types
+            .iter()
+            .find(|r| r.index == ray_type)
+            .map(|r| r.payload),
+        _ => p.payload,
+    };
+    let carries = matches!(
+        p.kind,
+        ProgramKind::ClosestHit
+            | ProgramKind::AnyHit
+            | ProgramKind::Miss
+            | ProgramKind::Intersection
+    );
+    let callable = p.kind == ProgramKind::Callable;
+    let ft = match (carries, payload_struct) {
+        _ if callable => e.callable_fn_type(pid),
+        (true, Some(s)) => e.payload_fn_type(s),
+        (false, _) => e.t_plain_fn,
+        (true, None) => {
+            return Err(EmitError(format!(
+                "@{} has no payload type for ray type {ray_type}",
+                p.name
+            )))
+        }
+    };
+    let ret = match p.ret {
+        Some(t) if callable => e.ty(t),
+        _ => e.t_void,
+    };
+    e.b.begin_function(ret, Some(f), spirv::FunctionControl::NONE, ft)
         .map_err(internal)?;
     e.b.name(f, &p.name);
     let place = e.b.function_parameter(e.t_u32).map_err(internal)?;
+    let (mut rcx, mut payload) = (None, None);
+    let mut params = Vec::new();
+    if callable {
+        let pr = e.ptr(StorageClass::Function, e.t_rcx);
+        rcx = Some(e.b.function_parameter(pr).map_err(internal)?);
+        for r in &p.params {
+            let t = e.ty(p.reg_type(*r));
+            params.push((*r, e.b.function_parameter(t).map_err(internal)?));
+        }
+    }
+    if carries {
+        let pr = e.ptr(StorageClass::Function, e.t_rcx);
+        rcx = Some(e.b.function_parameter(pr).map_err(internal)?);
+        let st = e.ty(rtx_ir::Type::Struct(payload_struct.unwrap()));
+        let pp = e.ptr(StorageClass::Function, st);
+        payload = Some(e.b.function_parameter(pp).map_err(internal)?);
+    }
     e.b.begin_block(None).map_err(internal)?;
+    let traces = p
+        .blocks
+        .iter()
+        .flat_map(|b| &b.insts)
+        .any(|i| i.opcode == Opcode::Trace);
+    let child_rcx = if traces {
+        let pr = e.ptr(StorageClass::Function, e.t_rcx);
+        let init = e.null(e.t_rcx);
+        Some(e.b.variable(pr, None, StorageClass::Function, Some(init)))
+    } else {
+        None
+    };
+    let calls = p
+        .blocks
+        .iter()
+        .flat_map(|b| &b.insts)
+        .any(|i| matches!(i.opcode, Opcode::Call | Opcode::CallIndirect));
+    let call_rcx = if calls && rcx.is_none() {
+        let pr = e.ptr(StorageClass::Function, e.t_rcx);
+        let init = e.null(e.t_rcx);
+        Some(e.b.variable(pr, None, StorageClass::Function, Some(init)))
+    } else {
+        None
+    };
+    let retval = match p.ret {
+        Some(t) if callable => {
+            let tt = e.ty(t);
+            let pt = e.ptr(StorageClass::Function, tt);
+            let init = e.null(tt);
+            Some((
+                tt,
+                e.b.variable(pt, None, StorageClass::Function, Some(init)),
+            ))
+        }
+        _ => None,
+    };
+    let frame = match p.continuation {
+        Some(bytes) => {
+            let n = e.c_u32(bytes + 8);
+            let arr = e.b.type_array(e.t_u32, n);
+            let pa = e.ptr(StorageClass::Function, arr);
+            Some(e.b.variable(pa, None, StorageClass::Function, None))
+        }
+        None => None,
+    };
     // Registers start zeroed, as on the interpreter.
     let mut regs = Vec::new();
     for r in &p.regs {
@@ -59,6 +176,9 @@ pub(crate) fn function(e: &mut Emit, pid: ProgId) -> Res<()> {
     let pt = e.ptr(StorageClass::Function, e.t_u32);
     let zero = e.c_u32(0);
     let pc = e.b.variable(pt, None, StorageClass::Function, Some(zero));
+    for (r, v) in &params {
+        e.b.store(regs[r.index()], *v, None, []).map_err(internal)?;
+    }
     // States: each block, and the rest of a block after an instruction that may throw.
     let mut segments: Vec<(usize, usize, usize)> = Vec::new();
     let mut block_state = Vec::new();
@@ -97,6 +217,14 @@ pub(crate) fn function(e: &mut Emit, pid: ProgId) -> Res<()> {
         pc,
         place,
         block_state,
+        rcx,
+        payload,
+        depth,
+        ray_type,
+        child_rcx,
+        call_rcx,
+        retval: retval.map(|r| r.1),
+        frame,
     };
     for (k, &(bi, start, end)) in segments.iter().enumerate() {
         func.e.b.begin_block(Some(labels[k])).map_err(internal)?;
@@ -139,7 +267,13 @@ pub(crate) fn function(e: &mut Emit, pid: ProgId) -> Res<()> {
     e.b.branch_conditional(done, merge, header, [])
         .map_err(internal)?;
     e.b.begin_block(Some(merge)).map_err(internal)?;
-    e.b.ret().map_err(internal)?;
+    match retval {
+        Some((tt, v)) => {
+            let r = e.b.load(tt, None, v, None, []).map_err(internal)?;
+            e.b.ret_value(r).map_err(internal)?;
+        }
+        None => e.b.ret().map_err(internal)?,
+    }
     e.b.end_function().map_err(internal)?;
     Ok(())
 }

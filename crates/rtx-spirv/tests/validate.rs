@@ -57,8 +57,13 @@ fn every_emitted_module_passes_spirv_val() {
             .programs
             .iter()
             .position(|p| p.kind == rtx_ir::ProgramKind::Exception);
-        let s = rtx_spirv::emit(&v, rtx_ir::ProgId::new(rg), ex.map(rtx_ir::ProgId::new))
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let s = rtx_spirv::emit(
+            &v,
+            rtx_ir::ProgId::new(rg),
+            ex.map(rtx_ir::ProgId::new),
+            &Default::default(),
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
         if let Err(e) = validate(&s.words) {
             std::fs::write(
                 format!("/tmp/{name}.spvasm"),

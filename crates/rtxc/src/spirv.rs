@@ -36,7 +36,12 @@ pub fn compile(file: &Path, emit: &str, scene: Option<&Path>, output: Option<&Pa
                 eprintln!("error: {}: no ray generation program", file.display());
                 return ExitCode::FAILURE;
             };
-            rtx_spirv::emit(&v, rg, first(rtx_ir::ProgramKind::Exception))
+            rtx_spirv::emit(
+                &v,
+                rg,
+                first(rtx_ir::ProgramKind::Exception),
+                &Default::default(),
+            )
         }
     };
     let shader = match shader {

@@ -1,0 +1,139 @@
+//! The scene as flat tables for a device backend (the SPIR-V executor): what a walk of
+//! `traverse.rs` reads for a GeometryGroup, in arrays a shader indexes. The structures are
+//! the built ones (the 4-wide nodes f32 rays traverse, the leaves' primitive order) and the
+//! bindings are the walk's own ([`WalkCx`]), so a device traverses what the CPU traverses.
+//!
+//! Covered so far: GeometryGroups (with no Transform, Group or Selector above the primitives
+//! a trace reaches) of programmable geometry, built with a tree. Anything else is an error
+//! naming the node or structure, not a silent difference.
+
+use crate::context::*;
+use crate::traverse::WalkCx;
+use crate::HostError;
+use rtx_bvh::node::{Node4, EMPTY_SLOT};
+use rtx_core::traversal::MaterialBinding;
+use rtx_core::Scope;
+use rtx_ir::ProgId;
+
+/// `DeviceScene::node_group` of a node that is not a GeometryGroup.
+pub const NOT_A_GROUP: u32 = u32::MAX;
+
+/// The GeometryGroups of a context, flattened.
+pub struct DeviceScene {
+    /// Per node handle: its GeometryGroup's index in `groups`, or [`NOT_A_GROUP`].
+    pub node_group: Vec<u32>,
+    pub groups: Vec<DeviceGroup>,
+    /// Every group's 4-wide nodes, one list after another. An inner slot's child is an
+    /// index into this list, a leaf slot's (count > 0) an index into `leaf_prims`.
+    pub box_nodes: Vec<Node4>,
+    /// The leaves' primitives in traversal order: (instance handle, primitive).
+    pub leaf_prims: Vec<[u32; 2]>,
+    /// Per instance handle.
+    pub instances: Vec<DeviceInstance>,
+}
+
+/// One GeometryGroup: the root of its nodes in `DeviceScene::box_nodes`.
+pub struct DeviceGroup {
+    pub node: u32,
+    pub root: u32,
+}
+
+/// One geometry instance as a trace sees it.
+pub struct DeviceInstance {
+    pub ray_mask: u32,
+    pub geometry: u32,
+    /// The intersection program of programmable geometry (`None`: triangles).
+    pub intersection: Option<ProgId>,
+    /// The intersection program's scope (the instance and its geometry).
+    pub scope: Scope,
+    /// Per ray type, each material slot's programs.
+    pub materials: Vec<Vec<MaterialBinding>>,
+}
+
+impl Context {
+    /// The scene's GeometryGroups as flat tables (see the module comment). The structures
+    /// must be built (a launch builds them before its executor runs).
+    pub fn device_scene(&self) -> Result<DeviceScene, HostError> {
+        let walk = WalkCx::new(self);
+        let mut s = DeviceScene {
+            node_group: vec![NOT_A_GROUP; self.nodes.len()],
+            groups: Vec::new(),
+            box_nodes: Vec::new(),
+            leaf_prims: Vec::new(),
+            instances: Vec::new(),
+        };
+        for (k, inst) in self.instances.iter().enumerate() {
+            let geo = &self.geometries[inst.geometry.index()];
+            let intersection = match &geo.kind {
+                GeometryKind::Programmable { intersection, .. } => Some(*intersection),
+                GeometryKind::Triangles(_) => None,
+            };
+            s.instances.push(DeviceInstance {
+                ray_mask: inst.ray_mask,
+                geometry: inst.geometry.0,
+                intersection,
+                scope: Scope {
+                    geometry_instance: Some(k as u32),
+                    geometry: Some(inst.geometry.0),
+                    material: None,
+                    node: None,
+                },
+                materials: (0..self.miss.len() as u32)
+                    .map(|rt| walk.materials_of(InstanceHandle(k as u32), rt).to_vec())
+                    .collect(),
+            });
+        }
+        for (n, node) in self.nodes.iter().enumerate() {
+            let NodeKind::GeometryGroup { children, accel } = &node.kind else {
+                continue;
+            };
+            let acc = &self.accels[accel.index()];
+            let Some(bvh) = acc.built.as_ref() else {
+                return Err(HostError::new(format!(
+                    "the acceleration structure of node `{}` is not built",
+                    node.name
+                )));
+            };
+            let (Some(wide), Some(order)) = (bvh.wide_nodes(), bvh.leaf_order()) else {
+                return Err(HostError::new(format!(
+                    "the device backend traverses 4-wide box nodes, and node `{}` has {} \
+                     (quality `{}`)",
+                    node.name,
+                    if bvh.triangles().is_some() {
+                        "a triangle BVH"
+                    } else {
+                        "no tree"
+                    },
+                    acc.quality.name()
+                )));
+            };
+            let (first_node, first_leaf) = (s.box_nodes.len() as u32, s.leaf_prims.len() as u32);
+            for w in wide {
+                let mut w = *w;
+                for k in 0..4 {
+                    if w.child[k] == EMPTY_SLOT {
+                        continue;
+                    }
+                    w.child[k] += if w.count[k] > 0 {
+                        first_leaf
+                    } else {
+                        first_node
+                    };
+                }
+                s.box_nodes.push(w);
+            }
+            for &p in order {
+                let (slot, prim) = acc.prims[p as usize];
+                // A slot past the children is never a hit (`GroupCx::instance`).
+                let inst = children.get(slot as usize).map_or(u32::MAX, |h| h.0);
+                s.leaf_prims.push([inst, prim]);
+            }
+            s.node_group[n] = s.groups.len() as u32;
+            s.groups.push(DeviceGroup {
+                node: n as u32,
+                root: first_node,
+            });
+        }
+        Ok(s)
+    }
+}

@@ -1,0 +1,350 @@
+//! The instructions of a trace's programs: `trace` itself, the payload, attributes and the
+//! ray's semantics, and the intersection protocol (`potential_intersection`,
+//! `report_intersection`, `ignore_intersection`, `terminate_ray`), as
+//! `rtx_core::protocol::Candidacy` defines it for every executor.
+
+use crate::emit::{internal, rcx, Emit, FnKey, Res, EXIT_STATE};
+use crate::inst::{def, from_words, to_words, value};
+use crate::layout::*;
+use crate::program::Func;
+use rspirv::spirv::{StorageClass, Word};
+use rtx_ir::opcodes::exception_codes as codes;
+use rtx_ir::{Inst, Operand, ProgramKind, ScalarType, Semantic, Type};
+
+/// Members of the ray context a semantic reads in a program of a trace.
+pub(crate) fn semantic(f: &mut Func, s: Semantic, t: Type) -> Res<Option<Word>> {
+    let Some(r) = f.rcx else { return Ok(None) };
+    let e = &mut *f.e;
+    let member = match s {
+        Semantic::RayOrigin => rcx::ORIGIN,
+        Semantic::RayDirection => rcx::DIR,
+        Semantic::RayTmin => rcx::TMIN,
+        Semantic::RayTmax => rcx::CLOSEST,
+        Semantic::RayType => rcx::TYPE,
+        Semantic::HitT => rcx::HIT_T,
+        Semantic::PrimitiveIndex => rcx::PRIM,
+        _ => return Ok(None),
+    };
+    let v = e.load_rcx(r, member)?;
+    // The context holds f32 rays; an f64 read widens exactly.
+    if t.elem() == Some(ScalarType::F64) {
+        let tt = e.ty(t);
+        return Ok(Some(e.b.f_convert(tt, None, v).map_err(internal)?));
+    }
+    Ok(Some(v))
+}
+
+pub(crate) fn payload(f: &mut Func, inst: &Inst, store: bool) -> Res<()> {
+    let Some(p) = f.payload else {
+        return Err(f.unsupported("payload access outside a program of a trace"));
+    };
+    let Operand::Field(k) = inst.args[0] else {
+        unreachable!("the verifier checked the operands")
+    };
+    let st = match f.p.kind {
+        ProgramKind::Intersection => None,
+        _ => f.p.payload,
+    }
+    .ok_or_else(|| f.unsupported("payload access without a payload type"))?;
+    let ft = f.e.m.structs[st.index()].fields[k as usize].ty;
+    let ftt = f.e.ty(ft);
+    let pt = f.e.ptr(StorageClass::Function, ftt);
+    let kc = f.e.c_u32(k);
+    let fp = f.e.b.access_chain(pt, None, p, [kc]).map_err(internal)?;
+    if store {
+        let v = value(f, &inst.args[1])?;
+        f.e.b.store(fp, v, None, []).map_err(internal)
+    } else {
+        let v = f.e.b.load(ftt, None, fp, None, []).map_err(internal)?;
+        def(f, inst, v)
+    }
+}
+
+pub(crate) fn attribute(f: &mut Func, inst: &Inst, store: bool) -> Res<()> {
+    let Some(r) = f.rcx else {
+        return Err(f.unsupported("attributes outside a program of a trace"));
+    };
+    let Operand::Attr(a) = inst.args[0] else {
+        unreachable!("the verifier checked the operands")
+    };
+    let ty = f.e.m.attributes[a.index()].ty;
+    let first = f.e.attr_words[a.index()];
+    // Closest hit reads the hit's attributes; intersection and any hit the candidate's.
+    let member = if !store && f.p.kind == ProgramKind::ClosestHit {
+        rcx::COMMITTED
+    } else {
+        rcx::CAND
+    };
+    let n = rtx_lower::components(f.e.m, ty).map_or(0, |c| c.len() as u32);
+    if store {
+        let v = value(f, &inst.args[1])?;
+        let mut words = Vec::new();
+        to_words(f.e, ty, v, &mut words)?;
+        for (k, w) in words.into_iter().enumerate() {
+            let i = f.e.c_u32(first + k as u32);
+            let p = f.e.attr_word_ptr(r, member, i)?;
+            f.e.b.store(p, w, None, []).map_err(internal)?;
+        }
+        Ok(())
+    } else {
+        let mut words = Vec::new();
+        for k in 0..n {
+            let i = f.e.c_u32(first + k);
+            let p = f.e.attr_word_ptr(r, member, i)?;
+            words.push(f.e.b.load(f.e.t_u32, None, p, None, []).map_err(internal)?);
+        }
+        let v = from_words(f.e, ty, &mut words.into_iter())?;
+        def(f, inst, v)
+    }
+}
+
+/// `potential_intersection.f32 t`: opens the candidate if t lies in [tmin, closest].
+pub(crate) fn potential(f: &mut Func, inst: &Inst) -> Res<()> {
+    if inst.ty.and_then(|t| t.elem()) != Some(ScalarType::F32) {
+        return Err(f.unsupported("`potential_intersection.f64` (f64 rays)"));
+    }
+    let r = f.rcx.expect("an intersection program has a ray context");
+    let t = value(f, &inst.args[0])?;
+    let e = &mut *f.e;
+    let tmin = e.load_rcx(r, rcx::TMIN)?;
+    let tmax = e.load_rcx(r, rcx::CLOSEST)?;
+    let a =
+        e.b.f_ord_greater_than_equal(e.t_bool, None, t, tmin)
+            .map_err(internal)?;
+    let b =
+        e.b.f_ord_less_than_equal(e.t_bool, None, t, tmax)
+            .map_err(internal)?;
+    let ok = e.b.logical_and(e.t_bool, None, a, b).map_err(internal)?;
+    let (one, zero) = (e.c_u32(1), e.c_u32(0));
+    let w = e.b.select(e.t_u32, None, ok, one, zero).map_err(internal)?;
+    e.store_rcx(r, rcx::PENDING, w)?;
+    e.store_rcx(r, rcx::PENDING_T, t)?;
+    def(f, inst, ok)
+}
+
+/// The any hit programs a report at ray type `ray_type` can run: every any hit program
+/// whose payload is the ray type's.
+fn any_hit_cases(e: &mut Emit, ray_type: u32) -> Vec<(u32, Word)> {
+    let m = e.m;
+    let payload = m
+        .ray_types
+        .iter()
+        .find(|r| r.index == ray_type)
+        .map(|r| r.payload);
+    let mut out = Vec::new();
+    for (i, p) in m.programs.iter().enumerate() {
+        if p.kind == ProgramKind::AnyHit && p.payload.is_some() && p.payload == payload {
+            let key = e.program_key(rtx_ir::ProgId::new(i), 0, 0);
+            out.push((i as u32, e.func(key)));
+        }
+    }
+    out
+}
+
+/// The closest hit or miss programs a trace of `ray_type` can end in, at depth `depth`.
+pub(crate) fn hit_cases(
+    e: &mut Emit,
+    ray_type: u32,
+    depth: u32,
+    kind: ProgramKind,
+) -> Vec<(u32, Word)> {
+    let m = e.m;
+    let payload = m
+        .ray_types
+        .iter()
+        .find(|r| r.index == ray_type)
+        .map(|r| r.payload);
+    let mut out = Vec::new();
+    for (i, p) in m.programs.iter().enumerate() {
+        if p.kind == kind && p.payload.is_some() && p.payload == payload {
+            let key = e.program_key(rtx_ir::ProgId::new(i), depth, 0);
+            out.push((i as u32, e.func(key)));
+        }
+    }
+    out
+}
+
+/// The word index of material entry (`instance`, the ray type, `slot`), and the count.
+pub(crate) fn material_entry(
+    e: &mut Emit,
+    instance: Word,
+    ray_type: u32,
+    slot: Word,
+) -> Res<(Word, Word)> {
+    let insts = e.scene_header(SCENE_INSTANCES)?;
+    let iw = e.c_u32(INSTANCE_WORDS);
+    let rec = e.imul(instance, iw)?;
+    let rec = e.iadd(insts, rec)?;
+    let k = e.c_u32(I_MATERIAL_COUNT);
+    let ck = e.iadd(rec, k)?;
+    let count = e.scene(ck)?;
+    let k = e.c_u32(I_MATERIALS);
+    let bk = e.iadd(rec, k)?;
+    let base = e.scene(bk)?;
+    let rt = e.c_u32(ray_type);
+    let row = e.imul(rt, count)?;
+    let idx = e.iadd(base, row)?;
+    let idx = e.iadd(idx, slot)?;
+    let mw = e.c_u32(MATERIAL_WORDS);
+    let w = e.imul(idx, mw)?;
+    let mats = e.scene_header(SCENE_MATERIALS)?;
+    Ok((e.iadd(mats, w)?, count))
+}
+
+/// `report_intersection slot`: the open candidate, its any hit program, then the closest
+/// hit kept (`Candidacy::decide`). Ends its state: an exception or `terminate_ray` ends the
+/// intersection program.
+pub(crate) fn report(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
+    let r = f.rcx.expect("an intersection program has a ray context");
+    let payload = f.payload.expect("and a payload");
+    let slot = value(f, &inst.args[0])?;
+    let dst = inst.dst.map(|d| f.regs[d.index()]);
+    let ray_type = f.ray_type;
+    let place = f.place;
+    let _ = place;
+    let e = &mut *f.e;
+    if let Some(d) = dst {
+        let no = e.konst(e.t_bool, ScalarType::Pred, 0);
+        e.b.store(d, no, None, []).map_err(internal)?;
+    }
+    let pending = e.load_rcx(r, rcx::PENDING)?;
+    let zero = e.c_u32(0);
+    let open =
+        e.b.i_not_equal(e.t_bool, None, pending, zero)
+            .map_err(internal)?;
+    e.store_rcx(r, rcx::PENDING, zero)?;
+    let cases = any_hit_cases(e, ray_type);
+    e.if_then(open, |e| {
+        let instance = e.load_rcx(r, rcx::INST)?;
+        let (entry, count) = material_entry(e, instance, ray_type, slot)?;
+        let bad =
+            e.b.u_greater_than_equal(e.t_bool, None, slot, count)
+                .map_err(internal)?;
+        e.if_else(
+            bad,
+            |e| {
+                let prim = e.load_rcx(r, rcx::PRIM)?;
+                let z = e.c_u32(0);
+                e.raise(
+                    STATE_EXCEPTION,
+                    codes::MATERIAL_INDEX_OUT_OF_RANGE,
+                    [slot, prim, z],
+                )
+            },
+            |e| {
+                let t = e.load_rcx(r, rcx::PENDING_T)?;
+                e.store_rcx(r, rcx::HIT_T, t)?;
+                let acc = e.c_u32(rcx::VERDICT_ACCEPT);
+                e.store_rcx(r, rcx::VERDICT, acc)?;
+                let two = e.c_u32(2);
+                let ai = e.iadd(entry, two)?;
+                let ah = e.scene(ai)?;
+                let three = e.c_u32(3);
+                let pi = e.iadd(entry, three)?;
+                let ah_place = e.scene(pi)?;
+                e.dispatch(ah, &cases, &[ah_place, r, payload])?;
+                let ok = e.running()?;
+                let verdict = e.load_rcx(r, rcx::VERDICT)?;
+                let ign = e.c_u32(rcx::VERDICT_IGNORE);
+                let kept =
+                    e.b.i_not_equal(e.t_bool, None, verdict, ign)
+                        .map_err(internal)?;
+                let keep =
+                    e.b.logical_and(e.t_bool, None, ok, kept)
+                        .map_err(internal)?;
+                e.if_then(keep, |e| {
+                    let one = e.c_u32(1);
+                    e.store_rcx(r, rcx::ACCEPTED, one)?;
+                    e.store_rcx(r, rcx::ACC_T, t)?;
+                    e.store_rcx(r, rcx::CLOSEST, t)?;
+                    let prim = e.load_rcx(r, rcx::PRIM)?;
+                    e.store_rcx(r, rcx::ACC_PRIM, prim)?;
+                    e.store_rcx(r, rcx::ACC_INST, instance)?;
+                    e.store_rcx(r, rcx::ACC_SLOT, slot)?;
+                    let cand = e.load_rcx(r, rcx::CAND)?;
+                    e.store_rcx(r, rcx::COMMITTED, cand)?;
+                    let term = e.c_u32(rcx::VERDICT_TERMINATE);
+                    let stop =
+                        e.b.i_equal(e.t_bool, None, verdict, term)
+                            .map_err(internal)?;
+                    let was = e.load_rcx(r, rcx::TERMINATED)?;
+                    let t1 = e.c_u32(1);
+                    let now = e.b.select(e.t_u32, None, stop, t1, was).map_err(internal)?;
+                    e.store_rcx(r, rcx::TERMINATED, now)?;
+                    if let Some(d) = dst {
+                        let yes = e.konst(e.t_bool, ScalarType::Pred, 1);
+                        e.b.store(d, yes, None, []).map_err(internal)?;
+                    }
+                    Ok(())
+                })
+            },
+        )
+    })?;
+    // Go on unless an exception or `terminate_ray` ended the program.
+    let ok = e.running()?;
+    let term = e.load_rcx(r, rcx::TERMINATED)?;
+    let zero = e.c_u32(0);
+    let live = e.b.i_equal(e.t_bool, None, term, zero).map_err(internal)?;
+    let go =
+        e.b.logical_and(e.t_bool, None, ok, live)
+            .map_err(internal)?;
+    let (n, x) = (e.c_u32(next), e.c_u32(EXIT_STATE));
+    let pc = e.b.select(e.t_u32, None, go, n, x).map_err(internal)?;
+    f.set_pc(pc)
+}
+
+/// `ignore_intersection` and `terminate_ray`: the any hit program's verdict, and its end.
+pub(crate) fn verdict(f: &mut Func, v: u32) -> Res<()> {
+    let r = f.rcx.expect("an any hit program has a ray context");
+    let c = f.e.c_u32(v);
+    f.e.store_rcx(r, rcx::VERDICT, c)?;
+    let x = f.e.c_u32(EXIT_STATE);
+    f.set_pc(x)
+}
+
+/// `trace.f32 root, origin, direction, ray_type, tmin, tmax, payload`: the ray in a fresh
+/// context, the trace function of this depth and ray type, and the state ends (an
+/// exception below ends this program too). Past the depth limit: STACK_OVERFLOW.
+pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
+    if inst.ty.and_then(|t| t.elem()) != Some(ScalarType::F32) {
+        return Err(f.unsupported("`trace.f64` (f64 rays)"));
+    }
+    if f.depth >= f.e.max_depth {
+        let z = f.e.c_u32(0);
+        f.e.raise(STATE_EXCEPTION, codes::STACK_OVERFLOW, [z, z, z])?;
+        let x = f.e.c_u32(EXIT_STATE);
+        return f.set_pc(x);
+    }
+    let root = value(f, &inst.args[0])?;
+    let origin = value(f, &inst.args[1])?;
+    let dir = value(f, &inst.args[2])?;
+    let Operand::RayType(rt) = inst.args[3] else {
+        unreachable!("the verifier checked the operands")
+    };
+    let tmin = value(f, &inst.args[4])?;
+    let tmax = value(f, &inst.args[5])?;
+    let Some(Operand::Reg(p)) = inst.args.get(6) else {
+        unreachable!("the verifier checked the operands")
+    };
+    let payload = f.regs[p.index()];
+    let child = f.child_rcx.expect("a tracing program has a child context");
+    let ray_type = f.e.m.ray_types[rt.index()].index;
+    let depth = f.depth;
+    let e = &mut *f.e;
+    let null = e.null(e.t_rcx);
+    e.b.store(child, null, None, []).map_err(internal)?;
+    e.store_rcx(child, rcx::ORIGIN, origin)?;
+    e.store_rcx(child, rcx::DIR, dir)?;
+    e.store_rcx(child, rcx::TMIN, tmin)?;
+    e.store_rcx(child, rcx::TMAX, tmax)?;
+    e.store_rcx(child, rcx::CLOSEST, tmax)?;
+    let rtc = e.c_u32(ray_type);
+    e.store_rcx(child, rcx::TYPE, rtc)?;
+    let fun = e.func(FnKey::Trace { depth, ray_type });
+    e.b.function_call(e.t_void, None, fun, [root, child, payload])
+        .map_err(internal)?;
+    let ok = e.running()?;
+    let (n, x) = (e.c_u32(next), e.c_u32(EXIT_STATE));
+    let pc = e.b.select(e.t_u32, None, ok, n, x).map_err(internal)?;
+    f.set_pc(pc)
+}

@@ -1,0 +1,566 @@
+//! A trace function: one ray's traversal of a GeometryGroup's 4-wide box nodes (the CPU's
+//! `BoxWalk`, step for step: the same slab test, children taken near to far with the same
+//! order among equal distances, each node entered against the closest hit so far), the
+//! intersection program of each candidate primitive, then the closest hit or miss program
+//! one depth down.
+
+use crate::emit::{internal, rcx, Emit, FnKey, Res};
+use crate::hit::{hit_cases, material_entry};
+use crate::layout::*;
+use rspirv::spirv::{self, StorageClass, Word};
+use rtx_ir::{ProgId, ProgramKind, ScalarType, Type};
+
+/// The slab test's growth of each exit distance (`rtx_bvh::node::enter4`).
+fn grow() -> f32 {
+    1.0 + 2.0 * rtx_bvh::GAMMA3
+}
+
+/// The payload struct of rays of type `ray_type`.
+fn payload_of(e: &Emit, ray_type: u32) -> Res<rtx_ir::StructId> {
+    e.m.ray_types
+        .iter()
+        .find(|r| r.index == ray_type)
+        .map(|r| r.payload)
+        .ok_or_else(|| {
+            crate::EmitError(format!(
+                "a trace of ray type {ray_type}, which the module does not declare"
+            ))
+        })
+}
+
+/// Starts function `key` of the trace signature `void(node, ray, payload)`.
+fn begin(e: &mut Emit, key: FnKey, ray_type: u32, name: String) -> Res<[Word; 3]> {
+    let payload_struct = payload_of(e, ray_type)?;
+    let f = e.functions[&key];
+    let ft = e.payload_fn_type(payload_struct);
+    e.b.begin_function(e.t_void, Some(f), spirv::FunctionControl::NONE, ft)
+        .map_err(internal)?;
+    e.b.name(f, name);
+    let node = e.b.function_parameter(e.t_u32).map_err(internal)?;
+    let pr = e.ptr(StorageClass::Function, e.t_rcx);
+    let r = e.b.function_parameter(pr).map_err(internal)?;
+    let st = e.ty(Type::Struct(payload_struct));
+    let pp = e.ptr(StorageClass::Function, st);
+    let payload = e.b.function_parameter(pp).map_err(internal)?;
+    e.b.begin_block(None).map_err(internal)?;
+    Ok([node, r, payload])
+}
+
+/// A trace from `depth`: the traversal (one function per ray type, whatever the depth),
+/// then the closest hit or miss program at `depth + 1`.
+pub(crate) fn function(e: &mut Emit, depth: u32, ray_type: u32) -> Res<()> {
+    let key = FnKey::Trace { depth, ray_type };
+    let [node, r, payload] = begin(e, key, ray_type, format!("trace_{ray_type}_at_{depth}"))?;
+    let rt = ray_type;
+    let walker = e.func(FnKey::Traverse { ray_type });
+    e.b.function_call(e.t_void, None, walker, [node, r, payload])
+        .map_err(internal)?;
+    // The closest hit's program, or the miss program, one depth down.
+    let ok = e.running()?;
+    e.if_then(ok, |e| {
+        let accepted = e.load_rcx(r, rcx::ACCEPTED)?;
+        let z = e.c_u32(0);
+        let hit =
+            e.b.i_not_equal(e.t_bool, None, accepted, z)
+                .map_err(internal)?;
+        let ch_cases = hit_cases(e, rt, depth + 1, ProgramKind::ClosestHit);
+        let miss_cases = hit_cases(e, rt, depth + 1, ProgramKind::Miss);
+        e.if_else(
+            hit,
+            |e| {
+                let inst = e.load_rcx(r, rcx::ACC_INST)?;
+                let slot = e.load_rcx(r, rcx::ACC_SLOT)?;
+                let (entry, _) = material_entry(e, inst, rt, slot)?;
+                let ch = e.scene(entry)?;
+                let one = e.c_u32(1);
+                let pi = e.iadd(entry, one)?;
+                let place = e.scene(pi)?;
+                let t = e.load_rcx(r, rcx::ACC_T)?;
+                e.store_rcx(r, rcx::HIT_T, t)?;
+                let prim = e.load_rcx(r, rcx::ACC_PRIM)?;
+                e.store_rcx(r, rcx::PRIM, prim)?;
+                e.dispatch(ch, &ch_cases, &[place, r, payload])
+            },
+            |e| {
+                let off = e.scene_header(SCENE_MISS)?;
+                let k = e.c_u32(2 * rt);
+                let i = e.iadd(off, k)?;
+                let miss = e.scene(i)?;
+                let one = e.c_u32(1);
+                let pi = e.iadd(i, one)?;
+                let place = e.scene(pi)?;
+                e.dispatch(miss, &miss_cases, &[place, r, payload])
+            },
+        )
+    })?;
+    e.b.ret().map_err(internal)?;
+    e.b.end_function().map_err(internal)?;
+    Ok(())
+}
+
+/// The traversal of a ray of type `ray_type` under `node`: the candidates it finds through
+/// their intersection programs, the closest accepted left in the ray context.
+pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
+    let key = FnKey::Traverse { ray_type };
+    let [node, r, payload] = begin(e, key, ray_type, format!("traverse_{ray_type}"))?;
+    // Locals: the traversal stack of (child, count) pairs, its height, the leaf range left,
+    // and whether the walk is over.
+    let uvec2 = e.uint_vec(32, 2);
+    let n = e.c_u32(TRAVERSAL_STACK);
+    let arr = e.b.type_array(uvec2, n);
+    let parr = e.ptr(StorageClass::Function, arr);
+    let stack = e.b.variable(parr, None, StorageClass::Function, None);
+    let pu = e.ptr(StorageClass::Function, e.t_u32);
+    let zero = e.c_u32(0);
+    let local = |e: &mut Emit| e.b.variable(pu, None, StorageClass::Function, Some(zero));
+    let sp = local(e);
+    let next = local(e);
+    let end = local(e);
+    let done = local(e);
+
+    let nodes = e.scene_header(SCENE_NODES)?;
+    let exists =
+        e.b.u_less_than(e.t_bool, None, node, nodes)
+            .map_err(internal)?;
+    let rt = ray_type;
+    e.if_else(
+        exists,
+        |e| {
+            let off = e.scene_header(SCENE_NODE_GROUP)?;
+            let i = e.iadd(off, node)?;
+            let group = e.scene(i)?;
+            let off = e.scene_header(SCENE_NODE_MASK)?;
+            let i = e.iadd(off, node)?;
+            let mask = e.scene(i)?;
+            let none = e.c_u32(NONE);
+            let no_group = e.b.i_equal(e.t_bool, None, group, none).map_err(internal)?;
+            e.if_else(
+                no_group,
+                |e| {
+                    let why = e.c_u32(WHY_NOT_A_GROUP);
+                    let z = e.c_u32(0);
+                    e.raise(STATE_UNSUPPORTED, 0, [node, why, z])
+                },
+                |e| {
+                    let vis = visible(e, mask, rt)?;
+                    let hit = can_hit(e, r)?;
+                    let go =
+                        e.b.logical_and(e.t_bool, None, vis, hit)
+                            .map_err(internal)?;
+                    e.if_then(go, |e| {
+                        let off = e.scene_header(SCENE_GROUP_ROOT)?;
+                        let i = e.iadd(off, group)?;
+                        let root = e.scene(i)?;
+                        walk(
+                            e,
+                            Walk {
+                                r,
+                                payload,
+                                node,
+                                root,
+                                ray_type: rt,
+                                stack,
+                                sp,
+                                next,
+                                end,
+                                done,
+                            },
+                        )
+                    })
+                },
+            )
+        },
+        |e| {
+            let z = e.c_u32(0);
+            e.raise(STATE_NO_NODE, 0, [node, z, z])
+        },
+    )?;
+    e.b.ret().map_err(internal)?;
+    e.b.end_function().map_err(internal)?;
+    Ok(())
+}
+
+/// Whether rays of type `rt` see something with ray mask `mask` (types 32 and up always).
+fn visible(e: &mut Emit, mask: Word, rt: u32) -> Res<Word> {
+    if rt >= 32 {
+        return Ok(e.konst(e.t_bool, ScalarType::Pred, 1));
+    }
+    let k = e.c_u32(rt);
+    let sh =
+        e.b.shift_right_logical(e.t_u32, None, mask, k)
+            .map_err(internal)?;
+    let one = e.c_u32(1);
+    let bit = e.b.bitwise_and(e.t_u32, None, sh, one).map_err(internal)?;
+    e.b.i_equal(e.t_bool, None, bit, one).map_err(internal)
+}
+
+/// `Ray::can_hit`: no NaN in the origin, direction, tmin or tmax.
+fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
+    let mut any = None;
+    for k in [rcx::ORIGIN, rcx::DIR, rcx::TMIN, rcx::TMAX] {
+        let v = e.load_rcx(r, k)?;
+        let n = if k == rcx::ORIGIN || k == rcx::DIR {
+            3
+        } else {
+            1
+        };
+        let t = Type::with_lanes(ScalarType::F32, n);
+        let nan = crate::inst::is_nan(e, t, v)?;
+        let nan = if n > 1 {
+            e.b.any(e.t_bool, None, nan).map_err(internal)?
+        } else {
+            nan
+        };
+        any = Some(match any {
+            None => nan,
+            Some(a) => e.b.logical_or(e.t_bool, None, a, nan).map_err(internal)?,
+        });
+    }
+    e.b.logical_not(e.t_bool, None, any.unwrap())
+        .map_err(internal)
+}
+
+struct Walk {
+    r: Word,
+    payload: Word,
+    node: Word,
+    root: Word,
+    ray_type: u32,
+    stack: Word,
+    sp: Word,
+    next: Word,
+    end: Word,
+    done: Word,
+}
+
+fn load(e: &mut Emit, v: Word) -> Res<Word> {
+    e.b.load(e.t_u32, None, v, None, []).map_err(internal)
+}
+fn store(e: &mut Emit, v: Word, x: Word) -> Res<()> {
+    e.b.store(v, x, None, []).map_err(internal)
+}
+
+/// A pointer to stack entry `i`.
+fn entry_ptr(e: &mut Emit, w: &Walk, i: Word) -> Res<Word> {
+    let uvec2 = e.uint_vec(32, 2);
+    let p = e.ptr(StorageClass::Function, uvec2);
+    e.b.access_chain(p, None, w.stack, [i]).map_err(internal)
+}
+
+fn walk(e: &mut Emit, w: Walk) -> Res<()> {
+    let f32t = e.scalar(ScalarType::F32);
+    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+    let org = e.load_rcx(w.r, rcx::ORIGIN)?;
+    let dir = e.load_rcx(w.r, rcx::DIR)?;
+    let tmin = e.load_rcx(w.r, rcx::TMIN)?;
+    let one = e.splat_const(ScalarType::F32, 3, 1f32.to_bits() as u64);
+    let inv = crate::inst::farith(
+        e,
+        rtx_ir::Opcode::Div,
+        Type::Vector(ScalarType::F32, 3),
+        one,
+        dir,
+    )?;
+    let mut o = Vec::new();
+    let mut iv = Vec::new();
+    let mut neg = Vec::new();
+    for a in 0..3 {
+        o.push(e.extract(f32t, org, a)?);
+        let x = e.extract(f32t, inv, a)?;
+        iv.push(x);
+        let bits = e.b.bitcast(e.t_u32, None, x).map_err(internal)?;
+        let s31 = e.c_u32(31);
+        let sign =
+            e.b.shift_right_logical(e.t_u32, None, bits, s31)
+                .map_err(internal)?;
+        let one_u = e.c_u32(1);
+        neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
+    }
+    let _ = v3;
+    // The root on the stack.
+    let uvec2 = e.uint_vec(32, 2);
+    let z = e.c_u32(0);
+    let first =
+        e.b.composite_construct(uvec2, None, [w.root, z])
+            .map_err(internal)?;
+    let p0 = entry_ptr(e, &w, z)?;
+    e.b.store(p0, first, None, []).map_err(internal)?;
+    let one_u = e.c_u32(1);
+    store(e, w.sp, one_u)?;
+    let (header, body, cont, merge) = (e.b.id(), e.b.id(), e.b.id(), e.b.id());
+    e.b.branch(header).map_err(internal)?;
+    e.b.begin_block(Some(header)).map_err(internal)?;
+    e.b.loop_merge(merge, cont, spirv::LoopControl::NONE, [])
+        .map_err(internal)?;
+    e.b.branch(body).map_err(internal)?;
+    e.b.begin_block(Some(body)).map_err(internal)?;
+    let nx = load(e, w.next)?;
+    let en = load(e, w.end)?;
+    let in_leaf = e.b.u_less_than(e.t_bool, None, nx, en).map_err(internal)?;
+    e.if_else(
+        in_leaf,
+        |e| {
+            let one = e.c_u32(1);
+            let n2 = e.iadd(nx, one)?;
+            store(e, w.next, n2)?;
+            candidate(e, &w, nx)
+        },
+        |e| {
+            let h = load(e, w.sp)?;
+            let z = e.c_u32(0);
+            let empty = e.b.i_equal(e.t_bool, None, h, z).map_err(internal)?;
+            e.if_else(
+                empty,
+                |e| {
+                    let one = e.c_u32(1);
+                    store(e, w.done, one)
+                },
+                |e| {
+                    let one = e.c_u32(1);
+                    let h1 = e.b.i_sub(e.t_u32, None, h, one).map_err(internal)?;
+                    store(e, w.sp, h1)?;
+                    let p = entry_ptr(e, &w, h1)?;
+                    let uvec2 = e.uint_vec(32, 2);
+                    let top = e.b.load(uvec2, None, p, None, []).map_err(internal)?;
+                    let child = e.extract(e.t_u32, top, 0)?;
+                    let count = e.extract(e.t_u32, top, 1)?;
+                    let z = e.c_u32(0);
+                    let leaf =
+                        e.b.u_greater_than(e.t_bool, None, count, z)
+                            .map_err(internal)?;
+                    e.if_else(
+                        leaf,
+                        |e| {
+                            store(e, w.next, child)?;
+                            let e2 = e.iadd(child, count)?;
+                            store(e, w.end, e2)
+                        },
+                        |e| enter(e, &w, child, h1, &o, &iv, &neg, tmin),
+                    )
+                },
+            )
+        },
+    )?;
+    e.b.branch(cont).map_err(internal)?;
+    e.b.begin_block(Some(cont)).map_err(internal)?;
+    let d = load(e, w.done)?;
+    let z = e.c_u32(0);
+    let over = e.b.i_not_equal(e.t_bool, None, d, z).map_err(internal)?;
+    e.b.branch_conditional(over, merge, header, [])
+        .map_err(internal)?;
+    e.b.begin_block(Some(merge)).map_err(internal)?;
+    Ok(())
+}
+
+/// The slab test of node `child` (`enter4`), and its entered children pushed far to near.
+#[allow(clippy::too_many_arguments)]
+fn enter(
+    e: &mut Emit,
+    w: &Walk,
+    child: Word,
+    height: Word,
+    o: &[Word],
+    iv: &[Word],
+    neg: &[Word],
+    tmin: Word,
+) -> Res<()> {
+    let f32t = e.scalar(ScalarType::F32);
+    let s = Type::Scalar(ScalarType::F32);
+    let boxes = e.scene_header(SCENE_BOX_NODES)?;
+    let nw = e.c_u32(NODE_WORDS);
+    let at = e.imul(child, nw)?;
+    let base = e.iadd(boxes, at)?;
+    let word = |e: &mut Emit, k: u32| -> Res<Word> {
+        let kk = e.c_u32(k);
+        let i = e.iadd(base, kk)?;
+        e.scene(i)
+    };
+    let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+    let mut entry = Vec::new();
+    let mut entered = Vec::new();
+    let mut kids = Vec::new();
+    let grown_k = e.konst(f32t, ScalarType::F32, grow().to_bits() as u64);
+    for k in 0..4u32 {
+        let mut en = tmin;
+        let mut ex = tmax;
+        for a in 0..3u32 {
+            let lo = word(e, a * 4 + k)?;
+            let hi = word(e, 12 + a * 4 + k)?;
+            let lo = e.b.bitcast(f32t, None, lo).map_err(internal)?;
+            let hi = e.b.bitcast(f32t, None, hi).map_err(internal)?;
+            let near =
+                e.b.select(f32t, None, neg[a as usize], hi, lo)
+                    .map_err(internal)?;
+            let far =
+                e.b.select(f32t, None, neg[a as usize], lo, hi)
+                    .map_err(internal)?;
+            let d0 = crate::inst::farith(e, rtx_ir::Opcode::Sub, s, near, o[a as usize])?;
+            let t0 = crate::inst::farith(e, rtx_ir::Opcode::Mul, s, d0, iv[a as usize])?;
+            let d1 = crate::inst::farith(e, rtx_ir::Opcode::Sub, s, far, o[a as usize])?;
+            let t1 = crate::inst::farith(e, rtx_ir::Opcode::Mul, s, d1, iv[a as usize])?;
+            // `maxps(t0, entry)`: t0 only where it is greater (a NaN keeps the entry).
+            let gt =
+                e.b.f_ord_greater_than(e.t_bool, None, t0, en)
+                    .map_err(internal)?;
+            en = e.b.select(f32t, None, gt, t0, en).map_err(internal)?;
+            let lt =
+                e.b.f_ord_less_than(e.t_bool, None, t1, ex)
+                    .map_err(internal)?;
+            ex = e.b.select(f32t, None, lt, t1, ex).map_err(internal)?;
+        }
+        let grown = crate::inst::farith(e, rtx_ir::Opcode::Mul, s, ex, grown_k)?;
+        let inside =
+            e.b.f_ord_less_than_equal(e.t_bool, None, en, grown)
+                .map_err(internal)?;
+        let c = word(e, 24 + k)?;
+        let n = word(e, 28 + k)?;
+        let empty = e.c_u32(rtx_bvh::EMPTY_SLOT);
+        let real =
+            e.b.i_not_equal(e.t_bool, None, c, empty)
+                .map_err(internal)?;
+        let take =
+            e.b.logical_and(e.t_bool, None, inside, real)
+                .map_err(internal)?;
+        entry.push(en);
+        entered.push(take);
+        kids.push((c, n));
+    }
+    // Each entered child's place in the far-to-near order: after those entered farther,
+    // and after those as far in an earlier slot (the CPU's stable insertion sort).
+    let (one, zero) = (e.c_u32(1), e.c_u32(0));
+    let mut count = zero;
+    let mut ranks = Vec::new();
+    for k in 0..4 {
+        let mut rank = zero;
+        for j in 0..4 {
+            if j == k {
+                continue;
+            }
+            let before = if j < k {
+                e.b.f_ord_greater_than_equal(e.t_bool, None, entry[j], entry[k])
+            } else {
+                e.b.f_ord_greater_than(e.t_bool, None, entry[j], entry[k])
+            }
+            .map_err(internal)?;
+            let counts =
+                e.b.logical_and(e.t_bool, None, before, entered[j])
+                    .map_err(internal)?;
+            let add =
+                e.b.select(e.t_u32, None, counts, one, zero)
+                    .map_err(internal)?;
+            rank = e.iadd(rank, add)?;
+        }
+        ranks.push(rank);
+        let add =
+            e.b.select(e.t_u32, None, entered[k], one, zero)
+                .map_err(internal)?;
+        count = e.iadd(count, add)?;
+    }
+    let room = e.c_u32(TRAVERSAL_STACK - 5);
+    let full =
+        e.b.u_greater_than(e.t_bool, None, height, room)
+            .map_err(internal)?;
+    e.if_else(
+        full,
+        |e| {
+            let z = e.c_u32(0);
+            let _ = z;
+            e.raise(STATE_STACK_FULL, 0, [w.node, child, height])?;
+            let one = e.c_u32(1);
+            store(e, w.done, one)
+        },
+        |e| {
+            // Slots not entered write the scratch entry at the top, never read.
+            let scratch = e.c_u32(TRAVERSAL_STACK - 1);
+            let uvec2 = e.uint_vec(32, 2);
+            for k in 0..4 {
+                let at = e.iadd(height, ranks[k])?;
+                let i =
+                    e.b.select(e.t_u32, None, entered[k], at, scratch)
+                        .map_err(internal)?;
+                let v =
+                    e.b.composite_construct(uvec2, None, [kids[k].0, kids[k].1])
+                        .map_err(internal)?;
+                let p = entry_ptr(e, w, i)?;
+                e.b.store(p, v, None, []).map_err(internal)?;
+            }
+            let h2 = e.iadd(height, count)?;
+            store(e, w.sp, h2)
+        },
+    )
+}
+
+/// Leaf position `p`: its primitive, if the ray type sees its instance, through the
+/// instance's intersection program.
+fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
+    let leaves = e.scene_header(SCENE_LEAVES)?;
+    let two = e.c_u32(2);
+    let at = e.imul(p, two)?;
+    let at = e.iadd(leaves, at)?;
+    let inst = e.scene(at)?;
+    let one = e.c_u32(1);
+    let at1 = e.iadd(at, one)?;
+    let prim = e.scene(at1)?;
+    let none = e.c_u32(NONE);
+    let real =
+        e.b.i_not_equal(e.t_bool, None, inst, none)
+            .map_err(internal)?;
+    let m = e.m;
+    let isect_cases: Vec<(u32, Word)> = (0..m.programs.len())
+        .filter(|&i| m.programs[i].kind == ProgramKind::Intersection)
+        .map(|i| {
+            let key = e.program_key(ProgId::new(i), 0, w.ray_type);
+            (i as u32, e.func(key))
+        })
+        .collect();
+    e.if_then(real, |e| {
+        let insts = e.scene_header(SCENE_INSTANCES)?;
+        let iw = e.c_u32(INSTANCE_WORDS);
+        let rec = e.imul(inst, iw)?;
+        let rec = e.iadd(insts, rec)?;
+        let mask = e.scene(rec)?;
+        let vis = visible(e, mask, w.ray_type)?;
+        e.if_then(vis, |e| {
+            let k = e.c_u32(I_ISECT);
+            let i = e.iadd(rec, k)?;
+            let isect = e.scene(i)?;
+            let k = e.c_u32(I_ISECT_PLACE);
+            let i = e.iadd(rec, k)?;
+            let place = e.scene(i)?;
+            let none = e.c_u32(NONE);
+            let triangles = e.b.i_equal(e.t_bool, None, isect, none).map_err(internal)?;
+            e.if_else(
+                triangles,
+                |e| {
+                    let why = e.c_u32(WHY_TRIANGLES);
+                    let z = e.c_u32(0);
+                    e.raise(STATE_UNSUPPORTED, 0, [w.node, why, z])?;
+                    let one = e.c_u32(1);
+                    store(e, w.done, one)
+                },
+                |e| {
+                    e.store_rcx(w.r, rcx::PRIM, prim)?;
+                    e.store_rcx(w.r, rcx::INST, inst)?;
+                    let z = e.c_u32(0);
+                    e.store_rcx(w.r, rcx::PENDING, z)?;
+                    let zw = e.null(e.t_attr_words);
+                    e.store_rcx(w.r, rcx::CAND, zw)?;
+                    e.dispatch(isect, &isect_cases, &[place, w.r, w.payload])?;
+                    // An exception, or `terminate_ray`, ends the walk.
+                    let ok = e.running()?;
+                    let term = e.load_rcx(w.r, rcx::TERMINATED)?;
+                    let z = e.c_u32(0);
+                    let live = e.b.i_equal(e.t_bool, None, term, z).map_err(internal)?;
+                    let go =
+                        e.b.logical_and(e.t_bool, None, ok, live)
+                            .map_err(internal)?;
+                    let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
+                    e.if_then(stop, |e| {
+                        let one = e.c_u32(1);
+                        store(e, w.done, one)
+                    })
+                },
+            )
+        })
+    })
+}
