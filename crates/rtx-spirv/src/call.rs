@@ -53,17 +53,32 @@ pub(crate) fn call(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
         .or(f.call_rcx)
         .expect("a calling program has a ray context");
     let dst = inst.dst.map(|d| f.regs[d.index()]);
-    let (depth, place) = (f.depth, f.place);
-    let deep = depth >= f.e.max_depth;
+    // The interpreter's depth here: the trace level, one more inside a traversal, and the
+    // calls nested since.
+    let offset = f.depth
+        + matches!(
+            f.p.kind,
+            rtx_ir::ProgramKind::Intersection | rtx_ir::ProgramKind::AnyHit
+        ) as u32;
+    let place = f.place;
     let e = &mut *f.e;
     let z = e.c_u32(0);
     let overflow = |e: &mut Emit| e.raise(STATE_EXCEPTION, codes::STACK_OVERFLOW, [z, z, z]);
     // One callee: the call, or STACK_OVERFLOW at the depth limit.
     let run = |e: &mut Emit, callee: ProgId| -> Res<()> {
-        if deep {
+        if offset >= e.max_depth {
             return overflow(e);
         }
-        let key = e.program_key(callee, depth + 1, 0);
+        let level =
+            e.b.load(e.t_u32, None, e.lv.depth, None, [])
+                .map_err(internal)?;
+        let off = e.c_u32(offset);
+        let at = e.iadd(level, off)?;
+        let max = e.c_u32(e.max_depth);
+        let deep =
+            e.b.u_greater_than_equal(e.t_bool, None, at, max)
+                .map_err(internal)?;
+        let key = e.program_key(callee, offset + 1, 0);
         let fun = e.func(key);
         let p = callee_place(e, place, callee)?;
         let ret = match m.program(callee).ret {
@@ -72,11 +87,13 @@ pub(crate) fn call(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
         };
         let mut all = vec![p, rcx];
         all.extend(&args);
-        let r = e.b.function_call(ret, None, fun, all).map_err(internal)?;
-        if let Some(d) = dst {
-            e.b.store(d, r, None, []).map_err(internal)?;
-        }
-        Ok(())
+        e.if_else(deep, overflow, |e| {
+            let r = e.b.function_call(ret, None, fun, all).map_err(internal)?;
+            if let Some(d) = dst {
+                e.b.store(d, r, None, []).map_err(internal)?;
+            }
+            Ok(())
+        })
     };
     match selector {
         None => run(e, targets[0])?,

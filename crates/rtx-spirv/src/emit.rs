@@ -105,8 +105,38 @@ pub(crate) struct Emit<'m> {
     pub attr_words: Vec<u32>,
     pub attr_total: u32,
     pub max_depth: u32,
+    /// The per-level state of the trace state machine (see `Levels`).
+    pub lv: Levels,
+    /// The entry point's local variables for the state machine.
+    pub main_vars: Option<crate::trace::MainVars>,
+    /// Private variables made after the fixed ones (all go in the entry point's interface).
+    pub privates: Vec<Word>,
     /// The entry point and its invocation id input, registered when the module is done.
     main: Option<(Word, Word)>,
+}
+
+/// The state machine's storage, per invocation and per trace level (0 is the ray generation
+/// program, level d + 1 the hit or miss program of a trace at level d): which program runs
+/// there, its place and its program counter to resume at, its ray context, payload words and
+/// continuation frame. A trace suspends its program (which returns the state to resume at)
+/// and the entry point's loop traverses, runs the next level, and resumes: each program is
+/// one function, however deep the recursion (SPIR-V has none, and drivers inline every call).
+#[derive(Default)]
+pub struct Levels {
+    pub prog: Word,
+    pub place: Word,
+    pub pc: Word,
+    pub rcx: Word,
+    pub payload: Word,
+    pub frame: Word,
+    /// The current level.
+    pub depth: Word,
+    /// The trace a program suspended at: its root, ray type, and whether there is one.
+    pub trace_node: Word,
+    pub trace_type: Word,
+    pub trace_flag: Word,
+    /// Rays traced by the invocation (for the launch's statistics).
+    pub rays: Word,
 }
 
 /// What a function of the shader runs.
@@ -119,9 +149,6 @@ pub enum FnKey {
         depth: u32,
         ray_type: u32,
     },
-    /// A trace from depth `depth` of rays of type `ray_type`: traversal, then the closest
-    /// hit or miss program at `depth + 1`.
-    Trace { depth: u32, ray_type: u32 },
     /// The traversal of rays of type `ray_type` (their any hit programs' payload type).
     Traverse { ray_type: u32 },
 }
@@ -204,11 +231,11 @@ pub fn emit(
     }
     let mut e = Emit::new(m);
     e.max_depth = opts.max_depth;
+    e.init_levels();
     e.entry_point(raygen, exception)?;
     while let Some(key) = e.worklist.pop() {
         match key {
             FnKey::Program { .. } => crate::program::function(&mut e, key)?,
-            FnKey::Trace { depth, ray_type } => crate::trace::function(&mut e, depth, ray_type)?,
             FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
         }
     }
@@ -236,11 +263,11 @@ pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader
     }
     let mut e = Emit::new(m);
     e.max_depth = opts.max_depth;
+    e.init_levels();
     e.bounds_entry_point(prog)?;
     while let Some(key) = e.worklist.pop() {
         match key {
             FnKey::Program { .. } => crate::program::function(&mut e, key)?,
-            FnKey::Trace { depth, ray_type } => crate::trace::function(&mut e, depth, ray_type)?,
             FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
         }
     }
@@ -310,6 +337,9 @@ impl<'m> Emit<'m> {
             attr_words: Vec::new(),
             attr_total: 0,
             max_depth: 0,
+            lv: Levels::default(),
+            privates: Vec::new(),
+            main_vars: None,
             main: None,
         };
         // Every storage buffer is a runtime array of words.
@@ -363,6 +393,100 @@ impl<'m> Emit<'m> {
         e.attr_total = at;
         e.t_rcx = e.rcx_type();
         e
+    }
+
+    /// The state machine's per-level storage, for `max_depth` nested traces.
+    pub fn init_levels(&mut self) {
+        let m = self.m;
+        let n1 = self.c_u32(self.max_depth + 1);
+        let n2 = self.c_u32(self.max_depth + 2);
+        let pw = m
+            .ray_types
+            .iter()
+            .filter_map(|r| rtx_lower::components(m, Type::Struct(r.payload)))
+            .map(|c| c.len() as u32)
+            .max()
+            .unwrap_or(0)
+            .max(1);
+        let fw = m
+            .programs
+            .iter()
+            .filter_map(|p| p.continuation)
+            .max()
+            .unwrap_or(0)
+            + 8;
+        let cpw = self.c_u32(pw);
+        let t_payload = self.b.type_array(self.t_u32, cpw);
+        let cfw = self.c_u32(fw);
+        let t_frame = self.b.type_array(self.t_u32, cfw);
+        let arr = |e: &mut Emit, elem: Word, n: Word, name: &str| {
+            let t = e.b.type_array(elem, n);
+            let pt = e.ptr(StorageClass::Private, t);
+            let v = e.b.variable(pt, None, StorageClass::Private, None);
+            e.b.name(v, name);
+            e.privates.push(v);
+            v
+        };
+        let u = self.t_u32;
+        let prog = arr(self, u, n1, "level_program");
+        let place = arr(self, u, n1, "level_place");
+        let pc = arr(self, u, n1, "level_pc");
+        let rcx = arr(self, self.t_rcx, n2, "level_ray");
+        let payload = arr(self, t_payload, n2, "level_payload");
+        let frame = arr(self, t_frame, n1, "level_frame");
+        let scalar = |e: &mut Emit, name: &str| {
+            let pt = e.ptr(StorageClass::Private, u);
+            let init = e.null(u);
+            let v = e.b.variable(pt, None, StorageClass::Private, Some(init));
+            e.b.name(v, name);
+            e.privates.push(v);
+            v
+        };
+        let depth = scalar(self, "level");
+        let trace_node = scalar(self, "trace_node");
+        let trace_type = scalar(self, "trace_type");
+        let trace_flag = scalar(self, "trace_pending");
+        let rays = scalar(self, "rays");
+        self.lv = Levels {
+            prog,
+            place,
+            pc,
+            rcx,
+            payload,
+            frame,
+            depth,
+            trace_node,
+            trace_type,
+            trace_flag,
+            rays,
+        };
+    }
+
+    /// A pointer into level storage `array` at level `level` (an id), then `rest` indices.
+    pub fn level_ptr(&mut self, array: Word, level: Word, rest: &[Word], ty: Word) -> Res<Word> {
+        let p = self.ptr(StorageClass::Private, ty);
+        let mut idx = vec![level];
+        idx.extend(rest);
+        self.b.access_chain(p, None, array, idx).map_err(internal)
+    }
+
+    /// The function type of a state-machine program: `pc(place, pc)` for ray generation,
+    /// `pc(place, pc, ray, payload)` for closest hit and miss programs of payload `payload`.
+    pub fn sm_fn_type(&mut self, payload: Option<rtx_ir::StructId>) -> Word {
+        let key = u32::MAX / 2 - payload.map_or(0, |s| s.index() as u32 + 1);
+        if let Some(&t) = self.t_payload_fns.get(&key) {
+            return t;
+        }
+        let mut args = vec![self.t_u32, self.t_u32];
+        if let Some(s) = payload {
+            let st = self.ty(Type::Struct(s));
+            let pp = self.ptr(StorageClass::Function, st);
+            let pr = self.ptr(StorageClass::Function, self.t_rcx);
+            args.extend([pr, pp]);
+        }
+        let t = self.b.type_function(self.t_u32, args);
+        self.t_payload_fns.insert(key, t);
+        t
     }
 
     /// The ray context struct (`rcx` members).
@@ -439,16 +563,21 @@ impl<'m> Emit<'m> {
     /// at one depth whatever the caller's).
     pub fn program_key(&self, prog: ProgId, depth: u32, ray_type: u32) -> FnKey {
         let p = self.m.program(prog);
-        // Programs that trace or call run one copy per depth (SPIR-V has no recursion).
-        let traces = p.blocks.iter().flat_map(|b| &b.insts).any(|i| {
-            matches!(
-                i.opcode,
-                Opcode::Trace | Opcode::Call | Opcode::CallIndirect
-            )
-        });
+        // A callable that calls runs one copy per nesting level below its caller (SPIR-V
+        // has no recursion); `depth` is that level counted from the trace level. Programs
+        // that trace are one function each: the state machine resumes them.
+        let calls = p
+            .blocks
+            .iter()
+            .flat_map(|b| &b.insts)
+            .any(|i| matches!(i.opcode, Opcode::Call | Opcode::CallIndirect));
+        let per_level = matches!(
+            p.kind,
+            ProgramKind::Callable | ProgramKind::Intersection | ProgramKind::AnyHit
+        ) && calls;
         FnKey::Program {
             prog,
-            depth: if traces { depth } else { 0 },
+            depth: if per_level { depth } else { 0 },
             ray_type: if p.kind == ProgramKind::Intersection {
                 ray_type
             } else {
@@ -714,6 +843,7 @@ impl<'m> Emit<'m> {
             .begin_function(self.t_void, None, spirv::FunctionControl::NONE, t_main)
             .map_err(internal)?;
         self.b.begin_block(None).map_err(internal)?;
+        self.main_vars = Some(crate::trace::MainVars::declare(self));
         let g = self.b.load(uvec3, None, gid, None, []).map_err(internal)?;
         let gx = self.extract(self.t_u32, g, 0)?;
         let gy = self.extract(self.t_u32, g, 1)?;
@@ -923,12 +1053,7 @@ impl<'m> Emit<'m> {
         }
         self.b.branch(ran).map_err(internal)?;
         self.b.begin_block(Some(run_rg)).map_err(internal)?;
-        let key = self.program_key(raygen, 0, 0);
-        let f = self.func(key);
-        let place = self.c_u32(PLACE_RAYGEN);
-        self.b
-            .function_call(self.t_void, None, f, [place])
-            .map_err(internal)?;
+        crate::trace::run_levels(self, raygen)?;
         self.b.branch(ran).map_err(internal)?;
         self.b.begin_block(Some(ran)).map_err(internal)?;
         // The record: state, code, detail.
@@ -948,6 +1073,11 @@ impl<'m> Emit<'m> {
         for k in 0..3 {
             words.push(self.extract(self.t_u32, det, k)?);
         }
+        words.push(
+            self.b
+                .load(self.t_u32, None, self.lv.rays, None, [])
+                .map_err(internal)?,
+        );
         for (k, w) in words.into_iter().enumerate() {
             let kk = self.c_u32(k as u32);
             let i = self.iadd(rec, kk)?;
@@ -977,6 +1107,7 @@ impl<'m> Emit<'m> {
             self.p_hi,
             self.p_reported,
         ]);
+        v.extend(&self.privates);
         v
     }
 

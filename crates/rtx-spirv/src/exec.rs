@@ -120,6 +120,11 @@ impl Executor for Spirv {
         let exceptions = (0..total)
             .filter(|&i| status(&bindings, i).0 == STATE_EXCEPTION)
             .count() as u64;
+        let rays: u64 = (0..total)
+            .map(|i| {
+                bindings[BINDING_STATUS as usize][(i * STATUS_WORDS as u64 + 5) as usize] as u64
+            })
+            .sum();
         if let (Some(exc), true) = (e.exception, exceptions > 0 && ctx.config.interp.exceptions) {
             bindings[BINDING_PARAMS as usize][P_MODE as usize] = MODE_EXCEPTION;
             device
@@ -140,10 +145,7 @@ impl Executor for Spirv {
         }
         write_back(ctx, &handles, &bindings);
         progress(total, total);
-        Ok(RunCounts {
-            exceptions,
-            rays: 0,
-        })
+        Ok(RunCounts { exceptions, rays })
     }
 
     fn bounds(

@@ -3,7 +3,7 @@
 //! `report_intersection`, `ignore_intersection`, `terminate_ray`), as
 //! `rtx_core::protocol::Candidacy` defines it for every executor.
 
-use crate::emit::{internal, rcx, Emit, FnKey, Res, EXIT_STATE};
+use crate::emit::{internal, rcx, Emit, Res, EXIT_STATE};
 use crate::inst::{def, from_words, to_words, value};
 use crate::layout::*;
 use crate::program::Func;
@@ -141,34 +141,22 @@ fn any_hit_cases(e: &mut Emit, ray_type: u32) -> Vec<(u32, Word)> {
     out
 }
 
-/// The closest hit or miss programs a trace of `ray_type` can end in, at depth `depth`.
-pub(crate) fn hit_cases(
-    e: &mut Emit,
-    ray_type: u32,
-    depth: u32,
-    kind: ProgramKind,
-) -> Vec<(u32, Word)> {
-    let m = e.m;
-    let payload = m
-        .ray_types
-        .iter()
-        .find(|r| r.index == ray_type)
-        .map(|r| r.payload);
-    let mut out = Vec::new();
-    for (i, p) in m.programs.iter().enumerate() {
-        if p.kind == kind && p.payload.is_some() && p.payload == payload {
-            let key = e.program_key(rtx_ir::ProgId::new(i), depth, 0);
-            out.push((i as u32, e.func(key)));
-        }
-    }
-    out
-}
-
 /// The word index of material entry (`instance`, the ray type, `slot`), and the count.
 pub(crate) fn material_entry(
     e: &mut Emit,
     instance: Word,
     ray_type: u32,
+    slot: Word,
+) -> Res<(Word, Word)> {
+    let rt = e.c_u32(ray_type);
+    material_entry_dyn(e, instance, rt, slot)
+}
+
+/// [`material_entry`] for a ray type known only when the shader runs.
+pub(crate) fn material_entry_dyn(
+    e: &mut Emit,
+    instance: Word,
+    rt: Word,
     slot: Word,
 ) -> Res<(Word, Word)> {
     let insts = e.scene_header(SCENE_INSTANCES)?;
@@ -181,7 +169,6 @@ pub(crate) fn material_entry(
     let k = e.c_u32(I_MATERIALS);
     let bk = e.iadd(rec, k)?;
     let base = e.scene(bk)?;
-    let rt = e.c_u32(ray_type);
     let row = e.imul(rt, count)?;
     let idx = e.iadd(base, row)?;
     let idx = e.iadd(idx, slot)?;
@@ -302,18 +289,21 @@ pub(crate) fn verdict(f: &mut Func, v: u32) -> Res<()> {
     f.set_pc(x)
 }
 
-/// `trace.f32 root, origin, direction, ray_type, tmin, tmax, payload`: the ray in a fresh
-/// context, the trace function of this depth and ray type, and the state ends (an
-/// exception below ends this program too). Past the depth limit: STACK_OVERFLOW.
+/// Stores member `k` of the ray context of level `level` (an id).
+fn store_level_rcx(e: &mut Emit, level: Word, k: u32, v: Word) -> Res<()> {
+    let t = e.rcx_member_type(k);
+    let kk = e.c_u32(k);
+    let p = e.level_ptr(e.lv.rcx, level, &[kk], t)?;
+    e.b.store(p, v, None, []).map_err(internal)
+}
+
+/// `trace.f32 root, origin, direction, ray_type, tmin, tmax, payload`: the ray and the
+/// payload go to the next level, and the program suspends; the entry point's loop traverses,
+/// runs the hit or miss program, and resumes it at the next state. Past the depth limit:
+/// STACK_OVERFLOW.
 pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     if inst.ty.and_then(|t| t.elem()) != Some(ScalarType::F32) {
         return Err(f.unsupported("`trace.f64` (f64 rays)"));
-    }
-    if f.depth >= f.e.max_depth {
-        let z = f.e.c_u32(0);
-        f.e.raise(STATE_EXCEPTION, codes::STACK_OVERFLOW, [z, z, z])?;
-        let x = f.e.c_u32(EXIT_STATE);
-        return f.set_pc(x);
     }
     let root = value(f, &inst.args[0])?;
     let origin = value(f, &inst.args[1])?;
@@ -326,25 +316,78 @@ pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let Some(Operand::Reg(p)) = inst.args.get(6) else {
         unreachable!("the verifier checked the operands")
     };
-    let payload = f.regs[p.index()];
-    let child = f.child_rcx.expect("a tracing program has a child context");
+    let pty = f.p.regs[p.index()].ty;
+    let payload = value(f, &inst.args[6])?;
     let ray_type = f.e.m.ray_types[rt.index()].index;
-    let depth = f.depth;
     let e = &mut *f.e;
-    let null = e.null(e.t_rcx);
-    e.b.store(child, null, None, []).map_err(internal)?;
-    e.store_rcx(child, rcx::ORIGIN, origin)?;
-    e.store_rcx(child, rcx::DIR, dir)?;
-    e.store_rcx(child, rcx::TMIN, tmin)?;
-    e.store_rcx(child, rcx::TMAX, tmax)?;
-    e.store_rcx(child, rcx::CLOSEST, tmax)?;
-    let rtc = e.c_u32(ray_type);
-    e.store_rcx(child, rcx::TYPE, rtc)?;
-    let fun = e.func(FnKey::Trace { depth, ray_type });
-    e.b.function_call(e.t_void, None, fun, [root, child, payload])
-        .map_err(internal)?;
-    let ok = e.running()?;
+    let level =
+        e.b.load(e.t_u32, None, e.lv.depth, None, [])
+            .map_err(internal)?;
+    let max = e.c_u32(e.max_depth);
+    let over =
+        e.b.u_greater_than_equal(e.t_bool, None, level, max)
+            .map_err(internal)?;
+    e.if_else(
+        over,
+        |e| {
+            let z = e.c_u32(0);
+            e.raise(STATE_EXCEPTION, codes::STACK_OVERFLOW, [z, z, z])
+        },
+        |e| {
+            let one = e.c_u32(1);
+            let l1 = e.iadd(level, one)?;
+            let slot = e.level_ptr(e.lv.rcx, l1, &[], e.t_rcx)?;
+            let null = e.null(e.t_rcx);
+            e.b.store(slot, null, None, []).map_err(internal)?;
+            store_level_rcx(e, l1, rcx::ORIGIN, origin)?;
+            store_level_rcx(e, l1, rcx::DIR, dir)?;
+            store_level_rcx(e, l1, rcx::TMIN, tmin)?;
+            store_level_rcx(e, l1, rcx::TMAX, tmax)?;
+            store_level_rcx(e, l1, rcx::CLOSEST, tmax)?;
+            let rtc = e.c_u32(ray_type);
+            store_level_rcx(e, l1, rcx::TYPE, rtc)?;
+            let mut words = Vec::new();
+            to_words(e, pty, payload, &mut words)?;
+            for (k, w) in words.into_iter().enumerate() {
+                let kk = e.c_u32(k as u32);
+                let p = e.level_ptr(e.lv.payload, l1, &[kk], e.t_u32)?;
+                e.b.store(p, w, None, []).map_err(internal)?;
+            }
+            e.b.store(e.lv.trace_node, root, None, [])
+                .map_err(internal)?;
+            e.b.store(e.lv.trace_type, rtc, None, [])
+                .map_err(internal)?;
+            e.b.store(e.lv.trace_flag, one, None, [])
+                .map_err(internal)?;
+            let n =
+                e.b.load(e.t_u32, None, e.lv.rays, None, [])
+                    .map_err(internal)?;
+            let n1 = e.iadd(n, one)?;
+            e.b.store(e.lv.rays, n1, None, []).map_err(internal)
+        },
+    )?;
     let (n, x) = (e.c_u32(next), e.c_u32(EXIT_STATE));
-    let pc = e.b.select(e.t_u32, None, ok, n, x).map_err(internal)?;
+    let pc = e.b.select(e.t_u32, None, over, x, n).map_err(internal)?;
     f.set_pc(pc)
+}
+
+/// The state after a trace: the payload register as the trace's programs left it.
+pub(crate) fn resume_payload(f: &mut Func, r: rtx_ir::Reg) -> Res<()> {
+    let ty = f.p.regs[r.index()].ty;
+    let n = rtx_lower::components(f.e.m, ty).map_or(0, |c| c.len() as u32);
+    let var = f.regs[r.index()];
+    let e = &mut *f.e;
+    let level =
+        e.b.load(e.t_u32, None, e.lv.depth, None, [])
+            .map_err(internal)?;
+    let one = e.c_u32(1);
+    let l1 = e.iadd(level, one)?;
+    let mut words = Vec::new();
+    for k in 0..n {
+        let kk = e.c_u32(k);
+        let p = e.level_ptr(e.lv.payload, l1, &[kk], e.t_u32)?;
+        words.push(e.b.load(e.t_u32, None, p, None, []).map_err(internal)?);
+    }
+    let v = from_words(e, ty, &mut words.into_iter())?;
+    e.b.store(var, v, None, []).map_err(internal)
 }

@@ -369,18 +369,30 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
 /// `cont.save.T slot, v` and `%r = cont.restore.T slot`: the value's words in the frame at
 /// the packed layout's byte offsets from `slot`.
 fn continuation(f: &mut Func, inst: &Inst) -> Res<()> {
-    let Some(frame) = f.frame else {
+    if f.frame.is_none() && !f.sm {
         return Err(f.unsupported("`cont.save` outside continuation form"));
-    };
+    }
     let Operand::Slot(slot) = inst.args[0] else {
         unreachable!("the verifier checked the operands")
     };
     let t = inst.ty.unwrap();
     let offsets = rtx_lower::packed_offsets(f.e.m, t).unwrap_or_default();
-    let pw = f.e.ptr(rspirv::spirv::StorageClass::Function, f.e.t_u32);
+    // A resumable program's frame is its level's; the others' a local array.
+    let (frame, sm) = (f.frame, f.sm);
     let at = |e: &mut Emit, k: usize| -> Res<Word> {
         let i = e.c_u32(slot + offsets[k]);
-        e.b.access_chain(pw, None, frame, [i]).map_err(internal)
+        match frame {
+            Some(fr) if !sm => {
+                let pw = e.ptr(rspirv::spirv::StorageClass::Function, e.t_u32);
+                e.b.access_chain(pw, None, fr, [i]).map_err(internal)
+            }
+            _ => {
+                let level =
+                    e.b.load(e.t_u32, None, e.lv.depth, None, [])
+                        .map_err(internal)?;
+                e.level_ptr(e.lv.frame, level, &[i], e.t_u32)
+            }
+        }
     };
     if inst.opcode == Opcode::ContSave {
         let v = value(f, &inst.args[1])?;

@@ -73,8 +73,9 @@ pub const PLACE_EXCEPTION: u32 = 1;
 pub const MODE_RAYGEN: u32 = 0;
 pub const MODE_EXCEPTION: u32 = 1;
 
-/// A status record: the state, the exception code and its three detail words.
-pub const STATUS_WORDS: u32 = 5;
+/// A status record: the state, the exception code, its three detail words, and the rays
+/// the index traced.
+pub const STATUS_WORDS: u32 = 6;
 /// The index ran to its end.
 pub const STATE_DONE: u32 = 0;
 /// The index raised an exception (code and detail follow).

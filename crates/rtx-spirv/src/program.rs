@@ -25,8 +25,8 @@ pub(crate) struct Func<'a, 'm> {
     /// The trace depth this copy runs at, and (intersection programs) the ray type.
     pub depth: u32,
     pub ray_type: u32,
-    /// Where a trace of this program builds its ray (declared when the program traces).
-    pub child_rcx: Option<Word>,
+    /// A resumable program (ray generation, closest hit, miss): `trace` suspends it.
+    pub sm: bool,
     /// What a call passes as the callee's ray context where this program has none.
     pub call_rcx: Option<Word>,
     /// A callable's return value, returned when its loop ends.
@@ -82,8 +82,35 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
             | ProgramKind::Intersection
     );
     let callable = p.kind == ProgramKind::Callable;
+    // Ray generation, closest hit and miss programs are resumable: the state machine's.
+    let sm = matches!(
+        p.kind,
+        ProgramKind::RayGen | ProgramKind::ClosestHit | ProgramKind::Miss
+    );
+    let traces = p
+        .blocks
+        .iter()
+        .flat_map(|b| &b.insts)
+        .any(|i| i.opcode == Opcode::Trace);
+    if traces && (!sm || p.continuation.is_none()) {
+        return Err(EmitError(format!(
+            "the SPIR-V backend resumes a program after `trace` in continuation form (the \
+             default passes' split), and @{} is {}",
+            p.name,
+            if sm {
+                "not in it"
+            } else {
+                "not a ray generation, closest hit or miss program"
+            }
+        )));
+    }
     let ft = match (carries, payload_struct) {
         _ if callable => e.callable_fn_type(pid),
+        _ if sm => e.sm_fn_type(if p.kind == ProgramKind::RayGen {
+            None
+        } else {
+            payload_struct
+        }),
         (true, Some(s)) => e.payload_fn_type(s),
         (false, _) => e.t_plain_fn,
         (true, None) => {
@@ -95,12 +122,18 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
     };
     let ret = match p.ret {
         Some(t) if callable => e.ty(t),
+        _ if sm => e.t_u32,
         _ => e.t_void,
     };
     e.b.begin_function(ret, Some(f), spirv::FunctionControl::NONE, ft)
         .map_err(internal)?;
     e.b.name(f, &p.name);
     let place = e.b.function_parameter(e.t_u32).map_err(internal)?;
+    let start = if sm {
+        Some(e.b.function_parameter(e.t_u32).map_err(internal)?)
+    } else {
+        None
+    };
     let (mut rcx, mut payload) = (None, None);
     let mut params = Vec::new();
     if callable {
@@ -119,18 +152,6 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
         payload = Some(e.b.function_parameter(pp).map_err(internal)?);
     }
     e.b.begin_block(None).map_err(internal)?;
-    let traces = p
-        .blocks
-        .iter()
-        .flat_map(|b| &b.insts)
-        .any(|i| i.opcode == Opcode::Trace);
-    let child_rcx = if traces {
-        let pr = e.ptr(StorageClass::Function, e.t_rcx);
-        let init = e.null(e.t_rcx);
-        Some(e.b.variable(pr, None, StorageClass::Function, Some(init)))
-    } else {
-        None
-    };
     let calls = p
         .blocks
         .iter()
@@ -156,6 +177,8 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
         _ => None,
     };
     let frame = match p.continuation {
+        // A resumable program's frame is its level's, which outlives the call.
+        Some(_) if sm => None,
         Some(bytes) => {
             let n = e.c_u32(bytes + 8);
             let arr = e.b.type_array(e.t_u32, n);
@@ -179,19 +202,30 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
     for (r, v) in &params {
         e.b.store(regs[r.index()], *v, None, []).map_err(internal)?;
     }
+    if let Some(start) = start {
+        e.b.store(pc, start, None, []).map_err(internal)?;
+    }
     // States: each block, and the rest of a block after an instruction that may throw.
     let mut segments: Vec<(usize, usize, usize)> = Vec::new();
+    // The payload register of the trace each state resumes after, if it does.
+    let mut resumes: Vec<Option<rtx_ir::Reg>> = Vec::new();
     let mut block_state = Vec::new();
     for (bi, blk) in p.blocks.iter().enumerate() {
         block_state.push(segments.len() as u32);
-        let mut start = 0;
+        let (mut start, mut resume) = (0, None);
         for (i, inst) in blk.insts.iter().enumerate() {
             if may_throw(inst.opcode) && i + 1 < blk.insts.len() {
                 segments.push((bi, start, i + 1));
+                resumes.push(resume);
                 start = i + 1;
+                resume = match (inst.opcode, inst.args.last()) {
+                    (Opcode::Trace, Some(rtx_ir::Operand::Reg(r))) => Some(*r),
+                    _ => None,
+                };
             }
         }
         segments.push((bi, start, blk.insts.len()));
+        resumes.push(resume);
     }
     let (header, body, sw_merge, cont, merge) = (e.b.id(), e.b.id(), e.b.id(), e.b.id(), e.b.id());
     let labels: Vec<Word> = segments.iter().map(|_| e.b.id()).collect();
@@ -221,13 +255,16 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
         payload,
         depth,
         ray_type,
-        child_rcx,
+        sm,
         call_rcx,
         retval: retval.map(|r| r.1),
         frame,
     };
     for (k, &(bi, start, end)) in segments.iter().enumerate() {
         func.e.b.begin_block(Some(labels[k])).map_err(internal)?;
+        if let Some(r) = resumes[k] {
+            crate::hit::resume_payload(&mut func, r)?;
+        }
         let insts = &p.blocks[bi].insts[start..end];
         for (i, inst) in insts.iter().enumerate() {
             let last = i + 1 == insts.len();
@@ -263,11 +300,25 @@ pub(crate) fn function(e: &mut Emit, key: FnKey) -> Res<()> {
         e.b.select(e.t_u32, None, empty, exit, pcv)
             .map_err(internal)?;
     e.b.store(pc, pc2, None, []).map_err(internal)?;
-    let done = e.b.i_equal(e.t_bool, None, pc2, exit).map_err(internal)?;
+    let mut done = e.b.i_equal(e.t_bool, None, pc2, exit).map_err(internal)?;
+    if sm {
+        let flag =
+            e.b.load(e.t_u32, None, e.lv.trace_flag, None, [])
+                .map_err(internal)?;
+        let z = e.c_u32(0);
+        let suspended = e.b.i_not_equal(e.t_bool, None, flag, z).map_err(internal)?;
+        done =
+            e.b.logical_or(e.t_bool, None, done, suspended)
+                .map_err(internal)?;
+    }
     e.b.branch_conditional(done, merge, header, [])
         .map_err(internal)?;
     e.b.begin_block(Some(merge)).map_err(internal)?;
     match retval {
+        _ if sm => {
+            let r = e.b.load(e.t_u32, None, pc, None, []).map_err(internal)?;
+            e.b.ret_value(r).map_err(internal)?;
+        }
         Some((tt, v)) => {
             let r = e.b.load(tt, None, v, None, []).map_err(internal)?;
             e.b.ret_value(r).map_err(internal)?;

@@ -5,7 +5,7 @@
 //! one depth down.
 
 use crate::emit::{internal, rcx, Emit, FnKey, Res};
-use crate::hit::{hit_cases, material_entry};
+use crate::hit::material_entry_dyn;
 use crate::layout::*;
 use rspirv::spirv::{self, StorageClass, Word};
 use rtx_ir::{ProgId, ProgramKind, ScalarType, Type};
@@ -46,56 +46,304 @@ fn begin(e: &mut Emit, key: FnKey, ray_type: u32, name: String) -> Res<[Word; 3]
     Ok([node, r, payload])
 }
 
-/// A trace from `depth`: the traversal (one function per ray type, whatever the depth),
-/// then the closest hit or miss program at `depth + 1`.
-pub(crate) fn function(e: &mut Emit, depth: u32, ray_type: u32) -> Res<()> {
-    let key = FnKey::Trace { depth, ray_type };
-    let [node, r, payload] = begin(e, key, ray_type, format!("trace_{ray_type}_at_{depth}"))?;
-    let rt = ray_type;
-    let walker = e.func(FnKey::Traverse { ray_type });
-    e.b.function_call(e.t_void, None, walker, [node, r, payload])
+/// The entry point's locals for the state machine: the program counter a level's program
+/// returned, whether the loop is over, and the context and payload a call takes by pointer
+/// (a pointer into level storage cannot be passed), one payload per payload struct.
+pub struct MainVars {
+    pub ret: Word,
+    pub done: Word,
+    pub rcx: Word,
+    pub payloads: Vec<(rtx_ir::StructId, Word)>,
+}
+
+impl MainVars {
+    pub fn declare(e: &mut Emit) -> MainVars {
+        let pu = e.ptr(StorageClass::Function, e.t_u32);
+        let z = e.c_u32(0);
+        let ret = e.b.variable(pu, None, StorageClass::Function, Some(z));
+        let done = e.b.variable(pu, None, StorageClass::Function, Some(z));
+        let pr = e.ptr(StorageClass::Function, e.t_rcx);
+        let rcx = e.b.variable(pr, None, StorageClass::Function, None);
+        let mut payloads: Vec<(rtx_ir::StructId, Word)> = Vec::new();
+        for r in &e.m.ray_types {
+            if payloads.iter().any(|(s, _)| *s == r.payload) {
+                continue;
+            }
+            let st = e.ty(Type::Struct(r.payload));
+            let pp = e.ptr(StorageClass::Function, st);
+            payloads.push((
+                r.payload,
+                e.b.variable(pp, None, StorageClass::Function, None),
+            ));
+        }
+        MainVars {
+            ret,
+            done,
+            rcx,
+            payloads,
+        }
+    }
+}
+
+/// Level `level`'s ray context and payload (of struct `s`) into the main's locals.
+fn enter_level(e: &mut Emit, mv: &MainVars, level: Word, s: rtx_ir::StructId) -> Res<Word> {
+    let p = e.level_ptr(e.lv.rcx, level, &[], e.t_rcx)?;
+    let r = e.b.load(e.t_rcx, None, p, None, []).map_err(internal)?;
+    e.b.store(mv.rcx, r, None, []).map_err(internal)?;
+    let local = mv.payloads.iter().find(|(x, _)| *x == s).unwrap().1;
+    let t = Type::Struct(s);
+    let n = rtx_lower::components(e.m, t).map_or(0, |c| c.len() as u32);
+    let mut words = Vec::new();
+    for k in 0..n {
+        let kk = e.c_u32(k);
+        let q = e.level_ptr(e.lv.payload, level, &[kk], e.t_u32)?;
+        words.push(e.b.load(e.t_u32, None, q, None, []).map_err(internal)?);
+    }
+    let v = crate::inst::from_words(e, t, &mut words.into_iter())?;
+    e.b.store(local, v, None, []).map_err(internal)?;
+    Ok(local)
+}
+
+/// The main's locals back into level `level`.
+fn leave_level(e: &mut Emit, mv: &MainVars, level: Word, s: rtx_ir::StructId) -> Res<()> {
+    let r =
+        e.b.load(e.t_rcx, None, mv.rcx, None, [])
+            .map_err(internal)?;
+    let p = e.level_ptr(e.lv.rcx, level, &[], e.t_rcx)?;
+    e.b.store(p, r, None, []).map_err(internal)?;
+    let local = mv.payloads.iter().find(|(x, _)| *x == s).unwrap().1;
+    let t = Type::Struct(s);
+    let st = e.ty(t);
+    let v = e.b.load(st, None, local, None, []).map_err(internal)?;
+    let mut words = Vec::new();
+    crate::inst::to_words(e, t, v, &mut words)?;
+    for (k, w) in words.into_iter().enumerate() {
+        let kk = e.c_u32(k as u32);
+        let q = e.level_ptr(e.lv.payload, level, &[kk], e.t_u32)?;
+        e.b.store(q, w, None, []).map_err(internal)?;
+    }
+    Ok(())
+}
+
+fn level_word(e: &mut Emit, array: Word, level: Word) -> Res<Word> {
+    let p = e.level_ptr(array, level, &[], e.t_u32)?;
+    e.b.load(e.t_u32, None, p, None, []).map_err(internal)
+}
+
+fn set_level_word(e: &mut Emit, array: Word, level: Word, v: Word) -> Res<()> {
+    let p = e.level_ptr(array, level, &[], e.t_u32)?;
+    e.b.store(p, v, None, []).map_err(internal)
+}
+
+/// The state machine of a launch index: level 0 runs the ray generation program; a program
+/// that suspends at a trace is resumed once the ray's traversal and its closest hit or miss
+/// program (one level down) have run; a program that returns hands back to the level above.
+pub(crate) fn run_levels(e: &mut Emit, raygen: ProgId) -> Res<()> {
+    let mv = e.main_vars.take().expect("main declared its locals");
+    let m = e.m;
+    let z = e.c_u32(0);
+    let rg = e.c_u32(raygen.index() as u32);
+    let pl = e.c_u32(PLACE_RAYGEN);
+    set_level_word(e, e.lv.prog, z, rg)?;
+    set_level_word(e, e.lv.place, z, pl)?;
+    set_level_word(e, e.lv.pc, z, z)?;
+    // The programs a level can run: the ray generation program, every closest hit and miss.
+    let mut programs = vec![(raygen, None)];
+    for (i, p) in m.programs.iter().enumerate() {
+        if matches!(p.kind, ProgramKind::ClosestHit | ProgramKind::Miss)
+            && p.payload
+                .is_some_and(|s| mv.payloads.iter().any(|(x, _)| *x == s))
+        {
+            programs.push((ProgId::new(i), p.payload));
+        }
+    }
+    let (header, body, cont, merge) = (e.b.id(), e.b.id(), e.b.id(), e.b.id());
+    e.b.branch(header).map_err(internal)?;
+    e.b.begin_block(Some(header)).map_err(internal)?;
+    e.b.loop_merge(merge, cont, spirv::LoopControl::NONE, [])
         .map_err(internal)?;
-    // The closest hit's program, or the miss program, one depth down.
+    e.b.branch(body).map_err(internal)?;
+    e.b.begin_block(Some(body)).map_err(internal)?;
+    let d =
+        e.b.load(e.t_u32, None, e.lv.depth, None, [])
+            .map_err(internal)?;
+    let prog = level_word(e, e.lv.prog, d)?;
+    let place = level_word(e, e.lv.place, d)?;
+    let pc = level_word(e, e.lv.pc, d)?;
+    e.b.store(e.lv.trace_flag, z, None, []).map_err(internal)?;
+    // The level's program, resumed at its state.
+    let sw_merge = e.b.id();
+    let labels: Vec<Word> = programs.iter().map(|_| e.b.id()).collect();
+    e.b.selection_merge(sw_merge, spirv::SelectionControl::NONE)
+        .map_err(internal)?;
+    let cases = programs
+        .iter()
+        .zip(&labels)
+        .map(|((p, _), l)| (rspirv::dr::Operand::LiteralBit32(p.index() as u32), *l));
+    e.b.switch(prog, sw_merge, cases).map_err(internal)?;
+    for ((p, payload), l) in programs.iter().zip(&labels) {
+        e.b.begin_block(Some(*l)).map_err(internal)?;
+        let key = e.program_key(*p, 0, 0);
+        let fun = e.func(key);
+        let r = match payload {
+            None => {
+                e.b.function_call(e.t_u32, None, fun, [place, pc])
+                    .map_err(internal)?
+            }
+            Some(s) => {
+                let local = enter_level(e, &mv, d, *s)?;
+                let r =
+                    e.b.function_call(e.t_u32, None, fun, [place, pc, mv.rcx, local])
+                        .map_err(internal)?;
+                leave_level(e, &mv, d, *s)?;
+                r
+            }
+        };
+        e.b.store(mv.ret, r, None, []).map_err(internal)?;
+        e.b.branch(sw_merge).map_err(internal)?;
+    }
+    e.b.begin_block(Some(sw_merge)).map_err(internal)?;
+    let ok = e.running()?;
+    let one = e.c_u32(1);
+    e.if_else(
+        ok,
+        |e| {
+            let flag =
+                e.b.load(e.t_u32, None, e.lv.trace_flag, None, [])
+                    .map_err(internal)?;
+            let z = e.c_u32(0);
+            let traced = e.b.i_not_equal(e.t_bool, None, flag, z).map_err(internal)?;
+            e.if_else(
+                traced,
+                |e| {
+                    let r =
+                        e.b.load(e.t_u32, None, mv.ret, None, [])
+                            .map_err(internal)?;
+                    set_level_word(e, e.lv.pc, d, r)?;
+                    descend(e, &mv, d)
+                },
+                |e| {
+                    // Returned: the level above resumes, or the launch index is done.
+                    let z = e.c_u32(0);
+                    let top = e.b.i_equal(e.t_bool, None, d, z).map_err(internal)?;
+                    e.if_else(
+                        top,
+                        |e| e.b.store(mv.done, one, None, []).map_err(internal),
+                        |e| {
+                            let up = e.b.i_sub(e.t_u32, None, d, one).map_err(internal)?;
+                            e.b.store(e.lv.depth, up, None, []).map_err(internal)
+                        },
+                    )
+                },
+            )
+        },
+        |e| e.b.store(mv.done, one, None, []).map_err(internal),
+    )?;
+    e.b.branch(cont).map_err(internal)?;
+    e.b.begin_block(Some(cont)).map_err(internal)?;
+    let dn =
+        e.b.load(e.t_u32, None, mv.done, None, [])
+            .map_err(internal)?;
+    let over = e.b.i_not_equal(e.t_bool, None, dn, z).map_err(internal)?;
+    e.b.branch_conditional(over, merge, header, [])
+        .map_err(internal)?;
+    e.b.begin_block(Some(merge)).map_err(internal)?;
+    e.main_vars = Some(mv);
+    Ok(())
+}
+
+/// The suspended trace of level `d`: the ray (at level d + 1) traversed, then its closest
+/// hit or miss program made level d + 1's (or, with none, level d resumes).
+fn descend(e: &mut Emit, mv: &MainVars, d: Word) -> Res<()> {
+    let m = e.m;
+    let one = e.c_u32(1);
+    let l1 = e.iadd(d, one)?;
+    let node =
+        e.b.load(e.t_u32, None, e.lv.trace_node, None, [])
+            .map_err(internal)?;
+    let rt =
+        e.b.load(e.t_u32, None, e.lv.trace_type, None, [])
+            .map_err(internal)?;
+    let mut types: Vec<(u32, rtx_ir::StructId)> =
+        m.ray_types.iter().map(|r| (r.index, r.payload)).collect();
+    types.sort_by_key(|t| t.0);
+    types.dedup_by_key(|t| t.0);
+    let sw_merge = e.b.id();
+    let labels: Vec<Word> = types.iter().map(|_| e.b.id()).collect();
+    e.b.selection_merge(sw_merge, spirv::SelectionControl::NONE)
+        .map_err(internal)?;
+    let cases = types
+        .iter()
+        .zip(&labels)
+        .map(|((t, _), l)| (rspirv::dr::Operand::LiteralBit32(*t), *l));
+    e.b.switch(rt, sw_merge, cases).map_err(internal)?;
+    for ((t, s), l) in types.iter().zip(&labels) {
+        e.b.begin_block(Some(*l)).map_err(internal)?;
+        let local = enter_level(e, mv, l1, *s)?;
+        let walker = e.func(FnKey::Traverse { ray_type: *t });
+        e.b.function_call(e.t_void, None, walker, [node, mv.rcx, local])
+            .map_err(internal)?;
+        leave_level(e, mv, l1, *s)?;
+        e.b.branch(sw_merge).map_err(internal)?;
+    }
+    e.b.begin_block(Some(sw_merge)).map_err(internal)?;
     let ok = e.running()?;
     e.if_then(ok, |e| {
-        let accepted = e.load_rcx(r, rcx::ACCEPTED)?;
+        let k = e.c_u32(rcx::ACCEPTED);
+        let ap = e.level_ptr(e.lv.rcx, l1, &[k], e.t_u32)?;
+        let accepted = e.b.load(e.t_u32, None, ap, None, []).map_err(internal)?;
         let z = e.c_u32(0);
         let hit =
             e.b.i_not_equal(e.t_bool, None, accepted, z)
                 .map_err(internal)?;
-        let ch_cases = hit_cases(e, rt, depth + 1, ProgramKind::ClosestHit);
-        let miss_cases = hit_cases(e, rt, depth + 1, ProgramKind::Miss);
-        e.if_else(
-            hit,
-            |e| {
-                let inst = e.load_rcx(r, rcx::ACC_INST)?;
-                let slot = e.load_rcx(r, rcx::ACC_SLOT)?;
-                let (entry, _) = material_entry(e, inst, rt, slot)?;
-                let ch = e.scene(entry)?;
-                let one = e.c_u32(1);
-                let pi = e.iadd(entry, one)?;
-                let place = e.scene(pi)?;
-                let t = e.load_rcx(r, rcx::ACC_T)?;
-                e.store_rcx(r, rcx::HIT_T, t)?;
-                let prim = e.load_rcx(r, rcx::ACC_PRIM)?;
-                e.store_rcx(r, rcx::PRIM, prim)?;
-                e.dispatch(ch, &ch_cases, &[place, r, payload])
-            },
-            |e| {
-                let off = e.scene_header(SCENE_MISS)?;
-                let k = e.c_u32(2 * rt);
-                let i = e.iadd(off, k)?;
-                let miss = e.scene(i)?;
-                let one = e.c_u32(1);
-                let pi = e.iadd(i, one)?;
-                let place = e.scene(pi)?;
-                e.dispatch(miss, &miss_cases, &[place, r, payload])
-            },
-        )
-    })?;
-    e.b.ret().map_err(internal)?;
-    e.b.end_function().map_err(internal)?;
-    Ok(())
+        let pu = e.ptr(StorageClass::Function, e.t_u32);
+        let _ = pu;
+        // The program to run and its place: the hit's closest hit program, or the miss
+        // program of the ray type.
+        let member = |e: &mut Emit, k: u32| -> Res<Word> {
+            let t = e.rcx_member_type(k);
+            let kk = e.c_u32(k);
+            let p = e.level_ptr(e.lv.rcx, l1, &[kk], t)?;
+            e.b.load(t, None, p, None, []).map_err(internal)
+        };
+        let inst = member(e, rcx::ACC_INST)?;
+        let slot = member(e, rcx::ACC_SLOT)?;
+        let (entry, _) = material_entry_dyn(e, inst, rt, slot)?;
+        let off = e.scene_header(SCENE_MISS)?;
+        let two = e.c_u32(2);
+        let mi = e.imul(rt, two)?;
+        let miss_at = e.iadd(off, mi)?;
+        let at =
+            e.b.select(e.t_u32, None, hit, entry, miss_at)
+                .map_err(internal)?;
+        let prog = e.scene(at)?;
+        let one = e.c_u32(1);
+        let pi = e.iadd(at, one)?;
+        let place = e.scene(pi)?;
+        // A hit's distance and primitive, for the closest hit program.
+        e.if_then(hit, |e| {
+            let t = member(e, rcx::ACC_T)?;
+            let prim = member(e, rcx::ACC_PRIM)?;
+            for (k, v) in [(rcx::HIT_T, t), (rcx::PRIM, prim)] {
+                let ty = e.rcx_member_type(k);
+                let kk = e.c_u32(k);
+                let p = e.level_ptr(e.lv.rcx, l1, &[kk], ty)?;
+                e.b.store(p, v, None, []).map_err(internal)?;
+            }
+            Ok(())
+        })?;
+        let none = e.c_u32(NONE);
+        let runs =
+            e.b.i_not_equal(e.t_bool, None, prog, none)
+                .map_err(internal)?;
+        e.if_then(runs, |e| {
+            set_level_word(e, e.lv.prog, l1, prog)?;
+            set_level_word(e, e.lv.place, l1, place)?;
+            let z = e.c_u32(0);
+            set_level_word(e, e.lv.pc, l1, z)?;
+            e.b.store(e.lv.depth, l1, None, []).map_err(internal)
+        })
+    })
 }
 
 /// The traversal of a ray of type `ray_type` under `node`: the candidates it finds through

@@ -19,8 +19,9 @@ fn spirv() -> Option<rtx_spirv::Spirv> {
     }
 }
 
-/// Renders `scene` at `size` on the JIT and on `exec`; the pixels must be identical.
-fn same_image(exec: &rtx_spirv::Spirv, scene: &str, size: [u32; 2]) {
+/// Renders `scene` at `size` on the JIT and on `exec`: at most `allowed` of the channels may
+/// differ, each by at most `tolerance` relative (both 0: identical).
+fn same_image(exec: &rtx_spirv::Spirv, scene: &str, size: [u32; 2], allowed: f64, tolerance: f32) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../examples")
         .join(scene);
@@ -38,23 +39,42 @@ fn same_image(exec: &rtx_spirv::Spirv, scene: &str, size: [u32; 2]) {
     let jit = rtx_jit::Jit::new(&cache, rtx_jit::LaunchOptions::default());
     let want = render(&jit);
     let got = render(exec);
-    let differ = want
+    let differ: Vec<(f32, f32)> = want
         .rgba
         .iter()
         .zip(&got.rgba)
         .filter(|(a, b)| a.to_bits() != b.to_bits())
-        .count();
-    assert_eq!(
-        differ,
-        0,
-        "{scene}: {differ} of {} channels differ",
-        want.rgba.len()
+        .map(|(a, b)| (*a, *b))
+        .collect();
+    let worst = differ
+        .iter()
+        .map(|(a, b)| ((a - b) / a.abs().max(1e-30)).abs())
+        .fold(0f32, f32::max);
+    eprintln!(
+        "{scene}: {} of {} channels differ, by up to {worst:e} relative: {:?}",
+        differ.len(),
+        want.rgba.len(),
+        &differ[..differ.len().min(6)]
+    );
+    assert!(
+        differ.len() as f64 <= allowed * want.rgba.len() as f64 && worst <= tolerance,
+        "{scene}: {} channels differ (at most {allowed} of them may, by {tolerance:e})",
+        differ.len()
     );
 }
 
 #[test]
 fn figure4_matches_the_jit_bit_for_bit() {
     if let Some(exec) = spirv() {
-        same_image(&exec, "figure4.toml", [96, 72]);
+        same_image(&exec, "figure4.toml", [96, 72], 0.0, 0.0);
+    }
+}
+
+/// Whitted's Phong highlight calls `pow.f32`, which the driver's `pow` (GLSL.std.450)
+/// computes a few ulps away from the CPU's: those pixels may differ by that much.
+#[test]
+fn whitted_matches_the_jit_within_the_pow_tolerance() {
+    if let Some(exec) = spirv() {
+        same_image(&exec, "whitted.toml", [64, 48], 0.01, 1e-5);
     }
 }
