@@ -4,13 +4,15 @@
 //! bindings are the walk's own ([`WalkCx`]), so a device traverses what the CPU traverses.
 //!
 //! Covered so far: GeometryGroups (with no Transform, Group or Selector above the primitives
-//! a trace reaches) of programmable geometry, built with a tree. Anything else is an error
-//! naming the node or structure, not a silent difference.
+//! a trace reaches) built with a tree, of programmable geometry (4-wide box nodes) or of
+//! triangles alone (the triangle BVH: 8-wide nodes over blocks of four triangles). Anything
+//! else is an error naming the node or structure, not a silent difference.
 
 use crate::context::*;
 use crate::traverse::WalkCx;
 use crate::HostError;
-use rtx_bvh::node::{Node4, EMPTY_SLOT};
+use rtx_bvh::node::{Node4, Node8, EMPTY_SLOT};
+use rtx_bvh::TriBlock4;
 use rtx_core::traversal::MaterialBinding;
 use rtx_core::Scope;
 use rtx_ir::ProgId;
@@ -30,12 +32,24 @@ pub struct DeviceScene {
     pub leaf_prims: Vec<[u32; 2]>,
     /// Per instance handle.
     pub instances: Vec<DeviceInstance>,
+    /// Every triangle group's 8-wide nodes (a leaf slot's child indexes `tri_blocks`).
+    pub tri_nodes: Vec<Node8>,
+    /// Blocks of four triangles; a lane's primitive indexes `tri_prims` (empty lanes
+    /// `EMPTY_LANE`).
+    pub tri_blocks: Vec<TriBlock4>,
+    /// Per triangle of the blocks: (instance handle, triangle).
+    pub tri_prims: Vec<[u32; 2]>,
+    /// Per triangle of `tri_prims`: its material slot and its unit geometric normal
+    /// (`triangle_normal`) as f32 bits.
+    pub tri_info: Vec<[u32; 4]>,
 }
 
-/// One GeometryGroup: the root of its nodes in `DeviceScene::box_nodes`.
+/// One GeometryGroup: the root of its nodes in `DeviceScene::box_nodes`, or (`triangles`)
+/// in `DeviceScene::tri_nodes`.
 pub struct DeviceGroup {
     pub node: u32,
     pub root: u32,
+    pub triangles: bool,
 }
 
 /// One geometry instance as a trace sees it.
@@ -61,6 +75,10 @@ impl Context {
             box_nodes: Vec::new(),
             leaf_prims: Vec::new(),
             instances: Vec::new(),
+            tri_nodes: Vec::new(),
+            tri_blocks: Vec::new(),
+            tri_prims: Vec::new(),
+            tri_info: Vec::new(),
         };
         for (k, inst) in self.instances.iter().enumerate() {
             let geo = &self.geometries[inst.geometry.index()];
@@ -94,6 +112,58 @@ impl Context {
                     node.name
                 )));
             };
+            if let Some(tris) = bvh.triangles() {
+                // Triangles only: the blocks' lanes index the group's primitive table.
+                let (first_node, first_block, first_prim) = (
+                    s.tri_nodes.len() as u32,
+                    s.tri_blocks.len() as u32,
+                    s.tri_prims.len() as u32,
+                );
+                for w in &tris.nodes {
+                    let mut w = *w;
+                    for k in 0..8 {
+                        if w.child[k] == EMPTY_SLOT {
+                            continue;
+                        }
+                        w.child[k] += if w.count[k] > 0 {
+                            first_block
+                        } else {
+                            first_node
+                        };
+                    }
+                    s.tri_nodes.push(w);
+                }
+                for b in &tris.blocks {
+                    let mut b = *b;
+                    for p in b.prim.iter_mut().filter(|p| **p != rtx_bvh::EMPTY_LANE) {
+                        *p += first_prim;
+                    }
+                    s.tri_blocks.push(b);
+                }
+                for &(slot, prim) in &acc.prims {
+                    let inst = children.get(slot as usize).map_or(u32::MAX, |h| h.0);
+                    let mut info = [0u32; 4];
+                    if let Some(h) = children.get(slot as usize) {
+                        let geo = &self.geometries[self.instances[h.index()].geometry.index()];
+                        if let GeometryKind::Triangles(mesh) = &geo.kind {
+                            if (prim as usize) < mesh.indices.len() {
+                                info[0] = mesh.material(prim);
+                                let n = crate::traverse::triangle_normal(mesh, prim);
+                                info[1..].copy_from_slice(&n.map(f32::to_bits));
+                            }
+                        }
+                    }
+                    s.tri_prims.push([inst, prim]);
+                    s.tri_info.push(info);
+                }
+                s.node_group[n] = s.groups.len() as u32;
+                s.groups.push(DeviceGroup {
+                    node: n as u32,
+                    root: first_node,
+                    triangles: true,
+                });
+                continue;
+            }
             let (Some(wide), Some(order)) = (bvh.wide_nodes(), bvh.leaf_order()) else {
                 return Err(HostError::new(format!(
                     "the device backend traverses 4-wide box nodes, and node `{}` has {} \
@@ -132,6 +202,7 @@ impl Context {
             s.groups.push(DeviceGroup {
                 node: n as u32,
                 root: first_node,
+                triangles: false,
             });
         }
         Ok(s)

@@ -357,7 +357,32 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         node_group.push(*g);
         node_mask.push(ctx.node(rtx_host::NodeHandle(n as u32)).ray_mask);
     }
-    let roots: Vec<u32> = s.groups.iter().map(|g| g.root).collect();
+    let roots: Vec<u32> = s
+        .groups
+        .iter()
+        .flat_map(|g| [g.root, g.triangles as u32])
+        .collect();
+    let mut tri_nodes = Vec::with_capacity(s.tri_nodes.len() * 64);
+    for n in &s.tri_nodes {
+        for side in [&n.lo, &n.hi] {
+            for axis in side {
+                tri_nodes.extend(axis.iter().map(|x| x.to_bits()));
+            }
+        }
+        tri_nodes.extend(n.child);
+        tri_nodes.extend(n.count);
+    }
+    let mut tri_blocks = Vec::with_capacity(s.tri_blocks.len() * BLOCK_WORDS as usize);
+    for b in &s.tri_blocks {
+        for v in &b.v {
+            for a in v {
+                tri_blocks.extend(a.iter().map(|x| x.to_bits()));
+            }
+        }
+        tri_blocks.extend(b.prim);
+    }
+    let tri_prims: Vec<u32> = s.tri_prims.iter().flatten().copied().collect();
+    let tri_info: Vec<u32> = s.tri_info.iter().flatten().copied().collect();
     let mut boxes = Vec::with_capacity(s.box_nodes.len() * NODE_WORDS as usize);
     for n in &s.box_nodes {
         for side in [&n.lo, &n.hi] {
@@ -433,6 +458,10 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         (SCENE_MATERIALS, materials),
         (SCENE_MISS, miss),
         (SCENE_CALL_PLACES, call_places),
+        (SCENE_TRI_NODES, tri_nodes),
+        (SCENE_TRI_BLOCKS, tri_blocks),
+        (SCENE_TRI_PRIMS, tri_prims),
+        (SCENE_TRI_INFO, tri_info),
     ] {
         out[k as usize] = out.len() as u32;
         out.extend(table);

@@ -200,72 +200,9 @@ pub(crate) fn report(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
         e.b.i_not_equal(e.t_bool, None, pending, zero)
             .map_err(internal)?;
     e.store_rcx(r, rcx::PENDING, zero)?;
-    let cases = any_hit_cases(e, ray_type);
     e.if_then(open, |e| {
-        let instance = e.load_rcx(r, rcx::INST)?;
-        let (entry, count) = material_entry(e, instance, ray_type, slot)?;
-        let bad =
-            e.b.u_greater_than_equal(e.t_bool, None, slot, count)
-                .map_err(internal)?;
-        e.if_else(
-            bad,
-            |e| {
-                let prim = e.load_rcx(r, rcx::PRIM)?;
-                let z = e.c_u32(0);
-                e.raise(
-                    STATE_EXCEPTION,
-                    codes::MATERIAL_INDEX_OUT_OF_RANGE,
-                    [slot, prim, z],
-                )
-            },
-            |e| {
-                let t = e.load_rcx(r, rcx::PENDING_T)?;
-                e.store_rcx(r, rcx::HIT_T, t)?;
-                let acc = e.c_u32(rcx::VERDICT_ACCEPT);
-                e.store_rcx(r, rcx::VERDICT, acc)?;
-                let two = e.c_u32(2);
-                let ai = e.iadd(entry, two)?;
-                let ah = e.scene(ai)?;
-                let three = e.c_u32(3);
-                let pi = e.iadd(entry, three)?;
-                let ah_place = e.scene(pi)?;
-                e.dispatch(ah, &cases, &[ah_place, r, payload])?;
-                let ok = e.running()?;
-                let verdict = e.load_rcx(r, rcx::VERDICT)?;
-                let ign = e.c_u32(rcx::VERDICT_IGNORE);
-                let kept =
-                    e.b.i_not_equal(e.t_bool, None, verdict, ign)
-                        .map_err(internal)?;
-                let keep =
-                    e.b.logical_and(e.t_bool, None, ok, kept)
-                        .map_err(internal)?;
-                e.if_then(keep, |e| {
-                    let one = e.c_u32(1);
-                    e.store_rcx(r, rcx::ACCEPTED, one)?;
-                    e.store_rcx(r, rcx::ACC_T, t)?;
-                    e.store_rcx(r, rcx::CLOSEST, t)?;
-                    let prim = e.load_rcx(r, rcx::PRIM)?;
-                    e.store_rcx(r, rcx::ACC_PRIM, prim)?;
-                    e.store_rcx(r, rcx::ACC_INST, instance)?;
-                    e.store_rcx(r, rcx::ACC_SLOT, slot)?;
-                    let cand = e.load_rcx(r, rcx::CAND)?;
-                    e.store_rcx(r, rcx::COMMITTED, cand)?;
-                    let term = e.c_u32(rcx::VERDICT_TERMINATE);
-                    let stop =
-                        e.b.i_equal(e.t_bool, None, verdict, term)
-                            .map_err(internal)?;
-                    let was = e.load_rcx(r, rcx::TERMINATED)?;
-                    let t1 = e.c_u32(1);
-                    let now = e.b.select(e.t_u32, None, stop, t1, was).map_err(internal)?;
-                    e.store_rcx(r, rcx::TERMINATED, now)?;
-                    if let Some(d) = dst {
-                        let yes = e.konst(e.t_bool, ScalarType::Pred, 1);
-                        e.b.store(d, yes, None, []).map_err(internal)?;
-                    }
-                    Ok(())
-                })
-            },
-        )
+        let t = e.load_rcx(r, rcx::PENDING_T)?;
+        decide(e, r, payload, ray_type, slot, t, dst)
     })?;
     // Go on unless an exception or `terminate_ray` ended the program.
     let ok = e.running()?;
@@ -278,6 +215,85 @@ pub(crate) fn report(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let (n, x) = (e.c_u32(next), e.c_u32(EXIT_STATE));
     let pc = e.b.select(e.t_u32, None, go, n, x).map_err(internal)?;
     f.set_pc(pc)
+}
+
+/// The report of the candidate at distance `t` (of the ray context's candidate instance and
+/// primitive) with material `slot`: MATERIAL_INDEX_OUT_OF_RANGE past the instance's
+/// materials, else the any hit program, then the hit kept unless it was ignored
+/// (`Candidacy::decide`), with `dst` (if any) set to whether it was.
+pub(crate) fn decide(
+    e: &mut Emit,
+    r: Word,
+    payload: Word,
+    ray_type: u32,
+    slot: Word,
+    t: Word,
+    dst: Option<Word>,
+) -> Res<()> {
+    let cases = any_hit_cases(e, ray_type);
+    let instance = e.load_rcx(r, rcx::INST)?;
+    let (entry, count) = material_entry(e, instance, ray_type, slot)?;
+    let bad =
+        e.b.u_greater_than_equal(e.t_bool, None, slot, count)
+            .map_err(internal)?;
+    e.if_else(
+        bad,
+        |e| {
+            let prim = e.load_rcx(r, rcx::PRIM)?;
+            let z = e.c_u32(0);
+            e.raise(
+                STATE_EXCEPTION,
+                codes::MATERIAL_INDEX_OUT_OF_RANGE,
+                [slot, prim, z],
+            )
+        },
+        |e| {
+            e.store_rcx(r, rcx::HIT_T, t)?;
+            let acc = e.c_u32(rcx::VERDICT_ACCEPT);
+            e.store_rcx(r, rcx::VERDICT, acc)?;
+            let two = e.c_u32(2);
+            let ai = e.iadd(entry, two)?;
+            let ah = e.scene(ai)?;
+            let three = e.c_u32(3);
+            let pi = e.iadd(entry, three)?;
+            let ah_place = e.scene(pi)?;
+            e.dispatch(ah, &cases, &[ah_place, r, payload])?;
+            let ok = e.running()?;
+            let verdict = e.load_rcx(r, rcx::VERDICT)?;
+            let ign = e.c_u32(rcx::VERDICT_IGNORE);
+            let kept =
+                e.b.i_not_equal(e.t_bool, None, verdict, ign)
+                    .map_err(internal)?;
+            let keep =
+                e.b.logical_and(e.t_bool, None, ok, kept)
+                    .map_err(internal)?;
+            e.if_then(keep, |e| {
+                let one = e.c_u32(1);
+                e.store_rcx(r, rcx::ACCEPTED, one)?;
+                e.store_rcx(r, rcx::ACC_T, t)?;
+                e.store_rcx(r, rcx::CLOSEST, t)?;
+                let prim = e.load_rcx(r, rcx::PRIM)?;
+                e.store_rcx(r, rcx::ACC_PRIM, prim)?;
+                e.store_rcx(r, rcx::ACC_INST, instance)?;
+                e.store_rcx(r, rcx::ACC_SLOT, slot)?;
+                let cand = e.load_rcx(r, rcx::CAND)?;
+                e.store_rcx(r, rcx::COMMITTED, cand)?;
+                let term = e.c_u32(rcx::VERDICT_TERMINATE);
+                let stop =
+                    e.b.i_equal(e.t_bool, None, verdict, term)
+                        .map_err(internal)?;
+                let was = e.load_rcx(r, rcx::TERMINATED)?;
+                let t1 = e.c_u32(1);
+                let now = e.b.select(e.t_u32, None, stop, t1, was).map_err(internal)?;
+                e.store_rcx(r, rcx::TERMINATED, now)?;
+                if let Some(d) = dst {
+                    let yes = e.konst(e.t_bool, ScalarType::Pred, 1);
+                    e.b.store(d, yes, None, []).map_err(internal)?;
+                }
+                Ok(())
+            })
+        },
+    )
 }
 
 /// `ignore_intersection` and `terminate_ray`: the any hit program's verdict, and its end.

@@ -1040,3 +1040,13 @@ pub(crate) fn to_words(e: &mut Emit, t: Type, v: Word, out: &mut Vec<Word>) -> R
         }
     }
 }
+
+/// `abs` of a float: its sign bit cleared.
+pub(crate) fn fabs(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
+    sign_op(e, t, x, false)
+}
+
+/// `neg` of a float: its sign bit flipped.
+pub(crate) fn fneg(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
+    sign_op(e, t, x, true)
+}

@@ -20,7 +20,7 @@ pub const SCENE_NODES: u32 = 0;
 pub const SCENE_NODE_GROUP: u32 = 1;
 /// Per node: its ray mask.
 pub const SCENE_NODE_MASK: u32 = 2;
-/// Per group: its root in the box nodes.
+/// Per group: its root, and whether it is a triangle group (8-wide nodes over blocks).
 pub const SCENE_GROUP_ROOT: u32 = 3;
 /// The 4-wide box nodes, [`NODE_WORDS`] each (`rtx_bvh::Node4`'s layout).
 pub const SCENE_BOX_NODES: u32 = 4;
@@ -35,6 +35,15 @@ pub const SCENE_MISS: u32 = 8;
 /// Per variable block and callable (its position among the module's callables): the
 /// variable block of the callable called from there.
 pub const SCENE_CALL_PLACES: u32 = 9;
+/// Triangle groups' 8-wide nodes (`rtx_bvh::Node8`, 64 words each).
+pub const SCENE_TRI_NODES: u32 = 10;
+/// Blocks of four triangles (`rtx_bvh::TriBlock4`, [`BLOCK_WORDS`] each).
+pub const SCENE_TRI_BLOCKS: u32 = 11;
+/// Per triangle of the blocks: (instance, primitive).
+pub const SCENE_TRI_PRIMS: u32 = 12;
+/// Per triangle: material slot, unit geometric normal.
+pub const SCENE_TRI_INFO: u32 = 13;
+pub const BLOCK_WORDS: u32 = 40;
 /// Words of the header.
 pub const SCENE_HEADER: u32 = 16;
 /// "None" in a table: no group, program or place.

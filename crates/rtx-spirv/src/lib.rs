@@ -17,6 +17,7 @@ pub mod layout;
 mod program;
 mod runner;
 mod trace;
+mod triangle;
 
 pub use emit::{emit, emit_bounds, EmitError, EmitOptions, Shader};
 pub use exec::Spirv;

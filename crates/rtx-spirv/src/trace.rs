@@ -397,23 +397,30 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
                             .map_err(internal)?;
                     e.if_then(go, |e| {
                         let off = e.scene_header(SCENE_GROUP_ROOT)?;
-                        let i = e.iadd(off, group)?;
+                        let two = e.c_u32(2);
+                        let gi = e.imul(group, two)?;
+                        let i = e.iadd(off, gi)?;
                         let root = e.scene(i)?;
-                        walk(
-                            e,
-                            Walk {
-                                r,
-                                payload,
-                                node,
-                                root,
-                                ray_type: rt,
-                                stack,
-                                sp,
-                                next,
-                                end,
-                                done,
-                            },
-                        )
+                        let one = e.c_u32(1);
+                        let ki = e.iadd(i, one)?;
+                        let kind = e.scene(ki)?;
+                        let z = e.c_u32(0);
+                        let tris = e.b.i_not_equal(e.t_bool, None, kind, z).map_err(internal)?;
+                        let w = |triangles| Walk {
+                            triangles,
+                            r,
+                            payload,
+                            node,
+                            root,
+                            ray_type: rt,
+                            stack,
+                            sp,
+                            next,
+                            end,
+                            done,
+                        };
+                        let (wt, wb) = (w(true), w(false));
+                        e.if_else(tris, |e| walk(e, wt), |e| walk(e, wb))
                     })
                 },
             )
@@ -427,7 +434,6 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
     e.b.end_function().map_err(internal)?;
     Ok(())
 }
-
 /// Whether rays of type `rt` see something with ray mask `mask` (types 32 and up always).
 fn visible(e: &mut Emit, mask: Word, rt: u32) -> Res<Word> {
     if rt >= 32 {
@@ -469,6 +475,8 @@ fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
 }
 
 struct Walk {
+    /// A triangle group (8-wide nodes over blocks of triangles), else box nodes.
+    triangles: bool,
     r: Word,
     payload: Word,
     node: Word,
@@ -525,6 +533,11 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
         neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
     }
     let _ = v3;
+    let sheared = if w.triangles {
+        Some(crate::triangle::shear(e, org, dir)?)
+    } else {
+        None
+    };
     // The root on the stack.
     let uvec2 = e.uint_vec(32, 2);
     let z = e.c_u32(0);
@@ -551,7 +564,10 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
             let one = e.c_u32(1);
             let n2 = e.iadd(nx, one)?;
             store(e, w.next, n2)?;
-            candidate(e, &w, nx)
+            match &sheared {
+                Some(sh) => block(e, &w, nx, sh, tmin),
+                None => candidate(e, &w, nx),
+            }
         },
         |e| {
             let h = load(e, w.sp)?;
@@ -614,8 +630,13 @@ fn enter(
 ) -> Res<()> {
     let f32t = e.scalar(ScalarType::F32);
     let s = Type::Scalar(ScalarType::F32);
-    let boxes = e.scene_header(SCENE_BOX_NODES)?;
-    let nw = e.c_u32(NODE_WORDS);
+    let width: u32 = if w.triangles { 8 } else { 4 };
+    let boxes = e.scene_header(if w.triangles {
+        SCENE_TRI_NODES
+    } else {
+        SCENE_BOX_NODES
+    })?;
+    let nw = e.c_u32(8 * width);
     let at = e.imul(child, nw)?;
     let base = e.iadd(boxes, at)?;
     let word = |e: &mut Emit, k: u32| -> Res<Word> {
@@ -628,12 +649,12 @@ fn enter(
     let mut entered = Vec::new();
     let mut kids = Vec::new();
     let grown_k = e.konst(f32t, ScalarType::F32, grow().to_bits() as u64);
-    for k in 0..4u32 {
+    for k in 0..width {
         let mut en = tmin;
         let mut ex = tmax;
         for a in 0..3u32 {
-            let lo = word(e, a * 4 + k)?;
-            let hi = word(e, 12 + a * 4 + k)?;
+            let lo = word(e, a * width + k)?;
+            let hi = word(e, 3 * width + a * width + k)?;
             let lo = e.b.bitcast(f32t, None, lo).map_err(internal)?;
             let hi = e.b.bitcast(f32t, None, hi).map_err(internal)?;
             let near =
@@ -660,8 +681,8 @@ fn enter(
         let inside =
             e.b.f_ord_less_than_equal(e.t_bool, None, en, grown)
                 .map_err(internal)?;
-        let c = word(e, 24 + k)?;
-        let n = word(e, 28 + k)?;
+        let c = word(e, 6 * width + k)?;
+        let n = word(e, 7 * width + k)?;
         let empty = e.c_u32(rtx_bvh::EMPTY_SLOT);
         let real =
             e.b.i_not_equal(e.t_bool, None, c, empty)
@@ -678,9 +699,10 @@ fn enter(
     let (one, zero) = (e.c_u32(1), e.c_u32(0));
     let mut count = zero;
     let mut ranks = Vec::new();
-    for k in 0..4 {
+    let width = width as usize;
+    for k in 0..width {
         let mut rank = zero;
-        for j in 0..4 {
+        for j in 0..width {
             if j == k {
                 continue;
             }
@@ -704,7 +726,7 @@ fn enter(
                 .map_err(internal)?;
         count = e.iadd(count, add)?;
     }
-    let room = e.c_u32(TRAVERSAL_STACK - 5);
+    let room = e.c_u32(TRAVERSAL_STACK - 1 - width as u32);
     let full =
         e.b.u_greater_than(e.t_bool, None, height, room)
             .map_err(internal)?;
@@ -721,7 +743,7 @@ fn enter(
             // Slots not entered write the scratch entry at the top, never read.
             let scratch = e.c_u32(TRAVERSAL_STACK - 1);
             let uvec2 = e.uint_vec(32, 2);
-            for k in 0..4 {
+            for k in 0..width {
                 let at = e.iadd(height, ranks[k])?;
                 let i =
                     e.b.select(e.t_u32, None, entered[k], at, scratch)
@@ -809,6 +831,126 @@ fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
                     })
                 },
             )
+        })
+    })
+}
+
+/// Block `b` of four triangles: each lane's test against the closest hit so far, and each
+/// hit through the intersection protocol, until one ends the walk.
+fn block(e: &mut Emit, w: &Walk, b: Word, sh: &crate::triangle::Sheared, tmin: Word) -> Res<()> {
+    let blocks = e.scene_header(SCENE_TRI_BLOCKS)?;
+    let bw = e.c_u32(BLOCK_WORDS);
+    let at = e.imul(b, bw)?;
+    let base = e.iadd(blocks, at)?;
+    let f32t = e.scalar(ScalarType::F32);
+    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+    for lane in 0..4u32 {
+        let d = load(e, w.done)?;
+        let z = e.c_u32(0);
+        let live = e.b.i_equal(e.t_bool, None, d, z).map_err(internal)?;
+        e.if_then(live, |e| {
+            let k = e.c_u32(36 + lane);
+            let i = e.iadd(base, k)?;
+            let prim = e.scene(i)?;
+            let empty = e.c_u32(rtx_bvh::EMPTY_LANE);
+            let real =
+                e.b.i_not_equal(e.t_bool, None, prim, empty)
+                    .map_err(internal)?;
+            e.if_then(real, |e| {
+                let mut p = [0; 3];
+                for (v, pv) in p.iter_mut().enumerate() {
+                    let mut c = Vec::new();
+                    for a in 0..3u32 {
+                        let k = e.c_u32((v as u32 * 3 + a) * 4 + lane);
+                        let i = e.iadd(base, k)?;
+                        let x = e.scene(i)?;
+                        c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
+                    }
+                    *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
+                }
+                let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+                let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, p, tmin, tmax)?;
+                e.if_then(hit, |e| triangle_hit(e, w, prim, t, b1, b2))
+            })
+        })?;
+    }
+    Ok(())
+}
+
+/// A triangle's hit as the host offers it (`fixed_function_hit`): its instance seen by the
+/// ray type, the built-in attributes the module declares, then the report of its material.
+fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) -> Res<()> {
+    let m = e.m;
+    for name in ["triangle_shading_normal", "triangle_uv"] {
+        if m.find_attr(name).is_some() {
+            return Err(crate::EmitError(format!(
+                "the SPIR-V backend does not interpolate `{name}` yet"
+            )));
+        }
+    }
+    let prims = e.scene_header(SCENE_TRI_PRIMS)?;
+    let two = e.c_u32(2);
+    let at = e.imul(p, two)?;
+    let at = e.iadd(prims, at)?;
+    let inst = e.scene(at)?;
+    let one = e.c_u32(1);
+    let at1 = e.iadd(at, one)?;
+    let prim = e.scene(at1)?;
+    let none = e.c_u32(NONE);
+    let real =
+        e.b.i_not_equal(e.t_bool, None, inst, none)
+            .map_err(internal)?;
+    e.if_then(real, |e| {
+        let insts = e.scene_header(SCENE_INSTANCES)?;
+        let iw = e.c_u32(INSTANCE_WORDS);
+        let rec = e.imul(inst, iw)?;
+        let rec = e.iadd(insts, rec)?;
+        let mask = e.scene(rec)?;
+        let vis = visible(e, mask, w.ray_type)?;
+        e.if_then(vis, |e| {
+            let info = e.scene_header(SCENE_TRI_INFO)?;
+            let four = e.c_u32(4);
+            let at = e.imul(p, four)?;
+            let base = e.iadd(info, at)?;
+            let slot = e.scene(base)?;
+            e.store_rcx(w.r, rcx::PRIM, prim)?;
+            e.store_rcx(w.r, rcx::INST, inst)?;
+            let zw = e.null(e.t_attr_words);
+            e.store_rcx(w.r, rcx::CAND, zw)?;
+            let attr = |e: &mut Emit, name: &str, words: Vec<Word>| -> Res<()> {
+                if let Some(a) = m.find_attr(name) {
+                    let first = e.attr_words[a.index()];
+                    for (k, x) in words.into_iter().enumerate() {
+                        let i = e.c_u32(first + k as u32);
+                        let ptr = e.attr_word_ptr(w.r, rcx::CAND, i)?;
+                        e.b.store(ptr, x, None, []).map_err(internal)?;
+                    }
+                }
+                Ok(())
+            };
+            let bits = |e: &mut Emit, x: Word| e.b.bitcast(e.t_u32, None, x).map_err(internal);
+            let (w1, w2) = (bits(e, b1)?, bits(e, b2)?);
+            attr(e, "triangle_barycentrics", vec![w1, w2])?;
+            let mut n = Vec::new();
+            for k in 1..4 {
+                let kk = e.c_u32(k);
+                let i = e.iadd(base, kk)?;
+                n.push(e.scene(i)?);
+            }
+            attr(e, "triangle_normal", n)?;
+            crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, None)?;
+            let ok = e.running()?;
+            let term = e.load_rcx(w.r, rcx::TERMINATED)?;
+            let z = e.c_u32(0);
+            let live = e.b.i_equal(e.t_bool, None, term, z).map_err(internal)?;
+            let go =
+                e.b.logical_and(e.t_bool, None, ok, live)
+                    .map_err(internal)?;
+            let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
+            e.if_then(stop, |e| {
+                let one = e.c_u32(1);
+                store(e, w.done, one)
+            })
         })
     })
 }

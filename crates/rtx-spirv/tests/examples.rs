@@ -78,3 +78,12 @@ fn whitted_matches_the_jit_within_the_pow_tolerance() {
         same_image(&exec, "whitted.toml", [64, 48], 0.01, 1e-5);
     }
 }
+
+/// Built-in triangles (sibenik, 75,000 of them) through the triangle BVH and the watertight
+/// test, with occlusion rays stopped by an any hit program.
+#[test]
+fn ao_matches_the_jit_bit_for_bit() {
+    if let Some(exec) = spirv() {
+        same_image(&exec, "ao.toml", [64, 48], 0.0, 0.0);
+    }
+}

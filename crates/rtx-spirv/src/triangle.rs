@@ -1,0 +1,273 @@
+//! The watertight ray-triangle test in the shader: `rtx_bvh::triangle::intersect_sheared`
+//! operation for operation (the shear of Woop, Benthin and Wald, the f64 recomputation of
+//! edge functions that are exactly zero, the ownership rule at shared edges and vertices,
+//! the f64 distance when the determinant overflows), so the device hits what the CPU hits.
+
+use crate::emit::{internal, Emit, Res};
+use crate::inst::farith;
+use rspirv::spirv::Word;
+use rtx_ir::{Opcode, ScalarType, Type};
+
+const S: Type = Type::Scalar(ScalarType::F32);
+const D: Type = Type::Scalar(ScalarType::F64);
+
+/// A ray sheared once for all its triangles: the origin, the axes as ids (kx, ky, kz), the
+/// shear factors, and whether the direction can hit anything.
+pub(crate) struct Sheared {
+    pub org: Word,
+    pub k: [Word; 3],
+    pub s: [Word; 3],
+    pub usable: Word,
+}
+
+fn f32t(e: &mut Emit) -> Word {
+    e.scalar(ScalarType::F32)
+}
+
+fn lt(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    e.b.f_ord_less_than(e.t_bool, None, a, b).map_err(internal)
+}
+fn gt(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    e.b.f_ord_greater_than(e.t_bool, None, a, b)
+        .map_err(internal)
+}
+fn feq(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    e.b.f_ord_equal(e.t_bool, None, a, b).map_err(internal)
+}
+fn or(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    e.b.logical_or(e.t_bool, None, a, b).map_err(internal)
+}
+fn and(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    e.b.logical_and(e.t_bool, None, a, b).map_err(internal)
+}
+fn sel(e: &mut Emit, ty: Word, c: Word, a: Word, b: Word) -> Res<Word> {
+    e.b.select(ty, None, c, a, b).map_err(internal)
+}
+fn comp(e: &mut Emit, v: Word, k: Word) -> Res<Word> {
+    let t = f32t(e);
+    e.b.vector_extract_dynamic(t, None, v, k).map_err(internal)
+}
+fn mul(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    farith(e, Opcode::Mul, S, a, b)
+}
+fn sub(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    farith(e, Opcode::Sub, S, a, b)
+}
+fn add(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
+    farith(e, Opcode::Add, S, a, b)
+}
+
+/// `ShearedRay::new`: z along the largest direction component, x and y the others (swapped
+/// when z points backwards).
+pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
+    let ft = f32t(e);
+    let d: Vec<Word> = (0..3).map(|k| e.extract(ft, dir, k)).collect::<Res<_>>()?;
+    let a: Vec<Word> = d
+        .iter()
+        .map(|&x| crate::inst::fabs(e, S, x))
+        .collect::<Res<_>>()?;
+    let (c0, c1, c2) = (e.c_u32(0), e.c_u32(1), e.c_u32(2));
+    // kz = a0 > a1 ? (a0 > a2 ? 0 : 2) : (a1 > a2 ? 1 : 2)
+    let g01 = gt(e, a[0], a[1])?;
+    let g02 = gt(e, a[0], a[2])?;
+    let g12 = gt(e, a[1], a[2])?;
+    let first = sel(e, e.t_u32, g02, c0, c2)?;
+    let second = sel(e, e.t_u32, g12, c1, c2)?;
+    let kz = sel(e, e.t_u32, g01, first, second)?;
+    let dz = comp(e, dir, kz)?;
+    let zero = e.konst(ft, ScalarType::F32, 0);
+    let nonzero =
+        e.b.f_unord_not_equal(e.t_bool, None, dz, zero)
+            .map_err(internal)?;
+    let adz = crate::inst::fabs(e, S, dz)?;
+    let inf = e.konst(ft, ScalarType::F32, f32::INFINITY.to_bits() as u64);
+    let finite = lt(e, adz, inf)?;
+    let usable = and(e, nonzero, finite)?;
+    let one = e.c_u32(1);
+    let three = e.c_u32(3);
+    let k1 = e.iadd(kz, one)?;
+    let kx0 = e.b.u_mod(e.t_u32, None, k1, three).map_err(internal)?;
+    let k2 = e.iadd(kz, c2)?;
+    let ky0 = e.b.u_mod(e.t_u32, None, k2, three).map_err(internal)?;
+    let bits = e.b.bitcast(e.t_u32, None, dz).map_err(internal)?;
+    let s31 = e.c_u32(31);
+    let sign =
+        e.b.shift_right_logical(e.t_u32, None, bits, s31)
+            .map_err(internal)?;
+    let back = e.b.i_equal(e.t_bool, None, sign, one).map_err(internal)?;
+    let kx = sel(e, e.t_u32, back, ky0, kx0)?;
+    let ky = sel(e, e.t_u32, back, kx0, ky0)?;
+    let dx = comp(e, dir, kx)?;
+    let dy = comp(e, dir, ky)?;
+    let sx = farith(e, Opcode::Div, S, dx, dz)?;
+    let sy = farith(e, Opcode::Div, S, dy, dz)?;
+    let onef = e.konst(ft, ScalarType::F32, 1f32.to_bits() as u64);
+    let sz = farith(e, Opcode::Div, S, onef, dz)?;
+    Ok(Sheared {
+        org,
+        k: [kx, ky, kz],
+        s: [sx, sy, sz],
+        usable,
+    })
+}
+
+/// An f32 product difference `a*b - c*d`, recomputed in f64 and rounded once.
+fn diff64(e: &mut Emit, a: Word, b: Word, c: Word, d: Word) -> Res<Word> {
+    let dt = e.scalar(ScalarType::F64);
+    let w = |e: &mut Emit, x: Word| e.b.f_convert(dt, None, x).map_err(internal);
+    let (a, b, c, d) = (w(e, a)?, w(e, b)?, w(e, c)?, w(e, d)?);
+    let p = farith(e, Opcode::Mul, D, a, b)?;
+    let q = farith(e, Opcode::Mul, D, c, d)?;
+    let r = farith(e, Opcode::Sub, D, p, q)?;
+    let ft = f32t(e);
+    e.b.f_convert(ft, None, r).map_err(internal)
+}
+
+/// The test of triangle (`p0`, `p1`, `p2`: vec3 f32) against the sheared ray over
+/// [`tmin`, `tmax`]: (hit, t, b1, b2).
+pub(crate) fn intersect(
+    e: &mut Emit,
+    r: &Sheared,
+    p: [Word; 3],
+    tmin: Word,
+    tmax: Word,
+) -> Res<[Word; 4]> {
+    let ft = f32t(e);
+    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+    let [kx, ky, kz] = r.k;
+    let [sx, sy, sz] = r.s;
+    let mut xy = Vec::new();
+    let mut zs = Vec::new();
+    for q in p {
+        let rel = farith(e, Opcode::Sub, Type::Vector(ScalarType::F32, 3), q, r.org)?;
+        let _ = v3;
+        let qx = comp(e, rel, kx)?;
+        let qy = comp(e, rel, ky)?;
+        let qz = comp(e, rel, kz)?;
+        let tx = mul(e, sx, qz)?;
+        let x = sub(e, qx, tx)?;
+        let ty = mul(e, sy, qz)?;
+        let y = sub(e, qy, ty)?;
+        xy.push((x, y));
+        zs.push(qz);
+    }
+    let [(ax, ay), (bx, by), (cx, cy)] = [xy[0], xy[1], xy[2]];
+    let edge = |e: &mut Emit, a: Word, b: Word, c: Word, d: Word| -> Res<Word> {
+        let p = mul(e, a, b)?;
+        let q = mul(e, c, d)?;
+        sub(e, p, q)
+    };
+    let u0 = edge(e, cx, by, cy, bx)?;
+    let v0 = edge(e, ax, cy, ay, cx)?;
+    let w0 = edge(e, bx, ay, by, ax)?;
+    let zero = e.konst(ft, ScalarType::F32, 0);
+    let zu = feq(e, u0, zero)?;
+    let zv = feq(e, v0, zero)?;
+    let zw = feq(e, w0, zero)?;
+    let z1 = or(e, zu, zv)?;
+    let any_zero = or(e, z1, zw)?;
+    let u64_ = diff64(e, cx, by, cy, bx)?;
+    let v64_ = diff64(e, ax, cy, ay, cx)?;
+    let w64_ = diff64(e, bx, ay, by, ax)?;
+    let u = sel(e, ft, any_zero, u64_, u0)?;
+    let v = sel(e, ft, any_zero, v64_, v0)?;
+    let w = sel(e, ft, any_zero, w64_, w0)?;
+    let neg = {
+        let a = lt(e, u, zero)?;
+        let b = lt(e, v, zero)?;
+        let c = lt(e, w, zero)?;
+        let ab = or(e, a, b)?;
+        or(e, ab, c)?
+    };
+    let pos = {
+        let a = gt(e, u, zero)?;
+        let b = gt(e, v, zero)?;
+        let c = gt(e, w, zero)?;
+        let ab = or(e, a, b)?;
+        or(e, ab, c)?
+    };
+    let mixed = and(e, neg, pos)?;
+    let uv = add(e, u, v)?;
+    let det = add(e, uv, w)?;
+    let det_zero = feq(e, det, zero)?;
+    // The ownership rule where an edge function is still zero.
+    let positive = gt(e, det, zero)?;
+    let pts = [(ax, ay), (bx, by), (cx, cy)];
+    let mut owned = e.konst(e.t_bool, ScalarType::Pred, 1);
+    for (f, (i, j)) in [u, v, w].into_iter().zip([(1, 2), (2, 0), (0, 1)]) {
+        let is_zero = feq(e, f, zero)?;
+        let dx0 = sub(e, pts[j].0, pts[i].0)?;
+        let dy0 = sub(e, pts[j].1, pts[i].1)?;
+        let ndx = crate::inst::fneg(e, S, dx0)?;
+        let ndy = crate::inst::fneg(e, S, dy0)?;
+        let dx = sel(e, ft, positive, dx0, ndx)?;
+        let dy = sel(e, ft, positive, dy0, ndy)?;
+        let up = gt(e, dy, zero)?;
+        let flat = feq(e, dy, zero)?;
+        let right = gt(e, dx, zero)?;
+        let fr = and(e, flat, right)?;
+        let ok = or(e, up, fr)?;
+        let not_zero = e.b.logical_not(e.t_bool, None, is_zero).map_err(internal)?;
+        let this = or(e, not_zero, ok)?;
+        owned = and(e, owned, this)?;
+    }
+    let zu = feq(e, u, zero)?;
+    let zv = feq(e, v, zero)?;
+    let zw = feq(e, w, zero)?;
+    let z1 = or(e, zu, zv)?;
+    let still_zero = or(e, z1, zw)?;
+    let not_owned = e.b.logical_not(e.t_bool, None, owned).map_err(internal)?;
+    let refused = and(e, still_zero, not_owned)?;
+    let az = mul(e, sz, zs[0])?;
+    let bz = mul(e, sz, zs[1])?;
+    let cz = mul(e, sz, zs[2])?;
+    // The distance: in f32, or in f64 where the determinant overflows.
+    let p1 = mul(e, u, az)?;
+    let p2 = mul(e, v, bz)?;
+    let p3 = mul(e, w, cz)?;
+    let s12 = add(e, p1, p2)?;
+    let t_scaled = add(e, s12, p3)?;
+    let onef = e.konst(ft, ScalarType::F32, 1f32.to_bits() as u64);
+    let inv = farith(e, Opcode::Div, S, onef, det)?;
+    let t32 = mul(e, t_scaled, inv)?;
+    let b1_32 = mul(e, v, inv)?;
+    let b2_32 = mul(e, w, inv)?;
+    let dt = e.scalar(ScalarType::F64);
+    let wd = |e: &mut Emit, x: Word| e.b.f_convert(dt, None, x).map_err(internal);
+    let (ud, vd, wdd) = (wd(e, u)?, wd(e, v)?, wd(e, w)?);
+    let (azd, bzd, czd) = (wd(e, az)?, wd(e, bz)?, wd(e, cz)?);
+    let s = farith(e, Opcode::Add, D, ud, vd)?;
+    let det64 = farith(e, Opcode::Add, D, s, wdd)?;
+    let q1 = farith(e, Opcode::Mul, D, ud, azd)?;
+    let q2 = farith(e, Opcode::Mul, D, vd, bzd)?;
+    let q3 = farith(e, Opcode::Mul, D, wdd, czd)?;
+    let q12 = farith(e, Opcode::Add, D, q1, q2)?;
+    let num = farith(e, Opcode::Add, D, q12, q3)?;
+    let t64 = farith(e, Opcode::Div, D, num, det64)?;
+    let b1_64 = farith(e, Opcode::Div, D, vd, det64)?;
+    let b2_64 = farith(e, Opcode::Div, D, wdd, det64)?;
+    let cv = |e: &mut Emit, x: Word| {
+        let ft = f32t(e);
+        e.b.f_convert(ft, None, x).map_err(internal)
+    };
+    let (t64, b1_64, b2_64) = (cv(e, t64)?, cv(e, b1_64)?, cv(e, b2_64)?);
+    let adet = crate::inst::fabs(e, S, det)?;
+    let inf = e.konst(ft, ScalarType::F32, f32::INFINITY.to_bits() as u64);
+    let finite = lt(e, adet, inf)?;
+    let t = sel(e, ft, finite, t32, t64)?;
+    let b1 = sel(e, ft, finite, b1_32, b1_64)?;
+    let b2 = sel(e, ft, finite, b2_32, b2_64)?;
+    let ge =
+        e.b.f_ord_greater_than_equal(e.t_bool, None, t, tmin)
+            .map_err(internal)?;
+    let le =
+        e.b.f_ord_less_than_equal(e.t_bool, None, t, tmax)
+            .map_err(internal)?;
+    let inside = and(e, ge, le)?;
+    let miss1 = or(e, mixed, det_zero)?;
+    let miss = or(e, miss1, refused)?;
+    let nm = e.b.logical_not(e.t_bool, None, miss).map_err(internal)?;
+    let h1 = and(e, nm, inside)?;
+    let hit = and(e, h1, r.usable)?;
+    Ok([hit, t, b1, b2])
+}
