@@ -7,9 +7,12 @@
 //! `printf` are not compiled yet, and a launch that needs them fails with a message naming
 //! the construct (never a silent fallback to another executor).
 
+mod arith;
 mod buffer;
 mod call;
+mod control;
 mod emit;
+mod entry;
 mod exec;
 mod hit;
 mod inst;
@@ -18,6 +21,7 @@ mod program;
 mod runner;
 mod trace;
 mod triangle;
+mod words;
 
 pub use emit::{emit, emit_bounds, EmitError, EmitOptions, Shader};
 pub use exec::Spirv;

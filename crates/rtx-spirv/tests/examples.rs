@@ -87,3 +87,51 @@ fn ao_matches_the_jit_bit_for_bit() {
         same_image(&exec, "ao.toml", [64, 48], 0.0, 0.0);
     }
 }
+
+/// The Cornell box's path tracer and sibenik's primary rays (`fma`, `normalize`).
+#[test]
+fn cornell_and_sibenik_match_the_jit_bit_for_bit() {
+    if let Some(exec) = spirv() {
+        for scene in ["cornell.toml", "sibenik.toml"] {
+            same_image(&exec, scene, [48, 36], 0.0, 0.0);
+        }
+    }
+}
+
+/// The Julia set's ray marcher takes a `log.f32` per step, which the driver computes a few
+/// ulps away from the CPU's; the distance estimate carries it into the shading.
+#[test]
+fn julia_matches_the_jit_within_the_log_tolerance() {
+    if let Some(exec) = spirv() {
+        same_image(&exec, "julia.toml", [48, 36], 0.15, 1e-5);
+    }
+}
+
+/// What the backend does not run yet fails the launch with a message naming it.
+#[test]
+fn scenes_it_cannot_run_yet_fail_naming_why() {
+    let Some(exec) = spirv() else { return };
+    for (scene, why) in [
+        ("lod.toml", "traces only into GeometryGroup nodes yet"),
+        (
+            "sibenik_path.toml",
+            "does not intersect built-in triangles yet",
+        ),
+    ] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples")
+            .join(scene);
+        let mut sc = rtx_scene::load(&path).unwrap();
+        let opts = rtx_scene::RenderOptions {
+            size: Some([8, 6]),
+            executor: Some(&exec),
+            ..Default::default()
+        };
+        let err = sc
+            .render(&opts)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains(why), "{scene}: {err:?}");
+    }
+}

@@ -74,3 +74,23 @@ fn every_emitted_module_passes_spirv_val() {
         }
     }
 }
+
+/// The shaders of the examples the backend runs, after their scenes' passes.
+#[test]
+fn the_examples_shaders_pass_spirv_val() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+    for scene in [
+        "figure4.toml",
+        "whitted.toml",
+        "ao.toml",
+        "cornell.toml",
+        "julia.toml",
+    ] {
+        let mut sc = rtx_scene::load(&root.join(scene)).unwrap();
+        sc.ctx.specialise().unwrap();
+        let s = rtx_spirv::emit_entry(&sc.ctx, 0).unwrap_or_else(|e| panic!("{scene}: {e}"));
+        if let Err(e) = validate(&s.words) {
+            panic!("{scene}: {e}");
+        }
+    }
+}
