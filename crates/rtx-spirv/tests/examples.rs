@@ -135,3 +135,30 @@ fn scenes_it_cannot_run_yet_fail_naming_why() {
         assert!(err.contains(why), "{scene}: {err:?}");
     }
 }
+
+/// The recursion limit: Whitted's reflections and refractions with `max_depth` 2 raise
+/// STACK_OVERFLOW where the JIT does, and the exception program paints the same pixels.
+#[test]
+fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
+    let Some(exec) = spirv() else { return };
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/whitted.toml");
+    let render = |executor: &dyn rtx_host::Executor| {
+        let mut sc = rtx_scene::load(&path).unwrap();
+        sc.ctx.config.interp.max_depth = 2;
+        let opts = rtx_scene::RenderOptions {
+            size: Some([32, 24]),
+            executor: Some(executor),
+            ..Default::default()
+        };
+        sc.render(&opts)
+            .unwrap_or_else(|e| panic!("{}: {e}", executor.name()))
+    };
+    let cache = rtx_jit::Cache::new();
+    let jit = rtx_jit::Jit::new(&cache, rtx_jit::LaunchOptions::default());
+    let (want, got) = (render(&jit), render(&exec));
+    let count = |i: &rtx_scene::Rendered| i.stats.iter().map(|s| s.exceptions).sum::<u64>();
+    assert!(count(&want) > 0, "the limit is reached");
+    assert_eq!(count(&want), count(&got));
+    let rays = |i: &rtx_scene::Rendered| i.stats.iter().map(|s| s.rays).sum::<u64>();
+    assert_eq!(rays(&want), rays(&got));
+}
