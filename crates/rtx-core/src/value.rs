@@ -218,6 +218,21 @@ impl Value {
     }
 }
 
+/// A `printf` line: `format` with each `{}` replaced by the next value's [`display`] (the
+/// one rule every executor prints by).
+pub fn format_printf(format: &str, values: &[Value]) -> String {
+    let mut out = String::new();
+    let mut parts = format.split("{}");
+    out.push_str(parts.next().unwrap_or(""));
+    for (k, part) in parts.enumerate() {
+        if let Some(v) = values.get(k) {
+            out.push_str(&display(v));
+        }
+        out.push_str(part);
+    }
+    out
+}
+
 /// Writes a value for `printf` and buffer dumps: scalars plainly, vectors as `<a, b>`,
 /// structs as `{a, b}`. Floats use the shortest round-trip form.
 pub fn display(v: &Value) -> String {

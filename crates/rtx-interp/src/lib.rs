@@ -922,14 +922,8 @@ impl<'m> Interpreter<'m> {
                     let Operand::Str(fmt) = &inst.args[0] else {
                         unreachable!()
                     };
-                    let mut out = String::new();
-                    let mut parts = fmt.split("{}");
-                    out.push_str(parts.next().unwrap_or(""));
-                    for (i, part) in parts.enumerate() {
-                        out.push_str(&value::display(&val(i + 1)));
-                        out.push_str(part);
-                    }
-                    host.print(&out);
+                    let values: std::vec::Vec<Value> = (1..inst.args.len()).map(&val).collect();
+                    host.print(&value::format_printf(fmt, &values));
                 }
                 return Ok(Step::Next);
             }

@@ -463,15 +463,7 @@ pub(crate) extern "C" fn host_printf(
             .iter()
             .map(|ty| rtx_lower::words_value(m, *ty, &mut word))
             .collect();
-        let mut out = String::new();
-        let mut parts = p.format.split("{}");
-        out.push_str(parts.next().unwrap_or(""));
-        for (k, part) in parts.enumerate() {
-            if let Some(v) = values.get(k) {
-                out.push_str(&rtx_core::value::display(v));
-            }
-            out.push_str(part);
-        }
+        let out = rtx_core::value::format_printf(&p.format, &values);
         match &tc.ctx.config.print {
             Some(f) => f(&out),
             None => println!("{out}"),

@@ -45,6 +45,8 @@ pub struct Shader {
     pub var_slots: Vec<rtx_lower::VarSlot>,
     /// The module's buffers in binding order.
     pub buffers: Vec<String>,
+    /// The `printf` sites the debug buffer's records name.
+    pub printfs: Vec<rtx_lower::PrintfSite>,
 }
 
 /// A pointer's storage class and pointee, for the pointer type cache.
@@ -88,6 +90,12 @@ pub(crate) struct Emit<'m> {
     pub var_slots: Vec<rtx_lower::VarSlot>,
     pub block_words: usize,
     pub g_scene: Word,
+    pub g_debug: Word,
+    /// The `printf` sites, in the order their site numbers give.
+    pub printfs: Vec<rtx_lower::PrintfSite>,
+    /// The invocation's position in the range, and its `printf` count so far.
+    pub p_linear: Word,
+    pub p_print_seq: Word,
     /// Functions by what they run, each given an id when first called and emitted from
     /// the worklist.
     pub functions: HashMap<FnKey, Word>,
@@ -240,6 +248,7 @@ pub fn emit(
         }
     }
     let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
+    let printfs = std::mem::take(&mut e.printfs);
     let words = e.finish();
     Ok(Shader {
         words,
@@ -248,6 +257,7 @@ pub fn emit(
         block_words,
         var_slots,
         buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
+        printfs,
     })
 }
 
@@ -272,6 +282,7 @@ pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader
         }
     }
     let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
+    let printfs = std::mem::take(&mut e.printfs);
     let words = e.finish();
     Ok(Shader {
         words,
@@ -280,6 +291,7 @@ pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader
         block_words,
         var_slots,
         buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
+        printfs,
     })
 }
 
@@ -328,6 +340,10 @@ impl<'m> Emit<'m> {
             var_slots: slots,
             block_words: bytes / 4,
             g_scene: 0,
+            g_debug: 0,
+            printfs: Vec::new(),
+            p_linear: 0,
+            p_print_seq: 0,
             functions: HashMap::new(),
             worklist: Vec::new(),
             t_plain_fn: 0,
@@ -360,6 +376,7 @@ impl<'m> Emit<'m> {
         e.g_vars = binding(&mut e, BINDING_VARS, "variables");
         e.g_status = binding(&mut e, BINDING_STATUS, "status");
         e.g_scene = binding(&mut e, BINDING_SCENE, "scene");
+        e.g_debug = binding(&mut e, BINDING_DEBUG, "printf");
         for (i, buf) in m.buffers.iter().enumerate() {
             let v = binding(&mut e, BINDING_FIRST_BUFFER + i as u32, &buf.name);
             e.g_buffers.push(v);
@@ -384,6 +401,8 @@ impl<'m> Emit<'m> {
         e.p_lo = private(&mut e, f3, "bounds_lo");
         e.p_hi = private(&mut e, f3, "bounds_hi");
         e.p_reported = private(&mut e, t_u32, "bounds_reported");
+        e.p_linear = private(&mut e, t_u32, "position");
+        e.p_print_seq = private(&mut e, t_u32, "printf_sequence");
         e.t_plain_fn = e.b.type_function(t_void, [t_u32]);
         let mut at = 0;
         for a in &m.attributes {

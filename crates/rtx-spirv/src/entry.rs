@@ -36,6 +36,9 @@ impl Emit<'_> {
         let row = self.param(P_ROW)?;
         let at = self.imul(gy, row)?;
         let linear = self.iadd(at, gx)?;
+        self.b
+            .store(self.p_linear, linear, None, [])
+            .map_err(internal)?;
         let count = self.param(P_COUNT)?;
         let inside = self
             .b
@@ -279,7 +282,14 @@ impl Emit<'_> {
 
     /// Every global the entry point reaches (SPIR-V 1.4 lists them all).
     pub(crate) fn interface(&self, gid: Word) -> Vec<Word> {
-        let mut v = vec![gid, self.g_params, self.g_vars, self.g_status, self.g_scene];
+        let mut v = vec![
+            gid,
+            self.g_params,
+            self.g_vars,
+            self.g_status,
+            self.g_scene,
+            self.g_debug,
+        ];
         v.extend(&self.g_buffers);
         v.extend([
             self.p_index,
@@ -292,6 +302,8 @@ impl Emit<'_> {
             self.p_lo,
             self.p_hi,
             self.p_reported,
+            self.p_linear,
+            self.p_print_seq,
         ]);
         v.extend(&self.privates);
         v

@@ -89,6 +89,8 @@ impl Executor for Spirv {
         let total = range.len();
         bindings.push(vec![0; (STATUS_WORDS as u64 * total.max(1)) as usize]);
         bindings.push(tables);
+        let debug = debug_words(total);
+        bindings.push(vec![0; (DEBUG_RECORDS + debug) as usize]);
         let m = ctx.module();
         let mut params = vec![0u32; param_words(m.buffers.len())];
         let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)?;
@@ -100,6 +102,7 @@ impl Executor for Spirv {
         params[P_COUNT as usize] = total as u32;
         params[P_ROW as usize] = row;
         params[P_MODE as usize] = MODE_RAYGEN;
+        params[P_DEBUG_WORDS as usize] = debug;
         bindings[BINDING_PARAMS as usize] = params;
         device
             .run(&shader.words, &mut bindings, dispatch)
@@ -144,6 +147,9 @@ impl Executor for Spirv {
             }
         }
         write_back(ctx, &handles, &bindings);
+        print(ctx, &shader, &bindings[BINDING_DEBUG as usize], |i| {
+            range.index(i)
+        })?;
         progress(total, total);
         Ok(RunCounts { exceptions, rays })
     }
@@ -169,6 +175,7 @@ impl Executor for Spirv {
             variable_blocks(plan, &shader, &places),
             vec![0; (BOUNDS_WORDS as u64 * n.max(1)) as usize],
             vec![0; SCENE_HEADER as usize],
+            vec![0; (DEBUG_RECORDS + debug_words(n)) as usize],
         ];
         let mut params = vec![0u32; param_words(ctx.module().buffers.len())];
         let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)
@@ -179,6 +186,7 @@ impl Executor for Spirv {
         params[P_FUEL as usize] = ctx.config.interp.fuel.min(u32::MAX as u64) as u32;
         params[P_COUNT as usize] = primitives;
         params[P_ROW as usize] = row;
+        params[P_DEBUG_WORDS as usize] = debug_words(n);
         bindings[BINDING_PARAMS as usize] = params;
         if primitives > 0 {
             device
@@ -186,6 +194,9 @@ impl Executor for Spirv {
                 .map_err(|e| at0(e.0))?;
         }
         write_back(ctx, &handles, &bindings);
+        // A bounds program prints with launch index 0, as on the interpreter.
+        print(ctx, &shader, &bindings[BINDING_DEBUG as usize], |_| [0; 3])
+            .map_err(|e| at0(e.to_string()))?;
         let rec = &bindings[BINDING_STATUS as usize];
         let name = &ctx.module().program(place.program).name;
         (0..primitives)
@@ -216,6 +227,68 @@ impl Executor for Spirv {
             })
             .collect()
     }
+}
+
+/// The `printf` records of a dispatch, in launch order (position, then the ray generation
+/// program's before the exception program's, then program order), printed as the launch's
+/// configuration says; an error if some did not fit the debug buffer.
+fn print(
+    ctx: &Context,
+    shader: &Shader,
+    debug: &[u32],
+    index: impl Fn(u64) -> [u32; 3],
+) -> Result<(), HostError> {
+    use rtx_core::config::PrintFilter;
+    let dropped = debug[DEBUG_DROPPED as usize];
+    let used = (debug[DEBUG_USED as usize] as usize).min(debug.len() - DEBUG_RECORDS as usize);
+    let words = &debug[DEBUG_RECORDS as usize..][..used];
+    let mut records = Vec::new();
+    let mut at = 0;
+    while at + DEBUG_HEADER as usize <= words.len() {
+        let (site, pos, seq, n) = (words[at], words[at + 1], words[at + 2], words[at + 3]);
+        let end = at + DEBUG_HEADER as usize + n as usize;
+        if end > words.len() {
+            break;
+        }
+        records.push(((pos, seq), site, &words[at + DEBUG_HEADER as usize..end]));
+        at = end;
+    }
+    records.sort_by_key(|r| r.0);
+    let filter = &ctx.config.interp.printf;
+    let m = ctx.module();
+    for ((pos, _), site, w) in records {
+        if *filter == PrintFilter::Off {
+            break;
+        }
+        if let PrintFilter::Index(i) = filter {
+            if *i != index(pos as u64) {
+                continue;
+            }
+        }
+        let Some(p) = shader.printfs.get(site as usize) else {
+            continue;
+        };
+        let mut it = w.iter().copied();
+        let mut next = || it.next().unwrap_or(0);
+        let values: Vec<rtx_core::Value> = p
+            .types
+            .iter()
+            .map(|t| rtx_lower::words_value(m, *t, &mut next))
+            .collect();
+        let line = rtx_core::value::format_printf(&p.format, &values);
+        match &ctx.config.print {
+            Some(f) => f(&line),
+            None => println!("{line}"),
+        }
+    }
+    if dropped > 0 {
+        return Err(host_err(format!(
+            "{dropped} printf lines did not fit the SPIR-V debug buffer ({} words); print \
+             from fewer launch indices (--printf X,Y)",
+            debug.len() - DEBUG_RECORDS as usize
+        )));
+    }
+    Ok(())
 }
 
 /// Workgroups for `total` invocations (rows of at most 65,535 groups), and the

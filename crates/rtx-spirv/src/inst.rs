@@ -371,6 +371,7 @@ pub(crate) fn lower(f: &mut Func, inst: &Inst, next: Option<u32>) -> Res<()> {
         StAttr => crate::hit::attribute(f, inst, true)?,
         BufSize => crate::buffer::size(f, inst)?,
         ContSave | ContRestore => continuation(f, inst)?,
+        Printf => crate::print::printf(f, inst)?,
         ReportBounds => {
             let (lo, hi) = (value(f, &inst.args[0])?, value(f, &inst.args[1])?);
             let e = &mut *f.e;

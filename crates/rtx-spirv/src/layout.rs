@@ -11,8 +11,25 @@ pub const BINDING_VARS: u32 = 1;
 pub const BINDING_STATUS: u32 = 2;
 /// Binding 3: the scene's tables (`SCENE_*` below, from `rtx_host::device`).
 pub const BINDING_SCENE: u32 = 3;
-/// Bindings from 4: the module's buffers in declaration order, as packed u32 words.
-pub const BINDING_FIRST_BUFFER: u32 = 4;
+/// Binding 4: `printf` records: [`DEBUG_USED`] and [`DEBUG_DROPPED`], then records of
+/// (site, position in the range, mode << 31 | sequence, word count, the values' words).
+pub const BINDING_DEBUG: u32 = 4;
+/// Bindings from 5: the module's buffers in declaration order, as packed u32 words.
+pub const BINDING_FIRST_BUFFER: u32 = 5;
+
+/// The debug buffer's words used by records so far (atomically bumped).
+pub const DEBUG_USED: u32 = 0;
+/// Records that did not fit.
+pub const DEBUG_DROPPED: u32 = 1;
+/// Where records start, and the words of a record before its values.
+pub const DEBUG_RECORDS: u32 = 2;
+pub const DEBUG_HEADER: u32 = 4;
+
+/// The debug buffer's record capacity in words for a dispatch of `n` invocations: eight
+/// per invocation, at least 2^16, at most 2^24 (64 MiB, under lavapipe's largest buffer).
+pub fn debug_words(n: u64) -> u32 {
+    (n.saturating_mul(8)).clamp(1 << 16, 1 << 24) as u32
+}
 
 /// The scene buffer's header: the node count, then the word offset of each table.
 pub const SCENE_NODES: u32 = 0;
@@ -72,6 +89,8 @@ pub const P_FUEL: u32 = 10;
 pub const P_COUNT: u32 = 11;
 /// Invocations per row of the dispatch (a dispatch is at most 65,535 groups wide).
 pub const P_ROW: u32 = 12;
+/// The debug buffer's record capacity in words ([`debug_words`]).
+pub const P_DEBUG_WORDS: u32 = 13;
 /// From here, four words per module buffer: its size per dimension, then one unused.
 pub const P_BUFFERS: u32 = 16;
 
@@ -126,6 +145,7 @@ pub fn describe(s: &crate::Shader) -> String {
         ),
         format!("{BINDING_STATUS} status records ({STATUS_WORDS} words per index)"),
         format!("{BINDING_SCENE} scene tables"),
+        format!("{BINDING_DEBUG} printf records"),
     ];
     for (i, name) in s.buffers.iter().enumerate() {
         parts.push(format!(

@@ -17,6 +17,7 @@ mod exec;
 mod hit;
 mod inst;
 pub mod layout;
+mod print;
 mod program;
 mod runner;
 mod trace;

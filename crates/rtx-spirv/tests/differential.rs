@@ -297,3 +297,42 @@ fn comparisons_rounding_atomics_and_the_launch_index_match() {
         &[n, 1, 2],
     );
 }
+
+/// `printf` through the debug buffer: the interpreter's lines, in its order (one thread,
+/// launch order), with every print filter; a ray generation program prints before the
+/// exception program of the same index.
+#[test]
+fn printf_prints_what_the_interpreter_prints_in_launch_order() {
+    let Some(exec) = spirv() else { return };
+    let src = "variable top: node\nraygen @main {\n    reg %i: u32x2\n    reg %x: u32\n    reg %f: f32\n    reg %v: f32x3\n    reg %p: pred\n    reg %n: node\n\
+entry:\n    %i = sreg.u32x2 launch_index\n    %x = extract.u32x2 %i, 0\n    %f = cvt.f32.u32 %x\n    %f = div.f32 %f, 3.0\n    %v = vec.f32x3 %f, -0.0, inf\n    %p = lt.u32 %x, 2\n    %n = ld.var.node top\n\
+    printf \"lane {} f={} v={} p={} n={}\", %i, %f, %v, %p, %n\n    cbr %p, out, done\nout:\n    throw 2000\ndone:\n    ret\n}\n\
+exception @ex {\n    reg %c: u32\nentry:\n    %c = sreg.u32 exception_code\n    printf \"caught {}\", %c\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    entry(&mut ctx, "main", Some("ex"));
+    let acc = ctx.create_acceleration(BuildQuality::None);
+    let g = ctx.create_group("g", vec![], acc).unwrap();
+    ctx.set(Object::Context, "top", g).unwrap();
+    let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let sink = lines.clone();
+    ctx.config.print = Some(std::sync::Arc::new(move |l: &str| {
+        sink.lock().unwrap().push(l.to_string())
+    }));
+    ctx.config.threads = Some(1);
+    for filter in [
+        rtx_interp::PrintFilter::All,
+        rtx_interp::PrintFilter::Index([1, 2, 0]),
+        rtx_interp::PrintFilter::Off,
+    ] {
+        ctx.config.interp.printf = filter;
+        let take = || std::mem::take(&mut *lines.lock().unwrap());
+        ctx.launch(0, &[5, 3]).unwrap();
+        let want = take();
+        ctx.launch_on(exec, 0, &[5, 3], None, &|_, _| {}).unwrap();
+        assert_eq!(take(), want, "{filter:?}");
+        if filter == rtx_interp::PrintFilter::All {
+            assert_eq!(want.len(), 15 + 6, "every index, and the six that threw");
+        }
+    }
+}
