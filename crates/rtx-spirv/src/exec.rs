@@ -104,9 +104,21 @@ impl Executor for Spirv {
         params[P_MODE as usize] = MODE_RAYGEN;
         params[P_DEBUG_WORDS as usize] = debug;
         bindings[BINDING_PARAMS as usize] = params;
+        // A dispatch cannot be stopped part way: the time limit is checked when it ends
+        // (fuel bounds each launch index meanwhile).
+        let start = std::time::Instant::now();
+        let over_time = |program: ProgId| -> Result<(), HostError> {
+            match ctx.config.interp.time_limit {
+                Some(limit) if start.elapsed() > limit => Err(host_err(
+                    rtx_core::limits::time_limit_message(limit, &m.program(program).name),
+                )),
+                _ => Ok(()),
+            }
+        };
         device
             .run(&shader.words, &mut bindings, dispatch)
             .map_err(host_err)?;
+        over_time(e.raygen)?;
         let status = |b: &[Vec<u32>], i: u64| {
             let r = &b[BINDING_STATUS as usize][(i * STATUS_WORDS as u64) as usize..];
             (r[0], r[1], [r[2], r[3], r[4]])
@@ -133,6 +145,7 @@ impl Executor for Spirv {
             device
                 .run(&shader.words, &mut bindings, dispatch)
                 .map_err(host_err)?;
+            over_time(exc)?;
             for i in 0..total {
                 let (state, code, detail) = status(&bindings, i);
                 let [x, y, z] = range.index(i);
@@ -347,6 +360,16 @@ fn bind_buffers(
             }
             None => Vec::new(),
         };
+        // Two names for one host buffer would be two device copies, and one's writes lost.
+        if let Some(h) = bound {
+            if let Some(k) = handles.iter().position(|x| *x == Some(h)) {
+                return Err(host_err(format!(
+                    "buffers `{}` and `{}` are one host buffer, which the SPIR-V backend \
+                     does not bind under two names yet",
+                    m.buffers[k].name, decl.name
+                )));
+            }
+        }
         handles.push(bound);
         bindings.push(words);
     }

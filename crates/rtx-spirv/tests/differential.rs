@@ -336,3 +336,51 @@ exception @ex {\n    reg %c: u32\nentry:\n    %c = sreg.u32 exception_code\n    
         }
     }
 }
+
+/// One host buffer under two names would be two device copies: refused, naming both.
+#[test]
+fn one_host_buffer_under_two_names_is_refused() {
+    let Some(exec) = spirv() else { return };
+    let src = "buffer a: u32, 1d, write\nbuffer b: u32, 1d, write\nraygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    st.buf.u32 a, %i, 1\n    st.buf.u32 b, %i, 2\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    entry(&mut ctx, "main", None);
+    let buf = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[4])
+        .unwrap();
+    ctx.set(Object::Context, "a", buf).unwrap();
+    ctx.set(Object::Context, "b", buf).unwrap();
+    let err = ctx
+        .launch_on(exec, 0, &[4], None, &|_, _| {})
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("`a` and `b` are one host buffer"), "{err:?}");
+}
+
+/// The time limit, checked when the dispatch ends, names the ray generation program; a
+/// runaway loop stops on its fuel, naming the index.
+#[test]
+fn the_time_limit_and_fuel_stop_a_runaway_loop() {
+    let Some(exec) = spirv() else { return };
+    let src = "raygen @spin {\n    reg %k: u32\n    reg %go: pred\nentry:\n    %k = mov.u32 0\n    bra again\nagain:\n    %k = add.u32 %k, 1\n    %go = ne.u32 %k, 0\n    cbr %go, again, done\ndone:\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    entry(&mut ctx, "spin", None);
+    ctx.config.interp.fuel = 100_000;
+    let err = |ctx: &mut Context| {
+        ctx.launch_on(exec, 0, &[4], None, &|_, _| {})
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    let e = err(&mut ctx);
+    assert!(
+        e.contains("out of fuel: @spin at launch index (0, 0, 0)"),
+        "{e}"
+    );
+    ctx.config.interp.fuel = 10_000;
+    ctx.config.interp.time_limit = Some(std::time::Duration::from_nanos(1));
+    let e = err(&mut ctx);
+    assert!(e.contains("time limit") && e.contains("@spin"), "{e}");
+}
