@@ -187,8 +187,6 @@ pub(crate) fn report(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let slot = value(f, &inst.args[0])?;
     let dst = inst.dst.map(|d| f.regs[d.index()]);
     let ray_type = f.ray_type;
-    let place = f.place;
-    let _ = place;
     let e = &mut *f.e;
     if let Some(d) = dst {
         let no = e.konst(e.t_bool, ScalarType::Pred, 0);

@@ -296,8 +296,6 @@ fn descend(e: &mut Emit, mv: &MainVars, d: Word) -> Res<()> {
         let hit =
             e.b.i_not_equal(e.t_bool, None, accepted, z)
                 .map_err(internal)?;
-        let pu = e.ptr(StorageClass::Function, e.t_u32);
-        let _ = pu;
         // The program to run and its place: the hit's closest hit program, or the miss
         // program of the ray type.
         let member = |e: &mut Emit, k: u32| -> Res<Word> {
@@ -505,7 +503,6 @@ fn entry_ptr(e: &mut Emit, w: &Walk, i: Word) -> Res<Word> {
 
 fn walk(e: &mut Emit, w: Walk) -> Res<()> {
     let f32t = e.scalar(ScalarType::F32);
-    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
     let org = e.load_rcx(w.r, rcx::ORIGIN)?;
     let dir = e.load_rcx(w.r, rcx::DIR)?;
     let tmin = e.load_rcx(w.r, rcx::TMIN)?;
@@ -532,7 +529,6 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
         let one_u = e.c_u32(1);
         neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
     }
-    let _ = v3;
     let sheared = if w.triangles {
         Some(crate::triangle::shear(e, org, dir)?)
     } else {
@@ -733,8 +729,6 @@ fn enter(
     e.if_else(
         full,
         |e| {
-            let z = e.c_u32(0);
-            let _ = z;
             e.raise(STATE_STACK_FULL, 0, [w.node, child, height])?;
             let one = e.c_u32(1);
             store(e, w.done, one)

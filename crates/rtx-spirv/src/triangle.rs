@@ -133,14 +133,12 @@ pub(crate) fn intersect(
     tmax: Word,
 ) -> Res<[Word; 4]> {
     let ft = f32t(e);
-    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
     let [kx, ky, kz] = r.k;
     let [sx, sy, sz] = r.s;
     let mut xy = Vec::new();
     let mut zs = Vec::new();
     for q in p {
         let rel = farith(e, Opcode::Sub, Type::Vector(ScalarType::F32, 3), q, r.org)?;
-        let _ = v3;
         let qx = comp(e, rel, kx)?;
         let qy = comp(e, rel, ky)?;
         let qz = comp(e, rel, kz)?;
