@@ -100,7 +100,7 @@ fn fuzz(args: &[String]) -> bool {
     let seed = flag("--seed").cloned();
     let Some(which) = args.first().filter(|a| !a.starts_with("--")) else {
         eprintln!(
-            "usage: cargo xtask fuzz TARGET|all [--seconds N] [--stable] [--seed S]; targets: {}",
+            "usage: cargo xtask fuzz TARGET|all [--seconds N] [--stable [--dev]] [--seed S]; targets: {}",
             FUZZ_TARGETS.join(", ")
         );
         return false;
@@ -147,9 +147,13 @@ fn fuzz(args: &[String]) -> bool {
             }
             c.status().is_ok_and(|s| s.success())
         } else {
-            let mut a = vec![
-                "run",
-                "--release",
+            // `--dev`: the test build's profile, which a short run (CI's) spends less time
+            // building than fuzzing in; the default is a release build, for long runs.
+            let mut a = vec!["run"];
+            if !args.iter().any(|a| a == "--dev") {
+                a.push("--release");
+            }
+            a.extend([
                 "-q",
                 "-p",
                 "rtx-fuzz",
@@ -160,7 +164,7 @@ fn fuzz(args: &[String]) -> bool {
                 t,
                 "--seconds",
                 &seconds,
-            ];
+            ]);
             if let Some(s) = &seed {
                 a.extend(["--seed", s.as_str()]);
             }
