@@ -241,24 +241,7 @@ pub fn emit(
     e.max_depth = opts.max_depth;
     e.init_levels();
     e.entry_point(raygen, exception)?;
-    while let Some(key) = e.worklist.pop() {
-        match key {
-            FnKey::Program { .. } => crate::program::function(&mut e, key)?,
-            FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
-        }
-    }
-    let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
-    let printfs = std::mem::take(&mut e.printfs);
-    let words = e.finish();
-    Ok(Shader {
-        words,
-        raygen,
-        exception,
-        block_words,
-        var_slots,
-        buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
-        printfs,
-    })
+    e.into_shader(raygen, exception)
 }
 
 /// The shader of a bounds program: one invocation per primitive.
@@ -275,27 +258,34 @@ pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader
     e.max_depth = opts.max_depth;
     e.init_levels();
     e.bounds_entry_point(prog)?;
-    while let Some(key) = e.worklist.pop() {
-        match key {
-            FnKey::Program { .. } => crate::program::function(&mut e, key)?,
-            FnKey::Traverse { ray_type } => crate::trace::traverse_function(&mut e, ray_type)?,
-        }
-    }
-    let (block_words, var_slots) = (e.block_words, e.var_slots.clone());
-    let printfs = std::mem::take(&mut e.printfs);
-    let words = e.finish();
-    Ok(Shader {
-        words,
-        raygen: prog,
-        exception: None,
-        block_words,
-        var_slots,
-        buffers: m.buffers.iter().map(|b| b.name.clone()).collect(),
-        printfs,
-    })
+    e.into_shader(prog, None)
 }
 
 impl<'m> Emit<'m> {
+    /// Every function called so far (each may call more), then the finished shader.
+    fn into_shader(mut self, raygen: ProgId, exception: Option<ProgId>) -> Res<Shader> {
+        while let Some(key) = self.worklist.pop() {
+            match key {
+                FnKey::Program { .. } => crate::program::function(&mut self, key)?,
+                FnKey::Traverse { ray_type } => {
+                    crate::trace::traverse_function(&mut self, ray_type)?
+                }
+            }
+        }
+        let (block_words, var_slots) = (self.block_words, self.var_slots.clone());
+        let printfs = std::mem::take(&mut self.printfs);
+        let buffers = self.m.buffers.iter().map(|b| b.name.clone()).collect();
+        Ok(Shader {
+            words: self.finish(),
+            raygen,
+            exception,
+            block_words,
+            var_slots,
+            buffers,
+            printfs,
+        })
+    }
+
     fn new(m: &'m Module) -> Emit<'m> {
         let mut b = Builder::new();
         b.set_version(1, 5);

@@ -72,21 +72,9 @@ impl Emit<'_> {
         self.b
             .function_call(self.t_void, None, f, [place])
             .map_err(internal)?;
-        let uvec3 = self.uint_vec(32, 3);
         let f3 = self.ty(Type::Vector(ScalarType::F32, 3));
         let f32t = self.scalar(ScalarType::F32);
-        let state = self
-            .b
-            .load(self.t_u32, None, self.p_state, None, [])
-            .map_err(internal)?;
-        let code = self
-            .b
-            .load(self.t_u32, None, self.p_code, None, [])
-            .map_err(internal)?;
-        let det = self
-            .b
-            .load(uvec3, None, self.p_detail, None, [])
-            .map_err(internal)?;
+        let mut words = self.state_words()?;
         let rep = self
             .b
             .load(self.t_u32, None, self.p_reported, None, [])
@@ -99,10 +87,6 @@ impl Emit<'_> {
             .b
             .load(f3, None, self.p_hi, None, [])
             .map_err(internal)?;
-        let mut words = vec![state, code];
-        for k in 0..3 {
-            words.push(self.extract(self.t_u32, det, k)?);
-        }
         words.push(rep);
         for v in [lo, hi] {
             for k in 0..3 {
@@ -245,23 +229,8 @@ impl Emit<'_> {
         crate::trace::run_levels(self, raygen)?;
         self.b.branch(ran).map_err(internal)?;
         self.b.begin_block(Some(ran)).map_err(internal)?;
-        // The record: state, code, detail.
-        let state = self
-            .b
-            .load(self.t_u32, None, self.p_state, None, [])
-            .map_err(internal)?;
-        let code = self
-            .b
-            .load(self.t_u32, None, self.p_code, None, [])
-            .map_err(internal)?;
-        let det = self
-            .b
-            .load(uvec3, None, self.p_detail, None, [])
-            .map_err(internal)?;
-        let mut words = vec![state, code];
-        for k in 0..3 {
-            words.push(self.extract(self.t_u32, det, k)?);
-        }
+        // The record: state, code, detail, rays.
+        let mut words = self.state_words()?;
         words.push(
             self.b
                 .load(self.t_u32, None, self.lv.rays, None, [])
@@ -281,6 +250,28 @@ impl Emit<'_> {
     }
 
     /// Every global the entry point reaches (SPIR-V 1.4 lists them all).
+    /// The invocation's state, exception code and three detail words: a record's start.
+    fn state_words(&mut self) -> Res<Vec<Word>> {
+        let uvec3 = self.uint_vec(32, 3);
+        let state = self
+            .b
+            .load(self.t_u32, None, self.p_state, None, [])
+            .map_err(internal)?;
+        let code = self
+            .b
+            .load(self.t_u32, None, self.p_code, None, [])
+            .map_err(internal)?;
+        let det = self
+            .b
+            .load(uvec3, None, self.p_detail, None, [])
+            .map_err(internal)?;
+        let mut words = vec![state, code];
+        for k in 0..3 {
+            words.push(self.extract(self.t_u32, det, k)?);
+        }
+        Ok(words)
+    }
+
     pub(crate) fn interface(&self, gid: Word) -> Vec<Word> {
         let mut v = vec![
             gid,

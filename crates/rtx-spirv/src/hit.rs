@@ -159,10 +159,7 @@ pub(crate) fn material_entry_dyn(
     rt: Word,
     slot: Word,
 ) -> Res<(Word, Word)> {
-    let insts = e.scene_header(SCENE_INSTANCES)?;
-    let iw = e.c_u32(INSTANCE_WORDS);
-    let rec = e.imul(instance, iw)?;
-    let rec = e.iadd(insts, rec)?;
+    let rec = instance_record(e, instance)?;
     let k = e.c_u32(I_MATERIAL_COUNT);
     let ck = e.iadd(rec, k)?;
     let count = e.scene(ck)?;
@@ -203,13 +200,7 @@ pub(crate) fn report(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
         decide(e, r, payload, ray_type, slot, t, dst)
     })?;
     // Go on unless an exception or `terminate_ray` ended the program.
-    let ok = e.running()?;
-    let term = e.load_rcx(r, rcx::TERMINATED)?;
-    let zero = e.c_u32(0);
-    let live = e.b.i_equal(e.t_bool, None, term, zero).map_err(internal)?;
-    let go =
-        e.b.logical_and(e.t_bool, None, ok, live)
-            .map_err(internal)?;
+    let go = live(e, r)?;
     let (n, x) = (e.c_u32(next), e.c_u32(EXIT_STATE));
     let pc = e.b.select(e.t_u32, None, go, n, x).map_err(internal)?;
     f.set_pc(pc)
@@ -292,6 +283,23 @@ pub(crate) fn decide(
             })
         },
     )
+}
+
+/// Whether the trace of ray context `r` goes on: no exception, no `terminate_ray`.
+pub(crate) fn live(e: &mut Emit, r: Word) -> Res<Word> {
+    let ok = e.running()?;
+    let term = e.load_rcx(r, rcx::TERMINATED)?;
+    let zero = e.c_u32(0);
+    let on = e.b.i_equal(e.t_bool, None, term, zero).map_err(internal)?;
+    e.b.logical_and(e.t_bool, None, ok, on).map_err(internal)
+}
+
+/// The first word of instance `instance`'s record in the scene tables (`I_*`).
+pub(crate) fn instance_record(e: &mut Emit, instance: Word) -> Res<Word> {
+    let insts = e.scene_header(SCENE_INSTANCES)?;
+    let iw = e.c_u32(INSTANCE_WORDS);
+    let rec = e.imul(instance, iw)?;
+    e.iadd(insts, rec)
 }
 
 /// `ignore_intersection` and `terminate_ray`: the any hit program's verdict, and its end.

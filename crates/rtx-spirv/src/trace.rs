@@ -754,17 +754,32 @@ fn enter(
     )
 }
 
-/// Leaf position `p`: its primitive, if the ray type sees its instance, through the
-/// instance's intersection program.
-fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
-    let leaves = e.scene_header(SCENE_LEAVES)?;
+/// Entry `p` of a table of (instance, primitive) pairs (`SCENE_LEAVES`, `SCENE_TRI_PRIMS`).
+fn pair(e: &mut Emit, table: u32, p: Word) -> Res<(Word, Word)> {
+    let base = e.scene_header(table)?;
     let two = e.c_u32(2);
     let at = e.imul(p, two)?;
-    let at = e.iadd(leaves, at)?;
+    let at = e.iadd(base, at)?;
     let inst = e.scene(at)?;
     let one = e.c_u32(1);
     let at1 = e.iadd(at, one)?;
-    let prim = e.scene(at1)?;
+    Ok((inst, e.scene(at1)?))
+}
+
+/// An exception, or `terminate_ray`, ends the walk.
+fn end_unless_live(e: &mut Emit, w: &Walk) -> Res<()> {
+    let go = crate::hit::live(e, w.r)?;
+    let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
+    e.if_then(stop, |e| {
+        let one = e.c_u32(1);
+        store(e, w.done, one)
+    })
+}
+
+/// Leaf position `p`: its primitive, if the ray type sees its instance, through the
+/// instance's intersection program.
+fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
+    let (inst, prim) = pair(e, SCENE_LEAVES, p)?;
     let none = e.c_u32(NONE);
     let real =
         e.b.i_not_equal(e.t_bool, None, inst, none)
@@ -778,10 +793,7 @@ fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
         })
         .collect();
     e.if_then(real, |e| {
-        let insts = e.scene_header(SCENE_INSTANCES)?;
-        let iw = e.c_u32(INSTANCE_WORDS);
-        let rec = e.imul(inst, iw)?;
-        let rec = e.iadd(insts, rec)?;
+        let rec = crate::hit::instance_record(e, inst)?;
         let mask = e.scene(rec)?;
         let vis = visible(e, mask, w.ray_type)?;
         e.if_then(vis, |e| {
@@ -810,19 +822,7 @@ fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
                     let zw = e.null(e.t_attr_words);
                     e.store_rcx(w.r, rcx::CAND, zw)?;
                     e.dispatch(isect, &isect_cases, &[place, w.r, w.payload])?;
-                    // An exception, or `terminate_ray`, ends the walk.
-                    let ok = e.running()?;
-                    let term = e.load_rcx(w.r, rcx::TERMINATED)?;
-                    let z = e.c_u32(0);
-                    let live = e.b.i_equal(e.t_bool, None, term, z).map_err(internal)?;
-                    let go =
-                        e.b.logical_and(e.t_bool, None, ok, live)
-                            .map_err(internal)?;
-                    let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
-                    e.if_then(stop, |e| {
-                        let one = e.c_u32(1);
-                        store(e, w.done, one)
-                    })
+                    end_unless_live(e, w)
                 },
             )
         })
@@ -882,23 +882,13 @@ fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) ->
             )));
         }
     }
-    let prims = e.scene_header(SCENE_TRI_PRIMS)?;
-    let two = e.c_u32(2);
-    let at = e.imul(p, two)?;
-    let at = e.iadd(prims, at)?;
-    let inst = e.scene(at)?;
-    let one = e.c_u32(1);
-    let at1 = e.iadd(at, one)?;
-    let prim = e.scene(at1)?;
+    let (inst, prim) = pair(e, SCENE_TRI_PRIMS, p)?;
     let none = e.c_u32(NONE);
     let real =
         e.b.i_not_equal(e.t_bool, None, inst, none)
             .map_err(internal)?;
     e.if_then(real, |e| {
-        let insts = e.scene_header(SCENE_INSTANCES)?;
-        let iw = e.c_u32(INSTANCE_WORDS);
-        let rec = e.imul(inst, iw)?;
-        let rec = e.iadd(insts, rec)?;
+        let rec = crate::hit::instance_record(e, inst)?;
         let mask = e.scene(rec)?;
         let vis = visible(e, mask, w.ray_type)?;
         e.if_then(vis, |e| {
@@ -933,18 +923,7 @@ fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) ->
             }
             attr(e, "triangle_normal", n)?;
             crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, None)?;
-            let ok = e.running()?;
-            let term = e.load_rcx(w.r, rcx::TERMINATED)?;
-            let z = e.c_u32(0);
-            let live = e.b.i_equal(e.t_bool, None, term, z).map_err(internal)?;
-            let go =
-                e.b.logical_and(e.t_bool, None, ok, live)
-                    .map_err(internal)?;
-            let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
-            e.if_then(stop, |e| {
-                let one = e.c_u32(1);
-                store(e, w.done, one)
-            })
+            end_unless_live(e, w)
         })
     })
 }
