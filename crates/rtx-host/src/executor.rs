@@ -202,6 +202,21 @@ impl Context {
         range: Option<LaunchRange>,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<LaunchStats, HostError> {
+        let grid = launch_grid(dims)?;
+        let range = range.unwrap_or(LaunchRange::full(grid));
+        self.launch_ranges_on(executor, entry, dims, &[range], progress)
+    }
+
+    /// [`Context::launch_on`] for several ranges of one launch (a shard's tiles): prepared
+    /// once, then run range after range. `progress` counts across them all.
+    pub fn launch_ranges_on(
+        &mut self,
+        executor: &dyn Executor,
+        entry: usize,
+        dims: &[u32],
+        ranges: &[LaunchRange],
+        progress: &(dyn Fn(u64, u64) + Sync),
+    ) -> Result<LaunchStats, HostError> {
         if entry >= self.entries.len() {
             return Err(HostError::new(format!(
                 "entry point {entry} does not exist ({} entries)",
@@ -215,17 +230,27 @@ impl Context {
             )));
         }
         let grid = launch_grid(dims)?;
-        let range = range.unwrap_or(LaunchRange::full(grid));
-        range.check(grid)?;
+        for r in ranges {
+            r.check(grid)?;
+        }
         self.specialise()?;
         let plan = self.plan(Some(entry))?;
         let builds = self.build_on(Some(executor), Some(&plan))?;
         let start = Instant::now();
-        let counts = executor.run(self, &plan, entry, grid, range, progress)?;
+        let total: u64 = ranges.iter().map(|r| r.len()).sum();
+        let (mut before, mut exceptions, mut rays) = (0, 0, 0);
+        for &range in ranges {
+            let counts = executor.run(self, &plan, entry, grid, range, &|done, _| {
+                progress(before + done, total)
+            })?;
+            before += range.len();
+            exceptions += counts.exceptions;
+            rays += counts.rays;
+        }
         Ok(LaunchStats {
-            indices: range.len(),
-            exceptions: counts.exceptions,
-            rays: counts.rays,
+            indices: total,
+            exceptions,
+            rays,
             time: start.elapsed(),
             builds,
         })

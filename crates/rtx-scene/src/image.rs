@@ -102,18 +102,26 @@ pub fn write(
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("exr") => write_then_rename(path, |tmp| write_exr(tmp, width, height, rgba)),
+        Some("png") => write_then_rename(path, |tmp| {
+            write_png(tmp, width, height, &to_srgb8(rgba, png))
+        }),
+        _ => Err(format!(
+            "{}: expected an output file ending in .exr or .png",
+            path.display()
+        )),
+    }
+}
+
+/// Writes `path` through `write` on a temporary name beside it, renamed into place when
+/// `write` succeeds: a killed or failed run leaves no partial file under `path`.
+pub(crate) fn write_then_rename(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), String> {
     let tmp = temp_path(path);
-    let result = match ext.as_deref() {
-        Some("exr") => write_exr(&tmp, width, height, rgba),
-        Some("png") => write_png(&tmp, width, height, &to_srgb8(rgba, png)),
-        _ => {
-            return Err(format!(
-                "{}: expected an output file ending in .exr or .png",
-                path.display()
-            ))
-        }
-    };
-    match result.and_then(|_| std::fs::rename(&tmp, path).map_err(|e| e.to_string())) {
+    match write(&tmp).and_then(|_| std::fs::rename(&tmp, path).map_err(|e| e.to_string())) {
         Ok(()) => Ok(()),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
@@ -122,15 +130,21 @@ pub fn write(
     }
 }
 
-/// RLE in 64x64 tiles (exr's default encoding) written in increasing order: the default
-/// `LineOrder::Unspecified` writes blocks as the parallel compressors finish them, so
-/// identical renders gave different files. Identical input must give identical bytes.
+/// The encoding of every EXR written here (images and parts): RLE in 64x64 tiles (exr's
+/// default encoding) written in increasing order. The default `LineOrder::Unspecified`
+/// writes blocks as the parallel compressors finish them, so identical renders gave
+/// different files. Identical input must give identical bytes.
+pub(crate) fn exr_encoding() -> exr::prelude::Encoding {
+    exr::prelude::Encoding {
+        line_order: exr::prelude::LineOrder::Increasing,
+        ..exr::prelude::Encoding::FAST_LOSSLESS
+    }
+}
+
+/// Linear RGBA as four f32 channels.
 fn write_exr(path: &Path, w: u32, h: u32, rgba: &[f32]) -> Result<(), String> {
     use exr::prelude::*;
-    let encoding = Encoding {
-        line_order: LineOrder::Increasing,
-        ..Encoding::FAST_LOSSLESS
-    };
+    let encoding = exr_encoding();
     let channels = SpecificChannels::rgba(|Vec2(x, y)| {
         let i = (y * w as usize + x) * 4;
         (rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3])

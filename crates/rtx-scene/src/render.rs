@@ -1,10 +1,13 @@
 //! Rendering a loaded scene: one launch per sample, averaged, into the output buffer's
 //! image.
 
+use crate::part::{Part, PartInfo, PART_FORMAT};
 use crate::scene::Scene;
+use crate::shard::{self, SampleTree, Shard, Split};
 use crate::Camera;
 use rtx_host::*;
 use rtx_ir::{ProgId, ScalarType, Type};
+use sha2::{Digest, Sha256};
 
 /// How to render.
 pub struct RenderOptions<'a> {
@@ -17,6 +20,9 @@ pub struct RenderOptions<'a> {
     /// What runs the launches (the interpreter when `None`): how `rtxc render` plugs the JIT
     /// in without this crate depending on it.
     pub executor: Option<&'a dyn rtx_host::Executor>,
+    /// Render one shard of the image (its tiles, or its block of samples) as a part file's
+    /// contents ([`Rendered::part`]) instead of the whole image.
+    pub shard: Option<(Shard, Split)>,
 }
 
 impl Default for RenderOptions<'_> {
@@ -27,16 +33,19 @@ impl Default for RenderOptions<'_> {
             spp: 1,
             progress: &|_, _| {},
             executor: None,
+            shard: None,
         }
     }
 }
 
-/// A rendered image: linear RGBA, row 0 at the top.
+/// A rendered image: linear RGBA, row 0 at the top. For a shard, `rgba` is its preview
+/// and `part` what a part file holds.
 pub struct Rendered {
     pub width: u32,
     pub height: u32,
     pub rgba: Vec<f32>,
     pub stats: Vec<LaunchStats>,
+    pub part: Option<Part>,
 }
 
 impl Scene {
@@ -121,10 +130,23 @@ impl Scene {
             .find_var("sample_index")
             .filter(|v| self.ctx.module().variables[v.index()].ty == Type::Scalar(ScalarType::U32))
             .is_some();
-        let mut acc = vec![0f64; (w * h * 4) as usize];
-        let mut stats = Vec::new();
         let spp = o.spp.max(1);
-        for s in 0..spp {
+        let (samples, tiles, side) = match o.shard {
+            None => (0..spp, None, 0),
+            Some((shard, Split::Tiles)) => {
+                let side = shard::tile_side(w, h, shard.count);
+                (0..spp, Some(shard::shard_tiles(w, h, side, shard)), side)
+            }
+            Some((shard, Split::Samples)) => (
+                shard::sample_block(spp, shard).map_err(|e| format!("{file}: {e}"))?,
+                None,
+                0,
+            ),
+        };
+        let mut tree = SampleTree::new(spp);
+        let mut stats = Vec::new();
+        let exec = o.executor.unwrap_or(&rtx_interp::Interp);
+        for s in samples.clone() {
             if sample_var {
                 self.ctx
                     .set(
@@ -134,13 +156,16 @@ impl Scene {
                     )
                     .map_err(|e| e.to_string())?;
             }
-            let exec = o.executor.unwrap_or(&rtx_interp::Interp);
-            let st = self
-                .ctx
-                .launch_on(exec, o.entry, &[w, h], None, o.progress)
-                .map_err(|e| format!("{file}: {e}"))?;
+            let st = match &tiles {
+                None => self.ctx.launch_on(exec, o.entry, &[w, h], None, o.progress),
+                Some(t) => self
+                    .ctx
+                    .launch_ranges_on(exec, o.entry, &[w, h], t, o.progress),
+            }
+            .map_err(|e| format!("{file}: {e}"))?;
             stats.push(st);
             let px = self.ctx.buffer(out).to_f32s();
+            let mut acc = vec![0f64; (w * h * 4) as usize];
             for (i, a) in acc.chunks_exact_mut(4).enumerate() {
                 let p = &px[i * lanes..i * lanes + lanes];
                 let rgba = match lanes {
@@ -149,15 +174,69 @@ impl Scene {
                     _ => [p[0], p[1], p[2], p[3]],
                 };
                 for k in 0..4 {
-                    a[k] += rgba[k] as f64;
+                    a[k] = rgba[k] as f64;
                 }
             }
+            tree.push_sample(s, acc)
+                .map_err(|e| format!("{file}: {e}"))?;
         }
+        let Some((shard, split)) = o.shard else {
+            return Ok(Rendered {
+                width: w,
+                height: h,
+                rgba: shard::average(&tree.into_root()?, spp),
+                stats,
+                part: None,
+            });
+        };
+        let mut info = PartInfo {
+            format: PART_FORMAT.into(),
+            engine: format!("rtx {}", env!("CARGO_PKG_VERSION")),
+            scene: self.digest.clone(),
+            program: crate::scene::hex(&Sha256::digest(
+                rtx_ir::print_module(self.ctx.module()).as_bytes(),
+            )),
+            passes: format!("{:?}", self.ctx.config.passes.passes),
+            precision: self.ctx.config.precision.label(),
+            executor: exec.name().to_string(),
+            entry: o.entry,
+            width: w,
+            height: h,
+            spp,
+            split,
+            tile: side,
+            shard: shard.index,
+            shards: shard.count,
+            samples: [samples.start, samples.end],
+            nodes: Vec::new(),
+        };
+        let (rgba, sums) = match &tiles {
+            Some(tiles) => {
+                // Only the shard's own pixels: the rest of the buffer was never launched.
+                let full = shard::average(&tree.into_root()?, spp);
+                let mut rgba = vec![0f32; full.len()];
+                shard::copy_tiles(&mut rgba, &full, w, tiles);
+                (rgba, Vec::new())
+            }
+            None => {
+                let nodes = tree.into_nodes();
+                let mut own = vec![0f64; (w * h * 4) as usize];
+                for (n, sums) in &nodes {
+                    info.nodes.push(*n);
+                    for (a, s) in own.iter_mut().zip(sums) {
+                        *a += s;
+                    }
+                }
+                let preview = shard::average(&own, samples.len() as u32);
+                (preview, nodes.into_iter().map(|(_, s)| s).collect())
+            }
+        };
         Ok(Rendered {
             width: w,
             height: h,
-            rgba: acc.iter().map(|x| (*x / spp as f64) as f32).collect(),
+            rgba: rgba.clone(),
             stats,
+            part: Some(Part { info, rgba, sums }),
         })
     }
 

@@ -9,6 +9,7 @@ use crate::file::*;
 use crate::{read_camera, Camera};
 use rtx_host::*;
 use rtx_ir::{ProgId, ScalarType, Type};
+use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -26,11 +27,43 @@ pub struct Scene {
     pub geometries: HashMap<String, GeometryHandle>,
     pub materials: HashMap<String, MaterialHandle>,
     pub buffers: HashMap<String, BufferHandle>,
+    /// SHA-256 (hex) of what the scene was built from: the scene file, the module's source,
+    /// each mesh as loaded (with its OBJ materials) and the camera. Paths are not in it, so
+    /// the same scene at another mount point has the same digest.
+    pub digest: String,
 }
 
 /// An error naming the file and the key.
 fn at(file: &Path, key: &str, msg: impl std::fmt::Display) -> String {
     format!("{}: {key}: {msg}", file.display())
+}
+
+fn digest_bytes(d: &mut Sha256, bytes: &[u8]) {
+    d.update((bytes.len() as u64).to_le_bytes());
+    d.update(bytes);
+}
+
+/// A mesh's triangles, slots, normals and texture coordinates, each with its length.
+fn digest_mesh(d: &mut Sha256, name: &str, m: &TriangleMesh) {
+    digest_bytes(d, name.as_bytes());
+    let floats = |d: &mut Sha256, v: &mut dyn Iterator<Item = f32>| {
+        let bytes: Vec<u8> = v.flat_map(|x| x.to_le_bytes()).collect();
+        digest_bytes(d, &bytes);
+    };
+    let ints = |d: &mut Sha256, v: &mut dyn Iterator<Item = u32>| {
+        let bytes: Vec<u8> = v.flat_map(|x| x.to_le_bytes()).collect();
+        digest_bytes(d, &bytes);
+    };
+    floats(d, &mut m.vertices.iter().flatten().copied());
+    ints(d, &mut m.indices.iter().flatten().copied());
+    ints(d, &mut m.material_indices.iter().flatten().copied());
+    floats(d, &mut m.normals.iter().flatten().flatten().copied());
+    floats(d, &mut m.uvs.iter().flatten().flatten().copied());
+}
+
+/// Lower-case hex digits.
+pub(crate) fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Loads a scene file.
@@ -48,7 +81,7 @@ pub fn load_with(
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let def: SceneFile = toml::from_str(&text)
         .map_err(|e| format!("{}: {}", path.display(), e.to_string().trim_end()))?;
-    let mut scene = Builder::new(path, &def, transform)?.build(def)?;
+    let mut scene = Builder::new(path, &text, &def, transform)?.build(def)?;
     // Camera variables for the default image size, so that the scene is complete before a
     // render (which sets them again for its own size).
     if let Some((_, [w, h])) = scene.output {
@@ -76,11 +109,13 @@ struct Builder<'a> {
     nodes: HashMap<String, NodeHandle>,
     /// Node-typed values and buffer names are resolved after the graph exists.
     deferred: Vec<(Object, String, toml::Value, String)>,
+    digest: Sha256,
 }
 
 impl<'a> Builder<'a> {
     fn new(
         file: &'a Path,
+        text: &str,
         def: &SceneFile,
         transform: impl FnOnce(rtx_ir::Verified) -> Result<rtx_ir::Verified, String>,
     ) -> Result<Builder<'a>, String> {
@@ -101,6 +136,9 @@ impl<'a> Builder<'a> {
             )
         })?;
         let verified = transform(verified).map_err(|e| at(file, "programs", e))?;
+        let mut digest = Sha256::new();
+        digest_bytes(&mut digest, text.as_bytes());
+        digest_bytes(&mut digest, src.as_bytes());
         Ok(Builder {
             file,
             dir,
@@ -117,6 +155,7 @@ impl<'a> Builder<'a> {
             accels: HashMap::new(),
             nodes: HashMap::new(),
             deferred: Vec::new(),
+            digest,
         })
     }
 
@@ -275,6 +314,10 @@ impl<'a> Builder<'a> {
                     "`indices`"
                 };
                 return Err(self.err(&key, format!("{what} has no triangles")));
+            }
+            digest_mesh(&mut self.digest, name, &mesh);
+            if let Some(mats) = self.mesh_materials.get(name) {
+                digest_bytes(&mut self.digest, format!("{mats:?}").as_bytes());
             }
             self.meshes.insert(name.clone(), mesh);
         }
@@ -469,7 +512,9 @@ impl<'a> Builder<'a> {
             Some(c) => Some(self.camera(c)?),
             None => None,
         };
+        digest_bytes(&mut self.digest, format!("{camera:?}").as_bytes());
         Ok(Scene {
+            digest: hex(&self.digest.finalize()),
             ctx: self.ctx,
             path: self.file.to_path_buf(),
             output,

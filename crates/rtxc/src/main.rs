@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 mod accuracy;
 mod bench;
+mod merge;
 mod opt;
 mod passes;
 mod precision;
@@ -29,7 +30,9 @@ Examples:
                                         (its `; launch:` directives) and print its buffers
   rtxc opt examples/trace_loop.rtx --stats   optimise; print what each trace saves
   rtxc render examples/figure4.toml -o figure4.png
-                                        render a scene file to PNG (or .exr)";
+                                        render a scene file to PNG (or .exr)
+  rtxc render examples/ao.toml --shard 1/4 -o part-1.exr
+  rtxc merge part-*.exr -o ao.exr        render in 4 shards (any machines), then merge";
 
 #[derive(Parser)]
 #[command(name = "rtxc", version, about = "The rtx ray-program compiler and tools", after_help = EXAMPLES)]
@@ -79,8 +82,11 @@ enum Command {
     /// Build time, memory and Mrays/s for primary and AO rays on scene folders (mesh +
     /// camera.json).
     Bench(bench::BenchArgs),
-    /// Render a scene file to an EXR or PNG image.
+    /// Render a scene file to an EXR or PNG image (or, with --shard, one part of it).
     Render(render::RenderArgs),
+    /// Merge the parts of a sharded render (`render --shard`) into the image one render
+    /// would write, or of a sharded batch (`trace --shard`) into one answer folder.
+    Merge(merge::MergeArgs),
 }
 
 fn main() -> ExitCode {
@@ -90,6 +96,7 @@ fn main() -> ExitCode {
         Command::Fmt { check, files } => fmt(&files, check),
         Command::Run(args) => run::run(args),
         Command::Render(args) => render::run(args),
+        Command::Merge(args) => merge::run(args),
         Command::Opt(args) => opt::run(args),
         Command::Trace(args) => trace::run(args),
         Command::Bench(args) => bench::run(args),

@@ -60,10 +60,24 @@ pub struct RenderArgs {
     /// Launch indices per tile for `--schedule regroup`.
     #[arg(long, default_value_t = 64)]
     pub tile: usize,
+    /// Render only shard K of N (from 0) to a part file (.exr) for `rtxc merge`, which
+    /// assembles the image one render would write, bit for bit.
+    #[arg(long, value_parser = rtx_scene::shard::Shard::parse)]
+    pub shard: Option<rtx_scene::shard::Shard>,
+    /// How `--shard` splits the render: `tiles` (the image's tiles, dealt so that shards
+    /// take similar time) or `samples` (a block of the `--spp` samples, with the random
+    /// numbers the whole render gives them).
+    #[arg(long, default_value = "tiles", value_parser = parse_split, requires = "shard")]
+    pub split: rtx_scene::shard::Split,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
     #[command(flatten)]
     pub precision: crate::precision::PrecisionArgs,
+}
+
+fn parse_split(s: &str) -> Result<rtx_scene::shard::Split, String> {
+    rtx_scene::shard::Split::from_name(s)
+        .ok_or_else(|| format!("expected tiles or samples, found `{s}`"))
 }
 
 pub(crate) fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -105,6 +119,17 @@ fn parse_tonemap(s: &str) -> Result<ToneMap, String> {
 
 pub fn run(a: RenderArgs) -> ExitCode {
     let start = Instant::now();
+    let is_exr = a
+        .output
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    if a.shard.is_some() && !is_exr {
+        eprintln!(
+            "error: {}: a shard writes a part file, which is an EXR image (give -o part-K.exr)",
+            a.output.display()
+        );
+        return ExitCode::FAILURE;
+    }
     let mut scene = match rtx_scene::load(&a.scene) {
         Ok(s) => s,
         Err(e) => {
@@ -188,6 +213,7 @@ pub fn run(a: RenderArgs) -> ExitCode {
         spp: a.spp,
         progress: &progress,
         executor,
+        shard: a.shard.map(|s| (s, a.split)),
     };
     let result = scene.render(&opts);
     if let Some(pb) = bar.lock().unwrap_or_else(|p| p.into_inner()).take() {
@@ -208,19 +234,39 @@ pub fn run(a: RenderArgs) -> ExitCode {
         exposure: a.exposure,
         tonemap: a.tonemap,
     };
-    if let Err(e) = rtx_scene::image::write(&a.output, img.width, img.height, &img.rgba, png) {
+    let written = match &img.part {
+        Some(part) => rtx_scene::part::write_part(&a.output, part),
+        None => rtx_scene::image::write(&a.output, img.width, img.height, &img.rgba, png),
+    };
+    if let Err(e) = written {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
     let launch: f64 = img.stats.iter().map(|s| s.time.as_secs_f64()).sum();
     let rays: u64 = img.stats.iter().map(|s| s.rays).sum();
     let exceptions: u64 = img.stats.iter().map(|s| s.exceptions).sum();
+    let what = match &img.part {
+        Some(p) => format!(
+            "shard {} of {}x{}, {}",
+            p.info.shard(),
+            img.width,
+            img.height,
+            match p.info.split {
+                rtx_scene::shard::Split::Tiles =>
+                    format!("{} spp, tiles of {} pixels", a.spp, p.info.tile),
+                rtx_scene::shard::Split::Samples => format!(
+                    "samples {} to {} of {}",
+                    p.info.samples[0],
+                    p.info.samples[1] - 1,
+                    a.spp
+                ),
+            }
+        ),
+        None => format!("{}x{}, {} spp", img.width, img.height, a.spp),
+    };
     eprintln!(
-        "wrote {} ({}x{}, {} spp): {rays} rays in {launch:.3} s ({:.3} Mrays/s, {}){}",
+        "wrote {} ({what}): {rays} rays in {launch:.3} s ({:.3} Mrays/s, {}){}",
         a.output.display(),
-        img.width,
-        img.height,
-        a.spp,
         rays as f64 / launch.max(1e-9) / 1e6,
         executor_name,
         if exceptions > 0 {

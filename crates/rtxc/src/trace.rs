@@ -4,7 +4,10 @@
 
 use rtx_apps::rays;
 use rtx_host::{BuildQuality, Ray};
-use std::path::PathBuf;
+use rtx_scene::shard::{self, Shard};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -68,10 +71,219 @@ pub struct TraceArgs {
     /// and compared in the order given.
     #[arg(long, default_value_t = 4)]
     pub tile: u32,
+    /// Trace only shard K of N (from 0): chunks of the batch dealt so that shards take
+    /// similar time. `--out` then writes a part folder for `rtxc merge`, whose result is the
+    /// folder one unsharded run writes, byte for byte.
+    #[arg(long, value_parser = Shard::parse, requires = "out", conflicts_with = "expect")]
+    pub shard: Option<Shard>,
     #[command(flatten)]
     pub passes: crate::passes::PassArgs,
     #[command(flatten)]
     pub precision: crate::precision::PrecisionArgs,
+}
+
+/// Rays per chunk of a sharded batch: large enough to keep a chunk's rays coherent (tiles of
+/// an image stay whole), small enough to deal evenly.
+const RAY_CHUNK: usize = 4096;
+
+/// The file in a part folder that says what the part holds.
+const RAY_PART_FILE: &str = "part.json";
+
+/// What a part folder of `rtxc trace --shard` holds and what it was traced from. Parts
+/// merge only when every field but `shard` is equal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct RayPart {
+    format: String,
+    engine: String,
+    /// SHA-256 of the mesh file, and of the rays as traced (origin, direction, extent).
+    mesh: String,
+    rays: String,
+    count: usize,
+    query: String,
+    backend: String,
+    quality: String,
+    precision: String,
+    passes: String,
+    /// The image the rays are the pixels of, and the tile order they were traced in.
+    image: Option<(u32, u32)>,
+    tile: u32,
+    chunk: usize,
+    shard: u32,
+    shards: u32,
+}
+
+const RAY_PART_FORMAT: &str = "rtx-ray-part/1";
+
+/// The indices (in the order given) of the rays shard `shard` traces, in the order it
+/// traces them: the batch in tile order, cut into chunks dealt to the shards.
+fn shard_rays(order: Option<&[u32]>, count: usize, shard: Shard) -> Vec<usize> {
+    let owner = shard::deal(count.div_ceil(RAY_CHUNK), shard.count);
+    (0..count)
+        .filter(|p| owner[p / RAY_CHUNK] == shard.index)
+        .map(|p| order.map_or(p, |o| o[p] as usize))
+        .collect()
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Writes the answers the peers' layout names: `ao_occluded.u8` for any-hit queries,
+/// `primary_t.f32` and `primary_prim.i32` for closest-hit ones.
+fn write_answers(dir: &Path, any: bool, answers: &[Option<(f32, i32)>]) -> Result<(), String> {
+    if any {
+        std::fs::create_dir_all(dir)
+            .and_then(|_| {
+                std::fs::write(
+                    dir.join("ao_occluded.u8"),
+                    answers
+                        .iter()
+                        .map(|h| h.is_some() as u8)
+                        .collect::<Vec<_>>(),
+                )
+            })
+            .map_err(|e| format!("{}: {e}", dir.display()))
+    } else {
+        rays::write_closest(dir, "primary", answers)
+    }
+}
+
+fn read_answers(dir: &Path, any: bool) -> Result<Vec<Option<(f32, i32)>>, String> {
+    if any {
+        let p = dir.join("ao_occluded.u8");
+        let bytes = std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        Ok(bytes
+            .iter()
+            .map(|&o| (o != 0).then_some((0.0, 0)))
+            .collect())
+    } else {
+        rays::read_closest(dir, "primary")
+    }
+}
+
+/// Writes a part folder: the answers and `part.json`, in a temporary folder renamed into
+/// place, so that an interrupted shard leaves no part. An older part at `dir` is replaced;
+/// any other folder there is left alone.
+fn write_part(dir: &Path, part: &RayPart, answers: &[Option<(f32, i32)>]) -> Result<(), String> {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "part".into());
+    let tmp = dir.with_file_name(format!(".{name}.tmp.{}", std::process::id()));
+    let at = |e: std::io::Error| format!("{}: {e}", tmp.display());
+    if dir.exists() && !dir.join(RAY_PART_FILE).is_file() {
+        return Err(format!(
+            "{}: exists and is not a part folder (no {RAY_PART_FILE}); not replacing it",
+            dir.display()
+        ));
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(at)?;
+    let json = serde_json::to_string_pretty(part).map_err(|e| e.to_string())?;
+    let written = write_answers(&tmp, part.query == "any", answers)
+        .and_then(|_| std::fs::write(tmp.join(RAY_PART_FILE), json).map_err(at))
+        .and_then(|_| {
+            if dir.exists() {
+                std::fs::remove_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            }
+            std::fs::rename(&tmp, dir).map_err(at)
+        });
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written
+}
+
+fn read_part_info(dir: &Path) -> Result<RayPart, String> {
+    let p = dir.join(RAY_PART_FILE);
+    let text = std::fs::read_to_string(&p).map_err(|e| {
+        format!(
+            "{}: {e} (part folders are written by `rtxc trace --shard --out`)",
+            p.display()
+        )
+    })?;
+    let part: RayPart = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    if part.format != RAY_PART_FORMAT {
+        return Err(format!(
+            "{}: a part of format `{}`; this rtxc reads `{RAY_PART_FORMAT}`",
+            p.display(),
+            part.format
+        ));
+    }
+    Shard::parse(&format!("{}/{}", part.shard, part.shards))
+        .map_err(|e| format!("{}: {e}", p.display()))?;
+    Ok(part)
+}
+
+/// `rtxc merge` of part folders: the answers of every shard, in the order given, written
+/// as one unsharded `--out` writes them.
+pub fn merge(parts: &[PathBuf], out: &Path) -> Result<String, String> {
+    let mut infos = Vec::new();
+    for p in parts {
+        infos.push((read_part_info(p)?, p.display().to_string()));
+    }
+    let (first, first_name) = &infos[0];
+    for (info, name) in &infos[1..] {
+        if let Some((field, a, b)) = shard::first_difference(first, info, &["shard"]) {
+            return Err(format!(
+                "{name} does not belong with {first_name}: `{field}` is {b} there and {a} here"
+            ));
+        }
+    }
+    let shards: Vec<(Shard, String)> = infos
+        .iter()
+        .map(|(i, n)| {
+            (
+                Shard {
+                    index: i.shard,
+                    count: i.shards,
+                },
+                n.clone(),
+            )
+        })
+        .collect();
+    shard::check_complete(&shards)?;
+    let order = first
+        .image
+        .filter(|_| first.tile > 1)
+        .map(|(w, h)| rays::tile_order(w, h, first.tile));
+    let any = first.query == "any";
+    let mut all: Vec<Option<Option<(f32, i32)>>> = vec![None; first.count];
+    for ((info, name), dir) in infos.iter().zip(parts) {
+        let mut indices = shard_rays(order.as_deref(), info.count, shards_of(info));
+        indices.sort_unstable();
+        let answers = read_answers(dir, any)?;
+        if answers.len() != indices.len() {
+            return Err(format!(
+                "{name}: {} answers, where shard {}/{} of {} rays holds {}",
+                answers.len(),
+                info.shard,
+                info.shards,
+                info.count,
+                indices.len()
+            ));
+        }
+        for (i, a) in indices.into_iter().zip(answers) {
+            all[i] = Some(a);
+        }
+    }
+    // Complete and disjoint shards cover every ray once.
+    let all: Vec<Option<(f32, i32)>> = all.into_iter().map(|a| a.unwrap_or(None)).collect();
+    write_answers(out, any, &all)?;
+    Ok(format!(
+        "{} {} answers, {} shards",
+        first.count, first.query, first.shards
+    ))
+}
+
+fn shards_of(p: &RayPart) -> Shard {
+    Shard {
+        index: p.shard,
+        count: p.shards,
+    }
 }
 
 fn fail(e: impl std::fmt::Display) -> ExitCode {
@@ -126,10 +338,30 @@ pub fn run(a: TraceArgs) -> ExitCode {
         Some((w, h)) if a.tile > 1 => Some(rays::tile_order(w, h, a.tile)),
         _ => None,
     };
-    let rays: Vec<Ray> = match &order {
-        Some(o) => o.iter().map(|&i| rays[i as usize]).collect(),
-        None => rays,
+    // The rays' indices in the order given, in the order they are traced.
+    let traced: Vec<usize> = match a.shard {
+        Some(s) => shard_rays(order.as_deref(), rays.len(), s),
+        None => match &order {
+            Some(o) => o.iter().map(|&i| i as usize).collect(),
+            None => (0..rays.len()).collect(),
+        },
     };
+    let given_count = rays.len();
+    let rays_digest = a.shard.map(|_| {
+        let bytes: Vec<u8> = rays
+            .iter()
+            .flat_map(|r| {
+                r.origin
+                    .iter()
+                    .chain(&r.direction)
+                    .chain([&r.tmin, &r.tmax])
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        sha256_hex(&bytes)
+    });
+    let rays: Vec<Ray> = traced.iter().map(|&i| rays[i]).collect();
     let triangles = mesh.indices.len();
     let any = a.query == Query::Any;
     let jit = a.backend == "jit";
@@ -190,11 +422,19 @@ pub fn run(a: TraceArgs) -> ExitCode {
             .map(|h| h.map(|h| (h.t as f32, h.primitive as i32)))
             .collect();
     }
-    // Back to the order given.
-    if let Some(o) = &order {
+    // Back to the order given (a shard's rays in the order given among themselves).
+    if a.shard.is_some() {
+        let mut pairs: Vec<(usize, Option<(f32, i32)>)> = traced
+            .iter()
+            .copied()
+            .zip(answers.iter().copied())
+            .collect();
+        pairs.sort_unstable_by_key(|p| p.0);
+        answers = pairs.into_iter().map(|p| p.1).collect();
+    } else {
         let mut given = vec![None; answers.len()];
-        for (a, &i) in answers.iter().zip(o) {
-            given[i as usize] = *a;
+        for (a, &i) in answers.iter().zip(&traced) {
+            given[i] = *a;
         }
         answers = given;
     }
@@ -250,20 +490,32 @@ pub fn run(a: TraceArgs) -> ExitCode {
     }
     let closest = answers.clone();
     if let Some(dir) = &a.out {
-        let r = if any {
-            std::fs::create_dir_all(dir)
-                .and_then(|_| {
-                    std::fs::write(
-                        dir.join("ao_occluded.u8"),
-                        answers
-                            .iter()
-                            .map(|h| h.is_some() as u8)
-                            .collect::<Vec<_>>(),
-                    )
-                })
-                .map_err(|e| format!("{}: {e}", dir.display()))
-        } else {
-            rays::write_closest(dir, "primary", &closest)
+        let r = match a.shard {
+            Some(s) => {
+                let mesh = match std::fs::read(&a.mesh) {
+                    Ok(b) => sha256_hex(&b),
+                    Err(e) => return fail(format!("{}: {e}", a.mesh.display())),
+                };
+                let part = RayPart {
+                    format: RAY_PART_FORMAT.into(),
+                    engine: format!("rtx {}", env!("CARGO_PKG_VERSION")),
+                    mesh,
+                    rays: rays_digest.clone().unwrap_or_default(),
+                    count: given_count,
+                    query: if any { "any" } else { "closest" }.into(),
+                    backend: a.backend.clone(),
+                    quality: quality.name().into(),
+                    precision: q.ctx.config.precision.label(),
+                    passes: format!("{:?}", q.ctx.config.passes.passes),
+                    image: order.as_ref().and(image),
+                    tile: if order.is_some() { a.tile } else { 0 },
+                    chunk: RAY_CHUNK,
+                    shard: s.index,
+                    shards: s.count,
+                };
+                write_part(dir, &part, &answers)
+            }
+            None => write_answers(dir, any, &closest),
         };
         if let Err(e) = r {
             return fail(e);
