@@ -83,6 +83,8 @@ SelectTypeParameters=CR_Core
 MpiDefault=none
 ReturnToService=2
 SchedulerType=sched/backfill
+# A merge whose render task failed is cancelled rather than left pending for ever.
+SchedulerParameters=kill_invalid_depend
 JobCompType=jobcomp/none
 AccountingStorageType=accounting_storage/none
 JobAcctGatherType=jobacct_gather/none
