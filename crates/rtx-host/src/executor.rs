@@ -140,6 +140,86 @@ impl LaunchRange {
     }
 }
 
+/// The ranges one run of an executor covers (a shard's tiles; usually a single range),
+/// numbered range after range: so that workers take lane groups from all of them with one
+/// set-up and no wait between ranges.
+#[derive(Clone, Debug)]
+pub struct LaunchRanges {
+    ranges: Vec<LaunchRange>,
+    /// Where each range starts in the numbering.
+    starts: Vec<u64>,
+    len: u64,
+}
+
+impl LaunchRanges {
+    pub fn new(ranges: &[LaunchRange]) -> LaunchRanges {
+        let mut starts = Vec::with_capacity(ranges.len());
+        let mut len = 0;
+        for r in ranges {
+            starts.push(len);
+            len += r.len();
+        }
+        LaunchRanges {
+            ranges: ranges.to_vec(),
+            starts,
+            len,
+        }
+    }
+
+    pub fn ranges(&self) -> &[LaunchRange] {
+        &self.ranges
+    }
+
+    /// How many launch indices the ranges hold.
+    pub fn len(&self) -> u64 {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Whether some range has more than one row (lane groups then take 2D blocks).
+    pub fn has_rows(&self) -> bool {
+        self.ranges.iter().any(|r| r.size[1] > 1)
+    }
+
+    /// The range holding index `i` (below [`LaunchRanges::len`]) and `i` inside it.
+    fn locate(&self, i: u64) -> (usize, u64) {
+        let r = self.starts.partition_point(|&s| s <= i) - 1;
+        (r, i - self.starts[r])
+    }
+
+    /// The launch index of the `i`-th index ([`LaunchRange::index`] within its range).
+    pub fn index(&self, i: u64) -> [u32; 3] {
+        let (r, j) = self.locate(i);
+        self.ranges[r].index(j)
+    }
+
+    /// [`LaunchRange::tiled_indices`] across the ranges: the `out.len()` indices from
+    /// `first` on, in tile order within each range, each past the last taken as the last.
+    pub fn tiled_indices(&self, first: u64, w: u32, h: u32, out: &mut [[u32; 3]]) {
+        if self.len == 0 || out.is_empty() {
+            return;
+        }
+        let mut n = 0;
+        let mut i = first.min(self.len - 1);
+        while n < out.len() {
+            let (r, j) = self.locate(i);
+            let range = &self.ranges[r];
+            // This range's share of `out`, or all that is left past the last index.
+            let take = if first + (n as u64) < self.len {
+                ((range.len() - j) as usize).min(out.len() - n)
+            } else {
+                out.len() - n
+            };
+            range.tiled_indices(j, w, h, &mut out[n..n + take]);
+            n += take;
+            i = (first + n as u64).min(self.len - 1);
+        }
+    }
+}
+
 /// The position of launch index `idx` in launch order over `grid` (x fastest): the order in
 /// which errors are reported first, whatever the executor and the range.
 pub fn linear_index(idx: [u32; 3], grid: [u32; 3]) -> u64 {
@@ -160,18 +240,18 @@ pub trait Executor: Sync {
     /// A name for messages: `interpreter`, `JIT`.
     fn name(&self) -> &str;
 
-    /// Runs `range` of entry `entry`'s launch over `grid`. The context has been specialised,
-    /// `plan` checked and the structures built ([`Context::launch_on`] does all three), so
-    /// the context is only read. `progress(done, total)` is called as work finishes, with
-    /// `total` the range's size. An error ends the run; the first in launch order is the one
-    /// reported.
+    /// Runs `ranges` (non-empty, disjoint, inside `grid`) of entry `entry`'s launch over
+    /// `grid`. The context has been specialised, `plan` checked and the structures built
+    /// ([`Context::launch_on`] does all three), so the context is only read.
+    /// `progress(done, total)` is called as work finishes, with `total` the ranges' size. An
+    /// error ends the run; the first in launch order is the one reported.
     fn run(
         &self,
         ctx: &Context,
         plan: &LaunchPlan,
         entry: usize,
         grid: [u32; 3],
-        range: LaunchRange,
+        ranges: &LaunchRanges,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError>;
 
@@ -207,8 +287,8 @@ impl Context {
         self.launch_ranges_on(executor, entry, dims, &[range], progress)
     }
 
-    /// [`Context::launch_on`] for several ranges of one launch (a shard's tiles): prepared
-    /// once, then run range after range. `progress` counts across them all.
+    /// [`Context::launch_on`] for several disjoint ranges of one launch (a shard's tiles),
+    /// run as one: `progress` counts across them all.
     pub fn launch_ranges_on(
         &mut self,
         executor: &dyn Executor,
@@ -237,20 +317,16 @@ impl Context {
         let plan = self.plan(Some(entry))?;
         let builds = self.build_on(Some(executor), Some(&plan))?;
         let start = Instant::now();
-        let total: u64 = ranges.iter().map(|r| r.len()).sum();
-        let (mut before, mut exceptions, mut rays) = (0, 0, 0);
-        for &range in ranges {
-            let counts = executor.run(self, &plan, entry, grid, range, &|done, _| {
-                progress(before + done, total)
-            })?;
-            before += range.len();
-            exceptions += counts.exceptions;
-            rays += counts.rays;
-        }
+        let ranges = LaunchRanges::new(ranges);
+        let counts = if ranges.ranges().is_empty() {
+            RunCounts::default()
+        } else {
+            executor.run(self, &plan, entry, grid, &ranges, progress)?
+        };
         Ok(LaunchStats {
-            indices: total,
-            exceptions,
-            rays,
+            indices: ranges.len(),
+            exceptions: counts.exceptions,
+            rays: counts.rays,
             time: start.elapsed(),
             builds,
         })
@@ -259,7 +335,52 @@ impl Context {
 
 #[cfg(test)]
 mod tests {
-    use super::LaunchRange;
+    use super::{LaunchRange, LaunchRanges};
+
+    /// A set of ranges is numbered range after range, each in its own order; a lane
+    /// group's window may straddle ranges and run past the end.
+    #[test]
+    fn a_set_of_ranges_is_numbered_range_after_range() {
+        let a = LaunchRange {
+            offset: [0, 0, 0],
+            size: [5, 3, 1],
+        };
+        let b = LaunchRange {
+            offset: [5, 0, 0],
+            size: [3, 2, 1],
+        };
+        let c = LaunchRange {
+            offset: [0, 3, 0],
+            size: [1, 1, 1],
+        };
+        let set = LaunchRanges::new(&[a, b, c]);
+        assert_eq!(set.len(), 22);
+        let want: Vec<[u32; 3]> = (0..a.len())
+            .map(|i| a.tiled_index(i, 4, 2))
+            .chain((0..b.len()).map(|i| b.tiled_index(i, 4, 2)))
+            .chain([[0, 3, 0]])
+            .collect();
+        let plain: Vec<[u32; 3]> = [a, b, c]
+            .iter()
+            .flat_map(|r| (0..r.len()).map(move |j| r.index(j)))
+            .collect();
+        for (i, p) in plain.iter().enumerate() {
+            assert_eq!(set.index(i as u64), *p, "{i}");
+        }
+        // Every window of every width, straddling ranges and past the end.
+        for width in 1..=9 {
+            for first in 0..set.len() + 2 {
+                let mut out = vec![[9; 3]; width];
+                set.tiled_indices(first, 4, 2, &mut out);
+                for (n, got) in out.iter().enumerate() {
+                    let i = (first + n as u64).min(set.len() - 1) as usize;
+                    assert_eq!(*got, want[i], "first {first}, width {width}, lane {n}");
+                }
+            }
+        }
+        assert!(set.has_rows());
+        assert!(LaunchRanges::new(&[]).is_empty());
+    }
 
     /// Tile order visits every index of the range once, and whole tiles are blocks.
     #[test]

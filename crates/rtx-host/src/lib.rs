@@ -150,7 +150,7 @@ pub mod triangle;
 pub use accel::{BuildQuality, BuildStats};
 pub use buffer::{Buffer, Filter, TextureSampler, Wrap};
 pub use context::*;
-pub use executor::{linear_index, Executor, LaunchRange, ReportedBox, RunCounts};
+pub use executor::{linear_index, Executor, LaunchRange, LaunchRanges, ReportedBox, RunCounts};
 pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PacketQueries, Precision, PrintSink, Queries,
     RayPrecision, RoundQueries, MAX_DEPTH, MAX_LAUNCH_INDICES,

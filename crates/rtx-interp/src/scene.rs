@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use rtx_core::{Flow, Ray, Scope, Transform, Trap, Value};
 use rtx_host::{
     linear_index, Binding, Buffer, Context, Executor, HostError, InstanceHandle, LaunchPlan,
-    LaunchRange, LaunchStats, Place, ReportedBox, RunCounts, Visitor, WalkCx,
+    LaunchRanges, LaunchStats, Place, ReportedBox, RunCounts, Visitor, WalkCx,
 };
 use rtx_ir::{BufferId, ProgId, ScopeSet, TextureId, VarId};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -229,35 +229,39 @@ impl Executor for Interp {
         plan: &LaunchPlan,
         entry: usize,
         grid: [u32; 3],
-        range: LaunchRange,
+        ranges: &LaunchRanges,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError> {
         let e = ctx.entries()[entry];
         let host = SceneHost::new(ctx, plan);
         let interp = Interpreter::new(ctx.verified(), ctx.config.interp.clone());
         let [tw, th] = ctx.config.tile.map(|t| t.max(1));
-        let (o, s) = (range.offset, range.size);
+        // Tiles of every range, each with the range's end.
         let mut tiles = Vec::new();
-        for z in o[2]..o[2] + s[2] {
-            for y in (o[1]..o[1] + s[1]).step_by(th as usize) {
-                for x in (o[0]..o[0] + s[0]).step_by(tw as usize) {
-                    tiles.push([x, y, z]);
+        for r in ranges.ranges() {
+            let (o, s) = (r.offset, r.size);
+            let end = [o[0] + s[0], o[1] + s[1]];
+            for z in o[2]..o[2] + s[2] {
+                for y in (o[1]..end[1]).step_by(th as usize) {
+                    for x in (o[0]..end[0]).step_by(tw as usize) {
+                        tiles.push(([x, y, z], end));
+                    }
                 }
             }
         }
-        let total = range.len();
+        let total = ranges.len();
         let done = AtomicU64::new(0);
         let exceptions = AtomicU64::new(0);
         let abort = AtomicBool::new(false);
         // The first error in launch order, so that the message is the same on every run.
         let first_error: Mutex<Option<(u64, [u32; 3], Trap)>> = Mutex::new(None);
-        let run_tile = |t: &[u32; 3]| {
+        let run_tile = |(t, end): &([u32; 3], [u32; 2])| {
             if abort.load(Ordering::Relaxed) {
                 return;
             }
             let mut n = 0u64;
-            for y in t[1]..(t[1] + th).min(o[1] + s[1]) {
-                for x in t[0]..(t[0] + tw).min(o[0] + s[0]) {
+            for y in t[1]..(t[1] + th).min(end[1]) {
+                for x in t[0]..(t[0] + tw).min(end[0]) {
                     let idx = [x, y, t[2]];
                     n += 1;
                     match interp.launch_index(&host, e.raygen, e.exception, idx, grid) {

@@ -89,10 +89,10 @@ impl Executor for Jit<'_> {
         plan: &LaunchPlan,
         entry: usize,
         grid: [u32; 3],
-        range: LaunchRange,
+        ranges: &LaunchRanges,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError> {
-        let (counts, report) = run_jit(ctx, plan, entry, grid, range, self, progress)
+        let (counts, report) = run_jit(ctx, plan, entry, grid, ranges, self, progress)
             .map_err(|e| HostError::new(e.0))?;
         self.reports
             .lock()
@@ -240,7 +240,7 @@ pub(crate) fn run_jit(
     plan: &LaunchPlan,
     entry: usize,
     dim: [u32; 3],
-    range: LaunchRange,
+    ranges: &LaunchRanges,
     jit: &Jit,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(RunCounts, JitReport), JitError> {
@@ -427,7 +427,7 @@ pub(crate) fn run_jit(
         let (f, t, mut st) = match opts.schedule {
             Schedule::Recursive => {
                 let (f, t, groups, lanes) =
-                    run_groups(ctx_ref, &raygen, e.raygen, &tc, dim, range, progress)?;
+                    run_groups(ctx_ref, &raygen, e.raygen, &tc, dim, ranges, progress)?;
                 let n = *tc.counts.lock().unwrap_or_else(|p| p.into_inner());
                 let st = SchedStats {
                     steps: groups + n.hit_calls,
@@ -436,7 +436,7 @@ pub(crate) fn run_jit(
                 };
                 (f, t, st)
             }
-            s => sched::run(ctx_ref, e.raygen, &tc, dim, range, s, progress)?,
+            s => sched::run(ctx_ref, e.raygen, &tc, dim, ranges, s, progress)?,
         };
         if let (Some(exc), true) = (e.exception, ctx_ref.config.interp.exceptions) {
             run_exception_groups(ctx_ref, &tc, exc, &f, dim)?;
@@ -544,7 +544,7 @@ pub(crate) fn run_groups<'a>(
     raygen: ProgId,
     tc: &'a TraceCx<'a>,
     dim: [u32; 3],
-    range: LaunchRange,
+    ranges: &LaunchRanges,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Faults, Duration, u64, u64), JitError> {
     let start = Instant::now();
@@ -553,7 +553,7 @@ pub(crate) fn run_groups<'a>(
             "internal error: the ray generation program is not bound".into(),
         ));
     };
-    let total = range.len();
+    let total = ranges.len();
     let done = std::sync::atomic::AtomicU64::new(0);
     let groups = total.div_ceil(LANES as u64);
     let fuel = ctx.config.interp.fuel;
@@ -566,7 +566,7 @@ pub(crate) fn run_groups<'a>(
     // A lane group of a launch with two or more dimensions takes a 4x2 block of launch
     // indices rather than eight of a row: its rays (a packet) lie closer together.
     const _: () = assert!(LANES == 8);
-    let tile = if range.size[1] > 1 { [4, 2] } else { [1, 1] };
+    let tile = if ranges.has_rows() { [4, 2] } else { [1, 1] };
     let run_group = |g: u64, w: &mut Worker| {
         let frame = &mut w.frame;
         // The launch fails at the first group out of fuel, as the interpreter stops at the
@@ -580,7 +580,7 @@ pub(crate) fn run_groups<'a>(
         let mut index = [0u32; 3 * LANES];
         let mut linear = [0u64; LANES];
         let mut tiled = [[0u32; 3]; LANES];
-        range.tiled_indices(g * LANES as u64, tile[0], tile[1], &mut tiled);
+        ranges.tiled_indices(g * LANES as u64, tile[0], tile[1], &mut tiled);
         for (lane, &idx) in tiled.iter().enumerate() {
             linear[lane] = rtx_host::linear_index(idx, dim);
             for (k, c) in idx.iter().enumerate() {

@@ -47,8 +47,8 @@ use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{default_libcall_names, Linkage, Module as _};
 use rayon::prelude::*;
 use rtx_host::{
-    Binding, Buffer, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchStats, Place,
-    RunCounts, Value,
+    Binding, Buffer, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchRanges,
+    LaunchStats, Place, RunCounts, Value,
 };
 use rtx_ir::{BufferId, ProgId, ProgramKind, ScalarType, TextureId, Type, Verified};
 pub use sched::{SchedStats, Schedule};

@@ -213,13 +213,13 @@ pub(crate) fn run<'a>(
     raygen: ProgId,
     tc: &'a TraceCx<'a>,
     dim: [u32; 3],
-    range: LaunchRange,
+    ranges: &LaunchRanges,
     schedule: Schedule,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Faults, Duration, SchedStats), JitError> {
     let done = std::sync::atomic::AtomicU64::new(0);
     let start = Instant::now();
-    let total = range.len();
+    let total = ranges.len();
     let tile = match schedule {
         Schedule::Regroup { tile } => tile.max(LANES) as u64,
         _ => LANES as u64,
@@ -237,7 +237,7 @@ pub(crate) fn run<'a>(
     let run_tile = |t: u64| -> Result<(), String> {
         let mut lanes = Vec::new();
         for i in t * tile..((t + 1) * tile).min(total) {
-            let index = range.index(i);
+            let index = ranges.index(i);
             lanes.push(Lane {
                 linear: rtx_host::linear_index(index, dim),
                 index,

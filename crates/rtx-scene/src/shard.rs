@@ -92,10 +92,12 @@ pub fn deal(items: usize, count: u32) -> Vec<u32> {
 }
 
 /// The tile side for a `w` x `h` image split into `count` shards: 32 pixels, halved (to 8
-/// at least) until there are four tiles per shard.
+/// at least) until there are 32 tiles per shard. More tiles balance shards better (a
+/// path-traced image's tiles differ several times over in cost); a shard runs all its
+/// tiles as one launch, so small tiles cost little.
 pub fn tile_side(w: u32, h: u32, count: u32) -> u32 {
     let mut side = 32;
-    while side > 8 && (w.div_ceil(side) as u64 * h.div_ceil(side) as u64) < 4 * count as u64 {
+    while side > 8 && (w.div_ceil(side) as u64 * h.div_ceil(side) as u64) < 32 * count as u64 {
         side /= 2;
     }
     side

@@ -8,7 +8,9 @@ use crate::layout::*;
 use crate::runner::{Device, VulkanError};
 use rtx_core::Scope;
 use rtx_host::device::DeviceScene;
-use rtx_host::{Binding, Context, Executor, HostError, LaunchPlan, LaunchRange, Place, RunCounts};
+use rtx_host::{
+    Binding, Context, Executor, HostError, LaunchPlan, LaunchRange, LaunchRanges, Place, RunCounts,
+};
 use rtx_ir::{BufferId, Operand, ProgId};
 use std::sync::OnceLock;
 
@@ -47,25 +49,16 @@ impl Spirv {
             .as_ref()
             .map_err(|e| e.clone())
     }
-}
 
-fn host_err(e: impl std::fmt::Display) -> HostError {
-    HostError::new(e.to_string())
-}
-
-impl Executor for Spirv {
-    fn name(&self) -> &str {
-        "SPIR-V"
-    }
-
-    fn run(
+    /// Runs one range: the launch indices of `range`, one dispatch (and one more for the
+    /// exception program when an index raised one).
+    fn run_range(
         &self,
         ctx: &Context,
         plan: &LaunchPlan,
         entry: usize,
         grid: [u32; 3],
         range: LaunchRange,
-        progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError> {
         let e = ctx
             .entries()
@@ -163,8 +156,40 @@ impl Executor for Spirv {
         print(ctx, &shader, &bindings[BINDING_DEBUG as usize], |i| {
             range.index(i)
         })?;
-        progress(total, total);
         Ok(RunCounts { exceptions, rays })
+    }
+}
+
+fn host_err(e: impl std::fmt::Display) -> HostError {
+    HostError::new(e.to_string())
+}
+
+impl Executor for Spirv {
+    fn name(&self) -> &str {
+        "SPIR-V"
+    }
+
+    /// One dispatch per range (a shard's tiles are several), each emitted, uploaded and read
+    /// back on its own; an error stops at the first range that has one.
+    fn run(
+        &self,
+        ctx: &Context,
+        plan: &LaunchPlan,
+        entry: usize,
+        grid: [u32; 3],
+        ranges: &LaunchRanges,
+        progress: &(dyn Fn(u64, u64) + Sync),
+    ) -> Result<RunCounts, HostError> {
+        let mut sum = RunCounts::default();
+        let mut before = 0;
+        for &range in ranges.ranges() {
+            let counts = self.run_range(ctx, plan, entry, grid, range)?;
+            before += range.len();
+            progress(before, ranges.len());
+            sum.exceptions += counts.exceptions;
+            sum.rays += counts.rays;
+        }
+        Ok(sum)
     }
 
     fn bounds(

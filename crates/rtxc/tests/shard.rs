@@ -102,6 +102,12 @@ fn tile_and_sample_shards_merge_to_the_bytes_of_one_render() {
     }
     let interp = ["--size", "16x16", "--spp", "5", "--backend", "interp"];
     check_render(&dir, "examples/cornell.toml", &interp, "samples", 2, "png");
+    check_render(&dir, "examples/cornell.toml", &interp, "tiles", 3, "exr");
+    // The JIT's state scheduler takes its tiles of lanes across the shard's tiles.
+    let regroup = ["--size", "33x20", "--spp", "2", "--schedule", "regroup"];
+    check_render(&dir, "examples/cornell.toml", &regroup, "tiles", 2, "exr");
+    let groups = ["--size", "37x23", "--schedule", "groups"];
+    check_render(&dir, "examples/whitted.toml", &groups, "tiles", 3, "exr");
     check_render(
         &dir,
         "examples/ao.toml",
