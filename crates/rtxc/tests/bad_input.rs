@@ -170,6 +170,15 @@ fn every_bad_input_gives_a_clear_error_and_exit_code_1() {
             cases += 1;
         }
     }
+    // Part files: merged alone (each is shard 0 of 1), into a scratch image.
+    let merged = scratch.join("merged.exr");
+    let merged = merged.to_str().unwrap();
+    for f in files("tests/bad-input/parts") {
+        let want = want_of(&f);
+        check(&f, &["merge", &f, "-o", merged], want, &mut failures);
+        let _ = std::fs::remove_file(merged);
+        cases += 1;
+    }
     // Nothing the user wrote is lost: failed renders leave no output or temporary file.
     let left: Vec<_> = std::fs::read_dir(&scratch)
         .unwrap()
