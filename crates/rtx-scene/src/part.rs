@@ -226,24 +226,12 @@ pub struct Merged {
 pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
     let mut infos = Vec::new();
     for p in paths {
-        infos.push((read_info(p)?, p.display().to_string()));
+        let info = read_info(p)?;
+        let shard = info.shard();
+        infos.push((info, shard, p.display().to_string()));
     }
-    let shards: Vec<(Shard, String)> = infos.iter().map(|(i, n)| (i.shard(), n.clone())).collect();
-    // Differences in what was rendered first: they explain a count mismatch too.
-    let (first, first_name) = &infos[0];
-    for (info, name) in &infos[1..] {
-        if let Some((field, a, b)) =
-            shard::first_difference(first, info, &["shard", "samples", "nodes"])
-        {
-            return Err(format!(
-                "{name} does not belong with {first_name}: `{field}` is {b} there and {a} here"
-            ));
-        }
-    }
-    shard::check_complete(&shards)?;
-    let mut order: Vec<usize> = (0..infos.len()).collect();
-    order.sort_by_key(|&i| infos[i].0.shard);
-    let info = infos[order[0]].0.clone();
+    let order = shard::check_parts(&infos, &["shard", "samples", "nodes"])?;
+    let (info, _, first_name) = infos[order[0]].clone();
     let (w, h, n) = (info.width, info.height, info.shards);
     let mut rgba = vec![0f32; (w * h * 4) as usize];
     match info.split {

@@ -7,7 +7,6 @@ use crate::shard::{self, SampleTree, Shard, Split};
 use crate::Camera;
 use rtx_host::*;
 use rtx_ir::{ProgId, ScalarType, Type};
-use sha2::{Digest, Sha256};
 
 /// How to render.
 pub struct RenderOptions<'a> {
@@ -193,9 +192,7 @@ impl Scene {
             format: PART_FORMAT.into(),
             engine: format!("rtx {}", env!("CARGO_PKG_VERSION")),
             scene: self.digest.clone(),
-            program: crate::scene::hex(&Sha256::digest(
-                rtx_ir::print_module(self.ctx.module()).as_bytes(),
-            )),
+            program: shard::sha256_hex(rtx_ir::print_module(self.ctx.module()).as_bytes()),
             passes: format!("{:?}", self.ctx.config.passes.passes),
             precision: self.ctx.config.precision.label(),
             executor: exec.name().to_string(),

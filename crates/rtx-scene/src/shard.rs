@@ -287,11 +287,7 @@ pub fn average(sum: &[f64], spp: u32) -> Vec<f32> {
 
 /// The first field, other than those in `own` (what differs from shard to shard), in
 /// which two parts' descriptions differ: its name and both values as JSON.
-pub fn first_difference<T: Serialize>(
-    a: &T,
-    b: &T,
-    own: &[&str],
-) -> Option<(String, String, String)> {
+fn first_difference<T: Serialize>(a: &T, b: &T, own: &[&str]) -> Option<(String, String, String)> {
     let (serde_json::Value::Object(a), serde_json::Value::Object(b)) =
         (serde_json::to_value(a).ok()?, serde_json::to_value(b).ok()?)
     else {
@@ -309,9 +305,41 @@ pub fn first_difference<T: Serialize>(
         })
 }
 
+/// Checks parts before a merge, each its description, its shard and its name: every
+/// description equal to the first's but in the fields `own` (a part that does not belong
+/// is named with the field that differs), and the shards 0 to N-1 of one N, each once.
+/// Returns the parts' positions in shard order.
+pub fn check_parts<T: Serialize>(
+    parts: &[(T, Shard, String)],
+    own: &[&str],
+) -> Result<Vec<usize>, String> {
+    let Some((first, _, first_name)) = parts.first() else {
+        return Err("no parts to merge".into());
+    };
+    // Differences in what was rendered first: they explain a count mismatch too.
+    for (info, _, name) in &parts[1..] {
+        if let Some((field, a, b)) = first_difference(first, info, own) {
+            return Err(format!(
+                "{name} does not belong with {first_name}: `{field}` is {b} there and {a} here"
+            ));
+        }
+    }
+    let shards: Vec<(Shard, String)> = parts.iter().map(|(_, s, n)| (*s, n.clone())).collect();
+    check_complete(&shards)?;
+    let mut order: Vec<usize> = (0..parts.len()).collect();
+    order.sort_by_key(|&i| parts[i].1.index);
+    Ok(order)
+}
+
+/// SHA-256 in lower-case hex: how parts name what they were made from.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    crate::scene::hex(&Sha256::digest(bytes))
+}
+
 /// Checks that `shards` (each part's shard and name) are shards 0 to N-1 of one N, each
 /// once: a missing or duplicated shard is named, with the parts at fault.
-pub fn check_complete(shards: &[(Shard, String)]) -> Result<u32, String> {
+fn check_complete(shards: &[(Shard, String)]) -> Result<u32, String> {
     let Some((first, first_name)) = shards.first() else {
         return Err("no parts to merge".into());
     };

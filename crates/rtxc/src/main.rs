@@ -10,6 +10,7 @@ mod merge;
 mod opt;
 mod passes;
 mod precision;
+mod ray_parts;
 mod render;
 mod run;
 #[cfg(feature = "spirv")]

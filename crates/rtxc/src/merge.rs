@@ -26,7 +26,7 @@ pub struct MergeArgs {
 pub fn run(a: MergeArgs) -> ExitCode {
     let start = Instant::now();
     let result = if a.parts.iter().all(|p| p.is_dir()) {
-        crate::trace::merge(&a.parts, &a.output)
+        crate::ray_parts::merge(&a.parts, &a.output)
     } else if let Some(d) = a.parts.iter().find(|p| p.is_dir()) {
         Err(format!(
             "{}: a folder among image parts (answer folders and part files do not merge together)",

@@ -2,12 +2,11 @@
 //! images (collision, visibility, scientific ray casting), and to compare the engine with
 //! Embree on identical rays (`../shared/peers` dumps).
 
+use crate::ray_parts::{self, RayPart, RAY_CHUNK, RAY_PART_FORMAT};
 use rtx_apps::rays;
 use rtx_host::{BuildQuality, Ray};
-use rtx_scene::shard::{self, Shard};
-use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
-use std::path::{Path, PathBuf};
+use rtx_scene::shard::{sha256_hex, Shard};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -82,210 +81,6 @@ pub struct TraceArgs {
     pub precision: crate::precision::PrecisionArgs,
 }
 
-/// Rays per chunk of a sharded batch: large enough to keep a chunk's rays coherent (tiles of
-/// an image stay whole), small enough to deal evenly.
-const RAY_CHUNK: usize = 4096;
-
-/// The file in a part folder that says what the part holds.
-const RAY_PART_FILE: &str = "part.json";
-
-/// What a part folder of `rtxc trace --shard` holds and what it was traced from. Parts
-/// merge only when every field but `shard` is equal.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct RayPart {
-    format: String,
-    engine: String,
-    /// SHA-256 of the mesh file, and of the rays as traced (origin, direction, extent).
-    mesh: String,
-    rays: String,
-    count: usize,
-    query: String,
-    backend: String,
-    quality: String,
-    precision: String,
-    passes: String,
-    /// The image the rays are the pixels of, and the tile order they were traced in.
-    image: Option<(u32, u32)>,
-    tile: u32,
-    chunk: usize,
-    shard: u32,
-    shards: u32,
-}
-
-const RAY_PART_FORMAT: &str = "rtx-ray-part/1";
-
-/// The indices (in the order given) of the rays shard `shard` traces, in the order it
-/// traces them: the batch in tile order, cut into chunks dealt to the shards.
-fn shard_rays(order: Option<&[u32]>, count: usize, shard: Shard) -> Vec<usize> {
-    let owner = shard::deal(count.div_ceil(RAY_CHUNK), shard.count);
-    (0..count)
-        .filter(|p| owner[p / RAY_CHUNK] == shard.index)
-        .map(|p| order.map_or(p, |o| o[p] as usize))
-        .collect()
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
-/// Writes the answers the peers' layout names: `ao_occluded.u8` for any-hit queries,
-/// `primary_t.f32` and `primary_prim.i32` for closest-hit ones.
-fn write_answers(dir: &Path, any: bool, answers: &[Option<(f32, i32)>]) -> Result<(), String> {
-    if any {
-        std::fs::create_dir_all(dir)
-            .and_then(|_| {
-                std::fs::write(
-                    dir.join("ao_occluded.u8"),
-                    answers
-                        .iter()
-                        .map(|h| h.is_some() as u8)
-                        .collect::<Vec<_>>(),
-                )
-            })
-            .map_err(|e| format!("{}: {e}", dir.display()))
-    } else {
-        rays::write_closest(dir, "primary", answers)
-    }
-}
-
-fn read_answers(dir: &Path, any: bool) -> Result<Vec<Option<(f32, i32)>>, String> {
-    if any {
-        let p = dir.join("ao_occluded.u8");
-        let bytes = std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-        Ok(bytes
-            .iter()
-            .map(|&o| (o != 0).then_some((0.0, 0)))
-            .collect())
-    } else {
-        rays::read_closest(dir, "primary")
-    }
-}
-
-/// Writes a part folder: the answers and `part.json`, in a temporary folder renamed into
-/// place, so that an interrupted shard leaves no part. An older part at `dir` is replaced;
-/// any other folder there is left alone.
-fn write_part(dir: &Path, part: &RayPart, answers: &[Option<(f32, i32)>]) -> Result<(), String> {
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "part".into());
-    let tmp = dir.with_file_name(format!(".{name}.tmp.{}", std::process::id()));
-    let at = |e: std::io::Error| format!("{}: {e}", tmp.display());
-    if dir.exists() && !dir.join(RAY_PART_FILE).is_file() {
-        return Err(format!(
-            "{}: exists and is not a part folder (no {RAY_PART_FILE}); not replacing it",
-            dir.display()
-        ));
-    }
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(at)?;
-    let json = serde_json::to_string_pretty(part).map_err(|e| e.to_string())?;
-    let written = write_answers(&tmp, part.query == "any", answers)
-        .and_then(|_| std::fs::write(tmp.join(RAY_PART_FILE), json).map_err(at))
-        .and_then(|_| {
-            if dir.exists() {
-                std::fs::remove_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-            }
-            std::fs::rename(&tmp, dir).map_err(at)
-        });
-    if written.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
-    written
-}
-
-fn read_part_info(dir: &Path) -> Result<RayPart, String> {
-    let p = dir.join(RAY_PART_FILE);
-    let text = std::fs::read_to_string(&p).map_err(|e| {
-        format!(
-            "{}: {e} (part folders are written by `rtxc trace --shard --out`)",
-            p.display()
-        )
-    })?;
-    let part: RayPart = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
-    if part.format != RAY_PART_FORMAT {
-        return Err(format!(
-            "{}: a part of format `{}`; this rtxc reads `{RAY_PART_FORMAT}`",
-            p.display(),
-            part.format
-        ));
-    }
-    Shard::parse(&format!("{}/{}", part.shard, part.shards))
-        .map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(part)
-}
-
-/// `rtxc merge` of part folders: the answers of every shard, in the order given, written
-/// as one unsharded `--out` writes them.
-pub fn merge(parts: &[PathBuf], out: &Path) -> Result<String, String> {
-    let mut infos = Vec::new();
-    for p in parts {
-        infos.push((read_part_info(p)?, p.display().to_string()));
-    }
-    let (first, first_name) = &infos[0];
-    for (info, name) in &infos[1..] {
-        if let Some((field, a, b)) = shard::first_difference(first, info, &["shard"]) {
-            return Err(format!(
-                "{name} does not belong with {first_name}: `{field}` is {b} there and {a} here"
-            ));
-        }
-    }
-    let shards: Vec<(Shard, String)> = infos
-        .iter()
-        .map(|(i, n)| {
-            (
-                Shard {
-                    index: i.shard,
-                    count: i.shards,
-                },
-                n.clone(),
-            )
-        })
-        .collect();
-    shard::check_complete(&shards)?;
-    let order = first
-        .image
-        .filter(|_| first.tile > 1)
-        .map(|(w, h)| rays::tile_order(w, h, first.tile));
-    let any = first.query == "any";
-    let mut all: Vec<Option<Option<(f32, i32)>>> = vec![None; first.count];
-    for ((info, name), dir) in infos.iter().zip(parts) {
-        let mut indices = shard_rays(order.as_deref(), info.count, shards_of(info));
-        indices.sort_unstable();
-        let answers = read_answers(dir, any)?;
-        if answers.len() != indices.len() {
-            return Err(format!(
-                "{name}: {} answers, where shard {}/{} of {} rays holds {}",
-                answers.len(),
-                info.shard,
-                info.shards,
-                info.count,
-                indices.len()
-            ));
-        }
-        for (i, a) in indices.into_iter().zip(answers) {
-            all[i] = Some(a);
-        }
-    }
-    // Complete and disjoint shards cover every ray once.
-    let all: Vec<Option<(f32, i32)>> = all.into_iter().map(|a| a.unwrap_or(None)).collect();
-    write_answers(out, any, &all)?;
-    Ok(format!(
-        "{} {} answers, {} shards",
-        first.count, first.query, first.shards
-    ))
-}
-
-fn shards_of(p: &RayPart) -> Shard {
-    Shard {
-        index: p.shard,
-        count: p.shards,
-    }
-}
-
 fn fail(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::FAILURE
@@ -340,7 +135,7 @@ pub fn run(a: TraceArgs) -> ExitCode {
     };
     // The rays' indices in the order given, in the order they are traced.
     let traced: Vec<usize> = match a.shard {
-        Some(s) => shard_rays(order.as_deref(), rays.len(), s),
+        Some(s) => ray_parts::shard_rays(order.as_deref(), rays.len(), s),
         None => match &order {
             Some(o) => o.iter().map(|&i| i as usize).collect(),
             None => (0..rays.len()).collect(),
@@ -513,9 +308,9 @@ pub fn run(a: TraceArgs) -> ExitCode {
                     shard: s.index,
                     shards: s.count,
                 };
-                write_part(dir, &part, &answers)
+                ray_parts::write_part(dir, &part, &answers)
             }
-            None => write_answers(dir, any, &closest),
+            None => ray_parts::write_answers(dir, any, &closest),
         };
         if let Err(e) = r {
             return fail(e);

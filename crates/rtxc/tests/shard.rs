@@ -322,6 +322,21 @@ fn trace_shards_merge_to_the_answers_of_one_run() {
         let e = fails(&["merge", s(&parts[0]), s(&parts[2]), "-o", s(&merged)]);
         assert!(e.contains("shard 1/3 is missing"), "{e}");
     }
+    // Parts of another query do not belong; nor does a folder that is no part.
+    let (c0, a1, c2) = (
+        dir.join("closest-0"),
+        dir.join("any-1"),
+        dir.join("closest-2"),
+    );
+    let out = dir.join("mixed");
+    let e = fails(&["merge", s(&c0), s(&a1), s(&c2), "-o", s(&out)]);
+    assert!(
+        e.contains("any-1 does not belong") && e.contains("`backend`"),
+        "{e}"
+    );
+    let e = fails(&["merge", s(&c0), s(&dir.join("whole-any")), "-o", s(&out)]);
+    assert!(e.contains("part.json"), "{e}");
+    assert!(!out.exists());
     eprintln!("trace shards in {:.1} s", t0.elapsed().as_secs_f64());
     let _ = std::fs::remove_dir_all(&dir);
 }

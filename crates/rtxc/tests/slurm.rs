@@ -82,10 +82,21 @@ fn a_job_array_renders_and_merges_to_the_bytes_of_one_render() {
     let cluster = Cluster {
         dir: dir.join("cluster"),
     };
+    // Ports free now, so that a cluster left running by a killed earlier run is no clash.
+    let ports: Vec<String> = {
+        let held: Vec<std::net::TcpListener> = (0..2)
+            .map(|_| std::net::TcpListener::bind("0.0.0.0:0").unwrap())
+            .collect();
+        held.iter()
+            .map(|l| l.local_addr().unwrap().port().to_string())
+            .collect()
+    };
     run(Command::new("bash")
         .arg(repo().join("deploy/slurm/local-cluster.sh"))
         .arg("start")
-        .arg(&cluster.dir));
+        .arg(&cluster.dir)
+        .env("SLURMCTLD_PORT", &ports[0])
+        .env("SLURMD_PORT", &ports[1]));
     let conf = cluster.dir.join("slurm.conf");
     let rtxc = env!("CARGO_BIN_EXE_rtxc");
     let jobs = [
