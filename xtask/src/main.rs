@@ -77,6 +77,7 @@ const FUZZ_TARGETS: &[&str] = &[
     "passes",
     "scene",
     "mesh",
+    "part",
     "jit",
     "differential",
     "traversal",

@@ -7,6 +7,7 @@
 //!   after every pass), whose launch output must equal the original's on the interpreter.
 //! - `scene`: a scene file (TOML) mutated from the bundled ones, loaded and rendered 4x4.
 //! - `mesh`: raw bytes as an OBJ and as a PLY file.
+//! - `part`: raw bytes as a shard's part file, read and merged alone.
 //! - `jit`: a generated module compiled by the JIT (every program).
 //! - `differential`: a generated module run on the interpreter and the JIT under every
 //!   schedule; every buffer must be bit-identical ([`diff`]).
@@ -33,6 +34,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("passes", passes),
     ("scene", scene),
     ("mesh", mesh),
+    ("part", part),
     ("jit", jit),
     ("differential", differential),
     ("traversal", traversal),
@@ -206,6 +208,24 @@ pub fn mesh(data: &[u8]) -> Result<(), String> {
             if m.indices.iter().flatten().any(|&i| i >= n) {
                 return Err(format!("{ext}: the loader returned an index out of range"));
             }
+        }
+    }
+    Ok(())
+}
+
+/// Raw bytes as a part file of a sharded render, read and merged as the only part: any
+/// error is fine; a panic is not, nor a merged image of another size than the part says.
+pub fn part(data: &[u8]) -> Result<(), String> {
+    let path = scratch().join("part.exr");
+    std::fs::write(&path, data).map_err(|e| e.to_string())?;
+    if let Ok(p) = rtx_scene::part::read_part(&path) {
+        if p.rgba.len() != p.info.width as usize * p.info.height as usize * 4 {
+            return Err("read_part returned pixels of another size than its description".into());
+        }
+    }
+    if let Ok(m) = rtx_scene::part::merge(&[path]) {
+        if m.rgba.len() != (m.width * m.height * 4) as usize {
+            return Err("merge returned pixels of another size than the image".into());
         }
     }
     Ok(())

@@ -139,21 +139,77 @@ fn parse_info(path: &Path, attrs: &exr::meta::header::LayerAttributes) -> Result
     Ok(info)
 }
 
-/// Reads only a part's description (its header).
+/// The most a merge decodes of one part: 2 GiB, a sample part of a 4K image with some 60
+/// tree nodes. Checked against the header before anything is read, so that a damaged
+/// header cannot make the reader allocate what it claims.
+pub const MAX_PART_BYTES: u64 = 1 << 31;
+
+/// Reads only a part's description (its header), and checks that the image the header
+/// declares is the one the description says: its size, the channels a part of its kind
+/// has (the preview, and two u32 channels per sum) and at most [`MAX_PART_BYTES`].
 pub fn read_info(path: &Path) -> Result<PartInfo, String> {
-    let meta = exr::meta::MetaData::read_from_file(path, false)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let header = meta
-        .headers
-        .first()
-        .ok_or_else(|| format!("{}: no image in the file", path.display()))?;
-    parse_info(path, &header.own_attributes)
+    use exr::prelude::SampleType;
+    let at = |e: String| format!("{}: {e}", path.display());
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| at(e.to_string()))?;
+    let [header] = meta.headers.as_slice() else {
+        return Err(at(format!(
+            "{} images in the file, where a part has one",
+            meta.headers.len()
+        )));
+    };
+    let info = parse_info(path, &header.own_attributes)?;
+    let size = header.layer_size;
+    if (size.width(), size.height()) != (info.width as usize, info.height as usize) {
+        return Err(at(format!(
+            "the image is {}x{} but the part says {}x{}",
+            size.width(),
+            size.height(),
+            info.width,
+            info.height
+        )));
+    }
+    let mut want: Vec<(String, SampleType)> = RGBA
+        .iter()
+        .map(|c| (c.to_string(), SampleType::F32))
+        .collect();
+    for n in 0..info.nodes.len() {
+        for c in 0..4 {
+            for half in ["hi", "lo"] {
+                want.push((sum_channel(n, c, half), SampleType::U32));
+            }
+        }
+    }
+    let bytes = info.width as u64 * info.height as u64 * want.len() as u64 * 4;
+    if bytes > MAX_PART_BYTES {
+        return Err(at(format!(
+            "a part of {bytes} bytes, more than the {MAX_PART_BYTES} bytes a merge reads"
+        )));
+    }
+    want.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut have: Vec<(String, SampleType)> = header
+        .channels
+        .list
+        .iter()
+        .map(|c| (c.name.to_string(), c.sample_type))
+        .collect();
+    have.sort_by(|a, b| a.0.cmp(&b.0));
+    if have != want {
+        return Err(at(format!(
+            "the image has channels {:?}, where a part of {} sums has {:?}",
+            have.iter().map(|c| &c.0).collect::<Vec<_>>(),
+            info.nodes.len(),
+            want.iter().map(|c| &c.0).collect::<Vec<_>>()
+        )));
+    }
+    Ok(info)
 }
 
 /// Reads a whole part.
 pub fn read_part(path: &Path) -> Result<Part, String> {
     use exr::prelude::*;
     let at = |e: String| format!("{}: {e}", path.display());
+    // The header first: nothing is decoded that it does not describe as a part.
+    read_info(path)?;
     let image = read()
         .no_deep_data()
         .largest_resolution_level()

@@ -452,11 +452,37 @@ mod tests {
             .is_err());
     }
 
+    /// `deal(16, 4)`, computed outside Rust (a Python transcription of `mix` and the deal).
+    const DEAL_16_4: [u32; 16] = [3, 1, 1, 2, 1, 2, 3, 1, 3, 2, 3, 0, 2, 0, 0, 0];
+
+    /// The deal and the tile size are part of the part format (`rtx-part/1`): parts that
+    /// one build writes must merge in another, so they are pinned here.
+    #[test]
+    fn the_deal_and_the_tile_size_are_fixed() {
+        assert_eq!(deal(16, 4), DEAL_16_4);
+        assert_eq!(deal(7, 1), [0; 7]);
+        for (w, h, n, side) in [
+            (1024, 768, 1, 32),
+            (1024, 768, 24, 32),
+            (1024, 768, 25, 16),
+            (256, 192, 2, 16),
+            (256, 192, 8, 8),
+            (16, 16, 1, 8),
+            (4000, 3000, 4, 32),
+        ] {
+            assert_eq!(tile_side(w, h, n), side, "{w}x{h} in {n}");
+        }
+        assert_eq!(Split::from_name("tiles"), Some(Split::Tiles));
+        assert_eq!(Split::from_name("samples"), Some(Split::Samples));
+        assert_eq!(Split::from_name("rows"), None);
+    }
+
     #[test]
     fn tiles_are_dealt_evenly_and_cover_the_image_once() {
         for (w, h, n) in [
             (1024, 768, 8),
             (37, 5, 3),
+            (37, 29, 3),
             (1, 1, 1),
             (64, 64, 16),
             (100, 3, 7),
@@ -499,8 +525,9 @@ mod tests {
         );
         assert!(check_complete(&named(&[(0, 2), (1, 3)])).is_err());
         assert_eq!(Shard::parse("3/4"), Ok(s(3, 4)));
-        assert!(Shard::parse("4/4").is_err());
-        assert!(Shard::parse("0/0").is_err());
+        assert!(Shard::parse("4/4").unwrap_err().contains("must be below"));
+        assert!(Shard::parse("0/0").unwrap_err().contains("1 <= N"));
+        assert!(Shard::parse("0/70000").unwrap_err().contains("1 <= N"));
         assert!(Shard::parse("1").is_err());
     }
 }
