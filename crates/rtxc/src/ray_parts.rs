@@ -161,11 +161,38 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<String, String> {
             first.chunk
         ));
     }
+    let any = first.query == "any";
+    // What the parts hold on disk, before anything the descriptions claim is allocated.
+    let mut held = 0u64;
+    for dir in parts {
+        let file = dir.join(if any {
+            "ao_occluded.u8"
+        } else {
+            "primary_t.f32"
+        });
+        let bytes = std::fs::metadata(&file)
+            .map_err(|e| format!("{}: {e}", file.display()))?
+            .len();
+        held += if any { bytes } else { bytes / 4 };
+    }
+    if held != first.count as u64 {
+        return Err(format!(
+            "the parts hold {held} answers, where the batch has {} rays",
+            first.count
+        ));
+    }
+    if let Some((w, h)) = first.image {
+        if w as u64 * h as u64 != first.count as u64 {
+            return Err(format!(
+                "{first_name}: an image of {w}x{h} for {} rays",
+                first.count
+            ));
+        }
+    }
     let tiled = first
         .image
         .filter(|_| first.tile > 1)
         .map(|(w, h)| rays::tile_order(w, h, first.tile));
-    let any = first.query == "any";
     // Complete and disjoint shards cover every ray once.
     let mut all: Vec<Option<(f32, i32)>> = vec![None; first.count];
     for ((info, _, name), dir) in infos.iter().zip(parts) {

@@ -337,6 +337,27 @@ fn trace_shards_merge_to_the_answers_of_one_run() {
     let e = fails(&["merge", s(&c0), s(&dir.join("whole-any")), "-o", s(&out)]);
     assert!(e.contains("part.json"), "{e}");
     assert!(!out.exists());
+    // Descriptions that claim more rays than the parts hold are refused before anything
+    // that large is allocated.
+    let mut forged = Vec::new();
+    for k in 0..3 {
+        let from = dir.join(format!("closest-{k}"));
+        let to = dir.join(format!("forged-{k}"));
+        std::fs::create_dir_all(&to).unwrap();
+        for f in ["primary_t.f32", "primary_prim.i32"] {
+            std::fs::copy(from.join(f), to.join(f)).unwrap();
+        }
+        let json = std::fs::read_to_string(from.join("part.json")).unwrap();
+        let json = json.replace("\"count\": 10800", "\"count\": 1000000000000000000");
+        assert!(json.contains("1000000000000000000"), "{json}");
+        std::fs::write(to.join("part.json"), json).unwrap();
+        forged.push(to);
+    }
+    let mut a = vec!["merge"];
+    a.extend(forged.iter().map(|p| s(p)));
+    a.extend(["-o", s(&out)]);
+    let e = fails(&a);
+    assert!(e.contains("the parts hold 10800 answers"), "{e}");
     eprintln!("trace shards in {:.1} s", t0.elapsed().as_secs_f64());
     let _ = std::fs::remove_dir_all(&dir);
 }
