@@ -41,8 +41,9 @@ spec:
               value: /opt/rtx/examples/ao.toml
             - name: PARTS
               value: /parts
+            # --threads as the CPUs requested below: a pod sees all of its node's cores.
             - name: RTX_ARGS
-              value: --size 1024x768
+              value: --size 1024x768 --threads 4
           resources:
             requests:
               cpu: "4"

@@ -16,5 +16,10 @@ k=${SLURM_ARRAY_TASK_ID:?run as a job array (sbatch --array=0-N-1)}
 : "${SCENE:?set SCENE to the scene file}" "${SHARDS:?set SHARDS to the number of shards}"
 : "${PARTS:?set PARTS to the folder for the part files}"
 mkdir -p "$PARTS"
-# shellcheck disable=SC2086 # RTX_ARGS is a list of flags
-exec "${RTXC:-rtxc}" render "$SCENE" --shard "$k/$SHARDS" -o "$PARTS/part-$k.exr" ${RTX_ARGS:-}
+# As many worker threads as the task was given CPUs (--cpus-per-task), not one per core of
+# the node: tasks that share a node would fight over its cores. The shard's bytes do not
+# depend on it. A --threads in RTX_ARGS wins.
+threads=${SLURM_CPUS_PER_TASK:+--threads $SLURM_CPUS_PER_TASK}
+case " ${RTX_ARGS:-} " in *" --threads "* | *" --threads="*) threads= ;; esac
+# shellcheck disable=SC2086 # RTX_ARGS and threads are lists of flags
+exec "${RTXC:-rtxc}" render "$SCENE" --shard "$k/$SHARDS" -o "$PARTS/part-$k.exr" $threads ${RTX_ARGS:-}

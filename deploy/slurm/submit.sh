@@ -7,7 +7,8 @@
 # Submits render.sbatch as a job array of N tasks and merge.sbatch after it
 # (--dependency=afterok), and prints both job ids. Parts go to OUTPUT.parts/ (or $PARTS),
 # which every node must be able to write; RTXC names the rtxc binary (default: on PATH).
-# SBATCH_ARGS adds sbatch flags to both jobs (e.g. --partition=render --cpus-per-task=8).
+# SBATCH_ARGS adds sbatch flags to both jobs (e.g. --partition=render --cpus-per-task=8;
+# each render task then runs 8 threads).
 set -euo pipefail
 [ $# -ge 3 ] || { echo "usage: submit.sh SCENE OUTPUT N [rtxc render flags...]" >&2; exit 2; }
 scene=$1 output=$2 n=$3

@@ -119,6 +119,9 @@ fn a_job_array_renders_and_merges_to_the_bytes_of_one_render() {
             .args(flags)
             .env("SLURM_CONF", &conf)
             .env("RTXC", rtxc)
+            // Each task one CPU, so `--threads 1` from the task's allocation: two tasks run
+            // at a time on this node, and the bytes must not depend on it.
+            .env("SBATCH_ARGS", "--cpus-per-task=1")
             .current_dir(repo()));
         // "render array 12, merge 13"
         let merge_id = submitted.trim().rsplit(' ').next().unwrap().to_string();
