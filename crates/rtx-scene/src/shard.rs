@@ -507,6 +507,91 @@ mod tests {
     }
 
     #[test]
+    fn shards_tiles_put_back_together_make_the_image() {
+        let (w, h, n) = (37, 29, 3);
+        let side = tile_side(w, h, n);
+        let src: Vec<f32> = (0..w * h * 4).map(|i| i as f32 + 1.0).collect();
+        let mut dst = vec![0f32; src.len()];
+        for index in 0..n {
+            let tiles = shard_tiles(w, h, side, Shard { index, count: n });
+            let mut own = vec![0f32; src.len()];
+            copy_tiles(&mut own, &src, w, &tiles);
+            // Its own pixels, and nothing else.
+            let mine = own.iter().filter(|&&x| x != 0.0).count();
+            let want: u64 = tiles.iter().map(|t| t.len() * 4).sum();
+            assert_eq!(mine as u64, want);
+            copy_tiles(&mut dst, &own, w, &tiles);
+        }
+        assert_eq!(dst, src);
+    }
+
+    #[test]
+    fn the_average_divides_the_sum_by_the_samples() {
+        assert_eq!(average(&[3.0, 1.5, -0.75, 0.0], 3), [1.0, 0.5, -0.25, 0.0]);
+        assert_eq!(average(&[0.1], 1), [0.1f64 as f32]);
+    }
+
+    #[test]
+    fn an_unfinished_tree_names_the_samples_it_lacks() {
+        assert_eq!(SampleTree::new(4).into_root().unwrap_err(), "no samples");
+        let mut t = SampleTree::new(8);
+        for s in 3..8 {
+            t.push_sample(s, vec![1.0]).unwrap();
+        }
+        assert_eq!(t.into_root().unwrap_err(), "samples 0 to 2 are missing");
+    }
+
+    #[test]
+    fn parts_that_do_not_belong_are_named_with_the_field() {
+        #[derive(Serialize)]
+        struct Info {
+            scene: &'static str,
+            size: u32,
+            shard: u32,
+        }
+        let part = |scene, size, index: u32, count, name: &str| {
+            (
+                Info {
+                    scene,
+                    size,
+                    shard: index,
+                },
+                Shard { index, count },
+                name.to_string(),
+            )
+        };
+        let parts = [
+            part("a", 8, 2, 3, "p2"),
+            part("a", 8, 0, 3, "p0"),
+            part("a", 8, 1, 3, "p1"),
+        ];
+        assert_eq!(check_parts(&parts, &["shard"]), Ok(vec![1, 2, 0]));
+        let e = check_parts(&parts, &[]).unwrap_err();
+        assert_eq!(
+            e,
+            "p0 does not belong with p2: `shard` is 0 there and 2 here"
+        );
+        let foreign = [part("a", 8, 0, 2, "p0"), part("b", 8, 1, 2, "q1")];
+        let e = check_parts(&foreign, &["shard"]).unwrap_err();
+        assert_eq!(
+            e,
+            "q1 does not belong with p0: `scene` is \"b\" there and \"a\" here"
+        );
+        let sizes = [part("a", 8, 0, 2, "p0"), part("a", 9, 1, 2, "q1")];
+        assert!(check_parts(&sizes, &["shard"])
+            .unwrap_err()
+            .contains("`size`"));
+        assert_eq!(
+            check_parts::<Info>(&[], &[]).unwrap_err(),
+            "no parts to merge"
+        );
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
+
+    #[test]
     fn shard_lists_are_checked() {
         let s = |index, count| Shard { index, count };
         let named = |v: &[(u32, u32)]| -> Vec<(Shard, String)> {
