@@ -12,7 +12,8 @@
 //!   packet's active mask for that leaf;
 //! - each triangle of a leaf's blocks is tested against the active rays at once, lane for
 //!   lane the scalar watertight test (the same operations in the same order, no fused
-//!   multiply-add), handing a lane that needs the test's f64 corrections to it.
+//!   multiply-add), its f64 edge functions and ownership rule included, handing only a
+//!   lane whose determinant overflows to it.
 //!
 //! A leaf that fewer than four of the packet's rays enter is tested ray by ray with the
 //! single-ray kernels' four-triangle test. Other packets, and packets with fewer than
@@ -38,7 +39,7 @@ use crate::kernel::{
 };
 use crate::node::{Node8, GAMMA3};
 use crate::triangle::{
-    intersect_fast, intersect_sheared, shear_axes, ShearedRay, TriangleHit, TriangleTest,
+    intersect_fast, intersect_sheared, owned, shear_axes, ShearedRay, TriangleHit, TriangleTest,
 };
 use crate::tris::{Candidates, Ray32, TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use std::mem::MaybeUninit;
@@ -418,10 +419,15 @@ pub(crate) fn rays_hitting(
     let mut tb = [[0f32; PACKET]; 3];
     let (mut hit, mut special) = (0u32, 0u32);
     for l in 0..PACKET {
-        let u = c[0][l] * bb[1][l] - c[1][l] * bb[0][l];
-        let v = a[0][l] * c[1][l] - a[1][l] * c[0][l];
-        let w = bb[0][l] * a[1][l] - bb[1][l] * a[0][l];
-        let any_zero = u == 0.0 || v == 0.0 || w == 0.0;
+        let (ax, ay, bx, by, cx, cy) = (a[0][l], a[1][l], bb[0][l], bb[1][l], c[0][l], c[1][l]);
+        let mut u = cx * by - cy * bx;
+        let mut v = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        if u == 0.0 || v == 0.0 || w == 0.0 {
+            let e =
+                |p: f32, q: f32, r: f32, s: f32| (p as f64 * q as f64 - r as f64 * s as f64) as f32;
+            (u, v, w) = (e(cx, by, cy, bx), e(ax, cy, ay, cx), e(bx, ay, by, ax));
+        }
         let any_neg = u < 0.0 || v < 0.0 || w < 0.0;
         let any_pos = u > 0.0 || v > 0.0 || w > 0.0;
         let det = u + v + w;
@@ -430,10 +436,11 @@ pub(crate) fn rays_hitting(
         let inv = 1.0 / det;
         let t = t_scaled * inv;
         let inside = !(any_neg && any_pos) && det != 0.0;
+        let on_edge = u == 0.0 || v == 0.0 || w == 0.0;
+        let owned = !on_edge || owned([u, v, w], [[ax, ay], [bx, by], [cx, cy]], det > 0.0);
         let in_range = t >= p.tmin[l] && t <= p.tmax[l];
-        let odd = any_zero || !finite;
-        special |= (odd as u32) << l;
-        hit |= ((!odd && inside && in_range) as u32) << l;
+        special |= (!finite as u32) << l;
+        hit |= ((finite && inside && owned && in_range) as u32) << l;
         tb[0][l] = t;
         tb[1][l] = v * inv;
         tb[2][l] = w * inv;

@@ -236,7 +236,7 @@ fn sheared_k<const KX: usize, const KY: usize, const KZ: usize>(
 /// them owns a ray through it; around a shared vertex exactly one triangle owns both of
 /// its edges there. So a ray through an edge or vertex of a closed mesh hits it once.
 #[inline(never)]
-fn owned<T>(edge: [T; 3], p: [[T; 2]; 3], positive: bool) -> bool
+pub(crate) fn owned<T>(edge: [T; 3], p: [[T; 2]; 3], positive: bool) -> bool
 where
     T: Copy + PartialOrd + From<i8> + std::ops::Sub<Output = T> + std::ops::Neg<Output = T>,
 {

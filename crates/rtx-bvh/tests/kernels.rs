@@ -227,6 +227,42 @@ fn rays_through_shared_edges_and_vertices_hit_and_axis_rays_take_zero_components
     }
 }
 
+/// Rays that start on a vertex, an edge or a face of a closed mesh, as secondary rays do
+/// far from the origin where the spawn offset is below the spacing of f32: every
+/// triangle around the origin has edge functions of exactly zero, which the SIMD kernels
+/// recompute in f64 and decide by the ownership rule themselves. Each kernel must make
+/// the scalar kernel's calls and find brute force's closest hit.
+#[test]
+fn rays_starting_on_vertices_and_edges_near_and_far_from_the_origin() {
+    for offset in [0.0, 1048576.0] {
+        let (tris, points) = cube_surface(3, offset);
+        let bvh = build(&tris, 4);
+        let mut r = Rng(4242);
+        let mut hits = 0;
+        for i in 0..1500 {
+            let org = points[(r.next() * points.len() as f32) as usize % points.len()];
+            let dir = [0, 1, 2].map(|a| {
+                // Some rays along the faces (zero components), the rest anywhere.
+                if i % 5 == a {
+                    0.0
+                } else {
+                    r.range(-1.0, 1.0)
+                }
+            });
+            let ray = Ray32 {
+                org,
+                dir,
+                tmin: 0.0,
+                tmax: f32::INFINITY,
+            };
+            hits += check(&tris, &bvh, &ray, |_| true) as usize;
+            check(&tris, &bvh, &ray, |p| p % 2 == 0);
+        }
+        // Rays into the cube hit it; those leaving it from its surface mostly do not.
+        assert!(hits > 300 && hits < 1500, "{hits} of 1500 hit at {offset}");
+    }
+}
+
 #[test]
 fn rays_in_slab_planes_and_degenerate_rays_miss_or_hit_and_never_hang() {
     let tris = grid(4);

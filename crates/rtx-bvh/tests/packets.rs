@@ -181,6 +181,32 @@ fn packets_through_shared_edges_and_vertices_take_the_lowest_primitive() {
     }
 }
 
+/// Packets of rays from one vertex or edge point of a closed mesh (secondary rays spawned
+/// on the surface, where edge functions are exactly zero for every triangle around it),
+/// near and far from the origin: the packet tests decide them as the scalar test does.
+#[test]
+fn packets_starting_on_vertices_and_edges_match_brute_force() {
+    for offset in [0.0, 1048576.0] {
+        let (tris, points) = cube_surface(3, offset);
+        let bvh = build(&tris, 4);
+        let mut r = Rng(99);
+        let mut hits = 0;
+        for _ in 0..300 {
+            let org = points[(r.next() * points.len() as f32) as usize % points.len()];
+            let base = [0, 1, 2].map(|_| r.range(-1.0, 1.0));
+            let rays: [Ray32; PACKET] = std::array::from_fn(|_| Ray32 {
+                org,
+                dir: base.map(|d| d * r.range(0.9, 1.1)),
+                tmin: 0.0,
+                tmax: f32::INFINITY,
+            });
+            hits += check(&tris, &bvh, &rays, 0xff, |_| true);
+            check(&tris, &bvh, &rays, 0xff, |p| p % 2 == 1);
+        }
+        assert!(hits > 300, "{hits} of 2400 hit at {offset}");
+    }
+}
+
 #[test]
 fn incoherent_and_invalid_lanes_are_answered_one_by_one() {
     let tris = soup(800, 21);

@@ -3,9 +3,11 @@
 //!
 //! The triangle test is the scalar one (`triangle::intersect_sheared`) lane for lane: the
 //! same operations in the same order, with no fused multiply-add (which would round
-//! differently), so a lane it decides gets the scalar test's bits. Lanes where an edge
-//! function is exactly zero or the determinant is not finite need the scalar test's f64
-//! corrections and are handed to it.
+//! differently), so a lane it decides gets the scalar test's bits. Where an edge function
+//! is exactly zero (a ray through an edge or a vertex, and every triangle around a ray's
+//! origin when it starts on a vertex, as rays spawned far from the origin do), the lanes
+//! recompute it in f64 and apply the ownership rule themselves; only lanes whose
+//! determinant is not finite are handed to the scalar test for its f64 distance.
 
 use super::{traverse_ray, BlockHits, Isa, Setup};
 use crate::node::{Node8, GAMMA3};
@@ -34,6 +36,45 @@ macro_rules! dot3 {
         let (a, b) = ($a, $b);
         $add($add($mul(a[0], b[0]), $mul(a[1], b[1])), $mul(a[2], b[2]))
     }};
+}
+
+/// `cx by - cy bx`, `ax cy - ay cx` and `bx ay - by ax` of four lanes in f64, rounded to
+/// f32: the recomputation `triangle::intersect_sheared` makes when an edge function is
+/// exactly zero in f32 (each product is exact in f64, so only the difference rounds).
+#[inline(always)]
+fn edges_f64(
+    ax: __m128,
+    ay: __m128,
+    bx: __m128,
+    by: __m128,
+    cx: __m128,
+    cy: __m128,
+) -> (__m128, __m128, __m128) {
+    // SAFETY: SSE2 is part of x86-64.
+    unsafe {
+        let halves = |x: __m128| (_mm_cvtps_pd(x), _mm_cvtps_pd(_mm_movehl_ps(x, x)));
+        let (ax, ay, bx, by, cx, cy) = (
+            halves(ax),
+            halves(ay),
+            halves(bx),
+            halves(by),
+            halves(cx),
+            halves(cy),
+        );
+        let edge = |p: (__m128d, __m128d),
+                    q: (__m128d, __m128d),
+                    r: (__m128d, __m128d),
+                    s: (__m128d, __m128d)| {
+            let lo = _mm_cvtpd_ps(_mm_sub_pd(_mm_mul_pd(p.0, q.0), _mm_mul_pd(r.0, s.0)));
+            let hi = _mm_cvtpd_ps(_mm_sub_pd(_mm_mul_pd(p.1, q.1), _mm_mul_pd(r.1, s.1)));
+            _mm_movelh_ps(lo, hi)
+        };
+        (
+            edge(cx, by, cy, bx),
+            edge(ax, cy, ay, cx),
+            edge(bx, ay, by, ax),
+        )
+    }
 }
 
 pub(crate) struct Sse;
@@ -93,14 +134,32 @@ impl Isa for Sse {
             let (ax, ay, az) = vert(0);
             let (bx, by, bz) = vert(1);
             let (cx, cy, cz) = vert(2);
-            let u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
-            let v = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
-            let w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
+            let mut u = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
+            let mut v = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
+            let mut w = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
             let zero = _mm_setzero_ps();
-            let any_zero = _mm_or_ps(
-                _mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(v, zero)),
-                _mm_cmpeq_ps(w, zero),
-            );
+            let live = _mm_castsi128_ps(_mm_xor_si128(
+                _mm_cmpeq_epi32(
+                    _mm_load_si128(b.prim.as_ptr() as *const __m128i),
+                    _mm_set1_epi32(EMPTY_LANE as i32),
+                ),
+                _mm_set1_epi32(-1),
+            ));
+            let zeros = |u, v, w| {
+                _mm_or_ps(
+                    _mm_or_ps(_mm_cmpeq_ps(u, zero), _mm_cmpeq_ps(v, zero)),
+                    _mm_cmpeq_ps(w, zero),
+                )
+            };
+            let recompute = zeros(u, v, w);
+            if _mm_movemask_ps(_mm_and_ps(recompute, live)) != 0 {
+                // The scalar test's f64 edge functions where one is zero in f32.
+                let (u64, v64, w64) = edges_f64(ax, ay, bx, by, cx, cy);
+                let pick = |f64s, f32s| {
+                    _mm_or_ps(_mm_and_ps(recompute, f64s), _mm_andnot_ps(recompute, f32s))
+                };
+                (u, v, w) = (pick(u64, u), pick(v64, v), pick(w64, w));
+            }
             let any_neg = _mm_or_ps(
                 _mm_or_ps(_mm_cmplt_ps(u, zero), _mm_cmplt_ps(v, zero)),
                 _mm_cmplt_ps(w, zero),
@@ -123,16 +182,28 @@ impl Isa for Sse {
                 _mm_cmpge_ps(t, _mm_set1_ps(s.tmin)),
                 _mm_cmple_ps(t, _mm_set1_ps(tmax)),
             );
-            let live = _mm_castsi128_ps(_mm_xor_si128(
-                _mm_cmpeq_epi32(
-                    _mm_load_si128(b.prim.as_ptr() as *const __m128i),
-                    _mm_set1_epi32(EMPTY_LANE as i32),
-                ),
-                _mm_set1_epi32(-1),
-            ));
-            let special = _mm_and_ps(live, _mm_or_ps(any_zero, _mm_andnot_ps(finite, live)));
+            // The ownership rule (`triangle::owned`) where an edge function is still zero:
+            // each zero one's edge, in the triangle's winding, points up or right.
+            let owned = if _mm_movemask_ps(_mm_and_ps(zeros(u, v, w), live)) != 0 {
+                let flip = _mm_and_ps(_mm_cmplt_ps(det, zero), _mm_set1_ps(-0.0));
+                let rule = |e, (px, py): (__m128, __m128), (qx, qy): (__m128, __m128)| {
+                    let dx = _mm_xor_ps(_mm_sub_ps(qx, px), flip);
+                    let dy = _mm_xor_ps(_mm_sub_ps(qy, py), flip);
+                    let up = _mm_or_ps(
+                        _mm_cmpgt_ps(dy, zero),
+                        _mm_and_ps(_mm_cmpeq_ps(dy, zero), _mm_cmpgt_ps(dx, zero)),
+                    );
+                    _mm_or_ps(_mm_cmpneq_ps(e, zero), up)
+                };
+                let (a, b, c) = ((ax, ay), (bx, by), (cx, cy));
+                _mm_and_ps(_mm_and_ps(rule(u, b, c), rule(v, c, a)), rule(w, a, b))
+            } else {
+                live
+            };
+            // Lanes whose determinant overflows take the scalar test's f64 distance.
+            let special = _mm_andnot_ps(finite, live);
             let plain = _mm_andnot_ps(special, live);
-            let hit = _mm_and_ps(plain, _mm_and_ps(inside, in_range));
+            let hit = _mm_and_ps(_mm_and_ps(plain, owned), _mm_and_ps(inside, in_range));
             let mut h = BlockHits {
                 hit: _mm_movemask_ps(hit) as u32,
                 scalar: _mm_movemask_ps(special) as u32,
@@ -490,9 +561,9 @@ impl Isa for Avx {
             let (ax, ay, az) = vert!(0);
             let (bx, by, bz) = vert!(1);
             let (cx, cy, cz) = vert!(2);
-            let u = _mm256_sub_ps(_mm256_mul_ps(cx, by), _mm256_mul_ps(cy, bx));
-            let v = _mm256_sub_ps(_mm256_mul_ps(ax, cy), _mm256_mul_ps(ay, cx));
-            let w = _mm256_sub_ps(_mm256_mul_ps(bx, ay), _mm256_mul_ps(by, ax));
+            let mut u = _mm256_sub_ps(_mm256_mul_ps(cx, by), _mm256_mul_ps(cy, bx));
+            let mut v = _mm256_sub_ps(_mm256_mul_ps(ax, cy), _mm256_mul_ps(ay, cx));
+            let mut w = _mm256_sub_ps(_mm256_mul_ps(bx, ay), _mm256_mul_ps(by, ax));
             let zero = _mm256_setzero_ps();
             macro_rules! eq {
                 ($x:expr) => {
@@ -509,7 +580,39 @@ impl Isa for Avx {
                     _mm256_cmp_ps::<_CMP_GT_OQ>($x, zero)
                 };
             }
-            let any_zero = _mm256_or_ps(_mm256_or_ps(eq!(u), eq!(v)), eq!(w));
+            let recompute = _mm256_or_ps(_mm256_or_ps(eq!(u), eq!(v)), eq!(w));
+            if _mm256_movemask_ps(recompute) as u32 & rays != 0 {
+                // The scalar test's f64 edge functions where one is zero in f32: each
+                // product is exact in f64, so only the difference rounds, then to f32.
+                macro_rules! edge {
+                    ($p:expr, $q:expr, $r:expr, $s:expr) => {{
+                        let lo = _mm256_cvtpd_ps(_mm256_sub_pd(
+                            _mm256_mul_pd(
+                                _mm256_cvtps_pd(_mm256_castps256_ps128($p)),
+                                _mm256_cvtps_pd(_mm256_castps256_ps128($q)),
+                            ),
+                            _mm256_mul_pd(
+                                _mm256_cvtps_pd(_mm256_castps256_ps128($r)),
+                                _mm256_cvtps_pd(_mm256_castps256_ps128($s)),
+                            ),
+                        ));
+                        let hi = _mm256_cvtpd_ps(_mm256_sub_pd(
+                            _mm256_mul_pd(
+                                _mm256_cvtps_pd(_mm256_extractf128_ps::<1>($p)),
+                                _mm256_cvtps_pd(_mm256_extractf128_ps::<1>($q)),
+                            ),
+                            _mm256_mul_pd(
+                                _mm256_cvtps_pd(_mm256_extractf128_ps::<1>($r)),
+                                _mm256_cvtps_pd(_mm256_extractf128_ps::<1>($s)),
+                            ),
+                        ));
+                        _mm256_set_m128(hi, lo)
+                    }};
+                }
+                u = _mm256_blendv_ps(u, edge!(cx, by, cy, bx), recompute);
+                v = _mm256_blendv_ps(v, edge!(ax, cy, ay, cx), recompute);
+                w = _mm256_blendv_ps(w, edge!(bx, ay, by, ax), recompute);
+            }
             let any_neg = _mm256_or_ps(_mm256_or_ps(lt!(u), lt!(v)), lt!(w));
             let any_pos = _mm256_or_ps(_mm256_or_ps(gt!(u), gt!(v)), gt!(w));
             let det = _mm256_add_ps(_mm256_add_ps(u, v), w);
@@ -529,14 +632,33 @@ impl Isa for Avx {
                 _mm256_cmp_ps::<_CMP_GE_OQ>(t, ld!(p.tmin)),
                 _mm256_cmp_ps::<_CMP_LE_OQ>(t, ld!(p.tmax)),
             );
-            let odd = _mm256_or_ps(
-                any_zero,
-                _mm256_xor_ps(finite, _mm256_castsi256_ps(_mm256_set1_epi32(-1))),
-            );
-            let special = _mm256_movemask_ps(odd) as u32 & rays;
-            let hit = _mm256_movemask_ps(_mm256_andnot_ps(odd, _mm256_and_ps(inside, in_range)))
+            let still_zero = _mm256_or_ps(_mm256_or_ps(eq!(u), eq!(v)), eq!(w));
+            // The ownership rule (`triangle::owned`) where an edge function is still zero:
+            // each zero one's edge, in the triangle's winding, points up or right.
+            let owned = if _mm256_movemask_ps(still_zero) as u32 & rays != 0 {
+                let flip = _mm256_and_ps(lt!(det), _mm256_set1_ps(-0.0));
+                macro_rules! rule {
+                    ($e:expr, $px:expr, $py:expr, $qx:expr, $qy:expr) => {{
+                        let dx = _mm256_xor_ps(_mm256_sub_ps($qx, $px), flip);
+                        let dy = _mm256_xor_ps(_mm256_sub_ps($qy, $py), flip);
+                        let up = _mm256_or_ps(gt!(dy), _mm256_and_ps(eq!(dy), gt!(dx)));
+                        _mm256_or_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>($e, zero), up)
+                    }};
+                }
+                _mm256_and_ps(
+                    _mm256_and_ps(rule!(u, bx, by, cx, cy), rule!(v, cx, cy, ax, ay)),
+                    rule!(w, ax, ay, bx, by),
+                )
+            } else {
+                _mm256_castsi256_ps(_mm256_set1_epi32(-1))
+            };
+            // Rays whose determinant overflows take the scalar test's f64 distance.
+            let special = _mm256_movemask_ps(finite) as u32 ^ 0xff;
+            let special = special & rays;
+            let hit = _mm256_movemask_ps(_mm256_and_ps(owned, _mm256_and_ps(inside, in_range)))
                 as u32
-                & rays;
+                & rays
+                & !special;
             let mut tb = [[0f32; 8]; 3];
             if hit != 0 {
                 _mm256_storeu_ps(tb[0].as_mut_ptr(), t);
@@ -698,7 +820,8 @@ mod tests {
                         };
                         signs[a] * m
                     }),
-                    tmin: r.range(0.0, 0.5),
+                    // From 0 where a triangle has a vertex at the origin (below).
+                    tmin: if i % 4 == 0 { 0.0 } else { r.range(0.0, 0.5) },
                     tmax: if i % 3 == 0 {
                         f32::INFINITY
                     } else {
@@ -729,6 +852,15 @@ mod tests {
                     for l in 0..4 {
                         b.v[v][a][l] = r.range(-4.0, 4.0);
                     }
+                }
+            }
+            if i % 4 == 0 {
+                // Triangles with a vertex at the rays' shared origin: edge functions of
+                // exactly zero, recomputed in f64 and decided by the ownership rule.
+                for (a, &x) in o.iter().enumerate() {
+                    b.v[0][a][0] = x;
+                    b.v[1][a][1] = x;
+                    b.v[2][a][2] = x;
                 }
             }
             let tmax = [f32::INFINITY, 5.0, 0.7][i % 3];

@@ -75,6 +75,40 @@ pub fn grid(n: usize) -> Vec<Tri> {
     tris
 }
 
+/// The surface of the cube `[0, n]^3` moved by `offset`, unit squares of two triangles each,
+/// wound outward; and its points where rays start on the surface: every vertex and the
+/// midpoint of every square's edges (exact in f32 for offsets up to 2^20).
+pub fn cube_surface(n: usize, offset: f32) -> (Vec<Tri>, Vec<[f32; 3]>) {
+    let (mut tris, mut points) = (Vec::new(), Vec::new());
+    let n = n as f32;
+    for axis in 0..3 {
+        for side in [0.0, n] {
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            for i in 0..n as usize {
+                for j in 0..n as usize {
+                    let at = |du: f32, dv: f32| {
+                        let mut p = [0.0; 3];
+                        p[axis] = side + offset;
+                        p[u] = i as f32 + du + offset;
+                        p[v] = j as f32 + dv + offset;
+                        p
+                    };
+                    let q = [at(0.0, 0.0), at(1.0, 0.0), at(1.0, 1.0), at(0.0, 1.0)];
+                    if side == 0.0 {
+                        tris.push([q[0], q[2], q[1]]);
+                        tris.push([q[0], q[3], q[2]]);
+                    } else {
+                        tris.push([q[0], q[1], q[2]]);
+                        tris.push([q[0], q[2], q[3]]);
+                    }
+                    points.extend([at(0.0, 0.0), at(0.5, 0.0), at(0.0, 0.5), at(0.5, 0.5)]);
+                }
+            }
+        }
+    }
+    (tris, points)
+}
+
 pub fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f32, u32)> {
     brute_with(tris, ray, keep, TriangleTest::Watertight)
 }
