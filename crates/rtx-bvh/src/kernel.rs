@@ -506,9 +506,9 @@ pub(crate) fn ties_lose(at_tmax: bool, prim: u32, best: u32) -> bool {
 /// by `entries` (ties: the lower slot first); an occlusion test (`any`) takes them in slot
 /// order, unsorted, as no hit needs to be the nearest.
 #[inline(always)]
-pub(crate) fn order_children(
+pub(crate) fn order_children<T: Copy + Default + PartialOrd>(
     n: &Node8,
-    entries: &[f32; WIDTH],
+    entries: &[T; WIDTH],
     mut mask: u32,
     any: bool,
     keep: impl Fn(usize) -> bool,
@@ -541,7 +541,7 @@ pub(crate) fn order_children(
         return first;
     }
     // Sort near to far; push the rest far first so that the next nearest is popped next.
-    let mut order = [(0f32, 0usize); WIDTH];
+    let mut order = [(T::default(), 0usize); WIDTH];
     let mut m = 0;
     while mask != 0 {
         let k = mask.trailing_zeros() as usize;

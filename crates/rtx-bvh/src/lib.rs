@@ -9,12 +9,14 @@
 //! - [`kernel`]: the traversal loop of f32 rays, compiled per instruction set ([`Kernel`]),
 //!   chosen once at run time; [`packet`]: packets of eight coherent rays over the same
 //!   tree; [`resume`]: a single ray's traversal that stops at each candidate, for lane
-//!   groups that decide candidates together; [`kernel64`]: f64 rays, in scalar code.
+//!   groups that decide candidates together; [`kernel64`]: f64 rays (four box or triangle
+//!   tests at a time with AVX2), and [`packet64`]: packets of eight coherent f64 rays.
 
 pub mod kernel;
 pub mod kernel64;
 pub mod node;
 pub mod packet;
+pub mod packet64;
 pub mod resume;
 pub mod stack;
 pub mod triangle;

@@ -65,9 +65,9 @@ pub trait PacketCandidates {
 }
 
 /// One ray of a packet, traversed alone.
-struct OneLane<'c, C> {
-    c: &'c mut C,
-    lane: usize,
+pub(crate) struct OneLane<'c, C> {
+    pub c: &'c mut C,
+    pub lane: usize,
 }
 
 impl<C: PacketCandidates> Candidates for OneLane<'_, C> {

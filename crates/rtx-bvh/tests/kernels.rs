@@ -5,7 +5,7 @@
 mod common;
 
 use common::*;
-use rtx_bvh::triangle::{intersect_f32, intersect_f64};
+use rtx_bvh::triangle::intersect_f32;
 use rtx_bvh::{
     AcceptAll, Candidates, Kernel, Ray32, Ray64, RayWalk, TriBvh, TriangleHit, TriangleTest,
     Verdict,
@@ -355,20 +355,6 @@ fn the_depth_bounds_the_stack() {
 }
 
 /// The f64 closest hit by a linear scan.
-fn brute64(tris: &[Tri], ray: &Ray64) -> Option<(f64, u32)> {
-    let mut best: Option<(f64, u32)> = None;
-    for (p, t) in tris.iter().enumerate() {
-        let tmax = best.map_or(ray.tmax, |b| b.0);
-        let t64 = t.map(|v| v.map(|x| x as f64));
-        if let Some(h) = intersect_f64(ray.org, ray.dir, t64, ray.tmin, tmax) {
-            if best.is_none_or(|b| h.t < b.0) {
-                best = Some((h.t, p as u32));
-            }
-        }
-    }
-    best
-}
-
 struct Closest(Option<(f64, u32)>, bool);
 impl Candidates for Closest {
     fn hit(&mut self, prim: u32, h: &TriangleHit) -> Verdict {
@@ -399,7 +385,7 @@ fn f64_rays_match_the_f64_brute_force() {
             tmin: [0.0, 0.25][i % 2],
             tmax: [f64::INFINITY, 0.9][i % 3 / 2],
         };
-        let want = brute64(&tris, &ray);
+        let want = brute64(&tris, &ray, |_| true);
         let mut c = Closest(None, false);
         bvh.traverse_f64(&ray, &mut c);
         assert_eq!(
@@ -432,7 +418,7 @@ fn f64_rays_match_the_f64_brute_force() {
             tmin: 0.0,
             tmax: f64::INFINITY,
         };
-        let want = brute64(&tris, &ray);
+        let want = brute64(&tris, &ray, |_| true);
         let mut c = Closest(None, false);
         bvh.traverse_f64(&ray, &mut c);
         assert!(want.is_some(), "{ray:?}");

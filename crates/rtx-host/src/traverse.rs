@@ -816,6 +816,16 @@ impl WalkCx<'_> {
         root: u32,
         rays: &[Ray],
     ) -> Option<(GroupCx<'_, '_>, &crate::accel::Bvh)> {
+        self.group_root_of(root, rays, false)
+    }
+
+    /// [`WalkCx::group_root`], for rays of either precision when `f64_ok`.
+    fn group_root_of(
+        &self,
+        root: u32,
+        rays: &[Ray],
+        f64_ok: bool,
+    ) -> Option<(GroupCx<'_, '_>, &crate::accel::Bvh)> {
         let first = rays.first()?;
         let n = self.ctx.nodes.get(root as usize)?;
         let NodeKind::GeometryGroup { children, accel } = &n.kind else {
@@ -824,11 +834,9 @@ impl WalkCx<'_> {
         let acc = &self.ctx.accels[accel.index()];
         let built = acc.built.as_ref()?;
         if rays.len() > PACKET
-            || self.rays_f64
             || !visible(n.ray_mask, first.ray_type)
-            || rays
-                .iter()
-                .any(|r| r.precision == ScalarType::F64 || r.ray_type != first.ray_type)
+            || rays.iter().any(|r| r.ray_type != first.ray_type)
+            || (!f64_ok && (self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64)))
         {
             return None;
         }
@@ -883,12 +891,15 @@ impl WalkCx<'_> {
         any: bool,
         out: &mut [Option<QueryHit>],
     ) -> bool {
-        let Some((g, tris)) = self.triangle_root(root, rays) else {
-            return false;
-        };
         if out.len() != rays.len() {
             return false;
         }
+        if self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64) {
+            return self.plain_rays_f64(root, rays, any, out);
+        }
+        let Some((g, tris)) = self.triangle_root(root, rays) else {
+            return false;
+        };
         let state = |r: &Ray| QueryState::new(r, any);
         if !self.packets || rays.len() == 1 {
             for (o, r) in out.iter_mut().zip(rays) {
@@ -914,6 +925,65 @@ impl WalkCx<'_> {
             active,
             &mut PlainPacket { g: &g, q: &mut q },
         );
+        for (o, q) in out.iter_mut().zip(&q) {
+            *o = q.hit;
+        }
+        true
+    }
+}
+
+impl WalkCx<'_> {
+    /// [`WalkCx::plain_rays`] for f64 rays (every ray of an f64 launch, widened exactly as
+    /// [`WalkCx::walk`] widens it, or rays that are all f64): as a packet of f64 rays when
+    /// packets are on, else one at a time through the f64 kernel, with the walk's answers.
+    fn plain_rays_f64(
+        &self,
+        root: u32,
+        rays: &[Ray],
+        any: bool,
+        out: &mut [Option<QueryHit>],
+    ) -> bool {
+        let wide = |r: &Ray| Ray {
+            precision: ScalarType::F64,
+            ..*r
+        };
+        if !self.rays_f64 && rays.iter().any(|r| r.precision != ScalarType::F64) {
+            return false;
+        }
+        let Some((g, built)) = self.group_root_of(root, rays, true) else {
+            return false;
+        };
+        let Some(tris) = built.triangles() else {
+            return false;
+        };
+        if !self.packets || rays.len() == 1 {
+            for (o, r) in out.iter_mut().zip(rays) {
+                let r = wide(r);
+                let mut q = QueryState::new(&r, any);
+                let mut c = PlainCandidates {
+                    g: &g,
+                    q: &mut q,
+                    stopped: false,
+                };
+                traverse_triangles(tris, self, &r, &mut c);
+                *o = q.hit;
+            }
+            return true;
+        }
+        let last = rays.len() - 1;
+        let mut q: [QueryState; PACKET] =
+            std::array::from_fn(|l| QueryState::new(&wide(&rays[l.min(last)]), any));
+        let r64: [Ray64; PACKET] = std::array::from_fn(|l| {
+            let r = &rays[l.min(last)];
+            Ray64 {
+                org: r.origin,
+                dir: r.direction,
+                tmin: r.tmin,
+                tmax: r.tmax,
+            }
+        });
+        let active = (1u32 << rays.len()) - 1;
+        tris.traverse_packet_f64(&r64, active, &mut PlainPacket { g: &g, q: &mut q });
         for (o, q) in out.iter_mut().zip(&q) {
             *o = q.hit;
         }

@@ -876,17 +876,28 @@ fn the_direct_query_path_answers_as_the_walk_does() {
         r.ray_type = (k / 24 % 2) as u32;
     }
     let mut hits = 0;
-    for packets in [true, false] {
-        ctx.config.packets = packets;
-        for any in [false, true] {
-            let direct = ctx.query_batch(gg, &rays, any).unwrap();
-            let walked = ctx.query_batch(group, &rays, any).unwrap();
-            assert_eq!(direct, walked, "packets {packets}, any {any}");
-            for (k, r) in rays.iter().enumerate().step_by(7) {
-                assert_eq!(ctx.query(gg, r, any).unwrap(), direct[k], "ray {k}");
+    // f32 rays, and f64 rays (f64 packets and the single-ray f64 kernel on the direct path).
+    for rays_f64 in [false, true] {
+        ctx.config.precision.rays = if rays_f64 {
+            RayPrecision::F64
+        } else {
+            RayPrecision::F32
+        };
+        for packets in [true, false] {
+            ctx.config.packets = packets;
+            for any in [false, true] {
+                let direct = ctx.query_batch(gg, &rays, any).unwrap();
+                let walked = ctx.query_batch(group, &rays, any).unwrap();
+                assert_eq!(
+                    direct, walked,
+                    "f64 {rays_f64}, packets {packets}, any {any}"
+                );
+                for (k, r) in rays.iter().enumerate().step_by(7) {
+                    assert_eq!(ctx.query(gg, r, any).unwrap(), direct[k], "ray {k}");
+                }
+                hits += direct.iter().filter(|h| h.is_some()).count();
             }
-            hits += direct.iter().filter(|h| h.is_some()).count();
         }
     }
-    assert!(hits > 2000, "{hits} hits");
+    assert!(hits > 4000, "{hits} hits");
 }

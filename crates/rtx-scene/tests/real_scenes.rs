@@ -118,6 +118,29 @@ fn check_scene(name: &str, quality: BuildQuality, default_rays: usize) {
             );
         }
     }
+    // f64 rays, in f64 packets and one at a time, against the f64 brute force.
+    let rays64: Vec<Ray> = rays
+        .iter()
+        .map(|r| Ray {
+            precision: ScalarType::F64,
+            ..*r
+        })
+        .collect();
+    let brute64: Vec<Option<(f64, u32)>> = rays64
+        .par_iter()
+        .map(|r| triangle::brute_force_closest(&mesh, r))
+        .collect();
+    ctx.set_kernel(None).unwrap();
+    for packets in [true, false] {
+        ctx.config.packets = packets;
+        check_kernel(
+            &ctx,
+            gg,
+            &rays64,
+            &brute64,
+            &format!("{name} f64 packets={packets}"),
+        );
+    }
 }
 
 fn check_kernel(

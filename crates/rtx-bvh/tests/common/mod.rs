@@ -6,9 +6,9 @@ use obvhs::aabb::Aabb;
 use obvhs::bvh2::builder::build_bvh2;
 use obvhs::BvhBuildParams;
 use rtx_bvh::node::pad_nodes;
-use rtx_bvh::triangle::{intersect_f32, intersect_fast};
+use rtx_bvh::triangle::{intersect_f32, intersect_f64, intersect_fast};
 use rtx_bvh::TriangleTest;
-use rtx_bvh::{Ray32, TriBvh};
+use rtx_bvh::{Ray32, Ray64, TriBvh};
 
 pub type Tri = [[f32; 3]; 3];
 
@@ -107,6 +107,25 @@ pub fn cube_surface(n: usize, offset: f32) -> (Vec<Tri>, Vec<[f32; 3]>) {
         }
     }
     (tris, points)
+}
+
+/// The f64 closest hit by brute force (ties at equal `t`: the lowest primitive) among the
+/// triangles `keep` allows.
+pub fn brute64(tris: &[Tri], ray: &Ray64, keep: impl Fn(u32) -> bool) -> Option<(f64, u32)> {
+    let mut best: Option<(f64, u32)> = None;
+    for (p, t) in tris.iter().enumerate() {
+        if !keep(p as u32) {
+            continue;
+        }
+        let tmax = best.map_or(ray.tmax, |b| b.0);
+        let t64 = t.map(|v| v.map(|x| x as f64));
+        if let Some(h) = intersect_f64(ray.org, ray.dir, t64, ray.tmin, tmax) {
+            if best.is_none_or(|b| h.t < b.0) {
+                best = Some((h.t, p as u32));
+            }
+        }
+    }
+    best
 }
 
 pub fn brute(tris: &[Tri], ray: &Ray32, keep: impl Fn(u32) -> bool) -> Option<(f32, u32)> {
