@@ -136,8 +136,11 @@ impl Hits64 {
 /// operation (no fused multiply-add), so a lane it decides gets the scalar test's bits;
 /// a lane with an edge function of exactly zero goes to the scalar test, which applies the
 /// ownership rule.
+///
+/// Not a `target_feature` function (which would not inline): it is only called from the
+/// AVX2 loop ([`visit_avx2`]), into which it inlines.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[inline(always)]
 unsafe fn block_avx2(b: &TriBlock4, r: &Sheared64, tmin: f64, tmax: f64) -> Hits64 {
     use std::arch::x86_64::*;
     let ([kx, ky, kz], s) = r.axes();
@@ -147,40 +150,52 @@ unsafe fn block_avx2(b: &TriBlock4, r: &Sheared64, tmin: f64, tmax: f64) -> Hits
         _mm256_set1_pd(s[2]),
     );
     let org = r.org;
-    let rel = |v: usize, a: usize| {
-        let p = _mm256_cvtps_pd(_mm_loadu_ps(b.v[v][a].as_ptr()));
-        _mm256_sub_pd(p, _mm256_set1_pd(org[a]))
-    };
-    let sheared = |v: usize| {
-        let (px, py, pz) = (rel(v, kx), rel(v, ky), rel(v, kz));
-        (
-            _mm256_sub_pd(px, _mm256_mul_pd(sx, pz)),
-            _mm256_sub_pd(py, _mm256_mul_pd(sy, pz)),
-            pz,
-        )
-    };
-    let (ax, ay, az) = sheared(0);
-    let (bx, by, bz) = sheared(1);
-    let (cx, cy, cz) = sheared(2);
+    // Macros, not closures: a closure is compiled without the loop's target features, so
+    // its intrinsics would be calls.
+    macro_rules! rel {
+        ($v:expr, $a:expr) => {
+            _mm256_sub_pd(
+                _mm256_cvtps_pd(_mm_loadu_ps(b.v[$v][$a].as_ptr())),
+                _mm256_set1_pd(org[$a]),
+            )
+        };
+    }
+    macro_rules! sheared {
+        ($v:expr) => {{
+            let (px, py, pz) = (rel!($v, kx), rel!($v, ky), rel!($v, kz));
+            (
+                _mm256_sub_pd(px, _mm256_mul_pd(sx, pz)),
+                _mm256_sub_pd(py, _mm256_mul_pd(sy, pz)),
+                pz,
+            )
+        }};
+    }
+    macro_rules! any {
+        ($x:expr, $y:expr, $z:expr) => {
+            _mm256_or_pd(_mm256_or_pd($x, $y), $z)
+        };
+    }
+    let (ax, ay, az) = sheared!(0);
+    let (bx, by, bz) = sheared!(1);
+    let (cx, cy, cz) = sheared!(2);
     let u = _mm256_sub_pd(_mm256_mul_pd(cx, by), _mm256_mul_pd(cy, bx));
     let v = _mm256_sub_pd(_mm256_mul_pd(ax, cy), _mm256_mul_pd(ay, cx));
     let w = _mm256_sub_pd(_mm256_mul_pd(bx, ay), _mm256_mul_pd(by, ax));
     let zero = _mm256_setzero_pd();
-    let any = |x: __m256d, y: __m256d, z: __m256d| _mm256_or_pd(_mm256_or_pd(x, y), z);
-    let neg = any(
+    let neg = any!(
         _mm256_cmp_pd::<_CMP_LT_OQ>(u, zero),
         _mm256_cmp_pd::<_CMP_LT_OQ>(v, zero),
-        _mm256_cmp_pd::<_CMP_LT_OQ>(w, zero),
+        _mm256_cmp_pd::<_CMP_LT_OQ>(w, zero)
     );
-    let pos = any(
+    let pos = any!(
         _mm256_cmp_pd::<_CMP_GT_OQ>(u, zero),
         _mm256_cmp_pd::<_CMP_GT_OQ>(v, zero),
-        _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero),
+        _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero)
     );
-    let on_edge = any(
+    let on_edge = any!(
         _mm256_cmp_pd::<_CMP_EQ_OQ>(u, zero),
         _mm256_cmp_pd::<_CMP_EQ_OQ>(v, zero),
-        _mm256_cmp_pd::<_CMP_EQ_OQ>(w, zero),
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(w, zero)
     );
     let det = _mm256_add_pd(_mm256_add_pd(u, v), w);
     let finite = _mm256_cmp_pd::<_CMP_LT_OQ>(
@@ -210,17 +225,100 @@ unsafe fn block_avx2(b: &TriBlock4, r: &Sheared64, tmin: f64, tmax: f64) -> Hits
     let mut out = Hits64::scalar(scalar);
     out.hit = hit;
     _mm256_storeu_pd(out.t.as_mut_ptr(), t);
-    let mut b1 = [0f64; 4];
-    let mut b2 = [0f64; 4];
-    _mm256_storeu_pd(b1.as_mut_ptr(), _mm256_div_pd(v, det));
-    _mm256_storeu_pd(b2.as_mut_ptr(), _mm256_div_pd(w, det));
-    out.b1 = b1.map(|x| x as f32);
-    out.b2 = b2.map(|x| x as f32);
+    // Rounded to nearest, as `as f32` rounds.
+    _mm_storeu_ps(out.b1.as_mut_ptr(), _mm256_cvtpd_ps(_mm256_div_pd(v, det)));
+    _mm_storeu_ps(out.b2.as_mut_ptr(), _mm256_cvtpd_ps(_mm256_div_pd(w, det)));
     out
 }
 
 /// An entry of the stack: a node (count 0) or a leaf's blocks, with its entry distance.
 type Entry = (u32, u32, f64);
+
+/// What the f64 loop does with each block it reaches, given the interval's end so far
+/// (which it may narrow): whether to stop. A trait rather than a closure so that the
+/// candidates' test inlines into the loop compiled for AVX2 (`AVX`).
+trait Blocks {
+    fn block<const AVX: bool>(&mut self, b: &TriBlock4, tmax: &mut f64) -> bool;
+}
+
+/// A caller's closure, as [`TriBvh::visit_f64`] takes it.
+struct Visit<F>(F);
+
+impl<F: FnMut(&TriBlock4, &mut f64) -> bool> Blocks for Visit<F> {
+    #[inline(always)]
+    fn block<const AVX: bool>(&mut self, b: &TriBlock4, tmax: &mut f64) -> bool {
+        (self.0)(b, tmax)
+    }
+}
+
+/// The f64 watertight test of each block's triangles, each hit handed to `c`
+/// ([`TriBvh::traverse_f64`]).
+struct Decide<'c, C> {
+    sheared: Sheared64,
+    tmin: f64,
+    best: u32,
+    c: &'c mut C,
+}
+
+impl<C: Candidates> Blocks for Decide<'_, C> {
+    #[inline(always)]
+    fn block<const AVX: bool>(&mut self, b: &TriBlock4, tmax: &mut f64) -> bool {
+        // The block's four tests at once where AVX2 allows; lanes with an edge function of
+        // zero go to the scalar test (the ownership rule), as do all without AVX2.
+        let live = b.prim.iter().take_while(|&&p| p != EMPTY_LANE).count() as u32;
+        let live = (1u32 << live) - 1;
+        #[cfg(target_arch = "x86_64")]
+        let h = if AVX {
+            // SAFETY: `AVX` only inside `visit_avx2`, which the CPU's AVX2 let run.
+            unsafe { block_avx2(b, &self.sheared, self.tmin, *tmax) }
+        } else {
+            Hits64::scalar(live)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let h = Hits64::scalar(live);
+        let mut lanes = (h.hit | h.scalar) & live;
+        while lanes != 0 {
+            let k = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let h = if h.scalar >> k & 1 != 0 {
+                // Read in place (an array `map` here was a call per triangle).
+                let mut tri = [[0f64; 3]; 3];
+                for (v, p) in tri.iter_mut().enumerate() {
+                    for (a, x) in p.iter_mut().enumerate() {
+                        *x = b.v[v][a][k] as f64;
+                    }
+                }
+                match intersect_sheared_f64(&self.sheared, tri, self.tmin, *tmax) {
+                    Some(h) => h,
+                    None => continue,
+                }
+            } else {
+                // Decided against the block's starting tmax: an earlier lane may have
+                // narrowed it.
+                if h.t[k] > *tmax {
+                    continue;
+                }
+                TriangleHit {
+                    t: h.t[k],
+                    b1: h.b1[k],
+                    b2: h.b2[k],
+                }
+            };
+            if crate::kernel::ties_lose(h.t == *tmax, b.prim[k], self.best) {
+                continue;
+            }
+            match self.c.hit(b.prim[k], &h) {
+                Verdict::Ignore => {}
+                Verdict::Accept => {
+                    *tmax = h.t;
+                    self.best = b.prim[k];
+                }
+                Verdict::AcceptStop | Verdict::Stop => return true,
+            }
+        }
+        false
+    }
+}
 
 impl TriBvh {
     /// Visits the blocks of the leaves whose boxes `ray` enters within its interval, nearest
@@ -231,8 +329,13 @@ impl TriBvh {
         &self,
         ray: &Ray64,
         tmax: &mut f64,
-        mut block: impl FnMut(&TriBlock4, &mut f64) -> bool,
+        block: impl FnMut(&TriBlock4, &mut f64) -> bool,
     ) -> bool {
+        self.visit_with(ray, tmax, &mut Visit(block))
+    }
+
+    /// [`TriBvh::visit_f64`] for any [`Blocks`].
+    fn visit_with<B: Blocks>(&self, ray: &Ray64, tmax: &mut f64, blocks: &mut B) -> bool {
         let bad = |x: f64| x.is_nan();
         if self.nodes.is_empty()
             || ray.org.iter().chain(&ray.dir).any(|&x| bad(x))
@@ -244,9 +347,9 @@ impl TriBvh {
         #[cfg(target_arch = "x86_64")]
         if Kernel::Avx2.is_available() {
             // SAFETY: the CPU has AVX2 and FMA.
-            return unsafe { visit_avx2(self, ray, tmax, &mut block) };
+            return unsafe { visit_avx2(self, ray, tmax, blocks) };
         }
-        visit_in::<false, _>(self, ray, tmax, &mut block)
+        visit_in::<false, _>(self, ray, tmax, blocks)
     }
 
     /// Traverses with an f64 ray, reporting each hit within its narrowing interval to `c`
@@ -257,94 +360,37 @@ impl TriBvh {
             return false;
         };
         let mut tmax = ray.tmax;
-        let mut best = u32::MAX;
-        #[cfg(target_arch = "x86_64")]
-        let avx = Kernel::Avx2.is_available();
-        self.visit_f64(ray, &mut tmax, |b, tmax| {
-            // The block's four tests at once where AVX2 allows; lanes with an edge function
-            // of zero go to the scalar test (the ownership rule), as do all without AVX2.
-            let live = b.prim.iter().take_while(|&&p| p != EMPTY_LANE).count() as u32;
-            let live = (1u32 << live) - 1;
-            #[cfg(target_arch = "x86_64")]
-            let h = if avx {
-                // SAFETY: the CPU has AVX2.
-                unsafe { block_avx2(b, &sheared, ray.tmin, *tmax) }
-            } else {
-                Hits64::scalar(live)
-            };
-            #[cfg(not(target_arch = "x86_64"))]
-            let h = Hits64::scalar(live);
-            let mut lanes = (h.hit | h.scalar) & live;
-            while lanes != 0 {
-                let k = lanes.trailing_zeros() as usize;
-                lanes &= lanes - 1;
-                let h = if h.scalar >> k & 1 != 0 {
-                    // Read in place (an array `map` here was a call per triangle).
-                    let mut tri = [[0f64; 3]; 3];
-                    for (v, p) in tri.iter_mut().enumerate() {
-                        for (a, x) in p.iter_mut().enumerate() {
-                            *x = b.v[v][a][k] as f64;
-                        }
-                    }
-                    match intersect_sheared_f64(&sheared, tri, ray.tmin, *tmax) {
-                        Some(h) => h,
-                        None => continue,
-                    }
-                } else {
-                    // Decided against the block's starting tmax: an earlier lane may have
-                    // narrowed it.
-                    if h.t[k] > *tmax {
-                        continue;
-                    }
-                    TriangleHit {
-                        t: h.t[k],
-                        b1: h.b1[k],
-                        b2: h.b2[k],
-                    }
-                };
-                if crate::kernel::ties_lose(h.t == *tmax, b.prim[k], best) {
-                    continue;
-                }
-                match c.hit(b.prim[k], &h) {
-                    Verdict::Ignore => {}
-                    Verdict::Accept => {
-                        *tmax = h.t;
-                        best = b.prim[k];
-                    }
-                    Verdict::AcceptStop | Verdict::Stop => return true,
-                }
-            }
-            false
-        })
+        let mut decide = Decide {
+            sheared,
+            tmin: ray.tmin,
+            best: u32::MAX,
+            c,
+        };
+        self.visit_with(ray, &mut tmax, &mut decide)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn visit_avx2<F: FnMut(&TriBlock4, &mut f64) -> bool>(
-    bvh: &TriBvh,
-    ray: &Ray64,
-    tmax: &mut f64,
-    block: &mut F,
-) -> bool {
-    visit_in::<true, F>(bvh, ray, tmax, block)
+unsafe fn visit_avx2<B: Blocks>(bvh: &TriBvh, ray: &Ray64, tmax: &mut f64, blocks: &mut B) -> bool {
+    visit_in::<true, B>(bvh, ray, tmax, blocks)
 }
 
 /// The loop of [`TriBvh::visit_f64`], on the machine stack unless the tree is very deep.
 #[inline(always)]
-fn visit_in<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
+fn visit_in<const AVX: bool, B: Blocks>(
     bvh: &TriBvh,
     ray: &Ray64,
     tmax: &mut f64,
-    block: &mut F,
+    block: &mut B,
 ) -> bool {
     const FIXED: usize = 192;
     let need = WIDTH * bvh.depth as usize + 1;
     if need <= FIXED {
         let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
-        walk::<AVX, F>(bvh, ray, tmax, block, &mut fixed)
+        walk::<AVX, B>(bvh, ray, tmax, block, &mut fixed)
     } else {
-        walk::<AVX, F>(
+        walk::<AVX, B>(
             bvh,
             ray,
             tmax,
@@ -355,11 +401,11 @@ fn visit_in<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
 }
 
 #[inline(always)]
-fn walk<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
+fn walk<const AVX: bool, B: Blocks>(
     bvh: &TriBvh,
     ray: &Ray64,
     tmax: &mut f64,
-    block: &mut F,
+    block: &mut B,
     stack: &mut [MaybeUninit<Entry>],
 ) -> bool {
     let inv = [1.0 / ray.dir[0], 1.0 / ray.dir[1], 1.0 / ray.dir[2]];
@@ -372,7 +418,7 @@ fn walk<const AVX: bool, F: FnMut(&TriBlock4, &mut f64) -> bool>(
         if entry <= *tmax {
             if count > 0 {
                 for b in &bvh.blocks[child as usize..(child + count) as usize] {
-                    if block(b, tmax) {
+                    if block.block::<AVX>(b, tmax) {
                         return true;
                     }
                 }
