@@ -237,7 +237,7 @@ type Entry = (u32, u32, f64);
 /// What the f64 loop does with each block it reaches, given the interval's end so far
 /// (which it may narrow): whether to stop. A trait rather than a closure so that the
 /// candidates' test inlines into the loop compiled for AVX2 (`AVX`).
-trait Blocks {
+pub(crate) trait Blocks {
     fn block<const AVX: bool>(&mut self, b: &TriBlock4, tmax: &mut f64) -> bool;
 }
 
@@ -253,11 +253,12 @@ impl<F: FnMut(&TriBlock4, &mut f64) -> bool> Blocks for Visit<F> {
 
 /// The f64 watertight test of each block's triangles, each hit handed to `c`
 /// ([`TriBvh::traverse_f64`]).
-struct Decide<'c, C> {
-    sheared: Sheared64,
-    tmin: f64,
-    best: u32,
-    c: &'c mut C,
+pub(crate) struct Decide<'c, C> {
+    pub sheared: Sheared64,
+    pub tmin: f64,
+    /// The primitive of the closest hit so far (see `kernel::ties_lose`).
+    pub best: u32,
+    pub c: &'c mut C,
 }
 
 impl<C: Candidates> Blocks for Decide<'_, C> {

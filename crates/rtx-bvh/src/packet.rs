@@ -52,7 +52,7 @@ pub const MIN_COHERENT: u32 = 3;
 
 /// A leaf that fewer of the packet's rays enter is tested ray by ray, four triangles at a
 /// time: the packet's test costs the same for one ray as for eight.
-const FEW_RAYS: u32 = 4;
+pub(crate) const FEW_RAYS: u32 = 4;
 
 pub(crate) type Lanes = [f32; PACKET];
 

@@ -9,7 +9,8 @@
 //!   enter it; each triangle of its blocks is then tested against those rays at once, lane
 //!   for lane `triangle::intersect_sheared_f64` (the same operations in the same order, no
 //!   fused multiply-add); a ray with an edge function of exactly zero goes to that test for
-//!   its ownership rule.
+//!   its ownership rule. A leaf that fewer than four of the packet's rays enter is tested
+//!   ray by ray with the single-ray f64 kernel's four-triangle test.
 //!
 //! Each ray ends with the closest hit the single-ray f64 kernel gives it, bit for bit, when
 //! its candidates are decided by the candidate alone (ties at equal distance go to the
@@ -20,9 +21,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::kernel::{order_children, ties_lose};
-use crate::kernel64::Ray64;
+use crate::kernel64::{Blocks, Decide, Ray64};
 use crate::node::Node8;
-use crate::packet::{OneLane, PacketCandidates, MIN_COHERENT, PACKET};
+use crate::packet::{OneLane, PacketCandidates, FEW_RAYS, MIN_COHERENT, PACKET};
 use crate::triangle::{intersect_sheared_f64, Sheared64, TriangleHit};
 use crate::tris::{TriBlock4, TriBvh, Verdict, BLOCK, EMPTY_LANE, WIDTH};
 use crate::Kernel;
@@ -313,25 +314,62 @@ fn leaf<C: PacketCandidates>(b: &TriBlock4, p: &mut Packet64, rays: u32, c: &mut
     stopped
 }
 
+/// Tests one block against each ray of `rays` alone (the single-ray f64 kernel's test of
+/// four triangles at once, four lanes at a time with `AVX`), for a leaf that few of the
+/// packet's rays enter. Returns the rays whose traversal `c` stopped.
+#[inline(always)]
+fn leaf_per_ray<const AVX: bool, C: PacketCandidates>(
+    b: &TriBlock4,
+    p: &mut Packet64,
+    mut rays: u32,
+    c: &mut C,
+) -> u32 {
+    let mut stopped = 0;
+    while rays != 0 {
+        let l = rays.trailing_zeros() as usize;
+        rays &= rays - 1;
+        let mut one = Decide {
+            sheared: p.sheared[l],
+            tmin: p.tmin[l],
+            best: p.best[l],
+            c: &mut OneLane {
+                c: &mut *c,
+                lane: l,
+            },
+        };
+        let stop = one.block::<AVX>(b, &mut p.tmax[l]);
+        p.best[l] = one.best;
+        if stop {
+            stopped |= 1 << l;
+            p.active &= !(1 << l);
+        }
+    }
+    stopped
+}
+
 /// An entry of the stack: a node (count 0) or a leaf's blocks, its entry distance's lower
 /// bound, and the rays that entered it.
 type Entry = (u32, u32, f64, u32);
 
 /// The packet loop, on the machine stack unless the tree is very deep.
 #[inline(always)]
-fn packet_in<C: PacketCandidates>(bvh: &TriBvh, p: &mut Packet64, c: &mut C) -> u32 {
+fn packet_in<const AVX: bool, C: PacketCandidates>(
+    bvh: &TriBvh,
+    p: &mut Packet64,
+    c: &mut C,
+) -> u32 {
     const FIXED: usize = 192;
     let need = (WIDTH - 1) * bvh.depth as usize + 1;
     if need <= FIXED {
         let mut fixed = [const { MaybeUninit::<Entry>::uninit() }; FIXED];
-        walk(bvh, p, c, &mut fixed)
+        walk::<AVX, C>(bvh, p, c, &mut fixed)
     } else {
-        walk(bvh, p, c, &mut vec![MaybeUninit::uninit(); need])
+        walk::<AVX, C>(bvh, p, c, &mut vec![MaybeUninit::uninit(); need])
     }
 }
 
 #[inline(always)]
-fn walk<C: PacketCandidates>(
+fn walk<const AVX: bool, C: PacketCandidates>(
     bvh: &TriBvh,
     p: &mut Packet64,
     c: &mut C,
@@ -372,7 +410,11 @@ fn walk<C: PacketCandidates>(
                 if rays == 0 {
                     break;
                 }
-                stopped |= leaf(b, p, rays, c);
+                stopped |= if rays.count_ones() < FEW_RAYS {
+                    leaf_per_ray::<AVX, C>(b, p, rays, c)
+                } else {
+                    leaf(b, p, rays, c)
+                };
             }
             if p.active == 0 {
                 return stopped;
@@ -397,14 +439,14 @@ fn walk<C: PacketCandidates>(
 /// [`TriBvh::traverse_packet_f64`]: the packet loop when the rays are coherent, else each
 /// ray alone through the single-ray f64 kernel.
 #[inline(always)]
-fn packet_rays<C: PacketCandidates>(
+fn packet_rays<const AVX: bool, C: PacketCandidates>(
     bvh: &TriBvh,
     rays: &[Ray64; PACKET],
     active: u32,
     c: &mut C,
 ) -> u32 {
     if let Some(mut p) = Packet64::new(rays, active) {
-        return packet_in(bvh, &mut p, c);
+        return packet_in::<AVX, C>(bvh, &mut p, c);
     }
     let mut stopped = 0;
     for (lane, r) in rays.iter().enumerate() {
@@ -425,7 +467,7 @@ unsafe fn packet_avx2<C: PacketCandidates>(
     active: u32,
     c: &mut C,
 ) -> u32 {
-    packet_rays(bvh, rays, active, c)
+    packet_rays::<true, C>(bvh, rays, active, c)
 }
 
 impl TriBvh {
@@ -446,6 +488,6 @@ impl TriBvh {
             // SAFETY: the CPU has AVX2 and FMA.
             return unsafe { packet_avx2(self, rays, active, c) };
         }
-        packet_rays(self, rays, active, c)
+        packet_rays::<false, C>(self, rays, active, c)
     }
 }

@@ -196,6 +196,21 @@ fn f64_packets_through_and_from_edges_and_vertices_match_brute_force() {
         });
         assert_eq!(check(&tris, &bvh, &rays, 0xff, |_| true), 8, "{rays:?}");
     }
+    // Three copies of a grid in leaves of one triangle: every hit is a tie at equal `t`
+    // across leaves, which the lowest primitive wins whatever order they are met in, in
+    // packets and in leaves few of a packet's rays enter.
+    let copies: Vec<Tri> = (0..3).flat_map(|_| grid(4)).collect();
+    let bvh = build(&copies, 1);
+    for i in 0..200 {
+        let eye = [
+            r.range(0.5, 3.5) as f64,
+            r.range(0.5, 3.5) as f64,
+            [5.0, -5.0][i % 2],
+        ];
+        let rays = tile(&mut r, eye, [eye[0] - 0.2, eye[1] - 0.2, 0.0], 0.1);
+        assert_eq!(check(&copies, &bvh, &rays, 0xff, |_| true), 8, "{rays:?}");
+        assert_eq!(check(&copies, &bvh, &rays, 0b1011, |_| true), 3, "{rays:?}");
+    }
     for offset in [0.0, 1048576.0] {
         let (tris, points) = cube_surface(3, offset);
         let bvh = build(&tris, 4);
