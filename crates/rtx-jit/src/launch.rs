@@ -369,13 +369,20 @@ pub(crate) fn run_jit(
                 };
                 match (b.buffers[i], mapped, &b.packed[i]) {
                     (Some(buf), Some((ptr, bytes)), None)
-                        if buf.dimensions() == 1 && buf.element_size() > 0 =>
+                        if buf.dimensions() <= 2 && buf.element_size() > 0 =>
                     {
-                        BufView {
-                            ptr,
+                        let [w, h, _] = buf.size();
+                        let elements = (bytes / buf.element_size()) as u64;
+                        let stride = buf.element_size() as u32;
+                        if buf.dimensions() == 1 {
                             // Never past the mapped contents, whatever the size says.
-                            len: buf.size()[0].min((bytes / buf.element_size()) as u32),
-                            stride: buf.element_size() as u32,
+                            let w = w.min(elements.min(u32::MAX as u64) as u32);
+                            BufView::new(ptr, [w, 1], stride)
+                        } else if w as u64 * h as u64 <= elements.min(u32::MAX as u64) {
+                            // Every element in range has a 32-bit index `x + y * w`.
+                            BufView::new(ptr, [w, h], stride)
+                        } else {
+                            BufView::NONE
                         }
                     }
                     _ => BufView::NONE,

@@ -143,7 +143,7 @@ pub(crate) struct Env {
 }
 
 /// A buffer as a compiled `ld.buf` or `st.buf` reaches it without a host call: the
-/// contents and the size of a one-dimensional buffer with 32-bit words only that the launch
+/// contents and the size of a one- or two-dimensional buffer with 32-bit words only that the launch
 /// maps for its whole run, for reading (declared `read` everywhere, so nothing writes it) or
 /// for writing (declared `write` everywhere, so nothing reads it: [`WriteView`]). Any other
 /// buffer has `len` 0, which sends every access to the host (`host_ld_buf`, `host_st_buf`),
@@ -152,10 +152,18 @@ pub(crate) struct Env {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct BufView {
     pub(crate) ptr: *const u8,
-    pub(crate) len: u32,
+    /// Elements along the first dimension (`width * height` never exceeds the mapped
+    /// contents).
+    pub(crate) width: u32,
     /// Bytes per element.
     pub(crate) stride: u32,
+    /// Elements along the second dimension (1 for a one-dimensional buffer).
+    pub(crate) height: u32,
+    _pad: u32,
 }
+
+// Compiled code reads a view at these offsets (`codegen::host`, `Gen::direct`).
+const _: () = assert!(std::mem::size_of::<BufView>() == 24);
 
 /// The contents of a buffer that every binding of a launch declares `write` (so nothing
 /// reads it during the launch) and no texture samples, with 32-bit words only: a write
@@ -175,9 +183,24 @@ unsafe impl Sync for WriteView {}
 impl BufView {
     pub(crate) const NONE: BufView = BufView {
         ptr: std::ptr::null(),
-        len: 0,
+        width: 0,
         stride: 0,
+        height: 0,
+        _pad: 0,
     };
+
+    /// The view of `width x height` elements of `stride` bytes at `ptr`. A launch refuses a
+    /// buffer whose dimensions are not its declaration's, so an index has as many
+    /// components as the view has dimensions.
+    pub(crate) fn new(ptr: *const u8, [width, height]: [u32; 2], stride: u32) -> BufView {
+        BufView {
+            ptr,
+            width,
+            stride,
+            height,
+            _pad: 0,
+        }
+    }
 }
 
 // SAFETY: a view only reads contents that a read guard keeps mapped and unwritten for the

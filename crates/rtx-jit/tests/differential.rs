@@ -1162,3 +1162,59 @@ fn launch_ranges_enumerate_their_indices_in_launch_order() {
     };
     assert!(empty.is_empty() && empty.check([1, 1, 1]).is_err());
 }
+
+/// Two-dimensional buffers through compiled loads and stores (`BufView`): the element
+/// `x + y * width`, and lanes whose index is out of range in either dimension (the launch
+/// is a row and a column larger than the buffers) stop with BUFFER_INDEX_OUT_OF_RANGE and
+/// its index, as on the interpreter.
+#[test]
+fn two_dimensional_buffers_load_and_store_in_compiled_code_and_fault_out_of_range() {
+    let src = "buffer src: u32, 2d, read\nbuffer img: u32, 2d, write\nbuffer codes: u32x4, 2d, write\n\
+raygen @main {\n    reg %idx: u32x2\n    reg %x: u32\n    reg %v: u32\nentry:\n\
+    %idx = sreg.u32x2 launch_index\n    %x = extract.u32x2 %idx, 0\n    %v = ld.buf.u32 src, %idx\n\
+    %v = add.u32 %v, %x\n    st.buf.u32 img, %idx, %v\n    ret\n}\n\
+exception @record {\n    reg %idx: u32x2\n    reg %c: u32\n    reg %d: u32x3\n    reg %d0: u32\n    reg %d1: u32\n    reg %v: u32x4\nentry:\n\
+    %idx = sreg.u32x2 launch_index\n    %c = sreg.u32 exception_code\n    %d = sreg.u32x3 exception_detail\n\
+    %d0 = extract.u32x3 %d, 0\n    %d1 = extract.u32x3 %d, 1\n    %v = vec.u32x4 %c, %d0, %d1, 1\n\
+    st.buf.u32x4 codes, %idx, %v\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let main = ctx.program("main").unwrap();
+    let rec = ctx.program("record").unwrap();
+    ctx.add_entry(main, Some(rec)).unwrap();
+    let u32t = Type::Scalar(ScalarType::U32);
+    let (w, h) = (13u32, 5u32);
+    let src_buf = ctx.create_buffer(u32t, &[w, h]).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            ctx.buffer_set(src_buf, [x, y, 0], &Value::S(Scalar::U32(1000 * y + 7 * x)))
+                .unwrap();
+        }
+    }
+    let img = ctx.create_buffer(u32t, &[w, h]).unwrap();
+    let codes = ctx
+        .create_buffer(Type::Vector(ScalarType::U32, 4), &[w + 1, h + 1])
+        .unwrap();
+    ctx.set(Object::Context, "src", src_buf).unwrap();
+    ctx.set(Object::Context, "img", img).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[img, codes], &[w + 1, h + 1]);
+    // Each element is its own source's plus x; the lanes past either edge faulted with
+    // their own index.
+    let oob = rtx_ir::opcodes::exception_codes::BUFFER_INDEX_OUT_OF_RANGE;
+    for y in 0..=h {
+        for x in 0..=w {
+            let c = ctx.buffer_get(codes, [x, y, 0]).unwrap().lanes().to_vec();
+            if x < w && y < h {
+                assert_eq!(c[0], Scalar::U32(0), "({x}, {y})");
+                let v = ctx.buffer_get(img, [x, y, 0]).unwrap().lanes()[0];
+                assert_eq!(v, Scalar::U32(1000 * y + 8 * x), "({x}, {y})");
+            } else {
+                assert_eq!(c[..3], [Scalar::U32(oob), Scalar::U32(x), Scalar::U32(y)]);
+            }
+        }
+    }
+    // Launches smaller than the buffers, and a single lane.
+    compare(&mut ctx, &[img, codes], &[w - 3, h - 1]);
+    compare(&mut ctx, &[img, codes], &[1]);
+}

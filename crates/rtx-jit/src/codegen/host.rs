@@ -34,9 +34,9 @@ impl Gen<'_, '_> {
         } else {
             self.imports.call(HostCall::LdBuf)
         };
-        let direct = index.len() == 1 && !elem.contains(&ScalarType::Pred);
+        let direct = index.len() <= 2 && !elem.contains(&ScalarType::Pred);
         let fault = if direct {
-            self.direct(buf.index(), elem.len(), f, store)
+            self.direct(buf.index(), index.len(), elem.len(), f, store)
         } else {
             self.host_call(f, buf.index() as i64, 3)
         };
@@ -54,9 +54,10 @@ impl Gen<'_, '_> {
         Ok(())
     }
 
-    /// `ld.buf` or `st.buf` of a one-dimensional buffer (its index in the first scratch
-    /// slab, a stored value in the slabs after the third) without a host call when the
-    /// buffer has a view (`BufView`) and every active lane's index is in range: a load
+    /// `ld.buf` or `st.buf` of a buffer of `dims` (1 or 2) dimensions (its index in the
+    /// first `dims` scratch slabs, a stored value in the slabs after the third) without a
+    /// host call when the buffer has a view (`BufView`) and every active lane's index is in
+    /// range (the element `x + y * width`, as `Buffer::offset` places it): a load
     /// copies each lane's words into the scratch slabs where `host_ld_buf` would leave them,
     /// a store writes each active lane's words in lane order, as `host_st_buf` does.
     /// Otherwise the host call `call` does it all, out-of-range lanes included. Returns the
@@ -64,6 +65,7 @@ impl Gen<'_, '_> {
     fn direct(
         &mut self,
         buf: usize,
+        dims: usize,
         words: usize,
         call: cranelift_codegen::ir::FuncRef,
         store: bool,
@@ -81,22 +83,36 @@ impl Gen<'_, '_> {
         self.b.ins().brif(views, check, &[], host, &[]);
 
         self.b.switch_to_block(check);
-        let view = self.b.ins().iadd_imm_s(views, 16 * buf as i64);
+        let size = std::mem::size_of::<crate::BufView>() as i64;
+        let view = self.b.ins().iadd_imm_s(views, size * buf as i64);
         let ptr = self.b.ins().load(types::I64, heap, view, 0);
-        let len = self.b.ins().load(types::I32, heap, view, 8);
+        let width = self.b.ins().load(types::I32, heap, view, 8);
         let stride = self.b.ins().load(types::I32, heap, view, 12);
+        let height = self.b.ins().load(types::I32, heap, view, 16);
         let mask = self.mask_bits();
         let mut idx = Vec::with_capacity(LANES);
         let mut ok = Vec::with_capacity(LANES);
         let mut good = self.b.ins().iconst(types::I32, 0);
+        let slab0 = |lane: usize, d: u32| (scratch + d * SLAB + 4 * lane as u32) as i32;
         for lane in 0..LANES {
-            let i = self.b.ins().load(
-                types::I32,
-                self.flags,
-                self.frame,
-                (scratch + 4 * lane as u32) as i32,
-            );
-            let o = self.b.ins().icmp(IntCC::UnsignedLessThan, i, len);
+            let x = self
+                .b
+                .ins()
+                .load(types::I32, self.flags, self.frame, slab0(lane, 0));
+            let mut o = self.b.ins().icmp(IntCC::UnsignedLessThan, x, width);
+            // The element's index: x, or x + y * width (below width * height, which the
+            // view's mapped contents hold, so it fits in 32 bits).
+            let mut i = x;
+            if dims == 2 {
+                let y = self
+                    .b
+                    .ins()
+                    .load(types::I32, self.flags, self.frame, slab0(lane, 1));
+                let oy = self.b.ins().icmp(IntCC::UnsignedLessThan, y, height);
+                o = self.b.ins().band(o, oy);
+                let row = self.b.ins().imul(y, width);
+                i = self.b.ins().iadd(row, x);
+            }
             let bit = self.b.ins().uextend(types::I32, o);
             let bit = self.b.ins().ishl_imm_s(bit, lane as i64);
             good = self.b.ins().bor(good, bit);
@@ -107,7 +123,7 @@ impl Gen<'_, '_> {
         // host, which raises its exception.
         let bad = self.b.ins().band_not(mask, good);
         let zero = self.b.ins().iconst(types::I32, 0);
-        let empty = self.b.ins().icmp_imm_u(IntCC::Equal, len, 0);
+        let empty = self.b.ins().icmp_imm_u(IntCC::Equal, width, 0);
         let bad = self.b.ins().icmp_imm_u(IntCC::NotEqual, bad, 0);
         let slow = self.b.ins().bor(bad, empty);
         self.b.ins().brif(slow, host, &[], direct, &[]);
