@@ -862,9 +862,9 @@ impl WalkCx<'_> {
     }
 
     /// Queries with no hooks for up to [`PACKET`] rays from `root` in one traversal, when
-    /// packets are on, `root` is a triangle-only GeometryGroup and the rays are f32 rays of
-    /// one ray type that see it; `None` otherwise (ask them one by one). Each ray's answer
-    /// is what [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
+    /// packets are on, `root` is a triangle-only GeometryGroup and the rays are of one ray
+    /// type that sees it and of one precision; `None` otherwise (ask them one by one). Each
+    /// ray's answer is what [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
     pub fn plain_packet(
         &self,
         root: u32,
@@ -882,8 +882,8 @@ impl WalkCx<'_> {
     /// Queries with no hooks for up to [`PACKET`] rays straight from the triangle BVH of
     /// `root`, with none of the walk's lookups: as a packet when packets are on, one ray at
     /// a time otherwise. `false` (and `out` untouched) unless `root` is a triangle-only
-    /// GeometryGroup and the rays are f32 rays of one ray type that see it; then ask
-    /// [`WalkCx::walk`], whose answers these are.
+    /// GeometryGroup and the rays are of one ray type that sees it, and all f32 or all f64
+    /// (an f64 launch widens f32 rays); then ask [`WalkCx::walk`], whose answers these are.
     pub fn plain_rays(
         &self,
         root: u32,
