@@ -894,71 +894,31 @@ impl WalkCx<'_> {
         if out.len() != rays.len() {
             return false;
         }
-        if self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64) {
-            return self.plain_rays_f64(root, rays, any, out);
-        }
-        let Some((g, tris)) = self.triangle_root(root, rays) else {
-            return false;
-        };
-        let state = |r: &Ray| QueryState::new(r, any);
-        if !self.packets || rays.len() == 1 {
-            for (o, r) in out.iter_mut().zip(rays) {
-                let mut q = state(r);
-                let mut c = PlainCandidates {
-                    g: &g,
-                    q: &mut q,
-                    stopped: false,
-                };
-                tris.traverse_with(self.kernel, self.test, &ray32(r), &mut c);
-                *o = q.hit;
-            }
-            return true;
-        }
-        let mut q: [QueryState; PACKET] =
-            std::array::from_fn(|l| state(&rays[l.min(rays.len() - 1)]));
-        let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(&rays[l.min(rays.len() - 1)]));
-        let active = (1u32 << rays.len()) - 1;
-        tris.traverse_packet_with(
-            self.kernel,
-            self.test,
-            &r32,
-            active,
-            &mut PlainPacket { g: &g, q: &mut q },
-        );
-        for (o, q) in out.iter_mut().zip(&q) {
-            *o = q.hit;
-        }
-        true
-    }
-}
-
-impl WalkCx<'_> {
-    /// [`WalkCx::plain_rays`] for f64 rays (every ray of an f64 launch, widened exactly as
-    /// [`WalkCx::walk`] widens it, or rays that are all f64): as a packet of f64 rays when
-    /// packets are on, else one at a time through the f64 kernel, with the walk's answers.
-    fn plain_rays_f64(
-        &self,
-        root: u32,
-        rays: &[Ray],
-        any: bool,
-        out: &mut [Option<QueryHit>],
-    ) -> bool {
-        let wide = |r: &Ray| Ray {
-            precision: ScalarType::F64,
-            ..*r
-        };
-        if !self.rays_f64 && rays.iter().any(|r| r.precision != ScalarType::F64) {
+        // f64 rays: every ray of an f64 launch (widened exactly, as `WalkCx::walk` widens
+        // it), or rays that are all f64; a mix of precisions takes the walk.
+        let wide = self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64);
+        if wide && !self.rays_f64 && rays.iter().any(|r| r.precision != ScalarType::F64) {
             return false;
         }
-        let Some((g, built)) = self.group_root_of(root, rays, true) else {
+        let Some((g, built)) = self.group_root_of(root, rays, wide) else {
             return false;
         };
         let Some(tris) = built.triangles() else {
             return false;
         };
+        let ray = |r: &Ray| {
+            if wide {
+                Ray {
+                    precision: ScalarType::F64,
+                    ..*r
+                }
+            } else {
+                *r
+            }
+        };
         if !self.packets || rays.len() == 1 {
             for (o, r) in out.iter_mut().zip(rays) {
-                let r = wide(r);
+                let r = ray(r);
                 let mut q = QueryState::new(&r, any);
                 let mut c = PlainCandidates {
                     g: &g,
@@ -970,20 +930,26 @@ impl WalkCx<'_> {
             }
             return true;
         }
-        let last = rays.len() - 1;
+        let lane = |l: usize| &rays[l.min(rays.len() - 1)];
         let mut q: [QueryState; PACKET] =
-            std::array::from_fn(|l| QueryState::new(&wide(&rays[l.min(last)]), any));
-        let r64: [Ray64; PACKET] = std::array::from_fn(|l| {
-            let r = &rays[l.min(last)];
-            Ray64 {
-                org: r.origin,
-                dir: r.direction,
-                tmin: r.tmin,
-                tmax: r.tmax,
-            }
-        });
+            std::array::from_fn(|l| QueryState::new(&ray(lane(l)), any));
         let active = (1u32 << rays.len()) - 1;
-        tris.traverse_packet_f64(&r64, active, &mut PlainPacket { g: &g, q: &mut q });
+        let mut c = PlainPacket { g: &g, q: &mut q };
+        if wide {
+            let r64: [Ray64; PACKET] = std::array::from_fn(|l| {
+                let r = lane(l);
+                Ray64 {
+                    org: r.origin,
+                    dir: r.direction,
+                    tmin: r.tmin,
+                    tmax: r.tmax,
+                }
+            });
+            tris.traverse_packet_f64(&r64, active, &mut c);
+        } else {
+            let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(lane(l)));
+            tris.traverse_packet_with(self.kernel, self.test, &r32, active, &mut c);
+        }
         for (o, q) in out.iter_mut().zip(&q) {
             *o = q.hit;
         }
