@@ -218,6 +218,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-bvh/src/kernel64.rs",
             "crates/rtx-bvh/src/stack.rs",
             "crates/rtx-bvh/src/packet.rs",
+            "crates/rtx-bvh/src/packet64.rs",
             "crates/rtx-bvh/src/resume.rs",
             "crates/rtx-host/src/accel.rs",
             "crates/rtx-host/src/triangle.rs",
