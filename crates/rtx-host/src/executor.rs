@@ -95,6 +95,15 @@ impl LaunchRange {
                 self.offset[2] + z as u32,
             ]
         };
+        // The common case, a whole tile from its first index: no stepping.
+        if (kx, ky) == (0, 0) && wt * hb == out.len() as u64 && i + wt * hb <= total {
+            for (row, o) in out.chunks_exact_mut(wt as usize).enumerate() {
+                for (kx, o) in o.iter_mut().enumerate() {
+                    *o = at(z, band, tile, kx as u64, row as u64);
+                }
+            }
+            return;
+        }
         out[0] = at(z, band, tile, kx, ky);
         for n in 1..out.len() {
             if first + n as u64 > last {
@@ -419,9 +428,11 @@ mod tests {
                 }
             }
         }
-        // Stepping through a group gives what `tiled_index` gives each of its indices.
+        // Stepping through a group gives what `tiled_index` gives each of its indices (whole
+        // tiles from their first index take a shorter path).
         for (size, offset) in [
             ([5, 3, 1], [0, 0, 0]),
+            ([8, 4, 3], [2, 1, 0]),
             ([7, 5, 2], [1, 0, 3]),
             ([13, 1, 1], [2, 0, 0]),
         ] {

@@ -585,11 +585,9 @@ pub(crate) fn run_groups<'a>(
         let mut cont = crate::trace::take_words(compiled.cont_size.max(1) as usize * LANES);
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
-        let mut linear = [0u64; LANES];
         let mut tiled = [[0u32; 3]; LANES];
         ranges.tiled_indices(g * LANES as u64, tile[0], tile[1], &mut tiled);
         for (lane, &idx) in tiled.iter().enumerate() {
-            linear[lane] = rtx_host::linear_index(idx, dim);
             for (k, c) in idx.iter().enumerate() {
                 index[k * LANES + lane] = *c;
             }
@@ -624,7 +622,7 @@ pub(crate) fn run_groups<'a>(
             let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
             for (lane, fault) in hc.faults.iter().enumerate() {
                 if let Some((code, detail)) = fault {
-                    f.push((linear[lane], *code, *detail));
+                    f.push((rtx_host::linear_index(tiled[lane], dim), *code, *detail));
                 }
             }
         }

@@ -128,6 +128,9 @@ pub(crate) struct Call<'c> {
     /// Attribute slabs to pass as they are (programmable hits and any hit programs run from
     /// a report); otherwise triangle hits' attributes are computed.
     pub(crate) attrs: Option<&'c [u32]>,
+    /// The slabs of `rays`, `hits`, `tmax` and `attrs` already gathered for every lane
+    /// (once for all the groups that shade one `trace`); `None` gathers them for the call.
+    pub(crate) gathered: Option<&'c LaneSlabs>,
     /// What `xform` applies in each lane.
     pub(crate) transforms: &'c [Option<rtx_host::Transform>; LANES],
     pub(crate) payload: *mut u8,
@@ -136,6 +139,76 @@ pub(crate) struct Call<'c> {
     pub(crate) isect: *mut IsectCx,
     /// Visit programs: what `visit` calls.
     pub(crate) visit: *mut VisitCx<'static>,
+}
+
+/// What a program reads of its lanes' rays and hits, as slabs: the ray and hit distance,
+/// each hit's primitive, and the attribute block (the module's, so the same for every
+/// program).
+pub(crate) struct LaneSlabs {
+    ray: RaySlabs,
+    prim: [u32; LANES],
+    attrs: Vec<u32>,
+}
+
+impl LaneSlabs {
+    /// The slabs of `mask`'s lanes of `rays` and `hits`, each lane's ray with its `tmax`, the
+    /// ray in f64 words too when `wide`. A lane's attributes are those of its triangle hit,
+    /// computed, or its column of `attrs` (programmable geometry's, as reported); zero
+    /// otherwise. `words`, when given, are the f32 slabs (origin, direction, tmin, tmax)
+    /// that `rays` were read from, taken as they are rather than from each lane's ray.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn gather(
+        tc: &TraceCx,
+        mask: u32,
+        rays: &[Option<rtx_host::Ray>; LANES],
+        hits: &[Option<rtx_host::QueryHit>; LANES],
+        tmax: &[f64; LANES],
+        attrs: Option<&[u32]>,
+        wide: bool,
+        words: Option<&[u32; 8 * LANES]>,
+    ) -> LaneSlabs {
+        let mut s = LaneSlabs {
+            ray: RaySlabs::new(wide),
+            prim: [0; LANES],
+            attrs: take_words(tc.attr_total.max(1) as usize * LANES),
+        };
+        let words = words.filter(|_| !wide);
+        if let Some(w) = words {
+            // What `set_ray` writes of a ray read from these words: each word through f64
+            // and back (which quiets a signalling NaN, as the reading did).
+            for (d, &x) in s.ray.ray.iter_mut().zip(w) {
+                *d = (f32::from_bits(x) as f64 as f32).to_bits();
+            }
+        }
+        for lane in 0..LANES {
+            if !lane_in(mask, lane) {
+                continue;
+            }
+            let Some(r) = rays[lane] else { continue };
+            match words {
+                Some(_) => s.ray.ray[7 * LANES + lane % LANES] = (tmax[lane] as f32).to_bits(),
+                None => s.ray.set_ray(lane, &r, tmax[lane]),
+            }
+            let Some(h) = hits[lane] else { continue };
+            s.ray.set_hit_t(lane, h.t);
+            s.prim[lane] = h.primitive;
+            let triangles = triangle_attrs(tc.ctx, &tc.triangle_slabs, &h, |slab, w| {
+                s.attrs[slab * LANES + lane] = w;
+            });
+            if let (false, Some(a)) = (triangles, attrs) {
+                for (w, x) in s.attrs.iter_mut().zip(a).skip(lane).step_by(LANES) {
+                    *w = *x;
+                }
+            }
+        }
+        s
+    }
+
+    /// Returns the words to the pools.
+    pub(crate) fn finish(self) {
+        give_words(self.attrs);
+        self.ray.finish();
+    }
 }
 
 /// Runs a compiled program for the lanes of `call`, on a fresh frame. Returns the lanes'
@@ -156,44 +229,47 @@ pub(crate) fn call_program<'a>(
             call.with
         ));
     };
-    let mut ray_slabs = RaySlabs::new(callee.reads_f64_ray);
-    let mut prim = [0u32; LANES];
-    let mut attrs = take_words(callee.attr_total.max(1) as usize * LANES);
-    if let Some(a) = call.attrs {
-        let n = a.len().min(attrs.len());
-        attrs[..n].copy_from_slice(&a[..n]);
-    }
-    for lane in 0..LANES {
-        if !lane_in(call.mask, lane) {
-            continue;
-        }
-        let Some(r) = call.rays[lane] else { continue };
-        ray_slabs.set_ray(lane, &r, call.tmax[lane]);
-        let Some(h) = call.hits[lane] else { continue };
-        ray_slabs.set_hit_t(lane, h.t);
-        prim[lane] = h.primitive;
-        if call.attrs.is_some() {
-            continue;
-        }
-        triangle_attrs(tc.ctx, &tc.triangle_slabs, &h, |slab, w| {
-            attrs[slab * LANES + lane] = w;
-        });
-    }
+    // Slabs gathered by the caller serve unless the callee reads f64 words they lack.
+    // Intersection programs write attributes (`st.attr`): their slabs are gathered here.
+    debug_assert!(call.isect.is_null() || call.gathered.is_none());
+    let mut owned = match call.gathered {
+        Some(g) if g.ray.wide.is_some() || !callee.reads_f64_ray => None,
+        _ => Some(LaneSlabs::gather(
+            tc,
+            call.mask,
+            call.rays,
+            call.hits,
+            call.tmax,
+            call.attrs,
+            callee.reads_f64_ray,
+            None,
+        )),
+    };
+    let attrs_ptr = match (&mut owned, call.gathered) {
+        (Some(o), _) => o.attrs.as_mut_ptr(),
+        // Read only: no program but an intersection program stores attributes.
+        (None, Some(g)) => g.attrs.as_ptr().cast_mut(),
+        (None, None) => unreachable!("slabs are gathered when none are given"),
+    };
+    let slabs: &LaneSlabs = match &owned {
+        Some(o) => o,
+        None => call.gathered.expect("given when none is gathered here"),
+    };
     let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     start_lanes(base, &callee.layout, call.mask);
     let mut chc = HostCx::new(&callee.printfs, bound, hc.trace, call.with);
-    let owned;
+    let xform_words;
     let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
         &tc.identity
     } else {
-        owned = xform_slabs(call.transforms);
-        &owned
+        xform_words = xform_slabs(call.transforms);
+        &xform_words
     };
     let mut cont = take_words(callee.cont_size.max(1) as usize * LANES);
     if !call.isect.is_null() {
         // SAFETY: the caller's intersection state outlives the call.
-        unsafe { (*call.isect).pending_attrs = attrs.as_ptr() };
+        unsafe { (*call.isect).pending_attrs = attrs_ptr };
     }
     let [dx, dy, dz, _] = caller.launch_dim;
     let mut cenv = Env {
@@ -201,12 +277,12 @@ pub(crate) fn call_program<'a>(
         views: bound.views.as_ptr(),
         depth: caller.depth + 1,
         host: (&mut chc as *mut HostCx).cast(),
-        ray: ray_slabs.ray.as_ptr(),
-        hit_t: ray_slabs.hit_t.as_ptr(),
-        ray64: ray_slabs.wide_ptrs().0,
-        hit_t64: ray_slabs.wide_ptrs().1,
-        prim: prim.as_ptr(),
-        attrs: attrs.as_mut_ptr(),
+        ray: slabs.ray.ray.as_ptr(),
+        hit_t: slabs.ray.hit_t.as_ptr(),
+        ray64: slabs.ray.wide_ptrs().0,
+        hit_t64: slabs.ray.wide_ptrs().1,
+        prim: slabs.prim.as_ptr(),
+        attrs: attrs_ptr,
         payload: call.payload,
         ray_type: call.ray_type,
         decision: call.decision,
@@ -233,10 +309,11 @@ pub(crate) fn call_program<'a>(
     if cenv.status != 0 {
         caller.status = cenv.status;
     }
-    give_words(attrs);
     give_words(cont);
     give_frame(frame);
-    ray_slabs.finish();
+    if let Some(s) = owned {
+        s.finish();
+    }
     Ok(chc.faults)
 }
 
@@ -264,21 +341,22 @@ impl TriangleSlabs {
 }
 
 /// Writes the attribute words of a built-in triangle hit with `put(slab, word)`, computing
-/// only the attributes the module declares; nothing for programmable geometry.
+/// only the attributes the module declares; nothing for programmable geometry. Returns
+/// whether the hit is on built-in triangles.
 pub(crate) fn triangle_attrs(
     ctx: &Context,
     slabs: &TriangleSlabs,
     h: &rtx_host::QueryHit,
     mut put: impl FnMut(usize, u32),
-) {
+) -> bool {
     let [bary, normal, shading, uv] = slabs.0;
-    if slabs.0.iter().all(Option::is_none) {
-        return;
-    }
     let inst = ctx.instance(h.instance);
     let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind else {
-        return;
+        return false;
     };
+    if slabs.0.iter().all(Option::is_none) {
+        return true;
+    }
     let mut write = |start: Option<usize>, vals: &[f32]| {
         if let Some(s) = start {
             for (k, v) in vals.iter().enumerate() {
@@ -296,6 +374,7 @@ pub(crate) fn triangle_attrs(
     } else if normal.is_some() {
         write(normal, &rtx_host::triangle_normal(mesh, h.primitive));
     }
+    true
 }
 
 /// The material of a hit's slot, or the slot when the instance lacks it.
@@ -420,6 +499,8 @@ fn packet_trace(
         attrs: None,
         transforms: &[None; LANES],
         payload,
+        // SAFETY: the JIT wrote the argument slabs; slabs 1 to 8 hold the f32 ray.
+        ray_words: Some(unsafe { &*(args.add(LANES) as *const [u32; 8 * LANES]) }),
     };
     Some(shade(tc, hc, caller, &shaded, 0))
 }
@@ -644,6 +725,7 @@ pub(crate) extern "C" fn host_trace(
         attrs: hit_attrs.as_deref(),
         transforms: &hit_xf,
         payload,
+        ray_words: None,
     };
     shade(tc, hc, env_ref, &shaded, fault)
 }
@@ -660,6 +742,9 @@ struct Shaded<'s> {
     attrs: Option<&'s [u32]>,
     transforms: &'s [Option<rtx_host::Transform>; LANES],
     payload: *mut u8,
+    /// The f32 argument slabs (origin, direction, tmin, tmax) the rays were read from, when
+    /// every finished lane's ray came from them as it is.
+    ray_words: Option<&'s [u32; 8 * LANES]>,
 }
 
 /// Runs the closest hit or miss programs of a `trace`'s finished lanes, one call per group
@@ -675,6 +760,7 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
         attrs: hit_attrs,
         transforms: hit_xf,
         payload,
+        ray_words,
     } = *s;
     // Group the lanes by (instance, material), or miss: at most one group per lane.
     type Key = Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>;
@@ -704,35 +790,39 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
             }
         }
     }
+    // Each group's program, and whether any reads the ray in f64.
+    let program_of = |key: Key| match key {
+        Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
+        None => tc.ctx.miss_program(ray_type),
+    };
+    let mut wide = false;
+    let mut shaded = 0u32;
     for &(key, gmask) in &groups[..n_groups] {
-        let program = match key {
-            Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
-            None => tc.ctx.miss_program(ray_type),
-        };
-        let Some(program) = program else {
+        if let Some(p) = program_of(key) {
+            shaded |= gmask;
+            wide |= tc.programs.get(&p).is_some_and(|c| c.reads_f64_ray);
+        }
+    }
+    if shaded == 0 {
+        return fault;
+    }
+    // Closest hit programs see tmax = the hit's distance, miss programs the ray's own. The
+    // groups' lanes are disjoint, so one gathering serves every group.
+    let mut tm = [0f64; LANES];
+    for lane in 0..LANES {
+        if let Some(r) = rays[lane] {
+            tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
+        }
+    }
+    let gathered = LaneSlabs::gather(tc, shaded, rays, hits, &tm, hit_attrs, wide, ray_words);
+    for &(key, gmask) in &groups[..n_groups] {
+        let Some(program) = program_of(key) else {
             continue;
         };
-        let (with, attrs) = match key {
-            Some((i, m)) => {
-                let inst = tc.ctx.instance(i);
-                let programmable = !matches!(
-                    tc.ctx.geometry(inst.geometry).kind,
-                    rtx_host::GeometryKind::Triangles(_)
-                );
-                (
-                    hit_scope(tc.ctx, i, m),
-                    if programmable { hit_attrs } else { None },
-                )
-            }
-            None => (rtx_core::Scope::default(), None),
+        let with = match key {
+            Some((i, m)) => hit_scope(tc.ctx, i, m),
+            None => rtx_core::Scope::default(),
         };
-        // Closest hit programs see tmax = the hit's distance, miss programs the ray's own.
-        let mut tm = [0f64; LANES];
-        for lane in 0..LANES {
-            if let Some(r) = rays[lane] {
-                tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
-            }
-        }
         let call = Call {
             program,
             with,
@@ -740,7 +830,8 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
             rays,
             hits,
             tmax: &tm,
-            attrs,
+            attrs: hit_attrs,
+            gathered: Some(&gathered),
             transforms: hit_xf,
             payload,
             ray_type,
@@ -760,9 +851,11 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
             Err(e) => {
                 // An internal error: it names the group's launch index in lane 0.
                 record_lane_error(tc, env_ref, 0, e);
+                gathered.finish();
                 return mask;
             }
         }
     }
+    gathered.finish();
     fault
 }
