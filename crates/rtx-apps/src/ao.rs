@@ -128,16 +128,17 @@ fn next(seed: &mut u32) -> f32 {
 }
 
 /// The hand-written renderer: the AO image (row-major, `width` x `height`) and the number
-/// of rays it traced. Queries run on the host's traversal in parallel rows, eight pixels
-/// at a time as the JIT's lane groups do: their primary rays as one packet, then their AO
-/// rays sample by sample as one packet each (where the host can take them as packets).
+/// of rays it traced. Queries run on the host's traversal in parallel bands of two rows,
+/// a 4x2 tile of pixels at a time as the JIT's lane groups take them: their primary rays as
+/// one packet, then their AO rays sample by sample as one packet each (where the host can
+/// take them as packets).
 pub fn handwritten(s: &AoScene) -> Result<(Vec<f32>, u64), HostError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(s.ctx.config.threads.unwrap_or(0))
         .build()
         .map_err(|e| HostError::new(format!("threads: {e}")))?;
     s.ctx
-        .with_queries(|q, packet, _| pool.install(|| render_rows(s, q, packet)))
+        .with_queries(|q, packet, _| pool.install(|| render_tiles(s, q, packet)))
 }
 
 /// The answers for `rays` (at most [`PACKET`]): one packet traversal, or one query each.
@@ -169,24 +170,31 @@ struct Frame {
     seed: u32,
 }
 
-fn render_rows(
+fn render_tiles(
     s: &AoScene,
     query: &rtx_host::Queries,
     packet: &rtx_host::PacketQueries,
 ) -> Result<(Vec<f32>, u64), HostError> {
     let p = s.params;
     let (ctx, root) = (&s.ctx, s.root);
-    let rows: Vec<Result<(Vec<f32>, u64), HostError>> = (0..p.height)
+    // The JIT's tile (`rtx_host::LaunchRange::tiled_indices`): 4x2, clipped at the edges.
+    const TILE: [u32; 2] = [4, 2];
+    const _: () = assert!((TILE[0] * TILE[1]) as usize == PACKET);
+    let bands: Vec<Result<(Vec<f32>, u64), HostError>> = (0..p.height.div_ceil(TILE[1]))
         .into_par_iter()
-        .map(|y| {
-            let mut row = Vec::with_capacity(p.width as usize);
+        .map(|band| {
+            let y0 = band * TILE[1];
+            let rows = TILE[1].min(p.height - y0);
+            let mut out = vec![0f32; (p.width * rows) as usize];
             let mut rays = 0u64;
-            for x0 in (0..p.width).step_by(PACKET) {
-                let count = (p.width - x0).min(PACKET as u32) as usize;
+            for x0 in (0..p.width).step_by(TILE[0] as usize) {
+                let cols = TILE[0].min(p.width - x0);
+                let count = (cols * rows) as usize;
+                let pixel = |i: usize| (x0 + i as u32 % cols, y0 + i as u32 / cols);
                 let mut dirs = [[0f32; 3]; PACKET];
                 let mut primary = [ray([0.0; 3], [0.0; 3], 0.0); PACKET];
                 for i in 0..count {
-                    let x = x0 + i as u32;
+                    let (x, y) = pixel(i);
                     let sx = (x as f32 + 0.5) / p.width as f32 * 2.0 - 1.0;
                     let sy = 1.0 - (y as f32 + 0.5) / p.height as f32 * 2.0;
                     let d = add(add(p.w, scale(p.u, sx)), scale(p.v, sy));
@@ -199,7 +207,7 @@ fn render_rows(
                 let mut frames = [None; PACKET];
                 for i in 0..count {
                     let Some(h) = hits[i] else { continue };
-                    let (x, d, t) = (x0 + i as u32, dirs[i], h.t as f32);
+                    let ((x, y), d, t) = (pixel(i), dirs[i], h.t as f32);
                     let mesh = match &ctx.geometry(ctx.instance(h.instance).geometry).kind {
                         rtx_host::GeometryKind::Triangles(m) => m,
                         _ => unreachable!("the AO scene is one triangle mesh"),
@@ -255,20 +263,21 @@ fn render_rows(
                     }
                 }
                 for i in 0..count {
-                    row.push(match frames[i] {
+                    let (x, y) = pixel(i);
+                    out[((y - y0) * p.width + x) as usize] = match frames[i] {
                         Some(_) => visible[i] / (p.samples as f32).max(1.0),
                         None => 0.0,
-                    });
+                    };
                 }
             }
-            Ok((row, rays))
+            Ok((out, rays))
         })
         .collect();
     let mut img = Vec::with_capacity((p.width * p.height) as usize);
     let mut rays = 0;
-    for r in rows {
-        let (row, n) = r?;
-        img.extend(row);
+    for b in bands {
+        let (band, n) = b?;
+        img.extend(band);
         rays += n;
     }
     Ok((img, rays))

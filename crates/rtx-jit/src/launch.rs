@@ -582,7 +582,7 @@ pub(crate) fn run_groups<'a>(
             return;
         }
         // The frame is reused unchanged (see `trace::take_frame`).
-        let mut cont = crate::trace::take_words(compiled.cont_size.max(1) as usize * LANES);
+        let mut cont = crate::trace::ContWords::new(compiled.cont_size);
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut tiled = [[0u32; 3]; LANES];
@@ -617,7 +617,7 @@ pub(crate) fn run_groups<'a>(
         if env.status != 0 {
             starved.store(env.status, std::sync::atomic::Ordering::Relaxed);
         }
-        crate::trace::give_words(cont);
+        cont.finish();
         if hc.faults.iter().any(|f| f.is_some()) {
             let mut f = faults.lock().unwrap_or_else(|p| p.into_inner());
             for (lane, fault) in hc.faults.iter().enumerate() {

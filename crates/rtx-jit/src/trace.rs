@@ -26,6 +26,36 @@ pub(crate) fn give_words(v: Vec<u32>) {
     WORDS.with(|p| p.borrow_mut().push(v));
 }
 
+/// The continuation staging area of a program with `bytes` of continuation frame
+/// (`env.cont`): pooled words, or for a program with none (so nothing reads it) a small
+/// zeroed block of the caller's.
+pub(crate) struct ContWords {
+    pooled: Option<Vec<u32>>,
+    none: [u32; LANES],
+}
+
+impl ContWords {
+    pub(crate) fn new(bytes: u32) -> ContWords {
+        ContWords {
+            pooled: (bytes > 0).then(|| take_words(bytes as usize * LANES)),
+            none: [0; LANES],
+        }
+    }
+
+    pub(crate) fn as_mut_ptr(&mut self) -> *mut u32 {
+        match &mut self.pooled {
+            Some(w) => w.as_mut_ptr(),
+            None => self.none.as_mut_ptr(),
+        }
+    }
+
+    pub(crate) fn finish(self) {
+        if let Some(w) = self.pooled {
+            give_words(w);
+        }
+    }
+}
+
 /// A frame of at least `bytes` (16-byte aligned) from the pool. It is not cleared: a frame
 /// holds registers, which the verifier proves written before they are read, the PCs, which
 /// the caller sets, and scratch slabs, which each host call writes before it reads them;
@@ -121,16 +151,7 @@ pub(crate) struct Call<'c> {
     /// The instance and material or geometry the program runs with.
     pub(crate) with: rtx_core::Scope,
     pub(crate) mask: u32,
-    pub(crate) rays: &'c [Option<rtx_host::Ray>; LANES],
-    pub(crate) hits: &'c [Option<rtx_host::QueryHit>; LANES],
-    /// The tmax each lane's program sees.
-    pub(crate) tmax: &'c [f64; LANES],
-    /// Attribute slabs to pass as they are (programmable hits and any hit programs run from
-    /// a report); otherwise triangle hits' attributes are computed.
-    pub(crate) attrs: Option<&'c [u32]>,
-    /// The slabs of `rays`, `hits`, `tmax` and `attrs` already gathered for every lane
-    /// (once for all the groups that shade one `trace`); `None` gathers them for the call.
-    pub(crate) gathered: Option<&'c LaneSlabs>,
+    pub(crate) lanes: CallLanes<'c>,
     /// What `xform` applies in each lane.
     pub(crate) transforms: &'c [Option<rtx_host::Transform>; LANES],
     pub(crate) payload: *mut u8,
@@ -139,6 +160,57 @@ pub(crate) struct Call<'c> {
     pub(crate) isect: *mut IsectCx,
     /// Visit programs: what `visit` calls.
     pub(crate) visit: *mut VisitCx<'static>,
+}
+
+/// The rays, hits and attributes of a call's lanes.
+pub(crate) enum CallLanes<'c> {
+    /// To gather for the call ([`LaneSlabs::gather`]).
+    Each {
+        rays: &'c [Option<rtx_host::Ray>; LANES],
+        hits: &'c [Option<rtx_host::QueryHit>; LANES],
+        /// The tmax each lane's program sees.
+        tmax: &'c [f64; LANES],
+        /// Programmable hits' attribute slabs, a column per lane; triangle hits' attributes
+        /// are computed.
+        attrs: Option<&'c [u32]>,
+    },
+    /// Gathered once for every lane of a `trace` (its groups' lanes are disjoint), with the
+    /// f64 words if any group's program reads them.
+    Gathered(&'c LaneSlabs),
+}
+
+/// Where the rays of a `trace`'s lanes are.
+#[derive(Clone, Copy)]
+pub(crate) enum TracedRays<'r> {
+    /// Each lane's ray, `None` for a lane whose query did not finish.
+    Rays(&'r [Option<rtx_host::Ray>; LANES]),
+    /// The trace's f32 argument slabs ([`traced_ray`]), for the lanes of `live`.
+    Args {
+        args: &'r [u32; 9 * LANES],
+        code: u32,
+        live: u32,
+    },
+}
+
+impl TracedRays<'_> {
+    /// The lanes whose queries finished.
+    fn live(&self) -> u32 {
+        match self {
+            TracedRays::Rays(r) => (0..LANES)
+                .filter(|&l| r[l].is_some())
+                .fold(0, |m, l| m | bit(l)),
+            TracedRays::Args { live, .. } => *live,
+        }
+    }
+
+    fn ray(&self, lane: usize) -> Option<rtx_host::Ray> {
+        match self {
+            TracedRays::Rays(r) => r[lane],
+            TracedRays::Args { args, code, live } => {
+                lane_in(*live, lane).then(|| traced_ray(args.as_ptr(), lane, *code).1)
+            }
+        }
+    }
 }
 
 /// What a program reads of its lanes' rays and hits, as slabs: the ray and hit distance,
@@ -154,45 +226,49 @@ impl LaneSlabs {
     /// The slabs of `mask`'s lanes of `rays` and `hits`, each lane's ray with its `tmax`, the
     /// ray in f64 words too when `wide`. A lane's attributes are those of its triangle hit,
     /// computed, or its column of `attrs` (programmable geometry's, as reported); zero
-    /// otherwise. `words`, when given, are the f32 slabs (origin, direction, tmin, tmax)
-    /// that `rays` were read from, taken as they are rather than from each lane's ray.
+    /// otherwise.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn gather(
         tc: &TraceCx,
         mask: u32,
-        rays: &[Option<rtx_host::Ray>; LANES],
+        rays: TracedRays,
         hits: &[Option<rtx_host::QueryHit>; LANES],
         tmax: &[f64; LANES],
         attrs: Option<&[u32]>,
         wide: bool,
-        words: Option<&[u32; 8 * LANES]>,
     ) -> LaneSlabs {
         let mut s = LaneSlabs {
             ray: RaySlabs::new(wide),
             prim: [0; LANES],
             attrs: take_words(tc.attr_total.max(1) as usize * LANES),
         };
-        let words = words.filter(|_| !wide);
+        let words = match rays {
+            TracedRays::Args { args, .. } if !wide => Some(args),
+            _ => None,
+        };
         if let Some(w) = words {
             // What `set_ray` writes of a ray read from these words: each word through f64
             // and back (which quiets a signalling NaN, as the reading did).
-            for (d, &x) in s.ray.ray.iter_mut().zip(w) {
+            for (d, &x) in s.ray.ray.iter_mut().zip(&w[LANES..]) {
                 *d = (f32::from_bits(x) as f64 as f32).to_bits();
             }
         }
+        let mask = mask & rays.live();
         for lane in 0..LANES {
             if !lane_in(mask, lane) {
                 continue;
             }
-            let Some(r) = rays[lane] else { continue };
             match words {
                 Some(_) => s.ray.ray[7 * LANES + lane % LANES] = (tmax[lane] as f32).to_bits(),
-                None => s.ray.set_ray(lane, &r, tmax[lane]),
+                None => {
+                    let r = rays.ray(lane).expect("a live lane has a ray");
+                    s.ray.set_ray(lane, &r, tmax[lane]);
+                }
             }
-            let Some(h) = hits[lane] else { continue };
+            let Some(h) = &hits[lane] else { continue };
             s.ray.set_hit_t(lane, h.t);
             s.prim[lane] = h.primitive;
-            let triangles = triangle_attrs(tc.ctx, &tc.triangle_slabs, &h, |slab, w| {
+            let triangles = triangle_attrs(tc.ctx, &tc.triangle_slabs, h, |slab, w| {
                 s.attrs[slab * LANES + lane] = w;
             });
             if let (false, Some(a)) = (triangles, attrs) {
@@ -229,31 +305,41 @@ pub(crate) fn call_program<'a>(
             call.with
         ));
     };
-    // Slabs gathered by the caller serve unless the callee reads f64 words they lack.
     // Intersection programs write attributes (`st.attr`): their slabs are gathered here.
-    debug_assert!(call.isect.is_null() || call.gathered.is_none());
-    let mut owned = match call.gathered {
-        Some(g) if g.ray.wide.is_some() || !callee.reads_f64_ray => None,
-        _ => Some(LaneSlabs::gather(
-            tc,
-            call.mask,
-            call.rays,
-            call.hits,
-            call.tmax,
-            call.attrs,
-            callee.reads_f64_ray,
-            None,
-        )),
+    let (mut owned, given) = match call.lanes {
+        CallLanes::Each {
+            rays,
+            hits,
+            tmax,
+            attrs,
+        } => {
+            let s = LaneSlabs::gather(
+                tc,
+                call.mask,
+                TracedRays::Rays(rays),
+                hits,
+                tmax,
+                attrs,
+                callee.reads_f64_ray,
+            );
+            (Some(s), None)
+        }
+        CallLanes::Gathered(g) => {
+            if callee.reads_f64_ray && g.ray.wide.is_none() || !call.isect.is_null() {
+                return Err("internal error: slabs gathered without what the callee reads".into());
+            }
+            (None, Some(g))
+        }
     };
-    let attrs_ptr = match (&mut owned, call.gathered) {
+    let attrs_ptr = match (&mut owned, given) {
         (Some(o), _) => o.attrs.as_mut_ptr(),
         // Read only: no program but an intersection program stores attributes.
         (None, Some(g)) => g.attrs.as_ptr().cast_mut(),
-        (None, None) => unreachable!("slabs are gathered when none are given"),
+        (None, None) => unreachable!("one of the two is set above"),
     };
-    let slabs: &LaneSlabs = match &owned {
-        Some(o) => o,
-        None => call.gathered.expect("given when none is gathered here"),
+    let slabs: &LaneSlabs = match (&owned, given) {
+        (Some(o), _) => o,
+        (None, g) => g.expect("one of the two is set above"),
     };
     let mut frame = take_frame(callee.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
@@ -266,7 +352,7 @@ pub(crate) fn call_program<'a>(
         xform_words = xform_slabs(call.transforms);
         &xform_words
     };
-    let mut cont = take_words(callee.cont_size.max(1) as usize * LANES);
+    let mut cont = ContWords::new(callee.cont_size);
     if !call.isect.is_null() {
         // SAFETY: the caller's intersection state outlives the call.
         unsafe { (*call.isect).pending_attrs = attrs_ptr };
@@ -309,7 +395,7 @@ pub(crate) fn call_program<'a>(
     if cenv.status != 0 {
         caller.status = cenv.status;
     }
-    give_words(cont);
+    cont.finish();
     give_frame(frame);
     if let Some(s) = owned {
         s.finish();
@@ -450,18 +536,18 @@ fn packet_trace(
         return None;
     }
     let ray_type = code & !rtx_lower::TRACE_F64;
+    // SAFETY: the JIT wrote the argument slabs: the node, then the f32 ray.
+    let args: &[u32; 9 * LANES] = unsafe { &*(args as *const [u32; 9 * LANES]) };
     let first = (0..LANES).find(|&l| lane_in(mask, l))?;
-    // SAFETY: the JIT wrote the argument slabs; slab 0 holds each lane's node.
-    let node_of = |lane: usize| unsafe { *args.add(lane) };
-    let node = node_of(first);
-    let mut rays = [traced_ray(args, first, code).1; LANES];
+    let node = args[first];
+    let mut rays = [traced_ray(args.as_ptr(), first, code).1; LANES];
     let mut lanes = [0usize; LANES];
     let mut n = 0;
     for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
-        if node_of(lane) != node {
+        if args[lane] != node {
             return None;
         }
-        rays[n] = traced_ray(args, lane, code).1;
+        rays[n] = traced_ray(args.as_ptr(), lane, code).1;
         lanes[n] = lane;
         n += 1;
     }
@@ -471,11 +557,11 @@ fn packet_trace(
         c.packets += 1;
         c.rays += n as u64;
     }
-    let mut live: [Option<rtx_host::Ray>; LANES] = [None; LANES];
     let mut hits = [None; LANES];
+    let mut tmax = [0f64; LANES];
     for (k, &lane) in lanes[..n].iter().enumerate() {
-        live[lane] = Some(rays[k]);
         hits[lane] = answers[k];
+        tmax[lane] = answers[k].map_or(rays[k].tmax, |h| h.t);
     }
     if let Some(words) = occlusion {
         let p = payload as *mut u32;
@@ -494,13 +580,16 @@ fn packet_trace(
     let shaded = Shaded {
         ray_type,
         mask,
-        rays: &live,
+        rays: TracedRays::Args {
+            args,
+            code,
+            live: mask,
+        },
         hits: &hits,
+        tmax: &tmax,
         attrs: None,
         transforms: &[None; LANES],
         payload,
-        // SAFETY: the JIT wrote the argument slabs; slabs 1 to 8 hold the f32 ray.
-        ray_words: Some(unsafe { &*(args.add(LANES) as *const [u32; 8 * LANES]) }),
     };
     Some(shade(tc, hc, caller, &shaded, 0))
 }
@@ -717,15 +806,21 @@ pub(crate) extern "C" fn host_trace(
     if occlusion.is_some() && tc.ctx.miss_program(ray_type).is_none() {
         return fault;
     }
+    let mut tmax = [0f64; LANES];
+    for lane in 0..LANES {
+        if let Some(r) = rays[lane] {
+            tmax[lane] = hits[lane].map_or(r.tmax, |h| h.t);
+        }
+    }
     let shaded = Shaded {
         ray_type,
         mask,
-        rays: &rays,
+        rays: TracedRays::Rays(&rays),
         hits: &hits,
+        tmax: &tmax,
         attrs: hit_attrs.as_deref(),
         transforms: &hit_xf,
         payload,
-        ray_words: None,
     };
     shade(tc, hc, env_ref, &shaded, fault)
 }
@@ -735,16 +830,16 @@ struct Shaded<'s> {
     ray_type: u32,
     /// The lanes that traced (all of them fail on an internal error).
     mask: u32,
-    /// The lanes whose queries finished (the others faulted or were masked).
-    rays: &'s [Option<rtx_host::Ray>; LANES],
+    /// The rays of the lanes whose queries finished (the others faulted or were masked).
+    rays: TracedRays<'s>,
     hits: &'s [Option<rtx_host::QueryHit>; LANES],
+    /// What each finished lane's program sees as tmax: its hit's distance (closest hit
+    /// programs) or its ray's own (miss programs).
+    tmax: &'s [f64; LANES],
     /// Programmable hits' attribute slabs, a column per lane.
     attrs: Option<&'s [u32]>,
     transforms: &'s [Option<rtx_host::Transform>; LANES],
     payload: *mut u8,
-    /// The f32 argument slabs (origin, direction, tmin, tmax) the rays were read from, when
-    /// every finished lane's ray came from them as it is.
-    ray_words: Option<&'s [u32; 8 * LANES]>,
 }
 
 /// Runs the closest hit or miss programs of a `trace`'s finished lanes, one call per group
@@ -757,17 +852,18 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
         mask,
         rays,
         hits,
+        tmax,
         attrs: hit_attrs,
         transforms: hit_xf,
         payload,
-        ray_words,
     } = *s;
+    let live = rays.live();
     // Group the lanes by (instance, material), or miss: at most one group per lane.
     type Key = Option<(rtx_host::InstanceHandle, rtx_host::MaterialHandle)>;
     let mut groups: [(Key, u32); LANES] = [(None, 0); LANES];
     let mut n_groups = 0;
     for lane in 0..LANES {
-        if rays[lane].is_none() {
+        if !lane_in(live, lane) {
             continue;
         }
         let key = match hits[lane] {
@@ -806,15 +902,8 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
     if shaded == 0 {
         return fault;
     }
-    // Closest hit programs see tmax = the hit's distance, miss programs the ray's own. The
-    // groups' lanes are disjoint, so one gathering serves every group.
-    let mut tm = [0f64; LANES];
-    for lane in 0..LANES {
-        if let Some(r) = rays[lane] {
-            tm[lane] = hits[lane].map_or(r.tmax, |h| h.t);
-        }
-    }
-    let gathered = LaneSlabs::gather(tc, shaded, rays, hits, &tm, hit_attrs, wide, ray_words);
+    // The groups' lanes are disjoint, so one gathering serves every group.
+    let gathered = LaneSlabs::gather(tc, shaded, rays, hits, tmax, hit_attrs, wide);
     for &(key, gmask) in &groups[..n_groups] {
         let Some(program) = program_of(key) else {
             continue;
@@ -827,11 +916,7 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
             program,
             with,
             mask: gmask,
-            rays,
-            hits,
-            tmax: &tm,
-            attrs: hit_attrs,
-            gathered: Some(&gathered),
+            lanes: CallLanes::Gathered(&gathered),
             transforms: hit_xf,
             payload,
             ray_type,
