@@ -489,14 +489,11 @@ pub(crate) fn hit_scope(
 pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_host::Ray) {
     // SAFETY: the JIT wrote the argument slabs.
     let word = |k: usize| unsafe { *args.add(k * LANES + lane) };
-    let f64s = code & rtx_lower::TRACE_F64 != 0;
-    let f = |k: usize| {
-        if f64s {
-            f64::from_bits(word(2 * k - 1) as u64 | (word(2 * k) as u64) << 32)
-        } else {
-            f32::from_bits(word(k)) as f64
-        }
-    };
+    let ray_type = code & !rtx_lower::TRACE_F64;
+    if code & rtx_lower::TRACE_F64 == 0 {
+        return (word(0), traced_ray_f32(args, lane, ray_type));
+    }
+    let f = |k: usize| f64::from_bits(word(2 * k - 1) as u64 | (word(2 * k) as u64) << 32);
     (
         word(0),
         rtx_host::Ray {
@@ -504,14 +501,25 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
             direction: [f(4), f(5), f(6)],
             tmin: f(7),
             tmax: f(8),
-            ray_type: code & !rtx_lower::TRACE_F64,
-            precision: if f64s {
-                ScalarType::F64
-            } else {
-                ScalarType::F32
-            },
+            ray_type,
+            precision: ScalarType::F64,
         },
     )
+}
+
+/// [`traced_ray`]'s ray of an f32 `trace`.
+#[inline(always)]
+fn traced_ray_f32(args: *const u32, lane: usize, ray_type: u32) -> rtx_host::Ray {
+    // SAFETY: the JIT wrote the argument slabs.
+    let f = |k: usize| f32::from_bits(unsafe { *args.add(k * LANES + lane) }) as f64;
+    rtx_host::Ray {
+        origin: [f(1), f(2), f(3)],
+        direction: [f(4), f(5), f(6)],
+        tmin: f(7),
+        tmax: f(8),
+        ray_type,
+        precision: ScalarType::F32,
+    }
 }
 
 /// A lane group's `trace` whose queries need no hooks (closest hits with no any hit
@@ -521,6 +529,7 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
 /// rays, lanes tracing from different nodes, a root the host cannot take as a packet):
 /// then the lanes are asked one by one.
 #[allow(clippy::too_many_arguments)]
+#[inline(never)]
 fn packet_trace(
     tc: &TraceCx,
     hc: &mut HostCx,
@@ -540,18 +549,23 @@ fn packet_trace(
     let args: &[u32; 9 * LANES] = unsafe { &*(args as *const [u32; 9 * LANES]) };
     let first = (0..LANES).find(|&l| lane_in(mask, l))?;
     let node = args[first];
-    let mut rays = [traced_ray(args.as_ptr(), first, code).1; LANES];
     let mut lanes = [0usize; LANES];
     let mut n = 0;
     for lane in (first..LANES).filter(|&l| lane_in(mask, l)) {
         if args[lane] != node {
             return None;
         }
-        rays[n] = traced_ray(args.as_ptr(), lane, code).1;
         lanes[n] = lane;
         n += 1;
     }
-    let answers = (tc.packet)(rtx_host::NodeHandle(node), &rays[..n], occlusion.is_some())?;
+    let mut decoded = [std::mem::MaybeUninit::<rtx_host::Ray>::uninit(); LANES];
+    for (d, &lane) in decoded.iter_mut().zip(&lanes[..n]) {
+        d.write(traced_ray_f32(args.as_ptr(), lane, ray_type));
+    }
+    // SAFETY: the first `n` are written just above.
+    let rays: &[rtx_host::Ray] =
+        unsafe { std::slice::from_raw_parts(decoded.as_ptr().cast::<rtx_host::Ray>(), n) };
+    let answers = (tc.packet)(rtx_host::NodeHandle(node), rays, occlusion.is_some())?;
     // SAFETY: the root of the call chain owns the counters.
     if let Some(c) = unsafe { caller.counts.as_mut() } {
         c.packets += 1;
@@ -671,20 +685,12 @@ pub(crate) extern "C" fn host_trace(
     payload: *mut u32,
 ) -> u32 {
     let ray_type = code & !rtx_lower::TRACE_F64;
-    let payload = payload as *mut u8;
-    use rtx_ir::opcodes::exception_codes as ec;
     // SAFETY: the caller's env and host context outlive the call.
     let env_ref = unsafe { &mut *env };
     let hc = unsafe { &mut *env_ref.host };
     let Some(tc) = hc.trace else {
         return mask;
     };
-    let mut fault = 0u32;
-    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
-    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
-    let words = tc.attr_total.max(1) as usize * LANES;
-    let mut hit_attrs: Option<Vec<u32>> = None;
-    let mut hit_xf: [Option<rtx_host::Transform>; LANES] = [None; LANES];
     let filter = tc
         .filter_needed
         .get(ray_type as usize)
@@ -693,13 +699,40 @@ pub(crate) extern "C" fn host_trace(
     let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
     let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
     // Lanes whose queries need no hooks traverse as one packet, when the structure allows.
-    // Each lane's node and ray, decoded once (an unmasked lane's words are never used).
     if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
         let words = occlusion.map(Vec::as_slice);
+        let payload = payload as *mut u8;
         if let Some(f) = packet_trace(tc, hc, env_ref, args, code, mask, payload, words) {
             return f;
         }
     }
+    let needs = (filter, occlusion, hooked);
+    lane_trace(tc, hc, env_ref, code, mask, args, payload as *mut u8, needs)
+}
+
+/// [`host_trace`] when the lanes cannot trace as a packet: in lockstep or lane by lane, with
+/// what the ray type needs (the any hit filter, an occlusion test's payload words, hooks).
+/// Kept out of line, so that a packet's trace does not set up this one's large frame.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn lane_trace(
+    tc: &TraceCx,
+    hc: &mut HostCx,
+    env_ref: &mut Env,
+    code: u32,
+    mask: u32,
+    args: *const u32,
+    payload: *mut u8,
+    (filter, occlusion, hooked): (bool, Option<&Vec<(usize, u32)>>, bool),
+) -> u32 {
+    let ray_type = code & !rtx_lower::TRACE_F64;
+    use rtx_ir::opcodes::exception_codes as ec;
+    let mut fault = 0u32;
+    let mut rays: [Option<rtx_host::Ray>; LANES] = [None; LANES];
+    let mut hits: [Option<rtx_host::QueryHit>; LANES] = [None; LANES];
+    let words = tc.attr_total.max(1) as usize * LANES;
+    let mut hit_attrs: Option<Vec<u32>> = None;
+    let mut hit_xf: [Option<rtx_host::Transform>; LANES] = [None; LANES];
     let traced: [(u32, rtx_host::Ray); LANES] =
         std::array::from_fn(|lane| traced_ray(args, lane, code));
     // Lanes whose queries need only the any hit filter or intersection programs trace in
