@@ -400,7 +400,7 @@ opcodes! {
     ContSave = "cont.save", C::Any, None, R::None, [O::Slot, O::Value(T::Ctrl)], None, SIDE_EFFECT, ALL,
         "Save a register into the continuation frame at a byte offset, before a suspension (continuation form only).";
     ContRestore = "cont.restore", C::Any, None, R::Ctrl, [O::Slot], None, 0, ALL,
-        "Read a value saved in the continuation frame, after a suspension (continuation form only).";
+        "Read a value saved in the continuation frame, after a suspension (continuation form only); every path from the entry must save its slot first.";
     Call = "call", C::OptAny, None, R::OptCtrl, [O::Callee], Some(O::Value(T::Param)), SIDE_EFFECT | SUSPENDS, ALL,
         "Call a callable program with arguments; the suffix is its return type, if any.";
     CallIndirect = "call.indirect", C::OptAny, None, R::OptCtrl, [O::Value(T::U32), O::Callee], Some(O::Value(T::Param)), SIDE_EFFECT | SUSPENDS, ALL,

@@ -22,13 +22,25 @@ pub(crate) fn take_words(n: usize) -> Vec<u32> {
     v
 }
 
+/// `n` words from the pool, holding whatever an earlier call left.
+fn take_dirty_words(n: usize) -> Vec<u32> {
+    let mut v = WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    if v.len() < n {
+        v.resize(n, 0);
+    }
+    v
+}
+
 pub(crate) fn give_words(v: Vec<u32>) {
     WORDS.with(|p| p.borrow_mut().push(v));
 }
 
 /// The continuation staging area of a program with `bytes` of continuation frame
 /// (`env.cont`): pooled words, or for a program with none (so nothing reads it) a small
-/// zeroed block of the caller's.
+/// zeroed block of the caller's. Pooled words are not cleared (1,920 bytes for the AO
+/// closest hit program, on every call): the verifier proves that a `cont.restore` follows
+/// a `cont.save` of its slot on every path from the program's entry, so a lane reads only
+/// what it wrote in this call, and a masked lane's words are never observed.
 pub(crate) struct ContWords {
     pooled: Option<Vec<u32>>,
     none: [u32; LANES],
@@ -37,7 +49,7 @@ pub(crate) struct ContWords {
 impl ContWords {
     pub(crate) fn new(bytes: u32) -> ContWords {
         ContWords {
-            pooled: (bytes > 0).then(|| take_words(bytes as usize * LANES)),
+            pooled: (bytes > 0).then(|| take_dirty_words(bytes as usize * LANES)),
             none: [0; LANES],
         }
     }
