@@ -212,13 +212,8 @@ fn render_tiles(
                         rtx_host::GeometryKind::Triangles(m) => m,
                         _ => unreachable!("the AO scene is one triangle mesh"),
                     };
-                    let mut n = rtx_host::triangle_attributes(
-                        mesh,
-                        h.primitive,
-                        h.barycentrics[0],
-                        h.barycentrics[1],
-                    )
-                    .normal;
+                    // The geometric normal alone, as the programs declare only it.
+                    let mut n = rtx_host::triangle_normal(mesh, h.primitive);
                     if dot(n, d) > 0.0 {
                         n = n.map(|c| -c);
                     }

@@ -180,6 +180,7 @@ impl Executor for Spirv {
         ranges: &LaunchRanges,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError> {
+        unbuilt_precision(ctx)?;
         let mut sum = RunCounts::default();
         let mut before = 0;
         for &range in ranges.ranges() {
@@ -588,6 +589,27 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         out.extend(table);
     }
     Ok(out)
+}
+
+/// The launch's precision choices this backend does not build yet, as an error naming the
+/// choice: the shader traverses f32 rays with the watertight test, and running them for a
+/// launch that asked for something else would be a silent difference from the CPU.
+fn unbuilt_precision(ctx: &Context) -> Result<(), HostError> {
+    let p = ctx.config.precision;
+    if p.rays == rtx_host::RayPrecision::F64 {
+        return Err(host_err(
+            "the SPIR-V backend traces f32 rays only yet: precision `f64` (every ray in f64) \
+             is not built for it",
+        ));
+    }
+    if p.triangles != rtx_bvh::TriangleTest::Watertight {
+        return Err(host_err(format!(
+            "the SPIR-V backend runs the watertight triangle test only yet: triangle test \
+             `{}` is not built for it",
+            p.triangles.name()
+        )));
+    }
+    Ok(())
 }
 
 fn out_of_fuel(ctx: &Context, program: &str, [x, y, z]: [u32; 3]) -> HostError {

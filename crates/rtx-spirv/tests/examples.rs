@@ -162,3 +162,43 @@ fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
     let rays = |i: &rtx_scene::Rendered| i.stats.iter().map(|s| s.rays).sum::<u64>();
     assert_eq!(rays(&want), rays(&got));
 }
+
+/// A launch that asks for a precision the shader does not build (f64 rays, the fast
+/// triangle test) fails naming it, before any device work, rather than running the f32
+/// watertight traversal in its place.
+#[test]
+fn precisions_it_does_not_build_fail_naming_them() {
+    let exec = rtx_spirv::Spirv::new();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/ao.toml");
+    let asks = [
+        (
+            rtx_host::Precision {
+                rays: rtx_host::RayPrecision::F64,
+                ..Default::default()
+            },
+            "precision `f64`",
+        ),
+        (
+            rtx_host::Precision {
+                triangles: rtx_bvh::TriangleTest::Fast,
+                ..Default::default()
+            },
+            "triangle test `fast`",
+        ),
+    ];
+    for (precision, why) in asks {
+        let mut sc = rtx_scene::load(&path).unwrap();
+        sc.ctx.config.precision = precision;
+        let opts = rtx_scene::RenderOptions {
+            size: Some([8, 6]),
+            executor: Some(&exec),
+            ..Default::default()
+        };
+        let err = sc
+            .render(&opts)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains(why), "{precision:?}: {err:?}");
+    }
+}
