@@ -4,9 +4,10 @@
 //! bindings are the walk's own ([`WalkCx`]), so a device traverses what the CPU traverses.
 //!
 //! Covered so far: GeometryGroups (with no Transform, Group or Selector above the primitives
-//! a trace reaches) built with a tree, of programmable geometry (4-wide box nodes) or of
-//! triangles alone (the triangle BVH: 8-wide nodes over blocks of four triangles). Anything
-//! else is an error naming the node or structure, not a silent difference.
+//! a trace reaches) built with a tree: of triangles alone (the triangle BVH: 8-wide nodes
+//! over blocks of four triangles), or with programmable geometry (4-wide box nodes, whose
+//! triangle leaves carry their vertices). Anything else is an error naming the node or
+//! structure, not a silent difference.
 
 use crate::context::*;
 use crate::traverse::WalkCx;
@@ -20,6 +21,9 @@ use rtx_ir::ProgId;
 /// `DeviceScene::node_group` of a node that is not a GeometryGroup.
 pub const NOT_A_GROUP: u32 = u32::MAX;
 
+/// `DeviceScene::leaf_tri` of a leaf primitive that is not a triangle.
+pub const NO_TRIANGLE: u32 = u32::MAX;
+
 /// The GeometryGroups of a context, flattened.
 pub struct DeviceScene {
     /// Per node handle: its GeometryGroup's index in `groups`, or [`NOT_A_GROUP`].
@@ -30,6 +34,12 @@ pub struct DeviceScene {
     pub box_nodes: Vec<Node4>,
     /// The leaves' primitives in traversal order: (instance handle, primitive).
     pub leaf_prims: Vec<[u32; 2]>,
+    /// Per entry of `leaf_prims`: for a triangle of a mesh, its index in `box_tris`;
+    /// [`NO_TRIANGLE`] for programmable geometry (or a primitive past its mesh's end).
+    pub leaf_tri: Vec<u32>,
+    /// The triangles of box-node leaves: their index in `tri_prims` (and `tri_info`), then
+    /// their three vertices as f32 bits.
+    pub box_tris: Vec<[u32; 10]>,
     /// Per instance handle.
     pub instances: Vec<DeviceInstance>,
     /// Every triangle group's 8-wide nodes (a leaf slot's child indexes `tri_blocks`).
@@ -74,6 +84,8 @@ impl Context {
             groups: Vec::new(),
             box_nodes: Vec::new(),
             leaf_prims: Vec::new(),
+            leaf_tri: Vec::new(),
+            box_tris: Vec::new(),
             instances: Vec::new(),
             tri_nodes: Vec::new(),
             tri_blocks: Vec::new(),
@@ -142,17 +154,9 @@ impl Context {
                 }
                 for &(slot, prim) in &acc.prims {
                     let inst = children.get(slot as usize).map_or(u32::MAX, |h| h.0);
-                    let mut info = [0u32; 4];
-                    if let Some(h) = children.get(slot as usize) {
-                        let geo = &self.geometries[self.instances[h.index()].geometry.index()];
-                        if let GeometryKind::Triangles(mesh) = &geo.kind {
-                            if (prim as usize) < mesh.indices.len() {
-                                info[0] = mesh.material(prim);
-                                let n = crate::traverse::triangle_normal(mesh, prim);
-                                info[1..].copy_from_slice(&n.map(f32::to_bits));
-                            }
-                        }
-                    }
+                    let info = self
+                        .mesh_triangle(children, slot, prim)
+                        .map_or([0; 4], |t| t.1);
                     s.tri_prims.push([inst, prim]);
                     s.tri_info.push(info);
                 }
@@ -197,6 +201,22 @@ impl Context {
                 // A slot past the children is never a hit (`GroupCx::instance`).
                 let inst = children.get(slot as usize).map_or(u32::MAX, |h| h.0);
                 s.leaf_prims.push([inst, prim]);
+                // A triangle among programmable primitives: its vertices, for the walk's
+                // triangle test, and its hit's record as a triangle group keeps it.
+                match self.mesh_triangle(children, slot, prim) {
+                    Some((v, info)) => {
+                        s.leaf_tri.push(s.box_tris.len() as u32);
+                        let mut t = [0u32; 10];
+                        t[0] = s.tri_prims.len() as u32;
+                        for (k, x) in v.iter().flatten().enumerate() {
+                            t[1 + k] = x.to_bits();
+                        }
+                        s.box_tris.push(t);
+                        s.tri_prims.push([inst, prim]);
+                        s.tri_info.push(info);
+                    }
+                    None => s.leaf_tri.push(NO_TRIANGLE),
+                }
             }
             s.node_group[n] = s.groups.len() as u32;
             s.groups.push(DeviceGroup {
@@ -206,5 +226,27 @@ impl Context {
             });
         }
         Ok(s)
+    }
+
+    /// Triangle `prim` of the mesh of child `slot` of a GeometryGroup: its vertices, and its
+    /// record in `DeviceScene::tri_info` (material slot, then `triangle_normal` as f32 bits).
+    /// `None` when the child is missing, not a mesh, or has no such triangle.
+    fn mesh_triangle(
+        &self,
+        children: &[InstanceHandle],
+        slot: u32,
+        prim: u32,
+    ) -> Option<([[f32; 3]; 3], [u32; 4])> {
+        let h = children.get(slot as usize)?;
+        let geo = &self.geometries[self.instances[h.index()].geometry.index()];
+        let GeometryKind::Triangles(mesh) = &geo.kind else {
+            return None;
+        };
+        let tri = mesh.indices.get(prim as usize)?;
+        let mut info = [0u32; 4];
+        info[0] = mesh.material(prim);
+        let n = crate::traverse::triangle_normal(mesh, prim);
+        info[1..].copy_from_slice(&n.map(f32::to_bits));
+        Some((tri.map(|i| mesh.vertices[i as usize]), info))
     }
 }

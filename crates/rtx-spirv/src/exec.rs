@@ -431,10 +431,6 @@ fn stopped(
         }
     };
     let why = match state {
-        STATE_UNSUPPORTED if detail[1] == WHY_TRIANGLES => format!(
-            "the SPIR-V backend does not intersect built-in triangles yet (node {})",
-            node(detail[0])
-        ),
         STATE_UNSUPPORTED => format!(
             "the SPIR-V backend traces only into GeometryGroup nodes yet, and node {} is not one",
             node(detail[0])
@@ -516,6 +512,8 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         boxes.extend(n.count);
     }
     let leaves: Vec<u32> = s.leaf_prims.iter().flatten().copied().collect();
+    const _: () = assert!(rtx_host::device::NO_TRIANGLE == NONE);
+    let box_tris: Vec<u32> = s.box_tris.iter().flatten().copied().collect();
     let mut instances = Vec::new();
     let mut materials = Vec::new();
     for (i, inst) in s.instances.iter().enumerate() {
@@ -584,6 +582,8 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         (SCENE_TRI_BLOCKS, tri_blocks),
         (SCENE_TRI_PRIMS, tri_prims),
         (SCENE_TRI_INFO, tri_info),
+        (SCENE_LEAF_TRI, s.leaf_tri.clone()),
+        (SCENE_BOX_TRIS, box_tris),
     ] {
         out[k as usize] = out.len() as u32;
         out.extend(table);

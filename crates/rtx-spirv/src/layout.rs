@@ -60,6 +60,13 @@ pub const SCENE_TRI_BLOCKS: u32 = 11;
 pub const SCENE_TRI_PRIMS: u32 = 12;
 /// Per triangle: material slot, unit geometric normal.
 pub const SCENE_TRI_INFO: u32 = 13;
+/// Per entry of [`SCENE_LEAVES`]: its triangle in [`SCENE_BOX_TRIS`], or `NONE` for
+/// programmable geometry.
+pub const SCENE_LEAF_TRI: u32 = 14;
+/// Triangles among box-node leaves, [`BOX_TRI_WORDS`] each: the triangle's index in
+/// [`SCENE_TRI_PRIMS`] and [`SCENE_TRI_INFO`], then its three vertices (f32 bits).
+pub const SCENE_BOX_TRIS: u32 = 15;
+pub const BOX_TRI_WORDS: u32 = 10;
 pub const BLOCK_WORDS: u32 = 40;
 /// Words of the header.
 pub const SCENE_HEADER: u32 = 16;
@@ -118,7 +125,6 @@ pub const STATE_NO_NODE: u32 = 4;
 /// The traversal stack of a trace overflowed (a structure deeper than it holds).
 pub const STATE_STACK_FULL: u32 = 5;
 pub const WHY_NOT_A_GROUP: u32 = 1;
-pub const WHY_TRIANGLES: u32 = 2;
 
 /// Entries of a trace's traversal stack.
 pub const TRAVERSAL_STACK: u32 = 192;

@@ -529,11 +529,9 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
         let one_u = e.c_u32(1);
         neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
     }
-    let sheared = if w.triangles {
-        Some(crate::triangle::shear(e, org, dir)?)
-    } else {
-        None
-    };
+    // Box-node leaves may hold triangles too (a group that mixes them with programmable
+    // geometry), so every walk shears the ray, as the CPU's walk does once per group.
+    let sheared = crate::triangle::shear(e, org, dir)?;
     // The root on the stack.
     let uvec2 = e.uint_vec(32, 2);
     let z = e.c_u32(0);
@@ -560,9 +558,10 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
             let one = e.c_u32(1);
             let n2 = e.iadd(nx, one)?;
             store(e, w.next, n2)?;
-            match &sheared {
-                Some(sh) => block(e, &w, nx, sh, tmin),
-                None => candidate(e, &w, nx),
+            if w.triangles {
+                block(e, &w, nx, &sheared, tmin)
+            } else {
+                candidate(e, &w, nx, &sheared, tmin)
             }
         },
         |e| {
@@ -777,8 +776,15 @@ fn end_unless_live(e: &mut Emit, w: &Walk) -> Res<()> {
 }
 
 /// Leaf position `p`: its primitive, if the ray type sees its instance, through the
-/// instance's intersection program.
-fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
+/// instance's intersection program, or for a triangle the triangle test (as
+/// `traverse::walk` does for a GeometryGroup's mesh among programmable geometry).
+fn candidate(
+    e: &mut Emit,
+    w: &Walk,
+    p: Word,
+    sh: &crate::triangle::Sheared,
+    tmin: Word,
+) -> Res<()> {
     let (inst, prim) = pair(e, SCENE_LEAVES, p)?;
     let none = e.c_u32(NONE);
     let real =
@@ -807,13 +813,7 @@ fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
             let triangles = e.b.i_equal(e.t_bool, None, isect, none).map_err(internal)?;
             e.if_else(
                 triangles,
-                |e| {
-                    let why = e.c_u32(WHY_TRIANGLES);
-                    let z = e.c_u32(0);
-                    e.raise(STATE_UNSUPPORTED, 0, [w.node, why, z])?;
-                    let one = e.c_u32(1);
-                    store(e, w.done, one)
-                },
+                |e| box_triangle(e, w, p, sh, tmin),
                 |e| {
                     e.store_rcx(w.r, rcx::PRIM, prim)?;
                     e.store_rcx(w.r, rcx::INST, inst)?;
@@ -826,6 +826,45 @@ fn candidate(e: &mut Emit, w: &Walk, p: Word) -> Res<()> {
                 },
             )
         })
+    })
+}
+
+/// The triangle at leaf position `p` of a box-node walk (`SCENE_LEAF_TRI`, none for a
+/// primitive past its mesh's end): its test against the closest hit so far, and its hit.
+fn box_triangle(
+    e: &mut Emit,
+    w: &Walk,
+    p: Word,
+    sh: &crate::triangle::Sheared,
+    tmin: Word,
+) -> Res<()> {
+    let table = e.scene_header(SCENE_LEAF_TRI)?;
+    let i = e.iadd(table, p)?;
+    let k = e.scene(i)?;
+    let none = e.c_u32(NONE);
+    let real = e.b.i_not_equal(e.t_bool, None, k, none).map_err(internal)?;
+    e.if_then(real, |e| {
+        let tris = e.scene_header(SCENE_BOX_TRIS)?;
+        let tw = e.c_u32(BOX_TRI_WORDS);
+        let at = e.imul(k, tw)?;
+        let base = e.iadd(tris, at)?;
+        let tri = e.scene(base)?;
+        let f32t = e.scalar(ScalarType::F32);
+        let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+        let mut v = [0; 3];
+        for (j, pv) in v.iter_mut().enumerate() {
+            let mut c = Vec::new();
+            for a in 0..3u32 {
+                let kk = e.c_u32(1 + 3 * j as u32 + a);
+                let i = e.iadd(base, kk)?;
+                let x = e.scene(i)?;
+                c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
+            }
+            *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
+        }
+        let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+        let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, v, tmin, tmax)?;
+        e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
     })
 }
 

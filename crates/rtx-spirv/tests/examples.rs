@@ -98,6 +98,16 @@ fn cornell_and_sibenik_match_the_jit_bit_for_bit() {
     }
 }
 
+/// The Sibenik path tracer: a GeometryGroup whose cathedral mesh and lamp sphere share one
+/// tree of box nodes, so the walk meets triangles among programmable primitives and tests
+/// them in its leaves, as the CPU's does.
+#[test]
+fn sibenik_path_with_triangles_among_programmable_geometry_matches_the_jit_bit_for_bit() {
+    if let Some(exec) = spirv() {
+        same_image(&exec, "sibenik_path.toml", [32, 24], 0.0, 0.0);
+    }
+}
+
 /// The Julia set's ray marcher takes a `log.f32` per step, which the driver computes a few
 /// ulps away from the CPU's; the distance estimate carries it into the shading.
 #[test]
@@ -107,33 +117,27 @@ fn julia_matches_the_jit_within_the_log_tolerance() {
     }
 }
 
-/// What the backend does not run yet fails the launch with a message naming it.
+/// What the backend does not run yet fails the launch with a message naming it: here the
+/// level-of-detail example's Selector node.
 #[test]
-fn scenes_it_cannot_run_yet_fail_naming_why() {
+fn a_scene_it_cannot_run_yet_fails_naming_why() {
     let Some(exec) = spirv() else { return };
-    for (scene, why) in [
-        ("lod.toml", "traces only into GeometryGroup nodes yet"),
-        (
-            "sibenik_path.toml",
-            "does not intersect built-in triangles yet",
-        ),
-    ] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../examples")
-            .join(scene);
-        let mut sc = rtx_scene::load(&path).unwrap();
-        let opts = rtx_scene::RenderOptions {
-            size: Some([8, 6]),
-            executor: Some(&exec),
-            ..Default::default()
-        };
-        let err = sc
-            .render(&opts)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
-        assert!(err.contains(why), "{scene}: {err:?}");
-    }
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/lod.toml");
+    let mut sc = rtx_scene::load(&path).unwrap();
+    let opts = rtx_scene::RenderOptions {
+        size: Some([8, 6]),
+        executor: Some(&exec),
+        ..Default::default()
+    };
+    let err = sc
+        .render(&opts)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        err.contains("traces only into GeometryGroup nodes yet"),
+        "lod.toml: {err:?}"
+    );
 }
 
 /// The recursion limit: Whitted's reflections and refractions with `max_depth` 2 raise
