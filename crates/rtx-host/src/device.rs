@@ -52,6 +52,24 @@ pub struct DeviceScene {
     /// Per triangle of `tri_prims`: its material slot and its unit geometric normal
     /// (`triangle_normal`) as f32 bits.
     pub tri_info: Vec<[u32; 4]>,
+    /// Per triangle of `tri_prims`, when the module declares `triangle_shading_normal` or
+    /// `triangle_uv` (else empty): what they interpolate, [`TriAttrs`].
+    pub tri_attrs: Vec<TriAttrs>,
+}
+
+/// A triangle's vertex normals and texture coordinates as f32 bits: word 0 says which the
+/// mesh has ([`HAS_NORMALS`], [`HAS_UVS`]), then the three normals, then the three uvs.
+pub type TriAttrs = [u32; 16];
+pub const HAS_NORMALS: u32 = 1;
+pub const HAS_UVS: u32 = 2;
+
+/// A mesh's triangle as the device tables hold it.
+#[derive(Clone, Copy)]
+struct MeshTriangle {
+    vertices: [[f32; 3]; 3],
+    /// `DeviceScene::tri_info`'s record: material slot, then `triangle_normal`.
+    info: [u32; 4],
+    attrs: TriAttrs,
 }
 
 /// One GeometryGroup: the root of its nodes in `DeviceScene::box_nodes`, or (`triangles`)
@@ -91,7 +109,12 @@ impl Context {
             tri_blocks: Vec::new(),
             tri_prims: Vec::new(),
             tri_info: Vec::new(),
+            tri_attrs: Vec::new(),
         };
+        let m = self.module();
+        let attrs = ["triangle_shading_normal", "triangle_uv"]
+            .iter()
+            .any(|a| m.find_attr(a).is_some());
         for (k, inst) in self.instances.iter().enumerate() {
             let geo = &self.geometries[inst.geometry.index()];
             let intersection = match &geo.kind {
@@ -154,11 +177,12 @@ impl Context {
                 }
                 for &(slot, prim) in &acc.prims {
                     let inst = children.get(slot as usize).map_or(u32::MAX, |h| h.0);
-                    let info = self
-                        .mesh_triangle(children, slot, prim)
-                        .map_or([0; 4], |t| t.1);
+                    let t = self.mesh_triangle(children, slot, prim);
                     s.tri_prims.push([inst, prim]);
-                    s.tri_info.push(info);
+                    s.tri_info.push(t.map_or([0; 4], |t| t.info));
+                    if attrs {
+                        s.tri_attrs.push(t.map_or([0; 16], |t| t.attrs));
+                    }
                 }
                 s.node_group[n] = s.groups.len() as u32;
                 s.groups.push(DeviceGroup {
@@ -204,16 +228,19 @@ impl Context {
                 // A triangle among programmable primitives: its vertices, for the walk's
                 // triangle test, and its hit's record as a triangle group keeps it.
                 match self.mesh_triangle(children, slot, prim) {
-                    Some((v, info)) => {
+                    Some(t) => {
                         s.leaf_tri.push(s.box_tris.len() as u32);
-                        let mut t = [0u32; 10];
-                        t[0] = s.tri_prims.len() as u32;
-                        for (k, x) in v.iter().flatten().enumerate() {
-                            t[1 + k] = x.to_bits();
+                        let mut rec = [0u32; 10];
+                        rec[0] = s.tri_prims.len() as u32;
+                        for (k, x) in t.vertices.iter().flatten().enumerate() {
+                            rec[1 + k] = x.to_bits();
                         }
-                        s.box_tris.push(t);
+                        s.box_tris.push(rec);
                         s.tri_prims.push([inst, prim]);
-                        s.tri_info.push(info);
+                        s.tri_info.push(t.info);
+                        if attrs {
+                            s.tri_attrs.push(t.attrs);
+                        }
                     }
                     None => s.leaf_tri.push(NO_TRIANGLE),
                 }
@@ -228,25 +255,41 @@ impl Context {
         Ok(s)
     }
 
-    /// Triangle `prim` of the mesh of child `slot` of a GeometryGroup: its vertices, and its
-    /// record in `DeviceScene::tri_info` (material slot, then `triangle_normal` as f32 bits).
-    /// `None` when the child is missing, not a mesh, or has no such triangle.
+    /// Triangle `prim` of the mesh of child `slot` of a GeometryGroup, or `None` when the
+    /// child is missing, not a mesh, or has no such triangle.
     fn mesh_triangle(
         &self,
         children: &[InstanceHandle],
         slot: u32,
         prim: u32,
-    ) -> Option<([[f32; 3]; 3], [u32; 4])> {
+    ) -> Option<MeshTriangle> {
         let h = children.get(slot as usize)?;
         let geo = &self.geometries[self.instances[h.index()].geometry.index()];
         let GeometryKind::Triangles(mesh) = &geo.kind else {
             return None;
         };
-        let tri = mesh.indices.get(prim as usize)?;
+        let tri = *mesh.indices.get(prim as usize)?;
         let mut info = [0u32; 4];
         info[0] = mesh.material(prim);
         let n = crate::traverse::triangle_normal(mesh, prim);
         info[1..].copy_from_slice(&n.map(f32::to_bits));
-        Some((tri.map(|i| mesh.vertices[i as usize]), info))
+        let mut attrs = [0u32; 16];
+        if let Some(ns) = &mesh.normals {
+            attrs[0] |= HAS_NORMALS;
+            for (k, x) in tri.iter().flat_map(|&i| ns[i as usize]).enumerate() {
+                attrs[1 + k] = x.to_bits();
+            }
+        }
+        if let Some(uvs) = &mesh.uvs {
+            attrs[0] |= HAS_UVS;
+            for (k, x) in tri.iter().flat_map(|&i| uvs[i as usize]).enumerate() {
+                attrs[10 + k] = x.to_bits();
+            }
+        }
+        Some(MeshTriangle {
+            vertices: tri.map(|i| mesh.vertices[i as usize]),
+            info,
+            attrs,
+        })
     }
 }

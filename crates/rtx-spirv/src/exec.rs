@@ -514,6 +514,7 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
     let leaves: Vec<u32> = s.leaf_prims.iter().flatten().copied().collect();
     const _: () = assert!(rtx_host::device::NO_TRIANGLE == NONE);
     let box_tris: Vec<u32> = s.box_tris.iter().flatten().copied().collect();
+    let tri_attrs: Vec<u32> = s.tri_attrs.iter().flatten().copied().collect();
     let mut instances = Vec::new();
     let mut materials = Vec::new();
     for (i, inst) in s.instances.iter().enumerate() {
@@ -584,6 +585,7 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         (SCENE_TRI_INFO, tri_info),
         (SCENE_LEAF_TRI, s.leaf_tri.clone()),
         (SCENE_BOX_TRIS, box_tris),
+        (SCENE_TRI_ATTRS, tri_attrs),
     ] {
         out[k as usize] = out.len() as u32;
         out.extend(table);

@@ -67,9 +67,13 @@ pub const SCENE_LEAF_TRI: u32 = 14;
 /// [`SCENE_TRI_PRIMS`] and [`SCENE_TRI_INFO`], then its three vertices (f32 bits).
 pub const SCENE_BOX_TRIS: u32 = 15;
 pub const BOX_TRI_WORDS: u32 = 10;
+/// Per entry of [`SCENE_TRI_PRIMS`], when the module reads `triangle_shading_normal` or
+/// `triangle_uv`: [`TRI_ATTR_WORDS`] words, `rtx_host::device::TriAttrs`.
+pub const SCENE_TRI_ATTRS: u32 = 16;
+pub const TRI_ATTR_WORDS: u32 = 16;
 pub const BLOCK_WORDS: u32 = 40;
 /// Words of the header.
-pub const SCENE_HEADER: u32 = 16;
+pub const SCENE_HEADER: u32 = 20;
 /// "None" in a table: no group, program or place.
 pub const NONE: u32 = u32::MAX;
 

@@ -914,13 +914,6 @@ fn block(e: &mut Emit, w: &Walk, b: Word, sh: &crate::triangle::Sheared, tmin: W
 /// ray type, the built-in attributes the module declares, then the report of its material.
 fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) -> Res<()> {
     let m = e.m;
-    for name in ["triangle_shading_normal", "triangle_uv"] {
-        if m.find_attr(name).is_some() {
-            return Err(crate::EmitError(format!(
-                "the SPIR-V backend does not interpolate `{name}` yet"
-            )));
-        }
-    }
     let (inst, prim) = pair(e, SCENE_TRI_PRIMS, p)?;
     let none = e.c_u32(NONE);
     let real =
@@ -960,9 +953,112 @@ fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) ->
                 let i = e.iadd(base, kk)?;
                 n.push(e.scene(i)?);
             }
+            if m.find_attr("triangle_shading_normal").is_some() {
+                let sn = shading_normal(e, p, b1, b2, &n)?;
+                attr(e, "triangle_shading_normal", sn)?;
+            }
+            if m.find_attr("triangle_uv").is_some() {
+                let uv = uv(e, p, b1, b2)?;
+                attr(e, "triangle_uv", uv)?;
+            }
             attr(e, "triangle_normal", n)?;
             crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, None)?;
             end_unless_live(e, w)
         })
     })
+}
+
+/// Word `k` of triangle `p`'s record in `SCENE_TRI_ATTRS`, as an f32.
+fn tri_attr(e: &mut Emit, p: Word, k: u32) -> Res<Word> {
+    let table = e.scene_header(SCENE_TRI_ATTRS)?;
+    let aw = e.c_u32(TRI_ATTR_WORDS);
+    let at = e.imul(p, aw)?;
+    let kk = e.c_u32(k);
+    let at = e.iadd(at, kk)?;
+    let i = e.iadd(table, at)?;
+    let x = e.scene(i)?;
+    let f32t = e.scalar(ScalarType::F32);
+    e.b.bitcast(f32t, None, x).map_err(internal)
+}
+
+/// Whether triangle `p`'s mesh has what `flag` names (`rtx_host::device::HAS_*`).
+fn tri_has(e: &mut Emit, p: Word, flag: u32) -> Res<Word> {
+    let table = e.scene_header(SCENE_TRI_ATTRS)?;
+    let aw = e.c_u32(TRI_ATTR_WORDS);
+    let at = e.imul(p, aw)?;
+    let i = e.iadd(table, at)?;
+    let flags = e.scene(i)?;
+    let f = e.c_u32(flag);
+    let bit = e.b.bitwise_and(e.t_u32, None, flags, f).map_err(internal)?;
+    let z = e.c_u32(0);
+    e.b.i_not_equal(e.t_bool, None, bit, z).map_err(internal)
+}
+
+/// Component `k` of the vertex values at words `first`, `first + comps`, `first + 2 comps`
+/// of triangle `p`'s record, weighted by (1 - b1 - b2, b1, b2) and summed in that order, one
+/// rounding each (`traverse::interpolate`).
+fn interpolate(e: &mut Emit, p: Word, b: [Word; 2], first: u32, comps: u32, k: u32) -> Res<Word> {
+    use rtx_ir::Opcode::{Add, Mul, Sub};
+    let s = Type::Scalar(ScalarType::F32);
+    let one = crate::arith::float_const(e, s, 1.0, 1);
+    let w0 = crate::inst::farith(e, Sub, s, one, b[0])?;
+    let w0 = crate::inst::farith(e, Sub, s, w0, b[1])?;
+    let mut sum = None;
+    for (j, wj) in [w0, b[0], b[1]].into_iter().enumerate() {
+        let v = tri_attr(e, p, first + j as u32 * comps + k)?;
+        let term = crate::inst::farith(e, Mul, s, wj, v)?;
+        sum = Some(match sum {
+            None => term,
+            Some(acc) => crate::inst::farith(e, Add, s, acc, term)?,
+        });
+    }
+    Ok(sum.expect("three terms"))
+}
+
+/// `triangle_shading_normal` as `rtx_host::triangle_attributes` computes it: the vertex
+/// normals interpolated and normalised (a zero length keeps them as they are), or the
+/// geometric normal `n` (its f32 bits) for a mesh without normals. Returns f32 bits.
+fn shading_normal(e: &mut Emit, p: Word, b1: Word, b2: Word, n: &[Word]) -> Res<Vec<Word>> {
+    use rtx_ir::Opcode::{Add, Div, Mul};
+    let s = Type::Scalar(ScalarType::F32);
+    let f32t = e.scalar(ScalarType::F32);
+    let v: Vec<Word> = (0..3)
+        .map(|k| interpolate(e, p, [b1, b2], 1, 3, k))
+        .collect::<Res<_>>()?;
+    let mut sq = crate::inst::farith(e, Mul, s, v[0], v[0])?;
+    for c in &v[1..] {
+        let x = crate::inst::farith(e, Mul, s, *c, *c)?;
+        sq = crate::inst::farith(e, Add, s, sq, x)?;
+    }
+    let len = e.ext(f32t, crate::emit::glsl::SQRT, &[sq])?;
+    let zero = crate::arith::float_const(e, s, 0.0, 1);
+    let pos =
+        e.b.f_ord_greater_than(e.t_bool, None, len, zero)
+            .map_err(internal)?;
+    let has = tri_has(e, p, rtx_host::device::HAS_NORMALS)?;
+    let mut out = Vec::new();
+    for k in 0..3 {
+        let q = crate::inst::farith(e, Div, s, v[k], len)?;
+        let unit = e.b.select(f32t, None, pos, q, v[k]).map_err(internal)?;
+        let bits = e.b.bitcast(e.t_u32, None, unit).map_err(internal)?;
+        out.push(
+            e.b.select(e.t_u32, None, has, bits, n[k])
+                .map_err(internal)?,
+        );
+    }
+    Ok(out)
+}
+
+/// `triangle_uv` as `rtx_host::triangle_attributes` computes it: the vertex uvs
+/// interpolated, or (b1, b2) for a mesh without them. Returns f32 bits.
+fn uv(e: &mut Emit, p: Word, b1: Word, b2: Word) -> Res<Vec<Word>> {
+    let has = tri_has(e, p, rtx_host::device::HAS_UVS)?;
+    let f32t = e.scalar(ScalarType::F32);
+    let mut out = Vec::new();
+    for (k, b) in [b1, b2].into_iter().enumerate() {
+        let x = interpolate(e, p, [b1, b2], 10, 2, k as u32)?;
+        let x = e.b.select(f32t, None, has, x, b).map_err(internal)?;
+        out.push(e.b.bitcast(e.t_u32, None, x).map_err(internal)?);
+    }
+    Ok(out)
 }

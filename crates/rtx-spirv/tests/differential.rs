@@ -384,3 +384,79 @@ fn the_time_limit_and_fuel_stop_a_runaway_loop() {
     let e = err(&mut ctx);
     assert!(e.contains("time limit") && e.contains("@spin"), "{e}");
 }
+
+/// Interpolated vertex normals and texture coordinates (`triangle_shading_normal`,
+/// `triangle_uv`), and their stand-ins on a mesh without them (the geometric normal and the
+/// barycentrics), bit for bit: a quad with tilted normals and uvs over a larger triangle
+/// that has neither, both in one GeometryGroup, and both again in a group whose tree mixes
+/// them with a programmable sphere (box nodes, the leaf triangle test).
+#[test]
+fn interpolated_normals_and_uvs_match_the_interpreter_bit_for_bit() {
+    let src = include_str!("attrs.rtx");
+    for mixed in [false, true] {
+        let module = if mixed {
+            // The plate's programs joined to the attribute writer's.
+            let both = format!("{src}\n{}", include_str!("plate.rtx"));
+            rtx_reader::parse_and_verify(&both).unwrap_or_else(|e| panic!("{e:?}"))
+        } else {
+            rtx_reader::parse_and_verify(src).unwrap()
+        };
+        let mut ctx = Context::new(module);
+        entry(&mut ctx, "rg", None);
+        let ch = ctx.program("ch").unwrap();
+        let m = ctx.create_material("m");
+        ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+        let quad = TriangleMesh {
+            vertices: vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.1],
+                [1.0, 1.0, 0.0],
+                [0.0, 1.0, -0.1],
+            ],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            material_indices: None,
+            normals: Some(vec![
+                [0.0, 0.0, 1.0],
+                [1.0, 0.0, 1.0],
+                [0.3, -0.7, 1.0],
+                [0.0, 0.0, 0.0],
+            ]),
+            uvs: Some(vec![[0.0, 0.0], [2.0, 0.1], [2.0, 2.0], [-0.3, 2.0]]),
+        };
+        let floor = TriangleMesh {
+            vertices: vec![[-1.0, -1.0, -0.5], [3.0, -1.0, -0.4], [-1.0, 3.0, -0.6]],
+            indices: vec![[0, 1, 2]],
+            material_indices: None,
+            normals: None,
+            uvs: None,
+        };
+        let q = ctx.create_triangles("quad", quad).unwrap();
+        let f = ctx.create_triangles("floor", floor).unwrap();
+        let mut children = vec![
+            ctx.create_instance("quad", q, vec![m]).unwrap(),
+            ctx.create_instance("floor", f, vec![m]).unwrap(),
+        ];
+        if mixed {
+            let bounds = ctx.program("plate_bounds").unwrap();
+            let isect = ctx.program("plate_intersect").unwrap();
+            let g = ctx.create_geometry("plate", 1, bounds, isect).unwrap();
+            let plate_m = ctx.create_material("plate");
+            let hit = ctx.program("plate_hit").unwrap();
+            ctx.set_closest_hit(plate_m, 0, Some(hit)).unwrap();
+            children.push(ctx.create_instance("plate", g, vec![plate_m]).unwrap());
+        }
+        let acc = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group("gg", children, acc).unwrap();
+        ctx.set(Object::Context, "top", gg).unwrap();
+        let n = 64;
+        let mut outs = Vec::new();
+        for (name, comps) in [("uvs", 2), ("normals", 3), ("geometric", 3)] {
+            let b = ctx
+                .create_buffer(Type::Vector(ScalarType::F32, comps), &[n])
+                .unwrap();
+            ctx.set(Object::Context, name, b).unwrap();
+            outs.push(b);
+        }
+        compare(&mut ctx, &outs, &[n]);
+    }
+}
