@@ -20,7 +20,9 @@
 //!    table allows (`report_intersection` only in intersection, `trace` only in ray
 //!    generation, closest hit and miss, ...).
 //! 7. **Definitions before uses**: every register read is written on every path from the
-//!    entry (a forward must-be-defined dataflow; unreachable blocks are not checked).
+//!    entry (a forward must-be-defined dataflow; unreachable blocks are not checked), and
+//!    every `cont.restore` follows a `cont.save` of its slot on every path (the same
+//!    dataflow over the slots the program names; a suspension clears registers, not slots).
 //!
 //! TODO: cross-module agreement of declarations is checked when modules are linked, not here.
 
