@@ -114,6 +114,14 @@ pub fn write(
     }
 }
 
+/// Writes `bytes` to `path` as [`write_then_rename`] does: the one way every output of the
+/// tools is written (images, parts, IR, shaders, tables). The error names the path.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    write_then_rename(path, |tmp| {
+        std::fs::write(tmp, bytes).map_err(|e| e.to_string())
+    })
+}
+
 /// Writes `path` through `write` on a temporary name beside it, renamed into place when
 /// `write` succeeds: a killed or failed run leaves no partial file under `path`.
 pub(crate) fn write_then_rename(

@@ -134,7 +134,7 @@ fn placement_rows(
     let edge = accuracy::edge_rays(&mesh, a.edge_rays, 0.01, 5);
     if let Some(dir) = &a.dump_edge_rays {
         let folder = dir.join(format!("{name}-{}", placement.replace(' ', "-")));
-        dump(&folder, &mesh, &edge).map_err(|e| format!("{}: {e}", folder.display()))?;
+        dump(&folder, &mesh, &edge)?;
     }
     let diag = {
         let (lo, hi) = mesh.vertices.iter().fold(
@@ -208,8 +208,8 @@ fn dump(
     dir: &Path,
     mesh: &rtx_host::TriangleMesh,
     rays: &[accuracy::EdgeRay],
-) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let f32s = |v: &mut Vec<u8>, x: f32| v.extend(x.to_le_bytes());
     let mut vb = Vec::new();
     mesh.vertices
@@ -236,7 +236,7 @@ fn dump(
         ("edge_rays.f32", rb),
         ("owners.u32", ob),
     ] {
-        crate::write_atomically(&dir.join(name), &bytes)?;
+        rtx_scene::image::write_atomically(&dir.join(name), &bytes)?;
     }
     Ok(())
 }
@@ -309,7 +309,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
             r.acne_offset.1,
         );
     }
-    crate::write_atomically(path, s.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+    rtx_scene::image::write_atomically(path, s.as_bytes())
 }
 
 /// Speed against error, one point per mode and placement: the error is the mean relative
@@ -386,5 +386,5 @@ fn plot(path: &Path, rows: &[Row]) -> Result<(), String> {
             .map_err(e)?;
         root.present().map_err(e)?;
     }
-    crate::write_atomically(path, svg.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+    rtx_scene::image::write_atomically(path, svg.as_bytes())
 }

@@ -206,8 +206,8 @@ pub fn run(a: BenchArgs) -> ExitCode {
     }
     if let Some(path) = &a.json {
         let text = format!("[\n  {}\n]\n", json.join(",\n  "));
-        if let Err(e) = crate::write_atomically(path, text.as_bytes()) {
-            eprintln!("error: {}: {e}", path.display());
+        if let Err(e) = rtx_scene::image::write_atomically(path, text.as_bytes()) {
+            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     }

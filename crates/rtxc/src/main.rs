@@ -275,8 +275,8 @@ fn fmt(files: &[PathBuf], check_only: bool) -> ExitCode {
                 f.display()
             );
             ok = false;
-        } else if let Err(e) = write_atomically(f, canonical.as_bytes()) {
-            eprintln!("error: {}: {e}", f.display());
+        } else if let Err(e) = rtx_scene::image::write_atomically(f, canonical.as_bytes()) {
+            eprintln!("error: {e}");
             ok = false;
         }
     }
@@ -285,24 +285,6 @@ fn fmt(files: &[PathBuf], check_only: bool) -> ExitCode {
     } else {
         ExitCode::FAILURE
     }
-}
-
-/// Writes through a temporary file in the same directory and a rename, so a failure never
-/// leaves a half-written file where the user's was.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.rtxc-tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
 }
 
 /// `--threads N`: 1 to 4096 worker threads (0 would mean no worker at all).

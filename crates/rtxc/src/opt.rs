@@ -100,8 +100,8 @@ pub fn run(a: OptArgs) -> ExitCode {
     let text = rtx_ir::print_module(out.module.module());
     match &a.output {
         Some(path) => {
-            if let Err(e) = crate::write_atomically(path, text.as_bytes()) {
-                eprintln!("error: {}: {e}", path.display());
+            if let Err(e) = rtx_scene::image::write_atomically(path, text.as_bytes()) {
+                eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
         }

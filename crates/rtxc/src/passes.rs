@@ -49,8 +49,8 @@ impl PassArgs {
         }
         if let Some(path) = &self.dump_ir {
             let text = rtx_ir::print_module(ctx.module());
-            if let Err(e) = crate::write_atomically(path, text.as_bytes()) {
-                eprintln!("error: {}: {e}", path.display());
+            if let Err(e) = rtx_scene::image::write_atomically(path, text.as_bytes()) {
+                eprintln!("error: {e}");
                 return false;
             }
         }

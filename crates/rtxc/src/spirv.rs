@@ -69,8 +69,8 @@ pub fn compile(file: &Path, emit: &str, scene: Option<&Path>, output: Option<&Pa
     );
     match output {
         Some(out) => {
-            if let Err(e) = crate::write_atomically(out, &bytes) {
-                eprintln!("error: {}: {e}", out.display());
+            if let Err(e) = rtx_scene::image::write_atomically(out, &bytes) {
+                eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
         }
