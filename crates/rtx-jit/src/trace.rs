@@ -506,17 +506,7 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
         return (word(0), traced_ray_f32(args, lane, ray_type));
     }
     let f = |k: usize| f64::from_bits(word(2 * k - 1) as u64 | (word(2 * k) as u64) << 32);
-    (
-        word(0),
-        rtx_host::Ray {
-            origin: [f(1), f(2), f(3)],
-            direction: [f(4), f(5), f(6)],
-            tmin: f(7),
-            tmax: f(8),
-            ray_type,
-            precision: ScalarType::F64,
-        },
-    )
+    (word(0), ray_of(f, ray_type, ScalarType::F64))
 }
 
 /// [`traced_ray`]'s ray of an f32 `trace`.
@@ -524,13 +514,19 @@ pub(crate) fn traced_ray(args: *const u32, lane: usize, code: u32) -> (u32, rtx_
 fn traced_ray_f32(args: *const u32, lane: usize, ray_type: u32) -> rtx_host::Ray {
     // SAFETY: the JIT wrote the argument slabs.
     let f = |k: usize| f32::from_bits(unsafe { *args.add(k * LANES + lane) }) as f64;
+    ray_of(f, ray_type, ScalarType::F32)
+}
+
+/// The ray whose values `f(1)` to `f(8)` give (origin, direction, tmin, tmax).
+#[inline(always)]
+fn ray_of(f: impl Fn(usize) -> f64, ray_type: u32, precision: ScalarType) -> rtx_host::Ray {
     rtx_host::Ray {
         origin: [f(1), f(2), f(3)],
         direction: [f(4), f(5), f(6)],
         tmin: f(7),
         tmax: f(8),
         ray_type,
-        precision: ScalarType::F32,
+        precision,
     }
 }
 

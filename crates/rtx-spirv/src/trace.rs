@@ -849,23 +849,38 @@ fn box_triangle(
         let at = e.imul(k, tw)?;
         let base = e.iadd(tris, at)?;
         let tri = e.scene(base)?;
-        let f32t = e.scalar(ScalarType::F32);
-        let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
-        let mut v = [0; 3];
-        for (j, pv) in v.iter_mut().enumerate() {
-            let mut c = Vec::new();
-            for a in 0..3u32 {
-                let kk = e.c_u32(1 + 3 * j as u32 + a);
-                let i = e.iadd(base, kk)?;
-                let x = e.scene(i)?;
-                c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
-            }
-            *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
-        }
-        let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
-        let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, v, tmin, tmax)?;
-        e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
+        test_triangle(e, w, sh, tmin, base, |v, a| 1 + 3 * v + a, tri)
     })
+}
+
+/// The triangle whose vertex `v`, axis `a` lies at scene word `base + at(v, a)`, tested
+/// against the closest hit so far; a hit goes to [`triangle_hit`] as entry `tri` of
+/// `SCENE_TRI_PRIMS`.
+fn test_triangle(
+    e: &mut Emit,
+    w: &Walk,
+    sh: &crate::triangle::Sheared,
+    tmin: Word,
+    base: Word,
+    at: impl Fn(u32, u32) -> u32,
+    tri: Word,
+) -> Res<()> {
+    let f32t = e.scalar(ScalarType::F32);
+    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+    let mut p = [0; 3];
+    for (v, pv) in p.iter_mut().enumerate() {
+        let mut c = Vec::new();
+        for a in 0..3u32 {
+            let k = e.c_u32(at(v as u32, a));
+            let i = e.iadd(base, k)?;
+            let x = e.scene(i)?;
+            c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
+        }
+        *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
+    }
+    let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+    let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, p, tmin, tmax)?;
+    e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
 }
 
 /// Block `b` of four triangles: each lane's test against the closest hit so far, and each
@@ -875,8 +890,6 @@ fn block(e: &mut Emit, w: &Walk, b: Word, sh: &crate::triangle::Sheared, tmin: W
     let bw = e.c_u32(BLOCK_WORDS);
     let at = e.imul(b, bw)?;
     let base = e.iadd(blocks, at)?;
-    let f32t = e.scalar(ScalarType::F32);
-    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
     for lane in 0..4u32 {
         let d = load(e, w.done)?;
         let z = e.c_u32(0);
@@ -890,20 +903,7 @@ fn block(e: &mut Emit, w: &Walk, b: Word, sh: &crate::triangle::Sheared, tmin: W
                 e.b.i_not_equal(e.t_bool, None, prim, empty)
                     .map_err(internal)?;
             e.if_then(real, |e| {
-                let mut p = [0; 3];
-                for (v, pv) in p.iter_mut().enumerate() {
-                    let mut c = Vec::new();
-                    for a in 0..3u32 {
-                        let k = e.c_u32((v as u32 * 3 + a) * 4 + lane);
-                        let i = e.iadd(base, k)?;
-                        let x = e.scene(i)?;
-                        c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
-                    }
-                    *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
-                }
-                let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
-                let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, p, tmin, tmax)?;
-                e.if_then(hit, |e| triangle_hit(e, w, prim, t, b1, b2))
+                test_triangle(e, w, sh, tmin, base, |v, a| (v * 3 + a) * 4 + lane, prim)
             })
         })?;
     }

@@ -122,18 +122,7 @@ fn julia_matches_the_jit_within_the_log_tolerance() {
 #[test]
 fn a_scene_it_cannot_run_yet_fails_naming_why() {
     let Some(exec) = spirv() else { return };
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/lod.toml");
-    let mut sc = rtx_scene::load(&path).unwrap();
-    let opts = rtx_scene::RenderOptions {
-        size: Some([8, 6]),
-        executor: Some(&exec),
-        ..Default::default()
-    };
-    let err = sc
-        .render(&opts)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let err = render_error(&exec, "lod.toml", rtx_host::Precision::default());
     assert!(
         err.contains("traces only into GeometryGroup nodes yet"),
         "lod.toml: {err:?}"
@@ -173,7 +162,6 @@ fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
 #[test]
 fn precisions_it_does_not_build_fail_naming_them() {
     let exec = rtx_spirv::Spirv::new();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/ao.toml");
     let asks = [
         (
             rtx_host::Precision {
@@ -191,18 +179,25 @@ fn precisions_it_does_not_build_fail_naming_them() {
         ),
     ];
     for (precision, why) in asks {
-        let mut sc = rtx_scene::load(&path).unwrap();
-        sc.ctx.config.precision = precision;
-        let opts = rtx_scene::RenderOptions {
-            size: Some([8, 6]),
-            executor: Some(&exec),
-            ..Default::default()
-        };
-        let err = sc
-            .render(&opts)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
+        let err = render_error(&exec, "ao.toml", precision);
         assert!(err.contains(why), "{precision:?}: {err:?}");
     }
+}
+
+/// The error of an 8x6 render of example `scene` on `exec` with `precision` ("" if none).
+fn render_error(exec: &rtx_spirv::Spirv, scene: &str, precision: rtx_host::Precision) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples")
+        .join(scene);
+    let mut sc = rtx_scene::load(&path).unwrap();
+    sc.ctx.config.precision = precision;
+    let opts = rtx_scene::RenderOptions {
+        size: Some([8, 6]),
+        executor: Some(exec),
+        ..Default::default()
+    };
+    sc.render(&opts)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default()
 }
