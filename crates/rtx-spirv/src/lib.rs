@@ -21,6 +21,7 @@ mod print;
 mod program;
 mod runner;
 mod trace;
+mod tri_hit;
 mod triangle;
 mod words;
 

@@ -433,7 +433,7 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
     Ok(())
 }
 /// Whether rays of type `rt` see something with ray mask `mask` (types 32 and up always).
-fn visible(e: &mut Emit, mask: Word, rt: u32) -> Res<Word> {
+pub(crate) fn visible(e: &mut Emit, mask: Word, rt: u32) -> Res<Word> {
     if rt >= 32 {
         return Ok(e.konst(e.t_bool, ScalarType::Pred, 1));
     }
@@ -472,25 +472,25 @@ fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
         .map_err(internal)
 }
 
-struct Walk {
+pub(crate) struct Walk {
     /// A triangle group (8-wide nodes over blocks of triangles), else box nodes.
-    triangles: bool,
-    r: Word,
-    payload: Word,
-    node: Word,
-    root: Word,
-    ray_type: u32,
-    stack: Word,
-    sp: Word,
-    next: Word,
-    end: Word,
-    done: Word,
+    pub(crate) triangles: bool,
+    pub(crate) r: Word,
+    pub(crate) payload: Word,
+    pub(crate) node: Word,
+    pub(crate) root: Word,
+    pub(crate) ray_type: u32,
+    pub(crate) stack: Word,
+    pub(crate) sp: Word,
+    pub(crate) next: Word,
+    pub(crate) end: Word,
+    pub(crate) done: Word,
 }
 
-fn load(e: &mut Emit, v: Word) -> Res<Word> {
+pub(crate) fn load(e: &mut Emit, v: Word) -> Res<Word> {
     e.b.load(e.t_u32, None, v, None, []).map_err(internal)
 }
-fn store(e: &mut Emit, v: Word, x: Word) -> Res<()> {
+pub(crate) fn store(e: &mut Emit, v: Word, x: Word) -> Res<()> {
     e.b.store(v, x, None, []).map_err(internal)
 }
 
@@ -559,7 +559,7 @@ fn walk(e: &mut Emit, w: Walk) -> Res<()> {
             let n2 = e.iadd(nx, one)?;
             store(e, w.next, n2)?;
             if w.triangles {
-                block(e, &w, nx, &sheared, tmin)
+                crate::tri_hit::block(e, &w, nx, &sheared, tmin)
             } else {
                 candidate(e, &w, nx, &sheared, tmin)
             }
@@ -754,7 +754,7 @@ fn enter(
 }
 
 /// Entry `p` of a table of (instance, primitive) pairs (`SCENE_LEAVES`, `SCENE_TRI_PRIMS`).
-fn pair(e: &mut Emit, table: u32, p: Word) -> Res<(Word, Word)> {
+pub(crate) fn pair(e: &mut Emit, table: u32, p: Word) -> Res<(Word, Word)> {
     let base = e.scene_header(table)?;
     let two = e.c_u32(2);
     let at = e.imul(p, two)?;
@@ -766,7 +766,7 @@ fn pair(e: &mut Emit, table: u32, p: Word) -> Res<(Word, Word)> {
 }
 
 /// An exception, or `terminate_ray`, ends the walk.
-fn end_unless_live(e: &mut Emit, w: &Walk) -> Res<()> {
+pub(crate) fn end_unless_live(e: &mut Emit, w: &Walk) -> Res<()> {
     let go = crate::hit::live(e, w.r)?;
     let stop = e.b.logical_not(e.t_bool, None, go).map_err(internal)?;
     e.if_then(stop, |e| {
@@ -813,7 +813,7 @@ fn candidate(
             let triangles = e.b.i_equal(e.t_bool, None, isect, none).map_err(internal)?;
             e.if_else(
                 triangles,
-                |e| box_triangle(e, w, p, sh, tmin),
+                |e| crate::tri_hit::box_triangle(e, w, p, sh, tmin),
                 |e| {
                     e.store_rcx(w.r, rcx::PRIM, prim)?;
                     e.store_rcx(w.r, rcx::INST, inst)?;
@@ -827,238 +827,4 @@ fn candidate(
             )
         })
     })
-}
-
-/// The triangle at leaf position `p` of a box-node walk (`SCENE_LEAF_TRI`, none for a
-/// primitive past its mesh's end): its test against the closest hit so far, and its hit.
-fn box_triangle(
-    e: &mut Emit,
-    w: &Walk,
-    p: Word,
-    sh: &crate::triangle::Sheared,
-    tmin: Word,
-) -> Res<()> {
-    let table = e.scene_header(SCENE_LEAF_TRI)?;
-    let i = e.iadd(table, p)?;
-    let k = e.scene(i)?;
-    let none = e.c_u32(NONE);
-    let real = e.b.i_not_equal(e.t_bool, None, k, none).map_err(internal)?;
-    e.if_then(real, |e| {
-        let tris = e.scene_header(SCENE_BOX_TRIS)?;
-        let tw = e.c_u32(BOX_TRI_WORDS);
-        let at = e.imul(k, tw)?;
-        let base = e.iadd(tris, at)?;
-        let tri = e.scene(base)?;
-        test_triangle(e, w, sh, tmin, base, |v, a| 1 + 3 * v + a, tri)
-    })
-}
-
-/// The triangle whose vertex `v`, axis `a` lies at scene word `base + at(v, a)`, tested
-/// against the closest hit so far; a hit goes to [`triangle_hit`] as entry `tri` of
-/// `SCENE_TRI_PRIMS`.
-fn test_triangle(
-    e: &mut Emit,
-    w: &Walk,
-    sh: &crate::triangle::Sheared,
-    tmin: Word,
-    base: Word,
-    at: impl Fn(u32, u32) -> u32,
-    tri: Word,
-) -> Res<()> {
-    let f32t = e.scalar(ScalarType::F32);
-    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
-    let mut p = [0; 3];
-    for (v, pv) in p.iter_mut().enumerate() {
-        let mut c = Vec::new();
-        for a in 0..3u32 {
-            let k = e.c_u32(at(v as u32, a));
-            let i = e.iadd(base, k)?;
-            let x = e.scene(i)?;
-            c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
-        }
-        *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
-    }
-    let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
-    let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, p, tmin, tmax)?;
-    e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
-}
-
-/// Block `b` of four triangles: each lane's test against the closest hit so far, and each
-/// hit through the intersection protocol, until one ends the walk.
-fn block(e: &mut Emit, w: &Walk, b: Word, sh: &crate::triangle::Sheared, tmin: Word) -> Res<()> {
-    let blocks = e.scene_header(SCENE_TRI_BLOCKS)?;
-    let bw = e.c_u32(BLOCK_WORDS);
-    let at = e.imul(b, bw)?;
-    let base = e.iadd(blocks, at)?;
-    for lane in 0..4u32 {
-        let d = load(e, w.done)?;
-        let z = e.c_u32(0);
-        let live = e.b.i_equal(e.t_bool, None, d, z).map_err(internal)?;
-        e.if_then(live, |e| {
-            let k = e.c_u32(36 + lane);
-            let i = e.iadd(base, k)?;
-            let prim = e.scene(i)?;
-            let empty = e.c_u32(rtx_bvh::EMPTY_LANE);
-            let real =
-                e.b.i_not_equal(e.t_bool, None, prim, empty)
-                    .map_err(internal)?;
-            e.if_then(real, |e| {
-                test_triangle(e, w, sh, tmin, base, |v, a| (v * 3 + a) * 4 + lane, prim)
-            })
-        })?;
-    }
-    Ok(())
-}
-
-/// A triangle's hit as the host offers it (`fixed_function_hit`): its instance seen by the
-/// ray type, the built-in attributes the module declares, then the report of its material.
-fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) -> Res<()> {
-    let m = e.m;
-    let (inst, prim) = pair(e, SCENE_TRI_PRIMS, p)?;
-    let none = e.c_u32(NONE);
-    let real =
-        e.b.i_not_equal(e.t_bool, None, inst, none)
-            .map_err(internal)?;
-    e.if_then(real, |e| {
-        let rec = crate::hit::instance_record(e, inst)?;
-        let mask = e.scene(rec)?;
-        let vis = visible(e, mask, w.ray_type)?;
-        e.if_then(vis, |e| {
-            let info = e.scene_header(SCENE_TRI_INFO)?;
-            let four = e.c_u32(4);
-            let at = e.imul(p, four)?;
-            let base = e.iadd(info, at)?;
-            let slot = e.scene(base)?;
-            e.store_rcx(w.r, rcx::PRIM, prim)?;
-            e.store_rcx(w.r, rcx::INST, inst)?;
-            let zw = e.null(e.t_attr_words);
-            e.store_rcx(w.r, rcx::CAND, zw)?;
-            let attr = |e: &mut Emit, name: &str, words: Vec<Word>| -> Res<()> {
-                if let Some(a) = m.find_attr(name) {
-                    let first = e.attr_words[a.index()];
-                    for (k, x) in words.into_iter().enumerate() {
-                        let i = e.c_u32(first + k as u32);
-                        let ptr = e.attr_word_ptr(w.r, rcx::CAND, i)?;
-                        e.b.store(ptr, x, None, []).map_err(internal)?;
-                    }
-                }
-                Ok(())
-            };
-            let bits = |e: &mut Emit, x: Word| e.b.bitcast(e.t_u32, None, x).map_err(internal);
-            let (w1, w2) = (bits(e, b1)?, bits(e, b2)?);
-            attr(e, "triangle_barycentrics", vec![w1, w2])?;
-            let mut n = Vec::new();
-            for k in 1..4 {
-                let kk = e.c_u32(k);
-                let i = e.iadd(base, kk)?;
-                n.push(e.scene(i)?);
-            }
-            if m.find_attr("triangle_shading_normal").is_some() {
-                let sn = shading_normal(e, p, b1, b2, &n)?;
-                attr(e, "triangle_shading_normal", sn)?;
-            }
-            if m.find_attr("triangle_uv").is_some() {
-                let uv = uv(e, p, b1, b2)?;
-                attr(e, "triangle_uv", uv)?;
-            }
-            attr(e, "triangle_normal", n)?;
-            crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, None)?;
-            end_unless_live(e, w)
-        })
-    })
-}
-
-/// Word `k` of triangle `p`'s record in `SCENE_TRI_ATTRS`, as an f32.
-fn tri_attr(e: &mut Emit, p: Word, k: u32) -> Res<Word> {
-    let table = e.scene_header(SCENE_TRI_ATTRS)?;
-    let aw = e.c_u32(TRI_ATTR_WORDS);
-    let at = e.imul(p, aw)?;
-    let kk = e.c_u32(k);
-    let at = e.iadd(at, kk)?;
-    let i = e.iadd(table, at)?;
-    let x = e.scene(i)?;
-    let f32t = e.scalar(ScalarType::F32);
-    e.b.bitcast(f32t, None, x).map_err(internal)
-}
-
-/// Whether triangle `p`'s mesh has what `flag` names (`rtx_host::device::HAS_*`).
-fn tri_has(e: &mut Emit, p: Word, flag: u32) -> Res<Word> {
-    let table = e.scene_header(SCENE_TRI_ATTRS)?;
-    let aw = e.c_u32(TRI_ATTR_WORDS);
-    let at = e.imul(p, aw)?;
-    let i = e.iadd(table, at)?;
-    let flags = e.scene(i)?;
-    let f = e.c_u32(flag);
-    let bit = e.b.bitwise_and(e.t_u32, None, flags, f).map_err(internal)?;
-    let z = e.c_u32(0);
-    e.b.i_not_equal(e.t_bool, None, bit, z).map_err(internal)
-}
-
-/// Component `k` of the vertex values at words `first`, `first + comps`, `first + 2 comps`
-/// of triangle `p`'s record, weighted by (1 - b1 - b2, b1, b2) and summed in that order, one
-/// rounding each (`traverse::interpolate`).
-fn interpolate(e: &mut Emit, p: Word, b: [Word; 2], first: u32, comps: u32, k: u32) -> Res<Word> {
-    use rtx_ir::Opcode::{Add, Mul, Sub};
-    let s = Type::Scalar(ScalarType::F32);
-    let one = crate::arith::float_const(e, s, 1.0, 1);
-    let w0 = crate::inst::farith(e, Sub, s, one, b[0])?;
-    let w0 = crate::inst::farith(e, Sub, s, w0, b[1])?;
-    let mut sum = None;
-    for (j, wj) in [w0, b[0], b[1]].into_iter().enumerate() {
-        let v = tri_attr(e, p, first + j as u32 * comps + k)?;
-        let term = crate::inst::farith(e, Mul, s, wj, v)?;
-        sum = Some(match sum {
-            None => term,
-            Some(acc) => crate::inst::farith(e, Add, s, acc, term)?,
-        });
-    }
-    Ok(sum.expect("three terms"))
-}
-
-/// `triangle_shading_normal` as `rtx_host::triangle_attributes` computes it: the vertex
-/// normals interpolated and normalised (a zero length keeps them as they are), or the
-/// geometric normal `n` (its f32 bits) for a mesh without normals. Returns f32 bits.
-fn shading_normal(e: &mut Emit, p: Word, b1: Word, b2: Word, n: &[Word]) -> Res<Vec<Word>> {
-    use rtx_ir::Opcode::{Add, Div, Mul};
-    let s = Type::Scalar(ScalarType::F32);
-    let f32t = e.scalar(ScalarType::F32);
-    let v: Vec<Word> = (0..3)
-        .map(|k| interpolate(e, p, [b1, b2], 1, 3, k))
-        .collect::<Res<_>>()?;
-    let mut sq = crate::inst::farith(e, Mul, s, v[0], v[0])?;
-    for c in &v[1..] {
-        let x = crate::inst::farith(e, Mul, s, *c, *c)?;
-        sq = crate::inst::farith(e, Add, s, sq, x)?;
-    }
-    let len = e.ext(f32t, crate::emit::glsl::SQRT, &[sq])?;
-    let zero = crate::arith::float_const(e, s, 0.0, 1);
-    let pos =
-        e.b.f_ord_greater_than(e.t_bool, None, len, zero)
-            .map_err(internal)?;
-    let has = tri_has(e, p, rtx_host::device::HAS_NORMALS)?;
-    let mut out = Vec::new();
-    for k in 0..3 {
-        let q = crate::inst::farith(e, Div, s, v[k], len)?;
-        let unit = e.b.select(f32t, None, pos, q, v[k]).map_err(internal)?;
-        let bits = e.b.bitcast(e.t_u32, None, unit).map_err(internal)?;
-        out.push(
-            e.b.select(e.t_u32, None, has, bits, n[k])
-                .map_err(internal)?,
-        );
-    }
-    Ok(out)
-}
-
-/// `triangle_uv` as `rtx_host::triangle_attributes` computes it: the vertex uvs
-/// interpolated, or (b1, b2) for a mesh without them. Returns f32 bits.
-fn uv(e: &mut Emit, p: Word, b1: Word, b2: Word) -> Res<Vec<Word>> {
-    let has = tri_has(e, p, rtx_host::device::HAS_UVS)?;
-    let f32t = e.scalar(ScalarType::F32);
-    let mut out = Vec::new();
-    for (k, b) in [b1, b2].into_iter().enumerate() {
-        let x = interpolate(e, p, [b1, b2], 10, 2, k as u32)?;
-        let x = e.b.select(f32t, None, has, x, b).map_err(internal)?;
-        out.push(e.b.bitcast(e.t_u32, None, x).map_err(internal)?);
-    }
-    Ok(out)
 }
