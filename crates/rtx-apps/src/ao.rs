@@ -190,7 +190,15 @@ fn render_tiles(
             for x0 in (0..p.width).step_by(TILE[0] as usize) {
                 let cols = TILE[0].min(p.width - x0);
                 let count = (cols * rows) as usize;
-                let pixel = |i: usize| (x0 + i as u32 % cols, y0 + i as u32 / cols);
+                // The tile's pixels in the JIT's lane order, row by row.
+                let mut pixels = [(0u32, 0u32); PACKET];
+                for (i, px) in (y0..y0 + rows)
+                    .flat_map(|y| (x0..x0 + cols).map(move |x| (x, y)))
+                    .enumerate()
+                {
+                    pixels[i] = px;
+                }
+                let pixel = |i: usize| pixels[i];
                 let mut dirs = [[0f32; 3]; PACKET];
                 let mut primary = [ray([0.0; 3], [0.0; 3], 0.0); PACKET];
                 for i in 0..count {

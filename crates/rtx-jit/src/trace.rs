@@ -16,15 +16,19 @@ thread_local! {
 
 /// `n` zeroed words from the pool.
 pub(crate) fn take_words(n: usize) -> Vec<u32> {
-    let mut v = WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    let mut v = pop_words();
     v.clear();
     v.resize(n, 0);
     v
 }
 
+fn pop_words() -> Vec<u32> {
+    WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default()
+}
+
 /// `n` words from the pool, holding whatever an earlier call left.
 fn take_dirty_words(n: usize) -> Vec<u32> {
-    let mut v = WORDS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    let mut v = pop_words();
     if v.len() < n {
         v.resize(n, 0);
     }
@@ -928,14 +932,15 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
         }
     }
     // Each group's program, and whether any reads the ray in f64.
-    let program_of = |key: Key| match key {
-        Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
-        None => tc.ctx.miss_program(ray_type),
-    };
+    let mut programs: [Option<ProgId>; LANES] = [None; LANES];
     let mut wide = false;
     let mut shaded = 0u32;
-    for &(key, gmask) in &groups[..n_groups] {
-        if let Some(p) = program_of(key) {
+    for (&(key, gmask), slot) in groups[..n_groups].iter().zip(&mut programs) {
+        *slot = match key {
+            Some((_, m)) => tc.ctx.material(m).hit_programs(ray_type).0,
+            None => tc.ctx.miss_program(ray_type),
+        };
+        if let Some(p) = *slot {
             shaded |= gmask;
             wide |= tc.programs.get(&p).is_some_and(|c| c.reads_f64_ray);
         }
@@ -945,8 +950,8 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
     }
     // The groups' lanes are disjoint, so one gathering serves every group.
     let gathered = LaneSlabs::gather(tc, shaded, rays, hits, tmax, hit_attrs, wide);
-    for &(key, gmask) in &groups[..n_groups] {
-        let Some(program) = program_of(key) else {
+    for (&(key, gmask), program) in groups[..n_groups].iter().zip(programs) {
+        let Some(program) = program else {
             continue;
         };
         let with = match key {
