@@ -149,7 +149,7 @@ fn trace_all(
     rays: &[rtx_host::Ray],
     any: bool,
 ) -> Result<[Option<rtx_host::QueryHit>; PACKET], HostError> {
-    if let Some(h) = packet(root, rays, any) {
+    if let Some(h) = packet(root, rays, any, None) {
         return Ok(h);
     }
     let mut out = [None; PACKET];

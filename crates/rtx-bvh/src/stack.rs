@@ -29,6 +29,12 @@ impl<T: Copy> Stack<T> {
             self.spill.push(x);
         }
     }
+    /// Empties the stack, keeping its storage.
+    #[inline]
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.spill.clear();
+    }
     #[inline]
     pub fn pop(&mut self) -> Option<T> {
         if let Some(x) = self.spill.pop() {

@@ -462,18 +462,29 @@ pub(crate) struct BoxWalk {
 impl BoxWalk {
     /// Starts `ray`'s traversal (of a structure whose [`Bvh::walks_boxes`] holds).
     pub(crate) fn new(ray: &Ray) -> BoxWalk {
-        let inv = ray.direction.map(|d| 1.0 / d as f32);
         let mut w = BoxWalk {
-            org: ray.origin.map(|x| x as f32),
-            inv,
-            neg: inv.map(|x| x.is_sign_negative()),
-            tmin: ray.tmin as f32,
+            org: [0.0; 3],
+            inv: [0.0; 3],
+            neg: [false; 3],
+            tmin: 0.0,
             stack: Stack::new(),
             next: 0,
             end: 0,
         };
-        w.stack.push((0, 0));
+        w.restart(ray);
         w
+    }
+
+    /// Starts `ray`'s traversal in this walk's storage, as [`BoxWalk::new`] would.
+    pub(crate) fn restart(&mut self, ray: &Ray) {
+        let inv = ray.direction.map(|d| 1.0 / d as f32);
+        self.org = ray.origin.map(|x| x as f32);
+        self.inv = inv;
+        self.neg = inv.map(|x| x.is_sign_negative());
+        self.tmin = ray.tmin as f32;
+        self.stack.clear();
+        self.stack.push((0, 0));
+        (self.next, self.end) = (0, 0);
     }
 
     /// The next primitive whose leaf the ray enters, with `tmax` the end of its interval

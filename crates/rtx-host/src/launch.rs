@@ -5,7 +5,7 @@ use crate::context::*;
 use crate::executor::Executor;
 use crate::plan::{LaunchPlan, Place};
 use crate::traverse::{QueryHit, QueryHooks, QueryState, QueryVisitor, WalkCx};
-use crate::HostError;
+use crate::{HostError, Transform};
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use rayon::prelude::*;
@@ -57,9 +57,16 @@ pub type Queries<'q> = dyn Fn(NodeHandle, &Ray, bool, Option<&mut dyn QueryHooks
     + 'q;
 
 /// A packet query function of [`Context::with_queries`]: up to [`PACKET`] rays with no
-/// hooks, or `None` when they must be asked one by one.
-pub type PacketQueries<'q> =
-    dyn Fn(NodeHandle, &[Ray], bool) -> Option<[Option<QueryHit>; PACKET]> + Sync + 'q;
+/// hooks, or `None` when they must be asked one by one; the transforms above the hits go
+/// to the last argument, when given ([`crate::traverse::WalkCx::plain_packet`]).
+pub type PacketQueries<'q> = dyn Fn(
+        NodeHandle,
+        &[Ray],
+        bool,
+        Option<&mut [Option<Transform>; PACKET]>,
+    ) -> Option<[Option<QueryHit>; PACKET]>
+    + Sync
+    + 'q;
 
 /// A lockstep query function of [`Context::with_queries`]: closest-hit queries of up to
 /// [`PACKET`] rays whose candidates are decided round by round, or `false` when they must
@@ -501,7 +508,7 @@ impl Context {
     ) -> Result<Option<QueryHit>, HostError> {
         let host = WalkCx::new(self);
         let mut out = [None];
-        if host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out) {
+        if host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out, None) {
             return Ok(out[0]);
         }
         self.query_with(&host, root, ray, any)
@@ -521,14 +528,19 @@ impl Context {
         let host = WalkCx::new(self);
         let q = |root: NodeHandle, ray: &Ray, any: bool, hooks: Option<&mut dyn QueryHooks>| {
             let mut out = [None];
-            if hooks.is_none() && host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out)
+            if hooks.is_none()
+                && host.plain_rays(root.0, std::slice::from_ref(ray), any, &mut out, None)
             {
                 return Ok(out[0]);
             }
             self.query_filtered(&host, root, ray, any, hooks)
         };
-        let packet =
-            |root: NodeHandle, rays: &[Ray], any: bool| host.plain_packet(root.0, rays, any);
+        let packet = |root: NodeHandle,
+                      rays: &[Ray],
+                      any: bool,
+                      xf: Option<&mut [Option<Transform>; PACKET]>| {
+            host.plain_packet(root.0, rays, any, xf)
+        };
         let rounds = |root: NodeHandle,
                       rays: &[Ray],
                       hooks: &mut dyn crate::RoundHooks,
@@ -572,7 +584,7 @@ impl Context {
             rays.par_chunks(PACKET)
                 .zip(out.par_chunks_mut(PACKET))
                 .try_for_each(|(chunk, out)| {
-                    if host.plain_rays(root.0, chunk, any, out) {
+                    if host.plain_rays(root.0, chunk, any, out, None) {
                         return Ok(());
                     }
                     for (o, r) in out.iter_mut().zip(chunk) {

@@ -139,6 +139,7 @@ mod context;
 pub mod device;
 mod executor;
 mod facts;
+mod graph_packet;
 mod launch;
 mod lockstep;
 mod plan;

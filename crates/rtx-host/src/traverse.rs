@@ -30,7 +30,10 @@ pub struct WalkCx<'a> {
     /// The traversal kernel of f32 rays over triangles.
     pub(crate) kernel: Kernel,
     /// Whether plain queries may traverse as packets (`LaunchConfig::packets`).
-    packets: bool,
+    pub(crate) packets: bool,
+    /// Per node, whether it is a Group whose children all lead through Transforms to
+    /// built triangle-only GeometryGroups (`graph_packet`), worked out when first asked.
+    pub(crate) chain_groups: std::sync::OnceLock<Vec<bool>>,
     /// `LaunchConfig::precision`: every ray traced in f64, and the test of f32 rays.
     pub(crate) rays_f64: bool,
     pub(crate) test: TriangleTest,
@@ -72,6 +75,7 @@ impl<'a> WalkCx<'a> {
             packets: ctx.config.packets,
             rays_f64: ctx.config.precision.rays == RayPrecision::F64,
             test: ctx.config.precision.triangles,
+            chain_groups: std::sync::OnceLock::new(),
         }
     }
 
@@ -98,12 +102,12 @@ impl<'a> WalkCx<'a> {
     }
 }
 
-fn visible(mask: u32, ray_type: u32) -> bool {
+pub(crate) fn visible(mask: u32, ray_type: u32) -> bool {
     ray_type >= 32 || (mask >> ray_type) & 1 == 1
 }
 
 /// The transform stack's product after entering a Transform node.
-fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
+pub(crate) fn push(xf: Option<Transform>, m: &Matrix) -> Transform {
     match xf {
         None => Transform {
             object_to_world: m.forward,
@@ -224,6 +228,7 @@ pub struct SelectorCandidate {
 }
 
 /// Where a query stands: its ray, the closest distance accepted so far and that hit.
+#[derive(Clone, Copy)]
 pub struct QueryState {
     /// The world-space ray (its tmax is not updated; `tmax` is).
     pub(crate) ray: Ray,
@@ -588,7 +593,12 @@ fn walk(
 
 /// Runs the kernel of `ray`'s precision over a triangle BVH (the ray's `tmax` is the end of
 /// its interval so far), with the launch's kernel and triangle test for f32 rays.
-fn traverse_triangles(tris: &TriBvh, host: &WalkCx, ray: &Ray, c: &mut impl Candidates) -> bool {
+pub(crate) fn traverse_triangles(
+    tris: &TriBvh,
+    host: &WalkCx,
+    ray: &Ray,
+    c: &mut impl Candidates,
+) -> bool {
     match ray.precision {
         ScalarType::F64 => tris.traverse_f64(
             &Ray64 {
@@ -616,11 +626,11 @@ pub(crate) fn ray32(ray: &Ray) -> Ray32 {
 /// What the primitives of one GeometryGroup share in a walk: its children, its primitive
 /// table, the ray type and the transform above it.
 pub(crate) struct GroupCx<'g, 'a> {
-    host: &'g WalkCx<'a>,
+    pub(crate) host: &'g WalkCx<'a>,
     pub(crate) children: &'g [InstanceHandle],
     pub(crate) prims: &'g [(u32, u32)],
-    ray_type: u32,
-    xf: Option<Transform>,
+    pub(crate) ray_type: u32,
+    pub(crate) xf: Option<Transform>,
 }
 
 impl<'a> GroupCx<'_, 'a> {
@@ -773,10 +783,10 @@ impl Candidates for TriangleCandidates<'_, '_, '_> {
 
 /// The kernel's hits in a triangle-only GeometryGroup for a query with no hooks: the
 /// instance's mask and the triangle's material, then the protocol of every query.
-struct PlainCandidates<'c, 'g, 'a> {
-    g: &'c GroupCx<'g, 'a>,
-    q: &'c mut QueryState,
-    stopped: bool,
+pub(crate) struct PlainCandidates<'c, 'g, 'a> {
+    pub(crate) g: &'c GroupCx<'g, 'a>,
+    pub(crate) q: &'c mut QueryState,
+    pub(crate) stopped: bool,
 }
 
 impl Candidates for PlainCandidates<'_, '_, '_> {
@@ -793,9 +803,9 @@ impl Candidates for PlainCandidates<'_, '_, '_> {
 
 /// A packet of queries with no hooks in a triangle-only GeometryGroup: each ray's hits go
 /// through [`GroupCx::plain_hit`], as a single ray's would.
-struct PlainPacket<'c, 'g, 'a> {
-    g: &'c GroupCx<'g, 'a>,
-    q: &'c mut [QueryState],
+pub(crate) struct PlainPacket<'c, 'g, 'a> {
+    pub(crate) g: &'c GroupCx<'g, 'a>,
+    pub(crate) q: &'c mut [QueryState],
 }
 
 impl PacketCandidates for PlainPacket<'_, '_, '_> {
@@ -859,101 +869,6 @@ impl WalkCx<'_> {
     ) -> Option<(GroupCx<'_, '_>, &rtx_bvh::TriBvh)> {
         let (g, built) = self.group_root(root, rays)?;
         Some((g, built.triangles()?))
-    }
-
-    /// Queries with no hooks for up to [`PACKET`] rays from `root` in one traversal, when
-    /// packets are on, `root` is a triangle-only GeometryGroup and the rays are of one ray
-    /// type that sees it and of one precision; `None` otherwise (ask them one by one). Each
-    /// ray's answer is what [`WalkCx::walk`] gives it alone (see `rtx_bvh::packet`).
-    pub fn plain_packet(
-        &self,
-        root: u32,
-        rays: &[Ray],
-        any: bool,
-    ) -> Option<[Option<QueryHit>; PACKET]> {
-        if !self.packets {
-            return None;
-        }
-        let mut out = [None; PACKET];
-        self.plain_rays(root, rays, any, &mut out[..rays.len().min(PACKET)])
-            .then_some(out)
-    }
-
-    /// Queries with no hooks for up to [`PACKET`] rays straight from the triangle BVH of
-    /// `root`, with none of the walk's lookups: as a packet when packets are on, one ray at
-    /// a time otherwise. `false` (and `out` untouched) unless `root` is a triangle-only
-    /// GeometryGroup and the rays are of one ray type that sees it, and all f32 or all f64
-    /// (an f64 launch widens f32 rays); then ask [`WalkCx::walk`], whose answers these are.
-    pub fn plain_rays(
-        &self,
-        root: u32,
-        rays: &[Ray],
-        any: bool,
-        out: &mut [Option<QueryHit>],
-    ) -> bool {
-        if out.len() != rays.len() {
-            return false;
-        }
-        // f64 rays: every ray of an f64 launch (widened exactly, as `WalkCx::walk` widens
-        // it), or rays that are all f64; a mix of precisions takes the walk.
-        let wide = self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64);
-        if wide && !self.rays_f64 && rays.iter().any(|r| r.precision != ScalarType::F64) {
-            return false;
-        }
-        let Some((g, built)) = self.group_root_of(root, rays, wide) else {
-            return false;
-        };
-        let Some(tris) = built.triangles() else {
-            return false;
-        };
-        let ray = |r: &Ray| {
-            if wide {
-                Ray {
-                    precision: ScalarType::F64,
-                    ..*r
-                }
-            } else {
-                *r
-            }
-        };
-        if !self.packets || rays.len() == 1 {
-            for (o, r) in out.iter_mut().zip(rays) {
-                let r = ray(r);
-                let mut q = QueryState::new(&r, any);
-                let mut c = PlainCandidates {
-                    g: &g,
-                    q: &mut q,
-                    stopped: false,
-                };
-                traverse_triangles(tris, self, &r, &mut c);
-                *o = q.hit;
-            }
-            return true;
-        }
-        let lane = |l: usize| &rays[l.min(rays.len() - 1)];
-        let mut q: [QueryState; PACKET] =
-            std::array::from_fn(|l| QueryState::new(&ray(lane(l)), any));
-        let active = (1u32 << rays.len()) - 1;
-        let mut c = PlainPacket { g: &g, q: &mut q };
-        if wide {
-            let r64: [Ray64; PACKET] = std::array::from_fn(|l| {
-                let r = lane(l);
-                Ray64 {
-                    org: r.origin,
-                    dir: r.direction,
-                    tmin: r.tmin,
-                    tmax: r.tmax,
-                }
-            });
-            tris.traverse_packet_f64(&r64, active, &mut c);
-        } else {
-            let r32: [Ray32; PACKET] = std::array::from_fn(|l| ray32(lane(l)));
-            tris.traverse_packet_with(self.kernel, self.test, &r32, active, &mut c);
-        }
-        for (o, q) in out.iter_mut().zip(&q) {
-            *o = q.hit;
-        }
-        true
     }
 }
 

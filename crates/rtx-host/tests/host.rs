@@ -854,9 +854,11 @@ fn every_kernel_and_f64_rays_agree_through_the_host() {
 }
 
 /// Queries on a triangle-only GeometryGroup take the direct path (`WalkCx::plain_rays`:
-/// packets, or single rays straight from the triangle BVH); the same group under a Group
-/// takes the general walk. Their answers must be the same, closest and any hit, in packets
+/// packets, or single rays straight from the triangle BVH), and so does the same group
+/// under a Group, through the Group's box walk per lane (for f32 rays; f64 rays take the
+/// general walk there). Their answers must be the same, closest and any hit, in packets
 /// and single rays, one query and batches, for two instances, one hidden from ray type 1.
+/// `tests/graph_packets.rs` checks both paths against the general walk.
 #[test]
 fn the_direct_query_path_answers_as_the_walk_does() {
     let n = 16;

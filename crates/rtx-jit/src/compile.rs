@@ -165,6 +165,11 @@ pub(crate) fn compile_for(
         sites,
         cont_size: prog.continuation.unwrap_or(0),
         reads_f64_ray: reads_f64_ray(prog),
+        reads_xform: prog
+            .blocks
+            .iter()
+            .flat_map(|b| &b.insts)
+            .any(|i| i.opcode == rtx_ir::Opcode::Xform),
     })
 }
 

@@ -147,7 +147,11 @@ fn run_bounds(
      -> Result<Option<rtx_host::QueryHit>, HostError> {
         Err(HostError::new("a bounds program cannot trace"))
     };
-    let no_packet = |_: rtx_host::NodeHandle, _: &[rtx_host::Ray], _: bool| None;
+    let no_packet =
+        |_: rtx_host::NodeHandle,
+         _: &[rtx_host::Ray],
+         _: bool,
+         _: Option<&mut [Option<rtx_host::Transform>; rtx_host::PACKET]>| None;
     let no_rounds = |_: rtx_host::NodeHandle,
                      _: &[rtx_host::Ray],
                      _: &mut dyn rtx_host::RoundHooks,
@@ -166,6 +170,7 @@ fn run_bounds(
         occlusion: Vec::new(),
         triangle_only: plan.facts.triangle_only,
         has_transforms: plan.facts.has_transforms,
+        hit_transforms: false,
         has_selectors: plan.facts.has_selectors,
         filter_needed: Vec::new(),
         bound,
@@ -401,6 +406,7 @@ pub(crate) fn run_jit(
         .map(|rt| occlusion_words(ctx_ref, &summary, &constant_any_hit, rt))
         .collect();
     let launch_start = Instant::now();
+    let hit_transforms = summary.has_transforms && programs.values().any(|c| c.reads_xform);
     let result = ctx_ref.with_queries(|query, packet, rounds| {
         let tc = TraceCx {
             ctx: ctx_ref,
@@ -415,6 +421,7 @@ pub(crate) fn run_jit(
             occlusion,
             triangle_only: summary.triangle_only,
             has_transforms: summary.has_transforms,
+            hit_transforms,
             has_selectors: summary.has_selectors,
             filter_needed: (0..ray_types)
                 .map(|rt| {

@@ -346,6 +346,9 @@ struct TraceCx<'a> {
     triangle_only: bool,
     /// Some Transform node exists: queries record each hit's transform.
     has_transforms: bool,
+    /// Some Transform node exists and some program applies a hit's transforms (`xform`):
+    /// packet queries say what they are.
+    hit_transforms: bool,
     /// Some Selector node exists: queries run its visit program through the hooks.
     has_selectors: bool,
     /// Per ray type: whether candidates need the any hit filter (an any hit program, or a
@@ -398,6 +401,8 @@ pub struct Compiled {
     cont_size: u32,
     /// It reads the ray or the hit distance in f64 (`sreg.f64`).
     reads_f64_ray: bool,
+    /// It applies a hit's transforms (`xform`), so its callers pass them.
+    reads_xform: bool,
 }
 
 // SAFETY: the code and the module's memory are immutable once finalized.

@@ -518,7 +518,7 @@ fn run_step(
         transforms[slot] = a.transform;
     }
     let owned;
-    let xforms: &[u32] = if transforms.iter().all(Option::is_none) {
+    let xforms: &[u32] = if !c.reads_xform || transforms.iter().all(Option::is_none) {
         &tc.identity
     } else {
         owned = xform_slabs(&transforms);

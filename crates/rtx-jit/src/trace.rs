@@ -362,7 +362,7 @@ pub(crate) fn call_program<'a>(
     start_lanes(base, &callee.layout, call.mask);
     let mut chc = HostCx::new(&callee.printfs, bound, hc.trace, call.with);
     let xform_words;
-    let xforms: &[u32] = if call.transforms.iter().all(Option::is_none) {
+    let xforms: &[u32] = if !callee.reads_xform || call.transforms.iter().all(Option::is_none) {
         &tc.identity
     } else {
         xform_words = xform_slabs(call.transforms);
@@ -534,6 +534,9 @@ fn ray_of(f: impl Fn(usize) -> f64, ray_type: u32, precision: ScalarType) -> rtx
     }
 }
 
+/// The transforms of lanes under none.
+const NO_TRANSFORMS: [Option<rtx_host::Transform>; LANES] = [None; LANES];
+
 /// A lane group's `trace` whose queries need no hooks (closest hits with no any hit
 /// filter in a triangle-only scene, or occlusion tests), as one packet traversal of the
 /// f32 rays in the argument slabs, then the closest hit or miss programs ([`shade`]).
@@ -577,7 +580,19 @@ fn packet_trace(
     // SAFETY: the first `n` are written just above.
     let rays: &[rtx_host::Ray] =
         unsafe { std::slice::from_raw_parts(decoded.as_ptr().cast::<rtx_host::Ray>(), n) };
-    let answers = (tc.packet)(rtx_host::NodeHandle(node), rays, occlusion.is_some())?;
+    // The transforms above the hits, when a program applies them (`xform`); not set up
+    // otherwise (1.6 KB a packet).
+    let mut transforms = if tc.hit_transforms {
+        Some([None; LANES])
+    } else {
+        None
+    };
+    let answers = (tc.packet)(
+        rtx_host::NodeHandle(node),
+        rays,
+        occlusion.is_some(),
+        transforms.as_mut(),
+    )?;
     // SAFETY: the root of the call chain owns the counters.
     if let Some(c) = unsafe { caller.counts.as_mut() } {
         c.packets += 1;
@@ -589,6 +604,18 @@ fn packet_trace(
         hits[lane] = answers[k];
         tmax[lane] = answers[k].map_or(rays[k].tmax, |h| h.t);
     }
+    let by_lane;
+    let hit_xf = match &transforms {
+        None => &NO_TRANSFORMS,
+        Some(t) => {
+            let mut x = [None; LANES];
+            for (k, &lane) in lanes[..n].iter().enumerate() {
+                x[lane] = t[k];
+            }
+            by_lane = x;
+            &by_lane
+        }
+    };
     if let Some(words) = occlusion {
         let p = payload as *mut u32;
         for &lane in &lanes[..n] {
@@ -614,7 +641,7 @@ fn packet_trace(
         hits: &hits,
         tmax: &tmax,
         attrs: None,
-        transforms: &[None; LANES],
+        transforms: hit_xf,
         payload,
     };
     Some(shade(tc, hc, caller, &shaded, 0))
@@ -710,8 +737,11 @@ pub(crate) extern "C" fn host_trace(
         .unwrap_or(false);
     let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
     let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
-    // Lanes whose queries need no hooks traverse as one packet, when the structure allows.
-    if (occlusion.is_some() || !hooked) && env_ref.depth < tc.max_depth {
+    // Lanes whose queries need no hooks traverse as one packet, when the structure allows:
+    // the host's packets take Transforms and Groups above triangles, and say what the
+    // transforms above the hits are.
+    let packet = occlusion.is_some() || !(filter || !tc.triangle_only || tc.has_selectors);
+    if packet && env_ref.depth < tc.max_depth {
         let words = occlusion.map(Vec::as_slice);
         let payload = payload as *mut u8;
         if let Some(f) = packet_trace(tc, hc, env_ref, args, code, mask, payload, words) {
