@@ -223,6 +223,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-host/src/accel.rs",
             "crates/rtx-host/src/triangle.rs",
             "crates/rtx-host/src/traverse.rs",
+            "crates/rtx-host/src/graph_packet.rs",
         ],
         &["rtx-bvh", "rtx-host", "rtx-scene"],
     ),
@@ -309,10 +310,6 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
     (
         r"replace occlusion_words -> Option<Vec<\(usize, u32\)>> with None",
         "occlusion traces then run with hooks, which give the same answers: time only",
-    ),
-    (
-        r"replace WalkCx<'_>::plain_rays -> bool with false",
-        "the direct path refused: every query then takes the walk, whose answers these are (`the_direct_query_path_answers_as_the_walk_does`): time only",
     ),
     (
         r"replace & with \| in (RayWalk::next_in|leaf)$",
