@@ -1,45 +1,44 @@
-//! Queries with no hooks straight from triangle BVHs, a packet at a time, from a root that
-//! is a triangle-only GeometryGroup, a chain of Transforms above one, or a Group whose
-//! children are such chains.
+//! Queries with no hooks straight from triangle BVHs, a packet at a time, from any root
+//! whose subgraph holds only triangle-only GeometryGroups, Transforms and (for f32 rays)
+//! Groups.
 //!
 //! Each ray's answer, and the transform above its hit, is what [`WalkCx::walk`] gives it
-//! alone: a chain's rays are moved into object space by the walk's own `transform_ray`;
-//! under a Group every lane runs its own walk of the Group's boxes ([`BoxWalk`]) against
-//! its own closest hit so far, so it enters the same children in the same order as its
-//! walk would, and each round the lanes that enter the same child traverse it as one
-//! packet, which answers each lane as the single-ray kernel would. Lanes of a coherent
-//! packet enter the same children, so instancing costs a box walk per lane and a
-//! transform per child, not a walk with hooks per lane.
+//! alone: rays are moved into a node's space by the walk's own `transform_ray`; in a Group
+//! every lane runs its own walk of the Group's boxes ([`BoxWalk`]) against its own closest
+//! hit so far, so it enters the same children in the same order, with the same interval,
+//! as its walk would, and each round the lanes that entered the same child go on into it
+//! together, down to the GeometryGroups, each traversed as one packet that answers each
+//! lane as the single-ray kernel would. Lanes of a coherent packet enter the same
+//! children, so instancing costs a box walk per lane and level and a transform per child,
+//! not a walk with hooks per lane.
 
-use crate::accel::BoxWalk;
+use crate::accel::{BoxWalk, Bvh};
 use crate::context::NodeKind;
 use crate::traverse::{
     push, ray32, traverse_triangles, visible, GroupCx, PlainCandidates, PlainPacket, QueryHit,
     QueryState, WalkCx,
 };
-use crate::{Ray, Transform, PACKET};
+use crate::{NodeHandle, Ray, Transform, PACKET};
 use rtx_bvh::{Ray32, Ray64, TriBvh};
 use rtx_core::transform_ray;
 use rtx_ir::ScalarType;
 
 thread_local! {
-    /// The box walks of a packet under a Group, kept so that their stacks are set up once
-    /// per thread.
-    static BOX_WALKS: std::cell::RefCell<Vec<BoxWalk>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Box walks of packets under Groups, a set per Group level, kept so that their stacks
+    /// are set up once per thread.
+    static BOX_WALKS: std::cell::RefCell<Vec<Vec<BoxWalk>>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// Where a ray of one type entering a node reaches triangles with no hooks.
-// Made once per child a packet enters and used at once: boxing it would allocate.
-#[allow(clippy::large_enum_variant)]
-pub(crate) enum Reach<'w, 'a> {
-    /// Nothing under it (the ray type does not see a node on the way, or a Transform has
-    /// no child).
-    Nothing,
-    /// A triangle-only GeometryGroup, with the product of the Transforms above it.
-    Triangles {
-        g: GroupCx<'w, 'a>,
-        tris: &'w TriBvh,
-    },
+/// Which rays a node's subgraph takes as packets ([`WalkCx::packet_nodes`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum PacketNode {
+    /// None: something under it needs the walk (a Selector, programmable geometry, a
+    /// structure not built or without box nodes, a cycle).
+    Walk,
+    /// f32 rays (a Group under it walks boxes in f32).
+    F32,
+    /// Rays of either precision (only Transforms and GeometryGroups).
+    Any,
 }
 
 impl<'a> WalkCx<'a> {
@@ -113,75 +112,111 @@ impl<'a> WalkCx<'a> {
             };
             QueryState::new(&r, any)
         });
-        let is_group = matches!(
-            self.ctx.nodes.get(root as usize).map(|n| &n.kind),
-            Some(NodeKind::Group { .. })
-        );
-        let mut transforms = transforms;
-        if is_group {
-            if wide || !self.group_rounds(root, &mut q[..n], transforms.as_deref_mut()) {
-                return false;
-            }
-        } else {
-            match self.reach(root, first.ray_type) {
-                None => return false,
-                Some(Reach::Nothing) => {
-                    if let Some(t) = transforms {
-                        t.fill(None);
-                    }
-                }
-                Some(Reach::Triangles { g, tris }) => {
-                    self.traverse_lanes(&g, tris, &mut q[..n], wide);
-                    if let Some(t) = transforms {
-                        for (x, q) in t.iter_mut().zip(&q[..n]) {
-                            *x = if q.hit.is_some() { g.xf } else { None };
-                        }
-                    }
-                }
-            }
+        match self.packet_nodes().get(root as usize) {
+            Some(PacketNode::Any) => {}
+            Some(PacketNode::F32) if !wide => {}
+            _ => return false,
         }
+        let mut transforms = transforms;
+        if let Some(t) = transforms.as_deref_mut() {
+            t.fill(None);
+        }
+        let lanes: [usize; PACKET] = std::array::from_fn(|l| l);
+        self.descend(root, None, &lanes[..n], &mut q[..n], transforms, wide);
         for (o, q) in out.iter_mut().zip(&q) {
             *o = q.hit;
         }
         true
     }
 
-    /// Where rays of type `ray_type` entering `node` (at the root, under no Transform)
-    /// reach triangles with no hooks; `None` unless `node` is a chain of Transforms into a
-    /// built triangle-only GeometryGroup.
-    pub(crate) fn reach(&self, mut node: u32, ray_type: u32) -> Option<Reach<'_, 'a>> {
-        let mut xf = None;
-        // A chain visits each node at most once; a longer one is a cycle, which the walk
-        // reports.
-        for _ in 0..=self.ctx.nodes.len() {
-            let n = self.ctx.nodes.get(node as usize)?;
-            if !visible(n.ray_mask, ray_type) {
-                return Some(Reach::Nothing);
+    /// Traverses the subgraph of `node` (under `xf`, the product of the Transforms above
+    /// it) for the queries of `lanes` (ascending indices into `q`), each against its closest
+    /// hit so far, as the walk does; `out_xf`, when given, receives the transform above
+    /// each hit accepted in it. `node` is one that [`WalkCx::packet_nodes`] takes.
+    fn descend(
+        &self,
+        node: u32,
+        xf: Option<Transform>,
+        lanes: &[usize],
+        q: &mut [QueryState],
+        out_xf: Option<&mut [Option<Transform>]>,
+        wide: bool,
+    ) {
+        let n = &self.ctx.nodes[node as usize];
+        let ray_type = q[lanes[0]].ray.ray_type;
+        if !visible(n.ray_mask, ray_type) {
+            return;
+        }
+        match &n.kind {
+            NodeKind::Transform { matrix, child } => {
+                if let Some(c) = child {
+                    self.descend(c.0, Some(push(xf, matrix)), lanes, q, out_xf, wide);
+                }
             }
-            match &n.kind {
-                NodeKind::Transform { matrix, child } => {
-                    let Some(c) = child else {
-                        return Some(Reach::Nothing);
-                    };
-                    xf = Some(push(xf, matrix));
-                    node = c.0;
+            NodeKind::GeometryGroup { children, accel } => {
+                let acc = &self.ctx.accels[accel.index()];
+                let Some(tris) = acc.built.as_ref().and_then(|b| b.triangles()) else {
+                    return;
+                };
+                let g = GroupCx {
+                    host: self,
+                    children,
+                    prims: &acc.prims,
+                    ray_type,
+                    xf,
+                };
+                self.leaf_lanes(&g, tris, lanes, q, out_xf, wide);
+            }
+            NodeKind::Group { children, accel } => {
+                if let Some(bvh) = self.ctx.accels[accel.index()].built.as_ref() {
+                    self.group_rounds(bvh, children, xf, lanes, q, out_xf);
                 }
-                NodeKind::GeometryGroup { children, accel } => {
-                    let acc = &self.ctx.accels[accel.index()];
-                    let tris = acc.built.as_ref()?.triangles()?;
-                    let g = GroupCx {
-                        host: self,
-                        children,
-                        prims: &acc.prims,
-                        ray_type,
-                        xf,
-                    };
-                    return Some(Reach::Triangles { g, tris });
-                }
-                _ => return None,
+            }
+            NodeKind::Selector { .. } => {
+                unreachable!("packet_nodes takes no Selector")
             }
         }
-        None
+    }
+
+    /// The GeometryGroup of `g` for the queries of `lanes`: in place when they are all of
+    /// `q` and have no hit yet, else gathered, with their hits cleared so that a hit after
+    /// the traversal is one this group accepted.
+    fn leaf_lanes(
+        &self,
+        g: &GroupCx,
+        tris: &TriBvh,
+        lanes: &[usize],
+        q: &mut [QueryState],
+        out_xf: Option<&mut [Option<Transform>]>,
+        wide: bool,
+    ) {
+        if lanes.len() == q.len() && q.iter().all(|q| q.hit.is_none()) {
+            self.traverse_lanes(g, tris, q, wide);
+            if let Some(t) = out_xf {
+                for (x, q) in t.iter_mut().zip(q.iter()) {
+                    if q.hit.is_some() {
+                        *x = g.xf;
+                    }
+                }
+            }
+            return;
+        }
+        let m = lanes.len();
+        let mut sub: [QueryState; PACKET] = std::array::from_fn(|j| QueryState {
+            hit: None,
+            ..q[lanes[j.min(m - 1)]]
+        });
+        self.traverse_lanes(g, tris, &mut sub[..m], wide);
+        let mut out_xf = out_xf;
+        for (s, &l) in sub[..m].iter().zip(lanes) {
+            if s.hit.is_some() {
+                q[l].hit = s.hit;
+                q[l].tmax = s.tmax;
+                if let Some(t) = out_xf.as_deref_mut() {
+                    t[l] = g.xf;
+                }
+            }
+        }
     }
 
     /// Traverses `tris` under `g`'s transforms for every lane of `q` (at most [`PACKET`]),
@@ -225,68 +260,40 @@ impl<'a> WalkCx<'a> {
         }
     }
 
-    /// The f32 queries `q` from the Group `root`, round by round: each live lane's box walk
-    /// yields its next child against its closest hit so far, and the lanes that reached
-    /// the same child traverse it together ([`WalkCx::traverse_lanes`]); `xf`, when given,
-    /// receives the transforms above the lanes' hits. `false` (and nothing decided) when
-    /// the Group is not built, walks no boxes, or has a child that is not a chain.
+    /// A Group (of f32 rays) for the queries of `lanes`, round by round: each live lane's
+    /// box walk, started with its ray in the Group's space, yields its next child against
+    /// its closest hit so far, and the lanes that reached the same child go on into it
+    /// together ([`WalkCx::descend`]). An any-hit query stops at its first hit.
     fn group_rounds(
         &self,
-        root: u32,
+        bvh: &Bvh,
+        children: &[NodeHandle],
+        xf: Option<Transform>,
+        lanes: &[usize],
         q: &mut [QueryState],
-        mut xf: Option<&mut [Option<Transform>]>,
-    ) -> bool {
-        let Some(NodeKind::Group { children, accel }) =
-            self.ctx.nodes.get(root as usize).map(|n| &n.kind)
-        else {
-            return false;
-        };
-        let Some(bvh) = self.ctx.accels[accel.index()].built.as_ref() else {
-            return false;
-        };
-        if !bvh.walks_boxes() || !self.chain_groups()[root as usize] {
-            return false;
-        }
-        if let Some(t) = xf.as_deref_mut() {
-            t.fill(None);
-        }
-        let ray_type = q[0].ray.ray_type;
-        if !visible(self.ctx.nodes[root as usize].ray_mask, ray_type) {
-            return true;
-        }
-        let mut walks = BOX_WALKS.with(|w| std::mem::take(&mut *w.borrow_mut()));
-        // A NaN ray enters nothing (as `Bvh::traverse` has it).
-        if walks.len() < q.len() {
-            walks.resize_with(q.len(), || BoxWalk::new(&q[0].ray));
-        }
-        let mut walking = 0u32;
-        for (l, (q, w)) in q.iter().zip(&mut walks).enumerate() {
-            if q.ray.can_hit() {
-                w.restart(&q.ray);
-                walking |= 1 << l;
-            }
-        }
-        self.rounds(bvh, children, q, xf, &mut walks, walking);
-        BOX_WALKS.with(|w| *w.borrow_mut() = walks);
-        true
-    }
-
-    /// [`WalkCx::group_rounds`]' rounds for the lanes of `walking`, whose walks have
-    /// started.
-    fn rounds(
-        &self,
-        bvh: &crate::accel::Bvh,
-        children: &[crate::NodeHandle],
-        q: &mut [QueryState],
-        mut xf: Option<&mut [Option<Transform>]>,
-        walks: &mut [BoxWalk],
-        mut walking: u32,
+        mut out_xf: Option<&mut [Option<Transform>]>,
     ) {
-        let ray_type = q[0].ray.ray_type;
+        let mut walks = BOX_WALKS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+        let mut walking = 0u32;
+        for &l in lanes {
+            let r = match &xf {
+                Some(t) => transform_ray(&q[l].ray, t),
+                None => q[l].ray,
+            };
+            // A NaN ray enters nothing (as `Bvh::traverse` has it).
+            if !r.can_hit() {
+                continue;
+            }
+            if walks.len() <= l {
+                walks.resize_with(l + 1, || BoxWalk::new(&r));
+            }
+            walks[l].restart(&r);
+            walking |= 1 << l;
+        }
         while walking != 0 {
             let mut next = [0u32; PACKET];
             let mut live = 0u32;
-            for l in 0..q.len() {
+            for &l in lanes {
                 if walking >> l & 1 == 0 {
                     continue;
                 }
@@ -300,11 +307,11 @@ impl<'a> WalkCx<'a> {
             }
             while live != 0 {
                 let child = next[live.trailing_zeros() as usize];
-                let mut lanes = [0usize; PACKET];
+                let mut sub = [0usize; PACKET];
                 let mut m = 0;
-                for (l, &k) in next.iter().enumerate().take(q.len()) {
-                    if live >> l & 1 == 1 && k == child {
-                        lanes[m] = l;
+                for &l in lanes {
+                    if live >> l & 1 == 1 && next[l] == child {
+                        sub[m] = l;
                         m += 1;
                         live &= !(1 << l);
                     }
@@ -312,46 +319,78 @@ impl<'a> WalkCx<'a> {
                 let Some(c) = children.get(child as usize) else {
                     continue;
                 };
-                let Some(Reach::Triangles { g, tris }) = self.reach(c.0, ray_type) else {
-                    continue;
-                };
-                // The lanes' states, with no hit, so that a hit afterwards is one this
-                // child accepted.
-                let mut sub: [QueryState; PACKET] = std::array::from_fn(|j| QueryState {
-                    hit: None,
-                    ..q[lanes[j.min(m - 1)]]
-                });
-                self.traverse_lanes(&g, tris, &mut sub[..m], false);
-                for (s, &l) in sub[..m].iter().zip(&lanes[..m]) {
-                    if s.hit.is_some() {
-                        q[l].hit = s.hit;
-                        q[l].tmax = s.tmax;
-                        if let Some(t) = xf.as_deref_mut() {
-                            t[l] = g.xf;
-                        }
-                        // An any-hit query ends at its first hit, as the walk's does.
-                        if s.any {
-                            walking &= !(1 << l);
-                        }
+                self.descend(c.0, xf, &sub[..m], q, out_xf.as_deref_mut(), false);
+                for &l in &sub[..m] {
+                    // An any-hit query ends at its first hit, as the walk's does.
+                    if q[l].any && q[l].hit.is_some() {
+                        walking &= !(1 << l);
                     }
                 }
             }
         }
+        BOX_WALKS.with(|p| p.borrow_mut().push(walks));
     }
 
-    /// [`WalkCx::chain_groups`]: per node, whether it is a Group whose children are all
-    /// chains ([`WalkCx::reach`] for a ray that every mask lets through).
-    fn chain_groups(&self) -> &[bool] {
-        self.chain_groups.get_or_init(|| {
-            self.ctx
-                .nodes
-                .iter()
-                .map(|n| match &n.kind {
-                    NodeKind::Group { children, .. } => {
-                        children.iter().all(|c| self.reach(c.0, u32::MAX).is_some())
+    /// Per node, which rays its subgraph takes as packets, worked out once per walk
+    /// context: a built triangle-only GeometryGroup takes any; a Transform what its child
+    /// takes (any, with none); a built Group with box nodes f32 rays, if all its children
+    /// take them; anything else (and a cycle) none.
+    pub(crate) fn packet_nodes(&self) -> &[PacketNode] {
+        self.packet_nodes.get_or_init(|| {
+            let nodes = &self.ctx.nodes;
+            // None: not worked out yet; a node on the way down counts as `Walk` until done.
+            let mut memo: Vec<Option<PacketNode>> = vec![None; nodes.len()];
+            for root in 0..nodes.len() {
+                // Children first, with an explicit stack (graphs may be deep).
+                let mut stack = vec![(root, false)];
+                while let Some((i, expanded)) = stack.pop() {
+                    if memo[i].is_some() && !expanded {
+                        continue;
                     }
-                    _ => false,
-                })
+                    let kids: Vec<usize> = match &nodes[i].kind {
+                        NodeKind::Transform { child, .. } => {
+                            child.iter().map(|c| c.index()).collect()
+                        }
+                        NodeKind::Group { children, .. } => {
+                            children.iter().map(|c| c.index()).collect()
+                        }
+                        _ => Vec::new(),
+                    };
+                    if !expanded {
+                        memo[i] = Some(PacketNode::Walk);
+                        stack.push((i, true));
+                        stack.extend(
+                            kids.iter()
+                                .filter(|&&k| memo.get(k) == Some(&None))
+                                .map(|&k| (k, false)),
+                        );
+                        continue;
+                    }
+                    let of = |k: usize| memo.get(k).copied().flatten().unwrap_or(PacketNode::Walk);
+                    memo[i] = Some(match &nodes[i].kind {
+                        NodeKind::GeometryGroup { accel, .. } => {
+                            match self.ctx.accels[accel.index()].built.as_ref() {
+                                Some(b) if b.triangles().is_some() => PacketNode::Any,
+                                _ => PacketNode::Walk,
+                            }
+                        }
+                        NodeKind::Transform { child, .. } => {
+                            child.map_or(PacketNode::Any, |c| of(c.index()))
+                        }
+                        NodeKind::Group { accel, .. } => {
+                            match self.ctx.accels[accel.index()].built.as_ref() {
+                                Some(b) if b.walks_boxes() => {
+                                    kids.iter().map(|&k| of(k)).fold(PacketNode::F32, Ord::min)
+                                }
+                                _ => PacketNode::Walk,
+                            }
+                        }
+                        NodeKind::Selector { .. } => PacketNode::Walk,
+                    });
+                }
+            }
+            memo.into_iter()
+                .map(|m| m.unwrap_or(PacketNode::Walk))
                 .collect()
         })
     }

@@ -31,9 +31,9 @@ pub struct WalkCx<'a> {
     pub(crate) kernel: Kernel,
     /// Whether plain queries may traverse as packets (`LaunchConfig::packets`).
     pub(crate) packets: bool,
-    /// Per node, whether it is a Group whose children all lead through Transforms to
-    /// built triangle-only GeometryGroups (`graph_packet`), worked out when first asked.
-    pub(crate) chain_groups: std::sync::OnceLock<Vec<bool>>,
+    /// Per node, which rays its subgraph takes as packets (`graph_packet`), worked out
+    /// when first asked.
+    pub(crate) packet_nodes: std::sync::OnceLock<Vec<crate::graph_packet::PacketNode>>,
     /// `LaunchConfig::precision`: every ray traced in f64, and the test of f32 rays.
     pub(crate) rays_f64: bool,
     pub(crate) test: TriangleTest,
@@ -75,7 +75,7 @@ impl<'a> WalkCx<'a> {
             packets: ctx.config.packets,
             rays_f64: ctx.config.precision.rays == RayPrecision::F64,
             test: ctx.config.precision.triangles,
-            chain_groups: std::sync::OnceLock::new(),
+            packet_nodes: std::sync::OnceLock::new(),
         }
     }
 

@@ -109,13 +109,23 @@ impl QueryHooks for Record {
     }
 }
 
+#[derive(Clone, Copy, PartialEq)]
+enum Holds {
+    NoGroup,
+    Group,
+    FlatGroup,
+}
+
 struct Scene {
     ctx: Context,
-    /// Group over chains (two of them tied exactly for ray types 0 and 2), a chain of two
-    /// Transforms, a Transform above a rotated grid, a GeometryGroup, a Group over the
-    /// first Group. Ray type 1 sees neither `a2`'s instance nor the turned grid, type 0
-    /// not the chain's inner Transform, type 2 not the first Group.
-    roots: [(&'static str, NodeHandle); 5],
+    /// Each root, and whether its subgraph holds a Group (f32 packets only) or a Group
+    /// without box nodes (no packets): a Group over chains (two of them tied exactly for
+    /// ray types 0 and 2), a chain of two Transforms, a Transform above a rotated grid, a
+    /// GeometryGroup, a Group over a Transform over the first Group and the rotated grid,
+    /// a Transform above the first Group, a Group built with quality `none`. Ray type 1
+    /// sees neither `a2`'s instance nor the turned grid, type 0 not the chain's inner
+    /// Transform, type 2 not the first Group.
+    roots: [(&'static str, NodeHandle, Holds); 7],
 }
 
 fn scene(n: u32) -> Scene {
@@ -171,17 +181,28 @@ fn scene(n: u32) -> Scene {
         .create_group("top", vec![t1, t2, t3, t4, empty, b], ta)
         .unwrap();
     ctx.set_node_ray_mask(top, !4);
+    let lift = Matrix::new([
+        [1.0, 0.0, 0.0, 0.5],
+        [0.0, 1.0, 0.0, -0.25],
+        [0.0, 0.0, 1.0, 0.2],
+    ])
+    .unwrap();
+    let lifted = ctx.create_transform("lifted", lift, Some(top)).unwrap();
     let oa = ctx.create_acceleration(BuildQuality::Sah);
-    let outer = ctx.create_group("outer", vec![top], oa).unwrap();
+    let outer = ctx.create_group("outer", vec![lifted, t3], oa).unwrap();
+    let fa = ctx.create_acceleration(BuildQuality::None);
+    let flat = ctx.create_group("flat", vec![t1, t3], fa).unwrap();
     ctx.build().unwrap();
     Scene {
         ctx,
         roots: [
-            ("group", top),
-            ("chain", t4),
-            ("turned", t3),
-            ("geometry group", a),
-            ("nested groups", outer),
+            ("group", top, Holds::Group),
+            ("chain", t4, Holds::NoGroup),
+            ("turned", t3, Holds::NoGroup),
+            ("geometry group", a, Holds::NoGroup),
+            ("nested groups", outer, Holds::Group),
+            ("moved group", lifted, Holds::Group),
+            ("flat group", flat, Holds::FlatGroup),
         ],
     }
 }
@@ -204,7 +225,7 @@ fn packets_from_transform_and_group_roots_answer_as_the_walk_does() {
     let n = 12;
     let mut s = scene(n);
     let rays = rays(n);
-    let mut hits = [0usize; 5];
+    let mut hits = [0usize; 7];
     let mut ties = 0;
     for rays_f64 in [false, true] {
         s.ctx.config.precision.rays = if rays_f64 {
@@ -215,16 +236,18 @@ fn packets_from_transform_and_group_roots_answer_as_the_walk_does() {
         for packets in [true, false] {
             s.ctx.config.packets = packets;
             for any in [false, true] {
-                for (k, &(name, root)) in s.roots.iter().enumerate() {
+                for (k, &(name, root, holds)) in s.roots.iter().enumerate() {
                     let what = format!("{name}: f64 {rays_f64}, packets {packets}, any {any}");
                     let batch = s.ctx.query_batch(root, &rays, any).unwrap();
                     s.ctx.with_queries(|q, packet, _| {
                         for (c, chunk) in rays.chunks(PACKET).enumerate() {
                             let mut xf = [None; PACKET];
                             let answers = packet(root, chunk, any, Some(&mut xf));
-                            // Packets are taken from every root but nested Groups, and
-                            // from Groups for f32 rays only.
-                            let expected = packets && k != 4 && !(k == 0 && rays_f64);
+                            // Packets are taken from every root but the flat Group, and
+                            // through Groups for f32 rays only.
+                            let expected = packets
+                                && holds != Holds::FlatGroup
+                                && !(holds == Holds::Group && rays_f64);
                             assert_eq!(answers.is_some(), expected, "{what}");
                             for (l, ray) in chunk.iter().enumerate() {
                                 let (hit, above) = walked(q, root, ray, any);
@@ -246,6 +269,48 @@ fn packets_from_transform_and_group_roots_answer_as_the_walk_does() {
                 }
             }
         }
+    }
+    // Rays of different types in one packet, or more rays than a packet holds, are
+    // refused (then asked one by one); in a batch they get the walk's answers.
+    s.ctx.config.precision.rays = RayPrecision::F32;
+    s.ctx.config.packets = true;
+    let mixed: Vec<Ray> = rays
+        .iter()
+        .enumerate()
+        .map(|(k, r)| Ray {
+            ray_type: (k % 3) as u32,
+            ..*r
+        })
+        .collect();
+    for (name, root, _) in s.roots {
+        let walk = WalkCx::new(&s.ctx);
+        let mut out = [None; PACKET + 1];
+        let nine = [rays[0]; PACKET + 1];
+        let too_many = walk.plain_rays(root.0, &nine, false, &mut out, None);
+        assert!(!too_many, "{name}: {} rays", PACKET + 1);
+        let mut short = [None; PACKET / 2];
+        let eight = [rays[0]; PACKET];
+        let xf_short = walk.plain_rays(root.0, &eight, false, &mut out[..PACKET], Some(&mut short));
+        assert!(!xf_short, "{name}: fewer transforms than rays");
+        let batch = s.ctx.query_batch(root, &mixed, false).unwrap();
+        s.ctx.with_queries(|q, packet, _| {
+            assert!(
+                packet(root, &mixed[..PACKET], false, None).is_none(),
+                "{name}"
+            );
+            assert!(packet(root, &nine, false, None).is_none(), "{name}");
+            // f32 and f64 rays together, in an f32 launch.
+            let mut precisions = rays[..PACKET].to_vec();
+            precisions[3].precision = ScalarType::F64;
+            assert!(packet(root, &precisions, false, None).is_none(), "{name}");
+            for (r, ray) in mixed.iter().enumerate().step_by(5) {
+                assert_eq!(
+                    batch[r],
+                    walked(q, root, ray, false).0,
+                    "{name}: mixed ray {r}"
+                );
+            }
+        });
     }
     // Every root is hit often, and the group's ties between `a` and `a2` are met.
     assert!(hits.iter().all(|&h| h > 1000), "{hits:?}");
