@@ -17,6 +17,7 @@
 use crate::layout::*;
 use rspirv::dr::{Builder, Operand as SpvOperand};
 use rspirv::spirv::{self, Capability, Decoration, StorageClass, Word};
+use rtx_bvh::TriangleTest;
 use rtx_ir::{Module, Opcode, ProgId, ProgramKind, ScalarType, Type, Verified};
 use std::collections::HashMap;
 
@@ -113,6 +114,8 @@ pub(crate) struct Emit<'m> {
     pub attr_words: Vec<u32>,
     pub attr_total: u32,
     pub max_depth: u32,
+    /// The launch's test of built-in triangles (`EmitOptions::triangles`).
+    pub triangles: TriangleTest,
     /// The per-level state of the trace state machine (see `Levels`).
     pub lv: Levels,
     /// The entry point's local variables for the state machine.
@@ -201,12 +204,25 @@ pub mod rcx {
 pub struct EmitOptions {
     /// Nested traces allowed (`Config::max_depth`): a trace deeper raises STACK_OVERFLOW.
     pub max_depth: u32,
+    /// The test of built-in triangles (`Precision::triangles`).
+    pub triangles: TriangleTest,
 }
 
 impl Default for EmitOptions {
     fn default() -> EmitOptions {
         EmitOptions {
             max_depth: rtx_core::config::Config::default().max_depth,
+            triangles: TriangleTest::default(),
+        }
+    }
+}
+
+impl EmitOptions {
+    /// The options of a launch of `ctx` as it is configured.
+    pub fn of(ctx: &rtx_host::Context) -> EmitOptions {
+        EmitOptions {
+            max_depth: ctx.config.interp.max_depth,
+            triangles: ctx.config.precision.triangles,
         }
     }
 }
@@ -239,6 +255,7 @@ pub fn emit(
     }
     let mut e = Emit::new(m);
     e.max_depth = opts.max_depth;
+    e.triangles = opts.triangles;
     e.init_levels();
     e.entry_point(raygen, exception)?;
     e.into_shader(raygen, exception)
@@ -343,6 +360,7 @@ impl<'m> Emit<'m> {
             attr_words: Vec::new(),
             attr_total: 0,
             max_depth: 0,
+            triangles: TriangleTest::default(),
             lv: Levels::default(),
             privates: Vec::new(),
             main_vars: None,

@@ -64,9 +64,7 @@ impl Spirv {
             .entries()
             .get(entry)
             .ok_or_else(|| host_err(format!("the context has no entry {entry}")))?;
-        let opts = EmitOptions {
-            max_depth: ctx.config.interp.max_depth,
-        };
+        let opts = EmitOptions::of(ctx);
         let shader = emit(ctx.verified(), e.raygen, e.exception, &opts).map_err(host_err)?;
         let device = self.device().map_err(host_err)?;
         // Variable blocks: the entry's two programs, then every place of the plan.
@@ -201,9 +199,7 @@ impl Executor for Spirv {
         primitives: u32,
     ) -> Result<Vec<rtx_host::ReportedBox>, (u32, String)> {
         let at0 = |e: String| (0, e);
-        let opts = EmitOptions {
-            max_depth: ctx.config.interp.max_depth,
-        };
+        let opts = EmitOptions::of(ctx);
         let shader =
             crate::emit::emit_bounds(ctx.verified(), place.program, &opts).map_err(|e| at0(e.0))?;
         let device = self.device().map_err(|e| at0(e.0))?;
@@ -594,22 +590,14 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
 }
 
 /// The launch's precision choices this backend does not build yet, as an error naming the
-/// choice: the shader traverses f32 rays with the watertight test, and running them for a
-/// launch that asked for something else would be a silent difference from the CPU.
+/// choice: the shader traverses f32 rays (with either triangle test), and running them for
+/// a launch that asked for f64 would be a silent difference from the CPU.
 fn unbuilt_precision(ctx: &Context) -> Result<(), HostError> {
-    let p = ctx.config.precision;
-    if p.rays == rtx_host::RayPrecision::F64 {
+    if ctx.config.precision.rays == rtx_host::RayPrecision::F64 {
         return Err(host_err(
             "the SPIR-V backend traces f32 rays only yet: precision `f64` (every ray in f64) \
              is not built for it",
         ));
-    }
-    if p.triangles != rtx_bvh::TriangleTest::Watertight {
-        return Err(host_err(format!(
-            "the SPIR-V backend runs the watertight triangle test only yet: triangle test \
-             `{}` is not built for it",
-            p.triangles.name()
-        )));
     }
     Ok(())
 }

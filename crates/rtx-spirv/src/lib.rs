@@ -42,8 +42,5 @@ pub fn emit_entry(ctx: &rtx_host::Context, entry: usize) -> Result<Shader, EmitE
     let Some(e) = ctx.entries().get(entry) else {
         return Err(EmitError(format!("the context has no entry {entry}")));
     };
-    let opts = EmitOptions {
-        max_depth: ctx.config.interp.max_depth,
-    };
-    emit(ctx.verified(), e.raygen, e.exception, &opts)
+    emit(ctx.verified(), e.raygen, e.exception, &EmitOptions::of(ctx))
 }

@@ -7,6 +7,7 @@ use crate::emit::{internal, rcx, Emit, Res};
 use crate::layout::*;
 use crate::trace::{end_unless_live, load, pair, visible, Walk};
 use rspirv::spirv::Word;
+use rtx_bvh::TriangleTest;
 use rtx_ir::{ScalarType, Type};
 
 /// The triangle at leaf position `p` of a box-node walk (`SCENE_LEAF_TRI`, none for a
@@ -59,7 +60,10 @@ fn test_triangle(
         *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
     }
     let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
-    let [hit, t, b1, b2] = crate::triangle::intersect(e, sh, p, tmin, tmax)?;
+    let [hit, t, b1, b2] = match e.triangles {
+        TriangleTest::Watertight => crate::triangle::intersect(e, sh, p, tmin, tmax)?,
+        TriangleTest::Fast => crate::triangle::intersect_fast(e, sh.org, sh.dir, p, tmin, tmax)?,
+    };
     e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
 }
 

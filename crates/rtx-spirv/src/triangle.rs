@@ -12,9 +12,11 @@ const S: Type = Type::Scalar(ScalarType::F32);
 const D: Type = Type::Scalar(ScalarType::F64);
 
 /// A ray sheared once for all its triangles: the origin, the axes as ids (kx, ky, kz), the
-/// shear factors, and whether the direction can hit anything.
+/// shear factors, and whether the direction can hit anything; and its direction, for the
+/// fast test.
 pub(crate) struct Sheared {
     pub org: Word,
+    pub dir: Word,
     pub k: [Word; 3],
     pub s: [Word; 3],
     pub usable: Word,
@@ -105,6 +107,7 @@ pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
     let sz = farith(e, Opcode::Div, S, onef, dz)?;
     Ok(Sheared {
         org,
+        dir,
         k: [kx, ky, kz],
         s: [sx, sy, sz],
         usable,
@@ -268,4 +271,103 @@ pub(crate) fn intersect(
     let h1 = and(e, nm, inside)?;
     let hit = and(e, h1, r.usable)?;
     Ok([hit, t, b1, b2])
+}
+
+/// The Möller-Trumbore test: `rtx_bvh::triangle::intersect_fast` operation for operation
+/// (its early returns become one conjunction, which NaN fails as they do). `org`, `dir`
+/// and the vertices `p` are f32x3; returns whether it hits, and t, b1, b2.
+pub(crate) fn intersect_fast(
+    e: &mut Emit,
+    org: Word,
+    dir: Word,
+    p: [Word; 3],
+    tmin: Word,
+    tmax: Word,
+) -> Res<[Word; 4]> {
+    let ft = f32t(e);
+    let v3 = Type::Vector(ScalarType::F32, 3);
+    let xyz = |e: &mut Emit, v: Word| -> Res<[Word; 3]> {
+        Ok([
+            e.extract(ft, v, 0)?,
+            e.extract(ft, v, 1)?,
+            e.extract(ft, v, 2)?,
+        ])
+    };
+    let [p0, p1, p2] = p;
+    // Two equal vertices (every component `==`): degenerate, no hit.
+    let same = |e: &mut Emit, a: Word, b: Word| -> Res<Word> {
+        let bv3 = e.ty(Type::Vector(ScalarType::Pred, 3));
+        let eq = e.b.f_ord_equal(bv3, None, a, b).map_err(internal)?;
+        e.b.all(e.t_bool, None, eq).map_err(internal)
+    };
+    let s01 = same(e, p0, p1)?;
+    let s12 = same(e, p1, p2)?;
+    let s02 = same(e, p0, p2)?;
+    let s = or(e, s01, s12)?;
+    let degenerate = or(e, s, s02)?;
+    let cross = |e: &mut Emit, a: [Word; 3], b: [Word; 3]| -> Res<[Word; 3]> {
+        let mut out = [0; 3];
+        for (k, (i, j)) in [(1, 2), (2, 0), (0, 1)].into_iter().enumerate() {
+            let x = mul(e, a[i], b[j])?;
+            let y = mul(e, a[j], b[i])?;
+            out[k] = sub(e, x, y)?;
+        }
+        Ok(out)
+    };
+    let dot = |e: &mut Emit, a: [Word; 3], b: [Word; 3]| -> Res<Word> {
+        let x = mul(e, a[0], b[0])?;
+        let y = mul(e, a[1], b[1])?;
+        let z = mul(e, a[2], b[2])?;
+        let xy = add(e, x, y)?;
+        add(e, xy, z)
+    };
+    let e1 = farith(e, Opcode::Sub, v3, p1, p0)?;
+    let e2 = farith(e, Opcode::Sub, v3, p2, p0)?;
+    let tv = farith(e, Opcode::Sub, v3, org, p0)?;
+    let (e1, e2, tv, d) = (xyz(e, e1)?, xyz(e, e2)?, xyz(e, tv)?, xyz(e, dir)?);
+    let pv = cross(e, d, e2)?;
+    let det = dot(e, e1, pv)?;
+    let zero = e.konst(ft, ScalarType::F32, 0);
+    let one = e.konst(ft, ScalarType::F32, 1f32.to_bits() as u64);
+    let det_zero = feq(e, det, zero)?;
+    let adet = crate::inst::fabs(e, S, det)?;
+    let inf = e.konst(ft, ScalarType::F32, f32::INFINITY.to_bits() as u64);
+    let finite = lt(e, adet, inf)?;
+    let inv = farith(e, Opcode::Div, S, one, det)?;
+    let du = dot(e, tv, pv)?;
+    let u = mul(e, du, inv)?;
+    let qv = cross(e, tv, e1)?;
+    let dv = dot(e, d, qv)?;
+    let v = mul(e, dv, inv)?;
+    let dt = dot(e, e2, qv)?;
+    let t = mul(e, dt, inv)?;
+    let ge = |e: &mut Emit, a: Word, b: Word| -> Res<Word> {
+        e.b.f_ord_greater_than_equal(e.t_bool, None, a, b)
+            .map_err(internal)
+    };
+    let le = |e: &mut Emit, a: Word, b: Word| -> Res<Word> {
+        e.b.f_ord_less_than_equal(e.t_bool, None, a, b)
+            .map_err(internal)
+    };
+    let uv = add(e, u, v)?;
+    let conds = [
+        ge(e, u, zero)?,
+        le(e, u, one)?,
+        ge(e, v, zero)?,
+        le(e, uv, one)?,
+        ge(e, t, tmin)?,
+        le(e, t, tmax)?,
+        finite,
+    ];
+    let not_zero =
+        e.b.logical_not(e.t_bool, None, det_zero)
+            .map_err(internal)?;
+    let not_degenerate =
+        e.b.logical_not(e.t_bool, None, degenerate)
+            .map_err(internal)?;
+    let mut hit = and(e, not_zero, not_degenerate)?;
+    for c in conds {
+        hit = and(e, hit, c)?;
+    }
+    Ok([hit, t, u, v])
 }

@@ -392,7 +392,27 @@ fn the_time_limit_and_fuel_stop_a_runaway_loop() {
 /// them with a programmable sphere (box nodes, the leaf triangle test).
 #[test]
 fn interpolated_normals_and_uvs_match_the_interpreter_bit_for_bit() {
+    attributes_of_hits(TriangleTest::Watertight);
+}
+
+/// The fast (Moller-Trumbore) triangle test, chosen for the launch, in the triangle BVH and
+/// among programmable geometry: the same launches bit for bit. Its distances and
+/// barycentrics differ from the watertight test's in their last bits, which the uvs show.
+#[test]
+fn the_fast_triangle_test_matches_the_interpreter_bit_for_bit() {
+    if spirv().is_none() {
+        return;
+    }
+    let fast = attributes_of_hits(TriangleTest::Fast);
+    let watertight = attributes_of_hits(TriangleTest::Watertight);
+    assert_ne!(fast, watertight, "the two tests give the same barycentrics");
+}
+
+/// [`interpolated_normals_and_uvs_match_the_interpreter_bit_for_bit`]'s launches with
+/// triangle test `test`, compared; returns the output buffers of both groups.
+fn attributes_of_hits(test: TriangleTest) -> Vec<Vec<u8>> {
     let src = include_str!("attrs.rtx");
+    let mut all = Vec::new();
     for mixed in [false, true] {
         let module = if mixed {
             // The plate's programs joined to the attribute writer's.
@@ -402,6 +422,7 @@ fn interpolated_normals_and_uvs_match_the_interpreter_bit_for_bit() {
             rtx_reader::parse_and_verify(src).unwrap()
         };
         let mut ctx = Context::new(module);
+        ctx.config.precision.triangles = test;
         entry(&mut ctx, "rg", None);
         let ch = ctx.program("ch").unwrap();
         let m = ctx.create_material("m");
@@ -458,5 +479,7 @@ fn interpolated_normals_and_uvs_match_the_interpreter_bit_for_bit() {
             outs.push(b);
         }
         compare(&mut ctx, &outs, &[n]);
+        all.extend(outs.iter().map(|b| ctx.buffer(*b).map().clone()));
     }
+    all
 }

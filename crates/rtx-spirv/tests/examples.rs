@@ -22,11 +22,31 @@ fn spirv() -> Option<rtx_spirv::Spirv> {
 /// Renders `scene` at `size` on the JIT and on `exec`: at most `allowed` of the channels may
 /// differ, each by at most `tolerance` relative (both 0: identical).
 fn same_image(exec: &rtx_spirv::Spirv, scene: &str, size: [u32; 2], allowed: f64, tolerance: f32) {
+    same_image_in(
+        exec,
+        scene,
+        size,
+        allowed,
+        tolerance,
+        rtx_host::Precision::default(),
+    );
+}
+
+/// [`same_image`] with the launches' `precision`.
+fn same_image_in(
+    exec: &rtx_spirv::Spirv,
+    scene: &str,
+    size: [u32; 2],
+    allowed: f64,
+    tolerance: f32,
+    precision: rtx_host::Precision,
+) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../examples")
         .join(scene);
     let render = |executor: &dyn rtx_host::Executor| {
         let mut sc = rtx_scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        sc.ctx.config.precision = precision;
         let opts = rtx_scene::RenderOptions {
             size: Some(size),
             executor: Some(executor),
@@ -108,6 +128,20 @@ fn sibenik_path_with_triangles_among_programmable_geometry_matches_the_jit_bit_f
     }
 }
 
+/// The fast triangle test (`--triangle fast`) through the triangle BVH (AO over sibenik)
+/// and in box-node leaves among programmable geometry (the Sibenik path tracer).
+#[test]
+fn the_fast_triangle_test_matches_the_jit_bit_for_bit() {
+    if let Some(exec) = spirv() {
+        let fast = rtx_host::Precision {
+            triangles: rtx_bvh::TriangleTest::Fast,
+            ..Default::default()
+        };
+        same_image_in(&exec, "ao.toml", [64, 48], 0.0, 0.0, fast);
+        same_image_in(&exec, "sibenik_path.toml", [32, 24], 0.0, 0.0, fast);
+    }
+}
+
 /// The Julia set's ray marcher takes a `log.f32` per step, which the driver computes a few
 /// ulps away from the CPU's; the distance estimate carries it into the shading.
 #[test]
@@ -156,28 +190,18 @@ fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
     assert_eq!(rays(&want), rays(&got));
 }
 
-/// A launch that asks for a precision the shader does not build (f64 rays, the fast
-/// triangle test) fails naming it, before any device work, rather than running the f32
-/// watertight traversal in its place.
+/// A launch that asks for a precision the shader does not build (f64 rays) fails naming
+/// it, before any device work, rather than running the f32 traversal in its place.
 #[test]
 fn precisions_it_does_not_build_fail_naming_them() {
     let exec = rtx_spirv::Spirv::new();
-    let asks = [
-        (
-            rtx_host::Precision {
-                rays: rtx_host::RayPrecision::F64,
-                ..Default::default()
-            },
-            "precision `f64`",
-        ),
-        (
-            rtx_host::Precision {
-                triangles: rtx_bvh::TriangleTest::Fast,
-                ..Default::default()
-            },
-            "triangle test `fast`",
-        ),
-    ];
+    let asks = [(
+        rtx_host::Precision {
+            rays: rtx_host::RayPrecision::F64,
+            ..Default::default()
+        },
+        "precision `f64`",
+    )];
     for (precision, why) in asks {
         let err = render_error(&exec, "ao.toml", precision);
         assert!(err.contains(why), "{precision:?}: {err:?}");
