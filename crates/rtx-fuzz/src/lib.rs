@@ -12,7 +12,8 @@
 //! - `differential`: a generated module run on the interpreter and the JIT under every
 //!   schedule; every buffer must be bit-identical ([`diff`]).
 //! - `traversal`: a triangle soup and rays with extreme values through every kernel, in
-//!   packets and single rays, against each other and brute force ([`traversal`]).
+//!   packets and single rays, against each other and brute force, and the soup instanced
+//!   twice under Transforms and a Group against the walk ([`traversal`]).
 //!
 //! A target returns `Err` for a finding; a panic is a finding too. Bad input is not a
 //! finding: a clear error is the right answer to it.

@@ -4,7 +4,10 @@
 //! must answer (no panic, no hang). With ordinary ones, every kernel the CPU has, in packets
 //! and single rays, must give every ray brute force's answer (the same distance and
 //! triangle, ties to the lowest index), and any hit queries must find a hit exactly when
-//! there is one.
+//! there is one. The same soup twice under a Group, once as it is and once moved by a
+//! Transform, must answer every ray through the graph's packets as the walk does (a query
+//! with hooks that accept every candidate): the same closest hit, ties between the two
+//! instances included, and an any hit exactly when there is one.
 //!
 //! Why not the same answer at the extremes too: the watertight test's distance loses its
 //! precision on triangles some 1e14 across, and can fall outside the triangle's own box (a
@@ -12,8 +15,34 @@
 //! depends on whether that box is culled, that is on traversal order.
 
 use arbitrary::{Result, Unstructured};
-use rtx_host::{BuildQuality, Context, Kernel, Ray, TriangleMesh};
+use rtx_host::{
+    AnyHit, BuildQuality, Context, Flow, Kernel, Matrix, NodeHandle, ProgrammableCandidate,
+    QueryHit, QueryHooks, Ray, Reported, SelectorCandidate, Transform, TriangleMesh, VisitChild,
+};
 use rtx_ir::ScalarType;
+
+/// Accepts every triangle candidate: a query with these hooks takes the general walk.
+struct AcceptAll;
+
+impl QueryHooks for AcceptAll {
+    fn triangle(&mut self, _: &QueryHit, _: &Ray, _: Option<&Transform>, _: f64) -> AnyHit {
+        AnyHit::Accept
+    }
+    fn programmable(
+        &mut self,
+        _: &ProgrammableCandidate,
+        _: f64,
+    ) -> std::result::Result<Reported, String> {
+        Err("no programmable geometry here".into())
+    }
+    fn selector(
+        &mut self,
+        _: &SelectorCandidate,
+        _: &mut VisitChild<'_>,
+    ) -> std::result::Result<Flow, String> {
+        Err("no selector here".into())
+    }
+}
 
 /// A float from the input: ordinary, or (when `ordinary` is false) sometimes extreme.
 fn float(u: &mut Unstructured, ordinary: &mut bool) -> Result<f32> {
@@ -40,7 +69,7 @@ fn float(u: &mut Unstructured, ordinary: &mut bool) -> Result<f32> {
 
 pub fn traversal(data: &[u8]) -> std::result::Result<(), String> {
     let mut u = Unstructured::new(data);
-    let Ok((mesh, rays, ordinary)) = input(&mut u) else {
+    let Ok((mesh, rays, ordinary, shift)) = input(&mut u) else {
         return Ok(());
     };
     let module = rtx_reader::parse_and_verify("").map_err(|e| format!("{e:?}"))?;
@@ -50,11 +79,12 @@ pub fn traversal(data: &[u8]) -> std::result::Result<(), String> {
         let i = ctx.create_instance("soup", g, vec![])?;
         let a = ctx.create_acceleration(BuildQuality::Sah);
         let gg = ctx.create_geometry_group("soup", vec![i], a)?;
+        let top = instanced(&mut ctx, g, shift)?;
         ctx.build()?;
-        Ok::<_, rtx_host::HostError>(gg)
+        Ok::<_, rtx_host::HostError>((gg, top))
     })();
     // A mesh the host refuses (a non-finite vertex, say) is a clear error, not a finding.
-    let Ok(gg) = built else { return Ok(()) };
+    let Ok((gg, top)) = built else { return Ok(()) };
     let brute: Vec<Option<(u64, u32)>> = rays
         .iter()
         .map(|r| rtx_host::triangle::brute_force_closest(&mesh, r).map(|(t, p)| (t.to_bits(), p)))
@@ -69,8 +99,33 @@ pub fn traversal(data: &[u8]) -> std::result::Result<(), String> {
             let any = ctx
                 .query_batch(gg, &rays, true)
                 .map_err(|e| e.to_string())?;
+            let graph = [false, true].map(|any| ctx.query_batch(top, &rays, any));
             if !ordinary {
                 continue;
+            }
+            for (any, got) in [false, true].into_iter().zip(graph) {
+                let got = got.map_err(|e| e.to_string())?;
+                let walked: Vec<Option<QueryHit>> = ctx.with_queries(|q, _, _| {
+                    rays.iter()
+                        .map(|r| q(top, r, any, Some(&mut AcceptAll)).map_err(|e| e.to_string()))
+                        .collect::<std::result::Result<_, String>>()
+                })?;
+                // An any-hit query answers the first hit its traversal order meets, which
+                // differs between packets and single rays: only whether there is one is
+                // defined.
+                let differ = |k: usize| match any {
+                    false => got[k] != walked[k],
+                    true => got[k].is_some() != walked[k].is_some(),
+                };
+                if let Some(k) = (0..rays.len()).find(|&k| differ(k)) {
+                    return Err(format!(
+                        "{} packets={packets} any={any}: ray {k} {:?} through the instanced graph (shift {shift:?}): {:?}, the walk {:?}\n{mesh:?}",
+                        kernel.name(),
+                        rays[k],
+                        got[k],
+                        walked[k],
+                    ));
+                }
             }
             for (k, r) in rays.iter().enumerate() {
                 let got = closest[k].map(|h| (h.t.to_bits(), h.primitive));
@@ -88,9 +143,32 @@ pub fn traversal(data: &[u8]) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// Geometry `g` twice under a Group: as it is, and moved by `shift` (a translation by grid
+/// values, so that the copies may overlap exactly, and a scale).
+fn instanced(
+    ctx: &mut Context,
+    g: rtx_host::GeometryHandle,
+    shift: [f32; 4],
+) -> std::result::Result<NodeHandle, rtx_host::HostError> {
+    let m = ctx.create_material("accept");
+    let chain = |ctx: &mut Context, name: &str, matrix: Matrix| {
+        let i = ctx.create_instance(name, g, vec![m])?;
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group(name, vec![i], a)?;
+        ctx.create_transform(name, matrix, Some(gg))
+    };
+    let here = chain(ctx, "here", Matrix::translation([0.0; 3]))?;
+    let [x, y, z, s] = shift.map(|v| v as f64);
+    let moved = Matrix::new([[s, 0.0, 0.0, x], [0.0, s, 0.0, y], [0.0, 0.0, s, z]])?;
+    let there = chain(ctx, "there", moved)?;
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    ctx.create_group("instanced", vec![here, there], a)
+}
+
 /// Up to 24 triangles and 16 rays, half of them from one origin through a small patch (so
-/// that packets form). `ordinary`: no extreme value could be drawn.
-fn input(u: &mut Unstructured) -> Result<(TriangleMesh, Vec<Ray>, bool)> {
+/// that packets form), and the second copy's shift. `ordinary`: no extreme value could be
+/// drawn.
+fn input(u: &mut Unstructured) -> Result<(TriangleMesh, Vec<Ray>, bool, [f32; 4])> {
     // A quarter of the inputs may draw extreme values.
     let mut ordinary = u.int_in_range(0u8..=3)? != 0;
     let n = u.int_in_range(1usize..=24)?;
@@ -160,6 +238,19 @@ fn input(u: &mut Unstructured) -> Result<(TriangleMesh, Vec<Ray>, bool)> {
             precision: ScalarType::F32,
         });
     }
+    // Half the time the copies coincide (exact ties between the instances).
+    let grid =
+        |u: &mut Unstructured| Ok::<f32, arbitrary::Error>(u.int_in_range(-4i8..=4)? as f32 * 0.5);
+    let shift = if u.arbitrary::<bool>()? {
+        [0.0, 0.0, 0.0, 1.0]
+    } else {
+        [
+            grid(u)?,
+            grid(u)?,
+            grid(u)?,
+            [0.5, 1.0, 2.0][u.choose_index(3)?],
+        ]
+    };
     Ok((
         TriangleMesh {
             vertices,
@@ -168,5 +259,6 @@ fn input(u: &mut Unstructured) -> Result<(TriangleMesh, Vec<Ray>, bool)> {
         },
         rays,
         ordinary,
+        shift,
     ))
 }

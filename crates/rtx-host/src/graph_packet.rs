@@ -2,8 +2,9 @@
 //! whose subgraph holds only triangle-only GeometryGroups, Transforms and (for f32 rays)
 //! Groups.
 //!
-//! Each ray's answer, and the transform above its hit, is what [`WalkCx::walk`] gives it
-//! alone: rays are moved into a node's space by the walk's own `transform_ray`; in a Group
+//! Each ray's closest hit, and the transform above it, is what [`WalkCx::walk`] gives it
+//! alone (an any-hit query gets the first hit its packet meets, and has one exactly when
+//! the walk finds one): rays are moved into a node's space by the walk's own `transform_ray`; in a Group
 //! every lane runs its own walk of the Group's boxes ([`BoxWalk`]) against its own closest
 //! hit so far, so it enters the same children in the same order, with the same interval,
 //! as its walk would, and each round the lanes that entered the same child go on into it

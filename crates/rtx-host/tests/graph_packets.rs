@@ -252,10 +252,23 @@ fn packets_from_transform_and_group_roots_answer_as_the_walk_does() {
                             for (l, ray) in chunk.iter().enumerate() {
                                 let (hit, above) = walked(q, root, ray, any);
                                 let r = c * PACKET + l;
-                                assert_eq!(batch[r], hit, "{what}: ray {r} in a batch");
-                                if let Some(a) = &answers {
-                                    assert_eq!(a[l], hit, "{what}: ray {r} in a packet");
-                                    assert_eq!(xf[l], above, "{what}: ray {r}'s transform");
+                                if any {
+                                    assert_eq!(batch[r].is_some(), hit.is_some(), "{what}: {r}");
+                                } else {
+                                    assert_eq!(batch[r], hit, "{what}: ray {r} in a batch");
+                                }
+                                // An any-hit query's hit is the first its traversal
+                                // order meets, which packets do not keep: only whether
+                                // there is one is defined.
+                                match (&answers, any) {
+                                    (Some(a), false) => {
+                                        assert_eq!(a[l], hit, "{what}: ray {r} in a packet");
+                                        assert_eq!(xf[l], above, "{what}: ray {r}'s transform");
+                                    }
+                                    (Some(a), true) => {
+                                        assert_eq!(a[l].is_some(), hit.is_some(), "{what}: ray {r}")
+                                    }
+                                    (None, _) => {}
                                 }
                                 hits[k] += hit.is_some() as usize;
                                 // Ties between `a` and `a2` (the walk takes the later).
