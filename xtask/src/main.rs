@@ -193,6 +193,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-jit/src/hostcalls.rs",
             "crates/rtx-jit/src/launch.rs",
             "crates/rtx-jit/src/trace.rs",
+            "crates/rtx-jit/src/slabs.rs",
             "crates/rtx-jit/src/hooks.rs",
             "crates/rtx-jit/src/calls.rs",
             "crates/rtx-jit/src/codegen/control.rs",

@@ -5,39 +5,11 @@
 //! ties between instances, masked nodes, a Transform without a child, a chain of two
 //! Transforms, NaN rays and rays parallel to an axis.
 
+mod common;
+
+use common::{context, grid_mesh};
 use rtx_host::*;
 use rtx_ir::ScalarType;
-
-fn context() -> Context {
-    let src = include_str!("probe.rtx");
-    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
-    Context::new(module)
-}
-
-/// An n x n height field z = 0.1 sin(x + phase) + 0.05 cos(0.7 y) over [0, n]^2.
-fn grid_mesh(n: u32, phase: f32) -> TriangleMesh {
-    let mut vertices = Vec::new();
-    for y in 0..=n {
-        for x in 0..=n {
-            let z = 0.1 * (x as f32 + phase).sin() + 0.05 * (y as f32 * 0.7).cos();
-            vertices.push([x as f32, y as f32, z]);
-        }
-    }
-    let mut indices = Vec::new();
-    for y in 0..n {
-        for x in 0..n {
-            let i = y * (n + 1) + x;
-            indices.push([i, i + 1, i + n + 2]);
-            indices.push([i, i + n + 2, i + n + 1]);
-        }
-    }
-    TriangleMesh {
-        vertices,
-        indices,
-        material_indices: None,
-        ..Default::default()
-    }
-}
 
 /// Rays from above the grids, in coherent runs of eight (a 4x2 tile of a camera, as lane
 /// groups trace them) and scattered, of ray types 0 to 2, with some NaN and some parallel

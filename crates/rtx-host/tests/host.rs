@@ -1,20 +1,12 @@
 //! Host API behaviour: scope resolution and overrides, instancing with a shared structure,
 //! transforms, selectors, refits, and errors before a launch.
 
+mod common;
+
+use common::{context, grid_mesh};
 use rtx_host::*;
 use rtx_interp::Launch;
 use rtx_ir::{ScalarType, Type};
-
-fn context() -> Context {
-    let src = include_str!("probe.rtx");
-    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
-    let mut ctx = Context::new(module);
-    let rg = ctx.program("probe").unwrap();
-    ctx.add_entry(rg, None).unwrap();
-    let miss = ctx.program("nothing").unwrap();
-    ctx.set_miss(0, Some(miss)).unwrap();
-    ctx
-}
 
 /// A unit square at z = `z` spanning [x0, x0 + 1] x [0, 1]: two triangles.
 fn square(x0: f32, z: f32) -> TriangleMesh {
@@ -287,31 +279,6 @@ fn a_selector_chooses_a_level_of_detail_by_distance() {
     );
     assert_eq!((hits[0][2], hits[0][0]), (1.0, 2.0));
     assert_eq!((hits[1][2], hits[1][0]), (2.0, 10.0));
-}
-
-fn grid_mesh(n: u32, phase: f32) -> TriangleMesh {
-    // An n x n height field z = 0.1 sin(x + phase) over [0, n]^2.
-    let mut vertices = Vec::new();
-    for y in 0..=n {
-        for x in 0..=n {
-            let z = 0.1 * (x as f32 + phase).sin() + 0.05 * (y as f32 * 0.7).cos();
-            vertices.push([x as f32, y as f32, z]);
-        }
-    }
-    let mut indices = Vec::new();
-    for y in 0..n {
-        for x in 0..n {
-            let i = y * (n + 1) + x;
-            indices.push([i, i + 1, i + n + 2]);
-            indices.push([i, i + n + 2, i + n + 1]);
-        }
-    }
-    TriangleMesh {
-        vertices,
-        indices,
-        material_indices: None,
-        ..Default::default()
-    }
 }
 
 fn grid_rays(n: u32) -> Vec<Ray> {

@@ -120,7 +120,7 @@ fn run_callable(env: *mut Env, program: ProgId, mask: u32, args: *const u32, out
         .and_then(|t| codegen::components(m, t))
         .map_or(0, |v| v.len());
     let mut ret = take_words(ret_words.max(1) * LANES);
-    let mut cont = crate::trace::ContWords::new(c.cont_size);
+    let mut cont = crate::slabs::ContWords::new(c.cont_size);
     let mut chc = HostCx::new(&c.printfs, bound, hc.trace, hc.scope);
     let [dx, dy, dz, _] = caller.launch_dim;
     let mut cenv = Env {

@@ -589,7 +589,7 @@ pub(crate) fn run_groups<'a>(
             return;
         }
         // The frame is reused unchanged (see `trace::take_frame`).
-        let mut cont = crate::trace::ContWords::new(compiled.cont_size);
+        let mut cont = crate::slabs::ContWords::new(compiled.cont_size);
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut tiled = [[0u32; 3]; LANES];

@@ -25,6 +25,7 @@ mod hooks;
 mod hostcalls;
 mod launch;
 mod sched;
+mod slabs;
 mod trace;
 
 use bind::*;
@@ -36,6 +37,7 @@ pub use compile::{compile, compile_listing, compile_with};
 use hooks::*;
 use hostcalls::*;
 pub use launch::{launch, launch_opts, launch_with, supports, supports_with, Jit};
+use slabs::*;
 use trace::*;
 
 pub use codegen::LANES;
@@ -109,7 +111,7 @@ pub(crate) struct Env {
     /// Hit and miss programs: the ray (8 slabs: origin, direction, tmin, tmax).
     ray: *const u32,
     hit_t: *const u32,
-    /// The same in f64 words, for programs that read them (`trace::RaySlabs`).
+    /// The same in f64 words, for programs that read them (`slabs::RaySlabs`).
     ray64: *const u32,
     hit_t64: *const u32,
     prim: *const u32,

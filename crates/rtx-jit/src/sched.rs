@@ -468,7 +468,7 @@ fn run_step(
     let mut frame = take_frame(c.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     let mut index = [0u32; 3 * LANES];
-    let mut ray_slabs = crate::trace::RaySlabs::new(c.reads_f64_ray);
+    let mut ray_slabs = crate::slabs::RaySlabs::new(c.reads_f64_ray);
     let mut prim = [0u32; LANES];
     let mut attrs = take_words(tc.attr_total.max(1) as usize * LANES);
     let mut transforms = [None; LANES];

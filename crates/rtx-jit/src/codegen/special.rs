@@ -33,7 +33,7 @@ impl Gen<'_, '_> {
                 | Semantic::HitT
                     if elem == Some(ScalarType::F64) =>
                 {
-                    // The f64 words (`trace::RaySlabs`).
+                    // The f64 words (`slabs::RaySlabs`).
                     let (field, first) = match s {
                         Semantic::RayOrigin => (env::RAY64, 0),
                         Semantic::RayDirection => (env::RAY64, 6),
