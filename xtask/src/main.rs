@@ -309,6 +309,10 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "a pooled buffer resized to its own length, or not returned to the pool: allocation only",
     ),
     (
+        r"replace packets_may_answer -> bool with true|replace && with \|\| in packets_may_answer",
+        "a packet query asked in a scene with programmable geometry or Selectors, whose roots the host refuses itself (`WalkCx::packet_nodes`): time only",
+    ),
+    (
         r"replace occlusion_words -> Option<Vec<\(usize, u32\)>> with None",
         "occlusion traces then run with hooks, which give the same answers: time only",
     ),

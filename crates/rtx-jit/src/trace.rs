@@ -417,7 +417,7 @@ pub(crate) extern "C" fn host_trace(
     // Lanes whose queries need no hooks traverse as one packet, when the structure allows:
     // the host's packets take Transforms and Groups above triangles, and say what the
     // transforms above the hits are.
-    let packet = occlusion.is_some() || !(filter || !tc.triangle_only || tc.has_selectors);
+    let packet = occlusion.is_some() || !filter && packets_may_answer(tc);
     if packet && env_ref.depth < tc.max_depth {
         let words = occlusion.map(Vec::as_slice);
         let payload = payload as *mut u8;
@@ -427,6 +427,13 @@ pub(crate) extern "C" fn host_trace(
     }
     let needs = (filter, occlusion, hooked);
     lane_trace(tc, hc, env_ref, code, mask, args, payload as *mut u8, needs)
+}
+
+/// Whether a closest-hit packet query is worth asking: not in a scene with programmable
+/// geometry or Selectors, whose roots the host refuses anyway (`WalkCx::packet_nodes`), so
+/// this only saves a packet's decoding.
+fn packets_may_answer(tc: &TraceCx) -> bool {
+    tc.triangle_only && !tc.has_selectors
 }
 
 /// [`host_trace`] when the lanes cannot trace as a packet: in lockstep or lane by lane, with

@@ -744,3 +744,119 @@ closest_hit @hit payload P {\n    reg %p: u32\nentry:\n    %p = sreg.u32 primiti
         "two lane groups, each a 4x2 block that traces one group as a packet"
     );
 }
+
+/// Lane groups trace as packets through Transforms and Groups too: the two 4x2 blocks of
+/// the launch above, over triangles each under a Transform under a Group (with a Transform
+/// above that Group on one side), one packet each; the closest hit program applies the
+/// hit's transforms (`xform`), so the packet must bring them back. The answers are the
+/// interpreter's.
+#[test]
+fn lane_groups_trace_as_packets_through_transforms_and_groups() {
+    let src = "struct P {\n    v: f32x3,\n}\nray_type primary = 0, P\nvariable left: node\nvariable right: node\n\
+buffer out: f32x3, 2d, write\n\
+raygen @rg {\n    reg %i: u32x2\n    reg %x: u32\n    reg %fx: f32\n    reg %o: f32x3\n    reg %top: node\n    reg %q: P\n    reg %v: f32x3\n    reg %l: pred\n\
+entry:\n    %i = sreg.u32x2 launch_index\n    %x = extract.u32x2 %i, 0\n    %fx = cvt.f32.u32 %x\n\
+    %fx = mul.f32 %fx, 0.1\n    %o = vec.f32x3 %fx, 0.1, -1.0\n    %l = lt.u32 %x, 4\n    %top = ld.var.node left\n    cbr %l, go, other\n\
+other:\n    %top = ld.var.node right\n    bra go\n\
+go:\n    %q = zero.P\n    trace.f32 %top, %o, <0.0, 0.0, 1.0>, primary, 0.0, inf, %q\n    %v = getfield.P %q, v\n    st.buf.f32x3 out, %i, %v\n    ret\n}\n\
+closest_hit @hit payload P {\n    reg %p: f32x3\nentry:\n    %p = xform.f32x3 point_to_world, <1.0, 2.0, 3.0>\n    st.payload.f32x3 v, %p\n    ret\n}\n";
+    let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut ctx = Context::new(module);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(ctx.program("hit").unwrap()))
+        .unwrap();
+    for (name, z) in [("left", 1.0f64), ("right", 2.0)] {
+        let mesh = ctx
+            .create_triangles(
+                name,
+                TriangleMesh {
+                    vertices: vec![[-1.0, -1.0, 0.0], [2.0, -1.0, 0.0], [0.0, 2.0, 0.0]],
+                    indices: vec![[0, 1, 2]],
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+        let inst = ctx.create_instance(name, mesh, vec![m]).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx.create_geometry_group(name, vec![inst], a).unwrap();
+        let lift = Matrix::new([
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.5, 0.0, 0.0],
+            [0.0, 0.0, 1.0, z],
+        ]);
+        let xf = ctx.create_transform(name, lift.unwrap(), Some(gg)).unwrap();
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let mut top = ctx.create_group(name, vec![xf], a).unwrap();
+        if name == "right" {
+            let up = Matrix::translation([0.0, 0.0, 0.5]);
+            top = ctx.create_transform("raised", up, Some(top)).unwrap();
+        }
+        ctx.set(Object::Context, name, top).unwrap();
+    }
+    let out = ctx
+        .create_buffer(Type::Vector(ScalarType::F32, 3), &[8, 2])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[8, 2]);
+    ctx.config.packets = true;
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[8, 2]).unwrap();
+    assert_eq!(
+        report.sched.packet_traversals, 2,
+        "two lane groups, each a 4x2 block that traces one group as a packet"
+    );
+    // Every lane hit, under its own side's transforms.
+    let v = ctx.buffer(out).to_f32s();
+    assert!(v.chunks(3).all(|p| p[2] == 4.0 || p[2] == 5.5), "{v:?}");
+}
+
+/// Programmable geometry under a Group, with no any hit program and no Transform: the lane
+/// groups cannot trace in lockstep (whose roots are GeometryGroups) or as packets, so each
+/// lane's query runs the intersection programs through its hooks. The answers and
+/// exceptions are the interpreter's.
+#[test]
+fn intersection_programs_under_a_group_run_through_each_lanes_hooks() {
+    let module = rtx_reader::parse_and_verify(include_str!("spheres.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let (rg, ex) = (p(&ctx, "rg"), p(&ctx, "ex"));
+    ctx.add_entry(rg, Some(ex)).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let (sphere, bounds) = (p(&ctx, "sphere"), p(&ctx, "sphere_bounds"));
+    let geo = ctx.create_geometry("spheres", 4, bounds, sphere).unwrap();
+    let m = ctx.create_material("sphere");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![si], a).unwrap();
+    let ta = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", vec![gg], ta).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let centers = ctx.create_buffer(f4(), &[3]).unwrap();
+    for (k, c) in [
+        [-1.8, 0.0, 0.0, 0.4],
+        [-0.9, 0.0, 0.0, 0.3],
+        [0.0, 0.0, -0.5, 0.3],
+    ]
+    .iter()
+    .enumerate()
+    {
+        let v = Value::from_lanes(&c.map(Scalar::F32));
+        ctx.buffer_set(centers, [k as u32, 0, 0], &v).unwrap();
+    }
+    ctx.set(Object::Context, "centers", centers).unwrap();
+    let out = ctx.create_buffer(f4(), &[16]).unwrap();
+    let codes = ctx
+        .create_buffer(Type::Scalar(ScalarType::U32), &[16])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[out, codes], &[16]);
+    // Some lanes hit a sphere (the shading writes its normal, not the sky's colour).
+    let sky = [0.1f32, 0.2, 0.3].map(Scalar::F32);
+    let hits = (0..16)
+        .filter(|&i| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes()[..3] != sky)
+        .count();
+    assert!(hits >= 4, "{hits} lanes hit");
+}
