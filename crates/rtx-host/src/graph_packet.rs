@@ -4,12 +4,12 @@
 //!
 //! Each ray's closest hit, and the transform above it, is what [`WalkCx::walk`] gives it
 //! alone (an any-hit query gets the first hit its packet meets, and has one exactly when
-//! the walk finds one): rays are moved into a node's space by the walk's own `transform_ray`; in a Group
-//! every lane runs its own walk of the Group's boxes ([`BoxWalk`]) against its own closest
-//! hit so far, so it enters the same children in the same order, with the same interval,
-//! as its walk would, and each round the lanes that entered the same child go on into it
-//! together, down to the GeometryGroups, each traversed as one packet that answers each
-//! lane as the single-ray kernel would. Lanes of a coherent packet enter the same
+//! the walk finds one): rays are moved into a node's space by the walk's own
+//! `transform_ray`; in a Group every lane runs its own walk of the Group's boxes
+//! ([`BoxWalk`]) against its own closest hit so far, so it enters the same children in the
+//! same order, with the same interval, as its walk would, and each round the lanes that
+//! entered the same child go on into it together, down to the GeometryGroups, each
+//! traversed as one packet that answers each lane as the single-ray kernel would. Lanes of a coherent packet enter the same
 //! children, so instancing costs a box walk per lane and level and a transform per child,
 //! not a walk with hooks per lane.
 
@@ -72,10 +72,10 @@ impl<'a> WalkCx<'a> {
     /// Queries with no hooks for up to [`PACKET`] rays straight from triangle BVHs, with
     /// none of the walk's lookups: as packets when packets are on, one ray at a time
     /// otherwise. `false` (and `out` untouched) unless the rays are of one ray type, all
-    /// f32 or all f64 (an f64 launch widens f32 rays), and `root` is a triangle-only
-    /// GeometryGroup, Transforms above one, or (for f32 rays) a Group of such chains; then
-    /// ask [`WalkCx::walk`], whose answers these are. `transforms` (as long as `out`),
-    /// when given, receives the product of the Transforms above each lane's hit.
+    /// f32 or all f64 (an f64 launch widens f32 rays), and [`WalkCx::packet_nodes`] takes
+    /// `root` for them; then ask [`WalkCx::walk`], whose answers these are. `transforms`
+    /// (as long as `out`), when given, receives the product of the Transforms above each
+    /// lane's hit.
     pub fn plain_rays(
         &self,
         root: u32,
@@ -100,6 +100,11 @@ impl<'a> WalkCx<'a> {
         if wide && !self.rays_f64 && rays.iter().any(|r| r.precision != ScalarType::F64) {
             return false;
         }
+        match self.packet_nodes().get(root as usize) {
+            Some(PacketNode::Any) => {}
+            Some(PacketNode::F32) if !wide => {}
+            _ => return false,
+        }
         let n = rays.len();
         let mut q: [QueryState; PACKET] = std::array::from_fn(|l| {
             let r = &rays[l.min(n - 1)];
@@ -113,11 +118,6 @@ impl<'a> WalkCx<'a> {
             };
             QueryState::new(&r, any)
         });
-        match self.packet_nodes().get(root as usize) {
-            Some(PacketNode::Any) => {}
-            Some(PacketNode::F32) if !wide => {}
-            _ => return false,
-        }
         let mut transforms = transforms;
         if let Some(t) = transforms.as_deref_mut() {
             t.fill(None);
