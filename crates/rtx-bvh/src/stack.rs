@@ -76,4 +76,17 @@ mod tests {
         }
         assert_eq!(s.pop(), None);
     }
+
+    #[test]
+    fn a_cleared_stack_is_empty_with_or_without_a_spill() {
+        let mut s: Stack<u32> = Stack::new();
+        for i in 0..100 {
+            s.push(i);
+        }
+        s.clear();
+        assert_eq!(s.pop(), None);
+        s.push(7);
+        s.clear();
+        assert_eq!(s.pop(), None);
+    }
 }

@@ -579,3 +579,29 @@ fn rays_from_infinity_enter_no_box() {
         }
     }
 }
+
+/// A box walk restarted in place, after a walk stopped part way (an any-hit query's), yields
+/// what a fresh walk of the new ray does: nothing of the old walk's stack is left.
+#[test]
+fn a_restarted_box_walk_is_a_fresh_one() {
+    let b = Bvh::build(BuildQuality::Sah, unit_boxes(37));
+    assert!(b.walks_boxes());
+    let all =
+        |w: &mut BoxWalk| std::iter::from_fn(|| w.next(&b, f64::INFINITY)).collect::<Vec<_>>();
+    let ray = along_x(rtx_ir::ScalarType::F32);
+    let fresh = all(&mut BoxWalk::new(&ray));
+    assert_eq!(fresh.len(), 37, "the ray along x passes every box");
+    // Stopped after two primitives, then restarted with a ray that enters one leaf only.
+    let mut w = BoxWalk::new(&ray);
+    assert!(w.next(&b, f64::INFINITY).is_some() && w.next(&b, f64::INFINITY).is_some());
+    let down = Ray {
+        origin: [4.5, 0.5, 5.0],
+        direction: [0.0, 0.0, -1.0],
+        ..ray
+    };
+    w.restart(&down);
+    assert_eq!(all(&mut w), all(&mut BoxWalk::new(&down)));
+    assert!(all(&mut BoxWalk::new(&down)).len() < fresh.len());
+    w.restart(&ray);
+    assert_eq!(all(&mut w), fresh);
+}
