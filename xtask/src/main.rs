@@ -309,6 +309,10 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "a pooled buffer resized to its own length, or not returned to the pool: allocation only",
     ),
     (
+        r"replace WalkCx<'_>::triangle_root -> Option<\(GroupCx<'_, '_>, &rtx_bvh::TriBvh\)> with None",
+        "lockstep refused for a triangle root: the JIT's lanes then ask their queries one by one with the same hooks, whose answers these are (the JIT's tests, outside this area, see it): time only",
+    ),
+    (
         r"replace packets_may_answer -> bool with true|replace && with \|\| in packets_may_answer",
         "a packet query asked in a scene with programmable geometry or Selectors, whose roots the host refuses itself (`WalkCx::packet_nodes`): time only",
     ),

@@ -94,14 +94,19 @@ struct Scene {
     /// without box nodes (no packets): a Group over chains (two of them tied exactly for
     /// ray types 0 and 2), a chain of two Transforms, a Transform above a rotated grid, a
     /// GeometryGroup, a Group over a Transform over the first Group and the rotated grid,
-    /// a Transform above the first Group, a Group built with quality `none`. Ray type 1
+    /// a Transform above the first Group, a Group built with quality `none`, a Group made
+    /// before its children (three of the first Group's). Ray type 1
     /// sees neither `a2`'s instance nor the turned grid, type 0 not the chain's inner
     /// Transform, type 2 not the first Group.
-    roots: [(&'static str, NodeHandle, Holds); 7],
+    roots: [(&'static str, NodeHandle, Holds); 8],
 }
 
 fn scene(n: u32) -> Scene {
     let mut ctx = context();
+    // A Group made before its children (given them at the end): lower in the node list
+    // than what it holds.
+    let la = ctx.create_acceleration(BuildQuality::Sah);
+    let late = ctx.create_group("late", vec![], la).unwrap();
     let m = ctx.create_material("plain");
     let group = |ctx: &mut Context, name: &str, mesh: TriangleMesh| {
         let g = ctx.create_triangles(name, mesh).unwrap();
@@ -164,6 +169,7 @@ fn scene(n: u32) -> Scene {
     let outer = ctx.create_group("outer", vec![lifted, t3], oa).unwrap();
     let fa = ctx.create_acceleration(BuildQuality::None);
     let flat = ctx.create_group("flat", vec![t1, t3], fa).unwrap();
+    ctx.set_children(late, vec![t1, t2, t3]).unwrap();
     ctx.build().unwrap();
     Scene {
         ctx,
@@ -175,6 +181,7 @@ fn scene(n: u32) -> Scene {
             ("nested groups", outer, Holds::Group),
             ("moved group", lifted, Holds::Group),
             ("flat group", flat, Holds::FlatGroup),
+            ("group made first", late, Holds::Group),
         ],
     }
 }
@@ -197,7 +204,7 @@ fn packets_from_transform_and_group_roots_answer_as_the_walk_does() {
     let n = 12;
     let mut s = scene(n);
     let rays = rays(n);
-    let mut hits = [0usize; 7];
+    let mut hits = [0usize; 8];
     let mut ties = 0;
     for rays_f64 in [false, true] {
         s.ctx.config.precision.rays = if rays_f64 {
