@@ -116,6 +116,9 @@ pub(crate) struct Emit<'m> {
     pub max_depth: u32,
     /// The launch's test of built-in triangles (`EmitOptions::triangles`).
     pub triangles: TriangleTest,
+    /// The float type of the ray context's distances, origin and direction: f32, or f64
+    /// for a launch whose rays are all f64 (`EmitOptions::f64_rays`).
+    pub ray_f: ScalarType,
     /// The per-level state of the trace state machine (see `Levels`).
     pub lv: Levels,
     /// The entry point's local variables for the state machine.
@@ -206,6 +209,9 @@ pub struct EmitOptions {
     pub max_depth: u32,
     /// The test of built-in triangles (`Precision::triangles`).
     pub triangles: TriangleTest,
+    /// Every ray in f64 (`RayPrecision::F64`): the ray context, the slab and triangle
+    /// tests and the protocol's distances are f64, as the CPU's f64 traversal has them.
+    pub f64_rays: bool,
 }
 
 impl Default for EmitOptions {
@@ -213,6 +219,7 @@ impl Default for EmitOptions {
         EmitOptions {
             max_depth: rtx_core::config::Config::default().max_depth,
             triangles: TriangleTest::default(),
+            f64_rays: false,
         }
     }
 }
@@ -223,6 +230,7 @@ impl EmitOptions {
         EmitOptions {
             max_depth: ctx.config.interp.max_depth,
             triangles: ctx.config.precision.triangles,
+            f64_rays: ctx.config.precision.rays == rtx_host::RayPrecision::F64,
         }
     }
 }
@@ -253,9 +261,7 @@ pub fn emit(
             )));
         }
     }
-    let mut e = Emit::new(m);
-    e.max_depth = opts.max_depth;
-    e.triangles = opts.triangles;
+    let mut e = Emit::new(m, opts);
     e.init_levels();
     e.entry_point(raygen, exception)?;
     e.into_shader(raygen, exception)
@@ -271,8 +277,7 @@ pub fn emit_bounds(v: &Verified, prog: ProgId, opts: &EmitOptions) -> Res<Shader
             m.program(prog).kind.described()
         )));
     }
-    let mut e = Emit::new(m);
-    e.max_depth = opts.max_depth;
+    let mut e = Emit::new(m, opts);
     e.init_levels();
     e.bounds_entry_point(prog)?;
     e.into_shader(prog, None)
@@ -303,7 +308,7 @@ impl<'m> Emit<'m> {
         })
     }
 
-    fn new(m: &'m Module) -> Emit<'m> {
+    fn new(m: &'m Module, opts: &EmitOptions) -> Emit<'m> {
         let mut b = Builder::new();
         b.set_version(1, 5);
         b.capability(Capability::Shader);
@@ -359,8 +364,13 @@ impl<'m> Emit<'m> {
             t_attr_words: 0,
             attr_words: Vec::new(),
             attr_total: 0,
-            max_depth: 0,
-            triangles: TriangleTest::default(),
+            max_depth: opts.max_depth,
+            triangles: opts.triangles,
+            ray_f: if opts.f64_rays {
+                ScalarType::F64
+            } else {
+                ScalarType::F32
+            },
             lv: Levels::default(),
             privates: Vec::new(),
             main_vars: None,
@@ -518,8 +528,8 @@ impl<'m> Emit<'m> {
 
     /// The ray context struct (`rcx` members).
     fn rcx_type(&mut self) -> Word {
-        let f32t = self.scalar(ScalarType::F32);
-        let v3 = self.ty(Type::Vector(ScalarType::F32, 3));
+        let f32t = self.scalar(self.ray_f);
+        let v3 = self.ty(Type::Vector(self.ray_f, 3));
         let u = self.t_u32;
         let n = self.c_u32(self.attr_total.max(1));
         let words = self.b.type_array(u, n);
@@ -850,6 +860,16 @@ impl<'m> Emit<'m> {
         self.b.i_mul(self.t_u32, None, a, b).map_err(internal)
     }
 
+    /// `v`, a float of precision `from` with `lanes` lanes, in the ray context's precision
+    /// (widened exactly: a narrower context never takes a wider value).
+    pub fn widen_to_ray(&mut self, v: Word, from: ScalarType, lanes: u8) -> Res<Word> {
+        if from == self.ray_f {
+            return Ok(v);
+        }
+        let t = self.ty(Type::with_lanes(self.ray_f, lanes));
+        self.b.f_convert(t, None, v).map_err(internal)
+    }
+
     /// A pointer to member `k` of the ray context at `rcx`, of SPIR-V type `ty`.
     pub fn rcx_ptr(&mut self, rcx: Word, k: u32, ty: Word) -> Res<Word> {
         let p = self.ptr(StorageClass::Function, ty);
@@ -861,8 +881,8 @@ impl<'m> Emit<'m> {
     pub fn rcx_member_type(&mut self, k: u32) -> Word {
         use rcx::*;
         match k {
-            ORIGIN | DIR => self.ty(Type::Vector(ScalarType::F32, 3)),
-            TMIN | TMAX | CLOSEST | HIT_T | PENDING_T | ACC_T => self.scalar(ScalarType::F32),
+            ORIGIN | DIR => self.ty(Type::Vector(self.ray_f, 3)),
+            TMIN | TMAX | CLOSEST | HIT_T | PENDING_T | ACC_T => self.scalar(self.ray_f),
             CAND | COMMITTED => self.t_attr_words,
             _ => self.t_u32,
         }

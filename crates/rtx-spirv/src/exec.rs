@@ -178,7 +178,6 @@ impl Executor for Spirv {
         ranges: &LaunchRanges,
         progress: &(dyn Fn(u64, u64) + Sync),
     ) -> Result<RunCounts, HostError> {
-        unbuilt_precision(ctx)?;
         let mut sum = RunCounts::default();
         let mut before = 0;
         for &range in ranges.ranges() {
@@ -427,6 +426,11 @@ fn stopped(
         }
     };
     let why = match state {
+        STATE_UNSUPPORTED if detail[1] == WHY_F64_BOXES => format!(
+            "the SPIR-V backend traces f64 rays into GeometryGroups of triangles only yet, and \
+             node {} holds programmable geometry (the CPU walks its BVH2 for f64 rays)",
+            node(detail[0])
+        ),
         STATE_UNSUPPORTED => format!(
             "the SPIR-V backend traces only into GeometryGroup nodes yet, and node {} is not one",
             node(detail[0])
@@ -587,19 +591,6 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
         out.extend(table);
     }
     Ok(out)
-}
-
-/// The launch's precision choices this backend does not build yet, as an error naming the
-/// choice: the shader traverses f32 rays (with either triangle test), and running them for
-/// a launch that asked for f64 would be a silent difference from the CPU.
-fn unbuilt_precision(ctx: &Context) -> Result<(), HostError> {
-    if ctx.config.precision.rays == rtx_host::RayPrecision::F64 {
-        return Err(host_err(
-            "the SPIR-V backend traces f32 rays only yet: precision `f64` (every ray in f64) \
-             is not built for it",
-        ));
-    }
-    Ok(())
 }
 
 fn out_of_fuel(ctx: &Context, program: &str, [x, y, z]: [u32; 3]) -> HostError {

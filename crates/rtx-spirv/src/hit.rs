@@ -26,12 +26,15 @@ pub(crate) fn semantic(f: &mut Func, s: Semantic, t: Type) -> Res<Option<Word>> 
         _ => return Ok(None),
     };
     let v = e.load_rcx(r, member)?;
-    // The context holds f32 rays; an f64 read widens exactly.
-    if t.elem() == Some(ScalarType::F64) {
-        let tt = e.ty(t);
-        return Ok(Some(e.b.f_convert(tt, None, v).map_err(internal)?));
+    // The context holds the launch's ray precision: an f64 read of an f32 context widens
+    // exactly, an f32 read of an f64 one rounds once (to nearest, as `as f32` does).
+    match t.elem() {
+        Some(f @ (ScalarType::F32 | ScalarType::F64)) if f != e.ray_f => {
+            let tt = e.ty(t);
+            Ok(Some(e.b.f_convert(tt, None, v).map_err(internal)?))
+        }
+        _ => Ok(Some(v)),
     }
-    Ok(Some(v))
 }
 
 pub(crate) fn payload(f: &mut Func, inst: &Inst, store: bool) -> Res<()> {
@@ -98,14 +101,19 @@ pub(crate) fn attribute(f: &mut Func, inst: &Inst, store: bool) -> Res<()> {
     }
 }
 
-/// `potential_intersection.f32 t`: opens the candidate if t lies in [tmin, closest].
+/// `potential_intersection.f32|f64 t`: opens the candidate if t lies in [tmin, closest]
+/// (an f32 `t` of an f64 ray widened exactly).
 pub(crate) fn potential(f: &mut Func, inst: &Inst) -> Res<()> {
-    if inst.ty.and_then(|t| t.elem()) != Some(ScalarType::F32) {
-        return Err(f.unsupported("`potential_intersection.f64` (f64 rays)"));
+    let prec = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::F32);
+    if prec == ScalarType::F64 && f.e.ray_f == ScalarType::F32 {
+        return Err(f.unsupported(
+            "`potential_intersection.f64` in a launch of f32 rays (precision `f64` runs it)",
+        ));
     }
     let r = f.rcx.expect("an intersection program has a ray context");
     let t = value(f, &inst.args[0])?;
     let e = &mut *f.e;
+    let t = e.widen_to_ray(t, prec, 1)?;
     let tmin = e.load_rcx(r, rcx::TMIN)?;
     let tmax = e.load_rcx(r, rcx::CLOSEST)?;
     let a =
@@ -324,8 +332,9 @@ fn store_level_rcx(e: &mut Emit, level: Word, k: u32, v: Word) -> Res<()> {
 /// runs the hit or miss program, and resumes it at the next state. Past the depth limit:
 /// STACK_OVERFLOW.
 pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
-    if inst.ty.and_then(|t| t.elem()) != Some(ScalarType::F32) {
-        return Err(f.unsupported("`trace.f64` (f64 rays)"));
+    let prec = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::F32);
+    if prec == ScalarType::F64 && f.e.ray_f == ScalarType::F32 {
+        return Err(f.unsupported("`trace.f64` in a launch of f32 rays (precision `f64` runs it)"));
     }
     let root = value(f, &inst.args[0])?;
     let origin = value(f, &inst.args[1])?;
@@ -342,6 +351,11 @@ pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let payload = value(f, &inst.args[6])?;
     let ray_type = f.e.m.ray_types[rt.index()].index;
     let e = &mut *f.e;
+    // An f32 ray of a launch of f64 rays is widened exactly where it starts.
+    let origin = e.widen_to_ray(origin, prec, 3)?;
+    let dir = e.widen_to_ray(dir, prec, 3)?;
+    let tmin = e.widen_to_ray(tmin, prec, 1)?;
+    let tmax = e.widen_to_ray(tmax, prec, 1)?;
     let level =
         e.b.load(e.t_u32, None, e.lv.depth, None, [])
             .map_err(internal)?;

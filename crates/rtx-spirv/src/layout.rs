@@ -129,6 +129,8 @@ pub const STATE_NO_NODE: u32 = 4;
 /// The traversal stack of a trace overflowed (a structure deeper than it holds).
 pub const STATE_STACK_FULL: u32 = 5;
 pub const WHY_NOT_A_GROUP: u32 = 1;
+/// An f64 ray reached a GeometryGroup of programmable geometry (box nodes).
+pub const WHY_F64_BOXES: u32 = 2;
 
 /// Entries of a trace's traversal stack.
 pub const TRAVERSAL_STACK: u32 = 192;

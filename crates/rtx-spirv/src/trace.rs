@@ -363,6 +363,9 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
     let next = local(e);
     let end = local(e);
     let done = local(e);
+    let best = local(e);
+    let pb = e.ptr(StorageClass::Function, e.t_bool);
+    let kept = e.b.variable(pb, None, StorageClass::Function, None);
 
     let nodes = e.scene_header(SCENE_NODES)?;
     let exists =
@@ -416,6 +419,8 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
                             next,
                             end,
                             done,
+                            best,
+                            kept,
                         };
                         let (wt, wb) = (w(true), w(false));
                         e.if_else(tris, |e| walk(e, wt), |e| walk(e, wb))
@@ -456,7 +461,7 @@ fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
         } else {
             1
         };
-        let t = Type::with_lanes(ScalarType::F32, n);
+        let t = Type::with_lanes(e.ray_f, n);
         let nan = crate::inst::is_nan(e, t, v)?;
         let nan = if n > 1 {
             e.b.any(e.t_bool, None, nan).map_err(internal)?
@@ -485,6 +490,10 @@ pub(crate) struct Walk {
     pub(crate) next: Word,
     pub(crate) end: Word,
     pub(crate) done: Word,
+    /// The triangle BVH's primitive of the closest hit so far (`rtx_bvh::kernel::ties_lose`),
+    /// and whether the last report was kept.
+    pub(crate) best: Word,
+    pub(crate) kept: Word,
 }
 
 pub(crate) fn load(e: &mut Emit, v: Word) -> Res<Word> {
@@ -502,36 +511,52 @@ fn entry_ptr(e: &mut Emit, w: &Walk, i: Word) -> Res<Word> {
 }
 
 fn walk(e: &mut Emit, w: Walk) -> Res<()> {
-    let f32t = e.scalar(ScalarType::F32);
+    let wide = e.ray_f == ScalarType::F64;
+    if wide && !w.triangles {
+        // The CPU walks programmable geometry's BVH2 for f64 rays, which the device tables
+        // do not carry: refused by name, never traversed differently.
+        let why = e.c_u32(WHY_F64_BOXES);
+        let z = e.c_u32(0);
+        return e.raise(STATE_UNSUPPORTED, 0, [w.node, why, z]);
+    }
+    let rf = e.ray_f;
+    let ft = e.scalar(rf);
     let org = e.load_rcx(w.r, rcx::ORIGIN)?;
     let dir = e.load_rcx(w.r, rcx::DIR)?;
     let tmin = e.load_rcx(w.r, rcx::TMIN)?;
-    let one = e.splat_const(ScalarType::F32, 3, 1f32.to_bits() as u64);
-    let inv = crate::inst::farith(
-        e,
-        rtx_ir::Opcode::Div,
-        Type::Vector(ScalarType::F32, 3),
-        one,
-        dir,
-    )?;
+    let one_bits = if wide {
+        1f64.to_bits()
+    } else {
+        1f32.to_bits() as u64
+    };
+    let one = e.splat_const(rf, 3, one_bits);
+    let inv = crate::inst::farith(e, rtx_ir::Opcode::Div, Type::Vector(rf, 3), one, dir)?;
     let mut o = Vec::new();
     let mut iv = Vec::new();
     let mut neg = Vec::new();
     for a in 0..3 {
-        o.push(e.extract(f32t, org, a)?);
-        let x = e.extract(f32t, inv, a)?;
+        o.push(e.extract(ft, org, a)?);
+        let x = e.extract(ft, inv, a)?;
         iv.push(x);
-        let bits = e.b.bitcast(e.t_u32, None, x).map_err(internal)?;
-        let s31 = e.c_u32(31);
-        let sign =
-            e.b.shift_right_logical(e.t_u32, None, bits, s31)
-                .map_err(internal)?;
-        let one_u = e.c_u32(1);
-        neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
+        if !wide {
+            let bits = e.b.bitcast(e.t_u32, None, x).map_err(internal)?;
+            let s31 = e.c_u32(31);
+            let sign =
+                e.b.shift_right_logical(e.t_u32, None, bits, s31)
+                    .map_err(internal)?;
+            let one_u = e.c_u32(1);
+            neg.push(e.b.i_equal(e.t_bool, None, sign, one_u).map_err(internal)?);
+        }
     }
     // Box-node leaves may hold triangles too (a group that mixes them with programmable
     // geometry), so every walk shears the ray, as the CPU's walk does once per group.
-    let sheared = crate::triangle::shear(e, org, dir)?;
+    let sheared = if wide {
+        crate::triangle::shear64(e, org, dir)?
+    } else {
+        crate::triangle::shear(e, org, dir)?
+    };
+    let none = e.c_u32(NONE);
+    store(e, w.best, none)?;
     // The root on the stack.
     let uvec2 = e.uint_vec(32, 2);
     let z = e.c_u32(0);
@@ -645,6 +670,22 @@ fn enter(
     let mut kids = Vec::new();
     let grown_k = e.konst(f32t, ScalarType::F32, grow().to_bits() as u64);
     for k in 0..width {
+        let c = word(e, 6 * width + k)?;
+        let n = word(e, 7 * width + k)?;
+        let empty = e.c_u32(rtx_bvh::EMPTY_SLOT);
+        let real =
+            e.b.i_not_equal(e.t_bool, None, c, empty)
+                .map_err(internal)?;
+        kids.push((c, n));
+        if e.ray_f == ScalarType::F64 {
+            let (en, inside) = slab64(e, &word, width, k, o, iv, tmin, tmax)?;
+            let take =
+                e.b.logical_and(e.t_bool, None, inside, real)
+                    .map_err(internal)?;
+            entry.push(en);
+            entered.push(take);
+            continue;
+        }
         let mut en = tmin;
         let mut ex = tmax;
         for a in 0..3u32 {
@@ -676,18 +717,11 @@ fn enter(
         let inside =
             e.b.f_ord_less_than_equal(e.t_bool, None, en, grown)
                 .map_err(internal)?;
-        let c = word(e, 6 * width + k)?;
-        let n = word(e, 7 * width + k)?;
-        let empty = e.c_u32(rtx_bvh::EMPTY_SLOT);
-        let real =
-            e.b.i_not_equal(e.t_bool, None, c, empty)
-                .map_err(internal)?;
         let take =
             e.b.logical_and(e.t_bool, None, inside, real)
                 .map_err(internal)?;
         entry.push(en);
         entered.push(take);
-        kids.push((c, n));
     }
     // Each entered child's place in the far-to-near order: after those entered farther,
     // and after those as far in an earlier slot (the CPU's stable insertion sort).
@@ -751,6 +785,89 @@ fn enter(
             store(e, w.sp, h2)
         },
     )
+}
+
+/// Slot `k` of a node's f64 slab test (`rtx_bvh::kernel64::enter8`, box by box): its entry
+/// distance, and whether the ray enters it within [`tmin`, `tmax`]. The f32 boxes widen
+/// exactly; an axis whose distances are NaN (0 x infinity: the ray parallel to the slab,
+/// from a face) constrains nothing when the origin lies within the slab, and rules the box
+/// out when it does not.
+#[allow(clippy::too_many_arguments)]
+fn slab64(
+    e: &mut Emit,
+    word: &dyn Fn(&mut Emit, u32) -> Res<Word>,
+    width: u32,
+    k: u32,
+    o: &[Word],
+    iv: &[Word],
+    tmin: Word,
+    tmax: Word,
+) -> Res<(Word, Word)> {
+    use rtx_ir::Opcode::{Mul, Sub};
+    let (f32t, dt) = (e.scalar(ScalarType::F32), e.scalar(ScalarType::F64));
+    let d = Type::Scalar(ScalarType::F64);
+    let (mut t0, mut t1) = (tmin, tmax);
+    let mut out = e.konst(e.t_bool, ScalarType::Pred, 0);
+    for a in 0..3u32 {
+        let widen = |e: &mut Emit, at: u32| -> Res<Word> {
+            let x = word(e, at)?;
+            let x = e.b.bitcast(f32t, None, x).map_err(internal)?;
+            e.b.f_convert(dt, None, x).map_err(internal)
+        };
+        let l = widen(e, a * width + k)?;
+        let h = widen(e, 3 * width + a * width + k)?;
+        let (oa, ia) = (o[a as usize], iv[a as usize]);
+        let dl = crate::inst::farith(e, Sub, d, l, oa)?;
+        let ta = crate::inst::farith(e, Mul, d, dl, ia)?;
+        let dh = crate::inst::farith(e, Sub, d, h, oa)?;
+        let tb = crate::inst::farith(e, Mul, d, dh, ia)?;
+        let na = crate::inst::is_nan(e, d, ta)?;
+        let nb = crate::inst::is_nan(e, d, tb)?;
+        let nan = e.b.logical_or(e.t_bool, None, na, nb).map_err(internal)?;
+        let below =
+            e.b.f_ord_less_than(e.t_bool, None, oa, l)
+                .map_err(internal)?;
+        let above =
+            e.b.f_ord_greater_than(e.t_bool, None, oa, h)
+                .map_err(internal)?;
+        let outside =
+            e.b.logical_or(e.t_bool, None, below, above)
+                .map_err(internal)?;
+        let gone =
+            e.b.logical_and(e.t_bool, None, nan, outside)
+                .map_err(internal)?;
+        out =
+            e.b.logical_or(e.t_bool, None, out, gone)
+                .map_err(internal)?;
+        // near = ta < tb ? ta : tb; far = tb > ta ? tb : ta.
+        let ab =
+            e.b.f_ord_less_than(e.t_bool, None, ta, tb)
+                .map_err(internal)?;
+        let near = e.b.select(dt, None, ab, ta, tb).map_err(internal)?;
+        let ba =
+            e.b.f_ord_greater_than(e.t_bool, None, tb, ta)
+                .map_err(internal)?;
+        let far = e.b.select(dt, None, ba, tb, ta).map_err(internal)?;
+        // Unless NaN: t0 = near > t0 ? near : t0; t1 = far < t1 ? far : t1.
+        let g =
+            e.b.f_ord_greater_than(e.t_bool, None, near, t0)
+                .map_err(internal)?;
+        let n0 = e.b.select(dt, None, g, near, t0).map_err(internal)?;
+        let l1 =
+            e.b.f_ord_less_than(e.t_bool, None, far, t1)
+                .map_err(internal)?;
+        let n1 = e.b.select(dt, None, l1, far, t1).map_err(internal)?;
+        t0 = e.b.select(dt, None, nan, t0, n0).map_err(internal)?;
+        t1 = e.b.select(dt, None, nan, t1, n1).map_err(internal)?;
+    }
+    let within =
+        e.b.f_ord_less_than_equal(e.t_bool, None, t0, t1)
+            .map_err(internal)?;
+    let kept = e.b.logical_not(e.t_bool, None, out).map_err(internal)?;
+    let inside =
+        e.b.logical_and(e.t_bool, None, kept, within)
+            .map_err(internal)?;
+    Ok((t0, inside))
 }
 
 /// Entry `p` of a table of (instance, primitive) pairs (`SCENE_LEAVES`, `SCENE_TRI_PRIMS`).

@@ -30,13 +30,15 @@ pub(crate) fn box_triangle(
         let at = e.imul(k, tw)?;
         let base = e.iadd(tris, at)?;
         let tri = e.scene(base)?;
-        test_triangle(e, w, sh, tmin, base, |v, a| 1 + 3 * v + a, tri)
+        test_triangle(e, w, sh, tmin, base, |v, a| 1 + 3 * v + a, tri, false)
     })
 }
 
 /// The triangle whose vertex `v`, axis `a` lies at scene word `base + at(v, a)`, tested
 /// against the closest hit so far; a hit goes to [`triangle_hit`] as entry `tri` of
-/// `SCENE_TRI_PRIMS`.
+/// `SCENE_TRI_PRIMS`. With `ties`, the triangle BVH kernels' tie rule applies: a hit at the
+/// closest distance so far is offered only if its primitive is lower than that hit's.
+#[allow(clippy::too_many_arguments)]
 fn test_triangle(
     e: &mut Emit,
     w: &Walk,
@@ -45,9 +47,13 @@ fn test_triangle(
     base: Word,
     at: impl Fn(u32, u32) -> u32,
     tri: Word,
+    ties: bool,
 ) -> Res<()> {
     let f32t = e.scalar(ScalarType::F32);
-    let v3 = e.ty(Type::Vector(ScalarType::F32, 3));
+    // The vertices in the ray's precision (f32 widened exactly for f64 rays).
+    let rf = e.ray_f;
+    let ft = e.scalar(rf);
+    let v3 = e.ty(Type::Vector(rf, 3));
     let mut p = [0; 3];
     for (v, pv) in p.iter_mut().enumerate() {
         let mut c = Vec::new();
@@ -55,16 +61,39 @@ fn test_triangle(
             let k = e.c_u32(at(v as u32, a));
             let i = e.iadd(base, k)?;
             let x = e.scene(i)?;
-            c.push(e.b.bitcast(f32t, None, x).map_err(internal)?);
+            let x = e.b.bitcast(f32t, None, x).map_err(internal)?;
+            c.push(if rf == ScalarType::F32 {
+                x
+            } else {
+                e.b.f_convert(ft, None, x).map_err(internal)?
+            });
         }
         *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
     }
     let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
-    let [hit, t, b1, b2] = match e.triangles {
-        TriangleTest::Watertight => crate::triangle::intersect(e, sh, p, tmin, tmax)?,
-        TriangleTest::Fast => crate::triangle::intersect_fast(e, sh.org, sh.dir, p, tmin, tmax)?,
+    let [hit, t, b1, b2] = match (rf, e.triangles) {
+        (ScalarType::F64, _) => crate::triangle::intersect64(e, sh, p, tmin, tmax)?,
+        (_, TriangleTest::Watertight) => crate::triangle::intersect(e, sh, p, tmin, tmax)?,
+        (_, TriangleTest::Fast) => {
+            crate::triangle::intersect_fast(e, sh.org, sh.dir, p, tmin, tmax)?
+        }
     };
-    e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2))
+    let hit = if ties {
+        let at_tmax = e.b.f_ord_equal(e.t_bool, None, t, tmax).map_err(internal)?;
+        let best = load(e, w.best)?;
+        let above =
+            e.b.u_greater_than(e.t_bool, None, tri, best)
+                .map_err(internal)?;
+        let lose =
+            e.b.logical_and(e.t_bool, None, at_tmax, above)
+                .map_err(internal)?;
+        let offered = e.b.logical_not(e.t_bool, None, lose).map_err(internal)?;
+        e.b.logical_and(e.t_bool, None, hit, offered)
+            .map_err(internal)?
+    } else {
+        hit
+    };
+    e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2, ties))
 }
 
 /// Block `b` of four triangles: each lane's test against the closest hit so far, and each
@@ -93,7 +122,8 @@ pub(crate) fn block(
                 e.b.i_not_equal(e.t_bool, None, prim, empty)
                     .map_err(internal)?;
             e.if_then(real, |e| {
-                test_triangle(e, w, sh, tmin, base, |v, a| (v * 3 + a) * 4 + lane, prim)
+                let at = |v, a| (v * 3 + a) * 4 + lane;
+                test_triangle(e, w, sh, tmin, base, at, prim, true)
             })
         })?;
     }
@@ -102,7 +132,16 @@ pub(crate) fn block(
 
 /// A triangle's hit as the host offers it (`fixed_function_hit`): its instance seen by the
 /// ray type, the built-in attributes the module declares, then the report of its material.
-fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) -> Res<()> {
+/// With `ties`, a kept hit becomes the tie rule's closest (`Walk::best`).
+fn triangle_hit(
+    e: &mut Emit,
+    w: &Walk,
+    p: Word,
+    t: Word,
+    b1: Word,
+    b2: Word,
+    ties: bool,
+) -> Res<()> {
     let m = e.m;
     let (inst, prim) = pair(e, SCENE_TRI_PRIMS, p)?;
     let none = e.c_u32(NONE);
@@ -152,7 +191,15 @@ fn triangle_hit(e: &mut Emit, w: &Walk, p: Word, t: Word, b1: Word, b2: Word) ->
                 attr(e, "triangle_uv", uv)?;
             }
             attr(e, "triangle_normal", n)?;
-            crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, None)?;
+            let no = e.konst(e.t_bool, ScalarType::Pred, 0);
+            e.b.store(w.kept, no, None, []).map_err(internal)?;
+            crate::hit::decide(e, w.r, w.payload, w.ray_type, slot, t, Some(w.kept))?;
+            if ties {
+                let kept =
+                    e.b.load(e.t_bool, None, w.kept, None, [])
+                        .map_err(internal)?;
+                e.if_then(kept, |e| crate::trace::store(e, w.best, p))?;
+            }
             end_unless_live(e, w)
         })
     })

@@ -114,6 +114,43 @@ pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
     })
 }
 
+/// Whether a triangle whose edge functions `uvw` (of float type `f`) have one exactly zero
+/// is refused by the ownership rule (`rtx_bvh::triangle::owned`) at its sheared vertices
+/// `pts`, given the determinant's sign: false when none is zero.
+fn refused_by_ownership(
+    e: &mut Emit,
+    f: ScalarType,
+    uvw: [Word; 3],
+    pts: [(Word, Word); 3],
+    det: Word,
+) -> Res<Word> {
+    let (ty, st) = (e.scalar(f), Type::Scalar(f));
+    let zero = e.konst(ty, f, 0);
+    let positive = gt(e, det, zero)?;
+    let mut owned = e.konst(e.t_bool, ScalarType::Pred, 1);
+    let mut any_zero = e.konst(e.t_bool, ScalarType::Pred, 0);
+    for (x, (i, j)) in uvw.into_iter().zip([(1, 2), (2, 0), (0, 1)]) {
+        let is_zero = feq(e, x, zero)?;
+        any_zero = or(e, any_zero, is_zero)?;
+        let dx0 = farith(e, Opcode::Sub, st, pts[j].0, pts[i].0)?;
+        let dy0 = farith(e, Opcode::Sub, st, pts[j].1, pts[i].1)?;
+        let ndx = crate::inst::fneg(e, st, dx0)?;
+        let ndy = crate::inst::fneg(e, st, dy0)?;
+        let dx = sel(e, ty, positive, dx0, ndx)?;
+        let dy = sel(e, ty, positive, dy0, ndy)?;
+        let up = gt(e, dy, zero)?;
+        let flat = feq(e, dy, zero)?;
+        let right = gt(e, dx, zero)?;
+        let fr = and(e, flat, right)?;
+        let ok = or(e, up, fr)?;
+        let not_zero = e.b.logical_not(e.t_bool, None, is_zero).map_err(internal)?;
+        let this = or(e, not_zero, ok)?;
+        owned = and(e, owned, this)?;
+    }
+    let not_owned = e.b.logical_not(e.t_bool, None, owned).map_err(internal)?;
+    and(e, any_zero, not_owned)
+}
+
 /// An f32 product difference `a*b - c*d`, recomputed in f64 and rounded once.
 fn diff64(e: &mut Emit, a: Word, b: Word, c: Word, d: Word) -> Res<Word> {
     let dt = e.scalar(ScalarType::F64);
@@ -192,33 +229,13 @@ pub(crate) fn intersect(
     let det = add(e, uv, w)?;
     let det_zero = feq(e, det, zero)?;
     // The ownership rule where an edge function is still zero.
-    let positive = gt(e, det, zero)?;
-    let pts = [(ax, ay), (bx, by), (cx, cy)];
-    let mut owned = e.konst(e.t_bool, ScalarType::Pred, 1);
-    for (f, (i, j)) in [u, v, w].into_iter().zip([(1, 2), (2, 0), (0, 1)]) {
-        let is_zero = feq(e, f, zero)?;
-        let dx0 = sub(e, pts[j].0, pts[i].0)?;
-        let dy0 = sub(e, pts[j].1, pts[i].1)?;
-        let ndx = crate::inst::fneg(e, S, dx0)?;
-        let ndy = crate::inst::fneg(e, S, dy0)?;
-        let dx = sel(e, ft, positive, dx0, ndx)?;
-        let dy = sel(e, ft, positive, dy0, ndy)?;
-        let up = gt(e, dy, zero)?;
-        let flat = feq(e, dy, zero)?;
-        let right = gt(e, dx, zero)?;
-        let fr = and(e, flat, right)?;
-        let ok = or(e, up, fr)?;
-        let not_zero = e.b.logical_not(e.t_bool, None, is_zero).map_err(internal)?;
-        let this = or(e, not_zero, ok)?;
-        owned = and(e, owned, this)?;
-    }
-    let zu = feq(e, u, zero)?;
-    let zv = feq(e, v, zero)?;
-    let zw = feq(e, w, zero)?;
-    let z1 = or(e, zu, zv)?;
-    let still_zero = or(e, z1, zw)?;
-    let not_owned = e.b.logical_not(e.t_bool, None, owned).map_err(internal)?;
-    let refused = and(e, still_zero, not_owned)?;
+    let refused = refused_by_ownership(
+        e,
+        ScalarType::F32,
+        [u, v, w],
+        [(ax, ay), (bx, by), (cx, cy)],
+        det,
+    )?;
     let az = mul(e, sz, zs[0])?;
     let bz = mul(e, sz, zs[1])?;
     let cz = mul(e, sz, zs[2])?;
@@ -370,4 +387,160 @@ pub(crate) fn intersect_fast(
         hit = and(e, hit, c)?;
     }
     Ok([hit, t, u, v])
+}
+
+/// `Sheared64::new` for an f64 ray (origin and direction f64x3): the axes chosen as
+/// [`shear`] chooses them, the factors in f64.
+pub(crate) fn shear64(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
+    let dt = e.scalar(ScalarType::F64);
+    let d: Vec<Word> = (0..3).map(|k| e.extract(dt, dir, k)).collect::<Res<_>>()?;
+    let a: Vec<Word> = d
+        .iter()
+        .map(|&x| crate::inst::fabs(e, D, x))
+        .collect::<Res<_>>()?;
+    let (c0, c1, c2) = (e.c_u32(0), e.c_u32(1), e.c_u32(2));
+    let g01 = gt(e, a[0], a[1])?;
+    let g02 = gt(e, a[0], a[2])?;
+    let g12 = gt(e, a[1], a[2])?;
+    let first = sel(e, e.t_u32, g02, c0, c2)?;
+    let second = sel(e, e.t_u32, g12, c1, c2)?;
+    let kz = sel(e, e.t_u32, g01, first, second)?;
+    let dz =
+        e.b.vector_extract_dynamic(dt, None, dir, kz)
+            .map_err(internal)?;
+    let zero = e.konst(dt, ScalarType::F64, 0);
+    let nonzero =
+        e.b.f_unord_not_equal(e.t_bool, None, dz, zero)
+            .map_err(internal)?;
+    let adz = crate::inst::fabs(e, D, dz)?;
+    let inf = e.konst(dt, ScalarType::F64, f64::INFINITY.to_bits());
+    let finite = lt(e, adz, inf)?;
+    let usable = and(e, nonzero, finite)?;
+    let one = e.c_u32(1);
+    let three = e.c_u32(3);
+    let k1 = e.iadd(kz, one)?;
+    let kx0 = e.b.u_mod(e.t_u32, None, k1, three).map_err(internal)?;
+    let k2 = e.iadd(kz, c2)?;
+    let ky0 = e.b.u_mod(e.t_u32, None, k2, three).map_err(internal)?;
+    // dz is not zero where the shear is usable, so its sign is its sign bit.
+    let back = lt(e, dz, zero)?;
+    let kx = sel(e, e.t_u32, back, ky0, kx0)?;
+    let ky = sel(e, e.t_u32, back, kx0, ky0)?;
+    let dx =
+        e.b.vector_extract_dynamic(dt, None, dir, kx)
+            .map_err(internal)?;
+    let dy =
+        e.b.vector_extract_dynamic(dt, None, dir, ky)
+            .map_err(internal)?;
+    let sx = farith(e, Opcode::Div, D, dx, dz)?;
+    let sy = farith(e, Opcode::Div, D, dy, dz)?;
+    let oned = e.konst(dt, ScalarType::F64, 1f64.to_bits());
+    let sz = farith(e, Opcode::Div, D, oned, dz)?;
+    Ok(Sheared {
+        org,
+        dir,
+        k: [kx, ky, kz],
+        s: [sx, sy, sz],
+        usable,
+    })
+}
+
+/// The f64 watertight test, `rtx_bvh::triangle::intersect_sheared_f64` operation for
+/// operation, of triangle `p` (f64x3 vertices) against the ray of [`shear64`] over
+/// [`tmin`, `tmax`] (f64): (hit, t as f64, b1 and b2 rounded to f32).
+pub(crate) fn intersect64(
+    e: &mut Emit,
+    r: &Sheared,
+    p: [Word; 3],
+    tmin: Word,
+    tmax: Word,
+) -> Res<[Word; 4]> {
+    let dt = e.scalar(ScalarType::F64);
+    let [kx, ky, kz] = r.k;
+    let [sx, sy, sz] = r.s;
+    let (mul, sub, add) = (
+        |e: &mut Emit, a, b| farith(e, Opcode::Mul, D, a, b),
+        |e: &mut Emit, a, b| farith(e, Opcode::Sub, D, a, b),
+        |e: &mut Emit, a, b| farith(e, Opcode::Add, D, a, b),
+    );
+    let mut xy = Vec::new();
+    let mut zs = Vec::new();
+    for q in p {
+        let rel = farith(e, Opcode::Sub, Type::Vector(ScalarType::F64, 3), q, r.org)?;
+        let c = |e: &mut Emit, k| {
+            e.b.vector_extract_dynamic(dt, None, rel, k)
+                .map_err(internal)
+        };
+        let (qx, qy, qz) = (c(e, kx)?, c(e, ky)?, c(e, kz)?);
+        let tx = mul(e, sx, qz)?;
+        let x = sub(e, qx, tx)?;
+        let ty = mul(e, sy, qz)?;
+        let y = sub(e, qy, ty)?;
+        xy.push((x, y));
+        zs.push(qz);
+    }
+    let [(ax, ay), (bx, by), (cx, cy)] = [xy[0], xy[1], xy[2]];
+    let edge = |e: &mut Emit, a: Word, b: Word, c: Word, d: Word| -> Res<Word> {
+        let p = mul(e, a, b)?;
+        let q = mul(e, c, d)?;
+        sub(e, p, q)
+    };
+    let u = edge(e, cx, by, cy, bx)?;
+    let v = edge(e, ax, cy, ay, cx)?;
+    let w = edge(e, bx, ay, by, ax)?;
+    let zero = e.konst(dt, ScalarType::F64, 0);
+    let any = |e: &mut Emit, f: fn(&mut Emit, Word, Word) -> Res<Word>| -> Res<Word> {
+        let a = f(e, u, zero)?;
+        let b = f(e, v, zero)?;
+        let c = f(e, w, zero)?;
+        let ab = or(e, a, b)?;
+        or(e, ab, c)
+    };
+    let neg = any(e, lt)?;
+    let pos = any(e, gt)?;
+    let mixed = and(e, neg, pos)?;
+    let uv = add(e, u, v)?;
+    let det = add(e, uv, w)?;
+    let det_zero = feq(e, det, zero)?;
+    let adet = crate::inst::fabs(e, D, det)?;
+    let inf = e.konst(dt, ScalarType::F64, f64::INFINITY.to_bits());
+    let finite = lt(e, adet, inf)?;
+    let refused = refused_by_ownership(
+        e,
+        ScalarType::F64,
+        [u, v, w],
+        [(ax, ay), (bx, by), (cx, cy)],
+        det,
+    )?;
+    // (u * sz) * az + (v * sz) * bz + (w * sz) * cz, over det.
+    let mut num = None;
+    for (f, z) in [u, v, w].into_iter().zip(zs) {
+        let fs = mul(e, f, sz)?;
+        let term = mul(e, fs, z)?;
+        num = Some(match num {
+            None => term,
+            Some(n) => add(e, n, term)?,
+        });
+    }
+    let t = farith(e, Opcode::Div, D, num.unwrap(), det)?;
+    let ft = f32t(e);
+    let b1d = farith(e, Opcode::Div, D, v, det)?;
+    let b2d = farith(e, Opcode::Div, D, w, det)?;
+    let b1 = e.b.f_convert(ft, None, b1d).map_err(internal)?;
+    let b2 = e.b.f_convert(ft, None, b2d).map_err(internal)?;
+    let ge =
+        e.b.f_ord_greater_than_equal(e.t_bool, None, t, tmin)
+            .map_err(internal)?;
+    let le =
+        e.b.f_ord_less_than_equal(e.t_bool, None, t, tmax)
+            .map_err(internal)?;
+    let inside = and(e, ge, le)?;
+    let miss1 = or(e, mixed, det_zero)?;
+    let miss2 = or(e, miss1, refused)?;
+    let not_finite = e.b.logical_not(e.t_bool, None, finite).map_err(internal)?;
+    let miss = or(e, miss2, not_finite)?;
+    let nm = e.b.logical_not(e.t_bool, None, miss).map_err(internal)?;
+    let h1 = and(e, nm, inside)?;
+    let hit = and(e, h1, r.usable)?;
+    Ok([hit, t, b1, b2])
 }

@@ -483,3 +483,147 @@ fn attributes_of_hits(test: TriangleTest) -> Vec<Vec<u8>> {
     }
     all
 }
+
+/// f64 rays (`trace.f64`, precision `f64`) at the extremes, against the interpreter bit for
+/// bit: a grid of squares 10^6 from the origin (so f64 distances differ from f32 ones), with
+/// rays straight down and at 45 degrees exactly through its shared edges and vertices (the
+/// ownership rule: one hit each), rays from origins that are not f32 values, rays parallel
+/// to the grid in its plane and along box faces (0 x infinity in the slab test), zero and
+/// infinite directions, NaN components, empty and one-point intervals, copies of triangles
+/// (equal distances), and an any hit program that ignores every fifth triangle.
+#[test]
+fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
+    if spirv().is_none() {
+        return;
+    }
+    let module = rtx_reader::parse_and_verify(include_str!("f64rays.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    ctx.config.precision.rays = RayPrecision::F64;
+    entry(&mut ctx, "rg", None);
+    let m = ctx.create_material("m");
+    let ch = ctx.program("ch").unwrap();
+    let ah = ctx.program("ah").unwrap();
+    ctx.set_closest_hit(m, 0, Some(ch)).unwrap();
+    ctx.set_any_hit(m, 0, Some(ah)).unwrap();
+    let miss = ctx.program("miss").unwrap();
+    ctx.set_miss(0, Some(miss)).unwrap();
+    let far = 1.0e6f32;
+    let mut grid = TriangleMesh::default();
+    for i in 0..6 {
+        for j in 0..6 {
+            let (x, y) = (far + i as f32 * 0.5, far + j as f32 * 0.5);
+            let b = grid.vertices.len() as u32;
+            let z = 0.125 * ((i + j) % 3) as f32;
+            grid.vertices.extend([
+                [x, y, z],
+                [x + 0.5, y, z],
+                [x + 0.5, y + 0.5, z],
+                [x, y + 0.5, z],
+            ]);
+            grid.indices.extend([[b, b + 1, b + 2], [b, b + 2, b + 3]]);
+        }
+    }
+    // Copies of some triangles: hits at exactly equal distances, which go to the lowest
+    // primitive whatever order the traversal meets them in (the kernels' tie rule).
+    for k in [3, 8, 16, 17, 29, 40, 41, 55, 63, 70] {
+        let t = grid.indices[k];
+        grid.indices.push(t);
+        grid.indices.insert(k / 2, t);
+    }
+    let g = ctx.create_triangles("grid", grid).unwrap();
+    let inst = ctx.create_instance("grid", g, vec![m]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![inst], acc).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+
+    let f = far as f64;
+    let inf = f64::INFINITY;
+    // (origin, tmin, direction, tmax)
+    let mut rays: Vec<([f64; 3], f64, [f64; 3], f64)> = Vec::new();
+    for i in 0..=12 {
+        for j in 0..=12 {
+            let p = [f + i as f64 * 0.25, f + j as f64 * 0.25];
+            rays.push(([p[0], p[1], 4.0], 0.0, [0.0, 0.0, -1.0], inf));
+            rays.push(([p[0] - 4.0, p[1], 4.0], 0.0, [1.0, 0.0, -1.0], inf));
+            rays.push(([p[0] + 3.0, p[1] - 3.0, 3.0], 0.0, [-1.0, 1.0, -1.0], inf));
+        }
+    }
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    let mut rnd = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..200 {
+        let o = [
+            f + 3.0 * rnd() - 0.1,
+            f + 3.0 * rnd() - 0.1,
+            1.0 + 2.0 * rnd(),
+        ];
+        let d = [rnd() - 0.5, rnd() - 0.5, -0.2 - rnd()];
+        rays.push((o, 1e-3 * rnd(), d, inf));
+    }
+    let nan = f64::NAN;
+    let c = [f + 1.0, f + 1.0];
+    rays.extend([
+        // In the plane of the lowest squares, parallel to them, and along a box face.
+        ([f - 1.0, c[1], 0.0], 0.0, [1.0, 0.0, 0.0], inf),
+        ([f - 1.0, f, 0.125], 0.0, [1.0, 0.0, 0.0], inf),
+        ([f, f - 1.0, 0.25], 0.0, [0.0, 1.0, 0.0], inf),
+        // Zero, infinite and NaN directions; NaN origins and intervals.
+        ([c[0], c[1], 1.0], 0.0, [0.0, 0.0, 0.0], inf),
+        ([c[0], c[1], 1.0], 0.0, [0.0, 0.0, -inf], inf),
+        ([c[0], c[1], 1.0], 0.0, [nan, 0.0, -1.0], inf),
+        ([nan, c[1], 1.0], 0.0, [0.0, 0.0, -1.0], inf),
+        ([c[0], c[1], 1.0], nan, [0.0, 0.0, -1.0], inf),
+        ([c[0], c[1], 1.0], 0.0, [0.0, 0.0, -1.0], nan),
+        // Empty, one-point and exactly-ending intervals.
+        ([c[0], c[1], 1.0], 2.0, [0.0, 0.0, -1.0], 1.0),
+        ([c[0] + 0.1, c[1] + 0.1, 1.0], 1.0, [0.0, 0.0, -1.0], 1.0),
+        ([c[0] + 0.1, c[1] + 0.1, 1.0], 0.0, [0.0, 0.0, -1.0], 0.875),
+        (
+            [c[0] + 0.1, c[1] + 0.1, 1.0],
+            0.0,
+            [0.0, 0.0, -1.0],
+            0.874_999_999_999,
+        ),
+        // Huge origins and directions.
+        ([c[0], c[1], 1e300], 0.0, [0.0, 0.0, -1.0], inf),
+        ([c[0], c[1], 1.0], 0.0, [1e-300, 1e-300, -1e-300], inf),
+    ]);
+    let n = rays.len() as u32;
+    let words: Vec<f64> = rays
+        .iter()
+        .flat_map(|(o, tmin, d, tmax)| [o[0], o[1], o[2], *tmin, d[0], d[1], d[2], *tmax])
+        .collect();
+    let f64x4 = Type::Vector(ScalarType::F64, 4);
+    let input = ctx.create_buffer(f64x4, &[2 * n]).unwrap();
+    let bytes: Vec<u8> = words.iter().flat_map(|x| x.to_le_bytes()).collect();
+    ctx.buffer(input).map_mut().copy_from_slice(&bytes);
+    ctx.set(Object::Context, "rays", input).unwrap();
+    let mut outs = Vec::new();
+    for name in ["hits", "reads"] {
+        let b = ctx.create_buffer(f64x4, &[n]).unwrap();
+        ctx.set(Object::Context, name, b).unwrap();
+        outs.push(b);
+    }
+    compare(&mut ctx, &outs, &[n]);
+    // What the launch found: hits at distances that are not f32 values, and misses.
+    let hits: Vec<f64> = ctx
+        .buffer(outs[0])
+        .map()
+        .chunks(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let found = hits.chunks(4).filter(|h| h[0] >= 0.0).count();
+    let fine = hits
+        .chunks(4)
+        .filter(|h| h[0] >= 0.0 && (h[0] as f32) as f64 != h[0])
+        .count();
+    eprintln!("{found} hits of {n} rays, {fine} at distances finer than f32");
+    assert!(
+        found > n as usize / 2 && fine > 80,
+        "{found} hits, {fine} fine"
+    );
+}

@@ -40,7 +40,7 @@ fn same_image_in(
     allowed: f64,
     tolerance: f32,
     precision: rtx_host::Precision,
-) {
+) -> Vec<f32> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../examples")
         .join(scene);
@@ -81,6 +81,7 @@ fn same_image_in(
         "{scene}: {} channels differ (at most {allowed} of them may, by {tolerance:e})",
         differ.len()
     );
+    got.rgba
 }
 
 #[test]
@@ -190,22 +191,51 @@ fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
     assert_eq!(rays(&want), rays(&got));
 }
 
-/// A launch that asks for a precision the shader does not build (f64 rays) fails naming
-/// it, before any device work, rather than running the f32 traversal in its place.
+/// f64 rays (`--precision f64`): the ray context, the f64 slab test over the triangle BVH's
+/// boxes and the f64 watertight test, on AO over sibenik (occlusion rays with an any hit
+/// program), sibenik's primary rays, the Cornell box's path tracer, and sibenik's primary
+/// rays coloured by their distance, whose green channel is what the f64 distance has beyond
+/// its f32 rounding: a shader that traced f32 rays in their place would leave it black.
 #[test]
-fn precisions_it_does_not_build_fail_naming_them() {
-    let exec = rtx_spirv::Spirv::new();
-    let asks = [(
-        rtx_host::Precision {
-            rays: rtx_host::RayPrecision::F64,
-            ..Default::default()
-        },
-        "precision `f64`",
-    )];
-    for (precision, why) in asks {
-        let err = render_error(&exec, "ao.toml", precision);
-        assert!(err.contains(why), "{precision:?}: {err:?}");
+fn f64_rays_match_the_jit_bit_for_bit() {
+    let Some(exec) = spirv() else { return };
+    let f64_rays = rtx_host::Precision {
+        rays: rtx_host::RayPrecision::F64,
+        ..Default::default()
+    };
+    for (scene, size) in [
+        ("ao.toml", [64, 48]),
+        ("sibenik.toml", [48, 36]),
+        ("cornell.toml", [48, 36]),
+    ] {
+        same_image_in(&exec, scene, size, 0.0, 0.0, f64_rays);
     }
+    let depth = "../crates/rtx-spirv/tests/scenes/depth_sibenik.toml";
+    let image = same_image_in(&exec, depth, [48, 36], 0.0, 0.0, f64_rays);
+    let green = image
+        .chunks(4)
+        .filter(|p| p[1] != 0.0 && p[1] != 0.05)
+        .count();
+    assert!(
+        green > 500,
+        "{depth}: only {green} pixels show f64 distances"
+    );
+}
+
+/// f64 rays into programmable geometry (the CPU walks its BVH2, which the device tables do
+/// not carry) fail naming the node, rather than running another traversal.
+#[test]
+fn f64_rays_into_programmable_geometry_fail_naming_the_node() {
+    let Some(exec) = spirv() else { return };
+    let f64_rays = rtx_host::Precision {
+        rays: rtx_host::RayPrecision::F64,
+        ..Default::default()
+    };
+    let err = render_error(&exec, "sibenik_path.toml", f64_rays);
+    assert!(
+        err.contains("f64 rays into GeometryGroups of triangles only"),
+        "{err:?}"
+    );
 }
 
 /// The error of an 8x6 render of example `scene` on `exec` with `precision` ("" if none).
