@@ -430,6 +430,13 @@ impl Bvh {
         self.walks_boxes().then_some(&self.wide[..])
     }
 
+    /// The binary tree that f64 rays traverse over primitive boxes (its boxes grown as the
+    /// 4-wide nodes' are), when f32 rays traverse [`Bvh::wide_nodes`]; its leaves index
+    /// [`Bvh::leaf_order`] as theirs do.
+    pub fn binary_nodes(&self) -> Option<&Bvh2> {
+        self.walks_boxes().then_some(self.bvh.as_ref()).flatten()
+    }
+
     /// The primitives of the leaves in order, which leaf slots of [`Bvh::wide_nodes`] index.
     pub fn leaf_order(&self) -> Option<&[u32]> {
         self.walks_boxes()

@@ -6,7 +6,7 @@
 //! Covered so far: GeometryGroups (with no Transform, Group or Selector above the primitives
 //! a trace reaches) built with a tree: of triangles alone (the triangle BVH: 8-wide nodes
 //! over blocks of four triangles), or with programmable geometry (4-wide box nodes, whose
-//! triangle leaves carry their vertices). Anything else is an error naming the node or
+//! triangle leaves carry their vertices, and the binary tree that f64 rays walk). Anything else is an error naming the node or
 //! structure, not a silent difference.
 
 use crate::context::*;
@@ -78,6 +78,10 @@ pub struct DeviceGroup {
     pub node: u32,
     pub root: u32,
     pub triangles: bool,
+    /// For box nodes: the root of the binary tree that f64 rays walk (`Bvh::binary_nodes`),
+    /// in `DeviceScene::box_nodes` as 4-wide nodes whose slots 0 and 1 are a binary node's
+    /// children (the root's only slot is the tree's root); [`NOT_A_GROUP`] for triangles.
+    pub binary_root: u32,
 }
 
 /// One geometry instance as a trace sees it.
@@ -189,6 +193,7 @@ impl Context {
                     node: n as u32,
                     root: first_node,
                     triangles: true,
+                    binary_root: NOT_A_GROUP,
                 });
                 continue;
             }
@@ -245,16 +250,47 @@ impl Context {
                     None => s.leaf_tri.push(NO_TRIANGLE),
                 }
             }
+            let binary_root = match bvh.binary_nodes() {
+                Some(b) => binary_as_wide(b, first_leaf, &mut s.box_nodes),
+                None => NOT_A_GROUP,
+            };
             s.node_group[n] = s.groups.len() as u32;
             s.groups.push(DeviceGroup {
                 node: n as u32,
                 root: first_node,
                 triangles: false,
+                binary_root,
             });
         }
         Ok(s)
     }
+}
 
+/// Appends binary tree `b` to `out` as 4-wide nodes (a binary node's children in slots 0
+/// and 1, left first; a leaf slot's child `first_leaf` plus the leaf's first index), under a
+/// root whose one slot holds the tree's root box; returns that root's index. A worklist,
+/// not recursion: a degenerate tree may be deep.
+fn binary_as_wide(b: &obvhs::bvh2::Bvh2, first_leaf: u32, out: &mut Vec<Node4>) -> u32 {
+    let root = out.len() as u32;
+    out.push(Node4::EMPTY);
+    let mut work = vec![(root, 0usize, 0u32)];
+    while let Some((at, slot, n)) = work.pop() {
+        let node = &b.nodes[n as usize];
+        let (child, count) = if node.is_leaf() {
+            (first_leaf + node.first_index, node.prim_count)
+        } else {
+            let inner = out.len() as u32;
+            out.push(Node4::EMPTY);
+            work.push((inner, 1, node.first_index + 1));
+            work.push((inner, 0, node.first_index));
+            (inner, 0)
+        };
+        out[at as usize].set(slot, node.aabb(), child, count);
+    }
+    root
+}
+
+impl Context {
     /// Triangle `prim` of the mesh of child `slot` of a GeometryGroup, or `None` when the
     /// child is missing, not a mesh, or has no such triangle.
     fn mesh_triangle(

@@ -426,11 +426,6 @@ fn stopped(
         }
     };
     let why = match state {
-        STATE_UNSUPPORTED if detail[1] == WHY_F64_BOXES => format!(
-            "the SPIR-V backend traces f64 rays into GeometryGroups of triangles only yet, and \
-             node {} holds programmable geometry (the CPU walks its BVH2 for f64 rays)",
-            node(detail[0])
-        ),
         STATE_UNSUPPORTED => format!(
             "the SPIR-V backend traces only into GeometryGroup nodes yet, and node {} is not one",
             node(detail[0])
@@ -478,7 +473,7 @@ fn scene_tables(ctx: &Context, s: &DeviceScene, places: &[Place]) -> Result<Vec<
     let roots: Vec<u32> = s
         .groups
         .iter()
-        .flat_map(|g| [g.root, g.triangles as u32])
+        .flat_map(|g| [g.root, g.triangles as u32, g.binary_root])
         .collect();
     let mut tri_nodes = Vec::with_capacity(s.tri_nodes.len() * 64);
     for n in &s.tri_nodes {

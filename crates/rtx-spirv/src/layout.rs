@@ -37,8 +37,10 @@ pub const SCENE_NODES: u32 = 0;
 pub const SCENE_NODE_GROUP: u32 = 1;
 /// Per node: its ray mask.
 pub const SCENE_NODE_MASK: u32 = 2;
-/// Per group: its root, and whether it is a triangle group (8-wide nodes over blocks).
+/// Per group, [`GROUP_WORDS`] words: its root, whether it is a triangle group (8-wide
+/// nodes over blocks), and for box nodes the root of the binary tree f64 rays walk.
 pub const SCENE_GROUP_ROOT: u32 = 3;
+pub const GROUP_WORDS: u32 = 3;
 /// The 4-wide box nodes, [`NODE_WORDS`] each (`rtx_bvh::Node4`'s layout).
 pub const SCENE_BOX_NODES: u32 = 4;
 /// The leaves' primitives: (instance, primitive) pairs.
@@ -129,8 +131,6 @@ pub const STATE_NO_NODE: u32 = 4;
 /// The traversal stack of a trace overflowed (a structure deeper than it holds).
 pub const STATE_STACK_FULL: u32 = 5;
 pub const WHY_NOT_A_GROUP: u32 = 1;
-/// An f64 ray reached a GeometryGroup of programmable geometry (box nodes).
-pub const WHY_F64_BOXES: u32 = 2;
 
 /// Entries of a trace's traversal stack.
 pub const TRAVERSAL_STACK: u32 = 192;

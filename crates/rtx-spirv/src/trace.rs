@@ -398,21 +398,28 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
                             .map_err(internal)?;
                     e.if_then(go, |e| {
                         let off = e.scene_header(SCENE_GROUP_ROOT)?;
-                        let two = e.c_u32(2);
-                        let gi = e.imul(group, two)?;
+                        let gw = e.c_u32(GROUP_WORDS);
+                        let gi = e.imul(group, gw)?;
                         let i = e.iadd(off, gi)?;
-                        let root = e.scene(i)?;
                         let one = e.c_u32(1);
                         let ki = e.iadd(i, one)?;
                         let kind = e.scene(ki)?;
                         let z = e.c_u32(0);
                         let tris = e.b.i_not_equal(e.t_bool, None, kind, z).map_err(internal)?;
+                        // f64 rays walk a box group's binary tree, as the CPU's do.
+                        let binary = e.ray_f == ScalarType::F64;
+                        let wide_root = e.scene(i)?;
+                        let two = e.c_u32(2);
+                        let bi = e.iadd(i, two)?;
+                        let binary_root = e.scene(bi)?;
+                        let box_root = if binary { binary_root } else { wide_root };
                         let w = |triangles| Walk {
                             triangles,
+                            binary: binary && !triangles,
+                            root: if triangles { wide_root } else { box_root },
                             r,
                             payload,
                             node,
-                            root,
                             ray_type: rt,
                             stack,
                             sp,
@@ -480,6 +487,10 @@ fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
 pub(crate) struct Walk {
     /// A triangle group (8-wide nodes over blocks of triangles), else box nodes.
     pub(crate) triangles: bool,
+    /// Box nodes holding a binary tree (`DeviceGroup::binary_root`), which f64 rays walk
+    /// as `rtx_host::Bvh::traverse` does: of two children entered at the same distance,
+    /// the left one first.
+    pub(crate) binary: bool,
     pub(crate) r: Word,
     pub(crate) payload: Word,
     pub(crate) node: Word,
@@ -512,13 +523,6 @@ fn entry_ptr(e: &mut Emit, w: &Walk, i: Word) -> Res<Word> {
 
 fn walk(e: &mut Emit, w: Walk) -> Res<()> {
     let wide = e.ray_f == ScalarType::F64;
-    if wide && !w.triangles {
-        // The CPU walks programmable geometry's BVH2 for f64 rays, which the device tables
-        // do not carry: refused by name, never traversed differently.
-        let why = e.c_u32(WHY_F64_BOXES);
-        let z = e.c_u32(0);
-        return e.raise(STATE_UNSUPPORTED, 0, [w.node, why, z]);
-    }
     let rf = e.ray_f;
     let ft = e.scalar(rf);
     let org = e.load_rcx(w.r, rcx::ORIGIN)?;
@@ -735,7 +739,10 @@ fn enter(
             if j == k {
                 continue;
             }
-            let before = if j < k {
+            // Popped later (lower on the stack): farther, or as far and (for the binary
+            // tree, whose left child goes first) in a later slot, (else) an earlier one.
+            let as_far_goes_below = if w.binary { j > k } else { j < k };
+            let before = if as_far_goes_below {
                 e.b.f_ord_greater_than_equal(e.t_bool, None, entry[j], entry[k])
             } else {
                 e.b.f_ord_greater_than(e.t_bool, None, entry[j], entry[k])

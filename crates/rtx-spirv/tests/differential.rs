@@ -490,12 +490,23 @@ fn attributes_of_hits(test: TriangleTest) -> Vec<Vec<u8>> {
 /// ownership rule: one hit each), rays from origins that are not f32 values, rays parallel
 /// to the grid in its plane and along box faces (0 x infinity in the slab test), zero and
 /// infinite directions, NaN components, empty and one-point intervals, copies of triangles
-/// (equal distances), and an any hit program that ignores every fifth triangle.
+/// (equal distances), and an any hit program that ignores every fifth primitive and records
+/// the order it is offered them in. Once in a triangle group (the triangle BVH), once in a
+/// group that mixes the grid with a programmable plate (box nodes, whose binary tree f64
+/// rays walk, testing the grid's triangles in its leaves).
 #[test]
 fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
     if spirv().is_none() {
         return;
     }
+    let triangles = f64_rays_at_the_extremes(false);
+    let mixed = f64_rays_at_the_extremes(true);
+    assert_ne!(triangles, mixed, "the plate changed nothing");
+}
+
+/// The launch of [`f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit`], with the
+/// plate among the triangles or not, compared; returns its output buffers.
+fn f64_rays_at_the_extremes(mixed: bool) -> Vec<Vec<u8>> {
     let module = rtx_reader::parse_and_verify(include_str!("f64rays.rtx")).unwrap();
     let mut ctx = Context::new(module);
     ctx.config.precision.rays = RayPrecision::F64;
@@ -531,9 +542,15 @@ fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
         grid.indices.insert(k / 2, t);
     }
     let g = ctx.create_triangles("grid", grid).unwrap();
-    let inst = ctx.create_instance("grid", g, vec![m]).unwrap();
+    let mut children = vec![ctx.create_instance("grid", g, vec![m]).unwrap()];
+    if mixed {
+        let bounds = ctx.program("plate64_bounds").unwrap();
+        let isect = ctx.program("plate64").unwrap();
+        let plate = ctx.create_geometry("plate", 1, bounds, isect).unwrap();
+        children.push(ctx.create_instance("plate", plate, vec![m]).unwrap());
+    }
     let acc = ctx.create_acceleration(BuildQuality::Sah);
-    let gg = ctx.create_geometry_group("gg", vec![inst], acc).unwrap();
+    let gg = ctx.create_geometry_group("gg", children, acc).unwrap();
     ctx.set(Object::Context, "top", gg).unwrap();
 
     let f = far as f64;
@@ -603,8 +620,12 @@ fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
     ctx.buffer(input).map_mut().copy_from_slice(&bytes);
     ctx.set(Object::Context, "rays", input).unwrap();
     let mut outs = Vec::new();
-    for name in ["hits", "reads"] {
-        let b = ctx.create_buffer(f64x4, &[n]).unwrap();
+    for (name, ty) in [
+        ("hits", f64x4),
+        ("reads", f64x4),
+        ("orders", Type::Scalar(ScalarType::U32)),
+    ] {
+        let b = ctx.create_buffer(ty, &[n]).unwrap();
         ctx.set(Object::Context, name, b).unwrap();
         outs.push(b);
     }
@@ -626,4 +647,5 @@ fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
         found > n as usize / 2 && fine > 80,
         "{found} hits, {fine} fine"
     );
+    outs.iter().map(|b| ctx.buffer(*b).map().clone()).collect()
 }

@@ -222,20 +222,20 @@ fn f64_rays_match_the_jit_bit_for_bit() {
     );
 }
 
-/// f64 rays into programmable geometry (the CPU walks its BVH2, which the device tables do
-/// not carry) fail naming the node, rather than running another traversal.
+/// f64 rays through programmable geometry: box groups walked by their binary tree (the
+/// CPU's f64 walk), intersection programs reading the ray in f64 (Figure 4), a mesh's
+/// triangles among programmable primitives tested in f64 in the leaves (the Sibenik path
+/// tracer), and Whitted's recursive rays within the `pow` tolerance.
 #[test]
-fn f64_rays_into_programmable_geometry_fail_naming_the_node() {
+fn f64_rays_through_programmable_geometry_match_the_jit() {
     let Some(exec) = spirv() else { return };
     let f64_rays = rtx_host::Precision {
         rays: rtx_host::RayPrecision::F64,
         ..Default::default()
     };
-    let err = render_error(&exec, "sibenik_path.toml", f64_rays);
-    assert!(
-        err.contains("f64 rays into GeometryGroups of triangles only"),
-        "{err:?}"
-    );
+    same_image_in(&exec, "figure4.toml", [96, 72], 0.0, 0.0, f64_rays);
+    same_image_in(&exec, "sibenik_path.toml", [32, 24], 0.0, 0.0, f64_rays);
+    same_image_in(&exec, "whitted.toml", [64, 48], 0.01, 1e-5, f64_rays);
 }
 
 /// The error of an 8x6 render of example `scene` on `exec` with `precision` ("" if none).
