@@ -117,8 +117,12 @@ pub(crate) struct Emit<'m> {
     /// The launch's test of built-in triangles (`EmitOptions::triangles`).
     pub triangles: TriangleTest,
     /// The float type of the ray context's distances, origin and direction: f32, or f64
-    /// for a launch whose rays are all f64 (`EmitOptions::f64_rays`).
+    /// for a launch whose rays are all f64 (`EmitOptions::f64_rays`) or a module that
+    /// traces f64 rays or opens f64 candidates (then each ray keeps its precision in
+    /// `rcx::WIDE`, and f32 rays hold f32 values).
     pub ray_f: ScalarType,
+    /// Every ray in f64 (`EmitOptions::f64_rays`).
+    pub all_f64: bool,
     /// The per-level state of the trace state machine (see `Levels`).
     pub lv: Levels,
     /// The entry point's local variables for the state machine.
@@ -197,6 +201,8 @@ pub mod rcx {
     /// Attribute words: the candidate's, and the accepted hit's.
     pub const CAND: u32 = 18;
     pub const COMMITTED: u32 = 19;
+    /// Whether the ray is traced in f64 (1) or f32 (0).
+    pub const WIDE: u32 = 20;
     pub const VERDICT_ACCEPT: u32 = 0;
     pub const VERDICT_IGNORE: u32 = 1;
     pub const VERDICT_TERMINATE: u32 = 2;
@@ -233,6 +239,18 @@ impl EmitOptions {
             f64_rays: ctx.config.precision.rays == rtx_host::RayPrecision::F64,
         }
     }
+}
+
+/// Whether any program of `m` traces an f64 ray or opens an f64 candidate.
+fn uses_f64_rays(m: &Module) -> bool {
+    m.programs
+        .iter()
+        .flat_map(|p| &p.blocks)
+        .flat_map(|b| &b.insts)
+        .any(|i| {
+            matches!(i.opcode, Opcode::Trace | Opcode::PotentialIntersection)
+                && i.ty.and_then(|t| t.elem()) == Some(ScalarType::F64)
+        })
 }
 
 /// The state that ends a function's loop.
@@ -366,11 +384,12 @@ impl<'m> Emit<'m> {
             attr_total: 0,
             max_depth: opts.max_depth,
             triangles: opts.triangles,
-            ray_f: if opts.f64_rays {
+            ray_f: if opts.f64_rays || uses_f64_rays(m) {
                 ScalarType::F64
             } else {
                 ScalarType::F32
             },
+            all_f64: opts.f64_rays,
             lv: Levels::default(),
             privates: Vec::new(),
             main_vars: None,
@@ -536,6 +555,7 @@ impl<'m> Emit<'m> {
         self.t_attr_words = words;
         let members = [
             v3, v3, f32t, f32t, u, f32t, f32t, u, u, u, f32t, u, f32t, u, u, u, u, u, words, words,
+            u,
         ];
         let id = self.b.id();
         self.b.type_struct_id(Some(id), members)

@@ -105,11 +105,6 @@ pub(crate) fn attribute(f: &mut Func, inst: &Inst, store: bool) -> Res<()> {
 /// (an f32 `t` of an f64 ray widened exactly).
 pub(crate) fn potential(f: &mut Func, inst: &Inst) -> Res<()> {
     let prec = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::F32);
-    if prec == ScalarType::F64 && f.e.ray_f == ScalarType::F32 {
-        return Err(f.unsupported(
-            "`potential_intersection.f64` in a launch of f32 rays (precision `f64` runs it)",
-        ));
-    }
     let r = f.rcx.expect("an intersection program has a ray context");
     let t = value(f, &inst.args[0])?;
     let e = &mut *f.e;
@@ -333,9 +328,6 @@ fn store_level_rcx(e: &mut Emit, level: Word, k: u32, v: Word) -> Res<()> {
 /// STACK_OVERFLOW.
 pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let prec = inst.ty.and_then(|t| t.elem()).unwrap_or(ScalarType::F32);
-    if prec == ScalarType::F64 && f.e.ray_f == ScalarType::F32 {
-        return Err(f.unsupported("`trace.f64` in a launch of f32 rays (precision `f64` runs it)"));
-    }
     let root = value(f, &inst.args[0])?;
     let origin = value(f, &inst.args[1])?;
     let dir = value(f, &inst.args[2])?;
@@ -382,6 +374,8 @@ pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
             store_level_rcx(e, l1, rcx::CLOSEST, tmax)?;
             let rtc = e.c_u32(ray_type);
             store_level_rcx(e, l1, rcx::TYPE, rtc)?;
+            let wide = e.c_u32((e.all_f64 || prec == ScalarType::F64) as u32);
+            store_level_rcx(e, l1, rcx::WIDE, wide)?;
             let mut words = Vec::new();
             to_words(e, pty, payload, &mut words)?;
             for (k, w) in words.into_iter().enumerate() {

@@ -407,16 +407,19 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
                         let z = e.c_u32(0);
                         let tris = e.b.i_not_equal(e.t_bool, None, kind, z).map_err(internal)?;
                         // f64 rays walk a box group's binary tree, as the CPU's do.
-                        let binary = e.ray_f == ScalarType::F64;
                         let wide_root = e.scene(i)?;
                         let two = e.c_u32(2);
                         let bi = e.iadd(i, two)?;
                         let binary_root = e.scene(bi)?;
-                        let box_root = if binary { binary_root } else { wide_root };
-                        let w = |triangles| Walk {
+                        let w = |triangles, prec| Walk {
                             triangles,
-                            binary: binary && !triangles,
-                            root: if triangles { wide_root } else { box_root },
+                            prec,
+                            binary: prec == ScalarType::F64 && !triangles,
+                            root: if triangles || prec == ScalarType::F32 {
+                                wide_root
+                            } else {
+                                binary_root
+                            },
                             r,
                             payload,
                             node,
@@ -429,8 +432,22 @@ pub(crate) fn traverse_function(e: &mut Emit, ray_type: u32) -> Res<()> {
                             best,
                             kept,
                         };
-                        let (wt, wb) = (w(true), w(false));
-                        e.if_else(tris, |e| walk(e, wt), |e| walk(e, wb))
+                        let walks = |e: &mut Emit, prec| {
+                            let (wt, wb) = (w(true, prec), w(false, prec));
+                            e.if_else(tris, |e| walk(e, wt), |e| walk(e, wb))
+                        };
+                        if e.ray_f == ScalarType::F32 || e.all_f64 {
+                            return walks(e, e.ray_f);
+                        }
+                        // Rays of both precisions: each keeps its own.
+                        let wide = e.load_rcx(r, rcx::WIDE)?;
+                        let z = e.c_u32(0);
+                        let f64_ray = e.b.i_not_equal(e.t_bool, None, wide, z).map_err(internal)?;
+                        e.if_else(
+                            f64_ray,
+                            |e| walks(e, ScalarType::F64),
+                            |e| walks(e, ScalarType::F32),
+                        )
                     })
                 },
             )
@@ -487,6 +504,9 @@ fn can_hit(e: &mut Emit, r: Word) -> Res<Word> {
 pub(crate) struct Walk {
     /// A triangle group (8-wide nodes over blocks of triangles), else box nodes.
     pub(crate) triangles: bool,
+    /// The ray's precision, which the walk's tests work in (the ray context holds it in
+    /// `Emit::ray_f`, which may be wider).
+    pub(crate) prec: ScalarType,
     /// Box nodes holding a binary tree (`DeviceGroup::binary_root`), which f64 rays walk
     /// as `rtx_host::Bvh::traverse` does: of two children entered at the same distance,
     /// the left one first.
@@ -521,13 +541,30 @@ fn entry_ptr(e: &mut Emit, w: &Walk, i: Word) -> Res<Word> {
     e.b.access_chain(p, None, w.stack, [i]).map_err(internal)
 }
 
+/// Float member `k` of the walk's ray context in the walk's precision: an f32 ray's values
+/// in a wider context are f32 values, and its closest distance rounds to nearest (`as f32`)
+/// where an f64 candidate set it.
+pub(crate) fn ray_member(e: &mut Emit, w: &Walk, k: u32) -> Res<Word> {
+    let v = e.load_rcx(w.r, k)?;
+    if w.prec == e.ray_f {
+        return Ok(v);
+    }
+    let lanes = if k == rcx::ORIGIN || k == rcx::DIR {
+        3
+    } else {
+        1
+    };
+    let t = e.ty(Type::with_lanes(w.prec, lanes));
+    e.b.f_convert(t, None, v).map_err(internal)
+}
+
 fn walk(e: &mut Emit, w: Walk) -> Res<()> {
-    let wide = e.ray_f == ScalarType::F64;
-    let rf = e.ray_f;
+    let wide = w.prec == ScalarType::F64;
+    let rf = w.prec;
     let ft = e.scalar(rf);
-    let org = e.load_rcx(w.r, rcx::ORIGIN)?;
-    let dir = e.load_rcx(w.r, rcx::DIR)?;
-    let tmin = e.load_rcx(w.r, rcx::TMIN)?;
+    let org = ray_member(e, &w, rcx::ORIGIN)?;
+    let dir = ray_member(e, &w, rcx::DIR)?;
+    let tmin = ray_member(e, &w, rcx::TMIN)?;
     let one_bits = if wide {
         1f64.to_bits()
     } else {
@@ -668,7 +705,7 @@ fn enter(
         let i = e.iadd(base, kk)?;
         e.scene(i)
     };
-    let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+    let tmax = ray_member(e, w, rcx::CLOSEST)?;
     let mut entry = Vec::new();
     let mut entered = Vec::new();
     let mut kids = Vec::new();
@@ -681,7 +718,7 @@ fn enter(
             e.b.i_not_equal(e.t_bool, None, c, empty)
                 .map_err(internal)?;
         kids.push((c, n));
-        if e.ray_f == ScalarType::F64 {
+        if w.prec == ScalarType::F64 {
             let (en, inside) = slab64(e, &word, width, k, o, iv, tmin, tmax)?;
             let take =
                 e.b.logical_and(e.t_bool, None, inside, real)

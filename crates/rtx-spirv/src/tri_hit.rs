@@ -51,7 +51,7 @@ fn test_triangle(
 ) -> Res<()> {
     let f32t = e.scalar(ScalarType::F32);
     // The vertices in the ray's precision (f32 widened exactly for f64 rays).
-    let rf = e.ray_f;
+    let rf = w.prec;
     let ft = e.scalar(rf);
     let v3 = e.ty(Type::Vector(rf, 3));
     let mut p = [0; 3];
@@ -70,7 +70,7 @@ fn test_triangle(
         }
         *pv = e.b.composite_construct(v3, None, c).map_err(internal)?;
     }
-    let tmax = e.load_rcx(w.r, rcx::CLOSEST)?;
+    let tmax = crate::trace::ray_member(e, w, rcx::CLOSEST)?;
     let [hit, t, b1, b2] = match (rf, e.triangles) {
         (ScalarType::F64, _) => crate::triangle::intersect64(e, sh, p, tmin, tmax)?,
         (_, TriangleTest::Watertight) => crate::triangle::intersect(e, sh, p, tmin, tmax)?,
@@ -93,6 +93,8 @@ fn test_triangle(
     } else {
         hit
     };
+    // The distance as the ray context holds it (an f32 ray's widened exactly).
+    let t = e.widen_to_ray(t, rf, 1)?;
     e.if_then(hit, |e| triangle_hit(e, w, tri, t, b1, b2, ties))
 }
 

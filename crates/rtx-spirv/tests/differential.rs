@@ -484,8 +484,9 @@ fn attributes_of_hits(test: TriangleTest) -> Vec<Vec<u8>> {
     all
 }
 
-/// f64 rays (`trace.f64`, precision `f64`) at the extremes, against the interpreter bit for
-/// bit: a grid of squares 10^6 from the origin (so f64 distances differ from f32 ones), with
+/// f64 rays (`trace.f64`, and `trace.f32` in a launch of f64 rays) at the extremes, against
+/// the interpreter bit for bit, and the same launch of f32 rays, where the `trace.f32` rays
+/// stay f32 beside the f64 ones: a grid of squares 10^6 from the origin (so f64 distances differ from f32 ones), with
 /// rays straight down and at 45 degrees exactly through its shared edges and vertices (the
 /// ownership rule: one hit each), rays from origins that are not f32 values, rays parallel
 /// to the grid in its plane and along box faces (0 x infinity in the slab test), zero and
@@ -499,17 +500,24 @@ fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
     if spirv().is_none() {
         return;
     }
-    let triangles = f64_rays_at_the_extremes(false);
-    let mixed = f64_rays_at_the_extremes(true);
-    assert_ne!(triangles, mixed, "the plate changed nothing");
+    for rays in [RayPrecision::F64, RayPrecision::F32] {
+        let triangles = f64_rays_at_the_extremes(false, rays);
+        let mixed = f64_rays_at_the_extremes(true, rays);
+        assert_ne!(triangles, mixed, "the plate changed nothing");
+    }
+    assert_ne!(
+        f64_rays_at_the_extremes(false, RayPrecision::F32),
+        f64_rays_at_the_extremes(false, RayPrecision::F64),
+        "the f32 rays of a launch of f32 rays were traced in f64"
+    );
 }
 
 /// The launch of [`f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit`], with the
 /// plate among the triangles or not, compared; returns its output buffers.
-fn f64_rays_at_the_extremes(mixed: bool) -> Vec<Vec<u8>> {
+fn f64_rays_at_the_extremes(mixed: bool, rays: RayPrecision) -> Vec<Vec<u8>> {
     let module = rtx_reader::parse_and_verify(include_str!("f64rays.rtx")).unwrap();
     let mut ctx = Context::new(module);
-    ctx.config.precision.rays = RayPrecision::F64;
+    ctx.config.precision.rays = rays;
     entry(&mut ctx, "rg", None);
     let m = ctx.create_material("m");
     let ch = ctx.program("ch").unwrap();
@@ -644,7 +652,7 @@ fn f64_rays_at_the_extremes(mixed: bool) -> Vec<Vec<u8>> {
         .count();
     eprintln!("{found} hits of {n} rays, {fine} at distances finer than f32");
     assert!(
-        found > n as usize / 2 && fine > 80,
+        found > n as usize / 2 && fine > 40,
         "{found} hits, {fine} fine"
     );
     outs.iter().map(|b| ctx.buffer(*b).map().clone()).collect()
