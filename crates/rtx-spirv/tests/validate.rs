@@ -75,7 +75,8 @@ fn every_emitted_module_passes_spirv_val() {
     }
 }
 
-/// The shaders of the examples the backend runs, after their scenes' passes.
+/// The shaders of the examples the backend runs, after their scenes' passes, with f32 rays
+/// and with f64 rays (`--precision f64`, the wide ray context and the f64 walks).
 #[test]
 fn the_examples_shaders_pass_spirv_val() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
@@ -86,11 +87,28 @@ fn the_examples_shaders_pass_spirv_val() {
         "cornell.toml",
         "julia.toml",
     ] {
-        let mut sc = rtx_scene::load(&root.join(scene)).unwrap();
-        sc.ctx.specialise().unwrap();
-        let s = rtx_spirv::emit_entry(&sc.ctx, 0).unwrap_or_else(|e| panic!("{scene}: {e}"));
-        if let Err(e) = validate(&s.words) {
-            panic!("{scene}: {e}");
+        for rays in [rtx_host::RayPrecision::F32, rtx_host::RayPrecision::F64] {
+            let mut sc = rtx_scene::load(&root.join(scene)).unwrap();
+            sc.ctx.config.precision.rays = rays;
+            sc.ctx.specialise().unwrap();
+            let s = rtx_spirv::emit_entry(&sc.ctx, 0)
+                .unwrap_or_else(|e| panic!("{scene}, {rays:?}: {e}"));
+            if let Err(e) = validate(&s.words) {
+                panic!("{scene}, {rays:?}: {e}");
+            }
         }
     }
+}
+
+/// A module that traces rays of both precisions in a launch of f32 rays (each ray keeps its
+/// own, in the wide ray context).
+#[test]
+fn a_module_with_rays_of_both_precisions_passes_spirv_val() {
+    let v = rtx_reader::parse_and_verify(include_str!("f64rays.rtx")).unwrap();
+    let mut ctx = rtx_host::Context::new(v);
+    let rg = ctx.program("rg").unwrap();
+    ctx.add_entry(rg, None).unwrap();
+    ctx.specialise().unwrap();
+    let s = rtx_spirv::emit_entry(&ctx, 0).unwrap();
+    validate(&s.words).unwrap();
 }
