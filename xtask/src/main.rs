@@ -198,6 +198,7 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-jit/src/calls.rs",
             "crates/rtx-jit/src/codegen/control.rs",
             "crates/rtx-jit/src/codegen/host.rs",
+            "crates/rtx-jit/src/codegen/lanes.rs",
             "crates/rtx-jit/src/codegen/special.rs",
             "crates/rtx-jit/src/codegen/wide.rs",
             "crates/rtx-lower/src/layout.rs",

@@ -12,10 +12,11 @@
 
 pub mod scene;
 pub mod testing;
+mod traversal;
+mod values;
 
 pub use rtx_core::config::{Config, PrintFilter};
 use rtx_core::eval::{eval_pure, is_pure, value_has_type};
-use rtx_core::geom::{apply_f32, apply_f64, transpose_linear};
 use rtx_core::geom::{transform_ray, Aabb, Ray, Transform};
 use rtx_core::limits::{MAX_DEPTH, TIME_CHECK_MASK};
 pub use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
@@ -26,6 +27,7 @@ use rtx_ir::opcodes::exception_codes as codes;
 use rtx_ir::*;
 pub use scene::{Interp, Launch, SceneHost};
 use value::*;
+use values::{poison, xform_value};
 
 /// What the interpreter needs from the world. Methods take `&self` so that one host can
 /// serve a traversal that re-enters the interpreter, and many threads at once.
@@ -170,152 +172,6 @@ enum Exit {
     Return(Option<Value>),
     /// `terminate_ray` or `ignore_intersection` ended an any hit program.
     AnyHit(AnyHit),
-}
-
-impl<'a> Traversal<'a> {
-    /// The current closest distance (the ray's tmax shrinks as hits are accepted).
-    pub fn tmax(&self) -> f64 {
-        self.world_ray.tmax
-    }
-
-    /// Tests one candidate primitive: runs its intersection program, and the any hit
-    /// programs of what it reports.
-    pub fn candidate(&mut self, c: Candidate) -> Result<Flow, Trap> {
-        let ray = match &c.transform {
-            Some(t) => transform_ray(&self.world_ray, t),
-            None => self.world_ray,
-        };
-        let mut st = IsectState {
-            tr_ray: ray,
-            candidate: c,
-            protocol: Candidacy::new(ray.tmin, self.world_ray.tmax),
-            pending_attrs: vec![None; self.interp.module.attributes.len()],
-            closest: &mut self.closest,
-            payload: self.payload,
-            world_tmax: &mut self.world_ray.tmax,
-        };
-        let rcx = RayCx {
-            ray: Some(ray),
-            transform: c.transform,
-            primitive: c.primitive,
-            ..Default::default()
-        };
-        self.interp.exec(
-            self.host,
-            self.thread,
-            c.intersection,
-            &c.scope,
-            &rcx,
-            &mut Role::Intersection(&mut st),
-            &[],
-        )?;
-        Ok(if st.protocol.terminated {
-            Flow::Terminate
-        } else {
-            Flow::Continue
-        })
-    }
-
-    /// Offers a hit the host computed itself (built-in triangles): the candidate protocol as
-    /// if an intersection program had called `potential_intersection` with `hit.t`, stored
-    /// `hit.attributes` and reported `hit.material`. Returns whether to go on, and whether
-    /// the hit was kept as the closest.
-    pub fn fixed_function_hit(&mut self, hit: FixedHit) -> Result<(Flow, bool), Trap> {
-        let ray = match &hit.transform {
-            Some(t) => transform_ray(&self.world_ray, t),
-            None => self.world_ray,
-        };
-        let mut protocol = Candidacy::new(ray.tmin, self.world_ray.tmax);
-        if !protocol.potential(hit.t) {
-            return Ok((Flow::Continue, false));
-        }
-        let mut pending_attrs = vec![None; self.interp.module.attributes.len()];
-        for (a, v) in hit.attributes {
-            pending_attrs[a.index()] = Some(v.clone());
-        }
-        let mut st = IsectState {
-            tr_ray: ray,
-            candidate: Candidate {
-                intersection: ProgId::new(0),
-                primitive: hit.primitive,
-                scope: hit.scope,
-                materials: hit.materials,
-                transform: hit.transform,
-            },
-            protocol,
-            pending_attrs,
-            closest: &mut self.closest,
-            payload: self.payload,
-            world_tmax: &mut self.world_ray.tmax,
-        };
-        let kept = self
-            .interp
-            .report(self.host, self.thread, &mut st, hit.material)?;
-        let flow = if st.protocol.terminated {
-            Flow::Terminate
-        } else {
-            Flow::Continue
-        };
-        Ok((flow, kept))
-    }
-
-    /// Runs a selector's visit program; each `visit` it executes calls `child`.
-    pub fn visit(
-        &mut self,
-        program: ProgId,
-        scope: Scope,
-        transform: Option<Transform>,
-        child: &mut dyn FnMut(&mut Traversal, u32) -> Result<Flow, Trap>,
-    ) -> Result<Flow, Trap> {
-        let ray = match &transform {
-            Some(t) => transform_ray(&self.world_ray, t),
-            None => self.world_ray,
-        };
-        let rcx = RayCx {
-            ray: Some(ray),
-            transform,
-            ..Default::default()
-        };
-        let (interp, host) = (self.interp, self.host);
-        let Traversal {
-            thread,
-            world_ray,
-            payload,
-            closest,
-            ..
-        } = self;
-        let mut flow = Flow::Continue;
-        // Each `visit` traverses the child with a traversal that shares this one's ray,
-        // payload and closest hit, and the thread that the visit program runs on.
-        let mut f = |th: &mut Thread, i: u32| -> Result<Flow, Trap> {
-            if flow == Flow::Terminate {
-                return Ok(Flow::Terminate);
-            }
-            let mut sub = Traversal {
-                interp,
-                host,
-                thread: th,
-                world_ray: *world_ray,
-                payload,
-                closest: closest.take(),
-            };
-            let r = child(&mut sub, i);
-            *world_ray = sub.world_ray;
-            *closest = sub.closest.take();
-            flow = r?;
-            Ok(flow)
-        };
-        interp.exec(
-            host,
-            thread,
-            program,
-            &scope,
-            &rcx,
-            &mut Role::Visit(&mut f),
-            &[],
-        )?;
-        Ok(flow)
-    }
 }
 
 fn exception(code: u32) -> Trap {
@@ -1086,72 +942,8 @@ impl<'m> Interpreter<'m> {
     }
 }
 
-/// A value no correct program reads: what a register holds after a suspension in
-/// continuation form unless it is restored.
-fn poison(ty: Type, structs: &[StructDecl]) -> Value {
-    let s = |t: ScalarType| match t {
-        ScalarType::Pred => Scalar::Pred(true),
-        ScalarType::I32 => Scalar::I32(0x5EAD_BEEF),
-        ScalarType::U32 => Scalar::U32(0xDEAD_BEEF),
-        ScalarType::I64 => Scalar::I64(0x5EAD_BEEF_DEAD_BEEF),
-        ScalarType::U64 => Scalar::U64(0xDEAD_BEEF_DEAD_BEEF),
-        ScalarType::F32 => Scalar::F32(f32::from_bits(0x7FC0_DEAD)),
-        ScalarType::F64 => Scalar::F64(f64::from_bits(0x7FF8_0000_DEAD_BEEF)),
-    };
-    match ty {
-        Type::Scalar(t) => Value::S(s(t)),
-        Type::Vector(t, n) => Value::from_lanes(&vec![s(t); n as usize]),
-        Type::Node => Value::Node(u32::MAX),
-        Type::Struct(id) => Value::Struct(
-            structs[id.index()]
-                .fields
-                .iter()
-                .map(|f| poison(f.ty, structs))
-                .collect(),
-        ),
-    }
-}
-
 enum Step {
     Next,
     Jump(Block),
     Exit(Exit),
-}
-
-/// `xform` of `v` by transform `t`: f32 values in f32, f64 ones in f64 (`rtx_core::geom`),
-/// a NaN result canonical as every arithmetic result is (`semantics.md`).
-fn xform_value(k: XformKind, t: &Transform, v: &Value) -> Value {
-    use rtx_core::value::{CANONICAL_NAN_F32, CANONICAL_NAN_F64};
-    let (mat, point) = match k {
-        XformKind::PointToWorld => (t.object_to_world, true),
-        XformKind::VectorToWorld => (t.object_to_world, false),
-        XformKind::NormalToWorld => (transpose_linear(&t.world_to_object), false),
-        XformKind::PointToObject => (t.world_to_object, true),
-        XformKind::VectorToObject => (t.world_to_object, false),
-        XformKind::NormalToObject => (transpose_linear(&t.object_to_world), false),
-    };
-    match v.lanes()[0] {
-        Scalar::F32(_) => {
-            let l = v.lanes();
-            let x = [l[0], l[1], l[2]].map(|s| s.as_f64() as f32);
-            let r = apply_f32(&mat, x, point);
-            Value::f32x3(r.map(|x| {
-                if x.is_nan() {
-                    f32::from_bits(CANONICAL_NAN_F32)
-                } else {
-                    x
-                }
-            }))
-        }
-        _ => {
-            let r = apply_f64(&mat, v.as_f64x3(), point);
-            Value::from_lanes(&r.map(|x| {
-                Scalar::F64(if x.is_nan() {
-                    f64::from_bits(CANONICAL_NAN_F64)
-                } else {
-                    x
-                })
-            }))
-        }
-    }
 }
