@@ -41,6 +41,103 @@ pub(crate) fn size(f: &mut Func, inst: &Inst) -> Res<()> {
     def(f, inst, v)
 }
 
+/// A 64-bit atomic `op` of type `s` (i64 or u64) on element `i` of a buffer's 64-bit view,
+/// with operand `a` (and for `atom.cas`, the new value `c`); returns the old value.
+fn atomic64(
+    e: &mut Emit,
+    view: Word,
+    i: Word,
+    op: Opcode,
+    s: ScalarType,
+    a: Word,
+    c: Option<Word>,
+) -> Res<Word> {
+    let u = e.scalar(ScalarType::U64);
+    let st = e.scalar(s);
+    let signed = s == ScalarType::I64;
+    let as_u = |e: &mut Emit, x: Word| -> Res<Word> {
+        if signed {
+            e.b.bitcast(u, None, x).map_err(internal)
+        } else {
+            Ok(x)
+        }
+    };
+    let aw = as_u(e, a)?;
+    let p = e.ptr(spirv::StorageClass::StorageBuffer, u);
+    let zero = e.c_u32(0);
+    let ptr =
+        e.b.access_chain(p, None, view, [zero, i])
+            .map_err(internal)?;
+    let scope = e.c_u32(spirv::Scope::Device as u32);
+    let relaxed = e.c_u32(0);
+    let old = match op {
+        Opcode::AtomAdd => e.b.atomic_i_add(u, None, ptr, scope, relaxed, aw),
+        Opcode::AtomMin if signed => e.b.atomic_s_min(u, None, ptr, scope, relaxed, aw),
+        Opcode::AtomMin => e.b.atomic_u_min(u, None, ptr, scope, relaxed, aw),
+        Opcode::AtomMax if signed => e.b.atomic_s_max(u, None, ptr, scope, relaxed, aw),
+        Opcode::AtomMax => e.b.atomic_u_max(u, None, ptr, scope, relaxed, aw),
+        Opcode::AtomExch => e.b.atomic_exchange(u, None, ptr, scope, relaxed, aw),
+        _ => {
+            // `atom.cas buf, i, compare, new`.
+            let nw = as_u(e, c.expect("atom.cas has a new value"))?;
+            e.b.atomic_compare_exchange(u, None, ptr, scope, relaxed, relaxed, nw, aw)
+        }
+    }
+    .map_err(internal)?;
+    if signed {
+        e.b.bitcast(st, None, old).map_err(internal)
+    } else {
+        Ok(old)
+    }
+}
+
+/// `atom.add.f32` on word `i` of buffer `buf`: a compare-and-swap loop over the word's bits,
+/// adding `a` as `add.f32` does (one rounding, a NaN canonical), until no other invocation
+/// changed the word in between. Returns the old value. (No device feature needed, where
+/// `OpAtomicFAddEXT` would want `VK_EXT_shader_atomic_float`.)
+fn f32_atomic_add(f: &mut Func, buf: Word, i: Word, a: Word) -> Res<Word> {
+    let f32t = f.e.scalar(ScalarType::F32);
+    let (u, scope, relaxed) = (
+        f.e.t_u32,
+        f.e.c_u32(spirv::Scope::Device as u32),
+        f.e.c_u32(0),
+    );
+    let ptr = f.e.word_ptr(buf, i)?;
+    let (pre, header, body, cont, done) =
+        (f.e.b.id(), f.e.b.id(), f.e.b.id(), f.e.b.id(), f.e.b.id());
+    f.e.b.branch(pre).map_err(internal)?;
+    f.e.b.begin_block(Some(pre)).map_err(internal)?;
+    let first =
+        f.e.b
+            .atomic_load(u, None, ptr, scope, relaxed)
+            .map_err(internal)?;
+    f.e.b.branch(header).map_err(internal)?;
+    f.e.b.begin_block(Some(header)).map_err(internal)?;
+    let seen = f.e.b.id();
+    let got = f.e.b.id();
+    f.e.b
+        .phi(u, Some(seen), [(first, pre), (got, cont)])
+        .map_err(internal)?;
+    f.e.b
+        .loop_merge(done, cont, spirv::LoopControl::NONE, [])
+        .map_err(internal)?;
+    f.e.b.branch(body).map_err(internal)?;
+    f.e.b.begin_block(Some(body)).map_err(internal)?;
+    let old = f.e.b.bitcast(f32t, None, seen).map_err(internal)?;
+    let sum = crate::arith::binary(f, Opcode::Add, Type::Scalar(ScalarType::F32), old, a)?;
+    let e = &mut *f.e;
+    let bits = e.b.bitcast(u, None, sum).map_err(internal)?;
+    e.b.atomic_compare_exchange(u, Some(got), ptr, scope, relaxed, relaxed, bits, seen)
+        .map_err(internal)?;
+    e.b.branch(cont).map_err(internal)?;
+    e.b.begin_block(Some(cont)).map_err(internal)?;
+    let swapped = e.b.i_equal(e.t_bool, None, got, seen).map_err(internal)?;
+    e.b.branch_conditional(swapped, done, header, [])
+        .map_err(internal)?;
+    e.b.begin_block(Some(done)).map_err(internal)?;
+    e.b.bitcast(f32t, None, seen).map_err(internal)
+}
+
 /// `ld.buf`, `st.buf` and the atomics: the access when the index is in range, else the
 /// exception; the state ends either way (`next` goes on, the exception ends the program).
 pub(crate) fn access(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
@@ -127,14 +224,47 @@ pub(crate) fn access(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
                 unreachable!("atomics are on scalars")
             };
             let int32 = matches!(s, ScalarType::U32 | ScalarType::I32);
-            if !(int32 || s == ScalarType::F32 && op == Opcode::AtomExch) {
+            let int64 = matches!(s, ScalarType::U64 | ScalarType::I64);
+            let f32_op = s == ScalarType::F32 && matches!(op, Opcode::AtomExch | Opcode::AtomAdd);
+            if !(int32 || int64 || f32_op) {
                 return Err(f.unsupported(&format!(
-                    "`{}.{}` (only 32-bit integer atomics, and exchange of f32)",
+                    "`{}.{}` (atomics on integers, and add and exchange of f32)",
                     op.keyword(),
                     s.name()
                 )));
             }
             let a = value(f, &inst.args[2])?;
+            if int64 {
+                let c = if op == Opcode::AtomCas {
+                    Some(value(f, &inst.args[3])?)
+                } else {
+                    None
+                };
+                let e = &mut *f.e;
+                let view = e.g_buffers64[b.index()].expect("64-bit atomics have a 64-bit view");
+                // An element of 64 bits starts at an even word (the buffer's elements are
+                // 8 bytes each): its index in the 64-bit view.
+                let i = at(e, 0)?;
+                let one = e.c_u32(1);
+                let i64 =
+                    e.b.shift_right_logical(e.t_u32, None, i, one)
+                        .map_err(internal)?;
+                let old = atomic64(e, view, i64, op, s, a, c)?;
+                def(f, inst, old)?;
+                let e = &mut *f.e;
+                e.b.branch(merge).map_err(internal)?;
+                e.b.begin_block(Some(merge)).map_err(internal)?;
+                return finish_access(f, ok, ix, next);
+            }
+            if s == ScalarType::F32 && op == Opcode::AtomAdd {
+                let i = at(f.e, 0)?;
+                let old = f32_atomic_add(f, buf, i, a)?;
+                def(f, inst, old)?;
+                let e = &mut *f.e;
+                e.b.branch(merge).map_err(internal)?;
+                e.b.begin_block(Some(merge)).map_err(internal)?;
+                return finish_access(f, ok, ix, next);
+            }
             let c = if op == Opcode::AtomCas {
                 Some(value(f, &inst.args[3])?)
             } else {
@@ -181,6 +311,13 @@ pub(crate) fn access(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let e = &mut *f.e;
     e.b.branch(merge).map_err(internal)?;
     e.b.begin_block(Some(merge)).map_err(internal)?;
+    finish_access(f, ok, ix, next)
+}
+
+/// After an access (`ok`: its index `ix` was in range): else the out-of-range exception with
+/// the index as its detail; then the next state, or the end.
+fn finish_access(f: &mut Func, ok: Word, ix: Vec<Word>, next: u32) -> Res<()> {
+    let e = &mut *f.e;
     // Out of range: the exception, with the index as its detail.
     let st =
         e.b.load(e.t_u32, None, e.p_state, None, [])

@@ -48,6 +48,8 @@ pub struct Shader {
     pub buffers: Vec<String>,
     /// The `printf` sites the debug buffer's records name.
     pub printfs: Vec<rtx_lower::PrintfSite>,
+    /// It updates buffers with 64-bit atomics (`shaderBufferInt64Atomics`).
+    pub int64_atomics: bool,
 }
 
 /// A pointer's storage class and pointee, for the pointer type cache.
@@ -76,6 +78,9 @@ pub(crate) struct Emit<'m> {
     pub g_vars: Word,
     pub g_status: Word,
     pub g_buffers: Vec<Word>,
+    /// Per buffer with 64-bit atomics: a view of the same binding as 64-bit words (both
+    /// views `Aliased`), which the atomics address.
+    pub g_buffers64: Vec<Option<Word>>,
     /// Private per-invocation state: the launch index and grid, the exception state, fuel.
     pub p_index: Word,
     pub p_dim: Word,
@@ -241,6 +246,36 @@ impl EmitOptions {
     }
 }
 
+/// The buffers that 64-bit atomics update.
+fn buffers_with_atomics64(m: &Module) -> Vec<usize> {
+    let mut out: Vec<usize> = m
+        .programs
+        .iter()
+        .flat_map(|p| &p.blocks)
+        .flat_map(|b| &b.insts)
+        .filter(|i| {
+            matches!(
+                i.opcode,
+                Opcode::AtomAdd
+                    | Opcode::AtomMin
+                    | Opcode::AtomMax
+                    | Opcode::AtomExch
+                    | Opcode::AtomCas
+            ) && matches!(
+                i.ty.and_then(|t| t.elem()),
+                Some(ScalarType::I64 | ScalarType::U64)
+            )
+        })
+        .filter_map(|i| match i.args.first() {
+            Some(rtx_ir::Operand::Buffer(b)) => Some(b.index()),
+            _ => None,
+        })
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
 /// Whether any program of `m` traces an f64 ray or opens an f64 candidate.
 fn uses_f64_rays(m: &Module) -> bool {
     m.programs
@@ -315,7 +350,9 @@ impl<'m> Emit<'m> {
         let (block_words, var_slots) = (self.block_words, self.var_slots.clone());
         let printfs = std::mem::take(&mut self.printfs);
         let buffers = self.m.buffers.iter().map(|b| b.name.clone()).collect();
+        let int64_atomics = self.g_buffers64.iter().any(Option::is_some);
         Ok(Shader {
+            int64_atomics,
             words: self.finish(),
             raygen,
             exception,
@@ -357,6 +394,7 @@ impl<'m> Emit<'m> {
             g_vars: 0,
             g_status: 0,
             g_buffers: Vec::new(),
+            g_buffers64: Vec::new(),
             p_index: 0,
             p_dim: 0,
             p_state: 0,
@@ -414,9 +452,33 @@ impl<'m> Emit<'m> {
         e.g_status = binding(&mut e, BINDING_STATUS, "status");
         e.g_scene = binding(&mut e, BINDING_SCENE, "scene");
         e.g_debug = binding(&mut e, BINDING_DEBUG, "printf");
+        let atomic64 = buffers_with_atomics64(m);
+        let mut pst64 = None;
         for (i, buf) in m.buffers.iter().enumerate() {
-            let v = binding(&mut e, BINDING_FIRST_BUFFER + i as u32, &buf.name);
+            let n = BINDING_FIRST_BUFFER + i as u32;
+            let v = binding(&mut e, n, &buf.name);
             e.g_buffers.push(v);
+            if !atomic64.contains(&i) {
+                e.g_buffers64.push(None);
+                continue;
+            }
+            let p64 = *pst64.get_or_insert_with(|| {
+                let u64t = e.scalar(ScalarType::U64);
+                let arr = e.b.type_runtime_array(u64t);
+                e.b.decorate(arr, Decoration::ArrayStride, [SpvOperand::LiteralBit32(8)]);
+                let st = e.b.type_struct([arr]);
+                e.b.decorate(st, Decoration::Block, []);
+                e.b.member_decorate(st, 0, Decoration::Offset, [SpvOperand::LiteralBit32(0)]);
+                e.ptr(StorageClass::StorageBuffer, st)
+            });
+            let w = e.b.variable(p64, None, StorageClass::StorageBuffer, None);
+            e.b.decorate(w, Decoration::DescriptorSet, [SpvOperand::LiteralBit32(0)]);
+            e.b.decorate(w, Decoration::Binding, [SpvOperand::LiteralBit32(n)]);
+            e.b.name(w, format!("{}_u64", buf.name));
+            for x in [v, w] {
+                e.b.decorate(x, Decoration::Aliased, []);
+            }
+            e.g_buffers64.push(Some(w));
         }
         let uvec3 = e.uint_vec(32, 3);
         // Private variables start zeroed (without an initializer they would be undefined).
@@ -670,6 +732,9 @@ impl<'m> Emit<'m> {
         }
         if self.uses_int64 {
             self.b.capability(Capability::Int64);
+        }
+        if self.g_buffers64.iter().any(Option::is_some) {
+            self.b.capability(Capability::Int64Atomics);
         }
         if self.uses_float64 {
             self.b.capability(Capability::Float64);

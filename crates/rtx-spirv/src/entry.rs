@@ -282,6 +282,7 @@ impl Emit<'_> {
             self.g_debug,
         ];
         v.extend(&self.g_buffers);
+        v.extend(self.g_buffers64.iter().flatten());
         v.extend([
             self.p_index,
             self.p_dim,

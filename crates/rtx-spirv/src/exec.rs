@@ -67,6 +67,13 @@ impl Spirv {
         let opts = EmitOptions::of(ctx);
         let shader = emit(ctx.verified(), e.raygen, e.exception, &opts).map_err(host_err)?;
         let device = self.device().map_err(host_err)?;
+        if shader.int64_atomics && !device.int64_atomics {
+            return Err(host_err(format!(
+                "the launch updates buffers with 64-bit atomics, and the Vulkan device `{}` has \
+                 no shaderBufferInt64Atomics",
+                device.name
+            )));
+        }
         // Variable blocks: the entry's two programs, then every place of the plan.
         let mut places: Vec<Place> = vec![place_of(plan, e.raygen)?];
         places.push(match e.exception {

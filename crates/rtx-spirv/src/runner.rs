@@ -39,6 +39,8 @@ pub struct Device {
     pub name: String,
     pub driver: String,
     max_range: u64,
+    /// `shaderBufferInt64Atomics`: 64-bit atomics on storage buffers.
+    pub int64_atomics: bool,
     lock: Mutex<()>,
 }
 
@@ -181,13 +183,21 @@ impl Device {
         let features = vk::PhysicalDeviceFeatures::default()
             .shader_float64(supported.shader_float64 == vk::TRUE)
             .shader_int64(supported.shader_int64 == vk::TRUE);
+        // 64-bit atomics on storage buffers (core in Vulkan 1.2), where the device has them.
+        let mut has_atomic64 = vk::PhysicalDeviceShaderAtomicInt64Features::default();
+        let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut has_atomic64);
+        unsafe { instance.get_physical_device_features2(physical, &mut f2) };
+        let int64_atomics = has_atomic64.shader_buffer_int64_atomics == vk::TRUE;
+        let mut atomic64 = vk::PhysicalDeviceShaderAtomicInt64Features::default()
+            .shader_buffer_int64_atomics(int64_atomics);
         let prio = [1.0f32];
         let qci = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(family)
             .queue_priorities(&prio)];
         let dci = vk::DeviceCreateInfo::default()
             .queue_create_infos(&qci)
-            .enabled_features(&features);
+            .enabled_features(&features)
+            .push_next(&mut atomic64);
         // SAFETY: the create info outlives the call; the device is destroyed in Drop.
         let device = unsafe { instance.create_device(physical, &dci, None) }
             .map_err(vk_err("creating the device"))
@@ -205,6 +215,7 @@ impl Device {
             name,
             driver,
             max_range: props.limits.max_storage_buffer_range as u64,
+            int64_atomics,
             lock: Mutex::new(()),
         })
     }

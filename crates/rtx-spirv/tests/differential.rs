@@ -657,3 +657,64 @@ fn f64_rays_at_the_extremes(mixed: bool, rays: RayPrecision) -> Vec<Vec<u8>> {
     );
     outs.iter().map(|b| ctx.buffer(*b).map().clone()).collect()
 }
+
+/// `atom.add.f32` (a compare-and-swap loop in the shader) from 64 launch indices at once:
+/// exact sums, an infinity, a NaN (canonical), signed zeros, an exchange, and an index past
+/// the end (the exception), against the interpreter bit for bit.
+#[test]
+fn f32_atomic_adds_match_the_interpreter() {
+    let v = rtx_reader::parse_and_verify(include_str!("atomic_f32.rtx")).unwrap();
+    let mut ctx = Context::new(v);
+    entry(&mut ctx, "main", None);
+    let sums = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[8])
+        .unwrap();
+    let init = [0.0f32, 0.5, -1.0, 1e6, 0.0, 0.0, -0.0, 7.0];
+    ctx.buffer(sums).write_f32s(&init).unwrap();
+    ctx.set(Object::Context, "sums", sums).unwrap();
+    compare(&mut ctx, &[sums], &[64]);
+    if spirv().is_some() {
+        let got = ctx.buffer(sums).to_f32s();
+        assert_eq!(
+            got[0],
+            (0..64)
+                .filter(|i| i % 4 == 0)
+                .map(|i| i as f32 * 0.25)
+                .sum()
+        );
+        assert!(got[4].is_infinite() && got[5].is_nan(), "{got:?}");
+    }
+}
+
+/// 64-bit atomics (`shaderBufferInt64Atomics`, through a 64-bit view of each buffer they
+/// update): add, signed and unsigned min and max on shared counters past 32 bits, exch and
+/// cas on per-index slots with their old values, and an index past the end, against the
+/// interpreter bit for bit.
+#[test]
+fn sixty_four_bit_atomics_match_the_interpreter() {
+    let v = rtx_reader::parse_and_verify(include_str!("atomic64.rtx")).unwrap();
+    let mut ctx = Context::new(v);
+    entry(&mut ctx, "main", None);
+    let n = 48u32;
+    let u64t = Type::Scalar(ScalarType::U64);
+    let counts = ctx.create_buffer(u64t, &[5]).unwrap();
+    let mut init = vec![0u8; 40];
+    init[32..].copy_from_slice(&u64::MAX.to_le_bytes());
+    ctx.buffer(counts).map_mut().copy_from_slice(&init);
+    let lows = ctx
+        .create_buffer(Type::Scalar(ScalarType::I64), &[4])
+        .unwrap();
+    let slots = ctx.create_buffer(u64t, &[n]).unwrap();
+    let olds = ctx
+        .create_buffer(Type::Vector(ScalarType::U64, 2), &[n])
+        .unwrap();
+    for (name, b) in [
+        ("counts", counts),
+        ("lows", lows),
+        ("slots", slots),
+        ("olds", olds),
+    ] {
+        ctx.set(Object::Context, name, b).unwrap();
+    }
+    compare(&mut ctx, &[counts, lows, slots, olds], &[n]);
+}
