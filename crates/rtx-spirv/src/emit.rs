@@ -223,6 +223,9 @@ pub struct EmitOptions {
     /// Every ray in f64 (`RayPrecision::F64`): the ray context, the slab and triangle
     /// tests and the protocol's distances are f64, as the CPU's f64 traversal has them.
     pub f64_rays: bool,
+    /// Two of the module's buffers are one host buffer (one device buffer under two
+    /// bindings): every buffer's variable is `Aliased`, so the driver orders their accesses.
+    pub aliased_buffers: bool,
 }
 
 impl Default for EmitOptions {
@@ -231,6 +234,7 @@ impl Default for EmitOptions {
             max_depth: rtx_core::config::Config::default().max_depth,
             triangles: TriangleTest::default(),
             f64_rays: false,
+            aliased_buffers: false,
         }
     }
 }
@@ -242,6 +246,7 @@ impl EmitOptions {
             max_depth: ctx.config.interp.max_depth,
             triangles: ctx.config.precision.triangles,
             f64_rays: ctx.config.precision.rays == rtx_host::RayPrecision::F64,
+            aliased_buffers: false,
         }
     }
 }
@@ -457,6 +462,9 @@ impl<'m> Emit<'m> {
         for (i, buf) in m.buffers.iter().enumerate() {
             let n = BINDING_FIRST_BUFFER + i as u32;
             let v = binding(&mut e, n, &buf.name);
+            if opts.aliased_buffers {
+                e.b.decorate(v, Decoration::Aliased, []);
+            }
             e.g_buffers.push(v);
             if !atomic64.contains(&i) {
                 e.g_buffers64.push(None);
@@ -475,9 +483,10 @@ impl<'m> Emit<'m> {
             e.b.decorate(w, Decoration::DescriptorSet, [SpvOperand::LiteralBit32(0)]);
             e.b.decorate(w, Decoration::Binding, [SpvOperand::LiteralBit32(n)]);
             e.b.name(w, format!("{}_u64", buf.name));
-            for x in [v, w] {
-                e.b.decorate(x, Decoration::Aliased, []);
+            if !opts.aliased_buffers {
+                e.b.decorate(v, Decoration::Aliased, []);
             }
+            e.b.decorate(w, Decoration::Aliased, []);
             e.g_buffers64.push(Some(w));
         }
         let uvec3 = e.uint_vec(32, 3);

@@ -64,7 +64,18 @@ impl Spirv {
             .entries()
             .get(entry)
             .ok_or_else(|| host_err(format!("the context has no entry {entry}")))?;
-        let opts = EmitOptions::of(ctx);
+        // Variable blocks: the entry's two programs, then every place of the plan.
+        let mut places: Vec<Place> = vec![place_of(plan, e.raygen)?];
+        places.push(match e.exception {
+            Some(x) => place_of(plan, x)?,
+            None => places[0],
+        });
+        places.extend(plan.places.iter().copied());
+        let handles = buffer_handles(ctx, plan, &places)?;
+        let opts = EmitOptions {
+            aliased_buffers: aliased(&handles),
+            ..EmitOptions::of(ctx)
+        };
         let shader = emit(ctx.verified(), e.raygen, e.exception, &opts).map_err(host_err)?;
         let device = self.device().map_err(host_err)?;
         if shader.int64_atomics && !device.int64_atomics {
@@ -74,13 +85,6 @@ impl Spirv {
                 device.name
             )));
         }
-        // Variable blocks: the entry's two programs, then every place of the plan.
-        let mut places: Vec<Place> = vec![place_of(plan, e.raygen)?];
-        places.push(match e.exception {
-            Some(x) => place_of(plan, x)?,
-            None => places[0],
-        });
-        places.extend(plan.places.iter().copied());
         let scene = ctx.device_scene()?;
         let tables = scene_tables(ctx, &scene, &places)?;
         let mut bindings = vec![Vec::new(), variable_blocks(plan, &shader, &places)];
@@ -91,7 +95,7 @@ impl Spirv {
         bindings.push(vec![0; (DEBUG_RECORDS + debug) as usize]);
         let m = ctx.module();
         let mut params = vec![0u32; param_words(m.buffers.len())];
-        let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)?;
+        let shares = upload_buffers(ctx, &handles, &mut params, &mut bindings);
         let (dispatch, row) = dispatch_size(total)?;
         params[P_GRID as usize..][..3].copy_from_slice(&grid);
         params[P_OFFSET as usize..][..3].copy_from_slice(&range.offset);
@@ -114,7 +118,7 @@ impl Spirv {
             }
         };
         device
-            .run(&shader.words, &mut bindings, dispatch)
+            .run(&shader.words, &mut bindings, &shares, dispatch)
             .map_err(host_err)?;
         over_time(e.raygen)?;
         let status = |b: &[Vec<u32>], i: u64| {
@@ -141,7 +145,7 @@ impl Spirv {
         if let (Some(exc), true) = (e.exception, exceptions > 0 && ctx.config.interp.exceptions) {
             bindings[BINDING_PARAMS as usize][P_MODE as usize] = MODE_EXCEPTION;
             device
-                .run(&shader.words, &mut bindings, dispatch)
+                .run(&shader.words, &mut bindings, &shares, dispatch)
                 .map_err(host_err)?;
             over_time(exc)?;
             for i in 0..total {
@@ -205,12 +209,16 @@ impl Executor for Spirv {
         primitives: u32,
     ) -> Result<Vec<rtx_host::ReportedBox>, (u32, String)> {
         let at0 = |e: String| (0, e);
-        let opts = EmitOptions::of(ctx);
+        let places = vec![*place];
+        let handles = buffer_handles(ctx, plan, &places).map_err(|e| at0(e.to_string()))?;
+        let opts = EmitOptions {
+            aliased_buffers: aliased(&handles),
+            ..EmitOptions::of(ctx)
+        };
         let shader =
             crate::emit::emit_bounds(ctx.verified(), place.program, &opts).map_err(|e| at0(e.0))?;
         let device = self.device().map_err(|e| at0(e.0))?;
         let n = primitives as u64;
-        let places = vec![*place];
         let mut bindings = vec![
             Vec::new(),
             variable_blocks(plan, &shader, &places),
@@ -219,8 +227,7 @@ impl Executor for Spirv {
             vec![0; (DEBUG_RECORDS + debug_words(n)) as usize],
         ];
         let mut params = vec![0u32; param_words(ctx.module().buffers.len())];
-        let handles = bind_buffers(ctx, plan, &places, &mut params, &mut bindings)
-            .map_err(|e| at0(e.to_string()))?;
+        let shares = upload_buffers(ctx, &handles, &mut params, &mut bindings);
         let (dispatch, row) = dispatch_size(n).map_err(|e| at0(e.to_string()))?;
         params[P_GRID as usize] = primitives;
         params[P_SIZE as usize..][..3].copy_from_slice(&[primitives, 1, 1]);
@@ -231,7 +238,7 @@ impl Executor for Spirv {
         bindings[BINDING_PARAMS as usize] = params;
         if primitives > 0 {
             device
-                .run(&shader.words, &mut bindings, dispatch)
+                .run(&shader.words, &mut bindings, &shares, dispatch)
                 .map_err(|e| at0(e.0))?;
         }
         write_back(ctx, &handles, &bindings);
@@ -346,15 +353,14 @@ fn dispatch_size(total: u64) -> Result<([u32; 2], u32), HostError> {
     Ok(([gx as u32, gy as u32], (gx * WORKGROUP as u64) as u32))
 }
 
-/// The module's buffers as the programs at `places` read them, appended to `bindings`,
-/// with their sizes in `params`. One host buffer per name: a name bound to two buffers at
-/// places of one launch is an error here (not yet bound per place).
-fn bind_buffers(
+/// The host buffer of each of the module's buffers as the programs at `places` read them
+/// (`None` where none reads it). One host buffer per name: a name bound to two buffers at
+/// places of one launch is an error here (not yet bound per place); one host buffer may
+/// have several names.
+fn buffer_handles(
     ctx: &Context,
     plan: &LaunchPlan,
     places: &[Place],
-    params: &mut [u32],
-    bindings: &mut Vec<Vec<u32>>,
 ) -> Result<Vec<Option<rtx_host::BufferHandle>>, HostError> {
     let m = ctx.module();
     let mut handles = Vec::new();
@@ -380,33 +386,56 @@ fn bind_buffers(
                 (Some(h), _) => bound = Some(h),
             }
         }
-        let words = match bound {
-            Some(h) => {
-                let b = ctx.buffer(h);
-                params[(P_BUFFERS as usize) + 4 * i..][..3].copy_from_slice(&b.size());
-                bytes_to_words(&b.map())
-            }
-            None => Vec::new(),
-        };
-        // Two names for one host buffer would be two device copies, and one's writes lost.
-        if let Some(h) = bound {
-            if let Some(k) = handles.iter().position(|x| *x == Some(h)) {
-                return Err(host_err(format!(
-                    "buffers `{}` and `{}` are one host buffer, which the SPIR-V backend \
-                     does not bind under two names yet",
-                    m.buffers[k].name, decl.name
-                )));
-            }
-        }
         handles.push(bound);
-        bindings.push(words);
     }
     Ok(handles)
+}
+
+/// Whether two of the module's buffers are one host buffer (then every buffer's variable is
+/// `Aliased`, and both names bind one device buffer).
+fn aliased(handles: &[Option<rtx_host::BufferHandle>]) -> bool {
+    handles
+        .iter()
+        .enumerate()
+        .any(|(k, h)| h.is_some() && handles[..k].contains(h))
+}
+
+/// The buffers' words appended to `bindings` (an empty placeholder for a second name of a
+/// host buffer), with their sizes in `params`; returns, per binding, the earlier binding
+/// whose device buffer it shares.
+fn upload_buffers(
+    ctx: &Context,
+    handles: &[Option<rtx_host::BufferHandle>],
+    params: &mut [u32],
+    bindings: &mut Vec<Vec<u32>>,
+) -> Vec<Option<usize>> {
+    let mut shares = vec![None; bindings.len()];
+    for (i, bound) in handles.iter().enumerate() {
+        let first = handles[..i].iter().position(|h| h.is_some() && h == bound);
+        let words = match (bound, first) {
+            (Some(h), _) => {
+                let b = ctx.buffer(*h);
+                params[(P_BUFFERS as usize) + 4 * i..][..3].copy_from_slice(&b.size());
+                match first {
+                    Some(_) => Vec::new(),
+                    None => bytes_to_words(&b.map()),
+                }
+            }
+            (None, _) => Vec::new(),
+        };
+        shares.push(first.map(|k| BINDING_FIRST_BUFFER as usize + k));
+        bindings.push(words);
+    }
+    shares
 }
 
 /// The buffers back into the host's, as the shader left them.
 fn write_back(ctx: &Context, handles: &[Option<rtx_host::BufferHandle>], bindings: &[Vec<u32>]) {
     for (k, h) in handles.iter().enumerate() {
+        // A second name of a host buffer shares the first one's device buffer.
+        if handles[..k].contains(h) {
+            continue;
+        }
         if let Some(h) = h {
             let words = &bindings[BINDING_FIRST_BUFFER as usize + k];
             let mut dst = ctx.buffer(*h).map_mut();

@@ -226,11 +226,14 @@ impl Device {
     }
 
     /// Runs `words` (a compute shader with entry point `main`) over `groups` workgroups,
-    /// with `buffers[i]` as the storage buffer of binding `i`, read back in place.
+    /// with `buffers[i]` as the storage buffer of binding `i`, read back in place; a binding
+    /// `i` with `shares[i] = Some(j)` (an earlier one) is bound to binding `j`'s buffer, and
+    /// its own entry is left empty.
     pub fn run(
         &self,
         words: &[u32],
         buffers: &mut [Vec<u32>],
+        shares: &[Option<usize>],
         groups: [u32; 2],
     ) -> Result<(), VulkanError> {
         let _one_at_a_time = self.lock.lock().unwrap_or_else(|p| p.into_inner());
@@ -245,7 +248,7 @@ impl Device {
             }
         }
         let mut res = Resources::default();
-        let out = self.run_with(&mut res, words, buffers, groups);
+        let out = self.run_with(&mut res, words, buffers, shares, groups);
         res.destroy(&self.device);
         out?;
         let msgs = self.take_messages();
@@ -263,8 +266,10 @@ impl Device {
         res: &mut Resources,
         words: &[u32],
         buffers: &mut [Vec<u32>],
+        shares: &[Option<usize>],
         groups: [u32; 2],
     ) -> Result<(), VulkanError> {
+        let shared = |i: usize| shares.get(i).copied().flatten();
         let d = &self.device;
         let mem_props = unsafe {
             self.instance
@@ -347,12 +352,10 @@ impl Device {
             .set_layouts(&layouts);
         let set = unsafe { d.allocate_descriptor_sets(&dsai) }
             .map_err(vk_err("allocating the descriptor set"))?[0];
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = res
-            .buffers
-            .iter()
-            .map(|&b| {
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = (0..buffers.len())
+            .map(|i| {
                 [vk::DescriptorBufferInfo::default()
-                    .buffer(b)
+                    .buffer(res.buffers[shared(i).unwrap_or(i)])
                     .offset(0)
                     .range(vk::WHOLE_SIZE)]
             })

@@ -337,25 +337,26 @@ exception @ex {\n    reg %c: u32\nentry:\n    %c = sreg.u32 exception_code\n    
     }
 }
 
-/// One host buffer under two names would be two device copies: refused, naming both.
+/// One host buffer under two names is one device buffer under two bindings (both
+/// `Aliased`): a load through one name sees the store just made through the other, and a
+/// third name bound elsewhere keeps its own buffer.
 #[test]
-fn one_host_buffer_under_two_names_is_refused() {
-    let Some(exec) = spirv() else { return };
-    let src = "buffer a: u32, 1d, write\nbuffer b: u32, 1d, write\nraygen @main {\n    reg %i: u32\nentry:\n    %i = sreg.u32 launch_index\n    st.buf.u32 a, %i, 1\n    st.buf.u32 b, %i, 2\n    ret\n}\n";
+fn one_host_buffer_under_two_names_is_one_device_buffer() {
+    let src = "buffer a: u32, 1d, read_write\nbuffer b: u32, 1d, read_write\nbuffer c: u32, 1d, read_write\nraygen @main {\n    reg %i: u32\n    reg %v: u32\nentry:\n    %i = sreg.u32 launch_index\n    %v = mul.u32 %i, 3\n    %v = add.u32 %v, 1\n    st.buf.u32 a, %i, %v\n    %v = ld.buf.u32 b, %i\n    %v = add.u32 %v, 7\n    st.buf.u32 b, %i, %v\n    %v = ld.buf.u32 c, %i\n    %v = add.u32 %v, 100\n    st.buf.u32 a, %i, %v\n    %v = ld.buf.u32 a, %i\n    st.buf.u32 c, %i, %v\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
     let mut ctx = Context::new(module);
     entry(&mut ctx, "main", None);
-    let buf = ctx
-        .create_buffer(Type::Scalar(ScalarType::U32), &[4])
-        .unwrap();
-    ctx.set(Object::Context, "a", buf).unwrap();
-    ctx.set(Object::Context, "b", buf).unwrap();
-    let err = ctx
-        .launch_on(exec, 0, &[4], None, &|_, _| {})
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
-    assert!(err.contains("`a` and `b` are one host buffer"), "{err:?}");
+    let u32t = Type::Scalar(ScalarType::U32);
+    let shared = ctx.create_buffer(u32t, &[64]).unwrap();
+    let own = ctx.create_buffer(u32t, &[64]).unwrap();
+    ctx.buffer(own).write_u32s(&[5; 64]).unwrap();
+    ctx.set(Object::Context, "a", shared).unwrap();
+    ctx.set(Object::Context, "b", shared).unwrap();
+    ctx.set(Object::Context, "c", own).unwrap();
+    compare(&mut ctx, &[shared, own], &[64]);
+    if spirv().is_some() {
+        assert_eq!(ctx.buffer(shared).map()[..4], 105u32.to_le_bytes());
+    }
 }
 
 /// The time limit, checked when the dispatch ends, names the ray generation program; a
