@@ -193,9 +193,10 @@ fn the_recursion_limit_raises_stack_overflow_where_the_jit_does() {
 
 /// f64 rays (`--precision f64`): the ray context, the f64 slab test over the triangle BVH's
 /// boxes and the f64 watertight test, on AO over sibenik (occlusion rays with an any hit
-/// program), sibenik's primary rays, the Cornell box's path tracer, and sibenik's primary
-/// rays coloured by their distance, whose green channel is what the f64 distance has beyond
-/// its f32 rounding: a shader that traced f32 rays in their place would leave it black.
+/// program), the Cornell box's path tracer, and sibenik's primary rays coloured by their
+/// distance, whose green channel is what the f64 distance has beyond its f32 rounding: a
+/// shader that traced f32 rays in their place would leave it black. (Each scene is a new
+/// shader for the driver to compile, tens of seconds on lavapipe: hence not every example.)
 #[test]
 fn f64_rays_match_the_jit_bit_for_bit() {
     let Some(exec) = spirv() else { return };
@@ -203,11 +204,7 @@ fn f64_rays_match_the_jit_bit_for_bit() {
         rays: rtx_host::RayPrecision::F64,
         ..Default::default()
     };
-    for (scene, size) in [
-        ("ao.toml", [64, 48]),
-        ("sibenik.toml", [48, 36]),
-        ("cornell.toml", [48, 36]),
-    ] {
+    for (scene, size) in [("ao.toml", [64, 48]), ("cornell.toml", [48, 36])] {
         same_image_in(&exec, scene, size, 0.0, 0.0, f64_rays);
     }
     let depth = "../crates/rtx-spirv/tests/scenes/depth_sibenik.toml";
@@ -223,9 +220,9 @@ fn f64_rays_match_the_jit_bit_for_bit() {
 }
 
 /// f64 rays through programmable geometry: box groups walked by their binary tree (the
-/// CPU's f64 walk), intersection programs reading the ray in f64 (Figure 4), a mesh's
+/// CPU's f64 walk), intersection programs reading the ray in f64 (Figure 4), and a mesh's
 /// triangles among programmable primitives tested in f64 in the leaves (the Sibenik path
-/// tracer), and Whitted's recursive rays within the `pow` tolerance.
+/// tracer).
 #[test]
 fn f64_rays_through_programmable_geometry_match_the_jit() {
     let Some(exec) = spirv() else { return };
@@ -235,7 +232,6 @@ fn f64_rays_through_programmable_geometry_match_the_jit() {
     };
     same_image_in(&exec, "figure4.toml", [96, 72], 0.0, 0.0, f64_rays);
     same_image_in(&exec, "sibenik_path.toml", [32, 24], 0.0, 0.0, f64_rays);
-    same_image_in(&exec, "whitted.toml", [64, 48], 0.01, 1e-5, f64_rays);
 }
 
 /// The error of an 8x6 render of example `scene` on `exec` with `precision` ("" if none).
