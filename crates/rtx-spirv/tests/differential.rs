@@ -501,14 +501,14 @@ fn f64_rays_at_the_extremes_match_the_interpreter_bit_for_bit() {
     if spirv().is_none() {
         return;
     }
+    let mut triangles = Vec::new();
     for rays in [RayPrecision::F64, RayPrecision::F32] {
-        let triangles = f64_rays_at_the_extremes(false, rays);
+        triangles.push(f64_rays_at_the_extremes(false, rays));
         let mixed = f64_rays_at_the_extremes(true, rays);
-        assert_ne!(triangles, mixed, "the plate changed nothing");
+        assert_ne!(triangles.last(), Some(&mixed), "the plate changed nothing");
     }
     assert_ne!(
-        f64_rays_at_the_extremes(false, RayPrecision::F32),
-        f64_rays_at_the_extremes(false, RayPrecision::F64),
+        triangles[0], triangles[1],
         "the f32 rays of a launch of f32 rays were traced in f64"
     );
 }

@@ -219,10 +219,10 @@ fn f64_rays_match_the_jit_bit_for_bit() {
     );
 }
 
-/// f64 rays through programmable geometry: box groups walked by their binary tree (the
-/// CPU's f64 walk), intersection programs reading the ray in f64 (Figure 4), and a mesh's
-/// triangles among programmable primitives tested in f64 in the leaves (the Sibenik path
-/// tracer).
+/// f64 rays through programmable geometry: a box group walked by its binary tree (the
+/// CPU's f64 walk), the lamp's intersection program reading the ray in f64, and the
+/// cathedral's triangles tested in f64 in the tree's leaves (the Sibenik path tracer;
+/// `tests/differential.rs` has an f64 intersection program at the extremes).
 #[test]
 fn f64_rays_through_programmable_geometry_match_the_jit() {
     let Some(exec) = spirv() else { return };
@@ -230,7 +230,6 @@ fn f64_rays_through_programmable_geometry_match_the_jit() {
         rays: rtx_host::RayPrecision::F64,
         ..Default::default()
     };
-    same_image_in(&exec, "figure4.toml", [96, 72], 0.0, 0.0, f64_rays);
     same_image_in(&exec, "sibenik_path.toml", [32, 24], 0.0, 0.0, f64_rays);
 }
 
