@@ -41,33 +41,34 @@ pub(crate) fn size(f: &mut Func, inst: &Inst) -> Res<()> {
     def(f, inst, v)
 }
 
-/// A 64-bit atomic `op` of type `s` (i64 or u64) on element `i` of a buffer's 64-bit view,
-/// with operand `a` (and for `atom.cas`, the new value `c`); returns the old value.
-fn atomic64(
+/// Atomic `op` of scalar type `s` (a 32- or 64-bit integer, or f32 for exchange) on the
+/// word at `ptr` (a pointer to an unsigned integer of `s`'s width), with operand `a` (and for
+/// `atom.cas`, the new value `c`); returns the old value, as an `s`.
+fn integer_atomic(
     e: &mut Emit,
-    view: Word,
-    i: Word,
+    ptr: Word,
     op: Opcode,
     s: ScalarType,
     a: Word,
     c: Option<Word>,
 ) -> Res<Word> {
-    let u = e.scalar(ScalarType::U64);
+    let wide = matches!(s, ScalarType::I64 | ScalarType::U64);
+    let unsigned = if wide {
+        ScalarType::U64
+    } else {
+        ScalarType::U32
+    };
+    let u = e.scalar(unsigned);
     let st = e.scalar(s);
-    let signed = s == ScalarType::I64;
+    let signed = matches!(s, ScalarType::I32 | ScalarType::I64);
     let as_u = |e: &mut Emit, x: Word| -> Res<Word> {
-        if signed {
-            e.b.bitcast(u, None, x).map_err(internal)
-        } else {
+        if s == unsigned {
             Ok(x)
+        } else {
+            e.b.bitcast(u, None, x).map_err(internal)
         }
     };
     let aw = as_u(e, a)?;
-    let p = e.ptr(spirv::StorageClass::StorageBuffer, u);
-    let zero = e.c_u32(0);
-    let ptr =
-        e.b.access_chain(p, None, view, [zero, i])
-            .map_err(internal)?;
     let scope = e.c_u32(spirv::Scope::Device as u32);
     let relaxed = e.c_u32(0);
     let old = match op {
@@ -84,10 +85,10 @@ fn atomic64(
         }
     }
     .map_err(internal)?;
-    if signed {
-        e.b.bitcast(st, None, old).map_err(internal)
-    } else {
+    if s == unsigned {
         Ok(old)
+    } else {
+        e.b.bitcast(st, None, old).map_err(internal)
     }
 }
 
@@ -234,76 +235,34 @@ pub(crate) fn access(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
                 )));
             }
             let a = value(f, &inst.args[2])?;
-            if int64 {
+            let v = if s == ScalarType::F32 && op == Opcode::AtomAdd {
+                let i = at(f.e, 0)?;
+                f32_atomic_add(f, buf, i, a)?
+            } else {
                 let c = if op == Opcode::AtomCas {
                     Some(value(f, &inst.args[3])?)
                 } else {
                     None
                 };
                 let e = &mut *f.e;
-                let view = e.g_buffers64[b.index()].expect("64-bit atomics have a 64-bit view");
-                // An element of 64 bits starts at an even word (the buffer's elements are
-                // 8 bytes each): its index in the 64-bit view.
                 let i = at(e, 0)?;
-                let one = e.c_u32(1);
-                let i64 =
-                    e.b.shift_right_logical(e.t_u32, None, i, one)
-                        .map_err(internal)?;
-                let old = atomic64(e, view, i64, op, s, a, c)?;
-                def(f, inst, old)?;
-                let e = &mut *f.e;
-                e.b.branch(merge).map_err(internal)?;
-                e.b.begin_block(Some(merge)).map_err(internal)?;
-                return finish_access(f, ok, ix, next);
-            }
-            if s == ScalarType::F32 && op == Opcode::AtomAdd {
-                let i = at(f.e, 0)?;
-                let old = f32_atomic_add(f, buf, i, a)?;
-                def(f, inst, old)?;
-                let e = &mut *f.e;
-                e.b.branch(merge).map_err(internal)?;
-                e.b.begin_block(Some(merge)).map_err(internal)?;
-                return finish_access(f, ok, ix, next);
-            }
-            let c = if op == Opcode::AtomCas {
-                Some(value(f, &inst.args[3])?)
-            } else {
-                None
-            };
-            let e = &mut *f.e;
-            let st = e.scalar(s);
-            let as_word = |e: &mut Emit, x: Word| -> Res<Word> {
-                if s == ScalarType::U32 {
-                    Ok(x)
+                let ptr = if int64 {
+                    // An element of 64 bits starts at an even word (the buffer's elements
+                    // are 8 bytes each): its index in the buffer's 64-bit view.
+                    let view = e.g_buffers64[b.index()].expect("64-bit atomics have a 64-bit view");
+                    let one = e.c_u32(1);
+                    let half =
+                        e.b.shift_right_logical(e.t_u32, None, i, one)
+                            .map_err(internal)?;
+                    let u64t = e.scalar(ScalarType::U64);
+                    let p = e.ptr(spirv::StorageClass::StorageBuffer, u64t);
+                    let zero = e.c_u32(0);
+                    e.b.access_chain(p, None, view, [zero, half])
+                        .map_err(internal)?
                 } else {
-                    e.b.bitcast(e.t_u32, None, x).map_err(internal)
-                }
-            };
-            let aw = as_word(e, a)?;
-            let i = at(e, 0)?;
-            let ptr = e.word_ptr(buf, i)?;
-            let scope = e.c_u32(spirv::Scope::Device as u32);
-            let relaxed = e.c_u32(0);
-            let u = e.t_u32;
-            let signed = s == ScalarType::I32;
-            let old = match op {
-                Opcode::AtomAdd => e.b.atomic_i_add(u, None, ptr, scope, relaxed, aw),
-                Opcode::AtomMin if signed => e.b.atomic_s_min(u, None, ptr, scope, relaxed, aw),
-                Opcode::AtomMin => e.b.atomic_u_min(u, None, ptr, scope, relaxed, aw),
-                Opcode::AtomMax if signed => e.b.atomic_s_max(u, None, ptr, scope, relaxed, aw),
-                Opcode::AtomMax => e.b.atomic_u_max(u, None, ptr, scope, relaxed, aw),
-                Opcode::AtomExch => e.b.atomic_exchange(u, None, ptr, scope, relaxed, aw),
-                _ => {
-                    // `atom.cas buf, i, compare, new`.
-                    let nw = as_word(e, c.unwrap())?;
-                    e.b.atomic_compare_exchange(u, None, ptr, scope, relaxed, relaxed, nw, aw)
-                }
-            }
-            .map_err(internal)?;
-            let v = if s == ScalarType::U32 {
-                old
-            } else {
-                e.b.bitcast(st, None, old).map_err(internal)?
+                    e.word_ptr(buf, i)?
+                };
+                integer_atomic(e, ptr, op, s, a, c)?
             };
             def(f, inst, v)?;
         }
