@@ -45,10 +45,6 @@ fn and(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
 fn sel(e: &mut Emit, ty: Word, c: Word, a: Word, b: Word) -> Res<Word> {
     e.b.select(ty, None, c, a, b).map_err(internal)
 }
-fn comp(e: &mut Emit, v: Word, k: Word) -> Res<Word> {
-    let t = f32t(e);
-    e.b.vector_extract_dynamic(t, None, v, k).map_err(internal)
-}
 fn mul(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
     farith(e, Opcode::Mul, S, a, b)
 }
@@ -59,14 +55,35 @@ fn add(e: &mut Emit, a: Word, b: Word) -> Res<Word> {
     farith(e, Opcode::Add, S, a, b)
 }
 
+/// A float constant `x` of type `f` (f32 or f64).
+fn fconst(e: &mut Emit, f: ScalarType, x: f64) -> Word {
+    let ty = e.scalar(f);
+    let bits = match f {
+        ScalarType::F32 => (x as f32).to_bits() as u64,
+        _ => x.to_bits(),
+    };
+    e.konst(ty, f, bits)
+}
+
 /// `ShearedRay::new`: z along the largest direction component, x and y the others (swapped
 /// when z points backwards).
 pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
-    let ft = f32t(e);
+    shear_in(e, ScalarType::F32, org, dir)
+}
+
+/// `Sheared64::new` for an f64 ray (origin and direction f64x3): the axes chosen as
+/// [`shear`] chooses them, the factors in f64.
+pub(crate) fn shear64(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
+    shear_in(e, ScalarType::F64, org, dir)
+}
+
+/// The shear of a ray whose origin and direction are vectors of float type `f`.
+fn shear_in(e: &mut Emit, f: ScalarType, org: Word, dir: Word) -> Res<Sheared> {
+    let (ft, st) = (e.scalar(f), Type::Scalar(f));
     let d: Vec<Word> = (0..3).map(|k| e.extract(ft, dir, k)).collect::<Res<_>>()?;
     let a: Vec<Word> = d
         .iter()
-        .map(|&x| crate::inst::fabs(e, S, x))
+        .map(|&x| crate::inst::fabs(e, st, x))
         .collect::<Res<_>>()?;
     let (c0, c1, c2) = (e.c_u32(0), e.c_u32(1), e.c_u32(2));
     // kz = a0 > a1 ? (a0 > a2 ? 0 : 2) : (a1 > a2 ? 1 : 2)
@@ -76,13 +93,17 @@ pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
     let first = sel(e, e.t_u32, g02, c0, c2)?;
     let second = sel(e, e.t_u32, g12, c1, c2)?;
     let kz = sel(e, e.t_u32, g01, first, second)?;
-    let dz = comp(e, dir, kz)?;
-    let zero = e.konst(ft, ScalarType::F32, 0);
+    let comp = |e: &mut Emit, k: Word| {
+        e.b.vector_extract_dynamic(ft, None, dir, k)
+            .map_err(internal)
+    };
+    let dz = comp(e, kz)?;
+    let zero = fconst(e, f, 0.0);
     let nonzero =
         e.b.f_unord_not_equal(e.t_bool, None, dz, zero)
             .map_err(internal)?;
-    let adz = crate::inst::fabs(e, S, dz)?;
-    let inf = e.konst(ft, ScalarType::F32, f32::INFINITY.to_bits() as u64);
+    let adz = crate::inst::fabs(e, st, dz)?;
+    let inf = fconst(e, f, f64::INFINITY);
     let finite = lt(e, adz, inf)?;
     let usable = and(e, nonzero, finite)?;
     let one = e.c_u32(1);
@@ -91,20 +112,25 @@ pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
     let kx0 = e.b.u_mod(e.t_u32, None, k1, three).map_err(internal)?;
     let k2 = e.iadd(kz, c2)?;
     let ky0 = e.b.u_mod(e.t_u32, None, k2, three).map_err(internal)?;
-    let bits = e.b.bitcast(e.t_u32, None, dz).map_err(internal)?;
-    let s31 = e.c_u32(31);
-    let sign =
-        e.b.shift_right_logical(e.t_u32, None, bits, s31)
-            .map_err(internal)?;
-    let back = e.b.i_equal(e.t_bool, None, sign, one).map_err(internal)?;
+    let back = if f == ScalarType::F32 {
+        let bits = e.b.bitcast(e.t_u32, None, dz).map_err(internal)?;
+        let s31 = e.c_u32(31);
+        let sign =
+            e.b.shift_right_logical(e.t_u32, None, bits, s31)
+                .map_err(internal)?;
+        e.b.i_equal(e.t_bool, None, sign, one).map_err(internal)?
+    } else {
+        // dz is not zero where the shear is usable, so its sign is its sign bit.
+        lt(e, dz, zero)?
+    };
     let kx = sel(e, e.t_u32, back, ky0, kx0)?;
     let ky = sel(e, e.t_u32, back, kx0, ky0)?;
-    let dx = comp(e, dir, kx)?;
-    let dy = comp(e, dir, ky)?;
-    let sx = farith(e, Opcode::Div, S, dx, dz)?;
-    let sy = farith(e, Opcode::Div, S, dy, dz)?;
-    let onef = e.konst(ft, ScalarType::F32, 1f32.to_bits() as u64);
-    let sz = farith(e, Opcode::Div, S, onef, dz)?;
+    let dx = comp(e, kx)?;
+    let dy = comp(e, ky)?;
+    let sx = farith(e, Opcode::Div, st, dx, dz)?;
+    let sy = farith(e, Opcode::Div, st, dy, dz)?;
+    let onef = fconst(e, f, 1.0);
+    let sz = farith(e, Opcode::Div, st, onef, dz)?;
     Ok(Sheared {
         org,
         dir,
@@ -112,6 +138,49 @@ pub(crate) fn shear(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
         s: [sx, sy, sz],
         usable,
     })
+}
+
+/// Triangle `p` (vectors of float type `f`) in the frame of the sheared ray `r`: each
+/// vertex's sheared (x, y) and its z relative to the origin, and the edge functions
+/// u = cx by - cy bx, v = ax cy - ay cx, w = bx ay - by ax, all in `f`.
+#[allow(clippy::type_complexity)]
+fn sheared_edges(
+    e: &mut Emit,
+    f: ScalarType,
+    r: &Sheared,
+    p: [Word; 3],
+) -> Res<([(Word, Word); 3], [Word; 3], [Word; 3])> {
+    let (ft, st) = (e.scalar(f), Type::Scalar(f));
+    let [kx, ky, kz] = r.k;
+    let [sx, sy, _] = r.s;
+    let mut xy = [(0, 0); 3];
+    let mut zs = [0; 3];
+    for (k, q) in p.into_iter().enumerate() {
+        let rel = farith(e, Opcode::Sub, Type::Vector(f, 3), q, r.org)?;
+        let c = |e: &mut Emit, k| {
+            e.b.vector_extract_dynamic(ft, None, rel, k)
+                .map_err(internal)
+        };
+        let (qx, qy, qz) = (c(e, kx)?, c(e, ky)?, c(e, kz)?);
+        let tx = farith(e, Opcode::Mul, st, sx, qz)?;
+        let x = farith(e, Opcode::Sub, st, qx, tx)?;
+        let ty = farith(e, Opcode::Mul, st, sy, qz)?;
+        let y = farith(e, Opcode::Sub, st, qy, ty)?;
+        xy[k] = (x, y);
+        zs[k] = qz;
+    }
+    let [(ax, ay), (bx, by), (cx, cy)] = xy;
+    let mut edge = |a: Word, b: Word, c: Word, d: Word| -> Res<Word> {
+        let p = farith(e, Opcode::Mul, st, a, b)?;
+        let q = farith(e, Opcode::Mul, st, c, d)?;
+        farith(e, Opcode::Sub, st, p, q)
+    };
+    let uvw = [
+        edge(cx, by, cy, bx)?,
+        edge(ax, cy, ay, cx)?,
+        edge(bx, ay, by, ax)?,
+    ];
+    Ok((xy, zs, uvw))
 }
 
 /// Whether a triangle whose edge functions `uvw` (of float type `f`) have one exactly zero
@@ -173,31 +242,9 @@ pub(crate) fn intersect(
     tmax: Word,
 ) -> Res<[Word; 4]> {
     let ft = f32t(e);
-    let [kx, ky, kz] = r.k;
-    let [sx, sy, sz] = r.s;
-    let mut xy = Vec::new();
-    let mut zs = Vec::new();
-    for q in p {
-        let rel = farith(e, Opcode::Sub, Type::Vector(ScalarType::F32, 3), q, r.org)?;
-        let qx = comp(e, rel, kx)?;
-        let qy = comp(e, rel, ky)?;
-        let qz = comp(e, rel, kz)?;
-        let tx = mul(e, sx, qz)?;
-        let x = sub(e, qx, tx)?;
-        let ty = mul(e, sy, qz)?;
-        let y = sub(e, qy, ty)?;
-        xy.push((x, y));
-        zs.push(qz);
-    }
-    let [(ax, ay), (bx, by), (cx, cy)] = [xy[0], xy[1], xy[2]];
-    let edge = |e: &mut Emit, a: Word, b: Word, c: Word, d: Word| -> Res<Word> {
-        let p = mul(e, a, b)?;
-        let q = mul(e, c, d)?;
-        sub(e, p, q)
-    };
-    let u0 = edge(e, cx, by, cy, bx)?;
-    let v0 = edge(e, ax, cy, ay, cx)?;
-    let w0 = edge(e, bx, ay, by, ax)?;
+    let sz = r.s[2];
+    let (xy, zs, [u0, v0, w0]) = sheared_edges(e, ScalarType::F32, r, p)?;
+    let [(ax, ay), (bx, by), (cx, cy)] = xy;
     let zero = e.konst(ft, ScalarType::F32, 0);
     let zu = feq(e, u0, zero)?;
     let zv = feq(e, v0, zero)?;
@@ -389,62 +436,6 @@ pub(crate) fn intersect_fast(
     Ok([hit, t, u, v])
 }
 
-/// `Sheared64::new` for an f64 ray (origin and direction f64x3): the axes chosen as
-/// [`shear`] chooses them, the factors in f64.
-pub(crate) fn shear64(e: &mut Emit, org: Word, dir: Word) -> Res<Sheared> {
-    let dt = e.scalar(ScalarType::F64);
-    let d: Vec<Word> = (0..3).map(|k| e.extract(dt, dir, k)).collect::<Res<_>>()?;
-    let a: Vec<Word> = d
-        .iter()
-        .map(|&x| crate::inst::fabs(e, D, x))
-        .collect::<Res<_>>()?;
-    let (c0, c1, c2) = (e.c_u32(0), e.c_u32(1), e.c_u32(2));
-    let g01 = gt(e, a[0], a[1])?;
-    let g02 = gt(e, a[0], a[2])?;
-    let g12 = gt(e, a[1], a[2])?;
-    let first = sel(e, e.t_u32, g02, c0, c2)?;
-    let second = sel(e, e.t_u32, g12, c1, c2)?;
-    let kz = sel(e, e.t_u32, g01, first, second)?;
-    let dz =
-        e.b.vector_extract_dynamic(dt, None, dir, kz)
-            .map_err(internal)?;
-    let zero = e.konst(dt, ScalarType::F64, 0);
-    let nonzero =
-        e.b.f_unord_not_equal(e.t_bool, None, dz, zero)
-            .map_err(internal)?;
-    let adz = crate::inst::fabs(e, D, dz)?;
-    let inf = e.konst(dt, ScalarType::F64, f64::INFINITY.to_bits());
-    let finite = lt(e, adz, inf)?;
-    let usable = and(e, nonzero, finite)?;
-    let one = e.c_u32(1);
-    let three = e.c_u32(3);
-    let k1 = e.iadd(kz, one)?;
-    let kx0 = e.b.u_mod(e.t_u32, None, k1, three).map_err(internal)?;
-    let k2 = e.iadd(kz, c2)?;
-    let ky0 = e.b.u_mod(e.t_u32, None, k2, three).map_err(internal)?;
-    // dz is not zero where the shear is usable, so its sign is its sign bit.
-    let back = lt(e, dz, zero)?;
-    let kx = sel(e, e.t_u32, back, ky0, kx0)?;
-    let ky = sel(e, e.t_u32, back, kx0, ky0)?;
-    let dx =
-        e.b.vector_extract_dynamic(dt, None, dir, kx)
-            .map_err(internal)?;
-    let dy =
-        e.b.vector_extract_dynamic(dt, None, dir, ky)
-            .map_err(internal)?;
-    let sx = farith(e, Opcode::Div, D, dx, dz)?;
-    let sy = farith(e, Opcode::Div, D, dy, dz)?;
-    let oned = e.konst(dt, ScalarType::F64, 1f64.to_bits());
-    let sz = farith(e, Opcode::Div, D, oned, dz)?;
-    Ok(Sheared {
-        org,
-        dir,
-        k: [kx, ky, kz],
-        s: [sx, sy, sz],
-        usable,
-    })
-}
-
 /// The f64 watertight test, `rtx_bvh::triangle::intersect_sheared_f64` operation for
 /// operation, of triangle `p` (f64x3 vertices) against the ray of [`shear64`] over
 /// [`tmin`, `tmax`] (f64): (hit, t as f64, b1 and b2 rounded to f32).
@@ -456,38 +447,13 @@ pub(crate) fn intersect64(
     tmax: Word,
 ) -> Res<[Word; 4]> {
     let dt = e.scalar(ScalarType::F64);
-    let [kx, ky, kz] = r.k;
-    let [sx, sy, sz] = r.s;
-    let (mul, sub, add) = (
+    let sz = r.s[2];
+    let (mul, add) = (
         |e: &mut Emit, a, b| farith(e, Opcode::Mul, D, a, b),
-        |e: &mut Emit, a, b| farith(e, Opcode::Sub, D, a, b),
         |e: &mut Emit, a, b| farith(e, Opcode::Add, D, a, b),
     );
-    let mut xy = Vec::new();
-    let mut zs = Vec::new();
-    for q in p {
-        let rel = farith(e, Opcode::Sub, Type::Vector(ScalarType::F64, 3), q, r.org)?;
-        let c = |e: &mut Emit, k| {
-            e.b.vector_extract_dynamic(dt, None, rel, k)
-                .map_err(internal)
-        };
-        let (qx, qy, qz) = (c(e, kx)?, c(e, ky)?, c(e, kz)?);
-        let tx = mul(e, sx, qz)?;
-        let x = sub(e, qx, tx)?;
-        let ty = mul(e, sy, qz)?;
-        let y = sub(e, qy, ty)?;
-        xy.push((x, y));
-        zs.push(qz);
-    }
-    let [(ax, ay), (bx, by), (cx, cy)] = [xy[0], xy[1], xy[2]];
-    let edge = |e: &mut Emit, a: Word, b: Word, c: Word, d: Word| -> Res<Word> {
-        let p = mul(e, a, b)?;
-        let q = mul(e, c, d)?;
-        sub(e, p, q)
-    };
-    let u = edge(e, cx, by, cy, bx)?;
-    let v = edge(e, ax, cy, ay, cx)?;
-    let w = edge(e, bx, ay, by, ax)?;
+    let (xy, zs, [u, v, w]) = sheared_edges(e, ScalarType::F64, r, p)?;
+    let [(ax, ay), (bx, by), (cx, cy)] = xy;
     let zero = e.konst(dt, ScalarType::F64, 0);
     let any = |e: &mut Emit, f: fn(&mut Emit, Word, Word) -> Res<Word>| -> Res<Word> {
         let a = f(e, u, zero)?;
