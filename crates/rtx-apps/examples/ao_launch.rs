@@ -8,14 +8,14 @@
 //! ```
 //!
 //! Runs the AO workload on one thread, `hand` (the hand-written renderer) or `jit` (the
-//! programs on the JIT, recursive schedule), N times after the scene is built and the
+//! programs on the JIT, recursive schedule unless `--schedule` says another), N times after the scene is built and the
 //! programs compiled; a run with N = 0 measures that set-up alone, to subtract.
 
 use std::time::Instant;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: ao_launch SCENE_DIR hand|jit N [--ao K] [--size WxH]";
+    let usage = "usage: ao_launch SCENE_DIR hand|jit N [--ao K] [--size WxH] [--schedule recursive|groups|TILE]";
     let (Some(dir), Some(mode), Some(n)) = (args.first(), args.get(1), args.get(2)) else {
         eprintln!("{usage}");
         std::process::exit(2);
@@ -45,7 +45,13 @@ fn main() {
     s.ctx.config.threads = Some(1);
     let cache = rtx_jit::Cache::new();
     let opts = rtx_jit::LaunchOptions {
-        schedule: rtx_jit::Schedule::Recursive,
+        schedule: match flag("--schedule").map(String::as_str) {
+            None | Some("recursive") => rtx_jit::Schedule::Recursive,
+            Some("groups") => rtx_jit::Schedule::LaneGroups,
+            Some(tile) => rtx_jit::Schedule::Regroup {
+                tile: tile.parse().expect("--schedule recursive|groups|TILE"),
+            },
+        },
     };
     // Compiles the programs and builds the structures outside the runs.
     rtx_jit::launch_opts(&mut s.ctx, 0, &[8, 8], &cache, &opts).unwrap();

@@ -31,9 +31,17 @@ fn ao_agrees(mesh: rtx_host::TriangleMesh, cam: &rtx_scene::Camera, size: [u32; 
     for schedule in [S::Recursive, S::LaneGroups, S::Regroup { tile: 64 }] {
         s.ctx.buffer(s.out).map_mut().fill(0);
         let opts = rtx_jit::LaunchOptions { schedule };
-        let (stats, _) =
+        let (stats, report) =
             rtx_jit::launch_opts(&mut s.ctx, 0, &size, &rtx_jit::Cache::new(), &opts).unwrap();
         assert_eq!(stats.rays, rays, "{schedule:?}");
+        // Every schedule traces its waiting lanes' coherent rays as packets of eight: the
+        // primary rays of a lane group, and the occlusion rays (an any-hit query with no
+        // hooks) of the lanes whose closest hit programs suspended together.
+        assert!(
+            report.sched.packet_traversals * 8 * 2 > rays,
+            "{schedule:?}: {} packets for {rays} rays",
+            report.sched.packet_traversals
+        );
         assert!(
             bits(&rtx_apps::ao::image(&s)) == bits(&hand),
             "{schedule:?}: the JIT differs from the hand-written renderer"

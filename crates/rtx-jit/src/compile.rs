@@ -164,6 +164,7 @@ pub(crate) fn compile_for(
         printfs,
         sites,
         cont_size: prog.continuation.unwrap_or(0),
+        cont_slabs: cont_slabs(v.module(), prog),
         reads_f64_ray: reads_f64_ray(prog),
         reads_xform: prog
             .blocks
@@ -171,6 +172,29 @@ pub(crate) fn compile_for(
             .flat_map(|b| &b.insts)
             .any(|i| i.opcode == rtx_ir::Opcode::Xform),
     })
+}
+
+/// The staging slabs of `p`'s continuation frame that its `cont.save`s and `cont.restore`s
+/// use (a slot's component `k` at slab `slot + packed_offsets[k]`, as `codegen` places it),
+/// ascending: the rest of the one-slab-per-byte staging area is never read.
+fn cont_slabs(m: &rtx_ir::Module, p: &rtx_ir::Program) -> Vec<u32> {
+    use rtx_ir::{Opcode, Operand};
+    let mut slabs: Vec<u32> = p
+        .blocks
+        .iter()
+        .flat_map(|b| &b.insts)
+        .filter(|i| matches!(i.opcode, Opcode::ContSave | Opcode::ContRestore))
+        .filter_map(|i| match (i.args.first(), i.ty) {
+            (Some(Operand::Slot(slot)), Some(ty)) => {
+                Some((*slot, rtx_lower::packed_offsets(m, ty)?))
+            }
+            _ => None,
+        })
+        .flat_map(|(slot, offs)| offs.into_iter().map(move |o| slot + o))
+        .collect();
+    slabs.sort_unstable();
+    slabs.dedup();
+    slabs
 }
 
 /// Whether `p` reads the ray or the hit distance in f64, so that its callers pass them.

@@ -401,6 +401,9 @@ pub struct Compiled {
     sites: Vec<codegen::TraceSite>,
     /// Bytes of the continuation frame (`continuation N`), so slabs of staging.
     cont_size: u32,
+    /// The staging slabs its continuation saves and restores use, ascending (the
+    /// scheduler keeps only these of a suspended lane's frame).
+    cont_slabs: Vec<u32>,
     /// It reads the ray or the hit distance in f64 (`sreg.f64`).
     reads_f64_ray: bool,
     /// It applies a hit's transforms (`xform`), so its callers pass them.

@@ -73,7 +73,10 @@ pub(crate) struct Request {
 pub(crate) struct Suspended {
     lanes: [Option<Request>; LANES],
     /// Payload slab counts by trace site.
-    payload_words: Vec<u32>,
+    /// The calling program's trace sites (`Compiled::sites`), whose payload slab counts
+    /// these are.
+    sites: *const codegen::TraceSite,
+    n_sites: usize,
 }
 
 /// `trace` compiled for the scheduler: records each masked lane's ray and payload. `code`
@@ -89,21 +92,28 @@ pub(crate) extern "C" fn host_suspend(
     // SAFETY: the scheduler's env and request area outlive the call.
     let out = unsafe { &mut *(*env).suspended };
     let (site, code) = (code >> 16, code & 0xFFFF);
-    let words = out.payload_words.get(site as usize).copied().unwrap_or(0) as usize;
+    let words = if (site as usize) < out.n_sites {
+        // SAFETY: `sites` holds `n_sites` entries for the duration of the call.
+        unsafe { (*out.sites.add(site as usize)).payload_words as usize }
+    } else {
+        0
+    };
     let payload = payload as *const u32;
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
         }
         let (node, ray) = traced_ray(args, lane, code);
+        let mut words_of = take_words(words);
+        for (w, x) in words_of.iter_mut().enumerate() {
+            // SAFETY: the payload register has `words` slabs.
+            *x = unsafe { *payload.add(w * LANES + lane) };
+        }
         out.lanes[lane] = Some(Request {
             node,
             ray,
             site,
-            // SAFETY: the payload register has `words` slabs.
-            payload: (0..words)
-                .map(|w| unsafe { *payload.add(w * LANES + lane) })
-                .collect(),
+            payload: words_of,
         });
     }
     0
@@ -116,7 +126,7 @@ struct Activation {
     ray_type: u32,
     /// The block to start (0) or resume at.
     resume: i32,
-    /// The staged continuation frame, one word per byte offset.
+    /// The saved continuation frame: one word per staging slab of `Compiled::cont_slabs`.
     cont: Vec<u32>,
     /// Hit and miss programs: their payload, ray, hit, tmax, attributes and transform.
     payload: Vec<u32>,
@@ -136,6 +146,9 @@ struct TileOut {
     st: SchedStats,
     faults: Faults,
     counts: CallCounts,
+    /// Lane lists that each traversal step reuses ([`traverse_step`]).
+    packed: Vec<usize>,
+    single: Vec<usize>,
 }
 
 struct Lane {
@@ -194,16 +207,27 @@ fn activation(
         with,
         ray_type,
         resume: 0,
-        cont: vec![0; c.cont_size as usize],
+        cont: take_words(c.cont_slabs.len()),
         payload: Vec::new(),
         ray: None,
         hit: None,
         tmax: 0.0,
-        attrs: vec![0; tc.attr_total as usize],
+        attrs: take_words(tc.attr_total as usize),
         transform: None,
         waiting: None,
         returned: None,
     })
+}
+
+/// Returns a finished activation's words to the pool (activations come and go once per
+/// ray, so their words are not allocated each time).
+fn retire(a: Activation) {
+    give_words(a.cont);
+    give_words(a.attrs);
+    give_words(a.payload);
+    if let Some(r) = a.returned {
+        give_words(r);
+    }
 }
 
 /// Runs the launch over `dim` with the scheduler. Returns the lanes' exceptions, sorted by
@@ -268,9 +292,7 @@ pub(crate) fn run<'a>(
             match best {
                 State::Traverse => {
                     out.st.traversal_steps += 1;
-                    for &i in &chosen {
-                        traverse(tc, &mut lanes[i], dim, &mut out)?;
-                    }
+                    traverse_step(tc, &mut lanes, &chosen, dim, &mut out)?;
                 }
                 State::Run(key) => {
                     for group in chosen.chunks(LANES) {
@@ -306,30 +328,117 @@ pub(crate) fn run<'a>(
     ))
 }
 
-/// Traverses one lane's pending ray and pushes the activation of the hit or miss program
-/// it reached (or hands the payload straight back when there is none).
+/// A traversal step for the lanes of `chosen`, each waiting with a request. Lanes whose
+/// ray type's queries need no hooks ([`query_mode`]) trace their f32 rays as packets of up
+/// to [`LANES`] lanes from the same node, in lane order (the CPU counterpart of a GPU's
+/// coherent rays); the others, and the lanes of a packet the host refuses, one by one.
+/// Each lane then starts the hit or miss program its ray reached ([`reached`]).
+fn traverse_step(
+    tc: &TraceCx,
+    lanes: &mut [Lane],
+    chosen: &[usize],
+    dim: [u32; 3],
+    out: &mut TileOut,
+) -> Result<(), String> {
+    // The lanes that may go in a packet, in lane order, and the others.
+    let (mut packed, mut single) = (
+        std::mem::take(&mut out.packed),
+        std::mem::take(&mut out.single),
+    );
+    packed.clear();
+    single.clear();
+    for &i in chosen {
+        let Some(req) = &lanes[i].request else {
+            continue;
+        };
+        let packet = query_mode(tc, req.ray.ray_type).packet
+            && req.ray.precision == ScalarType::F32
+            && lanes[i].stack.len() as u32 <= tc.max_depth;
+        if packet {
+            packed.push(i);
+        } else {
+            single.push(i);
+        }
+    }
+    let key = |l: &Lane| l.request.as_ref().map(|r| (r.node, r.ray.ray_type));
+    while let Some(&lead) = packed.first() {
+        // The next packet: the first lanes from the same node with the same ray type.
+        let k = key(&lanes[lead]);
+        let (mut chunk, mut n, mut kept) = ([0usize; LANES], 0, 0);
+        for j in 0..packed.len() {
+            let i = packed[j];
+            if n < LANES && key(&lanes[i]) == k {
+                chunk[n] = i;
+                n += 1;
+            } else {
+                packed[kept] = i;
+                kept += 1;
+            }
+        }
+        packed.truncate(kept);
+        let chunk = &chunk[..n];
+        let Some((node, ray_type)) = k else {
+            continue;
+        };
+        let occlusion = query_mode(tc, ray_type).occlusion;
+        {
+            let ray_of = |i: usize| lanes[i].request.as_ref().map(|r| r.ray);
+            let Some(first) = ray_of(chunk[0]) else {
+                continue;
+            };
+            let mut rays = [first; LANES];
+            for (r, &i) in rays.iter_mut().zip(chunk) {
+                *r = ray_of(i).unwrap_or(first);
+            }
+            // The transforms above the hits, when a program applies them (`xform`).
+            let mut xf = tc.hit_transforms.then_some([None; LANES]);
+            let node = rtx_host::NodeHandle(node);
+            let rays = &rays[..chunk.len()];
+            let Some(answers) = (tc.packet)(node, rays, occlusion.is_some(), xf.as_mut()) else {
+                single.extend_from_slice(chunk);
+                continue;
+            };
+            out.counts.packets += 1;
+            for (k, &i) in chunk.iter().enumerate() {
+                let lane = &mut lanes[i];
+                let Some(mut req) = lane.request.take() else {
+                    continue;
+                };
+                out.counts.rays += 1;
+                if let (Some(words), Some(_)) = (occlusion, answers[k]) {
+                    for &(w, x) in words {
+                        req.payload[w] = x;
+                    }
+                }
+                let transform = xf.and_then(|x| x[k]);
+                reached(tc, lane, req, answers[k], &[], transform, dim, out)?;
+            }
+        }
+    }
+    for &i in &single {
+        traverse(tc, &mut lanes[i], dim, out)?;
+    }
+    (out.packed, out.single) = (packed, single);
+    Ok(())
+}
+
+/// Traverses one lane's pending ray, running the compiled programs of its candidates for
+/// it, then [`reached`].
 fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> Result<(), String> {
     use rtx_ir::opcodes::exception_codes as ec;
-    let (faults, counts) = (&mut out.faults, &mut out.counts);
-    let Some(req) = lane.request.take() else {
+    let Some(mut req) = lane.request.take() else {
         return Ok(());
-    };
-    let mut fail = |lane: &mut Lane, code: u32, detail: [u32; 3]| {
-        lane.done = true;
-        faults.push((lane.linear, code, detail));
     };
     if lane.stack.len() as u32 > tc.max_depth {
-        fail(lane, ec::STACK_OVERFLOW, [0; 3]);
+        lane.done = true;
+        out.faults.push((lane.linear, ec::STACK_OVERFLOW, [0; 3]));
+        give_words(req.payload);
         return Ok(());
     }
-    counts.rays += 1;
+    out.counts.rays += 1;
     let ray_type = req.ray.ray_type;
     let words = tc.attr_total.max(1) as usize * LANES;
-    let filter = tc
-        .filter_needed
-        .get(ray_type as usize)
-        .copied()
-        .unwrap_or(false);
+    let QueryMode { filter, hooked, .. } = query_mode(tc, ray_type);
     // The lane runs in slot 0 of any program traversal calls.
     let mut index = [0u32; 3 * LANES];
     for d in 0..3 {
@@ -354,11 +463,10 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     let mut env = Env {
         depth: lane.stack.len() as u32,
         ray_type,
-        counts,
+        counts: &mut out.counts,
         ..Env::new(index.as_ptr(), dim, lane.fuel)
     };
     let node = rtx_host::NodeHandle(req.node);
-    let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
     let mut hooks = LaneHooks {
         tc,
         hc: &hc,
@@ -385,21 +493,47 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     if env.status != 0 {
         return Err(crate::stopped(tc, env.status, "a lane"));
     }
-    if let Some((code, detail)) = fault {
-        fail(lane, code, detail);
-        return Ok(());
+    for (w, x) in req.payload.iter_mut().enumerate() {
+        *x = payload[w * LANES];
     }
-    let hit = match result {
-        Ok(h) => h,
-        Err(e) => {
-            record_error(tc, lane.index, dim, e.message);
-            fail(lane, 0, [0; 3]);
-            return Ok(());
-        }
-    };
-    let words_back: Vec<u32> = (0..req.payload.len()).map(|w| payload[w * LANES]).collect();
     give_words(payload);
-    let payload = words_back;
+    let outcome = match (fault, result) {
+        (Some((code, detail)), _) => {
+            lane.done = true;
+            out.faults.push((lane.linear, code, detail));
+            give_words(req.payload);
+            Ok(())
+        }
+        (None, Err(e)) => {
+            record_error(tc, lane.index, dim, e.message);
+            lane.done = true;
+            out.faults.push((lane.linear, 0, [0; 3]));
+            give_words(req.payload);
+            Ok(())
+        }
+        (None, Ok(hit)) => reached(tc, lane, req, hit, &attrs, transform, dim, out),
+    };
+    give_words(attrs);
+    outcome
+}
+
+/// What a lane's request reached: pushes the activation of the hit or miss program, with
+/// the request's payload (as its query left it), or hands the payload straight back when
+/// there is none. `attrs` is the query's attribute block (word `w` of the lane's in
+/// `attrs[w * LANES]`), which a programmable hit's attributes come from.
+#[allow(clippy::too_many_arguments)]
+fn reached(
+    tc: &TraceCx,
+    lane: &mut Lane,
+    req: Request,
+    hit: Option<rtx_host::QueryHit>,
+    attrs: &[u32],
+    transform: Option<rtx_host::Transform>,
+    _dim: [u32; 3],
+    out: &mut TileOut,
+) -> Result<(), String> {
+    use rtx_ir::opcodes::exception_codes as ec;
+    let ray_type = req.ray.ray_type;
     let (program, with) = match hit {
         None => (tc.ctx.miss_program(ray_type), rtx_core::Scope::default()),
         Some(h) => match material_of(tc.ctx, &h) {
@@ -408,23 +542,27 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
                 hit_scope(tc.ctx, h.instance, m),
             ),
             Err(slot) => {
-                fail(
-                    lane,
+                lane.done = true;
+                out.faults.push((
+                    lane.linear,
                     ec::MATERIAL_INDEX_OUT_OF_RANGE,
                     [slot, h.primitive, 0],
-                );
+                ));
+                give_words(req.payload);
                 return Ok(());
             }
         },
     };
     let Some(program) = program else {
         if let Some(caller) = lane.stack.last_mut() {
-            caller.returned = Some(payload);
+            if let Some(old) = caller.returned.replace(req.payload) {
+                give_words(old);
+            }
         }
         return Ok(());
     };
     let mut a = activation(tc, program, with, ray_type)?;
-    a.payload = payload;
+    a.payload = req.payload;
     a.ray = Some(req.ray);
     a.hit = hit;
     a.tmax = hit.map_or(req.ray.tmax, |h| h.t);
@@ -443,7 +581,6 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
         }
     }
     lane.stack.push(a);
-    give_words(attrs);
     Ok(())
 }
 
@@ -474,7 +611,8 @@ fn run_step(
     let mut transforms = [None; LANES];
     let pay_words = lanes[group[0]].stack.last().map_or(0, |a| a.payload.len());
     let mut payload = take_words(pay_words.max(1) * LANES);
-    let mut cont = take_words(c.cont_size.max(1) as usize * LANES);
+    // Only the slabs of `cont_slabs` are read (a restore follows a save on every path).
+    let mut cont = take_dirty_words(c.cont_size.max(1) as usize * LANES);
     let mut fuel = u64::MAX;
     for slot in 0..LANES {
         let pc = match group.get(slot) {
@@ -491,8 +629,8 @@ fn run_step(
             index[d * LANES + slot] = lane.index[d];
         }
         let a = lane.stack.last().expect("a running lane has an activation");
-        for (w, x) in a.cont.iter().enumerate() {
-            cont[w * LANES + slot] = *x;
+        for (&w, x) in c.cont_slabs.iter().zip(&a.cont) {
+            cont[w as usize * LANES + slot] = *x;
         }
         for (w, x) in a.payload.iter().enumerate() {
             payload[w * LANES + slot] = *x;
@@ -526,7 +664,8 @@ fn run_step(
     };
     let mut suspended = Suspended {
         lanes: Default::default(),
-        payload_words: c.sites.iter().map(|s| s.payload_words).collect(),
+        sites: c.sites.as_ptr(),
+        n_sites: c.sites.len(),
     };
     let mut hc = HostCx::new(&c.printfs, bound, Some(tc), with);
     let mut env = Env {
@@ -571,19 +710,33 @@ fn run_step(
                 .expect("a running lane has an activation");
             a.resume = c.sites[req.site as usize].resume;
             a.waiting = Some(req.site);
-            a.returned = None;
-            for (w, x) in a.cont.iter_mut().enumerate() {
-                *x = cont[w * LANES + slot];
+            if let Some(old) = a.returned.take() {
+                give_words(old);
+            }
+            for (&w, x) in c.cont_slabs.iter().zip(a.cont.iter_mut()) {
+                *x = cont[w as usize * LANES + slot];
             }
             lane.request = Some(req);
             continue;
         }
         // The activation finished: its payload goes back to the caller.
-        lane.stack.pop();
-        let words: Vec<u32> = (0..pay_words).map(|w| payload[w * LANES + slot]).collect();
+        let mut done = lane.stack.pop().expect("a running lane has an activation");
+        let mut words = std::mem::take(&mut done.payload);
+        words.resize(pay_words, 0);
+        for (w, x) in words.iter_mut().enumerate() {
+            *x = payload[w * LANES + slot];
+        }
+        retire(done);
         match lane.stack.last_mut() {
-            Some(caller) => caller.returned = Some(words),
-            None => lane.done = true,
+            Some(caller) => {
+                if let Some(old) = caller.returned.replace(words) {
+                    give_words(old);
+                }
+            }
+            None => {
+                lane.done = true;
+                give_words(words);
+            }
         }
     }
     give_frame(frame);

@@ -25,7 +25,7 @@ fn pop_words() -> Vec<u32> {
 }
 
 /// `n` words from the pool, holding whatever an earlier call left.
-fn take_dirty_words(n: usize) -> Vec<u32> {
+pub(crate) fn take_dirty_words(n: usize) -> Vec<u32> {
     let mut v = pop_words();
     if v.len() < n {
         v.resize(n, 0);

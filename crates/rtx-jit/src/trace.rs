@@ -407,17 +407,12 @@ pub(crate) extern "C" fn host_trace(
     let Some(tc) = hc.trace else {
         return mask;
     };
-    let filter = tc
-        .filter_needed
-        .get(ray_type as usize)
-        .copied()
-        .unwrap_or(false);
-    let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
-    let hooked = filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors;
-    // Lanes whose queries need no hooks traverse as one packet, when the structure allows:
-    // the host's packets take Transforms and Groups above triangles, and say what the
-    // transforms above the hits are.
-    let packet = occlusion.is_some() || !filter && packets_may_answer(tc);
+    let QueryMode {
+        filter,
+        occlusion,
+        hooked,
+        packet,
+    } = query_mode(tc, ray_type);
     if packet && env_ref.depth < tc.max_depth {
         let words = occlusion.map(Vec::as_slice);
         let payload = payload as *mut u8;
@@ -429,11 +424,36 @@ pub(crate) extern "C" fn host_trace(
     lane_trace(tc, hc, env_ref, code, mask, args, payload as *mut u8, needs)
 }
 
-/// Whether a closest-hit packet query is worth asking: not in a scene with programmable
-/// geometry or Selectors, whose roots the host refuses anyway (`WalkCx::packet_nodes`), so
-/// this only saves a packet's decoding.
-fn packets_may_answer(tc: &TraceCx) -> bool {
-    tc.triangle_only && !tc.has_selectors
+/// How the queries of a ray type's `trace`s traverse, in either schedule.
+pub(crate) struct QueryMode<'t> {
+    /// Candidates need the any hit filter (an any hit program, or a material slot some
+    /// instance lacks).
+    pub(crate) filter: bool,
+    /// The payload words of an occlusion test (`launch::occlusion_words`): an any-hit query
+    /// with no hooks, then those stores if it hit.
+    pub(crate) occlusion: Option<&'t Vec<(usize, u32)>>,
+    /// A lane's query runs compiled programs through hooks.
+    pub(crate) hooked: bool,
+    /// The lanes may traverse as one packet with no hooks, when the structure allows: the
+    /// host's packets take Transforms and Groups above triangles and say what the
+    /// transforms above the hits are, and refuse other roots (`WalkCx::packet_nodes`), so
+    /// this only saves decoding a packet that would be refused.
+    pub(crate) packet: bool,
+}
+
+pub(crate) fn query_mode<'t>(tc: &'t TraceCx<'_>, ray_type: u32) -> QueryMode<'t> {
+    let filter = tc
+        .filter_needed
+        .get(ray_type as usize)
+        .copied()
+        .unwrap_or(false);
+    let occlusion = tc.occlusion.get(ray_type as usize).and_then(Option::as_ref);
+    QueryMode {
+        filter,
+        occlusion,
+        hooked: filter || !tc.triangle_only || tc.has_transforms || tc.has_selectors,
+        packet: occlusion.is_some() || !filter && tc.triangle_only && !tc.has_selectors,
+    }
 }
 
 /// [`host_trace`] when the lanes cannot trace as a packet: in lockstep or lane by lane, with
