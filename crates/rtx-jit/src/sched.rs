@@ -11,9 +11,10 @@
 //! and each step gathers up to [`LANES`] lanes in the chosen state from all of them (the
 //! CPU counterpart of shader execution reordering).
 //!
-//! Traversal is a state run in Rust: each lane's ray walks the host's structures, and the
-//! compiled any hit and intersection programs of its candidates run for that lane
-//! ([`LaneHooks`]).
+//! Traversal is a state run in Rust ([`traverse_step`]): lanes whose queries need no hooks
+//! trace as packets, as the recursive `trace` does; otherwise each lane's ray walks the
+//! host's structures, and the compiled any hit and intersection programs of its candidates
+//! run for that lane ([`LaneHooks`]).
 
 use super::*;
 
@@ -259,13 +260,17 @@ pub(crate) fn run<'a>(
         .map(|p| p.kind == ProgramKind::RayGen)
         .collect();
     let run_tile = |t: u64| -> Result<(), String> {
-        let mut lanes = Vec::new();
+        let mut lanes = Vec::with_capacity(tile as usize);
         for i in t * tile..((t + 1) * tile).min(total) {
             let index = ranges.index(i);
+            // Room for ray generation and the hit programs of two nested traces without a
+            // reallocation.
+            let mut stack = Vec::with_capacity(3);
+            stack.push(activation(tc, raygen, rtx_core::Scope::default(), 0)?);
             lanes.push(Lane {
                 linear: rtx_host::linear_index(index, dim),
                 index,
-                stack: vec![activation(tc, raygen, rtx_core::Scope::default(), 0)?],
+                stack,
                 request: None,
                 fuel,
                 done: false,
