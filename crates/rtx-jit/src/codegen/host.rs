@@ -94,7 +94,28 @@ impl Gen<'_, '_> {
         let mut ok = Vec::with_capacity(LANES);
         let mut good = self.b.ins().iconst(types::I32, 0);
         let slab0 = |lane: usize, d: u32| (scratch + d * SLAB + 4 * lane as u32) as i32;
-        for lane in 0..LANES {
+        if dims == 1 {
+            // One vector compare per half for the in-range lanes; each lane's element is its
+            // index clamped below `width` (below), so an inactive lane out of range loads an
+            // element that exists and is never used.
+            let wv = self.b.ins().splat(types::I32X4, width);
+            for h in 0..HALVES {
+                let at = slab0(4 * h, 0);
+                let xv = self.b.ins().load(types::I32X4, self.flags, self.frame, at);
+                let o = self.b.ins().icmp(IntCC::UnsignedLessThan, xv, wv);
+                let bits = self.b.ins().vhigh_bits(types::I32, o);
+                let bits = self.b.ins().ishl_imm_s(bits, 4 * h as i64);
+                good = self.b.ins().bor(good, bits);
+            }
+        }
+        for lane in (0..LANES).filter(|_| dims == 1) {
+            let x = self
+                .b
+                .ins()
+                .load(types::I32, self.flags, self.frame, slab0(lane, 0));
+            idx.push(x);
+        }
+        for lane in (0..LANES).filter(|_| dims != 1) {
             let x = self
                 .b
                 .ins()
@@ -130,11 +151,16 @@ impl Gen<'_, '_> {
 
         self.b.switch_to_block(direct);
         let stride = self.b.ins().uextend(types::I64, stride);
+        // In this block the buffer is not empty.
+        let last = self.b.ins().iadd_imm_s(width, -1);
         let slab =
             |k: usize, lane: usize| (scratch + (3 + k as u32) * SLAB + 4 * lane as u32) as i32;
         for lane in 0..LANES {
             // An inactive lane loads element 0 (its value is never used) and stores nothing.
-            let i = self.b.ins().select(ok[lane], idx[lane], zero);
+            let i = match ok.get(lane) {
+                Some(&o) => self.b.ins().select(o, idx[lane], zero),
+                None => self.b.ins().umin(idx[lane], last),
+            };
             let i = self.b.ins().uextend(types::I64, i);
             let at = self.b.ins().imul(i, stride);
             let at = self.b.ins().iadd(ptr, at);
