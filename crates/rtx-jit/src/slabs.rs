@@ -159,6 +159,16 @@ impl RaySlabs {
     }
 }
 
+/// The bits of f32 `w` after a round trip through f64, as the interpreter's f64 ray gives
+/// them back: the same, except that a signalling NaN comes back quiet (its quiet bit set,
+/// its payload kept, as the hardware's conversions do). Written with integers, because the
+/// compiler folds `x as f64 as f32` to `x`, signalling NaNs included.
+#[inline]
+pub(crate) fn through_f64(w: u32) -> u32 {
+    let nan = (w & 0x7fff_ffff) > 0x7f80_0000;
+    w | (nan as u32) << 22
+}
+
 /// Where the rays of a `trace`'s lanes are.
 #[derive(Clone, Copy)]
 pub(crate) enum TracedRays<'r> {
@@ -217,11 +227,7 @@ impl LaneSlabs {
         attrs: Option<&[u32]>,
         wide: bool,
     ) -> LaneSlabs {
-        let mut s = LaneSlabs {
-            ray: RaySlabs::new(wide),
-            prim: [0; LANES],
-            attrs: take_words(tc.attr_total.max(1) as usize * LANES),
-        };
+        let mut s = LaneSlabs::empty(tc, wide);
         let words = match rays {
             TracedRays::Args { args, .. } if !wide => Some(args),
             _ => None,
@@ -230,7 +236,7 @@ impl LaneSlabs {
             // What `set_ray` writes of a ray read from these words: each word through f64
             // and back (which quiets a signalling NaN, as the reading did).
             for (d, &x) in s.ray.ray.iter_mut().zip(&w[LANES..]) {
-                *d = (f32::from_bits(x) as f64 as f32).to_bits();
+                *d = through_f64(x);
             }
         }
         let mask = mask & rays.live();
@@ -258,6 +264,15 @@ impl LaneSlabs {
             }
         }
         s
+    }
+
+    /// Zeroed slabs for the module's attribute block, with the f64 ray words when `wide`.
+    pub(crate) fn empty(tc: &TraceCx, wide: bool) -> LaneSlabs {
+        LaneSlabs {
+            ray: RaySlabs::new(wide),
+            prim: [0; LANES],
+            attrs: take_words(tc.attr_total.max(1) as usize * LANES),
+        }
     }
 
     /// Returns the words to the pools.
@@ -297,15 +312,27 @@ pub(crate) fn triangle_attrs(
     ctx: &Context,
     slabs: &TriangleSlabs,
     h: &rtx_host::QueryHit,
-    mut put: impl FnMut(usize, u32),
+    put: impl FnMut(usize, u32),
 ) -> bool {
-    let [bary, normal, shading, uv] = slabs.0;
     let inst = ctx.instance(h.instance);
     let rtx_host::GeometryKind::Triangles(mesh) = &ctx.geometry(inst.geometry).kind else {
         return false;
     };
+    mesh_triangle_attrs(mesh, slabs, h, put);
+    true
+}
+
+/// [`triangle_attrs`] of a hit on `mesh`, its instance's mesh.
+#[inline]
+pub(crate) fn mesh_triangle_attrs(
+    mesh: &rtx_host::TriangleMesh,
+    slabs: &TriangleSlabs,
+    h: &rtx_host::QueryHit,
+    mut put: impl FnMut(usize, u32),
+) {
+    let [bary, normal, shading, uv] = slabs.0;
     if slabs.0.iter().all(Option::is_none) {
-        return true;
+        return;
     }
     let mut write = |start: Option<usize>, vals: &[f32]| {
         if let Some(s) = start {
@@ -324,5 +351,4 @@ pub(crate) fn triangle_attrs(
     } else if normal.is_some() {
         write(normal, &rtx_host::triangle_normal(mesh, h.primitive));
     }
-    true
 }

@@ -48,16 +48,38 @@ pub(crate) fn call_program<'a>(
     caller: &mut Env,
     call: &Call,
 ) -> Result<LaneFaults, String> {
-    let Some(callee) = tc.programs.get(&call.program) else {
-        return Err(format!("program {} was not compiled", call.program.0));
+    let (callee, bound) = resolve(tc, call.program, call.with)?;
+    call_resolved(tc, hc, caller, call, callee, bound)
+}
+
+/// The compiled code of `program` and its bindings in scope `with`.
+pub(crate) fn resolve<'t>(
+    tc: &'t TraceCx<'t>,
+    program: ProgId,
+    with: rtx_core::Scope,
+) -> Result<(&'t Compiled, &'t Bound<'t>), String> {
+    let Some(callee) = tc.programs.get(&program) else {
+        return Err(format!("program {} was not compiled", program.0));
     };
-    let Some(bound) = tc.bound.get(&(call.program, call.with)) else {
+    let Some(bound) = tc.bound.get(&(program, with)) else {
         return Err(format!(
             "internal error: @{} has no bindings with {:?}",
-            tc.ctx.module().program(call.program).name,
-            call.with
+            tc.ctx.module().program(program).name,
+            with
         ));
     };
+    Ok((callee, bound))
+}
+
+/// [`call_program`] with the callee and its bindings resolved ([`resolve`]).
+pub(crate) fn call_resolved<'a>(
+    tc: &'a TraceCx<'a>,
+    hc: &HostCx<'a>,
+    caller: &mut Env,
+    call: &Call,
+    callee: &'a Compiled,
+    bound: &'a Bound<'a>,
+) -> Result<LaneFaults, String> {
     // Intersection programs write attributes (`st.attr`): their slabs are gathered here.
     let (mut owned, given) = match call.lanes {
         CallLanes::Each {
@@ -275,6 +297,12 @@ fn packet_trace(
         c.packets += 1;
         c.rays += n as u64;
     }
+    if occlusion.is_none() && !tc.hit_transforms {
+        let lanes = &lanes[..n];
+        if let Some(f) = shade_uniform(tc, hc, caller, args, code, lanes, &answers, rays, payload) {
+            return Some(f);
+        }
+    }
     let mut hits = [None; LANES];
     let mut tmax = [0f64; LANES];
     for (k, &lane) in lanes[..n].iter().enumerate() {
@@ -322,6 +350,109 @@ fn packet_trace(
         payload,
     };
     Some(shade(tc, hc, caller, &shaded, 0))
+}
+
+/// [`shade`] for a packet's common case: every lane (`lanes`, answered by `answers` and
+/// traced as `rays`, in that order) hit the same instance of triangles with the same
+/// material slot, or every lane missed, and the one program to run reads the ray in f32
+/// only. Then the lanes are one group, and their slabs are built straight from the trace's
+/// argument slabs and the answers: the same slabs [`LaneSlabs::gather`] builds, the same
+/// call. `None` when it does not apply (nothing has run): the caller shades in general.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn shade_uniform(
+    tc: &TraceCx,
+    hc: &mut HostCx,
+    caller: &mut Env,
+    args: &[u32; 9 * LANES],
+    code: u32,
+    lanes: &[usize],
+    answers: &[Option<rtx_host::QueryHit>; LANES],
+    rays: &[rtx_host::Ray],
+    payload: *mut u8,
+) -> Option<u32> {
+    let ray_type = code & !rtx_lower::TRACE_F64;
+    let key = |h: &Option<rtx_host::QueryHit>| h.map(|h| (h.instance, h.material));
+    let first = answers[0];
+    if answers[1..lanes.len()]
+        .iter()
+        .any(|h| key(h) != key(&first))
+    {
+        return None;
+    }
+    let (program, with, mesh) = match &first {
+        None => (
+            tc.ctx.miss_program(ray_type)?,
+            rtx_core::Scope::default(),
+            None,
+        ),
+        Some(h) => {
+            let m = material_of(tc.ctx, h).ok()?;
+            let inst = tc.ctx.instance(h.instance);
+            let rtx_host::GeometryKind::Triangles(mesh) = &tc.ctx.geometry(inst.geometry).kind
+            else {
+                return None;
+            };
+            let program = tc.ctx.material(m).hit_programs(ray_type).0?;
+            (program, hit_scope(tc.ctx, h.instance, m), Some(mesh))
+        }
+    };
+    let (callee, bound) = resolve(tc, program, with).ok()?;
+    if callee.reads_f64_ray {
+        return None;
+    }
+    let mut s = LaneSlabs::empty(tc, false);
+    // What `set_ray` writes of a ray read from these words: each word through f64 and back.
+    for (d, &x) in s.ray.ray.iter_mut().zip(&args[LANES..]) {
+        *d = through_f64(x);
+    }
+    let mut mask = 0;
+    for ((&lane, answer), ray) in lanes.iter().zip(answers).zip(rays) {
+        let lane = lane % LANES;
+        mask |= bit(lane);
+        let Some(h) = answer else {
+            s.ray.ray[7 * LANES + lane] = (ray.tmax as f32).to_bits();
+            continue;
+        };
+        s.ray.ray[7 * LANES + lane] = (h.t as f32).to_bits();
+        s.ray.set_hit_t(lane, h.t);
+        s.prim[lane] = h.primitive;
+        if let Some(mesh) = mesh {
+            mesh_triangle_attrs(mesh, &tc.triangle_slabs, h, |slab, w| {
+                s.attrs[slab * LANES + lane] = w;
+            });
+        }
+    }
+    let call = Call {
+        program,
+        with,
+        mask,
+        lanes: CallLanes::Gathered(&s),
+        transforms: &NO_TRANSFORMS,
+        payload,
+        ray_type,
+        decision: std::ptr::null_mut(),
+        isect: std::ptr::null_mut(),
+        visit: std::ptr::null_mut(),
+    };
+    let mut fault = 0;
+    match call_resolved(tc, hc, caller, &call, callee, bound) {
+        Ok(f) => {
+            for (lane, x) in f.iter().enumerate() {
+                if let Some(x) = x {
+                    hc.faults[lane] = Some(*x);
+                    fault |= bit(lane);
+                }
+            }
+        }
+        Err(e) => {
+            // An internal error: it names the group's launch index in lane 0.
+            record_lane_error(tc, caller, 0, e);
+            fault = mask;
+        }
+    }
+    s.finish();
+    Some(fault)
 }
 
 /// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]): their answers
