@@ -297,6 +297,21 @@ fn packet_trace(
         c.packets += 1;
         c.rays += n as u64;
     }
+    // An occlusion test's hits store its words; with no miss program nothing else runs.
+    if let Some(words) = occlusion {
+        let p = payload as *mut u32;
+        for (&lane, answer) in lanes[..n].iter().zip(&answers) {
+            if answer.is_some() {
+                for &(slab, w) in words {
+                    // SAFETY: the payload block has a slab per payload component.
+                    unsafe { *p.add(slab * LANES + lane) = w };
+                }
+            }
+        }
+        if tc.ctx.miss_program(ray_type).is_none() {
+            return Some(0);
+        }
+    }
     if occlusion.is_none() && !tc.hit_transforms {
         let lanes = &lanes[..n];
         if let Some(f) = shade_uniform(tc, hc, caller, args, code, lanes, &answers, rays, payload) {
@@ -321,20 +336,6 @@ fn packet_trace(
             &by_lane
         }
     };
-    if let Some(words) = occlusion {
-        let p = payload as *mut u32;
-        for &lane in &lanes[..n] {
-            if hits[lane].is_some() {
-                for &(slab, w) in words {
-                    // SAFETY: the payload block has a slab per payload component.
-                    unsafe { *p.add(slab * LANES + lane) = w };
-                }
-            }
-        }
-        if tc.ctx.miss_program(ray_type).is_none() {
-            return Some(0);
-        }
-    }
     let shaded = Shaded {
         ray_type,
         mask,
