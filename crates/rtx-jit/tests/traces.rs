@@ -861,57 +861,15 @@ fn intersection_programs_under_a_group_run_through_each_lanes_hooks() {
     assert!(hits >= 4, "{hits} lanes hit");
 }
 
-/// What hit and miss programs read of a packet's rays: each lane's own origin, its tmax
-/// (the hit's distance for a closest hit program, the ray's own for a miss program) and
-/// hit distance, as the interpreter gives them; a signalling NaN in an origin reads as the
-/// interpreter reads it (quieted, through its f64 ray). The first lane group all hits one
-/// quad, the second all misses (the shape a packet shades as one group), the third mixes
-/// hits and misses.
-const PACKET_READS: &str = "struct P {\n    o: f32x3,\n    t: f32,\n    tmax: f32,\n    tag: f32,\n}\n\
-ray_type r = 0, P\nvariable top: node\nbuffer out: f32x4, 1d, write\n\
-raygen @rg {\n    reg %i: u32\n    reg %g: u32\n    reg %x: f32\n    reg %y: f32\n    reg %tmax: f32\n    reg %dz: f32\n    reg %o: f32x3\n    reg %d: f32x3\n    reg %top: node\n    reg %p: P\n    reg %v: f32x4\n    reg %w: f32\n    reg %k: u32\n    reg %nan: pred\n    reg %up: pred\nentry:\n\
-    %i = sreg.u32 launch_index\n    %x = cvt.f32.u32 %i\n    %x = mul.f32 %x, 0.25\n    %tmax = add.f32 %x, 100.0\n\
-    %y = bitcast.f32.u32 2139095041\n    %nan = eq.u32 %i, 11\n    %w = select.f32 %nan, %y, 0.5\n\
-    %g = shr.u32 %i, 3\n    %up = eq.u32 %g, 1\n    %dz = select.f32 %up, 1.0, -1.0\n\
-    %k = and.u32 %i, 1\n    %nan = eq.u32 %k, 1\n    %up = eq.u32 %g, 2\n    %nan = and.pred %nan, %up\n    %dz = select.f32 %nan, 1.0, %dz\n\
-    %o = vec.f32x3 %x, %w, 5.0\n    %d = vec.f32x3 0.0, 0.0, %dz\n    %top = ld.var.node top\n\
-    %p = zero.P\n    trace.f32 %top, %o, %d, r, 0.0, %tmax, %p\n\
-    %o = getfield.P %p, o\n    %x = getfield.P %p, t\n    %y = extract.f32x3 %o, 0\n    %w = extract.f32x3 %o, 1\n    %dz = extract.f32x3 %o, 2\n    %v = vec.f32x4 %y, %w, %dz, %x\n    %k = mul.u32 %i, 2\n    st.buf.f32x4 out, %k, %v\n\
-    %x = getfield.P %p, tmax\n    %y = getfield.P %p, tag\n    %v = vec.f32x4 %x, %y, 0.0, 0.0\n    %k = add.u32 %k, 1\n    st.buf.f32x4 out, %k, %v\n    ret\n}\n\
-closest_hit @hit payload P {\n    reg %o: f32x3\n    reg %t: f32\n    reg %n: u32\nentry:\n    %o = sreg.f32x3 ray_origin\n    st.payload.f32x3 o, %o\n    %t = sreg.f32 hit_t\n    st.payload.f32 t, %t\n    %t = sreg.f32 ray_tmax\n    st.payload.f32 tmax, %t\n    %n = sreg.u32 primitive_index\n    %t = cvt.f32.u32 %n\n    %t = add.f32 %t, 1.0\n    st.payload.f32 tag, %t\n    ret\n}\n\
-miss @sky payload P {\n    reg %o: f32x3\n    reg %t: f32\nentry:\n    %o = sreg.f32x3 ray_origin\n    st.payload.f32x3 o, %o\n    %t = sreg.f32 ray_tmax\n    st.payload.f32 tmax, %t\n    st.payload.f32 tag, 2.0\n    ret\n}\n";
-
+/// What hit and miss programs read of a packet's rays (`packet_reads.rtx`): each lane's own
+/// origin, its tmax (the hit's distance for a closest hit program, the ray's own for a miss
+/// program), hit distance and primitive, as the interpreter gives them; a signalling NaN in
+/// an origin reads as the interpreter reads it (quieted, through its f64 ray). The first
+/// lane group all hits (several primitives), the second all misses (the shapes a packet
+/// shades as one group), the third mixes hits and misses.
 #[test]
 fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() {
-    let module = rtx_reader::parse_and_verify(PACKET_READS).unwrap();
-    let mut ctx = Context::new(module);
-    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
-    let rg = p(&ctx, "rg");
-    ctx.add_entry(rg, None).unwrap();
-    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
-    let m = ctx.create_material("m");
-    ctx.set_closest_hit(m, 0, Some(p(&ctx, "hit"))).unwrap();
-    // Two quads side by side, split at x = 1, so a lane group's hits are on several
-    // primitives.
-    let quads = TriangleMesh {
-        vertices: vec![
-            [-1.0, -1.0, 0.0],
-            [1.0, -1.0, 0.0],
-            [1.0, 2.0, 0.0],
-            [-1.0, 2.0, 0.0],
-            [10.0, -1.0, 0.0],
-            [10.0, 2.0, 0.0],
-        ],
-        indices: vec![[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]],
-        ..Default::default()
-    };
-    let g = ctx.create_triangles("quads", quads).unwrap();
-    let i = ctx.create_instance("quad", g, vec![m]).unwrap();
-    let acc = ctx.create_acceleration(BuildQuality::Sah);
-    let top = ctx.create_geometry_group("top", vec![i], acc).unwrap();
-    ctx.set(Object::Context, "top", top).unwrap();
-    let out = ctx.create_buffer(f4(), &[48]).unwrap();
-    ctx.set(Object::Context, "out", out).unwrap();
+    let (mut ctx, out) = packet_reads_scene();
     compare(&mut ctx, &[out], &[24]);
     let (_, report) = rtx_jit::launch(&mut ctx, 0, &[24]).unwrap();
     assert_eq!(

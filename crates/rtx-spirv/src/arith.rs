@@ -80,6 +80,21 @@ pub(crate) fn canon(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
     e.b.bitcast(tt, None, r).map_err(internal)
 }
 
+/// `x` (f32 lanes) as a round trip through f64 gives it back, as the interpreter's f64 ray
+/// holds an f32 ray: the same bits, except that a signalling NaN comes back quiet (its
+/// quiet bit set, its payload kept), in integers so that no compiler folds it away.
+pub(crate) fn through_f64(e: &mut Emit, t: Type, x: Word) -> Res<Word> {
+    let n = lanes(t);
+    let nan = is_nan(e, t, x)?;
+    let ut = e.uint_vec(32, n);
+    let bits = e.b.bitcast(ut, None, x).map_err(internal)?;
+    let q = e.uint_const(32, n, 0x0040_0000);
+    let quiet = e.b.bitwise_or(ut, None, bits, q).map_err(internal)?;
+    let r = e.b.select(ut, None, nan, quiet, bits).map_err(internal)?;
+    let tt = e.ty(t);
+    e.b.bitcast(tt, None, r).map_err(internal)
+}
+
 /// `x` with its sign bit cleared (`abs`) or flipped (`neg`): bits only, NaN payloads kept.
 pub(crate) fn sign_op(e: &mut Emit, t: Type, x: Word, flip: bool) -> Res<Word> {
     let (s, n) = (t.elem().unwrap(), lanes(t));

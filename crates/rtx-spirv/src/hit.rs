@@ -343,6 +343,21 @@ pub(crate) fn trace(f: &mut Func, inst: &Inst, next: u32) -> Res<()> {
     let payload = value(f, &inst.args[6])?;
     let ray_type = f.e.m.ray_types[rt.index()].index;
     let e = &mut *f.e;
+    // The interpreter holds an f32 ray in f64: its signalling NaNs read back quiet.
+    let (origin, dir, tmin, tmax) = if prec == ScalarType::F32 {
+        let (v3, s) = (
+            Type::Vector(ScalarType::F32, 3),
+            Type::Scalar(ScalarType::F32),
+        );
+        (
+            crate::arith::through_f64(e, v3, origin)?,
+            crate::arith::through_f64(e, v3, dir)?,
+            crate::arith::through_f64(e, s, tmin)?,
+            crate::arith::through_f64(e, s, tmax)?,
+        )
+    } else {
+        (origin, dir, tmin, tmax)
+    };
     // An f32 ray of a launch of f64 rays is widened exactly where it starts.
     let origin = e.widen_to_ray(origin, prec, 3)?;
     let dir = e.widen_to_ray(dir, prec, 3)?;

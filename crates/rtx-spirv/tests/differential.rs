@@ -71,6 +71,19 @@ fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
     }
 }
 
+// The JIT tests' scenes, for the launches that run here too.
+#[path = "../../rtx-jit/tests/common/mod.rs"]
+mod jit_common;
+
+/// What hit and miss programs read of each lane's f32 ray (`packet_reads.rtx`): origins,
+/// tmax, hit distances and primitives, and a signalling NaN in an origin, which reads back
+/// quiet (the interpreter's ray is f64).
+#[test]
+fn hit_and_miss_programs_read_each_lanes_ray_like_the_interpreter() {
+    let (mut ctx, out) = jit_common::packet_reads_scene();
+    compare(&mut ctx, &[out], &[24]);
+}
+
 fn f4() -> Type {
     Type::Vector(ScalarType::F32, 4)
 }

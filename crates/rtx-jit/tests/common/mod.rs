@@ -116,3 +116,37 @@ pub fn nested_context() -> (Context, Vec<BufferHandle>) {
     ctx.set(Object::Context, "twice", twice).unwrap();
     (ctx, vec![out, codes, twice])
 }
+
+/// The scene of `packet_reads.rtx`: two quads side by side in z = 0, split at x = 1 (four
+/// triangles), one material with the closest hit program, the miss program, and the output
+/// buffer of 48 f32x4 (two per launch index of a launch of 24).
+pub fn packet_reads_scene() -> (Context, BufferHandle) {
+    let module = rtx_reader::parse_and_verify(include_str!("../packet_reads.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    let rg = p(&ctx, "rg");
+    ctx.add_entry(rg, None).unwrap();
+    ctx.set_miss(0, Some(p(&ctx, "sky"))).unwrap();
+    let m = ctx.create_material("m");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "hit"))).unwrap();
+    let quads = TriangleMesh {
+        vertices: vec![
+            [-1.0, -1.0, 0.0],
+            [1.0, -1.0, 0.0],
+            [1.0, 2.0, 0.0],
+            [-1.0, 2.0, 0.0],
+            [10.0, -1.0, 0.0],
+            [10.0, 2.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]],
+        ..Default::default()
+    };
+    let g = ctx.create_triangles("quads", quads).unwrap();
+    let i = ctx.create_instance("quads", g, vec![m]).unwrap();
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_geometry_group("top", vec![i], acc).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let out = ctx.create_buffer(f4(), &[48]).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    (ctx, out)
+}
