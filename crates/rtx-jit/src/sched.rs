@@ -416,7 +416,7 @@ fn traverse_step(
                     }
                 }
                 let transform = xf.and_then(|x| x[k]);
-                reached(tc, lane, req, answers[k], &[], transform, dim, out)?;
+                reached(tc, lane, req, answers[k], &[], transform, out)?;
             }
         }
     }
@@ -516,7 +516,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
             give_words(req.payload);
             Ok(())
         }
-        (None, Ok(hit)) => reached(tc, lane, req, hit, &attrs, transform, dim, out),
+        (None, Ok(hit)) => reached(tc, lane, req, hit, &attrs, transform, out),
     };
     give_words(attrs);
     outcome
@@ -526,7 +526,6 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
 /// the request's payload (as its query left it), or hands the payload straight back when
 /// there is none. `attrs` is the query's attribute block (word `w` of the lane's in
 /// `attrs[w * LANES]`), which a programmable hit's attributes come from.
-#[allow(clippy::too_many_arguments)]
 fn reached(
     tc: &TraceCx,
     lane: &mut Lane,
@@ -534,7 +533,6 @@ fn reached(
     hit: Option<rtx_host::QueryHit>,
     attrs: &[u32],
     transform: Option<rtx_host::Transform>,
-    _dim: [u32; 3],
     out: &mut TileOut,
 ) -> Result<(), String> {
     use rtx_ir::opcodes::exception_codes as ec;
