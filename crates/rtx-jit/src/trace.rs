@@ -314,7 +314,8 @@ fn packet_trace(
     }
     if occlusion.is_none() && !tc.hit_transforms {
         let lanes = &lanes[..n];
-        if let Some(f) = shade_uniform(tc, hc, caller, args, code, lanes, &answers, rays, payload) {
+        let (ray, answers) = (ray_type, &answers);
+        if let Some(f) = shade_uniform(tc, hc, caller, args, ray, lanes, answers, rays, payload) {
             return Some(f);
         }
     }
@@ -366,13 +367,12 @@ fn shade_uniform(
     hc: &mut HostCx,
     caller: &mut Env,
     args: &[u32; 9 * LANES],
-    code: u32,
+    ray_type: u32,
     lanes: &[usize],
     answers: &[Option<rtx_host::QueryHit>; LANES],
     rays: &[rtx_host::Ray],
     payload: *mut u8,
 ) -> Option<u32> {
-    let ray_type = code & !rtx_lower::TRACE_F64;
     let key = |h: &Option<rtx_host::QueryHit>| h.map(|h| (h.instance, h.material));
     let first = answers[0];
     if answers[1..lanes.len()]

@@ -886,11 +886,18 @@ fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() 
             })
             .collect()
     };
-    // Lane 2 hit triangle 0 at t = 5 (its tmax reads 5) and lane 6 triangle 3, lane 9
-    // missed with its own tmax, and lane 11's signalling NaN reads quiet.
+    // Lane 2 hit triangle 0 at t = 5 (its tmax reads 5) and lane 6 triangle 3, each at its
+    // own barycentrics, lane 9 missed with its own tmax, and lane 11's signalling NaN reads
+    // quiet.
     assert_eq!(at(4)[3], 5f32.to_bits());
-    assert_eq!(at(5)[..2], [5f32.to_bits(), 1f32.to_bits()]);
-    assert_eq!(at(13)[1], 4f32.to_bits());
+    assert_eq!(at(5)[0], 5f32.to_bits());
+    let tag = |k: u32| f32::from_bits(at(k)[1]);
+    assert!((1.0..2.0).contains(&tag(5)) && (4.0..5.0).contains(&tag(13)));
+    assert_ne!(
+        tag(3),
+        tag(5),
+        "lanes 1 and 2 hit at different barycentrics"
+    );
     assert_eq!(at(19)[..2], [102.25f32.to_bits(), 2f32.to_bits()]);
     assert_eq!(at(22)[1], 0x7fc0_0001);
 }
