@@ -342,6 +342,10 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "an inactive lane's index clamped to the width rather than below it: a load one element past the view that no lane uses, which only a fault could show and no test can place",
     ),
     (
+        r"replace shade_uniform -> Option<u32> with None",
+        "the packet then shades through the general grouping and gathering, which make the same call with the same slabs: time only",
+    ),
+    (
         r"replace \| with \^ in Gen",
         "bit fields packed into disjoint ranges (ray type and trace site, buffer and op)",
     ),

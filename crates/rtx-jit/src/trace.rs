@@ -315,7 +315,7 @@ fn packet_trace(
     if occlusion.is_none() && !tc.hit_transforms {
         let lanes = &lanes[..n];
         let (ray, answers) = (ray_type, &answers);
-        if let Some(f) = shade_uniform(tc, hc, caller, args, ray, lanes, answers, rays, payload) {
+        if let Some(f) = shade_uniform(tc, hc, caller, args, ray, lanes, answers, payload) {
             return Some(f);
         }
     }
@@ -354,8 +354,8 @@ fn packet_trace(
     Some(shade(tc, hc, caller, &shaded, 0))
 }
 
-/// [`shade`] for a packet's common case: every lane (`lanes`, answered by `answers` and
-/// traced as `rays`, in that order) hit the same instance of triangles with the same
+/// [`shade`] for a packet's common case: every lane (`lanes`, answered by `answers` in that
+/// order) hit the same instance of triangles with the same
 /// material slot, or every lane missed, and the one program to run reads the ray in f32
 /// only. Then the lanes are one group, and their slabs are built straight from the trace's
 /// argument slabs and the answers: the same slabs [`LaneSlabs::gather`] builds, the same
@@ -370,7 +370,6 @@ fn shade_uniform(
     ray_type: u32,
     lanes: &[usize],
     answers: &[Option<rtx_host::QueryHit>; LANES],
-    rays: &[rtx_host::Ray],
     payload: *mut u8,
 ) -> Option<u32> {
     let key = |h: &Option<rtx_host::QueryHit>| h.map(|h| (h.instance, h.material));
@@ -408,11 +407,11 @@ fn shade_uniform(
         *d = through_f64(x);
     }
     let mut mask = 0;
-    for ((&lane, answer), ray) in lanes.iter().zip(answers).zip(rays) {
+    for (&lane, answer) in lanes.iter().zip(answers) {
         let lane = lane % LANES;
         mask |= bit(lane);
+        // A miss keeps its own tmax, already in the words.
         let Some(h) = answer else {
-            s.ray.ray[7 * LANES + lane] = (ray.tmax as f32).to_bits();
             continue;
         };
         s.ray.ray[7 * LANES + lane] = (h.t as f32).to_bits();

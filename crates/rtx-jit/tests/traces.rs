@@ -900,4 +900,10 @@ fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() 
     );
     assert_eq!(at(19)[..2], [102.25f32.to_bits(), 2f32.to_bits()]);
     assert_eq!(at(22)[1], 0x7fc0_0001);
+    let inf = f32::INFINITY.to_bits();
+    assert_eq!(
+        (at(24)[0], at(25)[0]),
+        (inf, inf),
+        "lane 12's origin x and tmax"
+    );
 }
