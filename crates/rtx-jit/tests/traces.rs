@@ -887,8 +887,8 @@ fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() 
             .collect()
     };
     // Lane 2 hit triangle 0 at t = 5 (its tmax reads 5) and lane 6 triangle 3, each at its
-    // own barycentrics, lane 9 missed with its own tmax, and lane 11's signalling NaN reads
-    // quiet.
+    // own barycentrics, lane 9 missed with its own tmax, lane 11's signalling NaN reads
+    // quiet and lane 13's quiet NaN as it was.
     assert_eq!(at(4)[3], 5f32.to_bits());
     assert_eq!(at(5)[0], 5f32.to_bits());
     let tag = |k: u32| f32::from_bits(at(k)[1]);
@@ -899,7 +899,7 @@ fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() 
         "lanes 1 and 2 hit at different barycentrics"
     );
     assert_eq!(at(19)[..2], [102.25f32.to_bits(), 2f32.to_bits()]);
-    assert_eq!(at(22)[1], 0x7fc0_0001);
+    assert_eq!((at(22)[1], at(26)[1]), (0x7fc0_0001, 0x7fc0_0005));
     let inf = f32::INFINITY.to_bits();
     assert_eq!(
         (at(24)[0], at(25)[0]),
