@@ -314,10 +314,6 @@ const EQUIVALENT_MUTANTS: &[(&str, &str)] = &[
         "lockstep refused for a triangle root: the JIT's lanes then ask their queries one by one with the same hooks, whose answers these are (the JIT's tests, outside this area, see it): time only",
     ),
     (
-        r"replace packets_may_answer -> bool with true|replace && with \|\| in packets_may_answer",
-        "a packet query asked in a scene with programmable geometry or Selectors, whose roots the host refuses itself (`WalkCx::packet_nodes`): time only",
-    ),
-    (
         r"replace occlusion_words -> Option<Vec<\(usize, u32\)>> with None",
         "occlusion traces then run with hooks, which give the same answers: time only",
     ),
