@@ -255,14 +255,8 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
                 visit: std::ptr::null_mut(),
             };
             match call_program(self.tc, self.hc, self.caller, &call) {
-                Ok(f) => {
-                    for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
-                        if let Some(x) = f[lane] {
-                            self.faults[lane] = Some(x);
-                            failed |= bit(lane);
-                        }
-                    }
-                }
+                // Only the called lanes can fault.
+                Ok(f) => failed |= adopt_faults(&mut self.faults, &f),
                 Err(e) => {
                     for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
                         record_lane_error(self.tc, self.caller, lane, e.clone());

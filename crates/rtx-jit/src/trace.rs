@@ -52,6 +52,19 @@ pub(crate) fn call_program<'a>(
     call_resolved(tc, hc, caller, call, callee, bound)
 }
 
+/// Records the lanes' exceptions of a call (`f`) in the caller's `faults`; returns their
+/// lanes.
+pub(crate) fn adopt_faults(faults: &mut LaneFaults, f: &LaneFaults) -> u32 {
+    let mut lanes = 0;
+    for (lane, x) in f.iter().enumerate() {
+        if let Some(x) = x {
+            faults[lane] = Some(*x);
+            lanes |= bit(lane);
+        }
+    }
+    lanes
+}
+
 /// The compiled code of `program` and its bindings in scope `with`.
 pub(crate) fn resolve<'t>(
     tc: &'t TraceCx<'t>,
@@ -435,22 +448,14 @@ fn shade_uniform(
         isect: std::ptr::null_mut(),
         visit: std::ptr::null_mut(),
     };
-    let mut fault = 0;
-    match call_resolved(tc, hc, caller, &call, callee, bound) {
-        Ok(f) => {
-            for (lane, x) in f.iter().enumerate() {
-                if let Some(x) = x {
-                    hc.faults[lane] = Some(*x);
-                    fault |= bit(lane);
-                }
-            }
-        }
+    let fault = match call_resolved(tc, hc, caller, &call, callee, bound) {
+        Ok(f) => adopt_faults(&mut hc.faults, &f),
         Err(e) => {
             // An internal error: it names the group's launch index in lane 0.
             record_lane_error(tc, caller, 0, e);
-            fault = mask;
+            mask
         }
-    }
+    };
     s.finish();
     Some(fault)
 }
@@ -836,14 +841,7 @@ fn shade(tc: &TraceCx, hc: &mut HostCx, env_ref: &mut Env, s: &Shaded, mut fault
             visit: std::ptr::null_mut(),
         };
         match call_program(tc, hc, env_ref, &call) {
-            Ok(f) => {
-                for lane in 0..LANES {
-                    if let Some(x) = f[lane] {
-                        hc.faults[lane] = Some(x);
-                        fault |= bit(lane);
-                    }
-                }
-            }
+            Ok(f) => fault |= adopt_faults(&mut hc.faults, &f),
             Err(e) => {
                 // An internal error: it names the group's launch index in lane 0.
                 record_lane_error(tc, env_ref, 0, e);
