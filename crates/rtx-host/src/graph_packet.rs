@@ -25,9 +25,18 @@ use rtx_core::transform_ray;
 use rtx_ir::ScalarType;
 
 thread_local! {
-    /// Box walks of packets under Groups, a set per Group level, kept so that their stacks
+    /// Box walks of lanes under Groups, a set per Group level, kept so that their stacks
     /// are set up once per thread.
     static BOX_WALKS: std::cell::RefCell<Vec<Vec<BoxWalk>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A set of box walks for one Group level, from the thread's pool ([`give_box_walks`]).
+pub(crate) fn take_box_walks() -> Vec<BoxWalk> {
+    BOX_WALKS.with(|p| p.borrow_mut().pop()).unwrap_or_default()
+}
+
+pub(crate) fn give_box_walks(walks: Vec<BoxWalk>) {
+    BOX_WALKS.with(|p| p.borrow_mut().push(walks));
 }
 
 /// Which rays a node's subgraph takes as packets ([`WalkCx::packet_nodes`]).
@@ -274,7 +283,7 @@ impl<'a> WalkCx<'a> {
         q: &mut [QueryState],
         mut out_xf: Option<&mut [Option<Transform>]>,
     ) {
-        let mut walks = BOX_WALKS.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+        let mut walks = take_box_walks();
         let mut walking = 0u32;
         for &l in lanes {
             let r = match &xf {
@@ -329,7 +338,7 @@ impl<'a> WalkCx<'a> {
                 }
             }
         }
-        BOX_WALKS.with(|p| p.borrow_mut().push(walks));
+        give_box_walks(walks);
     }
 
     /// Per node, which rays its subgraph takes as packets, worked out once per walk
@@ -338,61 +347,70 @@ impl<'a> WalkCx<'a> {
     /// take them; anything else (and a cycle) none.
     pub(crate) fn packet_nodes(&self) -> &[PacketNode] {
         self.packet_nodes.get_or_init(|| {
-            let nodes = &self.ctx.nodes;
-            // None: not worked out yet; a node on the way down counts as `Walk` until done.
-            let mut memo: Vec<Option<PacketNode>> = vec![None; nodes.len()];
-            for root in 0..nodes.len() {
-                // Children first, with an explicit stack (graphs may be deep).
-                let mut stack = vec![(root, false)];
-                while let Some((i, expanded)) = stack.pop() {
-                    if memo[i].is_some() && !expanded {
-                        continue;
-                    }
-                    let kids: Vec<usize> = match &nodes[i].kind {
-                        NodeKind::Transform { child, .. } => {
-                            child.iter().map(|c| c.index()).collect()
-                        }
-                        NodeKind::Group { children, .. } => {
-                            children.iter().map(|c| c.index()).collect()
-                        }
-                        _ => Vec::new(),
-                    };
-                    if !expanded {
-                        memo[i] = Some(PacketNode::Walk);
-                        stack.push((i, true));
-                        stack.extend(
-                            kids.iter()
-                                .filter(|&&k| memo.get(k) == Some(&None))
-                                .map(|&k| (k, false)),
-                        );
-                        continue;
-                    }
-                    let of = |k: usize| memo.get(k).copied().flatten().unwrap_or(PacketNode::Walk);
-                    memo[i] = Some(match &nodes[i].kind {
-                        NodeKind::GeometryGroup { accel, .. } => {
-                            match self.ctx.accels[accel.index()].built.as_ref() {
-                                Some(b) if b.triangles().is_some() => PacketNode::Any,
-                                _ => PacketNode::Walk,
-                            }
-                        }
-                        NodeKind::Transform { child, .. } => {
-                            child.map_or(PacketNode::Any, |c| of(c.index()))
-                        }
-                        NodeKind::Group { accel, .. } => {
-                            match self.ctx.accels[accel.index()].built.as_ref() {
-                                Some(b) if b.walks_boxes() => {
-                                    kids.iter().map(|&k| of(k)).fold(PacketNode::F32, Ord::min)
-                                }
-                                _ => PacketNode::Walk,
-                            }
-                        }
-                        NodeKind::Selector { .. } => PacketNode::Walk,
-                    });
-                }
-            }
-            memo.into_iter()
-                .map(|m| m.unwrap_or(PacketNode::Walk))
-                .collect()
+            subgraph_rule(
+                self.ctx,
+                PacketNode::Walk,
+                PacketNode::Any,
+                PacketNode::F32,
+                |built, _| match built {
+                    Some(b) if b.triangles().is_some() => PacketNode::Any,
+                    _ => PacketNode::Walk,
+                },
+            )
         })
     }
+}
+
+/// Per node, a rule's verdict on its subgraph, children first: `leaf` gives a
+/// GeometryGroup's (from its structure, `None` if not built, and its children); a
+/// Transform takes its child's (`empty` with none); a built Group with box nodes the least
+/// of `group` and its children's; anything else (a Selector, a Group without box nodes, a
+/// node on a cycle) `walk`, the least of all.
+pub(crate) fn subgraph_rule<T: Copy + Ord>(
+    ctx: &crate::Context,
+    walk: T,
+    empty: T,
+    group: T,
+    leaf: impl Fn(Option<&Bvh>, &[crate::InstanceHandle]) -> T,
+) -> Vec<T> {
+    let nodes = &ctx.nodes;
+    // None: not worked out yet; a node on the way down counts as `walk` until done.
+    let mut memo: Vec<Option<T>> = vec![None; nodes.len()];
+    for root in 0..nodes.len() {
+        // Children first, with an explicit stack (graphs may be deep).
+        let mut stack = vec![(root, false)];
+        while let Some((i, expanded)) = stack.pop() {
+            if memo[i].is_some() && !expanded {
+                continue;
+            }
+            let kids: Vec<usize> = match &nodes[i].kind {
+                NodeKind::Transform { child, .. } => child.iter().map(|c| c.index()).collect(),
+                NodeKind::Group { children, .. } => children.iter().map(|c| c.index()).collect(),
+                _ => Vec::new(),
+            };
+            if !expanded {
+                memo[i] = Some(walk);
+                stack.push((i, true));
+                stack.extend(
+                    kids.iter()
+                        .filter(|&&k| memo.get(k) == Some(&None))
+                        .map(|&k| (k, false)),
+                );
+                continue;
+            }
+            let of = |k: usize| memo.get(k).copied().flatten().unwrap_or(walk);
+            memo[i] = Some(match &nodes[i].kind {
+                NodeKind::GeometryGroup { accel, children } => {
+                    leaf(ctx.accels[accel.index()].built.as_ref(), children)
+                }
+                NodeKind::Transform { child, .. } => child.map_or(empty, |c| of(c.index())),
+                NodeKind::Group { accel, .. } => match ctx.accels[accel.index()].built.as_ref() {
+                    Some(b) if b.walks_boxes() => kids.iter().map(|&k| of(k)).fold(group, Ord::min),
+                    _ => walk,
+                },
+                NodeKind::Selector { .. } => walk,
+            });
+        }
+    }
+    memo.into_iter().map(|m| m.unwrap_or(walk)).collect()
 }

@@ -71,7 +71,13 @@ pub type PacketQueries<'q> = dyn Fn(
 /// A lockstep query function of [`Context::with_queries`]: closest-hit queries of up to
 /// [`PACKET`] rays whose candidates are decided round by round, or `false` when they must
 /// be asked one by one ([`WalkCx::lockstep_rays`]).
-pub type RoundQueries<'q> = dyn Fn(NodeHandle, &[Ray], &mut dyn crate::RoundHooks, &mut [Option<QueryHit>]) -> bool
+pub type RoundQueries<'q> = dyn Fn(
+        NodeHandle,
+        &[Ray],
+        &mut dyn crate::RoundHooks,
+        &mut [Option<QueryHit>],
+        Option<&mut [Option<Transform>]>,
+    ) -> bool
     + Sync
     + 'q;
 
@@ -544,8 +550,9 @@ impl Context {
         let rounds = |root: NodeHandle,
                       rays: &[Ray],
                       hooks: &mut dyn crate::RoundHooks,
-                      out: &mut [Option<QueryHit>]| {
-            host.lockstep_rays(root.0, rays, hooks, out)
+                      out: &mut [Option<QueryHit>],
+                      xf: Option<&mut [Option<Transform>]>| {
+            host.lockstep_rays(root.0, rays, hooks, out, xf)
         };
         f(&q, &packet, &rounds)
     }

@@ -8,9 +8,7 @@ use crate::context::*;
 use crate::launch::RayPrecision;
 use crate::triangle::{intersect_f64, intersect_sheared, ShearedRay, TriangleHit};
 use rtx_bvh::triangle::intersect_fast;
-use rtx_bvh::{
-    Candidates, Kernel, PacketCandidates, Ray32, Ray64, TriBvh, TriangleTest, Verdict, PACKET,
-};
+use rtx_bvh::{Candidates, Kernel, PacketCandidates, Ray32, Ray64, TriBvh, TriangleTest, Verdict};
 use rtx_core::traversal::{Candidate, FixedHit, MaterialBinding};
 use rtx_core::Scope;
 use rtx_core::{transform_ray, Flow, Ray, Scalar, Transform, Trap, Value};
@@ -34,6 +32,9 @@ pub struct WalkCx<'a> {
     /// Per node, which rays its subgraph takes as packets (`graph_packet`), worked out
     /// when first asked.
     pub(crate) packet_nodes: std::sync::OnceLock<Vec<crate::graph_packet::PacketNode>>,
+    /// Per node, whether its subgraph takes lane groups in lockstep (`lockstep`), worked
+    /// out when first asked.
+    pub(crate) lockstep_nodes: std::sync::OnceLock<Vec<bool>>,
     /// `LaunchConfig::precision`: every ray traced in f64, and the test of f32 rays.
     pub(crate) rays_f64: bool,
     pub(crate) test: TriangleTest,
@@ -76,6 +77,7 @@ impl<'a> WalkCx<'a> {
             rays_f64: ctx.config.precision.rays == RayPrecision::F64,
             test: ctx.config.precision.triangles,
             packet_nodes: std::sync::OnceLock::new(),
+            lockstep_nodes: std::sync::OnceLock::new(),
         }
     }
 
@@ -815,60 +817,6 @@ impl PacketCandidates for PlainPacket<'_, '_, '_> {
     #[inline]
     fn hit(&mut self, lane: usize, p: u32, h: &TriangleHit) -> Verdict {
         self.g.plain_hit(&mut self.q[lane], p, h)
-    }
-}
-
-impl WalkCx<'_> {
-    /// The group context and built structure of `root` for up to [`PACKET`] rays, when
-    /// `root` is a GeometryGroup and the rays are f32 rays of one ray type that see it.
-    pub(crate) fn group_root(
-        &self,
-        root: u32,
-        rays: &[Ray],
-    ) -> Option<(GroupCx<'_, '_>, &crate::accel::Bvh)> {
-        self.group_root_of(root, rays, false)
-    }
-
-    /// [`WalkCx::group_root`], for rays of either precision when `f64_ok`.
-    fn group_root_of(
-        &self,
-        root: u32,
-        rays: &[Ray],
-        f64_ok: bool,
-    ) -> Option<(GroupCx<'_, '_>, &crate::accel::Bvh)> {
-        let first = rays.first()?;
-        let n = self.ctx.nodes.get(root as usize)?;
-        let NodeKind::GeometryGroup { children, accel } = &n.kind else {
-            return None;
-        };
-        let acc = &self.ctx.accels[accel.index()];
-        let built = acc.built.as_ref()?;
-        if rays.len() > PACKET
-            || !visible(n.ray_mask, first.ray_type)
-            || rays.iter().any(|r| r.ray_type != first.ray_type)
-            || (!f64_ok && (self.rays_f64 || rays.iter().any(|r| r.precision == ScalarType::F64)))
-        {
-            return None;
-        }
-        let g = GroupCx {
-            host: self,
-            children,
-            prims: &acc.prims,
-            ray_type: first.ray_type,
-            xf: None,
-        };
-        Some((g, built))
-    }
-
-    /// [`WalkCx::group_root`] of a triangle-only GeometryGroup, with its triangle BVH: then
-    /// a query may go straight to the BVH with the same answers as [`WalkCx::walk`].
-    pub(crate) fn triangle_root(
-        &self,
-        root: u32,
-        rays: &[Ray],
-    ) -> Option<(GroupCx<'_, '_>, &rtx_bvh::TriBvh)> {
-        let (g, built) = self.group_root(root, rays)?;
-        Some((g, built.triangles()?))
     }
 }
 

@@ -185,7 +185,6 @@ pub(crate) struct RoundLanes<'t, 'a> {
     pub(crate) payload: *mut u8,
     /// The lane of each query, in the order the queries were asked.
     pub(crate) lanes: [usize; LANES],
-    pub(crate) rays: [Option<rtx_host::Ray>; LANES],
     /// Each lane's exception: its query was told to terminate.
     pub(crate) faults: [Option<(u32, [u32; 3])>; LANES],
     /// Whether triangle candidates need the any hit filter (as [`LaneHooks::filter`]).
@@ -219,6 +218,7 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
             let Some((c, t)) = c else { continue };
             let lane = self.lanes[n];
             ix.rays[lane] = Some(c.ray);
+            ix.transform[lane] = c.transform;
             ix.instance[lane] = c.instance;
             ix.primitive[lane] = c.primitive;
             ix.protocol[lane] = rtx_core::Candidacy::new(c.ray.tmin, *t);
@@ -234,7 +234,7 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
             let with = rtx_core::Scope::intersection(c.instance.0, geometry.0);
             groups.add(c.intersection, with, lane);
         }
-        let rays = ix.rays;
+        let (rays, transforms) = (ix.rays, ix.transform);
         let mut failed = 0u32;
         for &(program, with, mask) in groups.all() {
             let call = Call {
@@ -247,7 +247,7 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
                     tmax: &tmax,
                     attrs: None,
                 },
-                transforms: &[None; LANES],
+                transforms: &transforms,
                 payload: std::ptr::null_mut(),
                 ray_type: self.ray_type,
                 decision: std::ptr::null_mut(),
@@ -289,29 +289,32 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
 
     fn triangles(
         &mut self,
-        cands: &[Option<(rtx_host::QueryHit, f64)>; rtx_host::PACKET],
+        cands: &[Option<rtx_host::RoundTriangle>; rtx_host::PACKET],
         out: &mut [rtx_host::AnyHit; rtx_host::PACKET],
     ) {
         if !self.filter {
             *out = [rtx_host::AnyHit::Accept; rtx_host::PACKET];
             return;
         }
+        let mut rays = [None; LANES];
         let mut hits = [None; LANES];
         let mut tmax = [0f64; LANES];
+        let mut transforms = [None; LANES];
         let mut mask = 0;
         for (n, c) in cands.iter().enumerate() {
-            if let Some((h, t)) = c {
+            if let Some(c) = c {
                 let lane = self.lanes[n];
-                (hits[lane], tmax[lane]) = (Some(*h), *t);
+                (rays[lane], hits[lane], tmax[lane]) = (Some(c.ray), Some(c.hit), c.tmax);
+                transforms[lane] = c.transform;
                 mask |= bit(lane);
             }
         }
         let lanes = Lanes {
             mask,
-            rays: &self.rays,
+            rays: &rays,
             hits: &hits,
             tmax: &tmax,
-            transforms: &[None; LANES],
+            transforms: &transforms,
         };
         let decided = run_any_hits(
             self.tc,

@@ -155,7 +155,8 @@ fn run_bounds(
     let no_rounds = |_: rtx_host::NodeHandle,
                      _: &[rtx_host::Ray],
                      _: &mut dyn rtx_host::RoundHooks,
-                     _: &mut [Option<rtx_host::QueryHit>]| false;
+                     _: &mut [Option<rtx_host::QueryHit>],
+                     _: Option<&mut [Option<rtx_host::Transform>]>| false;
     let start = Instant::now();
     let tc = TraceCx {
         ctx,

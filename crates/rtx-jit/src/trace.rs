@@ -460,10 +460,20 @@ fn shade_uniform(
     Some(fault)
 }
 
-/// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]): their answers
-/// and exceptions by lane and the attribute slabs of programmable hits, or `None` when they must be asked one by one (the lanes trace
-/// from different nodes, or the host cannot take them so).
-#[allow(clippy::type_complexity)]
+/// What the lanes of a group traced in lockstep found ([`lockstep_lanes`]), by lane.
+struct Lockstepped {
+    hits: [Option<rtx_host::QueryHit>; LANES],
+    /// Each lane's exception.
+    faults: [Option<(u32, [u32; 3])>; LANES],
+    /// The attribute slabs of programmable hits (a column per lane).
+    attrs: Vec<u32>,
+    /// The product of the Transforms above each hit.
+    transforms: [Option<rtx_host::Transform>; LANES],
+}
+
+/// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]), or `None`
+/// when they must be asked one by one (the lanes trace from different nodes, or the host
+/// cannot take them so), in which case no program has run.
 fn lockstep_lanes<'a>(
     tc: &'a TraceCx<'a>,
     hc: &HostCx<'a>,
@@ -472,11 +482,7 @@ fn lockstep_lanes<'a>(
     mask: u32,
     payload: *mut u8,
     filter: bool,
-) -> Option<(
-    [Option<rtx_host::QueryHit>; LANES],
-    [Option<(u32, [u32; 3])>; LANES],
-    Vec<u32>,
-)> {
+) -> Option<Lockstepped> {
     let first = (0..LANES).find(|&l| lane_in(mask, l))?;
     let node = traced[first].0;
     let mut queries = [traced[first].1; LANES];
@@ -487,7 +493,6 @@ fn lockstep_lanes<'a>(
         ray_type: traced[first].1.ray_type,
         payload,
         lanes: [0; LANES],
-        rays: [None; LANES],
         faults: [None; LANES],
         filter,
         attrs: if tc.triangle_only {
@@ -504,23 +509,30 @@ fn lockstep_lanes<'a>(
         }
         queries[n] = ray;
         hooks.lanes[n] = lane;
-        hooks.rays[lane] = Some(ray);
         n += 1;
     }
     let mut answers = [None; LANES];
+    let mut above = [None; LANES];
     if !(tc.rounds)(
         rtx_host::NodeHandle(node),
         &queries[..n],
         &mut hooks,
         &mut answers[..n],
+        tc.hit_transforms.then_some(&mut above[..n]),
     ) {
         return None;
     }
-    let mut hits = [None; LANES];
+    let mut out = Lockstepped {
+        hits: [None; LANES],
+        faults: hooks.faults,
+        attrs: hooks.attrs,
+        transforms: [None; LANES],
+    };
     for (k, &lane) in hooks.lanes[..n].iter().enumerate() {
-        hits[lane] = answers[k];
+        out.hits[lane] = answers[k];
+        out.transforms[lane] = above[k];
     }
-    Some((hits, hooks.faults, hooks.attrs))
+    Some(out)
 }
 
 /// `trace`: each masked lane's ray is traversed by the host, which runs the compiled any hit
@@ -619,16 +631,12 @@ fn lane_trace(
         std::array::from_fn(|lane| traced_ray(args, lane, code));
     // Lanes whose queries need only the any hit filter or intersection programs trace in
     // lockstep instead.
-    let lockstep = if occlusion.is_none()
-        && (filter || !tc.triangle_only)
-        && !tc.has_transforms
-        && !tc.has_selectors
-        && env_ref.depth < tc.max_depth
-    {
-        lockstep_lanes(tc, hc, env_ref, &traced, mask, payload, filter)
-    } else {
-        None
-    };
+    let lockstep =
+        if occlusion.is_none() && (filter || !tc.triangle_only) && env_ref.depth < tc.max_depth {
+            lockstep_lanes(tc, hc, env_ref, &traced, mask, payload, filter)
+        } else {
+            None
+        };
     for lane in 0..LANES {
         if !lane_in(mask, lane) {
             continue;
@@ -654,8 +662,9 @@ fn lane_trace(
                 }
             }
             (r, None, None)
-        } else if let Some((hits, faults, _)) = &lockstep {
-            (Ok(hits[lane]), faults[lane], None)
+        } else if let Some(l) = &lockstep {
+            hit_xf[lane] = l.transforms[lane];
+            (Ok(l.hits[lane]), l.faults[lane], None)
         } else if hooked {
             let mut hooks = LaneHooks {
                 tc,
@@ -711,9 +720,9 @@ fn lane_trace(
     }
     // Lanes in lockstep keep their programmable hits' attributes in one block, a column
     // each.
-    if let Some((_, _, block)) = lockstep {
+    if let Some(l) = lockstep {
         if !tc.triangle_only {
-            hit_attrs = Some(block);
+            hit_attrs = Some(l.attrs);
         }
     }
     // An occlusion test runs no closest hit program; with no miss program either, nothing

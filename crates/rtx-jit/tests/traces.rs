@@ -570,6 +570,62 @@ fn xform_without_a_transform_is_the_value_itself() {
 /// program calls than candidates decided.
 #[test]
 fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
+    let (mut ctx, instances) = lockstep_stacks(false);
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    any_hits_run_together(&mut ctx, 4);
+}
+
+/// As above, with each stack in a GeometryGroup of its own under a Transform (or none),
+/// all under a Group, and programs that read the object-space ray and the transform: each
+/// lane walks the Group's boxes and the Transforms on its own, and the lanes that reach a
+/// GeometryGroup together decide its candidates round by round.
+#[test]
+fn any_hit_programs_under_transforms_and_a_group_run_together_like_the_interpreter() {
+    let (mut ctx, instances) = lockstep_stacks(true);
+    let moves = [
+        Some([
+            [1.0, 0.0, 0.0, 0.05],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ]),
+        // Scaled along the ray: the same `t` in both spaces only by the rules.
+        Some([
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.2, 0.0, -0.1],
+            [0.0, 0.0, 0.8, 0.3],
+        ]),
+        None,
+        Some([
+            [1.0, 0.0, 0.0, -0.1],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.1],
+        ]),
+    ];
+    let mut children = Vec::new();
+    for (k, (inst, m)) in instances.into_iter().zip(moves).enumerate() {
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        let gg = ctx
+            .create_geometry_group(&format!("gg{k}"), vec![inst], a)
+            .unwrap();
+        children.push(match m {
+            Some(m) => ctx
+                .create_transform(&format!("move{k}"), Matrix::new(m).unwrap(), Some(gg))
+                .unwrap(),
+            None => gg,
+        });
+    }
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_group("top", children, a).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    // Fewer candidates: a Group's boxes behind a closer hit are not entered.
+    any_hits_run_together(&mut ctx, 2);
+}
+
+/// `lockstep.rtx` and its four stacks of overlapping triangles, an instance each; with
+/// `xf`, two of them run the programs that read the transform.
+fn lockstep_stacks(xf: bool) -> (Context, Vec<InstanceHandle>) {
     let module = rtx_reader::parse_and_verify(include_str!("lockstep.rtx")).unwrap();
     let mut ctx = Context::new(module);
     let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
@@ -591,14 +647,19 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
             .collect(),
         ..Default::default()
     };
+    let (mix, shade) = if xf {
+        ("mix_xf", "shade_xf")
+    } else {
+        ("mix", "shade")
+    };
     let mut instances = Vec::new();
     // Two instances share the `mix` program with different `salt` values: one call per
     // program and scope, never one per program.
-    for (k, (name, z0, n, any_hit)) in [
-        ("mixed", 0.0, 7, Some("mix")),
-        ("mixed2", 0.65, 7, Some("mix")),
-        ("stopping", 1.25, 6, Some("stopper")),
-        ("solid", 2.5, 2, None),
+    for (k, (name, z0, n, any_hit, closest)) in [
+        ("mixed", 0.0, 7, Some(mix), shade),
+        ("mixed2", 0.65, 7, Some("mix"), "shade"),
+        ("stopping", 1.25, 6, Some("stopper"), shade),
+        ("solid", 2.5, 2, None, "shade"),
     ]
     .into_iter()
     .enumerate()
@@ -611,15 +672,18 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
             Value::S(Scalar::U32(1000 * k as u32)),
         )
         .unwrap();
-        ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+        ctx.set_closest_hit(m, 0, Some(p(&ctx, closest))).unwrap();
         if let Some(ah) = any_hit {
             ctx.set_any_hit(m, 0, Some(p(&ctx, ah))).unwrap();
         }
         instances.push(ctx.create_instance(name, mesh, vec![m]).unwrap());
     }
-    let a = ctx.create_acceleration(BuildQuality::Sah);
-    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
-    ctx.set(Object::Context, "top", gg).unwrap();
+    (ctx, instances)
+}
+
+/// Launches `lockstep.rtx`'s 80 rays on both executors, which must agree, and checks that
+/// the JIT decided its candidates (more than `least` per ray) several to a call.
+fn any_hits_run_together(ctx: &mut Context, least: u32) {
     let n = 80u32;
     let out = ctx
         .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
@@ -629,7 +693,7 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
         .unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
     ctx.set(Object::Context, "calls", calls).unwrap();
-    compare(&mut ctx, &[out, calls], &[n]);
+    compare(ctx, &[out, calls], &[n]);
     let got = words(&ctx.buffer(out).map());
     let missed = (0..n as usize).filter(|&i| got[4 * i + 1] >= 10000).count();
     let decided = words(&ctx.buffer(calls).map())[0];
@@ -637,10 +701,13 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
         missed > 0 && missed < n as usize / 2,
         "{missed} of {n} missed"
     );
-    assert!(decided > 4 * n, "{decided} any hit calls: too few to test");
+    assert!(
+        decided > least * n,
+        "{decided} any hit calls: too few to test"
+    );
     // One more launch for its counters (the buffers are as `compare` left them).
     ctx.buffer(calls).write_u32s(&[0]).unwrap();
-    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[n]).unwrap();
+    let (_, report) = rtx_jit::launch(ctx, 0, &[n]).unwrap();
     assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
     let program_calls = report.sched.traversal_calls;
     eprintln!("{decided} candidates decided in {program_calls} any hit calls");
@@ -811,12 +878,15 @@ closest_hit @hit payload P {\n    reg %p: f32x3\nentry:\n    %p = xform.f32x3 po
     assert!(v.chunks(3).all(|p| p[2] == 4.0 || p[2] == 5.5), "{v:?}");
 }
 
-/// Programmable geometry under a Group, with no any hit program and no Transform: the lane
-/// groups cannot trace in lockstep (whose roots are GeometryGroups) or as packets, so each
-/// lane's query runs the intersection programs through its hooks. The answers and
-/// exceptions are the interpreter's.
+/// Programmable geometry under a Transform (which stretches it) and a Group, beside a
+/// triangle under no Transform: the lanes of a group walk the Group's boxes and the
+/// Transform on their own and run the spheres' intersection programs together, round by
+/// round, in the spheres' object space. The answers, the normals the closest hit program
+/// brings to world space, what the any hit program reads of the transform, and the
+/// exceptions are the interpreter's, with far fewer program
+/// calls than lanes that meet a sphere's box.
 #[test]
-fn intersection_programs_under_a_group_run_through_each_lanes_hooks() {
+fn intersection_programs_under_a_transform_and_a_group_run_together() {
     let module = rtx_reader::parse_and_verify(include_str!("spheres.rtx")).unwrap();
     let mut ctx = Context::new(module);
     let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
@@ -827,11 +897,30 @@ fn intersection_programs_under_a_group_run_through_each_lanes_hooks() {
     let geo = ctx.create_geometry("spheres", 4, bounds, sphere).unwrap();
     let m = ctx.create_material("sphere");
     ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    ctx.set_any_hit(m, 0, Some(p(&ctx, "count_xf"))).unwrap();
     let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
     let a = ctx.create_acceleration(BuildQuality::Sah);
     let gg = ctx.create_geometry_group("gg", vec![si], a).unwrap();
+    let stretch = Matrix::new([
+        [1.0, 0.0, 0.0, 0.25],
+        [0.0, 1.5, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ])
+    .unwrap();
+    let moved = ctx.create_transform("stretch", stretch, Some(gg)).unwrap();
+    let flat = ctx.create_material("flat");
+    ctx.set_closest_hit(flat, 0, Some(p(&ctx, "flat"))).unwrap();
+    let wall = TriangleMesh {
+        vertices: vec![[-3.0, -3.0, -2.0], [3.0, -3.0, -2.5], [0.0, 3.0, -2.0]],
+        indices: vec![[0, 1, 2]],
+        ..Default::default()
+    };
+    let wall = ctx.create_triangles("wall", wall).unwrap();
+    let wi = ctx.create_instance("wall", wall, vec![flat]).unwrap();
+    let wa = ctx.create_acceleration(BuildQuality::Sah);
+    let wg = ctx.create_geometry_group("walls", vec![wi], wa).unwrap();
     let ta = ctx.create_acceleration(BuildQuality::Sah);
-    let top = ctx.create_group("top", vec![gg], ta).unwrap();
+    let top = ctx.create_group("top", vec![moved, wg], ta).unwrap();
     ctx.set(Object::Context, "top", top).unwrap();
     let centers = ctx.create_buffer(f4(), &[3]).unwrap();
     for (k, c) in [
@@ -859,6 +948,12 @@ fn intersection_programs_under_a_group_run_through_each_lanes_hooks() {
         .filter(|&i| ctx.buffer_get(out, [i, 0, 0]).unwrap().lanes()[..3] != sky)
         .count();
     assert!(hits >= 4, "{hits} lanes hit");
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[16]).unwrap();
+    let calls = report.sched.traversal_calls;
+    assert!(
+        calls <= 8,
+        "{calls} program calls: one lane per call would need at least 12"
+    );
 }
 
 /// What hit and miss programs read of a packet's rays (`packet_reads.rtx`): each lane's own

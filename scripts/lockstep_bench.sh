@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Any hit programs in lockstep with and without a Transform above the mesh:
+# examples/sibenik.toml with one triangle in eight cut out by an any hit program
+# (`cutout.rtx`, BENCHMARKS.md section 7), its GeometryGroup as the root and under a
+# Transform (translate 0) under a Group, rendered alternately twice each at 1024x768 with
+# `--stats`. RTXC_BEFORE (a second rtxc build) is rendered beside RTXC when set. Needs
+# ../shared/scenes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RTXC=${RTXC:-target/release/rtxc}
+[ -x "$RTXC" ] || cargo build --release -q -p rtxc
+dir=$(mktemp -d)
+trap 'rm -rf "$dir"' EXIT
+cat examples/eyelight.rtx - > "$dir/cutout.rtx" <<'RTX'
+
+any_hit @cutout payload Radiance {
+    reg %p: u32
+    reg %h: u32
+    reg %cut: pred
+entry:
+    %p = sreg.u32 primitive_index
+    %h = mul.u32 %p, 2654435761
+    %h = shr.u32 %h, 29
+    %cut = eq.u32 %h, 0
+    cbr %cut, cut, keep
+cut:
+    ignore_intersection
+keep:
+    ret
+}
+RTX
+sed "s#\.\./\.\./shared#$(cd .. && pwd)/shared#; s#programs = \"eyelight.rtx\"#programs = \"cutout.rtx\"#; s#closest_hit = { radiance = \"eyelight\" }#closest_hit = { radiance = \"eyelight\" }\nany_hit = { radiance = \"cutout\" }#" \
+    examples/sibenik.toml > "$dir/plain.toml"
+python3 - "$dir" <<'PY'
+import sys
+d = sys.argv[1]
+s = open(f"{d}/plain.toml").read()
+old = '[nodes.root]\ntype = "geometry_group"\nchildren = ["sibenik"]\nquality = "sah"'
+assert old in s, "examples/sibenik.toml's root changed"
+s = s.replace(old, '[nodes.cathedral]\ntype = "geometry_group"\nchildren = ["sibenik"]\nquality = "sah"\n\n'
+              '[nodes.moved]\ntype = "transform"\nchild = "cathedral"\ntranslate = [0.0, 0.0, 0.0]\n\n'
+              '[nodes.root]\ntype = "group"\nchildren = ["moved"]')
+open(f"{d}/transform.toml", "w").write(s)
+PY
+builds=("$RTXC")
+[ -n "${RTXC_BEFORE:-}" ] && builds=("$RTXC_BEFORE" "$RTXC")
+for run in 1 2; do
+    for scene in plain transform; do
+        for b in "${builds[@]}"; do
+            printf '%-9s %-28s ' "$scene" "$b"
+            "$b" render "$dir/$scene.toml" -o "$dir/$scene.png" --size 1024x768 --stats 2>&1 \
+                | grep -E "Mrays/s|program calls" | tr '\n' ' '
+            echo
+        done
+    done
+done
