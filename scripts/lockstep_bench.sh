@@ -3,7 +3,7 @@
 # examples/sibenik.toml with one triangle in eight cut out by an any hit program
 # (`cutout.rtx`, BENCHMARKS.md section 7), its GeometryGroup as the root and under a
 # Transform (translate 0) under a Group, rendered alternately twice each at 1024x768 with
-# `--stats`. RTXC_BEFORE (a second rtxc build) is rendered beside RTXC when set. Needs
+# `--stats` and 4 samples a pixel. RTXC_BEFORE (a second rtxc build) is rendered beside RTXC when set. Needs
 # ../shared/scenes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,9 +48,16 @@ for run in 1 2; do
     for scene in plain transform; do
         for b in "${builds[@]}"; do
             printf '%-9s %-28s ' "$scene" "$b"
-            "$b" render "$dir/$scene.toml" -o "$dir/$scene.png" --size 1024x768 --stats 2>&1 \
-                | grep -E "Mrays/s|program calls" | tr '\n' ' '
+            "$b" render "$dir/$scene.toml" -o "$dir/$scene-$(basename "$(dirname "$(dirname "$b")")").png" \
+                --size 1024x768 --spp 4 --stats 2>&1 \
+                | grep -oE "[0-9.]+ Mrays/s|[0-9]+ any hit and intersection calls" | tr '\n' ' '
             echo
         done
     done
 done
+# The images of every build agree byte for byte.
+for scene in plain transform; do
+    set -- "$dir/$scene"-*.png
+    for f in "$@"; do cmp "$1" "$f"; done
+done
+echo "images identical across builds and scenes' own runs"

@@ -156,7 +156,7 @@ pub use launch::{
     launch_grid, LaunchConfig, LaunchStats, PacketQueries, Precision, PrintSink, Queries,
     RayPrecision, RoundQueries, MAX_DEPTH, MAX_LAUNCH_INDICES,
 };
-pub use lockstep::{RoundHooks, RoundTriangle};
+pub use lockstep::RoundHooks;
 pub use plan::{LaunchPlan, Place};
 pub use rtx_bvh::{Kernel, TriangleTest, PACKET};
 pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};

@@ -26,24 +26,21 @@ use rtx_bvh::{RayWalk, TriBvh, Verdict};
 use rtx_core::transform_ray;
 use rtx_ir::ScalarType;
 
-/// A lane's built-in triangle candidate in a round ([`RoundHooks::triangles`]).
-#[derive(Clone, Copy, Debug)]
-pub struct RoundTriangle {
-    pub hit: QueryHit,
-    /// The closest distance the lane has accepted so far.
-    pub tmax: f64,
-    /// The lane's ray in the triangle's object space (under `transform`), as
-    /// [`crate::QueryHooks::triangle`] is given it.
-    pub ray: Ray,
-    /// The product of the Transforms above the triangle.
-    pub transform: Option<Transform>,
-}
-
 /// Decides a round of candidates of lanes in lockstep ([`WalkCx::lockstep_rays`]).
 pub trait RoundHooks {
-    /// `cands[l]` is lane `l`'s candidate this round (within its interval), `None` for a
-    /// lane with none; writes each decision to `out[l]`.
-    fn triangles(&mut self, cands: &[Option<RoundTriangle>; PACKET], out: &mut [AnyHit; PACKET]);
+    /// `cands[l]` is lane `l`'s candidate this round (within its interval) and the closest
+    /// distance it has accepted so far, `None` for a lane with none; writes each decision
+    /// to `out[l]`. The round's candidates are all of one GeometryGroup: `rays[l]` is lane
+    /// `l`'s ray in its space (as [`crate::QueryHooks::triangle`] is given it), which is
+    /// the world-space ray itself when `transform` (the product of the Transforms above
+    /// the group) is `None`.
+    fn triangles(
+        &mut self,
+        cands: &[Option<(QueryHit, f64)>; PACKET],
+        rays: &[Option<Ray>; PACKET],
+        transform: Option<&Transform>,
+        out: &mut [AnyHit; PACKET],
+    );
     /// `cands[l]` is lane `l`'s programmable primitive this round (its ray in the
     /// primitive's object space) and the closest distance so far, `None` for a lane with
     /// none; writes what each lane's intersection program reported to `out[l]`. A lane
@@ -66,12 +63,19 @@ struct Lockstep<'h> {
     q: [QueryState; PACKET],
     /// The lanes whose query has ended (a termination).
     done: u32,
-    /// The transform above each lane's closest hit so far.
-    xf: [Option<Transform>; PACKET],
+    /// The transform above each lane's closest hit so far, when the caller asked for them.
+    xf: Option<[Option<Transform>; PACKET]>,
     hooks: &'h mut dyn RoundHooks,
 }
 
 impl Lockstep<'_> {
+    /// Lane `l`'s closest hit so far lies under `xf`.
+    fn hit_under(&mut self, l: usize, xf: &Option<Transform>) {
+        if let Some(x) = &mut self.xf {
+            x[l] = *xf;
+        }
+    }
+
     /// Lane `l`'s ray in the space under `xf`, with its interval's original end (as the
     /// walk hands it to hooks).
     fn object_ray(&self, l: usize, xf: &Option<Transform>) -> Ray {
@@ -115,19 +119,22 @@ impl WalkCx<'_> {
         }
         let n = rays.len();
         let mut st = Lockstep {
-            q: std::array::from_fn(|l| QueryState::new(&rays[l.min(n - 1)], false)),
+            q: [QueryState::new(first, false); PACKET],
             done: 0,
-            xf: [None; PACKET],
+            xf: out_xf.is_some().then_some([None; PACKET]),
             hooks,
         };
+        for (q, r) in st.q.iter_mut().zip(rays).skip(1) {
+            *q = QueryState::new(r, false);
+        }
         let lanes: [usize; PACKET] = std::array::from_fn(|l| l);
         self.lock_node(root, None, &lanes[..n], &mut st);
         for (o, q) in out.iter_mut().zip(&st.q) {
             *o = q.hit;
         }
-        if let Some(t) = out_xf {
+        if let (Some(t), Some(xf)) = (out_xf, &st.xf) {
             for (l, t) in t.iter_mut().enumerate() {
-                *t = st.q[l].hit.and(st.xf[l]);
+                *t = st.q[l].hit.and(xf[l]);
             }
         }
         true
@@ -279,7 +286,7 @@ impl WalkCx<'_> {
             rays[l] = Some(r);
             walking |= bit(l);
         }
-        let mut cands: [Option<RoundTriangle>; PACKET] = [None; PACKET];
+        let mut cands: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];
         let mut decisions = [AnyHit::Accept; PACKET];
         loop {
             // Each lane walks to its next candidate within its interval; the others (a ray
@@ -288,9 +295,9 @@ impl WalkCx<'_> {
             let mut round = 0u32;
             for &l in lanes {
                 cands[l] = None;
-                let (Some(ray), true) = (rays[l], walking & bit(l) != 0) else {
+                if walking & bit(l) == 0 {
                     continue;
-                };
+                }
                 let q = &st.q[l];
                 loop {
                     let Some((p, h)) = walks[l].next(tris) else {
@@ -299,12 +306,7 @@ impl WalkCx<'_> {
                     };
                     match g.candidate(p, &h) {
                         Some(c) if rtx_core::Candidacy::new(q.ray.tmin, q.tmax).potential(c.t) => {
-                            cands[l] = Some(RoundTriangle {
-                                hit: c,
-                                tmax: q.tmax,
-                                ray,
-                                transform: g.xf,
-                            });
+                            cands[l] = Some((c, q.tmax));
                             round |= bit(l);
                             break;
                         }
@@ -315,13 +317,14 @@ impl WalkCx<'_> {
             if round == 0 {
                 break;
             }
-            st.hooks.triangles(&cands, &mut decisions);
+            st.hooks
+                .triangles(&cands, &rays, g.xf.as_ref(), &mut decisions);
             for &l in lanes {
-                let Some(c) = cands[l] else { continue };
+                let Some((c, _)) = cands[l] else { continue };
                 let d = decisions[l];
-                let taken = st.q[l].take(c.hit, |_| d);
+                let taken = st.q[l].take(c, |_| d);
                 if taken.1 {
-                    st.xf[l] = g.xf;
+                    st.hit_under(l, &g.xf);
                 }
                 if taken.0 == Flow::Terminate {
                     st.done |= bit(l);
@@ -392,7 +395,7 @@ impl WalkCx<'_> {
             for &l in lanes {
                 let Some((c, _)) = cands[l] else { continue };
                 if reported[l].hit.is_some() {
-                    st.xf[l] = g.xf;
+                    st.hit_under(l, &g.xf);
                 }
                 if st.q[l].reported(c.primitive, c.instance, reported[l]) == Flow::Terminate {
                     st.done |= bit(l);

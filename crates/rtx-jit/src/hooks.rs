@@ -185,6 +185,8 @@ pub(crate) struct RoundLanes<'t, 'a> {
     pub(crate) payload: *mut u8,
     /// The lane of each query, in the order the queries were asked.
     pub(crate) lanes: [usize; LANES],
+    /// Each lane's world-space ray, by lane.
+    pub(crate) rays: [Option<rtx_host::Ray>; LANES],
     /// Each lane's exception: its query was told to terminate.
     pub(crate) faults: [Option<(u32, [u32; 3])>; LANES],
     /// Whether triangle candidates need the any hit filter (as [`LaneHooks::filter`]).
@@ -289,32 +291,46 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
 
     fn triangles(
         &mut self,
-        cands: &[Option<rtx_host::RoundTriangle>; rtx_host::PACKET],
+        cands: &[Option<(rtx_host::QueryHit, f64)>; rtx_host::PACKET],
+        object_rays: &[Option<rtx_host::Ray>; rtx_host::PACKET],
+        transform: Option<&rtx_host::Transform>,
         out: &mut [rtx_host::AnyHit; rtx_host::PACKET],
     ) {
         if !self.filter {
             *out = [rtx_host::AnyHit::Accept; rtx_host::PACKET];
             return;
         }
-        let mut rays = [None; LANES];
         let mut hits = [None; LANES];
         let mut tmax = [0f64; LANES];
-        let mut transforms = [None; LANES];
         let mut mask = 0;
         for (n, c) in cands.iter().enumerate() {
-            if let Some(c) = c {
+            if let Some((h, t)) = c {
                 let lane = self.lanes[n];
-                (rays[lane], hits[lane], tmax[lane]) = (Some(c.ray), Some(c.hit), c.tmax);
-                transforms[lane] = c.transform;
+                (hits[lane], tmax[lane]) = (Some(*h), *t);
                 mask |= bit(lane);
             }
         }
+        // Under no Transform the object-space rays are the world-space ones, by lane once.
+        let moved;
+        let (rays, transforms) = match transform {
+            None => (&self.rays, &NO_TRANSFORMS),
+            Some(t) => {
+                let mut rays = [None; LANES];
+                for (n, r) in object_rays.iter().enumerate() {
+                    if lane_in(mask, self.lanes[n]) {
+                        rays[self.lanes[n]] = *r;
+                    }
+                }
+                moved = (rays, [Some(*t); LANES]);
+                (&moved.0, &moved.1)
+            }
+        };
         let lanes = Lanes {
             mask,
-            rays: &rays,
+            rays,
             hits: &hits,
             tmax: &tmax,
-            transforms: &transforms,
+            transforms,
         };
         let decided = run_any_hits(
             self.tc,

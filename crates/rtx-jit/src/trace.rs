@@ -247,7 +247,7 @@ fn ray_of(f: impl Fn(usize) -> f64, ray_type: u32, precision: ScalarType) -> rtx
 }
 
 /// The transforms of lanes under none.
-const NO_TRANSFORMS: [Option<rtx_host::Transform>; LANES] = [None; LANES];
+pub(crate) const NO_TRANSFORMS: [Option<rtx_host::Transform>; LANES] = [None; LANES];
 
 /// A lane group's `trace` whose queries need no hooks (closest hits with no any hit
 /// filter in a triangle-only scene, or occlusion tests), as one packet traversal of the
@@ -467,8 +467,8 @@ struct Lockstepped {
     faults: [Option<(u32, [u32; 3])>; LANES],
     /// The attribute slabs of programmable hits (a column per lane).
     attrs: Vec<u32>,
-    /// The product of the Transforms above each hit.
-    transforms: [Option<rtx_host::Transform>; LANES],
+    /// The product of the Transforms above each hit, when a program applies them.
+    transforms: Option<[Option<rtx_host::Transform>; LANES]>,
 }
 
 /// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]), or `None`
@@ -493,6 +493,7 @@ fn lockstep_lanes<'a>(
         ray_type: traced[first].1.ray_type,
         payload,
         lanes: [0; LANES],
+        rays: [None; LANES],
         faults: [None; LANES],
         filter,
         attrs: if tc.triangle_only {
@@ -509,16 +510,17 @@ fn lockstep_lanes<'a>(
         }
         queries[n] = ray;
         hooks.lanes[n] = lane;
+        hooks.rays[lane] = Some(ray);
         n += 1;
     }
     let mut answers = [None; LANES];
-    let mut above = [None; LANES];
+    let mut above = tc.hit_transforms.then_some([None; LANES]);
     if !(tc.rounds)(
         rtx_host::NodeHandle(node),
         &queries[..n],
         &mut hooks,
         &mut answers[..n],
-        tc.hit_transforms.then_some(&mut above[..n]),
+        above.as_mut().map(|a| &mut a[..n]),
     ) {
         return None;
     }
@@ -526,11 +528,13 @@ fn lockstep_lanes<'a>(
         hits: [None; LANES],
         faults: hooks.faults,
         attrs: hooks.attrs,
-        transforms: [None; LANES],
+        transforms: above.map(|_| [None; LANES]),
     };
     for (k, &lane) in hooks.lanes[..n].iter().enumerate() {
         out.hits[lane] = answers[k];
-        out.transforms[lane] = above[k];
+        if let (Some(t), Some(a)) = (&mut out.transforms, &above) {
+            t[lane] = a[k];
+        }
     }
     Some(out)
 }
@@ -663,7 +667,7 @@ fn lane_trace(
             }
             (r, None, None)
         } else if let Some(l) = &lockstep {
-            hit_xf[lane] = l.transforms[lane];
+            hit_xf[lane] = l.transforms.and_then(|t| t[lane]);
             (Ok(l.hits[lane]), l.faults[lane], None)
         } else if hooked {
             let mut hooks = LaneHooks {
