@@ -878,6 +878,51 @@ closest_hit @hit payload P {\n    reg %p: f32x3\nentry:\n    %p = xform.f32x3 po
     assert!(v.chunks(3).all(|p| p[2] == 4.0 || p[2] == 5.5), "{v:?}");
 }
 
+/// A lane whose intersection program raises an exception stops traversing at once, in
+/// lockstep with lanes that go on (`isect_fault.rtx`): no program runs for it again, so
+/// the call counter, the exceptions and the other lanes' hits are the interpreter's.
+#[test]
+fn a_lane_whose_intersection_program_fails_runs_no_more_programs() {
+    let module = rtx_reader::parse_and_verify(include_str!("isect_fault.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    ctx.add_entry(p(&ctx, "rg"), Some(p(&ctx, "ex"))).unwrap();
+    let geo = ctx
+        .create_geometry("slabs", 2, p(&ctx, "slab_bounds"), p(&ctx, "slab"))
+        .unwrap();
+    let m = ctx.create_material("slab");
+    ctx.set_closest_hit(m, 0, Some(p(&ctx, "shade"))).unwrap();
+    let inst = ctx.create_instance("slabs", geo, vec![m]).unwrap();
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("gg", vec![inst], a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    let n = 16u32;
+    let u32s = |ctx: &mut Context, len| {
+        ctx.create_buffer(Type::Scalar(ScalarType::U32), &[len])
+            .unwrap()
+    };
+    let (calls, out, codes) = (u32s(&mut ctx, 1), u32s(&mut ctx, n), u32s(&mut ctx, n));
+    ctx.set(Object::Context, "calls", calls).unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    ctx.set(Object::Context, "codes", codes).unwrap();
+    compare(&mut ctx, &[calls, out, codes], &[n]);
+    assert_eq!(
+        words(&ctx.buffer(calls).map())[0],
+        3 * n / 2,
+        "the far slab's call runs for the odd lanes alone"
+    );
+    let got = words(&ctx.buffer(codes).map());
+    assert!(
+        (0..n as usize).all(|i| (got[i] == 1100) == (i % 2 == 0)),
+        "{got:?}: the even lanes fail"
+    );
+    let shaded = words(&ctx.buffer(out).map());
+    assert!(
+        (1..n as usize).step_by(2).all(|i| shaded[i] == 10),
+        "{shaded:?}: the odd lanes hit the near slab"
+    );
+}
+
 /// Programmable geometry under a Transform (which stretches it) and a Group, beside a
 /// triangle under no Transform: the lanes of a group walk the Group's boxes and the
 /// Transform on their own and run the spheres' intersection programs together, round by
