@@ -1,7 +1,8 @@
 //! Queries of a lane group whose candidates are decided together. Each lane's ray walks
 //! the graph on its own: through Transforms, the boxes of Groups ([`BoxWalk`]), and the
-//! structure of each GeometryGroup it enters (the triangle BVH with [`rtx_bvh::RayWalk`],
-//! the nodes over programmable primitives' boxes with [`BoxWalk`]). In a Group the lanes
+//! structure of each GeometryGroup it enters (a triangle BVH with [`rtx_bvh::RayWalk`],
+//! the box nodes over programmable primitives, triangles or both with [`BoxWalk`]). In a
+//! Group the lanes
 //! that entered the same child go on into it together, and in a GeometryGroup, round by
 //! round, every lane that has reached a candidate hands it to the [`RoundHooks`] at once,
 //! so a compiled backend runs an any hit or intersection program once per round for all
@@ -11,14 +12,14 @@
 //! order, with the same ray and transform, and decides them by the same protocol
 //! ([`QueryState::take`], [`QueryState::reported`]), so every answer and every program's
 //! effect on a lane is the one its query alone would have. Roots whose subgraph holds a
-//! Selector, a Group without box nodes or a GeometryGroup that mixes triangles with
-//! programmable primitives are refused ([`WalkCx::lockstep_nodes`]), before any program
-//! runs.
+//! Selector, or a Group or GeometryGroup without box nodes (quality `none`), are refused
+//! ([`WalkCx::lockstep_nodes`]), before any program runs.
 
 use crate::accel::{BoxWalk, Bvh};
 use crate::context::NodeKind;
 use crate::graph_packet::{give_box_walks, subgraph_rule, take_box_walks};
 use crate::traverse::{push, ray32, verdict, visible, GroupCx, QueryHit, QueryState, WalkCx};
+use crate::triangle::ShearedRay;
 use crate::{
     AnyHit, Flow, GeometryKind, NodeHandle, ProgrammableCandidate, Ray, Reported, Transform, PACKET,
 };
@@ -141,20 +142,13 @@ impl WalkCx<'_> {
     }
 
     /// Per node, whether its subgraph takes lane groups in lockstep: Transforms, Groups
-    /// with box nodes, and built GeometryGroups of triangles only or of programmable
-    /// primitives (over box nodes) only. Worked out once per walk context.
+    /// with box nodes, and built GeometryGroups with a triangle BVH or box nodes. Worked
+    /// out once per walk context.
     pub(crate) fn lockstep_nodes(&self) -> &[bool] {
         self.lockstep_nodes.get_or_init(|| {
             let ctx = self.ctx;
-            let programmable = |c: &crate::InstanceHandle| {
-                matches!(
-                    ctx.geometry(ctx.instance(*c).geometry).kind,
-                    GeometryKind::Programmable { .. }
-                )
-            };
-            subgraph_rule(ctx, false, true, true, |built, children| match built {
-                Some(b) if b.triangles().is_some() => true,
-                Some(b) => b.walks_boxes() && children.iter().all(programmable),
+            subgraph_rule(ctx, false, true, true, |built, _| match built {
+                Some(b) => b.triangles().is_some() || b.walks_boxes(),
                 None => false,
             })
         })
@@ -201,7 +195,7 @@ impl WalkCx<'_> {
                 };
                 match b.triangles() {
                     Some(tris) => self.lock_triangles(&g, tris, lanes, st),
-                    None => self.lock_programmable(&g, b, lanes, st),
+                    None => self.lock_boxes(&g, b, lanes, st),
                 }
             }
             NodeKind::Selector { .. } => unreachable!("lockstep_nodes takes no Selector"),
@@ -336,11 +330,14 @@ impl WalkCx<'_> {
         WALKS.with(|w| *w.borrow_mut() = walks);
     }
 
-    /// A GeometryGroup of programmable primitives only: each lane's walk of the boxes,
-    /// round by round.
-    fn lock_programmable(&self, g: &GroupCx, built: &Bvh, lanes: &[usize], st: &mut Lockstep) {
+    /// A GeometryGroup over box nodes (programmable primitives, triangles, or both): each
+    /// lane's walk of the boxes, round by round, as `Bvh::traverse` hands the walk its
+    /// primitives. A round's triangle candidates go to [`RoundHooks::triangles`], its
+    /// programmable ones to [`RoundHooks::programmable`].
+    fn lock_boxes(&self, g: &GroupCx, built: &Bvh, lanes: &[usize], st: &mut Lockstep) {
         let mut walks = take_box_walks();
         let mut rays = [None; PACKET];
+        let mut sheared: [Option<ShearedRay>; PACKET] = [None; PACKET];
         let mut walking = 0u32;
         for &l in lanes {
             let r = st.object_ray(l, &g.xf);
@@ -353,20 +350,24 @@ impl WalkCx<'_> {
             }
             walks[l].restart(&r);
             rays[l] = Some(r);
+            // The triangle test's shear depends on the ray alone: once per lane and group.
+            sheared[l] = ShearedRay::new(r.origin.map(|x| x as f32), r.direction.map(|x| x as f32));
             walking |= bit(l);
         }
-        let mut cands: [Option<(ProgrammableCandidate, f64)>; PACKET] = [None; PACKET];
+        let mut tris: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];
+        let mut progs: [Option<(ProgrammableCandidate, f64)>; PACKET] = [None; PACKET];
+        let mut decisions = [AnyHit::Accept; PACKET];
         let mut reported = [Reported::default(); PACKET];
         loop {
-            let mut round = 0u32;
+            let (mut tri_round, mut prog_round) = (0u32, 0u32);
             for &l in lanes {
-                cands[l] = None;
+                (tris[l], progs[l]) = (None, None);
                 let (Some(ray), true) = (rays[l], walking & bit(l) != 0) else {
                     continue;
                 };
-                let tmax = st.q[l].tmax;
+                let q = &st.q[l];
                 loop {
-                    let Some(p) = walks[l].next(built, tmax) else {
+                    let Some(p) = walks[l].next(built, q.tmax) else {
                         walking &= !bit(l);
                         break;
                     };
@@ -374,30 +375,73 @@ impl WalkCx<'_> {
                     let Some((instance, _, geo)) = g.instance(slot) else {
                         continue;
                     };
-                    if let GeometryKind::Programmable { intersection, .. } = &geo.kind {
-                        let c = ProgrammableCandidate {
-                            intersection: *intersection,
-                            primitive,
-                            instance,
-                            ray,
-                            transform: g.xf,
-                        };
-                        cands[l] = Some((c, tmax));
-                        round |= bit(l);
-                        break;
+                    match &geo.kind {
+                        GeometryKind::Programmable { intersection, .. } => {
+                            let c = ProgrammableCandidate {
+                                intersection: *intersection,
+                                primitive,
+                                instance,
+                                ray,
+                                transform: g.xf,
+                            };
+                            progs[l] = Some((c, q.tmax));
+                            prog_round |= bit(l);
+                            break;
+                        }
+                        GeometryKind::Triangles(mesh) => {
+                            let Some(tri) = mesh.indices.get(primitive as usize) else {
+                                continue;
+                            };
+                            let p = tri.map(|i| &mesh.vertices[i as usize]);
+                            let Some(h) = self.box_triangle(&ray, sheared[l].as_ref(), p, q.tmax)
+                            else {
+                                continue;
+                            };
+                            let c = QueryHit {
+                                t: h.t,
+                                primitive,
+                                instance,
+                                barycentrics: [h.b1, h.b2],
+                                material: mesh.material(primitive),
+                            };
+                            // As `QueryState::take`: a hit outside the interval is no
+                            // candidate.
+                            if rtx_core::Candidacy::new(q.ray.tmin, q.tmax).potential(c.t) {
+                                tris[l] = Some((c, q.tmax));
+                                tri_round |= bit(l);
+                                break;
+                            }
+                        }
                     }
                 }
             }
-            if round == 0 {
+            if tri_round == 0 && prog_round == 0 {
                 break;
             }
-            st.hooks.programmable(&cands, &mut reported);
+            if tri_round != 0 {
+                st.hooks
+                    .triangles(&tris, &rays, g.xf.as_ref(), &mut decisions);
+            }
+            if prog_round != 0 {
+                st.hooks.programmable(&progs, &mut reported);
+            }
             for &l in lanes {
-                let Some((c, _)) = cands[l] else { continue };
-                if reported[l].hit.is_some() {
-                    st.hit_under(l, &g.xf);
-                }
-                if st.q[l].reported(c.primitive, c.instance, reported[l]) == Flow::Terminate {
+                let flow = if let Some((c, _)) = tris[l] {
+                    let d = decisions[l];
+                    let taken = st.q[l].take(c, |_| d);
+                    if taken.1 {
+                        st.hit_under(l, &g.xf);
+                    }
+                    taken.0
+                } else if let Some((c, _)) = progs[l] {
+                    if reported[l].hit.is_some() {
+                        st.hit_under(l, &g.xf);
+                    }
+                    st.q[l].reported(c.primitive, c.instance, reported[l])
+                } else {
+                    continue;
+                };
+                if flow == Flow::Terminate {
                     st.done |= bit(l);
                 }
             }

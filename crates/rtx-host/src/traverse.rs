@@ -89,6 +89,38 @@ impl<'a> WalkCx<'a> {
             .map_or(&[], |b| b.as_slice())
     }
 
+    /// The hit of a triangle (vertices `p`) of a GeometryGroup that is not a triangle BVH,
+    /// for `oray` in its space within (`oray.tmin`, `tmax`): in f64 for an f64 ray, else by
+    /// the launch's triangle test, the watertight one through `sheared` (`oray`'s shear, set
+    /// up once per group).
+    pub(crate) fn box_triangle(
+        &self,
+        oray: &Ray,
+        sheared: Option<&ShearedRay>,
+        p: [&[f32; 3]; 3],
+        tmax: f64,
+    ) -> Option<TriangleHit> {
+        if oray.precision == ScalarType::F64 {
+            intersect_f64(
+                oray.origin,
+                oray.direction,
+                p.map(|q| q.map(|x| x as f64)),
+                oray.tmin,
+                tmax,
+            )
+        } else if self.test == TriangleTest::Fast {
+            intersect_fast(
+                oray.origin.map(|x| x as f32),
+                oray.direction.map(|x| x as f32),
+                p,
+                oray.tmin as f32,
+                tmax as f32,
+            )
+        } else {
+            sheared.and_then(|r| intersect_sheared(r, p, oray.tmin as f32, tmax as f32))
+        }
+    }
+
     /// Walks the graph under `node` for `world_ray`, reporting to `v`. In a launch whose
     /// rays are all f64 (`RayPrecision::F64`) an f32 ray is widened first (exactly), so it
     /// is transformed, culled and intersected in f64, and its hit distance is the f64 one.
@@ -547,27 +579,7 @@ fn walk(
                             return Ok(Flow::Continue);
                         };
                         let p = tri.map(|i| &mesh.vertices[i as usize]);
-                        let hit = if oray.precision == ScalarType::F64 {
-                            intersect_f64(
-                                oray.origin,
-                                oray.direction,
-                                p.map(|q| q.map(|x| x as f64)),
-                                oray.tmin,
-                                v.tmax(),
-                            )
-                        } else if host.test == TriangleTest::Fast {
-                            intersect_fast(
-                                oray.origin.map(|x| x as f32),
-                                oray.direction.map(|x| x as f32),
-                                p,
-                                oray.tmin as f32,
-                                v.tmax() as f32,
-                            )
-                        } else {
-                            sheared.as_ref().and_then(|r| {
-                                intersect_sheared(r, p, oray.tmin as f32, v.tmax() as f32)
-                            })
-                        };
+                        let hit = host.box_triangle(&oray, sheared.as_ref(), p, v.tmax());
                         match hit {
                             Some(h) => g.triangle_hit(v, ih, inst, mesh, prim, &h).map(|r| r.0),
                             None => Ok(Flow::Continue),

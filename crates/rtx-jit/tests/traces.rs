@@ -105,10 +105,11 @@ fn any_hit_programs_ignore_and_terminate_like_the_interpreter() {
     }
 }
 
-/// Programmable spheres and a triangle under a transform: the intersection protocol (two
-/// reports per candidate, any hit ignoring one), attributes from intersection programs,
-/// `xform` under a transform, and exceptions raised inside intersection programs (a
-/// material slot the instance lacks, an out-of-range load).
+/// Programmable spheres and a triangle in one GeometryGroup under a transform: the
+/// intersection protocol (two reports per candidate, any hit ignoring one), attributes from
+/// intersection programs, `xform` under a transform, and exceptions raised inside
+/// intersection programs (a material slot the instance lacks, an out-of-range load), with
+/// the lanes of a group in lockstep.
 #[test]
 fn intersection_programs_match_the_interpreter() {
     spheres_match_the_interpreter(include_str!("spheres.rtx"), false);
@@ -136,18 +137,21 @@ fn spheres_match_the_interpreter(src: &str, wide: bool) {
     ctx.set_any_hit(m, 0, Some(p(&ctx, "count"))).unwrap();
     let flat = ctx.create_material("flat");
     ctx.set_closest_hit(flat, 0, Some(p(&ctx, "flat"))).unwrap();
+    // The wall's triangle takes material slot 1; slot 0 runs no program.
+    let bare = ctx.create_material("bare");
     let wall = ctx
         .create_triangles(
             "wall",
             TriangleMesh {
                 vertices: vec![[-3.0, -3.0, -2.0], [3.0, -3.0, -2.5], [0.0, 3.0, -2.0]],
                 indices: vec![[0, 1, 2]],
+                material_indices: Some(vec![1]),
                 ..Default::default()
             },
         )
         .unwrap();
     let si = ctx.create_instance("spheres", geo, vec![m]).unwrap();
-    let wi = ctx.create_instance("wall", wall, vec![flat]).unwrap();
+    let wi = ctx.create_instance("wall", wall, vec![bare, flat]).unwrap();
     let a = ctx.create_acceleration(BuildQuality::Sah);
     let gg = ctx.create_geometry_group("gg", vec![si, wi], a).unwrap();
     let xf = ctx
@@ -238,6 +242,14 @@ fn spheres_match_the_interpreter(src: &str, wide: bool) {
     } else {
         assert_ne!(out_of(4)[0], Scalar::F32(0.1));
         assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
+        // The spheres and the wall share a GeometryGroup under the Transform: f32 lanes
+        // decide its candidates of both kinds in lockstep (f64 rays go one by one).
+        let (_, report) = rtx_jit::launch(&mut ctx, 0, &[16]).unwrap();
+        let calls = report.sched.traversal_calls;
+        assert!(
+            calls <= 8,
+            "{calls} program calls: one lane per call would need 22"
+        );
     }
 }
 
