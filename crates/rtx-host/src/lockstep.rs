@@ -338,6 +338,11 @@ impl WalkCx<'_> {
         let mut walks = take_box_walks();
         let mut rays = [None; PACKET];
         let mut sheared: [Option<ShearedRay>; PACKET] = [None; PACKET];
+        let ctx = self.ctx;
+        let has_triangles = g.children.iter().any(|c| {
+            let geo = ctx.instance(*c).geometry;
+            matches!(ctx.geometry(geo).kind, GeometryKind::Triangles(_))
+        });
         let mut walking = 0u32;
         for &l in lanes {
             let r = st.object_ray(l, &g.xf);
@@ -351,7 +356,10 @@ impl WalkCx<'_> {
             walks[l].restart(&r);
             rays[l] = Some(r);
             // The triangle test's shear depends on the ray alone: once per lane and group.
-            sheared[l] = ShearedRay::new(r.origin.map(|x| x as f32), r.direction.map(|x| x as f32));
+            if has_triangles {
+                sheared[l] =
+                    ShearedRay::new(r.origin.map(|x| x as f32), r.direction.map(|x| x as f32));
+            }
             walking |= bit(l);
         }
         let mut tris: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];
@@ -362,9 +370,10 @@ impl WalkCx<'_> {
             let (mut tri_round, mut prog_round) = (0u32, 0u32);
             for &l in lanes {
                 (tris[l], progs[l]) = (None, None);
-                let (Some(ray), true) = (rays[l], walking & bit(l) != 0) else {
+                if walking & bit(l) == 0 {
                     continue;
-                };
+                }
+                let Some(ray) = &rays[l] else { continue };
                 let q = &st.q[l];
                 loop {
                     let Some(p) = walks[l].next(built, q.tmax) else {
@@ -381,7 +390,7 @@ impl WalkCx<'_> {
                                 intersection: *intersection,
                                 primitive,
                                 instance,
-                                ray,
+                                ray: *ray,
                                 transform: g.xf,
                             };
                             progs[l] = Some((c, q.tmax));
@@ -393,7 +402,7 @@ impl WalkCx<'_> {
                                 continue;
                             };
                             let p = tri.map(|i| &mesh.vertices[i as usize]);
-                            let Some(h) = self.box_triangle(&ray, sheared[l].as_ref(), p, q.tmax)
+                            let Some(h) = self.box_triangle(ray, sheared[l].as_ref(), p, q.tmax)
                             else {
                                 continue;
                             };

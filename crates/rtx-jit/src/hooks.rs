@@ -220,7 +220,9 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
             let Some((c, t)) = c else { continue };
             let lane = self.lanes[n];
             ix.rays[lane] = Some(c.ray);
-            ix.transform[lane] = c.transform;
+            if c.transform.is_some() {
+                ix.transform[lane] = c.transform;
+            }
             ix.instance[lane] = c.instance;
             ix.primitive[lane] = c.primitive;
             ix.protocol[lane] = rtx_core::Candidacy::new(c.ray.tmin, *t);
@@ -236,7 +238,15 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
             let with = rtx_core::Scope::intersection(c.instance.0, geometry.0);
             groups.add(c.intersection, with, lane);
         }
-        let (rays, transforms) = (ix.rays, ix.transform);
+        let rays = ix.rays;
+        // Copied only when some candidate lies under a Transform (1.6 KB a round).
+        let moved;
+        let transforms = if cands.iter().flatten().any(|(c, _)| c.transform.is_some()) {
+            moved = ix.transform;
+            &moved
+        } else {
+            &NO_TRANSFORMS
+        };
         let mut failed = 0u32;
         for &(program, with, mask) in groups.all() {
             let call = Call {
@@ -249,7 +259,7 @@ impl rtx_host::RoundHooks for RoundLanes<'_, '_> {
                     tmax: &tmax,
                     attrs: None,
                 },
-                transforms: &transforms,
+                transforms,
                 payload: std::ptr::null_mut(),
                 ray_type: self.ray_type,
                 decision: std::ptr::null_mut(),
