@@ -239,6 +239,11 @@ fn spheres_match_the_interpreter(src: &str, wide: bool) {
     if wide {
         assert_ne!(out_of(4)[0], Scalar::F64(0.1));
         assert_eq!(out_of(15)[..3], [0.1, 0.2, 0.3].map(Scalar::F64));
+        // f64 rays take the walk, whose boxes are culled in f64 (lockstep's box walks are
+        // f32): one lane per call.
+        let (_, report) = rtx_jit::launch(&mut ctx, 0, &[16]).unwrap();
+        let calls = report.sched.traversal_calls;
+        assert!(calls > 16, "{calls} program calls: f64 rays in lockstep");
     } else {
         assert_ne!(out_of(4)[0], Scalar::F32(0.1));
         assert_eq!(out_of(15)[..3], [0.1f32, 0.2, 0.3].map(Scalar::F32));
