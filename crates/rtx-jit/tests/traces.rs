@@ -591,7 +591,11 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
     let a = ctx.create_acceleration(BuildQuality::Sah);
     let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
     ctx.set(Object::Context, "top", gg).unwrap();
-    any_hits_run_together(&mut ctx, 4);
+    let (decided, program_calls) = launch_stacks(&mut ctx, 4);
+    assert!(
+        program_calls * 3 < decided as u64,
+        "{program_calls} calls for {decided} candidates: not run together"
+    );
 }
 
 /// As above, with each stack in a GeometryGroup of its own under a Transform (or none),
@@ -637,7 +641,35 @@ fn any_hit_programs_under_transforms_and_a_group_run_together_like_the_interpret
     let top = ctx.create_group("top", children, a).unwrap();
     ctx.set(Object::Context, "top", top).unwrap();
     // Fewer candidates: a Group's boxes behind a closer hit are not entered.
-    any_hits_run_together(&mut ctx, 2);
+    let (decided, program_calls) = launch_stacks(&mut ctx, 2);
+    assert!(
+        program_calls * 3 < decided as u64,
+        "{program_calls} calls for {decided} candidates: not run together"
+    );
+}
+
+/// Under a Selector, whose visit program decides each lane's children, lockstep refuses the
+/// root before any program runs, and each lane's any hit programs run through its own
+/// hooks, a call per candidate: the answers are the interpreter's.
+#[test]
+fn any_hit_programs_under_a_selector_run_lane_by_lane_like_the_interpreter() {
+    let (mut ctx, instances) = lockstep_stacks(true);
+    let mut children = Vec::new();
+    for (k, inst) in instances.into_iter().enumerate() {
+        let a = ctx.create_acceleration(BuildQuality::Sah);
+        children.push(
+            ctx.create_geometry_group(&format!("gg{k}"), vec![inst], a)
+                .unwrap(),
+        );
+    }
+    let visit = ctx.program("backwards").unwrap();
+    let top = ctx.create_selector("pick", children, visit).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let (decided, program_calls) = launch_stacks(&mut ctx, 2);
+    assert!(
+        program_calls >= decided as u64,
+        "{program_calls} calls for {decided} candidates: not one a candidate"
+    );
 }
 
 /// `lockstep.rtx` and its four stacks of overlapping triangles, an instance each; with
@@ -698,9 +730,9 @@ fn lockstep_stacks(xf: bool) -> (Context, Vec<InstanceHandle>) {
     (ctx, instances)
 }
 
-/// Launches `lockstep.rtx`'s 80 rays on both executors, which must agree, and checks that
-/// the JIT decided its candidates (more than `least` per ray) several to a call.
-fn any_hits_run_together(ctx: &mut Context, least: u32) {
+/// Launches `lockstep.rtx`'s 80 rays on both executors, which must agree, with more than
+/// `least` candidates decided per ray; returns how many, and the JIT's program calls.
+fn launch_stacks(ctx: &mut Context, least: u32) -> (u32, u64) {
     let n = 80u32;
     let out = ctx
         .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
@@ -728,10 +760,7 @@ fn any_hits_run_together(ctx: &mut Context, least: u32) {
     assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
     let program_calls = report.sched.traversal_calls;
     eprintln!("{decided} candidates decided in {program_calls} any hit calls");
-    assert!(
-        program_calls * 3 < decided as u64,
-        "{program_calls} calls for {decided} candidates: not run together"
-    );
+    (decided, program_calls)
 }
 
 /// A GeometryGroup of programmable spheres alone (no transform, no triangles): the lanes of
