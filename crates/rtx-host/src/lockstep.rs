@@ -2,18 +2,19 @@
 //! the graph on its own: through Transforms, the boxes of Groups ([`BoxWalk`]), and the
 //! structure of each GeometryGroup it enters (a triangle BVH with [`rtx_bvh::RayWalk`],
 //! the box nodes over programmable primitives, triangles or both with [`BoxWalk`]). In a
-//! Group the lanes
-//! that entered the same child go on into it together, and in a GeometryGroup, round by
-//! round, every lane that has reached a candidate hands it to the [`RoundHooks`] at once,
-//! so a compiled backend runs an any hit or intersection program once per round for all
-//! those lanes (a lane mask) instead of once per lane and candidate.
+//! Group the lanes that entered the same child go on into it together, and in a
+//! GeometryGroup, round by round, every lane that has reached a candidate hands it to the
+//! [`RoundHooks`] at once, so a compiled backend runs an any hit or intersection program
+//! once per round for all those lanes (a lane mask) instead of once per lane and
+//! candidate.
 //!
 //! Each lane meets the candidates that [`WalkCx::walk`] would hand its hooks, in the same
 //! order, with the same ray and transform, and decides them by the same protocol
 //! ([`QueryState::take`], [`QueryState::reported`]), so every answer and every program's
 //! effect on a lane is the one its query alone would have. Roots whose subgraph holds a
-//! Selector, or a Group or GeometryGroup without box nodes (quality `none`), are refused
-//! ([`WalkCx::lockstep_nodes`]), before any program runs.
+//! Selector, or a structure built with quality `none` (no box nodes), are refused
+//! ([`WalkCx::lockstep_nodes`]) before any program runs, and so are f64 rays (their boxes
+//! are culled in f64, these walks' in f32).
 
 use crate::accel::{BoxWalk, Bvh};
 use crate::context::NodeKind;
