@@ -648,6 +648,24 @@ fn any_hit_programs_under_transforms_and_a_group_run_together_like_the_interpret
     );
 }
 
+/// A launch that traces every ray in f64 (`RayPrecision::F64`) widens the f32 rays of
+/// `lockstep.rtx` and culls and intersects them in f64, which lockstep's f32 walks would
+/// not: each lane's any hit programs run through its own hooks, with the interpreter's
+/// hit distances and hashes.
+#[test]
+fn any_hit_programs_of_an_f64_launch_run_lane_by_lane_like_the_interpreter() {
+    let (mut ctx, instances) = lockstep_stacks(false);
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    ctx.config.precision.rays = RayPrecision::F64;
+    let (decided, program_calls) = launch_stacks(&mut ctx, 4);
+    assert!(
+        program_calls >= decided as u64,
+        "{program_calls} calls for {decided} candidates: f32 rays of an f64 launch in lockstep"
+    );
+}
+
 /// Under a Selector, whose visit program decides each lane's children, lockstep refuses the
 /// root before any program runs, and each lane's any hit programs run through its own
 /// hooks, a call per candidate: the answers are the interpreter's.
