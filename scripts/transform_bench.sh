@@ -11,17 +11,7 @@ trap 'rm -rf "$dir"' EXIT
 ex=$(pwd)/examples
 sed "s#\.\./\.\./shared#$(cd .. && pwd)/shared#; s#programs = \"eyelight.rtx\"#programs = \"$ex/eyelight.rtx\"#" \
     examples/sibenik.toml > "$dir/plain.toml"
-python3 - "$dir" <<'PY'
-import sys
-d = sys.argv[1]
-s = open(f"{d}/plain.toml").read()
-old = '[nodes.root]\ntype = "geometry_group"\nchildren = ["sibenik"]\nquality = "sah"'
-assert old in s, "examples/sibenik.toml's root changed"
-s = s.replace(old, '[nodes.cathedral]\ntype = "geometry_group"\nchildren = ["sibenik"]\nquality = "sah"\n\n'
-              '[nodes.moved]\ntype = "transform"\nchild = "cathedral"\ntranslate = [0.0, 0.0, 0.0]\n\n'
-              '[nodes.root]\ntype = "group"\nchildren = ["moved"]')
-open(f"{d}/transform.toml", "w").write(s)
-PY
+python3 scripts/transform_scene.py "$dir/plain.toml" "$dir/transform.toml"
 for run in 1 2; do
     for scene in plain transform; do
         printf '%-9s ' "$scene"
