@@ -591,11 +591,7 @@ fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
     let a = ctx.create_acceleration(BuildQuality::Sah);
     let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
     ctx.set(Object::Context, "top", gg).unwrap();
-    let (decided, program_calls) = launch_stacks(&mut ctx, 4);
-    assert!(
-        program_calls * 3 < decided as u64,
-        "{program_calls} calls for {decided} candidates: not run together"
-    );
+    launch_stacks(&mut ctx, 4, Decided::Together);
 }
 
 /// As above, with each stack in a GeometryGroup of its own under a Transform (or none),
@@ -641,11 +637,7 @@ fn any_hit_programs_under_transforms_and_a_group_run_together_like_the_interpret
     let top = ctx.create_group("top", children, a).unwrap();
     ctx.set(Object::Context, "top", top).unwrap();
     // Fewer candidates: a Group's boxes behind a closer hit are not entered.
-    let (decided, program_calls) = launch_stacks(&mut ctx, 2);
-    assert!(
-        program_calls * 3 < decided as u64,
-        "{program_calls} calls for {decided} candidates: not run together"
-    );
+    launch_stacks(&mut ctx, 2, Decided::Together);
 }
 
 /// A launch that traces every ray in f64 (`RayPrecision::F64`) widens the f32 rays of
@@ -659,11 +651,7 @@ fn any_hit_programs_of_an_f64_launch_run_lane_by_lane_like_the_interpreter() {
     let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
     ctx.set(Object::Context, "top", gg).unwrap();
     ctx.config.precision.rays = RayPrecision::F64;
-    let (decided, program_calls) = launch_stacks(&mut ctx, 4);
-    assert!(
-        program_calls >= decided as u64,
-        "{program_calls} calls for {decided} candidates: f32 rays of an f64 launch in lockstep"
-    );
+    launch_stacks(&mut ctx, 4, Decided::LaneByLane);
 }
 
 /// Under a Selector, whose visit program decides each lane's children, lockstep refuses the
@@ -683,11 +671,7 @@ fn any_hit_programs_under_a_selector_run_lane_by_lane_like_the_interpreter() {
     let visit = ctx.program("backwards").unwrap();
     let top = ctx.create_selector("pick", children, visit).unwrap();
     ctx.set(Object::Context, "top", top).unwrap();
-    let (decided, program_calls) = launch_stacks(&mut ctx, 2);
-    assert!(
-        program_calls >= decided as u64,
-        "{program_calls} calls for {decided} candidates: not one a candidate"
-    );
+    launch_stacks(&mut ctx, 2, Decided::LaneByLane);
 }
 
 /// `lockstep.rtx` and its four stacks of overlapping triangles, an instance each; with
@@ -748,9 +732,17 @@ fn lockstep_stacks(xf: bool) -> (Context, Vec<InstanceHandle>) {
     (ctx, instances)
 }
 
+/// How the JIT's lane groups must decide the candidates of `lockstep.rtx`'s stacks.
+enum Decided {
+    /// In lockstep: several candidates to an any hit call.
+    Together,
+    /// Through each lane's hooks: a call (at least) per candidate.
+    LaneByLane,
+}
+
 /// Launches `lockstep.rtx`'s 80 rays on both executors, which must agree, with more than
-/// `least` candidates decided per ray; returns how many, and the JIT's program calls.
-fn launch_stacks(ctx: &mut Context, least: u32) -> (u32, u64) {
+/// `least` candidates decided per ray, and checks the JIT's program calls against `how`.
+fn launch_stacks(ctx: &mut Context, least: u32, how: Decided) {
     let n = 80u32;
     let out = ctx
         .create_buffer(Type::Vector(ScalarType::U32, 4), &[n])
@@ -778,7 +770,16 @@ fn launch_stacks(ctx: &mut Context, least: u32) -> (u32, u64) {
     assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
     let program_calls = report.sched.traversal_calls;
     eprintln!("{decided} candidates decided in {program_calls} any hit calls");
-    (decided, program_calls)
+    match how {
+        Decided::Together => assert!(
+            program_calls * 3 < decided as u64,
+            "{program_calls} calls for {decided} candidates: not run together"
+        ),
+        Decided::LaneByLane => assert!(
+            program_calls >= decided as u64,
+            "{program_calls} calls for {decided} candidates: not one a candidate"
+        ),
+    }
 }
 
 /// A GeometryGroup of programmable spheres alone (no transform, no triangles): the lanes of
