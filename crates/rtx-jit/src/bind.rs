@@ -16,8 +16,10 @@ pub(crate) fn bind_all<'c>(
 ) -> rustc_hash::FxHashMap<ChainKey, Bound<'c>> {
     plan.places
         .iter()
-        .filter(|pl| programs.contains_key(&pl.program))
-        .map(|pl| (chain_key(pl), bind(ctx, plan, c, pl)))
+        .filter_map(|pl| {
+            let callee = programs.get(&pl.program)?.clone();
+            Some((chain_key(pl), bind(ctx, plan, c, pl, callee)))
+        })
         .collect()
 }
 
@@ -28,6 +30,7 @@ pub(crate) fn bind<'c>(
     plan: &LaunchPlan,
     c: &Compiled,
     place: &Place,
+    callee: std::sync::Arc<Compiled>,
 ) -> Bound<'c> {
     let m = ctx.module();
     let mut vars = vec![0u8; c.vars_size.max(4)];
@@ -67,6 +70,7 @@ pub(crate) fn bind<'c>(
         })
         .collect();
     Bound {
+        callee,
         vars,
         views: vec![BufView::NONE; buffers.len()],
         written: vec![None; buffers.len()],

@@ -174,7 +174,8 @@ fn run_bounds(
         hit_transforms: false,
         has_selectors: plan.facts.has_selectors,
         filter_needed: Vec::new(),
-        bound,
+        bound: &bound,
+        records: crate::records::Records::none(),
         error: Mutex::new(None),
         deadline: ctx
             .config
@@ -429,7 +430,8 @@ pub(crate) fn run_jit(
                     summary.any_hit_ray_types.contains(&rt) || materials_may_be_missing(ctx_ref)
                 })
                 .collect(),
-            bound,
+            bound: &bound,
+            records: crate::records::Records::new(ctx_ref, ray_types, &bound),
             error: Mutex::new(None),
             deadline: ctx_ref
                 .config

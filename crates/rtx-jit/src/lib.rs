@@ -24,6 +24,7 @@ mod compile;
 mod hooks;
 mod hostcalls;
 mod launch;
+mod records;
 mod sched;
 mod slabs;
 mod trace;
@@ -364,7 +365,9 @@ struct TraceCx<'a> {
     occlusion: Vec<Option<Vec<(usize, u32)>>>,
     /// Bindings per scope chain, resolved before the launch (they cannot change during it),
     /// so that calls look them up without a lock.
-    bound: rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
+    bound: &'a rustc_hash::FxHashMap<ChainKey, Bound<'a>>,
+    /// The closest hit and miss calls of `bound`, by instance, slot and ray type.
+    records: records::Records<'a>,
     /// The launch's error: the one of the first launch index in launch order (the key is
     /// its position; a time limit, which stops every lane, has key 0).
     error: Mutex<Option<(u64, String)>>,
@@ -423,6 +426,8 @@ type ChainKey = (ProgId, rtx_core::Scope);
 
 /// A program's variables, buffers and textures for one scope chain.
 struct Bound<'c> {
+    /// The place's program, compiled: found with its bindings in one lookup.
+    callee: std::sync::Arc<Compiled>,
     vars: Vec<u8>,
     buffers: Vec<Option<&'c Buffer>>,
     /// The contents of the buffers declared `read`, mapped once for the whole launch

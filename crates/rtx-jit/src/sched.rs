@@ -598,13 +598,7 @@ fn run_step(
 ) -> Result<(), String> {
     let (program, with, ray_type) = key;
     let (st, faults, counts) = (&mut out.st, &mut out.faults, &mut out.counts);
-    let c = &tc.programs[&program];
-    let Some(bound) = tc.bound.get(&(program, with)) else {
-        return Err(format!(
-            "internal error: @{} has no bindings with {with:?}",
-            tc.ctx.module().program(program).name
-        ));
-    };
+    let (c, bound) = crate::trace::resolve(tc, program, with)?;
     let mut frame = take_frame(c.layout.size);
     let base = frame.as_mut_ptr() as *mut u8;
     let mut index = [0u32; 3 * LANES];

@@ -71,17 +71,17 @@ pub(crate) fn resolve<'t>(
     program: ProgId,
     with: rtx_core::Scope,
 ) -> Result<(&'t Compiled, &'t Bound<'t>), String> {
-    let Some(callee) = tc.programs.get(&program) else {
-        return Err(format!("program {} was not compiled", program.0));
-    };
-    let Some(bound) = tc.bound.get(&(program, with)) else {
-        return Err(format!(
+    match tc.bound.get(&(program, with)) {
+        Some(bound) => Ok((&bound.callee, bound)),
+        None if !tc.programs.contains_key(&program) => {
+            Err(format!("program {} was not compiled", program.0))
+        }
+        None => Err(format!(
             "internal error: @{} has no bindings with {:?}",
             tc.ctx.module().program(program).name,
             with
-        ));
-    };
-    Ok((callee, bound))
+        )),
+    }
 }
 
 /// [`call_program`] with the callee and its bindings resolved ([`resolve`]).
@@ -393,24 +393,21 @@ fn shade_uniform(
     {
         return None;
     }
-    let (program, with, mesh) = match &first {
-        None => (
-            tc.ctx.miss_program(ray_type)?,
-            rtx_core::Scope::default(),
-            None,
-        ),
-        Some(h) => {
-            let m = material_of(tc.ctx, h).ok()?;
-            let inst = tc.ctx.instance(h.instance);
-            let rtx_host::GeometryKind::Triangles(mesh) = &tc.ctx.geometry(inst.geometry).kind
-            else {
-                return None;
-            };
-            let program = tc.ctx.material(m).hit_programs(ray_type).0?;
-            (program, hit_scope(tc.ctx, h.instance, m), Some(mesh))
-        }
+    // The call, from the launch's table (`records.rs`); what it lacks goes the general way.
+    let record = match &first {
+        None => tc.records.miss(ray_type)?,
+        Some(h) => tc.records.hit(h.instance, h.material, ray_type)?,
     };
-    let (callee, bound) = resolve(tc, program, with).ok()?;
+    let records::Record {
+        program,
+        with,
+        callee,
+        bound,
+        mesh,
+    } = *record;
+    if first.is_some() && mesh.is_none() {
+        return None;
+    }
     if callee.reads_f64_ray {
         return None;
     }
@@ -420,6 +417,21 @@ fn shade_uniform(
         *d = through_f64(x);
     }
     let mut mask = 0;
+    // The attributes to compute, worked out once for the packet: none (no mesh), the
+    // geometric normal alone (its three slabs, in range by construction), or any others.
+    let mesh = mesh.filter(|_| tc.triangle_slabs.0.iter().any(Option::is_some));
+    let normal_only = match tc.triangle_slabs.0 {
+        [None, Some(n), None, None] => Some(n * LANES),
+        _ => None,
+    };
+    let mut attrs = match (mesh, normal_only) {
+        (None, _) => Attrs::None,
+        (Some(mesh), Some(n)) => match s.attrs.get_mut(n..n + 3 * LANES) {
+            Some(col) => Attrs::Normal(mesh, col.try_into().ok()?),
+            None => return None,
+        },
+        (Some(mesh), None) => Attrs::Any(mesh, &mut s.attrs),
+    };
     for (&lane, answer) in lanes.iter().zip(answers) {
         let lane = lane % LANES;
         mask |= bit(lane);
@@ -427,13 +439,24 @@ fn shade_uniform(
         let Some(h) = answer else {
             continue;
         };
-        s.ray.ray[7 * LANES + lane] = (h.t as f32).to_bits();
-        s.ray.set_hit_t(lane, h.t);
+        // What `set_hit_t` writes with no f64 words (`empty(.., false)` above).
+        let t = (h.t as f32).to_bits();
+        s.ray.ray[7 * LANES + lane] = t;
+        s.ray.hit_t[lane] = t;
         s.prim[lane] = h.primitive;
-        if let Some(mesh) = mesh {
-            mesh_triangle_attrs(mesh, &tc.triangle_slabs, h, |slab, w| {
-                s.attrs[slab * LANES + lane] = w;
-            });
+        match &mut attrs {
+            Attrs::None => {}
+            Attrs::Normal(mesh, col) => {
+                let n = rtx_host::triangle_normal(mesh, h.primitive);
+                for (k, v) in n.into_iter().enumerate() {
+                    col[k * LANES + lane] = v.to_bits();
+                }
+            }
+            Attrs::Any(mesh, words) => {
+                mesh_triangle_attrs(mesh, &tc.triangle_slabs, h, |slab, w| {
+                    words[slab * LANES + lane] = w;
+                })
+            }
         }
     }
     let call = Call {
@@ -458,6 +481,14 @@ fn shade_uniform(
     };
     s.finish();
     Some(fault)
+}
+
+/// Where [`shade_uniform`] writes its lanes' triangle attributes: nowhere (the module
+/// declares none), the geometric normal's three slabs, or any of them.
+enum Attrs<'s> {
+    None,
+    Normal(&'s rtx_host::TriangleMesh, &'s mut [u32; 3 * LANES]),
+    Any(&'s rtx_host::TriangleMesh, &'s mut [u32]),
 }
 
 /// What the lanes of a group traced in lockstep found ([`lockstep_lanes`]), by lane.

@@ -1071,11 +1071,12 @@ fn intersection_programs_under_a_transform_and_a_group_run_together() {
 /// program), hit distance and primitive, as the interpreter gives them; a signalling NaN in
 /// an origin reads as the interpreter reads it (quieted, through its f64 ray). The first
 /// lane group all hits (several primitives), the second all misses (the shapes a packet
-/// shades as one group), the third mixes hits and misses.
+/// shades as one group), the third mixes hits and misses. Hits store every built-in
+/// triangle attribute, bit for bit as the interpreter computes them.
 #[test]
 fn hit_and_miss_programs_of_a_packet_read_each_lanes_ray_like_the_interpreter() {
-    let (mut ctx, out) = packet_reads_scene();
-    compare(&mut ctx, &[out], &[24]);
+    let (mut ctx, out, attrs) = packet_reads_scene();
+    compare(&mut ctx, &[out, attrs], &[24]);
     let (_, report) = rtx_jit::launch(&mut ctx, 0, &[24]).unwrap();
     assert_eq!(
         report.sched.packet_traversals, 3,

@@ -76,12 +76,12 @@ fn compare(ctx: &mut Context, bufs: &[BufferHandle], dims: &[u32]) {
 mod jit_common;
 
 /// What hit and miss programs read of each lane's f32 ray (`packet_reads.rtx`): origins,
-/// tmax, hit distances and primitives, and a signalling NaN in an origin, which reads back
-/// quiet (the interpreter's ray is f64).
+/// tmax, hit distances and primitives, a signalling NaN in an origin, which reads back
+/// quiet (the interpreter's ray is f64), and every built-in triangle attribute.
 #[test]
 fn hit_and_miss_programs_read_each_lanes_ray_like_the_interpreter() {
-    let (mut ctx, out) = jit_common::packet_reads_scene();
-    compare(&mut ctx, &[out], &[24]);
+    let (mut ctx, out, attrs) = jit_common::packet_reads_scene();
+    compare(&mut ctx, &[out, attrs], &[24]);
 }
 
 fn f4() -> Type {

@@ -120,7 +120,7 @@ pub fn nested_context() -> (Context, Vec<BufferHandle>) {
 /// The scene of `packet_reads.rtx`: two quads side by side in z = 0, split at x = 1 (four
 /// triangles), one material with the closest hit program, the miss program, and the output
 /// buffer of 48 f32x4 (two per launch index of a launch of 24).
-pub fn packet_reads_scene() -> (Context, BufferHandle) {
+pub fn packet_reads_scene() -> (Context, BufferHandle, BufferHandle) {
     let module = rtx_reader::parse_and_verify(include_str!("../packet_reads.rtx")).unwrap();
     let mut ctx = Context::new(module);
     let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
@@ -139,6 +139,24 @@ pub fn packet_reads_scene() -> (Context, BufferHandle) {
             [10.0, 2.0, 0.0],
         ],
         indices: vec![[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]],
+        // Vertex normals and uvs that differ per vertex: the interpolated ones differ
+        // from the face normal and the barycentrics.
+        normals: Some(vec![
+            [0.0, 0.0, 1.0],
+            [0.5, 0.0, 1.0],
+            [0.0, 0.25, 1.0],
+            [-0.5, 0.5, 0.75],
+            [1.0, 1.0, 1.0],
+            [0.0, -1.0, 2.0],
+        ]),
+        uvs: Some(vec![
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [1.0, 1.0],
+            [0.0, 1.0],
+            [3.0, 0.5],
+            [0.25, 7.0],
+        ]),
         ..Default::default()
     };
     let g = ctx.create_triangles("quads", quads).unwrap();
@@ -148,5 +166,7 @@ pub fn packet_reads_scene() -> (Context, BufferHandle) {
     ctx.set(Object::Context, "top", top).unwrap();
     let out = ctx.create_buffer(f4(), &[48]).unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
-    (ctx, out)
+    let attrs = ctx.create_buffer(f4(), &[72]).unwrap();
+    ctx.set(Object::Context, "attrs", attrs).unwrap();
+    (ctx, out, attrs)
 }
