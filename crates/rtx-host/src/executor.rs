@@ -6,6 +6,7 @@
 use crate::context::Context;
 use crate::launch::{launch_grid, LaunchStats, MAX_DEPTH};
 use crate::plan::{LaunchPlan, Place};
+use crate::tiles::TilePos;
 use crate::HostError;
 use std::time::Instant;
 
@@ -69,67 +70,26 @@ impl LaunchRange {
 
     /// The tiled indices ([`LaunchRange::tiled_index`]) of the `out.len()` positions from
     /// `first` on, each past the range's end taken as its last: what a lane group asks for
-    /// once per group, stepped through the tiles with one set of divisions.
+    /// once per group, stepped through the tiles with one set of divisions
+    /// ([`TilePos`]).
     pub fn tiled_indices(&self, first: u64, w: u32, h: u32, out: &mut [[u32; 3]]) {
         let total = self.len();
         if total == 0 || out.is_empty() {
             return;
         }
-        let [sx, sy, _] = self.size.map(|d| d.max(1) as u64);
-        let (w, h) = (w.max(1) as u64, h.max(1) as u64);
         let last = total - 1;
-        let i = first.min(last);
-        // Where `i` lies: slice z, band, tile, and (kx, ky) inside the tile.
-        let (mut z, r) = (i / (sx * sy), i % (sx * sy));
-        let mut band = r / (sx * h);
-        let mut hb = h.min(sy - band * h);
-        let j = r % (sx * h);
-        let mut tile = j / (w * hb);
-        let mut wt = w.min(sx - tile * w);
-        let k = j % (w * hb);
-        let (mut kx, mut ky) = (k % wt, k / wt);
-        let at = |z: u64, band: u64, tile: u64, kx: u64, ky: u64| {
-            [
-                self.offset[0] + (tile * w + kx) as u32,
-                self.offset[1] + (band * h + ky) as u32,
-                self.offset[2] + z as u32,
-            ]
-        };
-        // The common case, a whole tile from its first index: no stepping.
-        if (kx, ky) == (0, 0) && wt * hb == out.len() as u64 && i + wt * hb <= total {
-            for (row, o) in out.chunks_exact_mut(wt as usize).enumerate() {
-                for (kx, o) in o.iter_mut().enumerate() {
-                    *o = at(z, band, tile, kx as u64, row as u64);
-                }
-            }
-            return;
-        }
-        out[0] = at(z, band, tile, kx, ky);
-        for n in 1..out.len() {
-            if first + n as u64 > last {
+        let mut p = TilePos::seek(self, first.min(last), w, h);
+        for n in 0..out.len() {
+            if n > 0 && first + n as u64 > last {
                 out[n] = out[n - 1];
                 continue;
             }
-            kx += 1;
-            if kx == wt {
-                kx = 0;
-                ky += 1;
-                if ky == hb {
-                    ky = 0;
-                    tile += 1;
-                    if tile * w >= sx {
-                        tile = 0;
-                        band += 1;
-                        if band * h >= sy {
-                            band = 0;
-                            z += 1;
-                        }
-                        hb = h.min(sy - band * h);
-                    }
-                    wt = w.min(sx - tile * w);
-                }
+            if p.whole_tile(out.len() - n) {
+                p.fill_tile(self, &mut out[n..]);
+                return;
             }
-            out[n] = at(z, band, tile, kx, ky);
+            out[n] = p.index(self);
+            p.step();
         }
     }
 
@@ -194,7 +154,7 @@ impl LaunchRanges {
     }
 
     /// The range holding index `i` (below [`LaunchRanges::len`]) and `i` inside it.
-    fn locate(&self, i: u64) -> (usize, u64) {
+    pub(crate) fn locate(&self, i: u64) -> (usize, u64) {
         let r = self.starts.partition_point(|&s| s <= i) - 1;
         (r, i - self.starts[r])
     }

@@ -145,6 +145,7 @@ mod lockstep;
 mod plan;
 mod scope;
 mod specialise;
+mod tiles;
 mod traverse;
 pub mod triangle;
 
@@ -161,6 +162,7 @@ pub use plan::{LaunchPlan, Place};
 pub use rtx_bvh::{Kernel, TriangleTest, PACKET};
 pub use rtx_core::{Flow, Ray, Scalar, SceneFacts, Scope, Transform, Value, VarBinding};
 pub use specialise::{PassConfig, Passes, Specialisation};
+pub use tiles::TileCursor;
 pub use traverse::{
     triangle_attributes, triangle_normal, AnyHit, ProgrammableCandidate, QueryHit, QueryHooks,
     QueryState, Reported, SelectorCandidate, TriangleAttributes, VisitChild, Visitor, WalkCx,

@@ -596,7 +596,7 @@ pub(crate) fn run_groups<'a>(
         let base = frame.as_mut_ptr() as *mut u8;
         let mut index = [0u32; 3 * LANES];
         let mut tiled = [[0u32; 3]; LANES];
-        ranges.tiled_indices(g * LANES as u64, tile[0], tile[1], &mut tiled);
+        w.tiles.fill(g * LANES as u64, &mut tiled);
         for (lane, &idx) in tiled.iter().enumerate() {
             for (k, c) in idx.iter().enumerate() {
                 index[k * LANES + lane] = *c;
@@ -646,6 +646,7 @@ pub(crate) fn run_groups<'a>(
         (0..groups).into_par_iter().for_each_init(
             || Worker {
                 frame: vec![0u128; words],
+                tiles: rtx_host::TileCursor::new(ranges, tile[0], tile[1]),
                 counts: CallCounts::default(),
                 groups: 0,
                 shared: &tc.counts,
@@ -674,6 +675,8 @@ pub(crate) fn run_groups<'a>(
 /// threads do not meet on a shared lock or counter after every group.
 struct Worker<'a> {
     frame: Vec<u128>,
+    /// Where its last lane group's tile ended (`rtx_host::TileCursor`).
+    tiles: rtx_host::TileCursor<'a>,
     counts: CallCounts,
     /// Groups run since the last report.
     groups: u64,
