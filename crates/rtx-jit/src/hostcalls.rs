@@ -354,6 +354,21 @@ pub(crate) extern "C" fn host_tex(
     0
 }
 
+/// `out = f(x)` in the masked lanes of `slabs` f32 slabs.
+///
+/// # Safety
+/// `x` and `out` hold `slabs` slabs of [`LANES`] words.
+#[inline(always)]
+unsafe fn each_f32(slabs: usize, mask: u32, x: *const u32, out: *mut u32, f: impl Fn(f32) -> f32) {
+    for k in 0..slabs {
+        for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
+            let i = k * LANES + lane;
+            // SAFETY: in the slabs, by the caller's promise.
+            unsafe { *out.add(i) = f(f32::from_bits(*x.add(i))).to_bits() };
+        }
+    }
+}
+
 /// `sin`, `cos`, `exp`, `log`, `pow` and `offset_ray`: `code` is the operation in its low 7
 /// bits (in that order), `MATH_F64` for f64 operands, and the component count above. f32 operands are in
 /// slabs 0 to 3 (and 4 to 7 for `pow`'s exponent), f64 ones in two slabs per component from
@@ -372,14 +387,17 @@ pub(crate) extern "C" fn host_math(
     let f64s = code & MATH_F64 as u32 != 0;
     let unary = [UnOp::Sin, UnOp::Cos, UnOp::Exp, UnOp::Log].get(op as usize);
     if let (Some(&u), false) = (unary, f64s) {
-        // The common case (sin and cos of f32 in shading) without the scalar enum.
-        for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
-            for k in 0..n.min(4) {
-                // SAFETY: the JIT wrote the operand slabs and reads the result slabs.
-                unsafe {
-                    let a = f32::from_bits(*x.add(k * LANES + lane));
-                    *out.add(k * LANES + lane) = rtx_core::value::unop_f32(u, a).to_bits();
-                }
+        // The common case (sin and cos of f32 in shading) without the scalar enum, with a
+        // loop for each operation that calls its function with little around it.
+        use rtx_core::value::unop_f32;
+        let slabs = n.min(4);
+        // SAFETY (each): the JIT wrote the operand slabs and reads the result slabs.
+        unsafe {
+            match u {
+                UnOp::Sin => each_f32(slabs, mask, x, out, |a| unop_f32(UnOp::Sin, a)),
+                UnOp::Cos => each_f32(slabs, mask, x, out, |a| unop_f32(UnOp::Cos, a)),
+                UnOp::Exp => each_f32(slabs, mask, x, out, |a| unop_f32(UnOp::Exp, a)),
+                _ => each_f32(slabs, mask, x, out, |a| unop_f32(UnOp::Log, a)),
             }
         }
         return 0;
