@@ -73,6 +73,7 @@ impl TilePos {
         }
     }
 
+    #[inline]
     fn next_tile(&mut self) {
         self.tile += 1;
         if self.tile * self.w >= self.sx {
