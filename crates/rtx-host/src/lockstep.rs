@@ -338,12 +338,9 @@ impl WalkCx<'_> {
     fn lock_boxes(&self, g: &GroupCx, built: &Bvh, lanes: &[usize], st: &mut Lockstep) {
         let mut walks = take_box_walks();
         let mut rays = [None; PACKET];
-        let mut sheared: [Option<ShearedRay>; PACKET] = [None; PACKET];
-        let ctx = self.ctx;
-        let has_triangles = g.children.iter().any(|c| {
-            let geo = ctx.instance(*c).geometry;
-            matches!(ctx.geometry(geo).kind, GeometryKind::Triangles(_))
-        });
+        // Each lane's sheared ray, set up at its first triangle in the group (it depends on
+        // the ray alone), so that a group of programmable primitives sets up none.
+        let mut sheared: [Option<Option<ShearedRay>>; PACKET] = [None; PACKET];
         let mut walking = 0u32;
         for &l in lanes {
             let r = st.object_ray(l, &g.xf);
@@ -356,11 +353,6 @@ impl WalkCx<'_> {
             }
             walks[l].restart(&r);
             rays[l] = Some(r);
-            // The triangle test's shear depends on the ray alone: once per lane and group.
-            if has_triangles {
-                sheared[l] =
-                    ShearedRay::new(r.origin.map(|x| x as f32), r.direction.map(|x| x as f32));
-            }
             walking |= bit(l);
         }
         let mut tris: [Option<(QueryHit, f64)>; PACKET] = [None; PACKET];
@@ -403,8 +395,11 @@ impl WalkCx<'_> {
                                 continue;
                             };
                             let p = tri.map(|i| &mesh.vertices[i as usize]);
-                            let Some(h) = self.box_triangle(ray, sheared[l].as_ref(), p, q.tmax)
-                            else {
+                            let shear = sheared[l].get_or_insert_with(|| {
+                                let f = |v: [f64; 3]| v.map(|x| x as f32);
+                                ShearedRay::new(f(ray.origin), f(ray.direction))
+                            });
+                            let Some(h) = self.box_triangle(ray, shear.as_ref(), p, q.tmax) else {
                                 continue;
                             };
                             let c = QueryHit {
