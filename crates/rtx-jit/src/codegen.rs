@@ -105,6 +105,11 @@ struct Gen<'a, 'b> {
     cache: Vec<Option<Vec<Comp>>>,
     /// Registers no block reads before writing (`rtx_lower::block_local_registers`).
     local: Vec<bool>,
+    /// The instruction being lowered, if it is a `sin` or `cos` that answers a later `cos`
+    /// or `sin` too: that one's index in the block ([`fuse::sin_cos_pairs`]).
+    sin_cos: Option<usize>,
+    /// The results of the block's answered instructions not yet reached, by index.
+    fused: Vec<(usize, std::vec::Vec<Comp>)>,
 }
 
 impl Gen<'_, '_> {
@@ -223,7 +228,11 @@ impl Gen<'_, '_> {
                         self.store_comp(scratch + (4 + k as u32) * SLAB, *c);
                     }
                 }
+                // A sin (or cos) whose register a later cos (or sin) reads unchanged
+                // answers both (`fuse.rs`): the cos's results follow the sin's.
+                let with_other = self.sin_cos.take();
                 let op = match inst.opcode {
+                    _ if with_other.is_some() => MATH_SIN_COS,
                     Sin => 0,
                     Cos => 1,
                     Exp => 2,
@@ -231,14 +240,22 @@ impl Gen<'_, '_> {
                     Pow => 4,
                     _ => 5,
                 };
-                self.host_call(
-                    self.imports.call(HostCall::Math),
-                    op | ((x.len() as i64) << 8),
-                    8,
-                );
-                (0..x.len() as u32)
-                    .map(|k| self.load_comp(scratch + (8 + k) * SLAB, ScalarType::F32))
-                    .collect()
+                let n = x.len() as u32;
+                self.host_call(self.imports.call(HostCall::Math), op | ((n as i64) << 8), 8);
+                let results = |g: &mut Self, first: u32| -> std::vec::Vec<Comp> {
+                    (0..n)
+                        .map(|k| g.load_comp(scratch + (first + k) * SLAB, ScalarType::F32))
+                        .collect()
+                };
+                let (own, other) = match inst.opcode {
+                    Cos if with_other.is_some() => (8 + n, 8),
+                    _ => (8, 8 + n),
+                };
+                if let Some(j) = with_other {
+                    let later = results(self, other);
+                    self.fused.push((j, later));
+                }
+                results(self, own)
             }
             Fma => {
                 let (x, y, z) = (
@@ -839,6 +856,8 @@ pub fn build(
         printfs: Vec::new(),
         cache: vec![None; p.regs.len()],
         local: rtx_lower::block_local_registers(p),
+        sin_cos: None,
+        fused: std::vec::Vec::new(),
     };
     for (k, blk) in p.blocks.iter().enumerate() {
         g.b.switch_to_block(blocks[k]);
@@ -856,7 +875,18 @@ pub fn build(
             (Opcode::Bra, Some(Operand::Block(b))) => Some(b.index() as i32),
             _ => None,
         };
-        for inst in body {
+        let pairs = fuse::sin_cos_pairs(body);
+        g.fused.clear();
+        for (i, inst) in body.iter().enumerate() {
+            // A cos or sin answered with the one before it: its result is ready.
+            if let Some(k) = g.fused.iter().position(|f| f.0 == i) {
+                let (_, result) = g.fused.swap_remove(k);
+                if let Some(d) = inst.dst {
+                    g.write(d, result);
+                }
+                continue;
+            }
+            g.sin_cos = pairs[i];
             g.inst(inst)
                 .map_err(|e| format!("@{} {}: {e}", p.name, blk.name))?;
         }
@@ -870,11 +900,16 @@ pub fn build(
 }
 
 mod control;
+mod fuse;
 mod host;
 mod lanes;
 mod special;
 mod wide;
 pub(crate) use wide::{MATH_F64, MATH_SLABS_F64};
+
+/// `HostCall::Math`'s operation for f32 sin and cos of one operand: the sin's results, then
+/// the cos's.
+pub(crate) const MATH_SIN_COS: i64 = 6;
 
 #[cfg(test)]
 #[path = "codegen_tests.rs"]

@@ -380,16 +380,31 @@ pub(crate) extern "C" fn host_math(
     x: *const u32,
     out: *mut u32,
 ) -> u32 {
-    use crate::codegen::{MATH_F64, MATH_SLABS_F64};
-    use rtx_core::value::{binop, unop, BinOp, UnOp};
-    use rtx_core::Scalar;
+    use crate::codegen::MATH_F64;
+    use rtx_core::value::{unop_f32, UnOp};
     let (op, n) = (code & 0x7F, (code >> 8) as usize);
     let f64s = code & MATH_F64 as u32 != 0;
+    if op == crate::codegen::MATH_SIN_COS as u32 && !f64s {
+        // Both with the interpreter's functions; the cos's slabs follow the sin's.
+        let slabs = n.min(4);
+        // SAFETY: the JIT wrote the operand slabs and reads both results' slabs.
+        unsafe {
+            for k in 0..slabs {
+                for lane in (0..LANES).filter(|&l| lane_in(mask, l)) {
+                    let i = k * LANES + lane;
+                    let a = f32::from_bits(*x.add(i));
+                    let (s, c) = (unop_f32(UnOp::Sin, a), unop_f32(UnOp::Cos, a));
+                    *out.add(i) = s.to_bits();
+                    *out.add(slabs * LANES + i) = c.to_bits();
+                }
+            }
+        }
+        return 0;
+    }
     let unary = [UnOp::Sin, UnOp::Cos, UnOp::Exp, UnOp::Log].get(op as usize);
     if let (Some(&u), false) = (unary, f64s) {
         // The common case (sin and cos of f32 in shading) without the scalar enum, with a
         // loop for each operation that calls its function with little around it.
-        use rtx_core::value::unop_f32;
         let slabs = n.min(4);
         // SAFETY (each): the JIT wrote the operand slabs and reads the result slabs.
         unsafe {
@@ -402,6 +417,27 @@ pub(crate) extern "C" fn host_math(
         }
         return 0;
     }
+    // SAFETY: as above, for every operation and precision.
+    unsafe { scalar_math(op, f64s, n, mask, x, out) }
+}
+
+/// [`host_math`] through the scalar enum: f64 operands, `pow` and `offset_ray`. Kept out of
+/// line, so that the f32 functions' calls take no frame for it.
+///
+/// # Safety
+/// `x` and `out` are [`host_math`]'s operand and result slabs.
+#[inline(never)]
+unsafe fn scalar_math(
+    op: u32,
+    f64s: bool,
+    n: usize,
+    mask: u32,
+    x: *const u32,
+    out: *mut u32,
+) -> u32 {
+    use crate::codegen::MATH_SLABS_F64;
+    use rtx_core::value::{binop, unop, BinOp, UnOp};
+    use rtx_core::Scalar;
     let (ty, words, second) = if f64s {
         (ScalarType::F64, 2, MATH_SLABS_F64)
     } else {

@@ -407,7 +407,8 @@ fn the_cache_compiles_each_program_once_per_specialisation() {
 }
 
 /// `sin`, `cos`, `exp`, `log`, `pow` (host calls into Rust's f32 functions) and `rsqrt` on
-/// ordinary and special values, scalars and vectors.
+/// ordinary and special values, scalars and vectors; a sin and a cos of one register, in
+/// either order, answered by one call (`codegen/fuse.rs`).
 #[test]
 fn transcendental_functions_match_the_interpreter() {
     let src = "buffer x: f32, 1d, read\nbuffer out: f32x4, 1d, write\n\
@@ -415,7 +416,8 @@ raygen @main {\n    reg %i: u32\n    reg %j: u32\n    reg %a: f32\n    reg %b: f
 entry:\n    %i = sreg.u32 launch_index\n    %a = ld.buf.f32 x, %i\n    %j = add.u32 %i, 1\n    %j = rem.u32 %j, 12\n    %b = ld.buf.f32 x, %j\n\
     %s = sin.f32 %a\n    %r = splat.f32x4 %s\n    %s = cos.f32 %a\n    %r = insert.f32x4 %r, 1, %s\n    %s = exp.f32 %a\n    %r = insert.f32x4 %r, 2, %s\n    %s = log.f32 %a\n    %r = insert.f32x4 %r, 3, %s\n\
     st.buf.f32x4 out, %i, %r\n    %j = add.u32 %i, 12\n    %v = vec.f32x2 %a, %b\n    %w = vec.f32x2 %b, %a\n    %v = pow.f32x2 %v, %w\n    %s = rsqrt.f32 %a\n    %r = swizzle.f32x2 %v, xyxy\n    %r = insert.f32x4 %r, 2, %s\n\
-    %w = vec.f32x2 %b, %a\n    %w = sin.f32x2 %w\n    %s = extract.f32x2 %w, 1\n    %r = insert.f32x4 %r, 3, %s\n    st.buf.f32x4 out, %j, %r\n    ret\n}\n";
+    %w = vec.f32x2 %b, %a\n    %v = cos.f32x2 %w\n    %w = sin.f32x2 %w\n    %s = extract.f32x2 %w, 1\n    %r = insert.f32x4 %r, 3, %s\n    st.buf.f32x4 out, %j, %r\n\
+    %j = add.u32 %i, 24\n    %r = swizzle.f32x2 %v, xyxy\n    %s = extract.f32x2 %w, 0\n    %r = insert.f32x4 %r, 2, %s\n    %b = add.f32 %b, 1.0\n    %s = cos.f32 %b\n    %r = insert.f32x4 %r, 3, %s\n    st.buf.f32x4 out, %j, %r\n    ret\n}\n";
     let module = rtx_reader::parse_and_verify(src).unwrap_or_else(|e| panic!("{e:?}"));
     let mut ctx = Context::new(module);
     let main = ctx.program("main").unwrap();
@@ -442,7 +444,7 @@ entry:\n    %i = sreg.u32 launch_index\n    %a = ld.buf.f32 x, %i\n    %j = add.
             .unwrap();
     }
     ctx.set(Object::Context, "x", x).unwrap();
-    let out = ctx.create_buffer(f4(), &[24]).unwrap();
+    let out = ctx.create_buffer(f4(), &[36]).unwrap();
     ctx.set(Object::Context, "out", out).unwrap();
     compare(&mut ctx, &[out], &[12]);
 }
