@@ -3,11 +3,13 @@
 # examples/sibenik.toml with one triangle in eight cut out by an any hit program
 # (`cutout.rtx`, BENCHMARKS.md section 7), its GeometryGroup as the root and under a
 # Transform (translate 0) under a Group, rendered alternately twice each at 1024x768 with
-# `--stats` and 4 samples a pixel. RTXC_BEFORE (a second rtxc build) is rendered beside RTXC when set. Needs
+# `--stats` and 4 samples a pixel. RTXC_BEFORE (a second rtxc build) is rendered beside RTXC when set;
+# SCHEDULE (recursive, groups or regroup; default recursive) picks the JIT's schedule. Needs
 # ../shared/scenes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RTXC=${RTXC:-target/release/rtxc}
+SCHEDULE=${SCHEDULE:-recursive}
 [ -x "$RTXC" ] || cargo build --release -q -p rtxc
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
@@ -39,7 +41,7 @@ for run in 1 2; do
         for b in "${builds[@]}"; do
             printf '%-9s %-28s ' "$scene" "$b"
             "$b" render "$dir/$scene.toml" -o "$dir/$scene-$(basename "$(dirname "$(dirname "$b")")").png" \
-                --size 1024x768 --spp 4 --stats 2>&1 \
+                --size 1024x768 --spp 4 --stats --schedule "$SCHEDULE" 2>&1 \
                 | grep -oE "[0-9.]+ Mrays/s|[0-9]+ any hit and intersection calls" | tr '\n' ' '
             echo
         done

@@ -420,11 +420,151 @@ fn traverse_step(
             }
         }
     }
+    lockstep_step(tc, lanes, &mut single, dim, out)?;
     for &i in &single {
         traverse(tc, &mut lanes[i], dim, out)?;
     }
     (out.packed, out.single) = (packed, single);
     Ok(())
+}
+
+/// The lanes of `single` whose queries run any hit or intersection programs, traced in
+/// lockstep as the recursive `trace` traces a lane group's (`trace::lockstep_lanes`): up to
+/// [`LANES`] lanes with the same node, ray type and depth at a time, each in its own slot
+/// with its own launch index and payload, each program called once for the lanes whose
+/// candidates it decides. Each lane then starts the program its ray reached. The lanes the
+/// host does not take so (a Selector, quality `none`, f64 rays), and lone ones, stay in
+/// `single`.
+fn lockstep_step(
+    tc: &TraceCx,
+    lanes: &mut [Lane],
+    single: &mut Vec<usize>,
+    dim: [u32; 3],
+    out: &mut TileOut,
+) -> Result<(), String> {
+    let key = |l: &Lane| {
+        let r = l.request.as_ref()?;
+        let mode = query_mode(tc, r.ray.ray_type);
+        let locks = mode.occlusion.is_none()
+            && (mode.filter || !tc.triangle_only)
+            && r.ray.precision == ScalarType::F32
+            && (l.stack.len() as u32) < tc.max_depth;
+        locks.then_some((r.node, r.ray.ray_type, l.stack.len()))
+    };
+    let mut rest = Vec::new();
+    let mut todo: Vec<usize> = std::mem::take(single);
+    while let Some(&lead) = todo.first() {
+        let Some(k) = key(&lanes[lead]) else {
+            rest.push(lead);
+            todo.remove(0);
+            continue;
+        };
+        let (mut chunk, mut n) = ([0usize; LANES], 0);
+        todo.retain(|&i| {
+            if n < LANES && key(&lanes[i]) == Some(k) {
+                chunk[n] = i;
+                n += 1;
+                false
+            } else {
+                true
+            }
+        });
+        let chunk = &chunk[..n];
+        if n < 2 || !lock_chunk(tc, lanes, chunk, k, dim, out)? {
+            rest.extend_from_slice(chunk);
+        }
+    }
+    *single = rest;
+    Ok(())
+}
+
+/// [`lockstep_step`] for one chunk of lanes with key (node, ray type, depth); `false` when
+/// the host does not take them so (nothing has run).
+fn lock_chunk(
+    tc: &TraceCx,
+    lanes: &mut [Lane],
+    chunk: &[usize],
+    (node, ray_type, depth): (u32, u32, usize),
+    dim: [u32; 3],
+    out: &mut TileOut,
+) -> Result<bool, String> {
+    let mode = query_mode(tc, ray_type);
+    let req = |i: usize| {
+        lanes[i]
+            .request
+            .as_ref()
+            .expect("keyed lanes have a request")
+    };
+    // Slot k holds chunk[k]: its ray, launch index and payload column.
+    let words = req(chunk[0]).payload.len();
+    let mut traced = [(node, req(chunk[0]).ray); LANES];
+    let mut index = [0u32; 3 * LANES];
+    let mut payload = take_words(words.max(1) * LANES);
+    let mut mask = 0u32;
+    for (k, &i) in chunk.iter().enumerate() {
+        let r = req(i);
+        traced[k] = (node, r.ray);
+        for (w, x) in r.payload.iter().enumerate() {
+            payload[w * LANES + k] = *x;
+        }
+        for d in 0..3 {
+            index[d * LANES + k] = lanes[i].index[d];
+        }
+        mask |= bit(k);
+    }
+    // The chunk's programs run on one fuel count, the least of its lanes', which each lane
+    // is then charged (as a lane group of the recursive schedule shares one).
+    let fuel = chunk.iter().map(|&i| lanes[i].fuel).min().unwrap_or(0);
+    let hc = HostCx {
+        printfs: &[],
+        buffers: &[],
+        read: &[],
+        written: &[],
+        textures: &[],
+        packed: &[],
+        faults: [None; LANES],
+        trace: Some(tc),
+        // Traversal runs no callable.
+        scope: rtx_core::Scope::default(),
+    };
+    let mut env = Env {
+        depth: depth as u32,
+        ray_type,
+        counts: &mut out.counts,
+        ..Env::new(index.as_ptr(), dim, fuel)
+    };
+    let p = payload.as_mut_ptr() as *mut u8;
+    let Some(locked) = lockstep_lanes(tc, &hc, &mut env, &traced, mask, p, mode.filter) else {
+        give_words(payload);
+        return Ok(false);
+    };
+    let (left, status) = (env.fuel, env.status);
+    if status != 0 {
+        give_words(payload);
+        return Err(crate::stopped(tc, status, "a lane"));
+    }
+    for (k, &i) in chunk.iter().enumerate() {
+        let lane = &mut lanes[i];
+        lane.fuel -= fuel - left;
+        let Some(mut req) = lane.request.take() else {
+            continue;
+        };
+        out.counts.rays += 1;
+        for (w, x) in req.payload.iter_mut().enumerate() {
+            *x = payload[w * LANES + k];
+        }
+        if let Some((code, detail)) = locked.faults[k] {
+            lane.done = true;
+            out.faults.push((lane.linear, code, detail));
+            give_words(req.payload);
+            continue;
+        }
+        let transform = locked.transforms.and_then(|t| t[k]);
+        let attrs = locked.attrs.get(k..).unwrap_or(&[]);
+        reached(tc, lane, req, locked.hits[k], attrs, transform, out)?;
+    }
+    give_words(payload);
+    Ok(true)
 }
 
 /// Traverses one lane's pending ray, running the compiled programs of its candidates for

@@ -492,20 +492,20 @@ enum Attrs<'s> {
 }
 
 /// What the lanes of a group traced in lockstep found ([`lockstep_lanes`]), by lane.
-struct Lockstepped {
-    hits: [Option<rtx_host::QueryHit>; LANES],
+pub(crate) struct Lockstepped {
+    pub(crate) hits: [Option<rtx_host::QueryHit>; LANES],
     /// Each lane's exception.
-    faults: [Option<(u32, [u32; 3])>; LANES],
+    pub(crate) faults: [Option<(u32, [u32; 3])>; LANES],
     /// The attribute slabs of programmable hits (a column per lane).
-    attrs: Vec<u32>,
+    pub(crate) attrs: Vec<u32>,
     /// The product of the Transforms above each hit, when a program applies them.
-    transforms: Option<[Option<rtx_host::Transform>; LANES]>,
+    pub(crate) transforms: Option<[Option<rtx_host::Transform>; LANES]>,
 }
 
 /// The masked lanes' closest-hit queries traced in lockstep ([`RoundLanes`]), or `None`
 /// when they must be asked one by one (the lanes trace from different nodes, or the host
 /// cannot take them so), in which case no program has run.
-fn lockstep_lanes<'a>(
+pub(crate) fn lockstep_lanes<'a>(
     tc: &'a TraceCx<'a>,
     hc: &HostCx<'a>,
     caller: &mut Env,

@@ -764,21 +764,30 @@ fn launch_stacks(ctx: &mut Context, least: u32, how: Decided) {
         decided > least * n,
         "{decided} any hit calls: too few to test"
     );
-    // One more launch for its counters (the buffers are as `compare` left them).
-    ctx.buffer(calls).write_u32s(&[0]).unwrap();
-    let (_, report) = rtx_jit::launch(ctx, 0, &[n]).unwrap();
-    assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
-    let program_calls = report.sched.traversal_calls;
-    eprintln!("{decided} candidates decided in {program_calls} any hit calls");
-    match how {
-        Decided::Together => assert!(
-            program_calls * 3 < decided as u64,
-            "{program_calls} calls for {decided} candidates: not run together"
-        ),
-        Decided::LaneByLane => assert!(
-            program_calls >= decided as u64,
-            "{program_calls} calls for {decided} candidates: not one a candidate"
-        ),
+    // One more launch for its counters (the buffers are as `compare` left them), in each
+    // schedule: the scheduler's traversal step takes its waiting lanes in lockstep too.
+    for schedule in [
+        rtx_jit::Schedule::Recursive,
+        rtx_jit::Schedule::LaneGroups,
+        rtx_jit::Schedule::Regroup { tile: 16 },
+    ] {
+        ctx.buffer(calls).write_u32s(&[0]).unwrap();
+        let opts = rtx_jit::LaunchOptions { schedule };
+        let (_, report) = rtx_jit::launch_opts(ctx, 0, &[n], &rtx_jit::Cache::new(), &opts)
+            .unwrap_or_else(|e| panic!("{schedule:?}: {e}"));
+        assert_eq!(words(&ctx.buffer(calls).map())[0], decided);
+        let program_calls = report.sched.traversal_calls;
+        eprintln!("{schedule:?}: {decided} candidates decided in {program_calls} any hit calls");
+        match how {
+            Decided::Together => assert!(
+                program_calls * 3 < decided as u64,
+                "{schedule:?}: {program_calls} calls for {decided} candidates: not run together"
+            ),
+            Decided::LaneByLane => assert!(
+                program_calls >= decided as u64,
+                "{schedule:?}: {program_calls} calls for {decided} candidates: not one a candidate"
+            ),
+        }
     }
 }
 
