@@ -27,7 +27,7 @@ pub(crate) fn sin_cos_pairs(body: &[Inst]) -> Vec<Option<usize>> {
             continue;
         }
         for (j, later) in body.iter().enumerate().skip(i + 1) {
-            if f32_operand(later, other) == Some(r) && later.ty == first.ty {
+            if f32_operand(later, other) == Some(r) && later.ty == first.ty && !taken[j] {
                 pairs[i] = Some(j);
                 taken[j] = true;
                 break;
@@ -108,6 +108,11 @@ mod tests {
         assert_eq!(pairs(into_itself), [None; 3]);
         let two_sins = "    %a = add.f32 1.0, 2.0\n    %b = sin.f32 %a\n    %c = sin.f32 %a\n";
         assert_eq!(pairs(two_sins), [None; 3]);
+        // One cos answers one sin: the second sin has none left.
+        let sin_sin_cos =
+            "    %a = add.f32 1.0, 2.0\n    %b = sin.f32 %a\n    %c = sin.f32 %a\n    \
+                           %c = cos.f32 %a\n";
+        assert_eq!(pairs(sin_sin_cos), [None, Some(3), None, None]);
         let traced =
             "    %a = add.f32 1.0, 2.0\n    %b = sin.f32 %a\n    %n = ld.var.node top\n    \
                       %o = vec.f32x3 0.0, 0.0, 0.0\n    %p = zero.P\n    \
