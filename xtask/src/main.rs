@@ -201,7 +201,8 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-jit/src/codegen/lanes.rs",
             "crates/rtx-jit/src/codegen/special.rs",
             "crates/rtx-jit/src/codegen/wide.rs",
-            "crates/rtx-lower/src/layout.rs",
+            "crates/rtx-jit/src/codegen/fuse.rs",
+            "crates/rtx-jit/src/records.rs",
             "crates/rtx-lower/src/abi.rs",
             "crates/rtx-lower/src/analysis.rs",
             // The host's lockstep queries, which only the JIT's lane groups call.
@@ -226,6 +227,8 @@ const MUTANT_AREAS: &[(&str, &[&str], &[&str])] = &[
             "crates/rtx-host/src/triangle.rs",
             "crates/rtx-host/src/traverse.rs",
             "crates/rtx-host/src/graph_packet.rs",
+            // The tile order lane groups take, stepped from group to group.
+            "crates/rtx-host/src/tiles.rs",
         ],
         &["rtx-bvh", "rtx-host", "rtx-scene"],
     ),
