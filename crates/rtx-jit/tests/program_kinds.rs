@@ -641,3 +641,83 @@ raygen @main {\n    reg %i: u32\n    reg %f: f32\n    reg %v: f32x4\n    reg %b:
     // Index 2: a = 2, d = <3, 4, 5, 6>; a + d dotted with <1, 10, 100, 1000>.
     assert_eq!(ctx.buffer(out).to_f32s()[2], 5.0 + 60.0 + 700.0 + 8000.0);
 }
+
+/// Each packet's closest hit call is the one its instance, material slot and ray type name
+/// (the JIT takes it from a table resolved before the launch, `records.rs`): eight lane
+/// groups, each on one quad of two instances with two material slots, under two ray types,
+/// with the materials' and instances' variables and one material's own program for one ray
+/// type; every group stores what the interpreter stores, and no two groups store the same.
+#[test]
+fn each_packet_runs_the_closest_hit_of_its_instance_slot_and_ray_type() {
+    let module = rtx_reader::parse_and_verify(include_str!("hit_table.rtx")).unwrap();
+    let mut ctx = Context::new(module);
+    let p = |ctx: &Context, n: &str| ctx.program(n).unwrap();
+    ctx.add_entry(p(&ctx, "rg"), None).unwrap();
+    let f = |x: f32| Value::S(Scalar::F32(x));
+    let quads = |x0: f32| TriangleMesh {
+        vertices: vec![
+            [x0, -1.0, 0.0],
+            [x0 + 1.0, -1.0, 0.0],
+            [x0 + 1.0, 1.0, 0.0],
+            [x0, 1.0, 0.0],
+            [x0 + 2.0, -1.0, 0.0],
+            [x0 + 2.0, 1.0, 0.0],
+        ],
+        indices: vec![[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]],
+        material_indices: Some(vec![0, 0, 1, 1]),
+        ..Default::default()
+    };
+    let mut instances = Vec::new();
+    for (k, x0) in [0.0f32, 2.0].into_iter().enumerate() {
+        let g = ctx
+            .create_triangles(&format!("quads{k}"), quads(x0))
+            .unwrap();
+        let mut mats = Vec::new();
+        for slot in 0..2 {
+            let m = ctx.create_material(&format!("m{k}{slot}"));
+            let first = if (k, slot) == (1, 0) {
+                "other"
+            } else {
+                "tag_a"
+            };
+            ctx.set_closest_hit(m, 0, Some(p(&ctx, first))).unwrap();
+            ctx.set_closest_hit(m, 1, Some(p(&ctx, "tag_b"))).unwrap();
+            ctx.set(Object::Material(m), "m", f((2 * k + slot + 1) as f32))
+                .unwrap();
+            mats.push(m);
+        }
+        let inst = ctx.create_instance(&format!("q{k}"), g, mats).unwrap();
+        ctx.set(Object::Instance(inst), "i", f(k as f32 + 5.0))
+            .unwrap();
+        instances.push(inst);
+    }
+    let acc = ctx.create_acceleration(BuildQuality::Sah);
+    let top = ctx.create_geometry_group("top", instances, acc).unwrap();
+    ctx.set(Object::Context, "top", top).unwrap();
+    let out = ctx
+        .create_buffer(Type::Scalar(ScalarType::F32), &[64])
+        .unwrap();
+    ctx.set(Object::Context, "out", out).unwrap();
+    compare(&mut ctx, &[out], &[64]);
+    let tag = |k: u32| match ctx.buffer_get(out, [k, 0, 0]).unwrap() {
+        Value::S(Scalar::F32(x)) => x,
+        v => panic!("{v:?}"),
+    };
+    let tags: Vec<f32> = (0..8).map(|g| tag(8 * g)).collect();
+    assert_eq!(
+        tags,
+        [15.0, 25.0, -1.0, 46.0, 1015.0, 1025.0, 1036.0, 1046.0],
+        "the groups' tags"
+    );
+    for g in 0..8 {
+        assert!(
+            (0..8).all(|l| tag(8 * g + l) == tags[g as usize]),
+            "group {g}"
+        );
+    }
+    let (_, report) = rtx_jit::launch(&mut ctx, 0, &[64]).unwrap();
+    assert_eq!(
+        report.sched.packet_traversals, 8,
+        "every lane group is a packet"
+    );
+}
