@@ -90,6 +90,9 @@ impl<'a> Records<'a> {
     }
 
     /// The closest hit call of a hit on `instance`'s material `slot` by a ray of `ray_type`.
+    /// A slot the instance lacks finds none, rather than another instance's record (no
+    /// packet brings one today: a scene where a slot may be missing filters every
+    /// candidate, so its packets are shaded the general way).
     #[inline]
     pub(crate) fn hit(
         &self,
