@@ -266,6 +266,22 @@ impl<'a> HostCx<'a> {
             scope,
         }
     }
+
+    /// The host context of a scheduled lane's traversal: it binds nothing and runs no
+    /// callable; the programs traversal calls get their own.
+    fn traversal(tc: &'a TraceCx<'a>) -> HostCx<'a> {
+        HostCx {
+            printfs: &[],
+            buffers: &[],
+            read: &[],
+            written: &[],
+            textures: &[],
+            packed: &[],
+            faults: [None; LANES],
+            trace: Some(tc),
+            scope: rtx_core::Scope::default(),
+        }
+    }
 }
 
 /// Rays traced and compiled program calls made from the host: hit and miss programs in

@@ -515,18 +515,7 @@ fn lock_chunk(
     // The chunk's programs run on one fuel count, the least of its lanes', which each lane
     // is then charged (as a lane group of the recursive schedule shares one).
     let fuel = chunk.iter().map(|&i| lanes[i].fuel).min().unwrap_or(0);
-    let hc = HostCx {
-        printfs: &[],
-        buffers: &[],
-        read: &[],
-        written: &[],
-        textures: &[],
-        packed: &[],
-        faults: [None; LANES],
-        trace: Some(tc),
-        // Traversal runs no callable.
-        scope: rtx_core::Scope::default(),
-    };
+    let hc = HostCx::traversal(tc);
     let mut env = Env {
         depth: depth as u32,
         ray_type,
@@ -593,18 +582,7 @@ fn traverse(tc: &TraceCx, lane: &mut Lane, dim: [u32; 3], out: &mut TileOut) -> 
     for (w, x) in req.payload.iter().enumerate() {
         payload[w * LANES] = *x;
     }
-    let hc = HostCx {
-        printfs: &[],
-        buffers: &[],
-        read: &[],
-        written: &[],
-        textures: &[],
-        packed: &[],
-        faults: [None; LANES],
-        trace: Some(tc),
-        // Traversal runs no callable.
-        scope: rtx_core::Scope::default(),
-    };
+    let hc = HostCx::traversal(tc);
     let mut env = Env {
         depth: lane.stack.len() as u32,
         ray_type,
