@@ -52,20 +52,7 @@ impl LaunchRange {
     /// consecutive indices (a lane group) form a `w` x `h` block wherever whole tiles fit.
     /// A bijection onto the range, as [`LaunchRange::index`] is.
     pub fn tiled_index(&self, i: u64, w: u32, h: u32) -> [u32; 3] {
-        let [sx, sy, _] = self.size.map(|d| d.max(1) as u64);
-        let (w, h) = (w.max(1) as u64, h.max(1) as u64);
-        let (z, i) = (i / (sx * sy), i % (sx * sy));
-        let band = i / (sx * h);
-        let hb = h.min(sy - band * h);
-        let j = i % (sx * h);
-        let tile = j / (w * hb);
-        let wt = w.min(sx - tile * w);
-        let k = j % (w * hb);
-        [
-            self.offset[0] + (tile * w + k % wt) as u32,
-            self.offset[1] + (band * h + k / wt) as u32,
-            self.offset[2] + z as u32,
-        ]
+        TilePos::seek(self, i, w, h).index(self)
     }
 
     /// The tiled indices ([`LaunchRange::tiled_index`]) of the `out.len()` positions from
