@@ -587,10 +587,7 @@ fn xform_without_a_transform_is_the_value_itself() {
 /// program calls than candidates decided.
 #[test]
 fn any_hit_programs_of_a_lane_group_run_together_like_the_interpreter() {
-    let (mut ctx, instances) = lockstep_stacks(false);
-    let a = ctx.create_acceleration(BuildQuality::Sah);
-    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
-    ctx.set(Object::Context, "top", gg).unwrap();
+    let mut ctx = stacks_in_one_group();
     launch_stacks(&mut ctx, 4, Decided::Together);
 }
 
@@ -646,10 +643,7 @@ fn any_hit_programs_under_transforms_and_a_group_run_together_like_the_interpret
 /// hit distances and hashes.
 #[test]
 fn any_hit_programs_of_an_f64_launch_run_lane_by_lane_like_the_interpreter() {
-    let (mut ctx, instances) = lockstep_stacks(false);
-    let a = ctx.create_acceleration(BuildQuality::Sah);
-    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
-    ctx.set(Object::Context, "top", gg).unwrap();
+    let mut ctx = stacks_in_one_group();
     ctx.config.precision.rays = RayPrecision::F64;
     launch_stacks(&mut ctx, 4, Decided::LaneByLane);
 }
@@ -738,6 +732,15 @@ enum Decided {
     Together,
     /// Through each lane's hooks: a call (at least) per candidate.
     LaneByLane,
+}
+
+/// `lockstep_stacks` with no transforms, its instances in one GeometryGroup as the root.
+fn stacks_in_one_group() -> Context {
+    let (mut ctx, instances) = lockstep_stacks(false);
+    let a = ctx.create_acceleration(BuildQuality::Sah);
+    let gg = ctx.create_geometry_group("stack", instances, a).unwrap();
+    ctx.set(Object::Context, "top", gg).unwrap();
+    ctx
 }
 
 /// Launches `lockstep.rtx`'s 80 rays on both executors, which must agree, with more than
